@@ -1,0 +1,49 @@
+"""Readable text of a derived model, for ``quadgen show``: equations, parameters, derived values."""
+
+from __future__ import annotations
+
+import sympy as sp
+
+from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
+from quadgen.model.quadrotor import QuadrotorModel
+
+
+def parameter_table(params: Parameters) -> str:
+    """The primary parameters (SI) with unit and source, then the derived quantities."""
+    lines = [f"Parameters ({params.source}, sha256 {params.sha256[:12]})",
+             f"  {'key':<24}{'value':>14}  {'unit':<10} {'source':<16} description"]
+    for spec in NUMERIC_PARAMETERS:
+        lines.append(f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
+                     f"{spec.source:<16} {spec.description}")
+    lines.append("Derived")
+    for q in params.derived():
+        lines.append(f"  {q.name:<24}{q.value:>14.6g}  {q.unit:<10} {q.formula}")
+    return "\n".join(lines)
+
+
+def equations_text(model: QuadrotorModel, latex: bool = False) -> str:
+    """The input stage v = g(u) and the state equations xdot = h(x, v), one per line."""
+    o = model.params.options
+    head = (f"Configuration: rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
+            + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else ""))
+    lines = [head, "States: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states),
+             "Inputs: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.inputs)]
+
+    def show(lhs: str, rhs: sp.Expr) -> str:
+        if latex:
+            return f"{lhs} = {sp.latex(rhs)}"
+        body = sp.pretty(rhs, use_unicode=False, wrap_line=False)
+        pad = " " * (len(lhs) + 3)
+        rows = body.split("\n")
+        mid = len(rows) // 2
+        return "\n".join((f"{lhs} = " if k == mid else pad) + r for k, r in enumerate(rows))
+
+    if model.stage:
+        lines.append("Input stage (mixer, eq. 7, and residual speed, eq. 8):")
+        for sig, expr in zip(model.stage, model.stage_exprs):
+            lines.append(show(f"  {sig.name}", expr))
+    lines.append("State equations:")
+    for sig, expr in zip(model.states, model.h):
+        name = f"d({sig.name})/dt" if not latex else rf"\dot{{{sp.latex(sig.symbol)}}}"
+        lines.append(show(f"  {name}", expr))
+    return "\n".join(lines)

@@ -1,0 +1,405 @@
+"""Parameter files: the schema, reading TOML with units, validation and derived values.
+
+The schema below is the one source of every parameter's name, SI unit, meaning and origin
+(paper Tables I-III).  Symbols, ``quadgen show``, ``model.json`` and the C comments are all
+built from it.
+
+A number in a file is either a plain SI number or a string with a unit, which pint parses
+and converts to SI (``"13027 rpm"``, ``"0.254 mH"``, ``"2.82 g*cm^2"``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import difflib
+import hashlib
+import math
+import tomllib
+import warnings
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from types import MappingProxyType
+from typing import Mapping
+
+import pint
+
+from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
+
+_UREG = pint.UnitRegistry()
+
+PRESET_NAME = "paper"
+
+
+@dataclass(frozen=True)
+class ParameterSpec:
+    """One numeric parameter of the file schema.
+
+    Attributes
+    ----------
+    section, key : str
+        Where it lives in the file (``[section] key = ...``).
+    unit : str
+        Its SI unit, in pint syntax; ``""`` for a pure number.
+    description : str
+        What it is.
+    source : str
+        Where its default value comes from.
+    positive : bool
+        Whether it must be strictly positive (else merely non-negative).
+    default : float | None
+        Value used when the key is absent; ``None`` makes the key required.
+    """
+
+    section: str
+    key: str
+    unit: str
+    description: str
+    source: str
+    positive: bool = True
+    default: float | None = None
+
+
+NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("body", "g", "m/s^2", "gravitational acceleration", "Table I"),
+    ParameterSpec("body", "m", "kg", "vehicle mass", "Table I"),
+    ParameterSpec("body", "Ix", "kg*m^2", "inertia about x_B", "Table I"),
+    ParameterSpec("body", "Iy", "kg*m^2", "inertia about y_B", "Table I"),
+    ParameterSpec("body", "Iz", "kg*m^2", "inertia about z_B", "Table I"),
+    ParameterSpec("body", "l", "m", "arm length, rotor axis to centre of mass", "Table I"),
+    ParameterSpec("propeller", "D", "m", "propeller diameter", "Table II"),
+    ParameterSpec("propeller", "CT", "", "thrust coefficient, T = CT rho n^2 D^4, n in rev/s", "Table II"),
+    ParameterSpec("propeller", "CP", "", "power coefficient, P = CP rho n^3 D^5, n in rev/s", "Table II"),
+    ParameterSpec("propeller", "rho", "kg/m^3", "air density", "Table II"),
+    ParameterSpec("propeller", "J", "kg*m^2", "propeller inertia about its axis", "not in the paper",
+                  positive=False, default=0.0),
+    ParameterSpec("motor", "V_nom", "V", "nominal voltage", "Table III"),
+    ParameterSpec("motor", "rated_speed", "rad/s", "rated speed", "Table III"),
+    ParameterSpec("motor", "no_load_speed", "rad/s", "no-load speed at V_nom", "Table III"),
+    ParameterSpec("motor", "R", "ohm", "terminal resistance", "Table III"),
+    ParameterSpec("motor", "L", "H", "terminal inductance", "Table III"),
+    ParameterSpec("motor", "Ke", "V*s/rad", "back-EMF constant", "Table III"),
+    ParameterSpec("motor", "Kt", "N*m/A", "torque constant", "Table III"),
+    ParameterSpec("motor", "Jr", "kg*m^2", "rotor inertia of the motor", "Table III"),
+)
+
+SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in NUMERIC_PARAMETERS})
+
+OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType({
+    "model.rotation": ("paper", "exact"),
+    "model.inputs": ("wrench", "speed", "voltage"),
+    "model.frame": ("plus", "x"),
+    "model.inductance": (False, True),
+    "codegen.real": ("double", "float"),
+})
+
+# Every section and key the file may hold; `None` marks a key with a default.
+_OPTION_DEFAULTS = {
+    "model.rotation": "paper",
+    "model.inputs": "speed",
+    "model.frame": "plus",
+    "model.inductance": False,
+    "codegen.prefix": "quadrotor",
+    "codegen.substeps": 1,
+    "codegen.real": "double",
+}
+_REQUIRED_OPTIONS = ("model.rotation", "model.inputs", "model.frame")
+
+SCHEMA_KEYS: tuple[str, ...] = tuple(
+    [f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS)
+)
+
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic "
+    "_Generic _Noreturn _Static_assert _Thread_local".split()
+)
+
+# Self-consistency checks that warn: relative difference allowed.
+KE_KT_TOLERANCE = 1e-3
+NO_LOAD_TOLERANCE = 0.10
+
+
+@dataclass(frozen=True)
+class ModelOptions:
+    """The ``[model]`` table: which formulation, inputs and frame to derive (MODEL.md)."""
+
+    rotation: str = "paper"
+    inputs: str = "speed"
+    frame: str = "plus"
+    inductance: bool = False
+
+
+@dataclass(frozen=True)
+class CodegenOptions:
+    """The ``[codegen]`` table: how the C code is emitted."""
+
+    prefix: str = "quadrotor"
+    substeps: int = 1
+    real: str = "double"
+
+
+@dataclass(frozen=True)
+class DerivedQuantity:
+    """A value computed from the primary parameters, with its unit and formula."""
+
+    name: str
+    value: float
+    unit: str
+    formula: str
+
+
+@dataclass(frozen=True)
+class Parameters:
+    """A validated parameter file, every number in SI units.
+
+    Attributes
+    ----------
+    source : str
+        The file's path, or ``preset:paper`` for the shipped default.
+    sha256 : str
+        Hash of the file's bytes (identifies the input of generated code).
+    options : ModelOptions
+    codegen : CodegenOptions
+    values : Mapping[str, float]
+        Primary numeric parameters by key (``m``, ``Ix``, ``CT``, ...), SI units.
+    """
+
+    source: str
+    sha256: str
+    options: ModelOptions
+    codegen: CodegenOptions
+    values: Mapping[str, float] = field(repr=False)
+
+    def __getitem__(self, key: str) -> float:
+        return self.values[key]
+
+    # --- derived values (MODEL.md "Forces and torques", "The motor") ------------------------
+    @property
+    def b(self) -> float:
+        """Thrust factor per (rad/s)^2 [N s^2]: b = CT rho D^4 / (2 pi)^2 (MODEL.md)."""
+        v = self.values
+        return v["CT"] * v["rho"] * v["D"] ** 4 / (2 * math.pi) ** 2
+
+    @property
+    def d(self) -> float:
+        """Drag-torque factor per (rad/s)^2 [N m s^2]: d = CP rho D^5 / (2 pi)^3 (MODEL.md)."""
+        v = self.values
+        return v["CP"] * v["rho"] * v["D"] ** 5 / (2 * math.pi) ** 3
+
+    @property
+    def J_rot(self) -> float:
+        """Whole rotating inertia of one rotor [kg m^2]: motor Jr plus propeller J."""
+        return self.values["Jr"] + self.values["J"]
+
+    def derived(self) -> tuple[DerivedQuantity, ...]:
+        """The derived quantities, each with unit and formula, in a fixed order."""
+        v = self.values
+        tau_e = v["L"] / v["R"]
+        tau_m = self.J_rot * v["R"] / (v["Kt"] * v["Ke"])
+        return (
+            DerivedQuantity("b", self.b, "N*s^2", "CT*rho*D^4/(2*pi)^2"),
+            DerivedQuantity("d", self.d, "N*m*s^2", "CP*rho*D^5/(2*pi)^3"),
+            DerivedQuantity("J_rot", self.J_rot, "kg*m^2", "Jr + J"),
+            DerivedQuantity("tau_e", tau_e, "s", "L/R (electrical time constant)"),
+            DerivedQuantity("tau_m", tau_m, "s", "J_rot*R/(Kt*Ke) (mechanical time constant)"),
+            DerivedQuantity("weight", v["m"] * v["g"], "N", "m*g"),
+        )
+
+    def replace(self, **changes) -> "Parameters":
+        """A copy with model options, codegen options or numeric values changed.
+
+        Keys of :class:`ModelOptions` and :class:`CodegenOptions` go there; any other key
+        must be a numeric parameter.  Used by sweeps and tests; validation is repeated.
+        """
+        opts = {k: changes.pop(k) for k in list(changes) if k in ModelOptions.__dataclass_fields__}
+        cg = {k: changes.pop(k) for k in list(changes) if k in CodegenOptions.__dataclass_fields__}
+        for k in changes:
+            if k not in SPEC_BY_KEY:
+                raise KeyError(k)
+        new = dataclasses.replace(
+            self,
+            options=dataclasses.replace(self.options, **opts),
+            codegen=dataclasses.replace(self.codegen, **cg),
+            values=MappingProxyType({**self.values, **changes}),
+        )
+        _validate_whole(new)
+        return new
+
+
+# ----------------------------------------------------------------------------------------------
+def preset_path() -> Path:
+    """Path of the shipped default preset (the paper's Tables I-III)."""
+    return Path(str(resources.files("quadgen.model.presets").joinpath(f"{PRESET_NAME}.toml")))
+
+
+def load_parameters(path: str | Path | None = None) -> Parameters:
+    """Read and validate a parameter file; ``None`` reads the default preset.
+
+    Raises
+    ------
+    ParameterError
+        For any invalid content; the message names the file, the key and the value.
+    """
+    if path is None:
+        raw = preset_path().read_bytes()
+        source = f"preset:{PRESET_NAME}"
+    else:
+        source = str(path)
+        try:
+            raw = Path(path).read_bytes()
+        except OSError as exc:
+            raise ParameterError(source, "", NO_VALUE, f"cannot read the file ({exc.strerror})") from None
+    try:
+        table = tomllib.loads(raw.decode("utf-8"))
+    except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
+        raise ParameterError(source, "", NO_VALUE, f"not valid TOML: {exc}") from None
+    return parse_parameters(table, source, hashlib.sha256(raw).hexdigest())
+
+
+def parse_parameters(table: Mapping, source: str, sha256: str = "") -> Parameters:
+    """Validate an already-parsed TOML table (see :func:`load_parameters`)."""
+    _reject_unknown_keys(table, source)
+    values = {}
+    for spec in NUMERIC_PARAMETERS:
+        key = f"{spec.section}.{spec.key}"
+        section = table.get(spec.section, {})
+        if spec.key not in section:
+            if spec.default is None:
+                raise ParameterError(source, key, NO_VALUE, f"missing; it is required ({spec.description}, {_unit_text(spec.unit)})")
+            values[spec.key] = spec.default
+            continue
+        values[spec.key] = _to_si(section[spec.key], spec, source)
+
+    opts = {}
+    for key, default in _OPTION_DEFAULTS.items():
+        section_name, name = key.split(".")
+        section = table.get(section_name, {})
+        if name not in section:
+            if key in _REQUIRED_OPTIONS:
+                choices = " | ".join(repr(c) for c in OPTION_CHOICES[key])
+                raise ParameterError(source, key, NO_VALUE, f"missing; it is required, one of {choices}")
+            opts[key] = default
+            continue
+        opts[key] = _check_option(key, section[name], source)
+
+    params = Parameters(
+        source=source,
+        sha256=sha256,
+        options=ModelOptions(
+            rotation=opts["model.rotation"], inputs=opts["model.inputs"],
+            frame=opts["model.frame"], inductance=opts["model.inductance"],
+        ),
+        codegen=CodegenOptions(
+            prefix=opts["codegen.prefix"], substeps=opts["codegen.substeps"], real=opts["codegen.real"],
+        ),
+        values=MappingProxyType(values),
+    )
+    _validate_whole(params)
+    _warn_inconsistencies(params)
+    return params
+
+
+# ----------------------------------------------------------------------------------------------
+def _unit_text(unit: str) -> str:
+    return f"[{unit}]" if unit else "[dimensionless]"
+
+
+def _reject_unknown_keys(table: Mapping, source: str) -> None:
+    sections = sorted({k.split(".")[0] for k in SCHEMA_KEYS})
+    for name, section in table.items():
+        if name not in sections:
+            raise ParameterError(source, name, NO_VALUE, f"unknown section{_nearest(name, sections)}")
+        if not isinstance(section, dict):
+            raise ParameterError(source, name, section, "must be a table ([" + name + "])")
+        valid = sorted(k.split(".")[1] for k in SCHEMA_KEYS if k.startswith(name + "."))
+        for key in section:
+            if key not in valid:
+                raise ParameterError(source, f"{name}.{key}", section[key],
+                                     f"unknown key{_nearest(key, valid, prefix=name + '.')}")
+
+
+def _nearest(word: str, candidates, prefix: str = "") -> str:
+    close = difflib.get_close_matches(word, candidates, n=1, cutoff=0.5)
+    if not close:
+        close = [c for c in candidates if c.lower() == word.lower()]
+    if close:
+        return f"; did you mean '{prefix}{close[0]}'?"
+    return "; valid: " + ", ".join(prefix + c for c in candidates)
+
+
+def _to_si(value, spec: ParameterSpec, source: str) -> float:
+    key = f"{spec.section}.{spec.key}"
+    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
+        raise ParameterError(source, key, value, f"must be a number or a string with a unit, in {_unit_text(spec.unit)}")
+    if isinstance(value, str):
+        try:
+            quantity = _UREG.Quantity(value)
+        except Exception:
+            raise ParameterError(source, key, value, f"not a number with a unit (expected {_unit_text(spec.unit)})") from None
+        try:
+            number = float(quantity.to(spec.unit or "dimensionless").magnitude)
+        except pint.DimensionalityError:
+            raise ParameterError(source, key, value,
+                                 f"unit of the wrong dimension: {quantity.units:~} cannot be converted to {_unit_text(spec.unit)}") from None
+    else:
+        number = float(value)
+    if not math.isfinite(number):
+        raise ParameterError(source, key, value, "must be finite (not NaN or inf)")
+    if spec.positive and number <= 0:
+        raise ParameterError(source, key, value, f"must be > 0 ({spec.description})")
+    if number < 0:
+        raise ParameterError(source, key, value, f"must be >= 0 ({spec.description})")
+    return number
+
+
+def _check_option(key: str, value, source: str):
+    if key == "codegen.prefix":
+        if not isinstance(value, str) or not value.isidentifier() or not value.isascii():
+            raise ParameterError(source, key, value, "must be a C identifier (letters, digits, '_', not starting with a digit)")
+        if value in C_KEYWORDS or value.lower() in C_KEYWORDS:
+            raise ParameterError(source, key, value, "is a C keyword; choose another prefix")
+        return value
+    if key == "codegen.substeps":
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ParameterError(source, key, value, "must be an integer >= 1")
+        return value
+    choices = OPTION_CHOICES[key]
+    if isinstance(value, bool) != isinstance(choices[0], bool) or value not in choices:
+        valid = " | ".join(_toml_literal(c) for c in choices)
+        raise ParameterError(source, key, value, f"must be one of {valid}")
+    return value
+
+
+def _toml_literal(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    return f'"{value}"'
+
+
+def _validate_whole(params: Parameters) -> None:
+    """Checks across keys: the triangle inequality of the principal inertias."""
+    v = params.values
+    inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}
+    for big in inertias:
+        a, b = (k for k in inertias if k != big)
+        if inertias[a] + inertias[b] < inertias[big]:
+            raise ParameterError(
+                params.source, f"body.{big}", inertias[big],
+                f"violates the triangle inequality of principal inertias: {a} + {b} = "
+                f"{inertias[a] + inertias[b]:g} < {big}; no rigid body has these inertias",
+            )
+
+
+def _warn_inconsistencies(params: Parameters) -> None:
+    v = params.values
+    if abs(v["Ke"] - v["Kt"]) > KE_KT_TOLERANCE * max(v["Ke"], v["Kt"]):
+        warnings.warn(
+            f"{params.source}: motor.Ke = {v['Ke']:g} V*s/rad and motor.Kt = {v['Kt']:g} N*m/A differ; "
+            "in SI units they should be equal for a DC motor", QuadgenWarning, stacklevel=3)
+    ideal = v["V_nom"] / v["Ke"]
+    if abs(v["no_load_speed"] - ideal) > NO_LOAD_TOLERANCE * ideal:
+        warnings.warn(
+            f"{params.source}: motor.no_load_speed = {v['no_load_speed']:g} rad/s is far from "
+            f"V_nom/Ke = {ideal:g} rad/s", QuadgenWarning, stacklevel=3)

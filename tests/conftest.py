@@ -1,0 +1,45 @@
+"""Shared fixtures.  The matplotlib backend is fixed to Agg for every test."""
+
+import os
+
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+import itertools  # noqa: E402
+
+import pytest  # noqa: E402
+
+from quadgen.model import build_model, load_parameters  # noqa: E402
+
+ALL_CONFIGURATIONS = [
+    dict(rotation=r, inputs=i, frame=f, inductance=ind)
+    for r, i, f in itertools.product(("paper", "exact"), ("wrench", "speed", "voltage"), ("plus", "x"))
+    for ind in ((False, True) if i == "voltage" else (False,))
+]
+
+
+def config_id(c: dict) -> str:
+    return f"{c['rotation']}-{c['inputs']}-{c['frame']}" + ("-L" if c["inductance"] else "")
+
+
+@pytest.fixture(scope="session")
+def paper_params():
+    return load_parameters()
+
+
+@pytest.fixture(scope="session")
+def model_factory(paper_params):
+    cache = {}
+
+    def make(**options):
+        key = tuple(sorted(options.items()))
+        if key not in cache:
+            cache[key] = build_model(paper_params.replace(**options))
+        return cache[key]
+
+    return make
+
+
+def write_params(tmp_path, text: str, name: str = "params.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path

@@ -1,0 +1,104 @@
+"""The paper-conformance report: the comparer finds differences, the report covers every item."""
+
+import json
+import math
+
+import pytest
+import sympy as sp
+
+from quadgen.model import paper_equations as paper
+from quadgen.model.conformance import compare_expressions, conformance_report
+from quadgen.sims.cli import main
+
+EXPECTED_ITEMS = ["2", "7.U1", "7.U2", "7.U3", "7.U4", "8", "9", "10", "11", "12", "13", "14", "18", "19",
+                  "IV.apex", "IV.z16"]
+
+a, b, k, x, y = sp.symbols("a b k x y", real=True)
+
+
+def test_comparer_agrees_on_equal_and_trig_identical_expressions():
+    assert compare_expressions(a * (x + y), a * x + a * y, {x, y}) == []
+    assert compare_expressions(sp.sin(x) ** 2 + sp.cos(x) ** 2, sp.Integer(1), {x}) == []
+
+
+def test_comparer_names_sign_factor_and_missing_terms():
+    (sign,) = compare_expressions(a * x + b * y, a * x - b * y, {x, y})
+    assert sign.startswith("opposite sign") and "y" in sign
+    (factor,) = compare_expressions(a * x + b * y, a * x + 2 * b * y, {x, y})
+    assert factor.startswith("factor 2")
+    (missing,) = compare_expressions(a * x + b * y, a * x, {x, y})
+    assert "lacks the term b*y" in missing
+    (extra,) = compare_expressions(a * x, a * x + k * y, {x, y})
+    assert "has a term k*y" in extra
+    (whole,) = compare_expressions(a * x - b * y, b * y - a * x, {x, y})
+    assert whole.startswith("opposite sign of the whole expression")
+
+
+def test_report_covers_every_listed_item(paper_params):
+    findings = conformance_report(paper_params)
+    assert [f.equation for f in findings] == EXPECTED_ITEMS
+    assert {f.verdict for f in findings} <= {"agrees", "differs"}
+    assert all(f.detail for f in findings)
+
+
+def test_report_follows_the_transcription(paper_params, monkeypatch):
+    """Correct a printed equation and its verdict flips: findings come from comparing."""
+    before = {f.equation: f.verdict for f in conformance_report(paper_params)}
+    fixed = dict(paper.EQ7_INPUTS, U4=-paper.EQ7_INPUTS["U4"])
+    monkeypatch.setattr(paper, "EQ7_INPUTS", fixed)
+    broken = dict(paper.EQ9_14_ACCELERATIONS, **{"11": -paper.g + 2 * sp.cos(paper.phi) * sp.cos(paper.theta) * paper.U1 / paper.m})
+    monkeypatch.setattr(paper, "EQ9_14_ACCELERATIONS", broken)
+    after = {f.equation: f for f in conformance_report(paper_params)}
+    assert before["7.U4"] != after["7.U4"].verdict == "agrees"
+    assert before["11"] == "agrees" and after["11"].verdict == "differs"
+    assert after["11"].detail.startswith("factor 2")
+
+
+def test_yaw_moment_sign_follows_the_spin_directions(paper_params):
+    """Independent physics: a CCW rotor (2, 4) spun faster yaws the body clockwise (negative)."""
+    findings = {f.equation: f for f in conformance_report(paper_params)}
+    # Printed U4 is + for rotors 2 and 4, so it must be reported as of opposite sign.
+    assert findings["7.U4"].verdict == "differs" and "opposite sign" in findings["7.U4"].detail
+
+
+def test_printed_b_is_per_rev_per_second(paper_params):
+    findings = {f.equation: f for f in conformance_report(paper_params)}
+    ratio = paper.EQ18_B.value / paper_params.b
+    assert ratio == pytest.approx((2 * math.pi) ** 2, rel=1e-3)  # printed CT rho D^4 to 4 digits
+    assert f"{ratio:.4g}" in findings["18"].detail and "CT*rho*D^4 =" in findings["18"].detail
+
+
+def test_section_iv_figures_against_hand_kinematics(paper_params):
+    m, g = paper_params["m"], paper_params["g"]
+    acc = 19.8 / m - g
+    v2, z2 = acc * 2, 0.5 * acc * 4
+    apex = z2 + v2**2 / (2 * g)
+    z16 = z2 + v2 * 14 - 0.5 * g * 14**2
+    findings = {f.equation: f for f in conformance_report(paper_params)}
+    assert f"{apex:.6g}" in findings["IV.apex"].detail and findings["IV.apex"].verdict == "agrees"
+    assert f"{z16:.6g}" in findings["IV.z16"].detail and findings["IV.z16"].verdict == "differs"
+    assert z16 == pytest.approx(-134.925283, abs=1e-6)  # the figure issue #5 asks of the simulation
+
+
+def test_cli_json_lists_the_same_items(capsys):
+    assert main(["check-paper", "--json"]) == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["equation"] for r in rows] == EXPECTED_ITEMS
+    assert all(set(r) == {"equation", "verdict", "detail"} for r in rows)
+
+
+def test_cli_text_report(capsys):
+    assert main(["check-paper"]) == 0
+    out = capsys.readouterr().out
+    for item in EXPECTED_ITEMS:
+        assert f"({item})" in out
+    assert "16 items compared" in out
+
+
+def test_cli_show(capsys):
+    assert main(["show"]) == 0
+    out = capsys.readouterr().out
+    assert "rotation=paper inputs=speed frame=plus" in out and "d(psi_dot)/dt" in out
+    assert "motor.rated_speed" in out and "1364.18" in out  # 13027 rpm in rad/s
+    assert main(["show", "--latex"]) == 0
+    assert r"\frac" in capsys.readouterr().out
