@@ -60,6 +60,106 @@ def _cmd_check_paper(args) -> int:
     return 0
 
 
+def _functions(params):
+    from quadgen.codegen.functions import build_functions
+    from quadgen.model.quadrotor import build_model
+
+    return build_functions(build_model(params))
+
+
+def _add_point(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--position", type=float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 0.0, 0.0),
+                   help="hover position [m] (default: the origin)")
+    p.add_argument("--yaw", type=float, default=0.0, help="hover yaw angle [rad] (default 0)")
+
+
+def _trim_text(params, trim) -> str:
+    o = params.options
+    lines = [f"Hover trim ({params.source}): rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
+             + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else ""),
+             f"  residual {trim.residual:.3g} after {trim.iterations} Newton iteration(s)",
+             "  inputs: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(trim.input_names, trim.u))]
+    head = f"  {'rotor':<6}{'speed rad/s':>12}{'rpm':>10}{'thrust N':>11}{'drag N*m':>12}{'V':>9}{'i A':>9}{'P W':>9}"
+    lines.append(head)
+    for r in trim.rotors:
+        lines.append(f"  {r.index:<6}{r.speed:>12.6g}{r.speed_rpm:>10.6g}{r.thrust:>11.6g}{r.drag_torque:>12.4g}"
+                     f"{r.voltage:>9.4g}{r.current:>9.4g}{r.electrical_power:>9.4g}")
+    if o.inputs != "voltage":
+        lines.append("  (V, i, P: the motor's steady state at that speed)")
+    lines.append(f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "
+                 f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}")
+    return "\n".join(lines)
+
+
+def _cmd_trim(args) -> int:
+    from quadgen.codegen.trim import solve_hover
+
+    params = _load(args)
+    trim = solve_hover(_functions(params), tuple(args.position), args.yaw)
+    if args.json:
+        print(json.dumps(trim.as_dict(), indent=2))
+    else:
+        print(_trim_text(params, trim))
+    return 0
+
+
+def _matrix_text(name, M, rows, cols) -> str:
+    width = max(10, *(len(c) + 1 for c in cols))
+    lines = [f"{name} ({M.shape[0]}x{M.shape[1]}):", " " * 11 + "".join(f"{c:>{width}}" for c in cols)]
+    for r, row in zip(rows, M):
+        lines.append(f"  {r:<9}" + "".join(f"{v:>{width}.4g}" for v in row))
+    return "\n".join(lines)
+
+
+def _cmd_linearize(args) -> int:
+    from pathlib import Path
+
+    from quadgen.codegen.linearize import linearize
+    from quadgen.codegen.trim import solve_hover
+
+    params = _load(args)
+    functions = _functions(params)
+    lin = linearize(functions, solve_hover(functions, tuple(args.position), args.yaw), args.dt)
+    if args.dt is not None and args.dt > lin.max_stable_dt:
+        warnings.warn(f"--dt {args.dt:g} s exceeds the largest stable RK4 step {lin.max_stable_dt:.4g} s "
+                      "of the fastest mode", QuadgenWarning)
+    if args.save:
+        lin.save(Path(args.save))
+    if args.json:
+        print(json.dumps(lin.as_dict(), indent=2))
+        return 0
+    print(_matrix_text("A = df/dx", lin.A, lin.state_names, lin.state_names))
+    print(_matrix_text("B = df/du", lin.B, lin.state_names, lin.input_names))
+    if lin.dt is not None:
+        print(f"Zero-order hold, dt = {lin.dt:g} s")
+        print(_matrix_text("Ad", lin.Ad, lin.state_names, lin.state_names))
+        print(_matrix_text("Bd", lin.Bd, lin.state_names, lin.input_names))
+    print("eigenvalues of A: " + ", ".join(f"{e.real:.6g}{e.imag:+.6g}j" if e.imag else f"{e.real:.6g}"
+                                           for e in lin.eigenvalues))
+    print(f"controllability rank: {lin.controllability_rank} of {len(lin.state_names)}")
+    print("largest stable RK4 step: " + ("unbounded (no stable or oscillatory mode)" if lin.max_stable_dt == float("inf")
+                                          else f"{lin.max_stable_dt:.6g} s"))
+    if args.save:
+        print(f"saved {args.save}")
+    return 0
+
+
+def _positive_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if not (value > 0 and value != float("inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
+    return value
+
+
+def _save_path(text: str) -> str:
+    if not text.endswith((".npz", ".mat")):
+        raise argparse.ArgumentTypeError(f"{text!r}: the file must end in .npz or .mat")
+    return text
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="quadgen", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
@@ -74,12 +174,20 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a JSON list of {equation, verdict, detail}")
     p.set_defaults(run=_cmd_check_paper)
 
-    for register in _EXTRA_COMMANDS:
-        register(sub, _add_params)
+    p = sub.add_parser("trim", help="hover trim: rotor speeds, thrust, motor voltage and current, limits")
+    _add_params(p)
+    _add_point(p)
+    p.add_argument("--json", action="store_true", help="print the trim point and report as JSON")
+    p.set_defaults(run=_cmd_trim)
+
+    p = sub.add_parser("linearize", help="A and B at hover, optional ZOH discretisation")
+    _add_params(p)
+    _add_point(p)
+    p.add_argument("--dt", type=_positive_float, help="sample time [s] for the zero-order-hold Ad, Bd")
+    p.add_argument("--json", action="store_true", help="print the linear model as JSON")
+    p.add_argument("--save", type=_save_path, metavar="PATH", help="write .npz or MATLAB .mat")
+    p.set_defaults(run=_cmd_linearize)
     return parser
-
-
-_EXTRA_COMMANDS: list = []
 
 
 def _print_warning(message, category, filename, lineno, file=None, line=None):

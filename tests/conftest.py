@@ -43,3 +43,18 @@ def write_params(tmp_path, text: str, name: str = "params.toml"):
     path = tmp_path / name
     path.write_text(text)
     return path
+
+
+@pytest.fixture(scope="session")
+def functions_factory(model_factory):
+    from quadgen.codegen.functions import build_functions
+
+    cache = {}
+
+    def make(**options):
+        key = tuple(sorted(options.items()))
+        if key not in cache:
+            cache[key] = build_functions(model_factory(**options))
+        return cache[key]
+
+    return make

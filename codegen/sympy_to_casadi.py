@@ -1,0 +1,122 @@
+"""Translate SymPy expressions into CasADi SX by walking the expression graph.
+
+Each SymPy node is translated once (memoised on the node), so subexpressions that SymPy
+shares stay shared in the SX graph.  No strings, no ``lambdify``, no ``eval``.
+"""
+
+from __future__ import annotations
+
+from typing import Mapping
+
+import casadi as ca
+import sympy as sp
+
+from quadgen.model.errors import QuadgenError
+
+
+class UnsupportedExpression(QuadgenError):
+    """A SymPy node that has no CasADi counterpart here."""
+
+
+_UNARY = {
+    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan,
+    sp.asin: ca.asin, sp.acos: ca.acos, sp.atan: ca.atan,
+    sp.sinh: ca.sinh, sp.cosh: ca.cosh, sp.tanh: ca.tanh,
+    sp.exp: ca.exp, sp.log: ca.log, sp.Abs: ca.fabs, sp.sign: ca.sign,
+}
+
+
+class SympyToCasadi:
+    """A translator bound to a mapping from SymPy symbols to CasADi SX scalars.
+
+    Parameters
+    ----------
+    symbols : Mapping[sp.Symbol, ca.SX | float]
+        What each free symbol becomes: an SX input element, or a constant.
+    """
+
+    def __init__(self, symbols: Mapping[sp.Symbol, object]):
+        self._memo: dict = dict(symbols)
+
+    def __call__(self, expr) -> ca.SX:
+        """Translate a SymPy scalar expression or matrix (to an SX column or matrix)."""
+        if isinstance(expr, sp.MatrixBase):
+            rows, cols = expr.shape
+            out = ca.SX(rows, cols)
+            for i in range(rows):
+                for j in range(cols):
+                    out[i, j] = self._convert(expr[i, j])
+            return out
+        return self._convert(sp.sympify(expr))
+
+    def _convert(self, node):
+        # Iterative post-order walk: expressions may be deeper than Python's recursion limit.
+        stack = [(node, False)]
+        memo = self._memo
+        while stack:
+            current, expanded = stack.pop()
+            if current in memo:
+                continue
+            if current.is_Atom or expanded:
+                memo[current] = self._translate(current)
+                continue
+            stack.append((current, True))
+            stack.extend((arg, False) for arg in current.args if arg not in memo)
+        return memo[node]
+
+    def _translate(self, node):
+        memo = self._memo
+        if node.is_Symbol:
+            raise UnsupportedExpression(f"free symbol '{node}' has no CasADi value (not a state, input or parameter)")
+        if node.is_Integer:
+            return ca.SX(int(node))
+        if node.is_Rational or node.is_Float:
+            return ca.SX(float(node))
+        if node is sp.pi:
+            return ca.SX(float(sp.pi))
+        if node is sp.E:
+            return ca.SX(float(sp.E))
+        if node.is_Add:
+            args = [memo[a] for a in node.args]
+            total = args[0]
+            for a in args[1:]:
+                total = total + a
+            return total
+        if node.is_Mul:
+            args = [memo[a] for a in node.args]
+            prod = args[0]
+            for a in args[1:]:
+                prod = prod * a
+            return prod
+        if node.is_Pow:
+            base, exponent = memo[node.args[0]], node.args[1]
+            if exponent.is_Integer:
+                n = int(exponent)
+                if n == 2:
+                    return base * base
+                if n == -1:
+                    return 1 / base
+                return ca.constpow(base, n) if n > 0 else 1 / ca.constpow(base, -n)
+            if exponent == sp.Rational(1, 2):
+                return ca.sqrt(base)
+            if exponent == sp.Rational(-1, 2):
+                return 1 / ca.sqrt(base)
+            return ca.power(base, memo[exponent])
+        for sympy_fn, casadi_fn in _UNARY.items():
+            if node.func is sympy_fn:
+                return casadi_fn(memo[node.args[0]])
+        if node.func is sp.atan2:
+            return ca.atan2(memo[node.args[0]], memo[node.args[1]])
+        if node.func in (sp.Max, sp.Min):
+            fold = ca.fmax if node.func is sp.Max else ca.fmin
+            args = [memo[a] for a in node.args]
+            out = args[0]
+            for a in args[1:]:
+                out = fold(out, a)
+            return out
+        raise UnsupportedExpression(f"SymPy node {type(node).__name__} ({sp.sstr(node)[:60]}) has no CasADi translation")
+
+
+def to_casadi(expr, symbols: Mapping[sp.Symbol, object]) -> ca.SX:
+    """Translate ``expr`` with the symbol mapping ``symbols`` (see :class:`SympyToCasadi`)."""
+    return SympyToCasadi(symbols)(expr)

@@ -1,0 +1,140 @@
+"""SymPy to CasADi: the translation, the functions, serialization and the Jacobians."""
+
+import numpy as np
+import pytest
+import sympy as sp
+
+from conftest import ALL_CONFIGURATIONS, config_id
+from quadgen.codegen.functions import FUNCTION_NAMES, load_function
+from quadgen.codegen.sympy_to_casadi import UnsupportedExpression, to_casadi
+from quadgen.codegen.trim import solve_hover
+
+EPS = np.finfo(float).eps
+
+
+def random_point(model, rng):
+    """A state and input away from hover: tilted, rotating, rotors at plausible speeds."""
+    x = rng.uniform(-0.6, 0.6, model.nx)
+    for name in model.state_names:
+        if name.startswith("Omega_"):
+            x[model.state_index(name)] = rng.uniform(200, 450)
+        if name.startswith("i_"):
+            x[model.state_index(name)] = rng.uniform(1, 6)
+    mode = model.params.options.inputs
+    if mode == "speed":
+        u = rng.uniform(200, 450, 4)
+    elif mode == "voltage":
+        u = rng.uniform(3, 10, 4)
+    else:  # a wrench that the mixer can realise: from positive rotor speeds
+        speeds = rng.uniform(200, 450, 4)
+        M = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
+        u = M @ speeds**2
+    return x, u
+
+
+@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+def test_casadi_equals_sympy_at_random_points(model_factory, functions_factory, config):
+    model, fns = model_factory(**config), functions_factory(**config)
+    values = {k: sp.Float(v) for k, v in model.parameter_values.items()}
+    f_num = model.f.xreplace(values)
+    rng = np.random.default_rng(7)
+    for _ in range(5):
+        x, u = random_point(model, rng)
+        point = {**dict(zip(model.x, map(sp.Float, x))), **dict(zip(model.u, map(sp.Float, u)))}
+        want = np.array(f_num.xreplace(point), dtype=float).ravel()
+        got = np.array(fns.dynamics(x, u)).ravel()
+        # Same expression graph, different evaluation order: a few ulps of the largest term.
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+
+
+def test_unsupported_node_is_named():
+    x = sp.Symbol("x")
+    with pytest.raises(UnsupportedExpression, match="gamma"):
+        to_casadi(sp.gamma(x), {x: 1.0})
+    with pytest.raises(UnsupportedExpression, match="free symbol 'y'"):
+        to_casadi(sp.Symbol("y") + x, {x: 1.0})
+
+
+def test_shared_subexpressions_stay_shared():
+    import casadi as ca
+
+    x = sp.Symbol("x")
+    shared = sp.sin(x) ** 3
+    cx = ca.SX.sym("x")
+    out = to_casadi(sp.Matrix([shared + 1, shared * 2]), {x: cx})
+    fn = ca.Function("f", [cx], [out])
+    assert fn.n_instructions() < 10  # sin once, cube once, then + and *
+
+
+def test_parameters_as_input(model_factory, functions_factory):
+    model, fns = model_factory(rotation="exact", inputs="voltage", frame="x", inductance=False), \
+        functions_factory(rotation="exact", inputs="voltage", frame="x", inductance=False)
+    rng = np.random.default_rng(3)
+    x, u = random_point(model, rng)
+    p = np.array([q.value for q in model.parameters])
+    np.testing.assert_allclose(np.array(fns.dynamics_p(x, u, p)), np.array(fns.dynamics(x, u)), rtol=1e-14, atol=0)
+    heavier = p.copy()
+    heavier[[q.name for q in model.parameters].index("m")] *= 2
+    zdd = float(fns.dynamics_p(x, u, heavier)[model.state_index("z_dot")])
+    zdd_1 = float(fns.dynamics(x, u)[model.state_index("z_dot")])
+    g = model.params["g"]
+    assert zdd + g == pytest.approx((zdd_1 + g) / 2, rel=1e-13)
+
+
+@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+def test_jacobian_against_central_differences(model_factory, functions_factory, config):
+    model, fns = model_factory(**config), functions_factory(**config)
+    x, u = random_point(model, np.random.default_rng(11))
+    A, B = (np.array(m) for m in fns.jacobian(x, u))
+    z = np.concatenate([x, u])
+    J = np.hstack([A, B])
+    f = lambda zz: np.array(fns.dynamics(zz[: model.nx], zz[model.nx:])).ravel()  # noqa: E731
+    fd = np.empty_like(J)
+    steps = EPS ** (1 / 3) * np.maximum(1.0, np.abs(z))
+    for j, h in enumerate(steps):
+        e = np.zeros_like(z)
+        e[j] = h
+        fd[:, j] = (f(z + e) - f(z - e)) / (2 * h)
+    # Central differences with h = eps^(1/3) max(1, |z|) err by O(eps^(2/3)) relative to the
+    # size of f and its third derivative; allow 1e-7 of each row's scale.
+    scale = np.maximum(np.max(np.abs(J), axis=1, keepdims=True), np.abs(f(z))[:, None]) + 1.0
+    assert np.all(np.abs(J - fd) <= 1e-7 * scale)
+
+
+@pytest.mark.parametrize("config", [ALL_CONFIGURATIONS[1], ALL_CONFIGURATIONS[-1]], ids=config_id)
+def test_jacobian_against_sympy_differentiation(model_factory, functions_factory, config):
+    model, fns = model_factory(**config), functions_factory(**config)
+    x, u = random_point(model, np.random.default_rng(5))
+    values = {k: sp.Float(v) for k, v in model.parameter_values.items()}
+    values.update({**dict(zip(model.x, map(sp.Float, x))), **dict(zip(model.u, map(sp.Float, u)))})
+    jac = model.f.jacobian(sp.Matrix([*model.x, *model.u]))
+    want = np.array(jac.xreplace(values), dtype=float)
+    got = np.hstack([np.array(m) for m in fns.jacobian(x, u)])
+    np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-11 * np.max(np.abs(want)))
+
+
+def test_serialized_functions_load_and_match(functions_factory, tmp_path):
+    fns = functions_factory(rotation="exact", inputs="voltage", frame="plus", inductance=True)
+    paths = fns.save(tmp_path)
+    assert sorted(p.name for p in paths) == sorted(f"{n}.casadi" for n in FUNCTION_NAMES)
+    trim = solve_hover(fns)
+    loaded = load_function(tmp_path / "jacobian.casadi")
+    assert loaded.name_in() == ["x", "u"] and loaded.name_out() == ["A", "B"]
+    for a, b in zip(loaded(trim.x, trim.u), fns.jacobian(trim.x, trim.u)):
+        assert np.array_equal(np.array(a), np.array(b))
+    step = load_function(tmp_path / "step.casadi")
+    assert step.name_in() == ["x", "u", "dt"]
+    np.testing.assert_array_equal(np.array(step(trim.x, trim.u, 1e-4)), np.array(fns.step(trim.x, trim.u, 1e-4)))
+
+
+def test_rk4_substeps_match_repeated_steps(paper_params):
+    from quadgen.codegen.functions import build_functions
+    from quadgen.model import build_model
+
+    one = build_functions(build_model(paper_params.replace(rotation="exact", substeps=1)))
+    four = build_functions(build_model(paper_params.replace(rotation="exact", substeps=4)))
+    x, u = random_point(one.model, np.random.default_rng(2))
+    xs = x
+    for _ in range(4):
+        xs = np.array(one.step(xs, u, 0.0025)).ravel()
+    np.testing.assert_allclose(np.array(four.step(x, u, 0.01)).ravel(), xs, rtol=1e-13, atol=1e-13)

@@ -1,0 +1,243 @@
+"""Hover trim and linearisation against hand-derived closed forms and independent methods."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+import scipy.io
+import scipy.linalg
+import scipy.signal
+
+from conftest import ALL_CONFIGURATIONS, config_id
+from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
+from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover, steady_speed
+from quadgen.model.parameters import preset_path
+from quadgen.sims.cli import main
+
+
+@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+def test_trim_residual_every_configuration(functions_factory, config):
+    fns = functions_factory(**config)
+    trim = solve_hover(fns, position=(1.0, -2.0, 3.0), yaw=0.7)
+    assert trim.residual <= RESIDUAL_TOLERANCE
+    m = fns.model
+    assert trim.x[m.state_index("z")] == 3.0 and trim.x[m.state_index("psi")] == 0.7
+    p = m.params
+    omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))  # each rotor carries a quarter of the weight
+    for r in trim.rotors:
+        assert r.speed == pytest.approx(omega_h, rel=1e-12)
+        assert r.thrust == pytest.approx(p["m"] * p["g"] / 4, rel=1e-12)
+
+
+@pytest.mark.parametrize("config", [c for c in ALL_CONFIGURATIONS if c["rotation"] == "exact"], ids=config_id)
+def test_trim_converges_from_a_perturbed_guess(functions_factory, config):
+    fns = functions_factory(**config)
+    exact = solve_hover(fns)
+    rng = np.random.default_rng(1)
+    x0 = exact.x * (1 + 0.2 * rng.uniform(-1, 1, exact.x.size)) + 0.05 * (exact.x == 0)
+    u0 = exact.u * (1 + 0.2 * rng.uniform(-1, 1, exact.u.size)) + 0.01 * (exact.u == 0)
+    again = solve_hover(fns, initial_guess=(x0, u0))
+    assert again.residual <= RESIDUAL_TOLERANCE and again.iterations > 1
+    np.testing.assert_allclose(again.u, exact.u, rtol=1e-10, atol=1e-12)
+
+
+def test_voltage_trim_report_against_motor_equations(functions_factory, paper_params):
+    trim = solve_hover(functions_factory(rotation="paper", inputs="voltage", frame="plus", inductance=False))
+    p = paper_params
+    for r in trim.rotors:
+        assert r.current == pytest.approx((r.voltage - p["Ke"] * r.speed) / p["R"], rel=1e-12)
+        assert p["Kt"] * r.current == pytest.approx(p.d * r.speed**2, rel=1e-12)  # torque balance
+        assert r.electrical_power == pytest.approx(r.voltage * r.current, rel=1e-12)
+        assert r.speed_rpm == pytest.approx(r.speed * 60 / (2 * math.pi), rel=1e-14)
+
+
+def test_max_thrust_is_the_steady_speed_at_v_nom(functions_factory, paper_params):
+    """Independent check: integrate the motor at V_nom from rest until it settles."""
+    from quadgen.sims.simulate import Segment, simulate
+
+    fns = functions_factory(rotation="paper", inputs="voltage", frame="plus", inductance=True)
+    trim = solve_hover(fns)
+    p = paper_params
+    x0 = np.zeros(fns.model.nx)
+    run = simulate(fns, x0, [Segment(0.0, (p["V_nom"],) * 4)], 0.2, dt=0.01)
+    settled = run.state("Omega_1")[-1]
+    # 0.2 s is ~40 mechanical time constants (tau ~ 1/743 s at that speed): settled to rounding.
+    assert settled == pytest.approx(trim.max_speed, rel=1e-9)
+    assert trim.max_thrust == pytest.approx(4 * p.b * settled**2, rel=1e-8)
+    assert trim.thrust_to_weight == pytest.approx(trim.max_thrust / (p["m"] * p["g"]), rel=1e-14)
+
+
+def _params_file(tmp_path, **replacements):
+    text = preset_path().read_text()
+    for old, new in replacements.items():
+        assert old in text
+        text = text.replace(old, new, 1)
+    path = tmp_path / "vehicle.toml"
+    path.write_text(text)
+    return path
+
+
+def test_infeasible_hover_names_the_needed_voltage(tmp_path, capsys, paper_params):
+    path = _params_file(tmp_path, **{"m = 0.53": "m = 2.0"})
+    assert main(["trim", "--params", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    p = paper_params
+    omega = math.sqrt(2.0 * p["g"] / (4 * p.b))
+    needed = p["R"] * p.d * omega**2 / p["Kt"] + p["Ke"] * omega  # steady-state motor voltage
+    assert err.count("\n") == 0 and str(path) in err
+    assert f"hover needs {needed:.4g} V" in err and "motor.V_nom = 12 V" in err
+
+
+def test_infeasible_hover_above_no_load_speed(tmp_path, capsys):
+    path = _params_file(tmp_path, **{'no_load_speed = "15900 rpm"': "no_load_speed = 250.0",
+                                     "V_nom = 12.0": "V_nom = 40.0"})
+    assert main(["trim", "--params", str(path)]) == 2
+    warning, err = capsys.readouterr().err.strip().splitlines()
+    assert warning.startswith("quadgen: warning:") and "far from V_nom/Ke" in warning
+    assert "motor.no_load_speed = 250 rad/s" in err and "hover needs rotor 1 at 284.93 rad/s" in err
+
+
+def test_trim_json(capsys):
+    assert main(["trim", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("state_names", "input_names", "x", "u", "max_thrust", "thrust_to_weight", "rotors", "residual"):
+        assert key in out
+    assert out["state_names"][4] == "z" and len(out["x"]) == 12
+
+
+# --- linearisation -----------------------------------------------------------------------------
+def test_speed_mode_jacobians_against_hand_derivation(functions_factory, paper_params):
+    fns = functions_factory(rotation="paper", inputs="speed", frame="plus")
+    lin = linearize(fns, solve_hover(fns))
+    m, p = fns.model, paper_params
+    omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    S, U = m.state_index, m.input_index
+    for i in range(1, 5):  # z'' = b sum Omega^2 / m - g
+        assert lin.B[S("z_dot"), U(f"Omega_{i}")] == pytest.approx(2 * p.b * omega_h / p["m"], rel=1e-12)
+    assert lin.A[S("x_dot"), S("theta")] == pytest.approx(p["g"], rel=1e-12)  # at psi = 0
+    assert lin.A[S("y_dot"), S("phi")] == pytest.approx(-p["g"], rel=1e-12)
+    assert lin.B[S("phi_dot"), U("Omega_4")] == pytest.approx(2 * p.b * p["l"] * omega_h / p["Ix"], rel=1e-12)
+    assert lin.B[S("theta_dot"), U("Omega_1")] == pytest.approx(-2 * p.b * p["l"] * omega_h / p["Iy"], rel=1e-12)
+    # Yaw: CW rotor 1 spun faster reacts counter-clockwise on the body (+z).
+    assert lin.B[S("psi_dot"), U("Omega_1")] == pytest.approx(2 * p.d * omega_h / p["Iz"], rel=1e-12)
+    kinematic = {(S(a), S(b)) for a, b in [("x", "x_dot"), ("y", "y_dot"), ("z", "z_dot"), ("phi", "phi_dot"),
+                                             ("theta", "theta_dot"), ("psi", "psi_dot")]}
+    for (i, j) in kinematic:
+        assert lin.A[i, j] == 1.0
+    assert lin.controllability_rank == 12 and np.all(lin.eigenvalues == 0)
+
+
+def test_voltage_mode_jacobians_against_hand_derivation(functions_factory, paper_params):
+    fns = functions_factory(rotation="exact", inputs="voltage", frame="plus", inductance=True)
+    lin = linearize(fns, solve_hover(fns))
+    m, p = fns.model, paper_params
+    S, U = m.state_index, m.input_index
+    omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    J = p.J_rot
+    assert lin.A[S("Omega_2"), S("Omega_2")] == pytest.approx(-2 * p.d * omega_h / J, rel=1e-12)
+    assert lin.A[S("Omega_2"), S("i_2")] == pytest.approx(p["Kt"] / J, rel=1e-12)
+    assert lin.A[S("i_3"), S("i_3")] == pytest.approx(-p["R"] / p["L"], rel=1e-12)
+    assert lin.A[S("i_3"), S("Omega_3")] == pytest.approx(-p["Ke"] / p["L"], rel=1e-12)
+    assert lin.B[S("i_4"), U("V_4")] == pytest.approx(1 / p["L"], rel=1e-12)
+    assert lin.A[S("z_dot"), S("Omega_1")] == pytest.approx(2 * p.b * omega_h / p["m"], rel=1e-12)
+    assert lin.controllability_rank == 20
+    # Each motor is a 2x2 block [[-2 d W/J, Kt/J], [-Ke/L, -R/L]]: its eigenvalues, four times.
+    block = np.array([[-2 * p.d * omega_h / J, p["Kt"] / J], [-p["Ke"] / p["L"], -p["R"] / p["L"]]])
+    want = np.sort(np.linalg.eigvals(block).real)
+    got = np.sort(lin.eigenvalues.real[lin.eigenvalues.real < 0])
+    np.testing.assert_allclose(got, np.repeat(want, 4), rtol=1e-9)
+
+
+@pytest.mark.parametrize("config", [c for c in ALL_CONFIGURATIONS if c["rotation"] == "paper"], ids=config_id)
+def test_paper_and_exact_linearisations_agree_at_hover(functions_factory, config):
+    other = dict(config, rotation="exact")
+    a, b = functions_factory(**config), functions_factory(**other)
+    la, lb = linearize(a, solve_hover(a)), linearize(b, solve_hover(b))
+    np.testing.assert_allclose(la.A, lb.A, rtol=1e-13, atol=1e-13)
+    np.testing.assert_allclose(la.B, lb.B, rtol=1e-13, atol=1e-13)
+    x, u = la.x.copy(), la.u.copy()
+    x[a.model.state_index("phi")], x[a.model.state_index("theta_dot")] = 0.4, 0.8
+    x[a.model.state_index("psi_dot")] = -0.5
+    assert np.max(np.abs(np.array(a.dynamics(x, u)) - np.array(b.dynamics(x, u)))) > 1e-2
+
+
+def test_zoh_against_scipy_signal(functions_factory):
+    fns = functions_factory(rotation="paper", inputs="voltage", frame="x", inductance=False)
+    lin = linearize(fns, solve_hover(fns), dt=0.002)
+    n, m = lin.B.shape
+    Ad, Bd, *_ = scipy.signal.cont2discrete((lin.A, lin.B, np.eye(n), np.zeros((n, m))), 0.002, method="zoh")
+    np.testing.assert_allclose(lin.Ad, Ad, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(lin.Bd, Bd, rtol=1e-12, atol=1e-14)
+
+
+def test_rk4_stability_limit():
+    # Real axis: RK4's boundary is the real root of R(z) = -1 ... |R| = 1 at z = -2.785293563...
+    lam = np.array([-100.0 + 0j])
+    dt = rk4_max_stable_dt(lam, 1e-9)
+    assert dt * 100 == pytest.approx(2.785293563405282, rel=1e-12)
+    # Imaginary axis: |R(iy)| = 1 at y = 2 sqrt(2).
+    assert rk4_max_stable_dt(np.array([5j]), 1e-9) * 5 == pytest.approx(2 * math.sqrt(2), rel=1e-12)
+    assert rk4_max_stable_dt(np.array([0j, 3 + 0j]), 1e-9) == math.inf
+    z = complex(-1, 2) / abs(complex(-1, 2)) * rk4_max_stable_dt(np.array([complex(-1, 2)]), 1e-9) * abs(complex(-1, 2))
+    assert abs(rk4_amplification(z)) == pytest.approx(1.0, abs=1e-12)
+
+
+def test_rk4_step_limit_is_where_the_linear_model_diverges(functions_factory):
+    fns = functions_factory(rotation="paper", inputs="voltage", frame="plus", inductance=True)
+    lin = linearize(fns, solve_hover(fns))
+    for factor, bounded in ((0.98, True), (1.02, False)):
+        h = factor * lin.max_stable_dt
+        step = np.eye(lin.A.shape[0])
+        Ah = lin.A * h
+        term = np.eye(lin.A.shape[0])
+        for k in range(1, 5):
+            term = term @ Ah / k
+            step = step + term
+        radius = max(abs(e) for e in np.linalg.eigvals(step) if abs(e) != 1.0)
+        assert (radius <= 1.0) == bounded
+
+
+def test_controllability_detects_an_uncontrollable_mode():
+    A = np.diag([-1.0, -2.0, -3.0])
+    B = np.array([[1.0], [1.0], [0.0]])
+    assert controllable_dimension(A, B) == 2
+    assert controllable_dimension(A, np.ones((3, 1))) == 3
+
+
+def test_lqr_stabilises_the_linear_model(functions_factory):
+    import control
+
+    fns = functions_factory(rotation="exact", inputs="speed", frame="plus")
+    lin = linearize(fns, solve_hover(fns), dt=0.01)
+    Q, R = np.eye(12), 1e-4 * np.eye(4)
+    K, *_ = control.lqr(lin.A, lin.B, Q, R)
+    assert np.max(np.linalg.eigvals(lin.A - lin.B @ K).real) < 0
+    P = scipy.linalg.solve_discrete_are(lin.Ad, lin.Bd, Q, R)
+    Kd = np.linalg.solve(R + lin.Bd.T @ P @ lin.Bd, lin.Bd.T @ P @ lin.Ad)
+    assert np.max(np.abs(np.linalg.eigvals(lin.Ad - lin.Bd @ Kd))) < 1
+
+
+def test_linearize_cli_json_and_save(tmp_path, capsys):
+    npz, mat = tmp_path / "lin.npz", tmp_path / "lin.mat"
+    assert main(["linearize", "--dt", "0.01", "--json", "--save", str(npz)]) == 0
+    out = json.loads(capsys.readouterr().out)
+    for key in ("state_names", "input_names", "x", "u", "A", "B", "eigenvalues", "controllability_rank",
+                "max_stable_dt", "dt", "Ad", "Bd"):
+        assert key in out
+    assert np.array(out["A"]).shape == (12, 12) and np.array(out["Bd"]).shape == (12, 4)
+    saved = np.load(npz)
+    np.testing.assert_array_equal(saved["A"], np.array(out["A"]))
+    assert list(saved["state_names"]) == out["state_names"]
+    assert main(["linearize", "--save", str(mat)]) == 0
+    capsys.readouterr()
+    loaded = scipy.io.loadmat(mat)
+    np.testing.assert_array_equal(loaded["B"], np.array(out["B"]))
+
+
+def test_linearize_warns_when_dt_exceeds_rk4_limit(tmp_path, capsys):
+    path = tmp_path / "v.toml"
+    path.write_text(preset_path().read_text().replace('inputs = "speed"', 'inputs = "voltage"'))
+    assert main(["linearize", "--params", str(path), "--dt", "0.01"]) == 0
+    err = capsys.readouterr().err
+    assert "exceeds the largest stable RK4 step 0.003826" in err
