@@ -144,6 +144,16 @@ def _cmd_linearize(args) -> int:
     return 0
 
 
+def _cmd_build(args) -> int:
+    from pathlib import Path
+
+    from quadgen.codegen.build import build, summary
+
+    result = build(_load(args), Path(args.out))
+    print(summary(result))
+    return 0
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -187,6 +197,11 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print the linear model as JSON")
     p.add_argument("--save", type=_save_path, metavar="PATH", help="write .npz or MATLAB .mat")
     p.set_defaults(run=_cmd_linearize)
+
+    p = sub.add_parser("build", help="regenerate the CasADi functions, the C code and model.json")
+    _add_params(p)
+    p.add_argument("--out", metavar="DIR", default="generated", help="output folder (default: ./generated)")
+    p.set_defaults(run=_cmd_build)
     return parser
 
 

@@ -1,0 +1,172 @@
+"""``quadgen build``: regenerate everything for one parameter file, atomically.
+
+Writes into a temporary folder beside the output folder: the C header and source, the
+serialized CasADi functions and ``model.json``.  The C is compiled under the strict warning
+flags and verified against CasADi before the folder is moved into place, so a failed build
+(bad parameters, infeasible hover, a compiler error, a verification mismatch) leaves the
+previous output untouched.  The same parameter file always gives the same bytes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from quadgen.codegen.c_code import generate_c
+from quadgen.codegen.c_runtime import CModel, compile_check
+from quadgen.codegen.functions import ModelFunctions, build_functions
+from quadgen.codegen.linearize import LinearModel, linearize
+from quadgen.codegen.trim import TrimResult, solve_hover
+from quadgen.model.errors import QuadgenError
+from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
+from quadgen.model.quadrotor import build_model
+
+MODEL_JSON = "model.json"
+VERIFY_POINTS = 64
+VERIFY_SEED = 1234
+# Relative agreement of the double build with CasADi: same operations in the same order.
+DOUBLE_RTOL = 1e-12
+# Float build: float32 rounding (eps 1.2e-7) over the ~100 operations of a row.
+FLOAT_RTOL = 2e-5
+
+
+@dataclass(frozen=True)
+class BuildResult:
+    out_dir: Path
+    files: tuple[str, ...]
+    trim: TrimResult
+    linear: LinearModel
+    functions: ModelFunctions
+    verified_points: int
+
+
+def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearModel) -> dict:
+    """The content of ``model.json``: parameters with units, derived values, names, trim, A, B."""
+    model = functions.model
+    p = model.params
+    return {
+        "generator": "quadgen",
+        "parameter_file": p.source,
+        "parameter_sha256": p.sha256,
+        "configuration": {"rotation": p.options.rotation, "inputs": p.options.inputs, "frame": p.options.frame,
+                          "inductance": p.options.inductance},
+        "codegen": {"prefix": p.codegen.prefix, "substeps": p.codegen.substeps, "real": p.codegen.real},
+        "parameters": [{"key": f"{s.section}.{s.key}", "value": p[s.key], "unit": s.unit or "1",
+                        "description": s.description, "source": s.source} for s in NUMERIC_PARAMETERS],
+        "derived": [{"name": q.name, "value": q.value, "unit": q.unit, "formula": q.formula} for q in p.derived()],
+        "states": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.states],
+        "inputs": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.inputs],
+        "model_parameters": [{"name": q.name, "value": q.value, "unit": q.unit} for q in model.parameters],
+        "trim": trim.as_dict(),
+        "A": lin.A.tolist(),
+        "B": lin.B.tolist(),
+        "eigenvalues": [[float(e.real), float(e.imag)] for e in lin.eigenvalues],
+        "controllability_rank": lin.controllability_rank,
+        "max_stable_dt": None if not np.isfinite(lin.max_stable_dt) else lin.max_stable_dt,
+    }
+
+
+def random_operating_points(functions: ModelFunctions, trim: TrimResult, n: int, seed: int):
+    """Seeded states and inputs around hover: tilts to 0.5 rad, rates to 1 rad/s, inputs +-30 %."""
+    model = functions.model
+    rng = np.random.default_rng(seed)
+    xs = np.tile(trim.x, (n, 1)) + rng.uniform(-0.5, 0.5, (n, model.nx))
+    for i, name in enumerate(model.state_names):
+        if name.startswith(("Omega_", "i_")):
+            xs[:, i] = trim.x[i] * rng.uniform(0.7, 1.3, n)
+    us = np.tile(trim.u, (n, 1)) * rng.uniform(0.7, 1.3, (n, model.nu))
+    if model.params.options.inputs == "wrench":  # realisable wrenches: from rotor speeds near hover
+        speeds = trim.rotors[0].speed * rng.uniform(0.7, 1.3, (n, 4))
+        mixer = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
+        us = (speeds**2) @ mixer.T
+    return xs, us
+
+
+def verify_c(cmodel: CModel, functions: ModelFunctions, trim: TrimResult, n: int = VERIFY_POINTS) -> int:
+    """Compare the compiled C with CasADi at seeded points; raise QuadgenError on a mismatch."""
+    rtol = DOUBLE_RTOL if cmodel.dtype == np.float64 else FLOAT_RTOL
+    xs, us = random_operating_points(functions, trim, n, VERIFY_SEED)
+    for x, u in zip(xs, us):
+        want = np.array(functions.dynamics(x, u)).ravel()
+        got = cmodel.dynamics(x, u).astype(float)
+        scale = np.max(np.abs(want)) + 1.0
+        if not np.all(np.abs(got - want) <= rtol * (np.abs(want) + scale)):
+            raise QuadgenError(f"generated C disagrees with CasADi at x = {x.tolist()}, u = {u.tolist()}")
+    return n
+
+
+def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult:
+    """Regenerate ``out_dir`` for ``params``; the old folder survives any failure."""
+    out_dir = Path(out_dir).resolve()
+    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    functions = build_functions(build_model(params))
+    trim = solve_hover(functions)
+    lin = linearize(functions, trim)
+    sources = generate_c(functions, trim, lin)
+
+    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        (staging / sources.header_name).write_text(sources.header)
+        (staging / sources.source_name).write_text(sources.source)
+        functions.save(staging)
+        (staging / MODEL_JSON).write_text(json.dumps(model_description(functions, trim, lin), indent=2) + "\n")
+        source_path = staging / sources.source_name
+        compile_check(source_path)
+        points = 0
+        if verify:
+            cmodel = CModel(source_path, params.codegen.prefix, params.codegen.real, functions.model.nx,
+                            functions.model.nu)
+            points = verify_c(cmodel, functions, trim)
+        files = tuple(sorted(p.name for p in staging.iterdir()))
+        _replace_folder(staging, out_dir)
+    except BaseException:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise
+    return BuildResult(out_dir, files, trim, lin, functions, points)
+
+
+def _replace_folder(new: Path, target: Path) -> None:
+    """Move ``new`` into place at ``target``; an existing ``target`` is swapped out, then removed."""
+    os.chmod(new, 0o755)
+    if not target.exists():
+        os.rename(new, target)
+        return
+    if not target.is_dir():
+        raise QuadgenError(f"{target}: exists and is not a folder")
+    old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
+    os.rmdir(old)
+    os.rename(target, old)
+    try:
+        os.rename(new, target)
+    except OSError:
+        os.rename(old, target)
+        raise
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def summary(result: BuildResult) -> str:
+    """The short text ``quadgen build`` prints."""
+    p = result.functions.model.params
+    o = p.options
+    t = result.trim
+    eig = ", ".join(f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}" for e in np.unique(result.linear.eigenvalues))
+    lines = [
+        f"quadgen build: {p.source} (sha256 {p.sha256[:12]})",
+        f"  configuration: rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
+        + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else "")
+        + f"; C prefix {p.codegen.prefix}, {p.codegen.real}, {p.codegen.substeps} RK4 sub-step(s)",
+        f"  hover: rotor speed {t.rotors[0].speed:.6g} rad/s ({t.rotors[0].speed_rpm:.6g} rpm), "
+        f"{t.rotors[0].voltage:.4g} V per motor; inputs " + ", ".join(f"{n}={v:.6g}" for n, v in zip(t.input_names, t.u)),
+        f"  thrust-to-weight at V_nom {t.thrust_to_weight:.4g}; trim residual {t.residual:.2g}",
+        f"  eigenvalues of A (distinct): {eig}; controllability rank {result.linear.controllability_rank}",
+        f"  wrote {result.out_dir}: " + ", ".join(result.files),
+        f"  C compiled under {' '.join(('-std=c99', '-Wall', '-Wextra', '-Wpedantic', '-Werror'))} and verified "
+        f"against CasADi at {result.verified_points} points",
+    ]
+    return "\n".join(lines)
