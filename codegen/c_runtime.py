@@ -21,7 +21,7 @@ import numpy as np
 from quadgen.model.errors import QuadgenError
 
 WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
-LIBRARY_FLAGS = ("-O2", "-fPIC", "-shared")
+LIBRARY_FLAGS = ("-O3", "-fPIC", "-shared")
 
 
 def c_compiler() -> str:

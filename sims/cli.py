@@ -154,6 +154,25 @@ def _cmd_build(args) -> int:
     return 0
 
 
+def _cmd_bench(args) -> int:
+    from quadgen.sims.benchmark import run_benchmark
+
+    report = run_benchmark(_load(args), steps=args.steps, repeats=args.repeats,
+                           progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    print(report.table())
+    return 0
+
+
+def _positive_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    return value
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -202,6 +221,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(p)
     p.add_argument("--out", metavar="DIR", default="generated", help="output folder (default: ./generated)")
     p.set_defaults(run=_cmd_build)
+
+    p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")
+    _add_params(p)
+    p.add_argument("--steps", type=_positive_int, default=1_000_000, help="C loop length (default 1e6)")
+    p.add_argument("--repeats", type=_positive_int, default=5, help="best of this many C loops (default 5)")
+    p.set_defaults(run=_cmd_bench)
     return parser
 
 

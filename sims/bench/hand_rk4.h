@@ -1,0 +1,5 @@
+/* The hand-written baseline of `quadgen bench` (see hand_rk4.c). */
+#ifndef HAND_RK4_H
+#define HAND_RK4_H
+void hand_step(const double x[12], const double u[4], double dt, double x_next[12]);
+#endif

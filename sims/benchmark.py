@@ -1,0 +1,272 @@
+"""``quadgen bench``: speed and footprint of the generated step, against baselines measured in
+the same run.  Not a test: these machines are shared and noisy, so read the ratios.
+
+Rows (nanoseconds per RK4 step unless stated):
+
+* the generated ``P_step`` called in a loop from C (-O3), and a hand-written C RK4 of the same
+  equations (``sims/bench/hand_rk4.c``) in the same process;
+* a per-step ``casadi.Function`` call from Python, and CasADi's ``map`` over many states;
+* the Python-facing ``simulate`` of the compiled C (ctypes);
+* ``scipy.integrate.solve_ivp`` on the paper's 16 s study (19.8 N for 2 s), with its error
+  against the closed form (20)-(23), beside CVODES and the C RK4;
+* the end-to-end time of ``quadgen build``;
+* text bytes at -Os and stack use (-fstack-usage) of ``P_step``, and the same for the float
+  build cross-compiled for a Cortex-M4F where ``arm-none-eabi-gcc`` is installed.
+
+The comparison runs the paper form with speed inputs in the '+' frame (the hand-written
+baseline's equations), with the numbers of the chosen parameter file.
+"""
+
+from __future__ import annotations
+
+import re
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from quadgen.model.errors import QuadgenError
+from quadgen.model.kinematics import ThrustPulse, VerticalMotion
+from quadgen.model.parameters import Parameters
+
+BENCH_OPTIONS = dict(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double",
+                     prefix="quadrotor", substeps=1)
+CORTEX_M4F = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os")
+TARGET_SIM_SPEEDUP = 200.0
+TARGET_BUILD_SECONDS = 2.0
+
+
+@dataclass
+class BenchRow:
+    name: str
+    value: float | None
+    unit: str
+    ratio: str = ""
+    note: str = ""
+
+
+@dataclass
+class BenchReport:
+    rows: list[BenchRow] = field(default_factory=list)
+    checks: list[tuple[str, bool, str]] = field(default_factory=list)
+
+    def add(self, *args, **kw):
+        self.rows.append(BenchRow(*args, **kw))
+
+    def table(self) -> str:
+        w = max(len(r.name) for r in self.rows) + 2
+        lines = [f"{'measurement':<{w}}{'value':>14}  {'unit':<10}{'ratio':<28}note", "-" * (w + 70)]
+        for r in self.rows:
+            value = "n/a" if r.value is None else f"{r.value:,.4g}" if abs(r.value) < 1e6 else f"{r.value:,.0f}"
+            lines.append(f"{r.name:<{w}}{value:>14}  {r.unit:<10}{r.ratio:<28}{r.note}")
+        lines.append("")
+        for name, ok, detail in self.checks:
+            lines.append(f"target {'met' if ok else 'MISSED'}: {name} ({detail})")
+        return "\n".join(lines)
+
+
+def _bench_source(name: str) -> Path:
+    return Path(str(resources.files("quadgen.sims").joinpath("bench", name)))
+
+
+def _hand_defines(params: Parameters) -> list[str]:
+    v = params.values
+    pairs = {"HAND_M": v["m"], "HAND_G": v["g"], "HAND_IX": v["Ix"], "HAND_IY": v["Iy"], "HAND_IZ": v["Iz"],
+             "HAND_L": v["l"], "HAND_B": params.b, "HAND_D": params.d, "HAND_J": params.J_rot}
+    return [f"-D{k}={val!r}" for k, val in pairs.items()]
+
+
+def _run(cmd, **kw) -> subprocess.CompletedProcess:
+    proc = subprocess.run(cmd, capture_output=True, text=True, **kw)
+    if proc.returncode != 0:
+        raise QuadgenError(f"benchmark step failed: {' '.join(map(str, cmd))}: {proc.stderr.strip()[:300]}")
+    return proc
+
+
+def bench_operating_point(fns, trim) -> tuple[np.ndarray, np.ndarray]:
+    """The state and input the Python-side rows use (the C loop starts from the same state):
+    roll 0.01 rad, pitch rate -0.02 rad/s, rotor i at (1 + 0.001 i) times hover speed."""
+    x = trim.x.copy()
+    x[fns.model.state_index("phi")] = 0.01
+    x[fns.model.state_index("theta_dot")] = -0.02
+    return x, trim.u * (1.0 + 1e-3 * np.arange(fns.model.nu))
+
+
+def _stack_chain(su_text: str, prefix: str) -> tuple[int, dict]:
+    """Worst stack along P_step's call chain from a .su file; functions inlined away count 0."""
+    usage = {}
+    for line in su_text.splitlines():
+        m = re.match(r".*:(\w+)\s+(\d+)\s+\w+", line)
+        if m:
+            usage[m.group(1)] = int(m.group(2))
+    g = lambda n: usage.get(f"{prefix}_{n}", 0)  # noqa: E731
+    return g("step") + max(g("input_stage"), g("rk4") + g("state_stage")), usage
+
+
+def _footprint(cc: str, source: Path, flags, workdir: Path, prefix: str, size_tool: str) -> tuple[int, int, int]:
+    """(text bytes of the object, bytes of P_step and its static callees, worst stack) at ``flags``."""
+    obj = workdir / f"{source.stem}_{abs(hash(tuple(flags))) % 10**8}.o"
+    _run([cc, "-std=c99", *flags, "-fstack-usage", "-c", str(source), "-o", str(obj)], cwd=workdir)
+    text = int(_run([size_tool, str(obj)]).stdout.splitlines()[1].split()[0])
+    nm = shutil.which(size_tool.replace("size", "nm")) or "nm"
+    sizes = {}
+    for line in _run([nm, "-S", "--size-sort", str(obj)]).stdout.splitlines():
+        parts = line.split()
+        if len(parts) == 4:
+            sizes[parts[3]] = int(parts[1], 16)
+    step_bytes = sum(sizes.get(f"{prefix}_{n}", 0) for n in ("step", "rk4", "state_stage", "input_stage", "dt_invalid"))
+    stack, _ = _stack_chain(obj.with_suffix(".su").read_text(), prefix)
+    return text, step_bytes, stack
+
+
+def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, progress=print) -> BenchReport:
+    """Measure everything in the module docstring; returns the report (see ``table()``)."""
+    from quadgen.codegen.build import build
+    from quadgen.codegen.c_runtime import CModel, c_compiler
+    from quadgen.sims.simulate import simulate, thrust_schedule
+
+    params = params.replace(**BENCH_OPTIONS)
+    report = BenchReport()
+    cc = c_compiler()
+    with tempfile.TemporaryDirectory(prefix="quadgen-bench-") as tmp:
+        tmp = Path(tmp)
+        progress("bench: quadgen build, end to end (a fresh process) ...")
+        t0 = time.perf_counter()
+        _run([sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out")]
+             + ([] if params.source.startswith("preset:") else ["--params", params.source]))
+        build_seconds = time.perf_counter() - t0
+        result = build(params, tmp / "gen")
+        fns, trim = result.functions, result.trim
+        gen = result.out_dir
+
+        progress(f"bench: C loop of {steps:,} steps x {repeats} (generated and hand-written, -O3) ...")
+        exe = tmp / "bench_step"
+        _run([cc, "-std=c99", "-O3", *_hand_defines(params), f"-I{gen}", f"-I{_bench_source('')}",
+              str(_bench_source("bench_step.c")), str(_bench_source("hand_rk4.c")), str(gen / "quadrotor.c"),
+              "-o", str(exe), "-lm"])
+        out = dict(line.split() for line in _run([str(exe), str(steps), str(repeats)]).stdout.splitlines())
+        gen_ns, hand_ns, agree = float(out["generated"]), float(out["hand"]), float(out["agreement"])
+        report.add("C: generated quadrotor_step (-O3)", gen_ns, "ns/step", f"{gen_ns / hand_ns:.3f} x hand-written")
+        report.add("C: hand-written RK4 (-O3)", hand_ns, "ns/step", "1 (baseline)",
+                   f"trajectories agree to {agree:.1e} relative")
+
+        progress("bench: CasADi from Python (per-step calls and map) ...")
+        # One generic operating point for every Python-side row: tilted, rotating, unequal
+        # rotor speeds (at zero angles libm's sincos takes a fast path and flatters the C).
+        x, u = bench_operating_point(fns, trim)
+        dt = 1e-3
+        n_calls = 20_000
+        t0 = time.perf_counter()
+        xk = x
+        for _ in range(n_calls):
+            xk = fns.step(xk, u, dt)
+        casadi_ns = (time.perf_counter() - t0) / n_calls * 1e9
+        xs = np.empty((n_calls + 1, fns.model.nx))
+        xs[0] = x
+        t0 = time.perf_counter()
+        for k in range(n_calls):
+            xs[k + 1] = fns.step(xs[k], u, dt).full().ravel()
+        casadi_np_ns = (time.perf_counter() - t0) / n_calls * 1e9
+        n_map = 20_000
+        mapped = fns.step.map(n_map)
+        X = np.tile(x[:, None], (1, n_map))
+        U = np.tile(u[:, None], (1, n_map))
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            mapped(X, U, dt)
+            best = min(best, time.perf_counter() - t0)
+        map_ns = best / n_map * 1e9
+        report.add("Python: casadi.Function step, per call", casadi_ns, "ns/step", "1 (baseline)",
+                   "state kept as a casadi.DM between calls")
+        report.add("Python: same, stored into a NumPy trajectory", casadi_np_ns, "ns/step",
+                   f"{casadi_np_ns / casadi_ns:.2f} x baseline", "what a simulation loop does")
+        report.add(f"Python: CasADi map over {n_map:,} states", map_ns, "ns/step", f"{casadi_ns / map_ns:.1f} x faster")
+
+        progress("bench: Python-facing C simulate (ctypes) ...")
+        cmodel = CModel(gen / "quadrotor.c", "quadrotor", "double", fns.model.nx, fns.model.nu)
+        n_sim = 200_000
+        useq = np.tile(u, (n_sim, 1))
+        best = np.inf
+        for _ in range(3):
+            t0 = time.perf_counter()
+            cmodel.simulate(x, useq, dt)
+            best = min(best, time.perf_counter() - t0)
+        sim_ns = best / n_sim * 1e9
+        speedup = casadi_ns / sim_ns
+        report.add(f"Python: C simulate, {n_sim:,} steps", sim_ns, "ns/step",
+                   f"{speedup:.0f} x per-call, {casadi_np_ns / sim_ns:.0f} x stored")
+        report.checks.append((f"C simulate >= {TARGET_SIM_SPEEDUP:g} x per-step casadi.Function", speedup >= TARGET_SIM_SPEEDUP,
+                              f"{speedup:.0f} x the DM-chained call, {casadi_np_ns / sim_ns:.0f} x the NumPy-storing loop"))
+        report.checks.append(("generated step no slower than hand-written", gen_ns <= hand_ns,
+                              f"{gen_ns:.1f} vs {hand_ns:.1f} ns"))
+
+        progress("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
+        _study(report, params, fns, cmodel, simulate, thrust_schedule)
+
+        report.add("quadgen build, end to end", build_seconds, "s", f"{build_seconds / TARGET_BUILD_SECONDS:.2f} x the 2 s target")
+        report.checks.append((f"quadgen build under {TARGET_BUILD_SECONDS:g} s", build_seconds < TARGET_BUILD_SECONDS,
+                              f"{build_seconds:.2f} s"))
+
+        progress("bench: footprint (-Os text, -fstack-usage) ...")
+        size_tool = shutil.which("size") or "size"
+        text, step_bytes, stack = _footprint(cc, gen / "quadrotor.c", ("-Os",), tmp, "quadrotor", size_tool)
+        report.add("x86-64 -Os: object text", text, "bytes", "", "whole quadrotor.c: step, dynamics, jacobian, simulate")
+        report.add("x86-64 -Os: quadrotor_step + callees", step_bytes, "bytes")
+        report.add("x86-64 -Os: stack of quadrotor_step chain", stack, "bytes")
+        arm = shutil.which("arm-none-eabi-gcc")
+        if arm:
+            fparams = params.replace(real="float")
+            fres = build(fparams, tmp / "gen_float", verify=False)
+            a_text, a_step, a_stack = _footprint(arm, fres.out_dir / "quadrotor.c", CORTEX_M4F, tmp, "quadrotor",
+                                                 shutil.which("arm-none-eabi-size") or "arm-none-eabi-size")
+            report.add("Cortex-M4F float -Os: object text", a_text, "bytes")
+            report.add("Cortex-M4F float -Os: quadrotor_step + callees", a_step, "bytes")
+            report.add("Cortex-M4F float -Os: stack of step chain", a_stack, "bytes")
+        else:
+            report.add("Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
+    return report
+
+
+def _study(report, params, fns, cmodel, simulate, thrust_schedule) -> None:
+    from scipy.integrate import solve_ivp
+
+    pulses = (ThrustPulse(0.0, 2.0, 19.8),)
+    t_end = 16.0
+    ref = VerticalMotion(pulses, m=params["m"], g=params["g"])
+    t_eval = np.linspace(0.0, t_end, 1601)
+    z_ref = ref.state(t_eval)[0]
+    schedule = thrust_schedule(fns, pulses, t_end)
+    u_on, u_off = np.array(schedule[0].u), np.array(schedule[1].u)
+    f = fns.dynamics
+
+    def rhs(t, x):
+        return np.array(f(x, u_on if t < 2.0 else u_off)).ravel()
+
+    t0 = time.perf_counter()
+    sol = solve_ivp(rhs, (0.0, t_end), np.zeros(12), t_eval=t_eval, rtol=1e-8, atol=1e-8)
+    ivp_s = time.perf_counter() - t0
+    ivp_err = float(np.max(np.abs(sol.y[4] - z_ref)))
+    t0 = time.perf_counter()
+    run = simulate(fns, np.zeros(12), schedule, t_end, dt=0.01)
+    cv_s = time.perf_counter() - t0
+    cv_err = float(np.max(np.abs(run.state("z") - ref.state(run.t)[0])))
+    dt = 1e-3
+    n = int(round(t_end / dt))
+    useq = np.array([u_on if k * dt < 2.0 else u_off for k in range(n)])
+    t0 = time.perf_counter()
+    xs = cmodel.simulate(np.zeros(12), useq, dt)
+    c_s = time.perf_counter() - t0
+    c_err = float(np.max(np.abs(xs[:, 4] - ref.state(np.arange(n + 1) * dt)[0])))
+    report.add("16 s study: solve_ivp RK45 (rtol 1e-8)", ivp_s * 1e3, "ms", "1 (baseline)",
+               f"max |z error| {ivp_err:.2e} m, {sol.nfev} evaluations")
+    report.add("16 s study: quadgen CVODES (rtol 1e-12)", cv_s * 1e3, "ms", f"{ivp_s / cv_s:.1f} x faster",
+               f"max |z error| {cv_err:.2e} m, switch hit exactly")
+    report.add(f"16 s study: C simulate, RK4 dt {dt:g} s", c_s * 1e3, "ms", f"{ivp_s / c_s:.0f} x faster",
+               f"max |z error| {c_err:.2e} m")
