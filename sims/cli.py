@@ -163,6 +163,20 @@ def _cmd_bench(args) -> int:
     return 0
 
 
+def _cmd_simulate(args) -> int:
+    from pathlib import Path
+
+    from quadgen.sims.studies import STUDIES, dump, run_study
+
+    params = _load(args)
+    out = Path(args.out)
+    names = list(STUDIES) if args.study == "all" else [args.study]
+    collected = {name: run_study(name, params, args, out, args.json) for name in names}
+    if args.json:
+        print(dump(collected[names[0]] if len(names) == 1 else collected))
+    return 0
+
+
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -221,6 +235,31 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(p)
     p.add_argument("--out", metavar="DIR", default="generated", help="output folder (default: ./generated)")
     p.set_defaults(run=_cmd_build)
+
+    p = sub.add_parser("simulate", help="simulation studies with figures: paper, tilt, motor, lqr, all")
+    studies = p.add_subparsers(dest="study", required=True, parser_class=_Parser)
+    for name, text in (("paper", "the paper's four vertical studies, with the BN12 motor in the loop"),
+                       ("tilt", "tilt and hold: lateral motion against a = g tan(theta), both formulations"),
+                       ("motor", "voltage step on one motor: speed and current against the linearisation"),
+                       ("lqr", "LQR hover recovery on the nonlinear model through the generated C"),
+                       ("all", "every study above")):
+        q = studies.add_parser(name, help=text)
+        _add_params(q)
+        q.add_argument("--out", metavar="DIR", default="results", help="figure folder (default ./results)")
+        q.add_argument("--json", action="store_true", help="print the results as JSON")
+        if name in ("paper", "all"):
+            q.add_argument("--no-motor", action="store_true", help="skip the motor-in-the-loop runs")
+        if name in ("tilt", "all"):
+            q.add_argument("--roll", type=float, default=0.0, help="roll angle to hold [deg] (default 0)")
+            q.add_argument("--pitch", type=float, default=10.0, help="pitch angle to hold [deg] (default 10)")
+            q.add_argument("--time", type=_positive_float, default=5.0, help="hold time [s] (default 5)")
+        if name in ("motor", "all"):
+            q.add_argument("--motor", type=int, choices=(1, 2, 3, 4), default=1, help="which motor (default 1)")
+            q.add_argument("--step", type=float, default=0.5, help="voltage step [V] above hover (default 0.5)")
+        if name in ("lqr", "all"):
+            q.add_argument("--dt", type=_positive_float, default=0.01, help="control period [s] (default 0.01)")
+            q.add_argument("--duration", type=_positive_float, default=10.0, help="run length [s] (default 10)")
+        q.set_defaults(run=_cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")
     _add_params(p)

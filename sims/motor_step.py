@@ -1,0 +1,138 @@
+"""Motor step response: a voltage step on one motor from hover, speed and current against time,
+checked against the linearisation.
+
+The motor's states depend only on its own voltage, speed and current, so the body's motion
+does not feed back.  Linearised at hover, the motor is first order without inductance,
+1/tau = 2 d Omega_h / J + Kt Ke / (R J), and second order with it (the electrical and the
+mechanical mode).  The time constants are read off the eigenvalues of A; the nonlinear
+response is compared with the linear model's exact step response, which it must follow up to
+the neglected quadratic drag term.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadgen.codegen.functions import build_functions
+from quadgen.codegen.linearize import linearize, zoh_discretize
+from quadgen.codegen.trim import solve_hover
+from quadgen.model.parameters import Parameters
+from quadgen.model.quadrotor import build_model
+from quadgen.sims import figures_io
+from quadgen.sims.simulate import Segment, SimulationResult, simulate
+
+
+@dataclass(frozen=True)
+class MotorStepConfig:
+    params: Parameters
+    motor: int = 1  # which motor (1-4)
+    step_volts: float = 0.5  # [V] added to the hover voltage at t = 0
+    duration: float | None = None  # [s]; default 8 mechanical time constants
+    samples: int = 800
+
+
+@dataclass(frozen=True)
+class MotorStepResult:
+    config: MotorStepConfig
+    run: SimulationResult
+    hover_voltage: float
+    time_constants: tuple[float, ...]  # [s] of this motor's modes, from the eigenvalues of A
+    closed_form_tau: float | None  # [s] first-order formula (no inductance)
+    linear_speed: np.ndarray  # [rad/s] Omega_i of the linear model's step response
+    linear_current: np.ndarray  # [A]
+    speed: np.ndarray
+    current: np.ndarray
+
+    @property
+    def final_speed_change(self) -> float:
+        return float(self.linear_speed[-1] - self.linear_speed[0])
+
+    def as_dict(self) -> dict:
+        return {"motor": self.config.motor, "step_volts": self.config.step_volts,
+                "hover_voltage": self.hover_voltage, "time_constants": list(self.time_constants),
+                "closed_form_tau": self.closed_form_tau,
+                "speed_change": float(self.speed[-1] - self.speed[0]),
+                "linear_speed_change": self.final_speed_change,
+                "max_speed_deviation_from_linear": float(np.max(np.abs(self.speed - self.linear_speed))),
+                "max_current_deviation_from_linear": float(np.max(np.abs(self.current - self.linear_current)))}
+
+
+def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
+    p = config.params.replace(inputs="voltage")
+    fns = build_functions(build_model(p))
+    model = fns.model
+    trim = solve_hover(fns)
+    lin = linearize(fns, trim)
+    k = config.motor
+    if k not in (1, 2, 3, 4):
+        raise ValueError(f"motor must be 1..4, not {k}")
+    rows = [model.state_index(f"Omega_{k}")] + ([model.state_index(f"i_{k}")] if p.options.inductance else [])
+    block = lin.A[np.ix_(rows, rows)]
+    taus = tuple(sorted(float(-1.0 / e.real) for e in np.linalg.eigvals(block)))
+    omega_h = trim.rotors[k - 1].speed
+    closed = None
+    if not p.options.inductance:
+        closed = 1.0 / (2 * p.d * omega_h / p.J_rot + p["Kt"] * p["Ke"] / (p["R"] * p.J_rot))
+    duration = config.duration or 8 * max(taus)
+    u = trim.u.copy()
+    u[model.input_index(f"V_{k}")] += config.step_volts
+    progress(f"motor step: motor {k}, +{config.step_volts:g} V for {duration * 1e3:.3g} ms")
+    sim = simulate(fns, trim.x, [Segment(0.0, tuple(u))], duration, dt=duration / config.samples,
+                   rtol=1e-11, atol=1e-11)
+    # Linear step response on the same grid (exact ZOH: the input is constant).
+    du = u - trim.u
+    Ad, Bd = zoh_discretize(lin.A, lin.B, float(sim.t[1] - sim.t[0]))
+    dx = np.zeros((len(sim.t), model.nx))
+    for j in range(1, len(sim.t)):
+        dx[j] = Ad @ dx[j - 1] + Bd @ du
+    speed = sim.state(f"Omega_{k}")
+    if p.options.inductance:
+        current = sim.state(f"i_{k}")
+        lin_current = trim.x[model.state_index(f"i_{k}")] + dx[:, model.state_index(f"i_{k}")]
+    else:
+        current = (sim.input(f"V_{k}") - p["Ke"] * speed) / p["R"]
+        i_h = (trim.u[k - 1] - p["Ke"] * omega_h) / p["R"]
+        lin_current = i_h + (du[k - 1] - p["Ke"] * dx[:, rows[0]]) / p["R"]
+        lin_current[0] = i_h  # before the step
+        current = current.copy()
+        current[0] = i_h
+    lin_speed = omega_h + dx[:, rows[0]]
+    return MotorStepResult(config, sim, float(trim.u[k - 1]), taus, closed, lin_speed, lin_current, speed, current)
+
+
+def summary_table(result: MotorStepResult) -> str:
+    d = result.as_dict()
+    c = result.config
+    lines = [f"Motor {c.motor}: voltage step {result.hover_voltage:.4f} V -> {result.hover_voltage + c.step_volts:.4f} V from hover",
+             "  time constants from the eigenvalues of A: " + ", ".join(f"{t * 1e3:.4f} ms" for t in d["time_constants"])]
+    if result.closed_form_tau is not None:
+        lines.append(f"  closed form 1/(2 d Omega_h / J + Kt Ke / (R J)) = {result.closed_form_tau * 1e3:.4f} ms")
+    lines.append(f"  speed change {d['speed_change']:.4f} rad/s (linear model {d['linear_speed_change']:.4f}); "
+                 f"largest departure from the linear response: speed {d['max_speed_deviation_from_linear']:.3g} rad/s, "
+                 f"current {d['max_current_deviation_from_linear']:.3g} A")
+    return "\n".join(lines)
+
+
+def plot(result: MotorStepResult, folder) -> list[str]:
+    fig, ax = figures_io.new_figure(2, title=f"Motor {result.config.motor} voltage step (+{result.config.step_volts:g} V at hover)")
+    t_ms = result.run.t * 1e3
+    ax[0][0].plot(t_ms, result.speed, label="nonlinear model")
+    ax[0][0].plot(t_ms, result.linear_speed, "--", label="linearisation")
+    tau = max(result.time_constants)
+    target = result.linear_speed[0] + (1 - np.exp(-1)) * result.final_speed_change
+    ax[0][0].axvline(tau * 1e3, color="gray", lw=0.8, label=f"slowest tau = {tau * 1e3:.3f} ms")
+    ax[0][0].axhline(target, color="gray", lw=0.8, ls=":", label="63.2 % of the change")
+    figures_io.label(ax[0][0], "time [ms]", "rotor speed [rad/s]")
+    ax[1][0].plot(t_ms, result.current, label="nonlinear model")
+    ax[1][0].plot(t_ms, result.linear_current, "--", label="linearisation")
+    figures_io.label(ax[1][0], "time [ms]", "winding current [A]")
+    return [figures_io.save(fig, folder, "motor_step")]
+
+
+def main(argv: list[str] | None = None) -> int:
+    """``quadgen simulate motor [options]``."""
+    from quadgen.sims.studies import main_for
+
+    return main_for("motor")(argv)

@@ -1,0 +1,219 @@
+"""Simulation studies (issue 5): closed forms, stability claims, figures, CLI and JSON."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from quadgen.codegen.trim import steady_speed
+from quadgen.sims import lqr_hover, motor_step, paper_studies, tilt
+from quadgen.sims.cli import main
+
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def assert_png(path):
+    with open(path, "rb") as fh:
+        data = fh.read()
+    assert data.startswith(PNG_MAGIC) and len(data) > 5000, path
+
+
+@pytest.fixture(scope="module")
+def paper_result(paper_params, tmp_path_factory):
+    result = paper_studies.run(paper_studies.PaperStudiesConfig(paper_params))
+    return paper_studies.plot(result, tmp_path_factory.mktemp("paper"))
+
+
+def test_paper_studies_match_the_closed_forms(paper_result, paper_params):
+    m, g = paper_params["m"], paper_params["g"]
+    by_key = {s.study.key: s for s in paper_result.studies}
+    for s in paper_result.studies:
+        # CVODES at rtol = atol = 1e-12 over <= 16 s: the issue's 1e-9 m (measured 4.6e-10 m).
+        assert s.max_error < 1e-9, (s.study.name, s.max_error)
+        assert s.max_acceleration_error < 1e-12
+    main = by_key["19.8N"]
+    assert main.z_end == pytest.approx(-134.925283, abs=1e-6)
+    a = 19.8 / m - g  # hand: apex = z(2) + v(2)^2 / (2 g), at t = 2 + v(2)/g
+    assert main.apex == pytest.approx(0.5 * a * 4 + (2 * a) ** 2 / (2 * g), rel=1e-12)
+    assert main.t_apex == pytest.approx(2 + 2 * a / g, rel=1e-12)
+    assert by_key["19.8N-velocity"].v_end == pytest.approx(2 * a - g * 14, abs=1e-9)
+    twice = by_key["15N-twice"]
+    assert {1.0, 3.0, 4.0} <= set(twice.run.t.tolist())
+
+
+def test_motor_in_the_loop_feasibility(paper_result, paper_params):
+    p = paper_params
+    for s in paper_result.studies:
+        thrust = max(q.thrust for q in s.study.pulses)
+        omega = math.sqrt(thrust / (4 * p.b))
+        volts = p["R"] * p.d * omega**2 / p["Kt"] + p["Ke"] * omega  # hand: steady-state motor voltage
+        assert s.motor.needed_voltage == pytest.approx(volts, rel=1e-12)
+        assert s.motor.feasible == (volts <= 12.0)
+        # Equivalently: feasible iff the thrust is below the maximum at V_nom.
+        assert s.motor.feasible == (thrust <= 4 * p.b * steady_speed(p, 12.0) ** 2)
+        if s.motor.feasible:
+            assert s.motor.saturated is None
+        else:
+            assert np.max(s.motor.saturated.state("z")) < np.max(s.motor.requested.state("z"))
+            assert np.max(s.motor.saturated.input("V_1")) == 12.0
+    infeasible = [s.study.key for s in paper_result.studies if not s.motor.feasible]
+    assert infeasible == ["19.8N", "19.8N-velocity"]
+
+
+def test_motor_lag_costs_little_altitude_when_feasible(paper_result, paper_params):
+    """Spin-up from rest takes a few motor time constants; the altitude lost is at most the
+    full thrust missing for that long, carried to the end: (T/m) * n_switch * 5 tau_0 * t_end."""
+    p = paper_params
+    tau_0 = p.J_rot * p["R"] / (p["Kt"] * p["Ke"])  # slowest: at zero speed, no drag
+    for s in paper_result.studies:
+        if not s.motor.feasible:
+            continue
+        thrust = max(q.thrust for q in s.study.pulses)
+        bound = thrust / p["m"] * 2 * len(s.study.pulses) * 5 * tau_0 * s.t_end
+        assert abs(float(s.motor.requested.state("z")[-1]) - s.z_end) < bound
+
+
+def test_paper_figures_and_short_horizon(paper_result, paper_params, tmp_path):
+    for s in paper_result.studies:
+        assert len(s.figures) == 2
+        for f in s.figures:
+            assert_png(f)
+    assert paper_result.studies[1].figures[1] == paper_result.studies[2].figures[1]  # same pulses, one figure
+    short = paper_studies.run(paper_studies.PaperStudiesConfig(paper_params, max_t_end=1.5, motor_in_the_loop=False))
+    assert all(s.t_end == 1.5 and s.max_error < 1e-9 for s in short.studies)
+    paper_studies.plot(short, tmp_path)
+
+
+def test_simulate_paper_cli_json(tmp_path, capsys):
+    assert main(["simulate", "paper", "--json", "--out", str(tmp_path)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    names = [s["name"] for s in data["studies"]]
+    assert len(names) == 4
+    for s in data["studies"]:
+        for key in ("name", "thrust", "t_end", "z_end", "v_end", "apex", "t_apex", "max_error", "figures",
+                    "needed_voltage", "feasible"):
+            assert key in s
+    main_study = data["studies"][1]
+    assert main_study["thrust"] == [[0.0, 2.0, 19.8]]
+    assert main_study["z_end"] == pytest.approx(-134.925283, abs=1e-6)
+    assert [s["feasible"] for s in data["studies"]] == [True, False, False, True]
+
+
+def test_simulate_paper_cli_table(tmp_path, capsys):
+    assert main(["simulate", "paper", "--out", str(tmp_path), "--no-motor"]) == 0
+    out = capsys.readouterr().out
+    assert "apex about 209 m" in out and "-134.49 m" in out and "-134.925283" in out
+
+
+# --- tilt ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("roll,pitch", [(0.0, 10.0), (-12.0, 0.0), (8.0, 6.0)])
+def test_tilt_hold_matches_g_tan_theta(paper_params, roll, pitch, tmp_path):
+    result = tilt.run(tilt.TiltConfig(paper_params, roll_deg=roll, pitch_deg=pitch, hold_time=3.0))
+    g = paper_params["g"]
+    assert result.accel_x == pytest.approx(g * math.tan(math.radians(pitch)), rel=1e-14, abs=1e-15)
+    for r in result.runs:
+        assert result.hold_error(r) < 1e-9  # CVODES at 1e-12 over 3 s; attitude stays put exactly
+    a, b = result.runs
+    assert np.max(np.abs(a.hold.x - b.hold.x)) < 1e-9  # at rest the two formulations coincide
+    assert_png(tilt.plot(result, tmp_path)[0])
+
+
+def test_tilt_manoeuvre_formulations(paper_params):
+    single = tilt.run(tilt.TiltConfig(paper_params, roll_deg=0.0, pitch_deg=10.0, hold_time=1.0)).as_dict()
+    both = tilt.run(tilt.TiltConfig(paper_params, roll_deg=10.0, pitch_deg=10.0, hold_time=1.0)).as_dict()
+    sp, se = single["runs"]
+    bp, be = both["runs"]
+    # Single-axis: W(phi, theta) acts on one rate only and the forms agree.
+    assert abs(sp["manoeuvre_x"] - se["manoeuvre_x"]) < 1e-6
+    # Combined roll and pitch: the exact kinematics couple the axes (yaw builds up).
+    assert abs(be["manoeuvre_attitude_deg"][2]) > 0.1 and abs(bp["manoeuvre_attitude_deg"][2]) < 0.01
+    assert abs(bp["manoeuvre_x"] - be["manoeuvre_x"]) > 0.01
+
+
+def test_simulate_tilt_cli(tmp_path, capsys):
+    assert main(["simulate", "tilt", "--pitch", "5", "--time", "2", "--json", "--out", str(tmp_path)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["closed_form_x"] == pytest.approx(0.5 * 9.81 * math.tan(math.radians(5)) * 4, rel=1e-12)
+    assert data["figures"] and all(r["hold_max_error"] < 1e-9 for r in data["runs"])
+
+
+# --- motor step ----------------------------------------------------------------------------------
+@pytest.mark.parametrize("inductance", [False, True])
+def test_motor_step_against_linearisation(paper_params, inductance, tmp_path):
+    p = paper_params.replace(inductance=inductance)
+    result = motor_step.run(motor_step.MotorStepConfig(p, motor=2, step_volts=0.5))
+    omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    J = p.J_rot
+    if inductance:
+        block = np.array([[-2 * p.d * omega_h / J, p["Kt"] / J], [-p["Ke"] / p["L"], -p["R"] / p["L"]]])
+        want = sorted(-1 / np.linalg.eigvals(block).real)
+        np.testing.assert_allclose(result.time_constants, want, rtol=1e-9)
+    else:
+        tau = 1 / (2 * p.d * omega_h / J + p["Kt"] * p["Ke"] / (p["R"] * J))
+        assert result.time_constants[0] == pytest.approx(tau, rel=1e-9)
+        assert result.closed_form_tau == pytest.approx(tau, rel=1e-12)
+    # Steady state after 8 slowest time constants: the closed-form root, up to e^-8 of the change.
+    final = steady_speed(p, result.hover_voltage + 0.5)
+    change = final - omega_h
+    assert abs(result.speed[-1] - final) <= 2 * math.exp(-8) * abs(change)
+    # Departure from the linear response: the neglected d (dOmega)^2 through the motor's lag.
+    lam = 1 / max(result.time_constants) if not inductance else 2 * p.d * omega_h / J + p["Kt"] * p["Ke"] / (p["R"] * J)
+    bound = p.d * result.final_speed_change**2 / (J * lam)
+    assert np.max(np.abs(result.speed - result.linear_speed)) <= 1.1 * bound
+    assert result.current[-1] == pytest.approx(p.d * result.speed[-1] ** 2 / p["Kt"], rel=1e-3)
+    assert_png(motor_step.plot(result, tmp_path)[0])
+
+
+# --- LQR -----------------------------------------------------------------------------------------
+def _decay_bound(result, run):
+    """Linear closed loop: |x_n - x*| <= C rho^n |x_0 - x*|; C (transient growth of a
+    non-normal Ad - Bd K) is taken as 100."""
+    rho = np.max(np.abs(result.closed_loop_eigenvalues))
+    n = len(run.t) - 1
+    return 100 * rho**n * np.max(np.abs(run.x[0] - result.x_trim))
+
+
+def test_lqr_recovers_and_respects_limits(paper_params, tmp_path):
+    result = lqr_hover.run(lqr_hover.LqrConfig(paper_params))
+    assert np.max(np.abs(result.closed_loop_eigenvalues)) < 1
+    assert result.K.shape == (4, 12)
+    for r in result.runs:
+        assert r.diverged_at is None and result.final_error(r) < _decay_bound(result, r)
+    clipped = result.runs[1]
+    assert np.all(clipped.u >= result.u_min) and np.all(clipped.u <= result.u_max)
+    assert_png(lqr_hover.plot(result, tmp_path)[0])
+
+
+def test_lqr_saturation_saves_a_large_upset(paper_params):
+    result = lqr_hover.run(lqr_hover.LqrConfig(paper_params, roll_deg=30, pitch_deg=-20, offset=(3.0, -3.0, 2.0)))
+    unclipped, clipped = result.runs
+    assert unclipped.diverged_at is not None and np.min(unclipped.u[0]) < 0  # asked for negative speeds
+    assert clipped.diverged_at is None and clipped.saturated_steps > 0
+    assert result.final_error(clipped) < _decay_bound(result, clipped)
+
+
+def test_lqr_matches_a_python_control_design(paper_params):
+    import control
+
+    from quadgen.codegen.functions import build_functions
+    from quadgen.codegen.linearize import linearize
+    from quadgen.codegen.trim import solve_hover
+    from quadgen.model import build_model
+
+    fns = build_functions(build_model(paper_params))
+    lin = linearize(fns, solve_hover(fns), dt=0.01)
+    Q, R = np.diag(np.arange(1.0, 13.0)), 1e-3 * np.eye(4)
+    K = lqr_hover.design(lin.Ad, lin.Bd, Q, R)
+    K_ref, *_ = control.dlqr(lin.Ad, lin.Bd, Q, R)
+    np.testing.assert_allclose(K, K_ref, rtol=1e-6, atol=1e-8 * np.max(np.abs(K_ref)))
+
+
+def test_simulate_motor_and_lqr_cli(tmp_path, capsys):
+    assert main(["simulate", "motor", "--json", "--out", str(tmp_path), "--step", "0.2"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["step_volts"] == 0.2 and data["figures"]
+    assert main(["simulate", "lqr", "--duration", "3", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    assert "spectral radius" in out and "gain K" in out
+    assert main(["simulate", "bogus"]) == 2
