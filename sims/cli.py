@@ -68,9 +68,9 @@ def _functions(params):
 
 
 def _add_point(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--position", type=float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 0.0, 0.0),
+    p.add_argument("--position", type=_finite_float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 0.0, 0.0),
                    help="hover position [m] (default: the origin)")
-    p.add_argument("--yaw", type=float, default=0.0, help="hover yaw angle [rad] (default 0)")
+    p.add_argument("--yaw", type=_finite_float, default=0.0, help="hover yaw angle [rad] (default 0)")
 
 
 def _trim_text(params, trim) -> str:
@@ -187,6 +187,16 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
+    if value != value or value in (float("inf"), float("-inf")):
+        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number")
+    return value
+
+
 def _positive_float(text: str) -> float:
     try:
         value = float(text)
@@ -250,12 +260,12 @@ def build_parser() -> argparse.ArgumentParser:
         if name in ("paper", "all"):
             q.add_argument("--no-motor", action="store_true", help="skip the motor-in-the-loop runs")
         if name in ("tilt", "all"):
-            q.add_argument("--roll", type=float, default=0.0, help="roll angle to hold [deg] (default 0)")
-            q.add_argument("--pitch", type=float, default=10.0, help="pitch angle to hold [deg] (default 10)")
+            q.add_argument("--roll", type=_finite_float, default=0.0, help="roll angle to hold [deg] (default 0)")
+            q.add_argument("--pitch", type=_finite_float, default=10.0, help="pitch angle to hold [deg] (default 10)")
             q.add_argument("--time", type=_positive_float, default=5.0, help="hold time [s] (default 5)")
         if name in ("motor", "all"):
             q.add_argument("--motor", type=int, choices=(1, 2, 3, 4), default=1, help="which motor (default 1)")
-            q.add_argument("--step", type=float, default=0.5, help="voltage step [V] above hover (default 0.5)")
+            q.add_argument("--step", type=_finite_float, default=0.5, help="voltage step [V] above hover (default 0.5)")
         if name in ("lqr", "all"):
             q.add_argument("--dt", type=_positive_float, default=0.01, help="control period [s] (default 0.01)")
             q.add_argument("--duration", type=_positive_float, default=10.0, help="run length [s] (default 10)")

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from quadgen.codegen.functions import build_functions
+from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.sims import figures_io
@@ -85,7 +86,7 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
     p = config.params
     phi, theta = math.radians(config.roll_deg), math.radians(config.pitch_deg)
     if not (abs(phi) < math.pi / 2 and abs(theta) < math.pi / 2):
-        raise ValueError("roll and pitch must lie strictly between -90 and 90 degrees")
+        raise QuadgenError(f"--roll {config.roll_deg:g} --pitch {config.pitch_deg:g}: roll and pitch must lie strictly between -90 and 90 degrees")
     g, m = p["g"], p["m"]
     hold_thrust = m * g / (math.cos(phi) * math.cos(theta))
     runs = []

@@ -217,3 +217,17 @@ def test_simulate_motor_and_lqr_cli(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "spectral radius" in out and "gain K" in out
     assert main(["simulate", "bogus"]) == 2
+
+
+@pytest.mark.parametrize("argv,fragment", [
+    (["simulate", "tilt", "--roll", "95"], "between -90 and 90"),
+    (["simulate", "tilt", "--pitch", "nan"], "finite"),
+    (["simulate", "motor", "--step", "inf"], "finite"),
+    (["simulate", "motor", "--motor", "7"], "invalid choice"),
+    (["simulate", "lqr", "--dt", "0"], "> 0"),
+    (["trim", "--yaw", "nan"], "finite"),
+])
+def test_simulate_bad_options_are_one_line(argv, fragment, tmp_path, capsys):
+    assert main([*argv, *(["--out", str(tmp_path)] if argv[0] == "simulate" else [])]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and fragment in err and "Traceback" not in err
