@@ -1,8 +1,11 @@
 """Shared fixtures.  The matplotlib backend is fixed to Agg for every test."""
 
 import os
+import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
+# Compiled C goes to a cache of this test session, not the user's ~/.cache/quadgen.
+os.environ["QUADGEN_CACHE"] = tempfile.mkdtemp(prefix="quadgen-test-cache-")
 
 import itertools  # noqa: E402
 
