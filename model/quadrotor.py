@@ -169,10 +169,6 @@ class QuadrotorModel:
         """xdot = f(x, u, p): the state stage with the input stage substituted."""
         return self.h.xreplace(dict(zip(self.v, self.stage_exprs)))
 
-    def f_numeric(self) -> sp.Matrix:
-        """f with the parameter values substituted (SymPy Floats)."""
-        return self.f.xreplace({s: sp.Float(v) for s, v in self.parameter_values.items()})
-
 
 def build_model(params: Parameters) -> QuadrotorModel:
     """Derive the model of one configuration from first principles (see module docstring)."""

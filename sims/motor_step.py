@@ -18,7 +18,6 @@ import numpy as np
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize, zoh_discretize
 from quadgen.codegen.trim import solve_hover
-from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.sims import figures_io

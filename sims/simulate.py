@@ -17,7 +17,6 @@ from scipy.optimize import brentq
 
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.model.errors import QuadgenError
-from quadgen.model.kinematics import ThrustPulse
 
 INTEGRATORS = ("cvodes", "rk4")
 GROUND_MODES = (None, "stop", "clamp")
@@ -232,8 +231,3 @@ class _CvodesStepper:
 
     def single(self, x0, u, h) -> np.ndarray:
         return self.grid(x0, u, h, 1)[0]
-
-
-def vertical_pulses(pulses) -> tuple[ThrustPulse, ...]:
-    """Normalise (t_start, t_end, newtons) triples to ThrustPulse objects."""
-    return tuple(p if isinstance(p, ThrustPulse) else ThrustPulse(*map(float, p)) for p in pulses)

@@ -1,7 +1,6 @@
 """Parameter files: units, derived values, and one clear error line for every bad input."""
 
 import math
-import re
 import warnings
 
 import pytest

@@ -11,7 +11,7 @@ import scipy.signal
 
 from conftest import ALL_CONFIGURATIONS, config_id
 from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
-from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover, steady_speed
+from quadgen.codegen.trim import RESIDUAL_TOLERANCE, solve_hover
 from quadgen.model.parameters import preset_path
 from quadgen.sims.cli import main
 
