@@ -81,7 +81,10 @@ def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     result, _ = built(**config)
     assert shutil.which(compiler), f"{compiler} is required (.ci/run installs it)"
     src = result.out_dir / "quadrotor.c"
-    proc = subprocess.run([compiler, *WARNING_FLAGS, "-c", str(src), "-o", str(tmp_path / "q.o")],
+    # Beyond the promised flags: no implicit conversions, and a float build does no double
+    # arithmetic (a Cortex-M4F has a single-precision FPU only).
+    extra = ["-Wconversion"] + (["-Wdouble-promotion"] if config["real"] == "float" else [])
+    proc = subprocess.run([compiler, *WARNING_FLAGS, *extra, "-c", str(src), "-o", str(tmp_path / "q.o")],
                           capture_output=True, text=True)
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     # No heap, no mutable globals: only text and read-only data in the object.
