@@ -165,8 +165,9 @@ def _explain_value(value: float, v: dict) -> str:
     best = None
     for coef_name in ("CT", "CP"):
         for power in (4, 5):
-            for turns, per in ((0, "per (rev/s)^2, i.e. n in rev/s used as rad/s"),
-                               (2, "per (rad/s)^2"), (3, "per (rad/s)^2")):
+            for turns, per in ((0, "no 2*pi conversion: a per-rev/s coefficient used per rad/s"),
+                               (2, "per (rad/s)^2 with n = Omega/(2*pi)"),
+                               (3, "per (rad/s)^2 with n = Omega/(2*pi) and CQ = CP/(2*pi)")):
                 candidate = v[coef_name] * v["rho"] * v["D"] ** power / (2 * math.pi) ** turns
                 rel = value / candidate - 1
                 text = f"{coef_name}*rho*D^{power}" + (f"/(2*pi)^{turns}" if turns else "")

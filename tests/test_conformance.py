@@ -68,6 +68,15 @@ def test_printed_b_is_per_rev_per_second(paper_params):
     assert f"{ratio:.4g}" in findings["18"].detail and "CT*rho*D^4 =" in findings["18"].detail
 
 
+def test_printed_d_is_found_to_use_ct(paper_params):
+    """Hand: CT rho D^5 = 0.121 * 1.255 * 0.254^5 = 1.6055e-4, within 0.3 % of the printed 1.61e-4,
+    while CP rho D^5 = 6.568e-5 is 2.45 times smaller."""
+    finding = {f.equation: f for f in conformance_report(paper_params)}["19"]
+    assert finding.verdict == "differs"
+    assert "matches CT*rho*D^5 = 0.0001605" in finding.detail and "no 2*pi conversion" in finding.detail
+    assert "inconsistent with the print" in finding.detail
+
+
 def test_section_iv_figures_against_hand_kinematics(paper_params):
     m, g = paper_params["m"], paper_params["g"]
     acc = 19.8 / m - g
