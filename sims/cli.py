@@ -45,6 +45,13 @@ def _cmd_show(args) -> int:
     return 0
 
 
+def _cmd_params(args) -> int:
+    from quadgen.model.parameters import preset_path
+
+    sys.stdout.write(preset_path().read_text())
+    return 0
+
+
 def _cmd_check_paper(args) -> int:
     from quadgen.model.conformance import conformance_report
 
@@ -216,6 +223,9 @@ def _save_path(text: str) -> str:
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="quadgen", description=__doc__.splitlines()[0])
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    p = sub.add_parser("params", help="print the default preset (the paper's Tables I-III) to start a file from")
+    p.set_defaults(run=_cmd_params)
 
     p = sub.add_parser("show", help="print the derived equations, parameters and derived values")
     _add_params(p)

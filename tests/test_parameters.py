@@ -126,3 +126,11 @@ def test_preset_is_self_consistent():
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         load_parameters()
+
+
+def test_params_command_prints_a_loadable_preset(tmp_path, capsys):
+    assert main(["params"]) == 0
+    path = tmp_path / "mine.toml"
+    path.write_text(capsys.readouterr().out)
+    mine, preset = load_parameters(path), load_parameters()
+    assert dict(mine.values) == dict(preset.values) and mine.sha256 == preset.sha256
