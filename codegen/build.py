@@ -104,13 +104,21 @@ def verify_c(cmodel: CModel, functions: ModelFunctions, trim: TrimResult, n: int
 def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult:
     """Regenerate ``out_dir`` for ``params``; the old folder survives any failure."""
     out_dir = Path(out_dir).resolve()
-    out_dir.parent.mkdir(parents=True, exist_ok=True)
+    try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise QuadgenError(f"--out {out_dir}: cannot create its parent folder ({exc.strerror})") from None
+    if out_dir.exists() and not out_dir.is_dir():
+        raise QuadgenError(f"--out {out_dir}: exists and is not a folder")
     functions = build_functions(build_model(params))
     trim = solve_hover(functions)
     lin = linearize(functions, trim)
     sources = generate_c(functions, trim, lin)
 
-    staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    try:
+        staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
+    except OSError as exc:
+        raise QuadgenError(f"--out {out_dir}: cannot write beside it ({exc.strerror})") from None
     try:
         (staging / sources.header_name).write_text(sources.header)
         (staging / sources.source_name).write_text(sources.source)
@@ -125,6 +133,9 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
             points = verify_c(cmodel, functions, trim)
         files = tuple(sorted(p.name for p in staging.iterdir()))
         _replace_folder(staging, out_dir)
+    except OSError as exc:
+        shutil.rmtree(staging, ignore_errors=True)
+        raise QuadgenError(f"--out {out_dir}: {exc.strerror or exc}") from None
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

@@ -236,3 +236,11 @@ def test_build_cli_replaces_output(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "verified against CasADi" in text and "quadrotor.h" in text
     assert not (out / "stale.txt").exists() and (out / "model.json").exists()
+
+
+def test_build_into_a_file_is_one_line(tmp_path, capsys):
+    target = tmp_path / "not_a_folder"
+    target.write_text("x")
+    assert main(["build", "--out", str(target)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "exists and is not a folder" in err and target.read_text() == "x"
