@@ -16,6 +16,7 @@ from quadgen.codegen.c_emitter import CArgument, c_literal, emit_body, row_major
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.codegen.linearize import LinearModel
 from quadgen.codegen.trim import TrimResult
+from quadgen.model.parameters import NUMERIC_PARAMETERS
 
 ERROR_CODES = (("OK", 0, "success"), ("ERR_NULL", 1, "a required pointer argument is NULL"),
                ("ERR_DT", 2, "dt is not a finite number > 0"), ("ERR_N_STEPS", 3, "n_steps < 0"))
@@ -187,6 +188,10 @@ def _header(model, params, P, M, rt, nx, nu, trim, lin) -> str:
     input_macros = "\n".join(f"#define {M}_INPUT_{_macro(s.name):<10} {i:>2} /* {s.name} [{s.unit}]: {s.description} */"
                              for i, s in enumerate(model.inputs))
     errors = "\n".join(f"#define {M}_{name:<11} {code} /* {text} */" for name, code, text in ERROR_CODES)
+    parameters = "\n".join(
+        f" *   {spec.section + '.' + spec.key:<23} = {params[spec.key]!r} {spec.unit or '[-]'} ({spec.source}): {spec.description}"
+        for spec in NUMERIC_PARAMETERS)
+    derived = "\n".join(f" *   {q.name:<23} = {q.value!r} {q.unit} = {q.formula}" for q in params.derived())
     ctype = "double" if params.codegen.real == "double" else "float"
     return f"""{_banner(params, f"{P}.h: quadrotor plant model for embedding (C99, libm only).")}
 #ifndef {M}_H
@@ -195,6 +200,12 @@ def _header(model, params, P, M, rt, nx, nu, trim, lin) -> str:
 #ifdef __cplusplus
 extern "C" {{
 #endif
+
+/* The parameters this code was generated from, SI units (the numbers are built into {P}.c):
+{parameters}
+ * derived:
+{derived}
+ */
 
 /* Scalar type of every argument: [codegen] real = "{params.codegen.real}". */
 typedef {ctype} {rt};

@@ -11,6 +11,35 @@
 extern "C" {
 #endif
 
+/* The parameters this code was generated from, SI units (the numbers are built into quadrotor.c):
+ *   body.g                  = 9.81 m/s^2 (Table I): gravitational acceleration
+ *   body.m                  = 0.53 kg (Table I): vehicle mass
+ *   body.Ix                 = 0.005 kg*m^2 (Table I): inertia about x_B
+ *   body.Iy                 = 0.005 kg*m^2 (Table I): inertia about y_B
+ *   body.Iz                 = 0.0089 kg*m^2 (Table I): inertia about z_B
+ *   body.l                  = 0.225 m (Table I): arm length, rotor axis to centre of mass
+ *   propeller.D             = 0.254 m (Table II): propeller diameter
+ *   propeller.CT            = 0.121 [-] (Table II): thrust coefficient, T = CT rho n^2 D^4, n in rev/s
+ *   propeller.CP            = 0.0495 [-] (Table II): power coefficient, P = CP rho n^3 D^5, n in rev/s
+ *   propeller.rho           = 1.255 kg/m^3 (Table II): air density
+ *   propeller.J             = 0.0 kg*m^2 (not in the paper): propeller inertia about its axis
+ *   motor.V_nom             = 12.0 V (Table III): nominal voltage
+ *   motor.rated_speed       = 1364.1842499438078 rad/s (Table III): rated speed
+ *   motor.no_load_speed     = 1665.0441064025904 rad/s (Table III): no-load speed at V_nom
+ *   motor.R                 = 0.953 ohm (Table III): terminal resistance
+ *   motor.L                 = 0.000254 H (Table III): terminal inductance
+ *   motor.Ke                = 0.0072 V*s/rad (Table III): back-EMF constant
+ *   motor.Kt                = 0.0072 N*m/A (Table III): torque constant
+ *   motor.Jr                = 2.82e-07 kg*m^2 (Table III): rotor inertia of the motor
+ * derived:
+ *   b                       = 1.6010475335645554e-05 N*s^2 = CT*rho*D^4/(2*pi)^2
+ *   d                       = 2.6477556459275087e-07 N*m*s^2 = CP*rho*D^5/(2*pi)^3
+ *   J_rot                   = 2.82e-07 kg*m^2 = Jr + J
+ *   tau_e                   = 0.0002665267576075551 s = L/R (electrical time constant)
+ *   tau_m                   = 0.005184143518518519 s = J_rot*R/(Kt*Ke) (mechanical time constant)
+ *   weight                  = 5.199300000000001 N = m*g
+ */
+
 /* Scalar type of every argument: [codegen] real = "double". */
 typedef double quadrotor_real;
 
