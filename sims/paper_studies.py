@@ -204,8 +204,9 @@ def summary_table(result: PaperStudiesResult) -> str:
     return "\n".join(lines)
 
 
-def plot(result: PaperStudiesResult, folder) -> PaperStudiesResult:
-    """Write the figures (like the paper's Fig. 4 and Fig. 5) and record their paths.
+def plot(result: PaperStudiesResult, folder) -> list[str]:
+    """Write the figures (like the paper's Fig. 4 and Fig. 5), record each study's paths in
+    ``StudyResult.figures`` and return every path written.
 
     Studies with the same thrust pulses share one motor-in-the-loop figure."""
     motor_figures: dict = {}
@@ -236,7 +237,7 @@ def plot(result: PaperStudiesResult, folder) -> PaperStudiesResult:
             if s.study.pulses not in motor_figures:
                 motor_figures[s.study.pulses] = _plot_motor(s, folder)
             s.figures.append(motor_figures[s.study.pulses])
-    return result
+    return list(dict.fromkeys(f for s in result.studies for f in s.figures))
 
 
 def _plot_motor(s: StudyResult, folder) -> str:

@@ -57,14 +57,10 @@ def run_study(name: str, params, args, out: Path, as_json: bool) -> dict:
     result = entry.module.run(entry.make_config(params, args), progress=progress)
     figures = entry.module.plot(result, out)
     data = result.as_dict()
-    if name == "paper":
-        data = figures.as_dict()
-    else:
-        data["figures"] = figures
+    data.setdefault("figures", figures)  # the paper studies list theirs per study as well
     if not as_json:
-        print(entry.module.summary_table(figures if name == "paper" else result))
-        shown = [f for s in figures.studies for f in s.figures] if name == "paper" else figures
-        print("figures: " + ", ".join(shown))
+        print(entry.module.summary_table(result))
+        print("figures: " + ", ".join(figures))
     return data
 
 

@@ -22,7 +22,9 @@ def assert_png(path):
 @pytest.fixture(scope="module")
 def paper_result(paper_params, tmp_path_factory):
     result = paper_studies.run(paper_studies.PaperStudiesConfig(paper_params))
-    return paper_studies.plot(result, tmp_path_factory.mktemp("paper"))
+    written = paper_studies.plot(result, tmp_path_factory.mktemp("paper"))
+    assert len(written) == 7  # 4 study figures, 3 motor figures (two studies share pulses)
+    return result
 
 
 def test_paper_studies_match_the_closed_forms(paper_result, paper_params):
