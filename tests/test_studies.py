@@ -133,6 +133,35 @@ def test_tilt_manoeuvre_formulations(paper_params):
     assert abs(bp["manoeuvre_x"] - be["manoeuvre_x"]) > 0.01
 
 
+def test_pitch_manoeuvre_against_quadrature_of_the_designed_attitude(paper_params):
+    """Pure pitch, paper form: theta(t) is the bang-bang double integrator's profile, thrust m g
+    during the tilt, so x'' = g sin(theta(t)) and z'' = g (cos(theta(t)) - 1); then the hold
+    adds v t + g tan(theta) t^2 / 2.  The gyroscopic coupling (J_rot Omega_r theta_dot) tilts
+    the roll by ~1e-5 rad, which moves x by far less than the 1e-6 m allowed."""
+    from scipy.integrate import quad
+
+    g = paper_params["g"]
+    theta_t, t_r, hold = math.radians(10.0), 0.5, 1.0
+    alpha = 4 * theta_t / t_r**2
+
+    def theta(s):
+        return 0.5 * alpha * s**2 if s <= t_r / 2 else theta_t - 0.5 * alpha * (t_r - s) ** 2
+
+    opts = dict(points=[t_r / 2], epsabs=1e-13, epsrel=1e-13, limit=200)
+    vx = quad(lambda s: g * math.sin(theta(s)), 0, t_r, **opts)[0]
+    x_r = quad(lambda s: (t_r - s) * g * math.sin(theta(s)), 0, t_r, **opts)[0]
+    vz = quad(lambda s: g * (math.cos(theta(s)) - 1), 0, t_r, **opts)[0]
+    z_r = quad(lambda s: (t_r - s) * g * (math.cos(theta(s)) - 1), 0, t_r, **opts)[0]
+    x_end = x_r + vx * hold + 0.5 * g * math.tan(theta_t) * hold**2
+    z_end = z_r + vz * hold
+    result = tilt.run(tilt.TiltConfig(paper_params, pitch_deg=10.0, hold_time=hold, rotate_time=t_r)).as_dict()
+    paper_run = result["runs"][0]
+    assert paper_run["rotation"] == "paper"
+    assert paper_run["manoeuvre_x"] == pytest.approx(x_end, abs=1e-6)
+    assert paper_run["manoeuvre_z"] == pytest.approx(z_end, abs=1e-6)
+    assert paper_run["manoeuvre_attitude_deg"][1] == pytest.approx(10.0, abs=1e-6)
+
+
 def test_simulate_tilt_cli(tmp_path, capsys):
     assert main(["simulate", "tilt", "--pitch", "5", "--time", "2", "--json", "--out", str(tmp_path)]) == 0
     data = json.loads(capsys.readouterr().out)
