@@ -235,9 +235,16 @@ def test_linearize_cli_json_and_save(tmp_path, capsys):
     np.testing.assert_array_equal(loaded["B"], np.array(out["B"]))
 
 
-def test_linearize_warns_when_dt_exceeds_rk4_limit(tmp_path, capsys):
+def test_linearize_warns_when_dt_exceeds_rk4_limit(tmp_path, capsys, paper_params):
     path = tmp_path / "v.toml"
     path.write_text(preset_path().read_text().replace('inputs = "speed"', 'inputs = "voltage"'))
-    assert main(["linearize", "--params", str(path), "--dt", "0.01"]) == 0
-    err = capsys.readouterr().err
-    assert "exceeds the largest stable RK4 step 0.003826" in err
+    assert main(["linearize", "--params", str(path), "--dt", "0.01", "--json"]) == 0
+    captured = capsys.readouterr()
+    # Hand: the fastest mode is each motor's, lambda = 2 d Omega_h / J + Kt Ke / (R J); RK4's
+    # real-axis limit is 2.785293563405282 / lambda.
+    p = paper_params
+    omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    lam = 2 * p.d * omega_h / p.J_rot + p["Kt"] * p["Ke"] / (p["R"] * p.J_rot)
+    limit = 2.785293563405282 / lam
+    assert json.loads(captured.out)["max_stable_dt"] == pytest.approx(limit, rel=1e-10)
+    assert f"exceeds the largest stable RK4 step {limit:.4g}" in captured.err
