@@ -244,3 +244,16 @@ def test_build_into_a_file_is_one_line(tmp_path, capsys):
     assert main(["build", "--out", str(target)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and "exists and is not a folder" in err and target.read_text() == "x"
+
+
+def test_custom_prefix(tmp_path):
+    """Function names use P in lower case, macros in upper case; files are P.h and P.c."""
+    out = tmp_path / "g"
+    result = build(load_parameters().replace(prefix="MyQuad", real="float"), out)
+    assert sorted(p.name for p in out.glob("*.[ch]")) == ["myquad.c", "myquad.h"]
+    header = (out / "myquad.h").read_text()
+    assert "typedef float myquad_real;" in header and "#define MYQUAD_NX 12" in header
+    assert "int myquad_step(const myquad_real x[MYQUAD_NX]" in header and "MYQUAD_STATE_PSI_DOT" in header
+    m = result.functions.model
+    c = CModel(out / "myquad.c", "MyQuad", "float", m.nx, m.nu)
+    np.testing.assert_allclose(c.dynamics(result.trim.x, result.trim.u), 0.0, atol=64 * FLOAT_EPS * 9.81)
