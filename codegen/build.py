@@ -19,7 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.codegen.c_code import generate_c
-from quadgen.codegen.c_runtime import CModel, compile_check
+from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions, build_functions
 from quadgen.codegen.linearize import LinearModel, linearize
 from quadgen.codegen.trim import TrimResult, solve_hover
@@ -177,7 +177,7 @@ def summary(result: BuildResult) -> str:
         f"  thrust-to-weight at V_nom {t.thrust_to_weight:.4g}; trim residual {t.residual:.2g}",
         f"  eigenvalues of A (distinct): {eig}; controllability rank {result.linear.controllability_rank}",
         f"  wrote {result.out_dir}: " + ", ".join(result.files),
-        f"  C compiled under {' '.join(('-std=c99', '-Wall', '-Wextra', '-Wpedantic', '-Werror'))} and verified "
+        f"  C compiled under {' '.join(WARNING_FLAGS)} and verified "
         f"against CasADi at {result.verified_points} points",
     ]
     return "\n".join(lines)

@@ -21,17 +21,18 @@ class ParameterError(QuadgenError):
         self.value = value
         self.reason = reason
         where = f"{source}: {key}" if key else source
-        shown = "" if value is _NO_VALUE else f" = {value!r}"
+        shown = "" if value is NO_VALUE else f" = {value!r}"
         super().__init__(f"{where}{shown}: {reason}")
 
 
 class _NoValue:
+    """Marks a key that has no value (missing, or the file as a whole)."""
+
     def __repr__(self):
         return "<none>"
 
 
-_NO_VALUE = _NoValue()
-NO_VALUE = _NO_VALUE
+NO_VALUE = _NoValue()
 
 
 class QuadgenWarning(UserWarning):

@@ -266,16 +266,22 @@ def build_parser() -> argparse.ArgumentParser:
         q.add_argument("--json", action="store_true", help="print the results as JSON")
         if name in ("paper", "all"):
             q.add_argument("--no-motor", action="store_true", help="skip the motor-in-the-loop runs")
+        def option(study, flag, kind, text, **kw):
+            from quadgen.sims.studies import config_default
+
+            default = config_default(study, flag)
+            q.add_argument(f"--{flag}", type=kind, default=argparse.SUPPRESS, help=f"{text} (default {default:g})", **kw)
+
         if name in ("tilt", "all"):
-            q.add_argument("--roll", type=_finite_float, default=0.0, help="roll angle to hold [deg] (default 0)")
-            q.add_argument("--pitch", type=_finite_float, default=10.0, help="pitch angle to hold [deg] (default 10)")
-            q.add_argument("--time", type=_positive_float, default=5.0, help="hold time [s] (default 5)")
+            option("tilt", "roll", _finite_float, "roll angle to hold [deg]")
+            option("tilt", "pitch", _finite_float, "pitch angle to hold [deg]")
+            option("tilt", "time", _positive_float, "hold time [s]")
         if name in ("motor", "all"):
-            q.add_argument("--motor", type=int, choices=(1, 2, 3, 4), default=1, help="which motor (default 1)")
-            q.add_argument("--step", type=_finite_float, default=0.5, help="voltage step [V] above hover (default 0.5)")
+            option("motor", "motor", int, "which motor", choices=(1, 2, 3, 4))
+            option("motor", "step", _finite_float, "voltage step above hover [V]")
         if name in ("lqr", "all"):
-            q.add_argument("--dt", type=_positive_float, default=0.01, help="control period [s] (default 0.01)")
-            q.add_argument("--duration", type=_positive_float, default=10.0, help="run length [s] (default 10)")
+            option("lqr", "dt", _positive_float, "control period [s]")
+            option("lqr", "duration", _positive_float, "run length [s]")
         q.set_defaults(run=_cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")

@@ -25,21 +25,40 @@ class StudyEntry:
     module: object
 
 
+# Command-line option -> config field.  Options not given are absent from ``args``
+# (argparse.SUPPRESS), so every default lives once, in the config dataclass.
+OPTION_FIELDS = {
+    "paper": {},
+    "tilt": {"roll": "roll_deg", "pitch": "pitch_deg", "time": "hold_time"},
+    "motor": {"motor": "motor", "step": "step_volts"},
+    "lqr": {"dt": "dt", "duration": "duration"},
+}
+
+
+def _given(args, name: str) -> dict:
+    return {field: getattr(args, opt) for opt, field in OPTION_FIELDS[name].items() if hasattr(args, opt)}
+
+
 def _paper_config(params, args):
     return paper_studies.PaperStudiesConfig(params, motor_in_the_loop=not getattr(args, "no_motor", False))
 
 
 def _tilt_config(params, args):
-    return tilt.TiltConfig(params, roll_deg=getattr(args, "roll", 0.0), pitch_deg=getattr(args, "pitch", 10.0),
-                           hold_time=getattr(args, "time", 5.0))
+    return tilt.TiltConfig(params, **_given(args, "tilt"))
 
 
 def _motor_config(params, args):
-    return motor_step.MotorStepConfig(params, motor=getattr(args, "motor", 1), step_volts=getattr(args, "step", 0.5))
+    return motor_step.MotorStepConfig(params, **_given(args, "motor"))
 
 
 def _lqr_config(params, args):
-    return lqr_hover.LqrConfig(params, dt=getattr(args, "dt", 0.01), duration=getattr(args, "duration", 10.0))
+    return lqr_hover.LqrConfig(params, **_given(args, "lqr"))
+
+
+def config_default(name: str, option: str):
+    """The default of a study option, read from its config dataclass (for --help)."""
+    config = {"tilt": tilt.TiltConfig, "motor": motor_step.MotorStepConfig, "lqr": lqr_hover.LqrConfig}[name]
+    return config.__dataclass_fields__[OPTION_FIELDS[name][option]].default
 
 
 STUDIES = {
