@@ -1,0 +1,70 @@
+"""The user documentation stands on its own: no pointers outside the repository, no dead links."""
+
+import re
+from pathlib import Path
+from urllib.parse import unquote
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+README = ROOT / "README.md"
+DOCS = ROOT / "docs"
+
+# Pointers to the developers' shared folder, which users of the repository do not have.
+FORBIDDEN = ("MODEL.md", "../shared")
+
+# Markdown links and images, [text](target) and ![alt](target), with an optional title;
+# reference definitions, [label]: target; and HTML src= / href= attributes.
+INLINE_LINK = re.compile(r"!?\[[^\]]*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
+REFERENCE_LINK = re.compile(r"^\s{0,3}\[[^\]]+\]:\s*<?(\S+?)>?(?:\s+.*)?$", re.M)
+HTML_LINK = re.compile(r"""(?:src|href)\s*=\s*["']([^"']+)["']""", re.I)
+
+
+def user_documents() -> list[Path]:
+    return [README, *sorted(p for p in DOCS.rglob("*") if p.is_file())]
+
+
+def _without_code(text: str) -> str:
+    """The text with fenced code blocks and inline code removed (links there are not links)."""
+    text = re.sub(r"^(```|~~~).*?^\1", "", text, flags=re.S | re.M)
+    return re.sub(r"`[^`\n]*`", "", text)
+
+
+def relative_links(text: str) -> list[str]:
+    prose = _without_code(text)
+    targets = INLINE_LINK.findall(prose) + REFERENCE_LINK.findall(prose) + HTML_LINK.findall(prose)
+    return [t for t in targets if not re.match(r"^[a-z][a-z0-9+.-]*:|^#|^//", t, re.I)]
+
+
+def test_docs_folder_exists():
+    assert (DOCS / "conventions.md").is_file()
+
+
+@pytest.mark.parametrize("path", user_documents(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_no_pointer_outside_the_repository(path):
+    text = path.read_text(encoding="utf-8", errors="replace")
+    for needle in FORBIDDEN:
+        lines = [n for n, line in enumerate(text.splitlines(), 1) if needle in line]
+        assert not lines, f"{path.relative_to(ROOT)} mentions {needle!r} on line(s) {lines}"
+
+
+def test_readme_has_links_to_check():
+    links = relative_links(README.read_text(encoding="utf-8"))
+    assert "docs/conventions.md" in links
+    assert any(link.endswith(".png") for link in links)
+
+
+def test_readme_relative_links_point_to_files():
+    missing = []
+    for target in relative_links(README.read_text(encoding="utf-8")):
+        file_part = unquote(target.split("#", 1)[0].split("?", 1)[0])
+        resolved = (README.parent / file_part).resolve()
+        if not resolved.is_relative_to(ROOT) or not resolved.exists():
+            missing.append(target)
+    assert not missing, f"README.md links to files that are not in the repository: {missing}"
+
+
+def test_link_finder_sees_markdown_links_and_images():
+    text = ("See [a](docs/a.md) and ![b](img/b.png \"t\"), not [c](https://x.org), [d](#top),\n"
+            "`[e](code.md)` or\n```\n[f](fenced.md)\n```\n[g]: ref/g.md\n<img src=\"h.png\">\n")
+    assert relative_links(text) == ["docs/a.md", "img/b.png", "ref/g.md", "h.png"]
