@@ -1,7 +1,9 @@
 """``quadgen build``: regenerate everything for one parameter file, atomically.
 
 Writes into a temporary folder beside the output folder: the C header and source, the
-serialized CasADi functions and ``model.json``.  The C is compiled under the strict warning
+serialized CasADi functions, ``model.json`` and the manifest of them all.  The output folder
+must be absent, empty or an earlier build (:mod:`quadgen.codegen.output_paths`); anything else
+is refused before any work is done, so a build never removes a file that it did not write.  The C is compiled under the strict warning
 flags and verified against CasADi before the folder is moved into place, so a failed build
 (bad parameters, infeasible hover, a compiler error, a verification mismatch) leaves the
 previous output untouched.  The same parameter file always gives the same bytes.
@@ -22,6 +24,7 @@ from quadgen.codegen.c_code import generate_c
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions, build_functions
 from quadgen.codegen.linearize import LinearModel, linearize
+from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
 from quadgen.codegen.trim import TrimResult, solve_hover
 from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
@@ -103,19 +106,14 @@ def verify_c(cmodel: CModel, functions: ModelFunctions, trim: TrimResult, n: int
 
 def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult:
     """Regenerate ``out_dir`` for ``params``; the old folder survives any failure."""
-    out_dir = Path(out_dir).resolve()
-    try:
-        out_dir.parent.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise QuadgenError(f"--out {out_dir}: cannot create its parent folder ({exc.strerror})") from None
-    if out_dir.exists() and not out_dir.is_dir():
-        raise QuadgenError(f"--out {out_dir}: exists and is not a folder")
+    out_dir = check_build_folder(out_dir)
     functions = build_functions(build_model(params))
     trim = solve_hover(functions)
     lin = linearize(functions, trim)
     sources = generate_c(functions, trim, lin)
 
     try:
+        out_dir.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     except OSError as exc:
         raise QuadgenError(f"--out {out_dir}: cannot write beside it ({exc.strerror})") from None
@@ -131,7 +129,9 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
             cmodel = CModel(source_path, params.codegen.prefix, params.codegen.real, functions.model.nx,
                             functions.model.nu)
             points = verify_c(cmodel, functions, trim)
-        files = tuple(sorted(p.name for p in staging.iterdir()))
+        written = sorted(p.name for p in staging.iterdir())
+        (staging / MANIFEST).write_text(manifest_text(staging, written))
+        files = tuple(sorted([*written, MANIFEST]))
         _replace_folder(staging, out_dir)
     except OSError as exc:
         shutil.rmtree(staging, ignore_errors=True)
@@ -143,13 +143,16 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
 
 
 def _replace_folder(new: Path, target: Path) -> None:
-    """Move ``new`` into place at ``target``; an existing ``target`` is swapped out, then removed."""
+    """Move ``new`` into place at ``target``; an existing ``target`` is swapped out, then removed.
+
+    ``target`` is checked again just before the swap (:func:`check_build_folder`), so a file a
+    user put there while the build ran is not removed either.
+    """
     os.chmod(new, 0o755)
+    check_build_folder(target)
     if not target.exists():
         os.rename(new, target)
         return
-    if not target.is_dir():
-        raise QuadgenError(f"{target}: exists and is not a folder")
     old = Path(tempfile.mkdtemp(prefix=f".{target.name}.old.", dir=target.parent))
     os.rmdir(old)
     os.rename(target, old)

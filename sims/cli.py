@@ -1,18 +1,72 @@
 """The ``quadgen`` command line: one entry point, one subcommand per job.
 
-Bad input (a parameter file, an option) gives one line on stderr and exit status 2.
+Bad input (a parameter file, an option) gives one line on stderr and exit status 2.  Every
+path a command writes is declared with :func:`_output_option` and checked before any work
+(:mod:`quadgen.codegen.output_paths`).  Heavy modules (SymPy, CasADi, pint, matplotlib) are
+imported inside the commands, so ``--help`` and ``--version`` answer at once.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import warnings
+from dataclasses import dataclass
 
 from quadgen.model.errors import QuadgenError, QuadgenWarning
+from quadgen.sims.studies import DEFAULT_OUT, STUDIES
+from quadgen.sims.study_configs import add_options, finite_float, positive_float, positive_int
 
 EXIT_USAGE = 2
+LINEAR_MODEL_SUFFIXES = (".npz", ".mat")
+
+
+@dataclass(frozen=True)
+class OutputOption:
+    """A command-line option naming a path the command writes.
+
+    kind: "build-folder" (replaced as a whole by ``quadgen build``), "folder" (files are added
+    to it) or "file" (with the writer's ``suffixes``).
+    """
+
+    flag: str
+    dest: str
+    kind: str
+    suffixes: tuple[str, ...] = ()
+
+
+def _output_option(p: argparse.ArgumentParser, flag: str, kind: str, suffixes: tuple[str, ...] = (), **kw) -> None:
+    """Add ``flag`` to ``p`` and record it, so that :func:`check_outputs` sees it."""
+    action = p.add_argument(flag, **kw)
+    outputs = (*(p.get_default("outputs") or ()), OutputOption(flag, action.dest, kind, suffixes))
+    p.set_defaults(outputs=outputs)
+
+
+def check_outputs(args) -> None:
+    """Check every output path of the parsed command before it runs (one line, exit 2)."""
+    from quadgen.codegen import output_paths
+
+    for out in getattr(args, "outputs", ()):
+        value = getattr(args, out.dest, None)
+        if value is None:
+            continue
+        if out.kind == "build-folder":
+            output_paths.check_build_folder(value, out.flag)
+        elif out.kind == "folder":
+            output_paths.check_output_folder(value, out.flag)
+        else:
+            output_paths.check_output_file(value, out.suffixes, out.flag)
+
+
+def _version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("quadgen")
+    except PackageNotFoundError:  # run from a source tree that is not installed
+        return "unknown (not installed)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -46,7 +100,7 @@ def _cmd_show(args) -> int:
 
 
 def _cmd_params(args) -> int:
-    from quadgen.model.parameters import preset_path
+    from quadgen.model.presets import preset_path
 
     sys.stdout.write(preset_path().read_text())
     return 0
@@ -75,15 +129,23 @@ def _functions(params):
 
 
 def _add_point(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--position", type=_finite_float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 0.0, 0.0),
+    p.add_argument("--position", type=finite_float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 0.0, 0.0),
                    help="hover position [m] (default: the origin)")
-    p.add_argument("--yaw", type=_finite_float, default=0.0, help="hover yaw angle [rad] (default 0)")
+    p.add_argument("--yaw", type=finite_float, default=0.0, metavar="DEG", help="hover yaw angle [deg] (default 0)")
 
 
-def _trim_text(params, trim) -> str:
+def _hover(args, functions):
+    """The hover trim at ``--position`` and ``--yaw`` (degrees on the command line)."""
+    from quadgen.codegen.trim import solve_hover
+
+    return solve_hover(functions, tuple(args.position), math.radians(args.yaw))
+
+
+def _trim_text(params, trim, position, yaw_deg) -> str:
     o = params.options
     lines = [f"Hover trim ({params.source}): rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
              + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else ""),
+             "  at position (" + ", ".join(f"{v:g}" for v in position) + f") m, yaw {yaw_deg:g} deg",
              f"  residual {trim.residual:.3g} after {trim.iterations} Newton iteration(s)",
              "  inputs: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(trim.input_names, trim.u))]
     head = f"  {'rotor':<6}{'speed rad/s':>12}{'rpm':>10}{'thrust N':>11}{'drag N*m':>12}{'V':>9}{'i A':>9}{'P W':>9}"
@@ -99,14 +161,12 @@ def _trim_text(params, trim) -> str:
 
 
 def _cmd_trim(args) -> int:
-    from quadgen.codegen.trim import solve_hover
-
     params = _load(args)
-    trim = solve_hover(_functions(params), tuple(args.position), args.yaw)
+    trim = _hover(args, _functions(params))
     if args.json:
-        print(json.dumps(trim.as_dict(), indent=2))
+        print(json.dumps({"position_m": list(args.position), "yaw_deg": args.yaw, **trim.as_dict()}, indent=2))
     else:
-        print(_trim_text(params, trim))
+        print(_trim_text(params, trim, args.position, args.yaw))
     return 0
 
 
@@ -122,15 +182,15 @@ def _cmd_linearize(args) -> int:
     from pathlib import Path
 
     from quadgen.codegen.linearize import linearize
-    from quadgen.codegen.trim import solve_hover
 
     params = _load(args)
     functions = _functions(params)
-    lin = linearize(functions, solve_hover(functions, tuple(args.position), args.yaw), args.dt)
+    lin = linearize(functions, _hover(args, functions), args.dt)
     if args.dt is not None and args.dt > lin.max_stable_dt:
         warnings.warn(f"--dt {args.dt:g} s exceeds the largest stable RK4 step {lin.max_stable_dt:.4g} s "
                       "of the fastest mode", QuadgenWarning)
     if args.save:
+        Path(args.save).parent.mkdir(parents=True, exist_ok=True)
         lin.save(Path(args.save))
     if args.json:
         print(json.dumps(lin.as_dict(), indent=2))
@@ -173,7 +233,7 @@ def _cmd_bench(args) -> int:
 def _cmd_simulate(args) -> int:
     from pathlib import Path
 
-    from quadgen.sims.studies import STUDIES, dump, run_study
+    from quadgen.sims.studies import dump, run_study
 
     params = _load(args)
     out = Path(args.out)
@@ -184,41 +244,9 @@ def _cmd_simulate(args) -> int:
     return 0
 
 
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
-    return value
-
-
-def _finite_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number") from None
-    if value != value or value in (float("inf"), float("-inf")):
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number")
-    return value
-
-
-def _positive_float(text: str) -> float:
-    value = _finite_float(text)
-    if not value > 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be a finite number > 0")
-    return value
-
-
-def _save_path(text: str) -> str:
-    if not text.endswith((".npz", ".mat")):
-        raise argparse.ArgumentTypeError(f"{text!r}: the file must end in .npz or .mat")
-    return text
-
-
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="quadgen", description=__doc__.splitlines()[0])
+    parser.add_argument("--version", action="version", version=f"quadgen {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("params", help="print the default preset (the paper's Tables I-III) to start a file from")
@@ -243,51 +271,37 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("linearize", help="A and B at hover, optional ZOH discretisation")
     _add_params(p)
     _add_point(p)
-    p.add_argument("--dt", type=_positive_float, help="sample time [s] for the zero-order-hold Ad, Bd")
+    p.add_argument("--dt", type=positive_float, help="sample time [s] for the zero-order-hold Ad, Bd")
     p.add_argument("--json", action="store_true", help="print the linear model as JSON")
-    p.add_argument("--save", type=_save_path, metavar="PATH", help="write .npz or MATLAB .mat")
+    _output_option(p, "--save", "file", LINEAR_MODEL_SUFFIXES, metavar="PATH",
+                   help="write the linear model to PATH: .npz (NumPy) or .mat (MATLAB); missing folders are created")
     p.set_defaults(run=_cmd_linearize)
 
     p = sub.add_parser("build", help="regenerate the CasADi functions, the C code and model.json")
     _add_params(p)
-    p.add_argument("--out", metavar="DIR", default="generated", help="output folder (default: ./generated)")
+    _output_option(p, "--out", "build-folder", metavar="DIR", default="generated",
+                   help="output folder (default: ./generated): absent, empty, or an earlier build, which is "
+                        "replaced as a whole; any other folder is refused")
     p.set_defaults(run=_cmd_build)
 
-    p = sub.add_parser("simulate", help="simulation studies with figures: paper, tilt, motor, lqr, all")
+    p = sub.add_parser("simulate", help="simulation studies with figures: " + ", ".join([*STUDIES, "all"]))
     studies = p.add_subparsers(dest="study", required=True, parser_class=_Parser)
-    for name, text in (("paper", "the paper's four vertical studies, with the BN12 motor in the loop"),
-                       ("tilt", "tilt and hold: lateral motion against a = g tan(theta), both formulations"),
-                       ("motor", "voltage step on one motor: speed and current against the linearisation"),
-                       ("lqr", "LQR hover recovery on the nonlinear model through the generated C"),
-                       ("all", "every study above")):
+    for name, text in [*((e.name, e.help) for e in STUDIES.values()), ("all", "every study above")]:
         q = studies.add_parser(name, help=text)
         _add_params(q)
-        q.add_argument("--out", metavar="DIR", default="results", help="figure folder (default ./results)")
+        _output_option(q, "--out", "folder", metavar="DIR", default=DEFAULT_OUT,
+                       help=f"figure folder (default ./{DEFAULT_OUT}; created if missing)")
         q.add_argument("--json", action="store_true", help="print the results as JSON")
-        if name in ("paper", "all"):
-            q.add_argument("--no-motor", action="store_true", help="skip the motor-in-the-loop runs")
-        def option(study, flag, kind, text, **kw):
-            from quadgen.sims.studies import config_default
-
-            default = config_default(study, flag)
-            q.add_argument(f"--{flag}", type=kind, default=argparse.SUPPRESS, help=f"{text} (default {default:g})", **kw)
-
-        if name in ("tilt", "all"):
-            option("tilt", "roll", _finite_float, "roll angle to hold [deg]")
-            option("tilt", "pitch", _finite_float, "pitch angle to hold [deg]")
-            option("tilt", "time", _positive_float, "hold time [s]")
-        if name in ("motor", "all"):
-            option("motor", "motor", int, "which motor", choices=(1, 2, 3, 4))
-            option("motor", "step", _finite_float, "voltage step above hover [V]")
-        if name in ("lqr", "all"):
-            option("lqr", "dt", _positive_float, "control period [s]")
-            option("lqr", "duration", _positive_float, "run length [s]")
+        seen: dict[str, str] = {}
+        for entry in STUDIES.values():
+            if name in (entry.name, "all"):
+                add_options(q, entry.config, seen)
         q.set_defaults(run=_cmd_simulate)
 
     p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")
     _add_params(p)
-    p.add_argument("--steps", type=_positive_int, default=1_000_000, help="C loop length (default 1e6)")
-    p.add_argument("--repeats", type=_positive_int, default=5, help="best of this many C loops (default 5)")
+    p.add_argument("--steps", type=positive_int, default=1_000_000, help="C loop length (default 1e6)")
+    p.add_argument("--repeats", type=positive_int, default=5, help="best of this many C loops (default 5)")
     p.set_defaults(run=_cmd_bench)
     return parser
 
@@ -303,6 +317,7 @@ def main(argv: list[str] | None = None) -> int:
     warnings.showwarning = _print_warning
     try:
         args = build_parser().parse_args(argv)
+        check_outputs(args)
         return args.run(args)
     except QuadgenError as exc:
         print(f"quadgen: error: {exc}", file=sys.stderr)

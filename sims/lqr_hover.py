@@ -2,8 +2,8 @@
 through the generated C.
 
 The gain comes from scipy's discrete Riccati solver, u = u* - K (x - x*), evaluated every
-``dt``; between updates the compiled ``P_step`` integrates the nonlinear model (in sub-steps
-below the RK4 stability limit).  The vehicle starts tilted and displaced.  A second run clips
+control period; between updates the compiled ``P_simulate`` integrates the nonlinear model in
+equal RK4 steps within the model's stability limit (:func:`integration_step`).  The vehicle starts tilted and displaced.  A second run clips
 the inputs to the actuator limits: rotor speeds in [0, Omega_max(V_nom)], or voltages in
 [0, V_nom].  Wrench inputs are flown as rotor speeds, whose limits are physical.
 
@@ -22,25 +22,15 @@ from pathlib import Path
 import numpy as np
 import scipy.linalg
 
-from quadgen.codegen.build import build
+from quadgen.codegen.c_code import generate_c
 from quadgen.codegen.c_runtime import CModel
-from quadgen.codegen.trim import steady_speed
+from quadgen.codegen.functions import build_functions
+from quadgen.codegen.trim import solve_hover, steady_speed
+from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import Parameters
-from quadgen.sims import figures_io
-
-
-@dataclass(frozen=True)
-class LqrConfig:
-    params: Parameters
-    dt: float = 0.01  # [s] control period
-    duration: float = 10.0  # [s]
-    roll_deg: float = 15.0
-    pitch_deg: float = -10.0
-    offset: tuple[float, float, float] = (1.0, -1.0, 0.5)  # [m] initial position error
-    position_weight: float = 10.0
-    angle_weight: float = 10.0
-    input_weight: float = 1e-4  # per (rad/s)^2 or V^2 of each input
-    velocity_weight: float = 1.0
+from quadgen.model.quadrotor import build_model
+from quadgen.sims import cli, figures_io
+from quadgen.sims.study_configs import LqrConfig
 
 
 @dataclass(frozen=True)
@@ -51,6 +41,8 @@ class LqrRun:
     u: np.ndarray
     saturated_steps: int
     diverged_at: float | None = None  # [s] when the state stopped being finite, if it did
+    # u holds the input of every control period that was flown, the last one included when the
+    # run diverged (then len(u) == len(t)); x holds the finite states.
 
 
 @dataclass(frozen=True)
@@ -58,6 +50,8 @@ class LqrResult:
     config: LqrConfig
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
+    input_unit: str  # of every input: "rad/s" or "V"
+    step: float  # [s] RK4 step of the simulation
     x_trim: np.ndarray
     u_trim: np.ndarray
     K: np.ndarray
@@ -92,87 +86,130 @@ def design(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np
     return np.linalg.solve(R + B_d.T @ P @ B_d, B_d.T @ P @ A_d)
 
 
+def integration_step(config: LqrConfig, max_stable_dt: float) -> tuple[float, int]:
+    """(RK4 step [s], steps per control period) for ``config``.
+
+    ``--dt`` beyond the model's largest stable RK4 step is refused.  The default is half of
+    that step, rounded down to one significant digit: the limit holds at hover, and the motor
+    poles are faster at higher rotor speeds (1/tau grows with 2 d Omega / J_rot).  The control
+    period is split into equal steps no longer than that.
+    """
+    if config.dt is not None and config.dt > max_stable_dt:
+        raise QuadgenError(f"--dt {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
+                           f"{max_stable_dt:.4g} s; choose --dt <= {max_stable_dt:.4g}")
+    if config.dt is not None:
+        dt = config.dt
+    elif math.isfinite(max_stable_dt):
+        half = 0.5 * max_stable_dt
+        dt = math.floor(half / 10 ** math.floor(math.log10(half))) * 10 ** math.floor(math.log10(half))
+    else:
+        dt = config.control_period
+    n_sub = max(1, math.ceil(config.control_period / dt * (1 - 1e-12)))
+    return config.control_period / n_sub, n_sub
+
+
+def _compiled_model(fns, trim, lin) -> CModel:
+    """The generated C of ``fns``, compiled into the content-addressed cache."""
+    params = fns.model.params
+    sources = generate_c(fns, trim, lin)
+    with tempfile.TemporaryDirectory(prefix="quadgen-lqr-") as tmp:
+        (Path(tmp) / sources.header_name).write_text(sources.header)
+        (Path(tmp) / sources.source_name).write_text(sources.source)
+        return CModel(Path(tmp) / sources.source_name, params.codegen.prefix, params.codegen.real,
+                      fns.model.nx, fns.model.nu)
+
+
 def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     from quadgen.codegen.linearize import linearize
 
     params = _flight_params(config.params)
-    with tempfile.TemporaryDirectory(prefix="quadgen-lqr-") as tmp:
-        progress("lqr: building and compiling the C model")
-        built = build(params, Path(tmp) / "model")
-        fns = built.functions
-        model = fns.model
-        cmodel = CModel(built.out_dir / f"{params.codegen.prefix}.c", params.codegen.prefix, "double", model.nx, model.nu)
-        trim = built.trim
-        lin = linearize(fns, trim, dt=config.dt)
-        weights = np.ones(model.nx)
-        for i, name in enumerate(model.state_names):
-            if name in ("x", "y", "z"):
-                weights[i] = config.position_weight
-            elif name in ("phi", "theta", "psi"):
-                weights[i] = config.angle_weight
-            elif name.endswith("_dot"):
-                weights[i] = config.velocity_weight
-            else:  # motor speeds and currents: regulated only through the body states
-                weights[i] = 1e-6
-        Q = np.diag(weights)
-        R = config.input_weight * np.eye(model.nu)
-        K = design(lin.Ad, lin.Bd, Q, R)
-        eig = np.linalg.eigvals(lin.Ad - lin.Bd @ K)
+    fns = build_functions(build_model(params))
+    model = fns.model
+    trim = solve_hover(fns)
+    lin = linearize(fns, trim, dt=config.control_period)
+    step, n_sub = integration_step(config, lin.max_stable_dt)
+    progress("lqr: generating and compiling the C model")
+    cmodel = _compiled_model(fns, trim, lin)
+    weights = np.ones(model.nx)
+    for i, name in enumerate(model.state_names):
+        if name in ("x", "y", "z"):
+            weights[i] = config.position_weight
+        elif name in ("phi", "theta", "psi"):
+            weights[i] = config.angle_weight
+        elif name.endswith("_dot"):
+            weights[i] = config.velocity_weight
+        else:  # motor speeds and currents: regulated only through the body states
+            weights[i] = 1e-6
+    Q = np.diag(weights)
+    R = config.input_weight * np.eye(model.nu)
+    K = design(lin.Ad, lin.Bd, Q, R)
+    eig = np.linalg.eigvals(lin.Ad - lin.Bd @ K)
 
-        if params.options.inputs == "voltage":
-            u_min, u_max = np.zeros(model.nu), np.full(model.nu, params["V_nom"])
-        else:
-            u_min, u_max = np.zeros(model.nu), np.full(model.nu, steady_speed(params, params["V_nom"]))
-        x0 = trim.x.copy()
-        x0[model.state_index("phi")] = math.radians(config.roll_deg)
-        x0[model.state_index("theta")] = math.radians(config.pitch_deg)
-        for name, off in zip(("x", "y", "z"), config.offset):
-            x0[model.state_index(name)] += off
-        # RK4 sub-steps of at most half the stability limit of the fastest mode.
-        n_sub = max(1, math.ceil(config.dt / (0.5 * lin.max_stable_dt))) if np.isfinite(lin.max_stable_dt) else 1
-        runs = []
-        for label, clip in (("unsaturated", False), ("saturated at the actuator limits", True)):
-            progress(f"lqr: closed loop, {label}")
-            n = int(round(config.duration / config.dt))
-            xs = np.empty((n + 1, model.nx))
-            us = np.empty((n, model.nu))
-            xs[0] = x0
-            saturated = 0
-            diverged = None
-            for k in range(n):
-                u = trim.u - K @ (xs[k] - trim.x)
-                if clip:
-                    clipped = np.clip(u, u_min, u_max)
-                    saturated += int(np.any(clipped != u))
-                    u = clipped
-                us[k] = u
-                xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), config.dt / n_sub)[-1]
-                if not np.all(np.isfinite(xs[k + 1])):
-                    diverged = (k + 1) * config.dt
-                    xs, us = xs[: k + 1], us[: k + 1]
-                    break
-            t = np.arange(len(xs)) * config.dt
-            runs.append(LqrRun(label, t, xs, us[: len(xs) - 1] if diverged else us, saturated, diverged))
-    return LqrResult(config, model.state_names, model.input_names, trim.x, trim.u, K, eig, u_min, u_max, tuple(runs))
+    if params.options.inputs == "voltage":
+        u_min, u_max = np.zeros(model.nu), np.full(model.nu, params["V_nom"])
+    else:
+        u_min, u_max = np.zeros(model.nu), np.full(model.nu, steady_speed(params, params["V_nom"]))
+    x0 = trim.x.copy()
+    x0[model.state_index("phi")] = math.radians(config.roll_deg)
+    x0[model.state_index("theta")] = math.radians(config.pitch_deg)
+    for name, off in zip(("x", "y", "z"), config.offset):
+        x0[model.state_index(name)] += off
+    runs = []
+    for label, clip in (("unsaturated", False), ("saturated at the actuator limits", True)):
+        progress(f"lqr: closed loop, {label}")
+        n = int(round(config.duration / config.control_period))
+        xs = np.empty((n + 1, model.nx))
+        us = np.empty((n, model.nu))
+        xs[0] = x0
+        saturated = 0
+        diverged = None
+        for k in range(n):
+            u = trim.u - K @ (xs[k] - trim.x)
+            if clip:
+                clipped = np.clip(u, u_min, u_max)
+                saturated += int(np.any(clipped != u))
+                u = clipped
+            us[k] = u
+            xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), step)[-1]
+            if not np.all(np.isfinite(xs[k + 1])):
+                diverged = (k + 1) * config.control_period
+                xs, us = xs[: k + 1], us[: k + 1]
+                break
+        t = np.arange(len(xs)) * config.control_period
+        runs.append(LqrRun(label, t, xs, us, saturated, diverged))
+    return LqrResult(config, model.state_names, model.input_names, model.inputs[0].unit, step, trim.x, trim.u, K,
+                     eig, u_min, u_max, tuple(runs))
+
+
+def _divergence_reason(result: LqrResult, run: LqrRun) -> str:
+    """Why a run diverged, in the inputs' own quantity and unit."""
+    u, lo, hi = result.input_unit, float(np.min(run.u)), float(np.max(run.u))
+    if lo < 0 and u == "V":
+        return (f"the law asked for {lo:.4g} V; a negative voltage drives the rotor into reverse, where this "
+                "model, valid for Omega >= 0, has the drag torque d Omega^2 push it further, and the speed runs away")
+    if lo < 0:
+        return (f"the law asked for {lo:.4g} rad/s; a negative rotor speed still gives positive thrust "
+                "b Omega^2, so the linear law loses its sign")
+    return f"inputs in [{lo:.4g}, {hi:.4g}] {u}, far beyond the actuator limit {result.u_max[0]:.4g} {u}"
 
 
 def summary_table(result: LqrResult) -> str:
     d = result.as_dict()
     c = result.config
-    lines = [f"LQR hover (discrete, dt = {c.dt:g} s): spectral radius of Ad - Bd K = {d['spectral_radius']:.6f}",
+    unit = result.input_unit
+    lines = [f"LQR hover (discrete, control period {c.control_period:g} s, RK4 step {result.step:.4g} s): "
+             f"spectral radius of Ad - Bd K = {d['spectral_radius']:.6f}",
              f"  start: roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg, position offset {c.offset} m",
-             "  gain K (rows: inputs; columns: " + ", ".join(result.state_names) + "):"]
+             "  gain K (rows: inputs; columns: " + ", ".join(result.state_names) + f"; {unit} per state unit):"]
     for name, row in zip(result.input_names, result.K):
         lines.append(f"    {name:<8}" + " ".join(f"{v:>9.3g}" for v in row))
-    for r in d["runs"]:
+    for run, r in zip(result.runs, d["runs"]):
         if r["diverged_at"] is not None:
-            lines.append(f"  {r['label']}: DIVERGED at t = {r['diverged_at']:g} s (inputs in "
-                         f"[{r['lowest_input']:.4g}, {r['peak_input']:.4g}]; a negative rotor speed still gives "
-                         "positive thrust b Omega^2, so the linear law loses its sign)")
+            lines.append(f"  {r['label']}: DIVERGED at t = {r['diverged_at']:g} s ({_divergence_reason(result, run)})")
             continue
         lines.append(f"  {r['label']}: max |x - x*| after {c.duration:g} s = {r['final_max_error']:.3g}; "
-                     f"inputs in [{r['lowest_input']:.4g}, {r['peak_input']:.4g}], saturated in {r['saturated_steps']} steps "
-                     f"(limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}])")
+                     f"inputs in [{r['lowest_input']:.4g}, {r['peak_input']:.4g}] {unit}, saturated in "
+                     f"{r['saturated_steps']} steps (limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit})")
     return "\n".join(lines)
 
 
@@ -186,17 +223,15 @@ def plot(result: LqrResult, folder) -> list[str]:
         for name in ("phi", "theta", "psi"):
             ax[1][col].plot(r.t, np.degrees(r.x[:, idx[name]]), label=name)
         figures_io.label(ax[1][col], "time [s]", "angle [deg]")
+        t_u = r.t[: len(r.u)]
         for j, name in enumerate(result.input_names):
-            ax[2][col].plot(r.t[:-1], r.u[:, j], label=name)
+            ax[2][col].plot(t_u, r.u[:, j], label=name)
         ax[2][col].axhline(result.u_max[0], color="k", ls=":", lw=0.8, label="limit")
         ax[2][col].axhline(result.u_min[0], color="k", ls=":", lw=0.8)
-        unit = "V" if result.input_names[0].startswith("V") else "rad/s"
-        figures_io.label(ax[2][col], "time [s]", f"input [{unit}]")
+        figures_io.label(ax[2][col], "time [s]", f"input [{result.input_unit}]")
     return [figures_io.save(fig, folder, "lqr_hover")]
 
 
 def main(argv: list[str] | None = None) -> int:
     """``quadgen simulate lqr [options]``."""
-    from quadgen.sims.studies import main_for
-
-    return main_for("lqr")(argv)
+    return cli.main(["simulate", "lqr", *(argv or [])])

@@ -18,19 +18,11 @@ import numpy as np
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize, zoh_discretize
 from quadgen.codegen.trim import solve_hover
-from quadgen.model.parameters import Parameters
+from quadgen.model.errors import QuadgenError
 from quadgen.model.quadrotor import build_model
-from quadgen.sims import figures_io
+from quadgen.sims import cli, figures_io
+from quadgen.sims.study_configs import MotorStepConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate
-
-
-@dataclass(frozen=True)
-class MotorStepConfig:
-    params: Parameters
-    motor: int = 1  # which motor (1-4)
-    step_volts: float = 0.5  # [V] added to the hover voltage at t = 0
-    duration: float | None = None  # [s]; default 8 mechanical time constants
-    samples: int = 800
 
 
 @dataclass(frozen=True)
@@ -67,7 +59,13 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
     lin = linearize(fns, trim)
     k = config.motor
     if k not in (1, 2, 3, 4):
-        raise ValueError(f"motor must be 1..4, not {k}")
+        raise QuadgenError(f"--motor {k}: must be 1, 2, 3 or 4")
+    hover_volts = float(trim.u[model.input_index(f"V_{k}")])
+    if config.step_volts < -hover_volts:
+        raise QuadgenError(
+            f"--step {config.step_volts:g} V: would take motor {k} from {hover_volts:.4g} V at hover to "
+            f"{hover_volts + config.step_volts:.4g} V and drive its rotor below zero speed; the rotor of this model "
+            f"does not reverse (thrust b Omega^2), so the largest step down is {-hover_volts:.4g} V")
     rows = [model.state_index(f"Omega_{k}")] + ([model.state_index(f"i_{k}")] if p.options.inductance else [])
     block = lin.A[np.ix_(rows, rows)]
     taus = tuple(sorted(float(-1.0 / e.real) for e in np.linalg.eigvals(block)))
@@ -78,7 +76,7 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
     duration = config.duration or 8 * max(taus)
     u = trim.u.copy()
     u[model.input_index(f"V_{k}")] += config.step_volts
-    progress(f"motor step: motor {k}, +{config.step_volts:g} V for {duration * 1e3:.3g} ms")
+    progress(f"motor step: motor {k}, {config.step_volts:+g} V for {duration * 1e3:.3g} ms")
     sim = simulate(fns, trim.x, [Segment(0.0, tuple(u))], duration, dt=duration / config.samples,
                    rtol=1e-11, atol=1e-11)
     # Linear step response on the same grid (exact ZOH: the input is constant).
@@ -116,7 +114,7 @@ def summary_table(result: MotorStepResult) -> str:
 
 
 def plot(result: MotorStepResult, folder) -> list[str]:
-    fig, ax = figures_io.new_figure(2, title=f"Motor {result.config.motor} voltage step (+{result.config.step_volts:g} V at hover)")
+    fig, ax = figures_io.new_figure(2, title=f"Motor {result.config.motor} voltage step ({result.config.step_volts:+g} V at hover)")
     t_ms = result.run.t * 1e3
     ax[0][0].plot(t_ms, result.speed, label="nonlinear model")
     ax[0][0].plot(t_ms, result.linear_speed, "--", label="linearisation")
@@ -133,6 +131,4 @@ def plot(result: MotorStepResult, folder) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """``quadgen simulate motor [options]``."""
-    from quadgen.sims.studies import main_for
-
-    return main_for("motor")(argv)
+    return cli.main(["simulate", "motor", *(argv or [])])

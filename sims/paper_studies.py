@@ -20,7 +20,8 @@ from quadgen.model import paper_equations as paper
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
-from quadgen.sims import figures_io
+from quadgen.sims import cli, figures_io
+from quadgen.sims.study_configs import PaperStudiesConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_schedule
 
 
@@ -43,18 +44,6 @@ STUDIES = (
     Study("15N-twice", "15 N for 1 s, and again at 3 s for 1 s",
           (ThrustPulse(0.0, 1.0, 15.0), ThrustPulse(3.0, 4.0, 15.0)), 10.0),
 )
-
-
-@dataclass(frozen=True)
-class PaperStudiesConfig:
-    """What to run.  ``max_t_end`` [s] shortens every horizon (tests); ``dt`` is the output spacing."""
-
-    params: Parameters
-    dt: float = 0.01
-    max_t_end: float | None = None
-    motor_in_the_loop: bool = True
-    rtol: float = 1e-12
-    atol: float = 1e-12
 
 
 @dataclass(frozen=True)
@@ -259,6 +248,4 @@ def _plot_motor(s: StudyResult, folder) -> str:
 
 def main(argv: list[str] | None = None) -> int:
     """``quadgen simulate paper [options]``."""
-    from quadgen.sims.studies import main_for
-
-    return main_for("paper")(argv)
+    return cli.main(["simulate", "paper", *(argv or [])])

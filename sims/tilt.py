@@ -22,22 +22,12 @@ import numpy as np
 
 from quadgen.codegen.functions import build_functions
 from quadgen.model.errors import QuadgenError
-from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
-from quadgen.sims import figures_io
+from quadgen.sims import cli, figures_io
+from quadgen.sims.study_configs import TiltConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_to_input
 
 ROTATIONS = ("paper", "exact")
-
-
-@dataclass(frozen=True)
-class TiltConfig:
-    params: Parameters
-    roll_deg: float = 0.0
-    pitch_deg: float = 10.0
-    hold_time: float = 5.0  # [s]
-    rotate_time: float = 0.5  # [s]
-    dt: float = 0.01  # [s] output spacing
 
 
 @dataclass(frozen=True)
@@ -156,6 +146,4 @@ def plot(result: TiltResult, folder) -> list[str]:
 
 def main(argv: list[str] | None = None) -> int:
     """``quadgen simulate tilt [options]``."""
-    from quadgen.sims.studies import main_for
-
-    return main_for("tilt")(argv)
+    return cli.main(["simulate", "tilt", *(argv or [])])

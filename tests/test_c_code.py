@@ -211,41 +211,6 @@ def test_python_access_error_codes(built):
     assert simulate(x.ctypes.data_as(ptr), u.ctypes.data_as(ptr), -1, 0.01, out.ctypes.data_as(ptr)) == 3
 
 
-def test_failed_build_leaves_output_untouched(tmp_path, capsys, monkeypatch):
-    out = tmp_path / "generated"
-    out.mkdir()
-    (out / "keep.txt").write_text("previous output")
-    heavy = tmp_path / "heavy.toml"
-    heavy.write_text((REPO / "model" / "presets" / "paper.toml").read_text().replace("m = 0.53", "m = 2.5"))
-    assert main(["build", "--params", str(heavy), "--out", str(out)]) == 2
-    assert "hover needs" in capsys.readouterr().err
-    monkeypatch.setenv("CC", "false")  # a compiler that always fails
-    assert main(["build", "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "C compilation failed" in err and err.count("\n") == 1
-    assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
-    assert (out / "keep.txt").read_text() == "previous output"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["generated", "heavy.toml"]  # no staging left behind
-
-
-def test_build_cli_replaces_output(tmp_path, capsys):
-    out = tmp_path / "g"
-    out.mkdir()
-    (out / "stale.txt").write_text("old")
-    assert main(["build", "--out", str(out)]) == 0
-    text = capsys.readouterr().out
-    assert "verified against CasADi" in text and "quadrotor.h" in text
-    assert not (out / "stale.txt").exists() and (out / "model.json").exists()
-
-
-def test_build_into_a_file_is_one_line(tmp_path, capsys):
-    target = tmp_path / "not_a_folder"
-    target.write_text("x")
-    assert main(["build", "--out", str(target)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.count("\n") == 0 and "exists and is not a folder" in err and target.read_text() == "x"
-
-
 def test_custom_prefix(tmp_path):
     """Function names use P in lower case, macros in upper case; files are P.h and P.c."""
     out = tmp_path / "g"

@@ -2,9 +2,12 @@
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
+
+from conftest import ALL_CONFIGURATIONS, config_id
 
 from quadgen.codegen.trim import steady_speed
 from quadgen.sims import lqr_hover, motor_step, paper_studies, tilt
@@ -262,3 +265,84 @@ def test_simulate_bad_options_are_one_line(argv, fragment, tmp_path, capsys):
     assert main([*argv, *(["--out", str(tmp_path)] if argv[0] == "simulate" else [])]) == 2
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and fragment in err and "Traceback" not in err
+
+
+# --- guards at the limits of the model ------------------------------------------------------------
+def _params_file(tmp_path, config):
+    """The default preset with the [model] table of ``config``, as a file."""
+    from quadgen.model.presets import preset_path
+
+    text = preset_path().read_text()
+    for key, preset in (("rotation", "paper"), ("inputs", "speed"), ("frame", "plus")):
+        text = text.replace(f'{key} = "{preset}"', f'{key} = "{config[key]}"', 1)
+    text = text.replace("inductance = false", f"inductance = {str(config['inductance']).lower()}", 1)
+    path = tmp_path / f"{config_id(config)}.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
+    """Every study runs, reports and plots in every configuration (short horizons for speed)."""
+    path = _params_file(tmp_path, config)
+    out = tmp_path / "figures"
+    assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json",
+                 "--time", "1", "--duration", "2"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert sorted(data) == ["lqr", "motor", "paper", "tilt"]
+    lqr = data["lqr"]
+    saturated = lqr["runs"][1]
+    assert saturated["diverged_at"] is None and saturated["final_max_error"] is not None
+    assert all(lo >= 0 for lo in lqr["u_min"])
+    assert all(Path(f).is_file() for study in data.values() for f in study["figures"])
+
+
+@pytest.mark.parametrize("inputs,inductance", [("speed", False), ("voltage", False), ("voltage", True)])
+def test_lqr_dt_beyond_the_stable_step_is_refused(inputs, inductance, paper_params, tmp_path, capsys):
+    from quadgen.codegen.functions import build_functions
+    from quadgen.codegen.linearize import linearize
+    from quadgen.codegen.trim import solve_hover
+    from quadgen.model import build_model
+
+    config = dict(rotation="paper", inputs=inputs, frame="plus", inductance=inductance)
+    fns = build_functions(build_model(paper_params.replace(**config)))
+    limit = linearize(fns, solve_hover(fns)).max_stable_dt
+    if not math.isfinite(limit):  # speed inputs: no stable mode at hover, any step is allowed
+        assert inputs == "speed"
+        return
+    path = _params_file(tmp_path, config)
+    assert main(["simulate", "lqr", "--params", str(path), "--dt", f"{1.01 * limit:.6g}", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"{limit:.4g} s" in err and "stable RK4 step" in err
+
+
+def test_lqr_default_step_is_within_the_stable_step(paper_params):
+    config = lqr_hover.LqrConfig(paper_params.replace(inputs="voltage", inductance=True), duration=0.1)
+    step, n_sub = lqr_hover.integration_step(config, 0.79e-3)
+    assert step <= 0.5 * 0.79e-3 and n_sub * step == pytest.approx(config.control_period, rel=1e-15)
+    assert lqr_hover.integration_step(lqr_hover.LqrConfig(paper_params), math.inf) == (0.01, 1)
+
+
+def test_lqr_voltage_messages_name_volts(paper_params, tmp_path):
+    """The unclipped law asks for negative volts from a large upset; the report says so in V."""
+    result = lqr_hover.run(lqr_hover.LqrConfig(paper_params.replace(inputs="voltage"), duration=1.0))
+    unclipped, clipped = result.runs
+    text = lqr_hover.summary_table(result)
+    assert result.input_unit == "V" and "rad/s" not in text.split("gain K")[1].split("\n", 1)[1]
+    assert unclipped.diverged_at is not None and "V;" in text and "negative voltage" in text
+    assert clipped.diverged_at is None and np.all(clipped.u <= result.u_max)
+
+
+def test_motor_step_below_zero_speed_is_refused(paper_params, tmp_path, capsys):
+    from quadgen.codegen.trim import steady_voltage
+
+    omega_h = math.sqrt(paper_params["m"] * paper_params["g"] / (4 * paper_params.b))
+    hover_volts, _ = steady_voltage(paper_params, omega_h)
+    assert main(["simulate", "motor", "--step", "-20", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"{-hover_volts:.4g} V" in err and "does not reverse" in err
+    assert not any(tmp_path.iterdir())
+    # The largest step down is allowed: the rotor coasts to a stop and does not reverse.
+    result = motor_step.run(motor_step.MotorStepConfig(paper_params, step_volts=-hover_volts * (1 - 1e-9)))
+    assert np.all(result.speed >= 0)

@@ -1,0 +1,13 @@
+"""The shipped parameter presets (TOML), found without reading them (no pint, no SymPy)."""
+
+from __future__ import annotations
+
+from importlib import resources
+from pathlib import Path
+
+DEFAULT_PRESET = "paper"
+
+
+def preset_path(name: str = DEFAULT_PRESET) -> Path:
+    """Path of the shipped preset ``name`` (default: the paper's Tables I-III)."""
+    return Path(str(resources.files(__name__).joinpath(f"{name}.toml")))

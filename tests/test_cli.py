@@ -1,0 +1,74 @@
+"""The command line: --version, light imports for --help, degrees for every angle, trim's echo."""
+
+import argparse
+import json
+import math
+import subprocess
+import sys
+from importlib.metadata import version
+
+import numpy as np
+import pytest
+
+from quadgen.sims.cli import build_parser, main
+
+HEAVY = ("sympy", "casadi", "pint", "matplotlib", "scipy", "numpy")
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        main(["--version"])
+    assert exit_.value.code == 0
+    assert capsys.readouterr().out.strip() == f"quadgen {version('quadgen')}"
+
+
+def test_help_and_params_import_nothing_heavy():
+    """--help, <cmd> --help and params answer without SymPy, CasADi, pint or matplotlib (the
+    time is measured in `quadgen bench`, not here)."""
+    probe = ("import sys\n"
+             "from quadgen.sims import cli\n"
+             "for argv in (['--help'], ['simulate', 'all', '--help'], ['build', '--help'], ['params']):\n"
+             "    try:\n"
+             "        cli.main(argv)\n"
+             "    except SystemExit:\n"
+             "        pass\n"
+             f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))\n")
+    proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
+    assert proc.stdout.strip().splitlines()[-1] == "[]"
+
+
+def _angle_options(parser, prefix=()):
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, child in action.choices.items():
+                yield from _angle_options(child, (*prefix, name))
+        elif action.help and any(w in action.help for w in ("angle", "yaw", "roll", "pitch")):
+            yield " ".join(prefix), action
+
+
+def test_every_angle_option_takes_degrees():
+    found = list(_angle_options(build_parser()))
+    assert {opt for _, a in found for opt in a.option_strings} >= {"--yaw", "--roll", "--pitch"}
+    for command, action in found:
+        assert "[deg]" in action.help, f"{command} {action.option_strings[0]}: {action.help}"
+
+
+def test_trim_yaw_in_degrees_echoed_in_text_and_json(capsys):
+    assert main(["trim", "--yaw", "90", "--position", "1", "2", "3", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    psi = data["x"][data["state_names"].index("psi")]
+    assert psi == pytest.approx(math.pi / 2, rel=1e-15)
+    assert data["yaw_deg"] == 90 and data["position_m"] == [1, 2, 3]
+    assert main(["trim", "--yaw", "90", "--position", "1", "2", "3"]) == 0
+    assert "at position (1, 2, 3) m, yaw 90 deg" in capsys.readouterr().out
+
+
+def test_linearize_yaw_in_degrees(capsys):
+    assert main(["linearize", "--yaw", "30", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["x"][data["state_names"].index("psi")] == pytest.approx(math.radians(30), rel=1e-15)
+    # Yawed hover: thrust along z_B is still vertical, so d x_ddot / d theta = g cos(psi) (eq. 9).
+    A = np.array(data["A"])
+    names = data["state_names"]
+    g = 9.81
+    assert A[names.index("x_dot"), names.index("theta")] == pytest.approx(g * math.cos(math.radians(30)), rel=1e-12)
