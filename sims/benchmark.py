@@ -9,7 +9,8 @@ Rows (nanoseconds per RK4 step unless stated):
 * the Python-facing ``simulate`` of the compiled C (ctypes);
 * ``scipy.integrate.solve_ivp`` on the paper's 16 s study (19.8 N for 2 s), with its error
   against the closed form (20)-(23), beside CVODES and the C RK4;
-* the end-to-end time of ``quadgen build``;
+* the end-to-end time of ``quadgen build``, and the start-up of ``quadgen --help``,
+  ``quadgen params`` and ``quadgen simulate all --help`` against the bare interpreter;
 * text bytes at -Os and stack use (-fstack-usage) of ``P_step``, and the same for the float
   build cross-compiled for a Cortex-M4F where ``arm-none-eabi-gcc`` is installed.
 
@@ -40,6 +41,8 @@ BENCH_OPTIONS = dict(rotation="paper", inputs="speed", frame="plus", inductance=
 CORTEX_M4F = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os")
 TARGET_SIM_SPEEDUP = 200.0
 TARGET_BUILD_SECONDS = 2.0
+TARGET_CLI_SECONDS = 0.5
+CLI_LIGHT_COMMANDS = (("--help",), ("params",), ("simulate", "all", "--help"))
 
 
 @dataclass
@@ -136,6 +139,8 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
     cc = c_compiler()
     with tempfile.TemporaryDirectory(prefix="quadgen-bench-") as tmp:
         tmp = Path(tmp)
+        progress("bench: command-line start-up (fresh processes) ...")
+        _cli_startup(report)
         progress("bench: quadgen build, end to end (a fresh process) ...")
         t0 = time.perf_counter()
         _run([sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out")]
@@ -232,6 +237,28 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         else:
             report.add("Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
     return report
+
+
+def _best_wall_time(cmd: list[str], repeats: int = 5) -> float:
+    best = np.inf
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        _run(cmd)
+        best = min(best, time.perf_counter() - t0)
+    return best
+
+
+def _cli_startup(report: BenchReport) -> None:
+    """Wall time of the light commands in a fresh process, best of 5, against ``python -c pass``."""
+    bare = _best_wall_time([sys.executable, "-c", "pass"])
+    report.add("Python: interpreter start-up (python -c pass)", bare * 1e3, "ms", "1 (baseline)")
+    slowest = 0.0
+    for argv in CLI_LIGHT_COMMANDS:
+        seconds = _best_wall_time([sys.executable, "-m", "quadgen.sims.cli", *argv])
+        slowest = max(slowest, seconds)
+        report.add(f"CLI: quadgen {' '.join(argv)}", seconds * 1e3, "ms", f"{seconds / bare:.1f} x start-up")
+    report.checks.append((f"--help, params and <cmd> --help under {TARGET_CLI_SECONDS:g} s",
+                          slowest < TARGET_CLI_SECONDS, f"slowest {slowest:.3f} s"))
 
 
 def _study(report, params, fns, cmodel, simulate, thrust_schedule) -> None:

@@ -11,14 +11,15 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None)
     table = report.table()
     for row in ("generated quadrotor_step", "hand-written RK4", "casadi.Function step", "CasADi map",
-                "C simulate", "solve_ivp", "quadgen build, end to end", "-Os: object text", "stack"):
+                "C simulate", "solve_ivp", "quadgen build, end to end", "-Os: object text", "stack",
+                "interpreter start-up", "CLI: quadgen --help", "CLI: quadgen params"):
         assert row in table, row
     agreement = float(re.search(r"trajectories agree to ([0-9.e+-]+) relative", table).group(1))
     assert agreement < 1e-10  # 2000 RK4 steps of the same equations in another operation order
     errors = {r.name: r.note for r in report.rows if r.name.startswith("16 s study")}
     cvodes = float(re.search(r"max \|z error\| ([0-9.e+-]+) m", errors["16 s study: quadgen CVODES (rtol 1e-12)"]).group(1))
     assert cvodes < 1e-9
-    assert len(report.checks) == 3
+    assert len(report.checks) == 4
 
 
 def test_stack_chain_sums_the_call_chain():
