@@ -1,4 +1,4 @@
-"""Frames and attitude kinematics (MODEL.md "Frames and angles").
+"""Frames and attitude kinematics (docs/conventions.md, "Frames and angles").
 
 Inertial frame z up; ZYX Euler angles (roll phi, pitch theta, yaw psi).
 """

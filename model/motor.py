@@ -1,4 +1,4 @@
-"""The BN12 brushless DC motor with its propeller as load (MODEL.md "The motor", Table III).
+"""The BN12 brushless DC motor with its propeller as load (docs/conventions.md, "Motor model", Table III).
 
 Electrical: L di/dt = V - R i - Ke Omega; with the inductance neglected, i = (V - Ke Omega)/R.
 Mechanical: J Omega_dot = Kt i - d Omega^2, J the whole rotating inertia of one rotor.

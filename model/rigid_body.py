@@ -1,6 +1,6 @@
 """Rigid-body dynamics of the quadrotor: translation (9)-(11) and rotation (3)-(5), (12)-(14).
 
-Two rotational formulations (MODEL.md "Two rotational formulations"):
+Two rotational formulations (docs/conventions.md, "The two rotational formulations"):
 
 * ``paper``: Euler's equations (3)-(5) with the body rates p, q, r replaced by the Euler-angle
   rates, plus the gyroscopic torque (6).  This is the form of eqs. (12)-(14).

@@ -1,4 +1,5 @@
-"""Rotor layout, rotor forces and the mixer (MODEL.md "Rotor layout", "Forces and torques").
+"""Rotor layout, rotor forces and the mixer (docs/conventions.md: "Rotor layout and spin
+directions", "Forces, torques and the mixer").
 
 Paper eqs. (7), (8), (15)-(17).  The mixer is derived from each rotor's position and spin
 direction, not typed in: thrust T_i = b Omega_i^2 along +z_B at r_i gives the moment
@@ -15,7 +16,7 @@ from quadgen.model.frames import rot_z
 
 N_ROTORS = 4
 
-# '+' frame, rotor i at angle ANGLES_PLUS[i] from +x_B about z_B (MODEL.md):
+# '+' frame, rotor i at angle ANGLES_PLUS[i] from +x_B about z_B (docs/conventions.md):
 # rotor 1 at +x_B, 2 at -y_B, 3 at -x_B, 4 at +y_B.
 _ANGLES_PLUS = (0, -sp.pi / 2, sp.pi, sp.pi / 2)
 # Spin direction s_i: +1 counter-clockwise seen from above (spin vector +z_B), -1 clockwise.

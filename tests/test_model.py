@@ -38,7 +38,7 @@ def _hover_point(model):
 
 
 def test_paper_form_equals_hand_derivation(model_factory):
-    """Speed inputs, '+' frame, paper form, derived by hand under MODEL.md's conventions."""
+    """Speed inputs, '+' frame, paper form, derived by hand under the conventions of docs/conventions.md."""
     m = model_factory(rotation="paper", inputs="speed", frame="plus")
     S = {n: m.symbol(n) for n in ("phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot",
                                   "m", "g", "Ix", "Iy", "Iz", "l", "b", "d", "J_rot")}
