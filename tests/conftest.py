@@ -20,6 +20,22 @@ ALL_CONFIGURATIONS = [
 ]
 
 
+def z_after_burn(m: float, g: float, thrust: float, t_burn: float, t: float) -> float:
+    """Altitude [m] at t >= t_burn from rest at z = 0: thrust [N] for t_burn [s], then free flight.
+
+    By hand, from eq. (11) at level attitude: a = thrust/m - g during the burn, so
+    z(t_burn) = a t_burn^2 / 2 and v(t_burn) = a t_burn; afterwards z'' = -g.
+    """
+    a = thrust / m - g
+    coast = t - t_burn
+    return 0.5 * a * t_burn**2 + a * t_burn * coast - 0.5 * g * coast**2
+
+
+def z16_of_the_paper(params) -> float:
+    """The paper's main study: 19.8 N for 2 s, z at 16 s (the paper prints -134.49 m)."""
+    return z_after_burn(params["m"], params["g"], 19.8, 2.0, 16.0)
+
+
 def config_id(c: dict) -> str:
     return f"{c['rotation']}-{c['inputs']}-{c['frame']}" + ("-L" if c["inductance"] else "")
 

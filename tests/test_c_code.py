@@ -14,7 +14,6 @@ from conftest import ALL_CONFIGURATIONS, config_id
 from quadgen.codegen.build import build, random_operating_points
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel
 from quadgen.model import load_parameters
-from quadgen.sims.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 C_TESTS = Path(__file__).parent / "c"

@@ -5,6 +5,9 @@ from pathlib import Path
 
 import pytest
 
+from quadgen.model import load_parameters
+from conftest import z16_of_the_paper
+
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -12,7 +15,7 @@ def test_readme_python_example_runs():
     block = re.search(r"```python\n(.*?)```", README.read_text(), re.S).group(1)
     namespace: dict = {}
     exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the project's own docs
-    assert namespace["run"].state("z")[-1] == pytest.approx(-134.925283, abs=1e-6)
+    assert namespace["run"].state("z")[-1] == pytest.approx(z16_of_the_paper(load_parameters()), abs=1e-6)
     assert namespace["lin"].Ad.shape == (12, 12)
 
 

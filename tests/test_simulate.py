@@ -3,6 +3,9 @@
 import numpy as np
 import pytest
 
+from quadgen.model import load_parameters
+from conftest import z16_of_the_paper
+
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.errors import QuadgenError
 from quadgen.sims.simulate import Segment, simulate, thrust_schedule
@@ -40,7 +43,7 @@ def test_the_19_8_newton_study_ends_at_the_closed_form(functions_factory):
     pulses, t_end = STUDIES["19.8N-2s"]
     fns = functions_factory(rotation="paper", inputs="wrench", frame="plus")
     run = simulate(fns, np.zeros(12), thrust_schedule(fns, pulses, t_end), t_end)
-    assert run.state("z")[-1] == pytest.approx(-134.925283, abs=1e-6)
+    assert run.state("z")[-1] == pytest.approx(z16_of_the_paper(load_parameters()), abs=1e-6)
     assert run.t[-1] == 16.0
 
 

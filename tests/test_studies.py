@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from quadgen.model import load_parameters
+from conftest import ALL_CONFIGURATIONS, config_id, z16_of_the_paper
 
 from quadgen.codegen.trim import steady_speed
 from quadgen.sims import lqr_hover, motor_step, paper_studies, tilt
@@ -38,7 +39,7 @@ def test_paper_studies_match_the_closed_forms(paper_result, paper_params):
         assert s.max_error < 1e-9, (s.study.name, s.max_error)
         assert s.max_acceleration_error < 1e-12
     main = by_key["19.8N"]
-    assert main.z_end == pytest.approx(-134.925283, abs=1e-6)
+    assert main.z_end == pytest.approx(z16_of_the_paper(load_parameters()), abs=1e-6)
     a = 19.8 / m - g  # hand: apex = z(2) + v(2)^2 / (2 g), at t = 2 + v(2)/g
     assert main.apex == pytest.approx(0.5 * a * 4 + (2 * a) ** 2 / (2 * g), rel=1e-12)
     assert main.t_apex == pytest.approx(2 + 2 * a / g, rel=1e-12)
@@ -101,14 +102,14 @@ def test_simulate_paper_cli_json(tmp_path, capsys):
             assert key in s
     main_study = data["studies"][1]
     assert main_study["thrust"] == [[0.0, 2.0, 19.8]]
-    assert main_study["z_end"] == pytest.approx(-134.925283, abs=1e-6)
+    assert main_study["z_end"] == pytest.approx(z16_of_the_paper(load_parameters()), abs=1e-6)
     assert [s["feasible"] for s in data["studies"]] == [True, False, False, True]
 
 
 def test_simulate_paper_cli_table(tmp_path, capsys):
     assert main(["simulate", "paper", "--out", str(tmp_path), "--no-motor"]) == 0
     out = capsys.readouterr().out
-    assert "apex about 209 m" in out and "-134.49 m" in out and "-134.925283" in out
+    assert "apex about 209 m" in out and "-134.49 m" in out and f"{z16_of_the_paper(load_parameters()):.6f}" in out
 
 
 # --- tilt ----------------------------------------------------------------------------------------
