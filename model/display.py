@@ -9,12 +9,20 @@ from quadgen.model.quadrotor import QuadrotorModel
 
 
 def parameter_table(params: Parameters) -> str:
-    """The primary parameters (SI) with unit and source, then the derived quantities."""
-    lines = [f"Parameters ({params.source}, sha256 {params.sha256[:12]})",
+    """The primary parameters (SI) with unit and source, then the derived quantities.
+
+    A value changed by :meth:`Parameters.replace` shows ``replace()`` as its source.
+    """
+    where = f"{params.source}, sha256 {params.sha256[:12]}"
+    if params.changes:  # the hash is of the file as read, not of the changed set
+        where = f"{params.source}; sha256 {params.sha256[:12]} is of {params.file}, before the changes"
+    lines = [f"Parameters ({where})",
              f"  {'key':<24}{'value':>14}  {'unit':<10} {'source':<16} description"]
+    changed = dict(params.changes)
     for spec in NUMERIC_PARAMETERS:
+        origin = "replace()" if spec.key in changed else spec.source
         lines.append(f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
-                     f"{spec.source:<16} {spec.description}")
+                     f"{origin:<16} {spec.description}")
     lines.append("Derived")
     for q in params.derived():
         lines.append(f"  {q.name:<24}{q.value:>14.6g}  {q.unit:<10} {q.formula}")

@@ -14,6 +14,7 @@ import dataclasses
 import difflib
 import hashlib
 import math
+import numbers
 import tomllib
 import warnings
 from dataclasses import dataclass, field
@@ -77,49 +78,13 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("motor", "rated_speed", "rad/s", "rated speed", "Table III"),
     ParameterSpec("motor", "no_load_speed", "rad/s", "no-load speed at V_nom", "Table III"),
     ParameterSpec("motor", "R", "ohm", "terminal resistance", "Table III"),
-    ParameterSpec("motor", "L", "H", "terminal inductance", "Table III"),
+    ParameterSpec("motor", "L", "H", "terminal inductance", "Table III", positive=False),
     ParameterSpec("motor", "Ke", "V*s/rad", "back-EMF constant", "Table III"),
     ParameterSpec("motor", "Kt", "N*m/A", "torque constant", "Table III"),
-    ParameterSpec("motor", "Jr", "kg*m^2", "rotor inertia of the motor", "Table III"),
+    ParameterSpec("motor", "Jr", "kg*m^2", "rotor inertia of the motor", "Table III", positive=False),
 )
 
 SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in NUMERIC_PARAMETERS})
-
-OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType({
-    "model.rotation": ("paper", "exact"),
-    "model.inputs": ("wrench", "speed", "voltage"),
-    "model.frame": ("plus", "x"),
-    "model.inductance": (False, True),
-    "codegen.real": ("double", "float"),
-})
-
-# Every section and key the file may hold; `None` marks a key with a default.
-_OPTION_DEFAULTS = {
-    "model.rotation": "paper",
-    "model.inputs": "speed",
-    "model.frame": "plus",
-    "model.inductance": False,
-    "codegen.prefix": "quadrotor",
-    "codegen.substeps": 1,
-    "codegen.real": "double",
-}
-_REQUIRED_OPTIONS = ("model.rotation", "model.inputs", "model.frame")
-
-SCHEMA_KEYS: tuple[str, ...] = tuple(
-    [f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS)
-)
-
-C_KEYWORDS = frozenset(
-    "auto break case char const continue default do double else enum extern float for goto if "
-    "inline int long register restrict return short signed sizeof static struct switch typedef "
-    "union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic "
-    "_Generic _Noreturn _Static_assert _Thread_local".split()
-)
-
-# Self-consistency checks that warn: relative difference allowed.
-KE_KT_TOLERANCE = 1e-3
-NO_LOAD_TOLERANCE = 0.10
-
 
 @dataclass(frozen=True)
 class ModelOptions:
@@ -140,6 +105,42 @@ class CodegenOptions:
     real: str = "double"
 
 
+OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType({
+    "model.rotation": ("paper", "exact"),
+    "model.inputs": ("wrench", "speed", "voltage"),
+    "model.frame": ("plus", "x"),
+    "model.inductance": (False, True),
+    "codegen.real": ("double", "float"),
+})
+
+# Every option key and its default: the field defaults of the two dataclasses above, which
+# are the values of the shipped preset (a test checks this).  Every option may be omitted.
+_OPTION_DEFAULTS = {f"{section}.{f.name}": f.default
+                    for section, cls in (("model", ModelOptions), ("codegen", CodegenOptions))
+                    for f in dataclasses.fields(cls)}
+
+SCHEMA_KEYS: tuple[str, ...] = tuple(
+    [f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS)
+)
+
+# The short names that :meth:`Parameters.replace` takes, each with its ``section.key``.
+_REPLACE_KEYS: Mapping[str, str] = MappingProxyType({k.split(".")[1]: k for k in SCHEMA_KEYS})
+
+# Inputs under which the rotor speeds are states (MODEL.md "Rotor angular momentum").
+ROTOR_SPEED_STATE_INPUTS = ("voltage",)
+
+C_KEYWORDS = frozenset(
+    "auto break case char const continue default do double else enum extern float for goto if "
+    "inline int long register restrict return short signed sizeof static struct switch typedef "
+    "union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic "
+    "_Generic _Noreturn _Static_assert _Thread_local".split()
+)
+
+# Self-consistency checks that warn: relative difference allowed.
+KE_KT_TOLERANCE = 1e-3
+NO_LOAD_TOLERANCE = 0.10
+
+
 @dataclass(frozen=True)
 class DerivedQuantity:
     """A value computed from the primary parameters, with its unit and formula."""
@@ -157,13 +158,20 @@ class Parameters:
     Attributes
     ----------
     source : str
-        The file's path, or ``preset:paper`` for the shipped default.
+        What the set is, as shown in ``quadgen show``, the C header and ``model.json``: the
+        file's path (or ``preset:paper`` for the shipped default), followed by
+        ``with k = v, ...`` once :meth:`replace` has changed a value.
     sha256 : str
-        Hash of the file's bytes (identifies the input of generated code).
+        Hash of the bytes of ``file``, the file as read, before any :meth:`replace`.
     options : ModelOptions
     codegen : CodegenOptions
     values : Mapping[str, float]
         Primary numeric parameters by key (``m``, ``Ix``, ``CT``, ...), SI units.
+    file : str
+        The file's path, or ``preset:paper``, without the changes.
+    changes : tuple[tuple[str, object], ...]
+        ``(key, value)`` for every key whose value :meth:`replace` changed from the file's,
+        in schema order; numbers in SI units.  Empty for a set read from a file.
     """
 
     source: str
@@ -171,6 +179,8 @@ class Parameters:
     options: ModelOptions
     codegen: CodegenOptions
     values: Mapping[str, float] = field(repr=False)
+    file: str = ""
+    changes: tuple[tuple[str, object], ...] = ()
 
     def __getitem__(self, key: str) -> float:
         return self.values[key]
@@ -210,22 +220,30 @@ class Parameters:
     def replace(self, **changes) -> "Parameters":
         """A copy with model options, codegen options or numeric values changed.
 
-        Keys of :class:`ModelOptions` and :class:`CodegenOptions` go there; any other key
-        must be a numeric parameter.  Used by sweeps and tests; validation is repeated.
+        Keys are the names inside their sections (``m``, ``inputs``, ``substeps``, ...); a
+        number may carry a unit as in a file (``m="2 kg"``).  The new set is validated by
+        the same code as a file, so a bad value raises the :class:`ParameterError` the file
+        would give.  Options that depend on each other change together, for example
+        ``replace(inputs="speed", inductance=False)`` on a set with modelled inductance.
+        The changed keys are recorded in ``changes`` and ``source``; ``sha256`` stays that of
+        the file.
+
+        Raises
+        ------
+        ParameterError
+            For an unknown key or an invalid value.
         """
-        opts = {k: changes.pop(k) for k in list(changes) if k in ModelOptions.__dataclass_fields__}
-        cg = {k: changes.pop(k) for k in list(changes) if k in CodegenOptions.__dataclass_fields__}
-        for k in changes:
-            if k not in SPEC_BY_KEY:
-                raise KeyError(k)
-        new = dataclasses.replace(
-            self,
-            options=dataclasses.replace(self.options, **opts),
-            codegen=dataclasses.replace(self.codegen, **cg),
-            values=MappingProxyType({**self.values, **changes}),
-        )
-        _validate_whole(new)
-        return new
+        table = _as_table(self)
+        for key, value in changes.items():
+            if key not in _REPLACE_KEYS:
+                raise ParameterError(self.source, key, value, f"unknown key{_nearest(key, sorted(_REPLACE_KEYS))}")
+            section, name = _REPLACE_KEYS[key].split(".")
+            table[section][name] = value
+        new = _from_table(table, self.source, self.sha256)
+        merged = dict(self.changes)
+        merged.update((k, _value_of(new, k)) for k in changes if _value_of(new, k) != _value_of(self, k))
+        recorded = tuple((k, merged[k]) for k in _REPLACE_KEYS if k in merged)
+        return dataclasses.replace(new, source=_describe(self.file, recorded), file=self.file, changes=recorded)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -259,7 +277,17 @@ def load_parameters(path: str | Path | None = None) -> Parameters:
 
 
 def parse_parameters(table: Mapping, source: str, sha256: str = "") -> Parameters:
-    """Validate an already-parsed TOML table (see :func:`load_parameters`)."""
+    """Validate an already-parsed TOML table (see :func:`load_parameters`).
+
+    Warns (:class:`QuadgenWarning`) about motor data that disagree with themselves.
+    """
+    params = _from_table(table, source, sha256)
+    _warn_inconsistencies(params)
+    return params
+
+
+def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
+    """Every check of a file or of :meth:`Parameters.replace`: one code path for both."""
     _reject_unknown_keys(table, source)
     values = {}
     for spec in NUMERIC_PARAMETERS:
@@ -276,29 +304,43 @@ def parse_parameters(table: Mapping, source: str, sha256: str = "") -> Parameter
     for key, default in _OPTION_DEFAULTS.items():
         section_name, name = key.split(".")
         section = table.get(section_name, {})
-        if name not in section:
-            if key in _REQUIRED_OPTIONS:
-                choices = " | ".join(repr(c) for c in OPTION_CHOICES[key])
-                raise ParameterError(source, key, NO_VALUE, f"missing; it is required, one of {choices}")
-            opts[key] = default
-            continue
-        opts[key] = _check_option(key, section[name], source)
+        opts[name] = _check_option(key, section[name], source) if name in section else default
 
     params = Parameters(
         source=source,
         sha256=sha256,
-        options=ModelOptions(
-            rotation=opts["model.rotation"], inputs=opts["model.inputs"],
-            frame=opts["model.frame"], inductance=opts["model.inductance"],
-        ),
-        codegen=CodegenOptions(
-            prefix=opts["codegen.prefix"], substeps=opts["codegen.substeps"], real=opts["codegen.real"],
-        ),
+        options=ModelOptions(**{f.name: opts[f.name] for f in dataclasses.fields(ModelOptions)}),
+        codegen=CodegenOptions(**{f.name: opts[f.name] for f in dataclasses.fields(CodegenOptions)}),
         values=MappingProxyType(values),
+        file=source,
     )
     _validate_whole(params)
-    _warn_inconsistencies(params)
     return params
+
+
+def _as_table(params: Parameters) -> dict:
+    """The set as a TOML table of SI numbers, which :func:`_from_table` reads back unchanged."""
+    table: dict = {}
+    for short, key in _REPLACE_KEYS.items():
+        section = key.split(".")[0]
+        table.setdefault(section, {})[short] = _value_of(params, short)
+    return table
+
+
+def _value_of(params: Parameters, short: str):
+    section = _REPLACE_KEYS[short].split(".")[0]
+    if section == "model":
+        return getattr(params.options, short)
+    if section == "codegen":
+        return getattr(params.codegen, short)
+    return params.values[short]
+
+
+def _describe(file: str, changes: tuple[tuple[str, object], ...]) -> str:
+    """``file with k = v, ...``: the set's name once values are changed (byte-stable text)."""
+    if not changes:
+        return file
+    return f"{file} with " + ", ".join(f"{k} = {_toml_literal(v)}" for k, v in changes)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -331,18 +373,22 @@ def _nearest(word: str, candidates, prefix: str = "") -> str:
 
 def _to_si(value, spec: ParameterSpec, source: str) -> float:
     key = f"{spec.section}.{spec.key}"
-    if isinstance(value, bool) or not isinstance(value, (int, float, str)):
-        raise ParameterError(source, key, value, f"must be a number or a string with a unit, in {_unit_text(spec.unit)}")
+    unit = _unit_text(spec.unit)
+    if isinstance(value, bool) or not isinstance(value, (numbers.Real, str)):
+        raise ParameterError(source, key, value, f"must be a number or a string with a unit, in {unit}")
     if isinstance(value, str):
+        if spec.unit and _is_plain_number(value):
+            raise ParameterError(source, key, value, f"no unit was given; write {float(value)!r} "
+                                                     f"(SI, {unit}) or \"{value.strip()} {spec.unit}\"")
         try:
             quantity = _UREG.Quantity(value)
         except Exception:
-            raise ParameterError(source, key, value, f"not a number with a unit (expected {_unit_text(spec.unit)})") from None
+            raise ParameterError(source, key, value, f"not a number with a unit (expected {unit})") from None
         try:
             number = float(quantity.to(spec.unit or "dimensionless").magnitude)
         except pint.DimensionalityError:
             raise ParameterError(source, key, value,
-                                 f"unit of the wrong dimension: {quantity.units:~} cannot be converted to {_unit_text(spec.unit)}") from None
+                                 f"unit of the wrong dimension: {quantity.units} cannot be converted to {unit}") from None
     else:
         number = float(value)
     if not math.isfinite(number):
@@ -352,6 +398,14 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
     if number < 0:
         raise ParameterError(source, key, value, f"must be >= 0 ({spec.description})")
     return number
+
+
+def _is_plain_number(text: str) -> bool:
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
 
 
 def _check_option(key: str, value, source: str):
@@ -373,20 +427,42 @@ def _check_option(key: str, value, source: str):
 
 
 def _toml_literal(value) -> str:
+    """A value as TOML writes it: ``true``, ``"voltage"``, ``4``, ``2.0`` (repr of a float)."""
     if isinstance(value, bool):
         return "true" if value else "false"
-    return f'"{value}"'
+    if isinstance(value, str):
+        return f'"{value}"'
+    return repr(value)
 
 
 def _validate_whole(params: Parameters) -> None:
-    """Checks across keys: the triangle inequality of the principal inertias."""
-    v = params.values
+    """Checks across keys: options that need each other, the motor values the chosen inputs
+    need (MODEL.md "The motor", "Rotor angular momentum"), and the triangle inequality of the
+    principal inertias."""
+    o, v, source = params.options, params.values, params.source
+    if o.inductance and o.inputs != "voltage":
+        raise ParameterError(
+            source, "model.inductance", o.inductance,
+            f'the winding inductance is modelled only with model.inputs = "voltage" (the winding '
+            f'currents are then states), but model.inputs is {_toml_literal(o.inputs)}; '
+            f'set inputs = "voltage" or inductance = false')
+    if o.inductance and v["L"] <= 0:
+        raise ParameterError(
+            source, "motor.L", v["L"],
+            "must be > 0 [H] when the inductance is modelled (inputs = \"voltage\", inductance = true): "
+            "L di/dt = V - R i - Ke Omega needs an inductance; set inductance = false to neglect it")
+    if o.inputs in ROTOR_SPEED_STATE_INPUTS and params.J_rot <= 0:
+        raise ParameterError(
+            source, "motor.Jr", v["Jr"],
+            f"J_rot = motor.Jr + propeller.J = {params.J_rot:g} [kg*m^2] must be > 0 with model.inputs = "
+            f"{_toml_literal(o.inputs)}: the rotor speeds are states, and J_rot dOmega/dt = Kt i - d Omega^2 "
+            f"needs a rotating inertia (J_rot = 0 is valid with speed or wrench inputs)")
     inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}
     for big in inertias:
         a, b = (k for k in inertias if k != big)
         if inertias[a] + inertias[b] < inertias[big]:
             raise ParameterError(
-                params.source, f"body.{big}", inertias[big],
+                source, f"body.{big}", inertias[big],
                 f"violates the triangle inequality of principal inertias: {a} + {b} = "
                 f"{inertias[a] + inertias[b]:g} < {big}; no rigid body has these inertias",
             )

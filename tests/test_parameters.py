@@ -1,11 +1,13 @@
 """Parameter files: units, derived values, and one clear error line for every bad input."""
 
 import math
+import sys
 import warnings
 
 import pytest
 
 from quadgen.model import QuadgenWarning, load_parameters
+from quadgen.model.errors import ParameterError
 from quadgen.model.parameters import preset_path
 from quadgen.sims.cli import main
 
@@ -67,7 +69,6 @@ def _replace(old, new):
 
 BAD_INPUTS = {
     "missing key": (_replace("Iz = 8.9e-3 ", "# Iz "), ["body.Iz", "missing"]),
-    "missing option": (_replace('frame = "plus" ', "# frame "), ["model.frame", "missing"]),
     "unknown key": (_replace("Ix = 5e-3", "Ix = 5e-3\nIxx = 1.0"), ["body.Ixx", "unknown", "body.Ix"]),
     "unknown section": (PRESET + "\n[bodyy]\n", ["bodyy", "unknown section", "body"]),
     "not a number": (_replace("m = 0.53", 'm = "heavy"'), ["body.m", "'heavy'", "not a number"]),
@@ -88,6 +89,24 @@ BAD_INPUTS = {
     "prefix keyword": (_replace('prefix = "quadrotor"', 'prefix = "static"'), ["codegen.prefix", "'static'", "keyword"]),
     "substeps zero": (_replace("substeps = 1", "substeps = 0"), ["codegen.substeps", "0", ">= 1"]),
     "invalid toml": ("[body\nm = 1", ["not valid TOML"]),
+    "inductance without voltage inputs": (_replace("inductance = false", "inductance = true"),
+                                          ["model.inductance", "True", 'model.inputs is "speed"', 'inputs = "voltage"']),
+    "zero inductance where modelled": (_replace('L = "0.254 mH"', "L = 0")
+                                       .replace('inputs = "speed"', 'inputs = "voltage"').replace("inductance = false", "inductance = true"),
+                                       ["motor.L", "0.0", "> 0", "inductance = false"]),
+    "negative inductance": (_replace('L = "0.254 mH"', 'L = "-0.254 mH"'), ["motor.L", "'-0.254 mH'", ">= 0"]),
+    "zero rotating inertia with voltage inputs": (_replace('Jr = "2.82 g*cm^2"', "Jr = 0").replace('inputs = "speed"', 'inputs = "voltage"'),
+                                                  ["motor.Jr", "0.0", "J_rot", "propeller.J", "> 0", "rotor speeds are states",
+                                                   "rotating inertia"]),
+    "negative rotor inertia": (_replace('Jr = "2.82 g*cm^2"', "Jr = -1e-7"), ["motor.Jr", "-1e-07", ">= 0"]),
+    "mass as a string without unit": (_replace("m = 0.53", 'm = "0.53"'),
+                                      ["body.m", "'0.53'", "no unit was given", "write 0.53", '"0.53 kg"']),
+    "inertia as a string without unit": (_replace("Ix = 5e-3", 'Ix = "5e-3"'), ["body.Ix", "no unit", '"5e-3 kg*m^2"']),
+    "dimensionless unit for a mass": (_replace("m = 0.53", 'm = "0.53 dimensionless"'),
+                                      ["body.m", "dimensionless cannot be converted to [kg]"]),
+    "unit on a pure number": (_replace("CT = 0.121", 'CT = "0.121 m"'), ["propeller.CT", "meter cannot be converted", "[dimensionless]"]),
+    "empty string": (_replace("m = 0.53", 'm = ""'), ["body.m", "''"]),
+    "section not a table": ("codegen = 1\n" + PRESET[:PRESET.index("[codegen]")], ["codegen = 1", "must be a table ([codegen])"]),
 }
 
 
@@ -134,3 +153,170 @@ def test_params_command_prints_a_loadable_preset(tmp_path, capsys):
     path.write_text(capsys.readouterr().out)
     mine, preset = load_parameters(path), load_parameters()
     assert dict(mine.values) == dict(preset.values) and mine.sha256 == preset.sha256
+
+
+def test_bad_input_messages_have_no_double_spaces_or_empty_names(tmp_path, capsys):
+    """Every message of the bad inputs above reads cleanly: no "  ", no empty quotes or names."""
+    for case, (text, _) in sorted(BAD_INPUTS.items()):
+        line = _run_bad(tmp_path, capsys, text)
+        message = line.removeprefix("quadgen: error: ")
+        assert "  " not in message, (case, line)
+        assert "''" not in message.replace("= ''", "") and '""' not in message, (case, line)
+        assert ": :" not in message and " .:" not in message and not message.endswith(":"), (case, line)
+    for case, (changes, _) in sorted(REPLACE_CASES.items()):
+        with pytest.raises(ParameterError) as caught:
+            load_parameters().replace(**changes)
+        assert "  " not in str(caught.value) and '""' not in str(caught.value), (case, caught.value)
+
+
+# --- what is accepted ----------------------------------------------------------------------------
+def _write(tmp_path, text, name="p.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+def test_model_and_codegen_tables_may_be_omitted(tmp_path):
+    """Defaults of an omitted [model] key are those of the shipped preset, read here from its TOML."""
+    import tomllib
+
+    preset = tomllib.loads(PRESET)
+    without = PRESET[:PRESET.index("[model]")] + PRESET[PRESET.index("[body]"):PRESET.index("[codegen]")]
+    p = load_parameters(_write(tmp_path, without))
+    for key, value in preset["model"].items():
+        assert getattr(p.options, key) == value, key
+    for key, value in preset["codegen"].items():
+        assert getattr(p.codegen, key) == value, key
+    only_frame = without.replace("[body]", '[model]\nframe = "x"\n\n[body]')
+    q = load_parameters(_write(tmp_path, only_frame, "x.toml"))
+    assert q.options.frame == "x" and q.options.rotation == preset["model"]["rotation"]
+    assert q.options.inputs == preset["model"]["inputs"] and q.options.inductance is False
+
+
+def test_plain_number_string_is_accepted_for_dimensionless_values(tmp_path):
+    p = load_parameters(_write(tmp_path, _replace("CT = 0.121", 'CT = "0.121"')))
+    assert p["CT"] == 0.121
+
+
+@pytest.mark.parametrize("inputs", ["speed", "voltage"])
+def test_zero_inductance_is_accepted_where_it_is_not_modelled(tmp_path, inputs):
+    p = load_parameters(_write(tmp_path, _replace('L = "0.254 mH"', "L = 0").replace('inputs = "speed"', f'inputs = "{inputs}"')))
+    assert p["L"] == 0.0 and not p.options.inductance
+    assert {q.name: q.value for q in p.derived()}["tau_e"] == 0.0
+
+
+JR_ZERO = _replace('Jr = "2.82 g*cm^2"', "Jr = 0")
+
+
+@pytest.mark.parametrize("inputs", ["speed", "wrench"])
+def test_zero_rotating_inertia_is_a_valid_vehicle_without_rotor_states(tmp_path, capsys, inputs):
+    path = _write(tmp_path, JR_ZERO.replace('inputs = "speed"', f'inputs = "{inputs}"'))
+    p = load_parameters(path)
+    assert p.J_rot == 0.0
+    derived = {q.name: q.value for q in p.derived()}
+    # tau_m = J_rot R / (Kt Ke) = 0: no mechanical lag; tau_e = L/R does not involve J_rot.
+    assert derived["tau_m"] == 0.0 and derived["tau_e"] == pytest.approx(0.254e-3 / 0.953, rel=1e-12)
+    assert main(["show", "--params", str(path)]) == 0
+    assert "J_rot" in capsys.readouterr().out
+
+
+def test_zero_rotating_inertia_speed_mode_trims_and_builds(tmp_path, capsys):
+    """Hover does not involve J_rot: each rotor gives m g / 4, so Omega = sqrt(m g / (4 b))."""
+    import json
+
+    path = _write(tmp_path, JR_ZERO)
+    p = load_parameters(path)
+    assert main(["trim", "--params", str(path), "--json"]) == 0
+    trim = json.loads(capsys.readouterr().out)
+    hover = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    speeds = [r["speed_rad_s"] for r in trim["rotors"]]
+    # Converged to rounding: the z row balances T/m against g, so a few ulp of g [m/s^2].
+    assert trim["residual"] <= 8 * math.ulp(p["g"])
+    # dOmega/Omega = (1/2) da/g from the residual (<= 4 eps), plus the ~10 roundings of b and
+    # of the reference sqrt(m g / (4 b)): 64 eps covers both.
+    assert speeds == pytest.approx([hover] * 4, rel=64 * sys.float_info.epsilon)
+    out = tmp_path / "gen"
+    assert main(["build", "--params", str(path), "--out", str(out)]) == 0
+    model = json.loads((out / "model.json").read_text())
+    assert {d["name"]: d["value"] for d in model["derived"]}["J_rot"] == 0.0
+    assert model["parameter_file"] == str(path)
+
+
+# --- Parameters.replace: the loader's checks, and an honest record of the change ------------------
+REPLACE_CASES = {
+    "rotation": (dict(rotation="bogus"), ('rotation = "paper"', 'rotation = "bogus"')),
+    "prefix": (dict(prefix="static"), ('prefix = "quadrotor"', 'prefix = "static"')),
+    "substeps": (dict(substeps=0), ("substeps = 1", "substeps = 0")),
+    "negative mass": (dict(m=-1), ("m = 0.53", "m = -1")),
+    "nan mass": (dict(m=float("nan")), ("m = 0.53", "m = nan")),
+    "mass without unit": (dict(m="0.53"), ("m = 0.53", 'm = "0.53"')),
+    "inductance in speed mode": (dict(inductance=True), ("inductance = false", "inductance = true")),
+    "zero rotor inertia in voltage mode": (dict(inputs="voltage", Jr=0.0),
+                                           ('Jr = "2.82 g*cm^2"', 'Jr = 0.0\n[model]\ninputs = "voltage"')),
+}
+
+
+@pytest.mark.parametrize("case", sorted(REPLACE_CASES))
+def test_replace_raises_what_the_file_gives(tmp_path, capsys, case):
+    changes, (old, new) = REPLACE_CASES[case]
+    good = _write(tmp_path, PRESET, "bad.toml")  # the path _run_bad writes, so both name one file
+    with pytest.raises(ParameterError) as caught:
+        load_parameters(good).replace(**changes)
+    text = _replace(old, new)
+    if "[model]\ninputs" in new:  # move the option into the existing [model] table
+        text = _replace(old, new.split("\n")[0]).replace('inputs = "speed"', 'inputs = "voltage"')
+    line = _run_bad(tmp_path, capsys, text)
+    assert line == f"quadgen: error: {caught.value}"
+
+
+def test_replace_rejects_unknown_keys(paper_params):
+    with pytest.raises(ParameterError, match=r"^preset:paper: Ixx = 1: unknown key; did you mean 'Ix'\?$"):
+        paper_params.replace(Ixx=1)
+    with pytest.raises(ParameterError, match=r"^preset:paper: foo = 1: unknown key; valid: .*\bm\b.*substeps"):
+        paper_params.replace(foo=1)
+
+
+def test_replace_records_only_what_changed(paper_params):
+    p = paper_params
+    assert p.replace(m=0.53, inputs="speed") == p  # same values: nothing recorded
+    heavy = p.replace(m=2.0)
+    assert heavy.source == "preset:paper with m = 2.0" and heavy.file == "preset:paper"
+    assert heavy.changes == (("m", 2.0),) and heavy.sha256 == p.sha256 and heavy["m"] == 2.0
+    # A unit string is converted as in a file, and recorded in SI.
+    assert p.replace(m="2000 g").source == heavy.source
+    # Chained replaces accumulate in schema order, whatever the order of the calls.
+    one = p.replace(substeps=4, m=2.0, Ix=6e-3)
+    two = p.replace(Ix=6e-3).replace(substeps=4).replace(m=2.0)
+    assert one.source == two.source == "preset:paper with m = 2.0, Ix = 0.006, substeps = 4"
+    assert one == two
+    assert heavy.replace(m=3.0).source == "preset:paper with m = 3.0"
+
+
+def test_replace_changes_dependent_options_together(paper_params):
+    coil = paper_params.replace(inputs="voltage", inductance=True)
+    assert coil.source == 'preset:paper with inputs = "voltage", inductance = true'
+    with pytest.raises(ParameterError, match=r"model\.inductance = True: .*inductance = false"):
+        coil.replace(inputs="speed")
+    back = coil.replace(inputs="speed", inductance=False)
+    assert back.options == paper_params.options and back.values == paper_params.values
+
+
+def test_changed_set_is_named_in_show_header_and_model_json(paper_params, tmp_path):
+    import json
+
+    from quadgen.codegen.build import build
+    from quadgen.model.display import parameter_table
+
+    # 2 kg hovers at 14.7 V per motor, so the supply is doubled as well.
+    heavy = paper_params.replace(m=2.0, V_nom=24.0)
+    table = parameter_table(heavy)
+    assert table.splitlines()[0] == (f"Parameters (preset:paper with m = 2.0, V_nom = 24.0; sha256 {paper_params.sha256[:12]} "
+                                     "is of preset:paper, before the changes)")
+    mass_row = next(r for r in table.splitlines() if r.strip().startswith("body.m "))
+    assert "replace()" in mass_row and "Table I" not in mass_row
+    result = build(heavy, tmp_path / "gen", verify=False)
+    header = (result.out_dir / "quadrotor.h").read_text()
+    assert "from preset:paper with m = 2.0, V_nom = 24.0 (sha256" in header
+    model = json.loads((result.out_dir / "model.json").read_text())
+    assert model["parameter_file"] == "preset:paper with m = 2.0, V_nom = 24.0"
+    assert model["parameter_sha256"] == paper_params.sha256

@@ -172,7 +172,7 @@ def test_simulate_tilt_cli(tmp_path, capsys):
 # --- motor step ----------------------------------------------------------------------------------
 @pytest.mark.parametrize("inductance", [False, True])
 def test_motor_step_against_linearisation(paper_params, inductance, tmp_path):
-    p = paper_params.replace(inductance=inductance)
+    p = paper_params.replace(inputs="voltage", inductance=inductance)
     result = motor_step.run(motor_step.MotorStepConfig(p, motor=2, step_volts=0.5))
     omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
     J = p.J_rot
