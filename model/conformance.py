@@ -17,7 +17,7 @@ import sympy as sp
 from quadgen.model import paper_equations as paper
 from quadgen.model.frames import body_to_inertial
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
-from quadgen.model.parameters import Parameters
+from quadgen.model.parameters import SPEC_BY_KEY, Parameters, load_parameters
 from quadgen.model.quadrotor import QuadrotorModel, build_model
 from quadgen.model.rotors import residual_rotor_speed, rotor_layout
 
@@ -25,6 +25,15 @@ from quadgen.model.rotors import residual_rotor_speed, rotor_layout
 READING_TOLERANCE_DIGITS = 1.0
 # How near a numeric reinterpretation of a printed value must come to be named as its origin.
 EXPLANATION_TOLERANCE = 0.01
+# Two values of a key are the same vehicle when they differ by unit-conversion rounding only:
+# pint converts with a few float multiplications, each within 1 ulp (2.2e-16) of exact.
+SAME_VALUE_RTOL = 1e-12
+
+#: The keys that each numeric row of the report depends on.  The printed numbers are for the
+#: paper's own vehicle (Tables I-III, the shipped preset); a file that differs from it on these
+#: keys is not compared with them, the paper's vehicle is, and the detail says so.
+#: (18) and (19) both need CT and CP: the search for a printed value's origin tries either.
+NUMERIC_ROW_KEYS = {"18": ("CT", "CP", "rho", "D"), "19": ("CT", "CP", "rho", "D"), "IV": ("m", "g")}
 
 
 @dataclass(frozen=True)
@@ -141,14 +150,35 @@ def _acceleration_findings(model: QuadrotorModel) -> list[Finding]:
     return findings
 
 
-def _value_finding(number: str, name: str, printed: paper.PrintedValue, derived_value: float,
-                   derived_formula: str, unit: str, values: dict) -> Finding:
+def _values_text(params: Parameters, keys) -> str:
+    """``body.m = 2 kg, body.g = 9.81 m/s^2``: values as the file names them, SI units."""
+    return ", ".join(f"{SPEC_BY_KEY[k].section}.{k} = {params[k]:g}" + (f" {SPEC_BY_KEY[k].unit}" if SPEC_BY_KEY[k].unit else "")
+                     for k in keys)
+
+
+def _paper_vehicle_for(params: Parameters, row: str, paper_vehicle: Parameters) -> tuple[Parameters, str]:
+    """The vehicle to compare the printed numbers of ``row`` with, and a note when it is not ``params``."""
+    keys = NUMERIC_ROW_KEYS[row]
+    differing = [k for k in keys if not math.isclose(params[k], paper_vehicle[k], rel_tol=SAME_VALUE_RTOL)]
+    if not differing:
+        return params, ""
+    tables = " and ".join(sorted({SPEC_BY_KEY[k].source for k in keys}))
+    note = (f"with the paper's own vehicle ({paper_vehicle.source}, {tables}: {_values_text(paper_vehicle, keys)}), "
+            f"for which the number is printed; {params.source} has {_values_text(params, differing)}")
+    return paper_vehicle, note
+
+
+def _value_finding(number: str, name: str, printed: paper.PrintedValue, vehicle: Parameters,
+                   derived_formula: str, unit: str, note: str = "") -> Finding:
+    values = dict(vehicle.values)
+    derived_value = getattr(vehicle, name)
     own = float(printed.formula.subs({paper.CT: values["CT"], paper.CP: values["CP"],
                                       paper.rho: values["rho"], paper.D: values["D"]}))
     tol = printed.half_unit_in_last_digit
     rel = printed.value / derived_value - 1
+    suffix = f"; {note}" if note else ""
     if abs(rel) <= tol:
-        return Finding(number, "agrees", f"{name} = {derived_value:.4g} {unit}, printed {printed.text}")
+        return Finding(number, "agrees", f"{name} = {derived_value:.4g} {unit}, printed {printed.text}{suffix}")
     parts = [f"printed {name} = {printed.text}; derivation {name} = {derived_formula} = {derived_value:.4g} {unit} "
              f"per (rad/s)^2, so the printed value is {printed.value / derived_value:.4g} times the derived one"]
     own_rel = printed.value / own - 1
@@ -157,6 +187,8 @@ def _value_finding(number: str, name: str, printed: paper.PrintedValue, derived_
     explanation = _explain_value(printed.value, values)
     if explanation:
         parts.append(f"the printed number matches {explanation}")
+    if note:
+        parts.append(note)
     return Finding(number, "differs", "; ".join(parts))
 
 
@@ -176,7 +208,7 @@ def _explain_value(value: float, v: dict) -> str:
     return best[1] if best else ""
 
 
-def _figure_findings(model: QuadrotorModel) -> list[Finding]:
+def _figure_findings(model: QuadrotorModel, note: str = "") -> list[Finding]:
     values = {q.symbol: q.value for q in model.parameters}
     level = {model.symbol("phi"): 0, model.symbol("theta"): 0, model.symbol("T"): paper.SECTION4_THRUST}
     row = model.state_index("z_dot")
@@ -195,21 +227,32 @@ def _figure_findings(model: QuadrotorModel) -> list[Finding]:
         label = f"IV.{'apex' if fig is paper.SECTION4_APEX else 'z16'}"
         text = (f"{fig.name} for {paper.SECTION4_THRUST} N over {paper.SECTION4_BURN} s: closed form (20)-(23) "
                 f"gives {derived:.6g} {fig.unit}{extra}; paper {'about ' if fig.about else ''}{fig.text} {fig.unit}")
+        suffix = f"; {note}" if note else ""
         if abs(derived - fig.value) <= tol:
-            findings.append(Finding(label, "agrees", text))
+            findings.append(Finding(label, "agrees", text + suffix))
         else:
             findings.append(Finding(label, "differs", f"{text}; off by {derived - fig.value:+.4g} {fig.unit}, "
-                                                      f"beyond the printed precision ({tol:g} {fig.unit})"))
+                                                      f"beyond the printed precision ({tol:g} {fig.unit}){suffix}"))
     return findings
 
 
 def conformance_report(params: Parameters) -> list[Finding]:
-    """Compare eqs. (2), (7), (8), (9)-(14), values (18)-(19) and the section IV figures."""
+    """Compare eqs. (2), (7), (8), (9)-(14), values (18)-(19) and the section IV figures.
+
+    The symbolic rows use the file's vehicle and frame.  The numeric rows, (18), (19) and
+    section IV, compare the paper's printed numbers with the paper's own vehicle: the file's
+    values where they agree with Tables I-III, else the shipped preset's (see
+    :data:`NUMERIC_ROW_KEYS`), and the detail then names both.
+    """
     model = _check_model(params)
     findings = _rotation_findings()
     findings += _mixer_findings(model)
     findings += _acceleration_findings(model)
-    findings.append(_value_finding("18", "b", paper.EQ18_B, params.b, "CT*rho*D^4/(2*pi)^2", "N*s^2", dict(params.values)))
-    findings.append(_value_finding("19", "d", paper.EQ19_D, params.d, "CP*rho*D^5/(2*pi)^3", "N*m*s^2", dict(params.values)))
-    findings += _figure_findings(model)
+    paper_vehicle = load_parameters()
+    b_vehicle, b_note = _paper_vehicle_for(params, "18", paper_vehicle)
+    findings.append(_value_finding("18", "b", paper.EQ18_B, b_vehicle, "CT*rho*D^4/(2*pi)^2", "N*s^2", b_note))
+    d_vehicle, d_note = _paper_vehicle_for(params, "19", paper_vehicle)
+    findings.append(_value_finding("19", "d", paper.EQ19_D, d_vehicle, "CP*rho*D^5/(2*pi)^3", "N*m*s^2", d_note))
+    iv_vehicle, iv_note = _paper_vehicle_for(params, "IV", paper_vehicle)
+    findings += _figure_findings(model if iv_vehicle is params else _check_model(iv_vehicle), iv_note)
     return findings

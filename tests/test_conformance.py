@@ -111,3 +111,52 @@ def test_cli_show(capsys):
     assert "motor.rated_speed" in out and "1364.18" in out  # 13027 rpm in rad/s
     assert main(["show", "--latex"]) == 0
     assert r"\frac" in capsys.readouterr().out
+
+
+def _vehicle_file(tmp_path, old, new):
+    from quadgen.model.parameters import preset_path
+
+    text = preset_path().read_text()
+    assert old in text
+    path = tmp_path / "other.toml"
+    path.write_text(text.replace(old, new, 1))
+    return path
+
+
+def _cli_rows(capsys, *args):
+    assert main(["check-paper", "--json", *args]) == 0
+    return {r["equation"]: r for r in json.loads(capsys.readouterr().out)}
+
+
+def test_other_vehicle_numeric_rows_use_the_papers_vehicle(tmp_path, capsys, paper_params):
+    """A 2 kg file: the section IV figures are still those of the paper's 0.53 kg vehicle."""
+    path = _vehicle_file(tmp_path, "m = 0.53 ", "m = 2.0 ")
+    mine, preset = _cli_rows(capsys, "--params", str(path)), _cli_rows(capsys)
+    assert list(mine) == EXPECTED_ITEMS
+    assert {k: r["verdict"] for k, r in mine.items()} == {k: r["verdict"] for k, r in preset.items()}
+    m, g = paper_params["m"], paper_params["g"]  # hand kinematics as above, for the paper's mass
+    acc = 19.8 / m - g
+    z16 = 2 * acc + 2 * acc * 14 - 0.5 * g * 14**2
+    row = mine["IV.z16"]["detail"]
+    assert f"{z16:.6g}" in row and "off by -0.4353 m" in row
+    assert "paper's own vehicle (preset:paper, Table I: body.m = 0.53 kg, body.g = 9.81 m/s^2)" in row
+    assert f"{path} has body.m = 2 kg" in row
+    # The 2 kg vehicle's own figure (about -958.7 m) is not reported against the paper's print.
+    acc2 = 19.8 / 2.0 - g
+    assert f"{2 * acc2 + 2 * acc2 * 14 - 0.5 * g * 14**2:.6g}" not in row
+    # b and d depend on the propeller only, which the file shares with the paper: no note.
+    for item in ("18", "19"):
+        assert mine[item]["detail"] == preset[item]["detail"]
+    for k in EXPECTED_ITEMS[:12]:  # the symbolic rows do not depend on the values
+        assert mine[k]["detail"] == preset[k]["detail"]
+
+
+def test_other_propeller_b_and_d_use_the_papers_propeller(tmp_path, capsys):
+    path = _vehicle_file(tmp_path, "D = 0.254 ", "D = 0.3 ")
+    mine, preset = _cli_rows(capsys, "--params", str(path)), _cli_rows(capsys)
+    for item in ("18", "19"):
+        assert mine[item]["verdict"] == preset[item]["verdict"]
+        assert mine[item]["detail"].startswith(preset[item]["detail"] + "; with the paper's own vehicle (preset:paper, Table II")
+        assert mine[item]["detail"].endswith(f"{path} has propeller.D = 0.3 m")
+    for item in ("IV.apex", "IV.z16"):  # m and g are the paper's
+        assert mine[item]["detail"] == preset[item]["detail"]
