@@ -129,7 +129,7 @@ class PaperStudiesResult:
 
 def _ideal_params(params: Parameters) -> Parameters:
     """The studies prescribe thrust: speed inputs unless the file asks for a wrench."""
-    return params.replace(inputs="wrench" if params.options.inputs == "wrench" else "speed")
+    return params.replace(inputs="wrench" if params.options.inputs == "wrench" else "speed", inductance=False)
 
 
 def needed_voltage(params: Parameters, pulses) -> float:

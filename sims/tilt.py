@@ -92,7 +92,7 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
     runs = []
     for rotation in ROTATIONS:
         progress(f"tilt: {rotation} formulation")
-        fns = build_functions(build_model(p.replace(rotation=rotation, inputs="wrench")))
+        fns = build_functions(build_model(p.replace(rotation=rotation, inputs="wrench", inductance=False)))
         model = fns.model
         x0 = np.zeros(model.nx)
         x0[model.state_index("phi")], x0[model.state_index("theta")] = phi, theta
