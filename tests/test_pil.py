@@ -17,8 +17,9 @@ a*b + c into vfma, which rounds once instead of twice.  The bounds below hold fo
 
 Bit-identity with the host float build is not claimed: with contraction off the target and an
 x86-64 build of the same file differ only through libm (newlib's sinf/cosf and glibc's differ
-by 1 ulp at about 7 % of the arguments here), in 4 of the 3,072 point results (1 ulp); with
-contraction on, in 4 % of them, and in 61 % of the trajectory (at most 1.2e-6).
+by 1 ulp at about 7 % of the arguments here), in 4 of the 3,072 point results (1 ulp), and
+the trajectory happens to match bit for bit; with contraction on, in 4 % of the point results
+and 61 % of the trajectory's (at most 1.2e-6).  So the reference is CasADi, not the host build.
 """
 
 import re
