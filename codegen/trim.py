@@ -1,4 +1,4 @@
-"""Hover trim: solve f(x*, u*) = 0 at a given position and yaw, and check actuator limits.
+"""Hover trim: solve f(x*, u*) = 0 at a given position and yaw; check the actuator limits apart.
 
 Unknowns: roll, pitch, the four inputs and (voltage mode) the rotor speeds and currents;
 fixed: position, yaw, and every velocity and rate (zero).  CasADi's Newton rootfinder solves
@@ -125,9 +125,12 @@ def _row_scales(functions: ModelFunctions) -> np.ndarray:
     return scale
 
 
-def solve_hover(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
-                initial_guess: tuple[np.ndarray, np.ndarray] | None = None) -> TrimResult:
-    """Solve the hover trim and check the actuator limits.
+def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
+               initial_guess: tuple[np.ndarray, np.ndarray] | None = None) -> TrimResult:
+    """Solve the hover trim f(x*, u*) = 0, whatever the actuator limits.
+
+    The equilibrium exists mathematically for any mass: it may need more than V_nom or a speed
+    above the no-load speed (see :func:`limit_violation`; :func:`solve_hover` checks both).
 
     Parameters
     ----------
@@ -139,8 +142,6 @@ def solve_hover(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float 
 
     Raises
     ------
-    InfeasibleHover
-        If hover needs more than V_nom or a speed above the no-load speed.
     QuadgenError
         If the rootfinder does not reach the residual tolerance.
     """
@@ -188,20 +189,41 @@ def solve_hover(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float 
             volts, current = steady_voltage(p, w)
         rotors.append(RotorOperatingPoint(i, float(w), float(w) * RPM_PER_RAD_S, float(p.b * w**2), float(p.d * w**2),
                                           float(volts), float(current), float(volts * current)))
-    _check_limits(p, rotors)
     max_speed = steady_speed(p, p["V_nom"])
     max_thrust = 4 * p.b * max_speed**2
     return TrimResult(model.state_names, model.input_names, x_star, u_star, res, iterations, tuple(rotors),
                       max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), p.options.inputs)
 
 
-def _check_limits(p, rotors) -> None:
-    for r in rotors:
+def limit_violation(params, trim: TrimResult) -> str | None:
+    """Why the trim is beyond the actuator limits (the voltage or speed it needs), or None.
+
+    A motor needing more than V_nom, or a rotor above the no-load speed, cannot hold the trim.
+    """
+    p = params
+    for r in trim.rotors:
         if r.voltage > p["V_nom"]:
-            raise InfeasibleHover(
-                f"{p.source}: hover needs {r.voltage:.4g} V on motor {r.index} "
-                f"(speed {r.speed:.5g} rad/s, thrust {r.thrust:.4g} N), more than motor.V_nom = {p['V_nom']:g} V")
+            return (f"hover needs {r.voltage:.4g} V on motor {r.index} (speed {r.speed:.5g} rad/s, "
+                    f"thrust {r.thrust:.4g} N), more than motor.V_nom = {p['V_nom']:g} V")
         if r.speed > p["no_load_speed"]:
-            raise InfeasibleHover(
-                f"{p.source}: hover needs rotor {r.index} at {r.speed:.5g} rad/s, more than "
-                f"motor.no_load_speed = {p['no_load_speed']:.5g} rad/s")
+            return (f"hover needs rotor {r.index} at {r.speed:.5g} rad/s, more than "
+                    f"motor.no_load_speed = {p['no_load_speed']:.5g} rad/s")
+    return None
+
+
+def solve_hover(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
+                initial_guess: tuple[np.ndarray, np.ndarray] | None = None) -> TrimResult:
+    """Solve the hover trim (:func:`solve_trim`) and check the actuator limits.
+
+    Raises
+    ------
+    InfeasibleHover
+        If hover needs more than V_nom or a speed above the no-load speed.
+    QuadgenError
+        If the rootfinder does not reach the residual tolerance.
+    """
+    trim = solve_trim(functions, position, yaw, initial_guess)
+    reason = limit_violation(functions.model.params, trim)
+    if reason is not None:
+        raise InfeasibleHover(f"{functions.model.params.source}: {reason}")
+    return trim

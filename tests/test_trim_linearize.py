@@ -11,7 +11,7 @@ import scipy.signal
 
 from conftest import ALL_CONFIGURATIONS, config_id
 from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
-from quadgen.codegen.trim import RESIDUAL_TOLERANCE, solve_hover
+from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, limit_violation, solve_hover, solve_trim
 from quadgen.model.parameters import preset_path
 from quadgen.sims.cli import main
 
@@ -96,6 +96,25 @@ def test_infeasible_hover_above_no_load_speed(tmp_path, capsys):
     warning, err = capsys.readouterr().err.strip().splitlines()
     assert warning.startswith("quadgen: warning:") and "far from V_nom/Ke" in warning
     assert "motor.no_load_speed = 250 rad/s" in err and "hover needs rotor 1 at 284.93 rad/s" in err
+
+
+def test_trim_exists_beyond_the_limits_and_the_check_is_separate(paper_params):
+    from quadgen.codegen.functions import build_functions
+    from quadgen.model import build_model
+
+    params = paper_params.replace(m=2.0, inputs="voltage")
+    fns = build_functions(build_model(params))
+    trim = solve_trim(fns)  # the equilibrium exists; only the actuators cannot hold it
+    p = params
+    omega = math.sqrt(2.0 * p["g"] / (4 * p.b))
+    needed = p["R"] * p.d * omega**2 / p["Kt"] + p["Ke"] * omega
+    assert trim.residual <= RESIDUAL_TOLERANCE and trim.u == pytest.approx([needed] * 4, rel=1e-12)
+    assert trim.thrust_to_weight < 1
+    reason = limit_violation(p, trim)
+    assert reason.startswith(f"hover needs {needed:.4g} V on motor 1") and "motor.V_nom = 12 V" in reason
+    with pytest.raises(InfeasibleHover, match=reason.replace("(", r"\(").replace(")", r"\)")):
+        solve_hover(fns)
+    assert limit_violation(paper_params, solve_hover(build_functions(build_model(paper_params)))) is None
 
 
 def test_trim_json(capsys):
