@@ -13,17 +13,18 @@ import json
 import os
 import shutil
 import tempfile
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from quadgen.codegen.c_code import generate_c
+from quadgen.codegen.c_code import generate_c, rotor_table
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions, build_functions
 from quadgen.codegen.linearize import LinearModel, linearize
-from quadgen.codegen.trim import TrimResult, solve_hover
-from quadgen.model.errors import QuadgenError
+from quadgen.codegen.trim import TrimResult, limit_violation, solve_trim, steady_speed
+from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
 from quadgen.model.quadrotor import build_model
 
@@ -34,22 +35,42 @@ VERIFY_SEED = 1234
 DOUBLE_RTOL = 1e-12
 # Float build: float32 rounding (eps 1.2e-7) over the ~100 operations of a row.
 FLOAT_RTOL = 2e-5
+# Below this thrust-to-weight ratio at V_nom the build warns: little thrust is left for control.
+LOW_THRUST_TO_WEIGHT = 1.3
 
 
 @dataclass(frozen=True)
 class BuildResult:
+    """What a build wrote and from what.
+
+    ``trim`` is the solved equilibrium even where the vehicle cannot hold it; then
+    ``no_hover`` says why (the voltage or speed hover needs) and ``linear`` is None.
+    """
+
     out_dir: Path
     files: tuple[str, ...]
     trim: TrimResult
-    linear: LinearModel
+    linear: LinearModel | None
     functions: ModelFunctions
     verified_points: int
 
+    @property
+    def no_hover(self) -> str | None:
+        return limit_violation(self.functions.model.params, self.trim)
 
-def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearModel) -> dict:
-    """The content of ``model.json``: parameters with units, derived values, names, trim, A, B."""
+
+def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearModel | None) -> dict:
+    """The content of ``model.json``: parameters with units, derived values, names, trim, A, B.
+
+    For a vehicle that cannot hover (``lin`` is None) trim, A, B and the values from them are
+    null, and ``no_hover_trim`` says why (the voltage or speed hover would need).
+    """
     model = functions.model
     p = model.params
+    no_hover = limit_violation(p, trim)
+    hover = no_hover is None
+    if hover != (lin is not None):
+        raise ValueError("model_description: lin must be given exactly when the vehicle can hover")
     return {
         "generator": "quadgen",
         "parameter_file": p.source,
@@ -63,17 +84,25 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
         "states": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.states],
         "inputs": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.inputs],
         "model_parameters": [{"name": q.name, "value": q.value, "unit": q.unit} for q in model.parameters],
-        "trim": trim.as_dict(),
-        "A": lin.A.tolist(),
-        "B": lin.B.tolist(),
-        "eigenvalues": [[float(e.real), float(e.imag)] for e in lin.eigenvalues],
-        "controllability_rank": lin.controllability_rank,
-        "max_stable_dt": None if not np.isfinite(lin.max_stable_dt) else lin.max_stable_dt,
+        "rotors": [{"index": i, "x_B_m": x, "y_B_m": y, "spin": s} for i, x, y, s in rotor_table(p)],
+        "actuator_limits": {"V_nom_V": p["V_nom"], "max_rotor_speed_rad_s": steady_speed(p, p["V_nom"])},
+        "trim": trim.as_dict() if hover else None,
+        "no_hover_trim": no_hover,
+        "A": lin.A.tolist() if hover else None,
+        "B": lin.B.tolist() if hover else None,
+        "eigenvalues": [[float(e.real), float(e.imag)] for e in lin.eigenvalues] if hover else None,
+        "controllability_rank": lin.controllability_rank if hover else None,
+        # Per RK4 sub-step; the C's P_MAX_STABLE_DT is per call (substeps x this).
+        "max_stable_dt": lin.max_stable_dt if hover and np.isfinite(lin.max_stable_dt) else None,
     }
 
 
 def random_operating_points(functions: ModelFunctions, trim: TrimResult, n: int, seed: int):
-    """Seeded states and inputs around hover: tilts to 0.5 rad, rates to 1 rad/s, inputs +-30 %."""
+    """Seeded states and inputs around the trim: tilts to 0.5 rad, rates to 1 rad/s, inputs +-30 %.
+
+    ``trim`` may be beyond the actuator limits (an infeasible vehicle): the points are still
+    around the equilibrium the equations have.
+    """
     model = functions.model
     rng = np.random.default_rng(seed)
     xs = np.tile(trim.x, (n, 1)) + rng.uniform(-0.5, 0.5, (n, model.nx))
@@ -111,9 +140,17 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
     if out_dir.exists() and not out_dir.is_dir():
         raise QuadgenError(f"--out {out_dir}: exists and is not a folder")
     functions = build_functions(build_model(params))
-    trim = solve_hover(functions)
-    lin = linearize(functions, trim)
-    sources = generate_c(functions, trim, lin)
+    trim = solve_trim(functions)
+    no_hover = limit_violation(params, trim)
+    if no_hover is not None:
+        warnings.warn(f"{params.source}: no hover trim: {no_hover}; building the model and C without "
+                      "trim point and A, B", QuadgenWarning, stacklevel=2)
+    elif trim.thrust_to_weight < LOW_THRUST_TO_WEIGHT:
+        warnings.warn(f"{params.source}: thrust-to-weight at V_nom is {trim.thrust_to_weight:.3g}, below "
+                      f"{LOW_THRUST_TO_WEIGHT:g}: the thrust above hover left for control is only "
+                      f"{100 * (trim.thrust_to_weight - 1):.0f} % of the weight", QuadgenWarning, stacklevel=2)
+    lin = linearize(functions, trim) if no_hover is None else None
+    sources = generate_c(functions, None if lin is None else trim, lin, no_hover)
 
     try:
         staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
@@ -166,16 +203,26 @@ def summary(result: BuildResult) -> str:
     p = result.functions.model.params
     o = p.options
     t = result.trim
-    eig = ", ".join(f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}" for e in np.unique(result.linear.eigenvalues))
+    no_hover = result.no_hover
     lines = [
         f"quadgen build: {p.source} (sha256 {p.sha256[:12]})",
         f"  configuration: rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
         + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else "")
         + f"; C prefix {p.codegen.prefix}, {p.codegen.real}, {p.codegen.substeps} RK4 sub-step(s)",
-        f"  hover: rotor speed {t.rotors[0].speed:.6g} rad/s ({t.rotors[0].speed_rpm:.6g} rpm), "
-        f"{t.rotors[0].voltage:.4g} V per motor; inputs " + ", ".join(f"{n}={v:.6g}" for n, v in zip(t.input_names, t.u)),
-        f"  thrust-to-weight at V_nom {t.thrust_to_weight:.4g}; trim residual {t.residual:.2g}",
-        f"  eigenvalues of A (distinct): {eig}; controllability rank {result.linear.controllability_rank}",
+    ]
+    if no_hover is None:
+        eig = ", ".join(f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}"
+                        for e in np.unique(result.linear.eigenvalues))
+        lines += [
+            f"  hover: rotor speed {t.rotors[0].speed:.6g} rad/s ({t.rotors[0].speed_rpm:.6g} rpm), "
+            f"{t.rotors[0].voltage:.4g} V per motor; inputs " + ", ".join(f"{n}={v:.6g}" for n, v in zip(t.input_names, t.u)),
+            f"  thrust-to-weight at V_nom {t.thrust_to_weight:.4g}; trim residual {t.residual:.2g}",
+            f"  eigenvalues of A (distinct): {eig}; controllability rank {result.linear.controllability_rank}",
+        ]
+    else:
+        lines += [f"  no hover trim: {no_hover}; thrust-to-weight at V_nom {t.thrust_to_weight:.4g}",
+                  "  built without trim point and A, B; verified around the equilibrium beyond the limits"]
+    lines += [
         f"  wrote {result.out_dir}: " + ", ".join(result.files),
         f"  C compiled under {' '.join(WARNING_FLAGS)} and verified "
         f"against CasADi at {result.verified_points} points",

@@ -11,15 +11,18 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import sympy as sp
 
 from quadgen.codegen.c_emitter import CArgument, c_literal, emit_body, row_major
 from quadgen.codegen.functions import ModelFunctions
-from quadgen.codegen.linearize import LinearModel
-from quadgen.codegen.trim import TrimResult
+from quadgen.codegen.linearize import LinearModel, rk4_max_stable_dt
+from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.parameters import NUMERIC_PARAMETERS
+from quadgen.model.rotors import rotor_layout
 
 ERROR_CODES = (("OK", 0, "success"), ("ERR_NULL", 1, "a required pointer argument is NULL"),
-               ("ERR_DT", 2, "dt is not a finite number > 0"), ("ERR_N_STEPS", 3, "n_steps < 0"))
+               ("ERR_DT", 2, "dt is not a finite number > 0"), ("ERR_N_STEPS", 3, "n_steps < 0"),
+               ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"))
 
 
 @dataclass(frozen=True)
@@ -52,8 +55,21 @@ def _banner(params, what: str) -> str:
             + f"; real={params.codegen.real}, RK4 sub-steps={params.codegen.substeps}.\n */\n")
 
 
-def generate_c(functions: ModelFunctions, trim: TrimResult, lin: LinearModel) -> CSources:
-    """Render ``P.h`` and ``P.c`` for the model, with trim point and A, B as constants."""
+def rotor_table(params) -> tuple[tuple[int, float, float, int], ...]:
+    """(index, x_B [m], y_B [m], spin s) of each rotor, from the model's layout (model/rotors.py)."""
+    layout = rotor_layout(params.options.frame, sp.Float(params["l"], 17))
+    return tuple((r.index, float(r.position[0]), float(r.position[1]), r.spin) for r in layout)
+
+
+def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearModel | None,
+               no_trim: str | None = None) -> CSources:
+    """Render ``P.h`` and ``P.c`` for the model, with trim point and A, B as constants.
+
+    ``trim`` and ``lin`` are None for a vehicle that cannot hover; ``no_trim`` says why, and the
+    header says so in place of the ``P_trim_*`` constants.
+    """
+    if (trim is None) != (lin is None) or (trim is None) == (no_trim is None):
+        raise ValueError("generate_c needs trim and lin, or neither and the reason (no_trim)")
     model = functions.model
     params = model.params
     prefix = params.codegen.prefix
@@ -62,7 +78,7 @@ def generate_c(functions: ModelFunctions, trim: TrimResult, lin: LinearModel) ->
     rt = f"{P}_real"
     nx, nu, nv = model.nx, model.nu, functions.input_stage.nnz_out(0)
 
-    header = _header(model, params, P, M, rt, nx, nu, trim, lin)
+    header = _header(model, params, P, M, rt, nx, nu, trim, lin, no_trim)
     stage_body = emit_body(functions.input_stage, [CArgument("u")], [CArgument("v")], real, rt)
     state_body = emit_body(functions.state_stage, [CArgument("x"), CArgument("v")], [CArgument("xdot")], real, rt)
     x_sym, u_sym = ca.SX.sym("x", nx), ca.SX.sym("u", nu)
@@ -77,20 +93,7 @@ def generate_c(functions: ModelFunctions, trim: TrimResult, lin: LinearModel) ->
 #include <math.h>
 
 #define {M}_NV {nv} /* size of the input-stage vector v (mixer output) */
-
-const {rt} {P}_trim_x[{M}_NX] = {{
-{_array(trim.x, real, per_line=nx)}
-}};
-const {rt} {P}_trim_u[{M}_NU] = {{
-{_array(trim.u, real)}
-}};
-const {rt} {P}_trim_A[{M}_NX * {M}_NX] = {{
-{_array(lin.A, real, per_line=nx)}
-}};
-const {rt} {P}_trim_B[{M}_NX * {M}_NU] = {{
-{_array(lin.B, real, per_line=nu)}
-}};
-
+{_trim_constants(P, M, rt, real, nx, nu, trim, lin)}
 /* Input stage: v = g(u), the mixer (paper eq. 7) and residual rotor speed (eq. 8). */
 static void {P}_input_stage(const {rt} u[{M}_NU], {rt} v[{M}_NV])
 {{
@@ -111,14 +114,16 @@ static void {P}_jacobian_unchecked(const {rt} x[{M}_NX], const {rt} u[{M}_NU], {
 }}
 
 /* RK4 over dt in {M}_SUBSTEPS equal sub-steps, the input stage v already evaluated.
- * x_next may be the same array as x. */
-static void {P}_rk4(const {rt} x[{M}_NX], const {rt} v[{M}_NV], {rt} dt, {rt} x_next[{M}_NX])
+ * x_next may be the same array as x.  Returns 1 if an element of x_next is NaN or infinite,
+ * else 0: one isfinite per state at the end of the call (NaN and inf propagate through the
+ * sub-steps), not one per RK4 stage. */
+static int {P}_rk4(const {rt} x[{M}_NX], const {rt} v[{M}_NV], {rt} dt, {rt} x_next[{M}_NX])
 {{
   {rt} xs[{M}_NX], xt[{M}_NX], k1[{M}_NX], k2[{M}_NX], k3[{M}_NX], k4[{M}_NX];
   const {rt} h = dt / {one(params.codegen.substeps)};
   const {rt} half = h / {one(2.0)};
   const {rt} sixth = h / {one(6.0)};
-  int i, s;
+  int i, s, nonfinite = 0;
   for (i = 0; i < {M}_NX; ++i) xs[i] = x[i];
   for (s = 0; s < {M}_SUBSTEPS; ++s) {{
     {P}_state_stage(xs, v, k1);
@@ -130,7 +135,11 @@ static void {P}_rk4(const {rt} x[{M}_NX], const {rt} v[{M}_NV], {rt} dt, {rt} x_
     {P}_state_stage(xt, v, k4);
     for (i = 0; i < {M}_NX; ++i) xs[i] = xs[i] + sixth * (k1[i] + {one(2.0)} * k2[i] + {one(2.0)} * k3[i] + k4[i]);
   }}
-  for (i = 0; i < {M}_NX; ++i) x_next[i] = xs[i];
+  for (i = 0; i < {M}_NX; ++i) {{
+    x_next[i] = xs[i];
+    nonfinite |= !isfinite(xs[i]);
+  }}
+  return nonfinite;
 }}
 
 static int {P}_dt_invalid({rt} dt)
@@ -153,8 +162,7 @@ int {P}_step(const {rt} x[{M}_NX], const {rt} u[{M}_NU], {rt} dt, {rt} x_next[{M
   if (!x || !u || !x_next) return {M}_ERR_NULL;
   if ({P}_dt_invalid(dt)) return {M}_ERR_DT;
   {P}_input_stage(u, v);
-  {P}_rk4(x, v, dt, x_next);
-  return {M}_OK;
+  return {P}_rk4(x, v, dt, x_next) ? {M}_ERR_NONFINITE : {M}_OK;
 }}
 
 int {P}_jacobian(const {rt} x[{M}_NX], const {rt} u[{M}_NU], {rt} A[{M}_NX * {M}_NX], {rt} B[{M}_NX * {M}_NU])
@@ -174,7 +182,9 @@ int {P}_simulate(const {rt} x0[{M}_NX], const {rt} *u, int n_steps, {rt} dt, {rt
   for (i = 0; i < {M}_NX; ++i) x_out[i] = x0[i];
   for (k = 0; k < n_steps; ++k) {{
     {P}_input_stage(u + (long)k * {M}_NU, v);
-    {P}_rk4(x_out + (long)k * {M}_NX, v, dt, x_out + (long)(k + 1) * {M}_NX);
+    if ({P}_rk4(x_out + (long)k * {M}_NX, v, dt, x_out + (long)(k + 1) * {M}_NX)) {{
+      return {M}_ERR_NONFINITE; /* row k + 1 is the first non-finite state */
+    }}
   }}
   return {M}_OK;
 }}
@@ -182,12 +192,97 @@ int {P}_simulate(const {rt} x0[{M}_NX], const {rt} *u, int n_steps, {rt} dt, {rt
     return CSources(f"{P}.h", header, f"{P}.c", source)
 
 
-def _header(model, params, P, M, rt, nx, nu, trim, lin) -> str:
+def _trim_constants(P, M, rt, real, nx, nu, trim, lin) -> str:
+    if trim is None:
+        return "\n/* No hover trim: no trim constants (see " + P + ".h). */\n"
+    return f"""
+const {rt} {P}_trim_x[{M}_NX] = {{
+{_array(trim.x, real, per_line=nx)}
+}};
+const {rt} {P}_trim_u[{M}_NU] = {{
+{_array(trim.u, real)}
+}};
+const {rt} {P}_trim_A[{M}_NX * {M}_NX] = {{
+{_array(lin.A, real, per_line=nx)}
+}};
+const {rt} {P}_trim_B[{M}_NX * {M}_NU] = {{
+{_array(lin.B, real, per_line=nu)}
+}};
+"""
+
+
+def _fastest_mode(lin: LinearModel) -> complex:
+    """The eigenvalue of A whose RK4 limit is lin.max_stable_dt (eigenvalues near 0 are 0 already)."""
+    limits = [rk4_max_stable_dt(np.array([lam]), 0.0) for lam in lin.eigenvalues]
+    return complex(lin.eigenvalues[int(np.argmin(limits))])
+
+
+def _step_limit(params, P, M, lin, no_trim) -> str:
+    """The P_MAX_STABLE_DT block: per call of P_step, P_SUBSTEPS x linearize's per-sub-step limit."""
+    real, n = params.codegen.real, params.codegen.substeps
+    if lin is None:
+        return (f"/* Step size: no RK4 step limit is given, since there is no hover trim to linearise at\n"
+                f" * (see below).  {M}_MAX_STABLE_DT is not defined. */")
+    if not np.isfinite(lin.max_stable_dt):
+        return ("/* Step size: no RK4 step limit at the hover trim.  Every eigenvalue of A there is 0 (chains\n"
+                " * of integrators) or has a positive real part (unstable in the model itself), so RK4 is stable\n"
+                f" * for any dt in the linearisation; choose dt for accuracy.  {M}_MAX_STABLE_DT is not defined. */")
+    lam = _fastest_mode(lin)
+    shown = f"{lam.real:.6g}" + (f" {'+-'[lam.imag < 0]} {abs(lam.imag):.6g}i" if lam.imag else "")
+    return (f"/* Step size: RK4 is stable at the hover trim for dt <= {M}_MAX_STABLE_DT per call of\n"
+            f" * {P}_step (and per step of {P}_simulate).  That is {M}_SUBSTEPS x {lin.max_stable_dt!r} s,\n"
+            f" * the limit h of one RK4 sub-step for the fastest mode of A, lambda = {shown} 1/s, where\n"
+            f" * |R(h lambda)| = 1 (on the negative real axis h = 2.785293563 / |lambda|).  With a longer dt\n"
+            f" * the state diverges from the trim until a step returns {M}_ERR_NONFINITE. */\n"
+            f"#define {M}_MAX_STABLE_DT {c_literal(n * lin.max_stable_dt, real)} /* [s] per call, {n} sub-step(s) */")
+
+
+def _actuator_limits(params, M) -> str:
+    real = params.codegen.real
+    w = steady_speed(params, params["V_nom"])
+    return (f"/* Actuator limits (the model itself clamps nothing: inputs beyond them are extrapolated).\n"
+            f" * {M}_OMEGA_MAX: the steady rotor speed at {M}_V_NOM against the propeller,\n"
+            f" * Kt (V_nom - Ke Omega) / R = d Omega^2 ({w * 60 / (2 * np.pi):.6g} rpm). */\n"
+            f"#define {M}_V_NOM {c_literal(params['V_nom'], real)} /* [V] nominal motor voltage, motor.V_nom */\n"
+            f"#define {M}_OMEGA_MAX {c_literal(w, real)} /* [rad/s] */")
+
+
+def _rotors(params, M, rt) -> str:
+    real = params.codegen.real
+    rows = rotor_table(params)
+    drive = {"speed": "input Omega_i", "voltage": "input V_i", "wrench": "the mixer, from U1..U4"}[params.options.inputs]
+    table = "\n".join(f" *   {i:<7}{x!r:<22}{y!r:<22}{s:+d} ({'counter-clockwise' if s > 0 else 'clockwise'})"
+                      for i, x, y, s in rows)
+    macros = "\n".join(f"#define {M}_ROTOR{i}_X {c_literal(x, real)} /* [m] */\n"
+                       f"#define {M}_ROTOR{i}_Y {c_literal(y, real)} /* [m] */\n"
+                       f"#define {M}_ROTOR{i}_SPIN ({s:+d})" for i, x, y, s in rows)
+    return (f"/* Rotors, '{params.options.frame}' frame: hub positions in the body frame (x_B forward, z_B up along the\n"
+            f" * rotor axes, origin at the centre of mass) and spin s seen from above (+1 counter-clockwise,\n"
+            f" * spin vector +z_B; -1 clockwise).  Rotor i is driven by {drive}.\n"
+            f" *   rotor  x_B [m]               y_B [m]               spin\n{table}\n */\n"
+            f"#define {M}_N_ROTORS {len(rows)}\n{macros}")
+
+
+def _trim_declarations(P, M, rt, nx, nu, trim, no_trim) -> str:
+    if trim is None:
+        return (f"/* No hover trim, the vehicle cannot hover within its actuator limits:\n"
+                f" *   {no_trim}.\n"
+                f" * The model is complete (dynamics, step, Jacobian, simulate), but there is no trim point\n"
+                f" * and no A, B: {P}_trim_x, {P}_trim_u, {P}_trim_A and {P}_trim_B are not defined. */")
+    return f"""/* Hover trim at the origin, yaw 0, and its linearisation (quadgen trim / linearize).
+ * {P}_trim_A: ({nx}x{nx}) row-major, d xdot / d x.  {P}_trim_B: ({nx}x{nu}) row-major, d xdot / d u. */
+extern const {rt} {P}_trim_x[{M}_NX];
+extern const {rt} {P}_trim_u[{M}_NU];
+extern const {rt} {P}_trim_A[{M}_NX * {M}_NX];
+extern const {rt} {P}_trim_B[{M}_NX * {M}_NU];"""
+
+
+def _header(model, params, P, M, rt, nx, nu, trim, lin, no_trim) -> str:
     state_macros = "\n".join(f"#define {M}_STATE_{_macro(s.name):<10} {i:>2} /* {s.name} [{s.unit}]: {s.description} */"
                              for i, s in enumerate(model.states))
     input_macros = "\n".join(f"#define {M}_INPUT_{_macro(s.name):<10} {i:>2} /* {s.name} [{s.unit}]: {s.description} */"
                              for i, s in enumerate(model.inputs))
-    errors = "\n".join(f"#define {M}_{name:<11} {code} /* {text} */" for name, code, text in ERROR_CODES)
+    errors = "\n".join(f"#define {M}_{name:<13} {code} /* {text} */" for name, code, text in ERROR_CODES)
     parameters = "\n".join(
         f" *   {spec.section + '.' + spec.key:<23} = {params[spec.key]!r} {spec.unit or '[-]'} ({spec.source}): {spec.description}"
         for spec in NUMERIC_PARAMETERS)
@@ -223,12 +318,13 @@ typedef {ctype} {rt};
 /* Return codes. */
 {errors}
 
-/* Hover trim at the origin, yaw 0, and its linearisation (quadgen trim / linearize).
- * {P}_trim_A: ({nx}x{nx}) row-major, d xdot / d x.  {P}_trim_B: ({nx}x{nu}) row-major, d xdot / d u. */
-extern const {rt} {P}_trim_x[{M}_NX];
-extern const {rt} {P}_trim_u[{M}_NU];
-extern const {rt} {P}_trim_A[{M}_NX * {M}_NX];
-extern const {rt} {P}_trim_B[{M}_NX * {M}_NU];
+{_actuator_limits(params, M)}
+
+{_rotors(params, M, rt)}
+
+{_step_limit(params, P, M, lin, no_trim)}
+
+{_trim_declarations(P, M, rt, nx, nu, trim, no_trim)}
 
 /* dynamics: xdot = f(x, u).
  *   x    ({nx}) state, layout {M}_STATE_* [SI units as listed above]
@@ -240,7 +336,9 @@ int {P}_dynamics(const {rt} x[{M}_NX], const {rt} u[{M}_NU], {rt} xdot[{M}_NX]);
 /* step: x_next = x(t + dt) by classic RK4 in {M}_SUBSTEPS equal sub-steps, u held constant.
  *   dt [s] > 0 and finite.  x_next may be the same array as x.
  * The mixer (input stage) is evaluated once per call, not once per RK4 stage.
- * Returns {M}_OK, {M}_ERR_NULL or {M}_ERR_DT. */
+ * Returns {M}_OK, {M}_ERR_NULL, {M}_ERR_DT, or {M}_ERR_NONFINITE when an element of
+ * x_next is NaN or infinite (x or u held a NaN or infinity, or the step diverged: see "Step
+ * size" above); x_next is written all the same. */
 int {P}_step(const {rt} x[{M}_NX], const {rt} u[{M}_NU], {rt} dt, {rt} x_next[{M}_NX]);
 
 /* jacobian: A = d xdot / d x, ({nx}x{nx}) row-major; B = d xdot / d u, ({nx}x{nu}) row-major,
@@ -252,7 +350,13 @@ int {P}_jacobian(const {rt} x[{M}_NX], const {rt} u[{M}_NU], {rt} A[{M}_NX * {M}
  *   u     (n_steps x {nu}) row-major, u[k * {M}_NU + j] held over step k; may be NULL if n_steps == 0
  *   dt    [s] step length
  *   x_out ((n_steps + 1) x {nx}) row-major; row 0 is x0, row k the state at t = k dt
- * Returns {M}_OK, {M}_ERR_NULL, {M}_ERR_N_STEPS or {M}_ERR_DT. */
+ * Returns {M}_OK, {M}_ERR_NULL, {M}_ERR_N_STEPS, {M}_ERR_DT or {M}_ERR_NONFINITE.
+ * {M}_OK: rows 0..n_steps are written (row 0 is x0 as given) and rows 1..n_steps are finite.
+ * {M}_ERR_NONFINITE: step k (0 <= k < n_steps, from row k to row k + 1) was the first to give a
+ *   NaN or infinite element.  The simulation stops there: rows 0..k are valid (row 0 is x0, rows
+ *   1..k are finite), row k + 1 holds the non-finite state, rows k + 2..n_steps are not written.
+ *   k is the index of the first row >= 1 with a non-finite element, minus one.
+ * Other codes: nothing is written. */
 int {P}_simulate(const {rt} x0[{M}_NX], const {rt} *u, int n_steps, {rt} dt, {rt} *x_out);
 
 #ifdef __cplusplus

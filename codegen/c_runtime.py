@@ -21,6 +21,26 @@ import numpy as np
 from quadgen.model.errors import QuadgenError
 
 WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
+# The generated C's P_ERR_NONFINITE: a state computed by P_step or P_simulate is NaN or infinite.
+STATUS_NONFINITE = 4
+
+
+class NonFiniteState(QuadgenError):
+    """The C returned P_ERR_NONFINITE: a computed state is NaN or infinite.
+
+    Attributes
+    ----------
+    step : int or None
+        ``simulate``: index k of the first step whose result (row k + 1) is not finite.
+    states : np.ndarray or None
+        ``simulate``: the valid rows 0..k, shape (k + 1, nx); ``step``: the non-finite x_next.
+    """
+
+    def __init__(self, message: str, step: int | None = None, states: np.ndarray | None = None):
+        super().__init__(message)
+        self.step = step
+        self.states = states
+
 LIBRARY_FLAGS = ("-O3", "-fPIC", "-shared")
 
 
@@ -119,6 +139,10 @@ class CModel:
         if status != 0:
             raise QuadgenError(f"{name} returned error code {status}")
 
+    @staticmethod
+    def _nonfinite_names(row: np.ndarray) -> str:
+        return ", ".join(f"x[{i}]" for i in np.flatnonzero(~np.isfinite(row)))
+
     def dynamics(self, x, u) -> np.ndarray:
         """xdot = f(x, u); x (nx,), u (nu,)."""
         x, u = self._in(x, self.nx, "x"), self._in(u, self.nu, "u")
@@ -130,7 +154,12 @@ class CModel:
         """x_next after one RK4 call over dt [s]."""
         x, u = self._in(x, self.nx, "x"), self._in(u, self.nu, "u")
         out = np.empty(self.nx, self.dtype)
-        self._check(self._step(self._p(x), self._p(u), dt, self._p(out)), "step")
+        status = self._step(self._p(x), self._p(u), dt, self._p(out))
+        if status == STATUS_NONFINITE:
+            raise NonFiniteState(f"step: the new state is not finite ({self._nonfinite_names(out)} NaN or infinite) "
+                                 f"over dt = {dt:g} s: x or u holds a NaN or infinity, or the step diverged "
+                                 "(see P_MAX_STABLE_DT in the header)", states=out)
+        self._check(status, "step")
         return out
 
     def jacobian(self, x, u) -> tuple[np.ndarray, np.ndarray]:
@@ -142,14 +171,30 @@ class CModel:
         return A, B
 
     def simulate(self, x0, u, dt: float) -> np.ndarray:
-        """States (n_steps + 1, nx) from x0 under u (n_steps, nu), each held over one step."""
+        """States (n_steps + 1, nx) from x0 under u (n_steps, nu), each held over one step.
+
+        Raises
+        ------
+        NonFiniteState
+            If step k gave a NaN or infinite state; ``.step`` is k and ``.states`` the valid
+            rows 0..k (row 0 is x0), so the valid part of a diverging run is kept.
+        """
         x0 = self._in(x0, self.nx, "x0")
         u = np.ascontiguousarray(np.atleast_2d(u), dtype=self.dtype)
         if u.ndim != 2 or u.shape[1] != self.nu:
             raise ValueError(f"u must have shape (n_steps, {self.nu}), not {u.shape}")
         n = u.shape[0]
         out = np.empty((n + 1, self.nx), self.dtype)
-        self._check(self._simulate(self._p(x0), self._p(u), n, dt, self._p(out)), "simulate")
+        status = self._simulate(self._p(x0), self._p(u), n, dt, self._p(out))
+        if status == STATUS_NONFINITE:
+            # The C stopped at step k: rows 1..k are finite, row k + 1 is not, later rows are unwritten.
+            k = int(np.flatnonzero(~np.all(np.isfinite(out[1:]), axis=1))[0])
+            raise NonFiniteState(
+                f"simulate: step {k} (t = {k * dt:g} s to {(k + 1) * dt:g} s, dt = {dt:g} s) gave a non-finite state "
+                f"({self._nonfinite_names(out[k + 1])} NaN or infinite); rows 0..{k} are valid (in .states): "
+                "x0 or u holds a NaN or infinity, or the run diverged (see P_MAX_STABLE_DT in the header)",
+                step=k, states=out[: k + 1].copy())
+        self._check(status, "simulate")
         return out
 
     def raw(self, name: str):

@@ -559,14 +559,16 @@ static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], c
 }
 
 /* RK4 over dt in QUADROTOR_SUBSTEPS equal sub-steps, the input stage v already evaluated.
- * x_next may be the same array as x. */
-static void quadrotor_rk4(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX])
+ * x_next may be the same array as x.  Returns 1 if an element of x_next is NaN or infinite,
+ * else 0: one isfinite per state at the end of the call (NaN and inf propagate through the
+ * sub-steps), not one per RK4 stage. */
+static int quadrotor_rk4(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX])
 {
   quadrotor_real xs[QUADROTOR_NX], xt[QUADROTOR_NX], k1[QUADROTOR_NX], k2[QUADROTOR_NX], k3[QUADROTOR_NX], k4[QUADROTOR_NX];
   const quadrotor_real h = dt / 1.0;
   const quadrotor_real half = h / 2.0;
   const quadrotor_real sixth = h / 6.0;
-  int i, s;
+  int i, s, nonfinite = 0;
   for (i = 0; i < QUADROTOR_NX; ++i) xs[i] = x[i];
   for (s = 0; s < QUADROTOR_SUBSTEPS; ++s) {
     quadrotor_state_stage(xs, v, k1);
@@ -578,7 +580,11 @@ static void quadrotor_rk4(const quadrotor_real x[QUADROTOR_NX], const quadrotor_
     quadrotor_state_stage(xt, v, k4);
     for (i = 0; i < QUADROTOR_NX; ++i) xs[i] = xs[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
   }
-  for (i = 0; i < QUADROTOR_NX; ++i) x_next[i] = xs[i];
+  for (i = 0; i < QUADROTOR_NX; ++i) {
+    x_next[i] = xs[i];
+    nonfinite |= !isfinite(xs[i]);
+  }
+  return nonfinite;
 }
 
 static int quadrotor_dt_invalid(quadrotor_real dt)
@@ -601,8 +607,7 @@ int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[
   if (!x || !u || !x_next) return QUADROTOR_ERR_NULL;
   if (quadrotor_dt_invalid(dt)) return QUADROTOR_ERR_DT;
   quadrotor_input_stage(u, v);
-  quadrotor_rk4(x, v, dt, x_next);
-  return QUADROTOR_OK;
+  return quadrotor_rk4(x, v, dt, x_next) ? QUADROTOR_ERR_NONFINITE : QUADROTOR_OK;
 }
 
 int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
@@ -622,7 +627,9 @@ int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_re
   for (i = 0; i < QUADROTOR_NX; ++i) x_out[i] = x0[i];
   for (k = 0; k < n_steps; ++k) {
     quadrotor_input_stage(u + (long)k * QUADROTOR_NU, v);
-    quadrotor_rk4(x_out + (long)k * QUADROTOR_NX, v, dt, x_out + (long)(k + 1) * QUADROTOR_NX);
+    if (quadrotor_rk4(x_out + (long)k * QUADROTOR_NX, v, dt, x_out + (long)(k + 1) * QUADROTOR_NX)) {
+      return QUADROTOR_ERR_NONFINITE; /* row k + 1 is the first non-finite state */
+    }
   }
   return QUADROTOR_OK;
 }

@@ -55,11 +55,11 @@ typedef double quadrotor_real;
 #define QUADROTOR_STATE_Z           4 /* z [m]: altitude z (up), inertial */
 #define QUADROTOR_STATE_Z_DOT       5 /* z_dot [m/s]: velocity z, inertial */
 #define QUADROTOR_STATE_PHI         6 /* phi [rad]: roll angle */
-#define QUADROTOR_STATE_PHI_DOT     7 /* phi_dot [rad/s]: roll rate */
+#define QUADROTOR_STATE_PHI_DOT     7 /* phi_dot [rad/s]: roll Euler-angle rate d(phi)/dt, not the body rate p */
 #define QUADROTOR_STATE_THETA       8 /* theta [rad]: pitch angle */
-#define QUADROTOR_STATE_THETA_DOT   9 /* theta_dot [rad/s]: pitch rate */
+#define QUADROTOR_STATE_THETA_DOT   9 /* theta_dot [rad/s]: pitch Euler-angle rate d(theta)/dt, not the body rate q */
 #define QUADROTOR_STATE_PSI        10 /* psi [rad]: yaw angle */
-#define QUADROTOR_STATE_PSI_DOT    11 /* psi_dot [rad/s]: yaw rate */
+#define QUADROTOR_STATE_PSI_DOT    11 /* psi_dot [rad/s]: yaw Euler-angle rate d(psi)/dt, not the body rate r */
 
 /* Input vector layout (speed mode). */
 #define QUADROTOR_INPUT_OMEGA_1     0 /* Omega_1 [rad/s]: speed of rotor 1 */
@@ -68,10 +68,44 @@ typedef double quadrotor_real;
 #define QUADROTOR_INPUT_OMEGA_4     3 /* Omega_4 [rad/s]: speed of rotor 4 */
 
 /* Return codes. */
-#define QUADROTOR_OK          0 /* success */
-#define QUADROTOR_ERR_NULL    1 /* a required pointer argument is NULL */
-#define QUADROTOR_ERR_DT      2 /* dt is not a finite number > 0 */
-#define QUADROTOR_ERR_N_STEPS 3 /* n_steps < 0 */
+#define QUADROTOR_OK            0 /* success */
+#define QUADROTOR_ERR_NULL      1 /* a required pointer argument is NULL */
+#define QUADROTOR_ERR_DT        2 /* dt is not a finite number > 0 */
+#define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 */
+#define QUADROTOR_ERR_NONFINITE 4 /* a computed state is NaN or infinite */
+
+/* Actuator limits (the model itself clamps nothing: inputs beyond them are extrapolated).
+ * QUADROTOR_OMEGA_MAX: the steady rotor speed at QUADROTOR_V_NOM against the propeller,
+ * Kt (V_nom - Ke Omega) / R = d Omega^2 (4692.35 rpm). */
+#define QUADROTOR_V_NOM 12.0 /* [V] nominal motor voltage, motor.V_nom */
+#define QUADROTOR_OMEGA_MAX 491.3814255771447 /* [rad/s] */
+
+/* Rotors, 'plus' frame: hub positions in the body frame (x_B forward, z_B up along the
+ * rotor axes, origin at the centre of mass) and spin s seen from above (+1 counter-clockwise,
+ * spin vector +z_B; -1 clockwise).  Rotor i is driven by input Omega_i.
+ *   rotor  x_B [m]               y_B [m]               spin
+ *   1      0.225                 0.0                   -1 (clockwise)
+ *   2      0.0                   -0.225                +1 (counter-clockwise)
+ *   3      -0.225                0.0                   -1 (clockwise)
+ *   4      0.0                   0.225                 +1 (counter-clockwise)
+ */
+#define QUADROTOR_N_ROTORS 4
+#define QUADROTOR_ROTOR1_X 0.225 /* [m] */
+#define QUADROTOR_ROTOR1_Y 0.0 /* [m] */
+#define QUADROTOR_ROTOR1_SPIN (-1)
+#define QUADROTOR_ROTOR2_X 0.0 /* [m] */
+#define QUADROTOR_ROTOR2_Y -0.225 /* [m] */
+#define QUADROTOR_ROTOR2_SPIN (+1)
+#define QUADROTOR_ROTOR3_X -0.225 /* [m] */
+#define QUADROTOR_ROTOR3_Y 0.0 /* [m] */
+#define QUADROTOR_ROTOR3_SPIN (-1)
+#define QUADROTOR_ROTOR4_X 0.0 /* [m] */
+#define QUADROTOR_ROTOR4_Y 0.225 /* [m] */
+#define QUADROTOR_ROTOR4_SPIN (+1)
+
+/* Step size: no RK4 step limit at the hover trim.  Every eigenvalue of A there is 0 (chains
+ * of integrators) or has a positive real part (unstable in the model itself), so RK4 is stable
+ * for any dt in the linearisation; choose dt for accuracy.  QUADROTOR_MAX_STABLE_DT is not defined. */
 
 /* Hover trim at the origin, yaw 0, and its linearisation (quadgen trim / linearize).
  * quadrotor_trim_A: (12x12) row-major, d xdot / d x.  quadrotor_trim_B: (12x4) row-major, d xdot / d u. */
@@ -90,7 +124,9 @@ int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
 /* step: x_next = x(t + dt) by classic RK4 in QUADROTOR_SUBSTEPS equal sub-steps, u held constant.
  *   dt [s] > 0 and finite.  x_next may be the same array as x.
  * The mixer (input stage) is evaluated once per call, not once per RK4 stage.
- * Returns QUADROTOR_OK, QUADROTOR_ERR_NULL or QUADROTOR_ERR_DT. */
+ * Returns QUADROTOR_OK, QUADROTOR_ERR_NULL, QUADROTOR_ERR_DT, or QUADROTOR_ERR_NONFINITE when an element of
+ * x_next is NaN or infinite (x or u held a NaN or infinity, or the step diverged: see "Step
+ * size" above); x_next is written all the same. */
 int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX]);
 
 /* jacobian: A = d xdot / d x, (12x12) row-major; B = d xdot / d u, (12x4) row-major,
@@ -102,7 +138,13 @@ int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
  *   u     (n_steps x 4) row-major, u[k * QUADROTOR_NU + j] held over step k; may be NULL if n_steps == 0
  *   dt    [s] step length
  *   x_out ((n_steps + 1) x 12) row-major; row 0 is x0, row k the state at t = k dt
- * Returns QUADROTOR_OK, QUADROTOR_ERR_NULL, QUADROTOR_ERR_N_STEPS or QUADROTOR_ERR_DT. */
+ * Returns QUADROTOR_OK, QUADROTOR_ERR_NULL, QUADROTOR_ERR_N_STEPS, QUADROTOR_ERR_DT or QUADROTOR_ERR_NONFINITE.
+ * QUADROTOR_OK: rows 0..n_steps are written (row 0 is x0 as given) and rows 1..n_steps are finite.
+ * QUADROTOR_ERR_NONFINITE: step k (0 <= k < n_steps, from row k to row k + 1) was the first to give a
+ *   NaN or infinite element.  The simulation stops there: rows 0..k are valid (row 0 is x0, rows
+ *   1..k are finite), row k + 1 holds the non-finite state, rows k + 2..n_steps are not written.
+ *   k is the index of the first row >= 1 with a non-finite element, minus one.
+ * Other codes: nothing is written. */
 int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, quadrotor_real *x_out);
 
 #ifdef __cplusplus

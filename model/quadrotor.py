@@ -56,9 +56,9 @@ _RIGID_BODY_STATES = (
     ("x", "m", "position x, inertial"), ("x_dot", "m/s", "velocity x, inertial"),
     ("y", "m", "position y, inertial"), ("y_dot", "m/s", "velocity y, inertial"),
     ("z", "m", "altitude z (up), inertial"), ("z_dot", "m/s", "velocity z, inertial"),
-    ("phi", "rad", "roll angle"), ("phi_dot", "rad/s", "roll rate"),
-    ("theta", "rad", "pitch angle"), ("theta_dot", "rad/s", "pitch rate"),
-    ("psi", "rad", "yaw angle"), ("psi_dot", "rad/s", "yaw rate"),
+    ("phi", "rad", "roll angle"), ("phi_dot", "rad/s", "roll Euler-angle rate d(phi)/dt, not the body rate p"),
+    ("theta", "rad", "pitch angle"), ("theta_dot", "rad/s", "pitch Euler-angle rate d(theta)/dt, not the body rate q"),
+    ("psi", "rad", "yaw angle"), ("psi_dot", "rad/s", "yaw Euler-angle rate d(psi)/dt, not the body rate r"),
 )
 
 _INPUTS = {

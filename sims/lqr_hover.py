@@ -23,7 +23,7 @@ import numpy as np
 import scipy.linalg
 
 from quadgen.codegen.build import build
-from quadgen.codegen.c_runtime import CModel
+from quadgen.codegen.c_runtime import CModel, NonFiniteState
 from quadgen.codegen.trim import steady_speed
 from quadgen.model.parameters import Parameters
 from quadgen.sims import figures_io
@@ -146,7 +146,10 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
                     saturated += int(np.any(clipped != u))
                     u = clipped
                 us[k] = u
-                xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), config.dt / n_sub)[-1]
+                try:
+                    xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), config.dt / n_sub)[-1]
+                except NonFiniteState:
+                    xs[k + 1] = np.nan
                 if not np.all(np.isfinite(xs[k + 1])):
                     diverged = (k + 1) * config.dt
                     xs, us = xs[: k + 1], us[: k + 1]

@@ -1,19 +1,25 @@
 """The generated C: committed output is current, strict compilation, agreement with CasADi,
-sanitizers, a hover program, error codes, atomic and byte-identical regeneration."""
+sanitizers, a hover program, error codes, atomic and byte-identical regeneration, and the
+guards at the limits of the model (non-finite states, step limit, actuator limits, rotor table,
+vehicles that cannot hover)."""
 
 import difflib
 import filecmp
+import json
+import math
 import shutil
 import subprocess
+import warnings
 from pathlib import Path
 
 import numpy as np
 import pytest
 
 from conftest import ALL_CONFIGURATIONS, config_id
-from quadgen.codegen.build import build, random_operating_points
-from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel
+from quadgen.codegen.build import VERIFY_POINTS, build, random_operating_points
+from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, NonFiniteState
 from quadgen.model import load_parameters
+from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.sims.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -189,7 +195,7 @@ def test_sanitizers(built, compiler, config, tmp_path):
 def test_mixer_runs_once_per_step(built):
     result, _ = built(rotation="exact", inputs="speed", frame="x", inductance=False, real="double")
     text = (result.out_dir / "quadrotor.c").read_text()
-    rk4 = text[text.index("static void quadrotor_rk4("):text.index("static int quadrotor_dt_invalid")]
+    rk4 = text[text.index("static int quadrotor_rk4("):text.index("static int quadrotor_dt_invalid")]
     assert "input_stage" not in rk4 and rk4.count("quadrotor_state_stage(") == 4
     step = text[text.index("int quadrotor_step("):text.index("int quadrotor_jacobian(")]
     assert step.count("quadrotor_input_stage(") == 1
@@ -215,17 +221,17 @@ def test_failed_build_leaves_output_untouched(tmp_path, capsys, monkeypatch):
     out = tmp_path / "generated"
     out.mkdir()
     (out / "keep.txt").write_text("previous output")
-    heavy = tmp_path / "heavy.toml"
-    heavy.write_text((REPO / "model" / "presets" / "paper.toml").read_text().replace("m = 0.53", "m = 2.5"))
-    assert main(["build", "--params", str(heavy), "--out", str(out)]) == 2
-    assert "hover needs" in capsys.readouterr().err
+    bad = tmp_path / "bad.toml"
+    bad.write_text((REPO / "model" / "presets" / "paper.toml").read_text().replace("m = 0.53", "m = -0.53"))
+    assert main(["build", "--params", str(bad), "--out", str(out)]) == 2
+    assert "body.m" in capsys.readouterr().err
     monkeypatch.setenv("CC", "false")  # a compiler that always fails
     assert main(["build", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert "C compilation failed" in err and err.count("\n") == 1
     assert sorted(p.name for p in out.iterdir()) == ["keep.txt"]
     assert (out / "keep.txt").read_text() == "previous output"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["generated", "heavy.toml"]  # no staging left behind
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.toml", "generated"]  # no staging left behind
 
 
 def test_build_cli_replaces_output(tmp_path, capsys):
@@ -257,3 +263,226 @@ def test_custom_prefix(tmp_path):
     m = result.functions.model
     c = CModel(out / "myquad.c", "MyQuad", "float", m.nx, m.nu)
     np.testing.assert_allclose(c.dynamics(result.trim.x, result.trim.u), 0.0, atol=64 * FLOAT_EPS * 9.81)
+
+
+# --- guards at the limits of the model (issue 8) --------------------------------------------------
+def _macros(result, tmp_path) -> dict:
+    """The header's limit and rotor macros, as printed by a C program compiled against it."""
+    exe = _compile_program(result, C_TESTS / "header_macros.c", tmp_path, extra=("-Wconversion",))
+    out = subprocess.run([str(exe)], capture_output=True, text=True, check=True).stdout
+    return {k: (v if v == "none" else float(v)) for k, v in (line.split() for line in out.splitlines())}
+
+
+def _motor_pole(p, omega):
+    """Hand: the speed pole of one motor without inductance, -(2 d W / J + Kt Ke / (R J)) [1/s]."""
+    return -(2 * p.d * omega / p.J_rot + p["Kt"] * p["Ke"] / (p["R"] * p.J_rot))
+
+
+RK4_REAL_AXIS = 2.785293563405282  # |R(z)| = 1 on the negative real axis (test_rk4_stability_limit)
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_max_stable_dt_macro_is_the_motor_pole_limit_per_call(built, tmp_path, substeps):
+    result, _ = built(inputs="voltage", inductance=False, substeps=substeps)
+    p = result.functions.model.params
+    omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    per_substep = RK4_REAL_AXIS / abs(_motor_pole(p, omega_h))
+    macros = _macros(result, tmp_path)
+    assert macros["MAX_STABLE_DT"] == pytest.approx(substeps * per_substep, rel=1e-12)
+    assert "per call of quadrotor_step" in (result.out_dir / "quadrotor.h").read_text()
+
+
+def test_max_stable_dt_macro_with_inductance(built, tmp_path):
+    result, _ = built(inputs="voltage", inductance=True)
+    p = result.functions.model.params
+    w = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    # Hand: each motor is [[-2 d W/J, Kt/J], [-Ke/L, -R/L]]; its eigenvalues by the quadratic formula.
+    a, b, c, e = -2 * p.d * w / p.J_rot, p["Kt"] / p.J_rot, -p["Ke"] / p["L"], -p["R"] / p["L"]
+    tr, det = a + e, a * e - b * c
+    assert tr * tr - 4 * det > 0  # two real poles
+    fastest = (tr - math.sqrt(tr * tr - 4 * det)) / 2
+    assert _macros(result, tmp_path)["MAX_STABLE_DT"] == pytest.approx(RK4_REAL_AXIS / abs(fastest), rel=1e-10)
+
+
+def test_speed_mode_header_has_no_step_limit(built, tmp_path):
+    result, _ = built(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double")
+    assert np.all(result.linear.eigenvalues == 0)  # hand: at hover A is a chain of integrators
+    assert _macros(result, tmp_path)["MAX_STABLE_DT"] == "none"
+    assert "no RK4 step limit at the hover trim" in (result.out_dir / "quadrotor.h").read_text()
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_actuator_limit_macros(built, tmp_path, real):
+    result, _ = built(inputs="voltage", inductance=False, real=real)
+    p = result.functions.model.params
+    macros = _macros(result, tmp_path)
+    tol = 1e-15 if real == "double" else FLOAT_EPS
+    assert macros["V_NOM"] == pytest.approx(p["V_nom"], rel=tol)
+    w = macros["OMEGA_MAX"]
+    # Hand: the motor's torque balance at V_nom, Kt (V - Ke W) / R = d W^2, holds at the macro.
+    torque = p["Kt"] * (p["V_nom"] - p["Ke"] * w) / p["R"]
+    assert w > 0 and torque == pytest.approx(p.d * w * w, rel=4 * tol)
+
+
+@pytest.mark.parametrize("frame", ["plus", "x"])
+def test_rotor_table_is_the_layout_of_model_md(built, tmp_path, frame):
+    result, _ = built(inputs="speed", frame=frame)
+    macros = _macros(result, tmp_path)
+    l = result.functions.model.params["l"]
+    # MODEL.md: '+' rotor 1 at +x_B, 2 at -y_B, 3 at -x_B, 4 at +y_B; 1 and 3 clockwise (s = -1).
+    plus = [(l, 0.0), (0.0, -l), (-l, 0.0), (0.0, l)]
+    c = math.cos(math.pi / 4)  # 'x': the same rotors turned by +45 degrees about z_B
+    want = plus if frame == "plus" else [(c * x - c * y, c * x + c * y) for x, y in plus]
+    assert macros["N_ROTORS"] == 4
+    for i, ((x, y), spin) in enumerate(zip(want, (-1, 1, -1, 1)), start=1):
+        assert macros[f"ROTOR{i}_X"] == pytest.approx(x, rel=1e-15, abs=1e-17)
+        assert macros[f"ROTOR{i}_Y"] == pytest.approx(y, rel=1e-15, abs=1e-17)
+        assert macros[f"ROTOR{i}_SPIN"] == spin
+    header = (result.out_dir / "quadrotor.h").read_text()
+    assert f"Rotors, '{frame}' frame" in header and "1      " in header
+    rotors = json.loads((result.out_dir / "model.json").read_text())["rotors"]
+    assert [(r["x_B_m"], r["y_B_m"], r["spin"]) for r in rotors] == [
+        (macros[f"ROTOR{i}_X"], macros[f"ROTOR{i}_Y"], macros[f"ROTOR{i}_SPIN"]) for i in range(1, 5)]
+
+
+def test_euler_rate_states_are_described_as_such(built):
+    result, _ = built(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double")
+    states = {s["name"]: s["description"] for s in json.loads((result.out_dir / "model.json").read_text())["states"]}
+    header = (result.out_dir / "quadrotor.h").read_text()
+    for angle, body in (("phi", "p"), ("theta", "q"), ("psi", "r")):
+        assert f"d({angle})/dt" in states[f"{angle}_dot"] and f"not the body rate {body}" in states[f"{angle}_dot"]
+        assert f"{angle}_dot [rad/s]: {states[angle + '_dot']} */" in header
+
+
+def test_voltage_inductance_at_1_ms_diverges_and_stops(built):
+    """dt = 1 ms is beyond the electrical mode's RK4 limit: P_simulate stops at the first NaN/inf."""
+    import ctypes
+
+    result, c = built(inputs="voltage", inductance=True)
+    fns = result.functions
+    nx, n, dt = fns.model.nx, 3000, 1e-3
+    assert result.linear.max_stable_dt < dt
+    useq = np.ascontiguousarray(np.tile(result.trim.u, (n, 1)))
+    out = np.full((n + 1, nx), -7.0)
+    ptr = ctypes.POINTER(ctypes.c_double)
+    x0 = np.ascontiguousarray(result.trim.x)
+    status = c.raw("simulate")(x0.ctypes.data_as(ptr), useq.ctypes.data_as(ptr), n, dt, out.ctypes.data_as(ptr))
+    assert status == 4
+    bad = [k for k in range(1, n + 1) if not np.all(np.isfinite(out[k]))]
+    k = bad[0] - 1  # the step that failed
+    assert np.all(np.isfinite(out[: k + 1])) and np.all(out[k + 2:] == -7.0)  # stopped: later rows untouched
+    # The valid rows are CasADi's RK4 steps (bit-identical operations), diverging from the trim.
+    ref = [result.trim.x]
+    for _ in range(k):
+        ref.append(np.array(fns.step(ref[-1], result.trim.u, dt)).ravel())
+    np.testing.assert_allclose(out[: k + 1], np.array(ref), rtol=1e-9, atol=0)
+    assert np.max(np.abs(out[k] - result.trim.x)) > 1e3
+    with pytest.raises(NonFiniteState, match=f"step {k} ") as info:
+        c.simulate(result.trim.x, useq, dt)
+    assert isinstance(info.value, QuadgenError) and info.value.step == k
+    np.testing.assert_array_equal(info.value.states, out[: k + 1])
+    # Below the limit the same run stays at the trim (the header's P_MAX_STABLE_DT is per call).
+    calm = c.simulate(result.trim.x, useq, 0.9 * result.linear.max_stable_dt)
+    assert np.max(np.abs(calm - result.trim.x)) < 1e-6
+
+
+@pytest.mark.parametrize("real", ["double", "float"])
+def test_step_on_nan_input_is_nonfinite(built, real):
+    result, c = built(rotation="exact", inputs="speed", frame="x", real=real)
+    u = result.trim.u.copy()
+    u[2] = np.nan
+    with pytest.raises(NonFiniteState, match="not finite") as info:
+        c.step(result.trim.x, u, 1e-3)
+    assert not np.all(np.isfinite(info.value.states))
+    x = result.trim.x.copy()
+    x[0] = np.inf
+    with pytest.raises(NonFiniteState):
+        c.step(x, result.trim.u, 1e-3)
+    assert np.all(np.isfinite(c.step(result.trim.x, result.trim.u, 1e-3)))
+
+
+def _heavy_file(tmp_path, mass: float, **replacements) -> Path:
+    text = (REPO / "model" / "presets" / "paper.toml").read_text()
+    assert "m = 0.53" in text
+    text = text.replace("m = 0.53", f"m = {mass!r}")
+    for old, new in replacements.items():
+        assert old in text
+        text = text.replace(old, new)
+    path = tmp_path / "heavy.toml"
+    path.write_text(text)
+    return path
+
+
+@pytest.mark.parametrize("compiler", ["gcc", "clang"])
+def test_infeasible_vehicle_builds_without_trim(tmp_path, compiler):
+    params = load_parameters().replace(m=2.0, frame="x")
+    p = params
+    omega = math.sqrt(2.0 * p["g"] / (4 * p.b))  # hand: each rotor carries a quarter of the weight
+    needed = p["R"] * p.d * omega**2 / p["Kt"] + p["Ke"] * omega  # steady-state motor voltage
+    assert needed > p["V_nom"]
+    out = tmp_path / "g"
+    with pytest.warns(QuadgenWarning, match=rf"no hover trim: hover needs {needed:.4g} V"):
+        result = build(params, out)
+    assert result.linear is None and result.verified_points == VERIFY_POINTS
+    assert f"hover needs {needed:.4g} V" in result.no_hover
+    header, source = (out / "quadrotor.h").read_text(), (out / "quadrotor.c").read_text()
+    assert "No hover trim" in header and f"hover needs {needed:.4g} V on motor 1" in header
+    assert "extern const" not in header and "const quadrotor_real quadrotor_trim" not in source
+    assert "QUADROTOR_MAX_STABLE_DT is not defined" in header
+    proc = subprocess.run([compiler, *WARNING_FLAGS, "-Wconversion", "-c", str(out / "quadrotor.c"), "-o",
+                           str(tmp_path / "q.o")], capture_output=True, text=True)
+    assert proc.returncode == 0 and proc.stderr == "", proc.stderr
+    syms = subprocess.run(["nm", str(tmp_path / "q.o")], capture_output=True, text=True, check=True).stdout
+    assert "trim" not in syms and "quadrotor_step" in syms
+    # A program that uses the trim constants does not compile against this header.
+    user = tmp_path / "user.c"
+    user.write_text('#include "quadrotor.h"\nint main(void) { return (int)quadrotor_trim_x[0]; }\n')
+    assert subprocess.run([compiler, *WARNING_FLAGS, f"-I{out}", "-c", str(user), "-o", str(tmp_path / "u.o")],
+                          capture_output=True, text=True).returncode != 0
+    # The compiled model holds the (unreachable) equilibrium: xdot = 0 there, to rounding.
+    m = result.functions.model
+    c = CModel(out / "quadrotor.c", "quadrotor", "double", m.nx, m.nu)
+    assert result.trim.u[0] == pytest.approx(omega, rel=1e-12)
+    np.testing.assert_allclose(c.dynamics(result.trim.x, result.trim.u), 0.0, atol=64 * np.finfo(float).eps * 9.81)
+    desc = json.loads((out / "model.json").read_text())
+    assert desc["trim"] is None and desc["A"] is None and desc["B"] is None and desc["max_stable_dt"] is None
+    assert desc["no_hover_trim"] == result.no_hover
+
+
+def test_infeasible_build_cli_warns_and_trim_still_fails(tmp_path, capsys):
+    heavy = _heavy_file(tmp_path, 2.0)
+    out = tmp_path / "g"
+    assert main(["build", "--params", str(heavy), "--out", str(out)]) == 0
+    captured = capsys.readouterr()
+    assert captured.err.startswith("quadgen: warning: ") and "no hover trim: hover needs" in captured.err
+    assert "V_nom = 12 V" in captured.err and "no hover trim" in captured.out and "verified against CasADi" in captured.out
+    assert (out / "quadrotor.h").exists()
+    assert main(["trim", "--params", str(heavy)]) == 2
+    assert "quadgen: error:" in capsys.readouterr().err
+
+
+def test_build_beyond_the_no_load_speed_names_the_speed(tmp_path):
+    path = _heavy_file(tmp_path, 0.53, **{'no_load_speed = "15900 rpm"': "no_load_speed = 250.0",
+                                          "V_nom = 12.0": "V_nom = 40.0"})
+    with pytest.warns(QuadgenWarning) as record:
+        result = build(load_parameters(path), tmp_path / "g")
+    texts = [str(w.message) for w in record]
+    assert any("hover needs rotor 1 at 284.93 rad/s" in t and "no_load_speed = 250 rad/s" in t for t in texts)
+    assert "hover needs rotor 1 at 284.93 rad/s" in (result.out_dir / "quadrotor.h").read_text()
+
+
+def test_low_thrust_to_weight_warns_with_the_margin(tmp_path, paper_params):
+    p = paper_params
+    # Hand: the rotor speed at V_nom is the positive root of d W^2 + (Kt Ke / R) W - Kt V_nom / R = 0.
+    w_max = max(np.roots([p.d, p["Kt"] * p["Ke"] / p["R"], -p["Kt"] * p["V_nom"] / p["R"]]).real)
+    mass = 4 * p.b * w_max**2 / (1.2 * p["g"])  # thrust-to-weight 1.2
+    with pytest.warns(QuadgenWarning, match=r"thrust-to-weight at V_nom is 1\.2, below 1\.3.* 20 % of the weight"):
+        result = build(p.replace(m=mass), tmp_path / "g", verify=False)
+    assert result.no_hover is None and result.linear is not None
+    assert "quadrotor_trim_x" in (result.out_dir / "quadrotor.c").read_text()
+
+
+def test_default_preset_builds_without_warnings(tmp_path):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        build(load_parameters(), tmp_path / "g", verify=False)

@@ -59,6 +59,19 @@ int main(void)
   CHECK(quadrotor_simulate(NULL, useq, 3, dt, xs) == QUADROTOR_ERR_NULL, "simulate NULL x0");
   CHECK(quadrotor_simulate(x, useq, -1, dt, xs) == QUADROTOR_ERR_N_STEPS, "simulate n_steps < 0");
   CHECK(quadrotor_simulate(x, useq, 3, (quadrotor_real)NAN, xs) == QUADROTOR_ERR_DT, "simulate dt NaN");
+  /* Non-finite results: a NaN input gives QUADROTOR_ERR_NONFINITE; simulate stops at that step. */
+  for (i = 0; i < QUADROTOR_NU; ++i) u[i] = quadrotor_trim_u[i];
+  u[0] = (quadrotor_real)NAN;
+  CHECK(quadrotor_step(quadrotor_trim_x, u, dt, xn) == QUADROTOR_ERR_NONFINITE, "step NaN input");
+  x[0] = (quadrotor_real)INFINITY;
+  CHECK(quadrotor_step(x, quadrotor_trim_u, dt, xn) == QUADROTOR_ERR_NONFINITE, "step infinite state");
+  for (p = 0; p < (STEPS + 1) * QUADROTOR_NX; ++p) xs[p] = (quadrotor_real)-1;
+  useq[2 * QUADROTOR_NU + 1] = (quadrotor_real)NAN; /* over step 2 */
+  CHECK(quadrotor_simulate(quadrotor_trim_x, useq, STEPS, dt, xs) == QUADROTOR_ERR_NONFINITE, "simulate NaN input");
+  for (p = 0; p < 3 * QUADROTOR_NX; ++p) CHECK(isfinite(xs[p]), "simulate: rows 0..2 finite");
+  for (i = 0, p = 0; i < QUADROTOR_NX; ++i) p += !isfinite(xs[3 * QUADROTOR_NX + i]);
+  CHECK(p > 0, "simulate: row 3 holds the non-finite state");
+  for (p = 4 * QUADROTOR_NX; p < (STEPS + 1) * QUADROTOR_NX; ++p) CHECK(xs[p] == (quadrotor_real)-1, "simulate: later rows not written");
   free(useq);
   free(xs);
   printf("sanitized harness: %d points, all checks passed\n", POINTS);
