@@ -23,7 +23,7 @@ import numpy as np
 import scipy.linalg
 
 from quadgen.codegen.c_code import generate_c
-from quadgen.codegen.c_runtime import CModel
+from quadgen.codegen.c_runtime import CModel, NonFiniteState
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.trim import solve_hover, steady_speed
 from quadgen.model.errors import QuadgenError
@@ -40,7 +40,7 @@ class LqrRun:
     x: np.ndarray
     u: np.ndarray
     saturated_steps: int
-    diverged_at: float | None = None  # [s] when the state stopped being finite, if it did
+    diverged_at: float | None = None  # [s] of the first non-finite state, if there was one
     # u holds the input of every control period that was flown, the last one included when the
     # run diverged (then len(u) == len(t)); x holds the finite states.
 
@@ -170,9 +170,10 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
                 saturated += int(np.any(clipped != u))
                 u = clipped
             us[k] = u
-            xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), step)[-1]
-            if not np.all(np.isfinite(xs[k + 1])):
-                diverged = (k + 1) * config.control_period
+            try:
+                xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), step)[-1]
+            except NonFiniteState as exc:  # P_simulate stopped at the first non-finite state
+                diverged = k * config.control_period + (exc.step + 1) * step
                 xs, us = xs[: k + 1], us[: k + 1]
                 break
         t = np.arange(len(xs)) * config.control_period
