@@ -229,11 +229,16 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         if arm:
             fparams = params.replace(real="float")
             fres = build(fparams, tmp / "gen_float", verify=False)
-            a_text, a_step, a_stack = _footprint(arm, fres.out_dir / "quadrotor.c", CORTEX_M4F, tmp, "quadrotor",
-                                                 shutil.which("arm-none-eabi-size") or "arm-none-eabi-size")
-            report.add("Cortex-M4F float -Os: object text", a_text, "bytes")
-            report.add("Cortex-M4F float -Os: quadrotor_step + callees", a_step, "bytes")
-            report.add("Cortex-M4F float -Os: stack of step chain", a_stack, "bytes")
+            try:
+                a_text, a_step, a_stack = _footprint(arm, fres.out_dir / "quadrotor.c", CORTEX_M4F, tmp, "quadrotor",
+                                                     shutil.which("arm-none-eabi-size") or "arm-none-eabi-size")
+            except QuadgenError as exc:  # e.g. the compiler without newlib's headers
+                report.add("Cortex-M4F float -Os", None, "", "", f"cross build failed ({str(exc)[:80]}); "
+                           "Debian: libnewlib-arm-none-eabi")
+            else:
+                report.add("Cortex-M4F float -Os: object text", a_text, "bytes")
+                report.add("Cortex-M4F float -Os: quadrotor_step + callees", a_step, "bytes")
+                report.add("Cortex-M4F float -Os: stack of step chain", a_stack, "bytes")
         else:
             report.add("Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
     return report
