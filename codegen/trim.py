@@ -69,7 +69,8 @@ class TrimResult:
             if self.inputs_mode == "voltage":
                 row.update(voltage_V=r.voltage, current_A=r.current, electrical_power_W=r.electrical_power)
             else:
-                row.update(steady_state_voltage_V=r.voltage)
+                row.update(steady_state_voltage_V=r.voltage, steady_state_current_A=r.current,
+                           steady_state_electrical_power_W=r.electrical_power)
             rotors.append(row)
         return {
             "state_names": list(self.state_names), "input_names": list(self.input_names),

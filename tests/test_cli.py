@@ -72,3 +72,17 @@ def test_linearize_yaw_in_degrees(capsys):
     names = data["state_names"]
     g = 9.81
     assert A[names.index("x_dot"), names.index("theta")] == pytest.approx(g * math.cos(math.radians(30)), rel=1e-12)
+
+
+@pytest.mark.parametrize("inputs,prefix", [("speed", "steady_state_"), ("voltage", "")])
+def test_trim_json_has_current_and_power_per_rotor(inputs, prefix, tmp_path, capsys):
+    """The JSON carries what the text shows: V, i and P per rotor, with P = V i."""
+    from quadgen.model.presets import preset_path
+
+    path = tmp_path / "p.toml"
+    path.write_text(preset_path().read_text().replace('inputs = "speed"', f'inputs = "{inputs}"', 1))
+    assert main(["trim", "--params", str(path), "--json"]) == 0
+    rotors = json.loads(capsys.readouterr().out)["rotors"]
+    for r in rotors:
+        volts, amps, watts = (r[f"{prefix}{k}"] for k in ("voltage_V", "current_A", "electrical_power_W"))
+        assert watts == pytest.approx(volts * amps, rel=1e-15) and amps > 0
