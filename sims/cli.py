@@ -292,7 +292,7 @@ def build_parser() -> argparse.ArgumentParser:
         _output_option(q, "--out", "folder", metavar="DIR", default=DEFAULT_OUT,
                        help=f"figure folder (default ./{DEFAULT_OUT}; created if missing)")
         q.add_argument("--json", action="store_true", help="print the results as JSON")
-        seen: dict[str, str] = {}
+        seen: dict = {}
         for entry in STUDIES.values():
             if name in (entry.name, "all"):
                 add_options(q, entry.config, seen)

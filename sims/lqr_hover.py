@@ -86,6 +86,32 @@ def design(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np
     return np.linalg.solve(R + B_d.T @ P @ B_d, B_d.T @ P @ A_d)
 
 
+def weights(model, config: LqrConfig) -> tuple[np.ndarray, np.ndarray]:
+    """(Q, R) of the LQR: diagonal, per state and input unit squared, from the config's weights.
+
+    Positions and angles get ``position_weight`` and ``angle_weight``, the velocities and rates
+    ``velocity_weight``; motor speeds and currents are regulated only through the body states.
+    """
+    w = np.ones(model.nx)
+    for i, name in enumerate(model.state_names):
+        if name in ("x", "y", "z"):
+            w[i] = config.position_weight
+        elif name in ("phi", "theta", "psi"):
+            w[i] = config.angle_weight
+        elif name.endswith("_dot"):
+            w[i] = config.velocity_weight
+        else:  # motor speeds and currents
+            w[i] = 1e-6
+    return np.diag(w), config.input_weight * np.eye(model.nu)
+
+
+def actuator_limits(params: Parameters, nu: int) -> tuple[np.ndarray, np.ndarray]:
+    """(u_min, u_max): rotor speeds in [0, Omega_max(V_nom)] [rad/s], or voltages in [0, V_nom] [V]."""
+    if params.options.inputs == "voltage":
+        return np.zeros(nu), np.full(nu, params["V_nom"])
+    return np.zeros(nu), np.full(nu, steady_speed(params, params["V_nom"]))
+
+
 def integration_step(config: LqrConfig, max_stable_dt: float) -> tuple[float, int]:
     """(RK4 step [s], steps per control period) for ``config``.
 
@@ -130,25 +156,11 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     step, n_sub = integration_step(config, lin.max_stable_dt)
     progress("lqr: generating and compiling the C model")
     cmodel = _compiled_model(fns, trim, lin)
-    weights = np.ones(model.nx)
-    for i, name in enumerate(model.state_names):
-        if name in ("x", "y", "z"):
-            weights[i] = config.position_weight
-        elif name in ("phi", "theta", "psi"):
-            weights[i] = config.angle_weight
-        elif name.endswith("_dot"):
-            weights[i] = config.velocity_weight
-        else:  # motor speeds and currents: regulated only through the body states
-            weights[i] = 1e-6
-    Q = np.diag(weights)
-    R = config.input_weight * np.eye(model.nu)
+    Q, R = weights(model, config)
     K = design(lin.Ad, lin.Bd, Q, R)
     eig = np.linalg.eigvals(lin.Ad - lin.Bd @ K)
 
-    if params.options.inputs == "voltage":
-        u_min, u_max = np.zeros(model.nu), np.full(model.nu, params["V_nom"])
-    else:
-        u_min, u_max = np.zeros(model.nu), np.full(model.nu, steady_speed(params, params["V_nom"]))
+    u_min, u_max = actuator_limits(params, model.nu)
     x0 = trim.x.copy()
     x0[model.state_index("phi")] = math.radians(config.roll_deg)
     x0[model.state_index("theta")] = math.radians(config.pitch_deg)

@@ -70,30 +70,43 @@ def _shown(default) -> str:
     return f"{default:g}" if isinstance(default, float) else str(default)
 
 
-def add_options(parser: argparse.ArgumentParser, config_class, seen: dict[str, str]) -> None:
-    """Add the options of ``config_class`` to ``parser``; ``seen`` maps flag -> study (no clashes)."""
+def _dest(flag: str) -> str:
+    return f"option:{flag}"
+
+
+def add_options(parser: argparse.ArgumentParser, config_class, seen: dict[str, tuple[str, Callable | None]]) -> None:
+    """Add the options of ``config_class`` to ``parser``.
+
+    ``seen`` maps flag -> (config class name, parser) of the options already added.  Two
+    studies may share a flag (``--duration`` of the LQR and MPC studies) when both parse it the
+    same way: ``simulate all --duration 2`` then sets both, and each study that is not given
+    the flag keeps its own default.  The same flag with a different parser is a clash.
+    """
     for name, meta in cli_options(config_class):
         flag = meta["flag"]
         if flag in seen:
-            raise ValueError(f"--{flag} is declared by both {seen[flag]} and {config_class.__name__}")
-        seen[flag] = config_class.__name__
+            owner, parse = seen[flag]
+            if parse is not meta["parse"] or parse is None:
+                raise ValueError(f"--{flag} is declared by both {owner} and {config_class.__name__}, "
+                                 "with different parsers")
+            continue
+        seen[flag] = (config_class.__name__, meta["parse"])
         kw = dict(meta["argparse"])
         if meta["parse"] is not None:
             kw["type"] = meta["parse"]
             if "choices" not in kw:
                 kw.setdefault("metavar", flag.upper().replace("-", "_"))
         shown = "" if kw.get("action") else f" (default {_shown(meta['default'])})"
-        parser.add_argument(f"--{flag}", dest=f"{config_class.__name__}.{name}", default=argparse.SUPPRESS,
+        parser.add_argument(f"--{flag}", dest=_dest(flag), default=argparse.SUPPRESS,
                             help=meta["help"] + shown, **kw)
 
 
 def config_from_args(config_class, params, args):
     """A config from the options given on the command line (absent ones keep their default)."""
     given = {}
-    for name, _ in cli_options(config_class):
-        dest = f"{config_class.__name__}.{name}"
-        if hasattr(args, dest):
-            given[name] = getattr(args, dest)
+    for name, meta in cli_options(config_class):
+        if hasattr(args, _dest(meta["flag"])):
+            given[name] = getattr(args, _dest(meta["flag"]))
     return config_class(params, **given)
 
 
