@@ -14,7 +14,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from quadgen.sims.study_configs import LqrConfig, MotorStepConfig, PaperStudiesConfig, TiltConfig, config_from_args
+from quadgen.sims.study_configs import (LqrConfig, MotorStepConfig, MpcConfig, PaperStudiesConfig, TiltConfig,
+                                        config_from_args)
 
 DEFAULT_OUT = "results"
 
@@ -36,6 +37,8 @@ STUDIES = {
                         MotorStepConfig, "quadgen.sims.motor_step"),
     "lqr": StudyEntry("lqr", "LQR hover recovery on the nonlinear model through the generated C",
                       LqrConfig, "quadgen.sims.lqr_hover"),
+    "mpc": StudyEntry("mpc", "nonlinear MPC (CasADi, IPOPT) of a point-to-point move against the clipped LQR",
+                      MpcConfig, "quadgen.sims.mpc"),
 }
 
 

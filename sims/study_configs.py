@@ -163,7 +163,7 @@ class LqrConfig:
     dt: float | None = option(None, "dt", positive_float,
                               "RK4 step of the simulation [s], at most the model's largest stable step")
     control_period: float = option(0.01, "control-period", positive_float, "LQR sample time [s]")
-    duration: float = option(10.0, "duration", positive_float, "run length [s]")
+    duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
     roll_deg: float = 15.0
     pitch_deg: float = -10.0
     offset: tuple[float, float, float] = (1.0, -1.0, 0.5)  # [m] initial position error
@@ -173,4 +173,28 @@ class LqrConfig:
     velocity_weight: float = 1.0
 
 
-STUDY_CONFIGS = {"paper": PaperStudiesConfig, "tilt": TiltConfig, "motor": MotorStepConfig, "lqr": LqrConfig}
+@dataclass(frozen=True)
+class MpcConfig:
+    """Nonlinear MPC of a point-to-point move from hover, closed on the generated C.
+
+    Every ``control_period`` [s] IPOPT solves a direct multiple-shooting problem of ``horizon``
+    intervals over the model's RK4 step; the plant is integrated in the RK4 steps of the LQR
+    study (:func:`quadgen.sims.lqr_hover.integration_step`), which also sets the steps inside
+    one shooting interval.  ``dx, dy, dz`` [m] is the move.  The weights are the LQR study's.
+    """
+
+    params: "Parameters"
+    horizon: int = option(10, "horizon", positive_int, "MPC horizon [control periods]")
+    duration: float = option(4.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
+    dx: float = option(0.0, "dx", finite_float, "MPC move along x [m]")
+    dy: float = option(2.0, "dy", finite_float, "MPC move along y [m]")
+    dz: float = option(1.0, "dz", finite_float, "MPC move along z (up) [m]")
+    control_period: float = 0.05  # [s]; a multiple of the LQR study's control period
+    settle_radius: float = 0.05  # [m] "reached": the position error stays within this radius
+    input_weight_ratio: float = 0.1  # the MPC's R over the LQR's: bolder, so that the limits are reached
+    ipopt_tol: float = 1e-6
+    max_iter: int = 100
+
+
+STUDY_CONFIGS = {"paper": PaperStudiesConfig, "tilt": TiltConfig, "motor": MotorStepConfig, "lqr": LqrConfig,
+                 "mpc": MpcConfig}

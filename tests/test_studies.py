@@ -291,7 +291,8 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json",
                  "--time", "1", "--duration", "2"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert sorted(data) == ["lqr", "motor", "paper", "tilt"]
+    assert sorted(data) == ["lqr", "motor", "mpc", "paper", "tilt"]
+    assert data["mpc"]["max_bound_violation"] <= max(data["mpc"]["bound_tolerance"])
     lqr = data["lqr"]
     saturated = lqr["runs"][1]
     assert saturated["diverged_at"] is None and saturated["final_max_error"] is not None

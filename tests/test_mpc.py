@@ -1,0 +1,74 @@
+"""Nonlinear MPC study: reaches the target, keeps the bounds, against the clipped LQR."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from quadgen.sims import mpc
+from quadgen.sims.cli import main
+from quadgen.sims.study_configs import MpcConfig
+
+from test_studies import assert_png
+
+
+@pytest.fixture(scope="module")
+def result(paper_params):
+    """The default study (speed inputs): 2 m sideways and 1 m up from hover, 4 s."""
+    return mpc.run(MpcConfig(paper_params))
+
+
+@pytest.mark.slow
+def test_mpc_reaches_the_target(result):
+    """Within 5 cm by 2 s (the move takes about 1.4 s; the clipped LQR about 2 s), and within
+    1 cm at 4 s: the terminal cost is the LQR's cost-to-go, so the loop settles like the LQR."""
+    t_reach = result.time_to_reach(result.mpc)
+    assert t_reach is not None and t_reach <= 2.0
+    assert result.position_error(result.mpc)[-1] < 0.01
+    assert result.as_dict()["unsuccessful_solves"] == 0
+
+
+@pytest.mark.slow
+def test_mpc_keeps_the_bounds_and_uses_them(result):
+    """IPOPT relaxes each bound by bound_relax_factor * max(1, |bound|) (4.9e-6 rad/s at the
+    upper limit): no first control may leave the limits by more.  The applied inputs are clipped,
+    so they lie within the limits exactly.  The move is sized so that the limits are active."""
+    tol = mpc.IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, np.abs(result.u_max))
+    assert np.all(result.mpc_u <= result.u_max + tol) and np.all(result.mpc_u >= result.u_min - tol)
+    assert np.all(result.mpc.u <= result.u_max) and np.all(result.mpc.u >= result.u_min)
+    assert result.active_periods() >= 1
+    assert np.max(result.mpc.u) == pytest.approx(result.u_max[0], abs=mpc.ACTIVE_FRACTION * result.u_max[0])
+
+
+@pytest.mark.slow
+def test_mpc_reaches_the_target_sooner_than_the_clipped_lqr(result):
+    """The measure: time to stay within 5 cm.  The LQR has the same Q and a 10x larger R, and
+    runs at 100 Hz against the MPC's 20 Hz, so this is not a foregone conclusion."""
+    t_mpc, t_lqr = result.time_to_reach(result.mpc), result.time_to_reach(result.lqr)
+    assert t_lqr is not None and t_mpc < t_lqr
+
+
+def test_warm_start_shift_moves_every_block_one_interval():
+    nx, nu, N = 2, 1, 3
+    X = np.arange(nx * (N + 1), dtype=float)
+    U = 100 + np.arange(nu * N, dtype=float)
+    shifted = mpc._shift(np.concatenate([X, U]), nx, nu, N)
+    assert shifted.tolist() == [2, 3, 4, 5, 6, 7, 6, 7, 101, 102, 102]
+    lam_g = np.arange(nx * (N + 1), dtype=float)  # initial-state rows, then N defects
+    assert mpc._shift_lam_g(lam_g, nx, N).tolist() == [0, 1, 4, 5, 6, 7, 6, 7]
+
+
+@pytest.mark.slow
+def test_simulate_mpc_cli_json_and_figure(tmp_path, capsys):
+    assert main(["simulate", "mpc", "--json", "--out", str(tmp_path), "--duration", "2", "--horizon", "5",
+                 "--dx", "1", "--dy", "0", "--dz", "0.5"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["target_offset"] == [1.0, 0.0, 0.5] and data["horizon"] == 5 and data["solves"] == 40
+    assert data["max_bound_violation"] <= max(data["bound_tolerance"])
+    for key in ("time_to_reach", "final_position_error", "cost"):
+        assert key in data["runs"]["MPC"] and key in data["runs"]["clipped LQR"]
+    assert data["solve_time_median"] > 0 and data["iterations_max"] >= 1
+    for f in data["figures"]:
+        assert_png(f)
+    assert Path(data["figures"][0]).name == "mpc.png"
