@@ -310,7 +310,10 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
             raise QuadgenError("mpc: the clipped LQR's state became non-finite")
     lqr_run = ClosedLoop("clipped LQR", t_out, np.array(xs), np.array(us))
 
-    relax = IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, np.maximum(np.abs(u_min), np.abs(u_max)))
+    # IPOPT relaxes each bound by bound_relax_factor max(1, |bound|); 4 ulps of the bound cover
+    # the rounding of that relaxed bound.
+    big = np.maximum(np.abs(u_min), np.abs(u_max))
+    relax = IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, big) + 4 * np.finfo(float).eps * big
     return MpcResult(config, model.state_names, model.input_names, model.inputs[0].unit, step, n_sub,
                      lqr_config.control_period, x_ref, trim.u, u_min, u_max, Q, R, mpc_run, lqr_run, saturated,
                      np.array(first), np.array(times), np.array(iters), tuple(statuses), build_time, relax)

@@ -32,9 +32,10 @@ def test_mpc_reaches_the_target(result):
 @pytest.mark.slow
 def test_mpc_keeps_the_bounds_and_uses_them(result):
     """IPOPT relaxes each bound by bound_relax_factor * max(1, |bound|) (4.9e-6 rad/s at the
-    upper limit): no first control may leave the limits by more.  The applied inputs are clipped,
+    upper limit; measured: 4.9e-6, the relaxed bound itself, clipped): no first control may leave the limits by more.  The applied inputs are clipped,
     so they lie within the limits exactly.  The move is sized so that the limits are active."""
-    tol = mpc.IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, np.abs(result.u_max))
+    tol = mpc.IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, np.abs(result.u_max)) \
+        + 4 * np.finfo(float).eps * np.abs(result.u_max)  # the rounding of the relaxed bound
     assert np.all(result.mpc_u <= result.u_max + tol) and np.all(result.mpc_u >= result.u_min - tol)
     assert np.all(result.mpc.u <= result.u_max) and np.all(result.mpc.u >= result.u_min)
     assert result.active_periods() >= 1
