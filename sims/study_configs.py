@@ -70,30 +70,43 @@ def _shown(default) -> str:
     return f"{default:g}" if isinstance(default, float) else str(default)
 
 
-def add_options(parser: argparse.ArgumentParser, config_class, seen: dict[str, str]) -> None:
-    """Add the options of ``config_class`` to ``parser``; ``seen`` maps flag -> study (no clashes)."""
+def _dest(flag: str) -> str:
+    return f"option:{flag}"
+
+
+def add_options(parser: argparse.ArgumentParser, config_class, seen: dict[str, tuple[str, Callable | None]]) -> None:
+    """Add the options of ``config_class`` to ``parser``.
+
+    ``seen`` maps flag -> (config class name, parser) of the options already added.  Two
+    studies may share a flag (``--duration`` of the LQR and MPC studies) when both parse it the
+    same way: ``simulate all --duration 2`` then sets both, and each study that is not given
+    the flag keeps its own default.  The same flag with a different parser is a clash.
+    """
     for name, meta in cli_options(config_class):
         flag = meta["flag"]
         if flag in seen:
-            raise ValueError(f"--{flag} is declared by both {seen[flag]} and {config_class.__name__}")
-        seen[flag] = config_class.__name__
+            owner, parse = seen[flag]
+            if parse is not meta["parse"] or parse is None:
+                raise ValueError(f"--{flag} is declared by both {owner} and {config_class.__name__}, "
+                                 "with different parsers")
+            continue
+        seen[flag] = (config_class.__name__, meta["parse"])
         kw = dict(meta["argparse"])
         if meta["parse"] is not None:
             kw["type"] = meta["parse"]
             if "choices" not in kw:
                 kw.setdefault("metavar", flag.upper().replace("-", "_"))
         shown = "" if kw.get("action") else f" (default {_shown(meta['default'])})"
-        parser.add_argument(f"--{flag}", dest=f"{config_class.__name__}.{name}", default=argparse.SUPPRESS,
+        parser.add_argument(f"--{flag}", dest=_dest(flag), default=argparse.SUPPRESS,
                             help=meta["help"] + shown, **kw)
 
 
 def config_from_args(config_class, params, args):
     """A config from the options given on the command line (absent ones keep their default)."""
     given = {}
-    for name, _ in cli_options(config_class):
-        dest = f"{config_class.__name__}.{name}"
-        if hasattr(args, dest):
-            given[name] = getattr(args, dest)
+    for name, meta in cli_options(config_class):
+        if hasattr(args, _dest(meta["flag"])):
+            given[name] = getattr(args, _dest(meta["flag"]))
     return config_class(params, **given)
 
 
@@ -150,7 +163,7 @@ class LqrConfig:
     dt: float | None = option(None, "dt", positive_float,
                               "RK4 step of the simulation [s], at most the model's largest stable step")
     control_period: float = option(0.01, "control-period", positive_float, "LQR sample time [s]")
-    duration: float = option(10.0, "duration", positive_float, "run length [s]")
+    duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
     roll_deg: float = 15.0
     pitch_deg: float = -10.0
     offset: tuple[float, float, float] = (1.0, -1.0, 0.5)  # [m] initial position error
@@ -160,4 +173,28 @@ class LqrConfig:
     velocity_weight: float = 1.0
 
 
-STUDY_CONFIGS = {"paper": PaperStudiesConfig, "tilt": TiltConfig, "motor": MotorStepConfig, "lqr": LqrConfig}
+@dataclass(frozen=True)
+class MpcConfig:
+    """Nonlinear MPC of a point-to-point move from hover, closed on the generated C.
+
+    Every ``control_period`` [s] IPOPT solves a direct multiple-shooting problem of ``horizon``
+    intervals over the model's RK4 step; the plant is integrated in the RK4 steps of the LQR
+    study (:func:`quadgen.sims.lqr_hover.integration_step`), which also sets the steps inside
+    one shooting interval.  ``dx, dy, dz`` [m] is the move.  The weights are the LQR study's.
+    """
+
+    params: "Parameters"
+    horizon: int = option(10, "horizon", positive_int, "MPC horizon [control periods]")
+    duration: float = option(4.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
+    dx: float = option(0.0, "dx", finite_float, "MPC move along x [m]")
+    dy: float = option(2.0, "dy", finite_float, "MPC move along y [m]")
+    dz: float = option(1.0, "dz", finite_float, "MPC move along z (up) [m]")
+    control_period: float = 0.05  # [s]; a multiple of the LQR study's control period
+    settle_radius: float = 0.05  # [m] "reached": the position error stays within this radius
+    input_weight_ratio: float = 0.1  # the MPC's R over the LQR's: bolder, so that the limits are reached
+    ipopt_tol: float = 1e-6
+    max_iter: int = 100
+
+
+STUDY_CONFIGS = {"paper": PaperStudiesConfig, "tilt": TiltConfig, "motor": MotorStepConfig, "lqr": LqrConfig,
+                 "mpc": MpcConfig}
