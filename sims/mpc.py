@@ -12,7 +12,9 @@ The optimal control problem, solved every control period ``T`` (default 0.05 s):
 where F is ``n`` steps of the model's CasADi RK4 ``step(x, u, dt)`` with the input held, ``dt``
 the RK4 step of the LQR study (:func:`quadgen.sims.lqr_hover.integration_step`: half the model's
 largest stable RK4 step at hover, rounded down, so also within it where the rotors run faster),
-so that the prediction model is the plant the C integrates.  Q, R are the LQR study's weights
+so that the prediction model is the plant the C integrates.  With voltage inputs the MPC plans
+rotor speeds on the speed-input model and applies the voltages that hold them in steady state
+(:func:`_prediction_model`: the motors' millisecond lag is singularly perturbed away).  Q, R are the LQR study's weights
 (:func:`quadgen.sims.lqr_hover.weights`); P solves the discrete Riccati equation of the ZOH
 linearisation at period T with weights T Q, T R (the LQR's cost-to-go, a standard terminal cost).
 u* is the hover trim and x_ref the trim moved by (dx, dy, dz).  The limits are rotor speeds in
@@ -42,7 +44,7 @@ import scipy.linalg
 
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize
-from quadgen.codegen.trim import solve_hover
+from quadgen.codegen.trim import solve_hover, steady_voltage
 from quadgen.model.errors import QuadgenError
 from quadgen.model.quadrotor import build_model
 from quadgen.sims import cli, figures_io, lqr_hover
@@ -83,7 +85,7 @@ class MpcResult:
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
     input_unit: str
-    step: float  # [s] RK4 step of the plant and of the prediction model
+    step: float  # [s] RK4 step of the prediction model
     steps_per_interval: int  # RK4 steps in one shooting interval
     output_period: float  # [s] the LQR's control period: sampling of both runs
     x_ref: np.ndarray
@@ -225,9 +227,28 @@ def _shift_lam_g(lam_g: np.ndarray, nx: int, N: int) -> np.ndarray:
 
 
 # --- the study ---------------------------------------------------------------------------------
+PREDICTION_NOTE = " of the speed-input model (volts from the motors' steady state)"
+
+
+def _prediction_model(params):
+    """The model the MPC predicts with: the plant itself where its inputs are rotor speeds.
+
+    With voltage inputs the plant's motors add poles at -730 1/s and faster (with the
+    inductance, -3750 1/s): an RK4 prediction would need 50 to 170 steps per 50 ms interval and
+    IPOPT seconds per solve.  The MPC then plans rotor speeds on the speed-input model, the
+    singular perturbation of the motors (their 1.4 ms lag is 3 % of a control period), and the
+    plant gets the voltages that hold those speeds in steady state (Kt i = d Omega^2,
+    V = R i + Ke Omega); [0, Omega_max(V_nom)] maps onto [0, V_nom], so the bounds agree.
+    """
+    if params.options.inputs == "speed":
+        return params, None
+    speed_params = params.replace(inputs="speed", inductance=False)
+    return speed_params, (lambda speeds: np.array([steady_voltage(params, w)[0] for w in speeds]))
+
+
 def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     params = lqr_hover._flight_params(config.params)
-    fns = build_functions(build_model(params))
+    fns = build_functions(build_model(params))  # the plant
     model = fns.model
     trim = solve_hover(fns)
     lqr_config = LqrConfig(params)
@@ -243,27 +264,39 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     if n_periods < 1:
         raise QuadgenError(f"--duration {config.duration:g} s: shorter than one MPC period, {config.control_period:g} s")
 
+    pred_params, to_plant = _prediction_model(params)
+    pred = fns if to_plant is None else build_functions(build_model(pred_params))
+    pred_trim = trim if to_plant is None else solve_hover(pred)
+    body = [model.state_index(name) for name in pred.model.state_names]  # prediction states in the plant
+    lin_pred = linearize(pred, pred_trim, dt=lqr_config.control_period)
+    pred_step, pred_sub = lqr_hover.integration_step(lqr_config, lin_pred.max_stable_dt)
+    pred_steps = outputs_per_period * pred_sub
+    to_plant = to_plant or (lambda u: np.asarray(u, float))
+
     Q, R = lqr_hover.weights(model, lqr_config)
-    R_mpc = config.input_weight_ratio * R
-    u_min, u_max = lqr_hover.actuator_limits(params, model.nu)
+    Q_pred, R_pred = lqr_hover.weights(pred.model, lqr_config)
+    R_mpc = config.input_weight_ratio * R_pred
+    u_min, u_max = lqr_hover.actuator_limits(params, model.nu)  # the plant's
+    pred_min, pred_max = lqr_hover.actuator_limits(pred_params, pred.model.nu)
     x_ref = trim.x.copy()
     for name, off in zip(("x", "y", "z"), (config.dx, config.dy, config.dz)):
         x_ref[model.state_index(name)] += off
+    pred_ref = x_ref[body]
 
     progress("mpc: generating and compiling the C model")
     cmodel = lqr_hover._compiled_model(fns, trim, lin_lqr)
 
-    progress(f"mpc: building the NLP ({config.horizon} intervals of {n_sub} RK4 steps of {step:.4g} s)")
-    lin = linearize(fns, trim, dt=config.control_period)
-    P = scipy.linalg.solve_discrete_are(lin.Ad, lin.Bd, config.control_period * Q, config.control_period * R_mpc)
+    progress(f"mpc: building the NLP ({config.horizon} intervals of {pred_steps} RK4 steps of {pred_step:.4g} s)")
+    lin = linearize(pred, pred_trim, dt=config.control_period)
+    P = scipy.linalg.solve_discrete_are(lin.Ad, lin.Bd, config.control_period * Q_pred, config.control_period * R_mpc)
     options = {**IPOPT_OPTIONS, "tol": config.ipopt_tol, "max_iter": config.max_iter}
     t0 = time.perf_counter()
-    prob = build_problem(fns, _interval(fns, step, n_sub), config.horizon, config.control_period, Q, R_mpc, P,
-                         trim.u, u_min, u_max, options)
+    prob = build_problem(pred, _interval(pred, pred_step, pred_steps), config.horizon, config.control_period,
+                         Q_pred, R_mpc, P, pred_trim.u, pred_min, pred_max, options)
     build_time = time.perf_counter() - t0
 
-    nx, nu, N = model.nx, model.nu, config.horizon
-    w = np.concatenate([np.tile(trim.x, N + 1), np.tile(trim.u, N)])
+    nx, nu, N = pred.model.nx, pred.model.nu, config.horizon
+    w = np.concatenate([np.tile(pred_trim.x, N + 1), np.tile(pred_trim.u, N)])
     lam_x = np.zeros_like(w)
     lam_g = np.zeros(nx * (N + 1))
     x = trim.x.copy()
@@ -271,7 +304,7 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     progress(f"mpc: closed loop, {n_periods} periods")
     for _ in range(n_periods):
         t0 = time.perf_counter()
-        sol = prob.solver(x0=w, lam_x0=lam_x, lam_g0=lam_g, p=np.concatenate([x, x_ref]),
+        sol = prob.solver(x0=w, lam_x0=lam_x, lam_g0=lam_g, p=np.concatenate([x[body], pred_ref]),
                           lbx=prob.lbw, ubx=prob.ubw, lbg=0.0, ubg=0.0)
         times.append(time.perf_counter() - t0)
         stats = prob.solver.stats()
@@ -281,8 +314,8 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
         u0 = w_opt[nx * (N + 1): nx * (N + 1) + nu]
         if not np.all(np.isfinite(u0)):
             raise QuadgenError(f"mpc: IPOPT returned a non-finite control ({statuses[-1]})")
-        first.append(u0.copy())
-        u = np.clip(u0, u_min, u_max)
+        first.append(to_plant(u0))
+        u = np.clip(first[-1], u_min, u_max)
         traj = cmodel.simulate(x, np.tile(u, (n_sub, 1)), step)
         xs.extend(traj[lqr_sub::lqr_sub])
         us.extend([u] * outputs_per_period)
@@ -312,9 +345,13 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
 
     # IPOPT relaxes each bound by bound_relax_factor max(1, |bound|); 4 ulps of the bound cover
     # the rounding of that relaxed bound.
-    big = np.maximum(np.abs(u_min), np.abs(u_max))
+    # Mapped to the plant's inputs (volts) where the MPC plans speeds: through the motor's steady
+    # state, which is increasing, so the relaxed speed bounds map to the relaxed plant bounds.
+    big = np.maximum(np.abs(pred_min), np.abs(pred_max))
     relax = IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, big) + 4 * np.finfo(float).eps * big
-    return MpcResult(config, model.state_names, model.input_names, model.inputs[0].unit, step, n_sub,
+    relax = np.maximum(to_plant(pred_max + relax) - to_plant(pred_max), to_plant(pred_min) - to_plant(pred_min - relax))
+    relax = relax + 4 * np.finfo(float).eps * np.maximum(np.abs(u_min), np.abs(u_max))
+    return MpcResult(config, model.state_names, model.input_names, model.inputs[0].unit, pred_step, pred_steps,
                      lqr_config.control_period, x_ref, trim.u, u_min, u_max, Q, R, mpc_run, lqr_run, saturated,
                      np.array(first), np.array(times), np.array(iters), tuple(statuses), build_time, relax)
 
@@ -329,7 +366,7 @@ def summary_table(result: MpcResult) -> str:
     unit = result.input_unit
     lines = [f"Nonlinear MPC (IPOPT, multiple shooting): move ({c.dx:g}, {c.dy:g}, {c.dz:g}) m from hover; "
              f"horizon {c.horizon} x {c.control_period:g} s, each {result.steps_per_interval} RK4 steps of "
-             f"{result.step:.4g} s; NLP built in {result.build_time:.2f} s",
+             f"{result.step:.4g} s{PREDICTION_NOTE if unit == 'V' else ''}; NLP built in {result.build_time:.2f} s",
              f"  limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit}; IPOPT tol {c.ipopt_tol:g}, "
              f"bound_relax_factor {IPOPT_OPTIONS['bound_relax_factor']:g} "
              f"-> bound tolerance {np.max(result.bound_tolerance):.3g} {unit}",
