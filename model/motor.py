@@ -6,7 +6,11 @@ Mechanical: J Omega_dot = Kt i - d Omega^2, J the whole rotating inertia of one 
 
 from __future__ import annotations
 
-import sympy as sp
+import math
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:  # pragma: no cover - annotations only
+    import sympy as sp
 
 
 def current_without_inductance(voltage, speed, R, Ke) -> sp.Expr:
@@ -22,3 +26,22 @@ def current_rate(voltage, current, speed, R, L, Ke) -> sp.Expr:
 def speed_rate(current, speed, Kt, d, J) -> sp.Expr:
     """dOmega/dt [rad/s^2] = (Kt i - d Omega^2) / J."""
     return (Kt * current - d * speed**2) / J
+
+
+def steady_speed(params, voltage: float) -> float:
+    """Rotor speed [rad/s] of a motor held at ``voltage`` [V] against its propeller, without L.
+
+    The positive root of Kt (V - Ke Omega) / R = d Omega^2 (the two equations above in steady
+    state); at V_nom it is the largest speed the motor gives, Omega_max.
+    """
+    a, b_, c = params.d, params["Kt"] * params["Ke"] / params["R"], -params["Kt"] * voltage / params["R"]
+    return (-b_ + math.sqrt(b_ * b_ - 4 * a * c)) / (2 * a)
+
+
+def steady_state(params, speed: float) -> tuple[float, float]:
+    """(V [V], i [A]) that hold a rotor at ``speed`` [rad/s] against its propeller.
+
+    Kt i = d Omega^2 (no angular acceleration) and V = R i + Ke Omega (di/dt = 0).
+    """
+    current = params.d * speed**2 / params["Kt"]
+    return params["R"] * current + params["Ke"] * speed, current

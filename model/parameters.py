@@ -26,6 +26,7 @@ from typing import Mapping
 import pint
 
 from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
+from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
 
 _UREG = pint.UnitRegistry()
 
@@ -86,6 +87,12 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
 
 SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in NUMERIC_PARAMETERS})
 
+# The choices of each option: the one source (the loader, the studies and the tests read them).
+ROTATIONS: tuple[str, ...] = ("paper", "exact")
+FRAMES: tuple[str, ...] = ("plus", "x")
+INPUT_MODE_NAMES: tuple[str, ...] = tuple(INPUT_MODES)
+
+
 @dataclass(frozen=True)
 class ModelOptions:
     """The ``[model]`` table: which formulation, inputs and frame to derive (MODEL.md)."""
@@ -94,6 +101,19 @@ class ModelOptions:
     inputs: str = "speed"
     frame: str = "plus"
     inductance: bool = False
+
+    @property
+    def mode(self) -> InputMode:
+        """The input mode object (:mod:`quadgen.model.input_modes`) of ``inputs`` and its options."""
+        return input_mode(self)
+
+    def text(self, separator: str = " ") -> str:
+        """``rotation=paper inputs=voltage frame=plus inductance=true``: the configuration as
+        printed by the build summary, ``quadgen trim``, ``quadgen show`` and the C banner.
+        A mode's own options (the inductance of the voltage mode) follow ``frame``."""
+        items = (("rotation", self.rotation), ("inputs", self.inputs), ("frame", self.frame),
+                 *self.mode.option_items())
+        return separator.join(f"{k}={v}" for k, v in items)
 
 
 @dataclass(frozen=True)
@@ -106,9 +126,9 @@ class CodegenOptions:
 
 
 OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType({
-    "model.rotation": ("paper", "exact"),
-    "model.inputs": ("wrench", "speed", "voltage"),
-    "model.frame": ("plus", "x"),
+    "model.rotation": ROTATIONS,
+    "model.inputs": INPUT_MODE_NAMES,
+    "model.frame": FRAMES,
     "model.inductance": (False, True),
     "codegen.real": ("double", "float"),
 })
@@ -125,9 +145,6 @@ SCHEMA_KEYS: tuple[str, ...] = tuple(
 
 # The short names that :meth:`Parameters.replace` takes, each with its ``section.key``.
 _REPLACE_KEYS: Mapping[str, str] = MappingProxyType({k.split(".")[1]: k for k in SCHEMA_KEYS})
-
-# Inputs under which the rotor speeds are states (MODEL.md "Rotor angular momentum").
-ROTOR_SPEED_STATE_INPUTS = ("voltage",)
 
 C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if "
@@ -340,7 +357,7 @@ def _describe(file: str, changes: tuple[tuple[str, object], ...]) -> str:
     """``file with k = v, ...``: the set's name once values are changed (byte-stable text)."""
     if not changes:
         return file
-    return f"{file} with " + ", ".join(f"{k} = {_toml_literal(v)}" for k, v in changes)
+    return f"{file} with " + ", ".join(f"{k} = {toml_literal(v)}" for k, v in changes)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -421,12 +438,12 @@ def _check_option(key: str, value, source: str):
         return value
     choices = OPTION_CHOICES[key]
     if isinstance(value, bool) != isinstance(choices[0], bool) or value not in choices:
-        valid = " | ".join(_toml_literal(c) for c in choices)
+        valid = " | ".join(toml_literal(c) for c in choices)
         raise ParameterError(source, key, value, f"must be one of {valid}")
     return value
 
 
-def _toml_literal(value) -> str:
+def toml_literal(value) -> str:
     """A value as TOML writes it: ``true``, ``"voltage"``, ``4``, ``2.0`` (repr of a float)."""
     if isinstance(value, bool):
         return "true" if value else "false"
@@ -436,27 +453,11 @@ def _toml_literal(value) -> str:
 
 
 def _validate_whole(params: Parameters) -> None:
-    """Checks across keys: options that need each other, the motor values the chosen inputs
-    need (MODEL.md "The motor", "Rotor angular momentum"), and the triangle inequality of the
+    """Checks across keys: the input mode's rules (options that need each other, the motor
+    values its states need; :meth:`InputMode.validate`), and the triangle inequality of the
     principal inertias."""
-    o, v, source = params.options, params.values, params.source
-    if o.inductance and o.inputs != "voltage":
-        raise ParameterError(
-            source, "model.inductance", o.inductance,
-            f'the winding inductance is modelled only with model.inputs = "voltage" (the winding '
-            f'currents are then states), but model.inputs is {_toml_literal(o.inputs)}; '
-            f'set inputs = "voltage" or inductance = false')
-    if o.inductance and v["L"] <= 0:
-        raise ParameterError(
-            source, "motor.L", v["L"],
-            "must be > 0 [H] when the inductance is modelled (inputs = \"voltage\", inductance = true): "
-            "L di/dt = V - R i - Ke Omega needs an inductance; set inductance = false to neglect it")
-    if o.inputs in ROTOR_SPEED_STATE_INPUTS and params.J_rot <= 0:
-        raise ParameterError(
-            source, "motor.Jr", v["Jr"],
-            f"J_rot = motor.Jr + propeller.J = {params.J_rot:g} [kg*m^2] must be > 0 with model.inputs = "
-            f"{_toml_literal(o.inputs)}: the rotor speeds are states, and J_rot dOmega/dt = Kt i - d Omega^2 "
-            f"needs a rotating inertia (J_rot = 0 is valid with speed or wrench inputs)")
+    v, source = params.values, params.source
+    params.options.mode.validate(params)
     inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}
     for big in inertias:
         a, b = (k for k in inertias if k != big)

@@ -19,22 +19,13 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from quadgen.model import motor, rotors
-from quadgen.model.parameters import Parameters, SPEC_BY_KEY
+from quadgen.model import rotors
+from quadgen.model.input_modes import InputMode
+from quadgen.model.parameters import FRAMES, INPUT_MODE_NAMES, Parameters, SPEC_BY_KEY
 from quadgen.model.rigid_body import angular_acceleration, translational_acceleration
+from quadgen.model.signals import Signal, SignalKind, index_of, indices
 
-INPUT_MODES = ("wrench", "speed", "voltage")
-FRAMES = ("plus", "x")
-
-
-@dataclass(frozen=True)
-class Signal:
-    """A named state, input or intermediate signal with its unit."""
-
-    name: str
-    unit: str
-    description: str
-    symbol: sp.Symbol
+INPUT_MODES = INPUT_MODE_NAMES  # the choices of [model] inputs, from quadgen.model.parameters
 
 
 @dataclass(frozen=True)
@@ -52,21 +43,27 @@ def _sym(name: str) -> sp.Symbol:
     return sp.Symbol(name, real=True)
 
 
-_RIGID_BODY_STATES = (
-    ("x", "m", "position x, inertial"), ("x_dot", "m/s", "velocity x, inertial"),
-    ("y", "m", "position y, inertial"), ("y_dot", "m/s", "velocity y, inertial"),
-    ("z", "m", "altitude z (up), inertial"), ("z_dot", "m/s", "velocity z, inertial"),
-    ("phi", "rad", "roll angle"), ("phi_dot", "rad/s", "roll Euler-angle rate d(phi)/dt, not the body rate p"),
-    ("theta", "rad", "pitch angle"), ("theta_dot", "rad/s", "pitch Euler-angle rate d(theta)/dt, not the body rate q"),
-    ("psi", "rad", "yaw angle"), ("psi_dot", "rad/s", "yaw Euler-angle rate d(psi)/dt, not the body rate r"),
+_P, _V, _A, _R = SignalKind.POSITION, SignalKind.VELOCITY, SignalKind.ANGLE, SignalKind.ANGLE_RATE
+RIGID_BODY_STATES = (
+    Signal("x", "m", "position x, inertial", _P, "x"), Signal("x_dot", "m/s", "velocity x, inertial", _V, "x"),
+    Signal("y", "m", "position y, inertial", _P, "y"), Signal("y_dot", "m/s", "velocity y, inertial", _V, "y"),
+    Signal("z", "m", "altitude z (up), inertial", _P, "z"), Signal("z_dot", "m/s", "velocity z, inertial", _V, "z"),
+    Signal("phi", "rad", "roll angle", _A, "x"),
+    Signal("phi_dot", "rad/s", "roll Euler-angle rate d(phi)/dt, not the body rate p", _R, "x"),
+    Signal("theta", "rad", "pitch angle", _A, "y"),
+    Signal("theta_dot", "rad/s", "pitch Euler-angle rate d(theta)/dt, not the body rate q", _R, "y"),
+    Signal("psi", "rad", "yaw angle", _A, "z"),
+    Signal("psi_dot", "rad/s", "yaw Euler-angle rate d(psi)/dt, not the body rate r", _R, "z"),
 )
 
-_INPUTS = {
-    "wrench": (("U1", "N", "total thrust"), ("U2", "N*m", "roll moment about x_B"),
-               ("U3", "N*m", "pitch moment about y_B"), ("U4", "N*m", "yaw moment about z_B")),
-    "speed": tuple((f"Omega_{i}", "rad/s", f"speed of rotor {i}") for i in range(1, 5)),
-    "voltage": tuple((f"V_{i}", "V", f"voltage of motor {i}") for i in range(1, 5)),
-}
+# The input stage v = g(u, p) of the modes that have one (InputMode.has_input_stage).
+STAGE_SIGNALS = (
+    Signal("T", "N", "total thrust, eq. (7) U1", SignalKind.THRUST, "z"),
+    Signal("tau_x", "N*m", "roll moment", SignalKind.MOMENT, "x"),
+    Signal("tau_y", "N*m", "pitch moment", SignalKind.MOMENT, "y"),
+    Signal("tau_z", "N*m", "yaw moment", SignalKind.MOMENT, "z"),
+    Signal("Omega_r", "rad/s", "residual rotor speed, eq. (8)", SignalKind.ROTOR_SPEED),
+)
 
 # Parameters of f that are not primary file keys: (name, unit, description, value getter).
 _DERIVED_SYMBOLS = {
@@ -84,6 +81,8 @@ class QuadrotorModel:
     ----------
     params : Parameters
         The parameter file the model was derived from.
+    mode : InputMode
+        The input mode (``params.options.mode``): its inputs, its states, its limits.
     states, inputs : tuple[Signal, ...]
         In MODEL.md's order.
     parameters : tuple[ModelParameter, ...]
@@ -103,6 +102,7 @@ class QuadrotorModel:
     """
 
     params: Parameters
+    mode: InputMode
     states: tuple[Signal, ...]
     inputs: tuple[Signal, ...]
     parameters: tuple[ModelParameter, ...]
@@ -154,10 +154,41 @@ class QuadrotorModel:
         raise KeyError(name)
 
     def state_index(self, name: str) -> int:
+        """Index of a state by its public name (docs/conventions.md); prefer the kind for logic."""
         return self.state_names.index(name)
 
     def input_index(self, name: str) -> int:
+        """Index of an input by its public name; prefer the kind for logic."""
         return self.input_names.index(name)
+
+    # --- signals by kind, axis and rotor ----------------------------------------------------
+    def state_indices(self, *kinds: SignalKind, axis: str | None = None, rotor: int | None = None) -> tuple[int, ...]:
+        """Indices of every state of one of ``kinds`` (and on ``axis``, of ``rotor``), in order."""
+        return indices(self.states, kinds, axis, rotor)
+
+    def state_index_of(self, kind: SignalKind, axis: str | None = None, rotor: int | None = None) -> int:
+        """Index of the one state of ``kind`` on ``axis`` / of ``rotor``; KeyError if not exactly one.
+
+        ``model.state_index_of(SignalKind.POSITION, axis="z")`` is the altitude z [m].
+        """
+        return index_of(self.states, "state", kind, axis, rotor)
+
+    def states_of_kind(self, *kinds: SignalKind) -> tuple[Signal, ...]:
+        """The states of one of ``kinds``, in order."""
+        return tuple(self.states[i] for i in self.state_indices(*kinds))
+
+    def input_indices(self, *kinds: SignalKind, axis: str | None = None, rotor: int | None = None) -> tuple[int, ...]:
+        """Indices of every input of one of ``kinds`` (and on ``axis``, of ``rotor``), in order."""
+        return indices(self.inputs, kinds, axis, rotor)
+
+    def input_index_of(self, kind: SignalKind, axis: str | None = None, rotor: int | None = None) -> int:
+        """Index of the one input of ``kind`` on ``axis`` / of ``rotor``; KeyError if not exactly one."""
+        return index_of(self.inputs, "input", kind, axis, rotor)
+
+    @property
+    def mode_state_indices(self) -> tuple[int, ...]:
+        """Indices of the states the input mode adds (rotor speeds, currents), in order."""
+        return tuple(range(len(RIGID_BODY_STATES), self.nx))
 
     @property
     def parameter_values(self) -> dict[sp.Symbol, float]:
@@ -171,44 +202,34 @@ class QuadrotorModel:
 
 
 def build_model(params: Parameters) -> QuadrotorModel:
-    """Derive the model of one configuration from first principles (see module docstring)."""
-    opts = params.options
-    states = [Signal(n, u, d, _sym(n)) for n, u, d in _RIGID_BODY_STATES]
-    if opts.inputs == "voltage":
-        states += [Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", _sym(f"Omega_{i}")) for i in range(1, 5)]
-        if opts.inductance:
-            states += [Signal(f"i_{i}", "A", f"winding current of motor {i}", _sym(f"i_{i}")) for i in range(1, 5)]
-    inputs = [Signal(n, u, d, _sym(n)) for n, u, d in _INPUTS[opts.inputs]]
+    """Derive the model of one configuration from first principles (see module docstring).
 
+    The input mode (:mod:`quadgen.model.input_modes`) gives the inputs, its states and their
+    equations, the rotor speeds and the wrench; the rigid body is the same for every mode.
+    """
+    opts = params.options
+    mode = opts.mode
+    states = [*RIGID_BODY_STATES, *mode.states()]
+    inputs = list(mode.inputs())
     sym = {name: _sym(name) for name in (*SPEC_BY_KEY, *_DERIVED_SYMBOLS)}
-    s = {sig.name: sig.symbol for sig in (*states, *inputs)}
+    s = {sig.name: sig.symbol for sig in states}
 
     layout = rotors.rotor_layout(opts.frame, sym["l"])
     mixer = rotors.mixer_matrix(layout, sym["b"], sym["d"])
 
-    # Input stage: thrust, moments and residual rotor speed.
-    stage_names = (("T", "N", "total thrust, eq. (7) U1"), ("tau_x", "N*m", "roll moment"),
-                   ("tau_y", "N*m", "pitch moment"), ("tau_z", "N*m", "yaw moment"),
-                   ("Omega_r", "rad/s", "residual rotor speed, eq. (8)"))
-    if opts.inputs == "voltage":
-        speeds = tuple(s[f"Omega_{i}"] for i in range(1, 5))
-        wrench = mixer * sp.Matrix([w**2 for w in speeds])
-        omega_r = rotors.residual_rotor_speed(layout, speeds)
-        stage, stage_exprs = (), sp.Matrix(0, 1, [])
-        thrust, moments = wrench[0], wrench[1:4, 0]
-    else:
-        if opts.inputs == "speed":
-            speeds = tuple(s[f"Omega_{i}"] for i in range(1, 5))
-            wrench_exprs = mixer * sp.Matrix([w**2 for w in speeds])
-        else:  # wrench: rotor speeds from the inverted mixer, for the gyroscopic term
-            wrench_exprs = sp.Matrix([s[f"U{i}"] for i in range(1, 5)])
-            squares = mixer.inv().applyfunc(sp.cancel) * wrench_exprs
-            speeds = tuple(sp.sqrt(q) for q in squares)
-        stage = tuple(Signal(n, u, d, _sym(n)) for n, u, d in stage_names)
-        stage_exprs = sp.Matrix([*wrench_exprs, rotors.residual_rotor_speed(layout, speeds)])
+    # Input stage: thrust, moments and residual rotor speed, where they depend on u only.
+    speeds = mode.rotor_speeds(mixer)
+    wrench = mode.wrench(mixer, speeds)
+    if mode.has_input_stage:
+        stage = STAGE_SIGNALS
+        stage_exprs = sp.Matrix([*wrench, rotors.residual_rotor_speed(layout, speeds)])
         thrust = stage[0].symbol
         moments = sp.Matrix([sig.symbol for sig in stage[1:4]])
         omega_r = stage[4].symbol
+    else:
+        omega_r = rotors.residual_rotor_speed(layout, speeds)
+        stage, stage_exprs = (), sp.Matrix(0, 1, [])
+        thrust, moments = wrench[0], wrench[1:4, 0]
 
     phi, theta, psi = s["phi"], s["theta"], s["psi"]
     rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
@@ -218,22 +239,13 @@ def build_model(params: Parameters) -> QuadrotorModel:
 
     h = [s["x_dot"], lin[0], s["y_dot"], lin[1], s["z_dot"], lin[2],
          rates[0], ang[0], rates[1], ang[1], rates[2], ang[2]]
-    if opts.inputs == "voltage":
-        volts = [s[f"V_{i}"] for i in range(1, 5)]
-        if opts.inductance:
-            currents = [s[f"i_{i}"] for i in range(1, 5)]
-        else:
-            currents = [motor.current_without_inductance(v, w, sym["R"], sym["Ke"]) for v, w in zip(volts, speeds)]
-        h += [motor.speed_rate(i, w, sym["Kt"], sym["d"], sym["J_rot"]) for i, w in zip(currents, speeds)]
-        if opts.inductance:
-            h += [motor.current_rate(v, i, w, sym["R"], sym["L"], sym["Ke"])
-                  for v, i, w in zip(volts, currents, speeds)]
+    h += mode.state_equations(speeds, sym)
     h = sp.Matrix(h)
 
     used = (h.free_symbols | stage_exprs.free_symbols) & set(sym.values())
     parameters = tuple(_model_parameter(name, symbol, params) for name, symbol in sorted(sym.items()) if symbol in used)
     return QuadrotorModel(
-        params=params, states=tuple(states), inputs=tuple(inputs), parameters=parameters,
+        params=params, mode=mode, states=tuple(states), inputs=tuple(inputs), parameters=parameters,
         stage=stage, stage_exprs=stage_exprs, h=h, mixer=mixer, rotor_speeds=tuple(speeds),
     )
 

@@ -1,0 +1,327 @@
+"""Input modes: what drives the model, as one object per mode (docs/conventions.md, "Input modes").
+
+Each mode owns everything it means:
+
+* its signals: the inputs, and the states it adds after the rigid body's twelve;
+* the rotor speeds and the wrench [T, tau_x, tau_y, tau_z] it gives the rigid body, and the
+  equations of its own states;
+* its validation of a parameter set (called by the loader, :mod:`quadgen.model.parameters`);
+* its actuator limits, its inputs for a requested total thrust, and its states in steady
+  state at a rotor speed (the hover guess of the trim, the studies' thrust schedules).
+
+A new mode (say a rotor-speed command with a first-order lag, or a form with other states) is
+one more subclass of :class:`InputMode` registered in :data:`INPUT_MODES`; the loader, the
+model, the trim, the build and the studies use it through this interface only.
+
+The module is light: SymPy is imported by the methods that build equations, NumPy by the one
+that samples, so that the parameter loader can import it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import ClassVar
+
+from quadgen.model import motor
+from quadgen.model.errors import ParameterError, QuadgenError
+from quadgen.model.signals import Signal, SignalKind
+
+N_ROTORS = 4
+_ROTORS = tuple(range(1, N_ROTORS + 1))
+
+
+@dataclass(frozen=True)
+class ActuatorLimits:
+    """Box limits of the inputs, in the inputs' order and units (rad/s or V)."""
+
+    u_min: tuple[float, ...]
+    u_max: tuple[float, ...]
+
+
+class InputMode:
+    """Base class of the input modes; a mode is a frozen dataclass of its options.
+
+    Class attributes
+    ----------------
+    name : str
+        The value of ``[model] inputs`` that selects the mode.
+    has_input_stage : bool
+        Whether the wrench depends on the inputs only (then the C evaluates the mixer once per
+        step, outside the RK4 stages); False where it depends on states (rotor speeds).
+    motor_in_model : bool
+        Whether the motor's voltage and current are the model's own signals; otherwise the
+        trim reports the motor's steady state at the rotor speed.
+    """
+
+    name: ClassVar[str]
+    has_input_stage: ClassVar[bool] = True
+    motor_in_model: ClassVar[bool] = False
+
+    # --- options ---------------------------------------------------------------------------
+    @classmethod
+    def from_options(cls, options) -> "InputMode":
+        """The mode of a ``[model]`` table (:class:`~quadgen.model.parameters.ModelOptions`)."""
+        return cls()
+
+    def options(self) -> dict:
+        """The ``Parameters.replace`` keywords that select this mode with its options."""
+        return {"inputs": self.name, "inductance": False}
+
+    def option_items(self) -> tuple[tuple[str, str], ...]:
+        """``(key, value)`` of the mode's options after ``frame`` in the configuration text."""
+        return ()
+
+    def without_motor(self) -> "InputMode":
+        """The mode that sets the rotors' thrust directly, without the motor's lag (itself here)."""
+        return self
+
+    def with_box_limits(self) -> "InputMode":
+        """The mode whose inputs are actuator commands with box limits (itself here)."""
+        return self
+
+    # --- signals ---------------------------------------------------------------------------
+    def inputs(self) -> tuple[Signal, ...]:
+        """The input vector u, in order."""
+        raise NotImplementedError(f"{type(self).__name__} must declare its inputs")
+
+    def states(self) -> tuple[Signal, ...]:
+        """The states the mode adds after the rigid body's, in order (none here)."""
+        return ()
+
+    # --- validation ------------------------------------------------------------------------
+    def validate(self, params) -> None:
+        """Raise :class:`ParameterError` if ``params`` cannot be used with this mode.
+
+        The rules follow from the mode's signals: ``inductance = true`` needs a mode with that
+        option, winding-current states need L > 0, rotor-speed states need J_rot > 0.
+        """
+        from quadgen.model.parameters import toml_literal
+
+        o, v, source = params.options, params.values, params.source
+        if o.inductance and not self.options()["inductance"]:  # the mode does not model the winding
+            raise ParameterError(
+                source, "model.inductance", o.inductance,
+                f'the winding inductance is modelled only with model.inputs = "voltage" (the winding '
+                f'currents are then states), but model.inputs is {toml_literal(o.inputs)}; '
+                f'set inputs = "voltage" or inductance = false')
+        kinds = {s.kind for s in self.states()}
+        if SignalKind.CURRENT in kinds and v["L"] <= 0:
+            raise ParameterError(
+                source, "motor.L", v["L"],
+                "must be > 0 [H] when the inductance is modelled (inputs = \"voltage\", inductance = true): "
+                "L di/dt = V - R i - Ke Omega needs an inductance; set inductance = false to neglect it")
+        if SignalKind.ROTOR_SPEED in kinds and params.J_rot <= 0:
+            raise ParameterError(
+                source, "motor.Jr", v["Jr"],
+                f"J_rot = motor.Jr + propeller.J = {params.J_rot:g} [kg*m^2] must be > 0 with model.inputs = "
+                f"{toml_literal(o.inputs)}: the rotor speeds are states, and J_rot dOmega/dt = Kt i - d Omega^2 "
+                f"needs a rotating inertia (J_rot = 0 is valid with speed or wrench inputs)")
+
+    # --- equations (SymPy) -----------------------------------------------------------------
+    def rotor_speeds(self, mixer) -> tuple:
+        """Omega_i [rad/s] as expressions of the model's states and inputs."""
+        raise NotImplementedError(f"{type(self).__name__} must say where the rotor speeds come from")
+
+    def wrench(self, mixer, speeds):
+        """[T, tau_x, tau_y, tau_z] [N, N m] from the rotor speeds: M Omega^2 (eq. 7)."""
+        import sympy as sp
+
+        return mixer * sp.Matrix([w**2 for w in speeds])
+
+    def state_equations(self, speeds, sym: dict) -> list:
+        """d/dt of :meth:`states`, in order; ``sym`` maps parameter names to symbols."""
+        return []
+
+    # --- operating points ------------------------------------------------------------------
+    def actuator_limits(self, params) -> ActuatorLimits | None:
+        """Box limits of the inputs, or None where the mode has none (see the subclass)."""
+        return None
+
+    def thrust_to_input(self, params, thrust: float) -> tuple[float, ...]:
+        """The inputs that hold a total thrust [N], split equally over the rotors, level.
+
+        Raises
+        ------
+        QuadgenError
+            For a negative thrust.
+        """
+        if thrust < 0:
+            raise QuadgenError(f"thrust {thrust} N: must be >= 0")
+        return self._inputs_for_thrust(params, thrust, math.sqrt(thrust / (N_ROTORS * params.b)))
+
+    def _inputs_for_thrust(self, params, thrust: float, speed: float) -> tuple[float, ...]:
+        raise NotImplementedError(f"{type(self).__name__} must map a thrust to its inputs")
+
+    def steady_states(self, params, speed: float) -> tuple[float, ...]:
+        """Values of :meth:`states` with every rotor steady at ``speed`` [rad/s] (the hover guess).
+
+        Rotor speeds are ``speed``; winding currents hold it against the propeller,
+        Kt i = d Omega^2 (:func:`quadgen.model.motor.steady_state`).
+        """
+        values = {SignalKind.ROTOR_SPEED: speed, SignalKind.CURRENT: motor.steady_state(params, speed)[1]}
+        out = []
+        for s in self.states():
+            if s.kind not in values:
+                raise TypeError(f"{type(self).__name__}: no steady value for a state of kind {s.kind.value}; "
+                                "override steady_states")
+            out.append(values[s.kind])
+        return tuple(out)
+
+    def rotor_electrics(self, model, x, u, rotor: int, speed: float) -> tuple[float, float]:
+        """(V [V], i [A]) of the motor of ``rotor`` at the point (x, u), rotor at ``speed`` [rad/s].
+
+        Here the motor is not in the model: its steady state at that speed.
+        """
+        return motor.steady_state(model.params, speed)
+
+    def realisable_inputs(self, model, us, hover_speed: float, rng):
+        """Inputs near hover the actuators can produce, for verification (``us`` as drawn)."""
+        return us
+
+
+@dataclass(frozen=True)
+class WrenchMode(InputMode):
+    """Total thrust U1 [N] and body moments U2..U4 [N m] as inputs.
+
+    The rotor speeds, needed by the gyroscopic term, come from the inverted mixer.  There are no
+    box limits: the wrenches the rotors can give are the image of the speed box
+    [0, Omega_max]^4 under the mixer, a polytope of coupled thrust and moments, not a box
+    (:meth:`actuator_limits` is None).  Fly it as rotor speeds (:meth:`with_box_limits`).
+    """
+
+    name: ClassVar[str] = "wrench"
+
+    def inputs(self) -> tuple[Signal, ...]:
+        return (Signal("U1", "N", "total thrust", SignalKind.THRUST, axis="z"),
+                Signal("U2", "N*m", "roll moment about x_B", SignalKind.MOMENT, axis="x"),
+                Signal("U3", "N*m", "pitch moment about y_B", SignalKind.MOMENT, axis="y"),
+                Signal("U4", "N*m", "yaw moment about z_B", SignalKind.MOMENT, axis="z"))
+
+    def with_box_limits(self) -> InputMode:
+        return SpeedMode()
+
+    def rotor_speeds(self, mixer) -> tuple:
+        import sympy as sp
+
+        squares = mixer.inv().applyfunc(sp.cancel) * self.wrench(mixer, None)
+        return tuple(sp.sqrt(q) for q in squares)
+
+    def wrench(self, mixer, speeds):
+        import sympy as sp
+
+        return sp.Matrix([s.symbol for s in self.inputs()])
+
+    def _inputs_for_thrust(self, params, thrust, speed):
+        return tuple(thrust if s.kind is SignalKind.THRUST else 0.0 for s in self.inputs())
+
+    def realisable_inputs(self, model, us, hover_speed, rng):
+        """The wrench of rotor speeds within +-30 % of hover: any wrench would give NaN speeds."""
+        import numpy as np
+
+        speeds = hover_speed * rng.uniform(0.7, 1.3, (us.shape[0], N_ROTORS))
+        mixer = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
+        return (speeds**2) @ mixer.T
+
+
+@dataclass(frozen=True)
+class SpeedMode(InputMode):
+    """Rotor speeds Omega_1..4 [rad/s] as inputs, limited to [0, Omega_max(V_nom)]."""
+
+    name: ClassVar[str] = "speed"
+
+    def inputs(self) -> tuple[Signal, ...]:
+        return tuple(Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
+                     for i in _ROTORS)
+
+    def rotor_speeds(self, mixer) -> tuple:
+        return tuple(s.symbol for s in self.inputs())
+
+    def actuator_limits(self, params) -> ActuatorLimits:
+        """[0, Omega_max] [rad/s]: Omega_max the steady speed at V_nom (:func:`motor.steady_speed`)."""
+        top = motor.steady_speed(params, params["V_nom"])
+        return ActuatorLimits((0.0,) * N_ROTORS, (top,) * N_ROTORS)
+
+    def _inputs_for_thrust(self, params, thrust, speed):
+        return (speed,) * N_ROTORS
+
+
+@dataclass(frozen=True)
+class VoltageMode(InputMode):
+    """Motor voltages V_1..4 [V] as inputs; the rotor speeds [rad/s] join the state.
+
+    With ``inductance`` the winding currents [A] are states too (L di/dt = V - R i - Ke Omega);
+    without it i = (V - Ke Omega) / R.  Inputs are limited to [0, V_nom].
+    """
+
+    name: ClassVar[str] = "voltage"
+    has_input_stage: ClassVar[bool] = False
+    motor_in_model: ClassVar[bool] = True
+    inductance: bool = False
+
+    @classmethod
+    def from_options(cls, options) -> "VoltageMode":
+        return cls(inductance=options.inductance)
+
+    def options(self) -> dict:
+        return {"inputs": self.name, "inductance": self.inductance}
+
+    def option_items(self) -> tuple[tuple[str, str], ...]:
+        return (("inductance", "true" if self.inductance else "false"),)
+
+    def without_motor(self) -> InputMode:
+        return SpeedMode()
+
+    def inputs(self) -> tuple[Signal, ...]:
+        return tuple(Signal(f"V_{i}", "V", f"voltage of motor {i}", SignalKind.VOLTAGE, rotor=i) for i in _ROTORS)
+
+    def states(self) -> tuple[Signal, ...]:
+        speeds = tuple(Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
+                       for i in _ROTORS)
+        if not self.inductance:
+            return speeds
+        return speeds + tuple(Signal(f"i_{i}", "A", f"winding current of motor {i}", SignalKind.CURRENT, rotor=i)
+                              for i in _ROTORS)
+
+    def _of_kind(self, kind: SignalKind) -> list:
+        return [s.symbol for s in self.states() if s.kind is kind]
+
+    def rotor_speeds(self, mixer) -> tuple:
+        return tuple(self._of_kind(SignalKind.ROTOR_SPEED))
+
+    def state_equations(self, speeds, sym: dict) -> list:
+        """J_rot dOmega/dt = Kt i - d Omega^2, and with the inductance L di/dt = V - R i - Ke Omega."""
+        volts = [s.symbol for s in self.inputs()]
+        if self.inductance:
+            currents = self._of_kind(SignalKind.CURRENT)
+        else:
+            currents = [motor.current_without_inductance(v, w, sym["R"], sym["Ke"]) for v, w in zip(volts, speeds)]
+        rates = [motor.speed_rate(i, w, sym["Kt"], sym["d"], sym["J_rot"]) for i, w in zip(currents, speeds)]
+        if self.inductance:
+            rates += [motor.current_rate(v, i, w, sym["R"], sym["L"], sym["Ke"])
+                      for v, i, w in zip(volts, currents, speeds)]
+        return rates
+
+    def actuator_limits(self, params) -> ActuatorLimits:
+        """[0, V_nom] [V]."""
+        return ActuatorLimits((0.0,) * N_ROTORS, (params["V_nom"],) * N_ROTORS)
+
+    def _inputs_for_thrust(self, params, thrust, speed):
+        """The steady-state voltage of that speed (reached after the motor's lag)."""
+        return (motor.steady_state(params, speed)[0],) * N_ROTORS
+
+    def rotor_electrics(self, model, x, u, rotor, speed):
+        """The input voltage, and the current state (with L) or (V - Ke Omega) / R."""
+        p = model.params
+        volts = float(u[model.input_index_of(SignalKind.VOLTAGE, rotor=rotor)])
+        if self.inductance:
+            return volts, float(x[model.state_index_of(SignalKind.CURRENT, rotor=rotor)])
+        return volts, (volts - p["Ke"] * speed) / p["R"]
+
+
+INPUT_MODES: dict[str, type[InputMode]] = {m.name: m for m in (WrenchMode, SpeedMode, VoltageMode)}
+
+
+def input_mode(options) -> InputMode:
+    """The :class:`InputMode` selected by a ``[model]`` table (``options.inputs``)."""
+    return INPUT_MODES[options.inputs].from_options(options)
