@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import ctypes
 import hashlib
+import json
 import os
 import shutil
 import subprocess
@@ -118,6 +119,40 @@ class CModel:
         self._step = self._bind(f"{p}_step", [ptr, ptr, ctype, ptr])
         self._jacobian = self._bind(f"{p}_jacobian", [ptr, ptr, ptr, ptr])
         self._simulate = self._bind(f"{p}_simulate", [ptr, ptr, ctypes.c_int, ctype, ptr])
+
+    @classmethod
+    def from_folder(cls, folder: Path, extra_flags: tuple[str, ...] = ()) -> "CModel":
+        """The C of a folder written by ``quadgen build``, compiled into the cache.
+
+        The prefix, the real type and the sizes nx, nu are read from the folder's ``model.json``;
+        ``P.c`` and ``P.h`` must sit beside it.
+
+        Raises
+        ------
+        QuadgenError
+            If the folder has no readable ``model.json`` or it lacks the codegen options, states
+            or inputs, or the C source is missing.
+        """
+        folder = Path(folder)
+        description = folder / "model.json"
+        try:
+            data = json.loads(description.read_text())
+        except FileNotFoundError:
+            raise QuadgenError(f"{folder}: no model.json; not a folder written by `quadgen build` "
+                               f"(write one with `quadgen build --out {folder}`)") from None
+        except (OSError, ValueError) as exc:
+            raise QuadgenError(f"{description}: cannot read it as JSON ({exc})") from None
+        try:
+            prefix, real = data["codegen"]["prefix"], data["codegen"]["real"]
+            nx, nu = len(data["states"]), len(data["inputs"])
+        except (KeyError, TypeError):
+            raise QuadgenError(f"{description}: not a quadgen model description (needs codegen.prefix, "
+                               "codegen.real, states and inputs)") from None
+        source = folder / f"{prefix}.c"
+        if not source.is_file() or not source.with_suffix(".h").is_file():
+            raise QuadgenError(f"{folder}: model.json names prefix {prefix!r}, but {prefix}.c or {prefix}.h "
+                               "is missing")
+        return cls(source, prefix, real, nx, nu, extra_flags)
 
     def _bind(self, name, argtypes):
         fn = getattr(self._lib, name)

@@ -1,0 +1,61 @@
+"""The generated C of a parameter set as a ctypes-backed :class:`~quadgen.codegen.c_runtime.CModel`,
+without a build.
+
+:func:`compile_model` derives the model, solves the hover trim and linearises it as
+``quadgen build`` does, renders the C (:func:`quadgen.codegen.c_code.generate_c`) and compiles it
+into the content-addressed cache of :mod:`quadgen.codegen.c_runtime`.  It writes no output
+folder, no ``model.json`` and does not verify the C against CasADi (the build does).  The same
+C source and compiler give the same cached library, so a second call compiles nothing.
+
+For a folder written by ``quadgen build`` use :meth:`CModel.from_folder` instead.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from quadgen.codegen.c_code import generate_c
+from quadgen.codegen.c_runtime import CModel
+from quadgen.codegen.functions import ModelFunctions, build_functions
+from quadgen.codegen.linearize import LinearModel, linearize
+from quadgen.codegen.trim import TrimResult, limit_violation, solve_trim
+from quadgen.model.parameters import Parameters
+from quadgen.model.quadrotor import build_model
+
+
+def compile_functions(functions: ModelFunctions, trim: TrimResult | None, lin: LinearModel | None,
+                      no_hover: str | None = None) -> CModel:
+    """The C of ``functions`` with the trim constants of ``trim`` and ``lin``, compiled (cached).
+
+    ``trim`` and ``lin`` are None, and ``no_hover`` says why, for a vehicle that cannot hover
+    (as for :func:`~quadgen.codegen.c_code.generate_c`).
+    """
+    params = functions.model.params
+    sources = generate_c(functions, trim, lin, no_hover)
+    with tempfile.TemporaryDirectory(prefix="quadgen-c-") as tmp:
+        folder = Path(tmp)
+        (folder / sources.header_name).write_text(sources.header)
+        (folder / sources.source_name).write_text(sources.source)
+        return CModel(folder / sources.source_name, params.codegen.prefix, params.codegen.real,
+                      functions.model.nx, functions.model.nu)
+
+
+def compile_model(params: Parameters) -> CModel:
+    """The C that ``quadgen build`` would write for ``params``, compiled into the cache.
+
+    The trim and A, B in the C are those of the build: the hover trim at the origin, yaw 0,
+    linearised without discretisation.  A vehicle that cannot hover gets its C without them,
+    as in the build (which also warns; this function does not).
+
+    Raises
+    ------
+    QuadgenError
+        If the trim does not converge, no C compiler is found or the C does not compile.
+    """
+    functions = build_functions(build_model(params))
+    trim = solve_trim(functions)
+    no_hover = limit_violation(params, trim)
+    if no_hover is not None:
+        return compile_functions(functions, None, None, no_hover)
+    return compile_functions(functions, trim, linearize(functions, trim))

@@ -1,0 +1,86 @@
+"""A compiled model without a build (compile_model) and from a build folder (CModel.from_folder)."""
+
+import json
+
+import numpy as np
+import pytest
+
+from quadgen.codegen import c_runtime
+from quadgen.codegen.build import build, random_operating_points
+from quadgen.codegen.c_runtime import CModel
+from quadgen.codegen.compiled import compile_model
+from quadgen.model.errors import QuadgenError
+
+
+@pytest.fixture(scope="module")
+def voltage_params(paper_params):
+    return paper_params.replace(inputs="voltage", inductance=True)
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory, voltage_params):
+    out = tmp_path_factory.mktemp("build") / "generated"
+    return build(voltage_params, out)
+
+
+def test_compile_model_gives_the_builds_c(built, voltage_params):
+    from_build = CModel.from_folder(built.out_dir)
+    compiled = compile_model(voltage_params)
+    assert (compiled.nx, compiled.nu, compiled.dtype) == (from_build.nx, from_build.nu, np.float64) == (20, 4, np.float64)
+    # The same C source: the same library in the content-addressed cache.
+    assert compiled.library_path == from_build.library_path
+    xs, us = random_operating_points(built.functions, built.trim, 16, 99)
+    for x, u in zip(xs, us):
+        np.testing.assert_array_equal(compiled.dynamics(x, u), from_build.dynamics(x, u))
+        np.testing.assert_array_equal(compiled.step(x, u, 1e-4), from_build.step(x, u, 1e-4))
+        for a, b in zip(compiled.jacobian(x, u), from_build.jacobian(x, u)):
+            np.testing.assert_array_equal(a, b)
+        # And both are the model: the C against CasADi (as the build verifies, rtol 1e-12).
+        want = np.array(built.functions.dynamics(x, u)).ravel()
+        np.testing.assert_allclose(compiled.dynamics(x, u), want, rtol=1e-12, atol=1e-12 * np.max(np.abs(want)))
+
+
+def test_second_compile_hits_the_cache_without_a_compiler(voltage_params, monkeypatch):
+    first = compile_model(voltage_params)
+    calls = []
+
+    def no_compiler(cmd, *args, **kwargs):
+        calls.append(cmd)
+        raise AssertionError(f"a compiler was run: {cmd}")
+
+    monkeypatch.setattr(c_runtime.subprocess, "run", no_compiler)
+    second = compile_model(voltage_params)
+    assert calls == [] and second.library_path == first.library_path
+    x = np.full(second.nx, 0.1)
+    np.testing.assert_array_equal(second.dynamics(x, np.full(4, 6.0)), first.dynamics(x, np.full(4, 6.0)))
+    # A change of the parameters changes the source, so that one is compiled (and fails here).
+    with pytest.raises(AssertionError, match="a compiler was run"):
+        compile_model(voltage_params.replace(m=0.9))
+
+
+def test_from_folder_reads_prefix_real_and_sizes(tmp_path, paper_params):
+    params = paper_params.replace(prefix="quad_f", real="float", inputs="wrench")
+    out = build(params, tmp_path / "out").out_dir
+    cmodel = CModel.from_folder(out)
+    data = json.loads((out / "model.json").read_text())
+    assert (cmodel.nx, cmodel.nu, cmodel.dtype) == (len(data["states"]), len(data["inputs"]), np.float32) == (12, 4, np.float32)
+    trim = data["trim"]
+    xdot = cmodel.dynamics(trim["x"], trim["u"])  # hover: every rate is zero to float rounding
+    assert np.max(np.abs(xdot)) < 1e-4
+
+
+def test_from_folder_without_model_json_is_one_clear_error(tmp_path):
+    (tmp_path / "quadrotor.c").write_text("int x;\n")
+    with pytest.raises(QuadgenError, match=r"no model.json; not a folder written by `quadgen build`") as info:
+        CModel.from_folder(tmp_path)
+    assert str(tmp_path) in str(info.value) and "\n" not in str(info.value)
+
+
+def test_from_folder_with_model_json_but_no_c(tmp_path):
+    (tmp_path / "model.json").write_text(json.dumps({"codegen": {"prefix": "quadrotor", "real": "double"},
+                                                     "states": [{}] * 12, "inputs": [{}] * 4}))
+    with pytest.raises(QuadgenError, match="quadrotor.c or quadrotor.h is missing"):
+        CModel.from_folder(tmp_path)
+    (tmp_path / "model.json").write_text("{}")
+    with pytest.raises(QuadgenError, match="not a quadgen model description"):
+        CModel.from_folder(tmp_path)
