@@ -74,6 +74,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
     hover = no_hover is None
     if hover != (lin is not None):
         raise ValueError("model_description: lin must be given exactly when the vehicle can hover")
+    linear = lin.as_dict() if hover else {}
     return {
         "generator": "quadgen",
         "parameter_file": p.source,
@@ -91,12 +92,9 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
         "actuator_limits": {"V_nom_V": p["V_nom"], "max_rotor_speed_rad_s": steady_speed(p, p["V_nom"])},
         "trim": trim.as_dict() if hover else None,
         "no_hover_trim": no_hover,
-        "A": lin.A.tolist() if hover else None,
-        "B": lin.B.tolist() if hover else None,
-        "eigenvalues": [[float(e.real), float(e.imag)] for e in lin.eigenvalues] if hover else None,
-        "controllability_rank": lin.controllability_rank if hover else None,
-        # Per RK4 sub-step; the C's P_MAX_STABLE_DT is per call (substeps x this).
-        "max_stable_dt": lin.max_stable_dt if hover and np.isfinite(lin.max_stable_dt) else None,
+        # A, B, eigenvalues and rank as LinearModel.as_dict writes them (quadgen linearize --json).
+        # max_stable_dt is per RK4 sub-step; the C's P_MAX_STABLE_DT is per call (substeps x this).
+        **{key: linear.get(key) for key in ("A", "B", "eigenvalues", "controllability_rank", "max_stable_dt")},
     }
 
 
@@ -109,14 +107,11 @@ def random_operating_points(functions: ModelFunctions, trim: TrimResult, n: int,
     model = functions.model
     rng = np.random.default_rng(seed)
     xs = np.tile(trim.x, (n, 1)) + rng.uniform(-0.5, 0.5, (n, model.nx))
-    for i, name in enumerate(model.state_names):
-        if name.startswith(("Omega_", "i_")):
-            xs[:, i] = trim.x[i] * rng.uniform(0.7, 1.3, n)
+    for i in model.mode_state_indices:  # motor states: +-30 % of their trim value (speeds stay > 0)
+        xs[:, i] = trim.x[i] * rng.uniform(0.7, 1.3, n)
     us = np.tile(trim.u, (n, 1)) * rng.uniform(0.7, 1.3, (n, model.nu))
-    if model.params.options.inputs == "wrench":  # realisable wrenches: from rotor speeds near hover
-        speeds = trim.rotors[0].speed * rng.uniform(0.7, 1.3, (n, 4))
-        mixer = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
-        us = (speeds**2) @ mixer.T
+    # Inputs the actuators can produce (wrench mode: the wrench of rotor speeds near hover).
+    us = model.mode.realisable_inputs(model, us, trim.rotors[0].speed, rng)
     return xs, us
 
 
@@ -204,14 +199,11 @@ def _replace_folder(new: Path, target: Path) -> None:
 def summary(result: BuildResult) -> str:
     """The short text ``quadgen build`` prints."""
     p = result.functions.model.params
-    o = p.options
     t = result.trim
     no_hover = result.no_hover
     lines = [
         f"quadgen build: {p.source} (sha256 {p.sha256[:12]})",
-        f"  configuration: rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
-        + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else "")
-        + f"; C prefix {p.codegen.prefix}, {p.codegen.real}, {p.codegen.substeps} RK4 sub-step(s)",
+        f"  configuration: {p.options.text()}; C prefix {p.codegen.prefix}, {p.codegen.real}, {p.codegen.substeps} RK4 sub-step(s)",
     ]
     if no_hover is None:
         eig = ", ".join(f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}"

@@ -21,6 +21,12 @@ import numpy as np
 
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.model.errors import QuadgenError
+from quadgen.model.input_modes import InputMode
+from quadgen.model.motor import steady_speed, steady_state
+from quadgen.model.signals import SignalKind
+
+__all__ = ["InfeasibleHover", "RotorOperatingPoint", "TrimResult", "limit_violation", "solve_hover", "solve_trim",
+           "steady_speed", "steady_voltage"]
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 RESIDUAL_TOLERANCE = 1e-12
@@ -59,14 +65,19 @@ class TrimResult:
     max_speed: float  # [rad/s] steady speed at V_nom against the propeller drag
     max_thrust: float  # [N] total at max_speed
     thrust_to_weight: float
-    inputs_mode: str
+    mode: InputMode
+
+    @property
+    def inputs_mode(self) -> str:
+        """The ``[model] inputs`` of the trim (``mode.name``)."""
+        return self.mode.name
 
     def as_dict(self) -> dict:
         rotors = []
         for r in self.rotors:
             row = {"index": r.index, "speed_rad_s": r.speed, "speed_rpm": r.speed_rpm, "thrust_N": r.thrust,
                    "drag_torque_Nm": r.drag_torque}
-            if self.inputs_mode == "voltage":
+            if self.mode.motor_in_model:
                 row.update(voltage_V=r.voltage, current_A=r.current, electrical_power_W=r.electrical_power)
             else:
                 row.update(steady_state_voltage_V=r.voltage)
@@ -80,48 +91,36 @@ class TrimResult:
         }
 
 
-def steady_speed(params, voltage: float) -> float:
-    """Rotor speed [rad/s] where Kt (V - Ke Omega)/R = d Omega^2 (motor against its propeller)."""
-    a, b_, c = params.d, params["Kt"] * params["Ke"] / params["R"], -params["Kt"] * voltage / params["R"]
-    return (-b_ + math.sqrt(b_ * b_ - 4 * a * c)) / (2 * a)
-
-
 def steady_voltage(params, speed: float) -> tuple[float, float]:
-    """(V [V], i [A]) that hold a rotor at ``speed`` [rad/s]: Kt i = d Omega^2, V = R i + Ke Omega."""
-    current = params.d * speed**2 / params["Kt"]
-    return params["R"] * current + params["Ke"] * speed, current
+    """(V [V], i [A]) that hold a rotor at ``speed`` [rad/s]: :func:`quadgen.model.motor.steady_state`."""
+    return steady_state(params, speed)
 
 
 def _initial_guess(functions: ModelFunctions, position, yaw) -> tuple[np.ndarray, np.ndarray]:
+    """Level, at ``position`` [m] and ``yaw`` [rad], each rotor carrying a quarter of the weight,
+    the mode's states (motor) in steady state at that speed."""
     model = functions.model
     p = model.params
-    omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
-    volts, current = steady_voltage(p, omega_h)
+    weight = p["m"] * p["g"]
+    omega_h = math.sqrt(weight / (4 * p.b))
     x = np.zeros(model.nx)
-    for name, value in zip(("x", "y", "z"), position):
-        x[model.state_index(name)] = value
-    x[model.state_index("psi")] = yaw
-    if p.options.inputs == "wrench":
-        u = np.array([p["m"] * p["g"], 0.0, 0.0, 0.0])
-    elif p.options.inputs == "speed":
-        u = np.full(4, omega_h)
-    else:
-        u = np.full(4, volts)
-        for i in range(1, 5):
-            x[model.state_index(f"Omega_{i}")] = omega_h
-            if p.options.inductance:
-                x[model.state_index(f"i_{i}")] = current
-    return x, u
+    for axis, value in zip("xyz", position):
+        x[model.state_index_of(SignalKind.POSITION, axis=axis)] = value
+    x[model.state_index_of(SignalKind.ANGLE, axis="z")] = yaw
+    x[list(model.mode_state_indices)] = model.mode.steady_states(p, omega_h)
+    return x, np.array(model.mode.thrust_to_input(p, weight), dtype=float)
+
+
+# The equation of each kind of motor state, scaled to its physical balance (module docstring).
+_ROW_SCALES = {SignalKind.ROTOR_SPEED: lambda p: p.J_rot, SignalKind.CURRENT: lambda p: p["L"]}
 
 
 def _row_scales(functions: ModelFunctions) -> np.ndarray:
+    """Per state: J_rot for rotor speeds (J_rot dOmega/dt [N m]), L for currents (L di/dt [V]), else 1."""
     model = functions.model
     scale = np.ones(model.nx)
-    for i, name in enumerate(model.state_names):
-        if name.startswith("Omega_"):
-            scale[i] = model.params.J_rot
-        elif name.startswith("i_"):
-            scale[i] = model.params["L"]
+    for i in model.mode_state_indices:
+        scale[i] = _ROW_SCALES[model.states[i].kind](model.params)
     return scale
 
 
@@ -148,10 +147,13 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     model = functions.model
     p = model.params
     x_guess, u_guess = _initial_guess(functions, position, yaw)
-    free_states = [model.state_index(n) for n in model.state_names
-                   if n in ("phi", "theta") or n.startswith(("Omega_", "i_"))]
-    rows = [model.state_index(n) for n in model.state_names
-            if n in ("x_dot", "y_dot", "z_dot", "phi_dot", "theta_dot", "psi_dot") or n.startswith(("Omega_", "i_"))]
+    # Unknowns: roll, pitch and the mode's states; equations: every rate of the rigid body and
+    # the mode's states (the positions and yaw are fixed, so their rows are the velocities').
+    mode_states = list(model.mode_state_indices)
+    free_states = sorted([model.state_index_of(SignalKind.ANGLE, axis="x"),
+                          model.state_index_of(SignalKind.ANGLE, axis="y"), *mode_states])
+    rows = sorted([*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE),
+                   *mode_states])
     scale = _row_scales(functions)
 
     z = ca.SX.sym("z", len(free_states) + model.nu)
@@ -181,18 +183,13 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     speeds = np.array(functions.rotor_speeds(x_star, u_star)).ravel()
     rotors = []
     for i, w in enumerate(speeds, start=1):
-        if p.options.inputs == "voltage":
-            volts = float(u_star[i - 1])
-            current = (float(x_star[model.state_index(f"i_{i}")]) if p.options.inductance
-                       else (volts - p["Ke"] * w) / p["R"])
-        else:
-            volts, current = steady_voltage(p, w)
+        volts, current = model.mode.rotor_electrics(model, x_star, u_star, i, float(w))
         rotors.append(RotorOperatingPoint(i, float(w), float(w) * RPM_PER_RAD_S, float(p.b * w**2), float(p.d * w**2),
                                           float(volts), float(current), float(volts * current)))
     max_speed = steady_speed(p, p["V_nom"])
     max_thrust = 4 * p.b * max_speed**2
     return TrimResult(model.state_names, model.input_names, x_star, u_star, res, iterations, tuple(rotors),
-                      max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), p.options.inputs)
+                      max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), model.mode)
 
 
 def limit_violation(params, trim: TrimResult) -> str | None:

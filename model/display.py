@@ -31,10 +31,7 @@ def parameter_table(params: Parameters) -> str:
 
 def equations_text(model: QuadrotorModel, latex: bool = False) -> str:
     """The input stage v = g(u) and the state equations xdot = h(x, v), one per line."""
-    o = model.params.options
-    head = (f"Configuration: rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
-            + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else ""))
-    lines = [head, "States: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states),
+    lines = [f"Configuration: {model.params.options.text()}", "States: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states),
              "Inputs: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.inputs)]
 
     def show(lhs: str, rhs: sp.Expr) -> str:

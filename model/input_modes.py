@@ -52,9 +52,12 @@ class InputMode:
     motor_in_model : bool
         Whether the motor's voltage and current are the model's own signals; otherwise the
         trim reports the motor's steady state at the rotor speed.
+    rotor_drive : str
+        What drives rotor i, for headers: ``"input Omega_i"``, ``"input V_i"``, ...
     """
 
     name: ClassVar[str]
+    rotor_drive: ClassVar[str]
     has_input_stage: ClassVar[bool] = True
     motor_in_model: ClassVar[bool] = False
 
@@ -191,6 +194,7 @@ class WrenchMode(InputMode):
     """
 
     name: ClassVar[str] = "wrench"
+    rotor_drive: ClassVar[str] = "the mixer, from U1..U4"
 
     def inputs(self) -> tuple[Signal, ...]:
         return (Signal("U1", "N", "total thrust", SignalKind.THRUST, axis="z"),
@@ -229,6 +233,7 @@ class SpeedMode(InputMode):
     """Rotor speeds Omega_1..4 [rad/s] as inputs, limited to [0, Omega_max(V_nom)]."""
 
     name: ClassVar[str] = "speed"
+    rotor_drive: ClassVar[str] = "input Omega_i"
 
     def inputs(self) -> tuple[Signal, ...]:
         return tuple(Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
@@ -255,6 +260,7 @@ class VoltageMode(InputMode):
     """
 
     name: ClassVar[str] = "voltage"
+    rotor_drive: ClassVar[str] = "input V_i"
     has_input_stage: ClassVar[bool] = False
     motor_in_model: ClassVar[bool] = True
     inductance: bool = False

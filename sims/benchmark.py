@@ -282,20 +282,21 @@ def _study(report, params, fns, cmodel, simulate, thrust_schedule) -> None:
         return np.array(f(x, u_on if t < 2.0 else u_off)).ravel()
 
     t0 = time.perf_counter()
-    sol = solve_ivp(rhs, (0.0, t_end), np.zeros(12), t_eval=t_eval, rtol=1e-8, atol=1e-8)
+    sol = solve_ivp(rhs, (0.0, t_end), np.zeros(fns.model.nx), t_eval=t_eval, rtol=1e-8, atol=1e-8)
     ivp_s = time.perf_counter() - t0
-    ivp_err = float(np.max(np.abs(sol.y[4] - z_ref)))
+    iz = fns.model.state_index("z")  # altitude [m], by its documented name
+    ivp_err = float(np.max(np.abs(sol.y[iz] - z_ref)))
     t0 = time.perf_counter()
-    run = simulate(fns, np.zeros(12), schedule, t_end, dt=0.01)
+    run = simulate(fns, np.zeros(fns.model.nx), schedule, t_end, dt=0.01)
     cv_s = time.perf_counter() - t0
     cv_err = float(np.max(np.abs(run.state("z") - ref.state(run.t)[0])))
     dt = 1e-3
     n = int(round(t_end / dt))
     useq = np.array([u_on if k * dt < 2.0 else u_off for k in range(n)])
     t0 = time.perf_counter()
-    xs = cmodel.simulate(np.zeros(12), useq, dt)
+    xs = cmodel.simulate(np.zeros(fns.model.nx), useq, dt)
     c_s = time.perf_counter() - t0
-    c_err = float(np.max(np.abs(xs[:, 4] - ref.state(np.arange(n + 1) * dt)[0])))
+    c_err = float(np.max(np.abs(xs[:, iz] - ref.state(np.arange(n + 1) * dt)[0])))
     report.add("16 s study: solve_ivp RK45 (rtol 1e-8)", ivp_s * 1e3, "ms", "1 (baseline)",
                f"max |z error| {ivp_err:.2e} m, {sol.nfev} evaluations")
     report.add("16 s study: quadgen CVODES (rtol 1e-12)", cv_s * 1e3, "ms", f"{ivp_s / cv_s:.1f} x faster",

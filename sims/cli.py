@@ -142,9 +142,7 @@ def _hover(args, functions):
 
 
 def _trim_text(params, trim, position, yaw_deg) -> str:
-    o = params.options
-    lines = [f"Hover trim ({params.source}): rotation={o.rotation} inputs={o.inputs} frame={o.frame}"
-             + (f" inductance={'true' if o.inductance else 'false'}" if o.inputs == "voltage" else ""),
+    lines = [f"Hover trim ({params.source}): {params.options.text()}",
              "  at position (" + ", ".join(f"{v:g}" for v in position) + f") m, yaw {yaw_deg:g} deg",
              f"  residual {trim.residual:.3g} after {trim.iterations} Newton iteration(s)",
              "  inputs: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(trim.input_names, trim.u))]
@@ -153,7 +151,7 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
     for r in trim.rotors:
         lines.append(f"  {r.index:<6}{r.speed:>12.6g}{r.speed_rpm:>10.6g}{r.thrust:>11.6g}{r.drag_torque:>12.4g}"
                      f"{r.voltage:>9.4g}{r.current:>9.4g}{r.electrical_power:>9.4g}")
-    if o.inputs != "voltage":
+    if not trim.mode.motor_in_model:
         lines.append("  (V, i, P: the motor's steady state at that speed)")
     lines.append(f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "
                  f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}")

@@ -15,20 +15,19 @@ diverges, while the clipped run recovers.  A diverging run ends at the first non
 from __future__ import annotations
 
 import math
-import tempfile
 from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 import scipy.linalg
 
-from quadgen.codegen.c_code import generate_c
 from quadgen.codegen.c_runtime import CModel, NonFiniteState
+from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions
-from quadgen.codegen.trim import solve_hover, steady_speed
+from quadgen.codegen.trim import solve_hover
 from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
+from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
 from quadgen.sims.study_configs import LqrConfig
 
@@ -59,6 +58,8 @@ class LqrResult:
     u_min: np.ndarray
     u_max: np.ndarray
     runs: tuple[LqrRun, ...] = field(default=())
+    positions: tuple[int, ...] = ()  # indices of the position states x, y, z (for the figure)
+    angles: tuple[int, ...] = ()  # indices of the Euler angles phi, theta, psi
 
     def final_error(self, run: LqrRun) -> float | None:
         """max |x - x*| at the end of the run; None if it diverged."""
@@ -76,8 +77,8 @@ class LqrResult:
 
 
 def _flight_params(params: Parameters) -> Parameters:
-    inputs = "voltage" if params.options.inputs == "voltage" else "speed"
-    return params.replace(inputs=inputs, real="double")
+    """The set flown: inputs with box limits (wrench inputs flown as rotor speeds), in double."""
+    return params.replace(**params.options.mode.with_box_limits().options(), real="double")
 
 
 def design(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
@@ -109,14 +110,8 @@ def integration_step(config: LqrConfig, max_stable_dt: float) -> tuple[float, in
 
 
 def _compiled_model(fns, trim, lin) -> CModel:
-    """The generated C of ``fns``, compiled into the content-addressed cache."""
-    params = fns.model.params
-    sources = generate_c(fns, trim, lin)
-    with tempfile.TemporaryDirectory(prefix="quadgen-lqr-") as tmp:
-        (Path(tmp) / sources.header_name).write_text(sources.header)
-        (Path(tmp) / sources.source_name).write_text(sources.source)
-        return CModel(Path(tmp) / sources.source_name, params.codegen.prefix, params.codegen.real,
-                      fns.model.nx, fns.model.nu)
+    """Deprecated alias of :func:`quadgen.codegen.compiled.compile_functions` (fns, trim, lin)."""
+    return compile_functions(fns, trim, lin)
 
 
 def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
@@ -129,31 +124,24 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     lin = linearize(fns, trim, dt=config.control_period)
     step, n_sub = integration_step(config, lin.max_stable_dt)
     progress("lqr: generating and compiling the C model")
-    cmodel = _compiled_model(fns, trim, lin)
-    weights = np.ones(model.nx)
-    for i, name in enumerate(model.state_names):
-        if name in ("x", "y", "z"):
-            weights[i] = config.position_weight
-        elif name in ("phi", "theta", "psi"):
-            weights[i] = config.angle_weight
-        elif name.endswith("_dot"):
-            weights[i] = config.velocity_weight
-        else:  # motor speeds and currents: regulated only through the body states
-            weights[i] = 1e-6
+    cmodel = compile_functions(fns, trim, lin)
+    weights = np.full(model.nx, 1e-6)  # motor speeds and currents: regulated only through the body states
+    weights[list(model.state_indices(SignalKind.POSITION))] = config.position_weight
+    weights[list(model.state_indices(SignalKind.ANGLE))] = config.angle_weight
+    weights[list(model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE))] = \
+        config.velocity_weight
     Q = np.diag(weights)
     R = config.input_weight * np.eye(model.nu)
     K = design(lin.Ad, lin.Bd, Q, R)
     eig = np.linalg.eigvals(lin.Ad - lin.Bd @ K)
 
-    if params.options.inputs == "voltage":
-        u_min, u_max = np.zeros(model.nu), np.full(model.nu, params["V_nom"])
-    else:
-        u_min, u_max = np.zeros(model.nu), np.full(model.nu, steady_speed(params, params["V_nom"]))
+    limits = model.mode.actuator_limits(params)
+    u_min, u_max = np.array(limits.u_min), np.array(limits.u_max)
     x0 = trim.x.copy()
-    x0[model.state_index("phi")] = math.radians(config.roll_deg)
-    x0[model.state_index("theta")] = math.radians(config.pitch_deg)
-    for name, off in zip(("x", "y", "z"), config.offset):
-        x0[model.state_index(name)] += off
+    x0[model.state_index_of(SignalKind.ANGLE, axis="x")] = math.radians(config.roll_deg)
+    x0[model.state_index_of(SignalKind.ANGLE, axis="y")] = math.radians(config.pitch_deg)
+    for axis, off in zip("xyz", config.offset):
+        x0[model.state_index_of(SignalKind.POSITION, axis=axis)] += off
     runs = []
     for label, clip in (("unsaturated", False), ("saturated at the actuator limits", True)):
         progress(f"lqr: closed loop, {label}")
@@ -179,7 +167,8 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
         t = np.arange(len(xs)) * config.control_period
         runs.append(LqrRun(label, t, xs, us, saturated, diverged))
     return LqrResult(config, model.state_names, model.input_names, model.inputs[0].unit, step, trim.x, trim.u, K,
-                     eig, u_min, u_max, tuple(runs))
+                     eig, u_min, u_max, tuple(runs), model.state_indices(SignalKind.POSITION),
+                     model.state_indices(SignalKind.ANGLE))
 
 
 def _divergence_reason(result: LqrResult, run: LqrRun) -> str:
@@ -216,13 +205,12 @@ def summary_table(result: LqrResult) -> str:
 
 def plot(result: LqrResult, folder) -> list[str]:
     fig, ax = figures_io.new_figure(3, 2, width=11.0, title="LQR hover recovery on the nonlinear model (generated C)")
-    idx = {n: i for i, n in enumerate(result.state_names)}
     for col, r in enumerate(result.runs):
-        for name in ("x", "y", "z"):
-            ax[0][col].plot(r.t, r.x[:, idx[name]], label=name)
+        for i in result.positions:
+            ax[0][col].plot(r.t, r.x[:, i], label=result.state_names[i])
         figures_io.label(ax[0][col], "time [s]", "position [m]", r.label)
-        for name in ("phi", "theta", "psi"):
-            ax[1][col].plot(r.t, np.degrees(r.x[:, idx[name]]), label=name)
+        for i in result.angles:
+            ax[1][col].plot(r.t, np.degrees(r.x[:, i]), label=result.state_names[i])
         figures_io.label(ax[1][col], "time [s]", "angle [deg]")
         t_u = r.t[: len(r.u)]
         for j, name in enumerate(result.input_names):

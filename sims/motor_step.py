@@ -19,7 +19,9 @@ from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize, zoh_discretize
 from quadgen.codegen.trim import solve_hover
 from quadgen.model.errors import QuadgenError
+from quadgen.model.input_modes import VoltageMode
 from quadgen.model.quadrotor import build_model
+from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
 from quadgen.sims.study_configs import MotorStepConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate
@@ -52,30 +54,34 @@ class MotorStepResult:
 
 
 def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
-    p = config.params.replace(inputs="voltage")
+    p = config.params.replace(**VoltageMode(config.params.options.inductance).options())
     fns = build_functions(build_model(p))
     model = fns.model
     trim = solve_hover(fns)
     lin = linearize(fns, trim)
     k = config.motor
-    if k not in (1, 2, 3, 4):
-        raise QuadgenError(f"--motor {k}: must be 1, 2, 3 or 4")
-    hover_volts = float(trim.u[model.input_index(f"V_{k}")])
+    rotors = sorted({s.rotor for s in model.inputs})
+    if k not in rotors:
+        raise QuadgenError(f"--motor {k}: must be " + ", ".join(map(str, rotors[:-1])) + f" or {rotors[-1]}")
+    iv = model.input_index_of(SignalKind.VOLTAGE, rotor=k)
+    iw = model.state_index_of(SignalKind.ROTOR_SPEED, rotor=k)
+    ii = model.state_indices(SignalKind.CURRENT, rotor=k)  # (index,) with the inductance, else ()
+    hover_volts = float(trim.u[iv])
     if config.step_volts < -hover_volts:
         raise QuadgenError(
             f"--step {config.step_volts:g} V: would take motor {k} from {hover_volts:.4g} V at hover to "
             f"{hover_volts + config.step_volts:.4g} V and drive its rotor below zero speed; the rotor of this model "
             f"does not reverse (thrust b Omega^2), so the largest step down is {-hover_volts:.4g} V")
-    rows = [model.state_index(f"Omega_{k}")] + ([model.state_index(f"i_{k}")] if p.options.inductance else [])
+    rows = [iw, *ii]
     block = lin.A[np.ix_(rows, rows)]
     taus = tuple(sorted(float(-1.0 / e.real) for e in np.linalg.eigvals(block)))
-    omega_h = trim.rotors[k - 1].speed
+    omega_h = next(r.speed for r in trim.rotors if r.index == k)
     closed = None
-    if not p.options.inductance:
+    if not ii:
         closed = 1.0 / (2 * p.d * omega_h / p.J_rot + p["Kt"] * p["Ke"] / (p["R"] * p.J_rot))
     duration = config.duration or 8 * max(taus)
     u = trim.u.copy()
-    u[model.input_index(f"V_{k}")] += config.step_volts
+    u[iv] += config.step_volts
     progress(f"motor step: motor {k}, {config.step_volts:+g} V for {duration * 1e3:.3g} ms")
     sim = simulate(fns, trim.x, [Segment(0.0, tuple(u))], duration, dt=duration / config.samples,
                    rtol=1e-11, atol=1e-11)
@@ -85,19 +91,19 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
     dx = np.zeros((len(sim.t), model.nx))
     for j in range(1, len(sim.t)):
         dx[j] = Ad @ dx[j - 1] + Bd @ du
-    speed = sim.state(f"Omega_{k}")
-    if p.options.inductance:
-        current = sim.state(f"i_{k}")
-        lin_current = trim.x[model.state_index(f"i_{k}")] + dx[:, model.state_index(f"i_{k}")]
+    speed = sim.x[:, iw]
+    if ii:
+        current = sim.x[:, ii[0]]
+        lin_current = trim.x[ii[0]] + dx[:, ii[0]]
     else:
-        current = (sim.input(f"V_{k}") - p["Ke"] * speed) / p["R"]
-        i_h = (trim.u[k - 1] - p["Ke"] * omega_h) / p["R"]
-        lin_current = i_h + (du[k - 1] - p["Ke"] * dx[:, rows[0]]) / p["R"]
+        current = (sim.u[:, iv] - p["Ke"] * speed) / p["R"]
+        i_h = (trim.u[iv] - p["Ke"] * omega_h) / p["R"]
+        lin_current = i_h + (du[iv] - p["Ke"] * dx[:, iw]) / p["R"]
         lin_current[0] = i_h  # before the step
         current = current.copy()
         current[0] = i_h
-    lin_speed = omega_h + dx[:, rows[0]]
-    return MotorStepResult(config, sim, float(trim.u[k - 1]), taus, closed, lin_speed, lin_current, speed, current)
+    lin_speed = omega_h + dx[:, iw]
+    return MotorStepResult(config, sim, float(trim.u[iv]), taus, closed, lin_speed, lin_current, speed, current)
 
 
 def summary_table(result: MotorStepResult) -> str:

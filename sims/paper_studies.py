@@ -15,11 +15,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quadgen.codegen.functions import build_functions
-from quadgen.codegen.trim import steady_voltage
 from quadgen.model import paper_equations as paper
+from quadgen.model.input_modes import VoltageMode
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
+from quadgen.model.motor import steady_state
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
+from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
 from quadgen.sims.study_configs import PaperStudiesConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_schedule
@@ -118,12 +120,12 @@ class PaperStudiesResult:
 
 def _ideal_params(params: Parameters) -> Parameters:
     """The studies prescribe thrust: speed inputs unless the file asks for a wrench."""
-    return params.replace(inputs="wrench" if params.options.inputs == "wrench" else "speed", inductance=False)
+    return params.replace(**params.options.mode.without_motor().options())
 
 
 def needed_voltage(params: Parameters, pulses) -> float:
     """Largest steady-state motor voltage [V] the pulses ask for (thrust split over 4 rotors)."""
-    return max(steady_voltage(params, math.sqrt(p.thrust / (4 * params.b)))[0] for p in pulses)
+    return max(steady_state(params, math.sqrt(p.thrust / (4 * params.b)))[0] for p in pulses)
 
 
 def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesResult:
@@ -132,7 +134,7 @@ def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesRe
     ideal = build_functions(build_model(_ideal_params(params)))
     motor_fns = None
     if config.motor_in_the_loop:
-        motor_fns = build_functions(build_model(params.replace(inputs="voltage")))
+        motor_fns = build_functions(build_model(params.replace(**VoltageMode(params.options.inductance).options())))
     results = []
     for k, study in enumerate(STUDIES, start=1):
         progress(f"paper study {k}/{len(STUDIES)}: {study.name}")
@@ -142,7 +144,7 @@ def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesRe
         sim = simulate(ideal, x0, schedule, t_end, dt=config.dt, rtol=config.rtol, atol=config.atol)
         ref = VerticalMotion(study.pulses, m=params["m"], g=params["g"])
         z_ref, v_ref, a_ref = ref.state(sim.t, t_end)
-        iz = ideal.model.state_index("z_dot")
+        iz = ideal.model.state_index_of(SignalKind.VELOCITY, axis="z")
         accel = np.array([float(ideal.dynamics(x, u)[iz]) for x, u in zip(sim.x, sim.u)])
         t_apex, apex = ref.apex(t_end)
         motor = _motor_run(motor_fns, params, study, t_end, config) if motor_fns is not None else None

@@ -17,6 +17,7 @@ from scipy.optimize import brentq
 
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.model.errors import QuadgenError
+from quadgen.model.signals import SignalKind
 
 INTEGRATORS = ("cvodes", "rk4")
 GROUND_MODES = (None, "stop", "clamp")
@@ -64,10 +65,7 @@ class SimulationResult:
 
 def thrust_schedule(functions: ModelFunctions, pulses, t_end: float) -> list[Segment]:
     """Segments that produce the total thrust of ``pulses`` (ThrustPulse), split equally over
-    the rotors, in the model's input mode; zero thrust between pulses.
-
-    wrench: U1 = T, no moments; speed: Omega_i = sqrt(T / (4 b)); voltage: the steady-state
-    voltage of that speed, V = R d Omega^2 / Kt + Ke Omega (reached after the motor's lag).
+    the rotors, in the model's input mode; zero thrust between pulses (:func:`thrust_to_input`).
     """
     p = functions.model.params
     times = sorted({0.0, *(q.t_start for q in pulses), *(q.t_end for q in pulses)} - {t_end})
@@ -79,16 +77,14 @@ def thrust_schedule(functions: ModelFunctions, pulses, t_end: float) -> list[Seg
 
 
 def thrust_to_input(p, thrust: float) -> list[float]:
-    """Input vector for a total thrust [N] split equally over the four rotors."""
-    if thrust < 0:
-        raise QuadgenError(f"thrust {thrust} N: must be >= 0")
-    if p.options.inputs == "wrench":
-        return [thrust, 0.0, 0.0, 0.0]
-    omega = math.sqrt(thrust / (4 * p.b))
-    if p.options.inputs == "speed":
-        return [omega] * 4
-    volts = p["R"] * p.d * omega**2 / p["Kt"] + p["Ke"] * omega
-    return [volts] * 4
+    """Input vector for a total thrust [N] split equally over the four rotors, in the input mode
+    of the parameters ``p`` (:meth:`quadgen.model.input_modes.InputMode.thrust_to_input`).
+
+    wrench: U1 = T, no moments; speed: Omega_i = sqrt(T / (4 b)) [rad/s]; voltage: the
+    steady-state voltage of that speed, V = R d Omega^2 / Kt + Ke Omega [V] (reached after the
+    motor's lag).
+    """
+    return list(p.options.mode.thrust_to_input(p, thrust))
 
 
 def _validate(functions, x0, segments, t_end, integrator, ground, dt):
@@ -128,7 +124,9 @@ def simulate(functions: ModelFunctions, x0, segments, t_end: float, *, integrato
     """
     _validate(functions, np.asarray(x0, float), segments, t_end, integrator, ground, dt)
     model = functions.model
-    iz, ivz = model.state_index("z"), model.state_index("z_dot")
+    iz = model.state_index_of(SignalKind.POSITION, axis="z")
+    ivz = model.state_index_of(SignalKind.VELOCITY, axis="z")
+    rates = list(model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE))
     stepper = _CvodesStepper(functions, rtol, atol) if integrator == "cvodes" else _Rk4Stepper(functions)
     ts, xs, us, events = [np.array([0.0])], [np.asarray(x0, float)[None, :].copy()], [], []
     bounds = [s.t_start for s in segments] + [t_end]
@@ -172,8 +170,7 @@ def simulate(functions: ModelFunctions, x0, segments, t_end: float, *, integrato
             break
         x_rest = x_hit.copy()
         x_rest[iz] = 0.0
-        for name in ("x_dot", "y_dot", "z_dot", "phi_dot", "theta_dot", "psi_dot"):
-            x_rest[model.state_index(name)] = 0.0
+        x_rest[rates] = 0.0  # at rest on the ground: velocities and attitude rates (not the rotors)
         xs[-1][-1] = x_rest
         resting = True
         rest_times = times[k:][times[k:] > t_hit]

@@ -22,12 +22,13 @@ import numpy as np
 
 from quadgen.codegen.functions import build_functions
 from quadgen.model.errors import QuadgenError
+from quadgen.model.input_modes import WrenchMode
+from quadgen.model.parameters import ROTATIONS
 from quadgen.model.quadrotor import build_model
+from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
 from quadgen.sims.study_configs import TiltConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_to_input
-
-ROTATIONS = ("paper", "exact")
 
 
 @dataclass(frozen=True)
@@ -82,23 +83,33 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
     runs = []
     for rotation in ROTATIONS:
         progress(f"tilt: {rotation} formulation")
-        fns = build_functions(build_model(p.replace(rotation=rotation, inputs="wrench", inductance=False)))
+        fns = build_functions(build_model(p.replace(rotation=rotation, **WrenchMode().options())))
         model = fns.model
         x0 = np.zeros(model.nx)
-        x0[model.state_index("phi")], x0[model.state_index("theta")] = phi, theta
+        x0[model.state_index_of(SignalKind.ANGLE, axis="x")] = phi
+        x0[model.state_index_of(SignalKind.ANGLE, axis="y")] = theta
         hold_u = tuple(thrust_to_input(model.params, hold_thrust))
         hold = simulate(fns, x0, [Segment(0.0, hold_u)], config.hold_time, dt=config.dt)
         # Bang-bang tilt from level, designed on I angle'' = moment.
         t_r = config.rotate_time
         tau_x = 4 * phi / t_r**2 * p["Ix"]
         tau_y = 4 * theta / t_r**2 * p["Iy"]
-        segments = [Segment(0.0, (m * g, tau_x, tau_y, 0.0)), Segment(t_r / 2, (m * g, -tau_x, -tau_y, 0.0)),
-                    Segment(t_r, hold_u)]
+        segments = [Segment(0.0, _wrench(model, m * g, tau_x, tau_y)),
+                    Segment(t_r / 2, _wrench(model, m * g, -tau_x, -tau_y)), Segment(t_r, hold_u)]
         manoeuvre = simulate(fns, np.zeros(model.nx), segments, t_r + config.hold_time, dt=config.dt)
         runs.append(TiltRun(rotation, hold, manoeuvre))
     accel_x = g * math.tan(theta)
     accel_y = -g * math.tan(phi) / math.cos(theta) + 0.0  # + 0.0: no negative zero in reports
     return TiltResult(config, tuple(runs), accel_x, accel_y)
+
+
+def _wrench(model, thrust: float, tau_x: float, tau_y: float) -> tuple[float, ...]:
+    """Wrench inputs: total thrust [N], roll and pitch moments [N m], no yaw moment."""
+    u = [0.0] * model.nu
+    u[model.input_index_of(SignalKind.THRUST)] = thrust
+    u[model.input_index_of(SignalKind.MOMENT, axis="x")] = tau_x
+    u[model.input_index_of(SignalKind.MOMENT, axis="y")] = tau_y
+    return tuple(u)
 
 
 def summary_table(result: TiltResult) -> str:

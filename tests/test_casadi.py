@@ -8,6 +8,7 @@ from conftest import ALL_CONFIGURATIONS, config_id
 from quadgen.codegen.functions import FUNCTION_NAMES, load_function
 from quadgen.codegen.sympy_to_casadi import UnsupportedExpression, to_casadi
 from quadgen.codegen.trim import solve_hover
+from quadgen.model.signals import SignalKind
 
 EPS = np.finfo(float).eps
 
@@ -15,15 +16,15 @@ EPS = np.finfo(float).eps
 def random_point(model, rng):
     """A state and input away from hover: tilted, rotating, rotors at plausible speeds."""
     x = rng.uniform(-0.6, 0.6, model.nx)
-    for name in model.state_names:
-        if name.startswith("Omega_"):
-            x[model.state_index(name)] = rng.uniform(200, 450)
-        if name.startswith("i_"):
-            x[model.state_index(name)] = rng.uniform(1, 6)
-    mode = model.params.options.inputs
-    if mode == "speed":
+    for i, s in enumerate(model.states):
+        if s.kind is SignalKind.ROTOR_SPEED:
+            x[i] = rng.uniform(200, 450)
+        if s.kind is SignalKind.CURRENT:
+            x[i] = rng.uniform(1, 6)
+    input_kinds = {s.kind for s in model.inputs}
+    if input_kinds == {SignalKind.ROTOR_SPEED}:
         u = rng.uniform(200, 450, 4)
-    elif mode == "voltage":
+    elif input_kinds == {SignalKind.VOLTAGE}:
         u = rng.uniform(3, 10, 4)
     else:  # a wrench that the mixer can realise: from positive rotor speeds
         speeds = rng.uniform(200, 450, 4)

@@ -8,6 +8,7 @@ from conftest import z16_of_the_paper
 
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.errors import QuadgenError
+from quadgen.model.signals import SignalKind
 from quadgen.sims.simulate import Segment, simulate, thrust_schedule
 
 # Section IV's studies: (pulses, horizon).  The third study (velocity and acceleration of the
@@ -26,14 +27,15 @@ KINEMATIC_TOLERANCE = 1e-9  # m, issue #3; CVODES at rtol = atol = 1e-12, RK4 ex
 def test_vertical_studies_match_closed_form(functions_factory, paper_params, integrator, inputs, study):
     pulses, t_end = STUDIES[study]
     fns = functions_factory(rotation="exact", inputs=inputs, frame="plus")
-    run = simulate(fns, np.zeros(12), thrust_schedule(fns, pulses, t_end), t_end, integrator=integrator, dt=0.01)
+    run = simulate(fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, t_end), t_end, integrator=integrator, dt=0.01)
     ref = VerticalMotion(pulses, m=paper_params["m"], g=paper_params["g"])
     z, v, a = ref.state(run.t)
     assert np.max(np.abs(run.state("z") - z)) < KINEMATIC_TOLERANCE
     assert np.max(np.abs(run.state("z_dot") - v)) < KINEMATIC_TOLERANCE
     switches = {t for p in pulses for t in (p.t_start, p.t_end)}
     assert switches <= set(run.t.tolist())  # switch times are hit exactly
-    accel = np.array([float(fns.dynamics(x, u)[5]) for x, u in zip(run.x[::50], run.u[::50])])
+    ivz = fns.model.state_index_of(SignalKind.VELOCITY, axis="z")
+    accel = np.array([float(fns.dynamics(x, u)[ivz]) for x, u in zip(run.x[::50], run.u[::50])])
     np.testing.assert_allclose(accel, a[::50], rtol=0, atol=1e-12)
     for name in ("x", "y", "phi", "theta", "psi"):
         assert np.max(np.abs(run.state(name))) == 0.0
@@ -42,7 +44,7 @@ def test_vertical_studies_match_closed_form(functions_factory, paper_params, int
 def test_the_19_8_newton_study_ends_at_the_closed_form(functions_factory):
     pulses, t_end = STUDIES["19.8N-2s"]
     fns = functions_factory(rotation="paper", inputs="wrench", frame="plus")
-    run = simulate(fns, np.zeros(12), thrust_schedule(fns, pulses, t_end), t_end)
+    run = simulate(fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, t_end), t_end)
     assert run.state("z")[-1] == pytest.approx(z16_of_the_paper(load_parameters()), abs=1e-6)
     assert run.t[-1] == 16.0
 
@@ -55,11 +57,11 @@ def test_ground_stop_and_clamp(functions_factory, paper_params, integrator):
     a = 10.0 / m - g
     v1, z1 = a, a / 2
     t_contact = 1.0 + (v1 + np.sqrt(v1**2 + 2 * g * z1)) / g  # eq. (23) solved for z = 0
-    stop = simulate(fns, np.zeros(12), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="stop")
+    stop = simulate(fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="stop")
     (event,) = stop.events
     assert event.kind == "ground" and event.t == pytest.approx(t_contact, abs=1e-9)
     assert stop.t[-1] == event.t and abs(stop.state("z")[-1]) < 1e-9
-    clamp = simulate(fns, np.zeros(12), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="clamp")
+    clamp = simulate(fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="clamp")
     assert [e.kind for e in clamp.events] == ["ground", "liftoff"]
     assert clamp.events[1].t == 5.0
     resting = (clamp.t > t_contact) & (clamp.t <= 5.0)
@@ -71,13 +73,13 @@ def test_ground_stop_and_clamp(functions_factory, paper_params, integrator):
 
 def test_state_lookup_and_bad_schedules(functions_factory):
     fns = functions_factory(rotation="paper", inputs="speed", frame="plus")
-    run = simulate(fns, np.zeros(12), [Segment(0.0, (300.0,) * 4)], 0.1)
+    run = simulate(fns, np.zeros(fns.model.nx), [Segment(0.0, (300.0,) * 4)], 0.1)
     assert run.state("z").shape == run.t.shape and run.u.shape == (len(run.t), 4)
     with pytest.raises(KeyError, match="no state 'q'"):
         run.state("q")
     with pytest.raises(QuadgenError, match="start at t = 0"):
-        simulate(fns, np.zeros(12), [Segment(1.0, (300.0,) * 4)], 2.0)
+        simulate(fns, np.zeros(fns.model.nx), [Segment(1.0, (300.0,) * 4)], 2.0)
     with pytest.raises(QuadgenError, match="4 inputs"):
-        simulate(fns, np.zeros(12), [Segment(0.0, (300.0,))], 2.0)
+        simulate(fns, np.zeros(fns.model.nx), [Segment(0.0, (300.0,))], 2.0)
     with pytest.raises(QuadgenError, match="integrator"):
-        simulate(fns, np.zeros(12), [Segment(0.0, (300.0,) * 4)], 2.0, integrator="euler")
+        simulate(fns, np.zeros(fns.model.nx), [Segment(0.0, (300.0,) * 4)], 2.0, integrator="euler")
