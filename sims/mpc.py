@@ -44,9 +44,11 @@ import scipy.linalg
 
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize
-from quadgen.codegen.trim import solve_hover, steady_voltage
+from quadgen.codegen.compiled import compile_functions
+from quadgen.codegen.trim import solve_hover
 from quadgen.model.errors import QuadgenError
 from quadgen.model.quadrotor import build_model
+from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io, lqr_hover
 from quadgen.sims.study_configs import LqrConfig, MpcConfig
 
@@ -102,12 +104,13 @@ class MpcResult:
     iterations: np.ndarray  # IPOPT iterations per solve
     statuses: tuple[str, ...]
     build_time: float  # [s] nlpsol construction
+    position_indices: tuple[int, int, int]  # of the positions x, y, z in the state
     bound_tolerance: np.ndarray = field(default_factory=lambda: np.zeros(0))  # per input, IPOPT's relaxation
 
     # --- measures -----------------------------------------------------------------------------
     def position_error(self, run: ClosedLoop) -> np.ndarray:
         """|(x, y, z) - target| [m] at every sample."""
-        idx = [self.state_names.index(n) for n in ("x", "y", "z")]
+        idx = list(self.position_indices)
         return np.linalg.norm(run.x[:, idx] - self.x_ref[idx], axis=1)
 
     def time_to_reach(self, run: ClosedLoop) -> float | None:
@@ -240,10 +243,11 @@ def _prediction_model(params):
     plant gets the voltages that hold those speeds in steady state (Kt i = d Omega^2,
     V = R i + Ke Omega); [0, Omega_max(V_nom)] maps onto [0, V_nom], so the bounds agree.
     """
-    if params.options.inputs == "speed":
+    mode = params.options.mode
+    if mode.without_motor() == mode:
         return params, None
-    speed_params = params.replace(inputs="speed", inductance=False)
-    return speed_params, (lambda speeds: np.array([steady_voltage(params, w)[0] for w in speeds]))
+    speed_params = params.replace(**mode.without_motor().options())
+    return speed_params, (lambda speeds: np.array(mode.inputs_for_speeds(params, speeds)))
 
 
 def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
@@ -276,15 +280,15 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     Q, R = lqr_hover.weights(model, lqr_config)
     Q_pred, R_pred = lqr_hover.weights(pred.model, lqr_config)
     R_mpc = config.input_weight_ratio * R_pred
-    u_min, u_max = lqr_hover.actuator_limits(params, model.nu)  # the plant's
-    pred_min, pred_max = lqr_hover.actuator_limits(pred_params, pred.model.nu)
+    u_min, u_max = lqr_hover.actuator_limits(params, model)  # the plant's
+    pred_min, pred_max = lqr_hover.actuator_limits(pred_params, pred.model)
     x_ref = trim.x.copy()
-    for name, off in zip(("x", "y", "z"), (config.dx, config.dy, config.dz)):
-        x_ref[model.state_index(name)] += off
+    positions = tuple(model.state_index_of(SignalKind.POSITION, axis=a) for a in "xyz")
+    x_ref[list(positions)] += (config.dx, config.dy, config.dz)
     pred_ref = x_ref[body]
 
     progress("mpc: generating and compiling the C model")
-    cmodel = lqr_hover._compiled_model(fns, trim, lin_lqr)
+    cmodel = compile_functions(fns, trim, lin_lqr)
 
     progress(f"mpc: building the NLP ({config.horizon} intervals of {pred_steps} RK4 steps of {pred_step:.4g} s)")
     lin = linearize(pred, pred_trim, dt=config.control_period)
@@ -353,7 +357,7 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     relax = relax + 4 * np.finfo(float).eps * np.maximum(np.abs(u_min), np.abs(u_max))
     return MpcResult(config, model.state_names, model.input_names, model.inputs[0].unit, pred_step, pred_steps,
                      lqr_config.control_period, x_ref, trim.u, u_min, u_max, Q, R, mpc_run, lqr_run, saturated,
-                     np.array(first), np.array(times), np.array(iters), tuple(statuses), build_time, relax)
+                     np.array(first), np.array(times), np.array(iters), tuple(statuses), build_time, positions, relax)
 
 
 def _fmt_time(t: float | None) -> str:
