@@ -21,11 +21,9 @@ import sympy as sp
 
 from quadgen.model import rotors
 from quadgen.model.input_modes import InputMode
-from quadgen.model.parameters import FRAMES, INPUT_MODE_NAMES, Parameters, SPEC_BY_KEY
+from quadgen.model.parameters import Parameters, SPEC_BY_KEY
 from quadgen.model.rigid_body import angular_acceleration, translational_acceleration
 from quadgen.model.signals import Signal, SignalKind, index_of, indices
-
-INPUT_MODES = INPUT_MODE_NAMES  # the choices of [model] inputs, from quadgen.model.parameters
 
 
 @dataclass(frozen=True)

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from quadgen.codegen.c_runtime import CModel, NonFiniteState
+from quadgen.codegen.c_runtime import NonFiniteState
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.trim import solve_hover
