@@ -3,19 +3,30 @@
 Every function has named inputs and outputs and takes the state and input in the model's
 order (``model.state_names``, ``model.input_names``):
 
-=================  =================================  =====================================
-name               inputs -> outputs                  meaning
-=================  =================================  =====================================
-``dynamics``       x, u -> xdot                       f(x, u) with the parameters as constants
-``dynamics_p``     x, u, p -> xdot                    f(x, u, p), p in ``model.parameters`` order
-``jacobian``       x, u -> A, B                       A = df/dx, B = df/du (algorithmic differentiation)
-``input_stage``    u -> v                             mixer and residual speed (v = u in voltage mode)
-``state_stage``    x, v -> xdot                       rigid body and motors
-``step``           x, u, dt -> x_next                 RK4 over dt [s] in ``substeps`` equal sub-steps
-``rotor_speeds``   x, u -> omega                      rotor speeds [rad/s]
-=================  =================================  =====================================
+====================  =================================  ===================================
+name                  inputs -> outputs                  meaning
+====================  =================================  ===================================
+``dynamics``          x, u -> xdot                       f(x, u) with the parameters as constants
+``dynamics_p``        x, u, p -> xdot                    f(x, u, p), p in ``model.parameters`` order
+``jacobian``          x, u -> A, B                       A = df/dx, B = df/du (algorithmic differentiation)
+``jacobian_p``        x, u, p -> A, B                    the same at the parameters p
+``jacobian_params``   x, u, p -> dxdot_dp                df/dp (nx x np), algorithmic differentiation
+``input_stage``       u -> v                             mixer and residual speed (v = u in voltage mode)
+``state_stage``       x, v -> xdot                       rigid body and motors
+``step``              x, u, dt -> x_next                 RK4 over dt [s] in ``substeps`` equal sub-steps
+``step_p``            x, u, dt, p -> x_next              the same at the parameters p
+``rotor_speeds``      x, u -> omega                      rotor speeds [rad/s]
+====================  =================================  ===================================
 
-The input stage is evaluated once per step, not once per RK4 stage.
+Shapes: x (nx,), u (nu,), p (np,), dt a scalar [s]; A (nx, nx), B (nx, nu), dxdot_dp (nx, np).
+The input stage is evaluated once per step, not once per RK4 stage, in ``step`` and ``step_p``
+alike.
+
+The runtime parameter vector p holds the parameters of f in ``model.parameters`` order (sorted
+by name, each with its SI unit; ``model.json`` lists them as ``model_parameters``).  Its default
+is :attr:`ModelFunctions.default_parameters`.  CasADi evaluates any p it is given, so a vector
+built by hand should pass :func:`check_parameter_vector` first: a negative mass gives finite,
+meaningless numbers, not an error.
 """
 
 from __future__ import annotations
@@ -23,13 +34,20 @@ from __future__ import annotations
 from dataclasses import dataclass
 from pathlib import Path
 
+import math
+from typing import Sequence
+
 import casadi as ca
+import numpy as np
 import sympy as sp
 
 from quadgen.codegen.sympy_to_casadi import to_casadi
+from quadgen.model.errors import QuadgenError
+from quadgen.model.parameters import ROTOR_SPEED_STATE_INPUTS, SPEC_BY_KEY
 from quadgen.model.quadrotor import QuadrotorModel
 
-FUNCTION_NAMES = ("dynamics", "dynamics_p", "jacobian", "input_stage", "state_stage", "step", "rotor_speeds")
+FUNCTION_NAMES = ("dynamics", "dynamics_p", "jacobian", "jacobian_p", "jacobian_params", "input_stage",
+                  "state_stage", "step", "step_p", "rotor_speeds")
 
 
 @dataclass(frozen=True)
@@ -40,14 +58,54 @@ class ModelFunctions:
     dynamics: ca.Function
     dynamics_p: ca.Function
     jacobian: ca.Function
+    jacobian_p: ca.Function
+    jacobian_params: ca.Function
     input_stage: ca.Function
     state_stage: ca.Function
     step: ca.Function
+    step_p: ca.Function
     rotor_speeds: ca.Function
 
     @property
     def substeps(self) -> int:
         return self.model.params.codegen.substeps
+
+    @property
+    def parameter_names(self) -> tuple[str, ...]:
+        """Names of the entries of p, in order (``model.json``'s ``model_parameters``)."""
+        return tuple(q.name for q in self.model.parameters)
+
+    @property
+    def parameter_units(self) -> tuple[str, ...]:
+        """SI unit of each entry of p (``kg``, ``kg*m^2``, ``N*s^2``, ...)."""
+        return tuple(q.unit for q in self.model.parameters)
+
+    @property
+    def default_parameters(self) -> np.ndarray:
+        """p of the parameter file, shape (np,), SI units; a new array on every access."""
+        return np.array([q.value for q in self.model.parameters], dtype=float)
+
+    def parameter_vector(self, **values: float) -> np.ndarray:
+        """The default p with some entries changed by name (SI units), checked.
+
+        ``fns.parameter_vector(m=0.7, Ix=6e-3)``.  Unlike ``Parameters.replace`` nothing is
+        derived again: changing ``b`` here does not change ``CT``, and ``b`` does not follow
+        a changed ``D``.
+
+        Raises
+        ------
+        QuadgenError
+            For a name that is not a parameter of this model, or a vector that
+            :func:`check_parameter_vector` refuses.
+        """
+        p = self.default_parameters
+        names = self.parameter_names
+        for name, value in values.items():
+            if name not in names:
+                raise QuadgenError(f"parameter '{name}' is not a parameter of this model's f; "
+                                   f"p holds: {', '.join(names)}")
+            p[names.index(name)] = value
+        return check_parameter_vector(self.model, p)
 
     def save(self, folder: Path) -> list[Path]:
         """Serialize every function as ``<name>.casadi`` into ``folder``; returns the paths."""
@@ -59,8 +117,67 @@ class ModelFunctions:
         return paths
 
 
-def rk4_steps(state_stage: ca.Function, x, v, dt, substeps: int):
-    """Classic RK4 with ``substeps`` equal sub-steps of dt/substeps on xdot = h(x, v)."""
+def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndarray:
+    """p as a float array of shape (np,), after the physical checks of a parameter file.
+
+    The rules are those that ``load_parameters`` applies to the file's keys, carried over to
+    the parameters of f: every entry finite; g, m, Ix, Iy, Iz, l, b, d, R, Ke, Kt > 0;
+    J_rot >= 0, and > 0 where the rotor speeds are states (voltage inputs); L > 0 (it is a
+    parameter of f only when the inductance is modelled); Ix, Iy, Iz satisfy the triangle
+    inequality of principal inertias (each <= the sum of the other two).
+
+    Raises
+    ------
+    QuadgenError
+        One line naming the entry (index and name), its value with its unit, and the rule.
+    """
+    names = [q.name for q in model.parameters]
+    try:
+        values = np.asarray(p, dtype=float).reshape(-1)
+    except (TypeError, ValueError):
+        raise QuadgenError(f"parameter vector {p!r}: not a vector of numbers; expected {len(names)} "
+                           f"values in the order {', '.join(names)}") from None
+    if values.size != len(names):
+        raise QuadgenError(f"parameter vector has {values.size} entries; this model's p has {len(names)}, "
+                           f"in the order {', '.join(names)}")
+    for i, q in enumerate(model.parameters):
+        rule = _parameter_rule(model, q.name)
+        value = float(values[i])
+        where = f"p[{i}] = {q.name} = {value!r} {q.unit}"
+        if not math.isfinite(value):
+            raise QuadgenError(f"{where}: must be finite (not NaN or inf)")
+        if rule == "positive" and value <= 0:
+            raise QuadgenError(f"{where}: must be > 0 ({q.description})")
+        if rule == "non-negative" and value < 0:
+            raise QuadgenError(f"{where}: must be >= 0 ({q.description})")
+    inertia = {n: float(values[names.index(n)]) for n in ("Ix", "Iy", "Iz") if n in names}
+    if len(inertia) == 3:
+        for big in inertia:
+            a, b = (k for k in inertia if k != big)
+            if inertia[a] + inertia[b] < inertia[big]:
+                raise QuadgenError(
+                    f"p[{names.index(big)}] = {big} = {inertia[big]!r} kg*m^2: violates the triangle inequality "
+                    f"of principal inertias: {a} + {b} = {inertia[a] + inertia[b]:g} < {big}; "
+                    "no rigid body has these inertias")
+    return values.copy()
+
+
+def _parameter_rule(model: QuadrotorModel, name: str) -> str:
+    """"positive" or "non-negative" for one parameter of f (see :func:`check_parameter_vector`)."""
+    if name in ("b", "d"):  # CT rho D^4 / (2 pi)^2 and CP rho D^5 / (2 pi)^3 of positive keys
+        return "positive"
+    if name == "J_rot":
+        return "positive" if model.params.options.inputs in ROTOR_SPEED_STATE_INPUTS else "non-negative"
+    if name == "L":  # in f only with the inductance modelled, where the file needs L > 0 too
+        return "positive"
+    return "positive" if SPEC_BY_KEY[name].positive else "non-negative"
+
+
+def rk4_steps(state_stage, x, v, dt, substeps: int):
+    """Classic RK4 with ``substeps`` equal sub-steps of dt/substeps on xdot = h(x, v).
+
+    ``state_stage`` is any callable (x, v) -> xdot on SX, such as the ``state_stage`` function.
+    """
     h = dt / substeps
     for _ in range(substeps):
         k1 = state_stage(x, v)
@@ -97,21 +214,32 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
     xdot = state_stage(x, input_stage(u))
     dynamics = ca.Function("dynamics", [x, u], [xdot], ["x", "u"], ["xdot"])
 
+    # The same graphs with p as an input: the stages as functions of p, composed as above.
     with_p = symbols(with_p=True)
     stage_p = to_casadi(model.stage_exprs, with_p) if model.stage else u
-    h_p = to_casadi(model.h, with_p)
-    xdot_p = ca.substitute(h_p, v, stage_p)
+    input_stage_p = ca.Function("input_stage_p", [u, p], [stage_p], ["u", "p"], ["v"])
+    state_stage_p = ca.Function("state_stage_p", [x, v, p], [to_casadi(model.h, with_p)], ["x", "v", "p"], ["xdot"])
+    xdot_p = state_stage_p(x, input_stage_p(u, p), p)
     dynamics_p = ca.Function("dynamics_p", [x, u, p], [xdot_p], ["x", "u", "p"], ["xdot"])
 
     jacobian = ca.Function("jacobian", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)],
                            ["x", "u"], ["A", "B"])
-    x_next = rk4_steps(state_stage, x, input_stage(u), dt, model.params.codegen.substeps)
+    jacobian_p = ca.Function("jacobian_p", [x, u, p], [ca.jacobian(xdot_p, x), ca.jacobian(xdot_p, u)],
+                             ["x", "u", "p"], ["A", "B"])
+    jacobian_params = ca.Function("jacobian_params", [x, u, p], [ca.jacobian(xdot_p, p)],
+                                  ["x", "u", "p"], ["dxdot_dp"])
+    substeps = model.params.codegen.substeps
+    x_next = rk4_steps(state_stage, x, input_stage(u), dt, substeps)
     step = ca.Function("step", [x, u, dt], [x_next], ["x", "u", "dt"], ["x_next"])
+    v_p = input_stage_p(u, p)
+    x_next_p = rk4_steps(lambda xs, vs: state_stage_p(xs, vs, p), x, v_p, dt, substeps)
+    step_p = ca.Function("step_p", [x, u, dt, p], [x_next_p], ["x", "u", "dt", "p"], ["x_next"])
 
     speeds = to_casadi(sp.Matrix(list(model.rotor_speeds)), constants)
     speeds = ca.substitute(speeds, v, stage_expr)
     rotor_speeds = ca.Function("rotor_speeds", [x, u], [speeds], ["x", "u"], ["omega"])
-    return ModelFunctions(model, dynamics, dynamics_p, jacobian, input_stage, state_stage, step, rotor_speeds)
+    return ModelFunctions(model, dynamics, dynamics_p, jacobian, jacobian_p, jacobian_params, input_stage,
+                          state_stage, step, step_p, rotor_speeds)
 
 
 def load_function(path: Path) -> ca.Function:

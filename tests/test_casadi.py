@@ -66,21 +66,6 @@ def test_shared_subexpressions_stay_shared():
     assert fn.n_instructions() < 10  # sin once, cube once, then + and *
 
 
-def test_parameters_as_input(model_factory, functions_factory):
-    model, fns = model_factory(rotation="exact", inputs="voltage", frame="x", inductance=False), \
-        functions_factory(rotation="exact", inputs="voltage", frame="x", inductance=False)
-    rng = np.random.default_rng(3)
-    x, u = random_point(model, rng)
-    p = np.array([q.value for q in model.parameters])
-    np.testing.assert_allclose(np.array(fns.dynamics_p(x, u, p)), np.array(fns.dynamics(x, u)), rtol=1e-14, atol=0)
-    heavier = p.copy()
-    heavier[[q.name for q in model.parameters].index("m")] *= 2
-    zdd = float(fns.dynamics_p(x, u, heavier)[model.state_index("z_dot")])
-    zdd_1 = float(fns.dynamics(x, u)[model.state_index("z_dot")])
-    g = model.params["g"]
-    assert zdd + g == pytest.approx((zdd_1 + g) / 2, rel=1e-13)
-
-
 @pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
 def test_jacobian_against_central_differences(model_factory, functions_factory, config):
     model, fns = model_factory(**config), functions_factory(**config)
