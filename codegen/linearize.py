@@ -17,7 +17,12 @@ from quadgen.model.errors import QuadgenError
 
 @dataclass(frozen=True)
 class LinearModel:
-    """xdot ~ A dx + B du at (x, u); with dt also x[k+1] ~ Ad x[k] + Bd u[k] (zero-order hold)."""
+    """xdot ~ A dx + B du at (x, u); with dt also x[k+1] ~ Ad x[k] + Bd u[k] (zero-order hold).
+
+    dx = x - x*, du = u - u* are deviations from the operating point.  Shapes: x (nx,),
+    u (nu,), A and Ad (nx, nx), B and Bd (nx, nu).  ``state_units`` and ``input_units`` give the
+    SI unit of each state and input (``m``, ``rad/s``, ``V``, ...), in the order of the names.
+    """
 
     state_names: tuple[str, ...]
     input_names: tuple[str, ...]
@@ -31,6 +36,8 @@ class LinearModel:
     dt: float | None = None
     Ad: np.ndarray | None = None
     Bd: np.ndarray | None = None
+    state_units: tuple[str, ...] = ()
+    input_units: tuple[str, ...] = ()
 
     def as_dict(self) -> dict:
         out = {
@@ -39,27 +46,82 @@ class LinearModel:
             "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
             "controllability_rank": self.controllability_rank,
             "max_stable_dt": None if not np.isfinite(self.max_stable_dt) else self.max_stable_dt,
+            "state_units": list(self.state_units), "input_units": list(self.input_units),
         }
         if self.dt is not None:
             out.update(dt=self.dt, Ad=self.Ad.tolist(), Bd=self.Bd.tolist())
         return out
 
     def save(self, path: Path) -> None:
-        """Write ``.npz`` or MATLAB ``.mat`` (by suffix) with A, B, x, u, names, and Ad, Bd."""
+        """Write ``.npz`` or MATLAB ``.mat`` (by suffix): A, B, x, u, eigenvalues, the names and
+        units of the states and inputs, and with dt also dt, Ad, Bd.
+
+        In ``.mat`` the names and units are cell arrays of char (column, nx-by-1 and nu-by-1),
+        which MATLAB's ``ss`` takes as ``'StateName'``, ``'StateUnit'``, ...; in ``.npz`` they are
+        arrays of str.  x and u are row vectors in ``.mat`` (savemat writes 1-D arrays so).
+        """
         path = Path(path)
-        data = {"A": self.A, "B": self.B, "x": self.x, "u": self.u, "eigenvalues": self.eigenvalues,
-                "state_names": np.array(self.state_names, dtype=object),
-                "input_names": np.array(self.input_names, dtype=object)}
+        data = {"A": self.A, "B": self.B, "x": self.x, "u": self.u, "eigenvalues": self.eigenvalues}
         if self.dt is not None:
             data.update(dt=self.dt, Ad=self.Ad, Bd=self.Bd)
+        labels = {"state_names": self.state_names, "input_names": self.input_names,
+                  "state_units": self.state_units, "input_units": self.input_units}
         if path.suffix == ".npz":
-            data["state_names"] = np.array(self.state_names)
-            data["input_names"] = np.array(self.input_names)
-            np.savez(path, **data)
+            np.savez(path, **data, **{k: np.array(v, dtype=str) for k, v in labels.items()})
         elif path.suffix == ".mat":
-            scipy.io.savemat(path, data)
+            # An object array becomes a MATLAB cell array (a str array would become a padded char matrix).
+            cells = {k: np.array(list(v), dtype=object).reshape(-1, 1) for k, v in labels.items()}
+            scipy.io.savemat(path, {**data, **cells})
         else:
             raise QuadgenError(f"--save {path}: unknown suffix '{path.suffix}'; use .npz or .mat")
+
+    def to_control(self, discrete: bool = False, dt: float | None = None, name: str | None = None):
+        """This model as a ``control.StateSpace`` (python-control >= 0.10), with y = x.
+
+        Parameters
+        ----------
+        discrete : bool
+            False (default): the continuous (A, B, I, 0).  True: the zero-order-hold
+            (Ad, Bd, I, 0) with the sample time ``self.dt`` [s]; needs a model linearised with dt.
+        dt : float, optional
+            Sample time [s]: discretise (ZOH) at this dt, whether or not the model has Ad, Bd.
+        name : str, optional
+            The system's name in python-control (default: python-control's ``sys[i]``).
+
+        The states, inputs and outputs are named as in ``state_names`` and ``input_names``
+        (outputs = states), so ``sys.find_state("z")`` and ``sys["z", "Omega_1"]`` work.  The
+        names carry no units: python-control's signal patterns (``x[0:3]``, ``sys.signal``) expect
+        plain identifiers.  The units are in ``state_units`` and ``input_units``.
+
+        Raises
+        ------
+        QuadgenError
+            When python-control is missing or older than 0.10, or ``discrete=True`` without
+            Ad, Bd, or dt is not a finite number > 0.
+        """
+        try:
+            import control
+        except ImportError:
+            raise QuadgenError("to_control needs python-control >= 0.10: pip install control") from None
+        if tuple(int(v) for v in control.__version__.split(".")[:2]) < (0, 10):
+            raise QuadgenError(f"to_control needs python-control >= 0.10, found {control.__version__}: "
+                               "pip install -U control")
+        if dt is not None:
+            if not (np.isfinite(dt) and dt > 0):
+                raise QuadgenError(f"to_control(dt={dt!r}): must be a finite number > 0 [s]")
+            A, B = zoh_discretize(self.A, self.B, dt)
+            timebase = dt
+        elif discrete:
+            if self.Ad is None:
+                raise QuadgenError("to_control(discrete=True): this model has no Ad, Bd; linearise with "
+                                   "dt (linearize(fns, trim, dt=...)) or pass to_control(dt=...)")
+            A, B, timebase = self.Ad, self.Bd, self.dt
+        else:
+            A, B, timebase = self.A, self.B, 0
+        n, m = B.shape
+        names = list(self.state_names)
+        return control.ss(A, B, np.eye(n), np.zeros((n, m)), timebase, states=names, outputs=names,
+                          inputs=list(self.input_names), name=name)
 
 
 def zoh_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -139,5 +201,10 @@ def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = No
         if not (np.isfinite(dt) and dt > 0):
             raise QuadgenError(f"--dt {dt!r}: must be a finite number > 0 [s]")
         Ad, Bd = zoh_discretize(A, B, dt)
+    model = functions.model
+    if (trim.state_names, trim.input_names) != (model.state_names, model.input_names):
+        raise QuadgenError("linearize: the trim point was solved for another model "
+                           f"(states {', '.join(trim.state_names)}; this model has {', '.join(model.state_names)})")
     return LinearModel(trim.state_names, trim.input_names, trim.x, trim.u, A, B, eigenvalues,
-                       controllable_dimension(A, B), rk4_max_stable_dt(eigenvalues, zero_tol), dt, Ad, Bd)
+                       controllable_dimension(A, B), rk4_max_stable_dt(eigenvalues, zero_tol), dt, Ad, Bd,
+                       tuple(s.unit for s in model.states), tuple(s.unit for s in model.inputs))
