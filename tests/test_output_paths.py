@@ -134,6 +134,8 @@ def test_build_replaces_a_build_of_quadgen_0_1(previous_build, tmp_path):
     """0.1 wrote no manifest; its output is recognised by model.json and its file names."""
     out = copy_tree(previous_build[0], tmp_path / "generated")
     (out / MANIFEST).unlink()
+    for name in ("jacobian_p.casadi", "jacobian_params.casadi", "step_p.casadi"):  # written since 0.2
+        (out / name).unlink()
     assert main(["build", "--out", str(out)]) == 0
     assert snapshot(out) == previous_build[1]
 
