@@ -1,9 +1,23 @@
-"""Emit the body of a C function from a CasADi SX function's instruction list.
+"""Straight-line C from a CasADi SX function: named single-assignment temporaries.
 
-CasADi's algorithm is a straight-line list of instructions on a small work vector; each
-becomes one C statement on a local array ``w``.  The output is C99 with no heap, no globals
-and no calls but libm's.  In float mode literals carry an ``f`` suffix and libm's float
-functions (``sinf``, ...) are used, so a single-precision FPU never falls back to double.
+CasADi's algorithm is a list of instructions on a small work vector.  This module turns it into
+a list of statements in which every value is named once (``const P_real t12 = t3 * t7;``) and the
+compiler allocates the registers:
+
+- inputs are read where they are used, through the caller's access strings
+  (``x[QUADROTOR_STATE_PHI]``), so the layout macros appear at every access;
+- the model parameters are one input vector of the SX function.  Each is read through a
+  *parameter access* string: the name of a ``static const`` today, ``p->m`` for a function that
+  takes a parameter struct.  Values that depend on parameters and literals only are computed
+  once, at the top of the body, as ``c1, c2, ...`` with their formula in parameter names as a
+  comment; the compiler folds them when the parameters are constants;
+- equal operations on equal operands are computed once (value numbering);
+- outputs are stored after every value is computed, only at their structural nonzeros, so an
+  output array may be the same memory as an input array.
+
+The result is data (:class:`Body`); the C text around it comes from the templates of
+``codegen/templates``.  In float mode literals carry an ``f`` suffix and libm's float functions
+(``sinf``, ...) are used, so a single-precision FPU never falls back to double.
 """
 
 from __future__ import annotations
@@ -28,15 +42,75 @@ _INFIX = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
-@dataclass(frozen=True)
-class CArgument:
-    """A C array argument of an emitted function.
+def structural_literal(c: float) -> str | None:
+    """What a literal of the derivation is, if it is structural: a small dyadic fraction (the 2 of
+    a derivative, the 1/4 of the inverted mixer) or one times sqrt(2) (the 'x' frame's 45-degree
+    arms), as text ("2", "-1/4", "sqrt(2)/4"); None for any other number, which must be a named
+    parameter instead."""
+    for factor, name in ((1.0, ""), (math.sqrt(2.0), "sqrt(2)")):
+        q16 = c / factor * 16
+        if abs(q16) > 256 or abs(q16 - round(q16)) > 1e-9 * max(1.0, abs(q16)) or (name and c == 0):
+            continue
+        num, den = round(q16), 16
+        while den > 1 and num % 2 == 0:
+            num, den = num // 2, den // 2
+        if not name:
+            return f"{num}" if den == 1 else f"{num}/{den}"
+        head = {1: name, -1: f"-{name}"}.get(num, f"{num}*{name}")
+        return head if den == 1 else f"{head}/{den}"
+    return None
 
-    ``index`` maps CasADi's nonzero index (dense, column-major) to the C array index.
-    """
+
+def _plain(known: str) -> bool:
+    """A literal a reader takes in at a glance, written in place: an integer or a half."""
+    return known.lstrip("-").isdigit() or known.lstrip("-") == "1/2"
+
+
+@dataclass(frozen=True)
+class CArray:
+    """An array argument: ``element(k)`` is the C index text of CasADi's nonzero k."""
 
     name: str
-    index: Callable[[int], int] = staticmethod(lambda k: k)  # type: ignore[assignment]
+    element: Callable[[int], str]
+    what: str = ""  # the comment that opens this output's block
+    label: Callable[[int], str] | None = None  # a comment on the store of nonzero k
+
+    def access(self, k: int) -> str:
+        return f"{self.name}[{self.element(k)}]"
+
+
+@dataclass(frozen=True)
+class CParameters:
+    """The model-parameter input: ``access[k]`` reads parameter k, ``names[k]`` is its symbol."""
+
+    access: tuple[str, ...]
+    names: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class Statement:
+    """``const P_real name = expr;`` (a value), or ``name = expr;`` (a store into an output)."""
+
+    name: str
+    expr: str
+    comment: str = ""
+
+
+@dataclass(frozen=True)
+class OutputBlock:
+    what: str
+    name: str
+    stores: tuple[Statement, ...]
+
+
+@dataclass(frozen=True)
+class Body:
+    """A function body: unread inputs, parameter-derived values, temporaries, output stores."""
+
+    unused: tuple[str, ...]
+    constants: tuple[Statement, ...]
+    temporaries: tuple[Statement, ...]
+    outputs: tuple[OutputBlock, ...]
 
 
 def row_major(rows: int, cols: int) -> Callable[[int], int]:
@@ -57,47 +131,131 @@ def c_literal(value: float, real: str) -> str:
     return text + ("f" if real == "float" else "")
 
 
-def emit_body(fn: ca.Function, inputs: Sequence[CArgument], outputs: Sequence[CArgument], real: str,
-              real_type: str, indent: str = "  ") -> str:
-    """C statements computing ``fn``'s outputs from its inputs (all dense vectors/matrices)."""
+@dataclass
+class _Value:
+    ref: str  # how C refers to it
+    kind: str  # "input" | "literal" | "parameter" | "constant" | "temporary"
+    formula: str = ""  # in parameter names, for kinds "parameter", "literal" and "constant"
+    precedence: int = 9  # of ``formula``: 9 atom, 2 product, 1 sum
+
+
+def _formula(op: int, args: Sequence[_Value]) -> tuple[str, int]:
+    def wrap(v: _Value, need: int) -> str:
+        return v.formula if v.precedence >= need else f"({v.formula})"
+
+    if op in (ca.OP_ADD, ca.OP_SUB):
+        return f"{wrap(args[0], 1)} {_INFIX[op]} {wrap(args[1], 2)}", 1
+    if op == ca.OP_MUL:
+        return f"{wrap(args[0], 2)}*{wrap(args[1], 3)}", 2
+    if op == ca.OP_DIV:
+        return f"{wrap(args[0], 2)}/{wrap(args[1], 3)}", 2
+    if op == ca.OP_INV:
+        return f"1/{wrap(args[0], 3)}", 2
+    if op == ca.OP_NEG:
+        return f"-{wrap(args[0], 3)}", 2
+    if op == ca.OP_SQ:
+        return f"{wrap(args[0], 9)}^2", 3
+    if op == ca.OP_TWICE:
+        return f"2*{wrap(args[0], 3)}", 2
+    if op in _LIBM:
+        return f"{_LIBM[op]}({args[0].formula})", 9
+    if op in _LIBM2:
+        return f"{_LIBM2[op]}({args[0].formula}, {args[1].formula})", 9
+    return f"{_OP_NAMES.get(op, op)}(...)", 9
+
+
+def emit_body(fn: ca.Function, inputs: Sequence[CArray | CParameters], outputs: Sequence[CArray], real: str,
+              name_prefix: str = "") -> Body:
+    """The statements computing ``fn``'s outputs from its inputs (see the module docstring).
+
+    ``name_prefix`` keeps the names of two bodies in one C scope apart (``c``/``t`` by default).
+    """
     suffix = "f" if real == "float" else ""
-    for k in range(fn.n_out()):
-        if not fn.sparsity_out(k).is_dense():
-            raise QuadgenError(f"{fn.name()}: output {k} must be dense for C emission")
-    lines = [f"{indent}{real_type} w[{max(fn.sz_w(), 1)}];"]
-    read = {fn.instruction_input(k)[0] for k in range(fn.n_instructions()) if fn.instruction_id(k) == ca.OP_INPUT}
-    lines += [f"{indent}(void){arg.name}; /* not read by this function */" for j, arg in enumerate(inputs) if j not in read]
+    lit = lambda v: c_literal(v, real)  # noqa: E731
+    work: dict[int, int] = {}  # work-vector slot -> value number
+    values: list[_Value] = []
+    numbering: dict[tuple, int] = {}
+    constants: list[Statement] = []
+    temporaries: list[Statement] = []
+    stores: dict[int, list[Statement]] = {k: [] for k in range(fn.n_out())}
+    read: set[int] = set()
+
+    def number(key: tuple, make: Callable[[], _Value]) -> int:
+        if key not in numbering:
+            numbering[key] = len(values)
+            values.append(make())
+        return numbering[key]
+
+    def derived(op: int, args: list[int], expr: str) -> _Value:
+        operands = [values[a] for a in args]
+        if all(v.kind in ("literal", "parameter", "constant") for v in operands):
+            formula, precedence = _formula(op, operands)
+            name = f"{name_prefix}c{len(constants) + 1}"
+            constants.append(Statement(name, expr, formula))
+            return _Value(name, "constant", formula, precedence)
+        name = f"{name_prefix}t{len(temporaries) + 1}"
+        temporaries.append(Statement(name, expr))
+        return _Value(name, "temporary")
+
     for k in range(fn.n_instructions()):
         op = fn.instruction_id(k)
         i = fn.instruction_input(k)
         o = fn.instruction_output(k)
         if op == ca.OP_INPUT:
             arg = inputs[i[0]]
-            lines.append(f"{indent}w[{o[0]}] = {arg.name}[{arg.index(i[1])}];")
-        elif op == ca.OP_OUTPUT:
+            read.add(i[0])
+            if isinstance(arg, CParameters):
+                make = lambda a=arg, n=i[1]: _Value(a.access[n], "parameter", a.names[n])  # noqa: E731
+            else:
+                make = lambda a=arg, n=i[1]: _Value(a.access(n), "input")  # noqa: E731
+            work[o[0]] = number(("input", i[0], i[1]), make)
+            continue
+        if op == ca.OP_OUTPUT:
             res = outputs[o[0]]
-            lines.append(f"{indent}{res.name}[{res.index(o[1])}] = w[{i[0]}];")
-        elif op == ca.OP_CONST:
-            lines.append(f"{indent}w[{o[0]}] = {c_literal(fn.instruction_constant(k), real)};")
-        elif op == ca.OP_ASSIGN:
-            lines.append(f"{indent}w[{o[0]}] = w[{i[0]}];")
-        elif op in _INFIX:
-            lines.append(f"{indent}w[{o[0]}] = w[{i[0]}] {_INFIX[op]} w[{i[1]}];")
+            stores[o[0]].append(Statement(res.access(o[1]), values[work[i[0]]].ref,
+                                          res.label(o[1]) if res.label else ""))
+            continue
+        if op == ca.OP_CONST:
+            c = float(fn.instruction_constant(k))
+            known = structural_literal(c)
+            if known is None:
+                raise QuadgenError(f"{fn.name()}: the literal {c!r} is not structural (a small fraction, or one "
+                                   "times sqrt(2)); it should be a named parameter")
+            if _plain(known):
+                make = lambda c=c, known=known: _Value(lit(c), "literal", known, 9 if c >= 0 else 2)  # noqa: E731
+            else:  # named, with what it is: const P_real c3 = -0.35355339059327379; /* -sqrt(2)/4 */
+                def make(c=c, known=known):
+                    name = f"{name_prefix}c{len(constants) + 1}"
+                    constants.append(Statement(name, lit(c), known))
+                    return _Value(name, "constant", known, 2)
+            work[o[0]] = number(("const", c.hex()), make)
+            continue
+        if op == ca.OP_ASSIGN:
+            work[o[0]] = work[i[0]]
+            continue
+        arity = 2 if op in _INFIX or op in _LIBM2 else 1
+        args = [work[j] for j in i[:arity]]
+        a = [values[j].ref for j in args]
+        if op in _INFIX:
+            expr = f"{a[0]} {_INFIX[op]} {a[1]}"
         elif op == ca.OP_NEG:
-            lines.append(f"{indent}w[{o[0]}] = -w[{i[0]}];")
+            expr = f"-{a[0]}"
         elif op == ca.OP_SQ:
-            lines.append(f"{indent}w[{o[0]}] = w[{i[0]}] * w[{i[0]}];")
+            expr = f"{a[0]} * {a[0]}"
         elif op == ca.OP_TWICE:
-            lines.append(f"{indent}w[{o[0]}] = w[{i[0]}] + w[{i[0]}];")
+            expr = f"{a[0]} + {a[0]}"
         elif op == ca.OP_INV:
-            lines.append(f"{indent}w[{o[0]}] = {c_literal(1.0, real)} / w[{i[0]}];")
+            expr = f"{lit(1.0)} / {a[0]}"
         elif op in _LIBM:
-            lines.append(f"{indent}w[{o[0]}] = {_LIBM[op]}{suffix}(w[{i[0]}]);")
+            expr = f"{_LIBM[op]}{suffix}({a[0]})"
         elif op in _LIBM2:
-            lines.append(f"{indent}w[{o[0]}] = {_LIBM2[op]}{suffix}(w[{i[0]}], w[{i[1]}]);")
+            expr = f"{_LIBM2[op]}{suffix}({a[0]}, {a[1]})"
         elif op == ca.OP_SIGN:
-            one = c_literal(1.0, real)
-            lines.append(f"{indent}w[{o[0]}] = w[{i[0]}] > 0 ? {one} : (w[{i[0]}] < 0 ? -{one} : {c_literal(0.0, real)});")
+            expr = f"{a[0]} > 0 ? {lit(1.0)} : ({a[0]} < 0 ? -{lit(1.0)} : {lit(0.0)})"
         else:
             raise QuadgenError(f"{fn.name()}: CasADi operation {_OP_NAMES.get(op, op)} has no C emission")
-    return "\n".join(lines)
+        work[o[0]] = number(("op", op, *args), lambda op=op, args=args, expr=expr: derived(op, args, expr))
+
+    unused = tuple(arg.name for j, arg in enumerate(inputs) if j not in read and isinstance(arg, CArray))
+    blocks = tuple(OutputBlock(res.what, res.name, tuple(stores[k])) for k, res in enumerate(outputs))
+    return Body(unused, tuple(constants), tuple(temporaries), blocks)

@@ -8,7 +8,25 @@
 
 #include <math.h>
 
-#define QUADROTOR_NV 5 /* size of the input-stage vector v (mixer output) */
+/* Input-stage vector v (the mixer's output; the inputs themselves in voltage mode), layout. */
+#define QUADROTOR_NV 5 /* size of v */
+#define QUADROTOR_V_T         0 /* T [N]: total thrust, eq. (7) U1 */
+#define QUADROTOR_V_TAU_X     1 /* tau_x [N*m]: roll moment */
+#define QUADROTOR_V_TAU_Y     2 /* tau_y [N*m]: pitch moment */
+#define QUADROTOR_V_TAU_Z     3 /* tau_z [N*m]: yaw moment */
+#define QUADROTOR_V_OMEGA_R   4 /* Omega_r [rad/s]: residual rotor speed, eq. (8) */
+
+/* Model parameters, SI units: the only numbers in the model code below (see quadrotor.h for the
+ * whole parameter file).  Each is named by its symbol in model.json. */
+static const quadrotor_real quadrotor_Ix = 0.005; /* Ix [kg*m^2]: inertia about x_B; body.Ix (Table I) */
+static const quadrotor_real quadrotor_Iy = 0.005; /* Iy [kg*m^2]: inertia about y_B; body.Iy (Table I) */
+static const quadrotor_real quadrotor_Iz = 0.0089; /* Iz [kg*m^2]: inertia about z_B; body.Iz (Table I) */
+static const quadrotor_real quadrotor_J_rot = 2.82e-07; /* J_rot [kg*m^2]: rotating inertia of one rotor, Jr + propeller J; derived, J_rot = Jr + J */
+static const quadrotor_real quadrotor_b = 1.6010475335645554e-05; /* b [N*s^2]: thrust factor per (rad/s)^2, eq. (16) with n in rev/s; derived, b = CT*rho*D^4/(2*pi)^2 */
+static const quadrotor_real quadrotor_d = 2.6477556459275087e-07; /* d [N*m*s^2]: drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s; derived, d = CP*rho*D^5/(2*pi)^3 */
+static const quadrotor_real quadrotor_g = 9.81; /* g [m/s^2]: gravitational acceleration; body.g (Table I) */
+static const quadrotor_real quadrotor_l = 0.225; /* l [m]: arm length, rotor axis to centre of mass; body.l (Table I) */
+static const quadrotor_real quadrotor_m = 0.53; /* m [kg]: vehicle mass; body.m (Table I) */
 
 const quadrotor_real quadrotor_trim_x[QUADROTOR_NX] = {
     0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
@@ -48,514 +66,307 @@ const quadrotor_real quadrotor_trim_B[QUADROTOR_NX * QUADROTOR_NU] = {
 /* Input stage: v = g(u), the mixer (paper eq. 7) and residual rotor speed (eq. 8). */
 static void quadrotor_input_stage(const quadrotor_real u[QUADROTOR_NU], quadrotor_real v[QUADROTOR_NV])
 {
-  quadrotor_real w[12];
-  w[0] = 1.6010475335645554e-05;
-  w[1] = u[0];
-  w[2] = w[1] * w[1];
-  w[3] = w[0] * w[2];
-  w[4] = u[1];
-  w[5] = w[4] * w[4];
-  w[6] = w[0] * w[5];
-  w[3] = w[3] + w[6];
-  w[6] = u[2];
-  w[7] = w[6] * w[6];
-  w[8] = w[0] * w[7];
-  w[3] = w[3] + w[8];
-  w[8] = u[3];
-  w[9] = w[8] * w[8];
-  w[0] = w[0] * w[9];
-  w[3] = w[3] + w[0];
-  v[0] = w[3];
-  w[3] = 3.6023569505202497e-06;
-  w[0] = w[3] * w[9];
-  w[10] = -3.6023569505202497e-06;
-  w[11] = w[10] * w[5];
-  w[0] = w[0] + w[11];
-  v[1] = w[0];
-  w[3] = w[3] * w[7];
-  w[10] = w[10] * w[2];
-  w[3] = w[3] + w[10];
-  v[2] = w[3];
-  w[3] = 2.6477556459275087e-07;
-  w[2] = w[3] * w[2];
-  w[3] = w[3] * w[7];
-  w[2] = w[2] + w[3];
-  w[3] = -2.6477556459275087e-07;
-  w[5] = w[3] * w[5];
-  w[2] = w[2] + w[5];
-  w[3] = w[3] * w[9];
-  w[2] = w[2] + w[3];
-  v[3] = w[2];
-  w[4] = w[4] + w[8];
-  w[4] = w[4] - w[1];
-  w[4] = w[4] - w[6];
-  v[4] = w[4];
+  /* Constants: parameter-derived and structural, each with what it is (the compiler folds them) */
+  const quadrotor_real c1 = quadrotor_b * quadrotor_l; /* b*l */
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = u[QUADROTOR_INPUT_OMEGA_1] * u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t2 = quadrotor_b * t1;
+  const quadrotor_real t3 = u[QUADROTOR_INPUT_OMEGA_2] * u[QUADROTOR_INPUT_OMEGA_2];
+  const quadrotor_real t4 = quadrotor_b * t3;
+  const quadrotor_real t5 = t2 + t4;
+  const quadrotor_real t6 = u[QUADROTOR_INPUT_OMEGA_3] * u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t7 = quadrotor_b * t6;
+  const quadrotor_real t8 = t5 + t7;
+  const quadrotor_real t9 = u[QUADROTOR_INPUT_OMEGA_4] * u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t10 = quadrotor_b * t9;
+  const quadrotor_real t11 = t8 + t10;
+  const quadrotor_real t12 = c1 * t9;
+  const quadrotor_real t13 = c1 * t3;
+  const quadrotor_real t14 = t12 - t13;
+  const quadrotor_real t15 = c1 * t6;
+  const quadrotor_real t16 = c1 * t1;
+  const quadrotor_real t17 = t15 - t16;
+  const quadrotor_real t18 = quadrotor_d * t1;
+  const quadrotor_real t19 = quadrotor_d * t6;
+  const quadrotor_real t20 = t18 + t19;
+  const quadrotor_real t21 = quadrotor_d * t3;
+  const quadrotor_real t22 = t20 - t21;
+  const quadrotor_real t23 = quadrotor_d * t9;
+  const quadrotor_real t24 = t22 - t23;
+  const quadrotor_real t25 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t26 = t25 - u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t27 = t26 - u[QUADROTOR_INPUT_OMEGA_3];
+  /* v: T, tau_x, tau_y, tau_z, Omega_r */
+  v[QUADROTOR_V_T] = t11; /* T [N] */
+  v[QUADROTOR_V_TAU_X] = t14; /* tau_x [N*m] */
+  v[QUADROTOR_V_TAU_Y] = t17; /* tau_y [N*m] */
+  v[QUADROTOR_V_TAU_Z] = t24; /* tau_z [N*m] */
+  v[QUADROTOR_V_OMEGA_R] = t27; /* Omega_r [rad/s] */
 }
 
-/* State stage: xdot = h(x, v), rigid body (eqs. 9-14) and motors. */
-static void quadrotor_state_stage(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real xdot[QUADROTOR_NX])
+/* State stage: xdot = h(x, v), rigid body (eqs. 9-14).  Inline, so that the compiler sees the four RK4
+ * stages of quadrotor_rk4 as one straight-line block (at -Os it may keep one copy). */
+static inline void quadrotor_state_stage(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real xdot[QUADROTOR_NX])
 {
-  quadrotor_real w[11];
-  w[0] = x[1];
-  xdot[0] = w[0];
-  w[0] = 1.8867924528301885;
-  w[1] = v[0];
-  w[2] = w[0] * w[1];
-  w[3] = x[6];
-  w[4] = sin(w[3]);
-  w[5] = x[10];
-  w[6] = sin(w[5]);
-  w[7] = w[4] * w[6];
-  w[3] = cos(w[3]);
-  w[5] = cos(w[5]);
-  w[8] = w[3] * w[5];
-  w[9] = x[8];
-  w[10] = sin(w[9]);
-  w[8] = w[8] * w[10];
-  w[7] = w[7] + w[8];
-  w[2] = w[2] * w[7];
-  xdot[1] = w[2];
-  w[2] = x[3];
-  xdot[2] = w[2];
-  w[2] = w[0] * w[1];
-  w[6] = w[3] * w[6];
-  w[6] = w[6] * w[10];
-  w[5] = w[5] * w[4];
-  w[6] = w[6] - w[5];
-  w[2] = w[2] * w[6];
-  xdot[3] = w[2];
-  w[2] = x[5];
-  xdot[4] = w[2];
-  w[2] = -9.81;
-  w[0] = w[0] * w[1];
-  w[0] = w[0] * w[3];
-  w[9] = cos(w[9]);
-  w[0] = w[0] * w[9];
-  w[2] = w[2] + w[0];
-  xdot[5] = w[2];
-  w[2] = x[7];
-  xdot[6] = w[2];
-  w[0] = 200.0;
-  w[9] = v[1];
-  w[3] = 0.005;
-  w[1] = x[11];
-  w[6] = w[3] * w[1];
-  w[5] = x[9];
-  w[6] = w[6] * w[5];
-  w[9] = w[9] + w[6];
-  w[6] = -0.0089;
-  w[6] = w[6] * w[1];
-  w[6] = w[6] * w[5];
-  w[9] = w[9] + w[6];
-  w[6] = -2.82e-07;
-  w[4] = v[4];
-  w[6] = w[6] * w[4];
-  w[6] = w[6] * w[5];
-  w[9] = w[9] + w[6];
-  w[9] = w[0] * w[9];
-  xdot[7] = w[9];
-  xdot[8] = w[5];
-  w[9] = v[2];
-  w[6] = 0.0089;
-  w[6] = w[6] * w[2];
-  w[6] = w[6] * w[1];
-  w[9] = w[9] + w[6];
-  w[6] = 2.82e-07;
-  w[6] = w[6] * w[4];
-  w[6] = w[6] * w[2];
-  w[9] = w[9] + w[6];
-  w[6] = -0.005;
-  w[4] = w[6] * w[2];
-  w[4] = w[4] * w[1];
-  w[9] = w[9] + w[4];
-  w[0] = w[0] * w[9];
-  xdot[9] = w[0];
-  xdot[10] = w[1];
-  w[1] = 112.35955056179776;
-  w[0] = v[3];
-  w[3] = w[3] * w[2];
-  w[3] = w[3] * w[5];
-  w[0] = w[0] + w[3];
-  w[6] = w[6] * w[2];
-  w[6] = w[6] * w[5];
-  w[0] = w[0] + w[6];
-  w[1] = w[1] * w[0];
-  xdot[11] = w[1];
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = v[QUADROTOR_V_T] / quadrotor_m;
+  const quadrotor_real t2 = sin(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t3 = sin(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t4 = t2 * t3;
+  const quadrotor_real t5 = cos(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t6 = cos(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t7 = t5 * t6;
+  const quadrotor_real t8 = sin(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t9 = t7 * t8;
+  const quadrotor_real t10 = t4 + t9;
+  const quadrotor_real t11 = t1 * t10;
+  const quadrotor_real t12 = t5 * t3;
+  const quadrotor_real t13 = t12 * t8;
+  const quadrotor_real t14 = t6 * t2;
+  const quadrotor_real t15 = t13 - t14;
+  const quadrotor_real t16 = t1 * t15;
+  const quadrotor_real t17 = t1 * t5;
+  const quadrotor_real t18 = cos(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t19 = t17 * t18;
+  const quadrotor_real t20 = t19 - quadrotor_g;
+  const quadrotor_real t21 = quadrotor_Iy * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t22 = t21 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t23 = v[QUADROTOR_V_TAU_X] + t22;
+  const quadrotor_real t24 = quadrotor_Iz * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t25 = t24 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t26 = t23 - t25;
+  const quadrotor_real t27 = quadrotor_J_rot * v[QUADROTOR_V_OMEGA_R];
+  const quadrotor_real t28 = t27 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t29 = t26 - t28;
+  const quadrotor_real t30 = t29 / quadrotor_Ix;
+  const quadrotor_real t31 = quadrotor_Iz * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t32 = t31 * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t33 = v[QUADROTOR_V_TAU_Y] + t32;
+  const quadrotor_real t34 = t27 * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t35 = t33 + t34;
+  const quadrotor_real t36 = quadrotor_Ix * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t37 = t36 * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t38 = t35 - t37;
+  const quadrotor_real t39 = t38 / quadrotor_Iy;
+  const quadrotor_real t40 = t36 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t41 = v[QUADROTOR_V_TAU_Z] + t40;
+  const quadrotor_real t42 = quadrotor_Iy * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t43 = t42 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t44 = t41 - t43;
+  const quadrotor_real t45 = t44 / quadrotor_Iz;
+  /* xdot: the time derivative of each state */
+  xdot[QUADROTOR_STATE_X] = x[QUADROTOR_STATE_X_DOT]; /* d(x)/dt [m/s] */
+  xdot[QUADROTOR_STATE_X_DOT] = t11; /* d(x_dot)/dt [m/s^2] */
+  xdot[QUADROTOR_STATE_Y] = x[QUADROTOR_STATE_Y_DOT]; /* d(y)/dt [m/s] */
+  xdot[QUADROTOR_STATE_Y_DOT] = t16; /* d(y_dot)/dt [m/s^2] */
+  xdot[QUADROTOR_STATE_Z] = x[QUADROTOR_STATE_Z_DOT]; /* d(z)/dt [m/s] */
+  xdot[QUADROTOR_STATE_Z_DOT] = t20; /* d(z_dot)/dt [m/s^2] */
+  xdot[QUADROTOR_STATE_PHI] = x[QUADROTOR_STATE_PHI_DOT]; /* d(phi)/dt [rad/s] */
+  xdot[QUADROTOR_STATE_PHI_DOT] = t30; /* d(phi_dot)/dt [rad/s^2] */
+  xdot[QUADROTOR_STATE_THETA] = x[QUADROTOR_STATE_THETA_DOT]; /* d(theta)/dt [rad/s] */
+  xdot[QUADROTOR_STATE_THETA_DOT] = t39; /* d(theta_dot)/dt [rad/s^2] */
+  xdot[QUADROTOR_STATE_PSI] = x[QUADROTOR_STATE_PSI_DOT]; /* d(psi)/dt [rad/s] */
+  xdot[QUADROTOR_STATE_PSI_DOT] = t45; /* d(psi_dot)/dt [rad/s^2] */
 }
 
-/* Jacobians at (x, u) by algorithmic differentiation, row-major. */
-static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX],
-    quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
+/* Jacobian of xdot = f(x, u) by algorithmic differentiation, row-major: each output is zeroed
+ * once, then its structural nonzeros (from CasADi's sparsity) are stored. */
+static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU],
+    quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
 {
-  quadrotor_real w[28];
-  w[0] = 0.0;
-  A[0] = w[0];
-  A[12] = w[0];
-  A[24] = w[0];
-  A[36] = w[0];
-  A[48] = w[0];
-  A[60] = w[0];
-  A[72] = w[0];
-  A[84] = w[0];
-  A[96] = w[0];
-  A[108] = w[0];
-  A[120] = w[0];
-  A[132] = w[0];
-  w[1] = 1.0;
-  A[1] = w[1];
-  A[13] = w[0];
-  A[25] = w[0];
-  A[37] = w[0];
-  A[49] = w[0];
-  A[61] = w[0];
-  A[73] = w[0];
-  A[85] = w[0];
-  A[97] = w[0];
-  A[109] = w[0];
-  A[121] = w[0];
-  A[133] = w[0];
-  A[2] = w[0];
-  A[14] = w[0];
-  A[26] = w[0];
-  A[38] = w[0];
-  A[50] = w[0];
-  A[62] = w[0];
-  A[74] = w[0];
-  A[86] = w[0];
-  A[98] = w[0];
-  A[110] = w[0];
-  A[122] = w[0];
-  A[134] = w[0];
-  A[3] = w[0];
-  A[15] = w[0];
-  A[27] = w[1];
-  A[39] = w[0];
-  A[51] = w[0];
-  A[63] = w[0];
-  A[75] = w[0];
-  A[87] = w[0];
-  A[99] = w[0];
-  A[111] = w[0];
-  A[123] = w[0];
-  A[135] = w[0];
-  A[4] = w[0];
-  A[16] = w[0];
-  A[28] = w[0];
-  A[40] = w[0];
-  A[52] = w[0];
-  A[64] = w[0];
-  A[76] = w[0];
-  A[88] = w[0];
-  A[100] = w[0];
-  A[112] = w[0];
-  A[124] = w[0];
-  A[136] = w[0];
-  A[5] = w[0];
-  A[17] = w[0];
-  A[29] = w[0];
-  A[41] = w[0];
-  A[53] = w[1];
-  A[65] = w[0];
-  A[77] = w[0];
-  A[89] = w[0];
-  A[101] = w[0];
-  A[113] = w[0];
-  A[125] = w[0];
-  A[137] = w[0];
-  A[6] = w[0];
-  w[2] = 1.8867924528301885;
-  w[3] = 1.6010475335645554e-05;
-  w[4] = u[0];
-  w[5] = w[4] * w[4];
-  w[5] = w[3] * w[5];
-  w[6] = u[1];
-  w[7] = w[6] * w[6];
-  w[7] = w[3] * w[7];
-  w[5] = w[5] + w[7];
-  w[7] = u[2];
-  w[8] = w[7] * w[7];
-  w[8] = w[3] * w[8];
-  w[5] = w[5] + w[8];
-  w[8] = u[3];
-  w[9] = w[8] * w[8];
-  w[3] = w[3] * w[9];
-  w[5] = w[5] + w[3];
-  w[3] = w[2] * w[5];
-  w[9] = x[10];
-  w[10] = sin(w[9]);
-  w[11] = x[6];
-  w[12] = cos(w[11]);
-  w[13] = w[10] * w[12];
-  w[14] = x[8];
-  w[15] = sin(w[14]);
-  w[16] = cos(w[9]);
-  w[17] = sin(w[11]);
-  w[18] = w[16] * w[17];
-  w[18] = w[15] * w[18];
-  w[13] = w[13] - w[18];
-  w[13] = w[3] * w[13];
-  A[18] = w[13];
-  A[30] = w[0];
-  w[13] = w[2] * w[5];
-  w[18] = w[10] * w[17];
-  w[18] = w[15] * w[18];
-  w[12] = w[16] * w[12];
-  w[18] = w[18] + w[12];
-  w[18] = w[13] * w[18];
-  w[18] = -w[18];
-  A[42] = w[18];
-  A[54] = w[0];
-  w[18] = cos(w[14]);
-  w[2] = w[2] * w[5];
-  w[17] = w[2] * w[17];
-  w[17] = w[18] * w[17];
-  w[17] = -w[17];
-  A[66] = w[17];
-  A[78] = w[0];
-  A[90] = w[0];
-  A[102] = w[0];
-  A[114] = w[0];
-  A[126] = w[0];
-  A[138] = w[0];
-  A[7] = w[0];
-  A[19] = w[0];
-  A[31] = w[0];
-  A[43] = w[0];
-  A[55] = w[0];
-  A[67] = w[0];
-  A[79] = w[1];
-  A[91] = w[0];
-  A[103] = w[0];
-  w[17] = 200.0;
-  w[5] = 0.0089;
-  w[12] = x[11];
-  w[19] = w[5] * w[12];
-  w[20] = 2.82e-07;
-  w[21] = w[6] + w[8];
-  w[21] = w[21] - w[4];
-  w[21] = w[21] - w[7];
-  w[20] = w[20] * w[21];
-  w[19] = w[19] + w[20];
-  w[20] = -0.005;
-  w[22] = w[20] * w[12];
-  w[19] = w[19] + w[22];
-  w[19] = w[17] * w[19];
-  A[115] = w[19];
-  A[127] = w[0];
-  w[19] = 112.35955056179776;
-  w[22] = 0.005;
-  w[23] = x[9];
-  w[24] = w[22] * w[23];
-  w[25] = w[20] * w[23];
-  w[24] = w[24] + w[25];
-  w[24] = w[19] * w[24];
-  A[139] = w[24];
-  A[8] = w[0];
-  w[24] = cos(w[11]);
-  w[25] = w[24] * w[16];
-  w[26] = cos(w[14]);
-  w[27] = w[25] * w[26];
-  w[27] = w[3] * w[27];
-  A[20] = w[27];
-  A[32] = w[0];
-  w[27] = w[24] * w[10];
-  w[26] = w[27] * w[26];
-  w[26] = w[13] * w[26];
-  A[44] = w[26];
-  A[56] = w[0];
-  w[2] = w[2] * w[24];
-  w[14] = sin(w[14]);
-  w[2] = w[2] * w[14];
-  w[2] = -w[2];
-  A[68] = w[2];
-  A[80] = w[0];
-  A[92] = w[0];
-  A[104] = w[0];
-  A[116] = w[0];
-  A[128] = w[0];
-  A[140] = w[0];
-  A[9] = w[0];
-  A[21] = w[0];
-  A[33] = w[0];
-  A[45] = w[0];
-  A[57] = w[0];
-  A[69] = w[0];
-  A[81] = w[0];
-  w[2] = w[22] * w[12];
-  w[14] = -0.0089;
-  w[12] = w[14] * w[12];
-  w[2] = w[2] + w[12];
-  w[12] = -2.82e-07;
-  w[21] = w[12] * w[21];
-  w[2] = w[2] + w[21];
-  w[2] = w[17] * w[2];
-  A[93] = w[2];
-  A[105] = w[1];
-  A[117] = w[0];
-  A[129] = w[0];
-  w[2] = x[7];
-  w[21] = w[22] * w[2];
-  w[26] = w[20] * w[2];
-  w[21] = w[21] + w[26];
-  w[19] = w[19] * w[21];
-  A[141] = w[19];
-  A[10] = w[0];
-  w[11] = sin(w[11]);
-  w[19] = cos(w[9]);
-  w[21] = w[11] * w[19];
-  w[9] = sin(w[9]);
-  w[26] = w[24] * w[9];
-  w[26] = w[15] * w[26];
-  w[21] = w[21] - w[26];
-  w[3] = w[3] * w[21];
-  A[22] = w[3];
-  A[34] = w[0];
-  w[19] = w[24] * w[19];
-  w[19] = w[15] * w[19];
-  w[9] = w[11] * w[9];
-  w[19] = w[19] + w[9];
-  w[13] = w[13] * w[19];
-  A[46] = w[13];
-  A[58] = w[0];
-  A[70] = w[0];
-  A[82] = w[0];
-  A[94] = w[0];
-  A[106] = w[0];
-  A[118] = w[0];
-  A[130] = w[0];
-  A[142] = w[0];
-  A[11] = w[0];
-  A[23] = w[0];
-  A[35] = w[0];
-  A[47] = w[0];
-  A[59] = w[0];
-  A[71] = w[0];
-  A[83] = w[0];
-  w[22] = w[22] * w[23];
-  w[14] = w[14] * w[23];
-  w[22] = w[22] + w[14];
-  w[22] = w[17] * w[22];
-  A[95] = w[22];
-  A[107] = w[0];
-  w[5] = w[5] * w[2];
-  w[20] = w[20] * w[2];
-  w[5] = w[5] + w[20];
-  w[5] = w[17] * w[5];
-  A[119] = w[5];
-  A[131] = w[1];
-  A[143] = w[0];
-  B[0] = w[0];
-  w[10] = w[11] * w[10];
-  w[25] = w[25] * w[15];
-  w[10] = w[10] + w[25];
-  w[25] = 6.041688805903982e-05;
-  w[1] = w[25] * w[4];
-  w[1] = w[10] * w[1];
-  B[4] = w[1];
-  B[8] = w[0];
-  w[27] = w[27] * w[15];
-  w[16] = w[16] * w[11];
-  w[27] = w[27] - w[16];
-  w[16] = w[25] * w[4];
-  w[16] = w[27] * w[16];
-  B[12] = w[16];
-  B[16] = w[0];
-  w[16] = w[25] * w[4];
-  w[16] = w[24] * w[16];
-  w[16] = w[18] * w[16];
-  B[20] = w[16];
-  B[24] = w[0];
-  w[16] = 5.64e-05;
-  w[11] = w[16] * w[23];
-  B[28] = w[11];
-  B[32] = w[0];
-  w[11] = -7.204713901040499e-06;
-  w[15] = w[11] * w[4];
-  w[1] = w[12] * w[2];
-  w[15] = w[15] + w[1];
-  w[15] = w[17] * w[15];
-  B[36] = w[15];
-  B[40] = w[0];
-  w[15] = 5.950012687477548e-05;
-  w[4] = w[15] * w[4];
-  B[44] = w[4];
-  B[1] = w[0];
-  w[4] = w[25] * w[6];
-  w[4] = w[10] * w[4];
-  B[5] = w[4];
-  B[9] = w[0];
-  w[4] = w[25] * w[6];
-  w[4] = w[27] * w[4];
-  B[13] = w[4];
-  B[17] = w[0];
-  w[4] = w[25] * w[6];
-  w[4] = w[24] * w[4];
-  w[4] = w[18] * w[4];
-  B[21] = w[4];
-  B[25] = w[0];
-  w[11] = w[11] * w[6];
-  w[4] = w[12] * w[23];
-  w[11] = w[11] + w[4];
-  w[11] = w[17] * w[11];
-  B[29] = w[11];
-  B[33] = w[0];
-  w[11] = w[16] * w[2];
-  B[37] = w[11];
-  B[41] = w[0];
-  w[11] = -5.950012687477548e-05;
-  w[6] = w[11] * w[6];
-  B[45] = w[6];
-  B[2] = w[0];
-  w[6] = w[25] * w[7];
-  w[6] = w[10] * w[6];
-  B[6] = w[6];
-  B[10] = w[0];
-  w[6] = w[25] * w[7];
-  w[6] = w[27] * w[6];
-  B[14] = w[6];
-  B[18] = w[0];
-  w[6] = w[25] * w[7];
-  w[6] = w[24] * w[6];
-  w[6] = w[18] * w[6];
-  B[22] = w[6];
-  B[26] = w[0];
-  w[6] = w[16] * w[23];
-  B[30] = w[6];
-  B[34] = w[0];
-  w[6] = 7.204713901040499e-06;
-  w[4] = w[6] * w[7];
-  w[1] = w[12] * w[2];
-  w[4] = w[4] + w[1];
-  w[4] = w[17] * w[4];
-  B[38] = w[4];
-  B[42] = w[0];
-  w[15] = w[15] * w[7];
-  B[46] = w[15];
-  B[3] = w[0];
-  w[15] = w[25] * w[8];
-  w[10] = w[10] * w[15];
-  B[7] = w[10];
-  B[11] = w[0];
-  w[10] = w[25] * w[8];
-  w[27] = w[27] * w[10];
-  B[15] = w[27];
-  B[19] = w[0];
-  w[25] = w[25] * w[8];
-  w[24] = w[24] * w[25];
-  w[18] = w[18] * w[24];
-  B[23] = w[18];
-  B[27] = w[0];
-  w[6] = w[6] * w[8];
-  w[12] = w[12] * w[23];
-  w[6] = w[6] + w[12];
-  w[17] = w[17] * w[6];
-  B[31] = w[17];
-  B[35] = w[0];
-  w[16] = w[16] * w[2];
-  B[39] = w[16];
-  B[43] = w[0];
-  w[11] = w[11] * w[8];
-  B[47] = w[11];
+  int i;
+  /* Constants: parameter-derived and structural, each with what it is (the compiler folds them) */
+  const quadrotor_real c1 = quadrotor_b * quadrotor_l; /* b*l */
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = u[QUADROTOR_INPUT_OMEGA_1] * u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t2 = quadrotor_b * t1;
+  const quadrotor_real t3 = u[QUADROTOR_INPUT_OMEGA_2] * u[QUADROTOR_INPUT_OMEGA_2];
+  const quadrotor_real t4 = quadrotor_b * t3;
+  const quadrotor_real t5 = t2 + t4;
+  const quadrotor_real t6 = u[QUADROTOR_INPUT_OMEGA_3] * u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t7 = quadrotor_b * t6;
+  const quadrotor_real t8 = t5 + t7;
+  const quadrotor_real t9 = u[QUADROTOR_INPUT_OMEGA_4] * u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t10 = quadrotor_b * t9;
+  const quadrotor_real t11 = t8 + t10;
+  const quadrotor_real t12 = t11 / quadrotor_m;
+  const quadrotor_real t13 = sin(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t14 = cos(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t15 = t13 * t14;
+  const quadrotor_real t16 = sin(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t17 = cos(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t18 = sin(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t19 = t17 * t18;
+  const quadrotor_real t20 = t16 * t19;
+  const quadrotor_real t21 = t15 - t20;
+  const quadrotor_real t22 = t12 * t21;
+  const quadrotor_real t23 = t13 * t18;
+  const quadrotor_real t24 = t16 * t23;
+  const quadrotor_real t25 = t17 * t14;
+  const quadrotor_real t26 = t24 + t25;
+  const quadrotor_real t27 = t12 * t26;
+  const quadrotor_real t28 = -t27;
+  const quadrotor_real t29 = cos(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t30 = t12 * t18;
+  const quadrotor_real t31 = t29 * t30;
+  const quadrotor_real t32 = -t31;
+  const quadrotor_real t33 = x[QUADROTOR_STATE_PSI_DOT] * quadrotor_Iz;
+  const quadrotor_real t34 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t35 = t34 - u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t36 = t35 - u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t37 = quadrotor_J_rot * t36;
+  const quadrotor_real t38 = t33 + t37;
+  const quadrotor_real t39 = x[QUADROTOR_STATE_PSI_DOT] * quadrotor_Ix;
+  const quadrotor_real t40 = t38 - t39;
+  const quadrotor_real t41 = t40 / quadrotor_Iy;
+  const quadrotor_real t42 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_Ix;
+  const quadrotor_real t43 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_Iy;
+  const quadrotor_real t44 = t42 - t43;
+  const quadrotor_real t45 = t44 / quadrotor_Iz;
+  const quadrotor_real t46 = t14 * t17;
+  const quadrotor_real t47 = t46 * t29;
+  const quadrotor_real t48 = t12 * t47;
+  const quadrotor_real t49 = t14 * t13;
+  const quadrotor_real t50 = t49 * t29;
+  const quadrotor_real t51 = t12 * t50;
+  const quadrotor_real t52 = t12 * t14;
+  const quadrotor_real t53 = t52 * t16;
+  const quadrotor_real t54 = -t53;
+  const quadrotor_real t55 = quadrotor_Iy * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t56 = quadrotor_Iz * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t57 = t55 - t56;
+  const quadrotor_real t58 = t57 - t37;
+  const quadrotor_real t59 = t58 / quadrotor_Ix;
+  const quadrotor_real t60 = quadrotor_Ix * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t61 = quadrotor_Iy * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t62 = t60 - t61;
+  const quadrotor_real t63 = t62 / quadrotor_Iz;
+  const quadrotor_real t64 = t18 * t17;
+  const quadrotor_real t65 = t16 * t49;
+  const quadrotor_real t66 = t64 - t65;
+  const quadrotor_real t67 = t12 * t66;
+  const quadrotor_real t68 = t16 * t46;
+  const quadrotor_real t69 = t18 * t13;
+  const quadrotor_real t70 = t68 + t69;
+  const quadrotor_real t71 = t12 * t70;
+  const quadrotor_real t72 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_Iz;
+  const quadrotor_real t73 = t43 - t72;
+  const quadrotor_real t74 = t73 / quadrotor_Ix;
+  const quadrotor_real t75 = quadrotor_Iz * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t76 = t75 - t60;
+  const quadrotor_real t77 = t76 / quadrotor_Iy;
+  const quadrotor_real t78 = t46 * t16;
+  const quadrotor_real t79 = t69 + t78;
+  const quadrotor_real t80 = u[QUADROTOR_INPUT_OMEGA_1] + u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t81 = quadrotor_b * t80;
+  const quadrotor_real t82 = t81 / quadrotor_m;
+  const quadrotor_real t83 = t79 * t82;
+  const quadrotor_real t84 = t49 * t16;
+  const quadrotor_real t85 = t84 - t19;
+  const quadrotor_real t86 = t85 * t82;
+  const quadrotor_real t87 = t14 * t82;
+  const quadrotor_real t88 = t29 * t87;
+  const quadrotor_real t89 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_J_rot;
+  const quadrotor_real t90 = t89 / quadrotor_Ix;
+  const quadrotor_real t91 = c1 * t80;
+  const quadrotor_real t92 = x[QUADROTOR_STATE_PHI_DOT] * quadrotor_J_rot;
+  const quadrotor_real t93 = t91 + t92;
+  const quadrotor_real t94 = t93 / quadrotor_Iy;
+  const quadrotor_real t95 = -t94;
+  const quadrotor_real t96 = quadrotor_d * t80;
+  const quadrotor_real t97 = t96 / quadrotor_Iz;
+  const quadrotor_real t98 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_2];
+  const quadrotor_real t99 = quadrotor_b * t98;
+  const quadrotor_real t100 = t99 / quadrotor_m;
+  const quadrotor_real t101 = t79 * t100;
+  const quadrotor_real t102 = t85 * t100;
+  const quadrotor_real t103 = t14 * t100;
+  const quadrotor_real t104 = t29 * t103;
+  const quadrotor_real t105 = c1 * t98;
+  const quadrotor_real t106 = t105 + t89;
+  const quadrotor_real t107 = t106 / quadrotor_Ix;
+  const quadrotor_real t108 = -t107;
+  const quadrotor_real t109 = t92 / quadrotor_Iy;
+  const quadrotor_real t110 = quadrotor_d * t98;
+  const quadrotor_real t111 = t110 / quadrotor_Iz;
+  const quadrotor_real t112 = -t111;
+  const quadrotor_real t113 = u[QUADROTOR_INPUT_OMEGA_3] + u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t114 = quadrotor_b * t113;
+  const quadrotor_real t115 = t114 / quadrotor_m;
+  const quadrotor_real t116 = t79 * t115;
+  const quadrotor_real t117 = t85 * t115;
+  const quadrotor_real t118 = t14 * t115;
+  const quadrotor_real t119 = t29 * t118;
+  const quadrotor_real t120 = c1 * t113;
+  const quadrotor_real t121 = t120 - t92;
+  const quadrotor_real t122 = t121 / quadrotor_Iy;
+  const quadrotor_real t123 = quadrotor_d * t113;
+  const quadrotor_real t124 = t123 / quadrotor_Iz;
+  const quadrotor_real t125 = u[QUADROTOR_INPUT_OMEGA_4] + u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t126 = quadrotor_b * t125;
+  const quadrotor_real t127 = t126 / quadrotor_m;
+  const quadrotor_real t128 = t79 * t127;
+  const quadrotor_real t129 = t85 * t127;
+  const quadrotor_real t130 = t14 * t127;
+  const quadrotor_real t131 = t29 * t130;
+  const quadrotor_real t132 = c1 * t125;
+  const quadrotor_real t133 = t132 - t89;
+  const quadrotor_real t134 = t133 / quadrotor_Ix;
+  const quadrotor_real t135 = quadrotor_d * t125;
+  const quadrotor_real t136 = t135 / quadrotor_Iz;
+  const quadrotor_real t137 = -t136;
+  /* A = d xdot / d x, row-major: zeroed, then its 20 structural nonzeros */
+  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NX; ++i) {
+    A[i] = 0.0;
+  }
+  A[QUADROTOR_STATE_X * QUADROTOR_NX + QUADROTOR_STATE_X_DOT] = 1.0;
+  A[QUADROTOR_STATE_Y * QUADROTOR_NX + QUADROTOR_STATE_Y_DOT] = 1.0;
+  A[QUADROTOR_STATE_Z * QUADROTOR_NX + QUADROTOR_STATE_Z_DOT] = 1.0;
+  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t22;
+  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t28;
+  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t32;
+  A[QUADROTOR_STATE_PHI * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = 1.0;
+  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t41;
+  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t45;
+  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t48;
+  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t51;
+  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t54;
+  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t59;
+  A[QUADROTOR_STATE_THETA * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = 1.0;
+  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t63;
+  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t67;
+  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t71;
+  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t74;
+  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t77;
+  A[QUADROTOR_STATE_PSI * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = 1.0;
+  /* B = d xdot / d u, row-major: zeroed, then its 24 structural nonzeros */
+  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NU; ++i) {
+    B[i] = 0.0;
+  }
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t83;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t86;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t88;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t90;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t95;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t97;
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t101;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t102;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t104;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t108;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t109;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t112;
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t116;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t117;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t119;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t90;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t122;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t124;
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t128;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t129;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t131;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t134;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t109;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t137;
 }
 
 /* RK4 over dt in QUADROTOR_SUBSTEPS equal sub-steps, the input stage v already evaluated.
@@ -569,16 +380,26 @@ static int quadrotor_rk4(const quadrotor_real x[QUADROTOR_NX], const quadrotor_r
   const quadrotor_real half = h / 2.0;
   const quadrotor_real sixth = h / 6.0;
   int i, s, nonfinite = 0;
-  for (i = 0; i < QUADROTOR_NX; ++i) xs[i] = x[i];
+  for (i = 0; i < QUADROTOR_NX; ++i) {
+    xs[i] = x[i];
+  }
   for (s = 0; s < QUADROTOR_SUBSTEPS; ++s) {
     quadrotor_state_stage(xs, v, k1);
-    for (i = 0; i < QUADROTOR_NX; ++i) xt[i] = xs[i] + half * k1[i];
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xt[i] = xs[i] + half * k1[i];
+    }
     quadrotor_state_stage(xt, v, k2);
-    for (i = 0; i < QUADROTOR_NX; ++i) xt[i] = xs[i] + half * k2[i];
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xt[i] = xs[i] + half * k2[i];
+    }
     quadrotor_state_stage(xt, v, k3);
-    for (i = 0; i < QUADROTOR_NX; ++i) xt[i] = xs[i] + h * k3[i];
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xt[i] = xs[i] + h * k3[i];
+    }
     quadrotor_state_stage(xt, v, k4);
-    for (i = 0; i < QUADROTOR_NX; ++i) xs[i] = xs[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xs[i] = xs[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
   }
   for (i = 0; i < QUADROTOR_NX; ++i) {
     x_next[i] = xs[i];
@@ -595,41 +416,61 @@ static int quadrotor_dt_invalid(quadrotor_real dt)
 int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real xdot[QUADROTOR_NX])
 {
   quadrotor_real v[QUADROTOR_NV];
-  if (!x || !u || !xdot) return QUADROTOR_ERR_NULL;
-  quadrotor_input_stage(u, v);
-  quadrotor_state_stage(x, v, xdot);
-  return QUADROTOR_OK;
+  int status = QUADROTOR_ERR_NULL;
+  if (x && u && xdot) {
+    quadrotor_input_stage(u, v);
+    quadrotor_state_stage(x, v, xdot);
+    status = QUADROTOR_OK;
+  }
+  return status;
 }
 
 int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX])
 {
   quadrotor_real v[QUADROTOR_NV];
-  if (!x || !u || !x_next) return QUADROTOR_ERR_NULL;
-  if (quadrotor_dt_invalid(dt)) return QUADROTOR_ERR_DT;
-  quadrotor_input_stage(u, v);
-  return quadrotor_rk4(x, v, dt, x_next) ? QUADROTOR_ERR_NONFINITE : QUADROTOR_OK;
+  int status;
+  if (!x || !u || !x_next) {
+    status = QUADROTOR_ERR_NULL;
+  } else if (quadrotor_dt_invalid(dt)) {
+    status = QUADROTOR_ERR_DT;
+  } else {
+    quadrotor_input_stage(u, v);
+    status = quadrotor_rk4(x, v, dt, x_next) ? QUADROTOR_ERR_NONFINITE : QUADROTOR_OK;
+  }
+  return status;
 }
 
 int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
 {
-  if (!x || !u || !A || !B) return QUADROTOR_ERR_NULL;
-  quadrotor_jacobian_unchecked(x, u, A, B);
-  return QUADROTOR_OK;
+  int status = QUADROTOR_ERR_NULL;
+  if (x && u && A && B) {
+    quadrotor_jacobian_unchecked(x, u, A, B);
+    status = QUADROTOR_OK;
+  }
+  return status;
 }
 
 int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, quadrotor_real *x_out)
 {
   quadrotor_real v[QUADROTOR_NV];
   int i, k;
-  if (!x0 || !x_out || (n_steps > 0 && !u)) return QUADROTOR_ERR_NULL;
-  if (n_steps < 0) return QUADROTOR_ERR_N_STEPS;
-  if (quadrotor_dt_invalid(dt)) return QUADROTOR_ERR_DT;
-  for (i = 0; i < QUADROTOR_NX; ++i) x_out[i] = x0[i];
-  for (k = 0; k < n_steps; ++k) {
-    quadrotor_input_stage(u + (long)k * QUADROTOR_NU, v);
-    if (quadrotor_rk4(x_out + (long)k * QUADROTOR_NX, v, dt, x_out + (long)(k + 1) * QUADROTOR_NX)) {
-      return QUADROTOR_ERR_NONFINITE; /* row k + 1 is the first non-finite state */
+  int status = QUADROTOR_OK;
+  if (!x0 || !x_out || (n_steps > 0 && !u)) {
+    status = QUADROTOR_ERR_NULL;
+  } else if (n_steps < 0) {
+    status = QUADROTOR_ERR_N_STEPS;
+  } else if (quadrotor_dt_invalid(dt)) {
+    status = QUADROTOR_ERR_DT;
+  } else {
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      x_out[i] = x0[i];
+    }
+    for (k = 0; k < n_steps && status == QUADROTOR_OK; ++k) {
+      quadrotor_input_stage(u + (long)k * QUADROTOR_NU, v);
+      if (quadrotor_rk4(x_out + (long)k * QUADROTOR_NX, v, dt, x_out + (long)(k + 1) * QUADROTOR_NX)) {
+        status = QUADROTOR_ERR_NONFINITE; /* row k + 1 is the first non-finite state */
+      }
     }
   }
-  return QUADROTOR_OK;
+  return status;
 }

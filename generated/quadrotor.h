@@ -11,7 +11,8 @@
 extern "C" {
 #endif
 
-/* The parameters this code was generated from, SI units (the numbers are built into quadrotor.c):
+/* The parameters this code was generated from, SI units (quadrotor.c holds those of the model as named
+ * constants, quadrotor_<name>):
  *   body.g                  = 9.81 m/s^2 (Table I): gravitational acceleration
  *   body.m                  = 0.53 kg (Table I): vehicle mass
  *   body.Ix                 = 0.005 kg*m^2 (Table I): inertia about x_B

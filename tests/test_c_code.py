@@ -7,17 +7,21 @@ import difflib
 import filecmp
 import json
 import math
+import re
 import shutil
 import subprocess
 import warnings
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import pytest
 
 from conftest import ALL_CONFIGURATIONS, config_id
 from quadgen.codegen.build import VERIFY_POINTS, build, random_operating_points
+from quadgen.codegen.c_code import parametric_functions
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, NonFiniteState
+from quadgen.codegen.functions import rk4_steps
 from quadgen.model import load_parameters
 from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.sims.cli import main
@@ -26,7 +30,9 @@ REPO = Path(__file__).resolve().parents[1]
 C_TESTS = Path(__file__).parent / "c"
 N_POINTS = 1000
 FLOAT_EPS = float(np.finfo(np.float32).eps)
-# Double: the C performs CasADi's operations in CasADi's order, so agreement is to rounding.
+# Double: the C performs the operations of CasADi's parameter-symbolic graph in its order, so it
+# is bit-identical to that graph; against the functions with the numbers built in (CasADi folds
+# the constants there: T * (1/m) instead of T / m) it agrees to rounding.
 DOUBLE_RTOL = 1e-12
 # Float: float32 rounding through chains of ~100 operations; 64 eps_f = 7.6e-6 relative to the
 # row's scale (measured: at most 6.5e-7).
@@ -106,30 +112,65 @@ def _scale(values):
     return np.maximum(np.abs(values), np.max(np.abs(values), axis=0, keepdims=True))
 
 
+def _parametric_references(fns):
+    """CasADi functions of the graph the C is emitted from, at the parameter file's values.
+
+    The C is emitted from the stages with the parameters as symbols (c_code.parametric_functions,
+    built like functions.dynamics_p) and binds each symbol to a static const holding its value.
+    Evaluating these graphs at p_default therefore performs exactly the operations the C
+    performs, in the same order (the C compiler folds only parameter-only subexpressions, whose
+    IEEE results are the same at compile time as at run time), so the double C must equal them
+    bit for bit.  dynamics is fns.dynamics_p itself, which substitutes the input stage into the
+    state stage: the same graph as the C's input stage followed by its state stage.
+    """
+    fp = parametric_functions(fns)
+    m = fns.model
+    x, u, dt = ca.SX.sym("x", m.nx), ca.SX.sym("u", m.nu), ca.SX.sym("dt")
+    p = ca.DM(fp.p_default)
+    v = fp.input_stage(u, p)
+    step = ca.Function("step_p", [x, u, dt], [rk4_steps(lambda xx, vv: fp.state_stage(xx, vv, p), x, v, dt,
+                                                        fns.substeps)])
+    dynamics = ca.Function("dynamics_p", [x, u], [fns.dynamics_p(x, u, p)])
+    a, b = fp.jacobian(x, u, p)
+    jacobian = ca.Function("jacobian_p", [x, u], [ca.densify(a), ca.densify(b)])
+    return dynamics, step, jacobian
+
+
 @pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
 def test_c_matches_casadi_at_random_points(built, config):
     result, c = built(**config)
     fns = result.functions
-    rtol = DOUBLE_RTOL if config["real"] == "double" else FLOAT_RTOL
+    double = config["real"] == "double"
+    rtol = DOUBLE_RTOL if double else FLOAT_RTOL
+    dynamics_p, step_p, jacobian_p = _parametric_references(fns)
     xs, us = random_operating_points(fns, result.trim, N_POINTS, seed=42)
     want = np.array(fns.dynamics.map(N_POINTS)(xs.T, us.T)).T
     got = np.array([c.dynamics(x, u) for x, u in zip(xs, us)], dtype=float)
     assert np.all(np.abs(got - want) <= rtol * _scale(want))
+    if double:
+        np.testing.assert_array_equal(got, np.array(dynamics_p.map(N_POINTS)(xs.T, us.T)).T)
 
     dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
     want = np.array(fns.step.map(N_POINTS)(xs.T, us.T, dt)).T
     got = np.array([c.step(x, u, dt) for x, u in zip(xs, us)], dtype=float)
     assert np.all(np.abs(got - want) <= rtol * _scale(want))
+    if double:
+        np.testing.assert_array_equal(got, np.array(step_p.map(N_POINTS)(xs.T, us.T, dt)).T)
 
     nx = fns.model.nx
-    A_all, B_all = (np.array(m) for m in fns.jacobian.map(N_POINTS)(xs.T, us.T))
-    A_want = A_all.reshape(nx, N_POINTS, nx).transpose(1, 0, 2)
-    B_want = B_all.reshape(nx, N_POINTS, fns.model.nu).transpose(1, 0, 2)
     pairs = [c.jacobian(x, u) for x, u in zip(xs, us)]
     A_got = np.array([p[0] for p in pairs], dtype=float)
     B_got = np.array([p[1] for p in pairs], dtype=float)
-    for got_m, want_m in ((A_got, A_want), (B_got, B_want)):
-        assert np.all(np.abs(got_m - want_m) <= rtol * _scale(want_m.reshape(N_POINTS, -1)).reshape(want_m.shape))
+    for reference, exact in ((fns.jacobian, False), (jacobian_p, double)):
+        A_all, B_all = (np.array(m) for m in reference.map(N_POINTS)(xs.T, us.T))
+        A_want = A_all.reshape(nx, N_POINTS, nx).transpose(1, 0, 2)
+        B_want = B_all.reshape(nx, N_POINTS, fns.model.nu).transpose(1, 0, 2)
+        for got_m, want_m in ((A_got, A_want), (B_got, B_want)):
+            if exact:
+                np.testing.assert_array_equal(got_m, want_m)
+            else:
+                scale = _scale(want_m.reshape(N_POINTS, -1)).reshape(want_m.shape)
+                assert np.all(np.abs(got_m - want_m) <= rtol * scale)
 
     # simulate: 0.2 s from each of a few points (short enough that no run tumbles into the
     # theta = pi/2 singularity of the exact form) under a varying input sequence.
@@ -139,13 +180,16 @@ def test_c_matches_casadi_at_random_points(built, config):
         if config["inputs"] == "wrench":
             useq = np.tile(u0, (n, 1))
         got = c.simulate(x0, useq, dt).astype(float)
-        ref = [x0]
+        ref, exact = [x0], [x0]
         for u in useq:
             ref.append(np.array(fns.step(ref[-1], u, dt)).ravel())
+            exact.append(np.array(step_p(exact[-1], u, dt)).ravel())
         ref = np.array(ref)
         assert np.all(np.isfinite(ref))
         # Error grows at most linearly in the steps of a stable-step integration.
         assert np.all(np.abs(got - ref) <= n * rtol * _scale(ref))
+        if double:
+            np.testing.assert_array_equal(got, np.array(exact))
 
 
 def test_jacobian_layout_is_row_major(built):
@@ -197,8 +241,66 @@ def test_mixer_runs_once_per_step(built):
     text = (result.out_dir / "quadrotor.c").read_text()
     rk4 = text[text.index("static int quadrotor_rk4("):text.index("static int quadrotor_dt_invalid")]
     assert "input_stage" not in rk4 and rk4.count("quadrotor_state_stage(") == 4
+    assert "static inline void quadrotor_state_stage(" in text  # the compiler may see the stages as one
     step = text[text.index("int quadrotor_step("):text.index("int quadrotor_jacobian(")]
     assert step.count("quadrotor_input_stage(") == 1
+
+
+def _function(text: str, signature: str) -> str:
+    """The body of the function that ``signature`` opens, without its parameter list."""
+    start = text.index("\n{\n", text.index(signature))
+    return text[start:text.index("\n}\n", start) + 3]
+
+
+READ_CONFIGS = [CONFIGS[0], CONFIGS[7], CONFIGS[12], CONFIGS[-1], CONFIGS[-5]]
+
+
+@pytest.mark.parametrize("config", READ_CONFIGS, ids=cfg_id)
+def test_generated_c_reads_as_reviewed_code(built, config):
+    """STYLE.md, "Generated C that a reviewer accepts": named parameters, single-assignment
+    temporaries, layout macros at every access, braces on every body, a sparse Jacobian."""
+    result, _ = built(**config)
+    text = (result.out_dir / "quadrotor.c").read_text()
+    model = result.functions.model
+    bodies = {name: _function(text, sig) for name, sig in (
+        ("input", "static void quadrotor_input_stage("), ("state", "static inline void quadrotor_state_stage("),
+        ("jacobian", "static void quadrotor_jacobian_unchecked("))}
+    for name, body in bodies.items():
+        # No work array, and every value is named once.
+        assert not re.search(r"\bw\[", body), name
+        names = re.findall(r"const quadrotor_real (\w+) =", body)
+        assert len(names) == len(set(names)) and (names or name == "input"), name  # voltage: v = u
+        # Arrays are indexed through the layout macros only (the zeroing loops aside).
+        for array, index in re.findall(r"\b(x|u|v|xdot|A|B)\[([^\]]+)\]", body):
+            assert index == "i" or re.fullmatch(r"QUADROTOR_(STATE|INPUT|V)_\w+( \* QUADROTOR_N[XU] \+ "
+                                                r"QUADROTOR_(STATE|INPUT)_\w+)?", index), (name, array, index)
+        # The only numbers are structural: small fractions like the 2 of a derivative and the 1/4
+        # of the inverted mixer, or such a fraction times sqrt(2) (the 'x' frame).
+        code = re.sub(r"/\*.*?\*/", "", body, flags=re.S)
+        for literal in re.findall(r"(?<![\w.])(\d+\.\d*(?:e[-+]?\d+)?f?)", code):
+            value = float(literal.rstrip("f"))
+            assert any(abs(value / f * 16 - round(value / f * 16)) < 1e-6 and value / f <= 16
+                       for f in (1.0, math.sqrt(2.0))), (name, literal)
+    # Every parameter of the model is a static const with its unit, and its value appears nowhere else.
+    for q in model.parameters:
+        line = next(l for l in text.splitlines() if l.startswith(f"static const quadrotor_real quadrotor_{q.name} ="))
+        assert f"/* {q.name} [{q.unit or '-'}]: " in line
+    # Braces on every body: no for/if/else without one.
+    for line in text.splitlines():
+        stripped = line.strip()
+        if re.match(r"(for|if|else if|while)\b", stripped) or stripped.startswith("} else"):
+            assert stripped.endswith("{"), line
+    # The Jacobian zeroes A and B once and stores exactly the structural nonzeros.
+    jac = bodies["jacobian"]
+    sparsity = [parametric_functions(result.functions).jacobian.sparsity_out(k) for k in (0, 1)]
+    for array, sp_ in zip("AB", sparsity):
+        assert jac.count(f"    {array}[i] = ") == 1
+        stores = re.findall(rf"^  {array}\[(QUADROTOR_STATE_\w+) \* QUADROTOR_N[XU] \+ (QUADROTOR_\w+)\] = ", jac, re.M)
+        assert len(stores) == sp_.nnz() < sp_.numel() and len(set(stores)) == len(stores)
+    # Each output block opens with a comment saying what it is.
+    assert "/* xdot: the time derivative of each state */" in bodies["state"]
+    assert "/* A = d xdot / d x, row-major: zeroed, then its" in jac
+    assert "Jacobians at (x, u)" not in text
 
 
 def test_python_access_error_codes(built):
@@ -336,11 +438,13 @@ def test_voltage_inductance_at_1_ms_diverges_and_stops(built):
     bad = [k for k in range(1, n + 1) if not np.all(np.isfinite(out[k]))]
     k = bad[0] - 1  # the step that failed
     assert np.all(np.isfinite(out[: k + 1])) and np.all(out[k + 2:] == -7.0)  # stopped: later rows untouched
-    # The valid rows are CasADi's RK4 steps (bit-identical operations), diverging from the trim.
+    # The valid rows are CasADi's RK4 steps of the graph the C is emitted from (the same
+    # operations, so bit for bit), diverging from the trim.
+    step_p = _parametric_references(fns)[1]
     ref = [result.trim.x]
     for _ in range(k):
-        ref.append(np.array(fns.step(ref[-1], result.trim.u, dt)).ravel())
-    np.testing.assert_allclose(out[: k + 1], np.array(ref), rtol=1e-9, atol=0)
+        ref.append(np.array(step_p(ref[-1], result.trim.u, dt)).ravel())
+    np.testing.assert_array_equal(out[: k + 1], np.array(ref))
     assert np.max(np.abs(out[k] - result.trim.x)) > 1e3
     with pytest.raises(NonFiniteState, match=f"step {k} ") as info:
         c.simulate(result.trim.x, useq, dt)
