@@ -3,8 +3,11 @@ the same run.  Not a test: these machines are shared and noisy, so read the rati
 
 Rows (nanoseconds per RK4 step unless stated):
 
-* the generated ``P_step`` called in a loop from C (-O3), and a hand-written C RK4 of the same
-  equations (``sims/bench/hand_rk4.c``) in the same process;
+* the generated ``P_step`` (double, and the float build) called in a loop from C (-O3), and an
+  expert hand-written C RK4 of the same equations (``sims/bench/hand_rk4.c``: one function, the
+  stages expanded in place, the mixer once) in the same process.  Each lives in its own
+  translation unit, all compiled with the same flags without LTO and called through function
+  pointers; the timed rounds alternate and count the thread's CPU time;
 * a per-step ``casadi.Function`` call from Python, and CasADi's ``map`` over many states;
 * the Python-facing ``simulate`` of the compiled C (ctypes);
 * ``scipy.integrate.solve_ivp`` on the paper's 16 s study (19.8 N for 2 s), with its error
@@ -40,6 +43,12 @@ BENCH_OPTIONS = dict(rotation="paper", inputs="speed", frame="plus", inductance=
                      prefix="quadrotor", substeps=1)
 CORTEX_M4F = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os")
 TARGET_SIM_SPEEDUP = 200.0
+TARGET_STEP_RATIO = 1.0  # generated P_step against the expert hand-written RK4
+TARGET_FLOAT_RATIO = 0.7  # the float build's step against the double hand-written RK4
+# The C step rows: every step function in its own translation unit, the same flags for all, no
+# LTO, each called through a function pointer (sims/bench/bench_step.c).
+C_BENCH_FLAGS = ("-O3",)
+ROUND_STEPS = 20_000  # steps per timed round; rounds alternate between the step functions
 TARGET_BUILD_SECONDS = 2.0
 TARGET_CLI_SECONDS = 0.5
 CLI_LIGHT_COMMANDS = (("--help",), ("params",), ("simulate", "all", "--help"))
@@ -129,12 +138,18 @@ def _footprint(cc: str, source: Path, flags, workdir: Path, prefix: str, size_to
 
 
 def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, progress=print) -> BenchReport:
-    """Measure everything in the module docstring; returns the report (see ``table()``)."""
+    """Measure everything in the module docstring; returns the report (see ``table()``).
+
+    The C step rows time ``repeats`` x ``steps`` steps of each function, in rounds of at most
+    ``ROUND_STEPS`` that alternate between them; each row is the best round.
+    """
     from quadgen.codegen.build import build
     from quadgen.codegen.c_runtime import CModel, c_compiler
     from quadgen.sims.simulate import simulate, thrust_schedule
 
     params = params.replace(**BENCH_OPTIONS)
+    round_steps = min(steps, ROUND_STEPS)
+    rounds = max(1, repeats * steps // round_steps)
     report = BenchReport()
     cc = c_compiler()
     with tempfile.TemporaryDirectory(prefix="quadgen-bench-") as tmp:
@@ -150,16 +165,28 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         fns, trim = result.functions, result.trim
         gen = result.out_dir
 
-        progress(f"bench: C loop of {steps:,} steps x {repeats} (generated and hand-written, -O3) ...")
+        progress(f"bench: C steps, {rounds * round_steps:,} per function in {rounds} alternating rounds "
+                 f"({' '.join(C_BENCH_FLAGS)}) ...")
+        fres = build(params.replace(prefix="quadrotor_float", real="float"), tmp / "gen_f32", verify=False)
         exe = tmp / "bench_step"
-        _run([cc, "-std=c99", "-O3", *_hand_defines(params), f"-I{gen}", f"-I{_bench_source('')}",
-              str(_bench_source("bench_step.c")), str(_bench_source("hand_rk4.c")), str(gen / "quadrotor.c"),
-              "-o", str(exe), "-lm"])
-        out = dict(line.split() for line in _run([str(exe), str(steps), str(repeats)]).stdout.splitlines())
+        _run([cc, "-std=c99", *C_BENCH_FLAGS, *_hand_defines(params), f"-I{gen}", f"-I{fres.out_dir}",
+              f"-I{_bench_source('')}", str(_bench_source("bench_step.c")), str(_bench_source("hand_rk4.c")),
+              str(gen / "quadrotor.c"), str(fres.out_dir / "quadrotor_float.c"), "-o", str(exe), "-lm"])
+        out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
         gen_ns, hand_ns, agree = float(out["generated"]), float(out["hand"]), float(out["agreement"])
-        report.add("C: generated quadrotor_step (-O3)", gen_ns, "ns/step", f"{gen_ns / hand_ns:.3f} x hand-written")
-        report.add("C: hand-written RK4 (-O3)", hand_ns, "ns/step", "1 (baseline)",
+        float_ns = float(out["generated_float"])
+        flags = " ".join(C_BENCH_FLAGS)
+        report.add(f"C: generated quadrotor_step ({flags})", gen_ns, "ns/step", f"{gen_ns / hand_ns:.3f} x hand-written")
+        report.add(f"C: generated float step ({flags})", float_ns, "ns/step", f"{float_ns / hand_ns:.3f} x hand-written",
+                   "the float build (prefix quadrotor_float), double hand-written as baseline")
+        report.add(f"C: expert hand-written RK4 ({flags})", hand_ns, "ns/step", "1 (baseline)",
                    f"trajectories agree to {agree:.1e} relative")
+        report.checks.append((f"generated step <= {TARGET_STEP_RATIO:.2f} x the hand-written RK4",
+                              gen_ns <= TARGET_STEP_RATIO * hand_ns,
+                              f"{gen_ns:.1f} vs {hand_ns:.1f} ns, {gen_ns / hand_ns:.3f} x"))
+        report.checks.append((f"float step <= {TARGET_FLOAT_RATIO:g} x the double hand-written RK4",
+                              float_ns <= TARGET_FLOAT_RATIO * hand_ns,
+                              f"{float_ns:.1f} vs {hand_ns:.1f} ns, {float_ns / hand_ns:.3f} x"))
 
         progress("bench: CasADi from Python (per-step calls and map) ...")
         # One generic operating point for every Python-side row: tilted, rotating, unequal
@@ -209,8 +236,6 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
                    f"{speedup:.0f} x per-call, {casadi_np_ns / sim_ns:.0f} x stored")
         report.checks.append((f"C simulate >= {TARGET_SIM_SPEEDUP:g} x per-step casadi.Function", speedup >= TARGET_SIM_SPEEDUP,
                               f"{speedup:.0f} x the DM-chained call, {casadi_np_ns / sim_ns:.0f} x the NumPy-storing loop"))
-        report.checks.append(("generated step no slower than hand-written", gen_ns <= hand_ns,
-                              f"{gen_ns:.1f} vs {hand_ns:.1f} ns"))
 
         progress("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
         _study(report, params, fns, cmodel, simulate, thrust_schedule)

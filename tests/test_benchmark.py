@@ -10,7 +10,7 @@ from quadgen.sims.benchmark import _stack_chain, run_benchmark
 def test_benchmark_runs_and_baseline_matches(capsys):
     report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None)
     table = report.table()
-    for row in ("generated quadrotor_step", "hand-written RK4", "casadi.Function step", "CasADi map",
+    for row in ("generated quadrotor_step", "generated float step", "hand-written RK4", "casadi.Function step", "CasADi map",
                 "C simulate", "solve_ivp", "quadgen build, end to end", "-Os: object text", "stack",
                 "interpreter start-up", "CLI: quadgen --help", "CLI: quadgen params"):
         assert row in table, row
@@ -19,7 +19,9 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     errors = {r.name: r.note for r in report.rows if r.name.startswith("16 s study")}
     cvodes = float(re.search(r"max \|z error\| ([0-9.e+-]+) m", errors["16 s study: quadgen CVODES (rtol 1e-12)"]).group(1))
     assert cvodes < 1e-9
-    assert len(report.checks) == 4
+    # Each target is printed as met or MISSED: step, float step, simulate, build, CLI start-up.
+    assert len(report.checks) == 5
+    assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
 
 
 def test_stack_chain_sums_the_call_chain():

@@ -1,7 +1,14 @@
-/* Time the generated quadrotor_step against the hand-written RK4, in one process.
- * Usage: bench_step STEPS REPEATS.  Prints "generated NS" and "hand NS" (best of REPEATS,
- * nanoseconds per step) and "agreement REL" (largest relative difference of the two
- * trajectories, to show that they integrate the same equations). */
+/* Time the generated quadrotor_step (double and float builds) against the hand-written RK4.
+ * Usage: bench_step STEPS ROUNDS.  Prints "generated NS", "generated_float NS" and "hand NS"
+ * (nanoseconds per step, the best of ROUNDS rounds of STEPS steps each) and "agreement REL"
+ * (largest relative difference of the double trajectories, to show that they integrate the
+ * same equations).
+ *
+ * Fair by construction: the three step functions live in their own translation units
+ * (quadrotor.c, quadrotor_float.c, hand_rk4.c), compiled with the same flags and linked without
+ * LTO, and each is called through a function pointer the compiler cannot see through.  The
+ * rounds alternate between them, and time is the thread's CPU time, so a round in which the
+ * shared machine descheduled us does not count against one of them. */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
 #include <stdio.h>
@@ -10,18 +17,32 @@
 
 #include "hand_rk4.h"
 #include "quadrotor.h"
+#include "quadrotor_float.h"
 
-static double now_ns(void)
+typedef int (*double_step)(const double *, const double *, double, double *);
+typedef int (*float_step)(const float *, const float *, float, float *);
+
+static double cpu_ns(void)
 {
   struct timespec ts;
-  clock_gettime(CLOCK_MONOTONIC, &ts);
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
   return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
 }
 
+static int hand(const double *x, const double *u, double dt, double *x_next)
+{
+  hand_step(x, u, dt, x_next);
+  return 0;
+}
+
+/* Roll 0.01 rad, pitch rate -0.02 rad/s: a generic point, where libm's sin and cos take their
+ * ordinary path (at exactly zero angles they take a fast one). */
 static void start_state(double x[QUADROTOR_NX])
 {
   int i;
-  for (i = 0; i < QUADROTOR_NX; ++i) x[i] = quadrotor_trim_x[i];
+  for (i = 0; i < QUADROTOR_NX; ++i) {
+    x[i] = quadrotor_trim_x[i];
+  }
   x[QUADROTOR_STATE_PHI] = 0.01;
   x[QUADROTOR_STATE_THETA_DOT] = -0.02;
 }
@@ -29,31 +50,56 @@ static void start_state(double x[QUADROTOR_NX])
 int main(int argc, char **argv)
 {
   const double dt = 1e-3;
+  volatile double_step gen_fn = quadrotor_step, hand_fn = hand;
+  volatile float_step float_fn = quadrotor_float_step;
   long steps, k;
-  int repeats, r, i;
-  double best_gen = 1e300, best_hand = 1e300, worst = 0.0;
+  int rounds, r, i;
+  double best_gen = 1e300, best_hand = 1e300, best_float = 1e300, worst = 0.0, sink = 0.0;
   double x[QUADROTOR_NX], y[QUADROTOR_NX], u[QUADROTOR_NU];
-  if (argc != 3) return 2;
+  float xf[QUADROTOR_FLOAT_NX], uf[QUADROTOR_FLOAT_NU];
+  if (argc != 3) {
+    return 2;
+  }
   steps = atol(argv[1]);
-  repeats = atoi(argv[2]);
-  for (i = 0; i < QUADROTOR_NU; ++i) u[i] = quadrotor_trim_u[i] * (1.0 + 1e-3 * i);
-  for (r = 0; r < repeats; ++r) {
-    double t0, t1;
+  rounds = atoi(argv[2]);
+  for (i = 0; i < QUADROTOR_NU; ++i) {
+    u[i] = quadrotor_trim_u[i] * (1.0 + 1e-3 * i);
+    uf[i] = (float)u[i];
+  }
+  for (r = 0; r < rounds; ++r) {
+    double t0;
+    double_step g = gen_fn, h = hand_fn;
+    float_step f = float_fn;
     start_state(x);
-    t0 = now_ns();
-    for (k = 0; k < steps; ++k) quadrotor_step(x, u, dt, x);
-    t1 = now_ns();
-    if ((t1 - t0) / steps < best_gen) best_gen = (t1 - t0) / steps;
+    t0 = cpu_ns();
+    for (k = 0; k < steps; ++k) {
+      g(x, u, dt, x);
+    }
+    best_gen = fmin(best_gen, (cpu_ns() - t0) / (double)steps);
     start_state(y);
-    t0 = now_ns();
-    for (k = 0; k < steps; ++k) hand_step(y, u, dt, y);
-    t1 = now_ns();
-    if ((t1 - t0) / steps < best_hand) best_hand = (t1 - t0) / steps;
+    t0 = cpu_ns();
+    for (k = 0; k < steps; ++k) {
+      h(y, u, dt, y);
+    }
+    best_hand = fmin(best_hand, (cpu_ns() - t0) / (double)steps);
     for (i = 0; i < QUADROTOR_NX; ++i) {
       double rel = fabs(x[i] - y[i]) / (fabs(y[i]) + 1.0);
-      if (!(rel <= worst)) worst = rel;
+      if (!(rel <= worst)) {
+        worst = rel;
+      }
     }
+    start_state(y);
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xf[i] = (float)y[i];
+    }
+    t0 = cpu_ns();
+    for (k = 0; k < steps; ++k) {
+      f(xf, uf, (float)dt, xf);
+    }
+    best_float = fmin(best_float, (cpu_ns() - t0) / (double)steps);
+    sink += x[QUADROTOR_STATE_Z] + y[QUADROTOR_STATE_Z] + (double)xf[QUADROTOR_FLOAT_STATE_Z];
   }
-  printf("generated %.3f\nhand %.3f\nagreement %.3e\nsink %.17g\n", best_gen, best_hand, worst, x[4] + y[4]);
+  printf("generated %.3f\ngenerated_float %.3f\nhand %.3f\nagreement %.3e\nsink %.17g\n", best_gen, best_float,
+         best_hand, worst, sink);
   return 0;
 }
