@@ -66,6 +66,8 @@ class ModelFunctions:
     step: ca.Function
     step_p: ca.Function
     rotor_speeds: ca.Function
+    input_stage_p: ca.Function  # u, p -> v: the input stage with p as an input (not saved)
+    state_stage_p: ca.Function  # x, v, p -> xdot: the state stage with p as an input (not saved)
 
     @property
     def substeps(self) -> int:
@@ -241,7 +243,7 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
     speeds = ca.substitute(speeds, v, stage_expr)
     rotor_speeds = ca.Function("rotor_speeds", [x, u], [speeds], ["x", "u"], ["omega"])
     return ModelFunctions(model, dynamics, dynamics_p, jacobian, jacobian_p, jacobian_params, input_stage,
-                          state_stage, step, step_p, rotor_speeds)
+                          state_stage, step, step_p, rotor_speeds, input_stage_p, state_stage_p)
 
 
 def load_function(path: Path) -> ca.Function:
