@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from quadgen.sims.study_configs import LqrConfig, MotorStepConfig, PaperStudiesConfig, TiltConfig, config_from_args
+from quadgen.sims.study_configs import MonteCarloConfig
 
 DEFAULT_OUT = "results"
 
@@ -37,6 +38,8 @@ STUDIES = {
     "lqr": StudyEntry("lqr", "LQR hover recovery on the nonlinear model through the generated C",
                       LqrConfig, "quadgen.sims.lqr_hover"),
 }
+STUDIES["montecarlo"] = StudyEntry("montecarlo", "Monte Carlo robustness of the LQR on perturbed vehicles, on Dask",
+                                   MonteCarloConfig, "quadgen.sims.montecarlo")
 
 
 def run_study(name: str, params, args, out: Path, as_json: bool) -> dict:

@@ -161,3 +161,106 @@ class LqrConfig:
 
 
 STUDY_CONFIGS = {"paper": PaperStudiesConfig, "tilt": TiltConfig, "motor": MotorStepConfig, "lqr": LqrConfig}
+
+
+# --- Monte Carlo robustness (quadgen.sims.montecarlo) ------------------------------------------
+class KeyValues(tuple):
+    """``(("m", 0.2), ("Ix", 0.3), ...)`` as typed on the command line, ``m=0.2,Ix=0.3``."""
+
+    def __str__(self) -> str:
+        return ",".join(f"{k}={v:g}" for k, v in self)
+
+    def as_dict(self) -> dict[str, float]:
+        return dict(self)
+
+
+def key_values(text: str) -> KeyValues:
+    """``k=v,k=v`` with finite numbers >= 0 and no key twice; ``""`` or ``none`` is empty."""
+    if text.strip().lower() in ("", "none"):
+        return KeyValues()
+    pairs, seen = [], set()
+    for item in text.split(","):
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise argparse.ArgumentTypeError(f"{item!r} is not KEY=VALUE (e.g. m=0.2,Ix=0.3)")
+        if key in seen:
+            raise argparse.ArgumentTypeError(f"{key!r} is given twice")
+        number = finite_float(value.strip())
+        if number < 0:
+            raise argparse.ArgumentTypeError(f"{key}={value.strip()}: must be >= 0")
+        seen.add(key)
+        pairs.append((key, number))
+    return KeyValues(pairs)
+
+
+def non_negative_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
+    return value
+
+
+INITIAL_KEYS = {"tilt": "deg", "offset": "m", "yaw": "deg"}
+
+
+def upset(text: str) -> KeyValues:
+    """``--initial``: key_values restricted to :data:`INITIAL_KEYS`."""
+    given = key_values(text)
+    for key, _ in given:
+        if key not in INITIAL_KEYS:
+            raise argparse.ArgumentTypeError(f"unknown key {key!r}; valid: {', '.join(INITIAL_KEYS)}")
+    return given
+
+
+@dataclass(frozen=True)
+class MonteCarloConfig:
+    """Monte Carlo robustness of the nominal LQR (the lqr study's design) on perturbed vehicles.
+
+    Sample ``i`` draws its parameters and its upset from ``numpy.random.default_rng([seed, i])``
+    alone, so a result does not depend on how the samples are split into chunks, workers or
+    threads.  ``spread`` holds relative half-widths (uniform) or relative standard deviations
+    (normal) of model parameters; ``initial`` the upset: roll and pitch each uniform in
+    [-tilt, tilt] deg, yaw in [-yaw, yaw] deg, and x, y, z each uniform in [-offset, offset] m.
+    The loop is closed every ``control_period`` [s] (the lqr study's); ``dt`` [s] is the RK4 step.
+    """
+
+    params: "Parameters"
+    samples: int = option(1000, "samples", positive_int, "number of perturbed vehicles")
+    seed: int = option(0, "seed", non_negative_int, "seed of every sample's generator")
+    spread: KeyValues = option(KeyValues((("m", 0.2), ("Ix", 0.3), ("Iy", 0.3), ("Iz", 0.3), ("b", 0.1), ("d", 0.1))),
+                               "spread", key_values,
+                               "relative spread of model parameters, NAME=FRACTION,... (names as in model.json's "
+                               "model_parameters)")
+    distribution: str = option("uniform", "distribution", str,
+                               "uniform: the spread is the half-width; normal: the spread is one sigma",
+                               choices=("uniform", "normal"))
+    initial: KeyValues = option(KeyValues((("tilt", 15.0), ("offset", 1.0))), "initial", upset,
+                                "upset: roll, pitch uniform in +-tilt [deg], x, y, z uniform in +-offset [m], "
+                                "yaw uniform in +-yaw [deg]")
+    duration: float = option(5.0, "mc-duration", positive_float, "run length of every sample [s]")
+    dt: float | None = option(None, "mc-dt", positive_float,
+                              "RK4 step [s], at most the nominal model's largest stable step")
+    scheduler: str | None = option(None, "scheduler", str,
+                                   "address of a running Dask scheduler (tcp://HOST:PORT); default: an "
+                                   "in-process LocalCluster sized to the machine")
+    workers: int | None = option(None, "workers", positive_int,
+                                 "worker processes of the local cluster (default: one per core)")
+    threads: int = option(1, "threads", positive_int, "CasADi map threads per worker (or in a local run)")
+    chunk: int | None = option(None, "chunk", positive_int, "samples per Dask task (default: about 4 tasks per worker)")
+    executor: str = option("auto", "executor", str,
+                           "dask, local (this process only), or auto: local below 64 samples without --scheduler",
+                           choices=("auto", "dask", "local"))
+    control_period: float = 0.01  # [s], LqrConfig's default: the same discrete design
+    settle_position: float = 0.05  # [m] recovery band on every position error
+    settle_angle_deg: float = 1.0  # [deg] recovery band on roll, pitch and yaw error
+    hold: float = 1.0  # [s] a recovered run stays in the band at least this long before the end
+    worst: int = 5  # worst cases reported with their parameters and trajectories
+    envelope_points: int = 201  # time points of the envelope figure
+    envelope_bins: int = 400  # histogram bins per time point (quantile resolution)
+
+
+STUDY_CONFIGS["montecarlo"] = MonteCarloConfig
