@@ -289,9 +289,9 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     path = _params_file(tmp_path, config)
     out = tmp_path / "figures"
     assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json",
-                 "--time", "1", "--duration", "2"]) == 0
+                 "--time", "1", "--duration", "2", "--samples", "16", "--mc-duration", "2"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert sorted(data) == ["lqr", "motor", "paper", "tilt"]
+    assert sorted(data) == ["lqr", "montecarlo", "motor", "paper", "tilt"]
     lqr = data["lqr"]
     saturated = lqr["runs"][1]
     assert saturated["diverged_at"] is None and saturated["final_max_error"] is not None
