@@ -213,7 +213,7 @@ def cluster(tmp_path):
                 p.send_signal(signal.SIGTERM)
         for p in reversed(procs):
             try:
-                p.wait(timeout=15)
+                p.wait(timeout=5)
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
