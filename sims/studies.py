@@ -14,8 +14,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from quadgen.sims.study_configs import (LqrConfig, MotorStepConfig, MpcConfig, PaperStudiesConfig, TiltConfig,
-                                        config_from_args)
+from quadgen.sims.study_configs import (LqrConfig, MonteCarloConfig, MotorStepConfig, MpcConfig,
+                                        PaperStudiesConfig, TiltConfig, config_from_args)
 
 DEFAULT_OUT = "results"
 
@@ -39,9 +39,9 @@ STUDIES = {
                       LqrConfig, "quadgen.sims.lqr_hover"),
     "mpc": StudyEntry("mpc", "nonlinear MPC (CasADi, IPOPT) of a point-to-point move against the clipped LQR",
                       MpcConfig, "quadgen.sims.mpc"),
+    "montecarlo": StudyEntry("montecarlo", "Monte Carlo robustness of the LQR on perturbed vehicles, on Dask",
+                             MonteCarloConfig, "quadgen.sims.montecarlo"),
 }
-
-
 def run_study(name: str, params, args, out: Path, as_json: bool) -> dict:
     """Run, plot, print; returns the study's JSON-ready dict (with its figure paths)."""
     entry = STUDIES[name]
