@@ -36,14 +36,22 @@ def positive_float(text: str) -> float:
     return value
 
 
-def positive_int(text: str) -> int:
+def _int_at_least(text: str, lowest: int) -> int:
     try:
         value = int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 1")
+    if value < lowest:
+        raise argparse.ArgumentTypeError(f"{text!r} must be >= {lowest}")
     return value
+
+
+def positive_int(text: str) -> int:
+    return _int_at_least(text, 1)
+
+
+def non_negative_int(text: str) -> int:
+    return _int_at_least(text, 0)
 
 
 def option(default, flag: str, parse: Callable | None, help: str, **argparse_kw):
@@ -225,16 +233,6 @@ def key_values(text: str) -> KeyValues:
         seen.add(key)
         pairs.append((key, number))
     return KeyValues(pairs)
-
-
-def non_negative_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not an integer") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"{text!r} must be >= 0")
-    return value
 
 
 INITIAL_KEYS = {"tilt": "deg", "offset": "m", "yaw": "deg"}
