@@ -32,6 +32,7 @@ extern "C" {
  *   motor.Ke                = 0.0072 V*s/rad (Table III): back-EMF constant
  *   motor.Kt                = 0.0072 N*m/A (Table III): torque constant
  *   motor.Jr                = 2.82e-07 kg*m^2 (Table III): rotor inertia of the motor
+ *   motor.tau               = 0.0013737174234202322 s (Table III, hover): rotor-speed lag of speed_command inputs
  * derived:
  *   b                       = 1.6010475335645554e-05 N*s^2 = CT*rho*D^4/(2*pi)^2
  *   d                       = 2.6477556459275087e-07 N*m*s^2 = CP*rho*D^5/(2*pi)^3

@@ -20,7 +20,7 @@ def parameter_table(params: Parameters) -> str:
              f"  {'key':<24}{'value':>14}  {'unit':<10} {'source':<16} description"]
     changed = dict(params.changes)
     for spec in NUMERIC_PARAMETERS:
-        origin = "replace()" if spec.key in changed else spec.source
+        origin = "replace()" if spec.key in changed else "computed" if spec.key in params.computed else spec.source
         lines.append(f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
                      f"{origin:<16} {spec.description}")
     lines.append("Derived")

@@ -9,7 +9,7 @@ Each mode owns everything it means:
 * its actuator limits, its inputs for a requested total thrust, and its states in steady
   state at a rotor speed (the hover guess of the trim, the studies' thrust schedules).
 
-A new mode (say a rotor-speed command with a first-order lag, or a form with other states) is
+A new mode (like the rotor-speed command with a first-order lag, :class:`SpeedCommandMode`) is
 one more subclass of :class:`InputMode` registered in :data:`INPUT_MODES`; the loader, the
 model, the trim, the build and the studies use it through this interface only.
 
@@ -118,8 +118,9 @@ class InputMode:
             raise ParameterError(
                 source, "motor.Jr", v["Jr"],
                 f"J_rot = motor.Jr + propeller.J = {params.J_rot:g} [kg*m^2] must be > 0 with model.inputs = "
-                f"{toml_literal(o.inputs)}: the rotor speeds are states, and J_rot dOmega/dt = Kt i - d Omega^2 "
-                f"needs a rotating inertia (J_rot = 0 is valid with speed or wrench inputs)")
+                f"{toml_literal(o.inputs)}: the rotor speeds are states, and a rotor whose speed changes needs a "
+                f"rotating inertia (J_rot dOmega/dt is its torque balance and its reaction on the body); "
+                f"J_rot = 0 is valid with speed or wrench inputs")
 
     # --- equations (SymPy) -----------------------------------------------------------------
     def rotor_speeds(self, mixer) -> tuple:
@@ -343,7 +344,52 @@ class VoltageMode(InputMode):
         return volts, (volts - p["Ke"] * speed) / p["R"]
 
 
-INPUT_MODES: dict[str, type[InputMode]] = {m.name: m for m in (WrenchMode, SpeedMode, VoltageMode)}
+@dataclass(frozen=True)
+class SpeedCommandMode(InputMode):
+    """Commanded rotor speeds Omega_c,1..4 [rad/s] as inputs, followed with a first-order lag.
+
+    The rotor speeds join the state: Omega_i_dot = (Omega_c,i - Omega_i) / tau, tau [s] the
+    key ``[motor] tau`` (by default the motor's own time constant at hover,
+    :func:`quadgen.model.motor.time_constant`).  Inputs are limited to [0, Omega_max(V_nom)],
+    the speeds the motor can hold (as with speed inputs).  The motor is not in the model: the
+    trim reports its steady state at the rotor speed.
+    """
+
+    name: ClassVar[str] = "speed_command"
+    rotor_drive: ClassVar[str] = "input Omega_c_i through the lag tau"
+    has_input_stage: ClassVar[bool] = False
+
+    def without_motor(self) -> InputMode:
+        return SpeedMode()
+
+    def inputs(self) -> tuple[Signal, ...]:
+        return tuple(Signal(f"Omega_c_{i}", "rad/s", f"commanded speed of rotor {i}", SignalKind.COMMANDED_SPEED,
+                            rotor=i) for i in _ROTORS)
+
+    def states(self) -> tuple[Signal, ...]:
+        return tuple(Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
+                     for i in _ROTORS)
+
+    def rotor_speeds(self, mixer) -> tuple:
+        return tuple(s.symbol for s in self.states())
+
+    def state_equations(self, speeds, sym: dict) -> list:
+        """Omega_i_dot = (Omega_c,i - Omega_i) / tau (MODEL.md "Rotor-speed lag")."""
+        return [(c.symbol - w) / sym["tau"] for c, w in zip(self.inputs(), speeds, strict=True)]
+
+    def actuator_limits(self, params) -> ActuatorLimits:
+        """[0, Omega_max] [rad/s], as :meth:`SpeedMode.actuator_limits`."""
+        return SpeedMode().actuator_limits(params)
+
+    def _inputs_for_thrust(self, params, thrust, speed):
+        return (speed,) * N_ROTORS
+
+    def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
+        """The speeds themselves [rad/s]: in steady state a rotor turns at its command."""
+        return tuple(float(w) for w in speeds)
+
+
+INPUT_MODES: dict[str, type[InputMode]] = {m.name: m for m in (WrenchMode, SpeedMode, VoltageMode, SpeedCommandMode)}
 
 
 def input_mode(options) -> InputMode:

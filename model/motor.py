@@ -2,6 +2,8 @@
 
 Electrical: L di/dt = V - R i - Ke Omega; with the inductance neglected, i = (V - Ke Omega)/R.
 Mechanical: J Omega_dot = Kt i - d Omega^2, J the whole rotating inertia of one rotor.
+Linearised at a speed Omega_0 without L, the motor is a first-order lag with time constant
+J / (Kt Ke / R + 2 d Omega_0) (:func:`time_constant`), the default lag of speed-command inputs.
 """
 
 from __future__ import annotations
@@ -45,3 +47,23 @@ def steady_state(params, speed: float) -> tuple[float, float]:
     """
     current = params.d * speed**2 / params["Kt"]
     return params["R"] * current + params["Ke"] * speed, current
+
+
+def lag_time_constant(J, Kt, Ke, R, d, speed):
+    """Time constant [s] of the motor linearised at ``speed`` [rad/s], without L.
+
+    With i = (V - Ke Omega)/R, J Omega_dot = Kt (V - Ke Omega)/R - d Omega^2; its derivative by
+    Omega is -(Kt Ke/R + 2 d Omega), so a small deviation decays as exp(-t/tau) with
+    tau = J / (Kt Ke/R + 2 d Omega).
+    """
+    return J / (Kt * Ke / R + 2 * d * speed)
+
+
+def hover_speed(params) -> float:
+    """Rotor speed [rad/s] at which four rotors carry the weight: sqrt(m g / (4 b))."""
+    return math.sqrt(params["m"] * params["g"] / (4 * params.b))
+
+
+def time_constant(params) -> float:
+    """The motor's own time constant at hover [s]: J_rot / (Kt Ke/R + 2 d Omega_hover)."""
+    return lag_time_constant(params.J_rot, params["Kt"], params["Ke"], params["R"], params.d, hover_speed(params))

@@ -25,6 +25,7 @@ from typing import Mapping
 
 import pint
 
+from quadgen.model import motor
 from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
 from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
 
@@ -50,7 +51,11 @@ class ParameterSpec:
     positive : bool
         Whether it must be strictly positive (else merely non-negative).
     default : float | None
-        Value used when the key is absent; ``None`` makes the key required.
+        Value used when the key is absent; ``None`` makes the key required, unless
+        ``default_formula`` is given.
+    default_formula : str
+        Where the key may be absent because its value follows from the others: the formula
+        (computed by :data:`_COMPUTED_DEFAULTS`).  Empty for the other keys.
     """
 
     section: str
@@ -60,6 +65,7 @@ class ParameterSpec:
     source: str
     positive: bool = True
     default: float | None = None
+    default_formula: str = ""
 
 
 NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -83,6 +89,8 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("motor", "Ke", "V*s/rad", "back-EMF constant", "Table III"),
     ParameterSpec("motor", "Kt", "N*m/A", "torque constant", "Table III"),
     ParameterSpec("motor", "Jr", "kg*m^2", "rotor inertia of the motor", "Table III", positive=False),
+    ParameterSpec("motor", "tau", "s", "rotor-speed lag of speed_command inputs", "Table III, hover",
+                  default_formula="J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(4*b))"),
 )
 
 SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in NUMERIC_PARAMETERS})
@@ -186,6 +194,10 @@ class Parameters:
         Primary numeric parameters by key (``m``, ``Ix``, ``CT``, ...), SI units.
     file : str
         The file's path, or ``preset:paper``, without the changes.
+    computed : tuple[str, ...]
+        The keys that were absent and whose value was computed from the others
+        (``ParameterSpec.default_formula``, e.g. ``tau``); they are computed again after a
+        :meth:`replace` that does not set them.
     changes : tuple[tuple[str, object], ...]
         ``(key, value)`` for every key whose value :meth:`replace` changed from the file's,
         in schema order; numbers in SI units.  Empty for a set read from a file.
@@ -198,6 +210,7 @@ class Parameters:
     values: Mapping[str, float] = field(repr=False)
     file: str = ""
     changes: tuple[tuple[str, object], ...] = ()
+    computed: tuple[str, ...] = ()
 
     def __getitem__(self, key: str) -> float:
         return self.values[key]
@@ -303,14 +316,23 @@ def parse_parameters(table: Mapping, source: str, sha256: str = "") -> Parameter
     return params
 
 
+# The values of the keys that may be absent (ParameterSpec.default_formula), from a set whose
+# other values are read: each the formula of its spec.
+_COMPUTED_DEFAULTS = {"tau": motor.time_constant}
+
+
 def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
     """Every check of a file or of :meth:`Parameters.replace`: one code path for both."""
     _reject_unknown_keys(table, source)
     values = {}
+    computed = []
     for spec in NUMERIC_PARAMETERS:
         key = f"{spec.section}.{spec.key}"
         section = table.get(spec.section, {})
         if spec.key not in section:
+            if spec.default_formula:
+                computed.append(spec.key)
+                continue
             if spec.default is None:
                 raise ParameterError(source, key, NO_VALUE, f"missing; it is required ({spec.description}, {_unit_text(spec.unit)})")
             values[spec.key] = spec.default
@@ -331,6 +353,9 @@ def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
         values=MappingProxyType(values),
         file=source,
     )
+    if computed:  # from the primary values, which are all read and checked by now
+        values.update((k, float(_COMPUTED_DEFAULTS[k](params))) for k in computed)
+        params = dataclasses.replace(params, values=MappingProxyType(values), computed=tuple(computed))
     _validate_whole(params)
     return params
 
@@ -340,7 +365,8 @@ def _as_table(params: Parameters) -> dict:
     table: dict = {}
     for short, key in _REPLACE_KEYS.items():
         section = key.split(".")[0]
-        table.setdefault(section, {})[short] = _value_of(params, short)
+        if short not in params.computed:  # absent in the file: computed again from the new values
+            table.setdefault(section, {})[short] = _value_of(params, short)
     return table
 
 

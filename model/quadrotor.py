@@ -3,10 +3,12 @@
 The model is built in two stages, so that work depending only on the inputs is done once:
 
 1. the **input stage** ``v = g(u, p)``: in speed and wrench modes, the mixer (eq. 7) gives the
-   total thrust and the body moments, and eq. (8) the residual rotor speed.  In voltage mode
-   the rotor speeds are states, so there is no input stage and ``v`` is empty.
-2. the **state stage** ``xdot = h(x, v, p)``: rigid body (eqs. 9-14) and, in voltage mode,
-   the motors.
+   total thrust and the body moments, and eq. (8) the residual rotor speed.  Where the rotor
+   speeds are states (voltage and speed-command inputs) there is no input stage and ``v`` is
+   empty.
+2. the **state stage** ``xdot = h(x, v, p)``: rigid body (eqs. 9-14) and the input mode's own
+   states (the motors, or the rotor-speed lag).  Where the rotor speeds are states, the body
+   moment includes the reaction to their acceleration, -J_rot sum(s_i Omega_i_dot) z_B.
 
 ``f = h(x, g(u, p), p)`` is the composition.  State order is that of eq. (1), then rotor
 speeds, then winding currents (MODEL.md "State and inputs").
@@ -86,7 +88,7 @@ class QuadrotorModel:
     parameters : tuple[ModelParameter, ...]
         Every parameter symbol appearing in f, sorted by name, with its value.
     stage : tuple[Signal, ...]
-        The input-stage signals v (empty in voltage mode).
+        The input-stage signals v (empty where the rotor speeds are states).
     stage_exprs : sp.Matrix
         v = g(u, p).
     h : sp.Matrix
@@ -229,6 +231,16 @@ def build_model(params: Parameters) -> QuadrotorModel:
         stage, stage_exprs = (), sp.Matrix(0, 1, [])
         thrust, moments = wrench[0], wrench[1:4, 0]
 
+    # The mode's own states (rotor speeds, currents).  Where the rotor speeds are states their
+    # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot)
+    # about z_B, joins the body moment (MODEL.md "Rotor angular momentum"; in the paper form a
+    # yaw torque like the drag reaction, in the exact form a body torque).
+    mode_rates = mode.state_equations(speeds, sym)
+    speed_rates = sorted(((sig.rotor, rate) for sig, rate in zip(mode.states(), mode_rates, strict=True)
+                          if sig.kind is SignalKind.ROTOR_SPEED), key=lambda pair: pair[0])
+    if speed_rates:
+        moments = moments + rotors.spin_up_reaction(layout, sym["J_rot"], [rate for _, rate in speed_rates])
+
     phi, theta, psi = s["phi"], s["theta"], s["psi"]
     rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
     lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
@@ -237,7 +249,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
 
     h = [s["x_dot"], lin[0], s["y_dot"], lin[1], s["z_dot"], lin[2],
          rates[0], ang[0], rates[1], ang[1], rates[2], ang[2]]
-    h += mode.state_equations(speeds, sym)
+    h += mode_rates
     h = sp.Matrix(h)
 
     used = (h.free_symbols | stage_exprs.free_symbols) & set(sym.values())

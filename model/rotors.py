@@ -64,6 +64,18 @@ def residual_rotor_speed(rotors, speeds) -> sp.Expr:
     return sp.Add(*[rotor.spin * w for rotor, w in zip(rotors, speeds)])
 
 
+def spin_up_reaction(rotors, rotating_inertia: sp.Expr, accelerations) -> sp.Matrix:
+    """Reaction on the body of the rotors' angular acceleration [N m], in body axes.
+
+    The rotors' angular momentum is h = J sum_i(s_i Omega_i) z_B; its reaction is
+    -dh/dt = -omega x h - J sum_i(s_i Omega_i_dot) z_B (docs/conventions.md, "Rotor angular
+    momentum").  This is the second term, (0, 0, -J sum_i s_i Omega_i_dot); the first is
+    :func:`gyroscopic_torque`.  ``accelerations`` are the Omega_i_dot [rad/s^2] of rotors 1..4.
+    """
+    net = sp.Add(*[rotor.spin * a for rotor, a in zip(rotors, accelerations, strict=True)])
+    return sp.Matrix([0, 0, -rotating_inertia * net])
+
+
 def gyroscopic_torque(omega: sp.Matrix, rotating_inertia: sp.Expr, omega_r: sp.Expr) -> sp.Matrix:
     """Gyroscopic torque of the spinning rotors on the body [N m] (paper eq. 6).
 

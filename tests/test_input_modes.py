@@ -16,7 +16,8 @@ from quadgen.model.signals import Signal, SignalKind
 # The unit of each kind, as docs/conventions.md states it (written here by hand, not read from the code).
 UNIT_OF_KIND = {SignalKind.POSITION: "m", SignalKind.VELOCITY: "m/s", SignalKind.ANGLE: "rad",
                 SignalKind.ANGLE_RATE: "rad/s", SignalKind.ROTOR_SPEED: "rad/s", SignalKind.CURRENT: "A",
-                SignalKind.THRUST: "N", SignalKind.MOMENT: "N*m", SignalKind.VOLTAGE: "V"}
+                SignalKind.THRUST: "N", SignalKind.MOMENT: "N*m", SignalKind.VOLTAGE: "V",
+                SignalKind.COMMANDED_SPEED: "rad/s"}
 # docs/conventions.md "State vector": name -> (kind, axis) of the rigid body's states.
 DOCUMENTED_STATES = {
     "x": (SignalKind.POSITION, "x"), "x_dot": (SignalKind.VELOCITY, "x"),
@@ -33,7 +34,8 @@ def test_every_signal_has_kind_unit_axis_and_rotor(model_factory, config):
     model = model_factory(**config)
     for s in (*model.states, *model.inputs):
         assert s.unit == UNIT_OF_KIND[s.kind], s
-        has_rotor = s.kind in (SignalKind.ROTOR_SPEED, SignalKind.CURRENT, SignalKind.VOLTAGE)
+        has_rotor = s.kind in (SignalKind.ROTOR_SPEED, SignalKind.CURRENT, SignalKind.VOLTAGE,
+                               SignalKind.COMMANDED_SPEED)
         assert (s.rotor is not None) == has_rotor and (s.axis is None) == has_rotor, s
         if has_rotor:
             assert s.name.endswith(f"_{s.rotor}")
@@ -78,7 +80,8 @@ def test_thrust_to_input_and_steady_states_hold_that_thrust(functions_factory, c
     assert xdot[ivz] == pytest.approx(thrust / p["m"] - p["g"], rel=1e-12)
     rates = model.state_indices(SignalKind.ANGLE_RATE)
     assert np.max(np.abs(xdot[list(rates)])) < 1e-12
-    # Motor rows in the units of their balance, as the trim takes them: J_rot dOmega/dt [N m], L di/dt [V].
+    # Motor rows in the units of their balance, as the trim takes them: J_rot dOmega/dt [N m], L di/dt [V]
+    # (speed_command: J_rot (Omega_c - Omega)/tau, the same torque scale).
     scale = {SignalKind.ROTOR_SPEED: p.J_rot, SignalKind.CURRENT: p["L"]}
     for i in model.mode_state_indices:
         assert abs(xdot[i] * scale[model.states[i].kind]) < 1e-12, model.state_names[i]
@@ -107,7 +110,7 @@ def test_configuration_text_and_choices_have_one_source(paper_params):
     assert volt.text() == "rotation=paper inputs=voltage frame=plus inductance=true"
     assert volt.text(", ") == "rotation=paper, inputs=voltage, frame=plus, inductance=true"
     assert paper_params.replace(inputs="wrench").options.text() == "rotation=paper inputs=wrench frame=plus"
-    assert OPTION_CHOICES["model.inputs"] == tuple(INPUT_MODES) == ("wrench", "speed", "voltage")
+    assert OPTION_CHOICES["model.inputs"] == tuple(INPUT_MODES) == ("wrench", "speed", "voltage", "speed_command")
     assert OPTION_CHOICES["model.rotation"] == ROTATIONS and OPTION_CHOICES["model.frame"] == FRAMES
     for name in INPUT_MODES:
         options = paper_params.replace(inputs=name).options

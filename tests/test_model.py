@@ -8,6 +8,7 @@ import sympy as sp
 from scipy.integrate import solve_ivp
 
 from conftest import ALL_CONFIGURATIONS, config_id
+from quadgen.model.signals import SignalKind
 
 RNG_SEED = 20261213
 
@@ -27,6 +28,9 @@ def _hover_point(model):
         u = [weight, 0.0, 0.0, 0.0]
     elif p.options.inputs == "speed":
         u = [omega_h] * 4
+    elif p.options.inputs == "speed_command":  # each rotor at its command
+        u = [omega_h] * 4
+        x.update({model.symbol(f"Omega_{i}"): omega_h for i in range(1, 5)})
     else:
         current = p.d * omega_h**2 / p["Kt"]  # Kt i = d Omega^2
         u = [p["R"] * current + p["Ke"] * omega_h] * 4  # V = R i + Ke Omega
@@ -135,7 +139,7 @@ def _jacobian_at(model, point):
     return np.array(jac.xreplace(values), dtype=float)
 
 
-@pytest.mark.parametrize("inputs", ["wrench", "speed", "voltage"])
+@pytest.mark.parametrize("inputs", ["wrench", "speed", "voltage", "speed_command"])
 def test_exact_and_paper_forms_agree_at_hover_and_differ_away(model_factory, inputs):
     paper = model_factory(rotation="paper", inputs=inputs, frame="plus")
     exact = model_factory(rotation="exact", inputs=inputs, frame="plus")
@@ -194,3 +198,91 @@ def test_voltage_mode_motor_steady_state(model_factory, paper_params):
     # Thrust of the four rotors lifts at 4 b Omega^2.
     zdd = _num(model, model.f[model.state_index("z_dot")], {**x, **u})
     assert zdd == pytest.approx(4 * p.b * omega**2 / p["m"] - p["g"], rel=1e-12)
+
+
+# --- Rotor angular momentum: the reaction to spinning a rotor up or down ---------------------
+SPIN = (-1, 1, -1, 1)  # s_i of docs/conventions.md: rotors 1 and 3 clockwise, 2 and 4 counter-clockwise
+
+
+@pytest.mark.parametrize("rotation", ["paper", "exact"])
+def test_voltage_mode_yaw_moment_includes_the_spin_up_reaction(model_factory, rotation):
+    """Hand derivation, paper form and exact form at phi = theta = 0 with no roll/pitch rates:
+    Iz psi_ddot = -sum(s_i d Omega_i^2) - J_rot sum(s_i Omega_i_dot), with the motor's own
+    J_rot Omega_i_dot = Kt (V_i - Ke Omega_i)/R - d Omega_i^2.  The drag terms cancel: the body
+    feels the motors' torque, -sum(s_i Kt i_i)."""
+    m = model_factory(rotation=rotation, inputs="voltage", frame="plus", inductance=False)
+    S = {n: m.symbol(n) for n in ("Iz", "J_rot", "Kt", "Ke", "R", "d")}
+    O = [m.symbol(f"Omega_{i}") for i in range(1, 5)]
+    V = [m.symbol(f"V_{i}") for i in range(1, 5)]
+    rates = [(S["Kt"] * (v - S["Ke"] * w) / S["R"] - S["d"] * w**2) / S["J_rot"] for v, w in zip(V, O)]
+    want = (-sum(s * S["d"] * w**2 for s, w in zip(SPIN, O)) - S["J_rot"] * sum(s * a for s, a in zip(SPIN, rates))) / S["Iz"]
+    level = {m.symbol(n): 0 for n in ("phi", "theta", "phi_dot", "theta_dot")}
+    got = m.f[m.state_index("psi_dot")].xreplace(level)
+    assert sp.simplify(got - want) == 0
+    # Sign: more voltage on counter-clockwise rotor 2 turns the body clockwise, dpsi_ddot/dV_2 = -Kt/(R Iz).
+    assert sp.simplify(sp.diff(got, V[1]) + S["Kt"] / (S["R"] * S["Iz"])) == 0
+
+
+@pytest.mark.parametrize("rotation", ["paper", "exact"])
+def test_speed_mode_has_no_spin_up_reaction(model_factory, rotation):
+    """With speed inputs the speeds' derivatives are unknown: the yaw moment is the drag reaction alone."""
+    m = model_factory(rotation=rotation, inputs="speed", frame="plus")
+    O = [m.symbol(f"Omega_{i}") for i in range(1, 5)]
+    level = {m.symbol(n): 0 for n in ("phi", "theta", "phi_dot", "theta_dot")}
+    want = -sum(s * m.symbol("d") * w**2 for s, w in zip(SPIN, O)) / m.symbol("Iz")
+    assert sp.expand(m.f[m.state_index("psi_dot")].xreplace(level) - want) == 0
+
+
+def _rk4_factor(z: float) -> float:
+    """RK4's amplification of y' = z y / dt over one step (z = lambda dt)."""
+    return 1 + z + z**2 / 2 + z**3 / 6 + z**4 / 24
+
+
+@pytest.mark.parametrize("rotation", ["paper", "exact"])
+@pytest.mark.parametrize("inputs", ["voltage", "speed_command"])
+def test_yaw_spin_up_conserves_total_angular_momentum(functions_factory, rotation, inputs):
+    """With the drag torque off (d = 0 in the runtime parameter vector), nothing acts on the
+    vehicle about z: Iz psi_dot + J_rot sum(s_i Omega_i) stays 0 from rest, exactly.
+
+    A yaw step from rest: rotors 1 and 3 (clockwise) driven harder than 2 and 4, opposite rotors
+    equal, so no roll or pitch.  Each rotor follows a first-order lag, Omega_i' = (W_i - Omega_i)/T
+    (voltage without L and d = 0: W_i = V_i/Ke, T = J_rot R/(Kt Ke); speed_command: W_i the
+    command, T = tau), so psi_dot(t) = -(J_rot/Iz) sum s_i W_i (1 - exp(-t/T)).  RK4 keeps linear
+    invariants exactly (each stage is a linear combination of f), so the momentum holds to
+    rounding; and on this linear system it is exactly W (1 - R(-dt/T)^k), R the RK4 factor."""
+    fns = functions_factory(rotation=rotation, inputs=inputs, frame="plus", inductance=False)
+    model, p = fns.model, fns.model.params
+    pvec = fns.default_parameters
+    pvec[fns.parameter_names.index("d")] = 0.0
+    J, Iz = p.J_rot, p["Iz"]
+    if inputs == "voltage":
+        u = np.array([6.0, 3.0, 6.0, 3.0])  # [V]
+        targets, lag = u / p["Ke"], J * p["R"] / (p["Kt"] * p["Ke"])
+    else:
+        u = np.array([900.0, 450.0, 900.0, 450.0])  # [rad/s]
+        targets, lag = u, p["tau"]
+    dt, n = lag / 40, 400  # 10 time constants
+    speeds = list(model.state_indices(SignalKind.ROTOR_SPEED))
+    ipsi = model.state_index("psi_dot")
+    x = np.zeros(model.nx)
+    momentum_scale = J * np.sum(targets)  # [kg m^2/s], the largest term of the balance
+    worst_momentum = worst_discrete = worst_exact = 0.0
+    factor = _rk4_factor(-dt / lag)
+    for k in range(1, n + 1):
+        x = np.array(fns.step_p(x, u, dt, pvec)).ravel()
+        momentum = Iz * x[ipsi] + J * np.dot(SPIN, x[speeds])
+        worst_momentum = max(worst_momentum, abs(momentum))
+        worst_discrete = max(worst_discrete, np.max(np.abs(x[speeds] - targets * (1 - factor**k))))
+        worst_exact = max(worst_exact, np.max(np.abs(x[speeds] - targets * (1 - math.exp(-k * dt / lag)))))
+    # Rounding: a few ulps of the largest term per step, accumulated over n steps.
+    eps = np.finfo(float).eps
+    assert worst_momentum < 8 * n * eps * momentum_scale
+    assert worst_discrete < 8 * n * eps * np.max(targets)
+    # Against the continuous closed form: RK4's own error, max_k |R^k - e^(-k dt/T)|, plus rounding.
+    bound = max(abs(factor**k - math.exp(-k * dt / lag)) for k in range(n + 1)) * np.max(targets)
+    assert worst_exact < 1.01 * bound + 8 * n * eps * np.max(targets)
+    # The body did turn, the way the reaction says: the clockwise rotors gained more (-z_B)
+    # momentum, so the body turns counter-clockwise: psi_dot = -(J/Iz) sum(s_i Omega_i) > 0.
+    want = -(J / Iz) * np.dot(SPIN, targets) * (1 - factor**n)
+    assert want > 0 and x[ipsi] == pytest.approx(want, rel=1e-9)
+    assert np.max(np.abs(x[[model.state_index(k) for k in ("phi", "theta", "phi_dot", "theta_dot")]])) == 0.0
