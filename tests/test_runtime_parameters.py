@@ -74,6 +74,7 @@ CHANGES = {  # primary keys changed through Parameters.replace; CT changes the d
     "wrench": dict(m=0.7, Ix=6e-3, CT=0.13, l=0.25),
     "speed": dict(m=0.7, Ix=6e-3, CT=0.13, l=0.25),
     "voltage": dict(m=0.7, Ix=6e-3, CT=0.13, R=1.2, Kt=0.008, Jr=4e-7),
+    "speed_command": dict(m=0.7, Ix=6e-3, CT=0.13, tau=2e-3, Jr=4e-7),
 }
 
 
