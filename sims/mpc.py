@@ -236,6 +236,11 @@ PREDICTION_NOTE = " of the speed-input model (volts from the motors' steady stat
 def _prediction_model(params):
     """The model the MPC predicts with: the plant itself where its inputs are rotor speeds.
 
+    Where the rotor speeds are states (voltage inputs, and commanded speeds with their lag) the
+    MPC plans on the mode's motor-free model (:meth:`InputMode.without_motor`, the speed inputs)
+    and the plant gets the mode's inputs that hold the planned speeds in steady state
+    (:meth:`InputMode.inputs_for_speeds`: the speeds themselves for commanded speeds).
+
     With voltage inputs the plant's motors add poles at -730 1/s and faster (with the
     inductance, -3750 1/s): an RK4 prediction would need 50 to 170 steps per 50 ms interval and
     IPOPT seconds per solve.  The MPC then plans rotor speeds on the speed-input model, the
