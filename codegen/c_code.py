@@ -20,7 +20,7 @@ import numpy as np
 import sympy as sp
 
 from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
-from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.functions import ModelFunctions, _parameter_rule
 from quadgen.codegen.linearize import LinearModel, rk4_max_stable_dt
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
@@ -28,7 +28,8 @@ from quadgen.model.rotors import rotor_layout
 
 ERROR_CODES = (("OK", 0, "success"), ("ERR_NULL", 1, "a required pointer argument is NULL"),
                ("ERR_DT", 2, "dt is not a finite number > 0"), ("ERR_N_STEPS", 3, "n_steps < 0"),
-               ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"))
+               ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"),
+               ("ERR_PARAMS", 5, "a runtime parameter set fails P_params_check"))
 
 
 @dataclass(frozen=True)
@@ -84,6 +85,30 @@ def parameter_constant(prefix: str, name: str) -> str:
     return f"{prefix.lower()}_{name}"
 
 
+def parameter_field(name: str) -> str:
+    """How a ``_p`` function reads parameter ``name``: the field of the ``P_params`` struct."""
+    return f"p->{name}"
+
+
+def parameter_checks(model) -> tuple[list[dict], list[tuple[str, str, str]]]:
+    """The rules of :func:`quadgen.codegen.functions.check_parameter_vector` for the C checker.
+
+    Returns (one dict per parameter: name and rule "positive" or "non-negative"), and the
+    triangle-inequality triples (big, a, b: a + b < big is refused) when Ix, Iy, Iz are all
+    parameters of f.  The rule of each parameter comes from the same function the Python
+    checker uses, so the two cannot drift apart.
+    """
+    rules = [dict(name=q.name, rule=_parameter_rule(model, q.name)) for q in model.parameters]
+    names = [q.name for q in model.parameters]
+    inertia = [n for n in ("Ix", "Iy", "Iz") if n in names]
+    triangle = []
+    if len(inertia) == 3:
+        for big in inertia:
+            a, b = (k for k in inertia if k != big)
+            triangle.append((big, a, b))
+    return rules, triangle
+
+
 def _parameter_source(params, name: str) -> str:
     if name in SPEC_BY_KEY:
         spec = SPEC_BY_KEY[name]
@@ -137,22 +162,35 @@ def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearMo
         unit = s.unit[:-2] + "/s^2" if s.unit.endswith("/s") else s.unit + "/s"
         return f"d({s.name})/dt [{unit}]"
 
-    input_body = emit_body(fp.input_stage, [u_arg, p_arg], [CArray(
-        "v", stage.__getitem__, "v: " + ", ".join(s.name for s in stage_signals),
-        lambda k: f"{stage_signals[k].name} [{stage_signals[k].unit}]")], real)
-    state_body = emit_body(fp.state_stage, [x_arg, v_in, p_arg], [CArray(
-        "xdot", states.__getitem__, "xdot: the time derivative of each state", per_second)], real)
+    input_body_outputs = [CArray("v", stage.__getitem__, "v: " + ", ".join(s.name for s in stage_signals),
+                                 lambda k: f"{stage_signals[k].name} [{stage_signals[k].unit}]")]
+    state_body_outputs = [CArray("xdot", states.__getitem__, "xdot: the time derivative of each state", per_second)]
+    input_body = emit_body(fp.input_stage, [u_arg, p_arg], input_body_outputs, real)
+    state_body = emit_body(fp.state_stage, [x_arg, v_in, p_arg], state_body_outputs, real)
 
     def jacobian_output(name: str, k: int, cols: list[str], n_cols: str, wrt: str) -> CArray:
         rows_, cols_ = fp.jacobian.sparsity_out(k).get_triplet()
         what = (f"{name} = d xdot / d {wrt}, row-major: zeroed, then its {len(rows_)} structural nonzeros")
         return CArray(name, lambda j: f"{states[rows_[j]]} * {n_cols} + {cols[cols_[j]]}", what)
 
-    jac_body = emit_body(fp.jacobian, [x_arg, u_arg, p_arg],
-                         [jacobian_output("A", 0, states, f"{M}_NX", "x"),
-                          jacobian_output("B", 1, inputs, f"{M}_NU", "u")], real)
+    jac_outputs = [jacobian_output("A", 0, states, f"{M}_NX", "x"), jacobian_output("B", 1, inputs, f"{M}_NU", "u")]
+    jac_body = emit_body(fp.jacobian, [x_arg, u_arg, p_arg], jac_outputs, real)
+    # The _p forms: the same graphs, each parameter read from the caller's P_params struct.
+    p_field = CParameters(tuple(parameter_field(q.name) for q in model.parameters),
+                          tuple(q.name for q in model.parameters), "p")
+    input_body_p = emit_body(fp.input_stage, [u_arg, p_field], input_body_outputs, real)
+    state_body_p = emit_body(fp.state_stage, [x_arg, v_in, p_field], state_body_outputs, real)
+    jac_body_p = emit_body(fp.jacobian, [x_arg, u_arg, p_field], jac_outputs, real)
+    # Case kept (QUADROTOR_PARAM_L and QUADROTOR_PARAM_l are the inductance and the arm length).
+    params_macros = [f"{M}_PARAM_{q.name}" for q in model.parameters]
+    jp_rows, jp_cols = functions.jacobian_params.sparsity_out(0).get_triplet()
+    jp_output = CArray("dxdot_dp", lambda j: f"{states[jp_rows[j]]} * {M}_NP + {params_macros[jp_cols[j]]}",
+                       f"dxdot_dp = d xdot / d p, row-major ({M}_NX x {M}_NP): zeroed, then its "
+                       f"{len(jp_rows)} structural nonzeros")
+    jp_body = emit_body(functions.jacobian_params, [x_arg, u_arg, p_field], [jp_output], real)
     context = _common_context(model, params, P, M, real, nx, nu)
     context.update(
+        input_stage_p=input_body_p, state_stage_p=state_body_p, jacobian_p=jac_body_p, jacobian_params=jp_body,
         nv=nv, stage=_layout("V", stage_signals), have_trim=trim is not None,
         parameters=[dict(c_name=parameter_constant(P, q.name), literal=c_literal(q.value, real), name=q.name,
                          unit=q.unit or "-", description=q.description, source=_parameter_source(params, q.name))
@@ -172,7 +210,11 @@ def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearMo
 
 
 def _common_context(model, params, P, M, real, nx, nu) -> dict:
-    return dict(P=P, M=M, rt=f"{P}_real", params=params, o=params.options, nx=nx, nu=nu)
+    model_parameters = [dict(name=q.name, macro=_macro(q.name), unit=q.unit or "-", description=q.description,
+                             literal=c_literal(q.value, real), value=repr(q.value)) for q in model.parameters]
+    return dict(P=P, M=M, rt=f"{P}_real", params=params, o=params.options, nx=nx, nu=nu,
+                np_=len(model.parameters), model_parameters=model_parameters,
+                param_rules=parameter_checks(model)[0], triangle=parameter_checks(model)[1])
 
 
 def _fastest_mode(lin: LinearModel) -> complex:
@@ -210,6 +252,7 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
         omega_max_rpm=f"{w * 60 / (2 * np.pi):.6g}", v_nom=c_literal(params["V_nom"], real),
         omega_max=c_literal(w, real), rotors=_rotor_rows(params),
         drive=model.mode.rotor_drive,
+
         have_trim=trim is not None, step_limit=_step_limit(params, lin), no_trim=no_trim,
     )
     return _templates().get_template("header.h.j2").render(context)

@@ -85,6 +85,7 @@ class CParameters:
 
     access: tuple[str, ...]
     names: tuple[str, ...]
+    name: str = ""  # the C argument they are read from (``p``), if any: reported when unread
 
 
 @dataclass(frozen=True)
@@ -256,6 +257,6 @@ def emit_body(fn: ca.Function, inputs: Sequence[CArray | CParameters], outputs: 
             raise QuadgenError(f"{fn.name()}: CasADi operation {_OP_NAMES.get(op, op)} has no C emission")
         work[o[0]] = number(("op", op, *args), lambda op=op, args=args, expr=expr: derived(op, args, expr))
 
-    unused = tuple(arg.name for j, arg in enumerate(inputs) if j not in read and isinstance(arg, CArray))
+    unused = tuple(arg.name for j, arg in enumerate(inputs) if j not in read and arg.name)
     blocks = tuple(OutputBlock(res.what, res.name, tuple(stores[k])) for k, res in enumerate(outputs))
     return Body(unused, tuple(constants), tuple(temporaries), blocks)

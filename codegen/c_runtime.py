@@ -15,6 +15,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -24,6 +25,10 @@ from quadgen.model.errors import QuadgenError
 WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 # The generated C's P_ERR_NONFINITE: a state computed by P_step or P_simulate is NaN or infinite.
 STATUS_NONFINITE = 4
+# P_ERR_PARAMS: a runtime parameter set fails P_params_check.
+STATUS_PARAMS = 5
+# P_BATCH_DONE: the status entry of a batch trajectory that finished with finite states.
+BATCH_DONE = -1
 
 
 class NonFiniteState(QuadgenError):
@@ -95,8 +100,16 @@ def build_shared_library(source: Path, extra_flags: tuple[str, ...] = ()) -> Pat
     return target
 
 
+def default_threads() -> int:
+    """Threads of the batch calls by default: the cores this process may run on."""
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)
+
+
 class CModel:
-    """The four generated functions on NumPy arrays, at C speed.
+    """The generated functions on NumPy arrays, at C speed.
 
     Parameters
     ----------
@@ -104,9 +117,13 @@ class CModel:
         The generated ``P.c``; ``P.h`` must sit beside it.
     prefix : str
         The C prefix P; ``real`` is "double" or "float".
+    n_params : int, optional
+        P_NP, the number of runtime parameters (``len(model.parameters)``); needed for the
+        ``_p`` and batch functions, which are not bound without it.
     """
 
-    def __init__(self, source: Path, prefix: str, real: str, nx: int, nu: int, extra_flags: tuple[str, ...] = ()):
+    def __init__(self, source: Path, prefix: str, real: str, nx: int, nu: int, extra_flags: tuple[str, ...] = (),
+                 n_params: int | None = None):
         self.library_path = build_shared_library(Path(source), extra_flags)
         self._lib = ctypes.CDLL(str(self.library_path))
         self.nx, self.nu = nx, nu
@@ -119,6 +136,24 @@ class CModel:
         self._step = self._bind(f"{p}_step", [ptr, ptr, ctype, ptr])
         self._jacobian = self._bind(f"{p}_jacobian", [ptr, ptr, ptr, ptr])
         self._simulate = self._bind(f"{p}_simulate", [ptr, ptr, ctypes.c_int, ctype, ptr])
+        self.n_params = n_params
+        self._raw = {"dynamics": self._dynamics, "step": self._step, "jacobian": self._jacobian,
+                     "simulate": self._simulate}
+        if n_params is not None:
+            # const P_params *: an array of P_NP reals per parameter set (P.c asserts that the
+            # struct has no padding), so a C-contiguous (n, P_NP) array is an array of n structs.
+            c_int, ip = ctypes.c_int, ctypes.POINTER(ctypes.c_int)
+            signatures = {
+                "params_check": [ptr], "dynamics_p": [ptr, ptr, ptr, ptr], "step_p": [ptr, ptr, ctype, ptr, ptr],
+                "jacobian_p": [ptr, ptr, ptr, ptr, ptr], "simulate_p": [ptr, ptr, c_int, ctype, ptr, ptr],
+                "jacobian_params": [ptr, ptr, ptr, ptr],
+                "simulate_batch": [c_int, ptr, ptr, c_int, ctype, ptr, ptr, ip],
+                "simulate_feedback": [c_int, ptr, ptr, c_int, c_int, ctype, ptr, ptr, ptr, ptr, ptr, ptr, ip],
+            }
+            for name, argtypes in signatures.items():
+                self._raw[name] = self._bind(f"{p}_{name}", argtypes)
+            default = (ctype * n_params).in_dll(self._lib, f"{p}_params_default")
+            self._params_default = np.array(default[:], dtype=self.dtype)
 
     @classmethod
     def from_folder(cls, folder: Path, extra_flags: tuple[str, ...] = ()) -> "CModel":
@@ -145,14 +180,15 @@ class CModel:
         try:
             prefix, real = data["codegen"]["prefix"], data["codegen"]["real"]
             nx, nu = len(data["states"]), len(data["inputs"])
+            n_params = len(data["model_parameters"])
         except (KeyError, TypeError):
             raise QuadgenError(f"{description}: not a quadgen model description (needs codegen.prefix, "
-                               "codegen.real, states and inputs)") from None
+                               "codegen.real, states, inputs and model_parameters)") from None
         source = folder / f"{prefix}.c"
         if not source.is_file() or not source.with_suffix(".h").is_file():
             raise QuadgenError(f"{folder}: model.json names prefix {prefix!r}, but {prefix}.c or {prefix}.h "
                                "is missing")
-        return cls(source, prefix, real, nx, nu, extra_flags)
+        return cls(source, prefix, real, nx, nu, extra_flags, n_params)
 
     def _bind(self, name, argtypes):
         fn = getattr(self._lib, name)
@@ -232,7 +268,203 @@ class CModel:
         self._check(status, "simulate")
         return out
 
+    # --- runtime parameters (P_params) ---------------------------------------------------------
+    @property
+    def params_default(self) -> np.ndarray:
+        """P_params_default as an (np,) array in ``model.parameters`` order (a copy)."""
+        self._need_params()
+        return self._params_default.copy()
+
+    def _need_params(self) -> None:
+        if self.n_params is None:
+            raise QuadgenError("this CModel was made without n_params, so its _p and batch functions are not "
+                               "bound; use CModel.from_folder or compile_functions / compile_model")
+
+    def _params(self, p, n: int | None = None) -> np.ndarray:
+        """p as a C-contiguous array of P_real: (np,) for one set, (n, np) for a batch."""
+        self._need_params()
+        shape = (self.n_params,) if n is None else (n, self.n_params)
+        arr = np.ascontiguousarray(p, dtype=self.dtype)
+        if arr.shape != shape and not (n is None and arr.size == self.n_params):
+            raise ValueError(f"parameters have shape {arr.shape}, expected {shape} (model.parameters order)")
+        return arr.reshape(shape)
+
+    def _check_p(self, status: int, name: str) -> None:
+        if status == STATUS_PARAMS:
+            raise QuadgenError(f"{name}: the parameters fail P_params_check (a non-finite value, a mass, inertia "
+                               "or length <= 0, or inertias that break the triangle inequality); see "
+                               "check_parameter_vector for the rule by name")
+        self._check(status, name)
+
+    def params_check(self, p) -> int:
+        """The return code of P_params_check on p (np,): 0 (P_OK) or 5 (P_ERR_PARAMS)."""
+        p = self._params(p)
+        return int(self._raw["params_check"](self._p(p)))
+
+    def dynamics_p(self, x, u, p) -> np.ndarray:
+        """xdot = f(x, u, p); p (np,) in ``model.parameters`` order, SI units."""
+        x, u, p = self._in(x, self.nx, "x"), self._in(u, self.nu, "u"), self._params(p)
+        out = np.empty(self.nx, self.dtype)
+        self._check_p(self._raw["dynamics_p"](self._p(x), self._p(u), self._p(p), self._p(out)), "dynamics_p")
+        return out
+
+    def step_p(self, x, u, dt: float, p) -> np.ndarray:
+        """x_next after one RK4 call over dt [s] at the parameters p."""
+        x, u, p = self._in(x, self.nx, "x"), self._in(u, self.nu, "u"), self._params(p)
+        out = np.empty(self.nx, self.dtype)
+        status = self._raw["step_p"](self._p(x), self._p(u), dt, self._p(p), self._p(out))
+        if status == STATUS_NONFINITE:
+            raise NonFiniteState(f"step_p: the new state is not finite ({self._nonfinite_names(out)})", states=out)
+        self._check_p(status, "step_p")
+        return out
+
+    def jacobian_p(self, x, u, p) -> tuple[np.ndarray, np.ndarray]:
+        """(A (nx, nx), B (nx, nu)) at (x, u) and the parameters p."""
+        x, u, p = self._in(x, self.nx, "x"), self._in(u, self.nu, "u"), self._params(p)
+        A = np.empty((self.nx, self.nx), self.dtype)
+        B = np.empty((self.nx, self.nu), self.dtype)
+        self._check_p(self._raw["jacobian_p"](self._p(x), self._p(u), self._p(p), self._p(A), self._p(B)),
+                      "jacobian_p")
+        return A, B
+
+    def jacobian_params(self, x, u, p) -> np.ndarray:
+        """d xdot / d p, shape (nx, np), columns in ``model.parameters`` order."""
+        x, u, p = self._in(x, self.nx, "x"), self._in(u, self.nu, "u"), self._params(p)
+        out = np.empty((self.nx, self.n_params), self.dtype)
+        self._check_p(self._raw["jacobian_params"](self._p(x), self._p(u), self._p(p), self._p(out)),
+                      "jacobian_params")
+        return out
+
+    def simulate_p(self, x0, u, dt: float, p) -> np.ndarray:
+        """As :meth:`simulate`, at the parameters p."""
+        x0, p = self._in(x0, self.nx, "x0"), self._params(p)
+        u = np.ascontiguousarray(np.atleast_2d(u), dtype=self.dtype)
+        if u.ndim != 2 or u.shape[1] != self.nu:
+            raise ValueError(f"u must have shape (n_steps, {self.nu}), not {u.shape}")
+        out = np.empty((u.shape[0] + 1, self.nx), self.dtype)
+        status = self._raw["simulate_p"](self._p(x0), self._p(u), u.shape[0], dt, self._p(p), self._p(out))
+        if status == STATUS_NONFINITE:
+            k = int(np.flatnonzero(~np.all(np.isfinite(out[1:]), axis=1))[0])
+            raise NonFiniteState(f"simulate_p: step {k} gave a non-finite state; rows 0..{k} are valid (in .states)",
+                                 step=k, states=out[: k + 1].copy())
+        self._check_p(status, "simulate_p")
+        return out
+
+    # --- batches ---------------------------------------------------------------------------------
+    def _batch(self, name: str, n: int, threads: int | None, call) -> np.ndarray:
+        """Run ``call(start, stop, status)`` on contiguous slices of the n trajectories, one per
+        thread (ctypes releases the GIL during the C call); returns the status array."""
+        status = np.full(n, BATCH_DONE, dtype=np.intc)
+        workers = max(1, min(int(threads or default_threads()), n or 1))
+        bounds = np.linspace(0, n, workers + 1).astype(int)
+        slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        if len(slices) <= 1:
+            codes = [call(0, n, status)]
+        else:
+            with ThreadPoolExecutor(max_workers=len(slices)) as pool:
+                codes = list(pool.map(lambda ab: call(ab[0], ab[1], status[ab[0]:ab[1]]), slices))
+        for code in codes:
+            self._check_p(code, name)
+        return status
+
+    @staticmethod
+    def _blank_after_stop(states: np.ndarray, status: np.ndarray) -> None:
+        """Rows the C did not write (after row k + 1 of a stopped trajectory) become NaN."""
+        for i in np.flatnonzero(status >= 0):
+            states[i, status[i] + 2:] = np.nan
+
+    def _batch_params(self, params, n: int):
+        if params is None:
+            return None
+        return self._params(params, n)
+
+    def simulate_batch(self, x0s, us, dt: float, params=None, threads: int | None = None):
+        """n open-loop runs (P_simulate_batch), split across threads.
+
+        Parameters
+        ----------
+        x0s : (n, nx) array
+            Initial states.
+        us : (n, n_steps, nu) array
+            Inputs, ``us[i, k]`` held over step k of run i.
+        dt : float
+            Step [s] (P_SUBSTEPS RK4 sub-steps each, as ``step``).
+        params : (n, np) array, optional
+            Each run's parameters in ``model.parameters`` order, SI units; None for
+            P_params_default for all.
+        threads : int, optional
+            Threads (default: the cores of this process).  The results do not depend on it.
+
+        Returns
+        -------
+        states : (n, n_steps + 1, nx) array
+            x0 first.  A run that turned non-finite at step k keeps rows 0..k + 1; its later
+            rows are NaN.
+        status : (n,) int array
+            -1 (P_BATCH_DONE) for a finite run, else the step k of the first non-finite state.
+        """
+        x0s = np.ascontiguousarray(np.atleast_2d(x0s), dtype=self.dtype)
+        n = x0s.shape[0]
+        us = np.ascontiguousarray(us, dtype=self.dtype)
+        if x0s.shape != (n, self.nx) or us.ndim != 3 or us.shape[0] != n or us.shape[2] != self.nu:
+            raise ValueError(f"x0s must be (n, {self.nx}) and us (n, n_steps, {self.nu}); got {x0s.shape}, {us.shape}")
+        steps = us.shape[1]
+        p = self._batch_params(params, n)
+        states = np.empty((n, steps + 1, self.nx), self.dtype)
+        fn = self._raw["simulate_batch"]
+
+        def call(a, b, status):
+            return fn(b - a, self._p(x0s[a:b]), self._p(us[a:b]), steps, dt, None if p is None else self._p(p[a:b]),
+                      self._p(states[a:b]), status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+
+        status = self._batch("simulate_batch", n, threads, call)
+        self._blank_after_stop(states, status)
+        return states, status
+
+    def simulate_feedback(self, x0s, K, x_ref, u_ref, u_min, u_max, dt: float, n_sub: int, n_periods: int,
+                          params=None, threads: int | None = None):
+        """n closed-loop runs (P_simulate_feedback), split across threads.
+
+        u = clip(u_ref - K (x - x_ref), u_min, u_max) at each control instant, held over
+        ``n_sub`` RK4 steps of ``dt`` [s]; ``n_periods`` control periods.
+
+        Parameters
+        ----------
+        x0s : (n, nx) array;  K : (nu, nx);  x_ref : (nx,);  u_ref, u_min, u_max : (nu,)
+        params : (n, np) array, optional
+            As for :meth:`simulate_batch`.
+
+        Returns
+        -------
+        states : (n, n_periods + 1, nx) array
+            The state at each control instant, x0 first; NaN after a run's stop.
+        status : (n,) int array
+            -1 for a finite run, else the control period k in which the state first turned
+            non-finite (its end state, row k + 1, is the first non-finite row).
+        """
+        x0s = np.ascontiguousarray(np.atleast_2d(x0s), dtype=self.dtype)
+        n = x0s.shape[0]
+        if x0s.shape != (n, self.nx):
+            raise ValueError(f"x0s must be (n, {self.nx}), not {x0s.shape}")
+        K = np.ascontiguousarray(K, dtype=self.dtype)
+        if K.shape != (self.nu, self.nx):
+            raise ValueError(f"K must be ({self.nu}, {self.nx}) (row-major, u = -K x), not {K.shape}")
+        x_ref = self._in(x_ref, self.nx, "x_ref")
+        u_ref, u_min, u_max = (self._in(a, self.nu, name) for a, name in ((u_ref, "u_ref"), (u_min, "u_min"),
+                                                                              (u_max, "u_max")))
+        p = self._batch_params(params, n)
+        states = np.empty((n, int(n_periods) + 1, self.nx), self.dtype)
+        fn = self._raw["simulate_feedback"]
+
+        def call(a, b, status):
+            return fn(b - a, self._p(x0s[a:b]), None if p is None else self._p(p[a:b]), int(n_periods), int(n_sub), dt,
+                      self._p(K), self._p(x_ref), self._p(u_ref), self._p(u_min), self._p(u_max),
+                      self._p(states[a:b]), status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+
+        status = self._batch("simulate_feedback", n, threads, call)
+        self._blank_after_stop(states, status)
+        return states, status
+
     def raw(self, name: str):
         """The ctypes function ``P_<name>`` itself (for argument-check tests)."""
-        return {"dynamics": self._dynamics, "step": self._step, "jacobian": self._jacobian,
-                "simulate": self._simulate}[name]
+        return self._raw[name]

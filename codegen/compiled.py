@@ -38,7 +38,7 @@ def compile_functions(functions: ModelFunctions, trim: TrimResult | None, lin: L
         (folder / sources.header_name).write_text(sources.header)
         (folder / sources.source_name).write_text(sources.source)
         return CModel(folder / sources.source_name, params.codegen.prefix, params.codegen.real,
-                      functions.model.nx, functions.model.nu)
+                      functions.model.nx, functions.model.nu, n_params=len(functions.model.parameters))
 
 
 def compile_model(params: Parameters) -> CModel:

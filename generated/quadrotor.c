@@ -474,3 +474,760 @@ int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_re
   }
   return status;
 }
+
+/* ---- Runtime parameters ---------------------------------------------------------------------- */
+
+/* An array of n quadrotor_params is an (n x QUADROTOR_NP) array of quadrotor_real (no padding): checked here, at
+ * compile time (C99 has no static_assert; the array size is -1 if the layout differs). */
+typedef char quadrotor_params_is_an_array_of_np_reals[sizeof(quadrotor_params) == QUADROTOR_NP * sizeof(quadrotor_real) ? 1 : -1];
+
+const quadrotor_params quadrotor_params_default = {
+  0.005, /* Ix [kg*m^2] */
+  0.005, /* Iy [kg*m^2] */
+  0.0089, /* Iz [kg*m^2] */
+  2.82e-07, /* J_rot [kg*m^2] */
+  1.6010475335645554e-05, /* b [N*s^2] */
+  2.6477556459275087e-07, /* d [N*m*s^2] */
+  9.81, /* g [m/s^2] */
+  0.225, /* l [m] */
+  0.53 /* m [kg] */
+};
+
+int quadrotor_params_check(const quadrotor_params *p)
+{
+  int status = QUADROTOR_ERR_NULL;
+  if (p) {
+    const int finite =
+        isfinite(p->Ix) &&
+        isfinite(p->Iy) &&
+        isfinite(p->Iz) &&
+        isfinite(p->J_rot) &&
+        isfinite(p->b) &&
+        isfinite(p->d) &&
+        isfinite(p->g) &&
+        isfinite(p->l) &&
+        isfinite(p->m);
+    /* The rules of check_parameter_vector (codegen/functions.py), one per field, then the inertias. */
+    const int physical = finite &&
+        p->Ix > 0.0 && /* Ix: positive */
+        p->Iy > 0.0 && /* Iy: positive */
+        p->Iz > 0.0 && /* Iz: positive */
+        p->J_rot >= 0.0 && /* J_rot: non-negative */
+        p->b > 0.0 && /* b: positive */
+        p->d > 0.0 && /* d: positive */
+        p->g > 0.0 && /* g: positive */
+        p->l > 0.0 && /* l: positive */
+        p->m > 0.0 && /* m: positive */
+        !(p->Iy + p->Iz < p->Ix) && /* triangle inequality of principal inertias */
+        !(p->Ix + p->Iz < p->Iy) && /* triangle inequality of principal inertias */
+        !(p->Ix + p->Iy < p->Iz); /* triangle inequality of principal inertias */
+    status = physical ? QUADROTOR_OK : QUADROTOR_ERR_PARAMS;
+  }
+  return status;
+}
+
+/* Input stage with the parameters of *p. */
+static void quadrotor_input_stage_p(const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p, quadrotor_real v[QUADROTOR_NV])
+{
+  /* Constants: parameter-derived and structural, each with what it is */
+  const quadrotor_real c1 = p->b * p->l; /* b*l */
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = u[QUADROTOR_INPUT_OMEGA_1] * u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t2 = p->b * t1;
+  const quadrotor_real t3 = u[QUADROTOR_INPUT_OMEGA_2] * u[QUADROTOR_INPUT_OMEGA_2];
+  const quadrotor_real t4 = p->b * t3;
+  const quadrotor_real t5 = t2 + t4;
+  const quadrotor_real t6 = u[QUADROTOR_INPUT_OMEGA_3] * u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t7 = p->b * t6;
+  const quadrotor_real t8 = t5 + t7;
+  const quadrotor_real t9 = u[QUADROTOR_INPUT_OMEGA_4] * u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t10 = p->b * t9;
+  const quadrotor_real t11 = t8 + t10;
+  const quadrotor_real t12 = c1 * t9;
+  const quadrotor_real t13 = c1 * t3;
+  const quadrotor_real t14 = t12 - t13;
+  const quadrotor_real t15 = c1 * t6;
+  const quadrotor_real t16 = c1 * t1;
+  const quadrotor_real t17 = t15 - t16;
+  const quadrotor_real t18 = p->d * t1;
+  const quadrotor_real t19 = p->d * t6;
+  const quadrotor_real t20 = t18 + t19;
+  const quadrotor_real t21 = p->d * t3;
+  const quadrotor_real t22 = t20 - t21;
+  const quadrotor_real t23 = p->d * t9;
+  const quadrotor_real t24 = t22 - t23;
+  const quadrotor_real t25 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t26 = t25 - u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t27 = t26 - u[QUADROTOR_INPUT_OMEGA_3];
+  /* v: T, tau_x, tau_y, tau_z, Omega_r */
+  v[QUADROTOR_V_T] = t11; /* T [N] */
+  v[QUADROTOR_V_TAU_X] = t14; /* tau_x [N*m] */
+  v[QUADROTOR_V_TAU_Y] = t17; /* tau_y [N*m] */
+  v[QUADROTOR_V_TAU_Z] = t24; /* tau_z [N*m] */
+  v[QUADROTOR_V_OMEGA_R] = t27; /* Omega_r [rad/s] */
+}
+
+/* State stage with the parameters of *p (inline, as quadrotor_state_stage). */
+static inline void quadrotor_state_stage_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], const quadrotor_params *p,
+    quadrotor_real xdot[QUADROTOR_NX])
+{
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = v[QUADROTOR_V_T] / p->m;
+  const quadrotor_real t2 = sin(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t3 = sin(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t4 = t2 * t3;
+  const quadrotor_real t5 = cos(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t6 = cos(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t7 = t5 * t6;
+  const quadrotor_real t8 = sin(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t9 = t7 * t8;
+  const quadrotor_real t10 = t4 + t9;
+  const quadrotor_real t11 = t1 * t10;
+  const quadrotor_real t12 = t5 * t3;
+  const quadrotor_real t13 = t12 * t8;
+  const quadrotor_real t14 = t6 * t2;
+  const quadrotor_real t15 = t13 - t14;
+  const quadrotor_real t16 = t1 * t15;
+  const quadrotor_real t17 = t1 * t5;
+  const quadrotor_real t18 = cos(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t19 = t17 * t18;
+  const quadrotor_real t20 = t19 - p->g;
+  const quadrotor_real t21 = p->Iy * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t22 = t21 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t23 = v[QUADROTOR_V_TAU_X] + t22;
+  const quadrotor_real t24 = p->Iz * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t25 = t24 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t26 = t23 - t25;
+  const quadrotor_real t27 = p->J_rot * v[QUADROTOR_V_OMEGA_R];
+  const quadrotor_real t28 = t27 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t29 = t26 - t28;
+  const quadrotor_real t30 = t29 / p->Ix;
+  const quadrotor_real t31 = p->Iz * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t32 = t31 * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t33 = v[QUADROTOR_V_TAU_Y] + t32;
+  const quadrotor_real t34 = t27 * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t35 = t33 + t34;
+  const quadrotor_real t36 = p->Ix * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t37 = t36 * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t38 = t35 - t37;
+  const quadrotor_real t39 = t38 / p->Iy;
+  const quadrotor_real t40 = t36 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t41 = v[QUADROTOR_V_TAU_Z] + t40;
+  const quadrotor_real t42 = p->Iy * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t43 = t42 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t44 = t41 - t43;
+  const quadrotor_real t45 = t44 / p->Iz;
+  /* xdot: the time derivative of each state */
+  xdot[QUADROTOR_STATE_X] = x[QUADROTOR_STATE_X_DOT]; /* d(x)/dt [m/s] */
+  xdot[QUADROTOR_STATE_X_DOT] = t11; /* d(x_dot)/dt [m/s^2] */
+  xdot[QUADROTOR_STATE_Y] = x[QUADROTOR_STATE_Y_DOT]; /* d(y)/dt [m/s] */
+  xdot[QUADROTOR_STATE_Y_DOT] = t16; /* d(y_dot)/dt [m/s^2] */
+  xdot[QUADROTOR_STATE_Z] = x[QUADROTOR_STATE_Z_DOT]; /* d(z)/dt [m/s] */
+  xdot[QUADROTOR_STATE_Z_DOT] = t20; /* d(z_dot)/dt [m/s^2] */
+  xdot[QUADROTOR_STATE_PHI] = x[QUADROTOR_STATE_PHI_DOT]; /* d(phi)/dt [rad/s] */
+  xdot[QUADROTOR_STATE_PHI_DOT] = t30; /* d(phi_dot)/dt [rad/s^2] */
+  xdot[QUADROTOR_STATE_THETA] = x[QUADROTOR_STATE_THETA_DOT]; /* d(theta)/dt [rad/s] */
+  xdot[QUADROTOR_STATE_THETA_DOT] = t39; /* d(theta_dot)/dt [rad/s^2] */
+  xdot[QUADROTOR_STATE_PSI] = x[QUADROTOR_STATE_PSI_DOT]; /* d(psi)/dt [rad/s] */
+  xdot[QUADROTOR_STATE_PSI_DOT] = t45; /* d(psi_dot)/dt [rad/s^2] */
+}
+
+/* RK4 over dt in QUADROTOR_SUBSTEPS equal sub-steps, the input stage v already evaluated.
+ * x_next may be the same array as x.  Returns 1 if an element of x_next is NaN or infinite,
+ * else 0: one isfinite per state at the end of the call (NaN and inf propagate through the
+ * sub-steps), not one per RK4 stage. */
+static int quadrotor_rk4_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real dt, const quadrotor_params *p, quadrotor_real x_next[QUADROTOR_NX])
+{
+  quadrotor_real xs[QUADROTOR_NX], xt[QUADROTOR_NX], k1[QUADROTOR_NX], k2[QUADROTOR_NX], k3[QUADROTOR_NX], k4[QUADROTOR_NX];
+  const quadrotor_real h = dt / 1.0;
+  const quadrotor_real half = h / 2.0;
+  const quadrotor_real sixth = h / 6.0;
+  int i, s, nonfinite = 0;
+  for (i = 0; i < QUADROTOR_NX; ++i) {
+    xs[i] = x[i];
+  }
+  for (s = 0; s < QUADROTOR_SUBSTEPS; ++s) {
+    quadrotor_state_stage_p(xs, v, p, k1);
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xt[i] = xs[i] + half * k1[i];
+    }
+    quadrotor_state_stage_p(xt, v, p, k2);
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xt[i] = xs[i] + half * k2[i];
+    }
+    quadrotor_state_stage_p(xt, v, p, k3);
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xt[i] = xs[i] + h * k3[i];
+    }
+    quadrotor_state_stage_p(xt, v, p, k4);
+    for (i = 0; i < QUADROTOR_NX; ++i) {
+      xs[i] = xs[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+    }
+  }
+  for (i = 0; i < QUADROTOR_NX; ++i) {
+    x_next[i] = xs[i];
+    nonfinite |= !isfinite(xs[i]);
+  }
+  return nonfinite;
+}
+
+
+int quadrotor_dynamics_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p, quadrotor_real xdot[QUADROTOR_NX])
+{
+  quadrotor_real v[QUADROTOR_NV];
+  int status = QUADROTOR_ERR_NULL;
+  if (x && u && p && xdot) {
+    status = quadrotor_params_check(p);
+    if (status == QUADROTOR_OK) {
+      quadrotor_input_stage_p(u, p, v);
+      quadrotor_state_stage_p(x, v, p, xdot);
+    }
+  }
+  return status;
+}
+
+int quadrotor_step_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, const quadrotor_params *p,
+               quadrotor_real x_next[QUADROTOR_NX])
+{
+  quadrotor_real v[QUADROTOR_NV];
+  int status;
+  if (!x || !u || !p || !x_next) {
+    status = QUADROTOR_ERR_NULL;
+  } else if (quadrotor_params_check(p) != QUADROTOR_OK) {
+    status = QUADROTOR_ERR_PARAMS;
+  } else if (quadrotor_dt_invalid(dt)) {
+    status = QUADROTOR_ERR_DT;
+  } else {
+    quadrotor_input_stage_p(u, p, v);
+    status = quadrotor_rk4_p(x, v, dt, p, x_next) ? QUADROTOR_ERR_NONFINITE : QUADROTOR_OK;
+  }
+  return status;
+}
+
+/* Jacobian A, B at the parameters of *p (zeroed once, then the structural nonzeros). */
+static void quadrotor_jacobian_p_unchecked(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
+    quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
+{
+  int i;
+  /* Constants: parameter-derived and structural, each with what it is */
+  const quadrotor_real c1 = p->b * p->l; /* b*l */
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = u[QUADROTOR_INPUT_OMEGA_1] * u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t2 = p->b * t1;
+  const quadrotor_real t3 = u[QUADROTOR_INPUT_OMEGA_2] * u[QUADROTOR_INPUT_OMEGA_2];
+  const quadrotor_real t4 = p->b * t3;
+  const quadrotor_real t5 = t2 + t4;
+  const quadrotor_real t6 = u[QUADROTOR_INPUT_OMEGA_3] * u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t7 = p->b * t6;
+  const quadrotor_real t8 = t5 + t7;
+  const quadrotor_real t9 = u[QUADROTOR_INPUT_OMEGA_4] * u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t10 = p->b * t9;
+  const quadrotor_real t11 = t8 + t10;
+  const quadrotor_real t12 = t11 / p->m;
+  const quadrotor_real t13 = sin(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t14 = cos(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t15 = t13 * t14;
+  const quadrotor_real t16 = sin(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t17 = cos(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t18 = sin(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t19 = t17 * t18;
+  const quadrotor_real t20 = t16 * t19;
+  const quadrotor_real t21 = t15 - t20;
+  const quadrotor_real t22 = t12 * t21;
+  const quadrotor_real t23 = t13 * t18;
+  const quadrotor_real t24 = t16 * t23;
+  const quadrotor_real t25 = t17 * t14;
+  const quadrotor_real t26 = t24 + t25;
+  const quadrotor_real t27 = t12 * t26;
+  const quadrotor_real t28 = -t27;
+  const quadrotor_real t29 = cos(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t30 = t12 * t18;
+  const quadrotor_real t31 = t29 * t30;
+  const quadrotor_real t32 = -t31;
+  const quadrotor_real t33 = x[QUADROTOR_STATE_PSI_DOT] * p->Iz;
+  const quadrotor_real t34 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t35 = t34 - u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t36 = t35 - u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t37 = p->J_rot * t36;
+  const quadrotor_real t38 = t33 + t37;
+  const quadrotor_real t39 = x[QUADROTOR_STATE_PSI_DOT] * p->Ix;
+  const quadrotor_real t40 = t38 - t39;
+  const quadrotor_real t41 = t40 / p->Iy;
+  const quadrotor_real t42 = x[QUADROTOR_STATE_THETA_DOT] * p->Ix;
+  const quadrotor_real t43 = x[QUADROTOR_STATE_THETA_DOT] * p->Iy;
+  const quadrotor_real t44 = t42 - t43;
+  const quadrotor_real t45 = t44 / p->Iz;
+  const quadrotor_real t46 = t14 * t17;
+  const quadrotor_real t47 = t46 * t29;
+  const quadrotor_real t48 = t12 * t47;
+  const quadrotor_real t49 = t14 * t13;
+  const quadrotor_real t50 = t49 * t29;
+  const quadrotor_real t51 = t12 * t50;
+  const quadrotor_real t52 = t12 * t14;
+  const quadrotor_real t53 = t52 * t16;
+  const quadrotor_real t54 = -t53;
+  const quadrotor_real t55 = p->Iy * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t56 = p->Iz * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t57 = t55 - t56;
+  const quadrotor_real t58 = t57 - t37;
+  const quadrotor_real t59 = t58 / p->Ix;
+  const quadrotor_real t60 = p->Ix * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t61 = p->Iy * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t62 = t60 - t61;
+  const quadrotor_real t63 = t62 / p->Iz;
+  const quadrotor_real t64 = t18 * t17;
+  const quadrotor_real t65 = t16 * t49;
+  const quadrotor_real t66 = t64 - t65;
+  const quadrotor_real t67 = t12 * t66;
+  const quadrotor_real t68 = t16 * t46;
+  const quadrotor_real t69 = t18 * t13;
+  const quadrotor_real t70 = t68 + t69;
+  const quadrotor_real t71 = t12 * t70;
+  const quadrotor_real t72 = x[QUADROTOR_STATE_THETA_DOT] * p->Iz;
+  const quadrotor_real t73 = t43 - t72;
+  const quadrotor_real t74 = t73 / p->Ix;
+  const quadrotor_real t75 = p->Iz * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t76 = t75 - t60;
+  const quadrotor_real t77 = t76 / p->Iy;
+  const quadrotor_real t78 = t46 * t16;
+  const quadrotor_real t79 = t69 + t78;
+  const quadrotor_real t80 = u[QUADROTOR_INPUT_OMEGA_1] + u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t81 = p->b * t80;
+  const quadrotor_real t82 = t81 / p->m;
+  const quadrotor_real t83 = t79 * t82;
+  const quadrotor_real t84 = t49 * t16;
+  const quadrotor_real t85 = t84 - t19;
+  const quadrotor_real t86 = t85 * t82;
+  const quadrotor_real t87 = t14 * t82;
+  const quadrotor_real t88 = t29 * t87;
+  const quadrotor_real t89 = x[QUADROTOR_STATE_THETA_DOT] * p->J_rot;
+  const quadrotor_real t90 = t89 / p->Ix;
+  const quadrotor_real t91 = c1 * t80;
+  const quadrotor_real t92 = x[QUADROTOR_STATE_PHI_DOT] * p->J_rot;
+  const quadrotor_real t93 = t91 + t92;
+  const quadrotor_real t94 = t93 / p->Iy;
+  const quadrotor_real t95 = -t94;
+  const quadrotor_real t96 = p->d * t80;
+  const quadrotor_real t97 = t96 / p->Iz;
+  const quadrotor_real t98 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_2];
+  const quadrotor_real t99 = p->b * t98;
+  const quadrotor_real t100 = t99 / p->m;
+  const quadrotor_real t101 = t79 * t100;
+  const quadrotor_real t102 = t85 * t100;
+  const quadrotor_real t103 = t14 * t100;
+  const quadrotor_real t104 = t29 * t103;
+  const quadrotor_real t105 = c1 * t98;
+  const quadrotor_real t106 = t105 + t89;
+  const quadrotor_real t107 = t106 / p->Ix;
+  const quadrotor_real t108 = -t107;
+  const quadrotor_real t109 = t92 / p->Iy;
+  const quadrotor_real t110 = p->d * t98;
+  const quadrotor_real t111 = t110 / p->Iz;
+  const quadrotor_real t112 = -t111;
+  const quadrotor_real t113 = u[QUADROTOR_INPUT_OMEGA_3] + u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t114 = p->b * t113;
+  const quadrotor_real t115 = t114 / p->m;
+  const quadrotor_real t116 = t79 * t115;
+  const quadrotor_real t117 = t85 * t115;
+  const quadrotor_real t118 = t14 * t115;
+  const quadrotor_real t119 = t29 * t118;
+  const quadrotor_real t120 = c1 * t113;
+  const quadrotor_real t121 = t120 - t92;
+  const quadrotor_real t122 = t121 / p->Iy;
+  const quadrotor_real t123 = p->d * t113;
+  const quadrotor_real t124 = t123 / p->Iz;
+  const quadrotor_real t125 = u[QUADROTOR_INPUT_OMEGA_4] + u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t126 = p->b * t125;
+  const quadrotor_real t127 = t126 / p->m;
+  const quadrotor_real t128 = t79 * t127;
+  const quadrotor_real t129 = t85 * t127;
+  const quadrotor_real t130 = t14 * t127;
+  const quadrotor_real t131 = t29 * t130;
+  const quadrotor_real t132 = c1 * t125;
+  const quadrotor_real t133 = t132 - t89;
+  const quadrotor_real t134 = t133 / p->Ix;
+  const quadrotor_real t135 = p->d * t125;
+  const quadrotor_real t136 = t135 / p->Iz;
+  const quadrotor_real t137 = -t136;
+  /* A = d xdot / d x, row-major: zeroed, then its 20 structural nonzeros */
+  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NX; ++i) {
+    A[i] = 0.0;
+  }
+  A[QUADROTOR_STATE_X * QUADROTOR_NX + QUADROTOR_STATE_X_DOT] = 1.0;
+  A[QUADROTOR_STATE_Y * QUADROTOR_NX + QUADROTOR_STATE_Y_DOT] = 1.0;
+  A[QUADROTOR_STATE_Z * QUADROTOR_NX + QUADROTOR_STATE_Z_DOT] = 1.0;
+  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t22;
+  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t28;
+  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t32;
+  A[QUADROTOR_STATE_PHI * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = 1.0;
+  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t41;
+  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t45;
+  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t48;
+  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t51;
+  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t54;
+  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t59;
+  A[QUADROTOR_STATE_THETA * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = 1.0;
+  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t63;
+  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t67;
+  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t71;
+  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t74;
+  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t77;
+  A[QUADROTOR_STATE_PSI * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = 1.0;
+  /* B = d xdot / d u, row-major: zeroed, then its 24 structural nonzeros */
+  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NU; ++i) {
+    B[i] = 0.0;
+  }
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t83;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t86;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t88;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t90;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t95;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t97;
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t101;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t102;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t104;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t108;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t109;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t112;
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t116;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t117;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t119;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t90;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t122;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t124;
+  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t128;
+  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t129;
+  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t131;
+  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t134;
+  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t109;
+  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t137;
+}
+
+int quadrotor_jacobian_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
+                   quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
+{
+  int status = QUADROTOR_ERR_NULL;
+  if (x && u && p && A && B) {
+    status = quadrotor_params_check(p);
+    if (status == QUADROTOR_OK) {
+      quadrotor_jacobian_p_unchecked(x, u, p, A, B);
+    }
+  }
+  return status;
+}
+
+/* d xdot / d p by algorithmic differentiation (CasADi's jacobian_params graph), row-major
+ * QUADROTOR_NX x QUADROTOR_NP, zeroed once, then the structural nonzeros. */
+static void quadrotor_jacobian_params_unchecked(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU],
+    const quadrotor_params *p, quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP])
+{
+  int i;
+  /* Constants: parameter-derived and structural, each with what it is */
+  const quadrotor_real c1 = p->b * p->l; /* b*l */
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = u[QUADROTOR_INPUT_OMEGA_4] * u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t2 = c1 * t1;
+  const quadrotor_real t3 = u[QUADROTOR_INPUT_OMEGA_2] * u[QUADROTOR_INPUT_OMEGA_2];
+  const quadrotor_real t4 = c1 * t3;
+  const quadrotor_real t5 = t2 - t4;
+  const quadrotor_real t6 = p->Iy * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t7 = t6 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t8 = t5 + t7;
+  const quadrotor_real t9 = p->Iz * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t10 = t9 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t11 = t8 - t10;
+  const quadrotor_real t12 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_4];
+  const quadrotor_real t13 = t12 - u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t14 = t13 - u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t15 = p->J_rot * t14;
+  const quadrotor_real t16 = t15 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t17 = t11 - t16;
+  const quadrotor_real t18 = t17 / p->Ix;
+  const quadrotor_real t19 = t18 / p->Ix;
+  const quadrotor_real t20 = -t19;
+  const quadrotor_real t21 = x[QUADROTOR_STATE_PSI_DOT] * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t22 = t21 / p->Iy;
+  const quadrotor_real t23 = -t22;
+  const quadrotor_real t24 = x[QUADROTOR_STATE_THETA_DOT] * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t25 = t24 / p->Iz;
+  const quadrotor_real t26 = x[QUADROTOR_STATE_THETA_DOT] * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t27 = t26 / p->Ix;
+  const quadrotor_real t28 = u[QUADROTOR_INPUT_OMEGA_3] * u[QUADROTOR_INPUT_OMEGA_3];
+  const quadrotor_real t29 = c1 * t28;
+  const quadrotor_real t30 = u[QUADROTOR_INPUT_OMEGA_1] * u[QUADROTOR_INPUT_OMEGA_1];
+  const quadrotor_real t31 = c1 * t30;
+  const quadrotor_real t32 = t29 - t31;
+  const quadrotor_real t33 = p->Iz * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t34 = t33 * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t35 = t32 + t34;
+  const quadrotor_real t36 = t15 * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t37 = t35 + t36;
+  const quadrotor_real t38 = p->Ix * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t39 = t38 * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t40 = t37 - t39;
+  const quadrotor_real t41 = t40 / p->Iy;
+  const quadrotor_real t42 = t41 / p->Iy;
+  const quadrotor_real t43 = -t42;
+  const quadrotor_real t44 = -t25;
+  const quadrotor_real t45 = -t27;
+  const quadrotor_real t46 = p->d * t30;
+  const quadrotor_real t47 = p->d * t28;
+  const quadrotor_real t48 = t46 + t47;
+  const quadrotor_real t49 = p->d * t3;
+  const quadrotor_real t50 = t48 - t49;
+  const quadrotor_real t51 = p->d * t1;
+  const quadrotor_real t52 = t50 - t51;
+  const quadrotor_real t53 = t38 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t54 = t52 + t53;
+  const quadrotor_real t55 = p->Iy * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t56 = t55 * x[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t57 = t54 - t56;
+  const quadrotor_real t58 = t57 / p->Iz;
+  const quadrotor_real t59 = t58 / p->Iz;
+  const quadrotor_real t60 = -t59;
+  const quadrotor_real t61 = x[QUADROTOR_STATE_THETA_DOT] * t14;
+  const quadrotor_real t62 = t61 / p->Ix;
+  const quadrotor_real t63 = -t62;
+  const quadrotor_real t64 = x[QUADROTOR_STATE_PHI_DOT] * t14;
+  const quadrotor_real t65 = t64 / p->Iy;
+  const quadrotor_real t66 = sin(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t67 = sin(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t68 = t66 * t67;
+  const quadrotor_real t69 = cos(x[QUADROTOR_STATE_PHI]);
+  const quadrotor_real t70 = cos(x[QUADROTOR_STATE_PSI]);
+  const quadrotor_real t71 = t69 * t70;
+  const quadrotor_real t72 = sin(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t73 = t71 * t72;
+  const quadrotor_real t74 = t68 + t73;
+  const quadrotor_real t75 = t30 + t3;
+  const quadrotor_real t76 = t75 + t28;
+  const quadrotor_real t77 = t76 + t1;
+  const quadrotor_real t78 = t77 / p->m;
+  const quadrotor_real t79 = t74 * t78;
+  const quadrotor_real t80 = t69 * t67;
+  const quadrotor_real t81 = t80 * t72;
+  const quadrotor_real t82 = t70 * t66;
+  const quadrotor_real t83 = t81 - t82;
+  const quadrotor_real t84 = t83 * t78;
+  const quadrotor_real t85 = cos(x[QUADROTOR_STATE_THETA]);
+  const quadrotor_real t86 = t69 * t78;
+  const quadrotor_real t87 = t85 * t86;
+  const quadrotor_real t88 = t1 * p->l;
+  const quadrotor_real t89 = t3 * p->l;
+  const quadrotor_real t90 = t88 - t89;
+  const quadrotor_real t91 = t90 / p->Ix;
+  const quadrotor_real t92 = t28 * p->l;
+  const quadrotor_real t93 = t30 * p->l;
+  const quadrotor_real t94 = t92 - t93;
+  const quadrotor_real t95 = t94 / p->Iy;
+  const quadrotor_real t96 = t30 + t28;
+  const quadrotor_real t97 = t96 - t3;
+  const quadrotor_real t98 = t97 - t1;
+  const quadrotor_real t99 = t98 / p->Iz;
+  const quadrotor_real t100 = t1 * p->b;
+  const quadrotor_real t101 = t3 * p->b;
+  const quadrotor_real t102 = t100 - t101;
+  const quadrotor_real t103 = t102 / p->Ix;
+  const quadrotor_real t104 = t28 * p->b;
+  const quadrotor_real t105 = t30 * p->b;
+  const quadrotor_real t106 = t104 - t105;
+  const quadrotor_real t107 = t106 / p->Iy;
+  const quadrotor_real t108 = p->b * t30;
+  const quadrotor_real t109 = p->b * t3;
+  const quadrotor_real t110 = t108 + t109;
+  const quadrotor_real t111 = p->b * t28;
+  const quadrotor_real t112 = t110 + t111;
+  const quadrotor_real t113 = p->b * t1;
+  const quadrotor_real t114 = t112 + t113;
+  const quadrotor_real t115 = t114 / p->m;
+  const quadrotor_real t116 = t115 / p->m;
+  const quadrotor_real t117 = t74 * t116;
+  const quadrotor_real t118 = -t117;
+  const quadrotor_real t119 = t83 * t116;
+  const quadrotor_real t120 = -t119;
+  const quadrotor_real t121 = t69 * t116;
+  const quadrotor_real t122 = t85 * t121;
+  const quadrotor_real t123 = -t122;
+  /* dxdot_dp = d xdot / d p, row-major (QUADROTOR_NX x QUADROTOR_NP): zeroed, then its 23 structural nonzeros */
+  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NP; ++i) {
+    dxdot_dp[i] = 0.0;
+  }
+  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Ix] = t20;
+  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Ix] = t23;
+  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Ix] = t25;
+  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iy] = t27;
+  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iy] = t43;
+  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iy] = t44;
+  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iz] = t45;
+  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iz] = t22;
+  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iz] = t60;
+  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_J_rot] = t63;
+  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_J_rot] = t65;
+  dxdot_dp[QUADROTOR_STATE_X_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t79;
+  dxdot_dp[QUADROTOR_STATE_Y_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t84;
+  dxdot_dp[QUADROTOR_STATE_Z_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t87;
+  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t91;
+  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t95;
+  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_d] = t99;
+  dxdot_dp[QUADROTOR_STATE_Z_DOT * QUADROTOR_NP + QUADROTOR_PARAM_g] = -1.0;
+  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_l] = t103;
+  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_l] = t107;
+  dxdot_dp[QUADROTOR_STATE_X_DOT * QUADROTOR_NP + QUADROTOR_PARAM_m] = t118;
+  dxdot_dp[QUADROTOR_STATE_Y_DOT * QUADROTOR_NP + QUADROTOR_PARAM_m] = t120;
+  dxdot_dp[QUADROTOR_STATE_Z_DOT * QUADROTOR_NP + QUADROTOR_PARAM_m] = t123;
+}
+
+int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
+                        quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP])
+{
+  int status = QUADROTOR_ERR_NULL;
+  if (x && u && p && dxdot_dp) {
+    status = quadrotor_params_check(p);
+    if (status == QUADROTOR_OK) {
+      quadrotor_jacobian_params_unchecked(x, u, p, dxdot_dp);
+    }
+  }
+  return status;
+}
+
+/* n_steps RK4 steps from x0 into x_out (arguments already checked); returns QUADROTOR_BATCH_DONE,
+ * or the first step k whose end state (row k + 1) is not finite, where the run stops. */
+static int quadrotor_run_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p,
+    quadrotor_real *x_out)
+{
+  quadrotor_real v[QUADROTOR_NV];
+  int i, k, first = QUADROTOR_BATCH_DONE;
+  for (i = 0; i < QUADROTOR_NX; ++i) {
+    x_out[i] = x0[i];
+  }
+  for (k = 0; k < n_steps && first == QUADROTOR_BATCH_DONE; ++k) {
+    quadrotor_input_stage_p(u + (long)k * QUADROTOR_NU, p, v);
+    if (quadrotor_rk4_p(x_out + (long)k * QUADROTOR_NX, v, dt, p, x_out + (long)(k + 1) * QUADROTOR_NX)) {
+      first = k; /* row k + 1 is the first non-finite state */
+    }
+  }
+  return first;
+}
+
+int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p,
+                   quadrotor_real *x_out)
+{
+  int status;
+  if (!x0 || !x_out || !p || (n_steps > 0 && !u)) {
+    status = QUADROTOR_ERR_NULL;
+  } else if (quadrotor_params_check(p) != QUADROTOR_OK) {
+    status = QUADROTOR_ERR_PARAMS;
+  } else if (n_steps < 0) {
+    status = QUADROTOR_ERR_N_STEPS;
+  } else if (quadrotor_dt_invalid(dt)) {
+    status = QUADROTOR_ERR_DT;
+  } else {
+    status = quadrotor_run_p(x0, u, n_steps, dt, p, x_out) == QUADROTOR_BATCH_DONE ? QUADROTOR_OK : QUADROTOR_ERR_NONFINITE;
+  }
+  return status;
+}
+
+/* ---- Batches ----------------------------------------------------------------------------------- */
+
+/* QUADROTOR_OK if p is NULL or each of p[0..n-1] passes quadrotor_params_check, else QUADROTOR_ERR_PARAMS. */
+static int quadrotor_params_check_all(int n, const quadrotor_params *p)
+{
+  int i, status = QUADROTOR_OK;
+  for (i = 0; p && i < n && status == QUADROTOR_OK; ++i) {
+    status = quadrotor_params_check(p + i) == QUADROTOR_OK ? QUADROTOR_OK : QUADROTOR_ERR_PARAMS;
+  }
+  return status;
+}
+
+int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
+                       const quadrotor_params *p, quadrotor_real *x_out, int *status)
+{
+  int i, result;
+  if (!x0 || !x_out || !status || (n > 0 && n_steps > 0 && !u)) {
+    result = QUADROTOR_ERR_NULL;
+  } else if (n < 0 || n_steps < 0) {
+    result = QUADROTOR_ERR_N_STEPS;
+  } else if (quadrotor_dt_invalid(dt)) {
+    result = QUADROTOR_ERR_DT;
+  } else {
+    result = quadrotor_params_check_all(n, p);
+  }
+  if (result == QUADROTOR_OK) {
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static)
+#endif
+    for (i = 0; i < n; ++i) {
+      status[i] = quadrotor_run_p(x0 + (long)i * QUADROTOR_NX, u ? u + (long)i * n_steps * QUADROTOR_NU : u, n_steps, dt,
+                            p ? p + i : &quadrotor_params_default, x_out + (long)i * (n_steps + 1) * QUADROTOR_NX);
+    }
+  }
+  return result;
+}
+
+/* One closed-loop run (arguments already checked): QUADROTOR_BATCH_DONE or the first control
+ * period whose RK4 steps gave a non-finite state (its end state is row k + 1; the run stops). */
+static int quadrotor_feedback_run(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
+    const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX], const quadrotor_real u_ref[QUADROTOR_NU],
+    const quadrotor_real u_min[QUADROTOR_NU], const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out)
+{
+  quadrotor_real e[QUADROTOR_NX], u[QUADROTOR_NU], v[QUADROTOR_NV];
+  int i, j, k, s, first = QUADROTOR_BATCH_DONE;
+  for (i = 0; i < QUADROTOR_NX; ++i) {
+    x_out[i] = x0[i];
+  }
+  for (k = 0; k < n_periods && first == QUADROTOR_BATCH_DONE; ++k) {
+    const quadrotor_real *xk = x_out + (long)k * QUADROTOR_NX;
+    quadrotor_real *x_next = x_out + (long)(k + 1) * QUADROTOR_NX;
+    int nonfinite = 0;
+    for (j = 0; j < QUADROTOR_NX; ++j) {
+      e[j] = xk[j] - x_ref[j];
+    }
+    /* u = clip(u_ref - K e, u_min, u_max); K e summed in the order of the state index. */
+    for (i = 0; i < QUADROTOR_NU; ++i) {
+      quadrotor_real ke = K[i * QUADROTOR_NX] * e[0];
+      for (j = 1; j < QUADROTOR_NX; ++j) {
+        ke += K[i * QUADROTOR_NX + j] * e[j];
+      }
+      u[i] = fmin(fmax(u_ref[i] - ke, u_min[i]), u_max[i]);
+    }
+    quadrotor_input_stage_p(u, p, v);
+    quadrotor_rk4_p(xk, v, dt, p, x_next);
+    for (s = 1; s < n_sub; ++s) {
+      nonfinite |= quadrotor_rk4_p(x_next, v, dt, p, x_next);
+    }
+    for (j = 0; j < QUADROTOR_NX; ++j) {
+      nonfinite |= !isfinite(x_next[j]);
+    }
+    if (nonfinite) {
+      first = k;
+    }
+  }
+  return first;
+}
+
+int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
+                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX],
+                          const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
+                          const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status)
+{
+  int i, result;
+  if (!x0 || !K || !x_ref || !u_ref || !u_min || !u_max || !x_out || !status) {
+    result = QUADROTOR_ERR_NULL;
+  } else if (n < 0 || n_periods < 0 || n_sub < 1) {
+    result = QUADROTOR_ERR_N_STEPS;
+  } else if (quadrotor_dt_invalid(dt)) {
+    result = QUADROTOR_ERR_DT;
+  } else {
+    result = quadrotor_params_check_all(n, p);
+  }
+  if (result == QUADROTOR_OK) {
+#ifdef _OPENMP
+#pragma omp parallel for schedule(static)
+#endif
+    for (i = 0; i < n; ++i) {
+      status[i] = quadrotor_feedback_run(x0 + (long)i * QUADROTOR_NX, p ? p + i : &quadrotor_params_default, n_periods, n_sub, dt,
+                                   K, x_ref, u_ref, u_min, u_max, x_out + (long)(i) * (n_periods + 1) * QUADROTOR_NX);
+    }
+  }
+  return result;
+}

@@ -74,6 +74,7 @@ typedef double quadrotor_real;
 #define QUADROTOR_ERR_DT        2 /* dt is not a finite number > 0 */
 #define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 */
 #define QUADROTOR_ERR_NONFINITE 4 /* a computed state is NaN or infinite */
+#define QUADROTOR_ERR_PARAMS    5 /* a runtime parameter set fails P_params_check */
 
 /* Actuator limits (the model itself clamps nothing: inputs beyond them are extrapolated).
  * QUADROTOR_OMEGA_MAX: the steady rotor speed at QUADROTOR_V_NOM against the propeller,
@@ -147,6 +148,119 @@ int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
  *   k is the index of the first row >= 1 with a non-finite element, minus one.
  * Other codes: nothing is written. */
 int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, quadrotor_real *x_out);
+
+/* ---- Runtime parameters: the same functions with the parameters as an argument ----------------
+ * Each quadrotor_<name>_p computes what quadrotor_<name> computes, with every model parameter read from
+ * a quadrotor_params struct instead of built in.  At quadrotor_params_default the results equal those of
+ * the built-in functions bit for bit (the same operations in the same order; the compiler folds
+ * only parameter-only subexpressions, to the same IEEE result).  The built-in forms stay the
+ * fastest.  A struct filled by hand should pass quadrotor_params_check: the model evaluates any
+ * numbers it is given (a negative mass gives finite, meaningless states).
+ *
+ * quadrotor_params: one field per parameter of f, named as in model.json's "model_parameters", in
+ * that order, SI units.  Every field is a quadrotor_real, so the struct has no padding and an array of
+ * n structs is the same memory as an (n x QUADROTOR_NP) row-major array of quadrotor_real (quadrotor.c checks
+ * sizeof at compile time).  QUADROTOR_PARAM_<name> (the field's name, case kept) is the index of
+ * each field in that order, and the column of quadrotor_jacobian_params. */
+#define QUADROTOR_NP 9 /* number of runtime parameters */
+#define QUADROTOR_PARAM_Ix        0 /* Ix [kg*m^2]: inertia about x_B */
+#define QUADROTOR_PARAM_Iy        1 /* Iy [kg*m^2]: inertia about y_B */
+#define QUADROTOR_PARAM_Iz        2 /* Iz [kg*m^2]: inertia about z_B */
+#define QUADROTOR_PARAM_J_rot     3 /* J_rot [kg*m^2]: rotating inertia of one rotor, Jr + propeller J */
+#define QUADROTOR_PARAM_b         4 /* b [N*s^2]: thrust factor per (rad/s)^2, eq. (16) with n in rev/s */
+#define QUADROTOR_PARAM_d         5 /* d [N*m*s^2]: drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s */
+#define QUADROTOR_PARAM_g         6 /* g [m/s^2]: gravitational acceleration */
+#define QUADROTOR_PARAM_l         7 /* l [m]: arm length, rotor axis to centre of mass */
+#define QUADROTOR_PARAM_m         8 /* m [kg]: vehicle mass */
+
+typedef struct {
+  quadrotor_real Ix; /* [kg*m^2] inertia about x_B */
+  quadrotor_real Iy; /* [kg*m^2] inertia about y_B */
+  quadrotor_real Iz; /* [kg*m^2] inertia about z_B */
+  quadrotor_real J_rot; /* [kg*m^2] rotating inertia of one rotor, Jr + propeller J */
+  quadrotor_real b; /* [N*s^2] thrust factor per (rad/s)^2, eq. (16) with n in rev/s */
+  quadrotor_real d; /* [N*m*s^2] drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s */
+  quadrotor_real g; /* [m/s^2] gravitational acceleration */
+  quadrotor_real l; /* [m] arm length, rotor axis to centre of mass */
+  quadrotor_real m; /* [kg] vehicle mass */
+} quadrotor_params;
+
+/* The parameter file's values (those built into quadrotor_dynamics, quadrotor_step, ...). */
+extern const quadrotor_params quadrotor_params_default;
+
+/* params_check: QUADROTOR_OK if *p is a physical parameter set, else QUADROTOR_ERR_PARAMS
+ * (QUADROTOR_ERR_NULL for p == NULL).  The rules of the Python checker check_parameter_vector
+ * (codegen/functions.py): every field finite;
+ *   Ix > 0
+ *   Iy > 0
+ *   Iz > 0
+ *   J_rot >= 0
+ *   b > 0
+ *   d > 0
+ *   g > 0
+ *   l > 0
+ *   m > 0
+ * and the triangle inequality of principal inertias: Iy + Iz >= Ix, Ix + Iz >= Iy, Ix + Iy >= Iz.
+ */
+int quadrotor_params_check(const quadrotor_params *p);
+
+/* The _p forms.  Arguments and return codes as those of the built-in twin, plus p (not NULL);
+ * the checks run in this order: QUADROTOR_ERR_NULL (p included), QUADROTOR_ERR_PARAMS
+ * (quadrotor_params_check fails; nothing is written), then the twin's own (QUADROTOR_ERR_N_STEPS,
+ * QUADROTOR_ERR_DT, QUADROTOR_ERR_NONFINITE). */
+int quadrotor_dynamics_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
+                   quadrotor_real xdot[QUADROTOR_NX]);
+int quadrotor_step_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, const quadrotor_params *p,
+               quadrotor_real x_next[QUADROTOR_NX]);
+int quadrotor_jacobian_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
+                   quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
+int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p,
+                   quadrotor_real *x_out);
+
+/* jacobian_params: dxdot_dp = d xdot / d p, (12x9) row-major,
+ * dxdot_dp[QUADROTOR_STATE_<s> * QUADROTOR_NP + QUADROTOR_PARAM_<q>] = d(ds/dt) / dq, columns in the
+ * quadrotor_params field order, exact (algorithmic differentiation; the unit of each entry is that of
+ * the state's derivative divided by the parameter's).  Returns QUADROTOR_OK, QUADROTOR_ERR_NULL or
+ * QUADROTOR_ERR_PARAMS. */
+int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
+                        quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP]);
+
+/* ---- Batches: n trajectories in one call ---------------------------------------------------------
+ * Reentrant, no allocation.  Compiled with -fopenmp the trajectories run in parallel (one
+ * trajectory per iteration of an OpenMP loop, so the results do not depend on the threads);
+ * without it, plain C99.  p is an array of n parameter sets (p[i] for trajectory i), or NULL
+ * for quadrotor_params_default for all.
+ * status[i]: QUADROTOR_BATCH_DONE (-1) if trajectory i ran to the end with finite states, else the
+ * index k of the first step (simulate_batch) or control period (simulate_feedback) whose end
+ * state was NaN or infinite.  That trajectory stops there: its rows 0..k are valid, row k + 1
+ * holds the non-finite state and its later rows are not written; the others go on.
+ * Return: QUADROTOR_OK (whatever the status entries), or an argument error, with nothing written:
+ * QUADROTOR_ERR_NULL, QUADROTOR_ERR_N_STEPS (n < 0, a step or period count < 0, or n_sub < 1),
+ * QUADROTOR_ERR_DT, QUADROTOR_ERR_PARAMS (some p[i] fails quadrotor_params_check). */
+#define QUADROTOR_BATCH_DONE (-1) /* status[i] of a trajectory that finished with finite states */
+
+/* simulate_batch: n open-loop runs of quadrotor_simulate_p.
+ *   x0     (n x 12) row-major initial states
+ *   u      (n x n_steps x 4) row-major; u[(i * n_steps + k) * QUADROTOR_NU + j] held over step k of run i
+ *          (may be NULL if n_steps == 0)
+ *   dt     [s] RK4 step (QUADROTOR_SUBSTEPS sub-steps each, as quadrotor_step)
+ *   x_out  (n x (n_steps + 1) x 12) row-major; x_out[(i * (n_steps + 1) + k) * QUADROTOR_NX + s]
+ *   status (n) see above */
+int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
+                       const quadrotor_params *p, quadrotor_real *x_out, int *status);
+
+/* simulate_feedback: n runs in closed loop under the saturated linear feedback
+ *   u = min(max(u_ref - K (x - x_ref), u_min), u_max)   (element-wise)
+ * evaluated at each control instant and held over n_sub RK4 steps of dt [s] (a control period
+ * of n_sub dt), the input stage once per period.
+ *   x0     (n x 12) row-major          K ((4x12) row-major, [input unit / state unit])
+ *   x_ref  (12), u_ref, u_min, u_max (4) shared by all runs
+ *   x_out  (n x (n_periods + 1) x 12) row-major: the state at each control instant, row 0 = x0
+ *   status (n) see above (the index of the control period) */
+int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
+                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX],
+                          const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
+                          const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status);
 
 #ifdef __cplusplus
 }

@@ -496,7 +496,7 @@ def test_infeasible_vehicle_builds_without_trim(tmp_path, compiler):
     assert f"hover needs {needed:.4g} V" in result.no_hover
     header, source = (out / "quadrotor.h").read_text(), (out / "quadrotor.c").read_text()
     assert "No hover trim" in header and f"hover needs {needed:.4g} V on motor 1" in header
-    assert "extern const" not in header and "const quadrotor_real quadrotor_trim" not in source
+    assert "extern const quadrotor_real quadrotor_trim" not in header and "const quadrotor_real quadrotor_trim" not in source
     assert "QUADROTOR_MAX_STABLE_DT is not defined" in header
     proc = subprocess.run([compiler, *WARNING_FLAGS, "-Wconversion", "-c", str(out / "quadrotor.c"), "-o",
                            str(tmp_path / "q.o")], capture_output=True, text=True)

@@ -1,0 +1,164 @@
+"""Batched rollouts in the generated C: P_simulate_batch and P_simulate_feedback.
+
+Each trajectory of a batch runs the operations of P_simulate_p (or the closed loop) on its own,
+so a batch equals the single-trajectory calls bit for bit, whatever the threads (Python
+threads or OpenMP).  The closed loop equals the CasADi ``map`` backend of the Monte Carlo study
+bit for bit in double: the same RK4 on the same graph (dynamics_p), K (x - x_ref) summed in the
+order of the state index as CasADi's mtimes sums it, and fmin/fmax for the clip.
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+from quadgen.codegen.c_runtime import BATCH_DONE, CModel
+from quadgen.codegen.compiled import compile_functions
+from quadgen.codegen.linearize import linearize
+from quadgen.codegen.trim import solve_trim
+from quadgen.sims import montecarlo as mc
+
+
+@pytest.fixture(scope="module")
+def design(paper_params):
+    return mc.nominal_design(paper_params, 0.01)
+
+
+@pytest.fixture(scope="module")
+def cmodel(design):
+    fns = design.functions
+    trim = solve_trim(fns)
+    return compile_functions(fns, trim, linearize(fns, trim))
+
+
+def _samples(design, n, seed=3):
+    """n perturbed vehicles (m, Ix within 20 %) from tilted, offset initial states."""
+    fns = design.functions
+    names = fns.parameter_names
+    rng = np.random.default_rng(seed)
+    params = np.tile(fns.default_parameters, (n, 1))
+    params[:, names.index("m")] *= rng.uniform(0.8, 1.2, n)
+    params[:, names.index("Ix")] *= rng.uniform(0.9, 1.1, n)
+    x0s = np.tile(design.x_ref, (n, 1))
+    x0s[:, :6] += rng.uniform(-0.3, 0.3, (n, 6))
+    x0s[:, 6:8] += rng.uniform(-math.radians(12), math.radians(12), (n, 2))
+    return x0s, params
+
+
+def test_simulate_batch_equals_single_runs_for_any_threads(design, cmodel):
+    x0s, params = _samples(design, 7)
+    rng = np.random.default_rng(4)
+    steps, dt = 60, 1e-3
+    us = design.u_ref * rng.uniform(0.97, 1.03, (7, steps, cmodel.nu))
+    states, status = cmodel.simulate_batch(x0s, us, dt, params, threads=1)
+    assert states.shape == (7, steps + 1, cmodel.nx) and list(status) == [BATCH_DONE] * 7
+    for i in range(7):
+        np.testing.assert_array_equal(states[i], cmodel.simulate_p(x0s[i], us[i], dt, params[i]))
+    for threads in (2, 3, 7):
+        again, st = cmodel.simulate_batch(x0s, us, dt, params, threads=threads)
+        np.testing.assert_array_equal(again, states)
+        np.testing.assert_array_equal(st, status)
+    # params=None: the default for all, which is the built-in simulate.
+    states, _ = cmodel.simulate_batch(x0s, us, dt)
+    np.testing.assert_array_equal(states[2], cmodel.simulate(x0s[2], us[2], dt))
+
+
+def test_a_diverging_trajectory_stops_and_the_others_go_on(design, cmodel):
+    x0s, params = _samples(design, 4)
+    steps = 30
+    us = np.tile(design.u_ref, (4, steps, 1))
+    us[1, 7, 2] = np.nan  # run 1: a NaN input over step 7
+    states, status = cmodel.simulate_batch(x0s, us, 1e-3, params, threads=2)
+    assert list(status) == [BATCH_DONE, 7, BATCH_DONE, BATCH_DONE]
+    assert np.all(np.isfinite(states[1, :8])) and not np.all(np.isfinite(states[1, 8]))
+    assert np.all(np.isnan(states[1, 9:]))  # not written by the C: NaN
+    np.testing.assert_array_equal(states[2], cmodel.simulate_p(x0s[2], us[2], 1e-3, params[2]))
+    x0s[3, 0] = np.inf  # closed loop: a non-finite start gives period 0
+    states, status = cmodel.simulate_feedback(x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max,
+                                              1e-3, 5, 10, params)
+    assert list(status) == [BATCH_DONE, BATCH_DONE, BATCH_DONE, 0]
+
+
+def test_simulate_feedback_equals_a_python_loop_and_the_casadi_backend(design, cmodel):
+    fns = design.functions
+    x0s, params = _samples(design, 5)
+    n_sub, periods, dt = 4, 50, 2.5e-3
+    states, status = cmodel.simulate_feedback(x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max,
+                                              dt, n_sub, periods, params, threads=2)
+    assert list(status) == [BATCH_DONE] * 5
+    for i in (0, 3):
+        x = x0s[i].copy()
+        for k in range(periods):
+            e = x - design.x_ref
+            ke = np.array([_ordered_dot(design.K[j], e) for j in range(fns.model.nu)])
+            u = np.fmin(np.fmax(design.u_ref - ke, design.u_min), design.u_max)
+            for _ in range(n_sub):
+                x = cmodel.step_p(x, u, dt, params[i])
+            np.testing.assert_array_equal(states[i, k + 1], x)
+    ref, first = mc.rollout_feedback(fns, x0s, params, design.K, design.x_ref, design.u_ref, design.u_min,
+                                     design.u_max, dt, n_sub, periods, threads=2, backend="casadi")
+    assert list(first) == [-1] * 5
+    np.testing.assert_array_equal(states, ref)
+    assert np.max(np.abs(states[:, -1] - states[:, 0])) > 1e-2  # the loop moved the vehicles
+
+
+def _ordered_dot(row, e):
+    """sum_j row[j] e[j], left to right from j = 0 (the C's and CasADi's order)."""
+    acc = row[0] * e[0]
+    for j in range(1, len(e)):
+        acc = acc + row[j] * e[j]
+    return acc
+
+
+def test_montecarlo_backend_is_the_c_batch_and_thread_independent(design):
+    fns = design.functions
+    x0s, params = _samples(design, 6, seed=9)
+    args = (design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, 0.005, 2, 40)
+    one, first1 = mc.rollout_feedback(fns, x0s, params, *args, threads=1)
+    two, first2 = mc.rollout_feedback(fns, x0s, params, *args, threads=2)
+    np.testing.assert_array_equal(one, two)
+    np.testing.assert_array_equal(first1, first2)
+    ref, first = mc.rollout_feedback(fns, x0s, params, *args, threads=2, backend="casadi")
+    np.testing.assert_array_equal(one, ref)
+    np.testing.assert_array_equal(first1, first)
+
+
+def test_openmp_build_gives_the_same_trajectories(design, cmodel, tmp_path):
+    """With -fopenmp the C loop over the trajectories is parallel; one trajectory per iteration,
+    so the result is that of the plain C99 build."""
+    from quadgen.codegen.c_code import generate_c
+
+    fns = design.functions
+    sources = generate_c(fns, None, None, "not needed here")
+    (tmp_path / sources.header_name).write_text(sources.header)
+    (tmp_path / sources.source_name).write_text(sources.source)
+    omp = CModel(tmp_path / sources.source_name, "quadrotor", "double", cmodel.nx, cmodel.nu, ("-fopenmp",),
+                 n_params=len(fns.parameter_names))
+    assert "gomp" in " ".join(_linked(omp.library_path))
+    x0s, params = _samples(design, 9)
+    args = (design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, 2e-3, 3, 40)
+    want, st = cmodel.simulate_feedback(x0s, *args, params=params, threads=1)
+    got, st_omp = omp.simulate_feedback(x0s, *args, params=params, threads=1)  # one call: OpenMP splits it
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(st_omp, st)
+
+
+def _linked(library) -> list[str]:
+    import subprocess
+
+    return subprocess.run(["ldd", str(library)], capture_output=True, text=True, check=True).stdout.split()
+
+
+def test_batch_argument_errors(design, cmodel):
+    x0s, params = _samples(design, 3)
+    us = np.tile(design.u_ref, (3, 5, 1))
+    bad = params.copy()
+    bad[1, design.functions.parameter_names.index("m")] = -1.0
+    with pytest.raises(Exception, match="P_params_check"):
+        cmodel.simulate_batch(x0s, us, 1e-3, bad)
+    with pytest.raises(Exception, match="error code 2"):
+        cmodel.simulate_batch(x0s, us, -1e-3, params)
+    with pytest.raises(ValueError):
+        cmodel.simulate_batch(x0s, us[:, :, :2], 1e-3, params)
+    with pytest.raises(Exception, match="error code 3"):
+        cmodel.simulate_feedback(x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, 1e-3, 0, 5)

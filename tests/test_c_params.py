@@ -1,0 +1,193 @@
+"""The generated C's runtime parameters: P_params, P_params_check and the ``_p`` forms.
+
+Bit identity.  At ``P_params_default`` each ``_p`` function performs the operations of its
+built-in twin in the same order and the same precision; the twin's parameter-only
+subexpressions (``b*l``, ``1/m``) are folded by the compiler, which rounds each operation as
+the run-time instruction does (IEEE, FLT_EVAL_METHOD 0 on x86-64, no contraction under
+-std=c99).  So double and float results are equal bit for bit.  Against CasADi's ``dynamics_p``,
+``step_p`` and ``jacobian_params`` the double C is bit-identical as well: it is emitted from
+those graphs, and CasADi evaluates them in double with the same libm (tests/test_c_code.py
+makes the same argument for the built-in forms).  Against a model regenerated from a file with
+the changed values the agreement is to rounding, with the bound of
+tests/test_runtime_parameters.py (CasADi folds the constants there and re-associates).
+"""
+
+import numpy as np
+import pytest
+
+from conftest import ALL_CONFIGURATIONS, config_id
+from quadgen.codegen.compiled import compile_functions
+from quadgen.codegen.functions import build_functions, check_parameter_vector
+from quadgen.codegen.linearize import linearize
+from quadgen.codegen.trim import limit_violation, solve_trim
+from quadgen.model import build_model
+from quadgen.model.errors import QuadgenError
+from test_casadi import random_point
+from test_runtime_parameters import CHANGES, DT, EPS, assert_equal_to_rounding, term_scale
+
+FLOAT_EPS = float(np.finfo(np.float32).eps)
+# Float C against CasADi (double): float32 rounding through chains of ~100 operations, the
+# bound of tests/test_c_code.py (64 eps_f relative to the term scale).
+FLOAT_RTOL = 64 * FLOAT_EPS
+CONFIGS = [dict(c, real=r) for c in ALL_CONFIGURATIONS for r in ("double", "float")]
+
+
+def cfg_id(c):
+    return f"{config_id(c)}-{c['real']}"
+
+
+@pytest.fixture(scope="module")
+def compiled(paper_params):
+    cache = {}
+
+    def make(**options):
+        key = tuple(sorted(options.items()))
+        if key not in cache:
+            fns = build_functions(build_model(paper_params.replace(**options)))
+            trim = solve_trim(fns)
+            no_hover = limit_violation(fns.model.params, trim)
+            c = (compile_functions(fns, None, None, no_hover) if no_hover else
+                 compile_functions(fns, trim, linearize(fns, trim)))
+            cache[key] = (fns, c)
+        return cache[key]
+
+    return make
+
+
+def _changed(paper_params, config):
+    """A model regenerated from the file with some values changed, and its p."""
+    base = {k: v for k, v in config.items() if k != "real"}
+    changes = dict(CHANGES[config["inputs"]], **({"L": 3e-4} if config["inductance"] else {}))
+    other = build_functions(build_model(paper_params.replace(**config, **changes)))
+    return other, other.default_parameters, base
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
+def test_p_forms_at_the_default_equal_the_built_in_forms_bit_for_bit(compiled, config):
+    fns, c = compiled(**config)
+    p = c.params_default
+    np.testing.assert_array_equal(p, fns.default_parameters.astype(c.dtype))  # the struct's field order
+    rng = np.random.default_rng(5)
+    for _ in range(20):
+        x, u = random_point(fns.model, rng)
+        np.testing.assert_array_equal(c.dynamics_p(x, u, p), c.dynamics(x, u))
+        np.testing.assert_array_equal(c.step_p(x, u, DT, p), c.step(x, u, DT))
+        for got, want in zip(c.jacobian_p(x, u, p), c.jacobian(x, u)):
+            np.testing.assert_array_equal(got, want)
+    # 100 steps of 10 us: inside the stability limit of the fastest pole (the inductance's).
+    useq = np.tile(u, (100, 1)) * np.linspace(0.99, 1.01, 100)[:, None]
+    np.testing.assert_array_equal(c.simulate_p(x, useq, 1e-5, p), c.simulate(x, useq, 1e-5))
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
+def test_p_forms_with_changed_parameters(paper_params, compiled, config):
+    """Equal to CasADi's p-forms at those parameters (bit for bit in double), and to a model
+    regenerated from a file with those values to rounding."""
+    fns, c = compiled(**config)
+    other, p, _ = _changed(paper_params, config)
+    assert np.count_nonzero(p != fns.default_parameters) >= 4
+    double = config["real"] == "double"
+    rng = np.random.default_rng(8)
+    for _ in range(5):
+        x, u = random_point(fns.model, rng)
+        if not double:  # the point the float C sees
+            x, u = x.astype(np.float32).astype(float), u.astype(np.float32).astype(float)
+        pc = p.astype(c.dtype).astype(float)
+        pairs = [(c.dynamics_p(x, u, p), fns.dynamics_p(x, u, pc), other.dynamics(x, u), fns.dynamics_p, "xdot", None),
+                 (c.step_p(x, u, DT, p), fns.step_p(x, u, DT, pc), other.step(x, u, DT), fns.step_p, "x_next", DT)]
+        A, B = c.jacobian_p(x, u, p)
+        A_ca, B_ca = fns.jacobian_p(x, u, pc)
+        A_o, B_o = other.jacobian(x, u)
+        pairs += [(A, A_ca, A_o, fns.jacobian_p, "A", None), (B, B_ca, B_o, fns.jacobian_p, "B", None)]
+        for got, casadi_p, regenerated, fn, name, dt in pairs:
+            got = np.asarray(got, float)
+            casadi_p = np.array(casadi_p).reshape(got.shape)
+            scale = term_scale(fn, name, x, u, pc, dt=dt)  # column-major, as assert_equal_to_rounding
+            if double:
+                np.testing.assert_array_equal(got, casadi_p)
+                assert_equal_to_rounding(got, np.array(regenerated).reshape(got.shape), fn, scale)
+            else:
+                excess = np.abs(got - casadi_p).ravel(order="F") - FLOAT_RTOL * scale
+                assert np.all(excess <= 0), (name, np.max(excess))
+        J = c.jacobian_params(x, u, p)
+        J_ca = np.array(fns.jacobian_params(x, u, pc))
+        if double:
+            np.testing.assert_array_equal(J, J_ca)
+        else:
+            scale = term_scale(fns.dynamics_p, "xdot", x, u, pc)
+            assert np.all(np.abs(J - J_ca) * np.abs(pc) <= FLOAT_RTOL * scale[:, None])
+
+
+@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+def test_jacobian_params_against_central_differences(compiled, config):
+    """Central differences of the C's dynamics_p, with the error bound of
+    tests/test_runtime_parameters.py (truncation 4 eps^(2/3) S plus rounding n eps^(2/3) S)."""
+    fns, c = compiled(**config, real="double")
+    p = c.params_default
+    x, u = random_point(fns.model, np.random.default_rng(12))
+    J = c.jacobian_params(x, u, p)
+    fd = np.empty_like(J)
+    for k in range(len(p)):
+        h = EPS ** (1 / 3) * abs(p[k])
+        e = np.zeros_like(p)
+        e[k] = h
+        fd[:, k] = (c.dynamics_p(x, u, p + e) - c.dynamics_p(x, u, p - e)) / (2 * h)
+    scale = term_scale(fns.dynamics_p, "xdot", x, u, p)
+    tol = (4 + fns.dynamics_p.n_instructions()) * EPS ** (2 / 3) * scale
+    assert np.all(np.abs(J - fd) * np.abs(p) <= tol[:, None])
+    assert np.all(np.max(np.abs(J) * np.abs(p), axis=0) > 1e3 * tol.min())  # every column is moved
+
+
+def _checker_cases(fns):
+    """Parameter vectors at and around every rule of check_parameter_vector."""
+    names = fns.parameter_names
+    p0 = fns.default_parameters
+    cases = [p0]
+    for k, name in enumerate(names):
+        for value in (0.0, -abs(p0[k]), np.nan, np.inf, -np.inf, 2 * p0[k], 1e-30):
+            p = p0.copy()
+            p[k] = value
+            cases.append(p)
+    i = {n: names.index(n) for n in ("Ix", "Iy", "Iz")}
+    for big, a, b in (("Ix", "Iy", "Iz"), ("Iy", "Ix", "Iz"), ("Iz", "Ix", "Iy")):
+        for excess in (1.0 + 1e-9, 1.0, 1.0 - 1e-9):  # just beyond, on and just inside the limit
+            p = p0.copy()
+            p[i[big]] = (p[i[a]] + p[i[b]]) * excess
+            cases.append(p)
+    return cases
+
+
+@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+def test_params_check_mirrors_the_python_checker(compiled, config):
+    fns, c = compiled(**config, real="double")
+    refused = 0
+    for p in _checker_cases(fns):
+        try:
+            check_parameter_vector(fns.model, p)
+            python_ok = True
+        except QuadgenError:
+            python_ok = False
+        refused += not python_ok
+        assert c.params_check(p) == (0 if python_ok else 5), dict(zip(fns.parameter_names, p))
+        if not python_ok:
+            x, u = random_point(fns.model, np.random.default_rng(1))
+            with pytest.raises(QuadgenError, match="P_params_check"):
+                c.step_p(x, u, DT, p)
+    assert refused > 4 * len(fns.parameter_names)  # the cases reach the rules
+
+
+def test_p_struct_layout_and_header(compiled):
+    """The struct's fields are model.parameters in order, with units; P_NP and the index macros."""
+    fns, c = compiled(rotation="exact", inputs="voltage", frame="x", inductance=True, real="double")
+    from quadgen.codegen.c_code import generate_c
+
+    header = generate_c(fns, None, None, "test").header
+    struct = header[header.index("typedef struct {"):header.index("} quadrotor_params;")]
+    fields = [line.split()[1].rstrip(";") for line in struct.splitlines()[1:]]
+    assert fields == list(fns.parameter_names)
+    for q in fns.model.parameters:
+        assert f"quadrotor_real {q.name}; /* [{q.unit or '-'}] {q.description} */" in struct
+    assert f"#define QUADROTOR_NP {len(fns.parameter_names)} " in header
+    for k, name in enumerate(fns.parameter_names):
+        assert f"#define QUADROTOR_PARAM_{name:<8} {k:2d} " in header
+    assert c.n_params == len(fns.parameter_names)
