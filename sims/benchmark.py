@@ -45,6 +45,12 @@ CORTEX_M4F = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=ha
 TARGET_SIM_SPEEDUP = 200.0
 TARGET_STEP_RATIO = 1.0  # generated P_step against the expert hand-written RK4
 TARGET_FLOAT_RATIO = 0.7  # the float build's step against the double hand-written RK4
+TARGET_P_RATIO = 1.3  # P_step_p (parameters from a struct) against the built-in P_step
+TARGET_BATCH_SPEEDUP = 25.0  # P_simulate_feedback against CasADi map (thread) over the same work
+TARGET_BATCH_SCALING = 1.8  # the C batch from 1 to 2 threads
+# The batch rows: the issue asks for 10,000 trajectories x 1,000 steps; the default bench runs
+# a tenth of the steps times a fifth of the trajectories (per vehicle-step the work is the same).
+BATCH_TRAJECTORIES, BATCH_STEPS = 2_000, 500
 # The C step rows: every step function in its own translation unit, the same flags for all, no
 # LTO, each called through a function pointer (sims/bench/bench_step.c).
 C_BENCH_FLAGS = ("-O3",)
@@ -137,11 +143,13 @@ def _footprint(cc: str, source: Path, flags, workdir: Path, prefix: str, size_to
     return text, step_bytes, stack
 
 
-def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, progress=print) -> BenchReport:
+def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, progress=print,
+                  batch: tuple[int, int] = (BATCH_TRAJECTORIES, BATCH_STEPS)) -> BenchReport:
     """Measure everything in the module docstring; returns the report (see ``table()``).
 
     The C step rows time ``repeats`` x ``steps`` steps of each function, in rounds of at most
-    ``ROUND_STEPS`` that alternate between them; each row is the best round.
+    ``ROUND_STEPS`` that alternate between them; each row is the best round.  ``batch`` is
+    (trajectories, steps) of the batch rows.
     """
     from quadgen.codegen.build import build
     from quadgen.codegen.c_runtime import CModel, c_compiler
@@ -175,10 +183,15 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
         gen_ns, hand_ns, agree = float(out["generated"]), float(out["hand"]), float(out["agreement"])
         float_ns = float(out["generated_float"])
+        p_ns = float(out["generated_p"])
         flags = " ".join(C_BENCH_FLAGS)
         report.add(f"C: generated quadrotor_step ({flags})", gen_ns, "ns/step", f"{gen_ns / hand_ns:.3f} x hand-written")
         report.add(f"C: generated float step ({flags})", float_ns, "ns/step", f"{float_ns / hand_ns:.3f} x hand-written",
                    "the float build (prefix quadrotor_float), double hand-written as baseline")
+        report.add(f"C: generated quadrotor_step_p ({flags})", p_ns, "ns/step", f"{p_ns / gen_ns:.3f} x quadrotor_step",
+                   "parameters from a quadrotor_params struct (the default: same result bit for bit)")
+        report.checks.append((f"step_p <= {TARGET_P_RATIO:g} x the built-in step", p_ns <= TARGET_P_RATIO * gen_ns,
+                              f"{p_ns:.1f} vs {gen_ns:.1f} ns, {p_ns / gen_ns:.3f} x"))
         report.add(f"C: expert hand-written RK4 ({flags})", hand_ns, "ns/step", "1 (baseline)",
                    f"trajectories agree to {agree:.1e} relative")
         report.checks.append((f"generated step <= {TARGET_STEP_RATIO:.2f} x the hand-written RK4",
@@ -237,6 +250,9 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         report.checks.append((f"C simulate >= {TARGET_SIM_SPEEDUP:g} x per-step casadi.Function", speedup >= TARGET_SIM_SPEEDUP,
                               f"{speedup:.0f} x the DM-chained call, {casadi_np_ns / sim_ns:.0f} x the NumPy-storing loop"))
 
+        progress(f"bench: batched closed-loop rollouts, {batch[0]:,} x {batch[1]:,} steps ...")
+        _batch_rows(report, fns, trim, result.linear, cmodel_p(gen, fns), *batch)
+
         progress("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
         _study(report, params, fns, cmodel, simulate, thrust_schedule)
 
@@ -267,6 +283,74 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         else:
             report.add("Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
     return report
+
+
+def cmodel_p(folder: Path, fns):
+    """The folder's C with its _p and batch functions bound."""
+    from quadgen.codegen.c_runtime import CModel
+
+    return CModel.from_folder(folder)
+
+
+def _batch_rows(report: BenchReport, fns, trim, lin, cmodel, n: int = BATCH_TRAJECTORIES,
+                steps: int = BATCH_STEPS) -> None:
+    """P_simulate_feedback on n vehicles x steps RK4 steps (one step per control period) against
+    CasADi's map (thread) of the same closed loop and a Python loop of single-trajectory calls."""
+    from quadgen.sims import montecarlo as mc
+
+    dt = 1e-3
+    design = mc.nominal_design(fns.model.params, dt)
+    rng = np.random.default_rng(1)
+    x0s = np.tile(design.x_ref, (n, 1))
+    x0s[:, :6] += rng.uniform(-0.2, 0.2, (n, 6))
+    params = np.tile(fns.default_parameters, (n, 1)) * rng.uniform(0.95, 1.05, (n, len(fns.parameter_names)))
+    args = (design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, dt, 1, steps)
+    work = n * steps
+
+    def timed(fn, repeats=2):
+        best = np.inf
+        for _ in range(repeats):
+            t0 = time.perf_counter()
+            out = fn()
+            best = min(best, time.perf_counter() - t0)
+        return best, out
+
+    t1, (s1, _) = timed(lambda: cmodel.simulate_feedback(x0s, *args, params=params, threads=1))
+    t2, (s2, _) = timed(lambda: cmodel.simulate_feedback(x0s, *args, params=params, threads=2))
+    same = bool(np.array_equal(s1, s2))
+    n_ca = max(1, n // 4)  # CasADi: a quarter of the vehicles (the same work per vehicle-step)
+    tc, (sc, _) = timed(lambda: mc.rollout_feedback(fns, x0s[:n_ca], params[:n_ca], *args, threads=2,
+                                                      backend="casadi"), repeats=1)
+    agree = bool(np.array_equal(sc, s1[:n_ca]))
+    n_loop = max(1, n // 4)
+    u_seq = np.tile(design.u_ref, (steps, 1))
+
+    def python_loop():
+        for i in range(n_loop):  # open loop: the single-trajectory simulate has no feedback
+            cmodel.simulate_p(x0s[i], u_seq, dt, params[i])
+
+    tl, _ = timed(python_loop, repeats=1)
+    ns = lambda t, w: t / w * 1e9  # noqa: E731
+    c1, c2, ca_ns, loop_ns = ns(t1, work), ns(t2, work), ns(tc, n_ca * steps), ns(tl, n_loop * steps)
+    scaled = f"{n:,} x {steps:,}" + ("" if (n, steps) == (10_000, 1_000) else " (scaled down from 10,000 x 1,000)")
+    report.add("C batch: simulate_feedback, 1 thread", c1, "ns/veh-step", "1 (baseline)", scaled)
+    report.add("C batch: simulate_feedback, 2 threads", c2, "ns/veh-step", f"{c1 / c2:.2f} x 1 thread",
+               f"identical to 1 thread: {same}")
+    report.add("CasADi map (thread, 2) of the same loop", ca_ns, "ns/veh-step", f"{ca_ns / c2:.1f} x slower than C 2 thr",
+               f"{n_ca:,} vehicles; C equals it bit for bit: {agree}")
+    report.add("Python loop of C simulate_p", loop_ns, "ns/veh-step", f"{loop_ns / c1:.2f} x the 1-thread batch",
+               f"{n_loop:,} single-trajectory calls (open loop)")
+    report.checks.append((f"C batch >= {TARGET_BATCH_SPEEDUP:g} x CasADi map (both 2 threads)",
+                          ca_ns >= TARGET_BATCH_SPEEDUP * c2, f"{ca_ns / c2:.1f} x"))
+    report.checks.append((f"C batch scales >= {TARGET_BATCH_SCALING:g} x from 1 to 2 threads",
+                          c1 >= TARGET_BATCH_SCALING * c2, f"{c1 / c2:.2f} x"))
+    samples = max(1, n // 10)
+    mc.rollout_feedback(fns, x0s[:1], params[:1], *args[:-1], 1)  # compile (cached) outside the timing
+    for threads in (1, 2):
+        t, _ = timed(lambda: mc.rollout_feedback(fns, x0s[:samples], params[:samples], *args[:-1], 1000,
+                                                 threads=threads), repeats=1)
+        report.add(f"Monte Carlo rollouts (1 s at 1 ms), {threads} thread(s)", samples / t, "samples/s", "",
+                   "the study's rollout backend only (no sampling or statistics)")
 
 
 def _best_wall_time(cmd: list[str], repeats: int = 5) -> float:

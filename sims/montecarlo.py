@@ -128,12 +128,18 @@ def functions_for(plan: "Plan"):
 
 # --- the rollout backend -----------------------------------------------------------------------
 def rollout_feedback(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_max, dt, n_sub, steps,
-                     threads: int = 1):
+                     threads: int = 1, backend: str = "c"):
     """Closed-loop rollouts of n vehicles, each with its own parameters.
 
     Every control period: u = clip(u_ref - K (x - x_ref), u_min, u_max), then ``n_sub`` steps
     of ``dt`` [s], each as the generated ``step`` (and ``P_step``) does it: ``substeps`` RK4
     sub-steps (:func:`quadgen.codegen.functions.rk4_steps`) on ``dynamics_p``.
+
+    The default backend is the generated C's ``P_simulate_feedback`` (compiled once per model
+    into the content-addressed cache, :func:`quadgen.codegen.compiled.compile_functions`); the
+    trajectories are independent, so the result does not depend on ``threads``.  ``backend=
+    "casadi"`` runs the same closed loop as a CasADi ``map`` (the cross-check of
+    tests/test_batch.py: the two agree bit for bit in double).
 
     Parameters
     ----------
@@ -150,6 +156,7 @@ def rollout_feedback(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_ma
         Control periods.
     threads : int
         Evaluation threads.
+    backend : "c" or "casadi"
 
     Returns
     -------
@@ -158,6 +165,37 @@ def rollout_feedback(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_ma
     first_nonfinite : (n,) int array
         Index of the first control instant with a non-finite state, -1 if none.
     """
+    if backend == "casadi":
+        return _rollout_casadi(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_max, dt, n_sub, steps, threads)
+    if backend != "c":
+        raise ValueError(f"rollout backend {backend!r}: expected 'c' or 'casadi'")
+    x0s = np.atleast_2d(np.asarray(x0s, float))
+    n = x0s.shape[0]
+    params = np.atleast_2d(np.asarray(params_matrix, float)).reshape(n, -1)
+    states, status = c_model_for(functions).simulate_feedback(
+        x0s, K, x_ref, u_ref, u_min, u_max, float(dt), int(n_sub), int(steps), params=params, threads=int(threads))
+    # The C's status is the control period k whose end state (row k + 1) first turned non-finite.
+    first = np.where(status >= 0, status + 1, -1).astype(int)
+    return states, first
+
+
+_C_MODELS: dict[int, tuple[object, object]] = {}  # id(functions) -> (functions, CModel), one compile per process
+
+
+def c_model_for(functions):
+    """The generated C of ``functions`` (without trim constants, which the rollouts do not use),
+    compiled into the cache once per process."""
+    key = id(functions)
+    if key not in _C_MODELS or _C_MODELS[key][0] is not functions:
+        from quadgen.codegen.compiled import compile_functions
+
+        _C_MODELS[key] = (functions, compile_functions(functions, None, None,
+                                                       "not solved for the Monte Carlo rollouts, which do not use it"))
+    return _C_MODELS[key][1]
+
+
+def _rollout_casadi(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_max, dt, n_sub, steps, threads):
+    """The closed loop as a CasADi ``map`` over the n vehicles, one call per control period."""
     x0s = np.atleast_2d(np.asarray(x0s, float))
     n, nx = x0s.shape
     key = (id(functions), float(dt), int(n_sub), n, int(threads))

@@ -8,19 +8,23 @@ from quadgen.sims.benchmark import _stack_chain, run_benchmark
 
 
 def test_benchmark_runs_and_baseline_matches(capsys):
-    report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None)
+    report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50))
     table = report.table()
     for row in ("generated quadrotor_step", "generated float step", "hand-written RK4", "casadi.Function step", "CasADi map",
                 "C simulate", "solve_ivp", "quadgen build, end to end", "-Os: object text", "stack",
-                "interpreter start-up", "CLI: quadgen --help", "CLI: quadgen params"):
+                "interpreter start-up", "CLI: quadgen --help", "CLI: quadgen params", "generated quadrotor_step_p",
+                "C batch: simulate_feedback, 2 threads", "CasADi map (thread, 2) of the same loop",
+                "Python loop of C simulate_p", "Monte Carlo rollouts"):
         assert row in table, row
     agreement = float(re.search(r"trajectories agree to ([0-9.e+-]+) relative", table).group(1))
     assert agreement < 1e-10  # 2000 RK4 steps of the same equations in another operation order
     errors = {r.name: r.note for r in report.rows if r.name.startswith("16 s study")}
     cvodes = float(re.search(r"max \|z error\| ([0-9.e+-]+) m", errors["16 s study: quadgen CVODES (rtol 1e-12)"]).group(1))
     assert cvodes < 1e-9
-    # Each target is printed as met or MISSED: step, float step, simulate, build, CLI start-up.
-    assert len(report.checks) == 5
+    # Each target is printed as met or MISSED: step, float step, step_p, batch speed-up and
+    # scaling, simulate, build, CLI start-up.
+    assert len(report.checks) == 8
+    assert "C equals it bit for bit: True" in table and "identical to 1 thread: True" in table
     assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
 
 

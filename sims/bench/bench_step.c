@@ -1,5 +1,7 @@
 /* Time the generated quadrotor_step (double and float builds) against the hand-written RK4.
- * Usage: bench_step STEPS ROUNDS.  Prints "generated NS", "generated_float NS" and "hand NS"
+ * Usage: bench_step STEPS ROUNDS.  Prints "generated NS", "generated_p NS" (quadrotor_step_p at
+ * quadrotor_params_default, which must end where quadrotor_step ends: exit 3 if not),
+ * "generated_float NS" and "hand NS"
  * (nanoseconds per step, the best of ROUNDS rounds of STEPS steps each) and "agreement REL"
  * (largest relative difference of the double trajectories, to show that they integrate the
  * same equations).
@@ -21,6 +23,7 @@
 
 typedef int (*double_step)(const double *, const double *, double, double *);
 typedef int (*float_step)(const float *, const float *, float, float *);
+typedef int (*double_step_p)(const double *, const double *, double, const quadrotor_params *, double *);
 
 static double cpu_ns(void)
 {
@@ -52,6 +55,9 @@ int main(int argc, char **argv)
   const double dt = 1e-3;
   volatile double_step gen_fn = quadrotor_step, hand_fn = hand;
   volatile float_step float_fn = quadrotor_float_step;
+  volatile double_step_p gen_p_fn = quadrotor_step_p;
+  quadrotor_params params = quadrotor_params_default;
+  double best_p = 1e300, z = 0.0;
   long steps, k;
   int rounds, r, i;
   double best_gen = 1e300, best_hand = 1e300, best_float = 1e300, worst = 0.0, sink = 0.0;
@@ -70,12 +76,23 @@ int main(int argc, char **argv)
     double t0;
     double_step g = gen_fn, h = hand_fn;
     float_step f = float_fn;
+    double_step_p gp = gen_p_fn;
     start_state(x);
     t0 = cpu_ns();
     for (k = 0; k < steps; ++k) {
       g(x, u, dt, x);
     }
     best_gen = fmin(best_gen, (cpu_ns() - t0) / (double)steps);
+    z = x[QUADROTOR_STATE_Z];
+    start_state(x);
+    t0 = cpu_ns();
+    for (k = 0; k < steps; ++k) {
+      gp(x, u, dt, &params, x);
+    }
+    best_p = fmin(best_p, (cpu_ns() - t0) / (double)steps);
+    if (x[QUADROTOR_STATE_Z] != z) {
+      return 3; /* step_p at the default must equal step bit for bit */
+    }
     start_state(y);
     t0 = cpu_ns();
     for (k = 0; k < steps; ++k) {
@@ -99,7 +116,7 @@ int main(int argc, char **argv)
     best_float = fmin(best_float, (cpu_ns() - t0) / (double)steps);
     sink += x[QUADROTOR_STATE_Z] + y[QUADROTOR_STATE_Z] + (double)xf[QUADROTOR_FLOAT_STATE_Z];
   }
-  printf("generated %.3f\ngenerated_float %.3f\nhand %.3f\nagreement %.3e\nsink %.17g\n", best_gen, best_float,
-         best_hand, worst, sink);
+  printf("generated %.3f\ngenerated_p %.3f\ngenerated_float %.3f\nhand %.3f\nagreement %.3e\nsink %.17g\n", best_gen,
+         best_p, best_float, best_hand, worst, sink);
   return 0;
 }
