@@ -219,6 +219,22 @@ def _cmd_build(args) -> int:
     return 0
 
 
+def _cmd_export(args) -> int:
+    from pathlib import Path
+
+    from quadgen.codegen.fmu import export_fmu
+
+    r = export_fmu(_load(args), Path(args.out), fmi=args.fmi, kind=args.kind)
+    kinds = {"me": "Model Exchange", "cs": "Co-Simulation", "both": "Model Exchange and Co-Simulation"}[args.kind]
+    steps = ("one RK4 call per communication step" if r.substep_limit is None
+             else f"RK4 sub-steps of at most {r.substep_limit:.6g} s per communication step")
+    print(f"wrote {r.path}: FMI 2.0 {kinds}, {r.n_states} states, {r.n_inputs} inputs, {r.n_parameters} fixed "
+          f"parameters; Co-Simulation: {steps}; GUID {r.guid}")
+    if r.no_trim is not None:
+        print(f"no hover trim ({r.no_trim}): states and inputs start at 0")
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from quadgen.sims.benchmark import run_benchmark
 
@@ -295,6 +311,17 @@ def build_parser() -> argparse.ArgumentParser:
             if name in (entry.name, "all"):
                 add_options(q, entry.config, seen)
         q.set_defaults(run=_cmd_simulate)
+
+    p = sub.add_parser("export", help="export the model for other tools: fmu (FMI 2.0, from the generated C)")
+    targets = p.add_subparsers(dest="target", required=True, parser_class=_Parser)
+    q = targets.add_parser("fmu", help="an FMI 2.0 FMU: Model Exchange (P_dynamics) and Co-Simulation (RK4 P_step)")
+    _add_params(q)
+    _output_option(q, "--out", "file", (".fmu",), metavar="FILE.fmu", default="quadrotor.fmu",
+                   help="the FMU to write (default ./quadrotor.fmu); its folder is created if missing")
+    q.add_argument("--fmi", choices=("2",), default="2", help="FMI version (only 2: FMI 2.0)")
+    q.add_argument("--kind", choices=("me", "cs", "both"), default="both",
+                   help="Model Exchange, Co-Simulation or both (default both)")
+    q.set_defaults(run=_cmd_export)
 
     p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")
     _add_params(p)

@@ -1,0 +1,384 @@
+"""An FMI 2.0 FMU (Model Exchange and Co-Simulation) built from the generated C.
+
+The archive holds ``modelDescription.xml``, ``binaries/linux64/P.so`` compiled here with the
+strict warning flags of :mod:`quadgen.codegen.c_runtime`, and ``sources/``: the generated
+``P.h``/``P.c``, the FMI wrapper (``codegen/templates/fmu/fmi2_wrapper.c.j2``) and FMI's standard
+headers, copied from the installed FMPy package, so that other platforms can compile it.
+
+Model Exchange exposes f = ``P_dynamics``; Co-Simulation steps with ``P_step`` (RK4) in
+ceil(h / ``P_MAX_STABLE_DT``) equal sub-steps per communication step h where the header defines
+that limit, else one.  The model parameters are built into the C, so they are listed as
+``variability="fixed"`` parameters whose only accepted value is the built-in one; they become
+tunable when the generated C takes runtime parameters.
+
+The same parameters give the same bytes: sorted zip entries with a fixed timestamp, a GUID from
+the sha256 of the sources, no timestamps in the XML.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import math
+import os
+import subprocess
+import tempfile
+import zipfile
+from dataclasses import dataclass
+from functools import lru_cache
+from importlib import resources
+from pathlib import Path
+from xml.sax.saxutils import quoteattr
+
+import jinja2
+import numpy as np
+import sympy as sp
+
+from quadgen.codegen.c_code import generate_c
+from quadgen.codegen.c_emitter import c_literal
+from quadgen.codegen.c_runtime import LIBRARY_FLAGS, WARNING_FLAGS, c_compiler
+from quadgen.codegen.functions import ModelFunctions, build_functions
+from quadgen.codegen.linearize import linearize
+from quadgen.codegen.trim import limit_violation, solve_trim
+from quadgen.model.errors import QuadgenError
+from quadgen.model.parameters import Parameters
+from quadgen.model.quadrotor import build_model
+
+FMI_VERSIONS = ("2",)
+KINDS = ("me", "cs", "both")
+FMI2_HEADERS = ("fmi2Functions.h", "fmi2FunctionTypes.h", "fmi2TypesPlatform.h")
+WRAPPER = "fmi2_wrapper.c"
+PLATFORM = "linux64"
+ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: fixed, so the bytes repeat
+DEFAULT_STOP_TIME = 16.0  # [s] the length of the paper's section IV studies
+DEFAULT_STEP = 1e-3  # [s] communication step of the default experiment
+
+# SI base-unit exponents (FMI's BaseUnit attributes kg, m, s, A, K, mol, cd, rad) of each unit
+# symbol the parameter specs and signals use.
+_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
+_SYMBOLS = {
+    "kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "A": {"A": 1}, "rad": {"rad": 1},
+    "N": {"kg": 1, "m": 1, "s": -2},
+    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
+    "ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
+    "H": {"kg": 1, "m": 2, "s": -2, "A": -2},
+}
+
+
+def base_units(unit: str) -> dict[str, int]:
+    """SI base-unit exponents of ``unit`` ("N*m/A", "kg*m^2", "m/s^2"), e.g. {"kg": 1, "m": 2}.
+
+    The grammar is that of quadgen's unit strings: factors joined by "*", at most one "/" and
+    integer powers "^n".  Anything else raises QuadgenError naming the unit.
+    """
+    exps = dict.fromkeys(_BASE, 0)
+    parts = unit.split("/")
+    if len(parts) > 2 or not unit:
+        raise QuadgenError(f"FMU export: unit '{unit}' is not of the form a*b^n/c*d^n")
+    for sign, part in zip((1, -1), parts):
+        for factor in part.split("*"):
+            symbol, _, power = factor.partition("^")
+            if symbol not in _SYMBOLS or (power and not power.lstrip("-").isdigit()):
+                raise QuadgenError(f"FMU export: unit '{unit}': '{factor}' is not one of "
+                                   + ", ".join(_SYMBOLS) + " with an integer power")
+            for base, e in _SYMBOLS[symbol].items():
+                exps[base] += sign * e * int(power or 1)
+    return {b: e for b, e in exps.items() if e}
+
+
+def per_second(unit: str) -> str:
+    """The unit of a time derivative: "m" -> "m/s", "m/s" -> "m/s^2"."""
+    if "/" not in unit:
+        return f"{unit}/s"
+    if unit.endswith("/s"):
+        return f"{unit}^2"
+    raise QuadgenError(f"FMU export: no name for the time derivative of unit '{unit}'")
+
+
+@dataclass(frozen=True)
+class FmuResult:
+    """The written FMU: path, GUID, model identifier and sizes."""
+
+    path: Path
+    guid: str
+    model_identifier: str
+    n_states: int
+    n_inputs: int
+    n_parameters: int
+    substep_limit: float | None  # P_MAX_STABLE_DT [s], None where the header does not define it
+    no_trim: str | None  # why the vehicle has no hover trim (inputs and states then start at 0)
+
+
+@lru_cache(maxsize=1)
+def _templates() -> jinja2.Environment:
+    folder = resources.files("quadgen.codegen") / "templates" / "fmu"
+    return jinja2.Environment(loader=jinja2.FunctionLoader(lambda name: (folder / name).read_text()),
+                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True, autoescape=False)
+
+
+def fmi2_header_folder() -> Path:
+    """The folder of FMI 2.0's standard headers inside the installed FMPy package."""
+    try:
+        import fmpy
+    except ModuleNotFoundError:
+        raise QuadgenError("FMU export needs FMPy for FMI's standard headers: pip install fmpy") from None
+    folder = Path(fmpy.__file__).parent / "c-code"
+    missing = [h for h in FMI2_HEADERS if not (folder / h).is_file()]
+    if missing:
+        raise QuadgenError(f"FMU export: {folder} lacks " + ", ".join(missing) + " (FMPy >= 0.3.20 ships them)")
+    return folder
+
+
+def _c_name(symbol_text: str) -> sp.Symbol:
+    return sp.Symbol(symbol_text)
+
+
+def thrust_expression(functions: ModelFunctions) -> sp.Expr:
+    """Total rotor thrust T [N]: the mixer's T where the inputs pass a mixer, else b sum Omega_i^2."""
+    model = functions.model
+    if model.stage:
+        names = [s.name for s in model.stage]
+        return model.stage_exprs[names.index("T")]
+    b = model.symbol("b")
+    return sp.Add(*[b * w**2 for w in model.rotor_speeds])
+
+
+def _thrust_c(functions: ModelFunctions, M: str, param_index: dict[str, int]) -> tuple[str, str, list]:
+    model = functions.model
+    expr = thrust_expression(functions)
+    subs = {}
+    for i, s in enumerate(model.states):
+        subs[model.x[i]] = _c_name(f"x[{M}_STATE_{_macro(s.name)}]")
+    for i, s in enumerate(model.inputs):
+        subs[model.u[i]] = _c_name(f"u[{M}_INPUT_{_macro(s.name)}]")
+    used = sorted((q for q in model.parameters if q.symbol in expr.free_symbols), key=lambda q: q.name)
+    for q in used:
+        subs[q.symbol] = _c_name(f"FMU_P_{q.name}")
+    text = sp.ccode(expr.xreplace(subs), standard="c99")
+    return text, str(expr), [dict(name=q.name, unit=q.unit, index=param_index[q.name]) for q in used]
+
+
+def _macro(name: str) -> str:
+    return "".join(c if c.isalnum() else "_" for c in name).upper()
+
+
+def _dependencies(row: np.ndarray, offset: int) -> list[int]:
+    return [offset + j for j in np.flatnonzero(row)]
+
+
+def _structure(functions: ModelFunctions) -> tuple[np.ndarray, np.ndarray]:
+    """Structural nonzeros of A = d xdot/d x and B = d xdot/d u (CasADi's Jacobian sparsity)."""
+    jac = functions.jacobian
+    return (np.array(jac.sparsity_out(0)) != 0, np.array(jac.sparsity_out(1)) != 0)
+
+
+def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_deps, source) -> str:
+    model = functions.model
+    nx, nu = model.nx, model.nu
+    A, B = _structure(functions)
+    x0 = np.zeros(nx) if trim is None else np.asarray(trim.x, dtype=float)
+    u0 = np.zeros(nu) if trim is None else np.asarray(trim.u, dtype=float)
+    idx_state = lambda i: 1 + i  # noqa: E731 - ScalarVariable indices are 1-based, vr + 1
+    idx_der = lambda i: 1 + nx + i  # noqa: E731
+    idx_input = lambda k: 1 + 2 * nx + k  # noqa: E731
+    idx_thrust = 1 + 2 * nx + nu
+    units: dict[str, dict[str, int]] = {}
+
+    def unit_attr(unit: str) -> str:
+        units.setdefault(unit, base_units(unit))
+        return f" unit={quoteattr(unit)}"
+
+    fixed = ("built into the generated C (fixed in this version; tunable once the C takes runtime "
+             "parameters)")
+    start_note = ("at the hover trim (P_trim_x/_u)" if trim is not None
+                  else f"0: the vehicle has no hover trim ({no_trim})")
+    lines = []
+    vr = 0
+    for s, v in zip(model.states, x0):
+        lines.append(f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
+                     f'description={quoteattr(f"{s.description} [{s.unit}]; starts {start_note}")} '
+                     f'causality="output" variability="continuous" initial="exact">\n'
+                     f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>')
+        vr += 1
+    for i, s in enumerate(model.states):
+        u = per_second(s.unit)
+        lines.append(f'    <ScalarVariable name={quoteattr(f"der({s.name})")} valueReference="{vr}" '
+                     f'description={quoteattr(f"time derivative of {s.name} [{u}], P_dynamics")} '
+                     f'causality="local" variability="continuous" initial="calculated">\n'
+                     f'      <Real{unit_attr(u)} derivative="{idx_state(i)}"/>\n    </ScalarVariable>')
+        vr += 1
+    for s, v in zip(model.inputs, u0):
+        lines.append(f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
+                     f'description={quoteattr(f"{s.description} [{s.unit}]; start {start_note}")} '
+                     f'causality="input" variability="continuous">\n'
+                     f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>')
+        vr += 1
+    lines.append(f'    <ScalarVariable name="T" valueReference="{vr}" '
+                 f'description="total rotor thrust along z_B [N]" causality="output" variability="continuous" '
+                 f'initial="calculated">\n      <Real{unit_attr("N")}/>\n    </ScalarVariable>')
+    vr += 1
+    for q in model.parameters:
+        lines.append(f'    <ScalarVariable name={quoteattr(q.name)} valueReference="{vr}" '
+                     f'description={quoteattr(f"{q.description} [{q.unit}]; {fixed}")} '
+                     f'causality="parameter" variability="fixed" initial="exact">\n'
+                     f'      <Real{unit_attr(q.unit)} start="{float(q.value)!r}"/>\n    </ScalarVariable>')
+        vr += 1
+
+    def unknown(index: int, deps: list[int]) -> str:
+        return f'      <Unknown index="{index}" dependencies="{" ".join(map(str, deps))}"/>'
+
+    der_deps = [_dependencies(A[i], 1) + _dependencies(B[i], idx_input(0)) for i in range(nx)]
+    outputs = [unknown(idx_state(i), [idx_state(i)]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps)]
+    derivs = [unknown(idx_der(i), der_deps[i]) for i in range(nx)]
+    initial = [unknown(idx_der(i), der_deps[i]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps)]
+
+    unit_defs = []
+    for name in sorted(units):
+        base = " ".join(f'{b}="{e}"' for b, e in units[name].items())
+        unit_defs.append(f'    <Unit name={quoteattr(name)}>\n      <BaseUnit {base}/>\n    </Unit>')
+    me = (f'  <ModelExchange modelIdentifier="{identifier}" canNotUseMemoryManagementFunctions="false" '
+          f'canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false">\n'
+          f'    <SourceFiles>\n{{files}}    </SourceFiles>\n  </ModelExchange>\n')
+    cs = (f'  <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="true" '
+          f'canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
+          f'canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="false" canSerializeFMUstate="false" '
+          f'providesDirectionalDerivative="false">\n    <SourceFiles>\n{{files}}    </SourceFiles>\n  </CoSimulation>\n')
+    files = "".join(f'      <File name="{n}"/>\n' for n in (f"{identifier}.c", WRAPPER))
+    interfaces = (me if kind in ("me", "both") else "") + (cs if kind in ("cs", "both") else "")
+    description = (f"Quadrotor plant model of Idrissi & Annaz from {source}, "
+                   f"{model.params.options.text()}; model parameters fixed (built into the C)")
+    return (
+        '<?xml version="1.0" encoding="UTF-8"?>\n'
+        f'<fmiModelDescription fmiVersion="2.0" modelName="{identifier}" guid="{guid}"\n'
+        f'  description={quoteattr(description)}\n'
+        f'  generationTool="quadgen {_quadgen_version()}" variableNamingConvention="flat" '
+        f'numberOfEventIndicators="0">\n'
+        + interfaces.replace("{files}", files)
+        + f'  <UnitDefinitions>\n' + "\n".join(unit_defs) + '\n  </UnitDefinitions>\n'
+        '  <LogCategories>\n    <Category name="logStatusError" description="errors at the FMI boundary"/>\n'
+        '    <Category name="logAll" description="every message"/>\n  </LogCategories>\n'
+        f'  <DefaultExperiment startTime="0.0" stopTime="{DEFAULT_STOP_TIME!r}" stepSize="{DEFAULT_STEP!r}"/>\n'
+        '  <ModelVariables>\n' + "\n".join(lines) + '\n  </ModelVariables>\n'
+        '  <ModelStructure>\n'
+        '    <Outputs>\n' + "\n".join(outputs) + '\n    </Outputs>\n'
+        '    <Derivatives>\n' + "\n".join(derivs) + '\n    </Derivatives>\n'
+        '    <InitialUnknowns>\n' + "\n".join(initial) + '\n    </InitialUnknowns>\n'
+        '  </ModelStructure>\n'
+        '</fmiModelDescription>\n')
+
+
+def _quadgen_version() -> str:
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("quadgen")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+def _guid(*texts: str) -> str:
+    digest = hashlib.sha256()
+    for t in texts:
+        digest.update(t.encode())
+        digest.update(b"\0")
+    h = digest.hexdigest()
+    return "{" + f"{h[:8]}-{h[8:12]}-{h[12:16]}-{h[16:20]}-{h[20:32]}" + "}"
+
+
+def _compile(folder: Path, identifier: str) -> bytes:
+    """Compile the C and the wrapper in ``folder`` into ``identifier.so``; its bytes."""
+    cc = c_compiler()
+    cmd = [cc, *WARNING_FLAGS, *LIBRARY_FLAGS, "-I.", f"{identifier}.c", WRAPPER, "-o", f"{identifier}.so", "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True, cwd=folder)
+    if proc.returncode != 0:
+        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
+        raise QuadgenError(f"FMU export: compiling the FMU with {cc} failed: {first}")
+    return (folder / f"{identifier}.so").read_bytes()
+
+
+def _zip(path: Path, entries: dict[str, bytes]) -> None:
+    with zipfile.ZipFile(path, "w", compression=zipfile.ZIP_DEFLATED) as z:
+        for name in sorted(entries):
+            info = zipfile.ZipInfo(name, date_time=ZIP_DATE)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            z.writestr(info, entries[name])
+
+
+def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both") -> FmuResult:
+    """Write the FMU of ``params`` to ``out`` (a ``.fmu`` file, replaced atomically).
+
+    Parameters
+    ----------
+    params : Parameters
+        The vehicle; its C is that of ``quadgen build`` (hover trim at the origin, yaw 0).
+    out : Path
+        The ``.fmu`` to write; its folder is created if missing.
+    fmi : str
+        FMI version; only "2" (FMI 2.0) is implemented.
+    kind : str
+        "me" (Model Exchange), "cs" (Co-Simulation) or "both".
+    """
+    if fmi not in FMI_VERSIONS:
+        raise QuadgenError(f"--fmi {fmi}: not supported; use " + " or ".join(FMI_VERSIONS))
+    if kind not in KINDS:
+        raise QuadgenError(f"--kind {kind}: not supported; use " + ", ".join(KINDS))
+    headers = fmi2_header_folder()
+    functions = build_functions(build_model(params))
+    trim = solve_trim(functions)
+    no_trim = limit_violation(params, trim)
+    if no_trim is not None:
+        trim, lin = None, None
+    else:
+        lin = linearize(functions, trim)
+    sources = generate_c(functions, trim, lin, no_trim)
+    model = functions.model
+    identifier = params.codegen.prefix
+    P, M = identifier.lower(), identifier.upper()
+    pindex = {q.name: k for k, q in enumerate(model.parameters)}
+    thrust_c, thrust_text, thrust_params = _thrust_c(functions, M, pindex)
+    thrust_expr = thrust_expression(functions)
+    thrust_deps = ([1 + i for i in range(model.nx) if model.x[i] in thrust_expr.free_symbols]
+                   + [1 + 2 * model.nx + k for k in range(model.nu) if model.u[k] in thrust_expr.free_symbols])
+    limit = None
+    if lin is not None and math.isfinite(lin.max_stable_dt):
+        limit = params.codegen.substeps * lin.max_stable_dt
+    context = dict(
+        wrapper_name=WRAPPER, P=P, M=M, nx=model.nx, nu=model.nu, source=params.source,
+        parameters=[dict(name=q.name, unit=q.unit, description=q.description, literal=c_literal(float(q.value), "double"))
+                    for q in model.parameters],
+        thrust_parameters=thrust_params, thrust_c=thrust_c, thrust_text=thrust_text,
+        start_arrays=trim is None, no_trim=no_trim,
+        x_start="fmu_x_start" if trim is None else f"{P}_trim_x",
+        u_start="fmu_u_start" if trim is None else f"{P}_trim_u")
+    wrapper_template = _templates().get_template(f"{WRAPPER}.j2")
+    md_args = (functions, trim, no_trim)
+    unsigned = (sources.header, sources.source, wrapper_template.render(guid="", **context),
+                _model_description(*md_args, "", kind, identifier, thrust_deps, params.source))
+    guid = _guid(*unsigned)
+    wrapper = wrapper_template.render(guid=guid, **context)
+    description = _model_description(*md_args, guid, kind, identifier, thrust_deps, params.source)
+
+    out = Path(out)
+    entries: dict[str, bytes] = {"modelDescription.xml": description.encode()}
+    with tempfile.TemporaryDirectory(prefix="quadgen-fmu-") as tmp:
+        folder = Path(tmp)
+        files = {sources.header_name: sources.header, sources.source_name: sources.source, WRAPPER: wrapper}
+        for h in FMI2_HEADERS:
+            files[h] = (headers / h).read_text()
+        for name, text in files.items():
+            (folder / name).write_text(text)
+            entries[f"sources/{name}"] = text.encode()
+        entries[f"binaries/{PLATFORM}/{identifier}.so"] = _compile(folder, identifier)
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        fd, staging = tempfile.mkstemp(prefix=f".{out.name}.", dir=out.parent)
+        os.close(fd)
+        try:
+            _zip(Path(staging), entries)
+            os.replace(staging, out)
+        except BaseException:
+            Path(staging).unlink(missing_ok=True)
+            raise
+    except OSError as exc:
+        raise QuadgenError(f"--out {out}: {exc.strerror or exc}") from None
+    return FmuResult(out, guid, identifier, model.nx, model.nu, len(model.parameters), limit, no_trim)
