@@ -173,7 +173,7 @@ def test_every_writing_command_declares_its_output():
     """build, linearize and every study write files; each declares the option that says where."""
     declared = {(" ".join(argv), out.flag) for argv, out in OUTPUT_OPTIONS}
     studies = {f"simulate {name} --out" for name in [*cli.STUDIES, "all"]}
-    assert {"build --out", "linearize --save"} | studies == {f"{a} {f}" for a, f in declared}
+    assert {"build --out", "linearize --save", "export fmu --out"} | studies == {f"{a} {f}" for a, f in declared}
 
 
 def _unwritable(tmp_path: Path) -> Path:

@@ -1,0 +1,434 @@
+"""`quadgen export fmu`: the FMI 2.0 FMU of the generated C, checked with FMPy.
+
+References: the closed form of the paper's 19.8 N study (conftest.z16_of_the_paper), the
+generated C itself through CModel (bit for bit in Co-Simulation), CasADi's Jacobian evaluated
+at random points (the declared dependencies), and FMPy's own checker of modelDescription.xml.
+"""
+
+import ctypes
+import math
+import subprocess
+import zipfile
+from pathlib import Path
+
+import fmpy
+import numpy as np
+import pytest
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
+                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real)
+from fmpy.validation import validate_fmu
+
+from conftest import z16_of_the_paper
+from quadgen.codegen.c_runtime import c_compiler
+from quadgen.codegen.compiled import compile_model
+from quadgen.codegen.fmu import FMI2_HEADERS, base_units, export_fmu, fmi2_header_folder
+from quadgen.codegen.functions import build_functions
+from quadgen.model import build_model, load_parameters
+from quadgen.model.presets import preset_path
+from quadgen.sims.cli import main
+
+FMI2_ERROR = 3
+RTOL = 1e-10  # CVode relative tolerance of the Model Exchange run
+
+
+@pytest.fixture(scope="module")
+def paper_fmu(tmp_path_factory):
+    path = tmp_path_factory.mktemp("fmu") / "quadrotor.fmu"
+    export_fmu(load_parameters(), path)
+    return path
+
+
+@pytest.fixture(scope="module")
+def voltage_fmu(tmp_path_factory):
+    """Voltage inputs with the inductance: the header defines P_MAX_STABLE_DT (0.3 ms scale)."""
+    params = load_parameters().replace(inputs="voltage", inductance=True)
+    path = tmp_path_factory.mktemp("fmu") / "voltage.fmu"
+    return params, export_fmu(params, path)
+
+
+def rotor_speed_for(params, thrust: float) -> float:
+    """Equal rotor speed [rad/s] that gives the total thrust [N]: 4 b Omega^2 = thrust."""
+    return math.sqrt(thrust / (4 * params.b))
+
+
+def unzip(path: Path, tmp_path: Path) -> tuple[Path, object]:
+    folder = tmp_path / "unzipped"
+    fmpy.extract(str(path), str(folder))
+    return folder, fmpy.read_model_description(str(path))
+
+
+def vrs(md) -> dict:
+    return {v.name: v.valueReference for v in md.modelVariables}
+
+
+# --- the archive ------------------------------------------------------------------------------------
+def test_validate_fmu_reports_no_problems(paper_fmu, voltage_fmu, tmp_path):
+    no_hover = tmp_path / "heavy.fmu"
+    r = export_fmu(load_parameters().replace(m=2.0, inputs="voltage"), no_hover)
+    assert r.no_trim is not None
+    for path in (paper_fmu, voltage_fmu[1].path, no_hover):
+        assert validate_fmu(str(path)) == [], path
+    for kind in ("me", "cs"):
+        one = export_fmu(load_parameters(), tmp_path / f"{kind}.fmu", kind=kind).path
+        assert validate_fmu(str(one)) == []
+        md = fmpy.read_model_description(str(one))
+        assert (md.modelExchange is not None, md.coSimulation is not None) == (kind == "me", kind == "cs")
+
+
+def test_archive_layout_and_bytes_repeat(paper_fmu, tmp_path):
+    again = export_fmu(load_parameters(), tmp_path / "again.fmu").path
+    assert again.read_bytes() == paper_fmu.read_bytes()
+    with zipfile.ZipFile(paper_fmu) as z:
+        names = z.namelist()
+        assert names == sorted(names)
+        assert {"modelDescription.xml", "binaries/linux64/quadrotor.so", "sources/quadrotor.c",
+                "sources/quadrotor.h", "sources/fmi2_wrapper.c"} <= set(names)
+        for h in FMI2_HEADERS:  # FMI's own headers, as FMPy ships them
+            assert z.read(f"sources/{h}") == (fmi2_header_folder() / h).read_bytes()
+        assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())
+    other = export_fmu(load_parameters().replace(m=0.7), tmp_path / "other.fmu")
+    assert other.guid != fmpy.read_model_description(str(paper_fmu)).guid
+
+
+def test_sources_compile_elsewhere(paper_fmu, tmp_path):
+    """sources/ alone is enough: the binary rebuilt from it with plain flags runs the same model."""
+    build = tmp_path / "build"
+    with zipfile.ZipFile(paper_fmu) as src:
+        names = [n for n in src.namelist() if n.startswith("sources/")]
+        src.extractall(build, members=names)
+        kept = {i.filename: src.read(i) for i in src.infolist() if not i.filename.startswith("binaries/")}
+    sources = sorted(str(p) for p in (build / "sources").glob("*.c"))
+    subprocess.run([c_compiler(), "-O2", "-fPIC", "-shared", f"-I{build / 'sources'}", *sources, "-o",
+                    str(build / "quadrotor.so"), "-lm"], check=True)
+    copy = tmp_path / "copy.fmu"
+    with zipfile.ZipFile(copy, "w") as dst:
+        for name, data in kept.items():
+            dst.writestr(name, data)
+        dst.writestr("binaries/linux64/quadrotor.so", (build / "quadrotor.so").read_bytes())
+    params = load_parameters()
+    u = np.full(4, rotor_speed_for(params, 19.8))
+    res = fmpy.simulate_fmu(str(copy), fmi_type="CoSimulation", stop_time=0.5, step_size=1e-3, output_interval=1e-3,
+                            start_values={f"Omega_{i}": u[0] for i in range(1, 5)}, output=["z"])
+    x0 = np.zeros(12)
+    ref = compile_model(params).simulate(x0, np.tile(u, (500, 1)), 1e-3)
+    # other flags may reorder or contract (FMA) the arithmetic on other targets: rounding only
+    assert abs(res["z"][-1] - ref[-1, 4]) <= 1e-12 * max(1.0, abs(ref[-1, 4]))
+
+
+# --- modelDescription.xml --------------------------------------------------------------------------
+def test_base_units():
+    assert base_units("N*m/A") == {"kg": 1, "m": 2, "s": -2, "A": -1}
+    assert base_units("V*s/rad") == {"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}
+    assert base_units("kg*m^2") == {"kg": 1, "m": 2}
+    assert base_units("rad/s^2") == {"rad": 1, "s": -2}
+
+
+def test_model_description(paper_fmu):
+    params = load_parameters()
+    model = build_model(params)
+    fns = build_functions(model)
+    md = fmpy.read_model_description(str(paper_fmu))
+    by_name = {v.name: v for v in md.modelVariables}
+    units = {u.name: u.baseUnit for u in md.unitDefinitions}
+    assert units["m/s^2"].kg == 0 and units["m/s^2"].m == 1 and units["m/s^2"].s == -2
+    assert units["N*s^2"].kg == 1 and units["N*s^2"].m == 1 and units["N*s^2"].s == 0
+    # states start at the hover trim, inputs at its rotor speeds (the C's P_trim_x/_u)
+    trim_u = np.sqrt(params["m"] * params["g"] / (4 * params.b))  # hover by hand: 4 b Omega^2 = m g
+    for s in model.states:
+        assert by_name[s.name].causality == "output" and by_name[s.name].unit == s.unit
+        assert float(by_name[s.name].start) == 0.0
+    for s in model.inputs:
+        assert by_name[s.name].causality == "input"
+        assert float(by_name[s.name].start) == pytest.approx(trim_u, rel=1e-12)
+    for q in model.parameters:
+        v = by_name[q.name]
+        assert (v.causality, v.variability, v.unit) == ("parameter", "fixed", q.unit)
+        assert float(v.start) == q.value and "fixed" in v.description
+    assert by_name["der(z_dot)"].derivative is by_name["z_dot"]
+    # the declared dependencies cover every nonzero of the Jacobian at random points, and no more
+    index = {v: i for i, v in enumerate(md.modelVariables)}
+    rng = np.random.default_rng(12)
+    nz_a, nz_b = np.zeros((12, 12), bool), np.zeros((12, 4), bool)
+    for _ in range(20):
+        x = rng.uniform(-1, 1, 12)
+        u = rng.uniform(100, 600, 4)
+        A, B = (np.array(m) for m in fns.jacobian(x, u))
+        nz_a |= A != 0
+        nz_b |= B != 0
+    sp_a, sp_b = (np.array(fns.jacobian.sparsity_out(k)) != 0 for k in (0, 1))
+    for i, unknown in enumerate(md.derivatives):
+        deps = {index[d] for d in unknown.dependencies}
+        structural = {j for j in range(12) if sp_a[i, j]} | {24 + k for k in range(4) if sp_b[i, k]}
+        numeric = {j for j in range(12) if nz_a[i, j]} | {24 + k for k in range(4) if nz_b[i, k]}
+        # CasADi's structure; a superset of the numeric nonzeros (Ix = Iy zeroes the (Ix - Iy) term)
+        assert deps == structural and numeric <= deps, unknown.variable.name
+    thrust = next(o for o in md.outputs if o.variable.name == "T")
+    assert sorted(d.name for d in thrust.dependencies) == [f"Omega_{i}" for i in range(1, 5)]
+    assert md.defaultExperiment.stopTime == "16.0"
+
+
+# --- Model Exchange: the paper's 19.8 N study with CVode ----------------------------------------
+@pytest.mark.slow
+def test_model_exchange_reproduces_the_19_8N_closed_form(paper_fmu):
+    """z(16 s) of 19.8 N for 2 s then 0, by CVode (rtol = 1e-10, FMPy's atol = rtol x nominal 1).
+
+    Tolerance: CVode keeps each step's local error below rtol |y| + atol; over the run that
+    accumulates to a small multiple of rtol times the largest |z| (209.8 m at the apex).  10 x
+    rtol x 209.8 m = 2.1e-7 m; measured 3.7e-8 m.
+    """
+    params = load_parameters()
+    w = rotor_speed_for(params, 19.8)
+    names = [f"Omega_{i}" for i in range(1, 5)]
+    signal = np.array([(0.0, *[w] * 4), (2.0, *[w] * 4), (2.0, *[0.0] * 4), (16.0, *[0.0] * 4)],
+                      dtype=[("time", float)] + [(n, float) for n in names])
+    res = fmpy.simulate_fmu(str(paper_fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=RTOL,
+                            stop_time=16.0, output_interval=0.01, input=signal, output=["z", "T"],
+                            start_values=dict.fromkeys(names, 0.0))
+    assert res["time"][-1] == 16.0
+    z16 = z16_of_the_paper(params)
+    assert abs(res["z"][-1] - z16) <= 10 * RTOL * np.max(np.abs(res["z"]))
+    assert res["T"][0] == pytest.approx(19.8, rel=1e-15) and res["T"][-1] == 0.0
+
+
+# --- Co-Simulation: bit for bit against the generated C ------------------------------------------
+def _slave(path: Path, tmp_path: Path, callbacks=None):
+    folder, md = unzip(path, tmp_path)
+    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(folder), modelIdentifier=md.coSimulation.modelIdentifier,
+                    instanceName="q")
+    fmu.instantiate(callbacks=callbacks)
+    return fmu, md
+
+
+def _run_cs(fmu, md, u_rows: np.ndarray, h: float, x_start=None) -> np.ndarray:
+    v = vrs(md)
+    state_vrs = [v[n.name] for n in md.modelVariables if n.causality == "output" and n.name != "T"]
+    input_vrs = [var.valueReference for var in md.modelVariables if var.causality == "input"]
+    fmu.setupExperiment(startTime=0.0)
+    if x_start is not None:
+        fmu.setReal(state_vrs, list(x_start))
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    rows = [fmu.getReal(state_vrs)]
+    t = 0.0
+    for k, u in enumerate(u_rows):
+        fmu.setReal(input_vrs, list(u))
+        fmu.doStep(currentCommunicationPoint=t, communicationStepSize=h)
+        t = (k + 1) * h
+        rows.append(fmu.getReal(state_vrs))
+    return np.array(rows)
+
+
+def _burn(params, n_burn: int, n_total: int, thrust=19.8) -> np.ndarray:
+    u = np.zeros((n_total, 4))
+    u[:n_burn] = rotor_speed_for(params, thrust)
+    return u
+
+
+def test_co_simulation_equals_the_c_bit_for_bit(paper_fmu, tmp_path):
+    """1 ms steps of the 19.8 N study (16 000 steps) equal CModel.simulate exactly."""
+    params = load_parameters()
+    u = _burn(params, 2000, 16000)
+    fmu, md = _slave(paper_fmu, tmp_path)
+    got = _run_cs(fmu, md, u, 1e-3)
+    fmu.terminate()
+    fmu.freeInstance()
+    want = compile_model(params).simulate(np.zeros(12), u, 1e-3)
+    assert np.array_equal(got, want)
+    assert abs(got[-1, 4] - z16_of_the_paper(params)) < 1e-6  # RK4 on a quadratic: exact to rounding
+
+
+def test_co_simulation_with_simulate_fmu(paper_fmu):
+    params = load_parameters()
+    w = rotor_speed_for(params, 19.8)
+    res = fmpy.simulate_fmu(str(paper_fmu), fmi_type="CoSimulation", stop_time=1.0, step_size=1e-3,
+                            output_interval=1e-3, start_values={f"Omega_{i}": w for i in range(1, 5)},
+                            output=["z", "z_dot"])
+    want = compile_model(params).simulate(np.zeros(12), np.full((1000, 4), w), 1e-3)
+    # FMPy passes h = t_(k+1) - t_k from its time grid, which differs from 1e-3 by up to an ulp of t
+    # (0.0010000000000000009 at 0.999 s): equal to rounding here, bit for bit in the test above.
+    assert np.allclose(res["z"], want[:, 4], rtol=1e-12, atol=0)
+    assert np.allclose(res["z_dot"], want[:, 5], rtol=1e-12, atol=0)
+
+
+def test_co_simulation_substeps_inside_the_stable_step(voltage_fmu, tmp_path):
+    """A communication step of 2.5 max_dt is 3 equal RK4 calls of h / 3 (not 2 + a remainder)."""
+    params, result = voltage_fmu
+    max_dt = result.substep_limit
+    assert max_dt is not None and 1e-5 < max_dt < 1e-2
+    h = 2.5 * max_dt
+    cmodel = compile_model(params)
+    fmu, md = _slave(result.path, tmp_path)
+    v = vrs(md)
+    u0 = np.array([float(var.start) for var in md.modelVariables if var.causality == "input"])
+    u = np.tile(u0 + np.array([0.5, 0.0, -0.5, 0.0]), (20, 1))  # off the trim: the motors move
+    x0 = np.array([float(var.start) for var in md.modelVariables if var.causality == "output" and var.name != "T"])
+    got = _run_cs(fmu, md, u, h)
+    fmu.freeInstance()
+    x = x0.copy()
+    want = [x0]
+    for row in u:
+        for _ in range(3):
+            x = cmodel.step(x, row, h / 3)
+        want.append(x)
+    assert np.array_equal(got, np.array(want))
+    assert "i_1" in v  # the inductance currents are states of this FMU
+
+
+def test_another_mass_from_a_parameter_file(paper_fmu, tmp_path):
+    """Parameters are built into the C: another mass is another FMU, equal to that model's C."""
+    text = preset_path().read_text()
+    assert "m = 0.53" in text
+    file = tmp_path / "heavier.toml"
+    file.write_text(text.replace("m = 0.53", "m = 0.7", 1))
+    out = tmp_path / "heavier.fmu"
+    assert main(["export", "fmu", "--params", str(file), "--out", str(out)]) == 0
+    params = load_parameters(file)
+    assert params["m"] == 0.7
+    u = _burn(params, 2000, 4000)
+    fmu, md = _slave(out, tmp_path / "h")
+    got = _run_cs(fmu, md, u, 1e-3)
+    fmu.freeInstance()
+    assert np.array_equal(got, compile_model(params).simulate(np.zeros(12), u, 1e-3))
+    assert abs(got[-1, 4] - z_at(params, 4.0)) < 1e-6
+    fmu, md = _slave(paper_fmu, tmp_path / "p")
+    assert not np.array_equal(got, _run_cs(fmu, md, u, 1e-3))
+    fmu.freeInstance()
+
+
+def z_at(params, t):
+    from conftest import z_after_burn
+
+    return z_after_burn(params["m"], params["g"], 19.8, 2.0, t)
+
+
+# --- the FMI boundary: bad arguments, NULL pointers, wrong states ---------------------------------
+class Recorder:
+    """Callbacks whose logger keeps the messages (FMPy's own allocator)."""
+
+    def __init__(self):
+        self.messages = []
+        libc = ctypes.CDLL(None)
+        libc.calloc.restype = ctypes.c_void_p
+        libc.calloc.argtypes = [ctypes.c_size_t, ctypes.c_size_t]
+        libc.free.argtypes = [ctypes.c_void_p]
+        self.callbacks = fmi2CallbackFunctions()
+        self.callbacks.logger = fmi2CallbackLoggerTYPE(self._log)
+        self.callbacks.allocateMemory = fmi2CallbackAllocateMemoryTYPE(libc.calloc)
+        self.callbacks.freeMemory = fmi2CallbackFreeMemoryTYPE(libc.free)
+
+    def _log(self, env, name, status, category, message, *args):
+        self.messages.append((status, message.decode()))
+
+    def last(self) -> str:
+        return self.messages[-1][1]
+
+
+def _fails(call, *args) -> int:
+    try:
+        status = call(*args)
+    except FMICallException as exc:
+        return exc.status
+    return status
+
+
+def test_bad_arguments_are_errors_not_crashes(paper_fmu, tmp_path):
+    rec = Recorder()
+    fmu, md = _slave(paper_fmu, tmp_path, rec.callbacks)
+    v = vrs(md)
+    c = fmu.component
+    # wrong state: stepping before initialization, Model Exchange calls in Co-Simulation
+    assert _fails(fmu.fmi2DoStep, c, 0.0, 1e-3, 0) == FMI2_ERROR and "not allowed in state" in rec.last()
+    raw = fmu.dll.fmi2GetDerivatives  # a Model Exchange function in Co-Simulation
+    raw.argtypes, raw.restype = [ctypes.c_void_p, ctypes.POINTER(fmi2Real), ctypes.c_size_t], ctypes.c_int
+    assert raw(c, (fmi2Real * 12)(), 12) == FMI2_ERROR and "not available in Co-Simulation" in rec.last()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    # NULL arrays with nvr > 0, unknown value references, calculated variables
+    assert _fails(fmu.fmi2GetReal, c, None, 3, None) == FMI2_ERROR and "NULL" in rec.last()
+    assert _fails(fmu.fmi2SetReal, c, None, 1, None) == FMI2_ERROR
+    assert _fails(fmu.getReal, [10_000]) == FMI2_ERROR and "unknown value reference" in rec.last()
+    assert _fails(fmu.setReal, [v["der(z)"]], [1.0]) == FMI2_ERROR
+    assert _fails(fmu.setReal, [v["T"]], [1.0]) == FMI2_ERROR
+    assert _fails(fmu.setReal, [v["z"]], [1.0]) == FMI2_ERROR  # a state after initialization
+    assert _fails(fmu.getInteger, [0]) == FMI2_ERROR and fmu.getInteger([]) == []
+    assert _fails(fmu.fmi2GetRealStatus, c, 2, None) == FMI2_ERROR
+    assert _fails(fmu.fmi2CancelStep, c) == FMI2_ERROR
+    # bad step sizes; a NaN input fails the step and keeps the state
+    for h in (0.0, -1e-3, float("nan"), float("inf")):
+        assert _fails(fmu.fmi2DoStep, c, 0.0, h, 0) == FMI2_ERROR and "communicationStepSize" in rec.last()
+    z_dot = fmu.getReal([v["z_dot"]])
+    fmu.setReal([v["Omega_1"]], [float("nan")])
+    assert _fails(fmu.fmi2DoStep, c, 0.0, 1e-3, 0) == FMI2_ERROR and "NaN" in rec.last()
+    assert fmu.getReal([v["z_dot"]]) == z_dot
+    assert _fails(fmu.fmi2DoStep, c, 0.0, 1e-3, 0) == FMI2_ERROR  # step failed: no more steps
+    assert all(status == FMI2_ERROR for status, _ in rec.messages)
+    fmu.terminate()
+    fmu.freeInstance()
+
+
+def test_fixed_parameters_accept_only_their_value(paper_fmu, tmp_path):
+    rec = Recorder()
+    fmu, md = _slave(paper_fmu, tmp_path, rec.callbacks)
+    v = vrs(md)
+    fmu.setReal([v["m"]], [0.53])  # the built-in value itself
+    assert _fails(fmu.setReal, [v["m"]], [0.7]) == FMI2_ERROR
+    assert "built into this FMU's C as 0.53" in rec.last()
+    assert fmu.getReal([v["m"], v["g"]]) == [0.53, 9.81]
+    fmu.freeInstance()
+
+
+def test_instantiate_refuses_a_wrong_guid_and_missing_callbacks(paper_fmu, tmp_path):
+    folder, md = unzip(paper_fmu, tmp_path)
+    rec = Recorder()
+    fmu = FMU2Slave(guid="{not-this-one}", unzipDirectory=str(folder), modelIdentifier="quadrotor", instanceName="q")
+    with pytest.raises(Exception, match="Failed to instantiate"):
+        fmu.instantiate(callbacks=rec.callbacks)
+    assert "does not match" in rec.last()
+    raw = fmu.fmi2Instantiate(b"q", 1, md.guid.encode(), b"", None, 0, 0)
+    assert raw is None  # NULL callbacks: NULL, no crash
+    fmu.freeLibrary()
+
+
+def test_model_exchange_low_level(paper_fmu, tmp_path):
+    folder, md = unzip(paper_fmu, tmp_path)
+    rec = Recorder()
+    fmu = FMU2Model(guid=md.guid, unzipDirectory=str(folder), modelIdentifier="quadrotor", instanceName="q")
+    fmu.instantiate(callbacks=rec.callbacks)
+    c = fmu.component
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.newDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    assert fmu.fmi2GetEventIndicators(c, None, 0) == 0
+    assert _fails(fmu.fmi2GetEventIndicators, c, (fmi2Real * 1)(), 1) == FMI2_ERROR
+    assert _fails(fmu.fmi2SetContinuousStates, c, None, 12) == FMI2_ERROR
+    assert _fails(fmu.fmi2GetDerivatives, c, (fmi2Real * 11)(), 11) == FMI2_ERROR
+    raw = fmu.dll.fmi2DoStep  # a Co-Simulation function in Model Exchange
+    raw.argtypes, raw.restype = [ctypes.c_void_p, fmi2Real, fmi2Real, ctypes.c_int], ctypes.c_int
+    assert raw(c, 0.0, 1e-3, 0) == FMI2_ERROR and "not available in Model Exchange" in rec.last()
+    params = load_parameters()
+    cmodel = compile_model(params)
+    rng = np.random.default_rng(3)
+    v = vrs(md)
+    for _ in range(5):
+        x = rng.uniform(-1, 1, 12)
+        u = rng.uniform(100, 600, 4)
+        fmu.setReal([v[f"Omega_{i}"] for i in range(1, 5)], list(u))
+        fmu.fmi2SetContinuousStates(c, (fmi2Real * 12)(*x), 12)
+        d = (fmi2Real * 12)()
+        fmu.fmi2GetDerivatives(c, d, 12)
+        assert np.array_equal(np.array(d[:]), cmodel.dynamics(x, u))
+        assert fmu.getReal([v["der(z_dot)"]])[0] == cmodel.dynamics(x, u)[5]
+        assert fmu.getReal([v["T"]])[0] == pytest.approx(params.b * np.sum(u**2), rel=1e-15)
+        nominal = (fmi2Real * 12)()
+        fmu.fmi2GetNominalsOfContinuousStates(c, nominal, 12)
+        assert list(nominal) == [1.0] * 12
+    enter, term = ctypes.c_int(1), ctypes.c_int(1)
+    fmu.fmi2CompletedIntegratorStep(c, 1, ctypes.byref(enter), ctypes.byref(term))
+    assert (enter.value, term.value) == (0, 0)
+    assert _fails(fmu.fmi2CompletedIntegratorStep, c, 1, None, None) == FMI2_ERROR
+    fmu.terminate()
+    fmu.freeInstance()
