@@ -5,11 +5,12 @@ strict warning flags of :mod:`quadgen.codegen.c_runtime`, and ``sources/``: the 
 ``P.h``/``P.c``, the FMI wrapper (``codegen/templates/fmu/fmi2_wrapper.c.j2``) and FMI's standard
 headers, copied from the installed FMPy package, so that other platforms can compile it.
 
-Model Exchange exposes f = ``P_dynamics``; Co-Simulation steps with ``P_step`` (RK4) in
+Model Exchange exposes f = ``P_dynamics_p``; Co-Simulation steps with ``P_step_p`` (RK4) in
 ceil(h / ``P_MAX_STABLE_DT``) equal sub-steps per communication step h where the header defines
-that limit, else one.  The model parameters are built into the C, so they are listed as
-``variability="fixed"`` parameters whose only accepted value is the built-in one; they become
-tunable when the generated C takes runtime parameters.
+that limit, else one.  Every model parameter (``model.parameters``, the fields of ``P_params``)
+is a ``variability="tunable"`` parameter: each instance holds its own ``P_params``, starting at
+``P_params_default``; the set is checked by ``P_params_check`` when initialization ends and by
+every evaluation.  The sub-step limit is the header's, at the default parameters.
 
 The same parameters give the same bytes: sorted zip entries with a fixed timestamp, a GUID from
 the sha256 of the sources, no timestamps in the XML.
@@ -187,8 +188,7 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         units.setdefault(unit, base_units(unit))
         return f" unit={quoteattr(unit)}"
 
-    fixed = ("built into the generated C (fixed in this version; tunable once the C takes runtime "
-             "parameters)")
+    tunable = "a runtime parameter of the generated C (P_params), tunable"
     start_note = ("at the hover trim (P_trim_x/_u)" if trim is not None
                   else f"0: the vehicle has no hover trim ({no_trim})")
     lines = []
@@ -218,8 +218,8 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
     vr += 1
     for q in model.parameters:
         lines.append(f'    <ScalarVariable name={quoteattr(q.name)} valueReference="{vr}" '
-                     f'description={quoteattr(f"{q.description} [{q.unit}]; {fixed}")} '
-                     f'causality="parameter" variability="fixed" initial="exact">\n'
+                     f'description={quoteattr(f"{q.description} [{q.unit}]; {tunable}")} '
+                     f'causality="parameter" variability="tunable" initial="exact">\n'
                      f'      <Real{unit_attr(q.unit)} start="{float(q.value)!r}"/>\n    </ScalarVariable>')
         vr += 1
 
@@ -245,7 +245,7 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
     files = "".join(f'      <File name="{n}"/>\n' for n in (f"{identifier}.c", WRAPPER))
     interfaces = (me if kind in ("me", "both") else "") + (cs if kind in ("cs", "both") else "")
     description = (f"Quadrotor plant model of Idrissi & Annaz from {source}, "
-                   f"{model.params.options.text()}; model parameters fixed (built into the C)")
+                   f"{model.params.options.text()}; model parameters tunable (P_params)")
     return (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         f'<fmiModelDescription fmiVersion="2.0" modelName="{identifier}" guid="{guid}"\n'
@@ -253,7 +253,7 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         f'  generationTool="quadgen {_quadgen_version()}" variableNamingConvention="flat" '
         f'numberOfEventIndicators="0">\n'
         + interfaces.replace("{files}", files)
-        + f'  <UnitDefinitions>\n' + "\n".join(unit_defs) + '\n  </UnitDefinitions>\n'
+        + '  <UnitDefinitions>\n' + "\n".join(unit_defs) + '\n  </UnitDefinitions>\n'
         '  <LogCategories>\n    <Category name="logStatusError" description="errors at the FMI boundary"/>\n'
         '    <Category name="logAll" description="every message"/>\n  </LogCategories>\n'
         f'  <DefaultExperiment startTime="0.0" stopTime="{DEFAULT_STOP_TIME!r}" stepSize="{DEFAULT_STEP!r}"/>\n'

@@ -143,8 +143,8 @@ def test_model_description(paper_fmu):
         assert float(by_name[s.name].start) == pytest.approx(trim_u, rel=1e-12)
     for q in model.parameters:
         v = by_name[q.name]
-        assert (v.causality, v.variability, v.unit) == ("parameter", "fixed", q.unit)
-        assert float(v.start) == q.value and "fixed" in v.description
+        assert (v.causality, v.variability, v.unit) == ("parameter", "tunable", q.unit)
+        assert float(v.start) == q.value and "tunable" in v.description
     assert by_name["der(z_dot)"].derivative is by_name["z_dot"]
     # the declared dependencies cover every nonzero of the Jacobian at random points, and no more
     index = {v: i for i, v in enumerate(md.modelVariables)}
@@ -368,17 +368,43 @@ def test_bad_arguments_are_errors_not_crashes(paper_fmu, tmp_path):
     fmu.freeInstance()
 
 
-def test_fixed_parameters_accept_only_their_value(paper_fmu, tmp_path):
+def test_tunable_parameters_are_checked(paper_fmu, tmp_path):
+    """A parameter is set per instance; a non-finite value is refused at once, an unphysical set
+    (Iz beyond Ix + Iy) when initialization ends, each with one logged line."""
     rec = Recorder()
     fmu, md = _slave(paper_fmu, tmp_path, rec.callbacks)
     v = vrs(md)
-    fmu.setReal([v["m"]], [0.53])  # the built-in value itself
-    assert _fails(fmu.setReal, [v["m"]], [0.7]) == FMI2_ERROR
-    assert "built into this FMU's C as 0.53" in rec.last()
-    assert fmu.getReal([v["m"], v["g"]]) == [0.53, 9.81]
+    fmu.setReal([v["m"]], [0.7])
+    assert fmu.getReal([v["m"], v["g"]]) == [0.7, 9.81]
+    assert _fails(fmu.setReal, [v["Ix"]], [float("nan")]) == FMI2_ERROR and "not finite" in rec.last()
+    fmu.setReal([v["Iz"]], [1.0])
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    assert _fails(fmu.exitInitializationMode) == FMI2_ERROR and "triangle inequality" in rec.last()
     fmu.freeInstance()
 
 
+def test_a_parameter_set_in_the_fmu_equals_the_regenerated_model(paper_fmu, tmp_path):
+    """m = 0.7 set as a start value of the paper's FMU gives, in Co-Simulation, the C regenerated
+    from a file with m = 0.7 bit for bit (P_step_p evaluates the operations the built-in step
+    folds, in the same order), and in Model Exchange the closed form of that vehicle."""
+    params = load_parameters().replace(m=0.7)
+    u = _burn(params, 2000, 4000)
+    fmu, md = _slave(paper_fmu, tmp_path)
+    fmu.setReal([vrs(md)["m"]], [0.7])
+    got = _run_cs(fmu, md, u, 1e-3)
+    fmu.freeInstance()
+    assert np.array_equal(got, compile_model(params).simulate(np.zeros(12), u, 1e-3))
+    w = rotor_speed_for(params, 19.8)
+    names = [f"Omega_{i}" for i in range(1, 5)]
+    signal = np.array([(0.0, *[w] * 4), (2.0, *[w] * 4), (2.0, *[0.0] * 4), (4.0, *[0.0] * 4)],
+                      dtype=[("time", float)] + [(n, float) for n in names])
+    res = fmpy.simulate_fmu(str(paper_fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=RTOL,
+                            stop_time=4.0, output_interval=0.01, input=signal, output=["z"],
+                            start_values={"m": 0.7, **dict.fromkeys(names, 0.0)})
+    # The tolerance of the 19.8 N test above: 10 x rtol x the largest |z|.
+    assert abs(res["z"][-1] - z_at(params, 4.0)) <= 10 * RTOL * np.max(np.abs(res["z"]))
+    assert abs(res["z"][-1] - z_at(load_parameters(), 4.0)) > 1.0  # the 0.53 kg vehicle is elsewhere
 def test_instantiate_refuses_a_wrong_guid_and_missing_callbacks(paper_fmu, tmp_path):
     folder, md = unzip(paper_fmu, tmp_path)
     rec = Recorder()
