@@ -78,7 +78,7 @@ def test_from_folder_without_model_json_is_one_clear_error(tmp_path):
 
 def test_from_folder_with_model_json_but_no_c(tmp_path):
     (tmp_path / "model.json").write_text(json.dumps({"codegen": {"prefix": "quadrotor", "real": "double"},
-                                                     "states": [{}] * 12, "inputs": [{}] * 4}))
+                                                     "states": [{}] * 12, "inputs": [{}] * 4, "model_parameters": []}))
     with pytest.raises(QuadgenError, match="quadrotor.c or quadrotor.h is missing"):
         CModel.from_folder(tmp_path)
     (tmp_path / "model.json").write_text("{}")
