@@ -160,7 +160,7 @@ def test_readme_interop_section_sits_before_parameter_files():
     text = README.read_text()
     assert text.index("## Using quadgen models in other tools") < text.index("## Parameter files")
     section = _readme_section()
-    for needle in ("to_control", "StateName", "step_p", "jacobian_params", "FMU", "Not yet there (planned)"):
+    for needle in ("to_control", "StateName", "step_p", "jacobian_params", "FMU", "quadrotor_step_p", "tunable"):
         assert needle in section
 
 
