@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import dataclasses
 import difflib
+import functools
 import hashlib
 import math
 import numbers
@@ -29,7 +30,17 @@ from quadgen.model import motor
 from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
 from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
 
-_UREG = pint.UnitRegistry()
+
+
+@functools.lru_cache(maxsize=1)
+def unit_registry() -> pint.UnitRegistry:
+    """pint's registry, made on first use and from pint's parsed-definitions cache where the
+    user cache folder is writable (it takes about a second to parse the definitions, 0.2 s from
+    the cache); otherwise parsed afresh."""
+    try:
+        return pint.UnitRegistry(cache_folder=":auto:")
+    except (OSError, ValueError):
+        return pint.UnitRegistry()
 
 PRESET_NAME = "paper"
 
@@ -424,7 +435,7 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
             raise ParameterError(source, key, value, f"no unit was given; write {float(value)!r} "
                                                      f"(SI, {unit}) or \"{value.strip()} {spec.unit}\"")
         try:
-            quantity = _UREG.Quantity(value)
+            quantity = unit_registry().Quantity(value)
         except Exception:
             raise ParameterError(source, key, value, f"not a number with a unit (expected {unit})") from None
         try:
