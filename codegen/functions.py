@@ -14,6 +14,7 @@ name                  inputs -> outputs                  meaning
 ``input_stage``       u -> v                             mixer and residual speed (v = u in voltage mode)
 ``state_stage``       x, v -> xdot                       rigid body and motors
 ``step``              x, u, dt -> x_next                 RK4 over dt [s] in ``substeps`` equal sub-steps
+                                                         (quaternion form: q renormalised after each)
 ``step_p``            x, u, dt, p -> x_next              the same at the parameters p
 ``rotor_speeds``      x, u -> omega                      rotor speeds [rad/s]
 ====================  =================================  ===================================
@@ -177,10 +178,13 @@ def _parameter_rule(model: QuadrotorModel, name: str) -> str:
     return "positive" if SPEC_BY_KEY[name].positive else "non-negative"
 
 
-def rk4_steps(state_stage, x, v, dt, substeps: int):
+def rk4_steps(state_stage, x, v, dt, substeps: int, quaternion: Sequence[int] = ()):
     """Classic RK4 with ``substeps`` equal sub-steps of dt/substeps on xdot = h(x, v).
 
     ``state_stage`` is any callable (x, v) -> xdot on SX, such as the ``state_stage`` function.
+    ``quaternion`` holds the indices of the attitude quaternion (qw, qx, qy, qz) in the
+    quaternion form, empty otherwise; q is divided by its norm after every sub-step (MODEL.md
+    "Quaternion attitude": the ODE keeps |q| = 1, RK4 does not).
     """
     h = dt / substeps
     for _ in range(substeps):
@@ -189,7 +193,18 @@ def rk4_steps(state_stage, x, v, dt, substeps: int):
         k3 = state_stage(x + h / 2 * k2, v)
         k4 = state_stage(x + h * k3, v)
         x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if quaternion:
+            x = normalize_quaternion(x, quaternion)
     return x
+
+
+def normalize_quaternion(x, quaternion: Sequence[int]):
+    """x with the entries at ``quaternion`` divided by their 2-norm (SX or MX column)."""
+    idx = list(quaternion)
+    q = x[idx]
+    inv_norm = 1 / ca.sqrt(ca.dot(q, q))
+    parts = [x[i] * inv_norm if i in idx else x[i] for i in range(x.shape[0])]
+    return ca.vertcat(*parts)
 
 
 def build_functions(model: QuadrotorModel) -> ModelFunctions:
@@ -233,10 +248,11 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
     jacobian_params = ca.Function("jacobian_params", [x, u, p], [ca.jacobian(xdot_p, p)],
                                   ["x", "u", "p"], ["dxdot_dp"])
     substeps = model.params.codegen.substeps
-    x_next = rk4_steps(state_stage, x, input_stage(u), dt, substeps)
+    quaternion = model.state_indices(SignalKind.ATTITUDE_QUATERNION)
+    x_next = rk4_steps(state_stage, x, input_stage(u), dt, substeps, quaternion)
     step = ca.Function("step", [x, u, dt], [x_next], ["x", "u", "dt"], ["x_next"])
     v_p = input_stage_p(u, p)
-    x_next_p = rk4_steps(lambda xs, vs: state_stage_p(xs, vs, p), x, v_p, dt, substeps)
+    x_next_p = rk4_steps(lambda xs, vs: state_stage_p(xs, vs, p), x, v_p, dt, substeps, quaternion)
     step_p = ca.Function("step_p", [x, u, dt, p], [x_next_p], ["x", "u", "dt", "p"], ["x_next"])
 
     speeds = to_casadi(sp.Matrix(list(model.rotor_speeds)), constants)
@@ -249,3 +265,21 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
 def load_function(path: Path) -> ca.Function:
     """Load a serialized ``.casadi`` function (no SymPy needed)."""
     return ca.Function.load(str(path))
+
+
+def euler_function(model: QuadrotorModel) -> ca.Function:
+    """``euler``: x -> eta, the ZYX angles (phi, theta, psi) [rad] of the state x.
+
+    In the quaternion form they are read off R(q) (:func:`quadgen.model.frames.quaternion_to_euler`,
+    the same expressions as the C's ``P_euler``); in the Euler forms they are the angle states.
+    """
+    x = ca.SX.sym("x", model.nx)
+    table = {s: x[i] for i, s in enumerate(model.x)}
+    if model.params.options.rotation == "quaternion":
+        from quadgen.model.frames import quaternion_to_euler
+
+        q = [model.x[i] for i in model.state_indices(SignalKind.ATTITUDE_QUATERNION)]
+        eta = to_casadi(quaternion_to_euler(q), table)
+    else:
+        eta = ca.vertcat(*[x[model.state_index_of(SignalKind.ANGLE, axis=a)] for a in ("x", "y", "z")])
+    return ca.Function("euler", [x], [eta], ["x"], ["eta"])

@@ -55,3 +55,73 @@ def euler_rate_matrix_inverse(phi, theta) -> sp.Matrix:
     det = sp.trigsimp(w.det())
     adj = w.adjugate()
     return adj.applyfunc(lambda e: sp.trigsimp(e) / det)
+
+
+# --- unit quaternions (MODEL.md "Quaternion attitude") -------------------------------------------
+def quaternion_product(a, b) -> sp.Matrix:
+    """Hamilton product a b of quaternions (w, x, y, z), scalar first.
+
+    With a = (a0, av), b = (b0, bv): a b = (a0 b0 - av . bv, a0 bv + b0 av + av x bv).
+    """
+    a0, av = a[0], sp.Matrix(a[1:4])
+    b0, bv = b[0], sp.Matrix(b[1:4])
+    vec = a0 * bv + b0 * av + av.cross(bv)
+    return sp.Matrix([a0 * b0 - av.dot(bv), *vec])
+
+
+def quaternion_conjugate(q) -> sp.Matrix:
+    """q* = (w, -x, -y, -z), the inverse of a unit quaternion."""
+    return sp.Matrix([q[0], -q[1], -q[2], -q[3]])
+
+
+def quaternion_to_matrix(q) -> sp.Matrix:
+    """R(q) with v_I = q (0, v_B) q*, derived column by column from the Hamilton product.
+
+    Column i is the vector part of q (0, e_i) q*.  Each entry is a homogeneous quadratic in
+    (qw, qx, qy, qz), e.g. R_11 = qw^2 + qx^2 - qy^2 - qz^2: a rotation for |q| = 1 (equal
+    to Rz(psi) Ry(theta) Rx(phi) of the same attitude), |q|^2 times one otherwise.
+    """
+    columns = []
+    for i in range(3):
+        e = sp.Matrix([0, *sp.eye(3)[:, i]])
+        rotated = quaternion_product(quaternion_product(q, e), quaternion_conjugate(q))
+        columns.append(sp.Matrix(rotated[1:4]).applyfunc(sp.expand))
+    return sp.Matrix.hstack(*columns)
+
+
+def axis_quaternion(axis: int, angle) -> sp.Matrix:
+    """The unit quaternion of a rotation by ``angle`` [rad] about body axis 0, 1 or 2 (x, y, z)."""
+    q = [sp.cos(angle / 2), 0, 0, 0]
+    q[1 + axis] = sp.sin(angle / 2)
+    return sp.Matrix(q)
+
+
+def euler_to_quaternion(phi, theta, psi) -> sp.Matrix:
+    """q of the ZYX angles: q = q_z(psi) q_y(theta) q_x(phi), so R(q) = Rz Ry Rx."""
+    return quaternion_product(quaternion_product(axis_quaternion(2, psi), axis_quaternion(1, theta)),
+                              axis_quaternion(0, phi))
+
+
+def quaternion_to_euler(q) -> sp.Matrix:
+    """ZYX angles (phi, theta, psi) [rad] of a unit quaternion, read off R(q) = Rz Ry Rx.
+
+    From R = Rz(psi) Ry(theta) Rx(phi): R_31 = -sin(theta), R_32 = cos(theta) sin(phi),
+    R_33 = cos(theta) cos(phi), R_21 = sin(psi) cos(theta), R_11 = cos(psi) cos(theta); so
+    phi = atan2(R_32, R_33), theta = atan2(-R_31, sqrt(R_32^2 + R_33^2)) (well conditioned
+    near +-pi/2, unlike asin) and psi = atan2(R_21, R_11).  theta is in [-pi/2, pi/2],
+    phi and psi in (-pi, pi]; at theta = +-pi/2 phi and psi are not defined separately.
+    """
+    r = quaternion_to_matrix(q)
+    return sp.Matrix([sp.atan2(r[2, 1], r[2, 2]),
+                      sp.atan2(-r[2, 0], sp.sqrt(r[2, 1] ** 2 + r[2, 2] ** 2)),
+                      sp.atan2(r[1, 0], r[0, 0])])
+
+
+def quaternion_exp(delta) -> sp.Matrix:
+    """Exp(delta) = (cos(|delta|/2), sin(|delta|/2) delta/|delta|) for a rotation vector delta [rad].
+
+    Written with sinc so that it is smooth at delta = 0: sin(a/2)/a = sinc(a/2)/2.
+    """
+    delta = sp.Matrix(delta)
+    angle = sp.sqrt(delta.dot(delta))
+    return sp.Matrix([sp.cos(angle / 2), *(delta * sp.sinc(angle / 2) / 2)])

@@ -24,7 +24,8 @@ import sympy as sp
 from quadgen.model import rotors
 from quadgen.model.input_modes import InputMode
 from quadgen.model.parameters import Parameters, SPEC_BY_KEY
-from quadgen.model.rigid_body import angular_acceleration, translational_acceleration
+from quadgen.model.rigid_body import (angular_acceleration, body_rate_acceleration, quaternion_rate,
+                                      translational_acceleration, translational_acceleration_quaternion)
 from quadgen.model.signals import Signal, SignalKind, index_of, indices
 
 
@@ -55,6 +56,25 @@ RIGID_BODY_STATES = (
     Signal("psi", "rad", "yaw angle", _A, "z"),
     Signal("psi_dot", "rad/s", "yaw Euler-angle rate d(psi)/dt, not the body rate r", _R, "z"),
 )
+_Q, _W = SignalKind.ATTITUDE_QUATERNION, SignalKind.BODY_RATE
+# The rigid-body states of the quaternion form (MODEL.md "Quaternion attitude"): translation as
+# in eq. (1), then the unit quaternion body -> inertial, then the body rates.
+QUATERNION_STATES = (
+    *RIGID_BODY_STATES[:6],
+    Signal("qw", "1", "attitude quaternion body -> inertial, scalar part", _Q, "w"),
+    Signal("qx", "1", "attitude quaternion body -> inertial, x_B part", _Q, "x"),
+    Signal("qy", "1", "attitude quaternion body -> inertial, y_B part", _Q, "y"),
+    Signal("qz", "1", "attitude quaternion body -> inertial, z_B part", _Q, "z"),
+    Signal("omega_x", "rad/s", "body rate p about x_B", _W, "x"),
+    Signal("omega_y", "rad/s", "body rate q_r about y_B", _W, "y"),
+    Signal("omega_z", "rad/s", "body rate r about z_B", _W, "z"),
+)
+
+
+def rigid_body_states(rotation: str) -> tuple[Signal, ...]:
+    """The rigid-body states of a rotational formulation, in order (the mode's states follow)."""
+    return QUATERNION_STATES if rotation == "quaternion" else RIGID_BODY_STATES
+
 
 # The input stage v = g(u, p) of the modes that have one (InputMode.has_input_stage).
 STAGE_SIGNALS = (
@@ -188,7 +208,7 @@ class QuadrotorModel:
     @property
     def mode_state_indices(self) -> tuple[int, ...]:
         """Indices of the states the input mode adds (rotor speeds, currents), in order."""
-        return tuple(range(len(RIGID_BODY_STATES), self.nx))
+        return tuple(range(len(rigid_body_states(self.params.options.rotation)), self.nx))
 
     @property
     def parameter_values(self) -> dict[sp.Symbol, float]:
@@ -209,7 +229,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
     """
     opts = params.options
     mode = opts.mode
-    states = [*RIGID_BODY_STATES, *mode.states()]
+    states = [*rigid_body_states(opts.rotation), *mode.states()]
     inputs = list(mode.inputs())
     sym = {name: _sym(name) for name in (*SPEC_BY_KEY, *_DERIVED_SYMBOLS)}
     s = {sig.name: sig.symbol for sig in states}
@@ -241,14 +261,21 @@ def build_model(params: Parameters) -> QuadrotorModel:
     if speed_rates:
         moments = moments + rotors.spin_up_reaction(layout, sym["J_rot"], [rate for _, rate in speed_rates])
 
-    phi, theta, psi = s["phi"], s["theta"], s["psi"]
-    rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
-    lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
     inertia = sp.diag(sym["Ix"], sym["Iy"], sym["Iz"])
-    ang = angular_acceleration(opts.rotation, (phi, theta, psi), rates, inertia, moments, sym["J_rot"], omega_r)
+    if opts.rotation == "quaternion":
+        q = [s[name] for name in ("qw", "qx", "qy", "qz")]
+        omega = [s[name] for name in ("omega_x", "omega_y", "omega_z")]
+        lin = translational_acceleration_quaternion(q, thrust, sym["m"], sym["g"])
+        attitude = [*quaternion_rate(q, omega),
+                    *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], omega_r)]
+    else:
+        phi, theta, psi = s["phi"], s["theta"], s["psi"]
+        rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
+        lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
+        ang = angular_acceleration(opts.rotation, (phi, theta, psi), rates, inertia, moments, sym["J_rot"], omega_r)
+        attitude = [rates[0], ang[0], rates[1], ang[1], rates[2], ang[2]]
 
-    h = [s["x_dot"], lin[0], s["y_dot"], lin[1], s["z_dot"], lin[2],
-         rates[0], ang[0], rates[1], ang[1], rates[2], ang[2]]
+    h = [s["x_dot"], lin[0], s["y_dot"], lin[1], s["z_dot"], lin[2], *attitude]
     h += mode_rates
     h = sp.Matrix(h)
 

@@ -6,16 +6,21 @@ Two rotational formulations (docs/conventions.md, "The two rotational formulatio
   rates, plus the gyroscopic torque (6).  This is the form of eqs. (12)-(14).
 * ``exact``: omega = W(phi, theta) eta_dot, Euler's equations in the body frame, and
   eta_ddot = W^-1 (omega_dot - W_dot eta_dot).
+* ``quaternion`` (MODEL.md "Quaternion attitude"): attitude q (scalar first, body to inertial)
+  and body rates omega are states; q_dot = 1/2 q (0, omega) and Euler's equations in the body
+  frame, with the same torque as the exact form.
 """
 
 from __future__ import annotations
 
 import sympy as sp
 
-from quadgen.model.frames import body_to_inertial, euler_rate_matrix, euler_rate_matrix_inverse
+from quadgen.model.frames import (body_to_inertial, euler_rate_matrix, euler_rate_matrix_inverse,
+                                  quaternion_product, quaternion_to_matrix)
 from quadgen.model.rotors import gyroscopic_torque
 
-ROTATIONS = ("paper", "exact")
+ROTATIONS = ("paper", "exact", "quaternion")
+EULER_ROTATIONS = ("paper", "exact")
 
 
 def translational_acceleration(phi, theta, psi, thrust, m, g) -> sp.Matrix:
@@ -25,6 +30,29 @@ def translational_acceleration(phi, theta, psi, thrust, m, g) -> sp.Matrix:
     """
     r = body_to_inertial(phi, theta, psi)
     return r[:, 2] * thrust / m - sp.Matrix([0, 0, g])
+
+
+def translational_acceleration_quaternion(q, thrust, m, g) -> sp.Matrix:
+    """[x_ddot, y_ddot, z_ddot] [m/s^2] = R(q) (0, 0, T)^T / m - (0, 0, g)^T (eqs. 9-11 with R(q))."""
+    return quaternion_to_matrix(q)[:, 2] * thrust / m - sp.Matrix([0, 0, g])
+
+
+def quaternion_rate(q, omega) -> sp.Matrix:
+    """q_dot = 1/2 q (0, omega) [1/s]: q body to inertial, omega [rad/s] the body rate in body axes."""
+    return quaternion_product(q, sp.Matrix([0, *omega])) / 2
+
+
+def body_rate_acceleration(inertia, omega, moments, rotating_inertia, omega_r) -> sp.Matrix:
+    """omega_dot [rad/s^2] of the body rates: I omega_dot = tau - omega x (I omega) - omega x h.
+
+    ``moments`` [N m] are the rotor moments in body axes, with the spin-up reaction
+    -J sum(s_i Omega_i_dot) z_B already added where the rotor speeds are states; the
+    gyroscopic term -omega x (J Omega_r z_B) is added here (MODEL.md "Rotor angular momentum").
+    The exact form's omega_dot is this same expression at omega = W eta_dot.
+    """
+    omega = sp.Matrix(omega)
+    torque = moments + gyroscopic_torque(omega, rotating_inertia, omega_r)
+    return euler_equations(inertia, omega, torque)
 
 
 def euler_equations(inertia: sp.Matrix, omega: sp.Matrix, torque: sp.Matrix) -> sp.Matrix:
@@ -41,7 +69,8 @@ def angular_acceleration(rotation: str, angles, rates, inertia, moments, rotatin
 
     Parameters
     ----------
-    rotation : "paper" | "exact"
+    rotation : "paper" | "exact" (the quaternion form has body rates, see
+        :func:`body_rate_acceleration`)
     angles : (phi, theta, psi) [rad]
     rates : (phi_dot, theta_dot, psi_dot) [rad/s]
     inertia : 3x3 diagonal [kg m^2]
@@ -58,8 +87,7 @@ def angular_acceleration(rotation: str, angles, rates, inertia, moments, rotatin
     if rotation == "exact":
         w = euler_rate_matrix(phi, theta)
         omega = w * eta_dot
-        torque = moments + gyroscopic_torque(omega, rotating_inertia, omega_r)
-        omega_dot = euler_equations(inertia, omega, torque)
+        omega_dot = body_rate_acceleration(inertia, omega, moments, rotating_inertia, omega_r)
         w_dot = w.diff(phi) * rates[0] + w.diff(theta) * rates[1]
         return euler_rate_matrix_inverse(phi, theta) * (omega_dot - w_dot * eta_dot)
-    raise ValueError(f"rotation must be one of {ROTATIONS}, not {rotation!r}")
+    raise ValueError(f"rotation must be one of {EULER_ROTATIONS}, not {rotation!r}")

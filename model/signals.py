@@ -17,6 +17,8 @@ import functools
 from dataclasses import dataclass
 
 AXES = ("x", "y", "z")
+# Components of a quaternion, scalar first (MODEL.md "Quaternion attitude").
+QUATERNION_AXES = ("w", "x", "y", "z")
 
 
 class SignalKind(enum.Enum):
@@ -26,7 +28,8 @@ class SignalKind(enum.Enum):
     VELOCITY = "velocity"  # [m/s], inertial
     ANGLE = "angle"  # [rad], ZYX Euler angle about the body (roll x, pitch y) or inertial (yaw z) axis
     ANGLE_RATE = "angle rate"  # [rad/s], Euler-angle rate, not a body rate
-    BODY_RATE = "body rate"  # [rad/s], p, q, r (not a state of the Euler forms)
+    BODY_RATE = "body rate"  # [rad/s], p, q_r, r in body axes (a state of the quaternion form only)
+    ATTITUDE_QUATERNION = "attitude quaternion"  # [1], component w, x, y or z of the unit quaternion body -> inertial
     ROTOR_SPEED = "rotor speed"  # [rad/s], magnitude of a rotor's speed
     CURRENT = "current"  # [A], winding current of a motor
     THRUST = "thrust"  # [N], along +z_B
@@ -50,7 +53,8 @@ class Signal:
     kind : SignalKind
     axis : str or None
         ``"x"``, ``"y"`` or ``"z"`` where the signal has an axis (positions, velocities, the
-        angle about that axis, moments about a body axis, thrust along z_B), else None.
+        angle about that axis, body rates and moments about a body axis, thrust along z_B),
+        ``"w"``, ``"x"``, ``"y"`` or ``"z"`` for a quaternion component, else None.
     rotor : int or None
         Rotor index 1..4 where the signal belongs to one rotor, else None.
     """
@@ -63,8 +67,9 @@ class Signal:
     rotor: int | None = None
 
     def __post_init__(self):
-        if self.axis is not None and self.axis not in AXES:
-            raise ValueError(f"signal {self.name}: axis {self.axis!r} is not one of {', '.join(AXES)}")
+        allowed = QUATERNION_AXES if self.kind is SignalKind.ATTITUDE_QUATERNION else AXES
+        if self.axis is not None and self.axis not in allowed:
+            raise ValueError(f"signal {self.name}: axis {self.axis!r} is not one of {', '.join(allowed)}")
 
     @functools.cached_property
     def symbol(self):
