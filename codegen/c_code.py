@@ -20,11 +20,12 @@ import numpy as np
 import sympy as sp
 
 from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
-from quadgen.codegen.functions import ModelFunctions, _parameter_rule
-from quadgen.codegen.linearize import LinearModel, rk4_max_stable_dt
+from quadgen.codegen.functions import ModelFunctions, _parameter_rule, euler_function, normalize_quaternion
+from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
 from quadgen.model.rotors import rotor_layout
+from quadgen.model.signals import SignalKind
 
 ERROR_CODES = (("OK", 0, "success"), ("ERR_NULL", 1, "a required pointer argument is NULL"),
                ("ERR_DT", 2, "dt is not a finite number > 0"), ("ERR_N_STEPS", 3, "n_steps < 0"),
@@ -189,6 +190,7 @@ def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearMo
                        f"{len(jp_rows)} structural nonzeros")
     jp_body = emit_body(functions.jacobian_params, [x_arg, u_arg, p_field], [jp_output], real)
     context = _common_context(model, params, P, M, real, nx, nu)
+    context.update(_quaternion_bodies(functions, states, real))
     context.update(
         input_stage_p=input_body_p, state_stage_p=state_body_p, jacobian_p=jac_body_p, jacobian_params=jp_body,
         nv=nv, stage=_layout("V", stage_signals), have_trim=trim is not None,
@@ -203,16 +205,41 @@ def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearMo
     )
     if trim is not None:
         context.update(trim_x=_array(trim.x, real, per_line=nx), trim_u=_array(trim.u, real),
-                       trim_A=_array(lin.A, real, per_line=nx), trim_B=_array(lin.B, real, per_line=nu))
+                       trim_A=_array(lin.A, real, per_line=lin.A.shape[0]), trim_B=_array(lin.B, real, per_line=nu))
     header = _header(model, params, P, M, trim, lin, no_trim)
     source = _templates().get_template("source.c.j2").render(context)
     return CSources(f"{P}.h", header, f"{P}.c", source)
 
 
+def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) -> dict:
+    """The quaternion form's renormalisation and P_euler bodies, emitted from the same SX as
+    ``step`` (:func:`quadgen.codegen.functions.normalize_quaternion`) and ``euler_function``,
+    so that the C's P_step stays bit-identical to CasADi's; empty in the Euler forms."""
+    model = functions.model
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    if not quaternion:
+        return dict(quaternion=[])
+    x = ca.SX.sym("x", model.nx)
+    q_in = ca.SX.sym("q", 4)
+    full = ca.vertcat(*[q_in[quaternion.index(i)] if i in quaternion else x[i] for i in range(model.nx)])
+    normed = normalize_quaternion(full, quaternion)
+    norm_fn = ca.Function("normalize_quaternion", [q_in], [ca.vertcat(*[normed[i] for i in quaternion])])
+    q_arg = CArray("x", lambda k: states[quaternion[k]])
+    norm_body = emit_body(norm_fn, [q_arg], [CArray("q", lambda k: states[quaternion[k]],
+                                                     "q / |q|: the quaternion entries of the state, renormalised")], real)
+    euler_body = emit_body(euler_function(model), [CArray("x", states.__getitem__)],
+                           [CArray("eta", str, "eta = (phi, theta, psi) [rad], ZYX angles read off R(q)",
+                                   lambda k: ("phi", "theta", "psi")[k] + " [rad]")], real)
+    return dict(quaternion=[states[i] for i in quaternion], normalize_quaternion=norm_body, euler=euler_body)
+
+
 def _common_context(model, params, P, M, real, nx, nu) -> dict:
+    errors = error_states(model)
     model_parameters = [dict(name=q.name, macro=_macro(q.name), unit=q.unit or "-", description=q.description,
                              literal=c_literal(q.value, real), value=repr(q.value)) for q in model.parameters]
-    return dict(P=P, M=M, rt=f"{P}_real", params=params, o=params.options, nx=nx, nu=nu,
+    return dict(P=P, M=M, rt=f"{P}_real", params=params, o=params.options, nx=nx, nu=nu, ne=len(errors),
+                quaternion_form=len(errors) != nx,
+                error_states=[dict(macro=_macro(n), name=n, unit=u, index=k) for k, (n, u, _) in enumerate(errors)],
                 np_=len(model.parameters), model_parameters=model_parameters,
                 param_rules=parameter_checks(model)[0], triangle=parameter_checks(model)[1])
 

@@ -283,3 +283,26 @@ def euler_function(model: QuadrotorModel) -> ca.Function:
     else:
         eta = ca.vertcat(*[x[model.state_index_of(SignalKind.ANGLE, axis=a)] for a in ("x", "y", "z")])
     return ca.Function("euler", [x], [eta], ["x"], ["eta"])
+
+
+def _quaternion_product_function() -> ca.Function:
+    """``quaternion_product``: (a, b) -> a b, the Hamilton product of
+    :func:`quadgen.model.frames.quaternion_product` translated to CasADi (one source)."""
+    from quadgen.model.frames import quaternion_product
+
+    a, b = sp.symbols("a0:4", real=True), sp.symbols("b0:4", real=True)
+    sa, sb = ca.SX.sym("a", 4), ca.SX.sym("b", 4)
+    table = {**{s: sa[i] for i, s in enumerate(a)}, **{s: sb[i] for i, s in enumerate(b)}}
+    return ca.Function("quaternion_product", [sa, sb], [to_casadi(quaternion_product(a, b), table)],
+                       ["a", "b"], ["ab"])
+
+
+def quaternion_product_ca(a, b):
+    """The Hamilton product a b of two quaternions (w, x, y, z) given as CasADi or numeric 4-vectors."""
+    global _QUATERNION_PRODUCT
+    if _QUATERNION_PRODUCT is None:
+        _QUATERNION_PRODUCT = _quaternion_product_function()
+    return _QUATERNION_PRODUCT(a, b)
+
+
+_QUATERNION_PRODUCT: ca.Function | None = None

@@ -1,18 +1,31 @@
 """Linearisation at the trim point: A, B by algorithmic differentiation, ZOH discretisation,
-eigenvalues, controllability and the largest stable RK4 step."""
+eigenvalues, controllability and the largest stable RK4 step.
+
+In the quaternion form the linearisation is on the tangent space (MODEL.md "Quaternion
+attitude"): q = q_bar Exp(delta), delta [rad] in body axes, and the error state replaces the
+four quaternion entries by delta_x, delta_y, delta_z (:func:`error_states`): 12 rigid-body
+entries (translation, delta, omega), then the mode's states.  With q_bar fixed, q_dot =
+1/2 q (0, omega) gives omega = J_r(delta) delta_dot, so delta_dot = J_r(delta)^-1 omega.
+A and B are the derivatives of e_dot at e = 0, and only first-order terms in delta enter them:
+Exp(delta) = (1, delta/2) + O(|delta|^2), and delta_dot = 2 vec(q_bar* q_dot) + O(|delta|^2 |omega|)
+(both sides are omega + delta x omega / 2 to first order).  These two first-order forms are
+used, so CasADi differentiates polynomials (no |delta| at 0) and the result is exact.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
 
+import casadi as ca
 import numpy as np
 import scipy.io
 import scipy.linalg
 
-from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.functions import ModelFunctions, quaternion_product_ca
 from quadgen.codegen.trim import TrimResult
 from quadgen.model.errors import QuadgenError
+from quadgen.model.signals import SignalKind
 
 
 @dataclass(frozen=True)
@@ -38,6 +51,7 @@ class LinearModel:
     Bd: np.ndarray | None = None
     state_units: tuple[str, ...] = ()
     input_units: tuple[str, ...] = ()
+    x_names: tuple[str, ...] = ()  # names of the entries of x where they differ from state_names (quaternion form)
 
     def as_dict(self) -> dict:
         out = {
@@ -50,6 +64,8 @@ class LinearModel:
         }
         if self.dt is not None:
             out.update(dt=self.dt, Ad=self.Ad.tolist(), Bd=self.Bd.tolist())
+        if self.x_names:
+            out["x_names"] = list(self.x_names)
         return out
 
     def save(self, path: Path) -> None:
@@ -187,9 +203,70 @@ def rk4_max_stable_dt(eigenvalues: np.ndarray, zero_tol: float) -> float:
     return float(limit)
 
 
+def error_states(model) -> tuple[tuple[str, str, int | None], ...]:
+    """(name, unit, state index or None) of each entry of the linearisation's error state.
+
+    The state itself in the Euler forms.  In the quaternion form the entry qw becomes
+    delta_x, delta_y, delta_z [rad] (index None: a rotation vector in body axes) and qx, qy, qz
+    are dropped; every other entry keeps its name, unit and place.
+    """
+    out = []
+    for i, s in enumerate(model.states):
+        if s.kind is SignalKind.ATTITUDE_QUATERNION:
+            if s.axis == "w":
+                out += [(f"delta_{a}", "rad", None) for a in "xyz"]
+            continue
+        out.append((s.name, s.unit, i))
+    return tuple(out)
+
+
+def tangent_jacobian(functions: ModelFunctions, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(A, B) of the error state at (x, u) in the quaternion form (module docstring).
+
+    A is (ne x ne), B (ne x nu), ne = nx - 1, in the order of :func:`error_states`.
+    """
+    model = functions.model
+    entries = error_states(model)
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    q_bar = np.asarray(x, float)[quaternion]
+    e = ca.SX.sym("e", len(entries))
+    du = ca.SX.sym("du", model.nu)
+    deltas = [k for k, (_, _, i) in enumerate(entries) if i is None]
+    delta = ca.vertcat(*[e[k] for k in deltas])
+    parts = [ca.SX(float(v)) for v in np.asarray(x, float)]
+    for k, (_, _, i) in enumerate(entries):
+        if i is not None:
+            parts[i] = parts[i] + e[k]
+    q = quaternion_product_ca(q_bar, ca.vertcat(1, delta / 2))
+    for k, i in enumerate(quaternion):
+        parts[i] = q[k]
+    xdot = functions.dynamics(ca.vertcat(*parts), ca.DM(np.asarray(u, float)) + du)
+    delta_dot = 2 * quaternion_product_ca(q_bar * np.array([1, -1, -1, -1]), xdot[quaternion])[1:4]
+    rates, j = [], 0
+    for _, _, i in entries:
+        if i is None:
+            rates.append(delta_dot[j])
+            j += 1
+        else:
+            rates.append(xdot[i])
+    e_dot = ca.vertcat(*rates)
+    fn = ca.Function("tangent_jacobian", [e, du], [ca.jacobian(e_dot, e), ca.jacobian(e_dot, du)])
+    A, B = fn(np.zeros(len(entries)), np.zeros(model.nu))
+    return np.array(A), np.array(B)
+
+
 def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = None) -> LinearModel:
-    """Linearise at the trim point; with ``dt`` [s] also discretise (ZOH)."""
-    A, B = (np.array(m) for m in functions.jacobian(trim.x, trim.u))
+    """Linearise at the trim point; with ``dt`` [s] also discretise (ZOH).
+
+    In the quaternion form A and B are those of the 12-entry error state (translation, delta,
+    omega, then the mode's states; :func:`error_states`); ``x`` stays the 13-entry trim state,
+    named by ``x_names``.
+    """
+    model = functions.model
+    if model.state_indices(SignalKind.ATTITUDE_QUATERNION):
+        A, B = tangent_jacobian(functions, trim.x, trim.u)
+    else:
+        A, B = (np.array(m) for m in functions.jacobian(trim.x, trim.u))
     eigenvalues = np.linalg.eigvals(A)
     # Repeated zero eigenvalues of chains of integrators scatter by ~sqrt(eps)|A| in rounding.
     zero_tol = np.sqrt(np.finfo(float).eps) * max(np.linalg.norm(A, 2), 1.0)
@@ -201,10 +278,11 @@ def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = No
         if not (np.isfinite(dt) and dt > 0):
             raise QuadgenError(f"--dt {dt!r}: must be a finite number > 0 [s]")
         Ad, Bd = zoh_discretize(A, B, dt)
-    model = functions.model
     if (trim.state_names, trim.input_names) != (model.state_names, model.input_names):
         raise QuadgenError("linearize: the trim point was solved for another model "
                            f"(states {', '.join(trim.state_names)}; this model has {', '.join(model.state_names)})")
-    return LinearModel(trim.state_names, trim.input_names, trim.x, trim.u, A, B, eigenvalues,
+    entries = error_states(model)
+    x_names = () if len(entries) == model.nx else trim.state_names
+    return LinearModel(tuple(n for n, _, _ in entries), trim.input_names, trim.x, trim.u, A, B, eigenvalues,
                        controllable_dimension(A, B), rk4_max_stable_dt(eigenvalues, zero_tol), dt, Ad, Bd,
-                       tuple(s.unit for s in model.states), tuple(s.unit for s in model.inputs))
+                       tuple(unit for _, unit, _ in entries), tuple(s.unit for s in model.inputs), x_names)

@@ -1,6 +1,7 @@
 """Hover trim: solve f(x*, u*) = 0 at a given position and yaw; check the actuator limits apart.
 
-Unknowns: roll, pitch, the four inputs and (voltage mode) the rotor speeds and currents;
+Unknowns: roll, pitch (quaternion form: the tilt of q from the yaw quaternion), the four inputs
+and (voltage mode) the rotor speeds and currents;
 fixed: position, yaw, and every velocity and rate (zero).  CasADi's Newton rootfinder solves
 the square system, started from the physics-based guess (level attitude, each rotor carrying
 a quarter of the weight, the motor in steady state).
@@ -19,7 +20,7 @@ from dataclasses import dataclass
 import casadi as ca
 import numpy as np
 
-from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.functions import ModelFunctions, quaternion_product_ca
 from quadgen.model.errors import QuadgenError
 from quadgen.model.input_modes import InputMode
 from quadgen.model.motor import steady_speed, steady_state
@@ -107,7 +108,10 @@ def _initial_guess(functions: ModelFunctions, position, yaw) -> tuple[np.ndarray
     x = np.zeros(model.nx)
     for axis, value in zip("xyz", position):
         x[model.state_index_of(SignalKind.POSITION, axis=axis)] = value
-    x[model.state_index_of(SignalKind.ANGLE, axis="z")] = yaw
+    if model.state_indices(SignalKind.ATTITUDE_QUATERNION):  # the yaw quaternion (cos(psi/2), 0, 0, sin(psi/2))
+        x[list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
+    else:
+        x[model.state_index_of(SignalKind.ANGLE, axis="z")] = yaw
     x[list(model.mode_state_indices)] = model.mode.steady_states(p, omega_h)
     return x, np.array(model.mode.thrust_to_input(p, weight), dtype=float)
 
@@ -150,32 +154,52 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     x_guess, u_guess = _initial_guess(functions, position, yaw)
     # Unknowns: roll, pitch and the mode's states; equations: every rate of the rigid body and
     # the mode's states (the positions and yaw are fixed, so their rows are the velocities').
+    # In the quaternion form the attitude unknowns are the tilt (a, b) of
+    # q = q_yaw (1, a, b, 0) / |(1, a, b, 0)|, smooth at level (a = b = 0).
     mode_states = list(model.mode_state_indices)
-    free_states = sorted([model.state_index_of(SignalKind.ANGLE, axis="x"),
-                          model.state_index_of(SignalKind.ANGLE, axis="y"), *mode_states])
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    n_tilt = 2 if quaternion else 0
+    free_states = sorted([*([] if quaternion else [model.state_index_of(SignalKind.ANGLE, axis="x"),
+                                                    model.state_index_of(SignalKind.ANGLE, axis="y")]), *mode_states])
     rows = sorted([*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE),
                    *mode_states])
     scale = _row_scales(functions)
+    q_yaw = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
 
-    z = ca.SX.sym("z", len(free_states) + model.nu)
+    def tilted(a, b):
+        q = quaternion_product_ca(q_yaw, ca.vertcat(1, a, b, 0))
+        return q / ca.sqrt(1 + a * a + b * b)
+
+    z = ca.SX.sym("z", n_tilt + len(free_states) + model.nu)
     x_sym = ca.SX(x_guess)
     for k, idx in enumerate(free_states):
-        x_sym[idx] = z[k]
-    u_sym = z[len(free_states):]
+        x_sym[idx] = z[n_tilt + k]
+    if quaternion:
+        q_sym = tilted(z[0], z[1])
+        for k, idx in enumerate(quaternion):
+            x_sym[idx] = q_sym[k]
+    u_sym = z[n_tilt + len(free_states):]
     xdot = functions.dynamics(x_sym, u_sym)
     residual = ca.vertcat(*[xdot[r] * scale[r] for r in rows])
     equations = ca.Function("hover_equations", [z], [residual], ["z"], ["residual"])
     solver = ca.rootfinder("hover", "newton", equations, _NEWTON_OPTIONS)
+    tilt0 = np.zeros(n_tilt)
     if initial_guess is None:
-        z0 = np.concatenate([x_guess[free_states], u_guess])
+        z0 = np.concatenate([tilt0, x_guess[free_states], u_guess])
     else:
-        z0 = np.concatenate([np.asarray(initial_guess[0], float)[free_states], np.asarray(initial_guess[1], float)])
+        x_given = np.asarray(initial_guess[0], float)
+        if quaternion:  # (a, b) of the given q: q_yaw* q = (w, w a, w b, .)
+            rel = np.array(quaternion_product_ca(q_yaw * [1, -1, -1, -1], x_given[quaternion])).ravel()
+            tilt0 = rel[1:3] / rel[0]
+        z0 = np.concatenate([tilt0, x_given[free_states], np.asarray(initial_guess[1], float)])
     z_star = np.array(solver(z0)).ravel()
     iterations = int(solver.stats().get("iter_count", -1))
 
     x_star = x_guess.copy()
-    x_star[free_states] = z_star[: len(free_states)]
-    u_star = z_star[len(free_states):]
+    x_star[free_states] = z_star[n_tilt: n_tilt + len(free_states)]
+    if quaternion:
+        x_star[quaternion] = np.array(tilted(z_star[0], z_star[1])).ravel()
+    u_star = z_star[n_tilt + len(free_states):]
     full = np.array(functions.dynamics(x_star, u_star)).ravel() * scale
     res = float(np.max(np.abs(full)))
     if not np.isfinite(res) or res > RESIDUAL_TOLERANCE:

@@ -268,3 +268,238 @@ def test_euler_output_is_the_zyx_angles_of_q(paper_params):
     x[list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))] = q.T
     out = np.asarray(euler_function(model).map(200)(x)).T
     np.testing.assert_allclose(out, eta, atol=1e-12, rtol=0)
+
+
+# --- trim and the tangent-space linearisation ----------------------------------------------------
+def _exp(delta: np.ndarray) -> np.ndarray:
+    """Exp(delta) = (cos(a/2), sin(a/2) delta/a), a = |delta| (MODEL.md), in numpy."""
+    a = np.linalg.norm(delta)
+    return np.array([1.0, *(delta / 2)]) if a == 0 else np.array([np.cos(a / 2), *(np.sin(a / 2) * delta / a)])
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Hamilton product via scipy (R(a b) = R(a) R(b)), scalar first, sign fixed by a direct formula."""
+    w = a[0] * b[0] - a[1:] @ b[1:]
+    v = a[0] * b[1:] + b[0] * a[1:] + np.cross(a[1:], b[1:])
+    return np.array([w, *v])
+
+
+def _jr_inverse(delta: np.ndarray) -> np.ndarray:
+    """J_r(delta)^-1 of SO(3): I + [d]x / 2 + (1/a^2 - (1 + cos a) / (2 a sin a)) [d]x^2."""
+    a = np.linalg.norm(delta)
+    k = np.array([[0, -delta[2], delta[1]], [delta[2], 0, -delta[0]], [-delta[1], delta[0], 0]])
+    c = 1 / 12 if a < 1e-4 else 1 / a**2 - (1 + np.cos(a)) / (2 * a * np.sin(a))
+    return np.eye(3) + k / 2 + c * k @ k
+
+
+def _error_rate(fns, x_bar, u_bar, e, du):
+    """e_dot at x = x_bar (+) e through the exact Exp, and delta_dot = J_r(delta)^-1 omega."""
+    from quadgen.codegen.linearize import error_states
+
+    model = fns.model
+    entries = error_states(model)
+    iq = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    idelta = [k for k, (_, _, i) in enumerate(entries) if i is None]
+    x = np.array(x_bar, float)
+    for k, (_, _, i) in enumerate(entries):
+        if i is not None:
+            x[i] += e[k]
+    x[iq] = _qmul(x_bar[iq], _exp(e[idelta]))
+    xdot = np.array(fns.dynamics(x, u_bar + du)).ravel()
+    omega = x[list(model.state_indices(SignalKind.BODY_RATE))]
+    rate = np.array([xdot[i] if i is not None else 0.0 for _, _, i in entries])
+    rate[idelta] = _jr_inverse(e[idelta]) @ omega
+    return rate
+
+
+def _central_difference(fun, n: int, h: float) -> np.ndarray:
+    return np.column_stack([(fun(h * np.eye(n)[j]) - fun(-h * np.eye(n)[j])) / (2 * h) for j in range(n)])
+
+
+@pytest.mark.parametrize("inputs", ["speed", "voltage", "wrench"])
+@pytest.mark.parametrize("where", ["hover", "tumbling"])
+def test_tangent_space_jacobians_equal_finite_differences_through_exp(paper_params, inputs, where):
+    """A, B of ``linearize`` (first-order forms, exact derivatives) against central differences
+    of e_dot through the exact Exp and J_r^-1.  Central differences err by h^2/6 |e_dot'''|
+    (estimated by Richardson from h and h/2: (D_h - D_{h/2}) 4/3) plus rounding: each row of
+    e_dot is a sum of terms of size up to s_i = sum_j |A_ij| (|x_j| + 1) + |B_ij| (|u_j| + 1) (the motor
+    rows cancel terms of ~1e5 at hover; the +1 covers the perturbation), rounded to a few ulps,
+    divided by h; twice the sum is
+    allowed."""
+    from quadgen.codegen.linearize import linearize, tangent_jacobian
+    from quadgen.codegen.trim import solve_hover
+
+    _, quat = pair(paper_params, inputs, "plus", False)
+    model = quat.model
+    trim = solve_hover(quat, yaw=0.7)
+    x_bar, u_bar = trim.x.copy(), trim.u.copy()
+    if where == "tumbling":  # away from equilibrium: tilted, rotating, moving
+        q = np.array([0.8, 0.3, -0.2, 0.4])
+        x_bar[list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))] = q / np.linalg.norm(q)
+        x_bar[list(model.state_indices(SignalKind.BODY_RATE))] = [1.5, -0.7, 2.0]
+        x_bar[list(model.state_indices(SignalKind.VELOCITY))] = [1.0, -2.0, 0.5]
+        A, B = tangent_jacobian(quat, x_bar, u_bar)
+    else:
+        lin = linearize(quat, trim)
+        A, B = lin.A, lin.B
+        assert lin.A.shape == (model.nx - 1, model.nx - 1) and lin.B.shape == (model.nx - 1, model.nu)
+    ne = model.nx - 1
+    from quadgen.codegen.linearize import error_states
+
+    x_err = np.array([abs(x_bar[i]) if i is not None else 0.0 for _, _, i in error_states(model)])
+    scale_e = (np.abs(A) @ (x_err + 1) + np.abs(B) @ (np.abs(u_bar) + 1))[:, None]
+    for M, fun, n, size in ((A, lambda d: _error_rate(quat, x_bar, u_bar, d, np.zeros(model.nu)), ne, 1.0),
+                            (B, lambda d: _error_rate(quat, x_bar, u_bar, np.zeros(ne), d), model.nu,
+                             max(1.0, float(np.abs(u_bar).max())))):
+        h = size * 1e-4
+        d1, d2 = _central_difference(fun, n, h), _central_difference(fun, n, h / 2)
+        tol = 2 * (4 / 3 * np.abs(d1 - d2) + EPS * scale_e * 64 / (h / 2))
+        bad = np.argwhere(np.abs(M - d2) > tol)
+        assert bad.size == 0, f"{bad[:3]}: |M - FD| {np.abs(M - d2)[tuple(bad[0])]:.3e} > {tol[tuple(bad[0])]:.3e}, M {M[tuple(bad[0])]:.6e}, d1-d2 {(d1-d2)[tuple(bad[0])]:.3e}"
+
+
+def test_hover_trim_is_the_yaw_quaternion_and_matches_the_exact_form(paper_params):
+    """Hover at yaw psi: q = (cos(psi/2), 0, 0, sin(psi/2)), omega = 0, the exact form's inputs;
+    at level attitude delta = (phi, theta, psi - psi*) and omega = eta_dot to first order, so the
+    error model is the exact form's A, B with its states reordered."""
+    from quadgen.codegen.linearize import linearize
+    from quadgen.codegen.trim import solve_hover
+
+    exact, quat = pair(paper_params, "voltage", "x", False)
+    yaw = -2.1
+    tq, te = solve_hover(quat, yaw=yaw), solve_hover(exact, yaw=yaw)
+    iq = list(quat.model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    np.testing.assert_allclose(tq.x[iq], [math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)], atol=4 * EPS, rtol=0)
+    np.testing.assert_allclose(tq.u, te.u, rtol=8 * EPS, atol=0)
+    lq, le = linearize(quat, tq), linearize(exact, te)
+    order = [exact.model.state_index(n) for n in ("x", "x_dot", "y", "y_dot", "z", "z_dot", "phi", "theta", "psi",
+                                                  "phi_dot", "theta_dot", "psi_dot")]
+    order += list(exact.model.mode_state_indices)
+    assert lq.state_names[6:9] == ("delta_x", "delta_y", "delta_z") and lq.x_names == quat.model.state_names
+    scale = np.abs(le.A).max()
+    np.testing.assert_allclose(lq.A, le.A[np.ix_(order, order)], rtol=0, atol=64 * EPS * scale)
+    np.testing.assert_allclose(lq.B, le.B[order], rtol=0, atol=64 * EPS * np.abs(le.B).max())
+    assert lq.controllability_rank == le.controllability_rank and lq.max_stable_dt == pytest.approx(le.max_stable_dt)
+
+
+# --- generated C ---------------------------------------------------------------------------------
+C_CONFIGS = [dict(inputs="speed", frame="plus", inductance=False, real="double"),
+             dict(inputs="voltage", frame="x", inductance=True, real="double"),
+             dict(inputs="wrench", frame="x", inductance=False, real="float"),
+             dict(inputs="speed_command", frame="plus", inductance=False, real="float")]
+FLOAT_EPS = float(np.finfo(np.float32).eps)
+_BUILT: dict = {}
+
+
+def built_c(paper_params, tmp_path_factory, real, **options):
+    """(BuildResult, CModel) of the quaternion form (cached per configuration)."""
+    from quadgen.codegen.build import build
+    from quadgen.codegen.c_runtime import CModel
+
+    key = (real, *sorted(options.items()))
+    if key not in _BUILT:
+        out = tmp_path_factory.mktemp("quaternion") / "generated"
+        result = build(quaternion_params(paper_params, real=real, **options), out)
+        m = result.functions.model
+        _BUILT[key] = (result, CModel(out / "quadrotor.c", "quadrotor", real, m.nx, m.nu))
+    return _BUILT[key]
+
+
+def _unit_points(model, trim, n, rng):
+    """States around the trim with a random unit q and body rates to 1 rad/s; inputs +-10 %."""
+    xs = np.tile(trim.x, (n, 1)) + rng.uniform(-0.5, 0.5, (n, model.nx))
+    iq = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    q = rng.normal(size=(n, 4))
+    xs[:, iq] = q / np.linalg.norm(q, axis=1, keepdims=True)
+    for i in model.mode_state_indices:
+        xs[:, i] = trim.x[i] * rng.uniform(0.9, 1.1, n)
+    us = np.tile(trim.u, (n, 1)) * rng.uniform(0.9, 1.1, (n, model.nu))
+    us = model.mode.realisable_inputs(model, us, trim.rotors[0].speed, rng)
+    return xs, us
+
+
+@pytest.mark.parametrize("config", C_CONFIGS, ids=lambda c: f"{c['inputs']}-{c['frame']}-{c['real']}")
+def test_c_equals_casadi(paper_params, tmp_path_factory, config):
+    """Double: P_dynamics, P_step (with its renormalisation) and P_euler bit-identical to the
+    parametric CasADi graphs at the file's p (the C is emitted from them).  Float: within the
+    float bound of tests/test_c_code.py, 64 eps_f of each row's scale."""
+    result, c = built_c(paper_params, tmp_path_factory, **config)
+    fns, model = result.functions, result.functions.model
+    xs, us = _unit_points(model, result.trim, 200, np.random.default_rng(8))
+    p = fns.default_parameters
+    double = config["real"] == "double"
+    dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
+    want_f = np.array(fns.dynamics_p.map(200)(xs.T, us.T, p)).T
+    want_s = np.array(fns.step_p.map(200)(xs.T, us.T, dt, p)).T
+    got_f = np.array([c.dynamics(x, u) for x, u in zip(xs, us)], dtype=float)
+    got_s = np.array([c.step(x, u, dt) for x, u in zip(xs, us)], dtype=float)
+    import ctypes
+
+    ctype = ctypes.c_double if double else ctypes.c_float
+    fn = c._lib.quadrotor_euler
+    fn.restype = ctypes.c_int
+    got_e = []
+    for x in xs:
+        eta = (ctype * 3)()
+        assert fn((ctype * model.nx)(*x), eta) == 0
+        got_e.append(list(eta))
+    got_e = np.array(got_e, dtype=float)
+    want_e = np.array(euler_function(model).map(200)(xs.T)).T
+    iq = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    if double:
+        np.testing.assert_array_equal(got_f, want_f)
+        np.testing.assert_array_equal(got_s, want_s)
+        np.testing.assert_array_equal(got_e, want_e)
+    else:
+        for got, want in ((got_f, want_f), (got_s, want_s), (got_e, want_e)):
+            scale = np.abs(want).max(axis=1, keepdims=True) + 1
+            assert np.all(np.abs(got - want) <= 64 * FLOAT_EPS * scale)
+    # P_step's q is a unit quaternion to the rounding of its scalar type.
+    eps = EPS if double else FLOAT_EPS
+    assert np.max(np.abs(np.linalg.norm(got_s[:, iq], axis=1) - 1)) <= 4 * eps
+
+
+def test_c_simulate_keeps_q_unit_over_1e5_steps(paper_params, tmp_path_factory):
+    """CModel.simulate (P_simulate) over 10^5 steps of 1 ms, tumbling at |omega| ~ 4 rad/s."""
+    result, c = built_c(paper_params, tmp_path_factory, **C_CONFIGS[0])
+    model = result.functions.model
+    iq = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    x0 = result.trim.x.copy()
+    x0[iq] = np.array([0.9, 0.1, -0.3, 0.2]) / np.linalg.norm([0.9, 0.1, -0.3, 0.2])
+    x0[list(model.state_indices(SignalKind.BODY_RATE))] = [2.0, -1.5, 3.0]
+    xs = c.simulate(x0, np.tile(result.trim.u, (100_000, 1)), 1e-3)
+    assert np.max(np.abs(np.linalg.norm(xs[:, iq], axis=1) - 1)) <= 4 * EPS
+
+
+def test_c_header_carries_the_error_model(paper_params, tmp_path_factory):
+    """The trim A, B constants of the header are linearize's error model, NE x NE and NE x NU."""
+    import ctypes
+
+    result, c = built_c(paper_params, tmp_path_factory, **C_CONFIGS[1])
+    header = (result.out_dir / "quadrotor.h").read_text()
+    ne = result.functions.model.nx - 1
+    assert f"#define QUADROTOR_NE {ne} " in header and "QUADROTOR_ERR_STATE_DELTA_Z" in header
+    A = np.array((ctypes.c_double * (ne * ne)).in_dll(c._lib, "quadrotor_trim_A")).reshape(ne, ne)
+    np.testing.assert_array_equal(A, result.linear.A)
+
+
+@pytest.mark.parametrize("compiler", ["gcc", "clang"])
+def test_c_sanitizers(paper_params, tmp_path_factory, tmp_path, compiler):
+    """The sanitizer harness of tests/test_c_code.py on the quaternion form's C."""
+    import subprocess
+    from pathlib import Path
+
+    from quadgen.codegen.c_runtime import WARNING_FLAGS
+
+    result, _ = built_c(paper_params, tmp_path_factory, **C_CONFIGS[1])
+    harness = Path(__file__).parent / "c" / "sanitize_harness.c"
+    exe = tmp_path / "sanitize"
+    cmd = [compiler, *WARNING_FLAGS, "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
+           "-fno-omit-frame-pointer", f"-I{result.out_dir}", str(harness), str(result.out_dir / "quadrotor.c"),
+           "-o", str(exe), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    proc = subprocess.run([str(exe)], capture_output=True, text=True,
+                          env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "all checks passed" in proc.stdout and "runtime error" not in proc.stderr
