@@ -1,9 +1,14 @@
-"""Hover trim: solve f(x*, u*) = 0 at a given position and yaw; check the actuator limits apart.
+"""Trim: hover, or steady flight at a constant inertial velocity (MODEL.md "Trim in flight").
 
-Unknowns: roll, pitch, the four inputs and (voltage mode) the rotor speeds and currents;
-fixed: position, yaw, and every velocity and rate (zero).  CasADi's Newton rootfinder solves
-the square system, started from the physics-based guess (level attitude, each rotor carrying
-a quarter of the weight, the motor in steady state).
+Solve f(x*, u*) = 0 in every row but the positions' at a given position, yaw and velocity v*;
+check the actuator limits apart.  Unknowns: roll, pitch, the four inputs and (voltage mode)
+the rotor speeds and currents; fixed: position, yaw, the velocity (v*, zero for hover) and
+every rate (zero).  The positions move at v*, so their rows are not equations; the others
+(accelerations, angular accelerations, the motor states) are.  CasADi's Newton rootfinder
+solves the square system, started from the physics-based guess (level attitude, each rotor
+carrying a quarter of the weight, the motor in steady state).  A flight trim is reached by
+continuation from hover in velocity steps of at most :data:`CONTINUATION_STEP`, each started
+from the last.  Without aerodynamic effects every v* has the hover solution.
 
 The residual is reported in the units of the equations solved: accelerations [m/s^2, rad/s^2],
 the rotor torque balance J_rot dOmega/dt [N m] and the winding voltage balance L di/dt [V].
@@ -30,7 +35,10 @@ __all__ = ["InfeasibleHover", "RotorOperatingPoint", "TrimResult", "limit_violat
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 RESIDUAL_TOLERANCE = 1e-12
-_NEWTON_OPTIONS = {"abstol": 1e-14, "abstolStep": 1e-15, "max_iter": 50}
+# error_on_fail off: the residual check below decides (a Newton run that stalls at the rounding
+# level, a little above abstol, is a solution; anything else fails there, with its residual).
+_NEWTON_OPTIONS = {"abstol": 1e-14, "abstolStep": 1e-15, "max_iter": 50, "error_on_fail": False}
+CONTINUATION_STEP = 1.0  # [m/s], largest change of v* between two Newton solves
 
 
 class InfeasibleHover(QuadgenError):
@@ -44,7 +52,7 @@ class RotorOperatingPoint:
     index: int
     speed: float  # [rad/s]
     speed_rpm: float  # [rpm]
-    thrust: float  # [N]
+    thrust: float  # [N], b Omega^2 plus the translational lift where the model has it
     drag_torque: float  # [N m]
     voltage: float  # [V]
     current: float  # [A]
@@ -66,6 +74,21 @@ class TrimResult:
     max_thrust: float  # [N] total at max_speed
     thrust_to_weight: float
     mode: InputMode
+    velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s], inertial; 0 for hover
+
+    @property
+    def euler_angles(self) -> tuple[float, float, float]:
+        """(phi, theta, psi) [rad] of the trim."""
+        return tuple(float(self.x[self.state_names.index(n)]) for n in ("phi", "theta", "psi"))
+
+    @property
+    def electrical_power(self) -> float:
+        """Sum of the motors' electrical power [W] (V i per motor)."""
+        return float(sum(r.electrical_power for r in self.rotors))
+
+    @property
+    def is_hover(self) -> bool:
+        return not any(self.velocity)
 
     @property
     def inputs_mode(self) -> str:
@@ -89,6 +112,8 @@ class TrimResult:
             "iterations": self.iterations, "rotors": rotors,
             "max_speed_rad_s": self.max_speed, "max_thrust": self.max_thrust,
             "thrust_to_weight": self.thrust_to_weight,
+            "velocity_m_s": list(self.velocity), "euler_deg": [math.degrees(a) for a in self.euler_angles],
+            "electrical_power_W": self.electrical_power,
         }
 
 
@@ -126,8 +151,10 @@ def _row_scales(functions: ModelFunctions) -> np.ndarray:
 
 
 def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
-               initial_guess: tuple[np.ndarray, np.ndarray] | None = None) -> TrimResult:
-    """Solve the hover trim f(x*, u*) = 0, whatever the actuator limits.
+               initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
+               velocity=(0.0, 0.0, 0.0)) -> TrimResult:
+    """Solve the trim f(x*, u*) = 0 (hover, or steady flight at ``velocity``), whatever the
+    actuator limits.
 
     The equilibrium exists mathematically for any mass: it may need more than V_nom or a speed
     above the no-load speed (see :func:`limit_violation`; :func:`solve_hover` checks both).
@@ -138,7 +165,10 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     yaw : psi [rad]
     initial_guess : (x, u), optional
         Replaces the physics-based guess for the free unknowns (roll, pitch, inputs, motor
-        states); position, yaw and the zero rates are still imposed.
+        states); position, yaw, velocity and the zero rates are still imposed, and the
+        solve starts at ``velocity`` without continuation.
+    velocity : (vx, vy, vz) [m/s]
+        The constant inertial velocity v* of the flight (default 0: hover).
 
     Raises
     ------
@@ -147,7 +177,9 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     """
     model = functions.model
     p = model.params
+    velocity = tuple(float(v) for v in velocity)
     x_guess, u_guess = _initial_guess(functions, position, yaw)
+    speed_states = [model.state_index_of(SignalKind.VELOCITY, axis=axis) for axis in "xyz"]
     # Unknowns: roll, pitch and the mode's states; equations: every rate of the rigid body and
     # the mode's states (the positions and yaw are fixed, so their rows are the velocities').
     mode_states = list(model.mode_state_indices)
@@ -158,39 +190,71 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     scale = _row_scales(functions)
 
     z = ca.SX.sym("z", len(free_states) + model.nu)
+    v_sym = ca.SX.sym("v", 3)
     x_sym = ca.SX(x_guess)
     for k, idx in enumerate(free_states):
         x_sym[idx] = z[k]
+    for k, idx in enumerate(speed_states):
+        x_sym[idx] = v_sym[k]
     u_sym = z[len(free_states):]
     xdot = functions.dynamics(x_sym, u_sym)
     residual = ca.vertcat(*[xdot[r] * scale[r] for r in rows])
-    equations = ca.Function("hover_equations", [z], [residual], ["z"], ["residual"])
-    solver = ca.rootfinder("hover", "newton", equations, _NEWTON_OPTIONS)
+    equations = ca.Function("trim_equations", [z, v_sym], [residual], ["z", "v"], ["residual"])
+    solver = ca.rootfinder("trim", "newton", equations, _NEWTON_OPTIONS)
     if initial_guess is None:
-        z0 = np.concatenate([x_guess[free_states], u_guess])
+        z_star = np.concatenate([x_guess[free_states], u_guess])
+        n_steps = max(1, math.ceil(math.hypot(*velocity) / CONTINUATION_STEP))
+        targets = [np.array(velocity) * k / n_steps for k in range(1, n_steps + 1)]
     else:
-        z0 = np.concatenate([np.asarray(initial_guess[0], float)[free_states], np.asarray(initial_guess[1], float)])
-    z_star = np.array(solver(z0)).ravel()
-    iterations = int(solver.stats().get("iter_count", -1))
+        z_star = np.concatenate([np.asarray(initial_guess[0], float)[free_states],
+                                 np.asarray(initial_guess[1], float)])
+        targets = [np.array(velocity)]
+    iterations = 0
+    for target in targets:
+        z_star = np.array(solver(z_star, target)).ravel()
+        iterations += int(solver.stats().get("iter_count", -1))
 
+    x_guess[speed_states] = velocity
     x_star = x_guess.copy()
     x_star[free_states] = z_star[: len(free_states)]
     u_star = z_star[len(free_states):]
     full = np.array(functions.dynamics(x_star, u_star)).ravel() * scale
-    res = float(np.max(np.abs(full)))
+    res = float(np.max(np.abs(full[rows])))  # the positions' rows are v*, not equations
     if not np.isfinite(res) or res > RESIDUAL_TOLERANCE:
-        raise QuadgenError(f"{p.source}: hover trim did not converge (residual {res:.3g} > {RESIDUAL_TOLERANCE:g})")
+        what = "hover trim" if not any(velocity) else f"flight trim at v = {_vector_text(velocity)} m/s"
+        raise QuadgenError(f"{p.source}: {what} did not converge (residual {res:.3g} > {RESIDUAL_TOLERANCE:g})")
 
     speeds = np.array(functions.rotor_speeds(x_star, u_star)).ravel()
+    lift = _translational_lift(p, x_star, model.state_names)
     rotors = []
     for i, w in enumerate(speeds, start=1):
         volts, current = model.mode.rotor_electrics(model, x_star, u_star, i, float(w))
-        rotors.append(RotorOperatingPoint(i, float(w), float(w) * RPM_PER_RAD_S, float(p.b * w**2), float(p.d * w**2),
-                                          float(volts), float(current), float(volts * current)))
+        rotors.append(RotorOperatingPoint(i, float(w), float(w) * RPM_PER_RAD_S, float(p.b * w**2 + lift),
+                                          float(p.d * w**2), float(volts), float(current), float(volts * current)))
     max_speed = steady_speed(p, p["V_nom"])
     max_thrust = 4 * p.b * max_speed**2
     return TrimResult(model.state_names, model.input_names, x_star, u_star, res, iterations, tuple(rotors),
-                      max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), model.mode)
+                      max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), model.mode, velocity)
+
+
+def _vector_text(v) -> str:
+    return "(" + ", ".join(f"{c:g}" for c in v) + ")"
+
+
+def _translational_lift(params, x, names) -> float:
+    """k_h (v_a,x^2 + v_a,y^2) [N] of each rotor at a trim (omega = 0, so v_i = v_a), or 0.
+
+    MODEL.md "Aerodynamic effects": v_a = R^T (v - w), R = Rz(psi) Ry(theta) Rx(phi).
+    """
+    if not params.aero or params["k_h"] == 0.0:
+        return 0.0
+    phi, theta, psi = (float(x[names.index(n)]) for n in ("phi", "theta", "psi"))
+    cf, sf, ct, st, cp, sp_ = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    r = (np.array([[cp, -sp_, 0], [sp_, cp, 0], [0, 0, 1]]) @ np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
+         @ np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]]))
+    v = np.array([x[names.index(n)] for n in ("x_dot", "y_dot", "z_dot")])
+    v_a = r.T @ (v - np.array([params["w_x"], params["w_y"], params["w_z"]]))
+    return float(params["k_h"] * (v_a[0] ** 2 + v_a[1] ** 2))
 
 
 def limit_violation(params, trim: TrimResult) -> str | None:
@@ -199,28 +263,31 @@ def limit_violation(params, trim: TrimResult) -> str | None:
     A motor needing more than V_nom, or a rotor above the no-load speed, cannot hold the trim.
     """
     p = params
+    what = "hover" if trim.is_hover else f"flight at v = {_vector_text(trim.velocity)} m/s"
     for r in trim.rotors:
         if r.voltage > p["V_nom"]:
-            return (f"hover needs {r.voltage:.4g} V on motor {r.index} (speed {r.speed:.5g} rad/s, "
+            return (f"{what} needs {r.voltage:.4g} V on motor {r.index} (speed {r.speed:.5g} rad/s, "
                     f"thrust {r.thrust:.4g} N), more than motor.V_nom = {p['V_nom']:g} V")
         if r.speed > p["no_load_speed"]:
-            return (f"hover needs rotor {r.index} at {r.speed:.5g} rad/s, more than "
+            return (f"{what} needs rotor {r.index} at {r.speed:.5g} rad/s, more than "
                     f"motor.no_load_speed = {p['no_load_speed']:.5g} rad/s")
     return None
 
 
 def solve_hover(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
-                initial_guess: tuple[np.ndarray, np.ndarray] | None = None) -> TrimResult:
-    """Solve the hover trim (:func:`solve_trim`) and check the actuator limits.
+                initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
+                velocity=(0.0, 0.0, 0.0)) -> TrimResult:
+    """Solve the trim (:func:`solve_trim`; hover, or steady flight at ``velocity`` [m/s]) and
+    check the actuator limits.
 
     Raises
     ------
     InfeasibleHover
-        If hover needs more than V_nom or a speed above the no-load speed.
+        If the trim needs more than V_nom or a speed above the no-load speed.
     QuadgenError
         If the rootfinder does not reach the residual tolerance.
     """
-    trim = solve_trim(functions, position, yaw, initial_guess)
+    trim = solve_trim(functions, position, yaw, initial_guess, velocity)
     reason = limit_violation(functions.model.params, trim)
     if reason is not None:
         raise InfeasibleHover(f"{functions.model.params.source}: {reason}")

@@ -33,6 +33,16 @@ extern "C" {
  *   motor.Kt                = 0.0072 N*m/A (Table III): torque constant
  *   motor.Jr                = 2.82e-07 kg*m^2 (Table III): rotor inertia of the motor
  *   motor.tau               = 0.0013737174234202322 s (Table III, hover): rotor-speed lag of speed_command inputs
+ *   aero.c_Dx               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along x_B, D = -|v_a| C_D v_a
+ *   aero.c_Dy               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along y_B
+ *   aero.c_Dz               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along z_B
+ *   aero.k_d                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor drag (H force) in the rotor plane, H_i = -Omega_i K v_i
+ *   aero.k_z                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor induced-inflow drag along z_B (K = diag(k_d, k_d, k_z))
+ *   aero.k_flap             = 0.0 N*m/((m/s)*(rad/s)) (not in the paper): blade flapping moment, M_i = -k_flap Omega_i (v_i x z_B)
+ *   aero.k_h                = 0.0 N/(m/s)^2 (not in the paper): translational lift, T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2)
+ *   aero.w_x                = 0.0 m/s (not in the paper): wind velocity, inertial x
+ *   aero.w_y                = 0.0 m/s (not in the paper): wind velocity, inertial y
+ *   aero.w_z                = 0.0 m/s (not in the paper): wind velocity, inertial z (up)
  * derived:
  *   b                       = 1.6010475335645554e-05 N*s^2 = CT*rho*D^4/(2*pi)^2
  *   d                       = 2.6477556459275087e-07 N*m*s^2 = CP*rho*D^5/(2*pi)^3

@@ -28,6 +28,7 @@ import pint
 from quadgen.model import motor
 from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
 from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
+from quadgen.model.presets import preset_names
 
 _UREG = pint.UnitRegistry()
 
@@ -56,6 +57,9 @@ class ParameterSpec:
     default_formula : str
         Where the key may be absent because its value follows from the others: the formula
         (computed by :data:`_COMPUTED_DEFAULTS`).  Empty for the other keys.
+    signed : bool
+        Whether a negative value is valid (a component of a vector, such as the wind);
+        ``positive`` is then False.
     """
 
     section: str
@@ -66,6 +70,34 @@ class ParameterSpec:
     positive: bool = True
     default: float | None = None
     default_formula: str = ""
+    signed: bool = False
+
+
+# Aerodynamic effects (MODEL.md "Aerodynamic effects"): lumped coefficients, all 0 by default,
+# and the wind in inertial axes.  The coefficients are not in the paper; see model/aero.py.
+_AERO = "not in the paper"
+AERO_PARAMETERS: tuple[ParameterSpec, ...] = (
+    ParameterSpec("aero", "c_Dx", "N/(m/s)^2", "parasitic drag coefficient along x_B, D = -|v_a| C_D v_a", _AERO,
+                  positive=False, default=0.0),
+    ParameterSpec("aero", "c_Dy", "N/(m/s)^2", "parasitic drag coefficient along y_B", _AERO,
+                  positive=False, default=0.0),
+    ParameterSpec("aero", "c_Dz", "N/(m/s)^2", "parasitic drag coefficient along z_B", _AERO,
+                  positive=False, default=0.0),
+    ParameterSpec("aero", "k_d", "N/((m/s)*(rad/s))", "rotor drag (H force) in the rotor plane, H_i = -Omega_i K v_i",
+                  _AERO, positive=False, default=0.0),
+    ParameterSpec("aero", "k_z", "N/((m/s)*(rad/s))", "rotor induced-inflow drag along z_B (K = diag(k_d, k_d, k_z))",
+                  _AERO, positive=False, default=0.0),
+    ParameterSpec("aero", "k_flap", "N*m/((m/s)*(rad/s))", "blade flapping moment, M_i = -k_flap Omega_i (v_i x z_B)",
+                  _AERO, positive=False, default=0.0),
+    ParameterSpec("aero", "k_h", "N/(m/s)^2", "translational lift, T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2)",
+                  _AERO, positive=False, default=0.0),
+    ParameterSpec("aero", "w_x", "m/s", "wind velocity, inertial x", _AERO, positive=False, default=0.0, signed=True),
+    ParameterSpec("aero", "w_y", "m/s", "wind velocity, inertial y", _AERO, positive=False, default=0.0, signed=True),
+    ParameterSpec("aero", "w_z", "m/s", "wind velocity, inertial z (up)", _AERO, positive=False, default=0.0,
+                  signed=True),
+)
+AERO_COEFFICIENTS: tuple[str, ...] = ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z", "k_flap", "k_h")
+WIND_KEYS: tuple[str, ...] = ("w_x", "w_y", "w_z")
 
 
 NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -91,6 +123,7 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("motor", "Jr", "kg*m^2", "rotor inertia of the motor", "Table III", positive=False),
     ParameterSpec("motor", "tau", "s", "rotor-speed lag of speed_command inputs", "Table III, hover",
                   default_formula="J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(4*b))"),
+    *AERO_PARAMETERS,
 )
 
 SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in NUMERIC_PARAMETERS})
@@ -229,6 +262,13 @@ class Parameters:
         return v["CP"] * v["rho"] * v["D"] ** 5 / (2 * math.pi) ** 3
 
     @property
+    def aero(self) -> bool:
+        """Whether the model has the aerodynamic terms: some ``[aero]`` coefficient is non-zero
+        (MODEL.md "Aerodynamic effects").  With every coefficient 0 the equations are those of
+        the model without them, and the wind is not a parameter of f."""
+        return any(self.values[k] != 0.0 for k in AERO_COEFFICIENTS)
+
+    @property
     def J_rot(self) -> float:
         """Whole rotating inertia of one rotor [kg m^2]: motor Jr plus propeller J."""
         return self.values["Jr"] + self.values["J"]
@@ -277,22 +317,42 @@ class Parameters:
 
 
 # ----------------------------------------------------------------------------------------------
-def preset_path() -> Path:
-    """Path of the shipped default preset (the paper's Tables I-III)."""
-    return Path(str(resources.files("quadgen.model.presets").joinpath(f"{PRESET_NAME}.toml")))
+def preset_path(name: str = PRESET_NAME) -> Path:
+    """Path of a shipped preset (default: the paper's Tables I-III)."""
+    return Path(str(resources.files("quadgen.model.presets").joinpath(f"{name}.toml")))
+
+
+def preset_of(path: str | Path | None) -> str | None:
+    """The preset a ``--params`` value names, or None for a file.
+
+    ``preset:NAME`` always names a preset; a bare ``NAME`` of a shipped preset (``aero``) does
+    when no file of that name exists (a file wins).  ``None`` is the default preset.
+    """
+    if path is None:
+        return PRESET_NAME
+    text = str(path)
+    if text.startswith("preset:"):
+        return text.removeprefix("preset:")
+    if text in preset_names() and not Path(text).exists():
+        return text
+    return None
 
 
 def load_parameters(path: str | Path | None = None) -> Parameters:
-    """Read and validate a parameter file; ``None`` reads the default preset.
+    """Read and validate a parameter file; ``None`` reads the default preset, and
+    ``"preset:NAME"`` or a bare preset name (:func:`preset_of`) a shipped preset.
 
     Raises
     ------
     ParameterError
         For any invalid content; the message names the file, the key and the value.
     """
-    if path is None:
-        raw = preset_path().read_bytes()
-        source = f"preset:{PRESET_NAME}"
+    name = preset_of(path)
+    if name is not None:
+        if name not in preset_names():
+            raise ParameterError(str(path), "", NO_VALUE, "no such preset; valid: " + ", ".join(preset_names()))
+        raw = preset_path(name).read_bytes()
+        source = f"preset:{name}"
     else:
         source = str(path)
         try:
@@ -438,7 +498,7 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
         raise ParameterError(source, key, value, "must be finite (not NaN or inf)")
     if spec.positive and number <= 0:
         raise ParameterError(source, key, value, f"must be > 0 ({spec.description})")
-    if number < 0:
+    if number < 0 and not spec.signed:
         raise ParameterError(source, key, value, f"must be >= 0 ({spec.description})")
     return number
 
@@ -484,6 +544,13 @@ def _validate_whole(params: Parameters) -> None:
     principal inertias."""
     v, source = params.values, params.source
     params.options.mode.validate(params)
+    if params.options.rotation == "paper":
+        for key in (*AERO_COEFFICIENTS, *WIND_KEYS):
+            if v[key] != 0.0:
+                raise ParameterError(
+                    source, f"aero.{key}", v[key],
+                    'needs rotation = "exact": the paper form has no body rates to evaluate the '
+                    "aerodynamic terms with (docs/conventions.md, Aerodynamic effects)")
     inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}
     for big in inertias:
         a, b = (k for k in inertias if k != big)

@@ -21,7 +21,8 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-from quadgen.model import rotors
+from quadgen.model import aero, rotors
+from quadgen.model.frames import body_to_inertial, euler_rate_matrix
 from quadgen.model.input_modes import InputMode
 from quadgen.model.parameters import Parameters, SPEC_BY_KEY
 from quadgen.model.rigid_body import angular_acceleration, translational_acceleration
@@ -64,6 +65,12 @@ STAGE_SIGNALS = (
     Signal("tau_z", "N*m", "yaw moment", SignalKind.MOMENT, "z"),
     Signal("Omega_r", "rad/s", "residual rotor speed, eq. (8)", SignalKind.ROTOR_SPEED),
 )
+
+# With aerodynamic effects (Parameters.aero) the state stage needs the rotor speeds too: in the
+# modes with an input stage they join it, after STAGE_SIGNALS.
+AERO_STAGE_SIGNALS = tuple(
+    Signal(f"Omega_s_{i}", "rad/s", f"speed of rotor {i} (input stage)", SignalKind.ROTOR_SPEED, rotor=i)
+    for i in range(1, rotors.N_ROTORS + 1))
 
 # Parameters of f that are not primary file keys: (name, unit, description, value getter).
 _DERIVED_SYMBOLS = {
@@ -220,9 +227,14 @@ def build_model(params: Parameters) -> QuadrotorModel:
     # Input stage: thrust, moments and residual rotor speed, where they depend on u only.
     speeds = mode.rotor_speeds(mixer)
     wrench = mode.wrench(mixer, speeds)
+    aero_speeds = speeds
     if mode.has_input_stage:
         stage = STAGE_SIGNALS
         stage_exprs = sp.Matrix([*wrench, rotors.residual_rotor_speed(layout, speeds)])
+        if params.aero:
+            stage += AERO_STAGE_SIGNALS
+            stage_exprs = stage_exprs.col_join(sp.Matrix(speeds))
+            aero_speeds = tuple(sig.symbol for sig in AERO_STAGE_SIGNALS)
         thrust = stage[0].symbol
         moments = sp.Matrix([sig.symbol for sig in stage[1:4]])
         omega_r = stage[4].symbol
@@ -244,6 +256,14 @@ def build_model(params: Parameters) -> QuadrotorModel:
     phi, theta, psi = s["phi"], s["theta"], s["psi"]
     rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
     lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
+    if params.aero:  # MODEL.md "Aerodynamic effects" (the exact form: body rates by ZYX kinematics)
+        r_bi = body_to_inertial(phi, theta, psi)
+        v_a = aero.air_velocity(r_bi, sp.Matrix([s["x_dot"], s["y_dot"], s["z_dot"]]),
+                                sp.Matrix([sym["w_x"], sym["w_y"], sym["w_z"]]))
+        extra = aero.aero_wrench(layout, aero_speeds, v_a, euler_rate_matrix(phi, theta) * sp.Matrix(rates),
+                                 aero.AeroCoefficients.from_symbols(sym))
+        lin = lin + r_bi * extra.force / sym["m"]
+        moments = moments + extra.moment
     inertia = sp.diag(sym["Ix"], sym["Iy"], sym["Iz"])
     ang = angular_acceleration(opts.rotation, (phi, theta, psi), rates, inertia, moments, sym["J_rot"], omega_r)
 

@@ -78,7 +78,8 @@ class _Parser(argparse.ArgumentParser):
 
 
 def _add_params(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--params", metavar="FILE", help="parameter file (TOML); default: the paper's preset")
+    p.add_argument("--params", metavar="FILE", help="parameter file (TOML), or a preset name (aero, "
+                   "preset:aero); default: the paper's preset")
 
 
 def _load(args):
@@ -100,9 +101,12 @@ def _cmd_show(args) -> int:
 
 
 def _cmd_params(args) -> int:
-    from quadgen.model.presets import preset_path
+    from quadgen.model.presets import preset_names, preset_path
 
-    sys.stdout.write(preset_path().read_text())
+    if args.preset not in preset_names():
+        raise QuadgenError(f"params: --preset {args.preset}: no such preset; valid: {', '.join(preset_names())}")
+    path = preset_path(args.preset)
+    sys.stdout.write(path.read_text())
     return 0
 
 
@@ -132,18 +136,23 @@ def _add_point(p: argparse.ArgumentParser) -> None:
     p.add_argument("--position", type=finite_float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 0.0, 0.0),
                    help="hover position [m] (default: the origin)")
     p.add_argument("--yaw", type=finite_float, default=0.0, metavar="DEG", help="hover yaw angle [deg] (default 0)")
+    p.add_argument("--velocity", type=finite_float, nargs=3, metavar=("VX", "VY", "VZ"), default=(0.0, 0.0, 0.0),
+                   help="steady flight at this inertial velocity [m/s] (default 0: hover); the attitude and "
+                        "rotor speeds balance the aerodynamic forces of the parameter file")
 
 
 def _hover(args, functions):
     """The hover trim at ``--position`` and ``--yaw`` (degrees on the command line)."""
     from quadgen.codegen.trim import solve_hover
 
-    return solve_hover(functions, tuple(args.position), math.radians(args.yaw))
+    return solve_hover(functions, tuple(args.position), math.radians(args.yaw), velocity=tuple(args.velocity))
 
 
 def _trim_text(params, trim, position, yaw_deg) -> str:
-    lines = [f"Hover trim ({params.source}): {params.options.text()}",
-             "  at position (" + ", ".join(f"{v:g}" for v in position) + f") m, yaw {yaw_deg:g} deg",
+    title = "Hover trim" if trim.is_hover else "Flight trim"
+    lines = [f"{title} ({params.source}): {params.options.text()}",
+             "  at position (" + ", ".join(f"{v:g}" for v in position) + f") m, yaw {yaw_deg:g} deg"
+             + ("" if trim.is_hover else ", velocity (" + ", ".join(f"{v:g}" for v in trim.velocity) + ") m/s"),
              f"  residual {trim.residual:.3g} after {trim.iterations} Newton iteration(s)",
              "  inputs: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(trim.input_names, trim.u))]
     head = f"  {'rotor':<6}{'speed rad/s':>12}{'rpm':>10}{'thrust N':>11}{'drag N*m':>12}{'V':>9}{'i A':>9}{'P W':>9}"
@@ -153,6 +162,12 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
                      f"{r.voltage:>9.4g}{r.current:>9.4g}{r.electrical_power:>9.4g}")
     if not trim.mode.motor_in_model:
         lines.append("  (V, i, P: the motor's steady state at that speed)")
+    if not trim.is_hover:
+        phi, theta, psi = (math.degrees(a) for a in trim.euler_angles)
+        lines.append(f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
+                     f"electrical power {trim.electrical_power:.6g} W")
+        if not params.aero:
+            lines.append("  (no aerodynamic effects in this parameter file: the hover solution at every velocity)")
     lines.append(f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "
                  f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}")
     return "\n".join(lines)
@@ -263,7 +278,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"quadgen {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
-    p = sub.add_parser("params", help="print the default preset (the paper's Tables I-III) to start a file from")
+    p = sub.add_parser("params", help="print a preset (default: the paper's Tables I-III) to start a file from")
+    p.add_argument("--preset", default="paper", metavar="NAME", help="the preset to print: paper (default) or aero")
     p.set_defaults(run=_cmd_params)
 
     p = sub.add_parser("show", help="print the derived equations, parameters and derived values")
@@ -276,13 +292,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a JSON list of {equation, verdict, detail}")
     p.set_defaults(run=_cmd_check_paper)
 
-    p = sub.add_parser("trim", help="hover trim: rotor speeds, thrust, motor voltage and current, limits")
+    p = sub.add_parser("trim", help="hover or steady-flight trim: attitude, rotor speeds, thrust, motor voltage "
+                                    "and current, power, limits")
     _add_params(p)
     _add_point(p)
     p.add_argument("--json", action="store_true", help="print the trim point and report as JSON")
     p.set_defaults(run=_cmd_trim)
 
-    p = sub.add_parser("linearize", help="A and B at hover, optional ZOH discretisation")
+    p = sub.add_parser("linearize", help="A and B at hover or in steady flight (--velocity), optional ZOH "
+                                         "discretisation")
     _add_params(p)
     _add_point(p)
     p.add_argument("--dt", type=positive_float, help="sample time [s] for the zero-order-hold Ad, Bd")

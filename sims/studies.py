@@ -14,7 +14,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from quadgen.sims.study_configs import (LqrConfig, MonteCarloConfig, MotorStepConfig, MpcConfig,
+from quadgen.sims.study_configs import (ForwardConfig, LqrConfig, MonteCarloConfig, MotorStepConfig, MpcConfig,
                                         PaperStudiesConfig, TiltConfig, config_from_args)
 
 DEFAULT_OUT = "results"
@@ -41,6 +41,8 @@ STUDIES = {
                       MpcConfig, "quadgen.sims.mpc"),
     "montecarlo": StudyEntry("montecarlo", "Monte Carlo robustness of the LQR on perturbed vehicles, on Dask",
                              MonteCarloConfig, "quadgen.sims.montecarlo"),
+    "forward": StudyEntry("forward", "forward flight: pitch, rotor speeds and the power curve of the steady-flight "
+                          "trim from 0 to 15 m/s", ForwardConfig, "quadgen.sims.forward"),
 }
 def run_study(name: str, params, args, out: Path, as_json: bool) -> dict:
     """Run, plot, print; returns the study's JSON-ready dict (with its figure paths)."""

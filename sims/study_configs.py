@@ -292,3 +292,12 @@ class MonteCarloConfig:
     worst: int = 5  # worst cases reported with their parameters and trajectories
     envelope_points: int = 201  # time points of the envelope figure
     envelope_bins: int = 400  # histogram bins per time point (quantile resolution)
+
+
+@dataclass(frozen=True)
+class ForwardConfig:
+    """Steady-flight trims along x from 0 to ``max_speed`` [m/s] in steps of ``step`` [m/s]."""
+
+    params: "Parameters"
+    max_speed: float = option(15.0, "max-speed", positive_float, "largest flight speed of the sweep [m/s]")
+    step: float = option(0.5, "speed-step", positive_float, "speed step of the sweep [m/s]")

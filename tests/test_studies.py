@@ -289,9 +289,10 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     path = _params_file(tmp_path, config)
     out = tmp_path / "figures"
     assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json",
-                 "--time", "1", "--duration", "2", "--samples", "16", "--mc-duration", "2"]) == 0
+                 "--time", "1", "--duration", "2", "--samples", "16", "--mc-duration", "2",
+                 "--max-speed", "3", "--speed-step", "1.5"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert sorted(data) == ["lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
+    assert sorted(data) == ["forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
     assert data["mpc"]["max_bound_violation"] <= max(data["mpc"]["bound_tolerance"])
     lqr = data["lqr"]
     saturated = lqr["runs"][1]

@@ -1,0 +1,143 @@
+"""Trim in steady flight (MODEL.md "Trim in flight"), its linearisation, the CLI and the presets."""
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from quadgen.codegen.functions import build_functions
+from quadgen.codegen.linearize import linearize
+from quadgen.codegen.trim import RESIDUAL_TOLERANCE, solve_hover, solve_trim
+from quadgen.model import build_model
+from quadgen.model.parameters import load_parameters, preset_path
+from quadgen.sims.cli import main
+
+# The trim residual is <= 1e-12 m/s^2; an angle error e changes the balance by about g e, so
+# the angles are right to about 1e-13 rad.  1e-10 leaves a margin for the closed forms' own rounding.
+ANGLE_TOL = 1e-10
+
+
+@pytest.fixture(scope="module")
+def exact():
+    return load_parameters().replace(rotation="exact")
+
+
+def _fns(params):
+    return build_functions(build_model(params))
+
+
+@pytest.mark.parametrize("rotation", ["paper", "exact"])
+def test_without_aero_every_velocity_has_the_hover_solution(paper_params, rotation):
+    fns = _fns(paper_params.replace(rotation=rotation))
+    hover = solve_hover(fns, yaw=0.4)
+    for v in [(10.0, 0.0, 0.0), (-3.0, 7.0, 2.0), (0.0, 0.0, -5.0)]:
+        flight = solve_hover(fns, yaw=0.4, velocity=v)
+        assert flight.residual <= RESIDUAL_TOLERANCE
+        np.testing.assert_allclose(flight.u, hover.u, rtol=1e-12)
+        np.testing.assert_allclose(flight.euler_angles, hover.euler_angles, atol=ANGLE_TOL)
+        assert flight.velocity == v and tuple(flight.x[[1, 3, 5]]) == v
+
+
+@pytest.mark.parametrize("v", [2.0, 8.0, 14.0])
+def test_isotropic_parasitic_drag_tilt_and_thrust_by_hand(exact, v):
+    """C_D = c I: the drag is -c v^2 along -x (inertial), whatever the attitude.  Balance:
+    T sin(theta) = c v^2, T cos(theta) = m g, so tan(theta) = c v^2 / (m g) and
+    T = sqrt((m g)^2 + (c v^2)^2).
+    """
+    c = 0.05
+    params = exact.replace(c_Dx=c, c_Dy=c, c_Dz=c)
+    trim = solve_trim(_fns(params), velocity=(v, 0.0, 0.0))
+    mg = params["m"] * params["g"]
+    phi, theta, psi = trim.euler_angles
+    assert theta == pytest.approx(math.atan(c * v**2 / mg), abs=ANGLE_TOL)
+    assert abs(phi) < ANGLE_TOL and psi == 0.0
+    thrust = sum(r.thrust for r in trim.rotors)
+    assert thrust == pytest.approx(math.hypot(mg, c * v**2), rel=1e-12)
+    # flight along y: the vehicle rolls (negative roll tilts z_B towards +y)
+    trim_y = solve_trim(_fns(params), velocity=(0.0, v, 0.0))
+    assert trim_y.euler_angles[0] == pytest.approx(-math.atan(c * v**2 / mg), abs=ANGLE_TOL)
+
+
+def test_body_axis_drag_alone_tilts_by_the_same_angle_with_less_thrust(exact):
+    """c_Dx only (drag along x_B): v_a = (v cos(theta), 0, v sin(theta)), D = -c v^2 cos(theta) x_B.
+    Along x_B: m g sin(theta) = c v^2 cos(theta), so tan(theta) = c v^2 / (m g) again; along z_B
+    the drag has no component: T = m g cos(theta).
+    """
+    c, v = 0.1, 5.0
+    params = exact.replace(c_Dx=c)
+    trim = solve_trim(_fns(params), velocity=(v, 0.0, 0.0))
+    mg = params["m"] * params["g"]
+    theta = math.atan(c * v**2 / mg)
+    assert trim.euler_angles[1] == pytest.approx(theta, abs=ANGLE_TOL)
+    assert sum(r.thrust for r in trim.rotors) == pytest.approx(mg * math.cos(theta), rel=1e-12)
+
+
+def test_flight_trim_of_the_aero_preset_and_its_linearisation():
+    """Every aerodynamic term at 10 m/s: residual, the flapping moment balanced by the rotors
+    (front rotor faster), and A against central differences of f at the trim."""
+    params = load_parameters("aero")
+    fns = _fns(params)
+    trim = solve_hover(fns, velocity=(10.0, 0.0, 0.0))
+    assert trim.residual <= RESIDUAL_TOLERANCE
+    assert trim.euler_angles[1] > 0  # nose down into the flight
+    speeds = [r.speed for r in trim.rotors]
+    assert speeds[0] > speeds[2] and speeds[1] == pytest.approx(speeds[3], rel=1e-12)
+    lin = linearize(fns, trim)
+    x, u = trim.x, trim.u
+    fd = np.zeros_like(lin.A)
+    # h = 1e-6: truncation h^2 |f'''| / 6 ~ 1e-13 and rounding eps |f| / h ~ 1e-10 for |f| <= 1e3.
+    h = 1e-6
+    for j in range(len(x)):
+        e = np.zeros(len(x))
+        e[j] = h
+        fd[:, j] = (np.array(fns.dynamics(x + e, u)).ravel() - np.array(fns.dynamics(x - e, u)).ravel()) / (2 * h)
+    np.testing.assert_allclose(lin.A, fd, rtol=0, atol=1e-7 * max(1.0, np.abs(lin.A).max()))
+    assert np.isfinite(lin.B).all()
+
+
+def test_cli_trim_velocity_reports_attitude_and_power(capsys):
+    assert main(["trim", "--params", "aero", "--velocity", "10", "0", "0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["velocity_m_s"] == [10.0, 0.0, 0.0]
+    assert 0 < out["euler_deg"][1] < 45
+    assert out["electrical_power_W"] == pytest.approx(sum(r["steady_state_electrical_power_W"] for r in out["rotors"]))
+    assert main(["trim", "--params", "aero", "--velocity", "10", "0", "0"]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("Flight trim (preset:aero)") and "pitch" in text and "electrical power" in text
+
+
+def test_cli_infeasible_flight_names_its_limit(capsys):
+    assert main(["trim", "--params", "preset:aero", "--velocity", "30", "0", "0"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0
+    assert "flight at v = (30, 0, 0) m/s needs" in err and "more than motor.V_nom = 12 V" in err
+
+
+def test_cli_linearize_at_a_flight_trim(capsys):
+    assert main(["linearize", "--params", "aero", "--velocity", "10", "0", "0", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert np.isfinite(np.array(out["A"])).all()
+
+
+def test_presets_by_name(capsys, tmp_path, monkeypatch):
+    assert main(["params", "--preset", "aero"]) == 0
+    assert capsys.readouterr().out == preset_path("aero").read_text()
+    assert main(["params"]) == 0
+    assert capsys.readouterr().out == preset_path("paper").read_text()
+    assert main(["params", "--preset", "nope"]) == 2
+    assert "valid: aero, paper" in capsys.readouterr().err
+    aero = load_parameters("aero")
+    assert aero.source == "preset:aero" and aero.options.rotation == "exact" and aero.aero
+    assert load_parameters("preset:aero").values == aero.values
+    # a file of that name wins over the preset
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "aero").write_text(preset_path("paper").read_text())
+    assert load_parameters("aero").source == "aero" and not load_parameters("aero").aero
+    assert main(["show", "--params", "preset:nope"]) == 2
+    assert "no such preset" in capsys.readouterr().err
+
+
+def test_default_preset_is_unchanged_by_the_aero_schema(paper_params):
+    assert paper_params.source == "preset:paper" and not paper_params.aero
+    assert paper_params.options.rotation == "paper"
