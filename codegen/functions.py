@@ -127,7 +127,8 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
     the parameters of f: every entry finite; g, m, Ix, Iy, Iz, l, b, d, R, Ke, Kt > 0;
     J_rot >= 0, and > 0 where the rotor speeds are states (voltage inputs); L > 0 (it is a
     parameter of f only when the inductance is modelled); Ix, Iy, Iz satisfy the triangle
-    inequality of principal inertias (each <= the sum of the other two).
+    inequality of principal inertias (each <= the sum of the other two); the wind w_x, w_y,
+    w_z of aerodynamic models may have any sign.
 
     Raises
     ------
@@ -166,7 +167,8 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
 
 
 def _parameter_rule(model: QuadrotorModel, name: str) -> str:
-    """"positive" or "non-negative" for one parameter of f (see :func:`check_parameter_vector`)."""
+    """"positive", "non-negative" or "finite" (the wind) for one parameter of f (see
+    :func:`check_parameter_vector`)."""
     if name in ("b", "d"):  # CT rho D^4 / (2 pi)^2 and CP rho D^5 / (2 pi)^3 of positive keys
         return "positive"
     if name == "J_rot":
@@ -174,6 +176,8 @@ def _parameter_rule(model: QuadrotorModel, name: str) -> str:
         return "positive" if rotor_speed_states else "non-negative"
     if name == "L":  # in f only with the inductance modelled, where the file needs L > 0 too
         return "positive"
+    if SPEC_BY_KEY[name].signed:  # the wind components: any finite value
+        return "finite"
     return "positive" if SPEC_BY_KEY[name].positive else "non-negative"
 
 

@@ -313,3 +313,28 @@ def test_other_input_modes_have_the_same_aero_forces(base, inputs):
         u = np.array(mode.inputs_for_speeds(params.replace(inputs=inputs), speeds))
         xo = np.concatenate([x, speeds, np.zeros(other.model.nx - 16)])
     np.testing.assert_allclose(f(other, xo, u)[[1, 3, 5]], f(ref, x, speeds)[[1, 3, 5]], rtol=1e-10, atol=1e-10)
+
+
+def test_generated_c_takes_the_wind_at_run_time():
+    """The aero preset's C: P_step_p with a gust in P_params equals CasADi's step_p (bit for
+    bit in double, as tests/test_c_params.py finds for the other parameters) and differs from
+    the step in still air."""
+    from quadgen.codegen.compiled import compile_model
+
+    params = load_parameters("aero")
+    fns = fns_of(params)
+    c_model = compile_model(params)
+    names = [q.name for q in fns.model.parameters]
+    p = np.array([q.value for q in fns.model.parameters])
+    gust = p.copy()
+    gust[names.index("w_x")], gust[names.index("w_z")] = 6.0, -1.5
+    x = state(v=(3.0, 0.5, 0.0), angles=(0.05, 0.1, 0.2), rates=(0.1, -0.1, 0.05))
+    u = np.array([290.0, 285.0, 280.0, 286.0])
+    dt = 0.002
+    from quadgen.codegen.functions import check_parameter_vector
+
+    np.testing.assert_array_equal(check_parameter_vector(fns.model, gust), gust)  # a negative wind is valid
+    assert c_model.params_check(gust) == 0
+    c_gust = c_model.step_p(x, u, dt, gust)
+    np.testing.assert_array_equal(c_gust, np.array(fns.step_p(x, u, dt, gust)).ravel())
+    assert not np.allclose(c_gust, c_model.step_p(x, u, dt, p), rtol=0, atol=1e-9)
