@@ -187,7 +187,7 @@ def rk4_steps(state_stage, x, v, dt, substeps: int, quaternion: Sequence[int] = 
 
     ``state_stage`` is any callable (x, v) -> xdot on SX, such as the ``state_stage`` function.
     ``quaternion`` holds the indices of the attitude quaternion (qw, qx, qy, qz) in the
-    quaternion form, empty otherwise; q is divided by its norm after every sub-step (MODEL.md
+    quaternion form, empty otherwise; q is divided by its norm after every sub-step (docs/conventions.md
     "Quaternion attitude": the ODE keeps |q| = 1, RK4 does not).
     """
     h = dt / substeps

@@ -1,7 +1,7 @@
 """Linearisation at the trim point: A, B by algorithmic differentiation, ZOH discretisation,
 eigenvalues, controllability and the largest stable RK4 step.
 
-In the quaternion form the linearisation is on the tangent space (MODEL.md "Quaternion
+In the quaternion form the linearisation is on the tangent space (docs/conventions.md "Quaternion
 attitude"): q = q_bar Exp(delta), delta [rad] in body axes, and the error state replaces the
 four quaternion entries by delta_x, delta_y, delta_z (:func:`error_states`): 12 rigid-body
 entries (translation, delta, omega), then the mode's states.  With q_bar fixed, q_dot =

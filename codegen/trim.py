@@ -1,4 +1,4 @@
-"""Trim: hover, or steady flight at a constant inertial velocity (MODEL.md "Trim in flight").
+"""Trim: hover, or steady flight at a constant inertial velocity (docs/conventions.md "Trim in flight").
 
 Solve f(x*, u*) = 0 in every row but the positions' at a given position, yaw and velocity v*;
 check the actuator limits apart.  Unknowns: roll, pitch (quaternion form: the tilt of q from the
@@ -272,7 +272,7 @@ def _vector_text(v) -> str:
 def _translational_lift(params, x, names) -> float:
     """k_h (v_a,x^2 + v_a,y^2) [N] of each rotor at a trim (omega = 0, so v_i = v_a), or 0.
 
-    MODEL.md "Aerodynamic effects": v_a = R^T (v - w), R = Rz(psi) Ry(theta) Rx(phi).
+    docs/conventions.md "Aerodynamic effects": v_a = R^T (v - w), R = Rz(psi) Ry(theta) Rx(phi).
     """
     if not params.aero or params["k_h"] == 0.0:
         return 0.0

@@ -1,6 +1,6 @@
 """Aerodynamic effects: parasitic drag, rotor drag, blade flapping and translational lift.
 
-MODEL.md "Aerodynamic effects" (docs/conventions.md, "Aerodynamic effects").  Lumped-parameter
+docs/conventions.md, "Aerodynamic effects".  Lumped-parameter
 terms that vanish at hover in still air and grow with the airspeed, in body axes:
 
 * air-relative velocity v_a = R^T (v - w), w the wind [m/s] in inertial axes;

@@ -57,7 +57,7 @@ def euler_rate_matrix_inverse(phi, theta) -> sp.Matrix:
     return adj.applyfunc(lambda e: sp.trigsimp(e) / det)
 
 
-# --- unit quaternions (MODEL.md "Quaternion attitude") -------------------------------------------
+# --- unit quaternions (docs/conventions.md "Quaternion attitude") -------------------------------------------
 def quaternion_product(a, b) -> sp.Matrix:
     """Hamilton product a b of quaternions (w, x, y, z), scalar first.
 

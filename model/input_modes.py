@@ -374,7 +374,7 @@ class SpeedCommandMode(InputMode):
         return tuple(s.symbol for s in self.states())
 
     def state_equations(self, speeds, sym: dict) -> list:
-        """Omega_i_dot = (Omega_c,i - Omega_i) / tau (MODEL.md "Rotor-speed lag")."""
+        """Omega_i_dot = (Omega_c,i - Omega_i) / tau (docs/conventions.md "Rotor-speed lag")."""
         return [(c.symbol - w) / sym["tau"] for c, w in zip(self.inputs(), speeds, strict=True)]
 
     def actuator_limits(self, params) -> ActuatorLimits:

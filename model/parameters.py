@@ -84,7 +84,7 @@ class ParameterSpec:
     signed: bool = False
 
 
-# Aerodynamic effects (MODEL.md "Aerodynamic effects"): lumped coefficients, all 0 by default,
+# Aerodynamic effects (docs/conventions.md "Aerodynamic effects"): lumped coefficients, all 0 by default,
 # and the wind in inertial axes.  The coefficients are not in the paper; see model/aero.py.
 _AERO = "not in the paper"
 AERO_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -147,7 +147,7 @@ INPUT_MODE_NAMES: tuple[str, ...] = tuple(INPUT_MODES)
 
 @dataclass(frozen=True)
 class ModelOptions:
-    """The ``[model]`` table: which formulation, inputs and frame to derive (MODEL.md)."""
+    """The ``[model]`` table: which formulation, inputs and frame to derive (docs/conventions.md)."""
 
     rotation: str = "paper"
     inputs: str = "speed"
@@ -259,23 +259,23 @@ class Parameters:
     def __getitem__(self, key: str) -> float:
         return self.values[key]
 
-    # --- derived values (MODEL.md "Forces and torques", "The motor") ------------------------
+    # --- derived values (docs/conventions.md "Forces and torques", "The motor") ------------------------
     @property
     def b(self) -> float:
-        """Thrust factor per (rad/s)^2 [N s^2]: b = CT rho D^4 / (2 pi)^2 (MODEL.md)."""
+        """Thrust factor per (rad/s)^2 [N s^2]: b = CT rho D^4 / (2 pi)^2 (docs/conventions.md)."""
         v = self.values
         return v["CT"] * v["rho"] * v["D"] ** 4 / (2 * math.pi) ** 2
 
     @property
     def d(self) -> float:
-        """Drag-torque factor per (rad/s)^2 [N m s^2]: d = CP rho D^5 / (2 pi)^3 (MODEL.md)."""
+        """Drag-torque factor per (rad/s)^2 [N m s^2]: d = CP rho D^5 / (2 pi)^3 (docs/conventions.md)."""
         v = self.values
         return v["CP"] * v["rho"] * v["D"] ** 5 / (2 * math.pi) ** 3
 
     @property
     def aero(self) -> bool:
         """Whether the model has the aerodynamic terms: some ``[aero]`` coefficient is non-zero
-        (MODEL.md "Aerodynamic effects").  With every coefficient 0 the equations are those of
+        (docs/conventions.md "Aerodynamic effects").  With every coefficient 0 the equations are those of
         the model without them, and the wind is not a parameter of f."""
         return any(self.values[k] != 0.0 for k in AERO_COEFFICIENTS)
 

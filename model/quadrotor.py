@@ -11,7 +11,7 @@ The model is built in two stages, so that work depending only on the inputs is d
    moment includes the reaction to their acceleration, -J_rot sum(s_i Omega_i_dot) z_B.
 
 ``f = h(x, g(u, p), p)`` is the composition.  State order is that of eq. (1), then rotor
-speeds, then winding currents (MODEL.md "State and inputs").
+speeds, then winding currents (docs/conventions.md "State and inputs").
 """
 
 from __future__ import annotations
@@ -58,7 +58,7 @@ RIGID_BODY_STATES = (
     Signal("psi_dot", "rad/s", "yaw Euler-angle rate d(psi)/dt, not the body rate r", _R, "z"),
 )
 _Q, _W = SignalKind.ATTITUDE_QUATERNION, SignalKind.BODY_RATE
-# The rigid-body states of the quaternion form (MODEL.md "Quaternion attitude"): translation as
+# The rigid-body states of the quaternion form (docs/conventions.md "Quaternion attitude"): translation as
 # in eq. (1), then the unit quaternion body -> inertial, then the body rates.
 QUATERNION_STATES = (
     *RIGID_BODY_STATES[:6],
@@ -111,7 +111,7 @@ class QuadrotorModel:
     mode : InputMode
         The input mode (``params.options.mode``): its inputs, its states, its limits.
     states, inputs : tuple[Signal, ...]
-        In MODEL.md's order.
+        In the order of docs/conventions.md.
     parameters : tuple[ModelParameter, ...]
         Every parameter symbol appearing in f, sorted by name, with its value.
     stage : tuple[Signal, ...]
@@ -265,7 +265,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
 
     # The mode's own states (rotor speeds, currents).  Where the rotor speeds are states their
     # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot)
-    # about z_B, joins the body moment (MODEL.md "Rotor angular momentum"; in the paper form a
+    # about z_B, joins the body moment (docs/conventions.md "Rotor angular momentum"; in the paper form a
     # yaw torque like the drag reaction, in the exact form a body torque).
     mode_rates = mode.state_equations(speeds, sym)
     speed_rates = sorted(((sig.rotor, rate) for sig, rate in zip(mode.states(), mode_rates, strict=True)
@@ -284,7 +284,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
         phi, theta, psi = s["phi"], s["theta"], s["psi"]
         rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
         lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
-        if params.aero:  # MODEL.md "Aerodynamic effects" (the exact form: body rates by ZYX kinematics)
+        if params.aero:  # docs/conventions.md "Aerodynamic effects" (the exact form: body rates by ZYX kinematics)
             r_bi = body_to_inertial(phi, theta, psi)
             v_a = aero.air_velocity(r_bi, sp.Matrix([s["x_dot"], s["y_dot"], s["z_dot"]]),
                                     sp.Matrix([sym["w_x"], sym["w_y"], sym["w_z"]]))

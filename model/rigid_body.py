@@ -6,7 +6,7 @@ Two rotational formulations (docs/conventions.md, "The two rotational formulatio
   rates, plus the gyroscopic torque (6).  This is the form of eqs. (12)-(14).
 * ``exact``: omega = W(phi, theta) eta_dot, Euler's equations in the body frame, and
   eta_ddot = W^-1 (omega_dot - W_dot eta_dot).
-* ``quaternion`` (MODEL.md "Quaternion attitude"): attitude q (scalar first, body to inertial)
+* ``quaternion`` (docs/conventions.md "Quaternion attitude"): attitude q (scalar first, body to inertial)
   and body rates omega are states; q_dot = 1/2 q (0, omega) and Euler's equations in the body
   frame, with the same torque as the exact form.
 """
@@ -47,7 +47,7 @@ def body_rate_acceleration(inertia, omega, moments, rotating_inertia, omega_r) -
 
     ``moments`` [N m] are the rotor moments in body axes, with the spin-up reaction
     -J sum(s_i Omega_i_dot) z_B already added where the rotor speeds are states; the
-    gyroscopic term -omega x (J Omega_r z_B) is added here (MODEL.md "Rotor angular momentum").
+    gyroscopic term -omega x (J Omega_r z_B) is added here (docs/conventions.md "Rotor angular momentum").
     The exact form's omega_dot is this same expression at omega = W eta_dot.
     """
     omega = sp.Matrix(omega)

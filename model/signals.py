@@ -17,7 +17,7 @@ import functools
 from dataclasses import dataclass
 
 AXES = ("x", "y", "z")
-# Components of a quaternion, scalar first (MODEL.md "Quaternion attitude").
+# Components of a quaternion, scalar first (docs/conventions.md "Quaternion attitude").
 QUATERNION_AXES = ("w", "x", "y", "z")
 
 

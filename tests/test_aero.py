@@ -1,6 +1,6 @@
-"""Aerodynamic effects (MODEL.md "Aerodynamic effects", model/aero.py) in the exact form.
+"""Aerodynamic effects (docs/conventions.md "Aerodynamic effects", model/aero.py) in the exact form.
 
-The references are independent of the SymPy derivation: a NumPy transcription of MODEL.md's
+The references are independent of the SymPy derivation: a NumPy transcription of docs/conventions.md's
 forms (forces and moments summed per rotor, Euler's equations, the ZYX kinematics), hand
 values of each term at chosen airspeeds, and closed-form solutions of the flight they cause.
 """
@@ -67,7 +67,7 @@ def _w(phi, theta):
 
 
 def numpy_exact_xdot(params, x, speeds):
-    """MODEL.md transcribed in NumPy: speed inputs, '+' frame, exact form, all aero terms."""
+    """docs/conventions.md transcribed in NumPy: speed inputs, '+' frame, exact form, all aero terms."""
     v = params.values
     m, g, l, b, d, jr = v["m"], v["g"], v["l"], params.b, params.d, params.J_rot
     inertia = np.array([v["Ix"], v["Iy"], v["Iz"]])

@@ -1,4 +1,4 @@
-"""Trim in steady flight (MODEL.md "Trim in flight"), its linearisation, the CLI and the presets."""
+"""Trim in steady flight (docs/conventions.md "Trim in flight"), its linearisation, the CLI and the presets."""
 
 import json
 import math

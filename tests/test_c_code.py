@@ -396,7 +396,7 @@ def test_rotor_table_is_the_layout_of_model_md(built, tmp_path, frame):
     result, _ = built(inputs="speed", frame=frame)
     macros = _macros(result, tmp_path)
     l = result.functions.model.params["l"]
-    # MODEL.md: '+' rotor 1 at +x_B, 2 at -y_B, 3 at -x_B, 4 at +y_B; 1 and 3 clockwise (s = -1).
+    # docs/conventions.md: '+' rotor 1 at +x_B, 2 at -y_B, 3 at -x_B, 4 at +y_B; 1 and 3 clockwise (s = -1).
     plus = [(l, 0.0), (0.0, -l), (-l, 0.0), (0.0, l)]
     c = math.cos(math.pi / 4)  # 'x': the same rotors turned by +45 degrees about z_B
     want = plus if frame == "plus" else [(c * x - c * y, c * x + c * y) for x, y in plus]

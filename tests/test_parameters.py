@@ -27,7 +27,7 @@ def test_preset_values_are_si(paper_params):
 
 
 def test_derived_factors_per_rad_per_s(paper_params):
-    # MODEL.md: T = CT rho n^2 D^4 with n = Omega / (2 pi); so b = CT rho D^4 / (2 pi)^2.
+    # docs/conventions.md: T = CT rho n^2 D^4 with n = Omega / (2 pi); so b = CT rho D^4 / (2 pi)^2.
     n = 100.0  # rev/s
     omega = 2 * math.pi * n
     thrust_rev = 0.121 * 1.255 * n**2 * 0.254**4

@@ -1,4 +1,4 @@
-"""The quaternion form (MODEL.md "Quaternion attitude"), checked against the exact Euler form,
+"""The quaternion form (docs/conventions.md "Quaternion attitude"), checked against the exact Euler form,
 against conservation laws and against its own step's unit norm.
 
 Independent references: scipy's ``Rotation`` gives the quaternion of ZYX angles (its
@@ -272,7 +272,7 @@ def test_euler_output_is_the_zyx_angles_of_q(paper_params):
 
 # --- trim and the tangent-space linearisation ----------------------------------------------------
 def _exp(delta: np.ndarray) -> np.ndarray:
-    """Exp(delta) = (cos(a/2), sin(a/2) delta/a), a = |delta| (MODEL.md), in numpy."""
+    """Exp(delta) = (cos(a/2), sin(a/2) delta/a), a = |delta| (docs/conventions.md), in numpy."""
     a = np.linalg.norm(delta)
     return np.array([1.0, *(delta / 2)]) if a == 0 else np.array([np.cos(a / 2), *(np.sin(a / 2) * delta / a)])
 
