@@ -50,6 +50,19 @@ def assert_equal_to_rounding(got, want, fn: ca.Function, scale: np.ndarray):
     assert np.all(excess <= 0), f"worst entry {np.argmax(excess)}: |diff| exceeds n eps scale by {np.max(excess):.3g}"
 
 
+def assert_p_forms_equal(fns, p, reference, x, u):
+    """dynamics_p, jacobian_p and step_p of ``fns`` at p equal ``reference``'s built-in
+    dynamics, jacobian and step at (x, u), to rounding (see assert_equal_to_rounding)."""
+    assert_equal_to_rounding(fns.dynamics_p(x, u, p), reference.dynamics(x, u), fns.dynamics_p,
+                             term_scale(fns.dynamics_p, "xdot", x, u, p))
+    A, B = reference.jacobian(x, u)
+    A_p, B_p = fns.jacobian_p(x, u, p)
+    assert_equal_to_rounding(A_p, A, fns.jacobian_p, term_scale(fns.jacobian_p, "A", x, u, p))
+    assert_equal_to_rounding(B_p, B, fns.jacobian_p, term_scale(fns.jacobian_p, "B", x, u, p))
+    assert_equal_to_rounding(fns.step_p(x, u, DT, p), reference.step(x, u, DT), fns.step_p,
+                             term_scale(fns.step_p, "x_next", x, u, p, dt=DT))
+
+
 @pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
 def test_p_forms_at_the_default_parameters_equal_the_constant_forms(functions_factory, config):
     """Not bit for bit: with the parameters as constants CasADi folds and re-associates them when
@@ -59,15 +72,7 @@ def test_p_forms_at_the_default_parameters_equal_the_constant_forms(functions_fa
     p = fns.default_parameters
     rng = np.random.default_rng(21)
     for _ in range(5):
-        x, u = random_point(fns.model, rng)
-        assert_equal_to_rounding(fns.dynamics_p(x, u, p), fns.dynamics(x, u), fns.dynamics_p,
-                                 term_scale(fns.dynamics_p, "xdot", x, u, p))
-        A, B = fns.jacobian(x, u)
-        A_p, B_p = fns.jacobian_p(x, u, p)
-        assert_equal_to_rounding(A_p, A, fns.jacobian_p, term_scale(fns.jacobian_p, "A", x, u, p))
-        assert_equal_to_rounding(B_p, B, fns.jacobian_p, term_scale(fns.jacobian_p, "B", x, u, p))
-        assert_equal_to_rounding(fns.step_p(x, u, DT, p), fns.step(x, u, DT), fns.step_p,
-                                 term_scale(fns.step_p, "x_next", x, u, p, dt=DT))
+        assert_p_forms_equal(fns, p, fns, *random_point(fns.model, rng))
 
 
 CHANGES = {  # primary keys changed through Parameters.replace; CT changes the derived b
@@ -88,15 +93,7 @@ def test_p_forms_with_changed_parameters_equal_a_regenerated_model(paper_params,
     assert np.count_nonzero(p != fns.default_parameters) >= 4  # the change reached p
     rng = np.random.default_rng(8)
     for _ in range(3):
-        x, u = random_point(fns.model, rng)
-        assert_equal_to_rounding(fns.dynamics_p(x, u, p), other.dynamics(x, u), fns.dynamics_p,
-                                 term_scale(fns.dynamics_p, "xdot", x, u, p))
-        A, B = other.jacobian(x, u)
-        A_p, B_p = fns.jacobian_p(x, u, p)
-        assert_equal_to_rounding(A_p, A, fns.jacobian_p, term_scale(fns.jacobian_p, "A", x, u, p))
-        assert_equal_to_rounding(B_p, B, fns.jacobian_p, term_scale(fns.jacobian_p, "B", x, u, p))
-        assert_equal_to_rounding(fns.step_p(x, u, DT, p), other.step(x, u, DT), fns.step_p,
-                                 term_scale(fns.step_p, "x_next", x, u, p, dt=DT))
+        assert_p_forms_equal(fns, p, other, *random_point(fns.model, rng))
 
 
 def test_heavier_vehicle_falls_by_the_closed_form(functions_factory):
