@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from conftest import ALL_CONFIGURATIONS, config_id
+from test_c_code import CONFIGS, FLOAT_RTOL, cfg_id  # the float bound: 64 eps_f of the term scale
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions, check_parameter_vector
 from quadgen.codegen.linearize import linearize
@@ -24,17 +25,6 @@ from quadgen.model import build_model
 from quadgen.model.errors import QuadgenError
 from test_casadi import random_point
 from test_runtime_parameters import CHANGES, DT, EPS, assert_equal_to_rounding, term_scale
-
-FLOAT_EPS = float(np.finfo(np.float32).eps)
-# Float C against CasADi (double): float32 rounding through chains of ~100 operations, the
-# bound of tests/test_c_code.py (64 eps_f relative to the term scale).
-FLOAT_RTOL = 64 * FLOAT_EPS
-CONFIGS = [dict(c, real=r) for c in ALL_CONFIGURATIONS for r in ("double", "float")]
-
-
-def cfg_id(c):
-    return f"{config_id(c)}-{c['real']}"
-
 
 @pytest.fixture(scope="module")
 def compiled(paper_params):
