@@ -140,7 +140,7 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
 SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in NUMERIC_PARAMETERS})
 
 # The choices of each option: the one source (the loader, the studies and the tests read them).
-ROTATIONS: tuple[str, ...] = ("paper", "exact")
+ROTATIONS: tuple[str, ...] = ("paper", "exact", "quaternion")
 FRAMES: tuple[str, ...] = ("plus", "x")
 INPUT_MODE_NAMES: tuple[str, ...] = tuple(INPUT_MODES)
 
@@ -560,7 +560,7 @@ def _validate_whole(params: Parameters) -> None:
             if v[key] != 0.0:
                 raise ParameterError(
                     source, f"aero.{key}", v[key],
-                    'needs rotation = "exact": the paper form has no body rates to evaluate the '
+                    'needs rotation = "exact" or "quaternion": the paper form has no body rates to evaluate the '
                     "aerodynamic terms with (docs/conventions.md, Aerodynamic effects)")
     inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}
     for big in inertias:

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from quadgen.model import aero, rotors
-from quadgen.model.frames import body_to_inertial, euler_rate_matrix
+from quadgen.model.frames import body_to_inertial, euler_rate_matrix, quaternion_to_matrix
 from quadgen.model.input_modes import InputMode
 from quadgen.model.parameters import Parameters, SPEC_BY_KEY
 from quadgen.model.rigid_body import (angular_acceleration, body_rate_acceleration, quaternion_rate,
@@ -278,6 +278,10 @@ def build_model(params: Parameters) -> QuadrotorModel:
         q = [s[name] for name in ("qw", "qx", "qy", "qz")]
         omega = [s[name] for name in ("omega_x", "omega_y", "omega_z")]
         lin = translational_acceleration_quaternion(q, thrust, sym["m"], sym["g"])
+        if params.aero:  # docs/conventions.md "Aerodynamic effects": the body rates are states here
+            extra = _aero_wrench(layout, aero_speeds, quaternion_to_matrix(q), s, sym, sp.Matrix(omega))
+            lin = lin + quaternion_to_matrix(q) * extra.force / sym["m"]
+            moments = moments + extra.moment
         attitude = [*quaternion_rate(q, omega),
                     *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], omega_r)]
     else:
@@ -286,10 +290,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
         lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
         if params.aero:  # docs/conventions.md "Aerodynamic effects" (the exact form: body rates by ZYX kinematics)
             r_bi = body_to_inertial(phi, theta, psi)
-            v_a = aero.air_velocity(r_bi, sp.Matrix([s["x_dot"], s["y_dot"], s["z_dot"]]),
-                                    sp.Matrix([sym["w_x"], sym["w_y"], sym["w_z"]]))
-            extra = aero.aero_wrench(layout, aero_speeds, v_a, euler_rate_matrix(phi, theta) * sp.Matrix(rates),
-                                     aero.AeroCoefficients.from_symbols(sym))
+            extra = _aero_wrench(layout, aero_speeds, r_bi, s, sym, euler_rate_matrix(phi, theta) * sp.Matrix(rates))
             lin = lin + r_bi * extra.force / sym["m"]
             moments = moments + extra.moment
         ang = angular_acceleration(opts.rotation, (phi, theta, psi), rates, inertia, moments, sym["J_rot"], omega_r)
@@ -305,6 +306,14 @@ def build_model(params: Parameters) -> QuadrotorModel:
         params=params, mode=mode, states=tuple(states), inputs=tuple(inputs), parameters=parameters,
         stage=stage, stage_exprs=stage_exprs, h=h, mixer=mixer, rotor_speeds=tuple(speeds),
     )
+
+
+def _aero_wrench(layout, speeds, r_bi, s, sym, body_rates) -> aero.AeroWrench:
+    """The aerodynamic force and moment in body axes (docs/conventions.md "Aerodynamic effects") of a
+    vehicle with attitude ``r_bi`` (body -> inertial) and body rates ``body_rates`` [rad/s]."""
+    v_a = aero.air_velocity(r_bi, sp.Matrix([s["x_dot"], s["y_dot"], s["z_dot"]]),
+                            sp.Matrix([sym["w_x"], sym["w_y"], sym["w_z"]]))
+    return aero.aero_wrench(layout, speeds, v_a, body_rates, aero.AeroCoefficients.from_symbols(sym))
 
 
 def _model_parameter(name: str, symbol: sp.Symbol, params: Parameters) -> ModelParameter:

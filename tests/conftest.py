@@ -15,7 +15,7 @@ from quadgen.model import build_model, load_parameters  # noqa: E402
 
 ALL_CONFIGURATIONS = [
     dict(rotation=r, inputs=i, frame=f, inductance=ind)
-    for r, i, f in itertools.product(("paper", "exact"), ("wrench", "speed", "voltage", "speed_command"),
+    for r, i, f in itertools.product(("paper", "exact", "quaternion"), ("wrench", "speed", "voltage", "speed_command"),
                                      ("plus", "x"))
     for ind in ((False, True) if i == "voltage" else (False,))
 ]

@@ -110,7 +110,7 @@ def numpy_exact_xdot(params, x, speeds):
 def test_paper_form_rejects_aero_with_one_line_reason():
     params = load_parameters()
     for key in (*AERO_COEFFICIENTS, "w_x"):
-        with pytest.raises(ParameterError, match=rf'aero\.{key} = 0\.5: needs rotation = "exact": the paper form has no body rates'):
+        with pytest.raises(ParameterError, match=rf'aero\.{key} = 0\.5: needs rotation = "exact" or "quaternion": the paper form has no body rates'):
             params.replace(**{key: 0.5})
 
 
