@@ -24,12 +24,13 @@ import numpy as np
 from quadgen.codegen.c_code import generate_c, rotor_table
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions, build_functions
-from quadgen.codegen.linearize import LinearModel, linearize
+from quadgen.codegen.linearize import LinearModel, error_states, linearize
 from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
 from quadgen.codegen.trim import TrimResult, limit_violation, solve_trim, steady_speed
 from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
 from quadgen.model.quadrotor import build_model
+from quadgen.model.signals import SignalKind
 
 MODEL_JSON = "model.json"
 VERIFY_POINTS = 64
@@ -86,6 +87,8 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
                         "description": s.description, "source": s.source} for s in NUMERIC_PARAMETERS],
         "derived": [{"name": q.name, "value": q.value, "unit": q.unit, "formula": q.formula} for q in p.derived()],
         "states": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.states],
+        # The error state e = x (-) x_ref of A, B and P_state_error: the states themselves in the Euler forms.
+        "error_states": [{"name": n, "unit": u} for n, u, _ in error_states(model)],
         "inputs": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.inputs],
         "model_parameters": [{"name": q.name, "value": q.value, "unit": q.unit} for q in model.parameters],
         "rotors": [{"index": i, "x_B_m": x, "y_B_m": y, "spin": s} for i, x, y, s in rotor_table(p)],
@@ -99,7 +102,8 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
 
 
 def random_operating_points(functions: ModelFunctions, trim: TrimResult, n: int, seed: int):
-    """Seeded states and inputs around the trim: tilts to 0.5 rad, rates to 1 rad/s, inputs +-30 %.
+    """Seeded states and inputs around the trim: tilts to 0.5 rad (the quaternion form: q + 0.5 per
+    entry, normalised), rates to 1 rad/s, inputs +-30 %.
 
     ``trim`` may be beyond the actuator limits (an infeasible vehicle): the points are still
     around the equilibrium the equations have.
@@ -109,6 +113,9 @@ def random_operating_points(functions: ModelFunctions, trim: TrimResult, n: int,
     xs = np.tile(trim.x, (n, 1)) + rng.uniform(-0.5, 0.5, (n, model.nx))
     for i in model.mode_state_indices:  # motor states: +-30 % of their trim value (speeds stay > 0)
         xs[:, i] = trim.x[i] * rng.uniform(0.7, 1.3, n)
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    if quaternion:  # the quaternion form's attitude: the perturbed q, normalised (every state has |q| = 1)
+        xs[:, quaternion] /= np.linalg.norm(xs[:, quaternion], axis=1, keepdims=True)
     us = np.tile(trim.u, (n, 1)) * rng.uniform(0.7, 1.3, (n, model.nu))
     # Inputs the actuators can produce (wrench mode: the wrench of rotor speeds near hover).
     us = model.mode.realisable_inputs(model, us, trim.rotors[0].speed, rng)
@@ -159,7 +166,7 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
         points = 0
         if verify:
             cmodel = CModel(source_path, params.codegen.prefix, params.codegen.real, functions.model.nx,
-                            functions.model.nu)
+                            functions.model.nu, n_error=len(error_states(functions.model)))
             points = verify_c(cmodel, functions, trim)
         written = sorted(p.name for p in staging.iterdir())
         (staging / MANIFEST).write_text(manifest_text(staging, written))

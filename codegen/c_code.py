@@ -21,7 +21,7 @@ import sympy as sp
 
 from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
 from quadgen.codegen.functions import ModelFunctions, _parameter_rule, euler_function, normalize_quaternion
-from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt
+from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt, state_error_function
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
 from quadgen.model.rotors import rotor_layout
@@ -191,6 +191,7 @@ def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearMo
     jp_body = emit_body(functions.jacobian_params, [x_arg, u_arg, p_field], [jp_output], real)
     context = _common_context(model, params, P, M, real, nx, nu)
     context.update(_quaternion_bodies(functions, states, real))
+    context["state_error"] = _state_error_body(model, states, M, real)
     context.update(
         input_stage_p=input_body_p, state_stage_p=state_body_p, jacobian_p=jac_body_p, jacobian_params=jp_body,
         nv=nv, stage=_layout("V", stage_signals), have_trim=trim is not None,
@@ -231,6 +232,17 @@ def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) 
                            [CArray("eta", str, "eta = (phi, theta, psi) [rad], ZYX angles read off R(q)",
                                    lambda k: ("phi", "theta", "psi")[k] + " [rad]")], real)
     return dict(quaternion=[states[i] for i in quaternion], normalize_quaternion=norm_body, euler=euler_body)
+
+
+def _state_error_body(model, states: list[str], M: str, real: str):
+    """P_state_error's body, emitted from :func:`quadgen.codegen.linearize.state_error_function`
+    (the function the Python studies and Monte Carlo's CasADi rollout call)."""
+    errors = error_states(model)
+    quaternion_form = len(errors) != model.nx
+    element = [f"{M}_ERR_STATE_{_macro(name)}" if quaternion_form else states[i] for name, _, i in errors]
+    return emit_body(state_error_function(model), [CArray("x", states.__getitem__), CArray("x_ref", states.__getitem__)],
+                     [CArray("e", element.__getitem__, "e = x (-) x_ref: the error state",
+                             lambda k: f"{errors[k][0]} [{errors[k][1]}]")], real)
 
 
 def _common_context(model, params, P, M, real, nx, nu) -> dict:

@@ -123,10 +123,11 @@ class CModel:
     """
 
     def __init__(self, source: Path, prefix: str, real: str, nx: int, nu: int, extra_flags: tuple[str, ...] = (),
-                 n_params: int | None = None):
+                 n_params: int | None = None, n_error: int | None = None):
         self.library_path = build_shared_library(Path(source), extra_flags)
         self._lib = ctypes.CDLL(str(self.library_path))
         self.nx, self.nu = nx, nu
+        self.ne = nx if n_error is None else n_error  # P_NE: entries of the error state (nx - 1 with a quaternion)
         self.dtype = np.float64 if real == "double" else np.float32
         ctype = ctypes.c_double if real == "double" else ctypes.c_float
         ptr = ctypes.POINTER(ctype)
@@ -136,9 +137,10 @@ class CModel:
         self._step = self._bind(f"{p}_step", [ptr, ptr, ctype, ptr])
         self._jacobian = self._bind(f"{p}_jacobian", [ptr, ptr, ptr, ptr])
         self._simulate = self._bind(f"{p}_simulate", [ptr, ptr, ctypes.c_int, ctype, ptr])
+        self._state_error = self._bind(f"{p}_state_error", [ptr, ptr, ptr])
         self.n_params = n_params
         self._raw = {"dynamics": self._dynamics, "step": self._step, "jacobian": self._jacobian,
-                     "simulate": self._simulate}
+                     "simulate": self._simulate, "state_error": self._state_error}
         if n_params is not None:
             # const P_params *: an array of P_NP reals per parameter set (P.c asserts that the
             # struct has no padding), so a C-contiguous (n, P_NP) array is an array of n structs.
@@ -181,6 +183,7 @@ class CModel:
             prefix, real = data["codegen"]["prefix"], data["codegen"]["real"]
             nx, nu = len(data["states"]), len(data["inputs"])
             n_params = len(data["model_parameters"])
+            n_error = len(data.get("error_states") or data["states"])  # 0.2 folders: the Euler forms, e = x - x_ref
         except (KeyError, TypeError):
             raise QuadgenError(f"{description}: not a quadgen model description (needs codegen.prefix, "
                                "codegen.real, states, inputs and model_parameters)") from None
@@ -188,7 +191,7 @@ class CModel:
         if not source.is_file() or not source.with_suffix(".h").is_file():
             raise QuadgenError(f"{folder}: model.json names prefix {prefix!r}, but {prefix}.c or {prefix}.h "
                                "is missing")
-        return cls(source, prefix, real, nx, nu, extra_flags, n_params)
+        return cls(source, prefix, real, nx, nu, extra_flags, n_params, n_error)
 
     def _bind(self, name, argtypes):
         fn = getattr(self._lib, name)
@@ -240,6 +243,13 @@ class CModel:
         B = np.empty((self.nx, self.nu), self.dtype)
         self._check(self._jacobian(self._p(x), self._p(u), self._p(A), self._p(B)), "jacobian")
         return A, B
+
+    def state_error(self, x, x_ref) -> np.ndarray:
+        """e = x (-) x_ref (P_state_error), the error state the linearisation and K act on (ne,)."""
+        x, x_ref = self._in(x, self.nx, "x"), self._in(x_ref, self.nx, "x_ref")
+        e = np.empty(self.ne, self.dtype)
+        self._check(self._state_error(self._p(x), self._p(x_ref), self._p(e)), "state_error")
+        return e
 
     def simulate(self, x0, u, dt: float) -> np.ndarray:
         """States (n_steps + 1, nx) from x0 under u (n_steps, nu), each held over one step.
@@ -425,12 +435,13 @@ class CModel:
                           params=None, threads: int | None = None):
         """n closed-loop runs (P_simulate_feedback), split across threads.
 
-        u = clip(u_ref - K (x - x_ref), u_min, u_max) at each control instant, held over
-        ``n_sub`` RK4 steps of ``dt`` [s]; ``n_periods`` control periods.
+        u = clip(u_ref - K e, u_min, u_max), e = x (-) x_ref (:meth:`state_error`; x - x_ref in the
+        Euler forms), at each control instant, held over ``n_sub`` RK4 steps of ``dt`` [s];
+        ``n_periods`` control periods.
 
         Parameters
         ----------
-        x0s : (n, nx) array;  K : (nu, nx);  x_ref : (nx,);  u_ref, u_min, u_max : (nu,)
+        x0s : (n, nx) array;  K : (nu, ne);  x_ref : (nx,);  u_ref, u_min, u_max : (nu,)
         params : (n, np) array, optional
             As for :meth:`simulate_batch`.
 
@@ -447,8 +458,8 @@ class CModel:
         if x0s.shape != (n, self.nx):
             raise ValueError(f"x0s must be (n, {self.nx}), not {x0s.shape}")
         K = np.ascontiguousarray(K, dtype=self.dtype)
-        if K.shape != (self.nu, self.nx):
-            raise ValueError(f"K must be ({self.nu}, {self.nx}) (row-major, u = -K x), not {K.shape}")
+        if K.shape != (self.nu, self.ne):
+            raise ValueError(f"K must be ({self.nu}, {self.ne}) (row-major, u = -K e), not {K.shape}")
         x_ref = self._in(x_ref, self.nx, "x_ref")
         u_ref, u_min, u_max = (self._in(a, self.nu, name) for a, name in ((u_ref, "u_ref"), (u_min, "u_min"),
                                                                               (u_max, "u_max")))

@@ -18,7 +18,7 @@ from pathlib import Path
 from quadgen.codegen.c_code import generate_c
 from quadgen.codegen.c_runtime import CModel
 from quadgen.codegen.functions import ModelFunctions, build_functions
-from quadgen.codegen.linearize import LinearModel, linearize
+from quadgen.codegen.linearize import LinearModel, error_states, linearize
 from quadgen.codegen.trim import TrimResult, limit_violation, solve_trim
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
@@ -38,7 +38,8 @@ def compile_functions(functions: ModelFunctions, trim: TrimResult | None, lin: L
         (folder / sources.header_name).write_text(sources.header)
         (folder / sources.source_name).write_text(sources.source)
         return CModel(folder / sources.source_name, params.codegen.prefix, params.codegen.real,
-                      functions.model.nx, functions.model.nu, n_params=len(functions.model.parameters))
+                      functions.model.nx, functions.model.nu, n_params=len(functions.model.parameters),
+                      n_error=len(error_states(functions.model)))
 
 
 def compile_model(params: Parameters) -> CModel:

@@ -220,6 +220,39 @@ def error_states(model) -> tuple[tuple[str, str, int | None], ...]:
     return tuple(out)
 
 
+def state_error_function(model) -> ca.Function:
+    """``state_error``: (x, x_ref) -> e, the error state of :func:`error_states` of x about x_ref.
+
+    The Euler forms: e = x - x_ref.  The quaternion form: every entry but the attitude is
+    x - x_ref, and the attitude error is delta = 2 sgn(w_e) vec(q_e) [rad], q_e = q_ref* q,
+    in body axes: the rotation vector of q_e to first order (q_e = Exp(delta) = (1, delta/2) +
+    O(|delta|^2)), the same first-order form the linearisation uses, so u = u_ref - K e with K
+    designed on A, B is that design's law.  The sign picks the shorter of the two rotations
+    that q_e and -q_e describe.  One source: the Python studies call this function, Monte
+    Carlo's CasADi rollout embeds it, and the C's ``P_state_error`` is emitted from it.
+    """
+    x, x_ref = ca.SX.sym("x", model.nx), ca.SX.sym("x_ref", model.nx)
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    delta = []
+    if quaternion:
+        q_ref_conjugate = ca.vertcat(*[x_ref[i] for i in quaternion]) * np.array([1.0, -1.0, -1.0, -1.0])
+        q_e = quaternion_product_ca(q_ref_conjugate, ca.vertcat(*[x[i] for i in quaternion]))
+        delta = [ca.copysign(2.0, q_e[0]) * q_e[k] for k in (1, 2, 3)]
+    entries = []
+    for _, _, i in error_states(model):
+        entries.append(delta.pop(0) if i is None else x[i] - x_ref[i])
+    return ca.Function("state_error", [x, x_ref], [ca.vertcat(*entries)], ["x", "x_ref"], ["e"])
+
+
+def state_error(model, x, x_ref) -> np.ndarray:
+    """The error state e of x about x_ref (:func:`state_error_function`); x may be (nx,) or (n, nx)."""
+    x = np.asarray(x, float)
+    rows = np.atleast_2d(x)
+    fn = state_error_function(model)
+    e = np.array(fn.map(rows.shape[0])(rows.T, np.asarray(x_ref, float))).T
+    return e[0] if x.ndim == 1 else e
+
+
 def tangent_jacobian(functions: ModelFunctions, x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """(A, B) of the error state at (x, u) in the quaternion form (module docstring).
 

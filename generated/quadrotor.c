@@ -450,6 +450,41 @@ int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
   return status;
 }
 
+int quadrotor_state_error(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX], quadrotor_real e[QUADROTOR_NE])
+{
+  int status = QUADROTOR_ERR_NULL;
+  if (x && x_ref && e) {
+  /* Intermediate values, each named once */
+  const quadrotor_real t1 = x[QUADROTOR_STATE_X] - x_ref[QUADROTOR_STATE_X];
+  const quadrotor_real t2 = x[QUADROTOR_STATE_X_DOT] - x_ref[QUADROTOR_STATE_X_DOT];
+  const quadrotor_real t3 = x[QUADROTOR_STATE_Y] - x_ref[QUADROTOR_STATE_Y];
+  const quadrotor_real t4 = x[QUADROTOR_STATE_Y_DOT] - x_ref[QUADROTOR_STATE_Y_DOT];
+  const quadrotor_real t5 = x[QUADROTOR_STATE_Z] - x_ref[QUADROTOR_STATE_Z];
+  const quadrotor_real t6 = x[QUADROTOR_STATE_Z_DOT] - x_ref[QUADROTOR_STATE_Z_DOT];
+  const quadrotor_real t7 = x[QUADROTOR_STATE_PHI] - x_ref[QUADROTOR_STATE_PHI];
+  const quadrotor_real t8 = x[QUADROTOR_STATE_PHI_DOT] - x_ref[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t9 = x[QUADROTOR_STATE_THETA] - x_ref[QUADROTOR_STATE_THETA];
+  const quadrotor_real t10 = x[QUADROTOR_STATE_THETA_DOT] - x_ref[QUADROTOR_STATE_THETA_DOT];
+  const quadrotor_real t11 = x[QUADROTOR_STATE_PSI] - x_ref[QUADROTOR_STATE_PSI];
+  const quadrotor_real t12 = x[QUADROTOR_STATE_PSI_DOT] - x_ref[QUADROTOR_STATE_PSI_DOT];
+  /* e = x (-) x_ref: the error state */
+  e[QUADROTOR_STATE_X] = t1; /* x [m] */
+  e[QUADROTOR_STATE_X_DOT] = t2; /* x_dot [m/s] */
+  e[QUADROTOR_STATE_Y] = t3; /* y [m] */
+  e[QUADROTOR_STATE_Y_DOT] = t4; /* y_dot [m/s] */
+  e[QUADROTOR_STATE_Z] = t5; /* z [m] */
+  e[QUADROTOR_STATE_Z_DOT] = t6; /* z_dot [m/s] */
+  e[QUADROTOR_STATE_PHI] = t7; /* phi [rad] */
+  e[QUADROTOR_STATE_PHI_DOT] = t8; /* phi_dot [rad/s] */
+  e[QUADROTOR_STATE_THETA] = t9; /* theta [rad] */
+  e[QUADROTOR_STATE_THETA_DOT] = t10; /* theta_dot [rad/s] */
+  e[QUADROTOR_STATE_PSI] = t11; /* psi [rad] */
+  e[QUADROTOR_STATE_PSI_DOT] = t12; /* psi_dot [rad/s] */
+    status = QUADROTOR_OK;
+  }
+  return status;
+}
+
 int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, quadrotor_real *x_out)
 {
   quadrotor_real v[QUADROTOR_NV];
@@ -1167,10 +1202,10 @@ int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_re
 /* One closed-loop run (arguments already checked): QUADROTOR_BATCH_DONE or the first control
  * period whose RK4 steps gave a non-finite state (its end state is row k + 1; the run stops). */
 static int quadrotor_feedback_run(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
-    const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX], const quadrotor_real u_ref[QUADROTOR_NU],
+    const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX], const quadrotor_real u_ref[QUADROTOR_NU],
     const quadrotor_real u_min[QUADROTOR_NU], const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out)
 {
-  quadrotor_real e[QUADROTOR_NX], u[QUADROTOR_NU], v[QUADROTOR_NV];
+  quadrotor_real e[QUADROTOR_NE], u[QUADROTOR_NU], v[QUADROTOR_NV];
   int i, j, k, s, first = QUADROTOR_BATCH_DONE;
   for (i = 0; i < QUADROTOR_NX; ++i) {
     x_out[i] = x0[i];
@@ -1179,14 +1214,12 @@ static int quadrotor_feedback_run(const quadrotor_real x0[QUADROTOR_NX], const q
     const quadrotor_real *xk = x_out + (long)k * QUADROTOR_NX;
     quadrotor_real *x_next = x_out + (long)(k + 1) * QUADROTOR_NX;
     int nonfinite = 0;
-    for (j = 0; j < QUADROTOR_NX; ++j) {
-      e[j] = xk[j] - x_ref[j];
-    }
-    /* u = clip(u_ref - K e, u_min, u_max); K e summed in the order of the state index. */
+    (void)quadrotor_state_error(xk, x_ref, e);
+    /* u = clip(u_ref - K e, u_min, u_max); K e summed in the order of the error-state index. */
     for (i = 0; i < QUADROTOR_NU; ++i) {
-      quadrotor_real ke = K[i * QUADROTOR_NX] * e[0];
-      for (j = 1; j < QUADROTOR_NX; ++j) {
-        ke += K[i * QUADROTOR_NX + j] * e[j];
+      quadrotor_real ke = K[i * QUADROTOR_NE] * e[0];
+      for (j = 1; j < QUADROTOR_NE; ++j) {
+        ke += K[i * QUADROTOR_NE + j] * e[j];
       }
       u[i] = fmin(fmax(u_ref[i] - ke, u_min[i]), u_max[i]);
     }
@@ -1206,7 +1239,7 @@ static int quadrotor_feedback_run(const quadrotor_real x0[QUADROTOR_NX], const q
 }
 
 int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
-                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX],
+                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
                           const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
                           const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status)
 {

@@ -58,6 +58,7 @@ typedef double quadrotor_real;
 #define QUADROTOR_NX 12 /* number of states */
 #define QUADROTOR_NU 4 /* number of inputs */
 #define QUADROTOR_SUBSTEPS 1 /* RK4 sub-steps per call of quadrotor_step */
+#define QUADROTOR_NE 12 /* entries of the error state of the linearisation: the state itself, e = x - x_ref */
 
 /* State vector layout (inertial frame z up; ZYX Euler angles). */
 #define QUADROTOR_STATE_X           0 /* x [m]: position x, inertial */
@@ -146,6 +147,12 @@ int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[
  * exact (algorithmic differentiation).  Returns QUADROTOR_OK or QUADROTOR_ERR_NULL. */
 int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX],
                  quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
+
+/* state_error: e = x (-) x_ref, the error state of the linearisation (QUADROTOR_NE entries), on which quadrotor_trim_A, quadrotor_trim_B and the gain K of
+ * quadrotor_simulate_feedback act.
+ *   e = x - x_ref, entry by entry.
+ * Returns QUADROTOR_OK or QUADROTOR_ERR_NULL. */
+int quadrotor_state_error(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX], quadrotor_real e[QUADROTOR_NE]);
 
 /* simulate: n_steps calls of quadrotor_step from x0.
  *   u     (n_steps x 4) row-major, u[k * QUADROTOR_NU + j] held over step k; may be NULL if n_steps == 0
@@ -261,15 +268,15 @@ int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_re
                        const quadrotor_params *p, quadrotor_real *x_out, int *status);
 
 /* simulate_feedback: n runs in closed loop under the saturated linear feedback
- *   u = min(max(u_ref - K (x - x_ref), u_min), u_max)   (element-wise)
+ *   u = min(max(u_ref - K e, u_min), u_max)   (element-wise),  e = quadrotor_state_error(x, x_ref)
  * evaluated at each control instant and held over n_sub RK4 steps of dt [s] (a control period
  * of n_sub dt), the input stage once per period.
- *   x0     (n x 12) row-major          K ((4x12) row-major, [input unit / state unit])
+ *   x0     (n x 12) row-major          K ((4x12) row-major, [input unit / error-state unit])
  *   x_ref  (12), u_ref, u_min, u_max (4) shared by all runs
  *   x_out  (n x (n_periods + 1) x 12) row-major: the state at each control instant, row 0 = x0
  *   status (n) see above (the index of the control period) */
 int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
-                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX],
+                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
                           const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
                           const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status);
 

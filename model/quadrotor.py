@@ -22,7 +22,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from quadgen.model import aero, rotors
-from quadgen.model.frames import body_to_inertial, euler_rate_matrix, quaternion_to_matrix
+from quadgen.model.frames import body_to_inertial, euler_rate_matrix, euler_to_quaternion, quaternion_to_matrix
 from quadgen.model.input_modes import InputMode
 from quadgen.model.parameters import Parameters, SPEC_BY_KEY
 from quadgen.model.rigid_body import (angular_acceleration, body_rate_acceleration, quaternion_rate,
@@ -212,6 +212,25 @@ class QuadrotorModel:
         """Index of the one input of ``kind`` on ``axis`` / of ``rotor``; KeyError if not exactly one."""
         return index_of(self.inputs, "input", kind, axis, rotor)
 
+    def with_attitude(self, x, phi: float, theta: float, psi: float):
+        """A copy of the state ``x`` (a float array) with the attitude of the ZYX angles phi, theta,
+        psi [rad]: the angles themselves in the Euler forms, the unit quaternion
+        q = q_z(psi) q_y(theta) q_x(phi) in the quaternion form (docs/conventions.md "Quaternion
+        attitude").  Rates and every other state are kept.
+
+        ``model.with_attitude(np.zeros(model.nx), 0, 0, 0)`` is the level vehicle at rest at the origin.
+        """
+        import numpy as np
+
+        out = np.array(x, dtype=float)
+        quaternion = self.state_indices(SignalKind.ATTITUDE_QUATERNION)
+        if quaternion:
+            out[list(quaternion)] = _numeric_euler_to_quaternion()(phi, theta, psi)
+        else:
+            for axis, angle in zip("xyz", (phi, theta, psi)):
+                out[self.state_index_of(SignalKind.ANGLE, axis=axis)] = angle
+        return out
+
     @property
     def mode_state_indices(self) -> tuple[int, ...]:
         """Indices of the states the input mode adds (rotor speeds, currents), in order."""
@@ -226,6 +245,13 @@ class QuadrotorModel:
     def f(self) -> sp.Matrix:
         """xdot = f(x, u, p): the state stage with the input stage substituted."""
         return self.h.xreplace(dict(zip(self.v, self.stage_exprs)))
+
+
+@functools.cache
+def _numeric_euler_to_quaternion():
+    """(phi, theta, psi) [rad] -> the 4 floats of :func:`quadgen.model.frames.euler_to_quaternion`."""
+    angles = sp.symbols("phi theta psi", real=True)
+    return sp.lambdify(angles, list(euler_to_quaternion(*angles)), modules="math")
 
 
 def build_model(params: Parameters) -> QuadrotorModel:

@@ -1,7 +1,9 @@
 """LQR hover: a discrete LQR from the zero-order-hold A, B, closed on the nonlinear model
 through the generated C.
 
-The gain comes from scipy's discrete Riccati solver, u = u* - K (x - x*), evaluated every
+The gain comes from scipy's discrete Riccati solver, u = u* - K e, e = x (-) x* the error state
+of the linearisation (x - x* in the Euler forms; position, velocity, the rotation vector
+delta and the body rates in the quaternion form), evaluated every
 control period; between updates the compiled ``P_simulate`` integrates the nonlinear model in
 equal RK4 steps within the model's stability limit (:func:`integration_step`).  The vehicle starts tilted and displaced.  A second run clips
 the inputs to the actuator limits: rotor speeds in [0, Omega_max(V_nom)], or voltages in
@@ -22,7 +24,8 @@ import scipy.linalg
 
 from quadgen.codegen.c_runtime import NonFiniteState
 from quadgen.codegen.compiled import compile_functions
-from quadgen.codegen.functions import build_functions
+from quadgen.codegen.functions import build_functions, euler_function
+from quadgen.codegen.linearize import error_states, state_error_function
 from quadgen.codegen.trim import solve_hover
 from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import Parameters
@@ -40,6 +43,8 @@ class LqrRun:
     u: np.ndarray
     saturated_steps: int
     diverged_at: float | None = None  # [s] of the first non-finite state, if there was one
+    error: np.ndarray | None = None  # (len(t), ne) the error state x (-) x* (x - x* in the Euler forms)
+    euler: np.ndarray | None = None  # (len(t), 3) ZYX angles phi, theta, psi [rad], in every form
     # u holds the input of every control period that was flown, the last one included when the
     # run diverged (then len(u) == len(t)); x holds the finite states.
 
@@ -59,16 +64,17 @@ class LqrResult:
     u_max: np.ndarray
     runs: tuple[LqrRun, ...] = field(default=())
     positions: tuple[int, ...] = ()  # indices of the position states x, y, z (for the figure)
-    angles: tuple[int, ...] = ()  # indices of the Euler angles phi, theta, psi
+    error_names: tuple[str, ...] = ()  # the entries of the error state K acts on (the columns of K)
 
     def final_error(self, run: LqrRun) -> float | None:
-        """max |x - x*| at the end of the run; None if it diverged."""
+        """max |x (-) x*| (the error state) at the end of the run; None if it diverged."""
         if run.diverged_at is not None:
             return None
-        return float(np.max(np.abs(run.x[-1] - self.x_trim)))
+        return float(np.max(np.abs(run.error[-1])))
 
     def as_dict(self) -> dict:
-        return {"state_names": list(self.state_names), "input_names": list(self.input_names),
+        return {"state_names": list(self.state_names), "error_names": list(self.error_names),
+                "input_names": list(self.input_names),
                 "K": self.K.tolist(), "spectral_radius": float(np.max(np.abs(self.closed_loop_eigenvalues))),
                 "u_min": self.u_min.tolist(), "u_max": self.u_max.tolist(),
                 "runs": [{"label": r.label, "final_max_error": self.final_error(r), "saturated_steps": r.saturated_steps,
@@ -88,16 +94,18 @@ def design(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np
 
 
 def weights(model, config: LqrConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(Q, R) of the LQR: diagonal, per state and input unit squared, from the config's weights.
+    """(Q, R) of the LQR on the error state (:func:`quadgen.codegen.linearize.error_states`):
+    diagonal, per entry and input unit squared, from the config's weights.
 
-    Positions and angles get ``position_weight`` and ``angle_weight``, the velocities and rates
-    ``velocity_weight``; motor speeds and currents (1e-6) are regulated only through the body states.
+    Positions and attitude (the Euler angles, or the rotation vector delta of the quaternion form)
+    get ``position_weight`` and ``angle_weight``, the velocities and rates ``velocity_weight``;
+    motor speeds and currents (1e-6) are regulated only through the body states.
     """
-    w = np.full(model.nx, 1e-6)
-    w[list(model.state_indices(SignalKind.POSITION))] = config.position_weight
-    w[list(model.state_indices(SignalKind.ANGLE))] = config.angle_weight
-    w[list(model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE))] = \
-        config.velocity_weight
+    weight_of = {SignalKind.POSITION: config.position_weight, SignalKind.ANGLE: config.angle_weight,
+                 SignalKind.VELOCITY: config.velocity_weight, SignalKind.ANGLE_RATE: config.velocity_weight,
+                 SignalKind.BODY_RATE: config.velocity_weight}
+    kinds = [SignalKind.ANGLE if i is None else model.states[i].kind for _, _, i in error_states(model)]
+    w = np.array([weight_of.get(kind, 1e-6) for kind in kinds])
     return np.diag(w), config.input_weight * np.eye(model.nu)
 
 
@@ -146,9 +154,9 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     eig = np.linalg.eigvals(lin.Ad - lin.Bd @ K)
 
     u_min, u_max = actuator_limits(params, model)
-    x0 = trim.x.copy()
-    x0[model.state_index_of(SignalKind.ANGLE, axis="x")] = math.radians(config.roll_deg)
-    x0[model.state_index_of(SignalKind.ANGLE, axis="y")] = math.radians(config.pitch_deg)
+    error, euler = state_error_function(model), euler_function(model)
+    yaw = float(euler(trim.x)[2])
+    x0 = model.with_attitude(trim.x, math.radians(config.roll_deg), math.radians(config.pitch_deg), yaw)
     for axis, off in zip("xyz", config.offset):
         x0[model.state_index_of(SignalKind.POSITION, axis=axis)] += off
     runs = []
@@ -161,7 +169,7 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
         saturated = 0
         diverged = None
         for k in range(n):
-            u = trim.u - K @ (xs[k] - trim.x)
+            u = trim.u - K @ np.array(error(xs[k], trim.x)).ravel()
             if clip:
                 clipped = np.clip(u, u_min, u_max)
                 saturated += int(np.any(clipped != u))
@@ -174,10 +182,10 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
                 xs, us = xs[: k + 1], us[: k + 1]
                 break
         t = np.arange(len(xs)) * config.control_period
-        runs.append(LqrRun(label, t, xs, us, saturated, diverged))
+        runs.append(LqrRun(label, t, xs, us, saturated, diverged, np.array(error.map(len(xs))(xs.T, trim.x)).T,
+                           np.array(euler.map(len(xs))(xs.T)).T))
     return LqrResult(config, model.state_names, model.input_names, model.inputs[0].unit, step, trim.x, trim.u, K,
-                     eig, u_min, u_max, tuple(runs), model.state_indices(SignalKind.POSITION),
-                     model.state_indices(SignalKind.ANGLE))
+                     eig, u_min, u_max, tuple(runs), model.state_indices(SignalKind.POSITION), lin.state_names)
 
 
 def _divergence_reason(result: LqrResult, run: LqrRun) -> str:
@@ -199,14 +207,14 @@ def summary_table(result: LqrResult) -> str:
     lines = [f"LQR hover (discrete, control period {c.control_period:g} s, RK4 step {result.step:.4g} s): "
              f"spectral radius of Ad - Bd K = {d['spectral_radius']:.6f}",
              f"  start: roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg, position offset {c.offset} m",
-             "  gain K (rows: inputs; columns: " + ", ".join(result.state_names) + f"; {unit} per state unit):"]
+             "  gain K (rows: inputs; columns: " + ", ".join(result.error_names) + f"; {unit} per state unit):"]
     for name, row in zip(result.input_names, result.K):
         lines.append(f"    {name:<8}" + " ".join(f"{v:>9.3g}" for v in row))
     for run, r in zip(result.runs, d["runs"]):
         if r["diverged_at"] is not None:
             lines.append(f"  {r['label']}: DIVERGED at t = {r['diverged_at']:g} s ({_divergence_reason(result, run)})")
             continue
-        lines.append(f"  {r['label']}: max |x - x*| after {c.duration:g} s = {r['final_max_error']:.3g}; "
+        lines.append(f"  {r['label']}: max |x (-) x*| after {c.duration:g} s = {r['final_max_error']:.3g}; "
                      f"inputs in [{r['lowest_input']:.4g}, {r['peak_input']:.4g}] {unit}, saturated in "
                      f"{r['saturated_steps']} steps (limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit})")
     return "\n".join(lines)
@@ -218,8 +226,8 @@ def plot(result: LqrResult, folder) -> list[str]:
         for i in result.positions:
             ax[0][col].plot(r.t, r.x[:, i], label=result.state_names[i])
         figures_io.label(ax[0][col], "time [s]", "position [m]", r.label)
-        for i in result.angles:
-            ax[1][col].plot(r.t, np.degrees(r.x[:, i]), label=result.state_names[i])
+        for k, name in enumerate(("phi", "theta", "psi")):
+            ax[1][col].plot(r.t, np.degrees(r.euler[:, k]), label=name)
         figures_io.label(ax[1][col], "time [s]", "angle [deg]")
         t_u = r.t[: len(r.u)]
         for j, name in enumerate(result.input_names):

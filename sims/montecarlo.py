@@ -3,8 +3,10 @@
 The question is "does my LQR still recover when the mass is 20 % off and the inertia 30 %
 off?".  The lqr study's discrete LQR (:func:`quadgen.sims.lqr_hover.design`, the weights of
 :class:`~quadgen.sims.study_configs.LqrConfig`, the actuator limits) is designed once on the
-nominal vehicle and closes the loop, u = clip(u* - K (x - x*), u_min, u_max) every control
-period, on every sampled vehicle from a sampled upset.
+nominal vehicle and closes the loop, u = clip(u* - K e, u_min, u_max) every control
+period, on every sampled vehicle from a sampled upset; e = x (-) x* is the linearisation's error
+state (:func:`quadgen.codegen.linearize.state_error_function`: x - x* in the Euler forms, the
+rotation vector of q* q in place of q in the quaternion form).
 
 Sampling (reproducible whatever the threads, workers or chunks)
     Sample ``i`` draws its parameters from ``default_rng([seed, i, 0])`` and its upset from
@@ -21,7 +23,8 @@ Sampling (reproducible whatever the threads, workers or chunks)
 
 Recovery criterion (stated once, used everywhere)
     A run is *in the band* at a control instant when every position error is below
-    ``settle_position`` (5 cm) and roll, pitch and yaw error below ``settle_angle_deg`` (1 deg).
+    ``settle_position`` (5 cm) and roll, pitch and yaw error below ``settle_angle_deg`` (1 deg)
+    (the ZYX angles, read off q in the quaternion form, so the criterion is the same in every form).
     Its settling time is the first instant after which it stays in the band to the end; it
     *recovers* when the state stays finite and the settling time is at most
     duration - hold (hold = min(1 s, duration / 4)), i.e. it has held the band for the last
@@ -68,7 +71,7 @@ class Design:
     functions: object  # quadgen.codegen.functions.ModelFunctions
     x_ref: np.ndarray  # (nx,) hover trim state
     u_ref: np.ndarray  # (nu,) hover trim input
-    K: np.ndarray  # (nu, nx)
+    K: np.ndarray  # (nu, ne), on the error state
     u_min: np.ndarray  # (nu,)
     u_max: np.ndarray  # (nu,)
     max_stable_dt: float  # [s] the nominal model's largest stable RK4 step at hover
@@ -131,7 +134,8 @@ def rollout_feedback(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_ma
                      threads: int = 1, backend: str = "c"):
     """Closed-loop rollouts of n vehicles, each with its own parameters.
 
-    Every control period: u = clip(u_ref - K (x - x_ref), u_min, u_max), then ``n_sub`` steps
+    Every control period: u = clip(u_ref - K e, u_min, u_max), e = x (-) x_ref (the error state
+    of :func:`quadgen.codegen.linearize.state_error_function`), then ``n_sub`` steps
     of ``dt`` [s], each as the generated ``step`` (and ``P_step``) does it: ``substeps`` RK4
     sub-steps (:func:`quadgen.codegen.functions.rk4_steps`) on ``dynamics_p``.
 
@@ -149,7 +153,7 @@ def rollout_feedback(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_ma
         Initial states.
     params_matrix : (n, np) array
         Every vehicle's parameters, in ``functions.model.parameters`` order, SI units.
-    K : (nu, nx) array;  x_ref : (nx,);  u_ref, u_min, u_max : (nu,)
+    K : (nu, ne) array;  x_ref : (nx,);  u_ref, u_min, u_max : (nu,)
     dt : float
         RK4 step [s];  ``n_sub`` steps make one control period.
     steps : int
@@ -222,18 +226,21 @@ def _casadi_period(functions, dt, n_sub):
     import casadi as ca
 
     from quadgen.codegen.functions import rk4_steps
+    from quadgen.codegen.linearize import state_error_function
 
     model = functions.model
     x = ca.SX.sym("x", model.nx)
     p = ca.SX.sym("p", len(model.parameters))
-    K = ca.SX.sym("K", model.nu, model.nx)
+    error = state_error_function(model)
+    K = ca.SX.sym("K", model.nu, error.size1_out(0))
     x_ref, u_ref = ca.SX.sym("x_ref", model.nx), ca.SX.sym("u_ref", model.nu)
     u_min, u_max = ca.SX.sym("u_min", model.nu), ca.SX.sym("u_max", model.nu)
-    u = ca.fmin(ca.fmax(u_ref - ca.mtimes(K, x - x_ref), u_min), u_max)
+    u = ca.fmin(ca.fmax(u_ref - ca.mtimes(K, error(x, x_ref)), u_min), u_max)
     stage = lambda xs, us: functions.dynamics_p(xs, us, p)  # noqa: E731 - u is constant over a step
+    quaternion = model.state_indices(SignalKind.ATTITUDE_QUATERNION)  # renormalised after each sub-step, as P_step
     x_next = x
     for _ in range(n_sub):
-        x_next = rk4_steps(stage, x_next, u, dt, functions.substeps)
+        x_next = rk4_steps(stage, x_next, u, dt, functions.substeps, quaternion)
     return ca.Function("closed_loop_period", [x, p, K, x_ref, u_ref, u_min, u_max], [x_next],
                        ["x", "p", "K", "x_ref", "u_ref", "u_min", "u_max"], ["x_next"])
 
@@ -250,7 +257,7 @@ class Plan:
     seed: int
     upset: tuple[float, float, float]  # tilt [rad], offset [m], yaw [rad]
     positions: tuple[int, int, int]  # state indices of x, y, z
-    angles: tuple[int, int, int]  # state indices of roll, pitch, yaw
+    euler_ref: np.ndarray  # (3,) ZYX angles phi, theta, psi of x_ref [rad]
     K: np.ndarray
     x_ref: np.ndarray
     u_ref: np.ndarray
@@ -302,7 +309,7 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
         distribution=config.distribution, seed=config.seed,
         upset=(math.radians(tilt), offset, math.radians(yaw)),
         positions=tuple(model.state_index_of(SignalKind.POSITION, axis=a) for a in "xyz"),
-        angles=tuple(model.state_index_of(SignalKind.ANGLE, axis=a) for a in "xyz"),
+        euler_ref=euler_angles(design.functions, design.x_ref),
         K=design.K, x_ref=design.x_ref, u_ref=design.u_ref, u_min=design.u_min, u_max=design.u_max,
         step=step, n_sub=n_sub, steps=steps, control_period=config.control_period,
         band=(config.settle_position, math.radians(config.settle_angle_deg)),
@@ -324,8 +331,9 @@ def physical(names, values) -> bool:
     return True
 
 
-def draw_sample(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray, int]:
-    """(parameters (np,), initial state (nx,), redraws) of sample ``index``; see the module doc."""
+def draw_sample(plan: Plan, index: int, model) -> tuple[np.ndarray, np.ndarray, int]:
+    """(parameters (np,), initial state (nx,), redraws) of sample ``index``; see the module doc.
+    ``model`` is the plan's QuadrotorModel (it sets the attitude in its own form)."""
     rng = np.random.default_rng([plan.seed, index, 0])
     for redraws in range(MAX_REDRAWS):
         noise = rng.uniform(-1.0, 1.0, plan.nominal.size) if plan.distribution == "uniform" \
@@ -338,14 +346,33 @@ def draw_sample(plan: Plan, index: int) -> tuple[np.ndarray, np.ndarray, int]:
                            "(a parameter <= 0 or inertias breaking the triangle inequality); narrow the spread")
     tilt, offset, yaw = plan.upset
     r = np.random.default_rng([plan.seed, index, 1]).uniform(-1.0, 1.0, 6)
-    return values, _initial_state(plan, (r[0] * tilt, r[1] * tilt, r[2] * yaw), offset * r[3:6]), redraws
+    return values, _initial_state(plan, model, (r[0] * tilt, r[1] * tilt, r[2] * yaw), offset * r[3:6]), redraws
 
 
-def _initial_state(plan: Plan, angles, offsets) -> np.ndarray:
-    x0 = plan.x_ref.copy()
-    x0[list(plan.angles)] += angles
+def _initial_state(plan: Plan, model, angles, offsets) -> np.ndarray:
+    """x_ref with the ZYX angles of x_ref plus ``angles`` [rad] and the positions plus ``offsets`` [m]."""
+    x0 = model.with_attitude(plan.x_ref, *(plan.euler_ref + np.asarray(angles, float)))
     x0[list(plan.positions)] += offsets
     return x0
+
+
+_EULER: dict[tuple[int, int], tuple] = {}  # (id(functions), n) -> (functions, the mapped euler function)
+
+
+def euler_angles(functions, states: np.ndarray) -> np.ndarray:
+    """The ZYX angles phi, theta, psi [rad] of states (..., nx), as (..., 3): the angle states in
+    the Euler forms, read off q in the quaternion form (:func:`quadgen.codegen.functions.euler_function`)."""
+    from quadgen.codegen.functions import euler_function
+
+    states = np.asarray(states, float)
+    rows = states.reshape(-1, states.shape[-1])
+    key = (id(functions), rows.shape[0])
+    cached = _EULER.get(key)
+    if cached is None or cached[0] is not functions:
+        if len(_EULER) > 8:
+            _EULER.clear()
+        cached = _EULER[key] = (functions, euler_function(functions.model).map(rows.shape[0]))
+    return np.array(cached[1](rows.T)).T.reshape(*states.shape[:-1], 3)
 
 
 # --- one chunk: rollouts and their statistics --------------------------------------------------
@@ -365,12 +392,14 @@ class ChunkResult:
     worst: tuple  # ((score, index, altitude (points,), tilt (points,)), ...)
 
 
-def measures(plan: Plan, states: np.ndarray):
+def measures(plan: Plan, states: np.ndarray, functions):
     """Position errors [m], angle errors [rad], altitude error [m] and tilt [deg] per instant."""
-    positions, angles = list(plan.positions), list(plan.angles)
+    positions = list(plan.positions)
     pos = states[:, :, positions] - plan.x_ref[positions]
-    ang = states[:, :, angles] - plan.x_ref[angles]
-    phi, theta = states[:, :, plan.angles[0]], states[:, :, plan.angles[1]]
+    with np.errstate(invalid="ignore"):
+        euler = euler_angles(functions, states)
+    ang = euler - plan.euler_ref
+    phi, theta = euler[:, :, 0], euler[:, :, 1]
     with np.errstate(invalid="ignore", over="ignore"):
         tilt = np.degrees(np.arccos(np.clip(np.cos(phi) * np.cos(theta), -1.0, 1.0)))
     return pos, ang, pos[:, :, 2], tilt
@@ -406,19 +435,18 @@ def _histogram(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
 def evaluate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
     """Samples ``start`` .. ``stop - 1``: draw, roll out, reduce to statistics."""
     fns = functions_for(plan)
-    drawn = [draw_sample(plan, i) for i in range(start, stop)]
+    drawn = [draw_sample(plan, i, fns.model) for i in range(start, stop)]
     values = np.array([d[0] for d in drawn])
     x0s = np.array([d[1] for d in drawn])
     states, first = rollout_feedback(fns, x0s, values, plan.K, plan.x_ref, plan.u_ref, plan.u_min, plan.u_max,
                                      plan.step, plan.n_sub, plan.steps, plan.threads)
-    pos, ang, alt, tilt = measures(plan, states)
+    pos, ang, alt, tilt = measures(plan, states, fns)
     recovered, settling, score = settle(plan, pos, ang, first)
     diverged = first >= 0
     env = plan.envelope_index
     order = sorted(range(stop - start), key=lambda j: (-score[j], j))[: plan.worst]
     worst = tuple((float(score[j]), start + j, alt[j, env].copy(), tilt[j, env].copy()) for j in order)
-    initial = np.column_stack([np.degrees(x0s[:, list(plan.angles)] - plan.x_ref[list(plan.angles)]),
-                               pos[:, 0, :]])
+    initial = np.column_stack([np.degrees(ang[:, 0, :]), pos[:, 0, :]])
     with np.errstate(invalid="ignore"):
         final = np.max(np.abs(pos[:, -1, :]), axis=1)
     final[diverged | ~np.isfinite(final)] = np.inf
@@ -577,7 +605,7 @@ def run(config: MonteCarloConfig, progress=lambda msg: None, on_chunk=None) -> M
 
     design = nominal_design(config.params, config.control_period)
     plan = make_plan(config, design)
-    draw_sample(plan, 0)  # a spread that finds no physical vehicle fails here, before any cluster starts
+    draw_sample(plan, 0, design.functions.model)  # a spread that finds no physical vehicle fails here, before any cluster starts
     executor = distributed.choose_executor(config)
     workers = config.workers or distributed.default_workers()
     # default chunk: one per 256 samples locally, about four tasks per worker on Dask (at most 500 samples)
@@ -624,10 +652,10 @@ def run(config: MonteCarloConfig, progress=lambda msg: None, on_chunk=None) -> M
 def _nominal_run(plan: Plan, design: Design) -> dict:
     """The nominal vehicle from the largest upset the distribution draws (every bound at +)."""
     tilt, offset, yaw = plan.upset
-    x0 = _initial_state(plan, (tilt, tilt, yaw), (offset, offset, offset))
+    x0 = _initial_state(plan, design.functions.model, (tilt, tilt, yaw), (offset, offset, offset))
     states, first = rollout_feedback(design.functions, x0[None, :], plan.nominal[None, :], plan.K, plan.x_ref,
                                      plan.u_ref, plan.u_min, plan.u_max, plan.step, plan.n_sub, plan.steps)
-    pos, ang, alt, tilt_deg = measures(plan, states)
+    pos, ang, alt, tilt_deg = measures(plan, states, design.functions)
     recovered, settling, _ = settle(plan, pos, ang, first)
     env = plan.envelope_index
     return {"nominal_altitude": alt[0, env], "nominal_tilt": tilt_deg[0, env],

@@ -72,7 +72,8 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
             f"--step {config.step_volts:g} V: would take motor {k} from {hover_volts:.4g} V at hover to "
             f"{hover_volts + config.step_volts:.4g} V and drive its rotor below zero speed; the rotor of this model "
             f"does not reverse (thrust b Omega^2), so the largest step down is {-hover_volts:.4g} V")
-    rows = [iw, *ii]
+    # The motor's rows of A (in the error state, whose motor entries keep their state names).
+    rows = [lin.state_names.index(model.state_names[i]) for i in (iw, *ii)]
     block = lin.A[np.ix_(rows, rows)]
     taus = tuple(sorted(float(-1.0 / e.real) for e in np.linalg.eigvals(block)))
     omega_h = next(r.speed for r in trim.rotors if r.index == k)
@@ -88,21 +89,22 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
     # Linear step response on the same grid (exact ZOH: the input is constant).
     du = u - trim.u
     Ad, Bd = zoh_discretize(lin.A, lin.B, float(sim.t[1] - sim.t[0]))
-    dx = np.zeros((len(sim.t), model.nx))
+    de = np.zeros((len(sim.t), len(lin.state_names)))
     for j in range(1, len(sim.t)):
-        dx[j] = Ad @ dx[j - 1] + Bd @ du
+        de[j] = Ad @ de[j - 1] + Bd @ du
     speed = sim.x[:, iw]
+    d_speed = de[:, rows[0]]
     if ii:
         current = sim.x[:, ii[0]]
-        lin_current = trim.x[ii[0]] + dx[:, ii[0]]
+        lin_current = trim.x[ii[0]] + de[:, rows[1]]
     else:
         current = (sim.u[:, iv] - p["Ke"] * speed) / p["R"]
         i_h = (trim.u[iv] - p["Ke"] * omega_h) / p["R"]
-        lin_current = i_h + (du[iv] - p["Ke"] * dx[:, iw]) / p["R"]
+        lin_current = i_h + (du[iv] - p["Ke"] * d_speed) / p["R"]
         lin_current[0] = i_h  # before the step
         current = current.copy()
         current[0] = i_h
-    lin_speed = omega_h + dx[:, iw]
+    lin_speed = omega_h + d_speed
     return MotorStepResult(config, sim, float(trim.u[iv]), taus, closed, lin_speed, lin_current, speed, current)
 
 

@@ -3,8 +3,8 @@ generated C and compared with the clipped LQR of the LQR study.
 
 The optimal control problem, solved every control period ``T`` (default 0.05 s):
 
-    minimise    T sum_k (x_k - x_ref)' Q (x_k - x_ref) + (u_k - u*)' R (u_k - u*)   k = 0..N-1
-                + (x_N - x_ref)' P (x_N - x_ref)
+    minimise    T sum_k e_k' Q e_k + (u_k - u*)' R (u_k - u*)   k = 0..N-1
+                + e_N' P e_N,    e_k = x_k (-) x_ref
     subject to  x_0 = x(t)  (the measured state),
                 x_{k+1} = F(x_k, u_k)  (direct multiple shooting),
                 u_min <= u_k <= u_max  (the actuator limits),
@@ -19,6 +19,9 @@ rotor speeds on the speed-input model and applies the voltages that hold them in
 linearisation at period T with weights T Q, T R (the LQR's cost-to-go, a standard terminal cost).
 u* is the hover trim and x_ref the trim moved by (dx, dy, dz).  The limits are rotor speeds in
 [0, Omega_max(V_nom)] or voltages in [0, V_nom]; wrench inputs are flown as rotor speeds.
+e = x (-) x_ref is the linearisation's error state (:func:`quadgen.codegen.linearize.state_error_function`):
+x - x_ref in the Euler forms; in the quaternion form the rotation vector of q_ref* q in place of q,
+so that Q, R and P are those of the tangent-space linearisation.
 
 IPOPT options (:data:`IPOPT_OPTIONS`): exact Hessian (CasADi's AD of the expanded interval
 function, mapped over the horizon), ``tol`` 1e-6, ``max_iter`` 100, ``bound_relax_factor`` 1e-8
@@ -43,7 +46,7 @@ import numpy as np
 import scipy.linalg
 
 from quadgen.codegen.functions import build_functions
-from quadgen.codegen.linearize import linearize
+from quadgen.codegen.linearize import linearize, state_error_function
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.trim import solve_hover
 from quadgen.model.errors import QuadgenError
@@ -79,6 +82,7 @@ class ClosedLoop:
     t: np.ndarray  # [s] (n + 1,)
     x: np.ndarray  # (n + 1, nx)
     u: np.ndarray  # (n, nu) input held over each output period (the plant's input)
+    e: np.ndarray  # (n + 1, ne) the error state x (-) x_ref (x - x_ref in the Euler forms)
 
 
 @dataclass(frozen=True)
@@ -122,9 +126,9 @@ class MpcResult:
         return None if last == len(run.t) - 1 else float(run.t[last + 1])
 
     def cost(self, run: ClosedLoop) -> float:
-        """Closed-loop cost, the integral of (x - x_ref)' Q (x - x_ref) + (u - u*)' R (u - u*) dt,
+        """Closed-loop cost, the integral of e' Q e + (u - u*)' R (u - u*) dt, e = x (-) x_ref,
         by the rectangle rule on the output samples (the same Q, R for both controllers)."""
-        e = run.x[:-1] - self.x_ref
+        e = run.e[:-1]
         du = run.u - self.u_trim
         stage = np.einsum("ij,jk,ik->i", e, self.Q, e) + np.einsum("ij,jk,ik->i", du, self.R, du)
         return float(np.sum(stage) * self.output_period)
@@ -201,9 +205,10 @@ def build_problem(fns, interval, horizon: int, period: float, Q, R, P, u_trim, u
     p = ca.MX.sym("p", 2 * nx)
     x_meas, x_ref = p[:nx], p[nx:]
     defects = interval.map(N)(X[:, :N], U) - X[:, 1:]
-    E = X[:, :N] - ca.repmat(x_ref, 1, N)
+    error = state_error_function(fns.model)  # e = x (-) x_ref, on which Q and P are defined
+    E = error.map(N)(X[:, :N], ca.repmat(x_ref, 1, N))
     DU = U - ca.repmat(ca.DM(u_trim), 1, N)
-    e_N = X[:, N] - x_ref
+    e_N = error(X[:, N], x_ref)
     J = period * (ca.sum1(ca.sum2(E * (ca.DM(Q) @ E))) + ca.sum1(ca.sum2(DU * (ca.DM(R) @ DU)))) \
         + ca.bilin(ca.DM(P), e_N, e_N)
     nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": p, "f": J, "g": ca.vertcat(X[:, 0] - x_meas, ca.vec(defects))}
@@ -335,14 +340,16 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
         lam_x = _shift(np.asarray(sol["lam_x"]).ravel(), nx, nu, N)
         lam_g = _shift_lam_g(np.asarray(sol["lam_g"]).ravel(), nx, N)
     t_out = np.arange(len(xs)) * lqr_config.control_period
-    mpc_run = ClosedLoop("MPC", t_out, np.array(xs), np.array(us))
+    error = state_error_function(model)
+    errors = lambda states: np.array(error.map(len(states))(np.array(states).T, x_ref)).T  # noqa: E731
+    mpc_run = ClosedLoop("MPC", t_out, np.array(xs), np.array(us), errors(xs))
 
     progress("mpc: the clipped LQR on the same move")
     K = lqr_hover.design(lin_lqr.Ad, lin_lqr.Bd, Q, R)
     x = trim.x.copy()
     xs, us, saturated = [x], [], 0
     for _ in range(n_periods * outputs_per_period):
-        u_lin = trim.u - K @ (x - x_ref)
+        u_lin = trim.u - K @ np.array(error(x, x_ref)).ravel()
         u = np.clip(u_lin, u_min, u_max)
         saturated += int(np.any(u != u_lin))
         x = cmodel.simulate(x, np.tile(u, (lqr_sub, 1)), step)[-1]
@@ -350,7 +357,7 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
         us.append(u)
         if not np.all(np.isfinite(x)):
             raise QuadgenError("mpc: the clipped LQR's state became non-finite")
-    lqr_run = ClosedLoop("clipped LQR", t_out, np.array(xs), np.array(us))
+    lqr_run = ClosedLoop("clipped LQR", t_out, np.array(xs), np.array(us), errors(xs))
 
     # IPOPT relaxes each bound by bound_relax_factor max(1, |bound|); 4 ulps of the bound cover
     # the rounding of that relaxed bound.

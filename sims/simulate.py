@@ -15,7 +15,7 @@ import casadi as ca
 import numpy as np
 from scipy.optimize import brentq
 
-from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.functions import ModelFunctions, euler_function
 from quadgen.model.errors import QuadgenError
 from quadgen.model.signals import SignalKind
 
@@ -51,6 +51,16 @@ class SimulationResult:
     input_names: tuple[str, ...]
     integrator: str
     events: tuple[Event, ...] = field(default=())
+    euler: np.ndarray | None = None  # (len(t), 3) ZYX angles phi, theta, psi [rad], in every form
+
+    def angle(self, name: str) -> np.ndarray:
+        """The ZYX Euler angle ``"phi"``, ``"theta"`` or ``"psi"`` [rad] over the run: the state
+        itself in the Euler forms, read off q in the quaternion form
+        (:func:`quadgen.codegen.functions.euler_function`)."""
+        names = ("phi", "theta", "psi")
+        if name not in names or self.euler is None:
+            raise KeyError(f"no Euler angle '{name}'; the angles are {', '.join(names)}")
+        return self.euler[:, names.index(name)]
 
     def state(self, name: str) -> np.ndarray:
         """The trajectory of one state, by name (``"z"``, ``"z_dot"``, ...)."""
@@ -178,8 +188,10 @@ def simulate(functions: ModelFunctions, x0, segments, t_end: float, *, integrato
         xs.append(np.repeat(x_rest[None, :], len(rest_times), axis=0))
         us.append(np.repeat(u[None, :], len(rest_times), axis=0))
     u_all = np.vstack(us + [us[-1][-1:]]) if us else np.zeros((1, model.nu))
-    return SimulationResult(np.concatenate(ts), np.vstack(xs), u_all, model.state_names, model.input_names,
-                            integrator, tuple(events))
+    x_all = np.vstack(xs)
+    euler = np.array(euler_function(model).map(len(x_all))(x_all.T)).T
+    return SimulationResult(np.concatenate(ts), x_all, u_all, model.state_names, model.input_names,
+                            integrator, tuple(events), euler)
 
 
 class _Rk4Stepper:

@@ -1,6 +1,7 @@
 """The paper's future work: how far does the vehicle move sideways after it tilts?
 
-Two parts, each in both rotational formulations:
+Two parts, each in the three rotational formulations (the quaternion form integrates the same
+body-rate physics as the exact form, so those two agree to the integrator's tolerance):
 
 * **hold**: start at roll phi and pitch theta, at rest, with equal rotor speeds giving the
   thrust that keeps the altitude, T = m g / (cos phi cos theta).  The attitude stays put and
@@ -68,7 +69,7 @@ class TiltResult:
                 "hold_max_error": self.hold_error(r),
                 "manoeuvre_x": float(m.state("x")[-1]), "manoeuvre_y": float(m.state("y")[-1]),
                 "manoeuvre_z": float(m.state("z")[-1]),
-                "manoeuvre_attitude_deg": [float(np.degrees(m.state(n)[-1])) for n in ("phi", "theta", "psi")],
+                "manoeuvre_attitude_deg": [float(np.degrees(m.angle(n)[-1])) for n in ("phi", "theta", "psi")],
             })
         return out
 
@@ -85,9 +86,7 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
         progress(f"tilt: {rotation} formulation")
         fns = build_functions(build_model(p.replace(rotation=rotation, **WrenchMode().options())))
         model = fns.model
-        x0 = np.zeros(model.nx)
-        x0[model.state_index_of(SignalKind.ANGLE, axis="x")] = phi
-        x0[model.state_index_of(SignalKind.ANGLE, axis="y")] = theta
+        x0 = model.with_attitude(np.zeros(model.nx), phi, theta, 0.0)
         hold_u = tuple(thrust_to_input(model.params, hold_thrust))
         hold = simulate(fns, x0, [Segment(0.0, hold_u)], config.hold_time, dt=config.dt)
         # Bang-bang tilt from level, designed on I angle'' = moment.
@@ -96,7 +95,7 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
         tau_y = 4 * theta / t_r**2 * p["Iy"]
         segments = [Segment(0.0, _wrench(model, m * g, tau_x, tau_y)),
                     Segment(t_r / 2, _wrench(model, m * g, -tau_x, -tau_y)), Segment(t_r, hold_u)]
-        manoeuvre = simulate(fns, np.zeros(model.nx), segments, t_r + config.hold_time, dt=config.dt)
+        manoeuvre = simulate(fns, model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0), segments, t_r + config.hold_time, dt=config.dt)
         runs.append(TiltRun(rotation, hold, manoeuvre))
     accel_x = g * math.tan(theta)
     accel_y = -g * math.tan(phi) / math.cos(theta) + 0.0  # + 0.0: no negative zero in reports
@@ -124,9 +123,11 @@ def summary_table(result: TiltResult) -> str:
                      f"(max |error| {r['hold_max_error']:.2e} m); after a {c.rotate_time:g} s bang-bang tilt from level: "
                      f"x = {r['manoeuvre_x']:.4f} m, y = {r['manoeuvre_y']:.4f} m, z = {r['manoeuvre_z']:.4f} m, "
                      "attitude (" + ", ".join(f"{a:.3f}" for a in r["manoeuvre_attitude_deg"]) + ") deg")
-    a, b = d["runs"]
-    lines.append(f"  exact - paper after the manoeuvre: dx = {b['manoeuvre_x'] - a['manoeuvre_x']:+.4g} m, "
-                 f"dy = {b['manoeuvre_y'] - a['manoeuvre_y']:+.4g} m")
+    by_form = {r["rotation"]: r for r in d["runs"]}
+    for a, b in (("paper", "exact"), ("exact", "quaternion")):
+        ra, rb = by_form[a], by_form[b]
+        lines.append(f"  {b} - {a} after the manoeuvre: dx = {rb['manoeuvre_x'] - ra['manoeuvre_x']:+.4g} m, "
+                     f"dy = {rb['manoeuvre_y'] - ra['manoeuvre_y']:+.4g} m")
     return "\n".join(lines)
 
 
@@ -149,7 +150,7 @@ def plot(result: TiltResult, folder) -> list[str]:
         ax[0][1].plot(m.t, m.state("x"), label=f"x, {r.rotation}")
         ax[0][1].plot(m.t, m.state("y"), label=f"y, {r.rotation}")
         for name in ("phi", "theta", "psi"):
-            ax[1][1].plot(m.t, np.degrees(m.state(name)), label=f"{name}, {r.rotation}")
+            ax[1][1].plot(m.t, np.degrees(m.angle(name)), label=f"{name}, {r.rotation}")
     figures_io.label(ax[0][1], "time [s]", "position [m]", "bang-bang tilt from level, then hold")
     figures_io.label(ax[1][1], "time [s]", "angle [deg]")
     return [figures_io.save(fig, folder, "tilt")]

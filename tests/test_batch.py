@@ -3,8 +3,9 @@
 Each trajectory of a batch runs the operations of P_simulate_p (or the closed loop) on its own,
 so a batch equals the single-trajectory calls bit for bit, whatever the threads (Python
 threads or OpenMP).  The closed loop equals the CasADi ``map`` backend of the Monte Carlo study
-bit for bit in double: the same RK4 on the same graph (dynamics_p), K (x - x_ref) summed in the
-order of the state index as CasADi's mtimes sums it, and fmin/fmax for the clip.
+bit for bit in double: the same RK4 on the same graph (dynamics_p), K e (e = x - x_ref, or the
+error state of P_state_error in the quaternion form) summed in the
+order of the error-state index as CasADi's mtimes sums it, and fmin/fmax for the clip.
 """
 
 import math
@@ -31,8 +32,14 @@ def cmodel(design):
     return compile_functions(fns, trim, linearize(fns, trim))
 
 
+@pytest.fixture(scope="module")
+def quaternion_design(paper_params):
+    return mc.nominal_design(paper_params.replace(rotation="quaternion"), 0.01)
+
+
 def _samples(design, n, seed=3):
-    """n perturbed vehicles (m, Ix within 20 %) from tilted, offset initial states."""
+    """n perturbed vehicles (m, Ix within 20 %) from tilted (roll and pitch within 12 deg), offset
+    initial states."""
     fns = design.functions
     names = fns.parameter_names
     rng = np.random.default_rng(seed)
@@ -41,8 +48,8 @@ def _samples(design, n, seed=3):
     params[:, names.index("Ix")] *= rng.uniform(0.9, 1.1, n)
     x0s = np.tile(design.x_ref, (n, 1))
     x0s[:, :6] += rng.uniform(-0.3, 0.3, (n, 6))
-    x0s[:, 6:8] += rng.uniform(-math.radians(12), math.radians(12), (n, 2))
-    return x0s, params
+    tilts = rng.uniform(-math.radians(12), math.radians(12), (n, 2))
+    return np.array([fns.model.with_attitude(x, *tilt, 0.0) for x, tilt in zip(x0s, tilts)]), params
 
 
 def test_simulate_batch_equals_single_runs_for_any_threads(design, cmodel):
@@ -79,8 +86,15 @@ def test_a_diverging_trajectory_stops_and_the_others_go_on(design, cmodel):
     assert list(status) == [BATCH_DONE, BATCH_DONE, BATCH_DONE, 0]
 
 
-def test_simulate_feedback_equals_a_python_loop_and_the_casadi_backend(design, cmodel):
+@pytest.mark.parametrize("rotation", ["paper", "quaternion"])
+def test_simulate_feedback_equals_a_python_loop_and_the_casadi_backend(request, rotation):
+    """In the quaternion form the law acts on the error state of P_state_error (delta in place of
+    q), which the Python loop takes from CasADi's state_error: the C's is emitted from it."""
+    from quadgen.codegen.linearize import state_error
+
+    design = request.getfixturevalue("design" if rotation == "paper" else "quaternion_design")
     fns = design.functions
+    cmodel = mc.c_model_for(fns)
     x0s, params = _samples(design, 5)
     n_sub, periods, dt = 4, 50, 2.5e-3
     states, status = cmodel.simulate_feedback(x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max,
@@ -89,7 +103,8 @@ def test_simulate_feedback_equals_a_python_loop_and_the_casadi_backend(design, c
     for i in (0, 3):
         x = x0s[i].copy()
         for k in range(periods):
-            e = x - design.x_ref
+            e = state_error(fns.model, x, design.x_ref)
+            np.testing.assert_array_equal(cmodel.state_error(x, design.x_ref), e)
             ke = np.array([_ordered_dot(design.K[j], e) for j in range(fns.model.nu)])
             u = np.fmin(np.fmax(design.u_ref - ke, design.u_min), design.u_max)
             for _ in range(n_sub):

@@ -22,8 +22,10 @@ from quadgen.codegen.build import VERIFY_POINTS, build, random_operating_points
 from quadgen.codegen.c_code import parametric_functions
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, NonFiniteState
 from quadgen.codegen.functions import rk4_steps
+from quadgen.codegen.linearize import error_states
 from quadgen.model import load_parameters
 from quadgen.model.errors import QuadgenError, QuadgenWarning
+from quadgen.model.signals import SignalKind
 from quadgen.sims.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
@@ -54,7 +56,8 @@ def built(tmp_path_factory):
             out = tmp_path_factory.mktemp("build") / "generated"
             result = build(load_parameters().replace(**options), out)
             m = result.functions.model
-            cache[key] = (result, CModel(out / "quadrotor.c", "quadrotor", options.get("real", "double"), m.nx, m.nu))
+            cache[key] = (result, CModel(out / "quadrotor.c", "quadrotor", options.get("real", "double"), m.nx, m.nu,
+                                         n_error=len(error_states(m))))
         return cache[key]
 
     return make
@@ -128,8 +131,9 @@ def _parametric_references(fns):
     x, u, dt = ca.SX.sym("x", m.nx), ca.SX.sym("u", m.nu), ca.SX.sym("dt")
     p = ca.DM(fp.p_default)
     v = fp.input_stage(u, p)
+    quaternion = m.state_indices(SignalKind.ATTITUDE_QUATERNION)  # renormalised after each sub-step, as P_step
     step = ca.Function("step_p", [x, u, dt], [rk4_steps(lambda xx, vv: fp.state_stage(xx, vv, p), x, v, dt,
-                                                        fns.substeps)])
+                                                        fns.substeps, quaternion)])
     dynamics = ca.Function("dynamics_p", [x, u], [fns.dynamics_p(x, u, p)])
     a, b = fp.jacobian(x, u, p)
     jacobian = ca.Function("jacobian_p", [x, u], [ca.densify(a), ca.densify(b)])
@@ -555,3 +559,26 @@ def test_default_preset_builds_without_warnings(tmp_path):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         build(load_parameters(), tmp_path / "g", verify=False)
+
+
+@pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
+def test_c_state_error_equals_casadi(built, config):
+    """P_state_error is emitted from state_error_function: equal bit for bit in double, within the
+    float bound in float; x - x_ref exactly in the Euler forms; zero at x = x_ref."""
+    from quadgen.codegen.linearize import state_error_function
+
+    result, c = built(**config)
+    fns = result.functions
+    error = state_error_function(fns.model)
+    xs, _ = random_operating_points(fns, result.trim, 20, seed=5)
+    x_ref = result.trim.x
+    for x in xs:
+        want = np.array(error(x, x_ref)).ravel()
+        got = c.state_error(x, x_ref).astype(float)
+        if config["real"] == "double":
+            np.testing.assert_array_equal(got, want)
+        else:
+            assert np.all(np.abs(got - want) <= FLOAT_RTOL * np.maximum(np.abs(want), np.max(np.abs(want))))
+        if config["rotation"] != "quaternion":
+            np.testing.assert_array_equal(want, x - x_ref)
+    assert np.all(c.state_error(x_ref, x_ref) == 0)

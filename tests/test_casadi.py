@@ -21,6 +21,10 @@ def random_point(model, rng):
             x[i] = rng.uniform(200, 450)
         if s.kind is SignalKind.CURRENT:
             x[i] = rng.uniform(1, 6)
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    if quaternion:  # a unit quaternion, as every state of the quaternion form has
+        x[quaternion] = rng.normal(size=4)
+        x[quaternion] /= np.linalg.norm(x[quaternion])
     input_kinds = {s.kind for s in model.inputs}
     if input_kinds == {SignalKind.ROTOR_SPEED}:
         u = rng.uniform(200, 450, 4)

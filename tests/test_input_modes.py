@@ -17,7 +17,7 @@ from quadgen.model.signals import Signal, SignalKind
 UNIT_OF_KIND = {SignalKind.POSITION: "m", SignalKind.VELOCITY: "m/s", SignalKind.ANGLE: "rad",
                 SignalKind.ANGLE_RATE: "rad/s", SignalKind.ROTOR_SPEED: "rad/s", SignalKind.CURRENT: "A",
                 SignalKind.THRUST: "N", SignalKind.MOMENT: "N*m", SignalKind.VOLTAGE: "V",
-                SignalKind.COMMANDED_SPEED: "rad/s"}
+                SignalKind.COMMANDED_SPEED: "rad/s", SignalKind.BODY_RATE: "rad/s", SignalKind.ATTITUDE_QUATERNION: "1"}
 # docs/conventions.md "State vector": name -> (kind, axis) of the rigid body's states.
 DOCUMENTED_STATES = {
     "x": (SignalKind.POSITION, "x"), "x_dot": (SignalKind.VELOCITY, "x"),
@@ -26,6 +26,12 @@ DOCUMENTED_STATES = {
     "phi": (SignalKind.ANGLE, "x"), "phi_dot": (SignalKind.ANGLE_RATE, "x"),
     "theta": (SignalKind.ANGLE, "y"), "theta_dot": (SignalKind.ANGLE_RATE, "y"),
     "psi": (SignalKind.ANGLE, "z"), "psi_dot": (SignalKind.ANGLE_RATE, "z"),
+}
+# docs/conventions.md "Quaternion attitude": the rigid body's states of the quaternion form.
+DOCUMENTED_QUATERNION_STATES = {
+    **{k: v for k, v in DOCUMENTED_STATES.items() if v[0] in (SignalKind.POSITION, SignalKind.VELOCITY)},
+    **{f"q{a}": (SignalKind.ATTITUDE_QUATERNION, a) for a in "wxyz"},
+    **{f"omega_{a}": (SignalKind.BODY_RATE, a) for a in "xyz"},
 }
 
 
@@ -39,7 +45,9 @@ def test_every_signal_has_kind_unit_axis_and_rotor(model_factory, config):
         assert (s.rotor is not None) == has_rotor and (s.axis is None) == has_rotor, s
         if has_rotor:
             assert s.name.endswith(f"_{s.rotor}")
-    for name, (kind, axis) in DOCUMENTED_STATES.items():
+    documented = DOCUMENTED_QUATERNION_STATES if config["rotation"] == "quaternion" else DOCUMENTED_STATES
+    assert model.state_names[:len(documented)] == tuple(documented)
+    for name, (kind, axis) in documented.items():
         assert model.state_index_of(kind, axis=axis) == model.state_index(name)
     # The mode's states follow the rigid body's and are the ones it declares.
     assert [model.states[i] for i in model.mode_state_indices] == list(model.mode.states())
@@ -73,12 +81,12 @@ def test_thrust_to_input_and_steady_states_hold_that_thrust(functions_factory, c
     p = model.params
     thrust = 12.5  # [N], within every mode's limits on the paper's vehicle
     u = model.mode.thrust_to_input(p, thrust)
-    x = np.zeros(model.nx)
+    x = model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)
     x[list(model.mode_state_indices)] = model.mode.steady_states(p, math.sqrt(thrust / (4 * p.b)))
     xdot = np.array(fns.dynamics(x, u)).ravel()
     ivz = model.state_index_of(SignalKind.VELOCITY, axis="z")
     assert xdot[ivz] == pytest.approx(thrust / p["m"] - p["g"], rel=1e-12)
-    rates = model.state_indices(SignalKind.ANGLE_RATE)
+    rates = model.state_indices(SignalKind.ANGLE_RATE, SignalKind.BODY_RATE)
     assert np.max(np.abs(xdot[list(rates)])) < 1e-12
     # Motor rows in the units of their balance, as the trim takes them: J_rot dOmega/dt [N m], L di/dt [V]
     # (speed_command: J_rot (Omega_c - Omega)/tau, the same torque scale).

@@ -23,7 +23,7 @@ def _hover_point(model):
     p = model.params
     weight = p["m"] * p["g"]
     omega_h = math.sqrt(weight / (4 * p.b))
-    x = {s: 0.0 for s in model.x}
+    x = dict(zip(model.x, model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)))
     if p.options.inputs == "wrench":
         u = [weight, 0.0, 0.0, 0.0]
     elif p.options.inputs == "speed":
@@ -190,7 +190,7 @@ def test_voltage_mode_motor_steady_state(model_factory, paper_params):
     p = paper_params
     omega, volts = 400.0, None
     volts = p["R"] * p.d * omega**2 / p["Kt"] + p["Ke"] * omega
-    x = {s: 0.0 for s in model.x}
+    x = dict(zip(model.x, model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)))
     x.update({model.symbol(f"Omega_{i}"): omega for i in range(1, 5)})
     u = {s: volts for s in model.u}
     for i in range(1, 5):

@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from quadgen.codegen.linearize import error_states
 from quadgen.sims import montecarlo as mc
 from quadgen.sims.cli import main
 from quadgen.sims.study_configs import KeyValues, MonteCarloConfig
@@ -103,21 +104,25 @@ def _steady_altitude_error(design, mass_ratio):
     """By hand, speed inputs: at rest u = u* - K_s d with d = (x, y, z, psi) errors (all else
     zero) and every rotor at the one speed that carries the weight, 4 b Omega^2 = m g, i.e.
     Omega = Omega* sqrt(m / m0).  So K_s d = (Omega* - Omega) 1, solved for d."""
-    names = design.functions.model.state_names
-    cols = [names.index(n) for n in ("x", "y", "z", "psi")]
+    names = [n for n, _, _ in error_states(design.functions.model)]  # the columns of K
+    cols = [names.index(n) for n in ("x", "y", "z", "psi" if "psi" in names else "delta_z")]
     omega_star = design.u_ref[0]
     d = np.linalg.solve(design.K[:, cols], np.full(4, 1.0) * omega_star * (1 - math.sqrt(mass_ratio)))
     return d
 
 
-def test_mass_spread_lowers_recovery_as_derived(paper_params):
+@pytest.mark.parametrize("rotation", ["paper", "quaternion"])
+def test_mass_spread_lowers_recovery_as_derived(paper_params, rotation):
     """From trim, a vehicle m/m0 off settles at the altitude error of the closed form above (no
     integral action); it recovers iff that error is inside the 5 cm band.  Vehicles within 2 mm
-    of the band's edge are not judged (the transient left at the end is below 1e-6 m)."""
-    config = MonteCarloConfig(paper_params, samples=48, duration=6.0, executor="local",
+    of the band's edge are not judged (the transient left at the end is below 1e-6 m).  In the
+    quaternion form the law acts on the error state (delta_z in place of psi) and the closed
+    form is the same, since at rest level the law is linear in that state."""
+    params = paper_params.replace(rotation=rotation)
+    config = MonteCarloConfig(params, samples=48, duration=6.0, executor="local",
                               spread=KeyValues((("m", 0.3),)), initial=KeyValues())
     result = mc.run(config)
-    design = mc.nominal_design(paper_params, config.control_period)
+    design = mc.nominal_design(params, config.control_period)
     j = result.plan.parameter_names.index("m")
     dz = np.array([_steady_altitude_error(design, v / result.plan.nominal[j])[2] for v in result.values[:, j]])
     assert np.allclose(np.abs([_steady_altitude_error(design, 1.3)[k] for k in (0, 1, 3)]), 0, atol=1e-12)

@@ -73,3 +73,18 @@ def test_simulate_mpc_cli_json_and_figure(tmp_path, capsys):
     for f in data["figures"]:
         assert_png(f)
     assert Path(data["figures"][0]).name == "mpc.png"
+
+
+@pytest.mark.slow
+def test_mpc_in_the_quaternion_form_flies_the_exact_forms_move(paper_params, result):
+    """The quaternion form's MPC weighs the tangent-space error (delta, omega) where the Euler
+    forms weigh the angles and their rates.  The two agree to first order about hover, so the
+    move is the same to second order in the attitude (tilts of about 0.1 rad: a few mm of path,
+    1.8 mm measured, against a 2 m move); both reach the target as the default study does."""
+    exact = mpc.run(MpcConfig(paper_params.replace(rotation="exact")))
+    quaternion = mpc.run(MpcConfig(paper_params.replace(rotation="quaternion")))
+    assert quaternion.as_dict()["unsuccessful_solves"] == 0
+    assert quaternion.time_to_reach(quaternion.mpc) <= 2.0 and quaternion.position_error(quaternion.mpc)[-1] < 0.01
+    idx = list(quaternion.position_indices)
+    assert np.max(np.abs(quaternion.mpc.x[:, idx] - exact.mpc.x[:, idx])) < 0.01
+    assert quaternion.mpc.e.shape == (len(quaternion.mpc.t), 12)

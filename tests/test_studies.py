@@ -120,21 +120,32 @@ def test_tilt_hold_matches_g_tan_theta(paper_params, roll, pitch, tmp_path):
     assert result.accel_x == pytest.approx(g * math.tan(math.radians(pitch)), rel=1e-14, abs=1e-15)
     for r in result.runs:
         assert result.hold_error(r) < 1e-9  # CVODES at 1e-12 over 3 s; attitude stays put exactly
-    a, b = result.runs
-    assert np.max(np.abs(a.hold.x - b.hold.x)) < 1e-9  # at rest the two formulations coincide
+    paper, exact, quaternion = result.runs
+    assert (paper.rotation, exact.rotation, quaternion.rotation) == ("paper", "exact", "quaternion")
+    assert np.max(np.abs(paper.hold.x - exact.hold.x)) < 1e-9  # at rest the two Euler formulations coincide
+    for name in ("x", "y", "z", "x_dot", "y_dot", "z_dot"):  # and the quaternion form with them
+        assert np.max(np.abs(quaternion.hold.state(name) - exact.hold.state(name))) < 1e-9, name
+    for name in ("phi", "theta", "psi"):
+        assert np.max(np.abs(quaternion.hold.angle(name) - exact.hold.angle(name))) < 1e-9, name
     assert_png(tilt.plot(result, tmp_path)[0])
 
 
 def test_tilt_manoeuvre_formulations(paper_params):
     single = tilt.run(tilt.TiltConfig(paper_params, roll_deg=0.0, pitch_deg=10.0, hold_time=1.0)).as_dict()
     both = tilt.run(tilt.TiltConfig(paper_params, roll_deg=10.0, pitch_deg=10.0, hold_time=1.0)).as_dict()
-    sp, se = single["runs"]
-    bp, be = both["runs"]
+    sp, se, sq = single["runs"]
+    bp, be, bq = both["runs"]
     # Single-axis: W(phi, theta) acts on one rate only and the forms agree.
     assert abs(sp["manoeuvre_x"] - se["manoeuvre_x"]) < 1e-6
     # Combined roll and pitch: the exact kinematics couple the axes (yaw builds up).
     assert abs(be["manoeuvre_attitude_deg"][2]) > 0.1 and abs(bp["manoeuvre_attitude_deg"][2]) < 0.01
     assert abs(bp["manoeuvre_x"] - be["manoeuvre_x"]) > 0.01
+    # The quaternion form integrates the exact form's physics in body rates: the same path and
+    # attitude, to CVODES's tolerance (1e-12 relative) amplified over the 1.5 s run.
+    for q, e in ((sq, se), (bq, be)):
+        for key in ("manoeuvre_x", "manoeuvre_y", "manoeuvre_z"):
+            assert q[key] == pytest.approx(e[key], abs=1e-8), key
+        np.testing.assert_allclose(q["manoeuvre_attitude_deg"], e["manoeuvre_attitude_deg"], atol=1e-7)
 
 
 def test_pitch_manoeuvre_against_quadrature_of_the_designed_attitude(paper_params):
@@ -206,7 +217,7 @@ def _decay_bound(result, run):
     non-normal Ad - Bd K) is taken as 100."""
     rho = np.max(np.abs(result.closed_loop_eigenvalues))
     n = len(run.t) - 1
-    return 100 * rho**n * np.max(np.abs(run.x[0] - result.x_trim))
+    return 100 * rho**n * np.max(np.abs(run.error[0]))
 
 
 def test_lqr_recovers_and_respects_limits(paper_params, tmp_path):
@@ -218,6 +229,25 @@ def test_lqr_recovers_and_respects_limits(paper_params, tmp_path):
     clipped = result.runs[1]
     assert np.all(clipped.u >= result.u_min) and np.all(clipped.u <= result.u_max)
     assert_png(lqr_hover.plot(result, tmp_path)[0])
+
+
+def test_lqr_in_the_quaternion_form_is_the_exact_forms_design_and_recovers(paper_params):
+    """At a yaw-0 hover the tangent-space error state (position, velocity, delta, omega) is the
+    Euler state to first order (delta = (phi, theta, psi), omega = the Euler rates), so A, B and
+    the LQR gain equal the exact form's (to the Riccati solver's rounding), and the quaternion
+    loop, flown on u = u* - K e(x), recovers from the same upset."""
+    exact = lqr_hover.run(lqr_hover.LqrConfig(paper_params.replace(rotation="exact")))
+    quaternion = lqr_hover.run(lqr_hover.LqrConfig(paper_params.replace(rotation="quaternion")))
+    assert quaternion.K.shape == exact.K.shape == (4, 12)
+    assert quaternion.error_names[6:9] == ("delta_x", "delta_y", "delta_z")
+    as_euler = {"delta_x": "phi", "delta_y": "theta", "delta_z": "psi",
+                "omega_x": "phi_dot", "omega_y": "theta_dot", "omega_z": "psi_dot"}
+    columns = [exact.error_names.index(as_euler.get(n, n)) for n in quaternion.error_names]
+    np.testing.assert_allclose(quaternion.K, exact.K[:, columns], rtol=1e-9, atol=1e-9 * np.max(np.abs(exact.K)))
+    for q_run, e_run in zip(quaternion.runs, exact.runs):
+        assert q_run.diverged_at is None and quaternion.final_error(q_run) < _decay_bound(quaternion, q_run)
+        # The start: the same roll and pitch, read back off q.
+        np.testing.assert_allclose(q_run.euler[0], e_run.euler[0], atol=1e-15)
 
 
 def test_lqr_saturation_saves_a_large_upset(paper_params):

@@ -22,7 +22,12 @@ def test_trim_residual_every_configuration(functions_factory, config):
     trim = solve_hover(fns, position=(1.0, -2.0, 3.0), yaw=0.7)
     assert trim.residual <= RESIDUAL_TOLERANCE
     m = fns.model
-    assert trim.x[m.state_index("z")] == 3.0 and trim.x[m.state_index("psi")] == 0.7
+    assert trim.x[m.state_index("z")] == 3.0
+    if config["rotation"] == "quaternion":  # the yaw quaternion (cos(psi/2), 0, 0, sin(psi/2)), by hand
+        np.testing.assert_allclose(trim.x[[m.state_index(n) for n in ("qw", "qx", "qy", "qz")]],
+                                   [math.cos(0.35), 0.0, 0.0, math.sin(0.35)], rtol=0, atol=2 * np.finfo(float).eps)
+    else:
+        assert trim.x[m.state_index("psi")] == 0.7
     p = m.params
     omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))  # each rotor carries a quarter of the weight
     for r in trim.rotors:
