@@ -80,12 +80,7 @@ class TrimResult:
     @property
     def euler_angles(self) -> tuple[float, float, float]:
         """(phi, theta, psi) [rad] of the trim: the Euler states, or ZYX angles of q (quaternion form)."""
-        if "qw" in self.state_names:
-            w, x, y, z = (float(self.x[self.state_names.index(n)]) for n in ("qw", "qx", "qy", "qz"))
-            return (math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y)),
-                    math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x)))),
-                    math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
-        return tuple(float(self.x[self.state_names.index(n)]) for n in ("phi", "theta", "psi"))
+        return _euler_of(self.x, self.state_names)
 
     @property
     def electrical_power(self) -> float:
@@ -269,6 +264,17 @@ def _vector_text(v) -> str:
     return "(" + ", ".join(f"{c:g}" for c in v) + ")"
 
 
+def _euler_of(x, names) -> tuple[float, float, float]:
+    """(phi, theta, psi) [rad] of the state x (names: its state names): the Euler states, or the
+    ZYX angles of q read off R(q) in the quaternion form (docs/conventions.md "Quaternion attitude")."""
+    if "qw" in names:
+        w, qx, qy, qz = (float(x[names.index(n)]) for n in ("qw", "qx", "qy", "qz"))
+        return (math.atan2(2 * (w * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy)),
+                math.asin(max(-1.0, min(1.0, 2 * (w * qy - qz * qx)))),
+                math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)))
+    return tuple(float(x[names.index(n)]) for n in ("phi", "theta", "psi"))
+
+
 def _translational_lift(params, x, names) -> float:
     """k_h (v_a,x^2 + v_a,y^2) [N] of each rotor at a trim (omega = 0, so v_i = v_a), or 0.
 
@@ -276,7 +282,7 @@ def _translational_lift(params, x, names) -> float:
     """
     if not params.aero or params["k_h"] == 0.0:
         return 0.0
-    phi, theta, psi = (float(x[names.index(n)]) for n in ("phi", "theta", "psi"))
+    phi, theta, psi = _euler_of(x, names)
     cf, sf, ct, st, cp, sp_ = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
     r = (np.array([[cp, -sp_, 0], [sp_, cp, 0], [0, 0, 1]]) @ np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
          @ np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]]))

@@ -162,6 +162,9 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
                      f"{r.voltage:>9.4g}{r.current:>9.4g}{r.electrical_power:>9.4g}")
     if not trim.mode.motor_in_model:
         lines.append("  (V, i, P: the motor's steady state at that speed)")
+    quaternion = [(n, v) for n, v in zip(trim.state_names, trim.x) if n in ("qw", "qx", "qy", "qz")]
+    if quaternion:  # the quaternion form's attitude state
+        lines.append("  attitude quaternion: " + ", ".join(f"{n} = {v + 0.0:.9g}" for n, v in quaternion))
     if not trim.is_hover:
         phi, theta, psi = (math.degrees(a) for a in trim.euler_angles)
         lines.append(f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
@@ -187,7 +190,7 @@ def _matrix_text(name, M, rows, cols) -> str:
     width = max(10, *(len(c) + 1 for c in cols))
     lines = [f"{name} ({M.shape[0]}x{M.shape[1]}):", " " * 11 + "".join(f"{c:>{width}}" for c in cols)]
     for r, row in zip(rows, M):
-        lines.append(f"  {r:<9}" + "".join(f"{v:>{width}.4g}" for v in row))
+        lines.append(f"  {r:<9}" + "".join(f"{v + 0.0:>{width}.4g}" for v in row))  # + 0.0: no "-0"
     return "\n".join(lines)
 
 

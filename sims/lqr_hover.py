@@ -65,6 +65,7 @@ class LqrResult:
     runs: tuple[LqrRun, ...] = field(default=())
     positions: tuple[int, ...] = ()  # indices of the position states x, y, z (for the figure)
     error_names: tuple[str, ...] = ()  # the entries of the error state K acts on (the columns of K)
+    trim_euler: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad] ZYX angles of the trim
 
     def final_error(self, run: LqrRun) -> float | None:
         """max |x (-) x*| (the error state) at the end of the run; None if it diverged."""
@@ -73,7 +74,9 @@ class LqrResult:
         return float(np.max(np.abs(run.error[-1])))
 
     def as_dict(self) -> dict:
-        return {"state_names": list(self.state_names), "error_names": list(self.error_names),
+        return {"velocity_m_s": list(self.config.velocity),
+                "trim_euler_deg": [math.degrees(a) for a in self.trim_euler],
+                "state_names": list(self.state_names), "error_names": list(self.error_names),
                 "input_names": list(self.input_names),
                 "K": self.K.tolist(), "spectral_radius": float(np.max(np.abs(self.closed_loop_eigenvalues))),
                 "u_min": self.u_min.tolist(), "u_max": self.u_max.tolist(),
@@ -144,9 +147,18 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     params = _flight_params(config.params)
     fns = build_functions(build_model(params))
     model = fns.model
-    trim = solve_hover(fns)
+    velocity = np.array(config.velocity, dtype=float)
+    trim = solve_hover(fns, velocity=tuple(velocity))  # hover, or the steady flight at that velocity
     lin = linearize(fns, trim, dt=config.control_period)
     step, n_sub = integration_step(config, lin.max_stable_dt)
+    positions = list(model.state_indices(SignalKind.POSITION))
+
+    def reference(t: np.ndarray) -> np.ndarray:
+        """x*(t) (rows): the trim with its positions moved by v t [m] (the steady flight's own path)."""
+        refs = np.tile(trim.x, (len(t), 1))
+        refs[:, positions] += np.outer(t, velocity)
+        return refs
+
     progress("lqr: generating and compiling the C model")
     cmodel = compile_functions(fns, trim, lin)
     Q, R = weights(model, config)
@@ -155,8 +167,8 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
 
     u_min, u_max = actuator_limits(params, model)
     error, euler = state_error_function(model), euler_function(model)
-    yaw = float(euler(trim.x)[2])
-    x0 = model.with_attitude(trim.x, math.radians(config.roll_deg), math.radians(config.pitch_deg), yaw)
+    phi, theta, psi = np.array(euler(trim.x)).ravel()  # the trim's attitude; the upset is relative to it
+    x0 = model.with_attitude(trim.x, phi + math.radians(config.roll_deg), theta + math.radians(config.pitch_deg), psi)
     for axis, off in zip("xyz", config.offset):
         x0[model.state_index_of(SignalKind.POSITION, axis=axis)] += off
     runs = []
@@ -169,7 +181,7 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
         saturated = 0
         diverged = None
         for k in range(n):
-            u = trim.u - K @ np.array(error(xs[k], trim.x)).ravel()
+            u = trim.u - K @ np.array(error(xs[k], reference(np.array([k * config.control_period]))[0])).ravel()
             if clip:
                 clipped = np.clip(u, u_min, u_max)
                 saturated += int(np.any(clipped != u))
@@ -182,10 +194,11 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
                 xs, us = xs[: k + 1], us[: k + 1]
                 break
         t = np.arange(len(xs)) * config.control_period
-        runs.append(LqrRun(label, t, xs, us, saturated, diverged, np.array(error.map(len(xs))(xs.T, trim.x)).T,
+        runs.append(LqrRun(label, t, xs, us, saturated, diverged, np.array(error.map(len(xs))(xs.T, reference(t).T)).T,
                            np.array(euler.map(len(xs))(xs.T)).T))
     return LqrResult(config, model.state_names, model.input_names, model.inputs[0].unit, step, trim.x, trim.u, K,
-                     eig, u_min, u_max, tuple(runs), model.state_indices(SignalKind.POSITION), lin.state_names)
+                     eig, u_min, u_max, tuple(runs), model.state_indices(SignalKind.POSITION), lin.state_names,
+                     tuple(float(a) for a in euler(trim.x).full().ravel()))
 
 
 def _divergence_reason(result: LqrResult, run: LqrRun) -> str:
@@ -204,9 +217,13 @@ def summary_table(result: LqrResult) -> str:
     d = result.as_dict()
     c = result.config
     unit = result.input_unit
-    lines = [f"LQR hover (discrete, control period {c.control_period:g} s, RK4 step {result.step:.4g} s): "
+    where = "hover" if not any(c.velocity) else (
+        "steady flight at v = (" + ", ".join(f"{v:g}" for v in c.velocity) + ") m/s, trim attitude ("
+        + ", ".join(f"{round(a, 9) + 0.0:.4g}" for a in d["trim_euler_deg"]) + ") deg")
+    lines = [f"LQR at {where} (discrete, control period {c.control_period:g} s, RK4 step {result.step:.4g} s): "
              f"spectral radius of Ad - Bd K = {d['spectral_radius']:.6f}",
-             f"  start: roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg, position offset {c.offset} m",
+             f"  start: roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg from the trim attitude, position "
+             f"offset {c.offset} m",
              "  gain K (rows: inputs; columns: " + ", ".join(result.error_names) + f"; {unit} per state unit):"]
     for name, row in zip(result.input_names, result.K):
         lines.append(f"    {name:<8}" + " ".join(f"{v:>9.3g}" for v in row))
@@ -221,11 +238,13 @@ def summary_table(result: LqrResult) -> str:
 
 
 def plot(result: LqrResult, folder) -> list[str]:
-    fig, ax = figures_io.new_figure(3, 2, width=11.0, title="LQR hover recovery on the nonlinear model (generated C)")
+    where = "hover" if not any(result.config.velocity) else "steady flight"
+    fig, ax = figures_io.new_figure(3, 2, width=11.0, title=f"LQR recovery at {where} on the nonlinear model (generated C)")
     for col, r in enumerate(result.runs):
-        for i in result.positions:
-            ax[0][col].plot(r.t, r.x[:, i], label=result.state_names[i])
-        figures_io.label(ax[0][col], "time [s]", "position [m]", r.label)
+        for i in result.positions:  # the error state keeps the positions' names and places
+            k = result.error_names.index(result.state_names[i])
+            ax[0][col].plot(r.t, r.error[:, k], label=f"{result.state_names[i]} - {result.state_names[i]}*(t)")
+        figures_io.label(ax[0][col], "time [s]", "position error [m]", r.label)
         for k, name in enumerate(("phi", "theta", "psi")):
             ax[1][col].plot(r.t, np.degrees(r.euler[:, k]), label=name)
         figures_io.label(ax[1][col], "time [s]", "angle [deg]")

@@ -160,14 +160,20 @@ class MotorStepConfig:
 
 @dataclass(frozen=True)
 class LqrConfig:
-    """Discrete LQR hover recovery closed on the generated C.
+    """Discrete LQR recovery closed on the generated C, at hover or in steady flight.
 
     ``control_period`` [s] is the LQR's sample time; the C model integrates it in equal RK4
     steps of at most ``dt`` [s], which must not exceed the model's largest stable RK4 step
-    (default: half of it, rounded down to one significant digit).
+    (default: half of it, rounded down to one significant digit).  ``velocity`` [m/s] (inertial)
+    designs and flies the LQR about the steady-flight trim at that velocity instead of hover
+    (docs/conventions.md "Trim in flight"); the reference then moves, x*(t) = x* + v t.
     """
 
     params: "Parameters"
+    velocity: tuple[float, float, float] = option(
+        (0.0, 0.0, 0.0), "velocity", finite_float,
+        "design and fly the LQR about the steady-flight trim at this inertial velocity [m/s] (lqr only)",
+        nargs=3, metavar=("VX", "VY", "VZ"))
     dt: float | None = option(None, "dt", positive_float,
                               "RK4 step of the simulation [s], at most the model's largest stable step")
     control_period: float = option(0.01, "control-period", positive_float, "LQR sample time [s]")

@@ -250,6 +250,28 @@ def test_lqr_in_the_quaternion_form_is_the_exact_forms_design_and_recovers(paper
         np.testing.assert_allclose(q_run.euler[0], e_run.euler[0], atol=1e-15)
 
 
+@pytest.mark.parametrize("rotation", ["exact", "quaternion"])
+def test_lqr_in_steady_flight_on_the_aero_preset_recovers(rotation):
+    """The issue's check: the flight trim at 10 m/s on the aero preset is tilted, and its
+    linearisation is stable under the LQR study's design (spectral radius of Ad - Bd K < 1).
+    Flown on the nonlinear model about the moving reference x*(t) = x* + v t, both runs recover
+    from the study's upset (relative to the trim attitude) as the linear bound says."""
+    from quadgen.model import load_parameters
+
+    params = load_parameters("aero").replace(rotation=rotation)
+    result = lqr_hover.run(lqr_hover.LqrConfig(params, velocity=(10.0, 0.0, 0.0)))
+    assert abs(result.trim_euler[1]) > math.radians(5) and abs(result.trim_euler[0]) < 1e-9
+    assert np.max(np.abs(result.closed_loop_eigenvalues)) < 1
+    for r in result.runs:
+        assert r.diverged_at is None and result.final_error(r) < _decay_bound(result, r)
+        # The run started at the trim attitude plus the upset.
+        np.testing.assert_allclose(r.euler[0], np.array(result.trim_euler) + np.radians([15.0, -10.0, 0.0]),
+                                   atol=1e-12)
+    data = result.as_dict()
+    assert data["velocity_m_s"] == [10.0, 0.0, 0.0]
+    assert "steady flight at v = (10, 0, 0) m/s" in lqr_hover.summary_table(result)
+
+
 def test_lqr_saturation_saves_a_large_upset(paper_params):
     result = lqr_hover.run(lqr_hover.LqrConfig(paper_params, roll_deg=30, pitch_deg=-20, offset=(3.0, -3.0, 2.0)))
     unclipped, clipped = result.runs

@@ -272,3 +272,19 @@ def test_linearize_warns_when_dt_exceeds_rk4_limit(tmp_path, capsys, paper_param
     limit = 2.785293563405282 / lam
     assert json.loads(captured.out)["max_stable_dt"] == pytest.approx(limit, rel=1e-10)
     assert f"exceeds the largest stable RK4 step {limit:.4g}" in captured.err
+
+
+def test_cli_trim_prints_the_quaternion_in_that_form(tmp_path, capsys):
+    """The quaternion form's trim text has the attitude state: at yaw 30 deg the yaw quaternion
+    (cos 15 deg, 0, 0, sin 15 deg), by hand; the Euler forms print no quaternion."""
+    from quadgen.sims.cli import main
+
+    from quadgen.model.presets import preset_path
+
+    path = tmp_path / "q.toml"
+    path.write_text(preset_path().read_text().replace('rotation = "paper"', 'rotation = "quaternion"', 1))
+    assert main(["trim", "--params", str(path), "--yaw", "30"]) == 0
+    out = capsys.readouterr().out
+    expect = f"attitude quaternion: qw = {math.cos(math.radians(15)):.9g}, qx = 0, qy = 0, qz = {math.sin(math.radians(15)):.9g}"
+    assert expect in out
+    assert main(["trim", "--yaw", "30"]) == 0 and "quaternion" not in capsys.readouterr().out
