@@ -14,7 +14,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from quadgen.sims.study_configs import (ForwardConfig, LqrConfig, MonteCarloConfig, MotorStepConfig, MpcConfig,
+from quadgen.sims.study_configs import (FlipConfig, ForwardConfig, LqrConfig, MonteCarloConfig, MotorStepConfig, MpcConfig,
                                         PaperStudiesConfig, TiltConfig, config_from_args)
 
 DEFAULT_OUT = "results"
@@ -43,6 +43,8 @@ STUDIES = {
                              MonteCarloConfig, "quadgen.sims.montecarlo"),
     "forward": StudyEntry("forward", "forward flight: pitch, rotor speeds and the power curve of the steady-flight "
                           "trim from 0 to 15 m/s", ForwardConfig, "quadgen.sims.forward"),
+    "flip": StudyEntry("flip", "a 360 deg flip through theta = 90 deg: quaternion form against the Euler forms",
+                       FlipConfig, "quadgen.sims.flip"),
 }
 def run_study(name: str, params, args, out: Path, as_json: bool) -> dict:
     """Run, plot, print; returns the study's JSON-ready dict (with its figure paths)."""

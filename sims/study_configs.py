@@ -301,3 +301,22 @@ class ForwardConfig:
     params: "Parameters"
     max_speed: float = option(15.0, "max-speed", positive_float, "largest flight speed of the sweep [m/s]")
     step: float = option(0.5, "speed-step", positive_float, "speed step of the sweep [m/s]")
+
+
+@dataclass(frozen=True)
+class FlipConfig:
+    """A full flip (360 deg) by a bang-bang body torque, in every rotational formulation.
+
+    Two manoeuvres: about the pitch axis y_B (through theta = +-90 deg, the ZYX singularity) and
+    about the horizontal body axis n = (sin beta, cos beta, 0) at ``axis_deg`` = beta [deg] from y_B
+    towards x_B (45: the diagonal of the 'x' frame).  ``flip_time`` [s] is the whole flip;
+    ``thrust`` [N] is held throughout (default m g); ``dt`` [s] is the RK4 step.
+    """
+
+    params: "Parameters"
+    flip_time: float = option(1.0, "flip-time", positive_float, "duration of the 360 deg flip [s]")
+    axis_deg: float = option(45.0, "flip-axis", finite_float,
+                             "axis of the second flip, from y_B towards x_B [deg] (the first is about y_B)")
+    thrust: float | None = option(None, "flip-thrust", positive_float,
+                                  "total thrust held during the flip [N] (default m g)")
+    dt: float = 1e-3  # [s] RK4 step
