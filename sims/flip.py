@@ -38,7 +38,8 @@ stopped (cut: nothing after it is reported) at the first sample k where
 * a state is not finite, or
 * the singular set is within one step: |cos theta_k| <= h |omega_k|.  Along any motion
   |d(cos theta)/dt| <= |theta_dot| <= |omega| (theta_dot = q cos phi - r sin phi), so above this
-  bound no RK4 stage of the next step can reach theta = +-90 deg; at or below it a stage may
+  bound no RK4 stage of the next step reaches theta = +-90 deg (to first order in h: |omega| is
+  taken at the sample, not over the step); at or below it a stage may
   land on or across the pole of W^-1, where the step's error bound (a smooth right-hand side
   over the step) no longer holds.  The bound has no tuning constant: it is the step h [s] and
   the body rate |omega| = |W eta_dot| [rad/s] of the state, or
@@ -331,7 +332,7 @@ def find_singularity(run: SimulationResult, h: float) -> tuple[int, str] | None:
         if not finite[k]:
             return max(k - 1, 0), "a state became non-finite"
         if near[k]:
-            return k, (f"theta = {math.degrees(theta[k]):.4g} deg: |cos theta| = {abs(cos[k]):.3g} <= h |omega| = "
+            return k, (f"|cos theta| = {abs(cos[k]):.3g} <= h |omega| = "
                        f"{h * rate[k]:.3g}, the singular set theta = +-90 deg is within one RK4 step")
         if crossed[k]:
             return k, f"the next step crosses theta = {'+' if theta[k] > 0 else '-'}90 deg"
@@ -352,18 +353,16 @@ def fly(fns, profile: FlipProfile, dt: float) -> FlipRun:
         x0[model.state_index_of(SignalKind.ATTITUDE_QUATERNION, axis="w")] = 1.0
     with np.errstate(invalid="ignore", over="ignore"):
         run = simulate(fns, x0, profile.segments(model), profile.duration, integrator="rk4", dt=dt)
-    singularity = None
-    if rotation == "exact":
-        found = find_singularity(run, dt)
-        if found is not None:
-            k, reason = found
-            run = _cut(run, k)
-            th = float(run.state("theta")[-1])
-            attitude, euler, rates = _attitude_and_rates(fns, run)
-            w = euler_rate_matrix(euler[-1:, 0], euler[-1:, 1])[0]
-            singularity = Singularity(float(run.t[-1]), th, math.cos(th), float(np.linalg.cond(w)),
-                                      float(np.linalg.norm(rates[-1])), reason)
+    found = find_singularity(run, dt) if rotation == "exact" else None
+    if found is not None:
+        run = _cut(run, found[0])
     attitude, euler, rates = _attitude_and_rates(fns, run)
+    singularity = None
+    if found is not None:
+        phi, theta = euler[-1, 0], euler[-1, 1]
+        w = euler_rate_matrix(np.array([phi]), np.array([theta]))[0]
+        singularity = Singularity(float(run.t[-1]), float(theta), math.cos(theta), float(np.linalg.cond(w)),
+                                  float(np.linalg.norm(rates[-1])), found[1])
     closed = (profile.attitude(run.t).inv() * attitude).magnitude()
     return FlipRun(rotation, run, attitude, euler, rates, closed, singularity)
 
@@ -411,7 +410,8 @@ def summary_table(result: FlipResult) -> str:
                              f"rigid-body closed form {worst:.3g} deg")
             else:
                 s = r.singularity
-                lines.append(f"    {r.rotation:<10} STOPPED at t = {s.t:.4f} s, theta = {math.degrees(s.theta):.4f} deg "
+                lines.append(f"    {r.rotation:<10} STOPPED at t = {s.t:.4f} s, "
+                             f"theta = {math.degrees(s.theta):.4f} deg "
                              f"(cos theta = det W = {s.cos_theta:.3g}, cond W = {s.condition:.3g}): {s.reason}; "
                              f"deviation from the closed form until then {worst:.3g} deg")
         rows = m.divergence()

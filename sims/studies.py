@@ -14,8 +14,8 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from quadgen.sims.study_configs import (FlipConfig, ForwardConfig, LqrConfig, MonteCarloConfig, MotorStepConfig, MpcConfig,
-                                        PaperStudiesConfig, TiltConfig, config_from_args)
+from quadgen.sims.study_configs import (FlipConfig, ForwardConfig, LqrConfig, MonteCarloConfig, MotorStepConfig,
+                                        MpcConfig, PaperStudiesConfig, TiltConfig, config_from_args)
 
 DEFAULT_OUT = "results"
 
