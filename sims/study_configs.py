@@ -318,5 +318,5 @@ class FlipConfig:
     axis_deg: float = option(45.0, "flip-axis", finite_float,
                              "axis of the second flip, from y_B towards x_B [deg] (the first is about y_B)")
     thrust: float | None = option(None, "flip-thrust", positive_float,
-                                  "total thrust held during the flip [N] (default m g)")
+                                  "total thrust held during the flip [N]; automatic: the weight m g")
     dt: float = 1e-3  # [s] RK4 step
