@@ -344,7 +344,7 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
                  "--time", "1", "--duration", "2", "--samples", "16", "--mc-duration", "2",
                  "--max-speed", "3", "--speed-step", "1.5"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert sorted(data) == ["forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
+    assert sorted(data) == ["flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
     assert data["mpc"]["max_bound_violation"] <= max(data["mpc"]["bound_tolerance"])
     lqr = data["lqr"]
     saturated = lqr["runs"][1]
