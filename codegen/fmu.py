@@ -62,6 +62,7 @@ _SYMBOLS = {
     "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
     "ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
     "H": {"kg": 1, "m": 2, "s": -2, "A": -2},
+    "1": {},  # a pure number (the quaternion's entries; "1/s" is then s^-1)
 }
 
 

@@ -24,6 +24,7 @@ from quadgen.codegen.c_runtime import c_compiler
 from quadgen.codegen.compiled import compile_model
 from quadgen.codegen.fmu import FMI2_HEADERS, base_units, export_fmu, fmi2_header_folder
 from quadgen.codegen.functions import build_functions
+from quadgen.codegen.trim import solve_hover
 from quadgen.model import build_model, load_parameters
 from quadgen.model.presets import preset_path
 from quadgen.sims.cli import main
@@ -236,6 +237,33 @@ def test_co_simulation_equals_the_c_bit_for_bit(paper_fmu, tmp_path):
     want = compile_model(params).simulate(np.zeros(12), u, 1e-3)
     assert np.array_equal(got, want)
     assert abs(got[-1, 4] - z16_of_the_paper(params)) < 1e-6  # RK4 on a quadratic: exact to rounding
+
+
+def test_quaternion_form_fmu_validates_and_co_simulates_as_its_c(tmp_path):
+    """The quaternion form: q's entries are pure numbers (unit "1", base units all 0; their
+    derivatives 1/s), FMPy's checker finds no problem, and 1 ms Co-Simulation steps of a roll
+    manoeuvre from the hover trim equal CModel.simulate bit for bit (P_step renormalises q)."""
+    params = load_parameters().replace(rotation="quaternion")
+    path = export_fmu(params, tmp_path / "quaternion.fmu").path
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    units = {u.name: u.baseUnit for u in md.unitDefinitions}
+    assert "1" in units and all(getattr(units["1"], b) == 0 for b in ("kg", "m", "s", "A", "rad"))
+    assert units["1/s"].s == -1
+    c = compile_model(params)
+    hover = rotor_speed_for(params, params["m"] * params["g"])
+    u = np.full((2000, 4), hover)
+    u[:100, 1] *= 1.01  # a roll moment for 0.1 s (rotor 2 at -y_B faster, rotor 4 as at hover)
+    fmu, md = _slave(path, tmp_path)
+    got = _run_cs(fmu, md, u, 1e-3)
+    fmu.terminate()
+    fmu.freeInstance()
+    want = c.simulate(got[0], u, 1e-3)  # from the FMU's start, the hover trim
+    np.testing.assert_array_equal(got[0], solve_hover(build_functions(build_model(params))).x)
+    assert np.array_equal(got, want)
+    q = got[:, 6:10]
+    assert np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) < 4 * np.finfo(float).eps
+    assert np.max(np.abs(q[:, 1])) > 1e-3  # it rolled
 
 
 def test_co_simulation_with_simulate_fmu(paper_fmu):
