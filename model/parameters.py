@@ -109,6 +109,9 @@ AERO_PARAMETERS: tuple[ParameterSpec, ...] = (
 )
 AERO_COEFFICIENTS: tuple[str, ...] = ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z", "k_flap", "k_h")
 WIND_KEYS: tuple[str, ...] = ("w_x", "w_y", "w_z")
+# The file's form of the wind: [aero] wind = [wx, wy, wz], read into the three WIND_KEYS (the
+# names of the runtime parameters).  The three keys are accepted in a file too, but not both forms.
+WIND = "wind"
 
 
 NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
@@ -195,8 +198,11 @@ SCHEMA_KEYS: tuple[str, ...] = tuple(
     [f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS)
 )
 
-# The short names that :meth:`Parameters.replace` takes, each with its ``section.key``.
+# The short names that :meth:`Parameters.replace` takes, each with its ``section.key``
+# (``wind`` too, which stands for the three WIND_KEYS).
 _REPLACE_KEYS: Mapping[str, str] = MappingProxyType({k.split(".")[1]: k for k in SCHEMA_KEYS})
+# The keys a file may have: the schema's and the wind array.
+FILE_KEYS: tuple[str, ...] = (*SCHEMA_KEYS, f"aero.{WIND}")
 
 C_KEYWORDS = frozenset(
     "auto break case char const continue default do double else enum extern float for goto if "
@@ -302,7 +308,8 @@ class Parameters:
         """A copy with model options, codegen options or numeric values changed.
 
         Keys are the names inside their sections (``m``, ``inputs``, ``substeps``, ...); a
-        number may carry a unit as in a file (``m="2 kg"``).  The new set is validated by
+        number may carry a unit as in a file (``m="2 kg"``).  The wind is ``wind=[wx, wy, wz]``,
+        as in a file, or its components ``w_x``, ``w_y``, ``w_z`` (recorded by those names).  The new set is validated by
         the same code as a file, so a bad value raises the :class:`ParameterError` the file
         would give.  Options that depend on each other change together, for example
         ``replace(inputs="speed", inductance=False)`` on a set with modelled inductance.
@@ -315,14 +322,18 @@ class Parameters:
             For an unknown key or an invalid value.
         """
         table = _as_table(self)
+        if WIND in changes:  # the array replaces the three components (and clashes with any of them given)
+            for key in WIND_KEYS:
+                del table["aero"][key]
         for key, value in changes.items():
-            if key not in _REPLACE_KEYS:
-                raise ParameterError(self.source, key, value, f"unknown key{_nearest(key, sorted(_REPLACE_KEYS))}")
-            section, name = _REPLACE_KEYS[key].split(".")
+            if key not in _REPLACE_KEYS and key != WIND:
+                raise ParameterError(self.source, key, value, f"unknown key{_nearest(key, sorted([*_REPLACE_KEYS, WIND]))}")
+            section, name = _REPLACE_KEYS[key].split(".") if key != WIND else ("aero", WIND)
             table[section][name] = value
         new = _from_table(table, self.source, self.sha256)
         merged = dict(self.changes)
-        merged.update((k, _value_of(new, k)) for k in changes if _value_of(new, k) != _value_of(self, k))
+        keys = [k for k in changes if k != WIND] + (list(WIND_KEYS) if WIND in changes else [])
+        merged.update((k, _value_of(new, k)) for k in keys if _value_of(new, k) != _value_of(self, k))
         recorded = tuple((k, merged[k]) for k in _REPLACE_KEYS if k in merged)
         return dataclasses.replace(new, source=_describe(self.file, recorded), file=self.file, changes=recorded)
 
@@ -395,6 +406,8 @@ _COMPUTED_DEFAULTS = {"tau": motor.time_constant}
 def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
     """Every check of a file or of :meth:`Parameters.replace`: one code path for both."""
     _reject_unknown_keys(table, source)
+    wind = table.get("aero", {}).get(WIND)
+    table = _wind_components(table, source)
     values = {}
     computed = []
     for spec in NUMERIC_PARAMETERS:
@@ -427,8 +440,31 @@ def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
     if computed:  # from the primary values, which are all read and checked by now
         values.update((k, float(_COMPUTED_DEFAULTS[k](params))) for k in computed)
         params = dataclasses.replace(params, values=MappingProxyType(values), computed=tuple(computed))
-    _validate_whole(params)
+    _validate_whole(params, wind)
     return params
+
+
+def _wind_components(table: Mapping, source: str) -> Mapping:
+    """The table with ``[aero] wind = [wx, wy, wz]`` read into its components ``w_x, w_y, w_z``
+    (SI); a table without ``wind`` as it is."""
+    aero = table.get("aero", {})
+    if WIND not in aero:
+        return table
+    wind, key = aero[WIND], f"aero.{WIND}"
+    given = [f"aero.{k}" for k in WIND_KEYS if k in aero]
+    if given:
+        raise ParameterError(source, key, wind, f"given together with {', '.join(given)}; write the wind once, "
+                                                "as wind = [wx, wy, wz] or as the keys w_x, w_y, w_z")
+    if not isinstance(wind, (list, tuple)) or len(wind) != len(WIND_KEYS):
+        raise ParameterError(source, key, wind, "must be an array of three velocities [wx, wy, wz] "
+                                                "(inertial, [m/s]), each a number or a string with a unit")
+    components = {}
+    for name, axis, item in zip(WIND_KEYS, "xyz", wind):
+        try:
+            components[name] = _to_si(item, SPEC_BY_KEY[name], source)
+        except ParameterError as exc:
+            raise ParameterError(source, key, list(wind), f"its {axis} component {item!r}: {exc.reason}") from None
+    return {**table, "aero": {**{k: v for k, v in aero.items() if k != WIND}, **components}}
 
 
 def _as_table(params: Parameters) -> dict:
@@ -463,13 +499,13 @@ def _unit_text(unit: str) -> str:
 
 
 def _reject_unknown_keys(table: Mapping, source: str) -> None:
-    sections = sorted({k.split(".")[0] for k in SCHEMA_KEYS})
+    sections = sorted({k.split(".")[0] for k in FILE_KEYS})
     for name, section in table.items():
         if name not in sections:
             raise ParameterError(source, name, NO_VALUE, f"unknown section{_nearest(name, sections)}")
         if not isinstance(section, dict):
             raise ParameterError(source, name, section, "must be a table ([" + name + "])")
-        valid = sorted(k.split(".")[1] for k in SCHEMA_KEYS if k.startswith(name + "."))
+        valid = sorted(k.split(".")[1] for k in FILE_KEYS if k.startswith(name + "."))
         for key in section:
             if key not in valid:
                 raise ParameterError(source, f"{name}.{key}", section[key],
@@ -549,17 +585,19 @@ def toml_literal(value) -> str:
     return repr(value)
 
 
-def _validate_whole(params: Parameters) -> None:
+def _validate_whole(params: Parameters, wind=None) -> None:
     """Checks across keys: the input mode's rules (options that need each other, the motor
-    values its states need; :meth:`InputMode.validate`), and the triangle inequality of the
-    principal inertias."""
+    values its states need; :meth:`InputMode.validate`), the aerodynamic terms' rotation form
+    (a non-zero wind named as given: ``wind``, the array as written, or its component), and the
+    triangle inequality of the principal inertias."""
     v, source = params.values, params.source
     params.options.mode.validate(params)
     if params.options.rotation == "paper":
         for key in (*AERO_COEFFICIENTS, *WIND_KEYS):
             if v[key] != 0.0:
+                named, value = (WIND, list(wind)) if key in WIND_KEYS and wind is not None else (key, v[key])
                 raise ParameterError(
-                    source, f"aero.{key}", v[key],
+                    source, f"aero.{named}", value,
                     'needs rotation = "exact" or "quaternion": the paper form has no body rates to evaluate the '
                     "aerodynamic terms with (docs/conventions.md, Aerodynamic effects)")
     inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}

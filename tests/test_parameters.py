@@ -320,3 +320,92 @@ def test_changed_set_is_named_in_show_header_and_model_json(paper_params, tmp_pa
     model = json.loads((result.out_dir / "model.json").read_text())
     assert model["parameter_file"] == "preset:paper with m = 2.0, V_nom = 24.0"
     assert model["parameter_sha256"] == paper_params.sha256
+
+
+# --- [aero] wind = [wx, wy, wz]: the file's form of the wind ---------------------------------------
+AERO_PRESET = preset_path("aero").read_text()
+WIND_LINE = "wind = [0.0, 0.0, 0.0]"
+
+
+def _aero_with(new_line):
+    assert WIND_LINE in AERO_PRESET
+    return AERO_PRESET.replace(WIND_LINE, new_line, 1)
+
+
+def test_wind_array_with_units_is_read_into_the_runtime_components(tmp_path):
+    """The array's entries are read as any number of the file: SI, or a string with a unit."""
+    p = load_parameters(_write(tmp_path, _aero_with('wind = ["3 m/s", -2, "-7.2 km/h"]')))
+    assert (p["w_x"], p["w_y"]) == (3.0, -2.0) and p["w_z"] == pytest.approx(-2.0, rel=1e-15)
+    assert load_parameters(_write(tmp_path, _aero_with("wind = [3, 0, 0]"), "q.toml"))["w_x"] == 3.0
+
+
+def test_wind_components_as_three_keys_are_still_accepted(tmp_path):
+    """w_x, w_y, w_z (the names of the runtime parameters) in place of the array, as before."""
+    p = load_parameters(_write(tmp_path, _aero_with('w_x = "3 m/s"\nw_z = -1.0')))
+    assert (p["w_x"], p["w_y"], p["w_z"]) == (3.0, 0.0, -1.0)
+
+
+WIND_BAD_INPUTS = {
+    "two entries": ("wind = [3, 0]", ["aero.wind", "[3, 0]", "array of three velocities [wx, wy, wz]", "[m/s]"]),
+    "four entries": ("wind = [3, 0, 0, 0]", ["aero.wind", "[3, 0, 0, 0]", "array of three"]),
+    "not an array": ('wind = "3 m/s"', ["aero.wind", "'3 m/s'", "array of three"]),
+    "a table": ("wind = { x = 3 }", ["aero.wind", "{'x': 3}", "array of three"]),
+    "not a number": ('wind = [3, "fast", 0]', ["aero.wind", "[3, 'fast', 0]", "its y component 'fast'",
+                                               "not a number with a unit (expected [m/s])"]),
+    "a boolean": ("wind = [true, 0, 0]", ["aero.wind", "its x component True", "must be a number"]),
+    "nested": ("wind = [[3], 0, 0]", ["aero.wind", "its x component [3]", "must be a number"]),
+    "nan": ("wind = [0, 0, nan]", ["aero.wind", "its z component nan", "finite"]),
+    "wrong dimension": ('wind = ["3 m", 0, 0]', ["aero.wind", "its x component '3 m'", "meter cannot be converted to [m/s]"]),
+    "string without unit": ('wind = ["3", 0, 0]', ["aero.wind", "its x component '3'", "no unit was given", '"3 m/s"']),
+    "both forms": ("wind = [3, 0, 0]\nw_y = 1.0", ["aero.wind", "[3, 0, 0]", "given together with aero.w_y",
+                                                   "wind = [wx, wy, wz] or as the keys w_x, w_y, w_z"]),
+    "misspelt": ("winds = [3, 0, 0]", ["aero.winds", "unknown key", "did you mean 'aero.wind'?"]),
+}
+
+
+@pytest.mark.parametrize("case", sorted(WIND_BAD_INPUTS))
+def test_bad_wind_is_one_line_exit_2(tmp_path, capsys, case):
+    line, fragments = WIND_BAD_INPUTS[case]
+    message = _run_bad(tmp_path, capsys, _aero_with(line))
+    for fragment in fragments:
+        assert fragment in message, (fragment, message)
+    assert "  " not in message.removeprefix("quadgen: error: ")
+
+
+def test_wind_in_the_paper_form_is_named_as_the_file_gives_it(tmp_path, capsys):
+    paper_with_wind = PRESET + '\n[aero]\nwind = ["2 m/s", 0, 0]\n'
+    line = _run_bad(tmp_path, capsys, paper_with_wind)
+    assert "aero.wind = ['2 m/s', 0, 0]: needs rotation = \"exact\" or \"quaternion\"" in line
+    line = _run_bad(tmp_path, capsys, PRESET + "\n[aero]\nw_y = 2.0\n")
+    assert "aero.w_y = 2.0: needs rotation" in line
+
+
+def test_replace_takes_the_wind_as_array_or_components(tmp_path, capsys):
+    aero = load_parameters("aero")
+    gust = aero.replace(wind=("3 m/s", -1.0, 0.5))
+    assert gust.source == "preset:aero with w_x = 3.0, w_y = -1.0, w_z = 0.5"
+    assert gust == aero.replace(w_x=3.0, w_y=-1.0, w_z=0.5) == aero.replace(w_z=0.5).replace(wind=[3, -1, 0.5])
+    assert aero.replace(wind=[0, 0, 0]) == aero  # unchanged: nothing recorded
+    assert gust.replace(w_y=2.0)["w_x"] == 3.0  # a component keeps the others
+    with pytest.raises(ParameterError, match=r"^preset:aero: winds = \[1, 0, 0\]: unknown key; did you mean 'wind'\?$"):
+        aero.replace(winds=[1, 0, 0])
+    # the same message as the file gives
+    good = load_parameters(_write(tmp_path, AERO_PRESET, "bad.toml"))  # the path _run_bad writes
+    for changes, line in ((dict(wind=[3, "fast", 0]), 'wind = [3, "fast", 0]'), (dict(wind=[3, 0]), "wind = [3, 0]"),
+                          (dict(wind=[3, 0, 0], w_y=1.0), "wind = [3, 0, 0]\nw_y = 1.0")):
+        with pytest.raises(ParameterError) as caught:
+            good.replace(**changes)
+        assert _run_bad(tmp_path, capsys, _aero_with(line)) == f"quadgen: error: {caught.value}"
+
+
+def test_aero_preset_printed_and_changed_sets_round_trip(tmp_path, capsys):
+    """``quadgen params --preset aero`` reads back to the same set; a changed set's table (what
+    replace() and the Monte Carlo workers rebuild from) reads back to the same values."""
+    from quadgen.model.parameters import _as_table, parse_parameters
+
+    assert main(["params", "--preset", "aero"]) == 0
+    mine = load_parameters(_write(tmp_path, capsys.readouterr().out, "mine.toml"))
+    aero = load_parameters("aero")
+    assert dict(mine.values) == dict(aero.values) and mine.options == aero.options and mine.sha256 == aero.sha256
+    gust = aero.replace(wind=[4.0, -2.5, 1.0])
+    assert dict(parse_parameters(_as_table(gust), "t").values) == dict(gust.values)
