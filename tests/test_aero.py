@@ -315,20 +315,34 @@ def test_other_input_modes_have_the_same_aero_forces(base, inputs):
     np.testing.assert_allclose(f(other, xo, u)[[1, 3, 5]], f(ref, x, speeds)[[1, 3, 5]], rtol=1e-10, atol=1e-10)
 
 
+def quaternion_state(v=(0.0, 0.0, 0.0), angles=(0.0, 0.0, 0.0), omega=(0.0, 0.0, 0.0)):
+    """The 13-entry state of the quaternion form: velocity, q of the ZYX angles
+    (q = q_z(psi) q_y(theta) q_x(phi), scalar first) and body rates."""
+    (cf, sf), (ct, st), (cp, sp_) = ((math.cos(a / 2), math.sin(a / 2)) for a in angles)
+    q = (cp * ct * cf + sp_ * st * sf, cp * ct * sf - sp_ * st * cf, cp * st * cf + sp_ * ct * sf,
+         sp_ * ct * cf - cp * st * sf)
+    x = np.zeros(13)
+    x[[1, 3, 5]] = v
+    x[6:10] = q
+    x[10:13] = omega
+    return x
+
+
 def test_generated_c_takes_the_wind_at_run_time():
-    """The aero preset's C: P_step_p with a gust in P_params equals CasADi's step_p (bit for
-    bit in double, as tests/test_c_params.py finds for the other parameters) and differs from
-    the step in still air."""
+    """The aero preset's C (quaternion form): P_step_p with a gust in P_params equals CasADi's
+    step_p (bit for bit in double, as tests/test_c_params.py finds for the other parameters)
+    and differs from the step in still air."""
     from quadgen.codegen.compiled import compile_model
 
     params = load_parameters("aero")
+    assert params.options.rotation == "quaternion"
     fns = fns_of(params)
     c_model = compile_model(params)
     names = [q.name for q in fns.model.parameters]
     p = np.array([q.value for q in fns.model.parameters])
     gust = p.copy()
     gust[names.index("w_x")], gust[names.index("w_z")] = 6.0, -1.5
-    x = state(v=(3.0, 0.5, 0.0), angles=(0.05, 0.1, 0.2), rates=(0.1, -0.1, 0.05))
+    x = quaternion_state(v=(3.0, 0.5, 0.0), angles=(0.05, 0.1, 0.2), omega=(0.1, -0.1, 0.05))
     u = np.array([290.0, 285.0, 280.0, 286.0])
     dt = 0.002
     from quadgen.codegen.functions import check_parameter_vector

@@ -73,10 +73,11 @@ def test_body_axis_drag_alone_tilts_by_the_same_angle_with_less_thrust(exact):
     assert sum(r.thrust for r in trim.rotors) == pytest.approx(mg * math.cos(theta), rel=1e-12)
 
 
-def test_flight_trim_of_the_aero_preset_and_its_linearisation():
-    """Every aerodynamic term at 10 m/s: residual, the flapping moment balanced by the rotors
-    (front rotor faster), and A against central differences of f at the trim."""
-    params = load_parameters("aero")
+def test_flight_trim_of_the_aero_coefficients_and_its_linearisation_in_the_exact_form():
+    """Every aerodynamic term at 10 m/s (the aero preset's coefficients, exact form): residual,
+    the flapping moment balanced by the rotors (front rotor faster), and A against central
+    differences of f at the trim."""
+    params = load_parameters("aero").replace(rotation="exact")
     fns = _fns(params)
     trim = solve_hover(fns, velocity=(10.0, 0.0, 0.0))
     assert trim.residual <= RESIDUAL_TOLERANCE
@@ -96,11 +97,77 @@ def test_flight_trim_of_the_aero_preset_and_its_linearisation():
     assert np.isfinite(lin.B).all()
 
 
+# Each trim's residual is <= RESIDUAL_TOLERANCE = 1e-12 m/s^2.  A thrust error dT moves the
+# balance by dT / m, so a rotor speed is right to dOmega / Omega = dT / (2 T) <= 1e-12 / (2 g)
+# ~ 5e-14 (the moment rows, <= 1e-12 rad/s^2, allow a thrust difference of I / l 1e-12 ~ 2e-14 N
+# between rotors, less); two trims differ by twice that.  1e-11 leaves a margin of 100.  The
+# electrical power grows at most as Omega^4 (R i^2, i = d Omega^2 / Kt): 4 times the speeds'.
+SPEED_RTOL = 1e-11
+POWER_RTOL = 4 * SPEED_RTOL
+
+
+def _body_rate_matrix(phi, theta):
+    """W(phi, theta), omega = W eta_dot (docs/conventions.md, the exact form)."""
+    return np.array([[1, 0, -math.sin(theta)],
+                     [0, math.cos(phi), math.sin(phi) * math.cos(theta)],
+                     [0, -math.sin(phi), math.cos(phi) * math.cos(theta)]])
+
+
+@pytest.mark.parametrize(("velocity", "yaw", "wind"), [
+    ((10.0, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0)),
+    ((8.0 * math.cos(0.5), 8.0 * math.sin(0.5), -1.0), 0.5, (1.5 * math.cos(0.5), 1.5 * math.sin(0.5), 0.3)),
+], ids=["10-m-s-along-x", "along-the-heading-climbing-in-wind"])
+def test_exact_and_quaternion_forms_give_the_same_flight_trim(velocity, yaw, wind):
+    """The aero preset (quaternion form) and the same file in the exact form: one flight, the
+    same attitude, rotor speeds and power, and linearisations related by the change of
+    coordinates at the trim.
+
+    The flights go along the heading, so the trim is pitched only; with roll and pitch both
+    non-zero the quaternion trim's yaw is that of q_yaw (1, a, b, 0), not the ZYX psi asked
+    for (docs/conventions.md, "The quaternion form"), and the two forms solve different flights.
+
+    The error state's delta is the body-axes rotation, delta = W(phi, theta) d(eta), and
+    d(omega) = W d(eta_dot) where eta_dot = 0; the positions enter neither form.  So with T =
+    diag(I6, W, W) (columns phi, theta, psi and their rates) A_q T = T A_e and B_q = T B_e; the
+    entries of A change with the trim like the trim's own error (<= 1e-13 relative, above), so
+    1e-11 of the largest entry is allowed.
+    """
+    quaternion = load_parameters("aero").replace(w_x=wind[0], w_y=wind[1], w_z=wind[2])
+    assert quaternion.options.rotation == "quaternion"
+    trims, lins = {}, {}
+    for params in (quaternion, quaternion.replace(rotation="exact")):
+        fns = _fns(params)
+        trims[params.options.rotation] = trim = solve_hover(fns, yaw=yaw, velocity=velocity)
+        assert trim.residual <= RESIDUAL_TOLERANCE
+        lins[params.options.rotation] = linearize(fns, trim)
+    te, tq = trims["exact"], trims["quaternion"]
+    phi, theta, psi = te.euler_angles
+    assert theta > 0.1 and abs(phi) < ANGLE_TOL and psi == pytest.approx(yaw, abs=ANGLE_TOL)
+    np.testing.assert_allclose(tq.euler_angles, te.euler_angles, rtol=0, atol=ANGLE_TOL)
+    np.testing.assert_allclose([r.speed for r in tq.rotors], [r.speed for r in te.rotors], rtol=SPEED_RTOL)
+    assert tq.electrical_power == pytest.approx(te.electrical_power, rel=POWER_RTOL)
+    w = _body_rate_matrix(phi, theta)
+    t = np.zeros((12, 12))
+    t[:6, :6] = np.eye(6)
+    t[6:9, [6, 8, 10]] = w
+    t[9:12, [7, 9, 11]] = w
+    a_e, a_q = lins["exact"].A, lins["quaternion"].A
+    assert lins["quaternion"].state_names[6:9] == ("delta_x", "delta_y", "delta_z")
+    np.testing.assert_allclose(a_q @ t, t @ a_e, rtol=0, atol=1e-11 * np.abs(a_e).max())
+    np.testing.assert_allclose(lins["quaternion"].B, t @ lins["exact"].B, rtol=0,
+                               atol=1e-11 * np.abs(lins["exact"].B).max())
+
+
 def test_cli_trim_velocity_reports_attitude_and_power(capsys):
+    """The aero preset (quaternion form) at 10 m/s: pitched nose down, the Euler angles and the
+    quaternion of that pitch, q = (cos(theta/2), 0, sin(theta/2), 0)."""
     assert main(["trim", "--params", "aero", "--velocity", "10", "0", "0", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert out["velocity_m_s"] == [10.0, 0.0, 0.0]
     assert 0 < out["euler_deg"][1] < 45
+    theta = math.radians(out["euler_deg"][1])
+    q = [out["x"][out["state_names"].index(n)] for n in ("qw", "qx", "qy", "qz")]
+    np.testing.assert_allclose(q, [math.cos(theta / 2), 0.0, math.sin(theta / 2), 0.0], rtol=0, atol=ANGLE_TOL)
     assert out["electrical_power_W"] == pytest.approx(sum(r["steady_state_electrical_power_W"] for r in out["rotors"]))
     assert main(["trim", "--params", "aero", "--velocity", "10", "0", "0"]) == 0
     text = capsys.readouterr().out
@@ -117,7 +184,7 @@ def test_cli_infeasible_flight_names_its_limit(capsys):
 def test_cli_linearize_at_a_flight_trim(capsys):
     assert main(["linearize", "--params", "aero", "--velocity", "10", "0", "0", "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
-    assert np.isfinite(np.array(out["A"])).all()
+    assert np.isfinite(np.array(out["A"])).all() and np.array(out["A"]).shape == (12, 12)  # the error model
 
 
 def test_presets_by_name(capsys, tmp_path, monkeypatch):
@@ -128,7 +195,7 @@ def test_presets_by_name(capsys, tmp_path, monkeypatch):
     assert main(["params", "--preset", "nope"]) == 2
     assert "valid: aero, paper" in capsys.readouterr().err
     aero = load_parameters("aero")
-    assert aero.source == "preset:aero" and aero.options.rotation == "exact" and aero.aero
+    assert aero.source == "preset:aero" and aero.options.rotation == "quaternion" and aero.aero
     assert load_parameters("preset:aero").values == aero.values
     # a file of that name wins over the preset
     monkeypatch.chdir(tmp_path)

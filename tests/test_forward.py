@@ -1,5 +1,6 @@
 """The forward-flight study (sims/forward.py): trims against speed and the power curve."""
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -30,6 +31,7 @@ def test_isotropic_drag_sweep_follows_the_hand_solution():
 
 def test_power_curve_and_the_voltage_limit_of_the_aero_preset(tmp_path):
     params = load_parameters("aero")
+    assert params.options.rotation == "quaternion"  # the sweep runs in the preset's own form
     result = forward.run(ForwardConfig(params, max_speed=25.0, step=1.0))
     fns = build_functions(build_model(params))
     hover = solve_hover(fns)
@@ -58,3 +60,8 @@ def test_cli_forward(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "least power" in out and (tmp_path / "forward.png").is_file()
     assert main(["simulate", "forward", "--max-speed", "0"]) == 2
+    capsys.readouterr()
+    assert main(["simulate", "forward", "--params", "aero", "--max-speed", "10", "--speed-step", "5",
+                 "--out", str(tmp_path / "aero"), "--json"]) == 0
+    sweep = json.loads(capsys.readouterr().out)
+    assert sweep["aero_source"] == "preset:aero" and 20 < sweep["pitch_deg"][-1] < 22  # 21.0 deg at 10 m/s (README)
