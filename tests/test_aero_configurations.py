@@ -1,0 +1,131 @@
+"""Every configuration with aerodynamic effects builds, verifies and simulates.
+
+rotation {exact, quaternion} (the paper form rejects the terms) x inputs {wrench, speed,
+speed_command, voltage, voltage with inductance} x frame {plus, x}: the aero preset's
+coefficients (all non-zero) and a wind.  For each, ``build`` writes the folder (it compiles the
+C and verifies it against CasADi), and then, through the folder's C (``CModel.from_folder``):
+
+- at seeded random states (tilted, rotating, up to 10 m/s through the air) the C dynamics,
+  step and Jacobian equal CasADi's ``dynamics_p``, ``step_p`` and ``jacobian_p`` at the file's
+  parameters bit for bit (the double C performs the operations of that parameter-symbolic graph
+  in its order; tests/test_c_code.py, tests/test_c_params.py), and the functions with the
+  numbers built in to test_c_code's DOUBLE_RTOL of the row scale.  (The graph with p bound to
+  its values as constants, test_c_code's ``_parametric_references``, is not the reference here:
+  CasADi folds the constants into the aerodynamic terms, which changes the last bit at some
+  points.);
+- ``simulate`` holds the steady flight trim at 5 m/s in the wind for 1 s and equals the chain
+  of CasADi's ``step_p``, bit for bit.
+
+The builds take about 5 s each, mostly the C compiler; they run in worker processes, one per
+core, and each test takes the result of its own configuration.
+"""
+
+import multiprocessing
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from conftest import ALL_CONFIGURATIONS, config_id
+from quadgen.codegen.build import build, random_operating_points
+from quadgen.codegen.c_runtime import CModel, default_threads
+from quadgen.codegen.trim import solve_trim
+from quadgen.model import load_parameters
+from quadgen.model.parameters import AERO_COEFFICIENTS, WIND_KEYS
+from quadgen.model.signals import SignalKind
+from test_c_code import DOUBLE_RTOL, _scale
+
+CONFIGS = [c for c in ALL_CONFIGURATIONS if c["rotation"] != "paper"]
+WIND = (2.0, -1.0, 0.5)  # [m/s], inertial
+N_POINTS = 200
+SEED = 7
+FLIGHT = (5.0, 0.0, 0.0)  # [m/s], the simulated steady flight
+
+
+def aero_parameters(config):
+    return load_parameters("aero").replace(**config, wind=list(WIND))
+
+
+def _points(fns, trim):
+    """build's seeded points around the hover trim, with velocities to 10 m/s and q of unit norm."""
+    model = fns.model
+    xs, us = random_operating_points(fns, trim, N_POINTS, SEED)
+    rng = np.random.default_rng(SEED + 1)
+    xs[:, list(model.state_indices(SignalKind.VELOCITY))] = rng.uniform(-10, 10, (N_POINTS, 3))
+    iq = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    if iq:
+        xs[:, iq] /= np.linalg.norm(xs[:, iq], axis=1, keepdims=True)
+    return xs, us
+
+
+def check_configuration(config, folder: Path) -> None:
+    """Build, then compare the folder's C with CasADi and simulate (the module docstring).
+    Runs in a worker process; a failed assertion travels back to the test of ``config``."""
+    params = aero_parameters(config)
+    result = build(params, folder)  # compiles the C and verifies it against CasADi
+    fns = result.functions
+    assert {*AERO_COEFFICIENTS, *WIND_KEYS} <= set(fns.parameter_names)
+    c = CModel.from_folder(folder)
+    p = ca.DM(fns.default_parameters)
+    xs, us = _points(fns, result.trim)
+    X, U = xs.T, us.T
+    dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
+
+    got = np.array([c.dynamics(x, u) for x, u in zip(xs, us)])
+    np.testing.assert_array_equal(got, np.array(fns.dynamics_p.map(N_POINTS)(X, U, p)).T)
+    want = np.array(fns.dynamics.map(N_POINTS)(X, U)).T
+    assert np.all(np.abs(got - want) <= DOUBLE_RTOL * _scale(want))
+
+    got = np.array([c.step(x, u, dt) for x, u in zip(xs, us)])
+    np.testing.assert_array_equal(got, np.array(fns.step_p.map(N_POINTS)(X, U, dt, p)).T)
+    want = np.array(fns.step.map(N_POINTS)(X, U, dt)).T
+    assert np.all(np.abs(got - want) <= DOUBLE_RTOL * _scale(want))
+
+    nx, nu = fns.model.nx, fns.model.nu
+    a_all, b_all = (np.array(m) for m in fns.jacobian_p.map(N_POINTS)(X, U, p))
+    for k in range(0, N_POINTS, 20):
+        a, b = c.jacobian(xs[k], us[k])
+        np.testing.assert_array_equal(a, a_all[:, k * nx:(k + 1) * nx])
+        np.testing.assert_array_equal(b, b_all[:, k * nu:(k + 1) * nu])
+
+    flight = solve_trim(fns, velocity=FLIGHT)
+    n = int(round(1.0 / dt))
+    run = c.simulate(flight.x, np.tile(flight.u, (n, 1)), dt)
+    assert np.all(np.isfinite(run))
+    iv = list(fns.model.state_indices(SignalKind.VELOCITY))
+    # The trim balances every rate to 1e-12 (m/s^2, rad/s^2), so over 1 s the velocity moves by
+    # 1e-12 m/s plus what the unstable modes of the open loop make of it: far below 1e-6 m/s.
+    assert np.abs(run[:, iv] - np.array(FLIGHT)).max() < 1e-6
+    x, chain = flight.x, [flight.x]
+    for _ in range(n):
+        x = np.array(fns.step_p(x, flight.u, dt, p)).ravel()
+        chain.append(x)
+    np.testing.assert_array_equal(run, np.array(chain))
+
+
+@pytest.fixture(scope="module")
+def checked(request, tmp_path_factory):
+    """config id -> the future of :func:`check_configuration`, started at once for every
+    configuration this session runs."""
+    selected = [item.callspec.params["config"] for item in request.session.items
+                if item.module.__name__ == __name__ and "config" in getattr(getattr(item, "callspec", None), "params", {})]
+    root = tmp_path_factory.mktemp("aero-configurations")
+    pool = ProcessPoolExecutor(max_workers=default_threads(), mp_context=multiprocessing.get_context("fork"))
+    futures = {config_id(c): pool.submit(check_configuration, c, root / config_id(c)) for c in selected}
+    yield futures
+    pool.shutdown(cancel_futures=True)
+
+
+def test_the_configurations_are_every_allowed_one():
+    assert len(CONFIGS) == 20 and {c["rotation"] for c in CONFIGS} == {"exact", "quaternion"}
+    params = aero_parameters(CONFIGS[0])
+    assert params.aero and all(params[k] != 0.0 for k in AERO_COEFFICIENTS)
+    assert tuple(params[k] for k in WIND_KEYS) == WIND
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("config", CONFIGS, ids=config_id)
+def test_aero_configuration_builds_verifies_and_simulates(checked, config):
+    checked[config_id(config)].result()
