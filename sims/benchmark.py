@@ -15,10 +15,16 @@ Rows (nanoseconds per RK4 step unless stated):
 * the end-to-end time of ``quadgen build``, and the start-up of ``quadgen --help``,
   ``quadgen params`` and ``quadgen simulate all --help`` against the bare interpreter;
 * text bytes at -Os and stack use (-fstack-usage) of ``P_step``, and the same for the float
-  build cross-compiled for a Cortex-M4F where ``arm-none-eabi-gcc`` is installed.
+  build cross-compiled for a Cortex-M4F where ``arm-none-eabi-gcc`` is installed;
+* the quaternion + aero step: the generated double ``P_step`` of the same vehicle in the
+  quaternion form with aerodynamic effects (the file's ``[aero]`` coefficients, or the ``aero``
+  preset's where it has none), in steady flight at :data:`AERO_FLIGHT`, against the paper-form
+  step, each in its own translation unit and timed in alternating rounds of one program, as
+  the rows above.
 
 The comparison runs the paper form with speed inputs in the '+' frame (the hand-written
-baseline's equations), with the numbers of the chosen parameter file.
+baseline's equations), with the numbers of the chosen parameter file (its ``[aero]`` table
+aside: the paper form has no aerodynamic terms).
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ import numpy as np
 
 from quadgen.model.errors import QuadgenError
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
-from quadgen.model.parameters import Parameters
+from quadgen.model.parameters import AERO_COEFFICIENTS, WIND_KEYS, Parameters, load_parameters
 
 BENCH_OPTIONS = dict(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double",
                      prefix="quadrotor", substeps=1)
@@ -58,6 +64,9 @@ ROUND_STEPS = 20_000  # steps per timed round; rounds alternate between the step
 TARGET_BUILD_SECONDS = 2.0
 TARGET_CLI_SECONDS = 0.5
 CLI_LIGHT_COMMANDS = (("--help",), ("params",), ("simulate", "all", "--help"))
+# The quaternion + aero row: its C prefix, and the steady flight it is timed in [m/s], inertial.
+AERO_PREFIX = "quadrotor_qaero"
+AERO_FLIGHT = (5.0, 0.0, 0.0)
 
 
 @dataclass
@@ -155,7 +164,8 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
     from quadgen.codegen.c_runtime import CModel, c_compiler
     from quadgen.sims.simulate import simulate, thrust_schedule
 
-    params = params.replace(**BENCH_OPTIONS)
+    aero_params, aero_source = quaternion_aero_parameters(params)
+    params = params.replace(**BENCH_OPTIONS, **{k: 0.0 for k in (*AERO_COEFFICIENTS, *WIND_KEYS)})
     round_steps = min(steps, ROUND_STEPS)
     rounds = max(1, repeats * steps // round_steps)
     report = BenchReport()
@@ -200,6 +210,8 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         report.checks.append((f"float step <= {TARGET_FLOAT_RATIO:g} x the double hand-written RK4",
                               float_ns <= TARGET_FLOAT_RATIO * hand_ns,
                               f"{float_ns:.1f} vs {hand_ns:.1f} ns, {float_ns / hand_ns:.3f} x"))
+        progress("bench: the quaternion + aero step against the paper-form step ...")
+        _aero_step_rows(report, cc, aero_params, aero_source, result, tmp, round_steps, rounds)
 
         progress("bench: CasADi from Python (per-step calls and map) ...")
         # One generic operating point for every Python-side row: tilted, rotating, unequal
@@ -283,6 +295,127 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         else:
             report.add("Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
     return report
+
+
+def quaternion_aero_parameters(params: Parameters) -> tuple[Parameters, str]:
+    """(the vehicle of ``params`` in the quaternion form with aerodynamic effects, where its
+    coefficients come from): its own ``[aero]`` table, or the ``aero`` preset's coefficients
+    where it has none; speed inputs in the '+' frame, double, prefix :data:`AERO_PREFIX`."""
+    coefficients = {} if params.aero else {k: load_parameters("aero")[k] for k in AERO_COEFFICIENTS}
+    options = {**BENCH_OPTIONS, "rotation": "quaternion", "prefix": AERO_PREFIX}
+    return params.replace(**options, **coefficients), "the file's [aero]" if params.aero else "the aero preset's [aero]"
+
+
+# Times P_step of two builds (double, one translation unit each) in alternating rounds, called
+# through function pointers, from start points given as exact hexadecimal literals; prints
+# "paper NS" and "quaternion_aero NS" (the best round) and exits 3 if a round ends non-finite.
+_PAIR_PROGRAM = r"""
+#define _POSIX_C_SOURCE 199309L
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <time.h>
+#include "quadrotor.h"
+#include "@A@.h"
+
+typedef int (*step_fn)(const double *, const double *, double, double *);
+static const double x_paper[QUADROTOR_NX] = {@X_PAPER@}, u_paper[QUADROTOR_NU] = {@U_PAPER@};
+static const double x_aero[@NX@] = {@X_AERO@}, u_aero[@NU@] = {@U_AERO@};
+
+static double cpu_ns(void)
+{
+  struct timespec ts;
+  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
+  return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
+}
+
+/* ns per step of one round from x0; 0 if the round ends with a non-finite state. */
+static double round_ns(step_fn f, const double *x0, const double *u, int nx, long steps, double *sink)
+{
+  double x[64], t0, ns;
+  long k;
+  int i;
+  for (i = 0; i < nx; ++i) {
+    x[i] = x0[i];
+  }
+  t0 = cpu_ns();
+  for (k = 0; k < steps; ++k) {
+    f(x, u, 1e-3, x);
+  }
+  ns = (cpu_ns() - t0) / (double)steps;
+  for (i = 0; i < nx; ++i) {
+    if (!isfinite(x[i])) {
+      return 0.0;
+    }
+    *sink += x[i];
+  }
+  return ns;
+}
+
+int main(int argc, char **argv)
+{
+  volatile step_fn paper_fn = quadrotor_step, aero_fn = @A@_step;
+  double best_paper = 1e300, best_aero = 1e300, sink = 0.0;
+  long steps;
+  int rounds, r;
+  if (argc != 3 || QUADROTOR_NX > 64 || @NX@ > 64) {
+    return 2;
+  }
+  steps = atol(argv[1]);
+  rounds = atoi(argv[2]);
+  for (r = 0; r < rounds; ++r) {
+    double a = round_ns(paper_fn, x_paper, u_paper, QUADROTOR_NX, steps, &sink);
+    double b = round_ns(aero_fn, x_aero, u_aero, @NX@, steps, &sink);
+    if (a == 0.0 || b == 0.0) {
+      return 3;
+    }
+    best_paper = fmin(best_paper, a);
+    best_aero = fmin(best_aero, b);
+  }
+  printf("paper %.3f\nquaternion_aero %.3f\nsink %.17g\n", best_paper, best_aero, sink);
+  return 0;
+}
+"""
+
+
+def _c_array(values) -> str:
+    return ", ".join(float(v).hex() for v in values)
+
+
+def _aero_step_rows(report: BenchReport, cc: str, aero_params: Parameters, aero_source: str, paper, tmp: Path,
+                    round_steps: int, rounds: int) -> None:
+    """The quaternion + aero P_step against the paper-form P_step (module docstring), in
+    steady flight at AERO_FLIGHT rolled by 0.01 rad with a pitch rate of -0.02 rad/s (the
+    paper step from :func:`bench_operating_point`); each rotor at (1 + 0.001 i) times its trim."""
+    from quadgen.codegen.build import build
+    from quadgen.codegen.functions import quaternion_product_ca
+    from quadgen.codegen.trim import solve_trim
+    from quadgen.model.signals import SignalKind
+
+    aero = build(aero_params, tmp / "gen_qaero", verify=False)
+    model = aero.functions.model
+    flight = solve_trim(aero.functions, velocity=AERO_FLIGHT)
+    x = flight.x.copy()
+    iq = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    x[iq] = np.array(quaternion_product_ca(x[iq], [np.cos(0.005), np.sin(0.005), 0.0, 0.0])).ravel()
+    x[model.state_index_of(SignalKind.BODY_RATE, axis="y")] = -0.02
+    u = flight.u * (1.0 + 1e-3 * np.arange(model.nu))
+    x_paper, u_paper = bench_operating_point(paper.functions, paper.trim)
+    source = tmp / "bench_pair.c"
+    text = _PAIR_PROGRAM
+    for key, value in {"@A@": AERO_PREFIX, "@NX@": str(model.nx), "@NU@": str(model.nu), "@X_PAPER@": _c_array(x_paper),
+                       "@U_PAPER@": _c_array(u_paper), "@X_AERO@": _c_array(x), "@U_AERO@": _c_array(u)}.items():
+        text = text.replace(key, value)
+    source.write_text(text)
+    exe = tmp / "bench_pair"
+    _run([cc, "-std=c99", *C_BENCH_FLAGS, f"-I{paper.out_dir}", f"-I{aero.out_dir}", str(source),
+          str(paper.out_dir / "quadrotor.c"), str(aero.out_dir / f"{AERO_PREFIX}.c"), "-o", str(exe), "-lm"])
+    out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
+    paper_ns, aero_ns = float(out["paper"]), float(out["quaternion_aero"])
+    flags = " ".join(C_BENCH_FLAGS)
+    report.add(f"C: quaternion + aero {AERO_PREFIX}_step ({flags})", aero_ns, "ns/step",
+               f"{aero_ns / paper_ns:.2f} x paper-form step",
+               f"{model.nx} states, {aero_source}, flight at {AERO_FLIGHT[0]:g} m/s; paper step {paper_ns:.1f} ns in the same rounds")
 
 
 def cmodel_p(folder: Path, fns):

@@ -14,8 +14,13 @@ def test_benchmark_runs_and_baseline_matches(capsys):
                 "C simulate", "solve_ivp", "quadgen build, end to end", "-Os: object text", "stack",
                 "interpreter start-up", "CLI: quadgen --help", "CLI: quadgen params", "generated quadrotor_step_p",
                 "C batch: simulate_feedback, 2 threads", "CasADi map (thread, 2) of the same loop",
-                "Python loop of C simulate_p", "Monte Carlo rollouts"):
+                "Python loop of C simulate_p", "Monte Carlo rollouts", "C: quaternion + aero quadrotor_qaero_step"):
         assert row in table, row
+    # The quaternion + aero step against the paper-form step timed in the same rounds.
+    aero = next(r for r in report.rows if r.name.startswith("C: quaternion + aero"))
+    paper_ns = float(re.search(r"paper step ([0-9.]+) ns in the same rounds", aero.note).group(1))
+    ratio = float(re.fullmatch(r"([0-9.]+) x paper-form step", aero.ratio).group(1))
+    assert abs(ratio - aero.value / paper_ns) <= 0.006 and "13 states" in aero.note  # both rounded
     agreement = float(re.search(r"trajectories agree to ([0-9.e+-]+) relative", table).group(1))
     assert agreement < 1e-10  # 2000 RK4 steps of the same equations in another operation order
     errors = {r.name: r.note for r in report.rows if r.name.startswith("16 s study")}
