@@ -24,8 +24,11 @@ from dataclasses import dataclass
 
 import casadi as ca
 import numpy as np
+import sympy as sp
 
-from quadgen.codegen.functions import ModelFunctions, quaternion_product_ca
+from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.sympy_to_casadi import to_casadi
+from quadgen.model.frames import euler_to_quaternion
 from quadgen.model.errors import QuadgenError
 from quadgen.model.input_modes import InputMode
 from quadgen.model.motor import steady_speed, steady_state
@@ -186,8 +189,9 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     speed_states = [model.state_index_of(SignalKind.VELOCITY, axis=axis) for axis in "xyz"]
     # Unknowns: roll, pitch and the mode's states; equations: every rate of the rigid body and
     # the mode's states (the positions and yaw are fixed, so their rows are the velocities').
-    # In the quaternion form the attitude unknowns are the tilt (a, b) of
-    # q = q_yaw (1, a, b, 0) / |(1, a, b, 0)|, smooth at level (a = b = 0).
+    # In the quaternion form the attitude unknowns are roll and pitch too, through
+    # q = q_z(yaw) q_y(theta) q_x(phi) (model/frames.py euler_to_quaternion), so the trim's ZYX yaw
+    # is the given yaw exactly, as in the Euler forms.
     mode_states = list(model.mode_state_indices)
     quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
     n_tilt = 2 if quaternion else 0
@@ -196,11 +200,13 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     rows = sorted([*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE),
                    *mode_states])
     scale = _row_scales(functions)
-    q_yaw = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+    roll_pitch = ca.SX.sym("roll_pitch", 2)
+    angles = sp.symbols("phi theta", real=True)
+    attitude = ca.Function("attitude", [roll_pitch], [to_casadi(
+        euler_to_quaternion(angles[0], angles[1], sp.Float(yaw)), {angles[0]: roll_pitch[0], angles[1]: roll_pitch[1]})])
 
-    def tilted(a, b):
-        q = quaternion_product_ca(q_yaw, ca.vertcat(1, a, b, 0))
-        return q / ca.sqrt(1 + a * a + b * b)
+    def tilted(phi, theta):
+        return attitude(ca.vertcat(phi, theta))
 
     z = ca.SX.sym("z", n_tilt + len(free_states) + model.nu)
     v_sym = ca.SX.sym("v", 3)
@@ -225,9 +231,8 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
         targets = [np.array(velocity) * k / n_steps for k in range(1, n_steps + 1)]
     else:
         x_given = np.asarray(initial_guess[0], float)
-        if quaternion:  # (a, b) of the given q: q_yaw* q = (w, w a, w b, .)
-            rel = np.array(quaternion_product_ca(q_yaw * [1, -1, -1, -1], x_given[quaternion])).ravel()
-            tilt0 = rel[1:3] / rel[0]
+        if quaternion:  # the ZYX roll and pitch of the given q
+            tilt0 = np.array(_euler_of(x_given, model.state_names)[:2])
         z_star = np.concatenate([tilt0, x_given[free_states], np.asarray(initial_guess[1], float)])
         targets = [np.array(velocity)]
     iterations = 0

@@ -187,7 +187,7 @@ def _cmd_trim(args) -> int:
 
 
 def _matrix_text(name, M, rows, cols) -> str:
-    width = max(10, *(len(c) + 1 for c in cols))
+    width = max(11, *(len(c) + 1 for c in cols))  # 11: "-1.234e-30" and a space
     lines = [f"{name} ({M.shape[0]}x{M.shape[1]}):", " " * 11 + "".join(f"{c:>{width}}" for c in cols)]
     for r, row in zip(rows, M):
         lines.append(f"  {r:<9}" + "".join(f"{v + 0.0:>{width}.4g}" for v in row))  # + 0.0: no "-0"

@@ -116,15 +116,17 @@ def _body_rate_matrix(phi, theta):
 @pytest.mark.parametrize(("velocity", "yaw", "wind"), [
     ((10.0, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0)),
     ((8.0 * math.cos(0.5), 8.0 * math.sin(0.5), -1.0), 0.5, (1.5 * math.cos(0.5), 1.5 * math.sin(0.5), 0.3)),
-], ids=["10-m-s-along-x", "along-the-heading-climbing-in-wind"])
+    ((10.0, 2.0, 0.5), 0.3, (0.0, 0.0, 0.0)),
+], ids=["10-m-s-along-x", "along-the-heading-climbing-in-wind", "rolled-and-pitched"])
 def test_exact_and_quaternion_forms_give_the_same_flight_trim(velocity, yaw, wind):
     """The aero preset (quaternion form) and the same file in the exact form: one flight, the
     same attitude, rotor speeds and power, and linearisations related by the change of
     coordinates at the trim.
 
-    The flights go along the heading, so the trim is pitched only; with roll and pitch both
-    non-zero the quaternion trim's yaw is that of q_yaw (1, a, b, 0), not the ZYX psi asked
-    for (docs/conventions.md, "The quaternion form"), and the two forms solve different flights.
+    The first two flights go along the heading, so the trim is pitched only; the third needs
+    roll and pitch together.  The quaternion trim's unknowns are the ZYX roll and pitch of
+    q = q_z(yaw) q_y(theta) q_x(phi), so its yaw is the one asked for in every case
+    (docs/conventions.md, "Trim in flight").
 
     The error state's delta is the body-axes rotation, delta = W(phi, theta) d(eta), and
     d(omega) = W d(eta_dot) where eta_dot = 0; the positions enter neither form.  So with T =
@@ -142,7 +144,8 @@ def test_exact_and_quaternion_forms_give_the_same_flight_trim(velocity, yaw, win
         lins[params.options.rotation] = linearize(fns, trim)
     te, tq = trims["exact"], trims["quaternion"]
     phi, theta, psi = te.euler_angles
-    assert theta > 0.1 and abs(phi) < ANGLE_TOL and psi == pytest.approx(yaw, abs=ANGLE_TOL)
+    assert theta > 0.1 and psi == pytest.approx(yaw, abs=ANGLE_TOL)
+    assert (abs(phi) > 0.01) == (abs(velocity[1] * math.cos(yaw) - velocity[0] * math.sin(yaw)) > 1.0)  # rolled
     np.testing.assert_allclose(tq.euler_angles, te.euler_angles, rtol=0, atol=ANGLE_TOL)
     np.testing.assert_allclose([r.speed for r in tq.rotors], [r.speed for r in te.rotors], rtol=SPEED_RTOL)
     assert tq.electrical_power == pytest.approx(te.electrical_power, rel=POWER_RTOL)
