@@ -306,78 +306,6 @@ def quaternion_aero_parameters(params: Parameters) -> tuple[Parameters, str]:
     return params.replace(**options, **coefficients), "the file's [aero]" if params.aero else "the aero preset's [aero]"
 
 
-# Times P_step of two builds (double, one translation unit each) in alternating rounds, called
-# through function pointers, from start points given as exact hexadecimal literals; prints
-# "paper NS" and "quaternion_aero NS" (the best round) and exits 3 if a round ends non-finite.
-_PAIR_PROGRAM = r"""
-#define _POSIX_C_SOURCE 199309L
-#include <math.h>
-#include <stdio.h>
-#include <stdlib.h>
-#include <time.h>
-#include "quadrotor.h"
-#include "@A@.h"
-
-typedef int (*step_fn)(const double *, const double *, double, double *);
-static const double x_paper[QUADROTOR_NX] = {@X_PAPER@}, u_paper[QUADROTOR_NU] = {@U_PAPER@};
-static const double x_aero[@NX@] = {@X_AERO@}, u_aero[@NU@] = {@U_AERO@};
-
-static double cpu_ns(void)
-{
-  struct timespec ts;
-  clock_gettime(CLOCK_THREAD_CPUTIME_ID, &ts);
-  return (double)ts.tv_sec * 1e9 + (double)ts.tv_nsec;
-}
-
-/* ns per step of one round from x0; 0 if the round ends with a non-finite state. */
-static double round_ns(step_fn f, const double *x0, const double *u, int nx, long steps, double *sink)
-{
-  double x[64], t0, ns;
-  long k;
-  int i;
-  for (i = 0; i < nx; ++i) {
-    x[i] = x0[i];
-  }
-  t0 = cpu_ns();
-  for (k = 0; k < steps; ++k) {
-    f(x, u, 1e-3, x);
-  }
-  ns = (cpu_ns() - t0) / (double)steps;
-  for (i = 0; i < nx; ++i) {
-    if (!isfinite(x[i])) {
-      return 0.0;
-    }
-    *sink += x[i];
-  }
-  return ns;
-}
-
-int main(int argc, char **argv)
-{
-  volatile step_fn paper_fn = quadrotor_step, aero_fn = @A@_step;
-  double best_paper = 1e300, best_aero = 1e300, sink = 0.0;
-  long steps;
-  int rounds, r;
-  if (argc != 3 || QUADROTOR_NX > 64 || @NX@ > 64) {
-    return 2;
-  }
-  steps = atol(argv[1]);
-  rounds = atoi(argv[2]);
-  for (r = 0; r < rounds; ++r) {
-    double a = round_ns(paper_fn, x_paper, u_paper, QUADROTOR_NX, steps, &sink);
-    double b = round_ns(aero_fn, x_aero, u_aero, @NX@, steps, &sink);
-    if (a == 0.0 || b == 0.0) {
-      return 3;
-    }
-    best_paper = fmin(best_paper, a);
-    best_aero = fmin(best_aero, b);
-  }
-  printf("paper %.3f\nquaternion_aero %.3f\nsink %.17g\n", best_paper, best_aero, sink);
-  return 0;
-}
-"""
-
-
 def _c_array(values) -> str:
     return ", ".join(float(v).hex() for v in values)
 
@@ -401,14 +329,11 @@ def _aero_step_rows(report: BenchReport, cc: str, aero_params: Parameters, aero_
     x[model.state_index_of(SignalKind.BODY_RATE, axis="y")] = -0.02
     u = flight.u * (1.0 + 1e-3 * np.arange(model.nu))
     x_paper, u_paper = bench_operating_point(paper.functions, paper.trim)
-    source = tmp / "bench_pair.c"
-    text = _PAIR_PROGRAM
-    for key, value in {"@A@": AERO_PREFIX, "@NX@": str(model.nx), "@NU@": str(model.nu), "@X_PAPER@": _c_array(x_paper),
-                       "@U_PAPER@": _c_array(u_paper), "@X_AERO@": _c_array(x), "@U_AERO@": _c_array(u)}.items():
-        text = text.replace(key, value)
-    source.write_text(text)
+    # sims/bench/bench_pair.c: the start points as exact hexadecimal literals, by -D.
+    points = {"BENCH_X_PAPER": x_paper, "BENCH_U_PAPER": u_paper, "BENCH_X_AERO": x, "BENCH_U_AERO": u}
     exe = tmp / "bench_pair"
-    _run([cc, "-std=c99", *C_BENCH_FLAGS, f"-I{paper.out_dir}", f"-I{aero.out_dir}", str(source),
+    _run([cc, "-std=c99", *C_BENCH_FLAGS, *(f"-D{k}={_c_array(v)}" for k, v in points.items()),
+          f"-I{paper.out_dir}", f"-I{aero.out_dir}", str(_bench_source("bench_pair.c")),
           str(paper.out_dir / "quadrotor.c"), str(aero.out_dir / f"{AERO_PREFIX}.c"), "-o", str(exe), "-lm"])
     out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
     paper_ns, aero_ns = float(out["paper"]), float(out["quaternion_aero"])
