@@ -25,6 +25,7 @@ from quadgen.codegen.functions import rk4_steps
 from quadgen.codegen.linearize import error_states
 from quadgen.model import load_parameters
 from quadgen.model.errors import QuadgenError, QuadgenWarning
+from quadgen.model.parameters import AERO_COEFFICIENTS
 from quadgen.model.signals import SignalKind
 from quadgen.sims.cli import main
 
@@ -43,7 +44,17 @@ CONFIGS = [dict(c, real=r) for c in ALL_CONFIGURATIONS for r in ("double", "floa
 
 
 def cfg_id(c):
-    return f"{config_id(c)}-{c['real']}"
+    return f"{config_id(c)}-{c['real']}" + ("-aero" if "c_Dx" in c else "")
+
+
+def _aero_values() -> dict:
+    """The aero preset's coefficients and a wind, as replace() keys (for configurations with aero)."""
+    aero = load_parameters("aero")
+    return {**{k: aero[k] for k in AERO_COEFFICIENTS}, "w_x": 2.0, "w_y": -1.0, "w_z": 0.5}
+
+
+# The quaternion form with every aerodynamic term and the motors' currents: the largest C.
+AERO_CONFIG = dict(rotation="quaternion", inputs="voltage", frame="x", inductance=True, real="double", **_aero_values())
 
 
 @pytest.fixture(scope="module")
@@ -91,7 +102,7 @@ def test_build_is_byte_identical(tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", [CONFIGS[0], CONFIGS[-1], CONFIGS[5], CONFIGS[10]], ids=cfg_id)
+@pytest.mark.parametrize("config", [CONFIGS[0], CONFIGS[-1], CONFIGS[5], CONFIGS[10], AERO_CONFIG], ids=cfg_id)
 def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     result, _ = built(**config)
     assert shutil.which(compiler), f"{compiler} is required (.ci/run installs it)"
@@ -229,7 +240,7 @@ def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", [CONFIGS[0], CONFIGS[7], CONFIGS[-1], CONFIGS[12]], ids=cfg_id)
+@pytest.mark.parametrize("config", [CONFIGS[0], CONFIGS[7], CONFIGS[-1], CONFIGS[12], AERO_CONFIG], ids=cfg_id)
 def test_sanitizers(built, compiler, config, tmp_path):
     result, _ = built(**config)
     exe = _compile_program(result, C_TESTS / "sanitize_harness.c", tmp_path, compiler,
