@@ -39,6 +39,7 @@ _LIBM = {
 _LIBM2 = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMIN: "fmin",
           ca.OP_FMAX: "fmax", ca.OP_COPYSIGN: "copysign", ca.OP_HYPOT: "hypot"}
 _INFIX = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
+_COMPARISONS = {ca.OP_LT: "<", ca.OP_LE: "<="}
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
@@ -234,7 +235,7 @@ def emit_body(fn: ca.Function, inputs: Sequence[CArray | CParameters], outputs: 
         if op == ca.OP_ASSIGN:
             work[o[0]] = work[i[0]]
             continue
-        arity = 2 if op in _INFIX or op in _LIBM2 else 1
+        arity = 2 if op in _INFIX or op in _LIBM2 or op in _COMPARISONS else 1
         args = [work[j] for j in i[:arity]]
         a = [values[j].ref for j in args]
         if op in _INFIX:
@@ -253,6 +254,8 @@ def emit_body(fn: ca.Function, inputs: Sequence[CArray | CParameters], outputs: 
             expr = f"{_LIBM2[op]}{suffix}({a[0]}, {a[1]})"
         elif op == ca.OP_SIGN:
             expr = f"{a[0]} > 0 ? {lit(1.0)} : ({a[0]} < 0 ? -{lit(1.0)} : {lit(0.0)})"
+        elif op in _COMPARISONS:  # 1 or 0, as CasADi evaluates them (the derivative of fmax/fmin has them)
+            expr = f"{a[0]} {_COMPARISONS[op]} {a[1]} ? {lit(1.0)} : {lit(0.0)}"
         else:
             raise QuadgenError(f"{fn.name()}: CasADi operation {_OP_NAMES.get(op, op)} has no C emission")
         work[o[0]] = number(("op", op, *args), lambda op=op, args=args, expr=expr: derived(op, args, expr))

@@ -177,7 +177,8 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
     model = functions.model
     nx, nu = model.nx, model.nu
     A, B = _structure(functions)
-    x0 = np.zeros(nx) if trim is None else np.asarray(trim.x, dtype=float)
+    # Without a trim: level at rest at the origin (q = (1, 0, 0, 0) in the quaternion form).
+    x0 = model.with_attitude(np.zeros(nx), 0.0, 0.0, 0.0) if trim is None else np.asarray(trim.x, dtype=float)
     u0 = np.zeros(nu) if trim is None else np.asarray(trim.u, dtype=float)
     idx_state = lambda i: 1 + i  # noqa: E731 - ScalarVariable indices are 1-based, vr + 1
     idx_der = lambda i: 1 + nx + i  # noqa: E731
@@ -267,6 +268,13 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         '</fmiModelDescription>\n')
 
 
+def _level_start(model) -> str:
+    """The C initialiser of the level state at rest (``model.with_attitude(0, 0, 0, 0)``), or ""
+    where that is all zeros (the Euler forms)."""
+    level = model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)
+    return "" if not np.any(level) else ", ".join(c_literal(float(v), model.params.codegen.real) for v in level)
+
+
 def _quadgen_version() -> str:
     from importlib.metadata import PackageNotFoundError, version
 
@@ -349,6 +357,8 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
                     for q in model.parameters],
         thrust_parameters=thrust_params, thrust_c=thrust_c, thrust_text=thrust_text,
         start_arrays=trim is None, no_trim=no_trim,
+        # The level state at rest as a C initialiser where it is not all zeros (the quaternion form).
+        x_start_values=_level_start(model),
         x_start="fmu_x_start" if trim is None else f"{P}_trim_x",
         u_start="fmu_u_start" if trim is None else f"{P}_trim_u")
     wrapper_template = _templates().get_template(f"{WRAPPER}.j2")

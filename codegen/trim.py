@@ -1,8 +1,8 @@
-"""Trim: hover, or steady flight at a constant inertial velocity (docs/conventions.md "Trim in flight").
+"""Trim: hover, or steady flight at a constant inertial velocity (docs/conventions.md "Trim in steady flight").
 
 Solve f(x*, u*) = 0 in every row but the positions' at a given position, yaw and velocity v*;
-check the actuator limits apart.  Unknowns: roll, pitch (quaternion form: the tilt of q from the
-yaw quaternion), the four inputs and (voltage mode) the rotor speeds and currents; fixed:
+check the actuator limits apart.  Unknowns: roll, pitch (quaternion form: the ZYX roll and pitch of
+q = q_z(yaw) q_y(theta) q_x(phi)), the four inputs and (voltage mode) the rotor speeds and currents; fixed:
 position, yaw, the velocity (v*, zero for hover) and every rate (zero).  The positions move at
 v*, so their rows are not equations; the others (accelerations, angular accelerations, the
 motor states) are.  CasADi's Newton rootfinder solves the square system, started from the

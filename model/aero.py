@@ -21,13 +21,17 @@ from dataclasses import dataclass
 
 import sympy as sp
 
-# |v| = s / sqrt(s + NORM_FLOOR (1 - sign(s))), s = v . v [m^2/s^2].  For s > 0, sign(s) = 1 and
-# this is s / sqrt(s) = sqrt(s) exactly; at s = 0 it is 0 / sqrt(NORM_FLOOR) = 0.  Its
-# derivative by algorithmic differentiation is finite everywhere (sign's derivative is 0, and
-# ds = 2 v . dv = 0 at v = 0), so the drag D = -|v_a| C_D v_a has the exact Jacobian 0 at zero
-# airspeed; sqrt(s) alone has an infinite derivative there, and 0 * inf is NaN.  The form uses
-# only operations the C emitter writes (no comparison), and 1e-20 and its powers down to 1e-30
-# (second derivatives) are normal numbers in single precision too.
+# |v| = s / sqrt(max(s, NORM_FLOOR)), s = v . v [m^2/s^2].  For s >= NORM_FLOOR (|v| >= 1e-10
+# m/s) this is s / sqrt(s) = sqrt(s) exactly; below, it is s / 1e-10 < |v|, less than 1e-10 m/s
+# off (the drag then differs from c_D v^2 by less than c_D 1e-20 N), and 0 at v = 0.  Its
+# derivative by algorithmic differentiation is finite everywhere (max takes the derivative of its
+# active branch, and ds = 2 v . dv = 0 at v = 0), so the drag D = -|v_a| C_D v_a has the exact
+# Jacobian 0 at zero airspeed; sqrt(s) alone has an infinite derivative there, and 0 * inf is
+# NaN.  The floor also keeps the derivatives away from underflow: sqrt(max(s, 1e-20)) >= 1e-10,
+# whose cube is a normal number in single precision too.  (An earlier form,
+# s / sqrt(s + 1e-20 (1 - sign(s))), was exact for every s > 0, but SymPy distributes the floor
+# term and s + 1e-20 - 1e-20 sign(s) cancels to 0 for 0 < s < 1e-36: |v| was s / 0 = inf at
+# airspeeds below 1e-18 m/s, which CVODES meets near hover.)  fmax is written by the C emitter.
 NORM_FLOOR = sp.Float(1e-20)
 
 _EZ = sp.Matrix([0, 0, 1])
@@ -62,7 +66,7 @@ def air_velocity(rotation: sp.Matrix, velocity: sp.Matrix, wind: sp.Matrix) -> s
 def speed(v: sp.Matrix) -> sp.Expr:
     """|v| [m/s] in the form whose derivative at v = 0 is finite (see :data:`NORM_FLOOR`)."""
     s = (v.T * v)[0, 0]
-    return s / sp.sqrt(s + NORM_FLOOR * (1 - sp.sign(s)))
+    return s / sp.sqrt(sp.Max(s, NORM_FLOOR))
 
 
 def parasitic_drag(v_a: sp.Matrix, c_d) -> sp.Matrix:

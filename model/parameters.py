@@ -285,6 +285,12 @@ class Parameters:
         the model without them, and the wind is not a parameter of f."""
         return any(self.values[k] != 0.0 for k in AERO_COEFFICIENTS)
 
+    def without_aero(self, **changes) -> "Parameters":
+        """The same vehicle in still air without aerodynamic terms (every ``[aero]`` coefficient
+        and the wind 0), with ``changes`` (as :meth:`replace`): for the studies whose closed forms
+        are those of the rigid body, and which fly the paper form too."""
+        return self.replace(**{k: 0.0 for k in (*AERO_COEFFICIENTS, *WIND_KEYS)}, **changes)
+
     @property
     def J_rot(self) -> float:
         """Whole rotating inertia of one rotor [kg m^2]: motor Jr plus propeller J."""

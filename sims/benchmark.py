@@ -43,7 +43,7 @@ import numpy as np
 
 from quadgen.model.errors import QuadgenError
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
-from quadgen.model.parameters import AERO_COEFFICIENTS, WIND_KEYS, Parameters, load_parameters
+from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters
 
 BENCH_OPTIONS = dict(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double",
                      prefix="quadrotor", substeps=1)
@@ -165,7 +165,7 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
     from quadgen.sims.simulate import simulate, thrust_schedule
 
     aero_params, aero_source = quaternion_aero_parameters(params)
-    params = params.replace(**BENCH_OPTIONS, **{k: 0.0 for k in (*AERO_COEFFICIENTS, *WIND_KEYS)})
+    params = params.without_aero(**BENCH_OPTIONS)
     round_steps = min(steps, ROUND_STEPS)
     rounds = max(1, repeats * steps // round_steps)
     report = BenchReport()

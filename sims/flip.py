@@ -76,7 +76,7 @@ from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.model.errors import QuadgenError
 from quadgen.model.input_modes import WrenchMode
 from quadgen.model.motor import steady_speed
-from quadgen.model.parameters import AERO_COEFFICIENTS, ROTATIONS
+from quadgen.model.parameters import ROTATIONS, WIND_KEYS
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
@@ -247,12 +247,10 @@ def flip_parameters(params) -> tuple[object, tuple[str, ...]]:
     if params.options.inputs != "wrench":
         notes.append(f"inputs = \"{params.options.inputs}\" of the file replaced by wrench inputs (a torque "
                      "profile is a wrench; the rotor speeds it needs are reported)")
-    changes = dict(WrenchMode().options())
-    if params.aero:
-        changes.update({k: 0.0 for k in AERO_COEFFICIENTS})
-        notes.append("[aero] coefficients set to 0: the paper form has no aerodynamic terms, and the closed form "
-                     "is that of the rigid body in still air")
-    return params.replace(**changes), tuple(notes)
+    if params.aero or any(params[k] != 0.0 for k in WIND_KEYS):
+        notes.append("[aero] coefficients and wind set to 0: the paper form has no aerodynamic terms, and the closed "
+                     "form is that of the rigid body in still air")
+    return params.without_aero(**WrenchMode().options()), tuple(notes)
 
 
 def make_profile(params, name: str, beta_deg: float, flip_time: float, thrust: float | None) -> FlipProfile:
@@ -341,16 +339,14 @@ def find_singularity(run: SimulationResult, h: float) -> tuple[int, str] | None:
 
 def _cut(run: SimulationResult, k: int) -> SimulationResult:
     return SimulationResult(run.t[:k + 1], run.x[:k + 1], run.u[:k + 1], run.state_names, run.input_names,
-                            run.integrator, run.events)
+                            run.integrator, run.events, None if run.euler is None else run.euler[:k + 1])
 
 
 def fly(fns, profile: FlipProfile, dt: float) -> FlipRun:
     """One formulation (``fns``) flying ``profile`` from level rest at the origin."""
     model = fns.model
     rotation = model.params.options.rotation
-    x0 = np.zeros(model.nx)
-    if rotation == "quaternion":
-        x0[model.state_index_of(SignalKind.ATTITUDE_QUATERNION, axis="w")] = 1.0
+    x0 = model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)
     with np.errstate(invalid="ignore", over="ignore"):
         run = simulate(fns, x0, profile.segments(model), profile.duration, integrator="rk4", dt=dt)
     found = find_singularity(run, dt) if rotation == "exact" else None
@@ -367,7 +363,16 @@ def fly(fns, profile: FlipProfile, dt: float) -> FlipRun:
     return FlipRun(rotation, run, attitude, euler, rates, closed, singularity)
 
 
+MAX_STEPS = 1_000_000  # RK4 steps per run: --flip-time / dt beyond this is refused (minutes of work)
+
+
 def run(config: FlipConfig, progress=lambda msg: None) -> FlipResult:
+    if not -90.0 <= config.axis_deg <= 90.0:
+        raise QuadgenError(f"--flip-axis {config.axis_deg:g}: must lie in [-90, 90] deg from y_B towards x_B "
+                           "(the axes beyond are these, reversed)")
+    if config.flip_time / config.dt > MAX_STEPS:
+        raise QuadgenError(f"--flip-time {config.flip_time:g}: {config.flip_time / config.dt:.3g} RK4 steps of "
+                           f"{config.dt:g} s; at most {MAX_STEPS * config.dt:g} s")
     params, notes = flip_parameters(config.params)
     profiles = [make_profile(params, "pitch", 0.0, config.flip_time, config.thrust),
                 make_profile(params, "diagonal", config.axis_deg, config.flip_time, config.thrust)]

@@ -15,8 +15,9 @@ Sampling (reproducible whatever the threads, workers or chunks)
     ``model.parameters`` order, and scaled by that parameter's spread (0 if not listed), so
     adding a key does not change the draws of the others.  ``uniform``: value = nominal
     (1 + s U(-1, 1)), s the half-width; ``normal``: value = nominal (1 + s N(0, 1)), s one sigma.
-    A vehicle that is not physical (a parameter <= 0, or principal inertias breaking the
-    triangle inequality Ix + Iy >= Iz, ...) is **redrawn** from the same generator, so the result
+    A vehicle that is not physical (the checks of a parameter file: a mass, inertia, length or
+    motor constant <= 0, principal inertias breaking the triangle inequality Ix + Iy >= Iz, ...)
+    is **redrawn** from the same generator, so the result
     stays a function of (seed, i); the distribution is the one conditioned on a physical
     vehicle, and the number of redraws is reported.  The upset: roll and pitch each uniform in
     [-tilt, tilt], yaw in [-yaw, yaw], x, y, z offsets each uniform in [-offset, offset].
@@ -320,14 +321,17 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
         worst=config.worst, threads=config.threads)
 
 
-def physical(names, values) -> bool:
-    """Every parameter > 0 and the principal inertias obey the triangle inequality."""
-    v = dict(zip(names, values))
-    if not all(x > 0 for x in values):
+def physical(model, values) -> bool:
+    """Whether ``values`` (in ``model.parameters`` order) pass the physical checks of a parameter
+    file (:func:`quadgen.codegen.functions.check_parameter_vector`: masses, inertias, lengths and
+    the motor's constants > 0, the principal inertias' triangle inequality; aerodynamic
+    coefficients >= 0, the wind of either sign)."""
+    from quadgen.codegen.functions import check_parameter_vector
+
+    try:
+        check_parameter_vector(model, values)
+    except QuadgenError:
         return False
-    if {"Ix", "Iy", "Iz"} <= v.keys():
-        ix, iy, iz = v["Ix"], v["Iy"], v["Iz"]
-        return ix + iy >= iz and iy + iz >= ix and iz + ix >= iy
     return True
 
 
@@ -339,7 +343,7 @@ def draw_sample(plan: Plan, index: int, model) -> tuple[np.ndarray, np.ndarray, 
         noise = rng.uniform(-1.0, 1.0, plan.nominal.size) if plan.distribution == "uniform" \
             else rng.standard_normal(plan.nominal.size)
         values = plan.nominal * (1.0 + plan.spread * noise)
-        if physical(plan.parameter_names, values):
+        if physical(model, values):
             break
     else:
         raise QuadgenError(f"--spread: sample {index} found no physical vehicle in {MAX_REDRAWS} draws "

@@ -129,8 +129,11 @@ def needed_voltage(params: Parameters, pulses) -> float:
 
 
 def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesResult:
-    """Run every study (and its motor-in-the-loop twin); see the module docstring."""
-    params = config.params
+    """Run every study (and its motor-in-the-loop twin); see the module docstring.
+
+    The file's ``[aero]`` terms are left out: the closed forms (20)-(23) are those of the
+    vertical motion in still air without drag."""
+    params = config.params.without_aero()
     ideal = build_functions(build_model(_ideal_params(params)))
     motor_fns = None
     if config.motor_in_the_loop:
@@ -140,7 +143,7 @@ def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesRe
         progress(f"paper study {k}/{len(STUDIES)}: {study.name}")
         t_end = study.t_end if config.max_t_end is None else min(study.t_end, config.max_t_end)
         schedule = thrust_schedule(ideal, study.pulses, t_end)
-        x0 = np.zeros(ideal.model.nx)
+        x0 = ideal.model.with_attitude(np.zeros(ideal.model.nx), 0.0, 0.0, 0.0)  # level at rest at the origin
         sim = simulate(ideal, x0, schedule, t_end, dt=config.dt, rtol=config.rtol, atol=config.atol)
         ref = VerticalMotion(study.pulses, m=params["m"], g=params["g"])
         z_ref, v_ref, a_ref = ref.state(sim.t, t_end)
@@ -156,7 +159,7 @@ def _motor_run(fns, params: Parameters, study: Study, t_end: float, config: Pape
     volts_needed = needed_voltage(params, study.pulses)
     feasible = volts_needed <= params["V_nom"]
     # Start spun down, at rest: the motor has to spin up, which the ideal study ignores.
-    x0 = np.zeros(fns.model.nx)
+    x0 = fns.model.with_attitude(np.zeros(fns.model.nx), 0.0, 0.0, 0.0)
     requested = thrust_schedule(fns, study.pulses, t_end)
     sim = simulate(fns, x0, requested, t_end, dt=config.dt, rtol=1e-10, atol=1e-10)
     saturated = None
@@ -171,6 +174,8 @@ def summary_table(result: PaperStudiesResult) -> str:
     """The table of every study, then the paper's own figures beside ours."""
     lines = [f"{'study':<48}{'apex m':>10}{'t_apex s':>10}{'z_end m':>13}{'v_end m/s':>11}{'max |err|':>12}"
              + ("  motor (BN12 at V_nom)" if result.config.motor_in_the_loop else "")]
+    if result.config.params.aero:
+        lines.insert(0, "(the file's [aero] terms are left out: the closed forms (20)-(23) are those of still air)")
     for s in result.studies:
         unit = "m/s" if s.study.kind == "velocity" else "m"
         row = (f"{s.study.name:<48}{s.apex:>10.4f}{s.t_apex:>10.4f}{s.z_end:>13.6f}{s.v_end:>11.4f}"

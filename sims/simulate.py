@@ -105,6 +105,10 @@ def _validate(functions, x0, segments, t_end, integrator, ground, dt):
         raise QuadgenError(f"ground {ground!r}: must be one of None, 'stop', 'clamp'")
     if np.shape(x0) != (model.nx,):
         raise QuadgenError(f"x0 has shape {np.shape(x0)}; the model has {model.nx} states")
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    if quaternion and not abs(np.linalg.norm(np.asarray(x0, float)[quaternion]) - 1.0) <= 1e-9:
+        raise QuadgenError(f"x0: the attitude quaternion has norm {np.linalg.norm(np.asarray(x0, float)[quaternion]):.6g}, "
+                           "not 1 (set an attitude with model.with_attitude(x, phi, theta, psi))")
     if not segments or segments[0].t_start != 0.0:
         raise QuadgenError("the input schedule must start at t = 0")
     starts = [s.t_start for s in segments]

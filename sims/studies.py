@@ -31,11 +31,11 @@ class StudyEntry:
 STUDIES = {
     "paper": StudyEntry("paper", "the paper's four vertical studies, with the BN12 motor in the loop",
                         PaperStudiesConfig, "quadgen.sims.paper_studies"),
-    "tilt": StudyEntry("tilt", "tilt and hold: lateral motion against a = g tan(theta), both formulations",
+    "tilt": StudyEntry("tilt", "tilt and hold: lateral motion against a = g tan(theta), the three rotational forms",
                        TiltConfig, "quadgen.sims.tilt"),
     "motor": StudyEntry("motor", "voltage step on one motor: speed and current against the linearisation",
                         MotorStepConfig, "quadgen.sims.motor_step"),
-    "lqr": StudyEntry("lqr", "LQR hover recovery on the nonlinear model through the generated C",
+    "lqr": StudyEntry("lqr", "LQR recovery at hover (or in steady flight, --velocity) on the nonlinear model through the generated C",
                       LqrConfig, "quadgen.sims.lqr_hover"),
     "mpc": StudyEntry("mpc", "nonlinear MPC (CasADi, IPOPT) of a point-to-point move against the clipped LQR",
                       MpcConfig, "quadgen.sims.mpc"),

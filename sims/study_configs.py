@@ -166,7 +166,7 @@ class LqrConfig:
     steps of at most ``dt`` [s], which must not exceed the model's largest stable RK4 step
     (default: half of it, rounded down to one significant digit).  ``velocity`` [m/s] (inertial)
     designs and flies the LQR about the steady-flight trim at that velocity instead of hover
-    (docs/conventions.md "Trim in flight"); the reference then moves, x*(t) = x* + v t.
+    (docs/conventions.md "Trim in steady flight"); the reference then moves, x*(t) = x* + v t.
     """
 
     params: "Parameters"

@@ -84,7 +84,9 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
     runs = []
     for rotation in ROTATIONS:
         progress(f"tilt: {rotation} formulation")
-        fns = build_functions(build_model(p.replace(rotation=rotation, **WrenchMode().options())))
+        # Without the file's [aero] terms: the closed form is the rigid body's in still air, and
+        # the paper form has no aerodynamic terms.
+        fns = build_functions(build_model(p.without_aero(rotation=rotation, **WrenchMode().options())))
         model = fns.model
         x0 = model.with_attitude(np.zeros(model.nx), phi, theta, 0.0)
         hold_u = tuple(thrust_to_input(model.params, hold_thrust))
@@ -118,6 +120,8 @@ def summary_table(result: TiltResult) -> str:
              f"T = m g / (cos phi cos theta)",
              f"  closed form: x'' = g tan(theta) = {result.accel_x:.6g} m/s^2, y'' = -g tan(phi)/cos(theta) = "
              f"{result.accel_y:.6g} m/s^2 -> x = {d['closed_form_x']:.6f} m, y = {d['closed_form_y']:.6f} m"]
+    if c.params.aero:
+        lines.append("  (the file's [aero] terms are left out: the closed form is the rigid body's in still air)")
     for r in d["runs"]:
         lines.append(f"  {r['rotation']:<6} hold: x = {r['hold_x']:.6f} m, y = {r['hold_y']:.6f} m "
                      f"(max |error| {r['hold_max_error']:.2e} m); after a {c.rotate_time:g} s bang-bang tilt from level: "

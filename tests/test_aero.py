@@ -218,6 +218,28 @@ def test_jacobian_is_finite_and_exact_at_zero_airspeed(base):
     assert np.isfinite(np.array(every.jacobian_params(x, u, p))).all()
 
 
+@pytest.mark.parametrize("rotation", ["exact", "quaternion"])
+def test_tiny_airspeeds_give_finite_dynamics_and_jacobians(base, rotation):
+    """Every airspeed from 1 m/s down to 1e-300 m/s (and 0) gives finite dynamics and a finite
+    Jacobian with every term on, as an integrator meets near hover (CVODES's states carry
+    velocities of 1e-20 m/s there); from 1e-10 m/s up the drag is -c_D |v| v exactly: |v| is
+    sqrt(v . v) (model/aero.py).  The drag's share of x_ddot is checked against c_Dx v^2 / m."""
+    params = base.replace(**ALL_ON, rotation=rotation)
+    fns = fns_of(params)
+    drag_only = fns_of(base.replace(rotation=rotation, c_Dx=0.3))
+    level = fns.model.with_attitude(np.zeros(fns.model.nx), 0.0, 0.0, 0.0)
+    u = [HOVER_W] * 4
+    for k in range(0, 301, 5):
+        x = level.copy()
+        x[fns.model.state_index("x_dot")] = 10.0 ** -k
+        xdot = np.array(fns.dynamics(x, u)).ravel()
+        a, b = (np.array(m) for m in fns.jacobian(x, u))
+        assert np.isfinite(xdot).all() and np.isfinite(a).all() and np.isfinite(b).all(), k
+        if 10.0 ** -k >= 1e-10:
+            accel = float(drag_only.dynamics(x, u)[drag_only.model.state_index("x_dot")])
+            assert accel == pytest.approx(-0.3 * 10.0 ** (-2 * k) / base["m"], rel=4 * np.finfo(float).eps), k
+
+
 @pytest.mark.parametrize("vel", [(4.0, -3.0, 1.0), (1e-3, 0.0, 0.0), (0.0, 8.0, -6.0)])
 def test_jacobian_matches_central_differences_away_from_zero(base, vel):
     """Central differences with step h: truncation h^2 |f'''| / 6 and rounding eps |f| / h.

@@ -1,4 +1,4 @@
-"""Trim in steady flight (docs/conventions.md "Trim in flight"), its linearisation, the CLI and the presets."""
+"""Trim in steady flight (docs/conventions.md "Trim in steady flight"), its linearisation, the CLI and the presets."""
 
 import json
 import math
@@ -126,7 +126,7 @@ def test_exact_and_quaternion_forms_give_the_same_flight_trim(velocity, yaw, win
     The first two flights go along the heading, so the trim is pitched only; the third needs
     roll and pitch together.  The quaternion trim's unknowns are the ZYX roll and pitch of
     q = q_z(yaw) q_y(theta) q_x(phi), so its yaw is the one asked for in every case
-    (docs/conventions.md, "Trim in flight").
+    (docs/conventions.md, "Trim in steady flight").
 
     The error state's delta is the body-axes rotation, delta = W(phi, theta) d(eta), and
     d(omega) = W d(eta_dot) where eta_dot = 0; the positions enter neither form.  So with T =

@@ -583,13 +583,12 @@ def test_c_state_error_equals_casadi(built, config):
     error = state_error_function(fns.model)
     xs, _ = random_operating_points(fns, result.trim, 20, seed=5)
     x_ref = result.trim.x
-    for x in xs:
-        want = np.array(error(x, x_ref)).ravel()
-        got = c.state_error(x, x_ref).astype(float)
-        if config["real"] == "double":
-            np.testing.assert_array_equal(got, want)
-        else:
-            assert np.all(np.abs(got - want) <= FLOAT_RTOL * np.maximum(np.abs(want), np.max(np.abs(want))))
-        if config["rotation"] != "quaternion":
-            np.testing.assert_array_equal(want, x - x_ref)
+    want = np.array([np.array(error(x, x_ref)).ravel() for x in xs])
+    got = np.array([c.state_error(x, x_ref) for x in xs], dtype=float)
+    if config["real"] == "double":
+        np.testing.assert_array_equal(got, want)
+    else:  # each entry against its own scale over the points (a rotor speed does not set delta's)
+        assert np.all(np.abs(got - want) <= FLOAT_RTOL * _scale(want))
+    if config["rotation"] != "quaternion":
+        np.testing.assert_array_equal(want, xs - x_ref)
     assert np.all(c.state_error(x_ref, x_ref) == 0)

@@ -263,6 +263,8 @@ def test_cli_flip_writes_its_figures(tmp_path, capsys):
     (["--flip-axis", "nan"], "finite"),
     (["--flip-thrust", "0"], "> 0"),
     (["--flip-time", "0.2"], "shortest flip"),
+    (["--flip-axis", "1e300"], "must lie in [-90, 90] deg"),
+    (["--flip-time", "1e6"], "at most 1000 s"),
 ])
 def test_cli_flip_bad_options_are_one_line(argv, fragment, tmp_path, capsys):
     assert main(["simulate", "flip", *argv, "--out", str(tmp_path)]) == 2
@@ -270,8 +272,15 @@ def test_cli_flip_bad_options_are_one_line(argv, fragment, tmp_path, capsys):
     assert err.count("\n") == 0 and fragment in err and "Traceback" not in err
 
 
+# The study replaces the file's inputs and rotation, so the frame is what remains to vary:
+# both frames, and the file's rotation and inputs at a few of their values.
+FLIP_CONFIGS = [c for c in ALL_CONFIGURATIONS
+                if (c["rotation"], c["inputs"], c["inductance"]) in (("quaternion", "speed", False),
+                                                                     ("paper", "voltage", True))]
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", FLIP_CONFIGS, ids=config_id)
 def test_flip_in_every_configuration(config):
     """The study flies wrench inputs whatever the file's inputs, and every rotational form whatever
     the file's rotation: the same outcome in every configuration."""

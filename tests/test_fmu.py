@@ -266,6 +266,23 @@ def test_quaternion_form_fmu_validates_and_co_simulates_as_its_c(tmp_path):
     assert np.max(np.abs(q[:, 1])) > 1e-3  # it rolled
 
 
+def test_quaternion_fmu_without_a_hover_trim_starts_level(tmp_path):
+    """A vehicle too heavy to hover has no trim to start from: the FMU then starts at rest,
+    level, at the origin, which in the quaternion form is q = (1, 0, 0, 0) (not q = 0, a
+    degenerate attitude that never turns), in modelDescription.xml and in the C."""
+    params = load_parameters().replace(rotation="quaternion", m=2.0, inputs="voltage")
+    result = export_fmu(params, tmp_path / "heavy.fmu")
+    assert result.no_trim is not None and validate_fmu(str(result.path)) == []
+    md = fmpy.read_model_description(str(result.path))
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "output" and v.name != "T"}
+    assert starts["qw"] == 1.0 and all(starts[n] == 0.0 for n in starts if n != "qw")
+    fmu, md = _slave(result.path, tmp_path)
+    got = _run_cs(fmu, md, np.zeros((1, 4)), 1e-3)
+    fmu.terminate()
+    fmu.freeInstance()
+    assert got[0][6] == 1.0 and np.count_nonzero(got[0]) == 1
+
+
 def test_co_simulation_with_simulate_fmu(paper_fmu):
     params = load_parameters()
     w = rotor_speed_for(params, 19.8)

@@ -76,11 +76,12 @@ def test_simulate_mpc_cli_json_and_figure(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_mpc_in_the_quaternion_form_flies_the_exact_forms_move(paper_params, result):
+def test_mpc_in_the_quaternion_form_flies_the_exact_forms_move(paper_params):
     """The quaternion form's MPC weighs the tangent-space error (delta, omega) where the Euler
-    forms weigh the angles and their rates.  The two agree to first order about hover, so the
-    move is the same to second order in the attitude (tilts of about 0.1 rad: a few mm of path,
-    1.8 mm measured, against a 2 m move); both reach the target as the default study does."""
+    forms weigh the angles and their rates.  The two agree to first order about hover and differ
+    by terms of second order in the attitude, |eta|^2 / 2 relative: at the move's tilts of up to
+    about 0.15 rad that is 1 %, which on the 2.2 m move bounds the paths' difference by about
+    2 cm; 1 cm is allowed (1.8 mm measured).  Both reach the target as the default study does."""
     exact = mpc.run(MpcConfig(paper_params.replace(rotation="exact")))
     quaternion = mpc.run(MpcConfig(paper_params.replace(rotation="quaternion")))
     assert quaternion.as_dict()["unsuccessful_solves"] == 0

@@ -14,7 +14,6 @@ adds a few ulps of every state, ``ROUNDING_ULPS`` eps |x| per step, summed over 
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import casadi as ca
@@ -34,10 +33,8 @@ MODES = [("wrench", False), ("speed", False), ("voltage", False), ("voltage", Tr
 
 
 def quaternion_params(params, **options):
-    """``params`` with ``rotation = "quaternion"`` (and other options), built without the option
-    check while the form is not yet one of the file's choices."""
-    p = params.replace(**options) if options else params
-    return dataclasses.replace(p, options=dataclasses.replace(p.options, rotation="quaternion"))
+    """``params`` with ``rotation = "quaternion"`` (and other options), through the loader's checks."""
+    return params.replace(rotation="quaternion", **options)
 
 
 _CACHE: dict = {}

@@ -83,3 +83,14 @@ def test_state_lookup_and_bad_schedules(functions_factory):
         simulate(fns, np.zeros(fns.model.nx), [Segment(0.0, (300.0,))], 2.0)
     with pytest.raises(QuadgenError, match="integrator"):
         simulate(fns, np.zeros(fns.model.nx), [Segment(0.0, (300.0,) * 4)], 2.0, integrator="euler")
+
+
+def test_a_quaternion_start_that_is_not_unit_is_refused(functions_factory):
+    """q = 0 (a zero state) is no attitude: R(q) = 0 and the thrust would vanish.  simulate
+    refuses a start whose |q| is not 1 and says how to set one."""
+    fns = functions_factory(rotation="quaternion", inputs="wrench", frame="plus", inductance=False)
+    schedule = [Segment(0.0, (9.81 * fns.model.params["m"], 0.0, 0.0, 0.0))]
+    with pytest.raises(QuadgenError, match="norm 0, not 1 .set an attitude with model.with_attitude"):
+        simulate(fns, np.zeros(fns.model.nx), schedule, 1.0)
+    level = fns.model.with_attitude(np.zeros(fns.model.nx), 0.0, 0.0, 0.0)
+    assert abs(simulate(fns, level, schedule, 1.0).state("z")[-1]) < 1e-9  # hovers: T = m g, level

@@ -335,16 +335,21 @@ def _params_file(tmp_path, config):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", [*ALL_CONFIGURATIONS, "aero"], ids=lambda c: c if c == "aero" else config_id(c))
 def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
-    """Every study runs, reports and plots in every configuration (short horizons for speed)."""
-    path = _params_file(tmp_path, config)
+    """Every study runs, reports and plots in every configuration, and on the aero preset
+    (short horizons for speed).  The paper studies match their closed forms in every one: a
+    start state the form cannot fly (q = 0 in the quaternion form) would fall freely, far
+    outside CVODES's rtol = atol = 1e-12 over 16 s (4.8e-10 m measured; 1e-8 allowed)."""
+    path = "aero" if config == "aero" else _params_file(tmp_path, config)
     out = tmp_path / "figures"
     assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json",
                  "--time", "1", "--duration", "2", "--samples", "16", "--mc-duration", "2",
                  "--max-speed", "3", "--speed-step", "1.5"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert sorted(data) == ["flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
+    assert max(s["max_error"] for s in data["paper"]["studies"]) < 1e-8
+    assert all(r["hold_max_error"] < 1e-9 for r in data["tilt"]["runs"])
     assert data["mpc"]["max_bound_violation"] <= max(data["mpc"]["bound_tolerance"])
     lqr = data["lqr"]
     saturated = lqr["runs"][1]
