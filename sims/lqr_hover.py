@@ -222,6 +222,8 @@ def summary_table(result: LqrResult) -> str:
         + ", ".join(f"{round(a, 9) + 0.0:.4g}" for a in d["trim_euler_deg"]) + ") deg")
     lines = [f"LQR at {where} (discrete, control period {c.control_period:g} s, RK4 step {result.step:.4g} s): "
              f"spectral radius of Ad - Bd K = {d['spectral_radius']:.6f}",
+             *(["  (no aerodynamic effects in this parameter file: the trim at every velocity is the hover's, "
+                "flown along the moving reference)"] if any(c.velocity) and not c.params.aero else []),
              f"  start: roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg from the trim attitude, position "
              f"offset {c.offset} m",
              "  gain K (rows: inputs; columns: " + ", ".join(result.error_names) + f"; {unit} per state unit):"]
