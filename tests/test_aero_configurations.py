@@ -129,3 +129,25 @@ def test_the_configurations_are_every_allowed_one():
 @pytest.mark.parametrize("config", CONFIGS, ids=config_id)
 def test_aero_configuration_builds_verifies_and_simulates(checked, config):
     checked[config_id(config)].result()
+
+
+@pytest.mark.parametrize("rotation", ["exact", "quaternion"])
+def test_float_c_with_aero_is_within_the_float_bound(rotation, tmp_path):
+    """The float build with every aerodynamic term and a wind: its dynamics and step are within
+    test_c_code's float bound (64 float eps of each entry's scale over the points) of CasADi's
+    in double, at the points the configurations above use (the C sees them rounded to float)."""
+    from test_c_code import FLOAT_RTOL
+
+    params = aero_parameters(dict(rotation=rotation, inputs="voltage", frame="x", inductance=False)).replace(
+        real="float")
+    result = build(params, tmp_path / "generated")
+    fns, c = result.functions, CModel.from_folder(tmp_path / "generated")
+    xs, us = _points(fns, result.trim)
+    xs, us = xs.astype(np.float32).astype(float), us.astype(np.float32).astype(float)
+    dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
+    for got, want in (
+            (np.array([c.dynamics(x, u) for x, u in zip(xs, us)], dtype=float),
+             np.array(fns.dynamics.map(N_POINTS)(xs.T, us.T)).T),
+            (np.array([c.step(x, u, dt) for x, u in zip(xs, us)], dtype=float),
+             np.array(fns.step.map(N_POINTS)(xs.T, us.T, dt)).T)):
+        assert np.all(np.abs(got - want) <= FLOAT_RTOL * _scale(want))
