@@ -43,6 +43,7 @@ from quadgen.codegen.trim import limit_violation, solve_trim
 from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
+from quadgen.model.signals import SignalKind
 
 FMI_VERSIONS = ("2",)
 KINDS = ("me", "cs", "both")
@@ -224,14 +225,25 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
                      f'causality="parameter" variability="tunable" initial="exact">\n'
                      f'      <Real{unit_attr(q.unit)} start="{float(q.value)!r}"/>\n    </ScalarVariable>')
         vr += 1
+    euler_indices = []
+    if _has_quaternion(model):  # the ZYX angles of q, for people to read (docs/conventions.md "The quaternion form")
+        for name, what in zip(("phi", "theta", "psi"), ("roll", "pitch", "yaw")):
+            lines.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" '
+                         f'description={quoteattr(f"ZYX {what} angle of the attitude quaternion [rad], P_euler")} '
+                         f'causality="output" variability="continuous" initial="calculated">\n'
+                         f'      <Real{unit_attr("rad")}/>\n    </ScalarVariable>')
+            euler_indices.append(vr + 1)
+            vr += 1
+    q_deps = [idx_state(i) for i in model.state_indices(SignalKind.ATTITUDE_QUATERNION)]
 
     def unknown(index: int, deps: list[int]) -> str:
         return f'      <Unknown index="{index}" dependencies="{" ".join(map(str, deps))}"/>'
 
     der_deps = [_dependencies(A[i], 1) + _dependencies(B[i], idx_input(0)) for i in range(nx)]
-    outputs = [unknown(idx_state(i), [idx_state(i)]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps)]
+    euler = [unknown(index, q_deps) for index in euler_indices]
+    outputs = [unknown(idx_state(i), [idx_state(i)]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps), *euler]
     derivs = [unknown(idx_der(i), der_deps[i]) for i in range(nx)]
-    initial = [unknown(idx_der(i), der_deps[i]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps)]
+    initial = [unknown(idx_der(i), der_deps[i]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps), *euler]
 
     unit_defs = []
     for name in sorted(units):
@@ -266,6 +278,11 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         '    <InitialUnknowns>\n' + "\n".join(initial) + '\n    </InitialUnknowns>\n'
         '  </ModelStructure>\n'
         '</fmiModelDescription>\n')
+
+
+def _has_quaternion(model) -> bool:
+    """The quaternion form: the FMU adds the outputs phi, theta, psi (P_euler of q)."""
+    return bool(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
 
 
 def _level_start(model) -> str:
@@ -356,7 +373,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         parameters=[dict(name=q.name, unit=q.unit, description=q.description, literal=c_literal(float(q.value), "double"))
                     for q in model.parameters],
         thrust_parameters=thrust_params, thrust_c=thrust_c, thrust_text=thrust_text,
-        start_arrays=trim is None, no_trim=no_trim,
+        start_arrays=trim is None, no_trim=no_trim, euler_outputs=_has_quaternion(model),
         # The level state at rest as a C initialiser where it is not all zeros (the quaternion form).
         x_start_values=_level_start(model),
         x_start="fmu_x_start" if trim is None else f"{P}_trim_x",

@@ -23,13 +23,14 @@ from conftest import z16_of_the_paper
 from quadgen.codegen.c_runtime import c_compiler
 from quadgen.codegen.compiled import compile_model
 from quadgen.codegen.fmu import FMI2_HEADERS, base_units, export_fmu, fmi2_header_folder
-from quadgen.codegen.functions import build_functions
+from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.codegen.trim import solve_hover
 from quadgen.model import build_model, load_parameters
 from quadgen.model.presets import preset_path
 from quadgen.sims.cli import main
 
 FMI2_ERROR = 3
+EULER_OUTPUTS = ("phi", "theta", "psi")  # outputs of the quaternion form's FMU, not states
 RTOL = 1e-10  # CVode relative tolerance of the Model Exchange run
 
 
@@ -203,7 +204,8 @@ def _slave(path: Path, tmp_path: Path, callbacks=None):
 
 def _run_cs(fmu, md, u_rows: np.ndarray, h: float, x_start=None) -> np.ndarray:
     v = vrs(md)
-    state_vrs = [v[n.name] for n in md.modelVariables if n.causality == "output" and n.name != "T"]
+    n_states = sum(1 for var in md.modelVariables if var.derivative is not None)
+    state_vrs = list(range(n_states))  # value references 0 .. nx - 1 are the states (codegen/fmu.py)
     input_vrs = [var.valueReference for var in md.modelVariables if var.causality == "input"]
     fmu.setupExperiment(startTime=0.0)
     if x_start is not None:
@@ -264,6 +266,19 @@ def test_quaternion_form_fmu_validates_and_co_simulates_as_its_c(tmp_path):
     q = got[:, 6:10]
     assert np.max(np.abs(np.linalg.norm(q, axis=1) - 1)) < 4 * np.finfo(float).eps
     assert np.max(np.abs(q[:, 1])) > 1e-3  # it rolled
+    # The outputs phi, theta, psi are P_euler of q: CasADi's euler of the same state, bit for bit
+    # (the C is emitted from that function), depending on q alone.
+    v = vrs(md)
+    fmu, md = _slave(path, tmp_path)
+    _run_cs(fmu, md, u[:100], 1e-3)
+    x_end = np.array(fmu.getReal([v[s.name] for s in build_model(params).states]))
+    eta = np.array(fmu.getReal([v[n] for n in EULER_OUTPUTS]))
+    fmu.terminate()
+    fmu.freeInstance()
+    np.testing.assert_array_equal(eta, np.array(euler_function(build_model(params))(x_end)).ravel())
+    assert abs(eta[0]) > 1e-3  # rolled (rotor 2 at -y_B faster: tau_x < 0, phi < 0)
+    outputs = {u.variable.name: [d.name for d in u.dependencies] for u in md.outputs}
+    assert all(outputs[n] == ["qw", "qx", "qy", "qz"] for n in EULER_OUTPUTS)
 
 
 def test_quaternion_fmu_without_a_hover_trim_starts_level(tmp_path):
@@ -274,7 +289,7 @@ def test_quaternion_fmu_without_a_hover_trim_starts_level(tmp_path):
     result = export_fmu(params, tmp_path / "heavy.fmu")
     assert result.no_trim is not None and validate_fmu(str(result.path)) == []
     md = fmpy.read_model_description(str(result.path))
-    starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "output" and v.name != "T"}
+    starts = {v.name: float(v.start) for v in md.modelVariables if v.causality == "output" and v.start is not None}
     assert starts["qw"] == 1.0 and all(starts[n] == 0.0 for n in starts if n != "qw")
     fmu, md = _slave(result.path, tmp_path)
     got = _run_cs(fmu, md, np.zeros((1, 4)), 1e-3)
