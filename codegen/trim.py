@@ -26,7 +26,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
-from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.functions import ModelFunctions, euler_function
 from quadgen.codegen.sympy_to_casadi import to_casadi
 from quadgen.model.frames import euler_to_quaternion
 from quadgen.model.errors import QuadgenError
@@ -79,11 +79,8 @@ class TrimResult:
     thrust_to_weight: float
     mode: InputMode
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s], inertial; 0 for hover
-
-    @property
-    def euler_angles(self) -> tuple[float, float, float]:
-        """(phi, theta, psi) [rad] of the trim: the Euler states, or ZYX angles of q (quaternion form)."""
-        return _euler_of(self.x, self.state_names)
+    # (phi, theta, psi) [rad] of the trim: the Euler states, or the ZYX angles of q (quaternion form)
+    euler_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     @property
     def electrical_power(self) -> float:
@@ -232,7 +229,7 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     else:
         x_given = np.asarray(initial_guess[0], float)
         if quaternion:  # the ZYX roll and pitch of the given q
-            tilt0 = np.array(_euler_of(x_given, model.state_names)[:2])
+            tilt0 = np.array(_euler_of(model, x_given)[:2])
         z_star = np.concatenate([tilt0, x_given[free_states], np.asarray(initial_guess[1], float)])
         targets = [np.array(velocity)]
     iterations = 0
@@ -253,7 +250,8 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
         raise QuadgenError(f"{p.source}: {what} did not converge (residual {res:.3g} > {RESIDUAL_TOLERANCE:g})")
 
     speeds = np.array(functions.rotor_speeds(x_star, u_star)).ravel()
-    lift = _translational_lift(p, x_star, model.state_names)
+    euler = _euler_of(model, x_star)
+    lift = _translational_lift(p, x_star, model.state_names, euler)
     rotors = []
     for i, w in enumerate(speeds, start=1):
         volts, current = model.mode.rotor_electrics(model, x_star, u_star, i, float(w))
@@ -262,32 +260,28 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     max_speed = steady_speed(p, p["V_nom"])
     max_thrust = 4 * p.b * max_speed**2
     return TrimResult(model.state_names, model.input_names, x_star, u_star, res, iterations, tuple(rotors),
-                      max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), model.mode, velocity)
+                      max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), model.mode, velocity, euler)
 
 
 def _vector_text(v) -> str:
     return "(" + ", ".join(f"{c:g}" for c in v) + ")"
 
 
-def _euler_of(x, names) -> tuple[float, float, float]:
-    """(phi, theta, psi) [rad] of the state x (names: its state names): the Euler states, or the
-    ZYX angles of q read off R(q) in the quaternion form (docs/conventions.md "Quaternion attitude")."""
-    if "qw" in names:
-        w, qx, qy, qz = (float(x[names.index(n)]) for n in ("qw", "qx", "qy", "qz"))
-        return (math.atan2(2 * (w * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy)),
-                math.asin(max(-1.0, min(1.0, 2 * (w * qy - qz * qx)))),
-                math.atan2(2 * (w * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz)))
-    return tuple(float(x[names.index(n)]) for n in ("phi", "theta", "psi"))
+def _euler_of(model, x) -> tuple[float, float, float]:
+    """(phi, theta, psi) [rad] of the state x: the Euler states, or the ZYX angles of q in the
+    quaternion form (:func:`quadgen.codegen.functions.euler_function`, the source of the C's P_euler)."""
+    return tuple(float(a) for a in np.array(euler_function(model)(np.asarray(x, float))).ravel())
 
 
-def _translational_lift(params, x, names) -> float:
-    """k_h (v_a,x^2 + v_a,y^2) [N] of each rotor at a trim (omega = 0, so v_i = v_a), or 0.
+def _translational_lift(params, x, names, euler) -> float:
+    """k_h (v_a,x^2 + v_a,y^2) [N] of each rotor at a trim (omega = 0, so v_i = v_a), or 0; ``euler``
+    is the trim's (phi, theta, psi) [rad].
 
     docs/conventions.md "Aerodynamic effects": v_a = R^T (v - w), R = Rz(psi) Ry(theta) Rx(phi).
     """
     if not params.aero or params["k_h"] == 0.0:
         return 0.0
-    phi, theta, psi = _euler_of(x, names)
+    phi, theta, psi = euler
     cf, sf, ct, st, cp, sp_ = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
     r = (np.array([[cp, -sp_, 0], [sp_, cp, 0], [0, 0, 1]]) @ np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
          @ np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]]))
