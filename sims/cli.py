@@ -270,7 +270,8 @@ def _cmd_simulate(args) -> int:
     params = _load(args)
     out = Path(args.out)
     names = list(STUDIES) if args.study == "all" else [args.study]
-    collected = {name: run_study(name, params, args, out, args.json) for name in names}
+    figures_out = None if args.no_figures else out
+    collected = {name: run_study(name, params, args, figures_out, args.json) for name in names}
     if args.json:
         print(dump(collected[names[0]] if len(names) == 1 else collected))
     return 0
@@ -327,6 +328,8 @@ def build_parser() -> argparse.ArgumentParser:
         _output_option(q, "--out", "folder", metavar="DIR", default=DEFAULT_OUT,
                        help=f"figure folder (default ./{DEFAULT_OUT}; created if missing)")
         q.add_argument("--json", action="store_true", help="print the results as JSON")
+        q.add_argument("--no-figures", action="store_true",
+                       help="run and report without drawing or writing any figure (faster; --out is not written)")
         seen: dict = {}
         for entry in STUDIES.values():
             if name in (entry.name, "all"):

@@ -46,18 +46,21 @@ STUDIES = {
     "flip": StudyEntry("flip", "a 360 deg flip through theta = 90 deg: quaternion form against the Euler forms",
                        FlipConfig, "quadgen.sims.flip"),
 }
-def run_study(name: str, params, args, out: Path, as_json: bool) -> dict:
-    """Run, plot, print; returns the study's JSON-ready dict (with its figure paths)."""
+def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
+    """Run, plot into ``out``, print; returns the study's JSON-ready dict (with its figure paths).
+
+    With ``out`` None (``--no-figures``) nothing is plotted or written and the figure lists are empty.
+    """
     entry = STUDIES[name]
     module = importlib.import_module(entry.module)
     progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     result = module.run(config_from_args(entry.config, params, args), progress=progress)
-    figures = module.plot(result, out)
+    figures = [] if out is None else module.plot(result, out)
     data = result.as_dict()
     data.setdefault("figures", figures)  # the paper studies list theirs per study as well
     if not as_json:
         print(module.summary_table(result))
-        print("figures: " + ", ".join(figures))
+        print("figures: " + (", ".join(figures) if out is not None else "none (--no-figures)"))
     return data
 
 
