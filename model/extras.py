@@ -1,0 +1,61 @@
+"""The optional dependencies: which extra of ``pyproject.toml`` provides which module, and the
+one-line refusal when it is missing.
+
+The core install (the model, the CasADi functions, trim, linearisation, the C, ``quadgen
+params``, ``show``, ``check-paper``, ``trim``, ``linearize``, ``build``, ``bench``) needs
+casadi, sympy, numpy, scipy, pint and jinja2 only.  Everything else is imported through
+:func:`require`, at the point of use, so that a missing extra is named in one line
+(:class:`MissingExtraError`: exit status 2 on the command line, no traceback).
+"""
+
+from __future__ import annotations
+
+import importlib
+from types import ModuleType
+
+from quadgen.model.errors import QuadgenError
+
+# module -> (extra, the package as the message names it)
+EXTRA_OF = {
+    "matplotlib": ("studies", "matplotlib"),
+    "fmpy": ("fmu", "fmpy"),
+    "dask.distributed": ("dask", "dask[distributed]"),
+    "control": ("control", "python-control"),
+}
+
+
+class MissingExtraError(QuadgenError):
+    """An optional module is not installed (or does not import); the message names its extra."""
+
+    def __init__(self, purpose: str, module: str, detail: str = ""):
+        extra, distribution = EXTRA_OF[module]
+        self.module = module
+        self.extra = extra
+        super().__init__(f"{purpose}: needs {distribution}, from the {extra} extra: pip install 'quadgen[{extra}]'"
+                         + (f" ({detail})" if detail else ""))
+
+
+def require(module: str, purpose: str) -> ModuleType:
+    """Import ``module`` (a key of :data:`EXTRA_OF`), or raise :class:`MissingExtraError`.
+
+    ``purpose`` is what needs it, as the user asked for it: ``"simulate"``, ``"export fmu"``,
+    ``"to_control"``; it starts the message.
+    """
+    try:
+        return importlib.import_module(module)
+    except ImportError as exc:
+        name = getattr(exc, "name", None) or ""
+        if isinstance(exc, ModuleNotFoundError) and (module == name or module.startswith(name + ".")):
+            raise MissingExtraError(purpose, module) from None
+        # installed but broken: a dependency of its own is missing, or a binary for another Python
+        first = (str(exc).splitlines() or [type(exc).__name__])[0]
+        raise MissingExtraError(purpose, module, f"import failed: {first}") from None
+
+
+def available(module: str) -> bool:
+    """Whether :func:`require` of ``module`` would succeed (imports it if so)."""
+    try:
+        require(module, "")
+    except MissingExtraError:
+        return False
+    return True
