@@ -5,12 +5,22 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
+from quadgen.model.extras import require
+
+
+def require_matplotlib() -> None:
+    """Refuse at once, in one line, when matplotlib (the studies extra) is missing.  The study
+    modules import this module at the top and matplotlib only here, so that the core (``quadgen
+    bench`` runs parts of the Monte Carlo study) never needs it."""
+    require("matplotlib", "simulate")
 
 
 def new_figure(rows: int, cols: int = 1, width: float = 7.0, height_per_row: float = 2.6, title: str = ""):
     """A Figure and its axes grid (always a 2-D list)."""
+    require_matplotlib()
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
     fig = Figure(figsize=(width, height_per_row * rows), layout="constrained")
     FigureCanvasAgg(fig)
     axes = fig.subplots(rows, cols, squeeze=False)

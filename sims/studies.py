@@ -48,6 +48,9 @@ STUDIES = {
 }
 def run_study(name: str, params, args, out: Path, as_json: bool) -> dict:
     """Run, plot, print; returns the study's JSON-ready dict (with its figure paths)."""
+    from quadgen.sims import figures_io
+
+    figures_io.require_matplotlib()  # before the study's work, not after it
     entry = STUDIES[name]
     module = importlib.import_module(entry.module)
     progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
