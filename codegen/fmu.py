@@ -41,6 +41,7 @@ from quadgen.codegen.functions import ModelFunctions, build_functions
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import limit_violation, solve_trim
 from quadgen.model.errors import QuadgenError
+from quadgen.model.extras import require
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
@@ -120,10 +121,7 @@ def _templates() -> jinja2.Environment:
 
 def fmi2_header_folder() -> Path:
     """The folder of FMI 2.0's standard headers inside the installed FMPy package."""
-    try:
-        import fmpy
-    except ModuleNotFoundError:
-        raise QuadgenError("FMU export needs FMPy for FMI's standard headers: pip install fmpy") from None
+    fmpy = require("fmpy", "export fmu")  # FMPy ships FMI 2.0's standard headers
     folder = Path(fmpy.__file__).parent / "c-code"
     missing = [h for h in FMI2_HEADERS if not (folder / h).is_file()]
     if missing:

@@ -25,6 +25,7 @@ import scipy.linalg
 from quadgen.codegen.functions import ModelFunctions, quaternion_product_ca
 from quadgen.codegen.trim import TrimResult
 from quadgen.model.errors import QuadgenError
+from quadgen.model.extras import require
 from quadgen.model.signals import SignalKind
 
 
@@ -115,10 +116,7 @@ class LinearModel:
             When python-control is missing or older than 0.10, or ``discrete=True`` without
             Ad, Bd, or dt is not a finite number > 0.
         """
-        try:
-            import control
-        except ImportError:
-            raise QuadgenError("to_control needs python-control >= 0.10: pip install control") from None
+        control = require("control", "to_control")
         if tuple(int(v) for v in control.__version__.split(".")[:2]) < (0, 10):
             raise QuadgenError(f"to_control needs python-control >= 0.10, found {control.__version__}: "
                                "pip install -U control")

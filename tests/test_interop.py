@@ -112,7 +112,8 @@ def test_to_control_errors(voltage_lin, functions_factory, monkeypatch):
     with pytest.raises(QuadgenError, match=r"^to_control\(dt=-0.1\): must be a finite number > 0 \[s\]$"):
         continuous.to_control(dt=-0.1)
     monkeypatch.setitem(sys.modules, "control", None)  # import control now raises ImportError
-    with pytest.raises(QuadgenError, match=r"^to_control needs python-control >= 0.10: pip install control$"):
+    with pytest.raises(QuadgenError, match=r"^to_control: needs python-control, from the control extra: "
+                                           r"pip install 'quadgen\[control\]'$"):
         voltage_lin[1].to_control()
 
 
