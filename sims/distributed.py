@@ -17,8 +17,10 @@ from __future__ import annotations
 import logging
 import os
 import time
+import warnings
 
-from quadgen.model.errors import QuadgenError
+from quadgen.model.errors import QuadgenError, QuadgenWarning
+from quadgen.model.extras import MissingExtraError, require
 
 
 def default_workers() -> int:
@@ -27,13 +29,31 @@ def default_workers() -> int:
 
 
 def choose_executor(config) -> str:
-    """``"local"`` or ``"dask"`` for ``config.executor`` (auto: Dask from DASK_THRESHOLD samples)."""
+    """``"local"`` or ``"dask"`` for ``config.executor`` (auto: Dask from DASK_THRESHOLD samples).
+
+    Dask is the dask extra: ``--executor dask`` and ``--scheduler`` refuse without it, auto
+    then runs in this process and says so in a warning.
+    """
     from quadgen.sims.montecarlo import DASK_THRESHOLD
 
     if config.executor == "local" and config.scheduler:
         raise QuadgenError("--executor local runs in this process; it cannot be combined with --scheduler")
     if config.executor == "auto":
-        return "dask" if config.scheduler or config.samples >= DASK_THRESHOLD else "local"
+        if config.scheduler:
+            require("dask.distributed", "simulate montecarlo --scheduler")
+            return "dask"
+        if config.samples < DASK_THRESHOLD:
+            return "local"
+        try:
+            require("dask.distributed", "simulate montecarlo")
+        except MissingExtraError as exc:
+            warnings.warn(f"{exc}; --executor auto runs the {config.samples} samples in this process instead",
+                          QuadgenWarning)
+            return "local"
+        return "dask"
+    if config.executor == "dask":
+        require("dask.distributed", "simulate montecarlo --scheduler" if config.scheduler
+                else "simulate montecarlo --executor dask")
     return config.executor
 
 
@@ -51,6 +71,7 @@ def run_chunks(plan, spans, collect, scheduler: str | None, workers: int, thread
     Returns ``(label, workers, seconds)``: the seconds are those of the chunks, after every
     worker has built the model.
     """
+    require("dask.distributed", "simulate montecarlo on Dask")  # one line, not a traceback, if missing
     from dask.distributed import Client, LocalCluster, as_completed
 
     from quadgen.sims.montecarlo import evaluate_chunk

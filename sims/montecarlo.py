@@ -607,10 +607,10 @@ def run(config: MonteCarloConfig, progress=lambda msg: None, on_chunk=None) -> M
     """
     from quadgen.sims import distributed
 
+    executor = distributed.choose_executor(config)  # first: it may refuse (Dask missing)
     design = nominal_design(config.params, config.control_period)
     plan = make_plan(config, design)
     draw_sample(plan, 0, design.functions.model)  # a spread that finds no physical vehicle fails here, before any cluster starts
-    executor = distributed.choose_executor(config)
     workers = config.workers or distributed.default_workers()
     # default chunk: one per 256 samples locally, about four tasks per worker on Dask (at most 500 samples)
     chunk = config.chunk or (min(config.samples, 256) if executor == "local"

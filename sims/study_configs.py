@@ -289,7 +289,8 @@ class MonteCarloConfig:
     threads: int = option(1, "threads", positive_int, "CasADi map threads per worker (or in a local run)")
     chunk: int | None = option(None, "chunk", positive_int, "samples per Dask task (default: about 4 tasks per worker)")
     executor: str = option("auto", "executor", str,
-                           "dask, local (this process only), or auto: local below 64 samples without --scheduler",
+                           "dask, local (this process only), or auto: local below 64 samples without --scheduler, "
+                           "or without the dask extra",
                            choices=("auto", "dask", "local"))
     control_period: float = 0.01  # [s], LqrConfig's default: the same discrete design
     settle_position: float = 0.05  # [m] recovery band on every position error
