@@ -46,11 +46,18 @@ STUDIES = {
     "flip": StudyEntry("flip", "a 360 deg flip through theta = 90 deg: quaternion form against the Euler forms",
                        FlipConfig, "quadgen.sims.flip"),
 }
+
+
 def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
     """Run, plot into ``out``, print; returns the study's JSON-ready dict (with its figure paths).
 
-    With ``out`` None (``--no-figures``) nothing is plotted or written and the figure lists are empty.
+    With ``out`` None (``--no-figures``) nothing is plotted or written, the figure lists are
+    empty and matplotlib (the studies extra) is not needed.
     """
+    if out is not None:
+        from quadgen.sims import figures_io
+
+        figures_io.require_matplotlib()  # before the study's work, not after it
     entry = STUDIES[name]
     module = importlib.import_module(entry.module)
     progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
