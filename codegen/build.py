@@ -162,12 +162,16 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
         functions.save(staging)
         (staging / MODEL_JSON).write_text(json.dumps(model_description(functions, trim, lin), indent=2) + "\n")
         source_path = staging / sources.source_name
-        compile_check(source_path)
         points = 0
         if verify:
+            # The library is compiled under WARNING_FLAGS (with -O3, which only adds warnings), so
+            # this compile is the strict check as well; it is content-addressed (c_runtime), so a
+            # build of C that was verified before compiles nothing.
             cmodel = CModel(source_path, params.codegen.prefix, params.codegen.real, functions.model.nx,
                             functions.model.nu, n_error=len(error_states(functions.model)))
             points = verify_c(cmodel, functions, trim)
+        else:
+            compile_check(source_path)
         written = sorted(p.name for p in staging.iterdir())
         (staging / MANIFEST).write_text(manifest_text(staging, written))
         files = tuple(sorted([*written, MANIFEST]))

@@ -1,44 +1,63 @@
-"""Shared fixtures.  The matplotlib backend is fixed to Agg for every test."""
+"""Shared fixtures: the session's builds, compiled C, models and functions.
+
+- The matplotlib backend is fixed to Agg for every test.
+- Compiled C goes to one content-addressed cache per test run (``QUADGEN_CACHE``), shared by
+  every pytest-xdist worker of the run: a library is keyed by the sha256 of its source, header,
+  compiler and flags (``quadgen.codegen.c_runtime.build_shared_library``), so a C source that
+  two workers (or two tests) compile is compiled once, and the user's ``~/.cache/quadgen`` is
+  never touched.
+- Builds, models and functions are cached per worker by their configuration (the options
+  replaced on the default preset).  Tests of one configuration carry its ``xdist_group``
+  (``helpers.sweep``), so under ``--dist loadgroup`` they run in one worker and share them.
+
+Helpers (configurations, closed forms, tolerances) are in ``helpers.py``.
+"""
 
 import os
+import shutil
 import tempfile
+from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-# Compiled C goes to a cache of this test session, not the user's ~/.cache/quadgen.
-os.environ["QUADGEN_CACHE"] = tempfile.mkdtemp(prefix="quadgen-test-cache-")
 
-import itertools  # noqa: E402
+
+def _session_cache() -> Path:
+    """The compile cache of this test run: one folder per xdist run id, else a fresh one."""
+    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
+    if run is None:
+        return Path(tempfile.mkdtemp(prefix="quadgen-test-cache-"))
+    path = Path(tempfile.gettempdir()) / f"quadgen-test-cache-{run}"
+    path.mkdir(exist_ok=True)
+    return path
+
+
+os.environ["QUADGEN_CACHE"] = str(_session_cache())
 
 import pytest  # noqa: E402
 
 from quadgen.model import build_model, load_parameters  # noqa: E402
 
-ALL_CONFIGURATIONS = [
-    dict(rotation=r, inputs=i, frame=f, inductance=ind)
-    for r, i, f in itertools.product(("paper", "exact", "quaternion"), ("wrench", "speed", "voltage", "speed_command"),
-                                     ("plus", "x"))
-    for ind in ((False, True) if i == "voltage" else (False,))
-]
+
+def pytest_sessionfinish(session, exitstatus):
+    """The controller (or a run without xdist) removes the run's compile cache."""
+    if not hasattr(session.config, "workerinput"):
+        shutil.rmtree(os.environ["QUADGEN_CACHE"], ignore_errors=True)
 
 
-def z_after_burn(m: float, g: float, thrust: float, t_burn: float, t: float) -> float:
-    """Altitude [m] at t >= t_burn from rest at z = 0: thrust [N] for t_burn [s], then free flight.
+def pytest_collection_modifyitems(config, items):
+    """Every test with a ``config`` parameter (a configuration dict) joins the xdist group of its
+    configuration, so that ``--dist loadgroup`` sends all tests of one configuration, across
+    modules, to the worker that holds its builds."""
+    from helpers import base_config, config_id
 
-    By hand, from eq. (11) at level attitude: a = thrust/m - g during the burn, so
-    z(t_burn) = a t_burn^2 / 2 and v(t_burn) = a t_burn; afterwards z'' = -g.
-    """
-    a = thrust / m - g
-    coast = t - t_burn
-    return 0.5 * a * t_burn**2 + a * t_burn * coast - 0.5 * g * coast**2
-
-
-def z16_of_the_paper(params) -> float:
-    """The paper's main study: 19.8 N for 2 s, z at 16 s (the paper prints -134.49 m)."""
-    return z_after_burn(params["m"], params["g"], 19.8, 2.0, 16.0)
+    for item in items:
+        c = getattr(item, "callspec", None) and item.callspec.params.get("config")
+        if isinstance(c, dict) and "rotation" in c:
+            item.add_marker(pytest.mark.xdist_group(config_id(base_config(c))))
 
 
-def config_id(c: dict) -> str:
-    return f"{c['rotation']}-{c['inputs']}-{c['frame']}" + ("-L" if c["inductance"] else "")
+def _key(options: dict) -> tuple:
+    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in options.items()))
 
 
 @pytest.fixture(scope="session")
@@ -48,10 +67,11 @@ def paper_params():
 
 @pytest.fixture(scope="session")
 def model_factory(paper_params):
+    """options -> the model of the default preset with ``options`` replaced (cached)."""
     cache = {}
 
     def make(**options):
-        key = tuple(sorted(options.items()))
+        key = _key(options)
         if key not in cache:
             cache[key] = build_model(paper_params.replace(**options))
         return cache[key]
@@ -59,22 +79,60 @@ def model_factory(paper_params):
     return make
 
 
-def write_params(tmp_path, text: str, name: str = "params.toml"):
-    path = tmp_path / name
-    path.write_text(text)
-    return path
-
-
 @pytest.fixture(scope="session")
 def functions_factory(model_factory):
+    """options -> the CasADi functions of ``model_factory(**options)`` (cached)."""
     from quadgen.codegen.functions import build_functions
 
     cache = {}
 
     def make(**options):
-        key = tuple(sorted(options.items()))
+        key = _key(options)
         if key not in cache:
             cache[key] = build_functions(model_factory(**options))
+        return cache[key]
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def built(tmp_path_factory, paper_params):
+    """options -> (BuildResult, CModel): ``quadgen build`` of the default preset with ``options``
+    replaced, into a folder of the session, and the folder's C loaded (cached)."""
+    from quadgen.codegen.build import build
+    from quadgen.codegen.c_runtime import CModel
+    cache = {}
+
+    def make(**options):
+        key = _key(options)
+        if key not in cache:
+            out = tmp_path_factory.mktemp("build") / "generated"
+            result = build(paper_params.replace(**options), out)
+            cache[key] = (result, CModel.from_folder(out))
+        return cache[key]
+
+    return make
+
+
+@pytest.fixture(scope="session")
+def compiled(functions_factory):
+    """options -> (functions, CModel): the C of ``functions_factory(**options)`` with its trim
+    (as ``quadgen build`` writes it, without the folder), compiled into the run's cache."""
+    from quadgen.codegen.compiled import compile_functions
+    from quadgen.codegen.linearize import linearize
+    from quadgen.codegen.trim import limit_violation, solve_trim
+
+    cache = {}
+
+    def make(**options):
+        key = _key(options)
+        if key not in cache:
+            fns = functions_factory(**options)
+            trim = solve_trim(fns)
+            no_hover = limit_violation(fns.model.params, trim)
+            c = (compile_functions(fns, None, None, no_hover) if no_hover else
+                 compile_functions(fns, trim, linearize(fns, trim)))
+            cache[key] = (fns, c)
         return cache[key]
 
     return make

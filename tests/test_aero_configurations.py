@@ -9,33 +9,30 @@ C and verifies it against CasADi), and then, through the folder's C (``CModel.fr
   step and Jacobian equal CasADi's ``dynamics_p``, ``step_p`` and ``jacobian_p`` at the file's
   parameters bit for bit (the double C performs the operations of that parameter-symbolic graph
   in its order; tests/test_c_code.py, tests/test_c_params.py), and the functions with the
-  numbers built in to test_c_code's DOUBLE_RTOL of the row scale.  (The graph with p bound to
+  numbers built in to the C's DOUBLE_RTOL (tests/helpers.py) of the row scale.  (The graph with p bound to
   its values as constants, test_c_code's ``_parametric_references``, is not the reference here:
   CasADi folds the constants into the aerodynamic terms, which changes the last bit at some
   points.);
 - ``simulate`` holds the steady flight trim at 5 m/s in the wind for 1 s and equals the chain
   of CasADi's ``step_p``, bit for bit.
 
-The builds take about 5 s each, mostly the C compiler; they run in worker processes, one per
-core, and each test takes the result of its own configuration.
+The builds take about 5 s each, mostly the C compiler; pytest-xdist spreads them over the
+cores (each test is in the xdist group of its configuration).
 """
 
-import multiprocessing
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import casadi as ca
 import numpy as np
 import pytest
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, DOUBLE_RTOL, FLOAT_RTOL, entry_scale, sweep
 from quadgen.codegen.build import build, random_operating_points
-from quadgen.codegen.c_runtime import CModel, default_threads
+from quadgen.codegen.c_runtime import CModel
 from quadgen.codegen.trim import solve_trim
 from quadgen.model import load_parameters
 from quadgen.model.parameters import AERO_COEFFICIENTS, WIND_KEYS
 from quadgen.model.signals import SignalKind
-from test_c_code import DOUBLE_RTOL, _scale
 
 CONFIGS = [c for c in ALL_CONFIGURATIONS if c["rotation"] != "paper"]
 WIND = (2.0, -1.0, 0.5)  # [m/s], inertial
@@ -61,8 +58,7 @@ def _points(fns, trim):
 
 
 def check_configuration(config, folder: Path) -> None:
-    """Build, then compare the folder's C with CasADi and simulate (the module docstring).
-    Runs in a worker process; a failed assertion travels back to the test of ``config``."""
+    """Build, then compare the folder's C with CasADi and simulate (the module docstring)."""
     params = aero_parameters(config)
     result = build(params, folder)  # compiles the C and verifies it against CasADi
     fns = result.functions
@@ -76,12 +72,12 @@ def check_configuration(config, folder: Path) -> None:
     got = np.array([c.dynamics(x, u) for x, u in zip(xs, us)])
     np.testing.assert_array_equal(got, np.array(fns.dynamics_p.map(N_POINTS)(X, U, p)).T)
     want = np.array(fns.dynamics.map(N_POINTS)(X, U)).T
-    assert np.all(np.abs(got - want) <= DOUBLE_RTOL * _scale(want))
+    assert np.all(np.abs(got - want) <= DOUBLE_RTOL * entry_scale(want))
 
     got = np.array([c.step(x, u, dt) for x, u in zip(xs, us)])
     np.testing.assert_array_equal(got, np.array(fns.step_p.map(N_POINTS)(X, U, dt, p)).T)
     want = np.array(fns.step.map(N_POINTS)(X, U, dt)).T
-    assert np.all(np.abs(got - want) <= DOUBLE_RTOL * _scale(want))
+    assert np.all(np.abs(got - want) <= DOUBLE_RTOL * entry_scale(want))
 
     nx, nu = fns.model.nx, fns.model.nu
     a_all, b_all = (np.array(m) for m in fns.jacobian_p.map(N_POINTS)(X, U, p))
@@ -105,19 +101,6 @@ def check_configuration(config, folder: Path) -> None:
     np.testing.assert_array_equal(run, np.array(chain))
 
 
-@pytest.fixture(scope="module")
-def checked(request, tmp_path_factory):
-    """config id -> the future of :func:`check_configuration`, started at once for every
-    configuration this session runs."""
-    selected = [item.callspec.params["config"] for item in request.session.items
-                if item.module.__name__ == __name__ and "config" in getattr(getattr(item, "callspec", None), "params", {})]
-    root = tmp_path_factory.mktemp("aero-configurations")
-    pool = ProcessPoolExecutor(max_workers=default_threads(), mp_context=multiprocessing.get_context("fork"))
-    futures = {config_id(c): pool.submit(check_configuration, c, root / config_id(c)) for c in selected}
-    yield futures
-    pool.shutdown(cancel_futures=True)
-
-
 def test_the_configurations_are_every_allowed_one():
     assert len(CONFIGS) == 20 and {c["rotation"] for c in CONFIGS} == {"exact", "quaternion"}
     params = aero_parameters(CONFIGS[0])
@@ -125,19 +108,16 @@ def test_the_configurations_are_every_allowed_one():
     assert tuple(params[k] for k in WIND_KEYS) == WIND
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("config", CONFIGS, ids=config_id)
-def test_aero_configuration_builds_verifies_and_simulates(checked, config):
-    checked[config_id(config)].result()
+@pytest.mark.parametrize("config", sweep(CONFIGS))
+def test_aero_configuration_builds_verifies_and_simulates(config, tmp_path):
+    check_configuration(config, tmp_path / "generated")
 
 
 @pytest.mark.parametrize("rotation", ["exact", "quaternion"])
 def test_float_c_with_aero_is_within_the_float_bound(rotation, tmp_path):
     """The float build with every aerodynamic term and a wind: its dynamics and step are within
-    test_c_code's float bound (64 float eps of each entry's scale over the points) of CasADi's
+    the C's float bound (64 float eps of each entry's scale over the points) of CasADi's
     in double, at the points the configurations above use (the C sees them rounded to float)."""
-    from test_c_code import FLOAT_RTOL
-
     params = aero_parameters(dict(rotation=rotation, inputs="voltage", frame="x", inductance=False)).replace(
         real="float")
     result = build(params, tmp_path / "generated")
@@ -150,4 +130,4 @@ def test_float_c_with_aero_is_within_the_float_bound(rotation, tmp_path):
              np.array(fns.dynamics.map(N_POINTS)(xs.T, us.T)).T),
             (np.array([c.step(x, u, dt) for x, u in zip(xs, us)], dtype=float),
              np.array(fns.step.map(N_POINTS)(xs.T, us.T, dt)).T)):
-        assert np.all(np.abs(got - want) <= FLOAT_RTOL * _scale(want))
+        assert np.all(np.abs(got - want) <= FLOAT_RTOL * entry_scale(want))

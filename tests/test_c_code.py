@@ -17,7 +17,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from helpers import (C_CONFIGS, DOUBLE_RTOL, FLOAT_EPS, FLOAT_RTOL, aero_values, c_config_id, entry_scale,
+                     sweep)
 from quadgen.codegen.build import VERIFY_POINTS, build, random_operating_points
 from quadgen.codegen.c_code import parametric_functions
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, NonFiniteState
@@ -25,53 +26,14 @@ from quadgen.codegen.functions import rk4_steps
 from quadgen.codegen.linearize import error_states
 from quadgen.model import load_parameters
 from quadgen.model.errors import QuadgenError, QuadgenWarning
-from quadgen.model.parameters import AERO_COEFFICIENTS
 from quadgen.model.signals import SignalKind
 from quadgen.sims.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 C_TESTS = Path(__file__).parent / "c"
 N_POINTS = 1000
-FLOAT_EPS = float(np.finfo(np.float32).eps)
-# Double: the C performs the operations of CasADi's parameter-symbolic graph in its order, so it
-# is bit-identical to that graph; against the functions with the numbers built in (CasADi folds
-# the constants there: T * (1/m) instead of T / m) it agrees to rounding.
-DOUBLE_RTOL = 1e-12
-# Float: float32 rounding through chains of ~100 operations; 64 eps_f = 7.6e-6 relative to the
-# row's scale (measured: at most 6.5e-7).
-FLOAT_RTOL = 64 * FLOAT_EPS
-CONFIGS = [dict(c, real=r) for c in ALL_CONFIGURATIONS for r in ("double", "float")]
-
-
-def cfg_id(c):
-    return f"{config_id(c)}-{c['real']}" + ("-aero" if "c_Dx" in c else "")
-
-
-def _aero_values() -> dict:
-    """The aero preset's coefficients and a wind, as replace() keys (for configurations with aero)."""
-    aero = load_parameters("aero")
-    return {**{k: aero[k] for k in AERO_COEFFICIENTS}, "w_x": 2.0, "w_y": -1.0, "w_z": 0.5}
-
-
 # The quaternion form with every aerodynamic term and the motors' currents: the largest C.
-AERO_CONFIG = dict(rotation="quaternion", inputs="voltage", frame="x", inductance=True, real="double", **_aero_values())
-
-
-@pytest.fixture(scope="module")
-def built(tmp_path_factory):
-    cache = {}
-
-    def make(**options):
-        key = tuple(sorted(options.items()))
-        if key not in cache:
-            out = tmp_path_factory.mktemp("build") / "generated"
-            result = build(load_parameters().replace(**options), out)
-            m = result.functions.model
-            cache[key] = (result, CModel(out / "quadrotor.c", "quadrotor", options.get("real", "double"), m.nx, m.nu,
-                                         n_error=len(error_states(m))))
-        return cache[key]
-
-    return make
+AERO_CONFIG = dict(rotation="quaternion", inputs="voltage", frame="x", inductance=True, real="double", **aero_values())
 
 
 def test_generated_folder_is_current(tmp_path):
@@ -102,7 +64,7 @@ def test_build_is_byte_identical(tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", [CONFIGS[0], CONFIGS[-1], CONFIGS[5], CONFIGS[10], AERO_CONFIG], ids=cfg_id)
+@pytest.mark.parametrize("config", [C_CONFIGS[0], C_CONFIGS[-1], C_CONFIGS[5], C_CONFIGS[10], AERO_CONFIG], ids=c_config_id)
 def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     result, _ = built(**config)
     assert shutil.which(compiler), f"{compiler} is required (.ci/run installs it)"
@@ -120,10 +82,6 @@ def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     syms = subprocess.run(["nm", str(tmp_path / "q.o")], capture_output=True, text=True, check=True).stdout
     kinds = {line.split()[-2] for line in syms.splitlines() if len(line.split()) >= 2}
     assert not kinds & {"B", "b", "D", "d", "C"}, syms
-
-
-def _scale(values):
-    return np.maximum(np.abs(values), np.max(np.abs(values), axis=0, keepdims=True))
 
 
 def _parametric_references(fns):
@@ -151,7 +109,7 @@ def _parametric_references(fns):
     return dynamics, step, jacobian
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
 def test_c_matches_casadi_at_random_points(built, config):
     result, c = built(**config)
     fns = result.functions
@@ -161,14 +119,14 @@ def test_c_matches_casadi_at_random_points(built, config):
     xs, us = random_operating_points(fns, result.trim, N_POINTS, seed=42)
     want = np.array(fns.dynamics.map(N_POINTS)(xs.T, us.T)).T
     got = np.array([c.dynamics(x, u) for x, u in zip(xs, us)], dtype=float)
-    assert np.all(np.abs(got - want) <= rtol * _scale(want))
+    assert np.all(np.abs(got - want) <= rtol * entry_scale(want))
     if double:
         np.testing.assert_array_equal(got, np.array(dynamics_p.map(N_POINTS)(xs.T, us.T)).T)
 
     dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
     want = np.array(fns.step.map(N_POINTS)(xs.T, us.T, dt)).T
     got = np.array([c.step(x, u, dt) for x, u in zip(xs, us)], dtype=float)
-    assert np.all(np.abs(got - want) <= rtol * _scale(want))
+    assert np.all(np.abs(got - want) <= rtol * entry_scale(want))
     if double:
         np.testing.assert_array_equal(got, np.array(step_p.map(N_POINTS)(xs.T, us.T, dt)).T)
 
@@ -184,7 +142,7 @@ def test_c_matches_casadi_at_random_points(built, config):
             if exact:
                 np.testing.assert_array_equal(got_m, want_m)
             else:
-                scale = _scale(want_m.reshape(N_POINTS, -1)).reshape(want_m.shape)
+                scale = entry_scale(want_m.reshape(N_POINTS, -1)).reshape(want_m.shape)
                 assert np.all(np.abs(got_m - want_m) <= rtol * scale)
 
     # simulate: 0.2 s from each of a few points (short enough that no run tumbles into the
@@ -202,7 +160,7 @@ def test_c_matches_casadi_at_random_points(built, config):
         ref = np.array(ref)
         assert np.all(np.isfinite(ref))
         # Error grows at most linearly in the steps of a stable-step integration.
-        assert np.all(np.abs(got - ref) <= n * rtol * _scale(ref))
+        assert np.all(np.abs(got - ref) <= n * rtol * entry_scale(ref))
         if double:
             np.testing.assert_array_equal(got, np.array(exact))
 
@@ -225,7 +183,7 @@ def _compile_program(result, program: Path, tmp_path: Path, compiler="gcc", extr
     return exe
 
 
-@pytest.mark.parametrize("config", [CONFIGS[2], CONFIGS[3], CONFIGS[-2], CONFIGS[-3], CONFIGS[9]], ids=cfg_id)
+@pytest.mark.parametrize("config", [C_CONFIGS[2], C_CONFIGS[3], C_CONFIGS[-2], C_CONFIGS[-3], C_CONFIGS[9]], ids=c_config_id)
 def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
     result, _ = built(**config)
     exe = _compile_program(result, C_TESTS / "hover_check.c", tmp_path)
@@ -240,7 +198,7 @@ def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", [CONFIGS[0], CONFIGS[7], CONFIGS[-1], CONFIGS[12], AERO_CONFIG], ids=cfg_id)
+@pytest.mark.parametrize("config", [C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[-1], C_CONFIGS[12], AERO_CONFIG], ids=c_config_id)
 def test_sanitizers(built, compiler, config, tmp_path):
     result, _ = built(**config)
     exe = _compile_program(result, C_TESTS / "sanitize_harness.c", tmp_path, compiler,
@@ -267,10 +225,10 @@ def _function(text: str, signature: str) -> str:
     return text[start:text.index("\n}\n", start) + 3]
 
 
-READ_CONFIGS = [CONFIGS[0], CONFIGS[7], CONFIGS[12], CONFIGS[-1], CONFIGS[-5]]
+READ_CONFIGS = [C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[12], C_CONFIGS[-1], C_CONFIGS[-5]]
 
 
-@pytest.mark.parametrize("config", READ_CONFIGS, ids=cfg_id)
+@pytest.mark.parametrize("config", READ_CONFIGS, ids=c_config_id)
 def test_generated_c_reads_as_reviewed_code(built, config):
     """STYLE.md, "Generated C that a reviewer accepts": named parameters, single-assignment
     temporaries, layout macros at every access, braces on every body, a sparse Jacobian."""
@@ -572,7 +530,7 @@ def test_default_preset_builds_without_warnings(tmp_path):
         build(load_parameters(), tmp_path / "g", verify=False)
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
 def test_c_state_error_equals_casadi(built, config):
     """P_state_error is emitted from state_error_function: equal bit for bit in double, within the
     float bound in float; x - x_ref exactly in the Euler forms; zero at x = x_ref."""
@@ -588,7 +546,7 @@ def test_c_state_error_equals_casadi(built, config):
     if config["real"] == "double":
         np.testing.assert_array_equal(got, want)
     else:  # each entry against its own scale over the points (a rotor speed does not set delta's)
-        assert np.all(np.abs(got - want) <= FLOAT_RTOL * _scale(want))
+        assert np.all(np.abs(got - want) <= FLOAT_RTOL * entry_scale(want))
     if config["rotation"] != "quaternion":
         np.testing.assert_array_equal(want, xs - x_ref)
     assert np.all(c.state_error(x_ref, x_ref) == 0)

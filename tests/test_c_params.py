@@ -15,34 +15,14 @@ tests/test_runtime_parameters.py (CasADi folds the constants there and re-associ
 import numpy as np
 import pytest
 
-from conftest import ALL_CONFIGURATIONS, config_id
-from test_c_code import CONFIGS, FLOAT_RTOL, cfg_id  # the float bound: 64 eps_f of the term scale
+from helpers import (ALL_CONFIGURATIONS, C_CONFIGS, CHANGES, DT, EPS, FLOAT_RTOL, assert_equal_to_rounding,
+                     c_config_id, config_id, random_point, sweep, term_scale)
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions, check_parameter_vector
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import limit_violation, solve_trim
 from quadgen.model import build_model
 from quadgen.model.errors import QuadgenError
-from test_casadi import random_point
-from test_runtime_parameters import CHANGES, DT, EPS, assert_equal_to_rounding, term_scale
-
-@pytest.fixture(scope="module")
-def compiled(paper_params):
-    cache = {}
-
-    def make(**options):
-        key = tuple(sorted(options.items()))
-        if key not in cache:
-            fns = build_functions(build_model(paper_params.replace(**options)))
-            trim = solve_trim(fns)
-            no_hover = limit_violation(fns.model.params, trim)
-            c = (compile_functions(fns, None, None, no_hover) if no_hover else
-                 compile_functions(fns, trim, linearize(fns, trim)))
-            cache[key] = (fns, c)
-        return cache[key]
-
-    return make
-
 
 def _changed(paper_params, config):
     """A model regenerated from the file with some values changed, and its p."""
@@ -52,7 +32,7 @@ def _changed(paper_params, config):
     return other, other.default_parameters, base
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
 def test_p_forms_at_the_default_equal_the_built_in_forms_bit_for_bit(compiled, config):
     fns, c = compiled(**config)
     p = c.params_default
@@ -69,7 +49,7 @@ def test_p_forms_at_the_default_equal_the_built_in_forms_bit_for_bit(compiled, c
     np.testing.assert_array_equal(c.simulate_p(x, useq, 1e-5, p), c.simulate(x, useq, 1e-5))
 
 
-@pytest.mark.parametrize("config", CONFIGS, ids=cfg_id)
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
 def test_p_forms_with_changed_parameters(paper_params, compiled, config):
     """Equal to CasADi's p-forms at those parameters (bit for bit in double), and to a model
     regenerated from a file with those values to rounding."""
@@ -108,7 +88,7 @@ def test_p_forms_with_changed_parameters(paper_params, compiled, config):
             assert np.all(np.abs(J - J_ca) * np.abs(pc) <= FLOAT_RTOL * scale[:, None])
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_jacobian_params_against_central_differences(compiled, config):
     """Central differences of the C's dynamics_p, with the error bound of
     tests/test_runtime_parameters.py (truncation 4 eps^(2/3) S plus rounding n eps^(2/3) S)."""
@@ -147,7 +127,7 @@ def _checker_cases(fns):
     return cases
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_params_check_mirrors_the_python_checker(compiled, config):
     fns, c = compiled(**config, real="double")
     refused = 0

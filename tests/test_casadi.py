@@ -4,37 +4,13 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, config_id, random_point
 from quadgen.codegen.functions import FUNCTION_NAMES, load_function
 from quadgen.codegen.sympy_to_casadi import UnsupportedExpression, to_casadi
 from quadgen.codegen.trim import solve_hover
 from quadgen.model.signals import SignalKind
 
 EPS = np.finfo(float).eps
-
-
-def random_point(model, rng):
-    """A state and input away from hover: tilted, rotating, rotors at plausible speeds."""
-    x = rng.uniform(-0.6, 0.6, model.nx)
-    for i, s in enumerate(model.states):
-        if s.kind is SignalKind.ROTOR_SPEED:
-            x[i] = rng.uniform(200, 450)
-        if s.kind is SignalKind.CURRENT:
-            x[i] = rng.uniform(1, 6)
-    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
-    if quaternion:  # a unit quaternion, as every state of the quaternion form has
-        x[quaternion] = rng.normal(size=4)
-        x[quaternion] /= np.linalg.norm(x[quaternion])
-    input_kinds = {s.kind for s in model.inputs}
-    if input_kinds == {SignalKind.ROTOR_SPEED}:
-        u = rng.uniform(200, 450, 4)
-    elif input_kinds == {SignalKind.VOLTAGE}:
-        u = rng.uniform(3, 10, 4)
-    else:  # a wrench that the mixer can realise: from positive rotor speeds
-        speeds = rng.uniform(200, 450, 4)
-        M = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
-        u = M @ speeds**2
-    return x, u
 
 
 @pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)

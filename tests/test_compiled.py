@@ -18,12 +18,13 @@ def voltage_params(paper_params):
 
 
 @pytest.fixture(scope="module")
-def built(tmp_path_factory, voltage_params):
-    out = tmp_path_factory.mktemp("build") / "generated"
-    return build(voltage_params, out)
+def voltage_build(built):
+    """The session's build of the voltage configuration with the inductance (conftest.py)."""
+    return built(inputs="voltage", inductance=True)[0]
 
 
-def test_compile_model_gives_the_builds_c(built, voltage_params):
+def test_compile_model_gives_the_builds_c(voltage_build, voltage_params):
+    built = voltage_build
     from_build = CModel.from_folder(built.out_dir)
     compiled = compile_model(voltage_params)
     assert (compiled.nx, compiled.nu, compiled.dtype) == (from_build.nx, from_build.nu, np.float64) == (20, 4, np.float64)

@@ -22,8 +22,8 @@ import pytest
 from scipy.integrate import quad
 from scipy.spatial.transform import Rotation
 
-from conftest import ALL_CONFIGURATIONS, config_id
-from test_studies import assert_png
+from helpers import ALL_CONFIGURATIONS, config_id
+from helpers import assert_png
 
 from quadgen.codegen.functions import build_functions
 from quadgen.model import build_model, load_parameters

@@ -19,7 +19,7 @@ from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi
                        fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real)
 from fmpy.validation import validate_fmu
 
-from conftest import z16_of_the_paper
+from helpers import z16_of_the_paper
 from quadgen.codegen.c_runtime import c_compiler
 from quadgen.codegen.compiled import compile_model
 from quadgen.codegen.fmu import FMI2_HEADERS, base_units, export_fmu, fmi2_header_folder
@@ -357,7 +357,7 @@ def test_another_mass_from_a_parameter_file(paper_fmu, tmp_path):
 
 
 def z_at(params, t):
-    from conftest import z_after_burn
+    from helpers import z_after_burn
 
     return z_after_burn(params["m"], params["g"], 19.8, 2.0, t)
 

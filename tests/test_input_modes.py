@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, config_id
 from quadgen.model.errors import ParameterError
 from quadgen.model.input_modes import INPUT_MODES, SpeedMode, VoltageMode, WrenchMode
 from quadgen.model.motor import steady_speed

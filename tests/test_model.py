@@ -7,7 +7,7 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, config_id
 from quadgen.model.signals import SignalKind
 
 RNG_SEED = 20261213

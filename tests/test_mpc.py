@@ -10,7 +10,7 @@ from quadgen.sims import mpc
 from quadgen.sims.cli import main
 from quadgen.sims.study_configs import MpcConfig
 
-from test_studies import assert_png
+from helpers import assert_png
 
 
 @pytest.fixture(scope="module")

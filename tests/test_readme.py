@@ -6,7 +6,7 @@ from pathlib import Path
 import pytest
 
 from quadgen.model import load_parameters
-from conftest import z16_of_the_paper
+from helpers import z16_of_the_paper
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 

@@ -14,41 +14,11 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from helpers import (ALL_CONFIGURATIONS, CHANGES, DT, EPS, assert_equal_to_rounding, config_id, random_point,
+                     term_scale)
 from quadgen.codegen.functions import FUNCTION_NAMES, build_functions, check_parameter_vector, load_function
 from quadgen.model import build_model
 from quadgen.model.errors import QuadgenError
-from test_casadi import random_point
-
-EPS = np.finfo(float).eps
-DT = 1e-3  # [s] one RK4 step well inside every configuration's stability limit at these points
-
-
-def term_scale(fn: ca.Function, output: str, x, u, p, dt=None) -> np.ndarray:
-    """|dg/dz| |z| + |dg/dp| |p| + |g| for output ``output`` of ``fn`` (flattened column-major).
-
-    ``fn`` takes (x, u, p) or (x, u, dt, p); the derivative is by algorithmic differentiation
-    of ``fn`` itself, so the scale is that of the p-form being tested.
-    """
-    X, U, P = ca.SX.sym("x", len(x)), ca.SX.sym("u", len(u)), ca.SX.sym("p", len(p))
-    args = {"x": X, "u": U, "p": P}
-    if dt is not None:
-        args["dt"] = ca.SX(dt)
-    g = ca.vec(fn(**args)[output])
-    z = ca.vertcat(X, U, P)
-    scale_fn = ca.Function("scale", [X, U, P], [g, ca.jacobian(g, z)])
-    value, jac = (np.array(m) for m in scale_fn(x, u, p))
-    zz = np.abs(np.concatenate([x, u, p]))
-    return np.abs(jac) @ zz + np.abs(value.ravel())
-
-
-def assert_equal_to_rounding(got, want, fn: ca.Function, scale: np.ndarray):
-    """|got - want| <= n eps scale, n = fn's instruction count (see the module docstring)."""
-    got, want = np.array(got).ravel(order="F"), np.array(want).ravel(order="F")
-    bound = fn.n_instructions() * EPS * scale
-    excess = np.abs(got - want) - bound
-    assert np.all(excess <= 0), f"worst entry {np.argmax(excess)}: |diff| exceeds n eps scale by {np.max(excess):.3g}"
-
 
 def assert_p_forms_equal(fns, p, reference, x, u):
     """dynamics_p, jacobian_p and step_p of ``fns`` at p equal ``reference``'s built-in
@@ -73,14 +43,6 @@ def test_p_forms_at_the_default_parameters_equal_the_constant_forms(functions_fa
     rng = np.random.default_rng(21)
     for _ in range(5):
         assert_p_forms_equal(fns, p, fns, *random_point(fns.model, rng))
-
-
-CHANGES = {  # primary keys changed through Parameters.replace; CT changes the derived b
-    "wrench": dict(m=0.7, Ix=6e-3, CT=0.13, l=0.25),
-    "speed": dict(m=0.7, Ix=6e-3, CT=0.13, l=0.25),
-    "voltage": dict(m=0.7, Ix=6e-3, CT=0.13, R=1.2, Kt=0.008, Jr=4e-7),
-    "speed_command": dict(m=0.7, Ix=6e-3, CT=0.13, tau=2e-3, Jr=4e-7),
-}
 
 
 @pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)

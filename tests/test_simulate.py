@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from quadgen.model import load_parameters
-from conftest import z16_of_the_paper
+from helpers import z16_of_the_paper
 
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.errors import QuadgenError

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from conftest import write_params
+from helpers import write_params
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, solve_hover
 from quadgen.model import load_parameters

@@ -8,20 +8,11 @@ import numpy as np
 import pytest
 
 from quadgen.model import load_parameters
-from conftest import ALL_CONFIGURATIONS, config_id, z16_of_the_paper
+from helpers import ALL_CONFIGURATIONS, assert_png, config_id, sweep, z16_of_the_paper
 
 from quadgen.codegen.trim import steady_speed
 from quadgen.sims import lqr_hover, motor_step, paper_studies, tilt
 from quadgen.sims.cli import main
-
-PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def assert_png(path):
-    with open(path, "rb") as fh:
-        data = fh.read()
-    assert data.startswith(PNG_MAGIC) and len(data) > 5000, path
-
 
 @pytest.fixture(scope="module")
 def paper_result(paper_params, tmp_path_factory):
@@ -334,16 +325,17 @@ def _params_file(tmp_path, config):
     return path
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("config", [*ALL_CONFIGURATIONS, "aero"], ids=lambda c: c if c == "aero" else config_id(c))
+@pytest.mark.parametrize("config", [*sweep(ALL_CONFIGURATIONS), "aero"],
+                         ids=lambda c: c if c == "aero" else config_id(c))
 def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
-    """Every study runs, reports and plots in every configuration, and on the aero preset
-    (short horizons for speed).  The paper studies match their closed forms in every one: a
-    start state the form cannot fly (q = 0 in the quaternion form) would fall freely, far
-    outside CVODES's rtol = atol = 1e-12 over 16 s (4.8e-10 m measured; 1e-8 allowed)."""
+    """Every study runs and reports in every configuration, and on the aero preset (short
+    horizons for speed, ``--no-figures``: each study's figures are tested above).  The paper
+    studies match their closed forms in every one: a start state the form cannot fly (q = 0 in
+    the quaternion form) would fall freely, far outside CVODES's rtol = atol = 1e-12 over 16 s
+    (4.8e-10 m measured; 1e-8 allowed)."""
     path = "aero" if config == "aero" else _params_file(tmp_path, config)
     out = tmp_path / "figures"
-    assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json",
+    assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json", "--no-figures",
                  "--time", "1", "--duration", "2", "--samples", "16", "--mc-duration", "2",
                  "--max-speed", "3", "--speed-step", "1.5"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -355,7 +347,17 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     saturated = lqr["runs"][1]
     assert saturated["diverged_at"] is None and saturated["final_max_error"] is not None
     assert all(lo >= 0 for lo in lqr["u_min"])
-    assert all(Path(f).is_file() for study in data.values() for f in study["figures"])
+    # Without figures: none listed, none drawn, nothing written.
+    assert all(study["figures"] == [] for study in data.values())
+    assert all(s["figures"] == [] for s in data["paper"]["studies"])
+    assert not out.exists()
+
+
+def test_simulate_no_figures_text_says_so_and_writes_nothing(tmp_path, capsys):
+    out = tmp_path / "figures"
+    assert main(["simulate", "tilt", "--time", "1", "--no-figures", "--out", str(out)]) == 0
+    assert capsys.readouterr().out.rstrip().endswith("figures: none (--no-figures)")
+    assert not out.exists()
 
 
 @pytest.mark.parametrize("inputs,inductance", [("speed", False), ("voltage", False), ("voltage", True)])

@@ -9,7 +9,7 @@ import scipy.io
 import scipy.linalg
 import scipy.signal
 
-from conftest import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, config_id
 from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, limit_violation, solve_hover, solve_trim
 from quadgen.model.parameters import preset_path

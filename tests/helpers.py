@@ -1,0 +1,189 @@
+"""Helpers shared by the test modules: the configurations, closed forms, tolerances and points.
+
+Test modules import from here (``from helpers import ...``), never from one another; the
+fixtures (builds, compiled C, models) live in ``conftest.py``.
+"""
+
+from __future__ import annotations
+
+import itertools
+
+import casadi as ca
+import numpy as np
+import pytest
+
+from quadgen.model.signals import SignalKind
+
+# --- configurations ------------------------------------------------------------------------------
+# rotation x input mode x frame, and the inductance for voltage inputs: 30 configurations.
+ALL_CONFIGURATIONS = [
+    dict(rotation=r, inputs=i, frame=f, inductance=ind)
+    for r, i, f in itertools.product(("paper", "exact", "quaternion"), ("wrench", "speed", "voltage", "speed_command"),
+                                     ("plus", "x"))
+    for ind in ((False, True) if i == "voltage" else (False,))
+]
+
+# The covering set of the fast lane (``pytest -m "not slow"``): every rotation, every input mode
+# (and the inductance), both frames, each at least once.  The other configurations of an
+# exhaustive sweep run in the full suite only (marked slow by :func:`sweep`).
+COVERING_CONFIGURATIONS = [
+    dict(rotation="paper", inputs="speed", frame="plus", inductance=False),
+    dict(rotation="exact", inputs="voltage", frame="x", inductance=True),
+    dict(rotation="quaternion", inputs="wrench", frame="plus", inductance=False),
+    dict(rotation="quaternion", inputs="speed_command", frame="x", inductance=False),
+    dict(rotation="paper", inputs="voltage", frame="x", inductance=False),
+]
+
+
+def config_id(c: dict) -> str:
+    return f"{c['rotation']}-{c['inputs']}-{c['frame']}" + ("-L" if c["inductance"] else "")
+
+
+def base_config(c: dict) -> dict:
+    """The configuration part of ``c`` (rotation, inputs, frame, inductance), without its other keys."""
+    return {k: c[k] for k in ("rotation", "inputs", "frame", "inductance")}
+
+
+def sweep(configs, ids=config_id, covering=COVERING_CONFIGURATIONS):
+    """``configs`` as pytest params, the ones outside the covering set marked slow: an
+    exhaustive sweep runs in full in the whole suite and on the covering set in the fast lane.
+
+    (conftest.py puts every test with a ``config`` parameter in the xdist group of its
+    configuration.)
+    """
+    base_covering = [base_config(c) for c in covering]
+    return [pytest.param(c, id=ids(c), marks=[] if base_config(c) in base_covering else [pytest.mark.slow])
+            for c in configs]
+
+
+# --- closed forms --------------------------------------------------------------------------------
+def z_after_burn(m: float, g: float, thrust: float, t_burn: float, t: float) -> float:
+    """Altitude [m] at t >= t_burn from rest at z = 0: thrust [N] for t_burn [s], then free flight.
+
+    By hand, from eq. (11) at level attitude: a = thrust/m - g during the burn, so
+    z(t_burn) = a t_burn^2 / 2 and v(t_burn) = a t_burn; afterwards z'' = -g.
+    """
+    a = thrust / m - g
+    coast = t - t_burn
+    return 0.5 * a * t_burn**2 + a * t_burn * coast - 0.5 * g * coast**2
+
+
+def z16_of_the_paper(params) -> float:
+    """The paper's main study: 19.8 N for 2 s, z at 16 s (the paper prints -134.49 m)."""
+    return z_after_burn(params["m"], params["g"], 19.8, 2.0, 16.0)
+
+
+# --- files ---------------------------------------------------------------------------------------
+PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def assert_png(path):
+    with open(path, "rb") as fh:
+        data = fh.read()
+    assert data.startswith(PNG_MAGIC) and len(data) > 5000, path
+
+
+def write_params(tmp_path, text: str, name: str = "params.toml"):
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+# --- points --------------------------------------------------------------------------------------
+def random_point(model, rng):
+    """A state and input away from hover: tilted, rotating, rotors at plausible speeds."""
+    x = rng.uniform(-0.6, 0.6, model.nx)
+    for i, s in enumerate(model.states):
+        if s.kind is SignalKind.ROTOR_SPEED:
+            x[i] = rng.uniform(200, 450)
+        if s.kind is SignalKind.CURRENT:
+            x[i] = rng.uniform(1, 6)
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    if quaternion:  # a unit quaternion, as every state of the quaternion form has
+        x[quaternion] = rng.normal(size=4)
+        x[quaternion] /= np.linalg.norm(x[quaternion])
+    input_kinds = {s.kind for s in model.inputs}
+    if input_kinds == {SignalKind.ROTOR_SPEED}:
+        u = rng.uniform(200, 450, 4)
+    elif input_kinds == {SignalKind.VOLTAGE}:
+        u = rng.uniform(3, 10, 4)
+    else:  # a wrench that the mixer can realise: from positive rotor speeds
+        speeds = rng.uniform(200, 450, 4)
+        M = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
+        u = M @ speeds**2
+    return x, u
+
+
+# --- the generated C's tolerances ----------------------------------------------------------------
+FLOAT_EPS = float(np.finfo(np.float32).eps)
+# Double: the C performs the operations of CasADi's parameter-symbolic graph in its order, so it
+# is bit-identical to that graph; against the functions with the numbers built in (CasADi folds
+# the constants there: T * (1/m) instead of T / m) it agrees to rounding.
+DOUBLE_RTOL = 1e-12
+# Float: float32 rounding through chains of ~100 operations; 64 eps_f = 7.6e-6 relative to the
+# row's scale (measured: at most 6.5e-7).
+FLOAT_RTOL = 64 * FLOAT_EPS
+# Every configuration in both precisions of the C.
+C_CONFIGS = [dict(c, real=r) for c in ALL_CONFIGURATIONS for r in ("double", "float")]
+
+
+def c_config_id(c: dict) -> str:
+    return f"{config_id(c)}-{c['real']}" + ("-aero" if "c_Dx" in c else "")
+
+
+def entry_scale(values):
+    """Each entry's scale: its own magnitude, or the largest of its column over the points."""
+    return np.maximum(np.abs(values), np.max(np.abs(values), axis=0, keepdims=True))
+
+
+def aero_values() -> dict:
+    """The aero preset's coefficients and a wind, as replace() keys (for configurations with aero)."""
+    from quadgen.model import load_parameters
+    from quadgen.model.parameters import AERO_COEFFICIENTS
+
+    aero = load_parameters("aero")
+    return {**{k: aero[k] for k in AERO_COEFFICIENTS}, "w_x": 2.0, "w_y": -1.0, "w_z": 0.5}
+
+
+# --- rounding bounds between CasADi graphs -------------------------------------------------------
+# Where two CasADi graphs compute the same quantity in a different order, each result carries a
+# forward rounding error of at most about n eps times the sum of the magnitudes of the terms it
+# adds (the classical bound gamma_n ~ n eps for n operations), with n the number of instructions
+# of the function.  The sum of the magnitudes of the terms of g(z, p) is estimated by
+# |dg/dz| |z| + |dg/dp| |p| + |g|: every term of f is a product with a state, input or parameter
+# factor, and its factor times the derivative recovers the term (Euler's relation for
+# monomials), so terms that cancel in g still count in the scale.
+EPS = np.finfo(float).eps
+DT = 1e-3  # [s] one RK4 step well inside every configuration's stability limit at these points
+CHANGES = {  # primary keys changed through Parameters.replace; CT changes the derived b
+    "wrench": dict(m=0.7, Ix=6e-3, CT=0.13, l=0.25),
+    "speed": dict(m=0.7, Ix=6e-3, CT=0.13, l=0.25),
+    "voltage": dict(m=0.7, Ix=6e-3, CT=0.13, R=1.2, Kt=0.008, Jr=4e-7),
+    "speed_command": dict(m=0.7, Ix=6e-3, CT=0.13, tau=2e-3, Jr=4e-7),
+}
+
+
+def term_scale(fn: ca.Function, output: str, x, u, p, dt=None) -> np.ndarray:
+    """|dg/dz| |z| + |dg/dp| |p| + |g| for output ``output`` of ``fn`` (flattened column-major).
+
+    ``fn`` takes (x, u, p) or (x, u, dt, p); the derivative is by algorithmic differentiation
+    of ``fn`` itself, so the scale is that of the p-form being tested.
+    """
+    X, U, P = ca.SX.sym("x", len(x)), ca.SX.sym("u", len(u)), ca.SX.sym("p", len(p))
+    args = {"x": X, "u": U, "p": P}
+    if dt is not None:
+        args["dt"] = ca.SX(dt)
+    g = ca.vec(fn(**args)[output])
+    z = ca.vertcat(X, U, P)
+    scale_fn = ca.Function("scale", [X, U, P], [g, ca.jacobian(g, z)])
+    value, jac = (np.array(m) for m in scale_fn(x, u, p))
+    zz = np.abs(np.concatenate([x, u, p]))
+    return np.abs(jac) @ zz + np.abs(value.ravel())
+
+
+def assert_equal_to_rounding(got, want, fn: ca.Function, scale: np.ndarray):
+    """|got - want| <= n eps scale, n = fn's instruction count (see above)."""
+    got, want = np.array(got).ravel(order="F"), np.array(want).ravel(order="F")
+    bound = fn.n_instructions() * EPS * scale
+    excess = np.abs(got - want) - bound
+    assert np.all(excess <= 0), f"worst entry {np.argmax(excess)}: |diff| exceeds n eps scale by {np.max(excess):.3g}"
