@@ -1,8 +1,8 @@
 """Linearisation at the trim point: A, B by algorithmic differentiation, ZOH discretisation,
 eigenvalues, controllability and the largest stable RK4 step.
 
-In the quaternion form the linearisation is on the tangent space (docs/conventions.md "Quaternion
-attitude"): q = q_bar Exp(delta), delta [rad] in body axes, and the error state replaces the
+In the quaternion form the linearisation is on the tangent space (docs/conventions.md "Linearisation
+on the tangent space"): q = q_bar Exp(delta), delta [rad] in body axes, and the error state replaces the
 four quaternion entries by delta_x, delta_y, delta_z (:func:`error_states`): 12 rigid-body
 entries (translation, delta, omega), then the mode's states.  With q_bar fixed, q_dot =
 1/2 q (0, omega) gives omega = J_r(delta) delta_dot, so delta_dot = J_r(delta)^-1 omega.

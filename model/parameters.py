@@ -265,7 +265,7 @@ class Parameters:
     def __getitem__(self, key: str) -> float:
         return self.values[key]
 
-    # --- derived values (docs/conventions.md "Forces and torques", "The motor") ------------------------
+    # --- derived values (docs/conventions.md "From CT and CP to b and d", "Motor model") ---------------
     @property
     def b(self) -> float:
         """Thrust factor per (rad/s)^2 [N s^2]: b = CT rho D^4 / (2 pi)^2 (docs/conventions.md)."""

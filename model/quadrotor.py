@@ -11,7 +11,7 @@ The model is built in two stages, so that work depending only on the inputs is d
    moment includes the reaction to their acceleration, -J_rot sum(s_i Omega_i_dot) z_B.
 
 ``f = h(x, g(u, p), p)`` is the composition.  State order is that of eq. (1), then rotor
-speeds, then winding currents (docs/conventions.md "State and inputs").
+speeds, then winding currents (docs/conventions.md "State vector", "Input modes").
 """
 
 from __future__ import annotations
@@ -291,8 +291,8 @@ def build_model(params: Parameters) -> QuadrotorModel:
 
     # The mode's own states (rotor speeds, currents).  Where the rotor speeds are states their
     # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot)
-    # about z_B, joins the body moment (docs/conventions.md "Rotor angular momentum"; in the paper form a
-    # yaw torque like the drag reaction, in the exact form a body torque).
+    # about z_B, joins the body moment (docs/conventions.md "Rotor angular momentum and the spin-up
+    # reaction"; in the paper form a yaw torque like the drag reaction, in the exact form a body torque).
     mode_rates = mode.state_equations(speeds, sym)
     speed_rates = sorted(((sig.rotor, rate) for sig, rate in zip(mode.states(), mode_rates, strict=True)
                           if sig.kind is SignalKind.ROTOR_SPEED), key=lambda pair: pair[0])

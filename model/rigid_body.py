@@ -47,7 +47,8 @@ def body_rate_acceleration(inertia, omega, moments, rotating_inertia, omega_r) -
 
     ``moments`` [N m] are the rotor moments in body axes, with the spin-up reaction
     -J sum(s_i Omega_i_dot) z_B already added where the rotor speeds are states; the
-    gyroscopic term -omega x (J Omega_r z_B) is added here (docs/conventions.md "Rotor angular momentum").
+    gyroscopic term -omega x (J Omega_r z_B) is added here (docs/conventions.md "Rotor angular momentum
+    and the spin-up reaction").
     The exact form's omega_dot is this same expression at omega = W eta_dot.
     """
     omega = sp.Matrix(omega)

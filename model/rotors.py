@@ -69,7 +69,7 @@ def spin_up_reaction(rotors, rotating_inertia: sp.Expr, accelerations) -> sp.Mat
 
     The rotors' angular momentum is h = J sum_i(s_i Omega_i) z_B; its reaction is
     -dh/dt = -omega x h - J sum_i(s_i Omega_i_dot) z_B (docs/conventions.md, "Rotor angular
-    momentum").  This is the second term, (0, 0, -J sum_i s_i Omega_i_dot); the first is
+    momentum and the spin-up reaction").  This is the second term, (0, 0, -J sum_i s_i Omega_i_dot); the first is
     :func:`gyroscopic_torque`.  ``accelerations`` are the Omega_i_dot [rad/s^2] of rotors 1..4.
     """
     net = sp.Add(*[rotor.spin * a for rotor, a in zip(rotors, accelerations, strict=True)])
