@@ -174,36 +174,31 @@ class Declaration:
 
     @property
     def summary(self) -> str:
+        if not self.comment:
+            return ""
         text = re.sub(r"^/\*+\s*|\s*\*/$", "", self.comment.splitlines()[0]).strip()
         return text.split(": ", 1)[1] if re.match(r"^\w+: ", text) else text
 
 
 def header_declarations(text: str) -> list[Declaration]:
-    """The header's comment blocks, each with the declarations after it (up to a blank line or
-    the next comment); blocks without code are left out, and so is the file's banner."""
-    lines = text.splitlines()
+    """The header's paragraphs (separated by blank lines), each split into its leading comment
+    (empty where there is none) and its code (empty for a comment that stands alone).  The file's banner and the
+    include guard and ``extern "C"`` lines are left out."""
     blocks: list[Declaration] = []
-    i = 0
-    while i < len(lines):
-        if lines[i].lstrip().startswith("/*"):
-            start = i
-            while "*/" not in lines[i]:
-                i += 1
-            comment = "\n".join(lines[start:i + 1])
-            i += 1
-            code = []
-            while i < len(lines) and lines[i].strip() and not lines[i].lstrip().startswith("/*"):
-                code.append(lines[i])
-                i += 1
-            if code and start > 0:
-                blocks.append(Declaration(comment, "\n".join(code)))
-        else:
-            i += 1
+    for paragraph in re.split(r"\n\s*\n", text)[1:]:
+        lines = paragraph.strip("\n").splitlines()
+        comment: list[str] = []
+        if lines and lines[0].lstrip().startswith("/*"):
+            end = next(i for i, line in enumerate(lines) if "*/" in line)
+            comment, lines = lines[:end + 1], lines[end + 1:]
+        code = [line for line in lines if not re.match(r"#(ifn?def|endif|define \w+_H$)|extern \"C\"|}$", line.strip())]
+        if code or comment:
+            blocks.append(Declaration("\n".join(comment), "\n".join(code)))
     return blocks
 
 
 def _render_block(block: Declaration) -> list[str]:
-    return ["```c", block.comment, block.code, "```", ""]
+    return ["```c", *(part for part in (block.comment, block.code) if part), "```", ""]
 
 
 def quaternion_header() -> str:

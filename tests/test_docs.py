@@ -54,14 +54,40 @@ def test_readme_has_links_to_check():
     assert any(link.endswith(".png") for link in links)
 
 
-def test_readme_relative_links_point_to_files():
+def _missing_targets(path: Path) -> list[str]:
     missing = []
-    for target in relative_links(README.read_text(encoding="utf-8")):
+    for target in relative_links(path.read_text(encoding="utf-8")):
         file_part = unquote(target.split("#", 1)[0].split("?", 1)[0])
-        resolved = (README.parent / file_part).resolve()
+        resolved = (path.parent / file_part).resolve()
         if not resolved.is_relative_to(ROOT) or not resolved.exists():
             missing.append(target)
+    return missing
+
+
+def test_readme_relative_links_point_to_files():
+    missing = _missing_targets(README)
     assert not missing, f"README.md links to files that are not in the repository: {missing}"
+
+
+MARKDOWN_PAGES = [p for p in user_documents() if p.suffix == ".md"] + [ROOT / "CHANGELOG.md", ROOT / "ARCHITECTURE.md"]
+
+
+@pytest.mark.parametrize("path", MARKDOWN_PAGES, ids=lambda p: str(p.relative_to(ROOT)))
+def test_relative_links_of_every_page_point_to_files(path):
+    """As GitHub resolves them, from the page's folder (the site build checks its own links)."""
+    missing = _missing_targets(path)
+    assert not missing, f"{path.relative_to(ROOT)} links to files that are not in the repository: {missing}"
+
+
+def test_readme_reaches_the_key_pages_in_one_click():
+    links = {unquote(t.split("#", 1)[0]) for t in relative_links(README.read_text(encoding="utf-8"))}
+    assert {"docs/how-to/embed-c.md", "docs/reference/parameters.md", "docs/how-to/fmu.md"} <= links
+
+
+def test_link_checker_finds_a_dead_link(tmp_path):
+    page = tmp_path / "page.md"
+    page.write_text("[ok](page.md) [dead](nothing-here.md) ![img](../outside.png)")
+    assert _missing_targets(page) == ["nothing-here.md", "../outside.png"]
 
 
 def test_link_finder_sees_markdown_links_and_images():
