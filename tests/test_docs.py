@@ -84,10 +84,14 @@ def test_readme_reaches_the_key_pages_in_one_click():
     assert {"docs/how-to/embed-c.md", "docs/reference/parameters.md", "docs/how-to/fmu.md"} <= links
 
 
-def test_link_checker_finds_a_dead_link(tmp_path):
-    page = tmp_path / "page.md"
-    page.write_text("[ok](page.md) [dead](nothing-here.md) ![img](../outside.png)")
-    assert _missing_targets(page) == ["nothing-here.md", "../outside.png"]
+def test_link_checker_finds_a_dead_link():
+    page = ROOT / "build" / "docs-link-sample.md"
+    page.parent.mkdir(exist_ok=True)
+    page.write_text("[ok](docs-link-sample.md) [dead](nothing-here.md) ![img](../../outside.png)")
+    try:
+        assert _missing_targets(page) == ["nothing-here.md", "../../outside.png"]
+    finally:
+        page.unlink()
 
 
 def test_link_finder_sees_markdown_links_and_images():
