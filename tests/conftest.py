@@ -16,22 +16,17 @@ Helpers (configurations, closed forms, tolerances) are in ``helpers.py``.
 import os
 import shutil
 import tempfile
-from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
-def _session_cache() -> Path:
-    """The compile cache of this test run: one folder per xdist run id, else a fresh one."""
-    run = os.environ.get("PYTEST_XDIST_TESTRUNUID")
-    if run is None:
-        return Path(tempfile.mkdtemp(prefix="quadgen-test-cache-"))
-    path = Path(tempfile.gettempdir()) / f"quadgen-test-cache-{run}"
-    path.mkdir(exist_ok=True)
-    return path
-
-
-os.environ["QUADGEN_CACHE"] = str(_session_cache())
+# The process that runs the session (pytest's, or pytest-xdist's controller) makes the run's
+# compile cache; the workers it starts inherit QUADGEN_CACHE through their environment.  A
+# worker, or a pytest that a test runs inside one, uses the cache it inherited and never removes it.
+if "PYTEST_XDIST_WORKER" in os.environ and "QUADGEN_CACHE" in os.environ:
+    _OWN_CACHE = None
+else:
+    _OWN_CACHE = os.environ["QUADGEN_CACHE"] = tempfile.mkdtemp(prefix="quadgen-test-cache-")
 
 import pytest  # noqa: E402
 
@@ -39,9 +34,9 @@ from quadgen.model import build_model, load_parameters  # noqa: E402
 
 
 def pytest_sessionfinish(session, exitstatus):
-    """The controller (or a run without xdist) removes the run's compile cache."""
-    if not hasattr(session.config, "workerinput"):
-        shutil.rmtree(os.environ["QUADGEN_CACHE"], ignore_errors=True)
+    """The process that made the run's compile cache removes it."""
+    if _OWN_CACHE is not None:
+        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -1,5 +1,5 @@
 """quadgen models in other tools: python-control systems, MATLAB .mat and .npz files, the
-README's examples of them."""
+the how-to guide's examples of them (docs/how-to/matlab-python-control.md)."""
 
 import re
 import sys
@@ -19,7 +19,7 @@ from quadgen.sims.lqr_hover import design
 from quadgen.sims.study_configs import LqrConfig
 
 EPS = np.finfo(float).eps
-README = Path(__file__).resolve().parents[1] / "README.md"
+HOW_TO = Path(__file__).resolve().parents[1] / "docs" / "how-to" / "matlab-python-control.md"
 
 
 @pytest.fixture(scope="module")
@@ -152,30 +152,33 @@ def test_npz_file_carries_names_and_units(tmp_path, voltage_lin):
     np.testing.assert_array_equal(saved["Bd"], lin.Bd)
 
 
-def _readme_section() -> str:
-    text = README.read_text()
-    return re.search(r"## Using quadgen models in other tools\n(.*?)\n## ", text, re.S).group(1)
+def _how_to_page() -> str:
+    return HOW_TO.read_text()
 
 
-def test_readme_interop_section_sits_before_parameter_files():
-    text = README.read_text()
-    assert text.index("## Using quadgen models in other tools") < text.index("## Parameter files")
-    section = _readme_section()
-    for needle in ("to_control", "StateName", "step_p", "jacobian_params", "FMU", "quadrotor_step_p", "tunable"):
-        assert needle in section
+def test_interop_how_to_covers_every_tool():
+    """The how-to names the python-control, MATLAB and CasADi entry points, and the docs site
+    has the FMU how-to beside it."""
+    text = _how_to_page()
+    for needle in ("to_control", "StateName", "step_p", "jacobian_params", "quadrotor_step_p"):
+        assert needle in text, needle
+    assert "tunable" in (HOW_TO.parent / "fmu.md").read_text()
 
 
-def test_readme_casadi_example_runs(tmp_path, monkeypatch, paper_params):
-    """The section's Python blocks run against a fresh build, in order, and the step_p example
-    gives what a model regenerated with the changed mass gives (to rounding of one RK4 step)."""
+def test_how_to_casadi_example_runs(tmp_path, monkeypatch, paper_params):
+    """The page's CasADi Python block runs against a fresh build, and its step_p example gives
+    what a model regenerated with the changed mass gives (to rounding of one RK4 step)."""
     from quadgen.codegen.functions import build_functions
     from quadgen.model import build_model
 
     assert main(["build", "--out", str(tmp_path / "generated")]) == 0
     monkeypatch.chdir(tmp_path)
     namespace: dict = {}
-    for block in re.findall(r"```python\n(.*?)```", _readme_section(), re.S):
-        exec(compile(block, "README.md", "exec"), namespace)  # noqa: S102 - the project's own docs
+    casadi_section = _how_to_page().split("## CasADi", 1)[1]
+    blocks = re.findall(r"```python\n(.*?)```", casadi_section, re.S)
+    assert blocks
+    for block in blocks:
+        exec(compile(block, str(HOW_TO), "exec"), namespace)  # noqa: S102 - the project's own docs
     heavier = build_functions(build_model(paper_params.replace(m=0.7)))
     want = np.array(heavier.step(namespace["x"], namespace["u"], namespace["dt"])).ravel()
     got = np.array(namespace["x_next"]).ravel()
@@ -186,4 +189,4 @@ def test_readme_casadi_example_runs(tmp_path, monkeypatch, paper_params):
                                                                         namespace["dt"])).ravel()
     z_dot = heavier.model.state_index("z_dot")
     assert abs(got[z_dot] - nominal[z_dot]) > 0.01  # the mass reached the step: 0.048 against 0.095 m/s
-    assert f"{got[z_dot]:.4f} m/s" in _readme_section()  # the value the example's comment states
+    assert f"{got[z_dot]:.4f} m/s" in _how_to_page()  # the value the example's comment states

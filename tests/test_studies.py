@@ -336,7 +336,7 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     path = "aero" if config == "aero" else _params_file(tmp_path, config)
     out = tmp_path / "figures"
     assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json", "--no-figures",
-                 "--time", "1", "--duration", "2", "--samples", "16", "--mc-duration", "2",
+                 "--time", "1", "--duration", "2", "--horizon", "5", "--samples", "16", "--mc-duration", "2",
                  "--max-speed", "3", "--speed-step", "1.5"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert sorted(data) == ["flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
