@@ -35,6 +35,18 @@ COVERING_CONFIGURATIONS = [
 ]
 
 
+# The single configuration of the fast lane for the sweeps that build and compile C or run studies.
+REPRESENTATIVE_CONFIGURATION = [COVERING_CONFIGURATIONS[0]]
+
+
+def first_fast(values, ids=None):
+    """``values`` as pytest params, all but the first marked slow: a list of chosen cases of which
+    the fast lane runs one.  A tuple is the values of several argument names."""
+    return [pytest.param(*(v if isinstance(v, tuple) else (v,)), id=None if ids is None else ids(v),
+                         marks=[] if k == 0 else [pytest.mark.slow])
+            for k, v in enumerate(values)]
+
+
 def config_id(c: dict) -> str:
     return f"{c['rotation']}-{c['inputs']}-{c['frame']}" + ("-L" if c["inductance"] else "")
 

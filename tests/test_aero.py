@@ -10,6 +10,8 @@ import math
 import numpy as np
 import pytest
 
+from helpers import first_fast
+
 from quadgen.codegen.functions import build_functions
 from quadgen.model import build_model
 from quadgen.model.errors import ParameterError
@@ -141,7 +143,7 @@ def test_aero_model_has_every_coefficient_and_the_wind_as_parameters(base):
 HOVER_W = 284.9  # [rad/s], about the hover speed; the hand values below hold at any speed
 
 
-@pytest.mark.parametrize("airspeed", [0.5, 3.0, 12.0])
+@pytest.mark.parametrize("airspeed", first_fast([0.5, 3.0, 12.0]))
 def test_each_term_against_a_hand_derivation(base, airspeed):
     """Level attitude, no rates, equal rotor speeds W: each term alone, by hand.
 

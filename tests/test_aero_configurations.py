@@ -108,11 +108,12 @@ def test_the_configurations_are_every_allowed_one():
     assert tuple(params[k] for k in WIND_KEYS) == WIND
 
 
-@pytest.mark.parametrize("config", sweep(CONFIGS))
+@pytest.mark.parametrize("config", sweep(CONFIGS, covering=[]))
 def test_aero_configuration_builds_verifies_and_simulates(config, tmp_path):
     check_configuration(config, tmp_path / "generated")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rotation", ["exact", "quaternion"])
 def test_float_c_with_aero_is_within_the_float_bound(rotation, tmp_path):
     """The float build with every aerodynamic term and a wind: its dynamics and step are within

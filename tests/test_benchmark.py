@@ -1,12 +1,14 @@
 """The benchmark runs end to end on a short loop (its timings are not asserted: they are
 measurements, not tests) and its hand-written baseline integrates the same equations."""
 
+import pytest
 import re
 
 from quadgen.model import load_parameters
 from quadgen.sims.benchmark import _stack_chain, run_benchmark
 
 
+@pytest.mark.slow
 def test_benchmark_runs_and_baseline_matches(capsys):
     report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50))
     table = report.table()

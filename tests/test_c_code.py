@@ -17,8 +17,8 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import (C_CONFIGS, DOUBLE_RTOL, FLOAT_EPS, FLOAT_RTOL, aero_values, c_config_id, entry_scale,
-                     sweep)
+from helpers import (C_CONFIGS, DOUBLE_RTOL, FLOAT_EPS, FLOAT_RTOL, REPRESENTATIVE_CONFIGURATION, aero_values,
+                     c_config_id, entry_scale, first_fast, sweep)
 from quadgen.codegen.build import VERIFY_POINTS, build, random_operating_points
 from quadgen.codegen.c_code import parametric_functions
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, NonFiniteState
@@ -64,7 +64,8 @@ def test_build_is_byte_identical(tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", [C_CONFIGS[0], C_CONFIGS[-1], C_CONFIGS[5], C_CONFIGS[10], AERO_CONFIG], ids=c_config_id)
+@pytest.mark.parametrize("config", first_fast([C_CONFIGS[0], C_CONFIGS[-1], C_CONFIGS[5], C_CONFIGS[10], AERO_CONFIG],
+                                              c_config_id))
 def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     result, _ = built(**config)
     assert shutil.which(compiler), f"{compiler} is required (.ci/run installs it)"
@@ -109,7 +110,7 @@ def _parametric_references(fns):
     return dynamics, step, jacobian
 
 
-@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id, covering=REPRESENTATIVE_CONFIGURATION))
 def test_c_matches_casadi_at_random_points(built, config):
     result, c = built(**config)
     fns = result.functions
@@ -183,7 +184,8 @@ def _compile_program(result, program: Path, tmp_path: Path, compiler="gcc", extr
     return exe
 
 
-@pytest.mark.parametrize("config", [C_CONFIGS[2], C_CONFIGS[3], C_CONFIGS[-2], C_CONFIGS[-3], C_CONFIGS[9]], ids=c_config_id)
+@pytest.mark.parametrize("config", first_fast([C_CONFIGS[2], C_CONFIGS[3], C_CONFIGS[-2], C_CONFIGS[-3], C_CONFIGS[9]],
+                                              c_config_id))
 def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
     result, _ = built(**config)
     exe = _compile_program(result, C_TESTS / "hover_check.c", tmp_path)
@@ -198,7 +200,8 @@ def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", [C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[-1], C_CONFIGS[12], AERO_CONFIG], ids=c_config_id)
+@pytest.mark.parametrize("config", first_fast([C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[-1], C_CONFIGS[12], AERO_CONFIG],
+                                              c_config_id))
 def test_sanitizers(built, compiler, config, tmp_path):
     result, _ = built(**config)
     exe = _compile_program(result, C_TESTS / "sanitize_harness.c", tmp_path, compiler,
@@ -228,7 +231,7 @@ def _function(text: str, signature: str) -> str:
 READ_CONFIGS = [C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[12], C_CONFIGS[-1], C_CONFIGS[-5]]
 
 
-@pytest.mark.parametrize("config", READ_CONFIGS, ids=c_config_id)
+@pytest.mark.parametrize("config", first_fast(READ_CONFIGS, c_config_id))
 def test_generated_c_reads_as_reviewed_code(built, config):
     """STYLE.md, "Generated C that a reviewer accepts": named parameters, single-assignment
     temporaries, layout macros at every access, braces on every body, a sparse Jacobian."""
@@ -321,7 +324,7 @@ def _motor_pole(p, omega):
 RK4_REAL_AXIS = 2.785293563405282  # |R(z)| = 1 on the negative real axis (test_rk4_stability_limit)
 
 
-@pytest.mark.parametrize("substeps", [1, 3])
+@pytest.mark.parametrize("substeps", first_fast([1, 3]))
 def test_max_stable_dt_macro_is_the_motor_pole_limit_per_call(built, tmp_path, substeps):
     result, _ = built(inputs="voltage", inductance=False, substeps=substeps)
     p = result.functions.model.params
@@ -351,7 +354,7 @@ def test_speed_mode_header_has_no_step_limit(built, tmp_path):
     assert "no RK4 step limit at the hover trim" in (result.out_dir / "quadrotor.h").read_text()
 
 
-@pytest.mark.parametrize("real", ["double", "float"])
+@pytest.mark.parametrize("real", first_fast(["double", "float"]))
 def test_actuator_limit_macros(built, tmp_path, real):
     result, _ = built(inputs="voltage", inductance=False, real=real)
     p = result.functions.model.params
@@ -428,7 +431,7 @@ def test_voltage_inductance_at_1_ms_diverges_and_stops(built):
     assert np.max(np.abs(calm - result.trim.x)) < 1e-6
 
 
-@pytest.mark.parametrize("real", ["double", "float"])
+@pytest.mark.parametrize("real", first_fast(["double", "float"]))
 def test_step_on_nan_input_is_nonfinite(built, real):
     result, c = built(rotation="exact", inputs="speed", frame="x", real=real)
     u = result.trim.u.copy()
@@ -530,7 +533,7 @@ def test_default_preset_builds_without_warnings(tmp_path):
         build(load_parameters(), tmp_path / "g", verify=False)
 
 
-@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id, covering=REPRESENTATIVE_CONFIGURATION))
 def test_c_state_error_equals_casadi(built, config):
     """P_state_error is emitted from state_error_function: equal bit for bit in double, within the
     float bound in float; x - x_ref exactly in the Euler forms; zero at x = x_ref."""

@@ -15,8 +15,8 @@ tests/test_runtime_parameters.py (CasADi folds the constants there and re-associ
 import numpy as np
 import pytest
 
-from helpers import (ALL_CONFIGURATIONS, C_CONFIGS, CHANGES, DT, EPS, FLOAT_RTOL, assert_equal_to_rounding,
-                     c_config_id, config_id, random_point, sweep, term_scale)
+from helpers import (ALL_CONFIGURATIONS, C_CONFIGS, CHANGES, DT, EPS, FLOAT_RTOL, REPRESENTATIVE_CONFIGURATION,
+                     assert_equal_to_rounding, c_config_id, random_point, sweep, term_scale)
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions, check_parameter_vector
 from quadgen.codegen.linearize import linearize
@@ -32,7 +32,7 @@ def _changed(paper_params, config):
     return other, other.default_parameters, base
 
 
-@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id, covering=REPRESENTATIVE_CONFIGURATION))
 def test_p_forms_at_the_default_equal_the_built_in_forms_bit_for_bit(compiled, config):
     fns, c = compiled(**config)
     p = c.params_default
@@ -49,7 +49,7 @@ def test_p_forms_at_the_default_equal_the_built_in_forms_bit_for_bit(compiled, c
     np.testing.assert_array_equal(c.simulate_p(x, useq, 1e-5, p), c.simulate(x, useq, 1e-5))
 
 
-@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id, covering=REPRESENTATIVE_CONFIGURATION))
 def test_p_forms_with_changed_parameters(paper_params, compiled, config):
     """Equal to CasADi's p-forms at those parameters (bit for bit in double), and to a model
     regenerated from a file with those values to rounding."""
@@ -88,7 +88,7 @@ def test_p_forms_with_changed_parameters(paper_params, compiled, config):
             assert np.all(np.abs(J - J_ca) * np.abs(pc) <= FLOAT_RTOL * scale[:, None])
 
 
-@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION))
 def test_jacobian_params_against_central_differences(compiled, config):
     """Central differences of the C's dynamics_p, with the error bound of
     tests/test_runtime_parameters.py (truncation 4 eps^(2/3) S plus rounding n eps^(2/3) S)."""

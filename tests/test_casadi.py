@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 import sympy as sp
 
-from helpers import ALL_CONFIGURATIONS, config_id, random_point
+from helpers import ALL_CONFIGURATIONS, config_id, random_point, sweep
 from quadgen.codegen.functions import FUNCTION_NAMES, load_function
 from quadgen.codegen.sympy_to_casadi import UnsupportedExpression, to_casadi
 from quadgen.codegen.trim import solve_hover
@@ -13,7 +13,7 @@ from quadgen.model.signals import SignalKind
 EPS = np.finfo(float).eps
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_casadi_equals_sympy_at_random_points(model_factory, functions_factory, config):
     model, fns = model_factory(**config), functions_factory(**config)
     values = {k: sp.Float(v) for k, v in model.parameter_values.items()}
@@ -47,7 +47,7 @@ def test_shared_subexpressions_stay_shared():
     assert fn.n_instructions() < 10  # sin once, cube once, then + and *
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_jacobian_against_central_differences(model_factory, functions_factory, config):
     model, fns = model_factory(**config), functions_factory(**config)
     x, u = random_point(model, np.random.default_rng(11))

@@ -249,6 +249,7 @@ def test_a_flip_beyond_the_rotors_names_the_shortest_flip_time():
     assert result.manoeuvres[0].max_rotor_speed <= result.manoeuvres[0].omega_max
 
 
+@pytest.mark.slow
 def test_cli_flip_writes_its_figures(tmp_path, capsys):
     assert main(["simulate", "flip", "--out", str(tmp_path), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)

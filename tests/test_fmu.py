@@ -65,6 +65,7 @@ def vrs(md) -> dict:
 
 
 # --- the archive ------------------------------------------------------------------------------------
+@pytest.mark.slow
 def test_validate_fmu_reports_no_problems(paper_fmu, voltage_fmu, tmp_path):
     no_hover = tmp_path / "heavy.fmu"
     r = export_fmu(load_parameters().replace(m=2.0, inputs="voltage"), no_hover)
@@ -78,6 +79,7 @@ def test_validate_fmu_reports_no_problems(paper_fmu, voltage_fmu, tmp_path):
         assert (md.modelExchange is not None, md.coSimulation is not None) == (kind == "me", kind == "cs")
 
 
+@pytest.mark.slow
 def test_archive_layout_and_bytes_repeat(paper_fmu, tmp_path):
     again = export_fmu(load_parameters(), tmp_path / "again.fmu").path
     assert again.read_bytes() == paper_fmu.read_bytes()
@@ -93,6 +95,7 @@ def test_archive_layout_and_bytes_repeat(paper_fmu, tmp_path):
     assert other.guid != fmpy.read_model_description(str(paper_fmu)).guid
 
 
+@pytest.mark.slow
 def test_sources_compile_elsewhere(paper_fmu, tmp_path):
     """sources/ alone is enough: the binary rebuilt from it with plain flags runs the same model."""
     build = tmp_path / "build"
@@ -241,6 +244,7 @@ def test_co_simulation_equals_the_c_bit_for_bit(paper_fmu, tmp_path):
     assert abs(got[-1, 4] - z16_of_the_paper(params)) < 1e-6  # RK4 on a quadratic: exact to rounding
 
 
+@pytest.mark.slow
 def test_quaternion_form_fmu_validates_and_co_simulates_as_its_c(tmp_path):
     """The quaternion form: q's entries are pure numbers (unit "1", base units all 0; their
     derivatives 1/s), FMPy's checker finds no problem, and 1 ms Co-Simulation steps of a roll
@@ -281,6 +285,7 @@ def test_quaternion_form_fmu_validates_and_co_simulates_as_its_c(tmp_path):
     assert all(outputs[n] == ["qw", "qx", "qy", "qz"] for n in EULER_OUTPUTS)
 
 
+@pytest.mark.slow
 def test_quaternion_fmu_without_a_hover_trim_starts_level(tmp_path):
     """A vehicle too heavy to hover has no trim to start from: the FMU then starts at rest,
     level, at the origin, which in the quaternion form is q = (1, 0, 0, 0) (not q = 0, a
@@ -335,6 +340,7 @@ def test_co_simulation_substeps_inside_the_stable_step(voltage_fmu, tmp_path):
     assert "i_1" in v  # the inductance currents are states of this FMU
 
 
+@pytest.mark.slow
 def test_another_mass_from_a_parameter_file(paper_fmu, tmp_path):
     """Parameters are built into the C: another mass is another FMU, equal to that model's C."""
     text = preset_path().read_text()

@@ -55,6 +55,7 @@ def test_a_file_without_aero_takes_the_aero_preset_coefficients(paper_params):
     assert params["m"] == paper_params["m"]
 
 
+@pytest.mark.slow
 def test_cli_forward(tmp_path, capsys):
     assert main(["simulate", "forward", "--max-speed", "4", "--speed-step", "2", "--out", str(tmp_path)]) == 0
     out = capsys.readouterr().out

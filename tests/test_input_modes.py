@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, config_id, sweep
 from quadgen.model.errors import ParameterError
 from quadgen.model.input_modes import INPUT_MODES, SpeedMode, VoltageMode, WrenchMode
 from quadgen.model.motor import steady_speed
@@ -35,7 +35,7 @@ DOCUMENTED_QUATERNION_STATES = {
 }
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_every_signal_has_kind_unit_axis_and_rotor(model_factory, config):
     model = model_factory(**config)
     for s in (*model.states, *model.inputs):
@@ -71,7 +71,7 @@ def test_lookups_by_kind_find_exactly_one_or_say_why(model_factory):
         Signal("w", "m", "bad", SignalKind.POSITION, axis="w")
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_thrust_to_input_and_steady_states_hold_that_thrust(functions_factory, config):
     """At level attitude, with the mode's states in steady state at Omega = sqrt(T / 4b), the
     inputs for a total thrust T give z'' = T/m - g (eq. 11), no angular acceleration, and no

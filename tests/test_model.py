@@ -7,7 +7,7 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from helpers import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, config_id, first_fast, sweep
 from quadgen.model.signals import SignalKind
 
 RNG_SEED = 20261213
@@ -70,7 +70,7 @@ def test_paper_form_equals_hand_derivation(model_factory):
         assert sp.expand(got - want) == 0, (m.state_names[k], got, want)
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_hover_is_an_equilibrium(model_factory, config):
     model = model_factory(**config)
     x, u = _hover_point(model)
@@ -139,7 +139,7 @@ def _jacobian_at(model, point):
     return np.array(jac.xreplace(values), dtype=float)
 
 
-@pytest.mark.parametrize("inputs", ["wrench", "speed", "voltage", "speed_command"])
+@pytest.mark.parametrize("inputs", first_fast(["wrench", "speed", "voltage", "speed_command"]))
 def test_exact_and_paper_forms_agree_at_hover_and_differ_away(model_factory, inputs):
     paper = model_factory(rotation="paper", inputs=inputs, frame="plus")
     exact = model_factory(rotation="exact", inputs=inputs, frame="plus")

@@ -19,6 +19,8 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
+
+from helpers import first_fast
 import sympy as sp
 from scipy.spatial.transform import Rotation
 
@@ -136,7 +138,8 @@ def compare_forms(paper_params, inputs, frame, inductance, n, dt, steps, seed):
     return float(np.max(np.abs(xq1 - xe1) / tol)), float(np.max(np.abs(xq1 - xe1))), worst_theta
 
 
-@pytest.mark.parametrize(("dt", "steps"), [(1e-3, 1), (1e-3, 1000)], ids=["one-step", "one-second"])
+@pytest.mark.parametrize(("dt", "steps"), [pytest.param(1e-3, 1, id="one-step"),
+                                           pytest.param(1e-3, 1000, id="one-second", marks=pytest.mark.slow)])
 def test_quaternion_form_equals_exact_form_at_1000_random_states(paper_params, dt, steps):
     ratio, err, worst_theta = compare_forms(paper_params, "speed", "plus", False, 1000, dt, steps, seed=11)
     assert worst_theta < 1.3, f"the exact runs came within {math.pi / 2 - worst_theta:.2f} rad of theta = pi/2"
@@ -144,7 +147,9 @@ def test_quaternion_form_equals_exact_form_at_1000_random_states(paper_params, d
 
 
 @pytest.mark.parametrize("frame", ["plus", "x"])
-@pytest.mark.parametrize(("inputs", "inductance"), MODES, ids=[m + ("-L" if L else "") for m, L in MODES])
+@pytest.mark.parametrize(("inputs", "inductance"), [pytest.param(m, L, id=m + ("-L" if L else ""),
+                                                                 marks=[pytest.mark.slow] if k else [])
+                                                    for k, (m, L) in enumerate(MODES)])
 def test_every_input_mode_and_frame_agree_with_the_exact_form(paper_params, inputs, inductance, frame):
     """100 steps at 50 random points; with the inductance 0.1 ms steps (RK4 is stable only for
     dt < 2.78 L/R = 0.74 ms), else 1 ms."""
@@ -415,7 +420,7 @@ def _unit_points(model, trim, n, rng):
     return xs, us
 
 
-@pytest.mark.parametrize("config", C_CONFIGS, ids=lambda c: f"{c['inputs']}-{c['frame']}-{c['real']}")
+@pytest.mark.parametrize("config", first_fast(C_CONFIGS, lambda c: f"{c['inputs']}-{c['frame']}-{c['real']}"))
 def test_c_equals_casadi(paper_params, tmp_path_factory, config):
     """Double: P_dynamics, P_step (with its renormalisation) and P_euler bit-identical to the
     parametric CasADi graphs at the file's p (the C is emitted from them).  Float: within the
@@ -480,7 +485,7 @@ def test_c_header_carries_the_error_model(paper_params, tmp_path_factory):
     np.testing.assert_array_equal(A, result.linear.A)
 
 
-@pytest.mark.parametrize("compiler", ["gcc", "clang"])
+@pytest.mark.parametrize("compiler", first_fast(["gcc", "clang"]))
 def test_c_sanitizers(paper_params, tmp_path_factory, tmp_path, compiler):
     """The sanitizer harness of tests/test_c_code.py on the quaternion form's C."""
     import subprocess

@@ -14,8 +14,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import (ALL_CONFIGURATIONS, CHANGES, DT, EPS, assert_equal_to_rounding, config_id, random_point,
-                     term_scale)
+from helpers import (ALL_CONFIGURATIONS, CHANGES, DT, EPS, assert_equal_to_rounding, config_id, random_point, sweep, term_scale)
 from quadgen.codegen.functions import FUNCTION_NAMES, build_functions, check_parameter_vector, load_function
 from quadgen.model import build_model
 from quadgen.model.errors import QuadgenError
@@ -33,7 +32,7 @@ def assert_p_forms_equal(fns, p, reference, x, u):
                              term_scale(fns.step_p, "x_next", x, u, p, dt=DT))
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_p_forms_at_the_default_parameters_equal_the_constant_forms(functions_factory, config):
     """Not bit for bit: with the parameters as constants CasADi folds and re-associates them when
     it builds the graph ((x*3)*7 becomes 21*x), while with p symbolic the order of SymPy's
@@ -45,7 +44,7 @@ def test_p_forms_at_the_default_parameters_equal_the_constant_forms(functions_fa
         assert_p_forms_equal(fns, p, fns, *random_point(fns.model, rng))
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_p_forms_with_changed_parameters_equal_a_regenerated_model(paper_params, functions_factory, config):
     fns = functions_factory(**config)
     changes = dict(CHANGES[config["inputs"]], **({"L": 3e-4} if config["inductance"] else {}))
@@ -70,7 +69,7 @@ def test_heavier_vehicle_falls_by_the_closed_form(functions_factory):
     assert zdd + g == pytest.approx((zdd_1 + g) / 2, rel=16 * EPS)
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_jacobian_params_against_central_differences(functions_factory, config):
     """Central differences in p_k with h_k = eps^(1/3) |p_k| err by h^2/6 f''' (truncation) plus
     2 n eps S / (2 h) (rounding of the two evaluations of f, S the term scale).  Scaled by

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from quadgen.model import load_parameters
-from helpers import ALL_CONFIGURATIONS, assert_png, config_id, sweep, z16_of_the_paper
+from helpers import (ALL_CONFIGURATIONS, REPRESENTATIVE_CONFIGURATION, assert_png, config_id, first_fast, sweep,
+                     z16_of_the_paper)
 
 from quadgen.codegen.trim import steady_speed
 from quadgen.sims import lqr_hover, motor_step, paper_studies, tilt
@@ -71,6 +72,7 @@ def test_motor_lag_costs_little_altitude_when_feasible(paper_result, paper_param
         assert abs(float(s.motor.requested.state("z")[-1]) - s.z_end) < bound
 
 
+@pytest.mark.slow
 def test_paper_figures_and_short_horizon(paper_result, paper_params, tmp_path):
     for s in paper_result.studies:
         assert len(s.figures) == 2
@@ -82,6 +84,7 @@ def test_paper_figures_and_short_horizon(paper_result, paper_params, tmp_path):
     paper_studies.plot(short, tmp_path)
 
 
+@pytest.mark.slow
 def test_simulate_paper_cli_json(tmp_path, capsys):
     assert main(["simulate", "paper", "--json", "--out", str(tmp_path)]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -97,6 +100,7 @@ def test_simulate_paper_cli_json(tmp_path, capsys):
     assert [s["feasible"] for s in data["studies"]] == [True, False, False, True]
 
 
+@pytest.mark.slow
 def test_simulate_paper_cli_table(tmp_path, capsys):
     assert main(["simulate", "paper", "--out", str(tmp_path), "--no-motor"]) == 0
     out = capsys.readouterr().out
@@ -104,7 +108,7 @@ def test_simulate_paper_cli_table(tmp_path, capsys):
 
 
 # --- tilt ----------------------------------------------------------------------------------------
-@pytest.mark.parametrize("roll,pitch", [(0.0, 10.0), (-12.0, 0.0), (8.0, 6.0)])
+@pytest.mark.parametrize("roll,pitch", first_fast([(0.0, 10.0), (-12.0, 0.0), (8.0, 6.0)]))
 def test_tilt_hold_matches_g_tan_theta(paper_params, roll, pitch, tmp_path):
     result = tilt.run(tilt.TiltConfig(paper_params, roll_deg=roll, pitch_deg=pitch, hold_time=3.0))
     g = paper_params["g"]
@@ -168,6 +172,7 @@ def test_pitch_manoeuvre_against_quadrature_of_the_designed_attitude(paper_param
     assert paper_run["manoeuvre_attitude_deg"][1] == pytest.approx(10.0, abs=1e-6)
 
 
+@pytest.mark.slow
 def test_simulate_tilt_cli(tmp_path, capsys):
     assert main(["simulate", "tilt", "--pitch", "5", "--time", "2", "--json", "--out", str(tmp_path)]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -222,6 +227,7 @@ def test_lqr_recovers_and_respects_limits(paper_params, tmp_path):
     assert_png(lqr_hover.plot(result, tmp_path)[0])
 
 
+@pytest.mark.slow
 def test_lqr_in_the_quaternion_form_is_the_exact_forms_design_and_recovers(paper_params):
     """At a yaw-0 hover the tangent-space error state (position, velocity, delta, omega) is the
     Euler state to first order (delta = (phi, theta, psi), omega = the Euler rates), so A, B and
@@ -241,6 +247,7 @@ def test_lqr_in_the_quaternion_form_is_the_exact_forms_design_and_recovers(paper
         np.testing.assert_allclose(q_run.euler[0], e_run.euler[0], atol=1e-15)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("rotation", ["exact", "quaternion"])
 def test_lqr_in_steady_flight_on_the_aero_preset_recovers(rotation):
     """The issue's check: the flight trim at 10 m/s on the aero preset is tilted, and its
@@ -287,6 +294,7 @@ def test_lqr_matches_a_python_control_design(paper_params):
     np.testing.assert_allclose(K, K_ref, rtol=1e-6, atol=1e-8 * np.max(np.abs(K_ref)))
 
 
+@pytest.mark.slow
 def test_simulate_motor_and_lqr_cli(tmp_path, capsys):
     assert main(["simulate", "motor", "--json", "--out", str(tmp_path), "--step", "0.2"]) == 0
     data = json.loads(capsys.readouterr().out)
@@ -325,7 +333,8 @@ def _params_file(tmp_path, config):
     return path
 
 
-@pytest.mark.parametrize("config", [*sweep(ALL_CONFIGURATIONS), "aero"],
+@pytest.mark.parametrize("config", [*sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION),
+                                    pytest.param("aero", marks=pytest.mark.slow)],
                          ids=lambda c: c if c == "aero" else config_id(c))
 def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     """Every study runs and reports in every configuration, and on the aero preset (short

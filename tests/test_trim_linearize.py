@@ -9,14 +9,14 @@ import scipy.io
 import scipy.linalg
 import scipy.signal
 
-from helpers import ALL_CONFIGURATIONS, config_id
+from helpers import ALL_CONFIGURATIONS, config_id, sweep
 from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, limit_violation, solve_hover, solve_trim
 from quadgen.model.parameters import preset_path
 from quadgen.sims.cli import main
 
 
-@pytest.mark.parametrize("config", ALL_CONFIGURATIONS, ids=config_id)
+@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_trim_residual_every_configuration(functions_factory, config):
     fns = functions_factory(**config)
     trim = solve_hover(fns, position=(1.0, -2.0, 3.0), yaw=0.7)
@@ -35,7 +35,7 @@ def test_trim_residual_every_configuration(functions_factory, config):
         assert r.thrust == pytest.approx(p["m"] * p["g"] / 4, rel=1e-12)
 
 
-@pytest.mark.parametrize("config", [c for c in ALL_CONFIGURATIONS if c["rotation"] == "exact"], ids=config_id)
+@pytest.mark.parametrize("config", sweep([c for c in ALL_CONFIGURATIONS if c["rotation"] == "exact"]))
 def test_trim_converges_from_a_perturbed_guess(functions_factory, config):
     fns = functions_factory(**config)
     exact = solve_hover(fns)
@@ -173,7 +173,7 @@ def test_voltage_mode_jacobians_against_hand_derivation(functions_factory, paper
     np.testing.assert_allclose(got, np.repeat(want, 4), rtol=1e-9)
 
 
-@pytest.mark.parametrize("config", [c for c in ALL_CONFIGURATIONS if c["rotation"] == "paper"], ids=config_id)
+@pytest.mark.parametrize("config", sweep([c for c in ALL_CONFIGURATIONS if c["rotation"] == "paper"]))
 def test_paper_and_exact_linearisations_agree_at_hover(functions_factory, config):
     other = dict(config, rotation="exact")
     a, b = functions_factory(**config), functions_factory(**other)
