@@ -80,11 +80,23 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
         "generator": "quadgen",
         "parameter_file": p.source,
         "parameter_sha256": p.sha256,
-        "configuration": {"rotation": p.options.rotation, "inputs": p.options.inputs, "frame": p.options.frame,
-                          "inductance": p.options.inductance},
+        "configuration": {
+            "rotation": p.options.rotation,
+            "inputs": p.options.inputs,
+            "frame": p.options.frame,
+            "inductance": p.options.inductance,
+        },
         "codegen": {"prefix": p.codegen.prefix, "substeps": p.codegen.substeps, "real": p.codegen.real},
-        "parameters": [{"key": f"{s.section}.{s.key}", "value": p[s.key], "unit": s.unit or "1",
-                        "description": s.description, "source": s.source} for s in NUMERIC_PARAMETERS],
+        "parameters": [
+            {
+                "key": f"{s.section}.{s.key}",
+                "value": p[s.key],
+                "unit": s.unit or "1",
+                "description": s.description,
+                "source": s.source,
+            }
+            for s in NUMERIC_PARAMETERS
+        ],
         "derived": [{"name": q.name, "value": q.value, "unit": q.unit, "formula": q.formula} for q in p.derived()],
         "states": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.states],
         # The error state e = x (-) x_ref of A, B and P_state_error: the states themselves in the Euler forms.
@@ -142,12 +154,19 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
     trim = solve_trim(functions)
     no_hover = limit_violation(params, trim)
     if no_hover is not None:
-        warnings.warn(f"{params.source}: no hover trim: {no_hover}; building the model and C without "
-                      "trim point and A, B", QuadgenWarning, stacklevel=2)
+        warnings.warn(
+            f"{params.source}: no hover trim: {no_hover}; building the model and C without trim point and A, B",
+            QuadgenWarning,
+            stacklevel=2,
+        )
     elif trim.thrust_to_weight < LOW_THRUST_TO_WEIGHT:
-        warnings.warn(f"{params.source}: thrust-to-weight at V_nom is {trim.thrust_to_weight:.3g}, below "
-                      f"{LOW_THRUST_TO_WEIGHT:g}: the thrust above hover left for control is only "
-                      f"{100 * (trim.thrust_to_weight - 1):.0f} % of the weight", QuadgenWarning, stacklevel=2)
+        warnings.warn(
+            f"{params.source}: thrust-to-weight at V_nom is {trim.thrust_to_weight:.3g}, below "
+            f"{LOW_THRUST_TO_WEIGHT:g}: the thrust above hover left for control is only "
+            f"{100 * (trim.thrust_to_weight - 1):.0f} % of the weight",
+            QuadgenWarning,
+            stacklevel=2,
+        )
     lin = linearize(functions, trim) if no_hover is None else None
     sources = generate_c(functions, None if lin is None else trim, lin, no_hover)
 
@@ -167,8 +186,14 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
             # The library is compiled under WARNING_FLAGS (with -O3, which only adds warnings), so
             # this compile is the strict check as well; it is content-addressed (c_runtime), so a
             # build of C that was verified before compiles nothing.
-            cmodel = CModel(source_path, params.codegen.prefix, params.codegen.real, functions.model.nx,
-                            functions.model.nu, n_error=len(error_states(functions.model)))
+            cmodel = CModel(
+                source_path,
+                params.codegen.prefix,
+                params.codegen.real,
+                functions.model.nx,
+                functions.model.nu,
+                n_error=len(error_states(functions.model)),
+            )
             points = verify_c(cmodel, functions, trim)
         else:
             compile_check(source_path)
@@ -217,20 +242,23 @@ def summary(result: BuildResult) -> str:
         f"  configuration: {p.options.text()}; C prefix {p.codegen.prefix}, {p.codegen.real}, {p.codegen.substeps} RK4 sub-step(s)",
     ]
     if no_hover is None:
-        eig = ", ".join(f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}"
-                        for e in np.unique(result.linear.eigenvalues))
+        eig = ", ".join(
+            f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}" for e in np.unique(result.linear.eigenvalues)
+        )
         lines += [
             f"  hover: rotor speed {t.rotors[0].speed:.6g} rad/s ({t.rotors[0].speed_rpm:.6g} rpm), "
-            f"{t.rotors[0].voltage:.4g} V per motor; inputs " + ", ".join(f"{n}={v:.6g}" for n, v in zip(t.input_names, t.u)),
+            f"{t.rotors[0].voltage:.4g} V per motor; inputs "
+            + ", ".join(f"{n}={v:.6g}" for n, v in zip(t.input_names, t.u)),
             f"  thrust-to-weight at V_nom {t.thrust_to_weight:.4g}; trim residual {t.residual:.2g}",
             f"  eigenvalues of A (distinct): {eig}; controllability rank {result.linear.controllability_rank}",
         ]
     else:
-        lines += [f"  no hover trim: {no_hover}; thrust-to-weight at V_nom {t.thrust_to_weight:.4g}",
-                  "  built without trim point and A, B; verified around the equilibrium beyond the limits"]
+        lines += [
+            f"  no hover trim: {no_hover}; thrust-to-weight at V_nom {t.thrust_to_weight:.4g}",
+            "  built without trim point and A, B; verified around the equilibrium beyond the limits",
+        ]
     lines += [
         f"  wrote {result.out_dir}: " + ", ".join(result.files),
-        f"  C compiled under {' '.join(WARNING_FLAGS)} and verified "
-        f"against CasADi at {result.verified_points} points",
+        f"  C compiled under {' '.join(WARNING_FLAGS)} and verified against CasADi at {result.verified_points} points",
     ]
     return "\n".join(lines)

@@ -27,10 +27,14 @@ from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
 from quadgen.model.rotors import rotor_layout
 from quadgen.model.signals import SignalKind
 
-ERROR_CODES = (("OK", 0, "success"), ("ERR_NULL", 1, "a required pointer argument is NULL"),
-               ("ERR_DT", 2, "dt is not a finite number > 0"), ("ERR_N_STEPS", 3, "n_steps < 0"),
-               ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"),
-               ("ERR_PARAMS", 5, "a runtime parameter set fails P_params_check"))
+ERROR_CODES = (
+    ("OK", 0, "success"),
+    ("ERR_NULL", 1, "a required pointer argument is NULL"),
+    ("ERR_DT", 2, "dt is not a finite number > 0"),
+    ("ERR_N_STEPS", 3, "n_steps < 0"),
+    ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"),
+    ("ERR_PARAMS", 5, "a runtime parameter set fails P_params_check"),
+)
 
 
 @dataclass(frozen=True)
@@ -49,7 +53,7 @@ def _macro(name: str) -> str:
 
 def _array(values, real: str, per_line: int = 4, indent: str = "    ") -> str:
     items = [c_literal(float(v), real) for v in np.ravel(values)]
-    rows = [", ".join(items[i:i + per_line]) for i in range(0, len(items), per_line)]
+    rows = [", ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
     return ",\n".join(indent + r for r in rows)
 
 
@@ -77,8 +81,9 @@ class ParametricFunctions:
 def parametric_functions(functions: ModelFunctions) -> ParametricFunctions:
     """The stages and the Jacobian with p symbolic (``input_stage_p``, ``state_stage_p``,
     ``jacobian_p`` of codegen/functions.py), which the C evaluates at the file's values."""
-    return ParametricFunctions(functions.input_stage_p, functions.state_stage_p, functions.jacobian_p,
-                               functions.default_parameters)
+    return ParametricFunctions(
+        functions.input_stage_p, functions.state_stage_p, functions.jacobian_p, functions.default_parameters
+    )
 
 
 def parameter_constant(prefix: str, name: str) -> str:
@@ -121,18 +126,25 @@ def _parameter_source(params, name: str) -> str:
 @lru_cache(maxsize=1)
 def _templates() -> jinja2.Environment:
     folder = resources.files("quadgen.codegen").joinpath("templates")
-    return jinja2.Environment(loader=jinja2.FileSystemLoader(str(folder)), undefined=jinja2.StrictUndefined,
-                              trim_blocks=True, lstrip_blocks=True, keep_trailing_newline=True,
-                              autoescape=False)
+    return jinja2.Environment(
+        loader=jinja2.FileSystemLoader(str(folder)),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
 
 
 def _layout(group: str, signals) -> list[dict]:
-    return [dict(group=group, macro=_macro(s.name), name=s.name, unit=s.unit, description=s.description)
-            for s in signals]
+    return [
+        dict(group=group, macro=_macro(s.name), name=s.name, unit=s.unit, description=s.description) for s in signals
+    ]
 
 
-def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearModel | None,
-               no_trim: str | None = None) -> CSources:
+def generate_c(
+    functions: ModelFunctions, trim: TrimResult | None, lin: LinearModel | None, no_trim: str | None = None
+) -> CSources:
     """Render ``P.h`` and ``P.c`` for the model, with trim point and A, B as constants.
 
     ``trim`` and ``lin`` are None for a vehicle that cannot hover; ``no_trim`` says why, and the
@@ -152,8 +164,9 @@ def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearMo
     states = [f"{M}_STATE_{_macro(s.name)}" for s in model.states]
     inputs = [f"{M}_INPUT_{_macro(s.name)}" for s in model.inputs]
     stage = [f"{M}_V_{_macro(s.name)}" for s in stage_signals]
-    p_arg = CParameters(tuple(parameter_constant(P, q.name) for q in model.parameters),
-                        tuple(q.name for q in model.parameters))
+    p_arg = CParameters(
+        tuple(parameter_constant(P, q.name) for q in model.parameters), tuple(q.name for q in model.parameters)
+    )
     x_arg = CArray("x", states.__getitem__)
     u_arg = CArray("u", inputs.__getitem__)
     v_in = CArray("v", stage.__getitem__)
@@ -163,50 +176,84 @@ def generate_c(functions: ModelFunctions, trim: TrimResult | None, lin: LinearMo
         unit = s.unit[:-2] + "/s^2" if s.unit.endswith("/s") else s.unit + "/s"
         return f"d({s.name})/dt [{unit}]"
 
-    input_body_outputs = [CArray("v", stage.__getitem__, "v: " + ", ".join(s.name for s in stage_signals),
-                                 lambda k: f"{stage_signals[k].name} [{stage_signals[k].unit}]")]
+    input_body_outputs = [
+        CArray(
+            "v",
+            stage.__getitem__,
+            "v: " + ", ".join(s.name for s in stage_signals),
+            lambda k: f"{stage_signals[k].name} [{stage_signals[k].unit}]",
+        )
+    ]
     state_body_outputs = [CArray("xdot", states.__getitem__, "xdot: the time derivative of each state", per_second)]
     input_body = emit_body(fp.input_stage, [u_arg, p_arg], input_body_outputs, real)
     state_body = emit_body(fp.state_stage, [x_arg, v_in, p_arg], state_body_outputs, real)
 
     def jacobian_output(name: str, k: int, cols: list[str], n_cols: str, wrt: str) -> CArray:
         rows_, cols_ = fp.jacobian.sparsity_out(k).get_triplet()
-        what = (f"{name} = d xdot / d {wrt}, row-major: zeroed, then its {len(rows_)} structural nonzeros")
+        what = f"{name} = d xdot / d {wrt}, row-major: zeroed, then its {len(rows_)} structural nonzeros"
         return CArray(name, lambda j: f"{states[rows_[j]]} * {n_cols} + {cols[cols_[j]]}", what)
 
     jac_outputs = [jacobian_output("A", 0, states, f"{M}_NX", "x"), jacobian_output("B", 1, inputs, f"{M}_NU", "u")]
     jac_body = emit_body(fp.jacobian, [x_arg, u_arg, p_arg], jac_outputs, real)
     # The _p forms: the same graphs, each parameter read from the caller's P_params struct.
-    p_field = CParameters(tuple(parameter_field(q.name) for q in model.parameters),
-                          tuple(q.name for q in model.parameters), "p")
+    p_field = CParameters(
+        tuple(parameter_field(q.name) for q in model.parameters), tuple(q.name for q in model.parameters), "p"
+    )
     input_body_p = emit_body(fp.input_stage, [u_arg, p_field], input_body_outputs, real)
     state_body_p = emit_body(fp.state_stage, [x_arg, v_in, p_field], state_body_outputs, real)
     jac_body_p = emit_body(fp.jacobian, [x_arg, u_arg, p_field], jac_outputs, real)
     # Case kept (QUADROTOR_PARAM_L and QUADROTOR_PARAM_l are the inductance and the arm length).
     params_macros = [f"{M}_PARAM_{q.name}" for q in model.parameters]
     jp_rows, jp_cols = functions.jacobian_params.sparsity_out(0).get_triplet()
-    jp_output = CArray("dxdot_dp", lambda j: f"{states[jp_rows[j]]} * {M}_NP + {params_macros[jp_cols[j]]}",
-                       f"dxdot_dp = d xdot / d p, row-major ({M}_NX x {M}_NP): zeroed, then its "
-                       f"{len(jp_rows)} structural nonzeros")
+    jp_output = CArray(
+        "dxdot_dp",
+        lambda j: f"{states[jp_rows[j]]} * {M}_NP + {params_macros[jp_cols[j]]}",
+        f"dxdot_dp = d xdot / d p, row-major ({M}_NX x {M}_NP): zeroed, then its {len(jp_rows)} structural nonzeros",
+    )
     jp_body = emit_body(functions.jacobian_params, [x_arg, u_arg, p_field], [jp_output], real)
     context = _common_context(model, params, P, M, real, nx, nu)
     context.update(_quaternion_bodies(functions, states, real))
     context["state_error"] = _state_error_body(model, states, M, real)
     context.update(
-        input_stage_p=input_body_p, state_stage_p=state_body_p, jacobian_p=jac_body_p, jacobian_params=jp_body,
-        nv=nv, stage=_layout("V", stage_signals), have_trim=trim is not None,
-        parameters=[dict(c_name=parameter_constant(P, q.name), literal=c_literal(q.value, real), name=q.name,
-                         unit=q.unit or "-", description=q.description, source=_parameter_source(params, q.name))
-                    for q in model.parameters],
-        stage_what=("the inputs themselves (voltage mode: the rotor speeds are states)" if not model.stage else
-                    "the mixer (paper eq. 7) and residual rotor speed (eq. 8)"),
+        input_stage_p=input_body_p,
+        state_stage_p=state_body_p,
+        jacobian_p=jac_body_p,
+        jacobian_params=jp_body,
+        nv=nv,
+        stage=_layout("V", stage_signals),
+        have_trim=trim is not None,
+        parameters=[
+            dict(
+                c_name=parameter_constant(P, q.name),
+                literal=c_literal(q.value, real),
+                name=q.name,
+                unit=q.unit or "-",
+                description=q.description,
+                source=_parameter_source(params, q.name),
+            )
+            for q in model.parameters
+        ],
+        stage_what=(
+            "the inputs themselves (voltage mode: the rotor speeds are states)"
+            if not model.stage
+            else "the mixer (paper eq. 7) and residual rotor speed (eq. 8)"
+        ),
         state_what="rigid body (eqs. 9-14)" + (" and motors" if model.mode.motor_in_model else ""),
-        input_stage=input_body, state_stage=state_body, jacobian=jac_body, zero=c_literal(0.0, real),
-        substeps=c_literal(params.codegen.substeps, real), two=c_literal(2.0, real), six=c_literal(6.0, real),
+        input_stage=input_body,
+        state_stage=state_body,
+        jacobian=jac_body,
+        zero=c_literal(0.0, real),
+        substeps=c_literal(params.codegen.substeps, real),
+        two=c_literal(2.0, real),
+        six=c_literal(6.0, real),
     )
     if trim is not None:
-        context.update(trim_x=_array(trim.x, real, per_line=nx), trim_u=_array(trim.u, real),
-                       trim_A=_array(lin.A, real, per_line=lin.A.shape[0]), trim_B=_array(lin.B, real, per_line=nu))
+        context.update(
+            trim_x=_array(trim.x, real, per_line=nx),
+            trim_u=_array(trim.u, real),
+            trim_A=_array(lin.A, real, per_line=lin.A.shape[0]),
+            trim_B=_array(lin.B, real, per_line=nu),
+        )
     header = _header(model, params, P, M, trim, lin, no_trim)
     source = _templates().get_template("source.c.j2").render(context)
     return CSources(f"{P}.h", header, f"{P}.c", source)
@@ -226,11 +273,25 @@ def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) 
     normed = normalize_quaternion(full, quaternion)
     norm_fn = ca.Function("normalize_quaternion", [q_in], [ca.vertcat(*[normed[i] for i in quaternion])])
     q_arg = CArray("x", lambda k: states[quaternion[k]])
-    norm_body = emit_body(norm_fn, [q_arg], [CArray("q", lambda k: states[quaternion[k]],
-                                                     "q / |q|: the quaternion entries of the state, renormalised")], real)
-    euler_body = emit_body(euler_function(model), [CArray("x", states.__getitem__)],
-                           [CArray("eta", str, "eta = (phi, theta, psi) [rad], ZYX angles read off R(q)",
-                                   lambda k: ("phi", "theta", "psi")[k] + " [rad]")], real)
+    norm_body = emit_body(
+        norm_fn,
+        [q_arg],
+        [CArray("q", lambda k: states[quaternion[k]], "q / |q|: the quaternion entries of the state, renormalised")],
+        real,
+    )
+    euler_body = emit_body(
+        euler_function(model),
+        [CArray("x", states.__getitem__)],
+        [
+            CArray(
+                "eta",
+                str,
+                "eta = (phi, theta, psi) [rad], ZYX angles read off R(q)",
+                lambda k: ("phi", "theta", "psi")[k] + " [rad]",
+            )
+        ],
+        real,
+    )
     return dict(quaternion=[states[i] for i in quaternion], normalize_quaternion=norm_body, euler=euler_body)
 
 
@@ -240,20 +301,50 @@ def _state_error_body(model, states: list[str], M: str, real: str):
     errors = error_states(model)
     quaternion_form = len(errors) != model.nx
     element = [f"{M}_ERR_STATE_{_macro(name)}" if quaternion_form else states[i] for name, _, i in errors]
-    return emit_body(state_error_function(model), [CArray("x", states.__getitem__), CArray("x_ref", states.__getitem__)],
-                     [CArray("e", element.__getitem__, "e = x (-) x_ref: the error state",
-                             lambda k: f"{errors[k][0]} [{errors[k][1]}]")], real)
+    return emit_body(
+        state_error_function(model),
+        [CArray("x", states.__getitem__), CArray("x_ref", states.__getitem__)],
+        [
+            CArray(
+                "e",
+                element.__getitem__,
+                "e = x (-) x_ref: the error state",
+                lambda k: f"{errors[k][0]} [{errors[k][1]}]",
+            )
+        ],
+        real,
+    )
 
 
 def _common_context(model, params, P, M, real, nx, nu) -> dict:
     errors = error_states(model)
-    model_parameters = [dict(name=q.name, macro=_macro(q.name), unit=q.unit or "-", description=q.description,
-                             literal=c_literal(q.value, real), value=repr(q.value)) for q in model.parameters]
-    return dict(P=P, M=M, rt=f"{P}_real", params=params, o=params.options, nx=nx, nu=nu, ne=len(errors),
-                quaternion_form=len(errors) != nx,
-                error_states=[dict(macro=_macro(n), name=n, unit=u, index=k) for k, (n, u, _) in enumerate(errors)],
-                np_=len(model.parameters), model_parameters=model_parameters,
-                param_rules=parameter_checks(model)[0], triangle=parameter_checks(model)[1])
+    model_parameters = [
+        dict(
+            name=q.name,
+            macro=_macro(q.name),
+            unit=q.unit or "-",
+            description=q.description,
+            literal=c_literal(q.value, real),
+            value=repr(q.value),
+        )
+        for q in model.parameters
+    ]
+    return dict(
+        P=P,
+        M=M,
+        rt=f"{P}_real",
+        params=params,
+        o=params.options,
+        nx=nx,
+        nu=nu,
+        ne=len(errors),
+        quaternion_form=len(errors) != nx,
+        error_states=[dict(macro=_macro(n), name=n, unit=u, index=k) for k, (n, u, _) in enumerate(errors)],
+        np_=len(model.parameters),
+        model_parameters=model_parameters,
+        param_rules=parameter_checks(model)[0],
+        triangle=parameter_checks(model)[1],
+    )
 
 
 def _fastest_mode(lin: LinearModel) -> complex:
@@ -268,14 +359,27 @@ def _step_limit(params, lin) -> dict | None:
         return None
     lam = _fastest_mode(lin)
     shown = f"{lam.real:.6g}" + (f" {'+-'[lam.imag < 0]} {abs(lam.imag):.6g}i" if lam.imag else "")
-    return dict(per_substep=repr(lin.max_stable_dt), mode=shown,
-                per_call=c_literal(params.codegen.substeps * lin.max_stable_dt, params.codegen.real))
+    return dict(
+        per_substep=repr(lin.max_stable_dt),
+        mode=shown,
+        per_call=c_literal(params.codegen.substeps * lin.max_stable_dt, params.codegen.real),
+    )
 
 
 def _rotor_rows(params) -> list[dict]:
     real = params.codegen.real
-    return [dict(index=i, x=repr(x), y=repr(y), spin=f"{s:+d}", sense="counter-clockwise" if s > 0 else "clockwise",
-                 x_c=c_literal(x, real), y_c=c_literal(y, real)) for i, x, y, s in rotor_table(params)]
+    return [
+        dict(
+            index=i,
+            x=repr(x),
+            y=repr(y),
+            spin=f"{s:+d}",
+            sense="counter-clockwise" if s > 0 else "clockwise",
+            x_c=c_literal(x, real),
+            y_c=c_literal(y, real),
+        )
+        for i, x, y, s in rotor_table(params)
+    ]
 
 
 def _header(model, params, P, M, trim, lin, no_trim) -> str:
@@ -283,15 +387,28 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
     context = _common_context(model, params, P, M, real, model.nx, model.nu)
     w = steady_speed(params, params["V_nom"])
     context.update(
-        parameter_rows=[dict(key=f"{spec.section}.{spec.key}", value=repr(params[spec.key]), unit=spec.unit or "[-]",
-                             source=spec.source, description=spec.description) for spec in NUMERIC_PARAMETERS],
+        parameter_rows=[
+            dict(
+                key=f"{spec.section}.{spec.key}",
+                value=repr(params[spec.key]),
+                unit=spec.unit or "[-]",
+                source=spec.source,
+                description=spec.description,
+            )
+            for spec in NUMERIC_PARAMETERS
+        ],
         derived=[dict(name=q.name, value=repr(q.value), unit=q.unit, formula=q.formula) for q in params.derived()],
         ctype="double" if real == "double" else "float",
-        states=_layout("STATE", model.states), inputs=_layout("INPUT", model.inputs), error_codes=ERROR_CODES,
-        omega_max_rpm=f"{w * 60 / (2 * np.pi):.6g}", v_nom=c_literal(params["V_nom"], real),
-        omega_max=c_literal(w, real), rotors=_rotor_rows(params),
+        states=_layout("STATE", model.states),
+        inputs=_layout("INPUT", model.inputs),
+        error_codes=ERROR_CODES,
+        omega_max_rpm=f"{w * 60 / (2 * np.pi):.6g}",
+        v_nom=c_literal(params["V_nom"], real),
+        omega_max=c_literal(w, real),
+        rotors=_rotor_rows(params),
         drive=model.mode.rotor_drive,
-
-        have_trim=trim is not None, step_limit=_step_limit(params, lin), no_trim=no_trim,
+        have_trim=trim is not None,
+        step_limit=_step_limit(params, lin),
+        no_trim=no_trim,
     )
     return _templates().get_template("header.h.j2").render(context)

@@ -23,21 +23,39 @@ The result is data (:class:`Body`); the C text around it comes from the template
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import casadi as ca
 
 from quadgen.model.errors import QuadgenError
 
 _LIBM = {
-    ca.OP_SQRT: "sqrt", ca.OP_SIN: "sin", ca.OP_COS: "cos", ca.OP_TAN: "tan",
-    ca.OP_ASIN: "asin", ca.OP_ACOS: "acos", ca.OP_ATAN: "atan", ca.OP_EXP: "exp", ca.OP_LOG: "log",
-    ca.OP_FABS: "fabs", ca.OP_SINH: "sinh", ca.OP_COSH: "cosh", ca.OP_TANH: "tanh",
-    ca.OP_FLOOR: "floor", ca.OP_CEIL: "ceil",
+    ca.OP_SQRT: "sqrt",
+    ca.OP_SIN: "sin",
+    ca.OP_COS: "cos",
+    ca.OP_TAN: "tan",
+    ca.OP_ASIN: "asin",
+    ca.OP_ACOS: "acos",
+    ca.OP_ATAN: "atan",
+    ca.OP_EXP: "exp",
+    ca.OP_LOG: "log",
+    ca.OP_FABS: "fabs",
+    ca.OP_SINH: "sinh",
+    ca.OP_COSH: "cosh",
+    ca.OP_TANH: "tanh",
+    ca.OP_FLOOR: "floor",
+    ca.OP_CEIL: "ceil",
 }
-_LIBM2 = {ca.OP_POW: "pow", ca.OP_CONSTPOW: "pow", ca.OP_ATAN2: "atan2", ca.OP_FMIN: "fmin",
-          ca.OP_FMAX: "fmax", ca.OP_COPYSIGN: "copysign", ca.OP_HYPOT: "hypot"}
+_LIBM2 = {
+    ca.OP_POW: "pow",
+    ca.OP_CONSTPOW: "pow",
+    ca.OP_ATAN2: "atan2",
+    ca.OP_FMIN: "fmin",
+    ca.OP_FMAX: "fmax",
+    ca.OP_COPYSIGN: "copysign",
+    ca.OP_HYPOT: "hypot",
+}
 _INFIX = {ca.OP_ADD: "+", ca.OP_SUB: "-", ca.OP_MUL: "*", ca.OP_DIV: "/"}
 _COMPARISONS = {ca.OP_LT: "<", ca.OP_LE: "<="}
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
@@ -166,8 +184,9 @@ def _formula(op: int, args: Sequence[_Value]) -> tuple[str, int]:
     return f"{_OP_NAMES.get(op, op)}(...)", 9
 
 
-def emit_body(fn: ca.Function, inputs: Sequence[CArray | CParameters], outputs: Sequence[CArray], real: str,
-              name_prefix: str = "") -> Body:
+def emit_body(
+    fn: ca.Function, inputs: Sequence[CArray | CParameters], outputs: Sequence[CArray], real: str, name_prefix: str = ""
+) -> Body:
     """The statements computing ``fn``'s outputs from its inputs (see the module docstring).
 
     ``name_prefix`` keeps the names of two bodies in one C scope apart (``c``/``t`` by default).
@@ -214,22 +233,27 @@ def emit_body(fn: ca.Function, inputs: Sequence[CArray | CParameters], outputs: 
             continue
         if op == ca.OP_OUTPUT:
             res = outputs[o[0]]
-            stores[o[0]].append(Statement(res.access(o[1]), values[work[i[0]]].ref,
-                                          res.label(o[1]) if res.label else ""))
+            stores[o[0]].append(
+                Statement(res.access(o[1]), values[work[i[0]]].ref, res.label(o[1]) if res.label else "")
+            )
             continue
         if op == ca.OP_CONST:
             c = float(fn.instruction_constant(k))
             known = structural_literal(c)
             if known is None:
-                raise QuadgenError(f"{fn.name()}: the literal {c!r} is not structural (a small fraction, or one "
-                                   "times sqrt(2)); it should be a named parameter")
+                raise QuadgenError(
+                    f"{fn.name()}: the literal {c!r} is not structural (a small fraction, or one "
+                    "times sqrt(2)); it should be a named parameter"
+                )
             if _plain(known):
                 make = lambda c=c, known=known: _Value(lit(c), "literal", known, 9 if c >= 0 else 2)  # noqa: E731
             else:  # named, with what it is: const P_real c3 = -0.35355339059327379; /* -sqrt(2)/4 */
+
                 def make(c=c, known=known):
                     name = f"{name_prefix}c{len(constants) + 1}"
                     constants.append(Statement(name, lit(c), known))
                     return _Value(name, "constant", known, 2)
+
             work[o[0]] = number(("const", c.hex()), make)
             continue
         if op == ca.OP_ASSIGN:

@@ -47,6 +47,7 @@ class NonFiniteState(QuadgenError):
         self.step = step
         self.states = states
 
+
 LIBRARY_FLAGS = ("-O3", "-fPIC", "-shared")
 
 
@@ -60,7 +61,8 @@ def c_compiler() -> str:
 
 def cache_dir() -> Path:
     root = os.environ.get("QUADGEN_CACHE") or os.path.join(
-        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "quadgen")
+        os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "quadgen"
+    )
     return Path(root)
 
 
@@ -122,8 +124,17 @@ class CModel:
         ``_p`` and batch functions, which are not bound without it.
     """
 
-    def __init__(self, source: Path, prefix: str, real: str, nx: int, nu: int, extra_flags: tuple[str, ...] = (),
-                 n_params: int | None = None, n_error: int | None = None):
+    def __init__(
+        self,
+        source: Path,
+        prefix: str,
+        real: str,
+        nx: int,
+        nu: int,
+        extra_flags: tuple[str, ...] = (),
+        n_params: int | None = None,
+        n_error: int | None = None,
+    ):
         self.library_path = build_shared_library(Path(source), extra_flags)
         self._lib = ctypes.CDLL(str(self.library_path))
         self.nx, self.nu = nx, nu
@@ -139,15 +150,23 @@ class CModel:
         self._simulate = self._bind(f"{p}_simulate", [ptr, ptr, ctypes.c_int, ctype, ptr])
         self._state_error = self._bind(f"{p}_state_error", [ptr, ptr, ptr])
         self.n_params = n_params
-        self._raw = {"dynamics": self._dynamics, "step": self._step, "jacobian": self._jacobian,
-                     "simulate": self._simulate, "state_error": self._state_error}
+        self._raw = {
+            "dynamics": self._dynamics,
+            "step": self._step,
+            "jacobian": self._jacobian,
+            "simulate": self._simulate,
+            "state_error": self._state_error,
+        }
         if n_params is not None:
             # const P_params *: an array of P_NP reals per parameter set (P.c asserts that the
             # struct has no padding), so a C-contiguous (n, P_NP) array is an array of n structs.
             c_int, ip = ctypes.c_int, ctypes.POINTER(ctypes.c_int)
             signatures = {
-                "params_check": [ptr], "dynamics_p": [ptr, ptr, ptr, ptr], "step_p": [ptr, ptr, ctype, ptr, ptr],
-                "jacobian_p": [ptr, ptr, ptr, ptr, ptr], "simulate_p": [ptr, ptr, c_int, ctype, ptr, ptr],
+                "params_check": [ptr],
+                "dynamics_p": [ptr, ptr, ptr, ptr],
+                "step_p": [ptr, ptr, ctype, ptr, ptr],
+                "jacobian_p": [ptr, ptr, ptr, ptr, ptr],
+                "simulate_p": [ptr, ptr, c_int, ctype, ptr, ptr],
                 "jacobian_params": [ptr, ptr, ptr, ptr],
                 "simulate_batch": [c_int, ptr, ptr, c_int, ctype, ptr, ptr, ip],
                 "simulate_feedback": [c_int, ptr, ptr, c_int, c_int, ctype, ptr, ptr, ptr, ptr, ptr, ptr, ip],
@@ -158,7 +177,7 @@ class CModel:
             self._params_default = np.array(default[:], dtype=self.dtype)
 
     @classmethod
-    def from_folder(cls, folder: Path, extra_flags: tuple[str, ...] = ()) -> "CModel":
+    def from_folder(cls, folder: Path, extra_flags: tuple[str, ...] = ()) -> CModel:
         """The C of a folder written by ``quadgen build``, compiled into the cache.
 
         The prefix, the real type and the sizes nx, nu are read from the folder's ``model.json``;
@@ -175,8 +194,10 @@ class CModel:
         try:
             data = json.loads(description.read_text())
         except FileNotFoundError:
-            raise QuadgenError(f"{folder}: no model.json; not a folder written by `quadgen build` "
-                               f"(write one with `quadgen build --out {folder}`)") from None
+            raise QuadgenError(
+                f"{folder}: no model.json; not a folder written by `quadgen build` "
+                f"(write one with `quadgen build --out {folder}`)"
+            ) from None
         except (OSError, ValueError) as exc:
             raise QuadgenError(f"{description}: cannot read it as JSON ({exc})") from None
         try:
@@ -185,12 +206,13 @@ class CModel:
             n_params = len(data["model_parameters"])
             n_error = len(data.get("error_states") or data["states"])  # 0.2 folders: the Euler forms, e = x - x_ref
         except (KeyError, TypeError):
-            raise QuadgenError(f"{description}: not a quadgen model description (needs codegen.prefix, "
-                               "codegen.real, states, inputs and model_parameters)") from None
+            raise QuadgenError(
+                f"{description}: not a quadgen model description (needs codegen.prefix, "
+                "codegen.real, states, inputs and model_parameters)"
+            ) from None
         source = folder / f"{prefix}.c"
         if not source.is_file() or not source.with_suffix(".h").is_file():
-            raise QuadgenError(f"{folder}: model.json names prefix {prefix!r}, but {prefix}.c or {prefix}.h "
-                               "is missing")
+            raise QuadgenError(f"{folder}: model.json names prefix {prefix!r}, but {prefix}.c or {prefix}.h is missing")
         return cls(source, prefix, real, nx, nu, extra_flags, n_params, n_error)
 
     def _bind(self, name, argtypes):
@@ -230,9 +252,12 @@ class CModel:
         out = np.empty(self.nx, self.dtype)
         status = self._step(self._p(x), self._p(u), dt, self._p(out))
         if status == STATUS_NONFINITE:
-            raise NonFiniteState(f"step: the new state is not finite ({self._nonfinite_names(out)} NaN or infinite) "
-                                 f"over dt = {dt:g} s: x or u holds a NaN or infinity, or the step diverged "
-                                 "(see P_MAX_STABLE_DT in the header)", states=out)
+            raise NonFiniteState(
+                f"step: the new state is not finite ({self._nonfinite_names(out)} NaN or infinite) "
+                f"over dt = {dt:g} s: x or u holds a NaN or infinity, or the step diverged "
+                "(see P_MAX_STABLE_DT in the header)",
+                states=out,
+            )
         self._check(status, "step")
         return out
 
@@ -274,7 +299,9 @@ class CModel:
                 f"simulate: step {k} (t = {k * dt:g} s to {(k + 1) * dt:g} s, dt = {dt:g} s) gave a non-finite state "
                 f"({self._nonfinite_names(out[k + 1])} NaN or infinite); rows 0..{k} are valid (in .states): "
                 "x0 or u holds a NaN or infinity, or the run diverged (see P_MAX_STABLE_DT in the header)",
-                step=k, states=out[: k + 1].copy())
+                step=k,
+                states=out[: k + 1].copy(),
+            )
         self._check(status, "simulate")
         return out
 
@@ -287,8 +314,10 @@ class CModel:
 
     def _need_params(self) -> None:
         if self.n_params is None:
-            raise QuadgenError("this CModel was made without n_params, so its _p and batch functions are not "
-                               "bound; use CModel.from_folder or compile_functions / compile_model")
+            raise QuadgenError(
+                "this CModel was made without n_params, so its _p and batch functions are not "
+                "bound; use CModel.from_folder or compile_functions / compile_model"
+            )
 
     def _params(self, p, n: int | None = None) -> np.ndarray:
         """p as a C-contiguous array of P_real: (np,) for one set, (n, np) for a batch."""
@@ -301,9 +330,11 @@ class CModel:
 
     def _check_p(self, status: int, name: str) -> None:
         if status == STATUS_PARAMS:
-            raise QuadgenError(f"{name}: the parameters fail P_params_check (a non-finite value, a mass, inertia "
-                               "or length <= 0, or inertias that break the triangle inequality); see "
-                               "check_parameter_vector for the rule by name")
+            raise QuadgenError(
+                f"{name}: the parameters fail P_params_check (a non-finite value, a mass, inertia "
+                "or length <= 0, or inertias that break the triangle inequality); see "
+                "check_parameter_vector for the rule by name"
+            )
         self._check(status, name)
 
     def params_check(self, p) -> int:
@@ -333,16 +364,14 @@ class CModel:
         x, u, p = self._in(x, self.nx, "x"), self._in(u, self.nu, "u"), self._params(p)
         A = np.empty((self.nx, self.nx), self.dtype)
         B = np.empty((self.nx, self.nu), self.dtype)
-        self._check_p(self._raw["jacobian_p"](self._p(x), self._p(u), self._p(p), self._p(A), self._p(B)),
-                      "jacobian_p")
+        self._check_p(self._raw["jacobian_p"](self._p(x), self._p(u), self._p(p), self._p(A), self._p(B)), "jacobian_p")
         return A, B
 
     def jacobian_params(self, x, u, p) -> np.ndarray:
         """d xdot / d p, shape (nx, np), columns in ``model.parameters`` order."""
         x, u, p = self._in(x, self.nx, "x"), self._in(u, self.nu, "u"), self._params(p)
         out = np.empty((self.nx, self.n_params), self.dtype)
-        self._check_p(self._raw["jacobian_params"](self._p(x), self._p(u), self._p(p), self._p(out)),
-                      "jacobian_params")
+        self._check_p(self._raw["jacobian_params"](self._p(x), self._p(u), self._p(p), self._p(out)), "jacobian_params")
         return out
 
     def simulate_p(self, x0, u, dt: float, p) -> np.ndarray:
@@ -355,8 +384,11 @@ class CModel:
         status = self._raw["simulate_p"](self._p(x0), self._p(u), u.shape[0], dt, self._p(p), self._p(out))
         if status == STATUS_NONFINITE:
             k = int(np.flatnonzero(~np.all(np.isfinite(out[1:]), axis=1))[0])
-            raise NonFiniteState(f"simulate_p: step {k} gave a non-finite state; rows 0..{k} are valid (in .states)",
-                                 step=k, states=out[: k + 1].copy())
+            raise NonFiniteState(
+                f"simulate_p: step {k} gave a non-finite state; rows 0..{k} are valid (in .states)",
+                step=k,
+                states=out[: k + 1].copy(),
+            )
         self._check_p(status, "simulate_p")
         return out
 
@@ -372,7 +404,7 @@ class CModel:
             codes = [call(0, n, status)]
         else:
             with ThreadPoolExecutor(max_workers=len(slices)) as pool:
-                codes = list(pool.map(lambda ab: call(ab[0], ab[1], status[ab[0]:ab[1]]), slices))
+                codes = list(pool.map(lambda ab: call(ab[0], ab[1], status[ab[0] : ab[1]]), slices))
         for code in codes:
             self._check_p(code, name)
         return status
@@ -381,7 +413,7 @@ class CModel:
     def _blank_after_stop(states: np.ndarray, status: np.ndarray) -> None:
         """Rows the C did not write (after row k + 1 of a stopped trajectory) become NaN."""
         for i in np.flatnonzero(status >= 0):
-            states[i, status[i] + 2:] = np.nan
+            states[i, status[i] + 2 :] = np.nan
 
     def _batch_params(self, params, n: int):
         if params is None:
@@ -424,15 +456,35 @@ class CModel:
         fn = self._raw["simulate_batch"]
 
         def call(a, b, status):
-            return fn(b - a, self._p(x0s[a:b]), self._p(us[a:b]), steps, dt, None if p is None else self._p(p[a:b]),
-                      self._p(states[a:b]), status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+            return fn(
+                b - a,
+                self._p(x0s[a:b]),
+                self._p(us[a:b]),
+                steps,
+                dt,
+                None if p is None else self._p(p[a:b]),
+                self._p(states[a:b]),
+                status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+            )
 
         status = self._batch("simulate_batch", n, threads, call)
         self._blank_after_stop(states, status)
         return states, status
 
-    def simulate_feedback(self, x0s, K, x_ref, u_ref, u_min, u_max, dt: float, n_sub: int, n_periods: int,
-                          params=None, threads: int | None = None):
+    def simulate_feedback(
+        self,
+        x0s,
+        K,
+        x_ref,
+        u_ref,
+        u_min,
+        u_max,
+        dt: float,
+        n_sub: int,
+        n_periods: int,
+        params=None,
+        threads: int | None = None,
+    ):
         """n closed-loop runs (P_simulate_feedback), split across threads.
 
         u = clip(u_ref - K e, u_min, u_max), e = x (-) x_ref (:meth:`state_error`; x - x_ref in the
@@ -461,16 +513,29 @@ class CModel:
         if K.shape != (self.nu, self.ne):
             raise ValueError(f"K must be ({self.nu}, {self.ne}) (row-major, u = -K e), not {K.shape}")
         x_ref = self._in(x_ref, self.nx, "x_ref")
-        u_ref, u_min, u_max = (self._in(a, self.nu, name) for a, name in ((u_ref, "u_ref"), (u_min, "u_min"),
-                                                                              (u_max, "u_max")))
+        u_ref, u_min, u_max = (
+            self._in(a, self.nu, name) for a, name in ((u_ref, "u_ref"), (u_min, "u_min"), (u_max, "u_max"))
+        )
         p = self._batch_params(params, n)
         states = np.empty((n, int(n_periods) + 1, self.nx), self.dtype)
         fn = self._raw["simulate_feedback"]
 
         def call(a, b, status):
-            return fn(b - a, self._p(x0s[a:b]), None if p is None else self._p(p[a:b]), int(n_periods), int(n_sub), dt,
-                      self._p(K), self._p(x_ref), self._p(u_ref), self._p(u_min), self._p(u_max),
-                      self._p(states[a:b]), status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)))
+            return fn(
+                b - a,
+                self._p(x0s[a:b]),
+                None if p is None else self._p(p[a:b]),
+                int(n_periods),
+                int(n_sub),
+                dt,
+                self._p(K),
+                self._p(x_ref),
+                self._p(u_ref),
+                self._p(u_min),
+                self._p(u_max),
+                self._p(states[a:b]),
+                status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+            )
 
         status = self._batch("simulate_feedback", n, threads, call)
         self._blank_after_stop(states, status)

@@ -24,8 +24,9 @@ from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 
 
-def compile_functions(functions: ModelFunctions, trim: TrimResult | None, lin: LinearModel | None,
-                      no_hover: str | None = None) -> CModel:
+def compile_functions(
+    functions: ModelFunctions, trim: TrimResult | None, lin: LinearModel | None, no_hover: str | None = None
+) -> CModel:
     """The C of ``functions`` with the trim constants of ``trim`` and ``lin``, compiled (cached).
 
     ``trim`` and ``lin`` are None, and ``no_hover`` says why, for a vehicle that cannot hover
@@ -37,9 +38,15 @@ def compile_functions(functions: ModelFunctions, trim: TrimResult | None, lin: L
         folder = Path(tmp)
         (folder / sources.header_name).write_text(sources.header)
         (folder / sources.source_name).write_text(sources.source)
-        return CModel(folder / sources.source_name, params.codegen.prefix, params.codegen.real,
-                      functions.model.nx, functions.model.nu, n_params=len(functions.model.parameters),
-                      n_error=len(error_states(functions.model)))
+        return CModel(
+            folder / sources.source_name,
+            params.codegen.prefix,
+            params.codegen.real,
+            functions.model.nx,
+            functions.model.nu,
+            n_params=len(functions.model.parameters),
+            n_error=len(error_states(functions.model)),
+        )
 
 
 def compile_model(params: Parameters) -> CModel:

@@ -59,7 +59,11 @@ DEFAULT_STEP = 1e-3  # [s] communication step of the default experiment
 # symbol the parameter specs and signals use.
 _BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
 _SYMBOLS = {
-    "kg": {"kg": 1}, "m": {"m": 1}, "s": {"s": 1}, "A": {"A": 1}, "rad": {"rad": 1},
+    "kg": {"kg": 1},
+    "m": {"m": 1},
+    "s": {"s": 1},
+    "A": {"A": 1},
+    "rad": {"rad": 1},
     "N": {"kg": 1, "m": 1, "s": -2},
     "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
     "ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
@@ -82,8 +86,11 @@ def base_units(unit: str) -> dict[str, int]:
         for factor in part.split("*"):
             symbol, _, power = factor.partition("^")
             if symbol not in _SYMBOLS or (power and not power.lstrip("-").isdigit()):
-                raise QuadgenError(f"FMU export: unit '{unit}': '{factor}' is not one of "
-                                   + ", ".join(_SYMBOLS) + " with an integer power")
+                raise QuadgenError(
+                    f"FMU export: unit '{unit}': '{factor}' is not one of "
+                    + ", ".join(_SYMBOLS)
+                    + " with an integer power"
+                )
             for base, e in _SYMBOLS[symbol].items():
                 exps[base] += sign * e * int(power or 1)
     return {b: e for b, e in exps.items() if e}
@@ -115,8 +122,12 @@ class FmuResult:
 @lru_cache(maxsize=1)
 def _templates() -> jinja2.Environment:
     folder = resources.files("quadgen.codegen") / "templates" / "fmu"
-    return jinja2.Environment(loader=jinja2.FunctionLoader(lambda name: (folder / name).read_text()),
-                              undefined=jinja2.StrictUndefined, keep_trailing_newline=True, autoescape=False)
+    return jinja2.Environment(
+        loader=jinja2.FunctionLoader(lambda name: (folder / name).read_text()),
+        undefined=jinja2.StrictUndefined,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
 
 
 def fmi2_header_folder() -> Path:
@@ -190,46 +201,59 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         return f" unit={quoteattr(unit)}"
 
     tunable = "a runtime parameter of the generated C (P_params), tunable"
-    start_note = ("at the hover trim (P_trim_x/_u)" if trim is not None
-                  else f"0: the vehicle has no hover trim ({no_trim})")
+    start_note = (
+        "at the hover trim (P_trim_x/_u)" if trim is not None else f"0: the vehicle has no hover trim ({no_trim})"
+    )
     lines = []
     vr = 0
     for s, v in zip(model.states, x0):
-        lines.append(f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
-                     f'description={quoteattr(f"{s.description} [{s.unit}]; starts {start_note}")} '
-                     f'causality="output" variability="continuous" initial="exact">\n'
-                     f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>')
+        lines.append(
+            f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
+            f"description={quoteattr(f'{s.description} [{s.unit}]; starts {start_note}')} "
+            f'causality="output" variability="continuous" initial="exact">\n'
+            f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>'
+        )
         vr += 1
     for i, s in enumerate(model.states):
         u = per_second(s.unit)
-        lines.append(f'    <ScalarVariable name={quoteattr(f"der({s.name})")} valueReference="{vr}" '
-                     f'description={quoteattr(f"time derivative of {s.name} [{u}], P_dynamics")} '
-                     f'causality="local" variability="continuous" initial="calculated">\n'
-                     f'      <Real{unit_attr(u)} derivative="{idx_state(i)}"/>\n    </ScalarVariable>')
+        lines.append(
+            f'    <ScalarVariable name={quoteattr(f"der({s.name})")} valueReference="{vr}" '
+            f"description={quoteattr(f'time derivative of {s.name} [{u}], P_dynamics')} "
+            f'causality="local" variability="continuous" initial="calculated">\n'
+            f'      <Real{unit_attr(u)} derivative="{idx_state(i)}"/>\n    </ScalarVariable>'
+        )
         vr += 1
     for s, v in zip(model.inputs, u0):
-        lines.append(f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
-                     f'description={quoteattr(f"{s.description} [{s.unit}]; start {start_note}")} '
-                     f'causality="input" variability="continuous">\n'
-                     f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>')
+        lines.append(
+            f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
+            f"description={quoteattr(f'{s.description} [{s.unit}]; start {start_note}')} "
+            f'causality="input" variability="continuous">\n'
+            f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>'
+        )
         vr += 1
-    lines.append(f'    <ScalarVariable name="T" valueReference="{vr}" '
-                 f'description="total rotor thrust along z_B [N]" causality="output" variability="continuous" '
-                 f'initial="calculated">\n      <Real{unit_attr("N")}/>\n    </ScalarVariable>')
+    lines.append(
+        f'    <ScalarVariable name="T" valueReference="{vr}" '
+        f'description="total rotor thrust along z_B [N]" causality="output" variability="continuous" '
+        f'initial="calculated">\n      <Real{unit_attr("N")}/>\n    </ScalarVariable>'
+    )
     vr += 1
     for q in model.parameters:
-        lines.append(f'    <ScalarVariable name={quoteattr(q.name)} valueReference="{vr}" '
-                     f'description={quoteattr(f"{q.description} [{q.unit}]; {tunable}")} '
-                     f'causality="parameter" variability="tunable" initial="exact">\n'
-                     f'      <Real{unit_attr(q.unit)} start="{float(q.value)!r}"/>\n    </ScalarVariable>')
+        lines.append(
+            f'    <ScalarVariable name={quoteattr(q.name)} valueReference="{vr}" '
+            f"description={quoteattr(f'{q.description} [{q.unit}]; {tunable}')} "
+            f'causality="parameter" variability="tunable" initial="exact">\n'
+            f'      <Real{unit_attr(q.unit)} start="{float(q.value)!r}"/>\n    </ScalarVariable>'
+        )
         vr += 1
     euler_indices = []
     if _has_quaternion(model):  # the ZYX angles of q, for people to read (docs/conventions.md "The quaternion form")
         for name, what in zip(("phi", "theta", "psi"), ("roll", "pitch", "yaw")):
-            lines.append(f'    <ScalarVariable name="{name}" valueReference="{vr}" '
-                         f'description={quoteattr(f"ZYX {what} angle of the attitude quaternion [rad], P_euler")} '
-                         f'causality="output" variability="continuous" initial="calculated">\n'
-                         f'      <Real{unit_attr("rad")}/>\n    </ScalarVariable>')
+            lines.append(
+                f'    <ScalarVariable name="{name}" valueReference="{vr}" '
+                f"description={quoteattr(f'ZYX {what} angle of the attitude quaternion [rad], P_euler')} "
+                f'causality="output" variability="continuous" initial="calculated">\n'
+                f"      <Real{unit_attr('rad')}/>\n    </ScalarVariable>"
+            )
             euler_indices.append(vr + 1)
             vr += 1
     q_deps = [idx_state(i) for i in model.state_indices(SignalKind.ATTITUDE_QUATERNION)]
@@ -246,36 +270,45 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
     unit_defs = []
     for name in sorted(units):
         base = " ".join(f'{b}="{e}"' for b, e in units[name].items())
-        unit_defs.append(f'    <Unit name={quoteattr(name)}>\n      <BaseUnit {base}/>\n    </Unit>')
-    me = (f'  <ModelExchange modelIdentifier="{identifier}" canNotUseMemoryManagementFunctions="false" '
-          f'canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false">\n'
-          f'    <SourceFiles>\n{{files}}    </SourceFiles>\n  </ModelExchange>\n')
-    cs = (f'  <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="true" '
-          f'canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
-          f'canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="false" canSerializeFMUstate="false" '
-          f'providesDirectionalDerivative="false">\n    <SourceFiles>\n{{files}}    </SourceFiles>\n  </CoSimulation>\n')
+        unit_defs.append(f"    <Unit name={quoteattr(name)}>\n      <BaseUnit {base}/>\n    </Unit>")
+    me = (
+        f'  <ModelExchange modelIdentifier="{identifier}" canNotUseMemoryManagementFunctions="false" '
+        f'canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false">\n'
+        f"    <SourceFiles>\n{{files}}    </SourceFiles>\n  </ModelExchange>\n"
+    )
+    cs = (
+        f'  <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="true" '
+        f'canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
+        f'canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="false" canSerializeFMUstate="false" '
+        f'providesDirectionalDerivative="false">\n    <SourceFiles>\n{{files}}    </SourceFiles>\n  </CoSimulation>\n'
+    )
     files = "".join(f'      <File name="{n}"/>\n' for n in (f"{identifier}.c", WRAPPER))
     interfaces = (me if kind in ("me", "both") else "") + (cs if kind in ("cs", "both") else "")
-    description = (f"Quadrotor plant model of Idrissi & Annaz from {source}, "
-                   f"{model.params.options.text()}; model parameters tunable (P_params)")
+    description = (
+        f"Quadrotor plant model of Idrissi & Annaz from {source}, "
+        f"{model.params.options.text()}; model parameters tunable (P_params)"
+    )
     return (
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         f'<fmiModelDescription fmiVersion="2.0" modelName="{identifier}" guid="{guid}"\n'
-        f'  description={quoteattr(description)}\n'
+        f"  description={quoteattr(description)}\n"
         f'  generationTool="quadgen {_quadgen_version()}" variableNamingConvention="flat" '
         f'numberOfEventIndicators="0">\n'
         + interfaces.replace("{files}", files)
-        + '  <UnitDefinitions>\n' + "\n".join(unit_defs) + '\n  </UnitDefinitions>\n'
+        + "  <UnitDefinitions>\n"
+        + "\n".join(unit_defs)
+        + "\n  </UnitDefinitions>\n"
         '  <LogCategories>\n    <Category name="logStatusError" description="errors at the FMI boundary"/>\n'
         '    <Category name="logAll" description="every message"/>\n  </LogCategories>\n'
         f'  <DefaultExperiment startTime="0.0" stopTime="{DEFAULT_STOP_TIME!r}" stepSize="{DEFAULT_STEP!r}"/>\n'
-        '  <ModelVariables>\n' + "\n".join(lines) + '\n  </ModelVariables>\n'
-        '  <ModelStructure>\n'
-        '    <Outputs>\n' + "\n".join(outputs) + '\n    </Outputs>\n'
-        '    <Derivatives>\n' + "\n".join(derivs) + '\n    </Derivatives>\n'
-        '    <InitialUnknowns>\n' + "\n".join(initial) + '\n    </InitialUnknowns>\n'
-        '  </ModelStructure>\n'
-        '</fmiModelDescription>\n')
+        "  <ModelVariables>\n" + "\n".join(lines) + "\n  </ModelVariables>\n"
+        "  <ModelStructure>\n"
+        "    <Outputs>\n" + "\n".join(outputs) + "\n    </Outputs>\n"
+        "    <Derivatives>\n" + "\n".join(derivs) + "\n    </Derivatives>\n"
+        "    <InitialUnknowns>\n" + "\n".join(initial) + "\n    </InitialUnknowns>\n"
+        "  </ModelStructure>\n"
+        "</fmiModelDescription>\n"
+    )
 
 
 def _has_quaternion(model) -> bool:
@@ -361,25 +394,42 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     pindex = {q.name: k for k, q in enumerate(model.parameters)}
     thrust_c, thrust_text, thrust_params = _thrust_c(functions, M, pindex)
     thrust_expr = thrust_expression(functions)
-    thrust_deps = ([1 + i for i in range(model.nx) if model.x[i] in thrust_expr.free_symbols]
-                   + [1 + 2 * model.nx + k for k in range(model.nu) if model.u[k] in thrust_expr.free_symbols])
+    thrust_deps = [1 + i for i in range(model.nx) if model.x[i] in thrust_expr.free_symbols] + [
+        1 + 2 * model.nx + k for k in range(model.nu) if model.u[k] in thrust_expr.free_symbols
+    ]
     limit = None
     if lin is not None and math.isfinite(lin.max_stable_dt):
         limit = params.codegen.substeps * lin.max_stable_dt
     context = dict(
-        wrapper_name=WRAPPER, P=P, M=M, nx=model.nx, nu=model.nu, source=params.source,
-        parameters=[dict(name=q.name, unit=q.unit, description=q.description, literal=c_literal(float(q.value), "double"))
-                    for q in model.parameters],
-        thrust_parameters=thrust_params, thrust_c=thrust_c, thrust_text=thrust_text,
-        start_arrays=trim is None, no_trim=no_trim, euler_outputs=_has_quaternion(model),
+        wrapper_name=WRAPPER,
+        P=P,
+        M=M,
+        nx=model.nx,
+        nu=model.nu,
+        source=params.source,
+        parameters=[
+            dict(name=q.name, unit=q.unit, description=q.description, literal=c_literal(float(q.value), "double"))
+            for q in model.parameters
+        ],
+        thrust_parameters=thrust_params,
+        thrust_c=thrust_c,
+        thrust_text=thrust_text,
+        start_arrays=trim is None,
+        no_trim=no_trim,
+        euler_outputs=_has_quaternion(model),
         # The level state at rest as a C initialiser where it is not all zeros (the quaternion form).
         x_start_values=_level_start(model),
         x_start="fmu_x_start" if trim is None else f"{P}_trim_x",
-        u_start="fmu_u_start" if trim is None else f"{P}_trim_u")
+        u_start="fmu_u_start" if trim is None else f"{P}_trim_u",
+    )
     wrapper_template = _templates().get_template(f"{WRAPPER}.j2")
     md_args = (functions, trim, no_trim)
-    unsigned = (sources.header, sources.source, wrapper_template.render(guid="", **context),
-                _model_description(*md_args, "", kind, identifier, thrust_deps, params.source))
+    unsigned = (
+        sources.header,
+        sources.source,
+        wrapper_template.render(guid="", **context),
+        _model_description(*md_args, "", kind, identifier, thrust_deps, params.source),
+    )
     guid = _guid(*unsigned)
     wrapper = wrapper_template.render(guid=guid, **context)
     description = _model_description(*md_args, guid, kind, identifier, thrust_deps, params.source)

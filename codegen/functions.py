@@ -32,11 +32,10 @@ meaningless numbers, not an error.
 
 from __future__ import annotations
 
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-
-import math
-from typing import Sequence
 
 import casadi as ca
 import numpy as np
@@ -48,8 +47,18 @@ from quadgen.model.parameters import SPEC_BY_KEY
 from quadgen.model.quadrotor import QuadrotorModel
 from quadgen.model.signals import SignalKind
 
-FUNCTION_NAMES = ("dynamics", "dynamics_p", "jacobian", "jacobian_p", "jacobian_params", "input_stage",
-                  "state_stage", "step", "step_p", "rotor_speeds")
+FUNCTION_NAMES = (
+    "dynamics",
+    "dynamics_p",
+    "jacobian",
+    "jacobian_p",
+    "jacobian_params",
+    "input_stage",
+    "state_stage",
+    "step",
+    "step_p",
+    "rotor_speeds",
+)
 
 
 @dataclass(frozen=True)
@@ -106,8 +115,9 @@ class ModelFunctions:
         names = self.parameter_names
         for name, value in values.items():
             if name not in names:
-                raise QuadgenError(f"parameter '{name}' is not a parameter of this model's f; "
-                                   f"p holds: {', '.join(names)}")
+                raise QuadgenError(
+                    f"parameter '{name}' is not a parameter of this model's f; p holds: {', '.join(names)}"
+                )
             p[names.index(name)] = value
         return check_parameter_vector(self.model, p)
 
@@ -140,11 +150,15 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
     try:
         values = np.asarray(p, dtype=float).reshape(-1)
     except (TypeError, ValueError):
-        raise QuadgenError(f"parameter vector {p!r}: not a vector of numbers; expected {len(names)} "
-                           f"values in the order {', '.join(names)}") from None
+        raise QuadgenError(
+            f"parameter vector {p!r}: not a vector of numbers; expected {len(names)} "
+            f"values in the order {', '.join(names)}"
+        ) from None
     if values.size != len(names):
-        raise QuadgenError(f"parameter vector has {values.size} entries; this model's p has {len(names)}, "
-                           f"in the order {', '.join(names)}")
+        raise QuadgenError(
+            f"parameter vector has {values.size} entries; this model's p has {len(names)}, "
+            f"in the order {', '.join(names)}"
+        )
     for i, q in enumerate(model.parameters):
         rule = _parameter_rule(model, q.name)
         value = float(values[i])
@@ -163,12 +177,13 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
                 raise QuadgenError(
                     f"p[{names.index(big)}] = {big} = {inertia[big]!r} kg*m^2: violates the triangle inequality "
                     f"of principal inertias: {a} + {b} = {inertia[a] + inertia[b]:g} < {big}; "
-                    "no rigid body has these inertias")
+                    "no rigid body has these inertias"
+                )
     return values.copy()
 
 
 def _parameter_rule(model: QuadrotorModel, name: str) -> str:
-    """"positive", "non-negative" or "finite" (the wind) for one parameter of f (see
+    """ "positive", "non-negative" or "finite" (the wind) for one parameter of f (see
     :func:`check_parameter_vector`)."""
     if name in ("b", "d"):  # CT rho D^4 / (2 pi)^2 and CP rho D^5 / (2 pi)^3 of positive keys
         return "positive"
@@ -245,12 +260,11 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
     xdot_p = state_stage_p(x, input_stage_p(u, p), p)
     dynamics_p = ca.Function("dynamics_p", [x, u, p], [xdot_p], ["x", "u", "p"], ["xdot"])
 
-    jacobian = ca.Function("jacobian", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)],
-                           ["x", "u"], ["A", "B"])
-    jacobian_p = ca.Function("jacobian_p", [x, u, p], [ca.jacobian(xdot_p, x), ca.jacobian(xdot_p, u)],
-                             ["x", "u", "p"], ["A", "B"])
-    jacobian_params = ca.Function("jacobian_params", [x, u, p], [ca.jacobian(xdot_p, p)],
-                                  ["x", "u", "p"], ["dxdot_dp"])
+    jacobian = ca.Function("jacobian", [x, u], [ca.jacobian(xdot, x), ca.jacobian(xdot, u)], ["x", "u"], ["A", "B"])
+    jacobian_p = ca.Function(
+        "jacobian_p", [x, u, p], [ca.jacobian(xdot_p, x), ca.jacobian(xdot_p, u)], ["x", "u", "p"], ["A", "B"]
+    )
+    jacobian_params = ca.Function("jacobian_params", [x, u, p], [ca.jacobian(xdot_p, p)], ["x", "u", "p"], ["dxdot_dp"])
     substeps = model.params.codegen.substeps
     quaternion = model.state_indices(SignalKind.ATTITUDE_QUATERNION)
     x_next = rk4_steps(state_stage, x, input_stage(u), dt, substeps, quaternion)
@@ -262,8 +276,21 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
     speeds = to_casadi(sp.Matrix(list(model.rotor_speeds)), constants)
     speeds = ca.substitute(speeds, v, stage_expr)
     rotor_speeds = ca.Function("rotor_speeds", [x, u], [speeds], ["x", "u"], ["omega"])
-    return ModelFunctions(model, dynamics, dynamics_p, jacobian, jacobian_p, jacobian_params, input_stage,
-                          state_stage, step, step_p, rotor_speeds, input_stage_p, state_stage_p)
+    return ModelFunctions(
+        model,
+        dynamics,
+        dynamics_p,
+        jacobian,
+        jacobian_p,
+        jacobian_params,
+        input_stage,
+        state_stage,
+        step,
+        step_p,
+        rotor_speeds,
+        input_stage_p,
+        state_stage_p,
+    )
 
 
 def load_function(path: Path) -> ca.Function:
@@ -297,8 +324,7 @@ def _quaternion_product_function() -> ca.Function:
     a, b = sp.symbols("a0:4", real=True), sp.symbols("b0:4", real=True)
     sa, sb = ca.SX.sym("a", 4), ca.SX.sym("b", 4)
     table = {**{s: sa[i] for i, s in enumerate(a)}, **{s: sb[i] for i, s in enumerate(b)}}
-    return ca.Function("quaternion_product", [sa, sb], [to_casadi(quaternion_product(a, b), table)],
-                       ["a", "b"], ["ab"])
+    return ca.Function("quaternion_product", [sa, sb], [to_casadi(quaternion_product(a, b), table)], ["a", "b"], ["ab"])
 
 
 def quaternion_product_ca(a, b):

@@ -56,12 +56,17 @@ class LinearModel:
 
     def as_dict(self) -> dict:
         out = {
-            "state_names": list(self.state_names), "input_names": list(self.input_names),
-            "x": self.x.tolist(), "u": self.u.tolist(), "A": self.A.tolist(), "B": self.B.tolist(),
+            "state_names": list(self.state_names),
+            "input_names": list(self.input_names),
+            "x": self.x.tolist(),
+            "u": self.u.tolist(),
+            "A": self.A.tolist(),
+            "B": self.B.tolist(),
             "eigenvalues": [[float(e.real), float(e.imag)] for e in self.eigenvalues],
             "controllability_rank": self.controllability_rank,
             "max_stable_dt": None if not np.isfinite(self.max_stable_dt) else self.max_stable_dt,
-            "state_units": list(self.state_units), "input_units": list(self.input_units),
+            "state_units": list(self.state_units),
+            "input_units": list(self.input_units),
         }
         if self.dt is not None:
             out.update(dt=self.dt, Ad=self.Ad.tolist(), Bd=self.Bd.tolist())
@@ -81,8 +86,12 @@ class LinearModel:
         data = {"A": self.A, "B": self.B, "x": self.x, "u": self.u, "eigenvalues": self.eigenvalues}
         if self.dt is not None:
             data.update(dt=self.dt, Ad=self.Ad, Bd=self.Bd)
-        labels = {"state_names": self.state_names, "input_names": self.input_names,
-                  "state_units": self.state_units, "input_units": self.input_units}
+        labels = {
+            "state_names": self.state_names,
+            "input_names": self.input_names,
+            "state_units": self.state_units,
+            "input_units": self.input_units,
+        }
         if path.suffix == ".npz":
             np.savez(path, **data, **{k: np.array(v, dtype=str) for k, v in labels.items()})
         elif path.suffix == ".mat":
@@ -118,8 +127,9 @@ class LinearModel:
         """
         control = require("control", "to_control")
         if tuple(int(v) for v in control.__version__.split(".")[:2]) < (0, 10):
-            raise QuadgenError(f"to_control needs python-control >= 0.10, found {control.__version__}: "
-                               "pip install -U control")
+            raise QuadgenError(
+                f"to_control needs python-control >= 0.10, found {control.__version__}: pip install -U control"
+            )
         if dt is not None:
             if not (np.isfinite(dt) and dt > 0):
                 raise QuadgenError(f"to_control(dt={dt!r}): must be a finite number > 0 [s]")
@@ -127,15 +137,26 @@ class LinearModel:
             timebase = dt
         elif discrete:
             if self.Ad is None:
-                raise QuadgenError("to_control(discrete=True): this model has no Ad, Bd; linearise with "
-                                   "dt (linearize(fns, trim, dt=...)) or pass to_control(dt=...)")
+                raise QuadgenError(
+                    "to_control(discrete=True): this model has no Ad, Bd; linearise with "
+                    "dt (linearize(fns, trim, dt=...)) or pass to_control(dt=...)"
+                )
             A, B, timebase = self.Ad, self.Bd, self.dt
         else:
             A, B, timebase = self.A, self.B, 0
         n, m = B.shape
         names = list(self.state_names)
-        return control.ss(A, B, np.eye(n), np.zeros((n, m)), timebase, states=names, outputs=names,
-                          inputs=list(self.input_names), name=name)
+        return control.ss(
+            A,
+            B,
+            np.eye(n),
+            np.zeros((n, m)),
+            timebase,
+            states=names,
+            outputs=names,
+            inputs=list(self.input_names),
+            name=name,
+        )
 
 
 def zoh_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -310,10 +331,26 @@ def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = No
             raise QuadgenError(f"--dt {dt!r}: must be a finite number > 0 [s]")
         Ad, Bd = zoh_discretize(A, B, dt)
     if (trim.state_names, trim.input_names) != (model.state_names, model.input_names):
-        raise QuadgenError("linearize: the trim point was solved for another model "
-                           f"(states {', '.join(trim.state_names)}; this model has {', '.join(model.state_names)})")
+        raise QuadgenError(
+            "linearize: the trim point was solved for another model "
+            f"(states {', '.join(trim.state_names)}; this model has {', '.join(model.state_names)})"
+        )
     entries = error_states(model)
     x_names = () if len(entries) == model.nx else trim.state_names
-    return LinearModel(tuple(n for n, _, _ in entries), trim.input_names, trim.x, trim.u, A, B, eigenvalues,
-                       controllable_dimension(A, B), rk4_max_stable_dt(eigenvalues, zero_tol), dt, Ad, Bd,
-                       tuple(unit for _, unit, _ in entries), tuple(s.unit for s in model.inputs), x_names)
+    return LinearModel(
+        tuple(n for n, _, _ in entries),
+        trim.input_names,
+        trim.x,
+        trim.u,
+        A,
+        B,
+        eigenvalues,
+        controllable_dimension(A, B),
+        rk4_max_stable_dt(eigenvalues, zero_tol),
+        dt,
+        Ad,
+        Bd,
+        tuple(unit for _, unit, _ in entries),
+        tuple(s.unit for s in model.inputs),
+        x_names,
+    )

@@ -23,8 +23,8 @@ import hashlib
 import json
 import os
 import tempfile
+from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Iterable, Mapping
 
 from quadgen.model.errors import QuadgenError
 
@@ -147,17 +147,23 @@ def check_build_folder(path: str | Path, option: str = "--out") -> Path:
             manifest = {e: file_sha256(path / e) for e in entries if (path / e).is_file()}
         if manifest is None:
             first = next((e for e in entries if e != MANIFEST), entries[0])
-            raise QuadgenError(f"{option} {path}: holds '{first}' and has no {MANIFEST}, so it is not the output "
-                               "of a quadgen build; quadgen replaces its output folder as a whole, so choose an "
-                               "empty or new folder")
+            raise QuadgenError(
+                f"{option} {path}: holds '{first}' and has no {MANIFEST}, so it is not the output "
+                "of a quadgen build; quadgen replaces its output folder as a whole, so choose an "
+                "empty or new folder"
+            )
         for entry in entries:
             if entry == MANIFEST:
                 continue
             if entry not in manifest or not (path / entry).is_file():
-                raise QuadgenError(f"{option} {path}: holds '{entry}', which quadgen did not write; quadgen "
-                                   "replaces its output folder as a whole, so move it away or choose another folder")
+                raise QuadgenError(
+                    f"{option} {path}: holds '{entry}', which quadgen did not write; quadgen "
+                    "replaces its output folder as a whole, so move it away or choose another folder"
+                )
             if file_sha256(path / entry) != manifest[entry]:
-                raise QuadgenError(f"{option} {path}: '{entry}' was changed after quadgen wrote it (its sha256 "
-                                   f"differs from {MANIFEST}); move it away or choose another folder")
+                raise QuadgenError(
+                    f"{option} {path}: '{entry}' was changed after quadgen wrote it (its sha256 "
+                    f"differs from {MANIFEST}); move it away or choose another folder"
+                )
     _check_writable_folder(path.parent, path, option)  # the new build is staged beside it
     return path

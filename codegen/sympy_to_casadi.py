@@ -6,7 +6,7 @@ shares stay shared in the SX graph.  No strings, no ``lambdify``, no ``eval``.
 
 from __future__ import annotations
 
-from typing import Mapping
+from collections.abc import Mapping
 
 import casadi as ca
 import sympy as sp
@@ -19,10 +19,19 @@ class UnsupportedExpression(QuadgenError):
 
 
 _UNARY = {
-    sp.sin: ca.sin, sp.cos: ca.cos, sp.tan: ca.tan,
-    sp.asin: ca.asin, sp.acos: ca.acos, sp.atan: ca.atan,
-    sp.sinh: ca.sinh, sp.cosh: ca.cosh, sp.tanh: ca.tanh,
-    sp.exp: ca.exp, sp.log: ca.log, sp.Abs: ca.fabs, sp.sign: ca.sign,
+    sp.sin: ca.sin,
+    sp.cos: ca.cos,
+    sp.tan: ca.tan,
+    sp.asin: ca.asin,
+    sp.acos: ca.acos,
+    sp.atan: ca.atan,
+    sp.sinh: ca.sinh,
+    sp.cosh: ca.cosh,
+    sp.tanh: ca.tanh,
+    sp.exp: ca.exp,
+    sp.log: ca.log,
+    sp.Abs: ca.fabs,
+    sp.sign: ca.sign,
 }
 
 
@@ -114,7 +123,9 @@ class SympyToCasadi:
             for a in args[1:]:
                 out = fold(out, a)
             return out
-        raise UnsupportedExpression(f"SymPy node {type(node).__name__} ({sp.sstr(node)[:60]}) has no CasADi translation")
+        raise UnsupportedExpression(
+            f"SymPy node {type(node).__name__} ({sp.sstr(node)[:60]}) has no CasADi translation"
+        )
 
 
 def to_casadi(expr, symbols: Mapping[sp.Symbol, object]) -> ca.SX:

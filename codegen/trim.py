@@ -28,14 +28,22 @@ import sympy as sp
 
 from quadgen.codegen.functions import ModelFunctions, euler_function
 from quadgen.codegen.sympy_to_casadi import to_casadi
-from quadgen.model.frames import euler_to_quaternion
 from quadgen.model.errors import QuadgenError
+from quadgen.model.frames import euler_to_quaternion
 from quadgen.model.input_modes import InputMode
 from quadgen.model.motor import steady_speed, steady_state
 from quadgen.model.signals import SignalKind
 
-__all__ = ["InfeasibleHover", "RotorOperatingPoint", "TrimResult", "limit_violation", "solve_hover", "solve_trim",
-           "steady_speed", "steady_voltage"]
+__all__ = [
+    "InfeasibleHover",
+    "RotorOperatingPoint",
+    "TrimResult",
+    "limit_violation",
+    "solve_hover",
+    "solve_trim",
+    "steady_speed",
+    "steady_voltage",
+]
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
 RESIDUAL_TOLERANCE = 1e-12
@@ -99,21 +107,35 @@ class TrimResult:
     def as_dict(self) -> dict:
         rotors = []
         for r in self.rotors:
-            row = {"index": r.index, "speed_rad_s": r.speed, "speed_rpm": r.speed_rpm, "thrust_N": r.thrust,
-                   "drag_torque_Nm": r.drag_torque}
+            row = {
+                "index": r.index,
+                "speed_rad_s": r.speed,
+                "speed_rpm": r.speed_rpm,
+                "thrust_N": r.thrust,
+                "drag_torque_Nm": r.drag_torque,
+            }
             if self.mode.motor_in_model:
                 row.update(voltage_V=r.voltage, current_A=r.current, electrical_power_W=r.electrical_power)
             else:
-                row.update(steady_state_voltage_V=r.voltage, steady_state_current_A=r.current,
-                           steady_state_electrical_power_W=r.electrical_power)
+                row.update(
+                    steady_state_voltage_V=r.voltage,
+                    steady_state_current_A=r.current,
+                    steady_state_electrical_power_W=r.electrical_power,
+                )
             rotors.append(row)
         return {
-            "state_names": list(self.state_names), "input_names": list(self.input_names),
-            "x": self.x.tolist(), "u": self.u.tolist(), "residual": self.residual,
-            "iterations": self.iterations, "rotors": rotors,
-            "max_speed_rad_s": self.max_speed, "max_thrust": self.max_thrust,
+            "state_names": list(self.state_names),
+            "input_names": list(self.input_names),
+            "x": self.x.tolist(),
+            "u": self.u.tolist(),
+            "residual": self.residual,
+            "iterations": self.iterations,
+            "rotors": rotors,
+            "max_speed_rad_s": self.max_speed,
+            "max_thrust": self.max_thrust,
             "thrust_to_weight": self.thrust_to_weight,
-            "velocity_m_s": list(self.velocity), "euler_deg": [math.degrees(a) for a in self.euler_angles],
+            "velocity_m_s": list(self.velocity),
+            "euler_deg": [math.degrees(a) for a in self.euler_angles],
             "electrical_power_W": self.electrical_power,
         }
 
@@ -154,9 +176,13 @@ def _row_scales(functions: ModelFunctions) -> np.ndarray:
     return scale
 
 
-def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
-               initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
-               velocity=(0.0, 0.0, 0.0)) -> TrimResult:
+def solve_trim(
+    functions: ModelFunctions,
+    position=(0.0, 0.0, 0.0),
+    yaw: float = 0.0,
+    initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
+    velocity=(0.0, 0.0, 0.0),
+) -> TrimResult:
     """Solve the trim f(x*, u*) = 0 (hover, or steady flight at ``velocity``), whatever the
     actuator limits.
 
@@ -192,15 +218,35 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     mode_states = list(model.mode_state_indices)
     quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
     n_tilt = 2 if quaternion else 0
-    free_states = sorted([*([] if quaternion else [model.state_index_of(SignalKind.ANGLE, axis="x"),
-                                                    model.state_index_of(SignalKind.ANGLE, axis="y")]), *mode_states])
-    rows = sorted([*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE),
-                   *mode_states])
+    free_states = sorted(
+        [
+            *(
+                []
+                if quaternion
+                else [
+                    model.state_index_of(SignalKind.ANGLE, axis="x"),
+                    model.state_index_of(SignalKind.ANGLE, axis="y"),
+                ]
+            ),
+            *mode_states,
+        ]
+    )
+    rows = sorted(
+        [*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE), *mode_states]
+    )
     scale = _row_scales(functions)
     roll_pitch = ca.SX.sym("roll_pitch", 2)
     angles = sp.symbols("phi theta", real=True)
-    attitude = ca.Function("attitude", [roll_pitch], [to_casadi(
-        euler_to_quaternion(angles[0], angles[1], sp.Float(yaw)), {angles[0]: roll_pitch[0], angles[1]: roll_pitch[1]})])
+    attitude = ca.Function(
+        "attitude",
+        [roll_pitch],
+        [
+            to_casadi(
+                euler_to_quaternion(angles[0], angles[1], sp.Float(yaw)),
+                {angles[0]: roll_pitch[0], angles[1]: roll_pitch[1]},
+            )
+        ],
+    )
 
     def tilted(phi, theta):
         return attitude(ca.vertcat(phi, theta))
@@ -216,7 +262,7 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
             x_sym[idx] = q_sym[k]
     for k, idx in enumerate(speed_states):
         x_sym[idx] = v_sym[k]
-    u_sym = z[n_tilt + len(free_states):]
+    u_sym = z[n_tilt + len(free_states) :]
     xdot = functions.dynamics(x_sym, u_sym)
     residual = ca.vertcat(*[xdot[r] * scale[r] for r in rows])
     equations = ca.Function("trim_equations", [z, v_sym], [residual], ["z", "v"], ["residual"])
@@ -239,10 +285,10 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
 
     x_guess[speed_states] = velocity
     x_star = x_guess.copy()
-    x_star[free_states] = z_star[n_tilt: n_tilt + len(free_states)]
+    x_star[free_states] = z_star[n_tilt : n_tilt + len(free_states)]
     if quaternion:
         x_star[quaternion] = np.array(tilted(z_star[0], z_star[1])).ravel()
-    u_star = z_star[n_tilt + len(free_states):]
+    u_star = z_star[n_tilt + len(free_states) :]
     full = np.array(functions.dynamics(x_star, u_star)).ravel() * scale
     res = float(np.max(np.abs(full[rows])))  # the positions' rows are v*, not equations
     if not np.isfinite(res) or res > RESIDUAL_TOLERANCE:
@@ -255,12 +301,35 @@ def solve_trim(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float =
     rotors = []
     for i, w in enumerate(speeds, start=1):
         volts, current = model.mode.rotor_electrics(model, x_star, u_star, i, float(w))
-        rotors.append(RotorOperatingPoint(i, float(w), float(w) * RPM_PER_RAD_S, float(p.b * w**2 + lift),
-                                          float(p.d * w**2), float(volts), float(current), float(volts * current)))
+        rotors.append(
+            RotorOperatingPoint(
+                i,
+                float(w),
+                float(w) * RPM_PER_RAD_S,
+                float(p.b * w**2 + lift),
+                float(p.d * w**2),
+                float(volts),
+                float(current),
+                float(volts * current),
+            )
+        )
     max_speed = steady_speed(p, p["V_nom"])
     max_thrust = 4 * p.b * max_speed**2
-    return TrimResult(model.state_names, model.input_names, x_star, u_star, res, iterations, tuple(rotors),
-                      max_speed, max_thrust, max_thrust / (p["m"] * p["g"]), model.mode, velocity, euler)
+    return TrimResult(
+        model.state_names,
+        model.input_names,
+        x_star,
+        u_star,
+        res,
+        iterations,
+        tuple(rotors),
+        max_speed,
+        max_thrust,
+        max_thrust / (p["m"] * p["g"]),
+        model.mode,
+        velocity,
+        euler,
+    )
 
 
 def _vector_text(v) -> str:
@@ -282,9 +351,19 @@ def _translational_lift(params, x, names, euler) -> float:
     if not params.aero or params["k_h"] == 0.0:
         return 0.0
     phi, theta, psi = euler
-    cf, sf, ct, st, cp, sp_ = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
-    r = (np.array([[cp, -sp_, 0], [sp_, cp, 0], [0, 0, 1]]) @ np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
-         @ np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]]))
+    cf, sf, ct, st, cp, sp_ = (
+        math.cos(phi),
+        math.sin(phi),
+        math.cos(theta),
+        math.sin(theta),
+        math.cos(psi),
+        math.sin(psi),
+    )
+    r = (
+        np.array([[cp, -sp_, 0], [sp_, cp, 0], [0, 0, 1]])
+        @ np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
+        @ np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]])
+    )
     v = np.array([x[names.index(n)] for n in ("x_dot", "y_dot", "z_dot")])
     v_a = r.T @ (v - np.array([params["w_x"], params["w_y"], params["w_z"]]))
     return float(params["k_h"] * (v_a[0] ** 2 + v_a[1] ** 2))
@@ -299,17 +378,25 @@ def limit_violation(params, trim: TrimResult) -> str | None:
     what = "hover" if trim.is_hover else f"flight at v = {_vector_text(trim.velocity)} m/s"
     for r in trim.rotors:
         if r.voltage > p["V_nom"]:
-            return (f"{what} needs {r.voltage:.4g} V on motor {r.index} (speed {r.speed:.5g} rad/s, "
-                    f"thrust {r.thrust:.4g} N), more than motor.V_nom = {p['V_nom']:g} V")
+            return (
+                f"{what} needs {r.voltage:.4g} V on motor {r.index} (speed {r.speed:.5g} rad/s, "
+                f"thrust {r.thrust:.4g} N), more than motor.V_nom = {p['V_nom']:g} V"
+            )
         if r.speed > p["no_load_speed"]:
-            return (f"{what} needs rotor {r.index} at {r.speed:.5g} rad/s, more than "
-                    f"motor.no_load_speed = {p['no_load_speed']:.5g} rad/s")
+            return (
+                f"{what} needs rotor {r.index} at {r.speed:.5g} rad/s, more than "
+                f"motor.no_load_speed = {p['no_load_speed']:.5g} rad/s"
+            )
     return None
 
 
-def solve_hover(functions: ModelFunctions, position=(0.0, 0.0, 0.0), yaw: float = 0.0,
-                initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
-                velocity=(0.0, 0.0, 0.0)) -> TrimResult:
+def solve_hover(
+    functions: ModelFunctions,
+    position=(0.0, 0.0, 0.0),
+    yaw: float = 0.0,
+    initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
+    velocity=(0.0, 0.0, 0.0),
+) -> TrimResult:
     """Solve the trim (:func:`solve_trim`; hover, or steady flight at ``velocity`` [m/s]) and
     check the actuator limits.
 

@@ -55,18 +55,18 @@ def _code(text: str) -> str:
 
 # --- CLI ---------------------------------------------------------------------------------------
 def _subparsers(parser: argparse.ArgumentParser):
-    for action in parser._actions:  # noqa: SLF001 - argparse has no public walk
-        if isinstance(action, argparse._SubParsersAction):  # noqa: SLF001
-            helps = {a.dest: a.help for a in action._choices_actions}  # noqa: SLF001
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            helps = {a.dest: a.help for a in action._choices_actions}
             for name, sub in action.choices.items():
                 yield name, helps.get(name, ""), sub
 
 
 def _option_rows(parser: argparse.ArgumentParser) -> list[str]:
-    formatter = parser._get_formatter()  # noqa: SLF001
+    formatter = parser._get_formatter()
     rows = []
-    for action in parser._actions:  # noqa: SLF001
-        if isinstance(action, argparse._SubParsersAction) or action.help == argparse.SUPPRESS:  # noqa: SLF001
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction) or action.help == argparse.SUPPRESS:
             continue
         flags = ", ".join(action.option_strings) or action.dest
         if action.choices is not None:
@@ -78,7 +78,7 @@ def _option_rows(parser: argparse.ArgumentParser) -> list[str]:
             argument = " ".join(metavar) if isinstance(metavar, tuple) else str(metavar)
             if isinstance(action.nargs, int) and action.nargs > 1 and not isinstance(metavar, tuple):
                 argument = " ".join([argument] * action.nargs)
-        help_text = formatter._expand_help(action) if action.help else ""  # noqa: SLF001
+        help_text = formatter._expand_help(action) if action.help else ""
         rows.append(f"| {_code(flags)} | {_code(argument) if argument else ''} | {_cell(help_text)} |")
     return rows
 
@@ -128,9 +128,12 @@ def parameters_markdown() -> str:
     for spec in P.NUMERIC_PARAMETERS:
         sections.setdefault(spec.section, []).append(spec)
     for section, specs in sections.items():
-        out += [f"### `[{section}]`", "",
-                "| key | SI unit | meaning | source | rule | when absent | `paper` preset | `aero` preset |",
-                "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+        out += [
+            f"### `[{section}]`",
+            "",
+            "| key | SI unit | meaning | source | rule | when absent | `paper` preset | `aero` preset |",
+            "| --- | --- | --- | --- | --- | --- | --- | --- |",
+        ]
         for spec in specs:
             rule = "any finite" if spec.signed else "> 0" if spec.positive else ">= 0"
             if spec.default_formula:
@@ -140,22 +143,31 @@ def parameters_markdown() -> str:
             else:
                 absent = f"{spec.default:g}"
             unit = _code(spec.unit) if spec.unit else "[-]"
-            out.append(f"| `{spec.key}` | {unit} | {_cell(spec.description)} | {_cell(spec.source)} | {rule} | "
-                       f"{absent} | {presets['paper'][spec.key]:.6g} | {presets['aero'][spec.key]:.6g} |")
+            out.append(
+                f"| `{spec.key}` | {unit} | {_cell(spec.description)} | {_cell(spec.source)} | {rule} | "
+                f"{absent} | {presets['paper'][spec.key]:.6g} | {presets['aero'][spec.key]:.6g} |"
+            )
         if section == "aero":
             keys = ", ".join(f"`{k}`" for k in P.WIND_KEYS)
-            out += ["", f"`{P.WIND} = [wx, wy, wz]` is the file's form of the wind: an array of three velocities "
-                    f"[m/s], read into {keys}. A file gives either `{P.WIND}` or those keys, not both."]
+            out += [
+                "",
+                f"`{P.WIND} = [wx, wy, wz]` is the file's form of the wind: an array of three velocities "
+                f"[m/s], read into {keys}. A file gives either `{P.WIND}` or those keys, not both.",
+            ]
         out.append("")
-    out += ["### Options (`[model]`, `[codegen]`)", "",
-            "| key | choices | default |", "| --- | --- | --- |"]
+    out += ["### Options (`[model]`, `[codegen]`)", "", "| key | choices | default |", "| --- | --- | --- |"]
     for section, cls in (("model", P.ModelOptions), ("codegen", P.CodegenOptions)):
         for f in dataclasses.fields(cls):
             key = f"{section}.{f.name}"
             choices = P.OPTION_CHOICES.get(key)
-            shown = " \\| ".join(_code(P.toml_literal(c)) for c in choices) if choices else {
-                "codegen.prefix": "a C identifier that is not a C keyword",
-                "codegen.substeps": "an integer >= 1"}.get(key, "")
+            shown = (
+                " \\| ".join(_code(P.toml_literal(c)) for c in choices)
+                if choices
+                else {
+                    "codegen.prefix": "a C identifier that is not a C keyword",
+                    "codegen.substeps": "an integer >= 1",
+                }.get(key, "")
+            )
             out.append(f"| `{key}` | {shown} | `{P.toml_literal(f.default)}` |")
     return "\n".join(out).rstrip() + "\n"
 
@@ -190,7 +202,7 @@ def header_declarations(text: str) -> list[Declaration]:
         comment: list[str] = []
         if lines and lines[0].lstrip().startswith("/*"):
             end = next(i for i, line in enumerate(lines) if "*/" in line)
-            comment, lines = lines[:end + 1], lines[end + 1:]
+            comment, lines = lines[: end + 1], lines[end + 1 :]
         code = [line for line in lines if not re.match(r"#(ifn?def|endif|define \w+_H$)|extern \"C\"|}$", line.strip())]
         if code or comment:
             blocks.append(Declaration("\n".join(comment), "\n".join(code)))
@@ -236,9 +248,12 @@ def c_api_markdown(header: str | None = None, quaternion: str | None = None) -> 
     known = {n for b in functions for n in b.functions}
     extra = [b for b in header_declarations(quaternion) if b.functions and not set(b.functions) <= known]
     if extra:
-        out += ["### Only in the quaternion form", "",
-                "Declared by the header of `rotation = \"quaternion\"` (here the one of the `aero` preset, "
-                "13 states):", ""]
+        out += [
+            "### Only in the quaternion form",
+            "",
+            'Declared by the header of `rotation = "quaternion"` (here the one of the `aero` preset, 13 states):',
+            "",
+        ]
         for block in extra:
             out += [f"#### {', '.join(block.functions)}", "", *_render_block(block)]
     return "\n".join(out).rstrip() + "\n"
@@ -253,19 +268,26 @@ def equations_markdown() -> str:
 
     params = load_parameters()
     out = []
-    for title, p in (("Default preset (`paper` form, speed inputs, '+' frame)", params),
-                     ("The same vehicle in the `exact` form", params.replace(rotation="exact")),
-                     ("The same vehicle in the `quaternion` form", params.replace(rotation="quaternion"))):
+    for title, p in (
+        ("Default preset (`paper` form, speed inputs, '+' frame)", params),
+        ("The same vehicle in the `exact` form", params.replace(rotation="exact")),
+        ("The same vehicle in the `quaternion` form", params.replace(rotation="quaternion")),
+    ):
         out += [f"### {title}", "", "```text", equations_text(build_model(p)), "```", ""]
     return "\n".join(out).rstrip() + "\n"
 
 
-GENERATORS = {"cli": cli_markdown, "parameters": parameters_markdown, "c-api": c_api_markdown,
-              "equations": equations_markdown}
+GENERATORS = {
+    "cli": cli_markdown,
+    "parameters": parameters_markdown,
+    "c-api": c_api_markdown,
+    "equations": equations_markdown,
+}
 
 
 def expand_markers(markdown: str) -> str:
     """The page with each ``<!-- quadgen:NAME -->`` line replaced by its generated Markdown."""
+
     def replace(match: re.Match) -> str:
         name = match.group(1)
         if name not in GENERATORS:

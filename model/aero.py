@@ -53,9 +53,15 @@ class AeroCoefficients:
     wind: tuple
 
     @classmethod
-    def from_symbols(cls, sym: dict) -> "AeroCoefficients":
-        return cls((sym["c_Dx"], sym["c_Dy"], sym["c_Dz"]), sym["k_d"], sym["k_z"], sym["k_flap"], sym["k_h"],
-                   (sym["w_x"], sym["w_y"], sym["w_z"]))
+    def from_symbols(cls, sym: dict) -> AeroCoefficients:
+        return cls(
+            (sym["c_Dx"], sym["c_Dy"], sym["c_Dz"]),
+            sym["k_d"],
+            sym["k_z"],
+            sym["k_flap"],
+            sym["k_h"],
+            (sym["w_x"], sym["w_y"], sym["w_z"]),
+        )
 
 
 def air_velocity(rotation: sp.Matrix, velocity: sp.Matrix, wind: sp.Matrix) -> sp.Matrix:

@@ -119,8 +119,12 @@ def _mixer_findings(model: QuadrotorModel) -> list[Finding]:
     wrench = model.mixer * speeds.applyfunc(lambda w: w**2)
     l = model.symbol("l")
     derived = {"U1": wrench[0], "U2": wrench[1] / l, "U3": wrench[2] / l, "U4": wrench[3]}
-    meaning = {"U1": "total thrust", "U2": "roll moment / l", "U3": "pitch moment / l",
-               "U4": "yaw moment, from the drag reaction -s_i d Omega_i^2 of the spin directions"}
+    meaning = {
+        "U1": "total thrust",
+        "U2": "roll moment / l",
+        "U3": "pitch moment / l",
+        "U4": "yaw moment, from the drag reaction -s_i d Omega_i^2 of the spin directions",
+    }
     findings = []
     for name in ("U1", "U2", "U3", "U4"):
         diffs = compare_expressions(derived[name], paper.EQ7_INPUTS[name], set(speeds))
@@ -136,8 +140,12 @@ def _mixer_findings(model: QuadrotorModel) -> list[Finding]:
 
 def _acceleration_findings(model: QuadrotorModel) -> list[Finding]:
     l = model.symbol("l")
-    to_paper = {model.symbol("T"): paper.U1, model.symbol("tau_x"): l * paper.U2,
-                model.symbol("tau_y"): l * paper.U3, model.symbol("tau_z"): paper.U4}
+    to_paper = {
+        model.symbol("T"): paper.U1,
+        model.symbol("tau_x"): l * paper.U2,
+        model.symbol("tau_y"): l * paper.U3,
+        model.symbol("tau_z"): paper.U4,
+    }
     variables = set(model.x) | {paper.U1, paper.U2, paper.U3, paper.U4, paper.Omega_r}
     variables |= {sp.sin(a) for a in (paper.phi, paper.theta, paper.psi)}
     variables |= {sp.cos(a) for a in (paper.phi, paper.theta, paper.psi)}
@@ -152,8 +160,10 @@ def _acceleration_findings(model: QuadrotorModel) -> list[Finding]:
 
 def _values_text(params: Parameters, keys) -> str:
     """``body.m = 2 kg, body.g = 9.81 m/s^2``: values as the file names them, SI units."""
-    return ", ".join(f"{SPEC_BY_KEY[k].section}.{k} = {params[k]:g}" + (f" {SPEC_BY_KEY[k].unit}" if SPEC_BY_KEY[k].unit else "")
-                     for k in keys)
+    return ", ".join(
+        f"{SPEC_BY_KEY[k].section}.{k} = {params[k]:g}" + (f" {SPEC_BY_KEY[k].unit}" if SPEC_BY_KEY[k].unit else "")
+        for k in keys
+    )
 
 
 def _paper_vehicle_for(params: Parameters, row: str, paper_vehicle: Parameters) -> tuple[Parameters, str]:
@@ -163,27 +173,43 @@ def _paper_vehicle_for(params: Parameters, row: str, paper_vehicle: Parameters) 
     if not differing:
         return params, ""
     tables = " and ".join(sorted({SPEC_BY_KEY[k].source for k in keys}))
-    note = (f"with the paper's own vehicle ({paper_vehicle.source}, {tables}: {_values_text(paper_vehicle, keys)}), "
-            f"for which the number is printed; {params.source} has {_values_text(params, differing)}")
+    note = (
+        f"with the paper's own vehicle ({paper_vehicle.source}, {tables}: {_values_text(paper_vehicle, keys)}), "
+        f"for which the number is printed; {params.source} has {_values_text(params, differing)}"
+    )
     return paper_vehicle, note
 
 
-def _value_finding(number: str, name: str, printed: paper.PrintedValue, vehicle: Parameters,
-                   derived_formula: str, unit: str, note: str = "") -> Finding:
+def _value_finding(
+    number: str,
+    name: str,
+    printed: paper.PrintedValue,
+    vehicle: Parameters,
+    derived_formula: str,
+    unit: str,
+    note: str = "",
+) -> Finding:
     values = dict(vehicle.values)
     derived_value = getattr(vehicle, name)
-    own = float(printed.formula.subs({paper.CT: values["CT"], paper.CP: values["CP"],
-                                      paper.rho: values["rho"], paper.D: values["D"]}))
+    own = float(
+        printed.formula.subs(
+            {paper.CT: values["CT"], paper.CP: values["CP"], paper.rho: values["rho"], paper.D: values["D"]}
+        )
+    )
     tol = printed.half_unit_in_last_digit
     rel = printed.value / derived_value - 1
     suffix = f"; {note}" if note else ""
     if abs(rel) <= tol:
         return Finding(number, "agrees", f"{name} = {derived_value:.4g} {unit}, printed {printed.text}{suffix}")
-    parts = [f"printed {name} = {printed.text}; derivation {name} = {derived_formula} = {derived_value:.4g} {unit} "
-             f"per (rad/s)^2, so the printed value is {printed.value / derived_value:.4g} times the derived one"]
+    parts = [
+        f"printed {name} = {printed.text}; derivation {name} = {derived_formula} = {derived_value:.4g} {unit} "
+        f"per (rad/s)^2, so the printed value is {printed.value / derived_value:.4g} times the derived one"
+    ]
     own_rel = printed.value / own - 1
-    parts.append(f"the paper's own formula {sp.sstr(printed.formula)} gives {own:.4g} "
-                 f"({'consistent' if abs(own_rel) <= EXPLANATION_TOLERANCE else 'inconsistent'} with the print, {own_rel:+.2%})")
+    parts.append(
+        f"the paper's own formula {sp.sstr(printed.formula)} gives {own:.4g} "
+        f"({'consistent' if abs(own_rel) <= EXPLANATION_TOLERANCE else 'inconsistent'} with the print, {own_rel:+.2%})"
+    )
     explanation = _explain_value(printed.value, values)
     if explanation:
         parts.append(f"the printed number matches {explanation}")
@@ -197,9 +223,11 @@ def _explain_value(value: float, v: dict) -> str:
     best = None
     for coef_name in ("CT", "CP"):
         for power in (4, 5):
-            for turns, per in ((0, "no 2*pi conversion: a per-rev/s coefficient used per rad/s"),
-                               (2, "per (rad/s)^2 with n = Omega/(2*pi)"),
-                               (3, "per (rad/s)^2 with n = Omega/(2*pi) and CQ = CP/(2*pi)")):
+            for turns, per in (
+                (0, "no 2*pi conversion: a per-rev/s coefficient used per rad/s"),
+                (2, "per (rad/s)^2 with n = Omega/(2*pi)"),
+                (3, "per (rad/s)^2 with n = Omega/(2*pi) and CQ = CP/(2*pi)"),
+            ):
                 candidate = v[coef_name] * v["rho"] * v["D"] ** power / (2 * math.pi) ** turns
                 rel = value / candidate - 1
                 text = f"{coef_name}*rho*D^{power}" + (f"/(2*pi)^{turns}" if turns else "")
@@ -219,20 +247,30 @@ def _figure_findings(model: QuadrotorModel, note: str = "") -> list[Finding]:
     t_apex, z_apex = motion.apex(paper.SECTION4_END)
     z_end = float(motion.state([paper.SECTION4_END])[0][0])
     findings = []
-    for fig, derived, extra in ((paper.SECTION4_APEX, z_apex, f" at t = {t_apex:.4f} s"),
-                                (paper.SECTION4_Z_END, z_end, "")):
+    for fig, derived, extra in (
+        (paper.SECTION4_APEX, z_apex, f" at t = {t_apex:.4f} s"),
+        (paper.SECTION4_Z_END, z_end, ""),
+    ):
         digits = fig.text.split(".")[1] if "." in fig.text else ""
         unit_last = 10.0 ** -len(digits)
         tol = READING_TOLERANCE_DIGITS * unit_last if fig.about else 0.5 * unit_last
         label = f"IV.{'apex' if fig is paper.SECTION4_APEX else 'z16'}"
-        text = (f"{fig.name} for {paper.SECTION4_THRUST} N over {paper.SECTION4_BURN} s: closed form (20)-(23) "
-                f"gives {derived:.6g} {fig.unit}{extra}; paper {'about ' if fig.about else ''}{fig.text} {fig.unit}")
+        text = (
+            f"{fig.name} for {paper.SECTION4_THRUST} N over {paper.SECTION4_BURN} s: closed form (20)-(23) "
+            f"gives {derived:.6g} {fig.unit}{extra}; paper {'about ' if fig.about else ''}{fig.text} {fig.unit}"
+        )
         suffix = f"; {note}" if note else ""
         if abs(derived - fig.value) <= tol:
             findings.append(Finding(label, "agrees", text + suffix))
         else:
-            findings.append(Finding(label, "differs", f"{text}; off by {derived - fig.value:+.4g} {fig.unit}, "
-                                                      f"beyond the printed precision ({tol:g} {fig.unit}){suffix}"))
+            findings.append(
+                Finding(
+                    label,
+                    "differs",
+                    f"{text}; off by {derived - fig.value:+.4g} {fig.unit}, "
+                    f"beyond the printed precision ({tol:g} {fig.unit}){suffix}",
+                )
+            )
     return findings
 
 

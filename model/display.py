@@ -16,13 +16,14 @@ def parameter_table(params: Parameters) -> str:
     where = f"{params.source}, sha256 {params.sha256[:12]}"
     if params.changes:  # the hash is of the file as read, not of the changed set
         where = f"{params.source}; sha256 {params.sha256[:12]} is of {params.file}, before the changes"
-    lines = [f"Parameters ({where})",
-             f"  {'key':<24}{'value':>14}  {'unit':<10} {'source':<16} description"]
+    lines = [f"Parameters ({where})", f"  {'key':<24}{'value':>14}  {'unit':<10} {'source':<16} description"]
     changed = dict(params.changes)
     for spec in NUMERIC_PARAMETERS:
         origin = "replace()" if spec.key in changed else "computed" if spec.key in params.computed else spec.source
-        lines.append(f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
-                     f"{origin:<16} {spec.description}")
+        lines.append(
+            f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
+            f"{origin:<16} {spec.description}"
+        )
     lines.append("Derived")
     for q in params.derived():
         lines.append(f"  {q.name:<24}{q.value:>14.6g}  {q.unit:<10} {q.formula}")
@@ -31,8 +32,11 @@ def parameter_table(params: Parameters) -> str:
 
 def equations_text(model: QuadrotorModel, latex: bool = False) -> str:
     """The input stage v = g(u) and the state equations xdot = h(x, v), one per line."""
-    lines = [f"Configuration: {model.params.options.text()}", "States: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states),
-             "Inputs: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.inputs)]
+    lines = [
+        f"Configuration: {model.params.options.text()}",
+        "States: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states),
+        "Inputs: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.inputs),
+    ]
 
     def show(lhs: str, rhs: sp.Expr) -> str:
         if latex:

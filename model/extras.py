@@ -31,8 +31,10 @@ class MissingExtraError(QuadgenError):
         extra, distribution = EXTRA_OF[module]
         self.module = module
         self.extra = extra
-        super().__init__(f"{purpose}: needs {distribution}, from the {extra} extra: pip install 'quadgen[{extra}]'"
-                         + (f" ({detail})" if detail else ""))
+        super().__init__(
+            f"{purpose}: needs {distribution}, from the {extra} extra: pip install 'quadgen[{extra}]'"
+            + (f" ({detail})" if detail else "")
+        )
 
 
 def require(module: str, purpose: str) -> ModuleType:

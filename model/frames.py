@@ -98,8 +98,9 @@ def axis_quaternion(axis: int, angle) -> sp.Matrix:
 
 def euler_to_quaternion(phi, theta, psi) -> sp.Matrix:
     """q of the ZYX angles: q = q_z(psi) q_y(theta) q_x(phi), so R(q) = Rz Ry Rx."""
-    return quaternion_product(quaternion_product(axis_quaternion(2, psi), axis_quaternion(1, theta)),
-                              axis_quaternion(0, phi))
+    return quaternion_product(
+        quaternion_product(axis_quaternion(2, psi), axis_quaternion(1, theta)), axis_quaternion(0, phi)
+    )
 
 
 def quaternion_to_euler(q) -> sp.Matrix:
@@ -112,9 +113,13 @@ def quaternion_to_euler(q) -> sp.Matrix:
     phi and psi in (-pi, pi]; at theta = +-pi/2 phi and psi are not defined separately.
     """
     r = quaternion_to_matrix(q)
-    return sp.Matrix([sp.atan2(r[2, 1], r[2, 2]),
-                      sp.atan2(-r[2, 0], sp.sqrt(r[2, 1] ** 2 + r[2, 2] ** 2)),
-                      sp.atan2(r[1, 0], r[0, 0])])
+    return sp.Matrix(
+        [
+            sp.atan2(r[2, 1], r[2, 2]),
+            sp.atan2(-r[2, 0], sp.sqrt(r[2, 1] ** 2 + r[2, 2] ** 2)),
+            sp.atan2(r[1, 0], r[0, 0]),
+        ]
+    )
 
 
 def quaternion_exp(delta) -> sp.Matrix:

@@ -63,7 +63,7 @@ class InputMode:
 
     # --- options ---------------------------------------------------------------------------
     @classmethod
-    def from_options(cls, options) -> "InputMode":
+    def from_options(cls, options) -> InputMode:
         """The mode of a ``[model]`` table (:class:`~quadgen.model.parameters.ModelOptions`)."""
         return cls()
 
@@ -75,11 +75,11 @@ class InputMode:
         """``(key, value)`` of the mode's options after ``frame`` in the configuration text."""
         return ()
 
-    def without_motor(self) -> "InputMode":
+    def without_motor(self) -> InputMode:
         """The mode that sets the rotors' thrust directly, without the motor's lag (itself here)."""
         return self
 
-    def with_box_limits(self) -> "InputMode":
+    def with_box_limits(self) -> InputMode:
         """The mode whose inputs are actuator commands with box limits (itself here)."""
         return self
 
@@ -104,23 +104,32 @@ class InputMode:
         o, v, source = params.options, params.values, params.source
         if o.inductance and not self.options()["inductance"]:  # the mode does not model the winding
             raise ParameterError(
-                source, "model.inductance", o.inductance,
+                source,
+                "model.inductance",
+                o.inductance,
                 f'the winding inductance is modelled only with model.inputs = "voltage" (the winding '
-                f'currents are then states), but model.inputs is {toml_literal(o.inputs)}; '
-                f'set inputs = "voltage" or inductance = false')
+                f"currents are then states), but model.inputs is {toml_literal(o.inputs)}; "
+                f'set inputs = "voltage" or inductance = false',
+            )
         kinds = {s.kind for s in self.states()}
         if SignalKind.CURRENT in kinds and v["L"] <= 0:
             raise ParameterError(
-                source, "motor.L", v["L"],
-                "must be > 0 [H] when the inductance is modelled (inputs = \"voltage\", inductance = true): "
-                "L di/dt = V - R i - Ke Omega needs an inductance; set inductance = false to neglect it")
+                source,
+                "motor.L",
+                v["L"],
+                'must be > 0 [H] when the inductance is modelled (inputs = "voltage", inductance = true): '
+                "L di/dt = V - R i - Ke Omega needs an inductance; set inductance = false to neglect it",
+            )
         if SignalKind.ROTOR_SPEED in kinds and params.J_rot <= 0:
             raise ParameterError(
-                source, "motor.Jr", v["Jr"],
+                source,
+                "motor.Jr",
+                v["Jr"],
                 f"J_rot = motor.Jr + propeller.J = {params.J_rot:g} [kg*m^2] must be > 0 with model.inputs = "
                 f"{toml_literal(o.inputs)}: the rotor speeds are states, and a rotor whose speed changes needs a "
                 f"rotating inertia (J_rot dOmega/dt is its torque balance and its reaction on the body); "
-                f"J_rot = 0 is valid with speed or wrench inputs")
+                f"J_rot = 0 is valid with speed or wrench inputs",
+            )
 
     # --- equations (SymPy) -----------------------------------------------------------------
     def rotor_speeds(self, mixer) -> tuple:
@@ -177,8 +186,9 @@ class InputMode:
         out = []
         for s in self.states():
             if s.kind not in values:
-                raise TypeError(f"{type(self).__name__}: no steady value for a state of kind {s.kind.value}; "
-                                "override steady_states")
+                raise TypeError(
+                    f"{type(self).__name__}: no steady value for a state of kind {s.kind.value}; override steady_states"
+                )
             out.append(values[s.kind])
         return tuple(out)
 
@@ -208,10 +218,12 @@ class WrenchMode(InputMode):
     rotor_drive: ClassVar[str] = "the mixer, from U1..U4"
 
     def inputs(self) -> tuple[Signal, ...]:
-        return (Signal("U1", "N", "total thrust", SignalKind.THRUST, axis="z"),
-                Signal("U2", "N*m", "roll moment about x_B", SignalKind.MOMENT, axis="x"),
-                Signal("U3", "N*m", "pitch moment about y_B", SignalKind.MOMENT, axis="y"),
-                Signal("U4", "N*m", "yaw moment about z_B", SignalKind.MOMENT, axis="z"))
+        return (
+            Signal("U1", "N", "total thrust", SignalKind.THRUST, axis="z"),
+            Signal("U2", "N*m", "roll moment about x_B", SignalKind.MOMENT, axis="x"),
+            Signal("U3", "N*m", "pitch moment about y_B", SignalKind.MOMENT, axis="y"),
+            Signal("U4", "N*m", "yaw moment about z_B", SignalKind.MOMENT, axis="z"),
+        )
 
     def with_box_limits(self) -> InputMode:
         return SpeedMode()
@@ -247,8 +259,9 @@ class SpeedMode(InputMode):
     rotor_drive: ClassVar[str] = "input Omega_i"
 
     def inputs(self) -> tuple[Signal, ...]:
-        return tuple(Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
-                     for i in _ROTORS)
+        return tuple(
+            Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i) for i in _ROTORS
+        )
 
     def rotor_speeds(self, mixer) -> tuple:
         return tuple(s.symbol for s in self.inputs())
@@ -281,7 +294,7 @@ class VoltageMode(InputMode):
     inductance: bool = False
 
     @classmethod
-    def from_options(cls, options) -> "VoltageMode":
+    def from_options(cls, options) -> VoltageMode:
         return cls(inductance=options.inductance)
 
     def options(self) -> dict:
@@ -297,12 +310,14 @@ class VoltageMode(InputMode):
         return tuple(Signal(f"V_{i}", "V", f"voltage of motor {i}", SignalKind.VOLTAGE, rotor=i) for i in _ROTORS)
 
     def states(self) -> tuple[Signal, ...]:
-        speeds = tuple(Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
-                       for i in _ROTORS)
+        speeds = tuple(
+            Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i) for i in _ROTORS
+        )
         if not self.inductance:
             return speeds
-        return speeds + tuple(Signal(f"i_{i}", "A", f"winding current of motor {i}", SignalKind.CURRENT, rotor=i)
-                              for i in _ROTORS)
+        return speeds + tuple(
+            Signal(f"i_{i}", "A", f"winding current of motor {i}", SignalKind.CURRENT, rotor=i) for i in _ROTORS
+        )
 
     def _of_kind(self, kind: SignalKind) -> list:
         return [s.symbol for s in self.states() if s.kind is kind]
@@ -319,8 +334,9 @@ class VoltageMode(InputMode):
             currents = [motor.current_without_inductance(v, w, sym["R"], sym["Ke"]) for v, w in zip(volts, speeds)]
         rates = [motor.speed_rate(i, w, sym["Kt"], sym["d"], sym["J_rot"]) for i, w in zip(currents, speeds)]
         if self.inductance:
-            rates += [motor.current_rate(v, i, w, sym["R"], sym["L"], sym["Ke"])
-                      for v, i, w in zip(volts, currents, speeds)]
+            rates += [
+                motor.current_rate(v, i, w, sym["R"], sym["L"], sym["Ke"]) for v, i, w in zip(volts, currents, speeds)
+            ]
         return rates
 
     def actuator_limits(self, params) -> ActuatorLimits:
@@ -363,12 +379,15 @@ class SpeedCommandMode(InputMode):
         return SpeedMode()
 
     def inputs(self) -> tuple[Signal, ...]:
-        return tuple(Signal(f"Omega_c_{i}", "rad/s", f"commanded speed of rotor {i}", SignalKind.COMMANDED_SPEED,
-                            rotor=i) for i in _ROTORS)
+        return tuple(
+            Signal(f"Omega_c_{i}", "rad/s", f"commanded speed of rotor {i}", SignalKind.COMMANDED_SPEED, rotor=i)
+            for i in _ROTORS
+        )
 
     def states(self) -> tuple[Signal, ...]:
-        return tuple(Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
-                     for i in _ROTORS)
+        return tuple(
+            Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i) for i in _ROTORS
+        )
 
     def rotor_speeds(self, mixer) -> tuple:
         return tuple(s.symbol for s in self.states())

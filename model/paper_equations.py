@@ -33,18 +33,20 @@ CT, CP, rho, D = _s("CT"), _s("CP"), _s("rho"), _s("D")
 c, s = sp.cos, sp.sin
 
 #: Eq. (2): R_0^1(phi, theta, psi), inertial to body.
-EQ2_ROTATION = sp.Matrix([
-    [c(theta) * c(psi), c(theta) * s(psi), -s(theta)],
-    [s(phi) * s(theta) * c(psi) - c(phi) * s(psi), s(phi) * s(theta) * s(psi) + c(phi) * c(psi), s(phi) * c(theta)],
-    [c(phi) * s(theta) * c(psi) + s(phi) * s(psi), c(phi) * s(theta) * s(psi) - s(phi) * c(psi), c(phi) * c(theta)],
-])
+EQ2_ROTATION = sp.Matrix(
+    [
+        [c(theta) * c(psi), c(theta) * s(psi), -s(theta)],
+        [s(phi) * s(theta) * c(psi) - c(phi) * s(psi), s(phi) * s(theta) * s(psi) + c(phi) * c(psi), s(phi) * c(theta)],
+        [c(phi) * s(theta) * c(psi) + s(phi) * s(psi), c(phi) * s(theta) * s(psi) - s(phi) * c(psi), c(phi) * c(theta)],
+    ]
+)
 
 #: Eq. (7): the thrust control inputs.
 EQ7_INPUTS = {
     "U1": b * (O1**2 + O2**2 + O3**2 + O4**2),
-    "U2": b * (-O2**2 + O4**2),
-    "U3": b * (-O1**2 + O3**2),
-    "U4": d * (-O1**2 + O2**2 - O3**2 + O4**2),
+    "U2": b * (-(O2**2) + O4**2),
+    "U3": b * (-(O1**2) + O3**2),
+    "U4": d * (-(O1**2) + O2**2 - O3**2 + O4**2),
 }
 
 #: Eq. (8): residual propeller speed.

@@ -18,11 +18,11 @@ import math
 import numbers
 import tomllib
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from importlib import resources
 from pathlib import Path
 from types import MappingProxyType
-from typing import Mapping
 
 import pint
 
@@ -30,7 +30,6 @@ from quadgen.model import motor
 from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
 from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
 from quadgen.model.presets import preset_names
-
 
 
 @functools.lru_cache(maxsize=1)
@@ -42,6 +41,7 @@ def unit_registry() -> pint.UnitRegistry:
         return pint.UnitRegistry(cache_folder=":auto:")
     except (OSError, ValueError):
         return pint.UnitRegistry()
+
 
 PRESET_NAME = "paper"
 
@@ -88,24 +88,62 @@ class ParameterSpec:
 # and the wind in inertial axes.  The coefficients are not in the paper; see model/aero.py.
 _AERO = "not in the paper"
 AERO_PARAMETERS: tuple[ParameterSpec, ...] = (
-    ParameterSpec("aero", "c_Dx", "N/(m/s)^2", "parasitic drag coefficient along x_B, D = -|v_a| C_D v_a", _AERO,
-                  positive=False, default=0.0),
-    ParameterSpec("aero", "c_Dy", "N/(m/s)^2", "parasitic drag coefficient along y_B", _AERO,
-                  positive=False, default=0.0),
-    ParameterSpec("aero", "c_Dz", "N/(m/s)^2", "parasitic drag coefficient along z_B", _AERO,
-                  positive=False, default=0.0),
-    ParameterSpec("aero", "k_d", "N/((m/s)*(rad/s))", "rotor drag (H force) in the rotor plane, H_i = -Omega_i K v_i",
-                  _AERO, positive=False, default=0.0),
-    ParameterSpec("aero", "k_z", "N/((m/s)*(rad/s))", "rotor induced-inflow drag along z_B (K = diag(k_d, k_d, k_z))",
-                  _AERO, positive=False, default=0.0),
-    ParameterSpec("aero", "k_flap", "N*m/((m/s)*(rad/s))", "blade flapping moment, M_i = -k_flap Omega_i (v_i x z_B)",
-                  _AERO, positive=False, default=0.0),
-    ParameterSpec("aero", "k_h", "N/(m/s)^2", "translational lift, T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2)",
-                  _AERO, positive=False, default=0.0),
+    ParameterSpec(
+        "aero",
+        "c_Dx",
+        "N/(m/s)^2",
+        "parasitic drag coefficient along x_B, D = -|v_a| C_D v_a",
+        _AERO,
+        positive=False,
+        default=0.0,
+    ),
+    ParameterSpec(
+        "aero", "c_Dy", "N/(m/s)^2", "parasitic drag coefficient along y_B", _AERO, positive=False, default=0.0
+    ),
+    ParameterSpec(
+        "aero", "c_Dz", "N/(m/s)^2", "parasitic drag coefficient along z_B", _AERO, positive=False, default=0.0
+    ),
+    ParameterSpec(
+        "aero",
+        "k_d",
+        "N/((m/s)*(rad/s))",
+        "rotor drag (H force) in the rotor plane, H_i = -Omega_i K v_i",
+        _AERO,
+        positive=False,
+        default=0.0,
+    ),
+    ParameterSpec(
+        "aero",
+        "k_z",
+        "N/((m/s)*(rad/s))",
+        "rotor induced-inflow drag along z_B (K = diag(k_d, k_d, k_z))",
+        _AERO,
+        positive=False,
+        default=0.0,
+    ),
+    ParameterSpec(
+        "aero",
+        "k_flap",
+        "N*m/((m/s)*(rad/s))",
+        "blade flapping moment, M_i = -k_flap Omega_i (v_i x z_B)",
+        _AERO,
+        positive=False,
+        default=0.0,
+    ),
+    ParameterSpec(
+        "aero",
+        "k_h",
+        "N/(m/s)^2",
+        "translational lift, T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2)",
+        _AERO,
+        positive=False,
+        default=0.0,
+    ),
     ParameterSpec("aero", "w_x", "m/s", "wind velocity, inertial x", _AERO, positive=False, default=0.0, signed=True),
     ParameterSpec("aero", "w_y", "m/s", "wind velocity, inertial y", _AERO, positive=False, default=0.0, signed=True),
-    ParameterSpec("aero", "w_z", "m/s", "wind velocity, inertial z (up)", _AERO, positive=False, default=0.0,
-                  signed=True),
+    ParameterSpec(
+        "aero", "w_z", "m/s", "wind velocity, inertial z (up)", _AERO, positive=False, default=0.0, signed=True
+    ),
 )
 AERO_COEFFICIENTS: tuple[str, ...] = ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z", "k_flap", "k_h")
 WIND_KEYS: tuple[str, ...] = ("w_x", "w_y", "w_z")
@@ -125,8 +163,9 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("propeller", "CT", "", "thrust coefficient, T = CT rho n^2 D^4, n in rev/s", "Table II"),
     ParameterSpec("propeller", "CP", "", "power coefficient, P = CP rho n^3 D^5, n in rev/s", "Table II"),
     ParameterSpec("propeller", "rho", "kg/m^3", "air density", "Table II"),
-    ParameterSpec("propeller", "J", "kg*m^2", "propeller inertia about its axis", "not in the paper",
-                  positive=False, default=0.0),
+    ParameterSpec(
+        "propeller", "J", "kg*m^2", "propeller inertia about its axis", "not in the paper", positive=False, default=0.0
+    ),
     ParameterSpec("motor", "V_nom", "V", "nominal voltage", "Table III"),
     ParameterSpec("motor", "rated_speed", "rad/s", "rated speed", "Table III"),
     ParameterSpec("motor", "no_load_speed", "rad/s", "no-load speed at V_nom", "Table III"),
@@ -135,8 +174,14 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("motor", "Ke", "V*s/rad", "back-EMF constant", "Table III"),
     ParameterSpec("motor", "Kt", "N*m/A", "torque constant", "Table III"),
     ParameterSpec("motor", "Jr", "kg*m^2", "rotor inertia of the motor", "Table III", positive=False),
-    ParameterSpec("motor", "tau", "s", "rotor-speed lag of speed_command inputs", "Table III, hover",
-                  default_formula="J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(4*b))"),
+    ParameterSpec(
+        "motor",
+        "tau",
+        "s",
+        "rotor-speed lag of speed_command inputs",
+        "Table III, hover",
+        default_formula="J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(4*b))",
+    ),
     *AERO_PARAMETERS,
 )
 
@@ -166,8 +211,7 @@ class ModelOptions:
         """``rotation=paper inputs=voltage frame=plus inductance=true``: the configuration as
         printed by the build summary, ``quadgen trim``, ``quadgen show`` and the C banner.
         A mode's own options (the inductance of the voltage mode) follow ``frame``."""
-        items = (("rotation", self.rotation), ("inputs", self.inputs), ("frame", self.frame),
-                 *self.mode.option_items())
+        items = (("rotation", self.rotation), ("inputs", self.inputs), ("frame", self.frame), *self.mode.option_items())
         return separator.join(f"{k}={v}" for k, v in items)
 
 
@@ -180,23 +224,25 @@ class CodegenOptions:
     real: str = "double"
 
 
-OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType({
-    "model.rotation": ROTATIONS,
-    "model.inputs": INPUT_MODE_NAMES,
-    "model.frame": FRAMES,
-    "model.inductance": (False, True),
-    "codegen.real": ("double", "float"),
-})
+OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType(
+    {
+        "model.rotation": ROTATIONS,
+        "model.inputs": INPUT_MODE_NAMES,
+        "model.frame": FRAMES,
+        "model.inductance": (False, True),
+        "codegen.real": ("double", "float"),
+    }
+)
 
 # Every option key and its default: the field defaults of the two dataclasses above, which
 # are the values of the shipped preset (a test checks this).  Every option may be omitted.
-_OPTION_DEFAULTS = {f"{section}.{f.name}": f.default
-                    for section, cls in (("model", ModelOptions), ("codegen", CodegenOptions))
-                    for f in dataclasses.fields(cls)}
+_OPTION_DEFAULTS = {
+    f"{section}.{f.name}": f.default
+    for section, cls in (("model", ModelOptions), ("codegen", CodegenOptions))
+    for f in dataclasses.fields(cls)
+}
 
-SCHEMA_KEYS: tuple[str, ...] = tuple(
-    [f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS)
-)
+SCHEMA_KEYS: tuple[str, ...] = tuple([f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS))
 
 # The short names that :meth:`Parameters.replace` takes, each with its ``section.key``
 # (``wind`` too, which stands for the three WIND_KEYS).
@@ -285,7 +331,7 @@ class Parameters:
         the model without them, and the wind is not a parameter of f."""
         return any(self.values[k] != 0.0 for k in AERO_COEFFICIENTS)
 
-    def without_aero(self, **changes) -> "Parameters":
+    def without_aero(self, **changes) -> Parameters:
         """The same vehicle in still air without aerodynamic terms (every ``[aero]`` coefficient
         and the wind 0), with ``changes`` (as :meth:`replace`): for the studies whose closed forms
         are those of the rigid body, and which fly the paper form too."""
@@ -310,7 +356,7 @@ class Parameters:
             DerivedQuantity("weight", v["m"] * v["g"], "N", "m*g"),
         )
 
-    def replace(self, **changes) -> "Parameters":
+    def replace(self, **changes) -> Parameters:
         """A copy with model options, codegen options or numeric values changed.
 
         Keys are the names inside their sections (``m``, ``inputs``, ``substeps``, ...); a
@@ -333,7 +379,9 @@ class Parameters:
                 del table["aero"][key]
         for key, value in changes.items():
             if key not in _REPLACE_KEYS and key != WIND:
-                raise ParameterError(self.source, key, value, f"unknown key{_nearest(key, sorted([*_REPLACE_KEYS, WIND]))}")
+                raise ParameterError(
+                    self.source, key, value, f"unknown key{_nearest(key, sorted([*_REPLACE_KEYS, WIND]))}"
+                )
             section, name = _REPLACE_KEYS[key].split(".") if key != WIND else ("aero", WIND)
             table[section][name] = value
         new = _from_table(table, self.source, self.sha256)
@@ -424,7 +472,9 @@ def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
                 computed.append(spec.key)
                 continue
             if spec.default is None:
-                raise ParameterError(source, key, NO_VALUE, f"missing; it is required ({spec.description}, {_unit_text(spec.unit)})")
+                raise ParameterError(
+                    source, key, NO_VALUE, f"missing; it is required ({spec.description}, {_unit_text(spec.unit)})"
+                )
             values[spec.key] = spec.default
             continue
         values[spec.key] = _to_si(section[spec.key], spec, source)
@@ -459,11 +509,21 @@ def _wind_components(table: Mapping, source: str) -> Mapping:
     wind, key = aero[WIND], f"aero.{WIND}"
     given = [f"aero.{k}" for k in WIND_KEYS if k in aero]
     if given:
-        raise ParameterError(source, key, wind, f"given together with {', '.join(given)}; write the wind once, "
-                                                "as wind = [wx, wy, wz] or as the keys w_x, w_y, w_z")
+        raise ParameterError(
+            source,
+            key,
+            wind,
+            f"given together with {', '.join(given)}; write the wind once, "
+            "as wind = [wx, wy, wz] or as the keys w_x, w_y, w_z",
+        )
     if not isinstance(wind, (list, tuple)) or len(wind) != len(WIND_KEYS):
-        raise ParameterError(source, key, wind, "must be an array of three velocities [wx, wy, wz] "
-                                                "(inertial, [m/s]), each a number or a string with a unit")
+        raise ParameterError(
+            source,
+            key,
+            wind,
+            "must be an array of three velocities [wx, wy, wz] "
+            "(inertial, [m/s]), each a number or a string with a unit",
+        )
     components = {}
     for name, axis, item in zip(WIND_KEYS, "xyz", wind):
         try:
@@ -514,8 +574,9 @@ def _reject_unknown_keys(table: Mapping, source: str) -> None:
         valid = sorted(k.split(".")[1] for k in FILE_KEYS if k.startswith(name + "."))
         for key in section:
             if key not in valid:
-                raise ParameterError(source, f"{name}.{key}", section[key],
-                                     f"unknown key{_nearest(key, valid, prefix=name + '.')}")
+                raise ParameterError(
+                    source, f"{name}.{key}", section[key], f"unknown key{_nearest(key, valid, prefix=name + '.')}"
+                )
 
 
 def _nearest(word: str, candidates, prefix: str = "") -> str:
@@ -534,8 +595,12 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
         raise ParameterError(source, key, value, f"must be a number or a string with a unit, in {unit}")
     if isinstance(value, str):
         if spec.unit and _is_plain_number(value):
-            raise ParameterError(source, key, value, f"no unit was given; write {float(value)!r} "
-                                                     f"(SI, {unit}) or \"{value.strip()} {spec.unit}\"")
+            raise ParameterError(
+                source,
+                key,
+                value,
+                f'no unit was given; write {float(value)!r} (SI, {unit}) or "{value.strip()} {spec.unit}"',
+            )
         try:
             quantity = unit_registry().Quantity(value)
         except Exception:
@@ -543,8 +608,9 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
         try:
             number = float(quantity.to(spec.unit or "dimensionless").magnitude)
         except pint.DimensionalityError:
-            raise ParameterError(source, key, value,
-                                 f"unit of the wrong dimension: {quantity.units} cannot be converted to {unit}") from None
+            raise ParameterError(
+                source, key, value, f"unit of the wrong dimension: {quantity.units} cannot be converted to {unit}"
+            ) from None
     else:
         number = float(value)
     if not math.isfinite(number):
@@ -567,7 +633,9 @@ def _is_plain_number(text: str) -> bool:
 def _check_option(key: str, value, source: str):
     if key == "codegen.prefix":
         if not isinstance(value, str) or not value.isidentifier() or not value.isascii():
-            raise ParameterError(source, key, value, "must be a C identifier (letters, digits, '_', not starting with a digit)")
+            raise ParameterError(
+                source, key, value, "must be a C identifier (letters, digits, '_', not starting with a digit)"
+            )
         if value in C_KEYWORDS or value.lower() in C_KEYWORDS:
             raise ParameterError(source, key, value, "is a C keyword; choose another prefix")
         return value
@@ -603,15 +671,20 @@ def _validate_whole(params: Parameters, wind=None) -> None:
             if v[key] != 0.0:
                 named, value = (WIND, list(wind)) if key in WIND_KEYS and wind is not None else (key, v[key])
                 raise ParameterError(
-                    source, f"aero.{named}", value,
+                    source,
+                    f"aero.{named}",
+                    value,
                     'needs rotation = "exact" or "quaternion": the paper form has no body rates to evaluate the '
-                    "aerodynamic terms with (docs/conventions.md, Aerodynamic effects)")
+                    "aerodynamic terms with (docs/conventions.md, Aerodynamic effects)",
+                )
     inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}
     for big in inertias:
         a, b = (k for k in inertias if k != big)
         if inertias[a] + inertias[b] < inertias[big]:
             raise ParameterError(
-                source, f"body.{big}", inertias[big],
+                source,
+                f"body.{big}",
+                inertias[big],
                 f"violates the triangle inequality of principal inertias: {a} + {b} = "
                 f"{inertias[a] + inertias[b]:g} < {big}; no rigid body has these inertias",
             )
@@ -622,9 +695,15 @@ def _warn_inconsistencies(params: Parameters) -> None:
     if abs(v["Ke"] - v["Kt"]) > KE_KT_TOLERANCE * max(v["Ke"], v["Kt"]):
         warnings.warn(
             f"{params.source}: motor.Ke = {v['Ke']:g} V*s/rad and motor.Kt = {v['Kt']:g} N*m/A differ; "
-            "in SI units they should be equal for a DC motor", QuadgenWarning, stacklevel=3)
+            "in SI units they should be equal for a DC motor",
+            QuadgenWarning,
+            stacklevel=3,
+        )
     ideal = v["V_nom"] / v["Ke"]
     if abs(v["no_load_speed"] - ideal) > NO_LOAD_TOLERANCE * ideal:
         warnings.warn(
             f"{params.source}: motor.no_load_speed = {v['no_load_speed']:g} rad/s is far from "
-            f"V_nom/Ke = {ideal:g} rad/s", QuadgenWarning, stacklevel=3)
+            f"V_nom/Ke = {ideal:g} rad/s",
+            QuadgenWarning,
+            stacklevel=3,
+        )

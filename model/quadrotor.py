@@ -24,9 +24,14 @@ import sympy as sp
 from quadgen.model import aero, rotors
 from quadgen.model.frames import body_to_inertial, euler_rate_matrix, euler_to_quaternion, quaternion_to_matrix
 from quadgen.model.input_modes import InputMode
-from quadgen.model.parameters import Parameters, SPEC_BY_KEY
-from quadgen.model.rigid_body import (angular_acceleration, body_rate_acceleration, quaternion_rate,
-                                      translational_acceleration, translational_acceleration_quaternion)
+from quadgen.model.parameters import SPEC_BY_KEY, Parameters
+from quadgen.model.rigid_body import (
+    angular_acceleration,
+    body_rate_acceleration,
+    quaternion_rate,
+    translational_acceleration,
+    translational_acceleration_quaternion,
+)
 from quadgen.model.signals import Signal, SignalKind, index_of, indices
 
 
@@ -47,9 +52,12 @@ def _sym(name: str) -> sp.Symbol:
 
 _P, _V, _A, _R = SignalKind.POSITION, SignalKind.VELOCITY, SignalKind.ANGLE, SignalKind.ANGLE_RATE
 RIGID_BODY_STATES = (
-    Signal("x", "m", "position x, inertial", _P, "x"), Signal("x_dot", "m/s", "velocity x, inertial", _V, "x"),
-    Signal("y", "m", "position y, inertial", _P, "y"), Signal("y_dot", "m/s", "velocity y, inertial", _V, "y"),
-    Signal("z", "m", "altitude z (up), inertial", _P, "z"), Signal("z_dot", "m/s", "velocity z, inertial", _V, "z"),
+    Signal("x", "m", "position x, inertial", _P, "x"),
+    Signal("x_dot", "m/s", "velocity x, inertial", _V, "x"),
+    Signal("y", "m", "position y, inertial", _P, "y"),
+    Signal("y_dot", "m/s", "velocity y, inertial", _V, "y"),
+    Signal("z", "m", "altitude z (up), inertial", _P, "z"),
+    Signal("z_dot", "m/s", "velocity z, inertial", _V, "z"),
     Signal("phi", "rad", "roll angle", _A, "x"),
     Signal("phi_dot", "rad/s", "roll Euler-angle rate d(phi)/dt, not the body rate p", _R, "x"),
     Signal("theta", "rad", "pitch angle", _A, "y"),
@@ -90,7 +98,8 @@ STAGE_SIGNALS = (
 # modes with an input stage they join it, after STAGE_SIGNALS.
 AERO_STAGE_SIGNALS = tuple(
     Signal(f"Omega_s_{i}", "rad/s", f"speed of rotor {i} (input stage)", SignalKind.ROTOR_SPEED, rotor=i)
-    for i in range(1, rotors.N_ROTORS + 1))
+    for i in range(1, rotors.N_ROTORS + 1)
+)
 
 # Parameters of f that are not primary file keys: (name, unit, description, value getter).
 _DERIVED_SYMBOLS = {
@@ -294,8 +303,14 @@ def build_model(params: Parameters) -> QuadrotorModel:
     # about z_B, joins the body moment (docs/conventions.md "Rotor angular momentum and the spin-up
     # reaction"; in the paper form a yaw torque like the drag reaction, in the exact form a body torque).
     mode_rates = mode.state_equations(speeds, sym)
-    speed_rates = sorted(((sig.rotor, rate) for sig, rate in zip(mode.states(), mode_rates, strict=True)
-                          if sig.kind is SignalKind.ROTOR_SPEED), key=lambda pair: pair[0])
+    speed_rates = sorted(
+        (
+            (sig.rotor, rate)
+            for sig, rate in zip(mode.states(), mode_rates, strict=True)
+            if sig.kind is SignalKind.ROTOR_SPEED
+        ),
+        key=lambda pair: pair[0],
+    )
     if speed_rates:
         moments = moments + rotors.spin_up_reaction(layout, sym["J_rot"], [rate for _, rate in speed_rates])
 
@@ -308,8 +323,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
             extra = _aero_wrench(layout, aero_speeds, quaternion_to_matrix(q), s, sym, sp.Matrix(omega))
             lin = lin + quaternion_to_matrix(q) * extra.force / sym["m"]
             moments = moments + extra.moment
-        attitude = [*quaternion_rate(q, omega),
-                    *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], omega_r)]
+        attitude = [*quaternion_rate(q, omega), *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], omega_r)]
     else:
         phi, theta, psi = s["phi"], s["theta"], s["psi"]
         rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
@@ -329,16 +343,25 @@ def build_model(params: Parameters) -> QuadrotorModel:
     used = (h.free_symbols | stage_exprs.free_symbols) & set(sym.values())
     parameters = tuple(_model_parameter(name, symbol, params) for name, symbol in sorted(sym.items()) if symbol in used)
     return QuadrotorModel(
-        params=params, mode=mode, states=tuple(states), inputs=tuple(inputs), parameters=parameters,
-        stage=stage, stage_exprs=stage_exprs, h=h, mixer=mixer, rotor_speeds=tuple(speeds),
+        params=params,
+        mode=mode,
+        states=tuple(states),
+        inputs=tuple(inputs),
+        parameters=parameters,
+        stage=stage,
+        stage_exprs=stage_exprs,
+        h=h,
+        mixer=mixer,
+        rotor_speeds=tuple(speeds),
     )
 
 
 def _aero_wrench(layout, speeds, r_bi, s, sym, body_rates) -> aero.AeroWrench:
     """The aerodynamic force and moment in body axes (docs/conventions.md "Aerodynamic effects") of a
     vehicle with attitude ``r_bi`` (body -> inertial) and body rates ``body_rates`` [rad/s]."""
-    v_a = aero.air_velocity(r_bi, sp.Matrix([s["x_dot"], s["y_dot"], s["z_dot"]]),
-                            sp.Matrix([sym["w_x"], sym["w_y"], sym["w_z"]]))
+    v_a = aero.air_velocity(
+        r_bi, sp.Matrix([s["x_dot"], s["y_dot"], s["z_dot"]]), sp.Matrix([sym["w_x"], sym["w_y"], sym["w_z"]])
+    )
     return aero.aero_wrench(layout, speeds, v_a, body_rates, aero.AeroCoefficients.from_symbols(sym))
 
 

@@ -15,8 +15,13 @@ from __future__ import annotations
 
 import sympy as sp
 
-from quadgen.model.frames import (body_to_inertial, euler_rate_matrix, euler_rate_matrix_inverse,
-                                  quaternion_product, quaternion_to_matrix)
+from quadgen.model.frames import (
+    body_to_inertial,
+    euler_rate_matrix,
+    euler_rate_matrix_inverse,
+    quaternion_product,
+    quaternion_to_matrix,
+)
 from quadgen.model.rotors import gyroscopic_torque
 
 ROTATIONS = ("paper", "exact", "quaternion")

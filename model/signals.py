@@ -80,8 +80,7 @@ class Signal:
 
     def matches(self, kind: SignalKind, axis: str | None = None, rotor: int | None = None) -> bool:
         """Whether the signal is of ``kind`` and, where given, on ``axis`` and of ``rotor``."""
-        return (self.kind is kind and (axis is None or self.axis == axis)
-                and (rotor is None or self.rotor == rotor))
+        return self.kind is kind and (axis is None or self.axis == axis) and (rotor is None or self.rotor == rotor)
 
 
 def indices(signals, kinds, axis: str | None = None, rotor: int | None = None) -> tuple[int, ...]:

@@ -45,8 +45,9 @@ from quadgen.model.errors import QuadgenError
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters
 
-BENCH_OPTIONS = dict(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double",
-                     prefix="quadrotor", substeps=1)
+BENCH_OPTIONS = dict(
+    rotation="paper", inputs="speed", frame="plus", inductance=False, real="double", prefix="quadrotor", substeps=1
+)
 CORTEX_M4F = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os")
 TARGET_SIM_SPEEDUP = 200.0
 TARGET_STEP_RATIO = 1.0  # generated P_step against the expert hand-written RK4
@@ -104,8 +105,17 @@ def _bench_source(name: str) -> Path:
 
 def _hand_defines(params: Parameters) -> list[str]:
     v = params.values
-    pairs = {"HAND_M": v["m"], "HAND_G": v["g"], "HAND_IX": v["Ix"], "HAND_IY": v["Iy"], "HAND_IZ": v["Iz"],
-             "HAND_L": v["l"], "HAND_B": params.b, "HAND_D": params.d, "HAND_J": params.J_rot}
+    pairs = {
+        "HAND_M": v["m"],
+        "HAND_G": v["g"],
+        "HAND_IX": v["Ix"],
+        "HAND_IY": v["Iy"],
+        "HAND_IZ": v["Iz"],
+        "HAND_L": v["l"],
+        "HAND_B": params.b,
+        "HAND_D": params.d,
+        "HAND_J": params.J_rot,
+    }
     return [f"-D{k}={val!r}" for k, val in pairs.items()]
 
 
@@ -152,8 +162,13 @@ def _footprint(cc: str, source: Path, flags, workdir: Path, prefix: str, size_to
     return text, step_bytes, stack
 
 
-def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, progress=print,
-                  batch: tuple[int, int] = (BATCH_TRAJECTORIES, BATCH_STEPS)) -> BenchReport:
+def run_benchmark(
+    params: Parameters,
+    steps: int = 1_000_000,
+    repeats: int = 5,
+    progress=print,
+    batch: tuple[int, int] = (BATCH_TRAJECTORIES, BATCH_STEPS),
+) -> BenchReport:
     """Measure everything in the module docstring; returns the report (see ``table()``).
 
     The C step rows time ``repeats`` x ``steps`` steps of each function, in rounds of at most
@@ -176,40 +191,89 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         _cli_startup(report)
         progress("bench: quadgen build, end to end (a fresh process) ...")
         t0 = time.perf_counter()
-        _run([sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out")]
-             + ([] if params.source.startswith("preset:") else ["--params", params.source]))
+        _run(
+            [sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out")]
+            + ([] if params.source.startswith("preset:") else ["--params", params.source])
+        )
         build_seconds = time.perf_counter() - t0
         result = build(params, tmp / "gen")
         fns, trim = result.functions, result.trim
         gen = result.out_dir
 
-        progress(f"bench: C steps, {rounds * round_steps:,} per function in {rounds} alternating rounds "
-                 f"({' '.join(C_BENCH_FLAGS)}) ...")
+        progress(
+            f"bench: C steps, {rounds * round_steps:,} per function in {rounds} alternating rounds "
+            f"({' '.join(C_BENCH_FLAGS)}) ..."
+        )
         fres = build(params.replace(prefix="quadrotor_float", real="float"), tmp / "gen_f32", verify=False)
         exe = tmp / "bench_step"
-        _run([cc, "-std=c99", *C_BENCH_FLAGS, *_hand_defines(params), f"-I{gen}", f"-I{fres.out_dir}",
-              f"-I{_bench_source('')}", str(_bench_source("bench_step.c")), str(_bench_source("hand_rk4.c")),
-              str(gen / "quadrotor.c"), str(fres.out_dir / "quadrotor_float.c"), "-o", str(exe), "-lm"])
+        _run(
+            [
+                cc,
+                "-std=c99",
+                *C_BENCH_FLAGS,
+                *_hand_defines(params),
+                f"-I{gen}",
+                f"-I{fres.out_dir}",
+                f"-I{_bench_source('')}",
+                str(_bench_source("bench_step.c")),
+                str(_bench_source("hand_rk4.c")),
+                str(gen / "quadrotor.c"),
+                str(fres.out_dir / "quadrotor_float.c"),
+                "-o",
+                str(exe),
+                "-lm",
+            ]
+        )
         out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
         gen_ns, hand_ns, agree = float(out["generated"]), float(out["hand"]), float(out["agreement"])
         float_ns = float(out["generated_float"])
         p_ns = float(out["generated_p"])
         flags = " ".join(C_BENCH_FLAGS)
-        report.add(f"C: generated quadrotor_step ({flags})", gen_ns, "ns/step", f"{gen_ns / hand_ns:.3f} x hand-written")
-        report.add(f"C: generated float step ({flags})", float_ns, "ns/step", f"{float_ns / hand_ns:.3f} x hand-written",
-                   "the float build (prefix quadrotor_float), double hand-written as baseline")
-        report.add(f"C: generated quadrotor_step_p ({flags})", p_ns, "ns/step", f"{p_ns / gen_ns:.3f} x quadrotor_step",
-                   "parameters from a quadrotor_params struct (the default: same result bit for bit)")
-        report.checks.append((f"step_p <= {TARGET_P_RATIO:g} x the built-in step", p_ns <= TARGET_P_RATIO * gen_ns,
-                              f"{p_ns:.1f} vs {gen_ns:.1f} ns, {p_ns / gen_ns:.3f} x"))
-        report.add(f"C: expert hand-written RK4 ({flags})", hand_ns, "ns/step", "1 (baseline)",
-                   f"trajectories agree to {agree:.1e} relative")
-        report.checks.append((f"generated step <= {TARGET_STEP_RATIO:.2f} x the hand-written RK4",
-                              gen_ns <= TARGET_STEP_RATIO * hand_ns,
-                              f"{gen_ns:.1f} vs {hand_ns:.1f} ns, {gen_ns / hand_ns:.3f} x"))
-        report.checks.append((f"float step <= {TARGET_FLOAT_RATIO:g} x the double hand-written RK4",
-                              float_ns <= TARGET_FLOAT_RATIO * hand_ns,
-                              f"{float_ns:.1f} vs {hand_ns:.1f} ns, {float_ns / hand_ns:.3f} x"))
+        report.add(
+            f"C: generated quadrotor_step ({flags})", gen_ns, "ns/step", f"{gen_ns / hand_ns:.3f} x hand-written"
+        )
+        report.add(
+            f"C: generated float step ({flags})",
+            float_ns,
+            "ns/step",
+            f"{float_ns / hand_ns:.3f} x hand-written",
+            "the float build (prefix quadrotor_float), double hand-written as baseline",
+        )
+        report.add(
+            f"C: generated quadrotor_step_p ({flags})",
+            p_ns,
+            "ns/step",
+            f"{p_ns / gen_ns:.3f} x quadrotor_step",
+            "parameters from a quadrotor_params struct (the default: same result bit for bit)",
+        )
+        report.checks.append(
+            (
+                f"step_p <= {TARGET_P_RATIO:g} x the built-in step",
+                p_ns <= TARGET_P_RATIO * gen_ns,
+                f"{p_ns:.1f} vs {gen_ns:.1f} ns, {p_ns / gen_ns:.3f} x",
+            )
+        )
+        report.add(
+            f"C: expert hand-written RK4 ({flags})",
+            hand_ns,
+            "ns/step",
+            "1 (baseline)",
+            f"trajectories agree to {agree:.1e} relative",
+        )
+        report.checks.append(
+            (
+                f"generated step <= {TARGET_STEP_RATIO:.2f} x the hand-written RK4",
+                gen_ns <= TARGET_STEP_RATIO * hand_ns,
+                f"{gen_ns:.1f} vs {hand_ns:.1f} ns, {gen_ns / hand_ns:.3f} x",
+            )
+        )
+        report.checks.append(
+            (
+                f"float step <= {TARGET_FLOAT_RATIO:g} x the double hand-written RK4",
+                float_ns <= TARGET_FLOAT_RATIO * hand_ns,
+                f"{float_ns:.1f} vs {hand_ns:.1f} ns, {float_ns / hand_ns:.3f} x",
+            )
+        )
         progress("bench: the quaternion + aero step against the paper-form step ...")
         _aero_step_rows(report, cc, aero_params, aero_source, result, tmp, round_steps, rounds)
 
@@ -240,10 +304,20 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
             mapped(X, U, dt)
             best = min(best, time.perf_counter() - t0)
         map_ns = best / n_map * 1e9
-        report.add("Python: casadi.Function step, per call", casadi_ns, "ns/step", "1 (baseline)",
-                   "state kept as a casadi.DM between calls")
-        report.add("Python: same, stored into a NumPy trajectory", casadi_np_ns, "ns/step",
-                   f"{casadi_np_ns / casadi_ns:.2f} x baseline", "what a simulation loop does")
+        report.add(
+            "Python: casadi.Function step, per call",
+            casadi_ns,
+            "ns/step",
+            "1 (baseline)",
+            "state kept as a casadi.DM between calls",
+        )
+        report.add(
+            "Python: same, stored into a NumPy trajectory",
+            casadi_np_ns,
+            "ns/step",
+            f"{casadi_np_ns / casadi_ns:.2f} x baseline",
+            "what a simulation loop does",
+        )
         report.add(f"Python: CasADi map over {n_map:,} states", map_ns, "ns/step", f"{casadi_ns / map_ns:.1f} x faster")
 
         progress("bench: Python-facing C simulate (ctypes) ...")
@@ -257,10 +331,19 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
             best = min(best, time.perf_counter() - t0)
         sim_ns = best / n_sim * 1e9
         speedup = casadi_ns / sim_ns
-        report.add(f"Python: C simulate, {n_sim:,} steps", sim_ns, "ns/step",
-                   f"{speedup:.0f} x per-call, {casadi_np_ns / sim_ns:.0f} x stored")
-        report.checks.append((f"C simulate >= {TARGET_SIM_SPEEDUP:g} x per-step casadi.Function", speedup >= TARGET_SIM_SPEEDUP,
-                              f"{speedup:.0f} x the DM-chained call, {casadi_np_ns / sim_ns:.0f} x the NumPy-storing loop"))
+        report.add(
+            f"Python: C simulate, {n_sim:,} steps",
+            sim_ns,
+            "ns/step",
+            f"{speedup:.0f} x per-call, {casadi_np_ns / sim_ns:.0f} x stored",
+        )
+        report.checks.append(
+            (
+                f"C simulate >= {TARGET_SIM_SPEEDUP:g} x per-step casadi.Function",
+                speedup >= TARGET_SIM_SPEEDUP,
+                f"{speedup:.0f} x the DM-chained call, {casadi_np_ns / sim_ns:.0f} x the NumPy-storing loop",
+            )
+        )
 
         progress(f"bench: batched closed-loop rollouts, {batch[0]:,} x {batch[1]:,} steps ...")
         _batch_rows(report, fns, trim, result.linear, cmodel_p(gen, fns), *batch)
@@ -268,14 +351,26 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
         progress("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
         _study(report, params, fns, cmodel, simulate, thrust_schedule)
 
-        report.add("quadgen build, end to end", build_seconds, "s", f"{build_seconds / TARGET_BUILD_SECONDS:.2f} x the 2 s target")
-        report.checks.append((f"quadgen build under {TARGET_BUILD_SECONDS:g} s", build_seconds < TARGET_BUILD_SECONDS,
-                              f"{build_seconds:.2f} s"))
+        report.add(
+            "quadgen build, end to end",
+            build_seconds,
+            "s",
+            f"{build_seconds / TARGET_BUILD_SECONDS:.2f} x the 2 s target",
+        )
+        report.checks.append(
+            (
+                f"quadgen build under {TARGET_BUILD_SECONDS:g} s",
+                build_seconds < TARGET_BUILD_SECONDS,
+                f"{build_seconds:.2f} s",
+            )
+        )
 
         progress("bench: footprint (-Os text, -fstack-usage) ...")
         size_tool = shutil.which("size") or "size"
         text, step_bytes, stack = _footprint(cc, gen / "quadrotor.c", ("-Os",), tmp, "quadrotor", size_tool)
-        report.add("x86-64 -Os: object text", text, "bytes", "", "whole quadrotor.c: step, dynamics, jacobian, simulate")
+        report.add(
+            "x86-64 -Os: object text", text, "bytes", "", "whole quadrotor.c: step, dynamics, jacobian, simulate"
+        )
         report.add("x86-64 -Os: quadrotor_step + callees", step_bytes, "bytes")
         report.add("x86-64 -Os: stack of quadrotor_step chain", stack, "bytes")
         arm = shutil.which("arm-none-eabi-gcc")
@@ -283,17 +378,30 @@ def run_benchmark(params: Parameters, steps: int = 1_000_000, repeats: int = 5, 
             fparams = params.replace(real="float")
             fres = build(fparams, tmp / "gen_float", verify=False)
             try:
-                a_text, a_step, a_stack = _footprint(arm, fres.out_dir / "quadrotor.c", CORTEX_M4F, tmp, "quadrotor",
-                                                     shutil.which("arm-none-eabi-size") or "arm-none-eabi-size")
+                a_text, a_step, a_stack = _footprint(
+                    arm,
+                    fres.out_dir / "quadrotor.c",
+                    CORTEX_M4F,
+                    tmp,
+                    "quadrotor",
+                    shutil.which("arm-none-eabi-size") or "arm-none-eabi-size",
+                )
             except QuadgenError as exc:  # e.g. the compiler without newlib's headers
-                report.add("Cortex-M4F float -Os", None, "", "", f"cross build failed ({str(exc)[:80]}); "
-                           "Debian: libnewlib-arm-none-eabi")
+                report.add(
+                    "Cortex-M4F float -Os",
+                    None,
+                    "",
+                    "",
+                    f"cross build failed ({str(exc)[:80]}); Debian: libnewlib-arm-none-eabi",
+                )
             else:
                 report.add("Cortex-M4F float -Os: object text", a_text, "bytes")
                 report.add("Cortex-M4F float -Os: quadrotor_step + callees", a_step, "bytes")
                 report.add("Cortex-M4F float -Os: stack of step chain", a_stack, "bytes")
         else:
-            report.add("Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)")
+            report.add(
+                "Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)"
+            )
     return report
 
 
@@ -310,8 +418,16 @@ def _c_array(values) -> str:
     return ", ".join(float(v).hex() for v in values)
 
 
-def _aero_step_rows(report: BenchReport, cc: str, aero_params: Parameters, aero_source: str, paper, tmp: Path,
-                    round_steps: int, rounds: int) -> None:
+def _aero_step_rows(
+    report: BenchReport,
+    cc: str,
+    aero_params: Parameters,
+    aero_source: str,
+    paper,
+    tmp: Path,
+    round_steps: int,
+    rounds: int,
+) -> None:
     """The quaternion + aero P_step against the paper-form P_step (module docstring), in
     steady flight at AERO_FLIGHT rolled by 0.01 rad with a pitch rate of -0.02 rad/s (the
     paper step from :func:`bench_operating_point`); each rotor at (1 + 0.001 i) times its trim."""
@@ -332,15 +448,32 @@ def _aero_step_rows(report: BenchReport, cc: str, aero_params: Parameters, aero_
     # sims/bench/bench_pair.c: the start points as exact hexadecimal literals, by -D.
     points = {"BENCH_X_PAPER": x_paper, "BENCH_U_PAPER": u_paper, "BENCH_X_AERO": x, "BENCH_U_AERO": u}
     exe = tmp / "bench_pair"
-    _run([cc, "-std=c99", *C_BENCH_FLAGS, *(f"-D{k}={_c_array(v)}" for k, v in points.items()),
-          f"-I{paper.out_dir}", f"-I{aero.out_dir}", str(_bench_source("bench_pair.c")),
-          str(paper.out_dir / "quadrotor.c"), str(aero.out_dir / f"{AERO_PREFIX}.c"), "-o", str(exe), "-lm"])
+    _run(
+        [
+            cc,
+            "-std=c99",
+            *C_BENCH_FLAGS,
+            *(f"-D{k}={_c_array(v)}" for k, v in points.items()),
+            f"-I{paper.out_dir}",
+            f"-I{aero.out_dir}",
+            str(_bench_source("bench_pair.c")),
+            str(paper.out_dir / "quadrotor.c"),
+            str(aero.out_dir / f"{AERO_PREFIX}.c"),
+            "-o",
+            str(exe),
+            "-lm",
+        ]
+    )
     out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
     paper_ns, aero_ns = float(out["paper"]), float(out["quaternion_aero"])
     flags = " ".join(C_BENCH_FLAGS)
-    report.add(f"C: quaternion + aero {AERO_PREFIX}_step ({flags})", aero_ns, "ns/step",
-               f"{aero_ns / paper_ns:.2f} x paper-form step",
-               f"{model.nx} states, {aero_source}, flight at {AERO_FLIGHT[0]:g} m/s; paper step {paper_ns:.1f} ns in the same rounds")
+    report.add(
+        f"C: quaternion + aero {AERO_PREFIX}_step ({flags})",
+        aero_ns,
+        "ns/step",
+        f"{aero_ns / paper_ns:.2f} x paper-form step",
+        f"{model.nx} states, {aero_source}, flight at {AERO_FLIGHT[0]:g} m/s; paper step {paper_ns:.1f} ns in the same rounds",
+    )
 
 
 def cmodel_p(folder: Path, fns):
@@ -350,8 +483,9 @@ def cmodel_p(folder: Path, fns):
     return CModel.from_folder(folder)
 
 
-def _batch_rows(report: BenchReport, fns, trim, lin, cmodel, n: int = BATCH_TRAJECTORIES,
-                steps: int = BATCH_STEPS) -> None:
+def _batch_rows(
+    report: BenchReport, fns, trim, lin, cmodel, n: int = BATCH_TRAJECTORIES, steps: int = BATCH_STEPS
+) -> None:
     """P_simulate_feedback on n vehicles x steps RK4 steps (one step per control period) against
     CasADi's map (thread) of the same closed loop and a Python loop of single-trajectory calls."""
     from quadgen.sims import montecarlo as mc
@@ -377,8 +511,9 @@ def _batch_rows(report: BenchReport, fns, trim, lin, cmodel, n: int = BATCH_TRAJ
     t2, (s2, _) = timed(lambda: cmodel.simulate_feedback(x0s, *args, params=params, threads=2))
     same = bool(np.array_equal(s1, s2))
     n_ca = max(1, n // 4)  # CasADi: a quarter of the vehicles (the same work per vehicle-step)
-    tc, (sc, _) = timed(lambda: mc.rollout_feedback(fns, x0s[:n_ca], params[:n_ca], *args, threads=2,
-                                                      backend="casadi"), repeats=1)
+    tc, (sc, _) = timed(
+        lambda: mc.rollout_feedback(fns, x0s[:n_ca], params[:n_ca], *args, threads=2, backend="casadi"), repeats=1
+    )
     agree = bool(np.array_equal(sc, s1[:n_ca]))
     n_loop = max(1, n // 4)
     u_seq = np.tile(design.u_ref, (steps, 1))
@@ -392,23 +527,57 @@ def _batch_rows(report: BenchReport, fns, trim, lin, cmodel, n: int = BATCH_TRAJ
     c1, c2, ca_ns, loop_ns = ns(t1, work), ns(t2, work), ns(tc, n_ca * steps), ns(tl, n_loop * steps)
     scaled = f"{n:,} x {steps:,}" + ("" if (n, steps) == (10_000, 1_000) else " (scaled down from 10,000 x 1,000)")
     report.add("C batch: simulate_feedback, 1 thread", c1, "ns/veh-step", "1 (baseline)", scaled)
-    report.add("C batch: simulate_feedback, 2 threads", c2, "ns/veh-step", f"{c1 / c2:.2f} x 1 thread",
-               f"identical to 1 thread: {same}")
-    report.add("CasADi map (thread, 2) of the same loop", ca_ns, "ns/veh-step", f"{ca_ns / c2:.1f} x slower than C 2 thr",
-               f"{n_ca:,} vehicles; C equals it bit for bit: {agree}")
-    report.add("Python loop of C simulate_p", loop_ns, "ns/veh-step", f"{loop_ns / c1:.2f} x the 1-thread batch",
-               f"{n_loop:,} single-trajectory calls (open loop)")
-    report.checks.append((f"C batch >= {TARGET_BATCH_SPEEDUP:g} x CasADi map (both 2 threads)",
-                          ca_ns >= TARGET_BATCH_SPEEDUP * c2, f"{ca_ns / c2:.1f} x"))
-    report.checks.append((f"C batch scales >= {TARGET_BATCH_SCALING:g} x from 1 to 2 threads",
-                          c1 >= TARGET_BATCH_SCALING * c2, f"{c1 / c2:.2f} x"))
+    report.add(
+        "C batch: simulate_feedback, 2 threads",
+        c2,
+        "ns/veh-step",
+        f"{c1 / c2:.2f} x 1 thread",
+        f"identical to 1 thread: {same}",
+    )
+    report.add(
+        "CasADi map (thread, 2) of the same loop",
+        ca_ns,
+        "ns/veh-step",
+        f"{ca_ns / c2:.1f} x slower than C 2 thr",
+        f"{n_ca:,} vehicles; C equals it bit for bit: {agree}",
+    )
+    report.add(
+        "Python loop of C simulate_p",
+        loop_ns,
+        "ns/veh-step",
+        f"{loop_ns / c1:.2f} x the 1-thread batch",
+        f"{n_loop:,} single-trajectory calls (open loop)",
+    )
+    report.checks.append(
+        (
+            f"C batch >= {TARGET_BATCH_SPEEDUP:g} x CasADi map (both 2 threads)",
+            ca_ns >= TARGET_BATCH_SPEEDUP * c2,
+            f"{ca_ns / c2:.1f} x",
+        )
+    )
+    report.checks.append(
+        (
+            f"C batch scales >= {TARGET_BATCH_SCALING:g} x from 1 to 2 threads",
+            c1 >= TARGET_BATCH_SCALING * c2,
+            f"{c1 / c2:.2f} x",
+        )
+    )
     samples = max(1, n // 10)
     mc.rollout_feedback(fns, x0s[:1], params[:1], *args[:-1], 1)  # compile (cached) outside the timing
     for threads in (1, 2):
-        t, _ = timed(lambda: mc.rollout_feedback(fns, x0s[:samples], params[:samples], *args[:-1], 1000,
-                                                 threads=threads), repeats=1)
-        report.add(f"Monte Carlo rollouts (1 s at 1 ms), {threads} thread(s)", samples / t, "samples/s", "",
-                   "the study's rollout backend only (no sampling or statistics)")
+        t, _ = timed(
+            lambda threads=threads: mc.rollout_feedback(
+                fns, x0s[:samples], params[:samples], *args[:-1], 1000, threads=threads
+            ),
+            repeats=1,
+        )
+        report.add(
+            f"Monte Carlo rollouts (1 s at 1 ms), {threads} thread(s)",
+            samples / t,
+            "samples/s",
+            "",
+            "the study's rollout backend only (no sampling or statistics)",
+        )
 
 
 def _best_wall_time(cmd: list[str], repeats: int = 5) -> float:
@@ -429,8 +598,13 @@ def _cli_startup(report: BenchReport) -> None:
         seconds = _best_wall_time([sys.executable, "-m", "quadgen.sims.cli", *argv])
         slowest = max(slowest, seconds)
         report.add(f"CLI: quadgen {' '.join(argv)}", seconds * 1e3, "ms", f"{seconds / bare:.1f} x start-up")
-    report.checks.append((f"--help, params and <cmd> --help under {TARGET_CLI_SECONDS:g} s",
-                          slowest < TARGET_CLI_SECONDS, f"slowest {slowest:.3f} s"))
+    report.checks.append(
+        (
+            f"--help, params and <cmd> --help under {TARGET_CLI_SECONDS:g} s",
+            slowest < TARGET_CLI_SECONDS,
+            f"slowest {slowest:.3f} s",
+        )
+    )
 
 
 def _study(report, params, fns, cmodel, simulate, thrust_schedule) -> None:
@@ -464,9 +638,24 @@ def _study(report, params, fns, cmodel, simulate, thrust_schedule) -> None:
     xs = cmodel.simulate(np.zeros(fns.model.nx), useq, dt)
     c_s = time.perf_counter() - t0
     c_err = float(np.max(np.abs(xs[:, iz] - ref.state(np.arange(n + 1) * dt)[0])))
-    report.add("16 s study: solve_ivp RK45 (rtol 1e-8)", ivp_s * 1e3, "ms", "1 (baseline)",
-               f"max |z error| {ivp_err:.2e} m, {sol.nfev} evaluations")
-    report.add("16 s study: quadgen CVODES (rtol 1e-12)", cv_s * 1e3, "ms", f"{ivp_s / cv_s:.1f} x faster",
-               f"max |z error| {cv_err:.2e} m, switch hit exactly")
-    report.add(f"16 s study: C simulate, RK4 dt {dt:g} s", c_s * 1e3, "ms", f"{ivp_s / c_s:.0f} x faster",
-               f"max |z error| {c_err:.2e} m")
+    report.add(
+        "16 s study: solve_ivp RK45 (rtol 1e-8)",
+        ivp_s * 1e3,
+        "ms",
+        "1 (baseline)",
+        f"max |z error| {ivp_err:.2e} m, {sol.nfev} evaluations",
+    )
+    report.add(
+        "16 s study: quadgen CVODES (rtol 1e-12)",
+        cv_s * 1e3,
+        "ms",
+        f"{ivp_s / cv_s:.1f} x faster",
+        f"max |z error| {cv_err:.2e} m, switch hit exactly",
+    )
+    report.add(
+        f"16 s study: C simulate, RK4 dt {dt:g} s",
+        c_s * 1e3,
+        "ms",
+        f"{ivp_s / c_s:.0f} x faster",
+        f"max |z error| {c_err:.2e} m",
+    )

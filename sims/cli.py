@@ -72,14 +72,17 @@ def _version() -> str:
 class _Parser(argparse.ArgumentParser):
     """argparse with one-line errors (no usage block) and exit status 2."""
 
-    def error(self, message):  # noqa: D401 - argparse API
+    def error(self, message):
         where = "" if self.prog == "quadgen" else f"{self.prog.removeprefix('quadgen ')}: "
         raise QuadgenError(f"{where}{message}")
 
 
 def _add_params(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--params", metavar="FILE", help="parameter file (TOML), or a preset name (aero, "
-                   "preset:aero); default: the paper's preset")
+    p.add_argument(
+        "--params",
+        metavar="FILE",
+        help="parameter file (TOML), or a preset name (aero, preset:aero); default: the paper's preset",
+    )
 
 
 def _load(args):
@@ -133,12 +136,24 @@ def _functions(params):
 
 
 def _add_point(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--position", type=finite_float, nargs=3, metavar=("X", "Y", "Z"), default=(0.0, 0.0, 0.0),
-                   help="hover position [m] (default: the origin)")
+    p.add_argument(
+        "--position",
+        type=finite_float,
+        nargs=3,
+        metavar=("X", "Y", "Z"),
+        default=(0.0, 0.0, 0.0),
+        help="hover position [m] (default: the origin)",
+    )
     p.add_argument("--yaw", type=finite_float, default=0.0, metavar="DEG", help="hover yaw angle [deg] (default 0)")
-    p.add_argument("--velocity", type=finite_float, nargs=3, metavar=("VX", "VY", "VZ"), default=(0.0, 0.0, 0.0),
-                   help="steady flight at this inertial velocity [m/s] (default 0: hover); the attitude and "
-                        "rotor speeds balance the aerodynamic forces of the parameter file")
+    p.add_argument(
+        "--velocity",
+        type=finite_float,
+        nargs=3,
+        metavar=("VX", "VY", "VZ"),
+        default=(0.0, 0.0, 0.0),
+        help="steady flight at this inertial velocity [m/s] (default 0: hover); the attitude and "
+        "rotor speeds balance the aerodynamic forces of the parameter file",
+    )
 
 
 def _hover(args, functions):
@@ -150,16 +165,22 @@ def _hover(args, functions):
 
 def _trim_text(params, trim, position, yaw_deg) -> str:
     title = "Hover trim" if trim.is_hover else "Flight trim"
-    lines = [f"{title} ({params.source}): {params.options.text()}",
-             "  at position (" + ", ".join(f"{v:g}" for v in position) + f") m, yaw {yaw_deg:g} deg"
-             + ("" if trim.is_hover else ", velocity (" + ", ".join(f"{v:g}" for v in trim.velocity) + ") m/s"),
-             f"  residual {trim.residual:.3g} after {trim.iterations} Newton iteration(s)",
-             "  inputs: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(trim.input_names, trim.u))]
+    lines = [
+        f"{title} ({params.source}): {params.options.text()}",
+        "  at position ("
+        + ", ".join(f"{v:g}" for v in position)
+        + f") m, yaw {yaw_deg:g} deg"
+        + ("" if trim.is_hover else ", velocity (" + ", ".join(f"{v:g}" for v in trim.velocity) + ") m/s"),
+        f"  residual {trim.residual:.3g} after {trim.iterations} Newton iteration(s)",
+        "  inputs: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(trim.input_names, trim.u)),
+    ]
     head = f"  {'rotor':<6}{'speed rad/s':>12}{'rpm':>10}{'thrust N':>11}{'drag N*m':>12}{'V':>9}{'i A':>9}{'P W':>9}"
     lines.append(head)
     for r in trim.rotors:
-        lines.append(f"  {r.index:<6}{r.speed:>12.6g}{r.speed_rpm:>10.6g}{r.thrust:>11.6g}{r.drag_torque:>12.4g}"
-                     f"{r.voltage:>9.4g}{r.current:>9.4g}{r.electrical_power:>9.4g}")
+        lines.append(
+            f"  {r.index:<6}{r.speed:>12.6g}{r.speed_rpm:>10.6g}{r.thrust:>11.6g}{r.drag_torque:>12.4g}"
+            f"{r.voltage:>9.4g}{r.current:>9.4g}{r.electrical_power:>9.4g}"
+        )
     if not trim.mode.motor_in_model:
         lines.append("  (V, i, P: the motor's steady state at that speed)")
     quaternion = [(n, v) for n, v in zip(trim.state_names, trim.x) if n in ("qw", "qx", "qy", "qz")]
@@ -167,12 +188,16 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
         lines.append("  attitude quaternion: " + ", ".join(f"{n} = {v + 0.0:.9g}" for n, v in quaternion))
     if not trim.is_hover:
         phi, theta, psi = (math.degrees(a) for a in trim.euler_angles)
-        lines.append(f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
-                     f"electrical power {trim.electrical_power:.6g} W")
+        lines.append(
+            f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
+            f"electrical power {trim.electrical_power:.6g} W"
+        )
         if not params.aero:
             lines.append("  (no aerodynamic effects in this parameter file: the hover solution at every velocity)")
-    lines.append(f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "
-                 f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}")
+    lines.append(
+        f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "
+        f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}"
+    )
     return "\n".join(lines)
 
 
@@ -203,8 +228,11 @@ def _cmd_linearize(args) -> int:
     functions = _functions(params)
     lin = linearize(functions, _hover(args, functions), args.dt)
     if args.dt is not None and args.dt > lin.max_stable_dt:
-        warnings.warn(f"--dt {args.dt:g} s exceeds the largest stable RK4 step {lin.max_stable_dt:.4g} s "
-                      "of the fastest mode", QuadgenWarning)
+        warnings.warn(
+            f"--dt {args.dt:g} s exceeds the largest stable RK4 step {lin.max_stable_dt:.4g} s of the fastest mode",
+            QuadgenWarning,
+            stacklevel=2,
+        )
     if args.save:
         Path(args.save).parent.mkdir(parents=True, exist_ok=True)
         lin.save(Path(args.save))
@@ -217,11 +245,19 @@ def _cmd_linearize(args) -> int:
         print(f"Zero-order hold, dt = {lin.dt:g} s")
         print(_matrix_text("Ad", lin.Ad, lin.state_names, lin.state_names))
         print(_matrix_text("Bd", lin.Bd, lin.state_names, lin.input_names))
-    print("eigenvalues of A: " + ", ".join(f"{e.real:.6g}{e.imag:+.6g}j" if e.imag else f"{e.real:.6g}"
-                                           for e in lin.eigenvalues))
+    print(
+        "eigenvalues of A: "
+        + ", ".join(f"{e.real:.6g}{e.imag:+.6g}j" if e.imag else f"{e.real:.6g}" for e in lin.eigenvalues)
+    )
     print(f"controllability rank: {lin.controllability_rank} of {len(lin.state_names)}")
-    print("largest stable RK4 step: " + ("unbounded (no stable or oscillatory mode)" if lin.max_stable_dt == float("inf")
-                                          else f"{lin.max_stable_dt:.6g} s"))
+    print(
+        "largest stable RK4 step: "
+        + (
+            "unbounded (no stable or oscillatory mode)"
+            if lin.max_stable_dt == float("inf")
+            else f"{lin.max_stable_dt:.6g} s"
+        )
+    )
     if args.save:
         print(f"saved {args.save}")
     return 0
@@ -244,10 +280,15 @@ def _cmd_export(args) -> int:
 
     r = export_fmu(_load(args), Path(args.out), fmi=args.fmi, kind=args.kind)
     kinds = {"me": "Model Exchange", "cs": "Co-Simulation", "both": "Model Exchange and Co-Simulation"}[args.kind]
-    steps = ("one RK4 call per communication step" if r.substep_limit is None
-             else f"RK4 sub-steps of at most {r.substep_limit:.6g} s per communication step")
-    print(f"wrote {r.path}: FMI 2.0 {kinds}, {r.n_states} states, {r.n_inputs} inputs, {r.n_parameters} fixed "
-          f"parameters; Co-Simulation: {steps}; GUID {r.guid}")
+    steps = (
+        "one RK4 call per communication step"
+        if r.substep_limit is None
+        else f"RK4 sub-steps of at most {r.substep_limit:.6g} s per communication step"
+    )
+    print(
+        f"wrote {r.path}: FMI 2.0 {kinds}, {r.n_states} states, {r.n_inputs} inputs, {r.n_parameters} fixed "
+        f"parameters; Co-Simulation: {steps}; GUID {r.guid}"
+    )
     if r.no_trim is not None:
         print(f"no hover trim ({r.no_trim}): states and inputs start at 0")
     return 0
@@ -256,8 +297,12 @@ def _cmd_export(args) -> int:
 def _cmd_bench(args) -> int:
     from quadgen.sims.benchmark import run_benchmark
 
-    report = run_benchmark(_load(args), steps=args.steps, repeats=args.repeats,
-                           progress=lambda msg: print(msg, file=sys.stderr, flush=True))
+    report = run_benchmark(
+        _load(args),
+        steps=args.steps,
+        repeats=args.repeats,
+        progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+    )
     print(report.table())
     return 0
 
@@ -296,28 +341,43 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true", help="print a JSON list of {equation, verdict, detail}")
     p.set_defaults(run=_cmd_check_paper)
 
-    p = sub.add_parser("trim", help="hover or steady-flight trim: attitude, rotor speeds, thrust, motor voltage "
-                                    "and current, power, limits")
+    p = sub.add_parser(
+        "trim",
+        help="hover or steady-flight trim: attitude, rotor speeds, thrust, motor voltage and current, power, limits",
+    )
     _add_params(p)
     _add_point(p)
     p.add_argument("--json", action="store_true", help="print the trim point and report as JSON")
     p.set_defaults(run=_cmd_trim)
 
-    p = sub.add_parser("linearize", help="A and B at hover or in steady flight (--velocity), optional ZOH "
-                                         "discretisation")
+    p = sub.add_parser(
+        "linearize", help="A and B at hover or in steady flight (--velocity), optional ZOH discretisation"
+    )
     _add_params(p)
     _add_point(p)
     p.add_argument("--dt", type=positive_float, help="sample time [s] for the zero-order-hold Ad, Bd")
     p.add_argument("--json", action="store_true", help="print the linear model as JSON")
-    _output_option(p, "--save", "file", LINEAR_MODEL_SUFFIXES, metavar="PATH",
-                   help="write the linear model to PATH: .npz (NumPy) or .mat (MATLAB); missing folders are created")
+    _output_option(
+        p,
+        "--save",
+        "file",
+        LINEAR_MODEL_SUFFIXES,
+        metavar="PATH",
+        help="write the linear model to PATH: .npz (NumPy) or .mat (MATLAB); missing folders are created",
+    )
     p.set_defaults(run=_cmd_linearize)
 
     p = sub.add_parser("build", help="regenerate the CasADi functions, the C code and model.json")
     _add_params(p)
-    _output_option(p, "--out", "build-folder", metavar="DIR", default="generated",
-                   help="output folder (default: ./generated): absent, empty, or an earlier build, which is "
-                        "replaced as a whole; any other folder is refused")
+    _output_option(
+        p,
+        "--out",
+        "build-folder",
+        metavar="DIR",
+        default="generated",
+        help="output folder (default: ./generated): absent, empty, or an earlier build, which is "
+        "replaced as a whole; any other folder is refused",
+    )
     p.set_defaults(run=_cmd_build)
 
     p = sub.add_parser("simulate", help="simulation studies with figures: " + ", ".join([*STUDIES, "all"]))
@@ -325,11 +385,20 @@ def build_parser() -> argparse.ArgumentParser:
     for name, text in [*((e.name, e.help) for e in STUDIES.values()), ("all", "every study above")]:
         q = studies.add_parser(name, help=text)
         _add_params(q)
-        _output_option(q, "--out", "folder", metavar="DIR", default=DEFAULT_OUT,
-                       help=f"figure folder (default ./{DEFAULT_OUT}; created if missing)")
+        _output_option(
+            q,
+            "--out",
+            "folder",
+            metavar="DIR",
+            default=DEFAULT_OUT,
+            help=f"figure folder (default ./{DEFAULT_OUT}; created if missing)",
+        )
         q.add_argument("--json", action="store_true", help="print the results as JSON")
-        q.add_argument("--no-figures", action="store_true",
-                       help="run and report without drawing or writing any figure (faster; --out is not written)")
+        q.add_argument(
+            "--no-figures",
+            action="store_true",
+            help="run and report without drawing or writing any figure (faster; --out is not written)",
+        )
         seen: dict = {}
         for entry in STUDIES.values():
             if name in (entry.name, "all"):
@@ -340,11 +409,22 @@ def build_parser() -> argparse.ArgumentParser:
     targets = p.add_subparsers(dest="target", required=True, parser_class=_Parser)
     q = targets.add_parser("fmu", help="an FMI 2.0 FMU: Model Exchange (P_dynamics) and Co-Simulation (RK4 P_step)")
     _add_params(q)
-    _output_option(q, "--out", "file", (".fmu",), metavar="FILE.fmu", default="quadrotor.fmu",
-                   help="the FMU to write (default ./quadrotor.fmu); its folder is created if missing")
+    _output_option(
+        q,
+        "--out",
+        "file",
+        (".fmu",),
+        metavar="FILE.fmu",
+        default="quadrotor.fmu",
+        help="the FMU to write (default ./quadrotor.fmu); its folder is created if missing",
+    )
     q.add_argument("--fmi", choices=("2",), default="2", help="FMI version (only 2: FMI 2.0)")
-    q.add_argument("--kind", choices=("me", "cs", "both"), default="both",
-                   help="Model Exchange, Co-Simulation or both (default both)")
+    q.add_argument(
+        "--kind",
+        choices=("me", "cs", "both"),
+        default="both",
+        help="Model Exchange, Co-Simulation or both (default both)",
+    )
     q.set_defaults(run=_cmd_export)
 
     p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")

@@ -47,13 +47,18 @@ def choose_executor(config) -> str:
         try:
             require("dask.distributed", "simulate montecarlo")
         except MissingExtraError as exc:
-            warnings.warn(f"{exc}; --executor auto runs the {config.samples} samples in this process instead",
-                          QuadgenWarning)
+            warnings.warn(
+                f"{exc}; --executor auto runs the {config.samples} samples in this process instead",
+                QuadgenWarning,
+                stacklevel=2,
+            )
             return "local"
         return "dask"
     if config.executor == "dask":
-        require("dask.distributed", "simulate montecarlo --scheduler" if config.scheduler
-                else "simulate montecarlo --executor dask")
+        require(
+            "dask.distributed",
+            "simulate montecarlo --scheduler" if config.scheduler else "simulate montecarlo --executor dask",
+        )
     return config.executor
 
 
@@ -85,8 +90,14 @@ def run_chunks(plan, spans, collect, scheduler: str | None, workers: int, thread
                 raise QuadgenError(f"--scheduler {scheduler}: no Dask scheduler answers there ({exc})") from None
             label = f"dask {scheduler}"
         else:
-            cluster = LocalCluster(n_workers=workers, threads_per_worker=threads, processes=True, host="127.0.0.1",
-                                   dashboard_address=None, silence_logs=logging.ERROR)
+            cluster = LocalCluster(
+                n_workers=workers,
+                threads_per_worker=threads,
+                processes=True,
+                host="127.0.0.1",
+                dashboard_address=None,
+                silence_logs=logging.ERROR,
+            )
             client = Client(cluster)
             label = "dask LocalCluster"
         with client:

@@ -129,8 +129,10 @@ class FlipProfile:
         return Rotation.from_rotvec(self.angle(t)[:, None] * self.axis[None, :])
 
     def segments(self, model) -> list[Segment]:
-        return [Segment(0.0, wrench_input(model, self.thrust, self.moment * self.axis)),
-                Segment(self.half_time, wrench_input(model, self.thrust, -self.moment * self.axis))]
+        return [
+            Segment(0.0, wrench_input(model, self.thrust, self.moment * self.axis)),
+            Segment(self.half_time, wrench_input(model, self.thrust, -self.moment * self.axis)),
+        ]
 
 
 def wrench_input(model, thrust: float, moment) -> tuple[float, ...]:
@@ -154,8 +156,14 @@ class Singularity:
     reason: str
 
     def as_dict(self) -> dict:
-        return {"t": self.t, "theta_deg": math.degrees(self.theta), "cos_theta": self.cos_theta,
-                "condition_W": self.condition, "body_rate_rad_s": self.body_rate, "reason": self.reason}
+        return {
+            "t": self.t,
+            "theta_deg": math.degrees(self.theta),
+            "cos_theta": self.cos_theta,
+            "condition_W": self.condition,
+            "body_rate_rad_s": self.body_rate,
+            "reason": self.reason,
+        }
 
 
 @dataclass(frozen=True)
@@ -217,26 +225,37 @@ class FlipResult:
     notes: tuple[str, ...]  # what the study changed in the parameter file, and why
 
     def as_dict(self) -> dict:
-        out = {"flip_time": self.config.flip_time, "dt": self.config.dt, "notes": list(self.notes),
-               "manoeuvres": []}
+        out = {"flip_time": self.config.flip_time, "dt": self.config.dt, "notes": list(self.notes), "manoeuvres": []}
         for m in self.manoeuvres:
             p = m.profile
             runs = []
             for r in m.runs:
-                runs.append({
-                    "rotation": r.rotation, "completed": r.completed, "t_end": float(r.run.t[-1]),
-                    "final_attitude_error_deg": math.degrees(r.final_error) if r.completed else None,
-                    "max_closed_form_error_deg": float(np.degrees(np.max(r.closed_form_error))),
-                    "final_body_rate_rad_s": float(np.linalg.norm(r.body_rate[-1])) if r.completed else None,
-                    "final_position_m": [float(r.run.state(n)[-1]) for n in ("x", "y", "z")],
-                    "singularity": r.singularity.as_dict() if r.singularity else None,
-                })
-            out["manoeuvres"].append({
-                "name": p.name, "axis_deg": math.degrees(p.beta), "moment_Nm": p.moment, "thrust_N": p.thrust,
-                "duration_s": p.duration, "peak_rate_rad_s": p.peak_rate,
-                "max_rotor_speed_rad_s": m.max_rotor_speed, "omega_max_rad_s": m.omega_max, "runs": runs,
-                "paper_divergence_deg": [list(row) for row in m.divergence()],
-            })
+                runs.append(
+                    {
+                        "rotation": r.rotation,
+                        "completed": r.completed,
+                        "t_end": float(r.run.t[-1]),
+                        "final_attitude_error_deg": math.degrees(r.final_error) if r.completed else None,
+                        "max_closed_form_error_deg": float(np.degrees(np.max(r.closed_form_error))),
+                        "final_body_rate_rad_s": float(np.linalg.norm(r.body_rate[-1])) if r.completed else None,
+                        "final_position_m": [float(r.run.state(n)[-1]) for n in ("x", "y", "z")],
+                        "singularity": r.singularity.as_dict() if r.singularity else None,
+                    }
+                )
+            out["manoeuvres"].append(
+                {
+                    "name": p.name,
+                    "axis_deg": math.degrees(p.beta),
+                    "moment_Nm": p.moment,
+                    "thrust_N": p.thrust,
+                    "duration_s": p.duration,
+                    "peak_rate_rad_s": p.peak_rate,
+                    "max_rotor_speed_rad_s": m.max_rotor_speed,
+                    "omega_max_rad_s": m.omega_max,
+                    "runs": runs,
+                    "paper_divergence_deg": [list(row) for row in m.divergence()],
+                }
+            )
         return out
 
 
@@ -245,11 +264,15 @@ def flip_parameters(params) -> tuple[object, tuple[str, ...]]:
     """The file's vehicle with wrench inputs and without [aero] terms; notes saying what changed."""
     notes = []
     if params.options.inputs != "wrench":
-        notes.append(f"inputs = \"{params.options.inputs}\" of the file replaced by wrench inputs (a torque "
-                     "profile is a wrench; the rotor speeds it needs are reported)")
+        notes.append(
+            f'inputs = "{params.options.inputs}" of the file replaced by wrench inputs (a torque '
+            "profile is a wrench; the rotor speeds it needs are reported)"
+        )
     if params.aero or any(params[k] != 0.0 for k in WIND_KEYS):
-        notes.append("[aero] coefficients and wind set to 0: the paper form has no aerodynamic terms, and the closed "
-                     "form is that of the rigid body in still air")
+        notes.append(
+            "[aero] coefficients and wind set to 0: the paper form has no aerodynamic terms, and the closed "
+            "form is that of the rigid body in still air"
+        )
     return params.without_aero(**WrenchMode().options()), tuple(notes)
 
 
@@ -258,8 +281,9 @@ def make_profile(params, name: str, beta_deg: float, flip_time: float, thrust: f
     n = np.array([math.sin(beta), math.cos(beta), 0.0])
     inertia = float(params["Ix"] * n[0] ** 2 + params["Iy"] * n[1] ** 2)
     t1 = flip_time / 2
-    return FlipProfile(name, beta, 2 * math.pi * inertia / t1**2, t1,
-                       params["m"] * params["g"] if thrust is None else thrust, inertia)
+    return FlipProfile(
+        name, beta, 2 * math.pi * inertia / t1**2, t1, params["m"] * params["g"] if thrust is None else thrust, inertia
+    )
 
 
 def rotor_speed_squares(model, profile: FlipProfile) -> np.ndarray:
@@ -284,9 +308,11 @@ def check_realisable(model, profile: FlipProfile, config: FlipConfig) -> float:
         raise QuadgenError(f"flip: thrust {profile.thrust:g} N gives no rotor thrust to pitch with")
     shortest = 2 * math.sqrt(2 * math.pi * profile.inertia / moment_max)
     rotor = int(np.argmin(squares.min(axis=0))) + 1
-    raise QuadgenError(f"--flip-time {config.flip_time:g}: the {profile.name} flip needs {profile.moment:.4g} N m, "
-                       f"more than the rotors give at thrust {profile.thrust:.4g} N (rotor {rotor} would need a "
-                       f"negative thrust); the shortest flip at this thrust takes {shortest:.4g} s")
+    raise QuadgenError(
+        f"--flip-time {config.flip_time:g}: the {profile.name} flip needs {profile.moment:.4g} N m, "
+        f"more than the rotors give at thrust {profile.thrust:.4g} N (rotor {rotor} would need a "
+        f"negative thrust); the shortest flip at this thrust takes {shortest:.4g} s"
+    )
 
 
 def euler_rate_matrix(phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -294,8 +320,9 @@ def euler_rate_matrix(phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
     of :func:`quadgen.model.frames.euler_rate_matrix`)."""
     s, c, st, ct = np.sin(phi), np.cos(phi), np.sin(theta), np.cos(theta)
     one, zero = np.ones_like(phi), np.zeros_like(phi)
-    return np.stack([np.stack([one, zero, -st], -1), np.stack([zero, c, s * ct], -1),
-                     np.stack([zero, -s, c * ct], -1)], -2)
+    return np.stack(
+        [np.stack([one, zero, -st], -1), np.stack([zero, c, s * ct], -1), np.stack([zero, -s, c * ct], -1)], -2
+    )
 
 
 def _attitude_and_rates(fns, run: SimulationResult) -> tuple[Rotation, np.ndarray, np.ndarray]:
@@ -330,16 +357,26 @@ def find_singularity(run: SimulationResult, h: float) -> tuple[int, str] | None:
         if not finite[k]:
             return max(k - 1, 0), "a state became non-finite"
         if near[k]:
-            return k, (f"|cos theta| = {abs(cos[k]):.3g} <= h |omega| = "
-                       f"{h * rate[k]:.3g}, the singular set theta = +-90 deg is within one RK4 step")
+            return k, (
+                f"|cos theta| = {abs(cos[k]):.3g} <= h |omega| = "
+                f"{h * rate[k]:.3g}, the singular set theta = +-90 deg is within one RK4 step"
+            )
         if crossed[k]:
             return k, f"the next step crosses theta = {'+' if theta[k] > 0 else '-'}90 deg"
     return None
 
 
 def _cut(run: SimulationResult, k: int) -> SimulationResult:
-    return SimulationResult(run.t[:k + 1], run.x[:k + 1], run.u[:k + 1], run.state_names, run.input_names,
-                            run.integrator, run.events, None if run.euler is None else run.euler[:k + 1])
+    return SimulationResult(
+        run.t[: k + 1],
+        run.x[: k + 1],
+        run.u[: k + 1],
+        run.state_names,
+        run.input_names,
+        run.integrator,
+        run.events,
+        None if run.euler is None else run.euler[: k + 1],
+    )
 
 
 def fly(fns, profile: FlipProfile, dt: float) -> FlipRun:
@@ -357,8 +394,14 @@ def fly(fns, profile: FlipProfile, dt: float) -> FlipRun:
     if found is not None:
         phi, theta = euler[-1, 0], euler[-1, 1]
         w = euler_rate_matrix(np.array([phi]), np.array([theta]))[0]
-        singularity = Singularity(float(run.t[-1]), float(theta), math.cos(theta), float(np.linalg.cond(w)),
-                                  float(np.linalg.norm(rates[-1])), found[1])
+        singularity = Singularity(
+            float(run.t[-1]),
+            float(theta),
+            math.cos(theta),
+            float(np.linalg.cond(w)),
+            float(np.linalg.norm(rates[-1])),
+            found[1],
+        )
     closed = (profile.attitude(run.t).inv() * attitude).magnitude()
     return FlipRun(rotation, run, attitude, euler, rates, closed, singularity)
 
@@ -368,20 +411,32 @@ MAX_STEPS = 1_000_000  # RK4 steps per run: --flip-time / dt beyond this is refu
 
 def run(config: FlipConfig, progress=lambda msg: None) -> FlipResult:
     if not -90.0 <= config.axis_deg <= 90.0:
-        raise QuadgenError(f"--flip-axis {config.axis_deg:g}: must lie in [-90, 90] deg from y_B towards x_B "
-                           "(the axes beyond are these, reversed)")
+        raise QuadgenError(
+            f"--flip-axis {config.axis_deg:g}: must lie in [-90, 90] deg from y_B towards x_B "
+            "(the axes beyond are these, reversed)"
+        )
     if config.flip_time / config.dt > MAX_STEPS:
-        raise QuadgenError(f"--flip-time {config.flip_time:g}: {config.flip_time / config.dt:.3g} RK4 steps of "
-                           f"{config.dt:g} s; at most {MAX_STEPS * config.dt:g} s")
+        raise QuadgenError(
+            f"--flip-time {config.flip_time:g}: {config.flip_time / config.dt:.3g} RK4 steps of "
+            f"{config.dt:g} s; at most {MAX_STEPS * config.dt:g} s"
+        )
     params, notes = flip_parameters(config.params)
-    profiles = [make_profile(params, "pitch", 0.0, config.flip_time, config.thrust),
-                make_profile(params, "diagonal", config.axis_deg, config.flip_time, config.thrust)]
+    profiles = [
+        make_profile(params, "pitch", 0.0, config.flip_time, config.thrust),
+        make_profile(params, "diagonal", config.axis_deg, config.flip_time, config.thrust),
+    ]
     if params.J_rot > 0:
-        notes = (*notes, f"J_rot = {params.J_rot:.3g} kg m^2: the rotors' gyroscopic torque, which the rigid-body "
-                 "closed form leaves out, acts where the wrench makes Omega_r != 0")
+        notes = (
+            *notes,
+            f"J_rot = {params.J_rot:.3g} kg m^2: the rotors' gyroscopic torque, which the rigid-body "
+            "closed form leaves out, acts where the wrench makes Omega_r != 0",
+        )
     if params["Ix"] != params["Iy"] and math.sin(2 * math.radians(config.axis_deg)) != 0:
-        notes = (*notes, f"Ix != Iy: the axis at {config.axis_deg:g} deg is not principal, so the diagonal flip "
-                 "does not keep a fixed axis and the closed form is not its motion")
+        notes = (
+            *notes,
+            f"Ix != Iy: the axis at {config.axis_deg:g} deg is not principal, so the diagonal flip "
+            "does not keep a fixed axis and the closed form is not its motion",
+        )
     functions = {r: build_functions(build_model(params.replace(rotation=r))) for r in ROTATIONS}
     omega_max = steady_speed(params, params["V_nom"])
     manoeuvres = []
@@ -398,31 +453,42 @@ def run(config: FlipConfig, progress=lambda msg: None) -> FlipResult:
 # --- report ----------------------------------------------------------------------------------
 def summary_table(result: FlipResult) -> str:
     c = result.config
-    lines = [f"Flip: bang-bang body torque, 360 deg in {c.flip_time:g} s about n = (sin beta, cos beta, 0); "
-             f"RK4 step {c.dt:g} s; wrench inputs"]
+    lines = [
+        f"Flip: bang-bang body torque, 360 deg in {c.flip_time:g} s about n = (sin beta, cos beta, 0); "
+        f"RK4 step {c.dt:g} s; wrench inputs"
+    ]
     lines += [f"  note: {n}" for n in result.notes]
     for m in result.manoeuvres:
         p = m.profile
-        lines.append(f"  {p.name} flip, beta = {math.degrees(p.beta):g} deg: M = {p.moment:.4g} N m, thrust "
-                     f"{p.thrust:.4g} N, peak rate {math.degrees(p.peak_rate):.4g} deg/s; rotor speeds up to "
-                     f"{m.max_rotor_speed:.4g} rad/s (Omega_max at V_nom {m.omega_max:.4g} rad/s"
-                     + (", EXCEEDED" if m.max_rotor_speed > m.omega_max else "") + ")")
+        lines.append(
+            f"  {p.name} flip, beta = {math.degrees(p.beta):g} deg: M = {p.moment:.4g} N m, thrust "
+            f"{p.thrust:.4g} N, peak rate {math.degrees(p.peak_rate):.4g} deg/s; rotor speeds up to "
+            f"{m.max_rotor_speed:.4g} rad/s (Omega_max at V_nom {m.omega_max:.4g} rad/s"
+            + (", EXCEEDED" if m.max_rotor_speed > m.omega_max else "")
+            + ")"
+        )
         for r in m.runs:
             worst = math.degrees(float(np.max(r.closed_form_error)))
             if r.completed:
-                lines.append(f"    {r.rotation:<10} completed: end attitude {math.degrees(r.final_error):.3g} deg from "
-                             f"level, |omega| {np.linalg.norm(r.body_rate[-1]):.3g} rad/s; largest deviation from the "
-                             f"rigid-body closed form {worst:.3g} deg")
+                lines.append(
+                    f"    {r.rotation:<10} completed: end attitude {math.degrees(r.final_error):.3g} deg from "
+                    f"level, |omega| {np.linalg.norm(r.body_rate[-1]):.3g} rad/s; largest deviation from the "
+                    f"rigid-body closed form {worst:.3g} deg"
+                )
             else:
                 s = r.singularity
-                lines.append(f"    {r.rotation:<10} STOPPED at t = {s.t:.4f} s, "
-                             f"theta = {math.degrees(s.theta):.4f} deg "
-                             f"(cos theta = det W = {s.cos_theta:.3g}, cond W = {s.condition:.3g}): {s.reason}; "
-                             f"deviation from the closed form until then {worst:.3g} deg")
+                lines.append(
+                    f"    {r.rotation:<10} STOPPED at t = {s.t:.4f} s, "
+                    f"theta = {math.degrees(s.theta):.4f} deg "
+                    f"(cos theta = det W = {s.cos_theta:.3g}, cond W = {s.condition:.3g}): {s.reason}; "
+                    f"deviation from the closed form until then {worst:.3g} deg"
+                )
         rows = m.divergence()
         if rows:
-            lines.append("    paper form against the quaternion form: "
-                         + ", ".join(f"{e:.3g} deg at alpha = {a:.0f}" for a, e in rows))
+            lines.append(
+                "    paper form against the quaternion form: "
+                + ", ".join(f"{e:.3g} deg at alpha = {a:.0f}" for a, e in rows)
+            )
     return "\n".join(lines)
 
 
@@ -437,26 +503,35 @@ def plot(result: FlipResult, folder) -> list[str]:
     for j, m in enumerate(result.manoeuvres):
         for r in m.runs:
             for i, name in enumerate(("phi", "theta", "psi")):
-                ax[0][j].plot(r.run.t, np.degrees(r.euler[:, i]), styles[r.rotation], color=f"C{i}",
-                              label=f"{name}, {r.rotation}")
-            ax[1][j].semilogy(r.run.t, np.maximum(np.degrees(r.closed_form_error), 1e-14), styles[r.rotation],
-                              label=r.rotation)
+                ax[0][j].plot(
+                    r.run.t, np.degrees(r.euler[:, i]), styles[r.rotation], color=f"C{i}", label=f"{name}, {r.rotation}"
+                )
+            ax[1][j].semilogy(
+                r.run.t, np.maximum(np.degrees(r.closed_form_error), 1e-14), styles[r.rotation], label=r.rotation
+            )
             if r.singularity:
                 for row in (0, 1):
                     ax[row][j].axvline(r.singularity.t, color="r", linewidth=0.8)
-                ax[0][j].plot([], [], "r-", linewidth=0.8, label=f"exact form stopped, theta = "
-                              f"{math.degrees(r.singularity.theta):.2f} deg")
+                ax[0][j].plot(
+                    [],
+                    [],
+                    "r-",
+                    linewidth=0.8,
+                    label=f"exact form stopped, theta = {math.degrees(r.singularity.theta):.2f} deg",
+                )
         figures_io.label(ax[0][j], "time [s]", "ZYX angle [deg]", titled(m), legend=False)
         ax[0][j].legend(fontsize="x-small", ncol=2)
-        figures_io.label(ax[1][j], "time [s]", "attitude error [deg]", "angle of R_closed^T R (closed form: "
-                         "rotation about n)")
+        figures_io.label(
+            ax[1][j], "time [s]", "attitude error [deg]", "angle of R_closed^T R (closed form: rotation about n)"
+        )
         t = m.by_rotation("quaternion").run.t
         alpha = np.degrees(m.profile.angle(t))
         for rotation in ("paper", "exact"):
             err = np.degrees(m.error_against(rotation))
-            ax[2][j].plot(alpha[:len(err)], err, styles[rotation], label=f"{rotation} form")
-        figures_io.label(ax[2][j], "rotation angle alpha [deg]", "error vs quaternion [deg]",
-                         "angle of R_quaternion^T R")
+            ax[2][j].plot(alpha[: len(err)], err, styles[rotation], label=f"{rotation} form")
+        figures_io.label(
+            ax[2][j], "rotation angle alpha [deg]", "error vs quaternion [deg]", "angle of R_quaternion^T R"
+        )
     paths = [figures_io.save(fig, folder, "flip_attitude")]
 
     fig, ax = figures_io.new_figure(3, cols, width=12.0, title="Flip: body rates omega = W(phi, theta) eta_dot")

@@ -49,11 +49,17 @@ class ForwardResult:
         return float(self.speeds[int(np.argmin(self.power))])
 
     def as_dict(self) -> dict:
-        return {"aero_source": self.aero_source, "speeds_m_s": self.speeds.tolist(),
-                "pitch_deg": self.pitch_deg.tolist(), "rotor_speeds_rad_s": self.rotor_speeds.tolist(),
-                "voltages_V": self.voltages.tolist(), "power_W": self.power.tolist(),
-                "min_power_speed_m_s": self.min_power_speed, "limit_speed_m_s": self.limit_speed,
-                "limit_reason": self.limit_reason}
+        return {
+            "aero_source": self.aero_source,
+            "speeds_m_s": self.speeds.tolist(),
+            "pitch_deg": self.pitch_deg.tolist(),
+            "rotor_speeds_rad_s": self.rotor_speeds.tolist(),
+            "voltages_V": self.voltages.tolist(),
+            "power_W": self.power.tolist(),
+            "min_power_speed_m_s": self.min_power_speed,
+            "limit_speed_m_s": self.limit_speed,
+            "limit_reason": self.limit_reason,
+        }
 
 
 def aero_parameters(params):
@@ -84,20 +90,38 @@ def run(config: ForwardConfig, progress=lambda msg: None) -> ForwardResult:
         reason = limit_violation(params, trim)
         if reason is not None and limit_speed is None:
             limit_speed, limit_reason = float(v), reason
-    return ForwardResult(config, source, speeds, np.array(pitch), np.array(rotors), np.array(volts),
-                         np.array(power), limit_speed, limit_reason, params["V_nom"])
+    return ForwardResult(
+        config,
+        source,
+        speeds,
+        np.array(pitch),
+        np.array(rotors),
+        np.array(volts),
+        np.array(power),
+        limit_speed,
+        limit_reason,
+        params["V_nom"],
+    )
 
 
 def summary_table(result: ForwardResult) -> str:
-    lines = [f"Forward flight along x, trims 0 to {result.speeds[-1]:g} m/s ({result.aero_source})",
-             f"  {'v m/s':>6}{'pitch deg':>11}{'Omega_1':>9}{'Omega_3':>9}{'max V':>8}{'P W':>9}"]
+    lines = [
+        f"Forward flight along x, trims 0 to {result.speeds[-1]:g} m/s ({result.aero_source})",
+        f"  {'v m/s':>6}{'pitch deg':>11}{'Omega_1':>9}{'Omega_3':>9}{'max V':>8}{'P W':>9}",
+    ]
     for k in range(len(result.speeds)):
-        lines.append(f"  {result.speeds[k]:>6.3g}{result.pitch_deg[k]:>11.4g}{result.rotor_speeds[k, 0]:>9.5g}"
-                     f"{result.rotor_speeds[k, 2]:>9.5g}{result.voltages[k].max():>8.4g}{result.power[k]:>9.5g}")
-    lines.append(f"  least power {result.power.min():.5g} W at {result.min_power_speed:g} m/s "
-                 f"(hover {result.power[0]:.5g} W)")
-    lines.append("  within the actuators over the whole range" if result.limit_speed is None else
-                 f"  beyond the actuators from {result.limit_speed:g} m/s: {result.limit_reason}")
+        lines.append(
+            f"  {result.speeds[k]:>6.3g}{result.pitch_deg[k]:>11.4g}{result.rotor_speeds[k, 0]:>9.5g}"
+            f"{result.rotor_speeds[k, 2]:>9.5g}{result.voltages[k].max():>8.4g}{result.power[k]:>9.5g}"
+        )
+    lines.append(
+        f"  least power {result.power.min():.5g} W at {result.min_power_speed:g} m/s (hover {result.power[0]:.5g} W)"
+    )
+    lines.append(
+        "  within the actuators over the whole range"
+        if result.limit_speed is None
+        else f"  beyond the actuators from {result.limit_speed:g} m/s: {result.limit_reason}"
+    )
     return "\n".join(lines)
 
 

@@ -74,15 +74,28 @@ class LqrResult:
         return float(np.max(np.abs(run.error[-1])))
 
     def as_dict(self) -> dict:
-        return {"velocity_m_s": list(self.config.velocity),
-                "trim_euler_deg": [math.degrees(a) for a in self.trim_euler],
-                "state_names": list(self.state_names), "error_names": list(self.error_names),
-                "input_names": list(self.input_names),
-                "K": self.K.tolist(), "spectral_radius": float(np.max(np.abs(self.closed_loop_eigenvalues))),
-                "u_min": self.u_min.tolist(), "u_max": self.u_max.tolist(),
-                "runs": [{"label": r.label, "final_max_error": self.final_error(r), "saturated_steps": r.saturated_steps,
-                          "diverged_at": r.diverged_at,
-                          "peak_input": float(np.max(r.u)), "lowest_input": float(np.min(r.u))} for r in self.runs]}
+        return {
+            "velocity_m_s": list(self.config.velocity),
+            "trim_euler_deg": [math.degrees(a) for a in self.trim_euler],
+            "state_names": list(self.state_names),
+            "error_names": list(self.error_names),
+            "input_names": list(self.input_names),
+            "K": self.K.tolist(),
+            "spectral_radius": float(np.max(np.abs(self.closed_loop_eigenvalues))),
+            "u_min": self.u_min.tolist(),
+            "u_max": self.u_max.tolist(),
+            "runs": [
+                {
+                    "label": r.label,
+                    "final_max_error": self.final_error(r),
+                    "saturated_steps": r.saturated_steps,
+                    "diverged_at": r.diverged_at,
+                    "peak_input": float(np.max(r.u)),
+                    "lowest_input": float(np.min(r.u)),
+                }
+                for r in self.runs
+            ],
+        }
 
 
 def _flight_params(params: Parameters) -> Parameters:
@@ -104,9 +117,13 @@ def weights(model, config: LqrConfig) -> tuple[np.ndarray, np.ndarray]:
     get ``position_weight`` and ``angle_weight``, the velocities and rates ``velocity_weight``;
     motor speeds and currents (1e-6) are regulated only through the body states.
     """
-    weight_of = {SignalKind.POSITION: config.position_weight, SignalKind.ANGLE: config.angle_weight,
-                 SignalKind.VELOCITY: config.velocity_weight, SignalKind.ANGLE_RATE: config.velocity_weight,
-                 SignalKind.BODY_RATE: config.velocity_weight}
+    weight_of = {
+        SignalKind.POSITION: config.position_weight,
+        SignalKind.ANGLE: config.angle_weight,
+        SignalKind.VELOCITY: config.velocity_weight,
+        SignalKind.ANGLE_RATE: config.velocity_weight,
+        SignalKind.BODY_RATE: config.velocity_weight,
+    }
     kinds = [SignalKind.ANGLE if i is None else model.states[i].kind for _, _, i in error_states(model)]
     w = np.array([weight_of.get(kind, 1e-6) for kind in kinds])
     return np.diag(w), config.input_weight * np.eye(model.nu)
@@ -128,8 +145,10 @@ def integration_step(config: LqrConfig, max_stable_dt: float) -> tuple[float, in
     period is split into equal steps no longer than that.
     """
     if config.dt is not None and config.dt > max_stable_dt:
-        raise QuadgenError(f"--dt {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
-                           f"{max_stable_dt:.4g} s; choose --dt <= {max_stable_dt:.4g}")
+        raise QuadgenError(
+            f"--dt {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
+            f"{max_stable_dt:.4g} s; choose --dt <= {max_stable_dt:.4g}"
+        )
     if config.dt is not None:
         dt = config.dt
     elif math.isfinite(max_stable_dt):
@@ -194,22 +213,50 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
                 xs, us = xs[: k + 1], us[: k + 1]
                 break
         t = np.arange(len(xs)) * config.control_period
-        runs.append(LqrRun(label, t, xs, us, saturated, diverged, np.array(error.map(len(xs))(xs.T, reference(t).T)).T,
-                           np.array(euler.map(len(xs))(xs.T)).T))
-    return LqrResult(config, model.state_names, model.input_names, model.inputs[0].unit, step, trim.x, trim.u, K,
-                     eig, u_min, u_max, tuple(runs), model.state_indices(SignalKind.POSITION), lin.state_names,
-                     tuple(float(a) for a in euler(trim.x).full().ravel()))
+        runs.append(
+            LqrRun(
+                label,
+                t,
+                xs,
+                us,
+                saturated,
+                diverged,
+                np.array(error.map(len(xs))(xs.T, reference(t).T)).T,
+                np.array(euler.map(len(xs))(xs.T)).T,
+            )
+        )
+    return LqrResult(
+        config,
+        model.state_names,
+        model.input_names,
+        model.inputs[0].unit,
+        step,
+        trim.x,
+        trim.u,
+        K,
+        eig,
+        u_min,
+        u_max,
+        tuple(runs),
+        model.state_indices(SignalKind.POSITION),
+        lin.state_names,
+        tuple(float(a) for a in euler(trim.x).full().ravel()),
+    )
 
 
 def _divergence_reason(result: LqrResult, run: LqrRun) -> str:
     """Why a run diverged, in the inputs' own quantity and unit."""
     u, lo, hi = result.input_unit, float(np.min(run.u)), float(np.max(run.u))
     if lo < 0 and u == "V":
-        return (f"the law asked for {lo:.4g} V; a negative voltage drives the rotor into reverse, where this "
-                "model, valid for Omega >= 0, has the drag torque d Omega^2 push it further, and the speed runs away")
+        return (
+            f"the law asked for {lo:.4g} V; a negative voltage drives the rotor into reverse, where this "
+            "model, valid for Omega >= 0, has the drag torque d Omega^2 push it further, and the speed runs away"
+        )
     if lo < 0:
-        return (f"the law asked for {lo:.4g} rad/s; a negative rotor speed still gives positive thrust "
-                "b Omega^2, so the linear law loses its sign")
+        return (
+            f"the law asked for {lo:.4g} rad/s; a negative rotor speed still gives positive thrust "
+            "b Omega^2, so the linear law loses its sign"
+        )
     return f"inputs in [{lo:.4g}, {hi:.4g}] {u}, far beyond the actuator limit {result.u_max[0]:.4g} {u}"
 
 
@@ -217,31 +264,51 @@ def summary_table(result: LqrResult) -> str:
     d = result.as_dict()
     c = result.config
     unit = result.input_unit
-    where = "hover" if not any(c.velocity) else (
-        "steady flight at v = (" + ", ".join(f"{v:g}" for v in c.velocity) + ") m/s, trim attitude ("
-        + ", ".join(f"{round(a, 9) + 0.0:.4g}" for a in d["trim_euler_deg"]) + ") deg")
-    lines = [f"LQR at {where} (discrete, control period {c.control_period:g} s, RK4 step {result.step:.4g} s): "
-             f"spectral radius of Ad - Bd K = {d['spectral_radius']:.6f}",
-             *(["  (no aerodynamic effects in this parameter file: the trim at every velocity is the hover's, "
-                "flown along the moving reference)"] if any(c.velocity) and not c.params.aero else []),
-             f"  start: roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg from the trim attitude, position "
-             f"offset {c.offset} m",
-             "  gain K (rows: inputs; columns: " + ", ".join(result.error_names) + f"; {unit} per state unit):"]
+    where = (
+        "hover"
+        if not any(c.velocity)
+        else (
+            "steady flight at v = ("
+            + ", ".join(f"{v:g}" for v in c.velocity)
+            + ") m/s, trim attitude ("
+            + ", ".join(f"{round(a, 9) + 0.0:.4g}" for a in d["trim_euler_deg"])
+            + ") deg"
+        )
+    )
+    lines = [
+        f"LQR at {where} (discrete, control period {c.control_period:g} s, RK4 step {result.step:.4g} s): "
+        f"spectral radius of Ad - Bd K = {d['spectral_radius']:.6f}",
+        *(
+            [
+                "  (no aerodynamic effects in this parameter file: the trim at every velocity is the hover's, "
+                "flown along the moving reference)"
+            ]
+            if any(c.velocity) and not c.params.aero
+            else []
+        ),
+        f"  start: roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg from the trim attitude, position "
+        f"offset {c.offset} m",
+        "  gain K (rows: inputs; columns: " + ", ".join(result.error_names) + f"; {unit} per state unit):",
+    ]
     for name, row in zip(result.input_names, result.K):
         lines.append(f"    {name:<8}" + " ".join(f"{v:>9.3g}" for v in row))
     for run, r in zip(result.runs, d["runs"]):
         if r["diverged_at"] is not None:
             lines.append(f"  {r['label']}: DIVERGED at t = {r['diverged_at']:g} s ({_divergence_reason(result, run)})")
             continue
-        lines.append(f"  {r['label']}: max |x (-) x*| after {c.duration:g} s = {r['final_max_error']:.3g}; "
-                     f"inputs in [{r['lowest_input']:.4g}, {r['peak_input']:.4g}] {unit}, saturated in "
-                     f"{r['saturated_steps']} steps (limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit})")
+        lines.append(
+            f"  {r['label']}: max |x (-) x*| after {c.duration:g} s = {r['final_max_error']:.3g}; "
+            f"inputs in [{r['lowest_input']:.4g}, {r['peak_input']:.4g}] {unit}, saturated in "
+            f"{r['saturated_steps']} steps (limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit})"
+        )
     return "\n".join(lines)
 
 
 def plot(result: LqrResult, folder) -> list[str]:
     where = "hover" if not any(result.config.velocity) else "steady flight"
-    fig, ax = figures_io.new_figure(3, 2, width=11.0, title=f"LQR recovery at {where} on the nonlinear model (generated C)")
+    fig, ax = figures_io.new_figure(
+        3, 2, width=11.0, title=f"LQR recovery at {where} on the nonlinear model (generated C)"
+    )
     for col, r in enumerate(result.runs):
         for i in result.positions:  # the error state keeps the positions' names and places
             k = result.error_names.index(result.state_names[i])

@@ -118,7 +118,7 @@ def _remember(params, fns) -> None:
     _FUNCTIONS[_digest(_recipe(params)[0])] = fns
 
 
-def functions_for(plan: "Plan"):
+def functions_for(plan: Plan):
     """The plan's model functions, built once per process (about 1 s) and cached by content."""
     if plan.digest not in _FUNCTIONS:
         from quadgen.codegen.functions import build_functions
@@ -131,8 +131,9 @@ def functions_for(plan: "Plan"):
 
 
 # --- the rollout backend -----------------------------------------------------------------------
-def rollout_feedback(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_max, dt, n_sub, steps,
-                     threads: int = 1, backend: str = "c"):
+def rollout_feedback(
+    functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_max, dt, n_sub, steps, threads: int = 1, backend: str = "c"
+):
     """Closed-loop rollouts of n vehicles, each with its own parameters.
 
     Every control period: u = clip(u_ref - K e, u_min, u_max), e = x (-) x_ref (the error state
@@ -178,7 +179,8 @@ def rollout_feedback(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_ma
     n = x0s.shape[0]
     params = np.atleast_2d(np.asarray(params_matrix, float)).reshape(n, -1)
     states, status = c_model_for(functions).simulate_feedback(
-        x0s, K, x_ref, u_ref, u_min, u_max, float(dt), int(n_sub), int(steps), params=params, threads=int(threads))
+        x0s, K, x_ref, u_ref, u_min, u_max, float(dt), int(n_sub), int(steps), params=params, threads=int(threads)
+    )
     # The C's status is the control period k whose end state (row k + 1) first turned non-finite.
     first = np.where(status >= 0, status + 1, -1).astype(int)
     return states, first
@@ -194,8 +196,10 @@ def c_model_for(functions):
     if key not in _C_MODELS or _C_MODELS[key][0] is not functions:
         from quadgen.codegen.compiled import compile_functions
 
-        _C_MODELS[key] = (functions, compile_functions(functions, None, None,
-                                                       "not solved for the Monte Carlo rollouts, which do not use it"))
+        _C_MODELS[key] = (
+            functions,
+            compile_functions(functions, None, None, "not solved for the Monte Carlo rollouts, which do not use it"),
+        )
     return _C_MODELS[key][1]
 
 
@@ -209,8 +213,14 @@ def _rollout_casadi(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_max
         _ROLLOUTS[key] = _casadi_period(functions, dt, n_sub).map(n, "thread", threads)
     period = _ROLLOUTS[key]
     column = lambda a: np.asarray(a, float).reshape(-1, 1)  # noqa: E731 - broadcast to all vehicles
-    fixed = (np.asarray(params_matrix, float).T, np.asarray(K, float), column(x_ref), column(u_ref),
-             column(u_min), column(u_max))
+    fixed = (
+        np.asarray(params_matrix, float).T,
+        np.asarray(K, float),
+        column(x_ref),
+        column(u_ref),
+        column(u_min),
+        column(u_max),
+    )
     states = np.empty((n, steps + 1, nx))
     states[:, 0] = x0s
     x = x0s.T
@@ -242,8 +252,13 @@ def _casadi_period(functions, dt, n_sub):
     x_next = x
     for _ in range(n_sub):
         x_next = rk4_steps(stage, x_next, u, dt, functions.substeps, quaternion)
-    return ca.Function("closed_loop_period", [x, p, K, x_ref, u_ref, u_min, u_max], [x_next],
-                       ["x", "p", "K", "x_ref", "u_ref", "u_min", "u_max"], ["x_next"])
+    return ca.Function(
+        "closed_loop_period",
+        [x, p, K, x_ref, u_ref, u_min, u_max],
+        [x_next],
+        ["x", "p", "K", "x_ref", "u_ref", "u_min", "u_max"],
+        ["x_next"],
+    )
 
 
 # --- the plan: everything a chunk needs, picklable ---------------------------------------------
@@ -287,38 +302,56 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
     if unknown:
         raise QuadgenError(f"--spread: {unknown[0]!r} is not a parameter of this model; valid: {', '.join(names)}")
     if config.dt is not None and config.dt > design.max_stable_dt:
-        raise QuadgenError(f"--mc-dt {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
-                           f"{design.max_stable_dt:.4g} s; choose --mc-dt <= {design.max_stable_dt:.4g}")
-    step, n_sub = lqr_hover.integration_step(LqrConfig(config.params, dt=config.dt,
-                                                       control_period=config.control_period),
-                                             design.max_stable_dt)
+        raise QuadgenError(
+            f"--mc-dt {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
+            f"{design.max_stable_dt:.4g} s; choose --mc-dt <= {design.max_stable_dt:.4g}"
+        )
+    step, n_sub = lqr_hover.integration_step(
+        LqrConfig(config.params, dt=config.dt, control_period=config.control_period), design.max_stable_dt
+    )
     steps = int(round(config.duration / config.control_period))
     if steps < 4:
-        raise QuadgenError(f"--mc-duration {config.duration:g} s: at least 4 control periods of "
-                           f"{config.control_period:g} s are needed")
+        raise QuadgenError(
+            f"--mc-duration {config.duration:g} s: at least 4 control periods of {config.control_period:g} s are needed"
+        )
     hold = min(config.hold, config.duration / 4)
     initial = dict(config.initial)
     tilt, offset, yaw = initial.get("tilt", 0.0), initial.get("offset", 0.0), initial.get("yaw", 0.0)
     if tilt >= 90 or yaw > 180:
-        raise QuadgenError(f"--initial: tilt must be below 90 deg and yaw at most 180 deg (got tilt={tilt:g}, yaw={yaw:g})")
+        raise QuadgenError(
+            f"--initial: tilt must be below 90 deg and yaw at most 180 deg (got tilt={tilt:g}, yaw={yaw:g})"
+        )
     span_z = 2 * max(offset, 0.05)
     span_tilt = max(3 * tilt, 5.0)
     table, source, sha = _recipe(model.params)
     return Plan(
-        recipe=(table, source, sha), digest=_digest(table), parameter_names=names,
-        nominal=np.array([q.value for q in model.parameters]), spread=np.array([spread.get(n, 0.0) for n in names]),
-        distribution=config.distribution, seed=config.seed,
+        recipe=(table, source, sha),
+        digest=_digest(table),
+        parameter_names=names,
+        nominal=np.array([q.value for q in model.parameters]),
+        spread=np.array([spread.get(n, 0.0) for n in names]),
+        distribution=config.distribution,
+        seed=config.seed,
         upset=(math.radians(tilt), offset, math.radians(yaw)),
         positions=tuple(model.state_index_of(SignalKind.POSITION, axis=a) for a in "xyz"),
         euler_ref=euler_angles(design.functions, design.x_ref),
-        K=design.K, x_ref=design.x_ref, u_ref=design.u_ref, u_min=design.u_min, u_max=design.u_max,
-        step=step, n_sub=n_sub, steps=steps, control_period=config.control_period,
+        K=design.K,
+        x_ref=design.x_ref,
+        u_ref=design.u_ref,
+        u_min=design.u_min,
+        u_max=design.u_max,
+        step=step,
+        n_sub=n_sub,
+        steps=steps,
+        control_period=config.control_period,
         band=(config.settle_position, math.radians(config.settle_angle_deg)),
         hold_steps=int(round(hold / config.control_period)),
         envelope_index=np.unique(np.linspace(0, steps, min(config.envelope_points, steps + 1)).round().astype(int)),
         altitude_edges=np.linspace(-span_z, span_z, config.envelope_bins + 1),
         tilt_edges=np.linspace(0.0, span_tilt, config.envelope_bins + 1),
-        worst=config.worst, threads=config.threads)
+        worst=config.worst,
+        threads=config.threads,
+    )
 
 
 def physical(model, values) -> bool:
@@ -339,15 +372,20 @@ def draw_sample(plan: Plan, index: int, model) -> tuple[np.ndarray, np.ndarray, 
     """(parameters (np,), initial state (nx,), redraws) of sample ``index``; see the module doc.
     ``model`` is the plan's QuadrotorModel (it sets the attitude in its own form)."""
     rng = np.random.default_rng([plan.seed, index, 0])
-    for redraws in range(MAX_REDRAWS):
-        noise = rng.uniform(-1.0, 1.0, plan.nominal.size) if plan.distribution == "uniform" \
+    for redraws in range(MAX_REDRAWS):  # noqa: B007 - the count is returned with the sample
+        noise = (
+            rng.uniform(-1.0, 1.0, plan.nominal.size)
+            if plan.distribution == "uniform"
             else rng.standard_normal(plan.nominal.size)
+        )
         values = plan.nominal * (1.0 + plan.spread * noise)
         if physical(model, values):
             break
     else:
-        raise QuadgenError(f"--spread: sample {index} found no physical vehicle in {MAX_REDRAWS} draws "
-                           "(a parameter <= 0 or inertias breaking the triangle inequality); narrow the spread")
+        raise QuadgenError(
+            f"--spread: sample {index} found no physical vehicle in {MAX_REDRAWS} draws "
+            "(a parameter <= 0 or inertias breaking the triangle inequality); narrow the spread"
+        )
     tilt, offset, yaw = plan.upset
     r = np.random.default_rng([plan.seed, index, 1]).uniform(-1.0, 1.0, 6)
     return values, _initial_state(plan, model, (r[0] * tilt, r[1] * tilt, r[2] * yaw), offset * r[3:6]), redraws
@@ -423,7 +461,7 @@ def settle(plan: Plan, pos: np.ndarray, ang: np.ndarray, first: np.ndarray):
     settled_at = np.where(outside.any(axis=1), plan.steps + 1 - np.argmax(outside[:, ::-1], axis=1), 0)
     recovered = (first < 0) & (settled_at <= plan.steps - plan.hold_steps)
     settling = np.where(recovered, settled_at * plan.control_period, np.nan)
-    return recovered, settling, np.max(ratio[:, plan.steps - plan.hold_steps:], axis=1)
+    return recovered, settling, np.max(ratio[:, plan.steps - plan.hold_steps :], axis=1)
 
 
 def _histogram(values: np.ndarray, edges: np.ndarray) -> np.ndarray:
@@ -442,8 +480,20 @@ def evaluate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
     drawn = [draw_sample(plan, i, fns.model) for i in range(start, stop)]
     values = np.array([d[0] for d in drawn])
     x0s = np.array([d[1] for d in drawn])
-    states, first = rollout_feedback(fns, x0s, values, plan.K, plan.x_ref, plan.u_ref, plan.u_min, plan.u_max,
-                                     plan.step, plan.n_sub, plan.steps, plan.threads)
+    states, first = rollout_feedback(
+        fns,
+        x0s,
+        values,
+        plan.K,
+        plan.x_ref,
+        plan.u_ref,
+        plan.u_min,
+        plan.u_max,
+        plan.step,
+        plan.n_sub,
+        plan.steps,
+        plan.threads,
+    )
     pos, ang, alt, tilt = measures(plan, states, fns)
     recovered, settling, score = settle(plan, pos, ang, first)
     diverged = first >= 0
@@ -454,9 +504,20 @@ def evaluate_chunk(plan: Plan, start: int, stop: int) -> ChunkResult:
     with np.errstate(invalid="ignore"):
         final = np.max(np.abs(pos[:, -1, :]), axis=1)
     final[diverged | ~np.isfinite(final)] = np.inf
-    return ChunkResult(np.arange(start, stop), values, initial, np.array([d[2] for d in drawn]), recovered,
-                       settling, score, np.where(diverged, first * plan.control_period, np.nan), final,
-                       _histogram(alt[:, env], plan.altitude_edges), _histogram(tilt[:, env], plan.tilt_edges), worst)
+    return ChunkResult(
+        np.arange(start, stop),
+        values,
+        initial,
+        np.array([d[2] for d in drawn]),
+        recovered,
+        settling,
+        score,
+        np.where(diverged, first * plan.control_period, np.nan),
+        final,
+        _histogram(alt[:, env], plan.altitude_edges),
+        _histogram(tilt[:, env], plan.tilt_edges),
+        worst,
+    )
 
 
 # --- the result -------------------------------------------------------------------------------
@@ -512,8 +573,11 @@ class MonteCarloResult:
 
     def envelope(self, which: str, q: float) -> np.ndarray:
         """Per-instant q-quantile (0..1) of ``altitude`` [m] or ``tilt`` [deg], to one bin."""
-        hist, edges = (self.altitude_hist, self.plan.altitude_edges) if which == "altitude" \
+        hist, edges = (
+            (self.altitude_hist, self.plan.altitude_edges)
+            if which == "altitude"
             else (self.tilt_hist, self.plan.tilt_edges)
+        )
         cum = np.cumsum(hist, axis=1)
         total = cum[:, -1]
         k = np.array([np.searchsorted(c, q * t, side="left") if t else -1 for c, t in zip(cum, total)])
@@ -531,8 +595,11 @@ class MonteCarloResult:
             which = np.clip(np.searchsorted(edges, rel, side="right") - 1, 0, 9)
             rates = [float(np.mean(self.recovered[which == d])) if np.any(which == d) else None for d in range(10)]
             known = [r for r in rates if r is not None]
-            out[name] = {"edges": edges.tolist(), "recovery": rates,
-                         "influence": (max(known) - min(known)) if known else 0.0}
+            out[name] = {
+                "edges": edges.tolist(),
+                "recovery": rates,
+                "influence": (max(known) - min(known)) if known else 0.0,
+            }
         return out
 
     def most_influential(self, n: int = 2) -> list[str]:
@@ -542,22 +609,45 @@ class MonteCarloResult:
     def as_dict(self) -> dict:
         plan = self.plan
         return {
-            "samples": int(self.index.size), "seed": plan.seed, "distribution": plan.distribution,
+            "samples": int(self.index.size),
+            "seed": plan.seed,
+            "distribution": plan.distribution,
             "spread": dict(zip(plan.parameter_names, plan.spread.tolist())),
             "initial": dict(self.config.initial),
-            "criterion": {"position_m": plan.band[0], "angle_deg": math.degrees(plan.band[1]),
-                          "hold_s": plan.hold_steps * plan.control_period, "duration_s": plan.steps * plan.control_period},
-            "control_period": plan.control_period, "rk4_step": plan.step,
-            "recovered": int(np.sum(self.recovered)), "recovery": self.recovery,
-            "diverged": int(np.sum(np.isfinite(self.diverged_at))), "redraws": int(np.sum(self.redraws)),
+            "criterion": {
+                "position_m": plan.band[0],
+                "angle_deg": math.degrees(plan.band[1]),
+                "hold_s": plan.hold_steps * plan.control_period,
+                "duration_s": plan.steps * plan.control_period,
+            },
+            "control_period": plan.control_period,
+            "rk4_step": plan.step,
+            "recovered": int(np.sum(self.recovered)),
+            "recovery": self.recovery,
+            "diverged": int(np.sum(np.isfinite(self.diverged_at))),
+            "redraws": int(np.sum(self.redraws)),
             "settling_s": self.settling_percentiles(),
-            "final_position_error_m": {f"p{q}": _finite(np.percentile(self.final_error, q, method="lower"))
-                                       for q in (50, 90, 99)}, "nominal_settling_s": self.nominal_settling,
-            "worst": [{"index": w.index, "score": (w.score if math.isfinite(w.score) else None),
-                       "recovered": w.recovered, "settling_s": w.settling, "diverged_at": w.diverged_at,
-                       "parameters": w.parameters, "initial": w.initial} for w in self.worst],
-            "by_decile": self.by_decile(), "most_influential": self.most_influential(),
-            "executor": self.executor, "workers": self.workers, "chunks": self.chunks,
+            "final_position_error_m": {
+                f"p{q}": _finite(np.percentile(self.final_error, q, method="lower")) for q in (50, 90, 99)
+            },
+            "nominal_settling_s": self.nominal_settling,
+            "worst": [
+                {
+                    "index": w.index,
+                    "score": (w.score if math.isfinite(w.score) else None),
+                    "recovered": w.recovered,
+                    "settling_s": w.settling,
+                    "diverged_at": w.diverged_at,
+                    "parameters": w.parameters,
+                    "initial": w.initial,
+                }
+                for w in self.worst
+            ],
+            "by_decile": self.by_decile(),
+            "most_influential": self.most_influential(),
+            "executor": self.executor,
+            "workers": self.workers,
+            "chunks": self.chunks,
             "samples_per_second": self.index.size / self.seconds if self.seconds > 0 else None,
         }
 
@@ -585,8 +675,20 @@ class Reducer:
     def merged(self) -> dict:
         order = np.argsort(np.concatenate([p.index for p in self.parts]), kind="stable")
         cat = lambda name: np.concatenate([getattr(p, name) for p in self.parts])[order]  # noqa: E731
-        return {name: cat(name) for name in ("index", "values", "initial", "redraws", "recovered", "settling",
-                                             "score", "diverged_at", "final_error")}
+        return {
+            name: cat(name)
+            for name in (
+                "index",
+                "values",
+                "initial",
+                "redraws",
+                "recovered",
+                "settling",
+                "score",
+                "diverged_at",
+                "final_error",
+            )
+        }
 
 
 def dataclass_without(part: ChunkResult) -> ChunkResult:
@@ -610,14 +712,19 @@ def run(config: MonteCarloConfig, progress=lambda msg: None, on_chunk=None) -> M
     executor = distributed.choose_executor(config)  # first: it may refuse (Dask missing)
     design = nominal_design(config.params, config.control_period)
     plan = make_plan(config, design)
-    draw_sample(plan, 0, design.functions.model)  # a spread that finds no physical vehicle fails here, before any cluster starts
+    draw_sample(
+        plan, 0, design.functions.model
+    )  # a spread that finds no physical vehicle fails here, before any cluster starts
     workers = config.workers or distributed.default_workers()
     # default chunk: one per 256 samples locally, about four tasks per worker on Dask (at most 500 samples)
-    chunk = config.chunk or (min(config.samples, 256) if executor == "local"
-                             else max(1, min(500, math.ceil(config.samples / (4 * workers)))))
+    chunk = config.chunk or (
+        min(config.samples, 256) if executor == "local" else max(1, min(500, math.ceil(config.samples / (4 * workers))))
+    )
     spans = chunks_of(config.samples, chunk)
-    progress(f"montecarlo: {config.samples} samples in {len(spans)} chunks, {executor}"
-             + ("" if executor == "local" else f" ({config.scheduler or f'local cluster, {workers} workers'})"))
+    progress(
+        f"montecarlo: {config.samples} samples in {len(spans)} chunks, {executor}"
+        + ("" if executor == "local" else f" ({config.scheduler or f'local cluster, {workers} workers'})")
+    )
     reducer = Reducer()
     t0 = time.perf_counter()
     done = 0
@@ -634,36 +741,67 @@ def run(config: MonteCarloConfig, progress=lambda msg: None, on_chunk=None) -> M
             collect(evaluate_chunk(plan, start, stop))
         label, n_workers, seconds = "local", 1, time.perf_counter() - t0
     else:
-        label, n_workers, seconds = distributed.run_chunks(plan, spans, collect, config.scheduler, workers,
-                                                           config.threads)
+        label, n_workers, seconds = distributed.run_chunks(
+            plan, spans, collect, config.scheduler, workers, config.threads
+        )
     merged = reducer.merged()
     worst = []
     for score, index, alt, tilt in reducer.worst:
         j = int(np.searchsorted(merged["index"], index))
-        worst.append(WorstCase(index, score, dict(zip(plan.parameter_names, merged["values"][j].tolist())),
-                               dict(zip(("roll_deg", "pitch_deg", "yaw_deg", "x_m", "y_m", "z_m"),
-                                        merged["initial"][j].tolist())),
-                               bool(merged["recovered"][j]),
-                               None if math.isnan(merged["settling"][j]) else float(merged["settling"][j]),
-                               None if math.isnan(merged["diverged_at"][j]) else float(merged["diverged_at"][j]),
-                               alt, tilt))
+        worst.append(
+            WorstCase(
+                index,
+                score,
+                dict(zip(plan.parameter_names, merged["values"][j].tolist())),
+                dict(zip(("roll_deg", "pitch_deg", "yaw_deg", "x_m", "y_m", "z_m"), merged["initial"][j].tolist())),
+                bool(merged["recovered"][j]),
+                None if math.isnan(merged["settling"][j]) else float(merged["settling"][j]),
+                None if math.isnan(merged["diverged_at"][j]) else float(merged["diverged_at"][j]),
+                alt,
+                tilt,
+            )
+        )
     nominal = _nominal_run(plan, design)
-    return MonteCarloResult(config, plan, label, n_workers, len(spans), seconds, **merged,
-                            altitude_hist=reducer.altitude_hist, tilt_hist=reducer.tilt_hist, worst=tuple(worst),
-                            **nominal)
+    return MonteCarloResult(
+        config,
+        plan,
+        label,
+        n_workers,
+        len(spans),
+        seconds,
+        **merged,
+        altitude_hist=reducer.altitude_hist,
+        tilt_hist=reducer.tilt_hist,
+        worst=tuple(worst),
+        **nominal,
+    )
 
 
 def _nominal_run(plan: Plan, design: Design) -> dict:
     """The nominal vehicle from the largest upset the distribution draws (every bound at +)."""
     tilt, offset, yaw = plan.upset
     x0 = _initial_state(plan, design.functions.model, (tilt, tilt, yaw), (offset, offset, offset))
-    states, first = rollout_feedback(design.functions, x0[None, :], plan.nominal[None, :], plan.K, plan.x_ref,
-                                     plan.u_ref, plan.u_min, plan.u_max, plan.step, plan.n_sub, plan.steps)
+    states, first = rollout_feedback(
+        design.functions,
+        x0[None, :],
+        plan.nominal[None, :],
+        plan.K,
+        plan.x_ref,
+        plan.u_ref,
+        plan.u_min,
+        plan.u_max,
+        plan.step,
+        plan.n_sub,
+        plan.steps,
+    )
     pos, ang, alt, tilt_deg = measures(plan, states, design.functions)
     recovered, settling, _ = settle(plan, pos, ang, first)
     env = plan.envelope_index
-    return {"nominal_altitude": alt[0, env], "nominal_tilt": tilt_deg[0, env],
-            "nominal_settling": float(settling[0]) if recovered[0] else None}
+    return {
+        "nominal_altitude": alt[0, env],
+        "nominal_tilt": tilt_deg[0, env],
+        "nominal_settling": float(settling[0]) if recovered[0] else None,
+    }
 
 
 # --- report and figures -----------------------------------------------------------------------
@@ -673,39 +811,59 @@ def summary_table(result: MonteCarloResult) -> str:
     s = d["settling_s"]
     fmt = lambda v: "-" if v is None else f"{v:.3g} s"  # noqa: E731
     spread = ", ".join(f"{k}={v:g}" for k, v in d["spread"].items() if v) or "none"
-    lines = [f"Monte Carlo LQR hover recovery: {d['samples']} vehicles, seed {d['seed']}, {d['distribution']} "
-             f"spread {spread} ({d['redraws']} unphysical draws redrawn); upset {result.config.initial}",
-             f"  recovered: {d['recovered']} of {d['samples']} ({100 * d['recovery']:.2f} %), diverged {d['diverged']}; "
-             f"criterion |position error| < {c['position_m']:g} m and |angle error| < {c['angle_deg']:g} deg "
-             f"for the last {c['hold_s']:g} s of {c['duration_s']:g} s",
-             f"  settling time (recovered runs): p50 {fmt(s['p50'])}, p90 {fmt(s['p90'])}, p99 {fmt(s['p99'])}; "
-             f"nominal vehicle from the largest upset {fmt(d['nominal_settling_s'])}",
-             "  largest position error at the end: " + ", ".join(
-                 f"{k} " + ("diverged" if v is None else f"{v:.3g} m") for k, v in d["final_position_error_m"].items()),
-             f"  {d['executor']}, {d['workers']} worker(s), {d['chunks']} chunks: "
-             f"{d['samples_per_second']:.4g} samples/s"]
+    lines = [
+        f"Monte Carlo LQR hover recovery: {d['samples']} vehicles, seed {d['seed']}, {d['distribution']} "
+        f"spread {spread} ({d['redraws']} unphysical draws redrawn); upset {result.config.initial}",
+        f"  recovered: {d['recovered']} of {d['samples']} ({100 * d['recovery']:.2f} %), diverged {d['diverged']}; "
+        f"criterion |position error| < {c['position_m']:g} m and |angle error| < {c['angle_deg']:g} deg "
+        f"for the last {c['hold_s']:g} s of {c['duration_s']:g} s",
+        f"  settling time (recovered runs): p50 {fmt(s['p50'])}, p90 {fmt(s['p90'])}, p99 {fmt(s['p99'])}; "
+        f"nominal vehicle from the largest upset {fmt(d['nominal_settling_s'])}",
+        "  largest position error at the end: "
+        + ", ".join(
+            f"{k} " + ("diverged" if v is None else f"{v:.3g} m") for k, v in d["final_position_error_m"].items()
+        ),
+        f"  {d['executor']}, {d['workers']} worker(s), {d['chunks']} chunks: {d['samples_per_second']:.4g} samples/s",
+    ]
     if d["by_decile"]:
         lines.append("  recovery [%] per decile of each parameter (low .. high):")
         for name, row in d["by_decile"].items():
-            lines.append(f"    {name:<6}" + " ".join("  -" if r is None else f"{100 * r:>5.1f}" for r in row["recovery"]))
+            lines.append(
+                f"    {name:<6}" + " ".join("  -" if r is None else f"{100 * r:>5.1f}" for r in row["recovery"])
+            )
     lines.append("  worst cases:")
     for w in d["worst"]:
-        pars = ", ".join(f"{k}={v / result.plan.nominal[result.plan.parameter_names.index(k)]:.3f}x"
-                         for k, v in w["parameters"].items() if d["spread"][k])
-        verdict = ("recovered" if w["recovered"] else
-                   f"diverged at {w['diverged_at']:g} s" if w["diverged_at"] is not None else "not recovered")
+        pars = ", ".join(
+            f"{k}={v / result.plan.nominal[result.plan.parameter_names.index(k)]:.3f}x"
+            for k, v in w["parameters"].items()
+            if d["spread"][k]
+        )
+        verdict = (
+            "recovered"
+            if w["recovered"]
+            else f"diverged at {w['diverged_at']:g} s"
+            if w["diverged_at"] is not None
+            else "not recovered"
+        )
         score = "inf" if w["score"] is None else f"{w['score']:.3g}"
-        lines.append(f"    #{w['index']}: {verdict}, final error {score} x band; {pars or 'nominal'}; upset "
-                     + ", ".join(f"{k}={v:.3g}" for k, v in w["initial"].items()))
+        lines.append(
+            f"    #{w['index']}: {verdict}, final error {score} x band; {pars or 'nominal'}; upset "
+            + ", ".join(f"{k}={v:.3g}" for k, v in w["initial"].items())
+        )
     return "\n".join(lines)
 
 
 def plot(result: MonteCarloResult, folder) -> list[str]:
     t = result.times
-    fig, ax = figures_io.new_figure(2, 2, width=11.0, title=f"Monte Carlo LQR hover recovery: {result.index.size} "
-                                    f"vehicles, {100 * result.recovery:.1f} % recover")
-    for row, (which, unit, nominal) in enumerate((("altitude", "z - z* [m]", result.nominal_altitude),
-                                                  ("tilt", "tilt [deg]", result.nominal_tilt))):
+    fig, ax = figures_io.new_figure(
+        2,
+        2,
+        width=11.0,
+        title=f"Monte Carlo LQR hover recovery: {result.index.size} vehicles, {100 * result.recovery:.1f} % recover",
+    )
+    for row, (which, unit, nominal) in enumerate(
+        (("altitude", "z - z* [m]", result.nominal_altitude), ("tilt", "tilt [deg]", result.nominal_tilt))
+    ):
         a = ax[row][0]
         a.fill_between(t, result.envelope(which, 0.01), result.envelope(which, 0.99), alpha=0.3, label="1-99 %")
         a.plot(t, result.envelope(which, 0.5), label="median")
@@ -723,8 +881,12 @@ def plot(result: MonteCarloResult, folder) -> list[str]:
         ok = result.recovered
         a.scatter(rel[ok, 0], rel[ok, 1], s=4, c="tab:green", label="recovered")
         a.scatter(rel[~ok, 0], rel[~ok, 1], s=10, c="tab:red", marker="x", label="not recovered")
-        figures_io.label(a, f"{names[0]} deviation [%]", f"{names[1]} deviation [%]",
-                         "recovery against the two most influential parameters")
+        figures_io.label(
+            a,
+            f"{names[0]} deviation [%]",
+            f"{names[1]} deviation [%]",
+            "recovery against the two most influential parameters",
+        )
     else:
         a.text(0.5, 0.5, "fewer than two parameters spread", ha="center", va="center", transform=a.transAxes)
         figures_io.label(a, "", "", "recovery against the parameters", legend=False)

@@ -23,8 +23,8 @@ from quadgen.model.input_modes import VoltageMode
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
-from quadgen.sims.study_configs import MotorStepConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate
+from quadgen.sims.study_configs import MotorStepConfig
 
 
 @dataclass(frozen=True)
@@ -44,13 +44,17 @@ class MotorStepResult:
         return float(self.linear_speed[-1] - self.linear_speed[0])
 
     def as_dict(self) -> dict:
-        return {"motor": self.config.motor, "step_volts": self.config.step_volts,
-                "hover_voltage": self.hover_voltage, "time_constants": list(self.time_constants),
-                "closed_form_tau": self.closed_form_tau,
-                "speed_change": float(self.speed[-1] - self.speed[0]),
-                "linear_speed_change": self.final_speed_change,
-                "max_speed_deviation_from_linear": float(np.max(np.abs(self.speed - self.linear_speed))),
-                "max_current_deviation_from_linear": float(np.max(np.abs(self.current - self.linear_current)))}
+        return {
+            "motor": self.config.motor,
+            "step_volts": self.config.step_volts,
+            "hover_voltage": self.hover_voltage,
+            "time_constants": list(self.time_constants),
+            "closed_form_tau": self.closed_form_tau,
+            "speed_change": float(self.speed[-1] - self.speed[0]),
+            "linear_speed_change": self.final_speed_change,
+            "max_speed_deviation_from_linear": float(np.max(np.abs(self.speed - self.linear_speed))),
+            "max_current_deviation_from_linear": float(np.max(np.abs(self.current - self.linear_current))),
+        }
 
 
 def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
@@ -71,7 +75,8 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
         raise QuadgenError(
             f"--step {config.step_volts:g} V: would take motor {k} from {hover_volts:.4g} V at hover to "
             f"{hover_volts + config.step_volts:.4g} V and drive its rotor below zero speed; the rotor of this model "
-            f"does not reverse (thrust b Omega^2), so the largest step down is {-hover_volts:.4g} V")
+            f"does not reverse (thrust b Omega^2), so the largest step down is {-hover_volts:.4g} V"
+        )
     # The motor's rows of A (in the error state, whose motor entries keep their state names).
     rows = [lin.state_names.index(model.state_names[i]) for i in (iw, *ii)]
     block = lin.A[np.ix_(rows, rows)]
@@ -84,8 +89,9 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
     u = trim.u.copy()
     u[iv] += config.step_volts
     progress(f"motor step: motor {k}, {config.step_volts:+g} V for {duration * 1e3:.3g} ms")
-    sim = simulate(fns, trim.x, [Segment(0.0, tuple(u))], duration, dt=duration / config.samples,
-                   rtol=1e-11, atol=1e-11)
+    sim = simulate(
+        fns, trim.x, [Segment(0.0, tuple(u))], duration, dt=duration / config.samples, rtol=1e-11, atol=1e-11
+    )
     # Linear step response on the same grid (exact ZOH: the input is constant).
     du = u - trim.u
     Ad, Bd = zoh_discretize(lin.A, lin.B, float(sim.t[1] - sim.t[0]))
@@ -111,18 +117,24 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
 def summary_table(result: MotorStepResult) -> str:
     d = result.as_dict()
     c = result.config
-    lines = [f"Motor {c.motor}: voltage step {result.hover_voltage:.4f} V -> {result.hover_voltage + c.step_volts:.4f} V from hover",
-             "  time constants from the eigenvalues of A: " + ", ".join(f"{t * 1e3:.4f} ms" for t in d["time_constants"])]
+    lines = [
+        f"Motor {c.motor}: voltage step {result.hover_voltage:.4f} V -> {result.hover_voltage + c.step_volts:.4f} V from hover",
+        "  time constants from the eigenvalues of A: " + ", ".join(f"{t * 1e3:.4f} ms" for t in d["time_constants"]),
+    ]
     if result.closed_form_tau is not None:
         lines.append(f"  closed form 1/(2 d Omega_h / J + Kt Ke / (R J)) = {result.closed_form_tau * 1e3:.4f} ms")
-    lines.append(f"  speed change {d['speed_change']:.4f} rad/s (linear model {d['linear_speed_change']:.4f}); "
-                 f"largest departure from the linear response: speed {d['max_speed_deviation_from_linear']:.3g} rad/s, "
-                 f"current {d['max_current_deviation_from_linear']:.3g} A")
+    lines.append(
+        f"  speed change {d['speed_change']:.4f} rad/s (linear model {d['linear_speed_change']:.4f}); "
+        f"largest departure from the linear response: speed {d['max_speed_deviation_from_linear']:.3g} rad/s, "
+        f"current {d['max_current_deviation_from_linear']:.3g} A"
+    )
     return "\n".join(lines)
 
 
 def plot(result: MotorStepResult, folder) -> list[str]:
-    fig, ax = figures_io.new_figure(2, title=f"Motor {result.config.motor} voltage step ({result.config.step_volts:+g} V at hover)")
+    fig, ax = figures_io.new_figure(
+        2, title=f"Motor {result.config.motor} voltage step ({result.config.step_volts:+g} V at hover)"
+    )
     t_ms = result.run.t * 1e3
     ax[0][0].plot(t_ms, result.speed, label="nonlinear model")
     ax[0][0].plot(t_ms, result.linear_speed, "--", label="linearisation")

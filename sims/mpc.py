@@ -45,9 +45,9 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
+from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize, state_error_function
-from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.trim import solve_hover
 from quadgen.model.errors import QuadgenError
 from quadgen.model.quadrotor import build_model
@@ -152,23 +152,42 @@ class MpcResult:
         runs = {}
         for run in (self.mpc, self.lqr):
             err = self.position_error(run)
-            runs[run.label] = {"final_position_error": float(err[-1]), "time_to_reach": self.time_to_reach(run),
-                               "cost": self.cost(run), "lowest_input": float(np.min(run.u)),
-                               "peak_input": float(np.max(run.u))}
+            runs[run.label] = {
+                "final_position_error": float(err[-1]),
+                "time_to_reach": self.time_to_reach(run),
+                "cost": self.cost(run),
+                "lowest_input": float(np.min(run.u)),
+                "peak_input": float(np.max(run.u)),
+            }
         return {
-            "state_names": list(self.state_names), "input_names": list(self.input_names),
-            "input_unit": self.input_unit, "target_offset": [c.dx, c.dy, c.dz], "horizon": c.horizon,
-            "control_period": c.control_period, "rk4_step": self.step, "steps_per_interval": self.steps_per_interval,
-            "settle_radius": c.settle_radius, "u_min": self.u_min.tolist(), "u_max": self.u_max.tolist(),
+            "state_names": list(self.state_names),
+            "input_names": list(self.input_names),
+            "input_unit": self.input_unit,
+            "target_offset": [c.dx, c.dy, c.dz],
+            "horizon": c.horizon,
+            "control_period": c.control_period,
+            "rk4_step": self.step,
+            "steps_per_interval": self.steps_per_interval,
+            "settle_radius": c.settle_radius,
+            "u_min": self.u_min.tolist(),
+            "u_max": self.u_max.tolist(),
             "ipopt_options": {**IPOPT_OPTIONS, "tol": c.ipopt_tol, "max_iter": c.max_iter},
             "bound_tolerance": self.bound_tolerance.tolist(),
-            "max_bound_violation": self.bound_violation(), "clipped_periods": self.clipped_periods(),
-            "active_periods": self.active_periods(), "solves": len(self.solve_time),
+            "max_bound_violation": self.bound_violation(),
+            "clipped_periods": self.clipped_periods(),
+            "active_periods": self.active_periods(),
+            "solves": len(self.solve_time),
             "lqr_saturated_periods": self.lqr_saturated_periods,
-            "solve_time_median": float(np.median(self.solve_time)), "solve_time_max": float(np.max(self.solve_time)),
-            "iterations_median": float(np.median(self.iterations)), "iterations_max": int(np.max(self.iterations)),
-            "unsuccessful_solves": sum(s not in ("Solve_Succeeded", "Solved_To_Acceptable_Level") for s in self.statuses),
-            "statuses": sorted(set(self.statuses)), "build_time": self.build_time, "runs": runs,
+            "solve_time_median": float(np.median(self.solve_time)),
+            "solve_time_max": float(np.max(self.solve_time)),
+            "iterations_median": float(np.median(self.iterations)),
+            "iterations_max": int(np.max(self.iterations)),
+            "unsuccessful_solves": sum(
+                s not in ("Solve_Succeeded", "Solved_To_Acceptable_Level") for s in self.statuses
+            ),
+            "statuses": sorted(set(self.statuses)),
+            "build_time": self.build_time,
+            "runs": runs,
         }
 
 
@@ -209,8 +228,9 @@ def build_problem(fns, interval, horizon: int, period: float, Q, R, P, u_trim, u
     E = error.map(N)(X[:, :N], ca.repmat(x_ref, 1, N))
     DU = U - ca.repmat(ca.DM(u_trim), 1, N)
     e_N = error(X[:, N], x_ref)
-    J = period * (ca.sum1(ca.sum2(E * (ca.DM(Q) @ E))) + ca.sum1(ca.sum2(DU * (ca.DM(R) @ DU)))) \
-        + ca.bilin(ca.DM(P), e_N, e_N)
+    J = period * (ca.sum1(ca.sum2(E * (ca.DM(Q) @ E))) + ca.sum1(ca.sum2(DU * (ca.DM(R) @ DU)))) + ca.bilin(
+        ca.DM(P), e_N, e_N
+    )
     nlp = {"x": ca.vertcat(ca.vec(X), ca.vec(U)), "p": p, "f": J, "g": ca.vertcat(X[:, 0] - x_meas, ca.vec(defects))}
     solver = ca.nlpsol("mpc", "ipopt", nlp, {"ipopt": dict(options), "print_time": False})
     lbw = np.concatenate([np.full(nx * (N + 1), -np.inf), np.tile(u_min, N)])
@@ -222,7 +242,7 @@ def _shift(v: np.ndarray, nx: int, nu: int, N: int) -> np.ndarray:
     """w = (X_0..X_N, U_0..U_{N-1}), or lam_x in the same layout, one interval later: every
     block moves one interval earlier and the last one is repeated."""
     X = v[: nx * (N + 1)].reshape(N + 1, nx)
-    U = v[nx * (N + 1):].reshape(N, nu)
+    U = v[nx * (N + 1) :].reshape(N, nu)
     X = np.vstack([X[1:], X[-1:]])
     U = np.vstack([U[1:], U[-1:]])
     return np.concatenate([X.ravel(), U.ravel()])
@@ -270,13 +290,17 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     step, lqr_sub = lqr_hover.integration_step(lqr_config, lin_lqr.max_stable_dt)
     ratio = config.control_period / lqr_config.control_period
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:
-        raise QuadgenError(f"MPC control period {config.control_period:g} s: must be a whole multiple of the "
-                           f"LQR's {lqr_config.control_period:g} s")
+        raise QuadgenError(
+            f"MPC control period {config.control_period:g} s: must be a whole multiple of the "
+            f"LQR's {lqr_config.control_period:g} s"
+        )
     outputs_per_period = int(round(ratio))
     n_sub = outputs_per_period * lqr_sub
     n_periods = int(round(config.duration / config.control_period))
     if n_periods < 1:
-        raise QuadgenError(f"--duration {config.duration:g} s: shorter than one MPC period, {config.control_period:g} s")
+        raise QuadgenError(
+            f"--duration {config.duration:g} s: shorter than one MPC period, {config.control_period:g} s"
+        )
 
     pred_params, to_plant = _prediction_model(params)
     pred = fns if to_plant is None else build_functions(build_model(pred_params))
@@ -305,8 +329,19 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     P = scipy.linalg.solve_discrete_are(lin.Ad, lin.Bd, config.control_period * Q_pred, config.control_period * R_mpc)
     options = {**IPOPT_OPTIONS, "tol": config.ipopt_tol, "max_iter": config.max_iter}
     t0 = time.perf_counter()
-    prob = build_problem(pred, _interval(pred, pred_step, pred_steps), config.horizon, config.control_period,
-                         Q_pred, R_mpc, P, pred_trim.u, pred_min, pred_max, options)
+    prob = build_problem(
+        pred,
+        _interval(pred, pred_step, pred_steps),
+        config.horizon,
+        config.control_period,
+        Q_pred,
+        R_mpc,
+        P,
+        pred_trim.u,
+        pred_min,
+        pred_max,
+        options,
+    )
     build_time = time.perf_counter() - t0
 
     nx, nu, N = pred.model.nx, pred.model.nu, config.horizon
@@ -318,14 +353,22 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     progress(f"mpc: closed loop, {n_periods} periods")
     for _ in range(n_periods):
         t0 = time.perf_counter()
-        sol = prob.solver(x0=w, lam_x0=lam_x, lam_g0=lam_g, p=np.concatenate([x[body], pred_ref]),
-                          lbx=prob.lbw, ubx=prob.ubw, lbg=0.0, ubg=0.0)
+        sol = prob.solver(
+            x0=w,
+            lam_x0=lam_x,
+            lam_g0=lam_g,
+            p=np.concatenate([x[body], pred_ref]),
+            lbx=prob.lbw,
+            ubx=prob.ubw,
+            lbg=0.0,
+            ubg=0.0,
+        )
         times.append(time.perf_counter() - t0)
         stats = prob.solver.stats()
         iters.append(int(stats["iter_count"]))
         statuses.append(str(stats["return_status"]))
         w_opt = np.asarray(sol["x"]).ravel()
-        u0 = w_opt[nx * (N + 1): nx * (N + 1) + nu]
+        u0 = w_opt[nx * (N + 1) : nx * (N + 1) + nu]
         if not np.all(np.isfinite(u0)):
             raise QuadgenError(f"mpc: IPOPT returned a non-finite control ({statuses[-1]})")
         first.append(to_plant(u0))
@@ -367,9 +410,31 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     relax = IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, big) + 4 * np.finfo(float).eps * big
     relax = np.maximum(to_plant(pred_max + relax) - to_plant(pred_max), to_plant(pred_min) - to_plant(pred_min - relax))
     relax = relax + 4 * np.finfo(float).eps * np.maximum(np.abs(u_min), np.abs(u_max))
-    return MpcResult(config, model.state_names, model.input_names, model.inputs[0].unit, pred_step, pred_steps,
-                     lqr_config.control_period, x_ref, trim.u, u_min, u_max, Q, R, mpc_run, lqr_run, saturated,
-                     np.array(first), np.array(times), np.array(iters), tuple(statuses), build_time, positions, relax)
+    return MpcResult(
+        config,
+        model.state_names,
+        model.input_names,
+        model.inputs[0].unit,
+        pred_step,
+        pred_steps,
+        lqr_config.control_period,
+        x_ref,
+        trim.u,
+        u_min,
+        u_max,
+        Q,
+        R,
+        mpc_run,
+        lqr_run,
+        saturated,
+        np.array(first),
+        np.array(times),
+        np.array(iters),
+        tuple(statuses),
+        build_time,
+        positions,
+        relax,
+    )
 
 
 def _fmt_time(t: float | None) -> str:
@@ -380,31 +445,41 @@ def summary_table(result: MpcResult) -> str:
     d = result.as_dict()
     c = result.config
     unit = result.input_unit
-    lines = [f"Nonlinear MPC (IPOPT, multiple shooting): move ({c.dx:g}, {c.dy:g}, {c.dz:g}) m from hover; "
-             f"horizon {c.horizon} x {c.control_period:g} s, each {result.steps_per_interval} RK4 steps of "
-             f"{result.step:.4g} s{PREDICTION_NOTE if unit == 'V' else ''}; NLP built in {result.build_time:.2f} s",
-             f"  limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit}; IPOPT tol {c.ipopt_tol:g}, "
-             f"bound_relax_factor {IPOPT_OPTIONS['bound_relax_factor']:g} "
-             f"-> bound tolerance {np.max(result.bound_tolerance):.3g} {unit}",
-             f"  {'controller':<12} {'final |e| [m]':>14} {'within ' + format(c.settle_radius * 100, 'g') + ' cm':>14} "
-             f"{'cost':>10} {'inputs [' + unit + ']':>22}"]
+    lines = [
+        f"Nonlinear MPC (IPOPT, multiple shooting): move ({c.dx:g}, {c.dy:g}, {c.dz:g}) m from hover; "
+        f"horizon {c.horizon} x {c.control_period:g} s, each {result.steps_per_interval} RK4 steps of "
+        f"{result.step:.4g} s{PREDICTION_NOTE if unit == 'V' else ''}; NLP built in {result.build_time:.2f} s",
+        f"  limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit}; IPOPT tol {c.ipopt_tol:g}, "
+        f"bound_relax_factor {IPOPT_OPTIONS['bound_relax_factor']:g} "
+        f"-> bound tolerance {np.max(result.bound_tolerance):.3g} {unit}",
+        f"  {'controller':<12} {'final |e| [m]':>14} {'within ' + format(c.settle_radius * 100, 'g') + ' cm':>14} "
+        f"{'cost':>10} {'inputs [' + unit + ']':>22}",
+    ]
     for label, r in d["runs"].items():
-        lines.append(f"  {label:<12} {r['final_position_error']:>14.3g} {_fmt_time(r['time_to_reach']):>14} "
-                     f"{r['cost']:>10.4g} {r['lowest_input']:>10.4g} .. {r['peak_input']:<9.4g}")
-    lines += [f"  MPC: an input at a bound in {d['active_periods']} of {d['solves']} periods (the clipped LQR "
-              f"saturated in {d['lqr_saturated_periods']} of its {len(result.lqr.u)}); largest bound violation "
-              f"{d['max_bound_violation']:.3g} {unit}, clipped to the exact limits in {d['clipped_periods']} periods",
-              f"  solve time per period: median {d['solve_time_median']:.4f} s, worst {d['solve_time_max']:.4f} s "
-              f"(period {c.control_period:g} s); IPOPT iterations median {d['iterations_median']:g}, "
-              f"worst {d['iterations_max']}; unsuccessful solves {d['unsuccessful_solves']} "
-              f"({', '.join(d['statuses'])})"]
+        lines.append(
+            f"  {label:<12} {r['final_position_error']:>14.3g} {_fmt_time(r['time_to_reach']):>14} "
+            f"{r['cost']:>10.4g} {r['lowest_input']:>10.4g} .. {r['peak_input']:<9.4g}"
+        )
+    lines += [
+        f"  MPC: an input at a bound in {d['active_periods']} of {d['solves']} periods (the clipped LQR "
+        f"saturated in {d['lqr_saturated_periods']} of its {len(result.lqr.u)}); largest bound violation "
+        f"{d['max_bound_violation']:.3g} {unit}, clipped to the exact limits in {d['clipped_periods']} periods",
+        f"  solve time per period: median {d['solve_time_median']:.4f} s, worst {d['solve_time_max']:.4f} s "
+        f"(period {c.control_period:g} s); IPOPT iterations median {d['iterations_median']:g}, "
+        f"worst {d['iterations_max']}; unsuccessful solves {d['unsuccessful_solves']} "
+        f"({', '.join(d['statuses'])})",
+    ]
     return "\n".join(lines)
 
 
 def plot(result: MpcResult, folder) -> list[str]:
     c = result.config
-    fig, ax = figures_io.new_figure(2, 2, width=11.0, title=f"Nonlinear MPC vs clipped LQR: move ({c.dx:g}, "
-                                    f"{c.dy:g}, {c.dz:g}) m on the generated C")
+    fig, ax = figures_io.new_figure(
+        2,
+        2,
+        width=11.0,
+        title=f"Nonlinear MPC vs clipped LQR: move ({c.dx:g}, {c.dy:g}, {c.dz:g}) m on the generated C",
+    )
     idx = {n: i for i, n in enumerate(result.state_names)}
     lateral = "x" if abs(c.dx) > abs(c.dy) else "y"
     for run, style in ((result.mpc, "-"), (result.lqr, "--")):

@@ -23,8 +23,8 @@ from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
-from quadgen.sims.study_configs import PaperStudiesConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_schedule
+from quadgen.sims.study_configs import PaperStudiesConfig
 
 
 @dataclass(frozen=True)
@@ -41,10 +41,19 @@ class Study:
 STUDIES = (
     Study("10N", "10 N for 1 s", (ThrustPulse(0.0, 1.0, 10.0),), 4.0),
     Study("19.8N", "19.8 N for 2 s, to 16 s", (ThrustPulse(0.0, 2.0, 19.8),), 16.0),
-    Study("19.8N-velocity", "velocity and acceleration of the 19.8 N study", (ThrustPulse(0.0, 2.0, 19.8),), 16.0,
-          kind="velocity"),
-    Study("15N-twice", "15 N for 1 s, and again at 3 s for 1 s",
-          (ThrustPulse(0.0, 1.0, 15.0), ThrustPulse(3.0, 4.0, 15.0)), 10.0),
+    Study(
+        "19.8N-velocity",
+        "velocity and acceleration of the 19.8 N study",
+        (ThrustPulse(0.0, 2.0, 19.8),),
+        16.0,
+        kind="velocity",
+    ),
+    Study(
+        "15N-twice",
+        "15 N for 1 s, and again at 3 s for 1 s",
+        (ThrustPulse(0.0, 1.0, 15.0), ThrustPulse(3.0, 4.0, 15.0)),
+        10.0,
+    ),
 )
 
 
@@ -93,18 +102,28 @@ class StudyResult:
 
     def as_dict(self) -> dict:
         out = {
-            "name": self.study.name, "key": self.study.key,
+            "name": self.study.name,
+            "key": self.study.key,
             "thrust": [[p.t_start, p.t_end, p.thrust] for p in self.study.pulses],
-            "t_end": self.t_end, "z_end": self.z_end, "v_end": self.v_end, "apex": self.apex,
-            "t_apex": self.t_apex, "max_error": self.max_error,
+            "t_end": self.t_end,
+            "z_end": self.z_end,
+            "v_end": self.v_end,
+            "apex": self.apex,
+            "t_apex": self.t_apex,
+            "max_error": self.max_error,
             "max_error_unit": "m/s" if self.study.kind == "velocity" else "m",
-            "max_acceleration_error": self.max_acceleration_error, "figures": list(self.figures),
+            "max_acceleration_error": self.max_acceleration_error,
+            "figures": list(self.figures),
         }
         if self.motor is not None:
-            out.update(needed_voltage=self.motor.needed_voltage, feasible=self.motor.feasible,
-                       motor_z_end=float(self.motor.requested.state("z")[-1]),
-                       motor_saturated_z_end=(None if self.motor.saturated is None
-                                              else float(self.motor.saturated.state("z")[-1])))
+            out.update(
+                needed_voltage=self.motor.needed_voltage,
+                feasible=self.motor.feasible,
+                motor_z_end=float(self.motor.requested.state("z")[-1]),
+                motor_saturated_z_end=(
+                    None if self.motor.saturated is None else float(self.motor.saturated.state("z")[-1])
+                ),
+            )
         return out
 
 
@@ -114,8 +133,10 @@ class PaperStudiesResult:
     studies: tuple[StudyResult, ...]
 
     def as_dict(self) -> dict:
-        return {"studies": [s.as_dict() for s in self.studies],
-                "paper": {"apex_about_m": paper.SECTION4_APEX.value, "z16_m": paper.SECTION4_Z_END.value}}
+        return {
+            "studies": [s.as_dict() for s in self.studies],
+            "paper": {"apex_about_m": paper.SECTION4_APEX.value, "z16_m": paper.SECTION4_Z_END.value},
+        }
 
 
 def _ideal_params(params: Parameters) -> Parameters:
@@ -172,14 +193,18 @@ def _motor_run(fns, params: Parameters, study: Study, t_end: float, config: Pape
 # ------------------------------------------------------------------------------------------------
 def summary_table(result: PaperStudiesResult) -> str:
     """The table of every study, then the paper's own figures beside ours."""
-    lines = [f"{'study':<48}{'apex m':>10}{'t_apex s':>10}{'z_end m':>13}{'v_end m/s':>11}{'max |err|':>12}"
-             + ("  motor (BN12 at V_nom)" if result.config.motor_in_the_loop else "")]
+    lines = [
+        f"{'study':<48}{'apex m':>10}{'t_apex s':>10}{'z_end m':>13}{'v_end m/s':>11}{'max |err|':>12}"
+        + ("  motor (BN12 at V_nom)" if result.config.motor_in_the_loop else "")
+    ]
     if result.config.params.aero:
         lines.insert(0, "(the file's [aero] terms are left out: the closed forms (20)-(23) are those of still air)")
     for s in result.studies:
         unit = "m/s" if s.study.kind == "velocity" else "m"
-        row = (f"{s.study.name:<48}{s.apex:>10.4f}{s.t_apex:>10.4f}{s.z_end:>13.6f}{s.v_end:>11.4f}"
-               f"{s.max_error:>9.2e} {unit:<3}")
+        row = (
+            f"{s.study.name:<48}{s.apex:>10.4f}{s.t_apex:>10.4f}{s.z_end:>13.6f}{s.v_end:>11.4f}"
+            f"{s.max_error:>9.2e} {unit:<3}"
+        )
         if s.motor is not None:
             verdict = "feasible" if s.motor.feasible else "INFEASIBLE"
             row += f"  needs {s.motor.needed_voltage:.3f} V: {verdict}"
@@ -188,15 +213,19 @@ def summary_table(result: PaperStudiesResult) -> str:
     main = by_key.get("19.8N")
     if main is not None and main.t_end == 16.0:
         lines.append("")
-        lines.append(f"paper, section IV (19.8 N for 2 s): apex about {paper.SECTION4_APEX.text} m -> here "
-                     f"{main.apex:.3f} m at {main.t_apex:.3f} s; z(16 s) = {paper.SECTION4_Z_END.text} m -> here "
-                     f"{main.z_end:.6f} m (closed form {float(main.z_ref[-1]):.6f} m)")
+        lines.append(
+            f"paper, section IV (19.8 N for 2 s): apex about {paper.SECTION4_APEX.text} m -> here "
+            f"{main.apex:.3f} m at {main.t_apex:.3f} s; z(16 s) = {paper.SECTION4_Z_END.text} m -> here "
+            f"{main.z_end:.6f} m (closed form {float(main.z_ref[-1]):.6f} m)"
+        )
     if result.config.motor_in_the_loop:
         p = result.config.params
         bad = [s for s in result.studies if s.motor and not s.motor.feasible]
-        lines.append(f"motor in the loop: {len(bad)} of {len(result.studies)} studies need more than "
-                     f"V_nom = {p['V_nom']:g} V" + (": " + "; ".join(f"{s.study.name} needs {s.motor.needed_voltage:.3f} V"
-                                                               for s in bad) if bad else ""))
+        lines.append(
+            f"motor in the loop: {len(bad)} of {len(result.studies)} studies need more than "
+            f"V_nom = {p['V_nom']:g} V"
+            + (": " + "; ".join(f"{s.study.name} needs {s.motor.needed_voltage:.3f} V" for s in bad) if bad else "")
+        )
     return "\n".join(lines)
 
 
@@ -239,9 +268,13 @@ def plot(result: PaperStudiesResult, folder) -> list[str]:
 def _plot_motor(s: StudyResult, folder) -> str:
     m = s.motor
     cols = 2 if m.saturated is not None else 1
-    fig, ax = figures_io.new_figure(2, cols, width=6.0 * cols,
-                                    title=f"Motor in the loop: {s.study.name} (needs {m.needed_voltage:.2f} V, "
-                                          f"{'feasible' if m.feasible else 'infeasible'})")
+    fig, ax = figures_io.new_figure(
+        2,
+        cols,
+        width=6.0 * cols,
+        title=f"Motor in the loop: {s.study.name} (needs {m.needed_voltage:.2f} V, "
+        f"{'feasible' if m.feasible else 'infeasible'})",
+    )
     runs = [("at the requested voltage", m.requested)] + ([("saturated at V_nom", m.saturated)] if m.saturated else [])
     for col, (title, run_) in enumerate(runs):
         ax[0][col].plot(s.run.t, s.z_ref, "--", label="ideal thrust, eq. (23)")

@@ -107,8 +107,10 @@ def _validate(functions, x0, segments, t_end, integrator, ground, dt):
         raise QuadgenError(f"x0 has shape {np.shape(x0)}; the model has {model.nx} states")
     quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
     if quaternion and not abs(np.linalg.norm(np.asarray(x0, float)[quaternion]) - 1.0) <= 1e-9:
-        raise QuadgenError(f"x0: the attitude quaternion has norm {np.linalg.norm(np.asarray(x0, float)[quaternion]):.6g}, "
-                           "not 1 (set an attitude with model.with_attitude(x, phi, theta, psi))")
+        raise QuadgenError(
+            f"x0: the attitude quaternion has norm {np.linalg.norm(np.asarray(x0, float)[quaternion]):.6g}, "
+            "not 1 (set an attitude with model.with_attitude(x, phi, theta, psi))"
+        )
     if not segments or segments[0].t_start != 0.0:
         raise QuadgenError("the input schedule must start at t = 0")
     starts = [s.t_start for s in segments]
@@ -120,9 +122,18 @@ def _validate(functions, x0, segments, t_end, integrator, ground, dt):
         raise QuadgenError(f"dt {dt!r}: must be finite and > 0 [s]")
 
 
-def simulate(functions: ModelFunctions, x0, segments, t_end: float, *, integrator: str = "cvodes",
-             dt: float = 0.01, rtol: float = 1e-12, atol: float = 1e-12, ground: str | None = None
-             ) -> SimulationResult:
+def simulate(
+    functions: ModelFunctions,
+    x0,
+    segments,
+    t_end: float,
+    *,
+    integrator: str = "cvodes",
+    dt: float = 0.01,
+    rtol: float = 1e-12,
+    atol: float = 1e-12,
+    ground: str | None = None,
+) -> SimulationResult:
     """Integrate from x0 [model state order] over [0, t_end] [s] under ``segments``.
 
     Parameters
@@ -172,8 +183,13 @@ def simulate(functions: ModelFunctions, x0, segments, t_end: float, *, integrato
         if x_prev[iz] < 0.0:  # started below ground: contact at the segment start
             s_hit = 0.0
         else:
-            s_hit = brentq(lambda sd: stepper.single(x_prev, u, sd)[iz] if sd > 0 else x_prev[iz],
-                           0.0, times[k] - t_prev, xtol=1e-13, rtol=4 * np.finfo(float).eps)
+            s_hit = brentq(
+                lambda sd, x_prev=x_prev, u=u: stepper.single(x_prev, u, sd)[iz] if sd > 0 else x_prev[iz],
+                0.0,
+                times[k] - t_prev,
+                xtol=1e-13,
+                rtol=4 * np.finfo(float).eps,
+            )
         x_hit = stepper.single(x_prev, u, s_hit) if s_hit > 0 else x_prev.copy()
         t_hit = t_prev + s_hit
         events.append(Event("ground", t_hit, f"ground contact at {x_hit[ivz]:.6g} m/s"))
@@ -194,8 +210,9 @@ def simulate(functions: ModelFunctions, x0, segments, t_end: float, *, integrato
     u_all = np.vstack(us + [us[-1][-1:]]) if us else np.zeros((1, model.nu))
     x_all = np.vstack(xs)
     euler = np.array(euler_function(model).map(len(x_all))(x_all.T)).T
-    return SimulationResult(np.concatenate(ts), x_all, u_all, model.state_names, model.input_names,
-                            integrator, tuple(events), euler)
+    return SimulationResult(
+        np.concatenate(ts), x_all, u_all, model.state_names, model.input_names, integrator, tuple(events), euler
+    )
 
 
 class _Rk4Stepper:

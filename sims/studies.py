@@ -14,8 +14,17 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from quadgen.sims.study_configs import (FlipConfig, ForwardConfig, LqrConfig, MonteCarloConfig, MotorStepConfig,
-                                        MpcConfig, PaperStudiesConfig, TiltConfig, config_from_args)
+from quadgen.sims.study_configs import (
+    FlipConfig,
+    ForwardConfig,
+    LqrConfig,
+    MonteCarloConfig,
+    MotorStepConfig,
+    MpcConfig,
+    PaperStudiesConfig,
+    TiltConfig,
+    config_from_args,
+)
 
 DEFAULT_OUT = "results"
 
@@ -29,22 +38,54 @@ class StudyEntry:
 
 
 STUDIES = {
-    "paper": StudyEntry("paper", "the paper's four vertical studies, with the BN12 motor in the loop",
-                        PaperStudiesConfig, "quadgen.sims.paper_studies"),
-    "tilt": StudyEntry("tilt", "tilt and hold: lateral motion against a = g tan(theta), the three rotational forms",
-                       TiltConfig, "quadgen.sims.tilt"),
-    "motor": StudyEntry("motor", "voltage step on one motor: speed and current against the linearisation",
-                        MotorStepConfig, "quadgen.sims.motor_step"),
-    "lqr": StudyEntry("lqr", "LQR recovery at hover (or in steady flight, --velocity) on the nonlinear model through the generated C",
-                      LqrConfig, "quadgen.sims.lqr_hover"),
-    "mpc": StudyEntry("mpc", "nonlinear MPC (CasADi, IPOPT) of a point-to-point move against the clipped LQR",
-                      MpcConfig, "quadgen.sims.mpc"),
-    "montecarlo": StudyEntry("montecarlo", "Monte Carlo robustness of the LQR on perturbed vehicles, on Dask",
-                             MonteCarloConfig, "quadgen.sims.montecarlo"),
-    "forward": StudyEntry("forward", "forward flight: pitch, rotor speeds and the power curve of the steady-flight "
-                          "trim from 0 to 15 m/s", ForwardConfig, "quadgen.sims.forward"),
-    "flip": StudyEntry("flip", "a 360 deg flip through theta = 90 deg: quaternion form against the Euler forms",
-                       FlipConfig, "quadgen.sims.flip"),
+    "paper": StudyEntry(
+        "paper",
+        "the paper's four vertical studies, with the BN12 motor in the loop",
+        PaperStudiesConfig,
+        "quadgen.sims.paper_studies",
+    ),
+    "tilt": StudyEntry(
+        "tilt",
+        "tilt and hold: lateral motion against a = g tan(theta), the three rotational forms",
+        TiltConfig,
+        "quadgen.sims.tilt",
+    ),
+    "motor": StudyEntry(
+        "motor",
+        "voltage step on one motor: speed and current against the linearisation",
+        MotorStepConfig,
+        "quadgen.sims.motor_step",
+    ),
+    "lqr": StudyEntry(
+        "lqr",
+        "LQR recovery at hover (or in steady flight, --velocity) on the nonlinear model through the generated C",
+        LqrConfig,
+        "quadgen.sims.lqr_hover",
+    ),
+    "mpc": StudyEntry(
+        "mpc",
+        "nonlinear MPC (CasADi, IPOPT) of a point-to-point move against the clipped LQR",
+        MpcConfig,
+        "quadgen.sims.mpc",
+    ),
+    "montecarlo": StudyEntry(
+        "montecarlo",
+        "Monte Carlo robustness of the LQR on perturbed vehicles, on Dask",
+        MonteCarloConfig,
+        "quadgen.sims.montecarlo",
+    ),
+    "forward": StudyEntry(
+        "forward",
+        "forward flight: pitch, rotor speeds and the power curve of the steady-flight trim from 0 to 15 m/s",
+        ForwardConfig,
+        "quadgen.sims.forward",
+    ),
+    "flip": StudyEntry(
+        "flip",
+        "a 360 deg flip through theta = 90 deg: quaternion form against the Euler forms",
+        FlipConfig,
+        "quadgen.sims.flip",
+    ),
 }
 
 

@@ -11,8 +11,9 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING, Callable
+from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     from quadgen.model.parameters import Parameters
@@ -66,8 +67,11 @@ def option(default, flag: str, parse: Callable | None, help: str, **argparse_kw)
 
 def cli_options(config_class) -> list[tuple[str, dict]]:
     """``(field name, metadata)`` of every option of a config class, in field order."""
-    return [(f.name, {**f.metadata["cli"], "default": f.default})
-            for f in dataclasses.fields(config_class) if "cli" in f.metadata]
+    return [
+        (f.name, {**f.metadata["cli"], "default": f.default})
+        for f in dataclasses.fields(config_class)
+        if "cli" in f.metadata
+    ]
 
 
 def _shown(default) -> str:
@@ -90,13 +94,14 @@ def add_options(parser: argparse.ArgumentParser, config_class, seen: dict[str, t
     same way: ``simulate all --duration 2`` then sets both, and each study that is not given
     the flag keeps its own default.  The same flag with a different parser is a clash.
     """
-    for name, meta in cli_options(config_class):
+    for _name, meta in cli_options(config_class):
         flag = meta["flag"]
         if flag in seen:
             owner, parse = seen[flag]
             if parse is not meta["parse"] or parse is None:
-                raise ValueError(f"--{flag} is declared by both {owner} and {config_class.__name__}, "
-                                 "with different parsers")
+                raise ValueError(
+                    f"--{flag} is declared by both {owner} and {config_class.__name__}, with different parsers"
+                )
             continue
         seen[flag] = (config_class.__name__, meta["parse"])
         kw = dict(meta["argparse"])
@@ -105,8 +110,7 @@ def add_options(parser: argparse.ArgumentParser, config_class, seen: dict[str, t
             if "choices" not in kw:
                 kw.setdefault("metavar", flag.upper().replace("-", "_"))
         shown = "" if kw.get("action") else f" (default {_shown(meta['default'])})"
-        parser.add_argument(f"--{flag}", dest=_dest(flag), default=argparse.SUPPRESS,
-                            help=meta["help"] + shown, **kw)
+        parser.add_argument(f"--{flag}", dest=_dest(flag), default=argparse.SUPPRESS, help=meta["help"] + shown, **kw)
 
 
 def config_from_args(config_class, params, args):
@@ -124,11 +128,10 @@ class PaperStudiesConfig:
     """The paper's section IV studies.  ``max_t_end`` [s] shortens every horizon (tests);
     ``dt`` [s] is the output spacing; rtol, atol are CVODES's tolerances."""
 
-    params: "Parameters"
+    params: Parameters
     dt: float = 0.01
     max_t_end: float | None = None
-    motor_in_the_loop: bool = option(True, "no-motor", None, "skip the motor-in-the-loop runs",
-                                     action="store_false")
+    motor_in_the_loop: bool = option(True, "no-motor", None, "skip the motor-in-the-loop runs", action="store_false")
     rtol: float = 1e-12
     atol: float = 1e-12
 
@@ -137,7 +140,7 @@ class PaperStudiesConfig:
 class TiltConfig:
     """Tilt and hold, and the manoeuvre to the same attitude from level."""
 
-    params: "Parameters"
+    params: Parameters
     roll_deg: float = option(0.0, "roll", finite_float, "roll angle to hold [deg]")
     pitch_deg: float = option(10.0, "pitch", finite_float, "pitch angle to hold [deg]")
     hold_time: float = option(5.0, "time", positive_float, "hold time [s]")
@@ -149,11 +152,14 @@ class TiltConfig:
 class MotorStepConfig:
     """A voltage step on one motor from hover."""
 
-    params: "Parameters"
+    params: Parameters
     motor: int = option(1, "motor", int, "which motor", choices=(1, 2, 3, 4))
-    step_volts: float = option(0.5, "step", finite_float,
-                               "voltage step above hover [V]; at least minus the hover voltage, since the "
-                               "rotor does not reverse")
+    step_volts: float = option(
+        0.5,
+        "step",
+        finite_float,
+        "voltage step above hover [V]; at least minus the hover voltage, since the rotor does not reverse",
+    )
     duration: float | None = None  # [s]; default 8 of the motor's slowest time constants
     samples: int = 800
 
@@ -169,13 +175,18 @@ class LqrConfig:
     (docs/conventions.md "Trim in steady flight"); the reference then moves, x*(t) = x* + v t.
     """
 
-    params: "Parameters"
+    params: Parameters
     velocity: tuple[float, float, float] = option(
-        (0.0, 0.0, 0.0), "velocity", finite_float,
+        (0.0, 0.0, 0.0),
+        "velocity",
+        finite_float,
         "design and fly the LQR about the steady-flight trim at this inertial velocity [m/s] (lqr only)",
-        nargs=3, metavar=("VX", "VY", "VZ"))
-    dt: float | None = option(None, "dt", positive_float,
-                              "RK4 step of the simulation [s], at most the model's largest stable step")
+        nargs=3,
+        metavar=("VX", "VY", "VZ"),
+    )
+    dt: float | None = option(
+        None, "dt", positive_float, "RK4 step of the simulation [s], at most the model's largest stable step"
+    )
     control_period: float = option(0.01, "control-period", positive_float, "LQR sample time [s]")
     duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
     roll_deg: float = 15.0
@@ -197,7 +208,7 @@ class MpcConfig:
     one shooting interval.  ``dx, dy, dz`` [m] is the move.  The weights are the LQR study's.
     """
 
-    params: "Parameters"
+    params: Parameters
     horizon: int = option(10, "horizon", positive_int, "MPC horizon [control periods]")
     duration: float = option(4.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
     dx: float = option(0.0, "dx", finite_float, "MPC move along x [m]")
@@ -265,33 +276,52 @@ class MonteCarloConfig:
     The loop is closed every ``control_period`` [s] (the lqr study's); ``dt`` [s] is the RK4 step.
     """
 
-    params: "Parameters"
+    params: Parameters
     samples: int = option(1000, "samples", positive_int, "number of perturbed vehicles")
     seed: int = option(0, "seed", non_negative_int, "seed of every sample's generator")
-    spread: KeyValues = option(KeyValues((("m", 0.2), ("Ix", 0.3), ("Iy", 0.3), ("Iz", 0.3), ("b", 0.1), ("d", 0.1))),
-                               "spread", key_values,
-                               "relative spread of model parameters, NAME=FRACTION,... (names as in model.json's "
-                               "model_parameters)")
-    distribution: str = option("uniform", "distribution", str,
-                               "uniform: the spread is the half-width; normal: the spread is one sigma",
-                               choices=("uniform", "normal"))
-    initial: KeyValues = option(KeyValues((("tilt", 15.0), ("offset", 1.0))), "initial", upset,
-                                "upset: roll, pitch uniform in +-tilt [deg], x, y, z uniform in +-offset [m], "
-                                "yaw uniform in +-yaw [deg]")
+    spread: KeyValues = option(
+        KeyValues((("m", 0.2), ("Ix", 0.3), ("Iy", 0.3), ("Iz", 0.3), ("b", 0.1), ("d", 0.1))),
+        "spread",
+        key_values,
+        "relative spread of model parameters, NAME=FRACTION,... (names as in model.json's model_parameters)",
+    )
+    distribution: str = option(
+        "uniform",
+        "distribution",
+        str,
+        "uniform: the spread is the half-width; normal: the spread is one sigma",
+        choices=("uniform", "normal"),
+    )
+    initial: KeyValues = option(
+        KeyValues((("tilt", 15.0), ("offset", 1.0))),
+        "initial",
+        upset,
+        "upset: roll, pitch uniform in +-tilt [deg], x, y, z uniform in +-offset [m], yaw uniform in +-yaw [deg]",
+    )
     duration: float = option(5.0, "mc-duration", positive_float, "run length of every sample [s]")
-    dt: float | None = option(None, "mc-dt", positive_float,
-                              "RK4 step [s], at most the nominal model's largest stable step")
-    scheduler: str | None = option(None, "scheduler", str,
-                                   "address of a running Dask scheduler (tcp://HOST:PORT); default: an "
-                                   "in-process LocalCluster sized to the machine")
-    workers: int | None = option(None, "workers", positive_int,
-                                 "worker processes of the local cluster (default: one per core)")
+    dt: float | None = option(
+        None, "mc-dt", positive_float, "RK4 step [s], at most the nominal model's largest stable step"
+    )
+    scheduler: str | None = option(
+        None,
+        "scheduler",
+        str,
+        "address of a running Dask scheduler (tcp://HOST:PORT); default: an "
+        "in-process LocalCluster sized to the machine",
+    )
+    workers: int | None = option(
+        None, "workers", positive_int, "worker processes of the local cluster (default: one per core)"
+    )
     threads: int = option(1, "threads", positive_int, "CasADi map threads per worker (or in a local run)")
     chunk: int | None = option(None, "chunk", positive_int, "samples per Dask task (default: about 4 tasks per worker)")
-    executor: str = option("auto", "executor", str,
-                           "dask, local (this process only), or auto: local below 64 samples without --scheduler, "
-                           "or without the dask extra",
-                           choices=("auto", "dask", "local"))
+    executor: str = option(
+        "auto",
+        "executor",
+        str,
+        "dask, local (this process only), or auto: local below 64 samples without --scheduler, "
+        "or without the dask extra",
+        choices=("auto", "dask", "local"),
+    )
     control_period: float = 0.01  # [s], LqrConfig's default: the same discrete design
     settle_position: float = 0.05  # [m] recovery band on every position error
     settle_angle_deg: float = 1.0  # [deg] recovery band on roll, pitch and yaw error
@@ -305,7 +335,7 @@ class MonteCarloConfig:
 class ForwardConfig:
     """Steady-flight trims along x from 0 to ``max_speed`` [m/s] in steps of ``step`` [m/s]."""
 
-    params: "Parameters"
+    params: Parameters
     max_speed: float = option(15.0, "max-speed", positive_float, "largest flight speed of the sweep [m/s]")
     step: float = option(0.5, "speed-step", positive_float, "speed step of the sweep [m/s]")
 
@@ -320,10 +350,12 @@ class FlipConfig:
     ``thrust`` [N] is held throughout (default m g); ``dt`` [s] is the RK4 step.
     """
 
-    params: "Parameters"
+    params: Parameters
     flip_time: float = option(1.0, "flip-time", positive_float, "duration of the 360 deg flip [s]")
-    axis_deg: float = option(45.0, "flip-axis", finite_float,
-                             "axis of the second flip, from y_B towards x_B [deg] (the first is about y_B)")
-    thrust: float | None = option(None, "flip-thrust", positive_float,
-                                  "total thrust held during the flip [N]; automatic: the weight m g")
+    axis_deg: float = option(
+        45.0, "flip-axis", finite_float, "axis of the second flip, from y_B towards x_B [deg] (the first is about y_B)"
+    )
+    thrust: float | None = option(
+        None, "flip-thrust", positive_float, "total thrust held during the flip [N]; automatic: the weight m g"
+    )
     dt: float = 1e-3  # [s] RK4 step

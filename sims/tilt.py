@@ -28,8 +28,8 @@ from quadgen.model.parameters import ROTATIONS
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import cli, figures_io
-from quadgen.sims.study_configs import TiltConfig
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_to_input
+from quadgen.sims.study_configs import TiltConfig
 
 
 @dataclass(frozen=True)
@@ -53,24 +53,40 @@ class TiltResult:
     def hold_error(self, run: TiltRun) -> float:
         """max |(x, y, z) - closed form| [m] over the hold."""
         xs, ys = self.closed_form(run.hold.t)
-        return float(max(np.max(np.abs(run.hold.state("x") - xs)), np.max(np.abs(run.hold.state("y") - ys)),
-                         np.max(np.abs(run.hold.state("z")))))
+        return float(
+            max(
+                np.max(np.abs(run.hold.state("x") - xs)),
+                np.max(np.abs(run.hold.state("y") - ys)),
+                np.max(np.abs(run.hold.state("z"))),
+            )
+        )
 
     def as_dict(self) -> dict:
         c = self.config
-        out = {"roll_deg": c.roll_deg, "pitch_deg": c.pitch_deg, "hold_time": c.hold_time,
-               "accel_x": self.accel_x, "accel_y": self.accel_y,
-               "closed_form_x": float(self.closed_form(np.array([c.hold_time]))[0][0]),
-               "closed_form_y": float(self.closed_form(np.array([c.hold_time]))[1][0]), "runs": []}
+        out = {
+            "roll_deg": c.roll_deg,
+            "pitch_deg": c.pitch_deg,
+            "hold_time": c.hold_time,
+            "accel_x": self.accel_x,
+            "accel_y": self.accel_y,
+            "closed_form_x": float(self.closed_form(np.array([c.hold_time]))[0][0]),
+            "closed_form_y": float(self.closed_form(np.array([c.hold_time]))[1][0]),
+            "runs": [],
+        }
         for r in self.runs:
             m = r.manoeuvre
-            out["runs"].append({
-                "rotation": r.rotation, "hold_x": float(r.hold.state("x")[-1]), "hold_y": float(r.hold.state("y")[-1]),
-                "hold_max_error": self.hold_error(r),
-                "manoeuvre_x": float(m.state("x")[-1]), "manoeuvre_y": float(m.state("y")[-1]),
-                "manoeuvre_z": float(m.state("z")[-1]),
-                "manoeuvre_attitude_deg": [float(np.degrees(m.angle(n)[-1])) for n in ("phi", "theta", "psi")],
-            })
+            out["runs"].append(
+                {
+                    "rotation": r.rotation,
+                    "hold_x": float(r.hold.state("x")[-1]),
+                    "hold_y": float(r.hold.state("y")[-1]),
+                    "hold_max_error": self.hold_error(r),
+                    "manoeuvre_x": float(m.state("x")[-1]),
+                    "manoeuvre_y": float(m.state("y")[-1]),
+                    "manoeuvre_z": float(m.state("z")[-1]),
+                    "manoeuvre_attitude_deg": [float(np.degrees(m.angle(n)[-1])) for n in ("phi", "theta", "psi")],
+                }
+            )
         return out
 
 
@@ -78,7 +94,9 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
     p = config.params
     phi, theta = math.radians(config.roll_deg), math.radians(config.pitch_deg)
     if not (abs(phi) < math.pi / 2 and abs(theta) < math.pi / 2):
-        raise QuadgenError(f"--roll {config.roll_deg:g} --pitch {config.pitch_deg:g}: roll and pitch must lie strictly between -90 and 90 degrees")
+        raise QuadgenError(
+            f"--roll {config.roll_deg:g} --pitch {config.pitch_deg:g}: roll and pitch must lie strictly between -90 and 90 degrees"
+        )
     g, m = p["g"], p["m"]
     hold_thrust = m * g / (math.cos(phi) * math.cos(theta))
     runs = []
@@ -95,9 +113,14 @@ def run(config: TiltConfig, progress=lambda msg: None) -> TiltResult:
         t_r = config.rotate_time
         tau_x = 4 * phi / t_r**2 * p["Ix"]
         tau_y = 4 * theta / t_r**2 * p["Iy"]
-        segments = [Segment(0.0, _wrench(model, m * g, tau_x, tau_y)),
-                    Segment(t_r / 2, _wrench(model, m * g, -tau_x, -tau_y)), Segment(t_r, hold_u)]
-        manoeuvre = simulate(fns, model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0), segments, t_r + config.hold_time, dt=config.dt)
+        segments = [
+            Segment(0.0, _wrench(model, m * g, tau_x, tau_y)),
+            Segment(t_r / 2, _wrench(model, m * g, -tau_x, -tau_y)),
+            Segment(t_r, hold_u),
+        ]
+        manoeuvre = simulate(
+            fns, model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0), segments, t_r + config.hold_time, dt=config.dt
+        )
         runs.append(TiltRun(rotation, hold, manoeuvre))
     accel_x = g * math.tan(theta)
     accel_y = -g * math.tan(phi) / math.cos(theta) + 0.0  # + 0.0: no negative zero in reports
@@ -116,22 +139,28 @@ def _wrench(model, thrust: float, tau_x: float, tau_y: float) -> tuple[float, ..
 def summary_table(result: TiltResult) -> str:
     c = result.config
     d = result.as_dict()
-    lines = [f"Tilt to roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg; hold {c.hold_time:g} s with "
-             f"T = m g / (cos phi cos theta)",
-             f"  closed form: x'' = g tan(theta) = {result.accel_x:.6g} m/s^2, y'' = -g tan(phi)/cos(theta) = "
-             f"{result.accel_y:.6g} m/s^2 -> x = {d['closed_form_x']:.6f} m, y = {d['closed_form_y']:.6f} m"]
+    lines = [
+        f"Tilt to roll {c.roll_deg:g} deg, pitch {c.pitch_deg:g} deg; hold {c.hold_time:g} s with "
+        f"T = m g / (cos phi cos theta)",
+        f"  closed form: x'' = g tan(theta) = {result.accel_x:.6g} m/s^2, y'' = -g tan(phi)/cos(theta) = "
+        f"{result.accel_y:.6g} m/s^2 -> x = {d['closed_form_x']:.6f} m, y = {d['closed_form_y']:.6f} m",
+    ]
     if c.params.aero:
         lines.append("  (the file's [aero] terms are left out: the closed form is the rigid body's in still air)")
     for r in d["runs"]:
-        lines.append(f"  {r['rotation']:<6} hold: x = {r['hold_x']:.6f} m, y = {r['hold_y']:.6f} m "
-                     f"(max |error| {r['hold_max_error']:.2e} m); after a {c.rotate_time:g} s bang-bang tilt from level: "
-                     f"x = {r['manoeuvre_x']:.4f} m, y = {r['manoeuvre_y']:.4f} m, z = {r['manoeuvre_z']:.4f} m, "
-                     "attitude (" + ", ".join(f"{a:.3f}" for a in r["manoeuvre_attitude_deg"]) + ") deg")
+        lines.append(
+            f"  {r['rotation']:<6} hold: x = {r['hold_x']:.6f} m, y = {r['hold_y']:.6f} m "
+            f"(max |error| {r['hold_max_error']:.2e} m); after a {c.rotate_time:g} s bang-bang tilt from level: "
+            f"x = {r['manoeuvre_x']:.4f} m, y = {r['manoeuvre_y']:.4f} m, z = {r['manoeuvre_z']:.4f} m, "
+            "attitude (" + ", ".join(f"{a:.3f}" for a in r["manoeuvre_attitude_deg"]) + ") deg"
+        )
     by_form = {r["rotation"]: r for r in d["runs"]}
     for a, b in (("paper", "exact"), ("exact", "quaternion")):
         ra, rb = by_form[a], by_form[b]
-        lines.append(f"  {b} - {a} after the manoeuvre: dx = {rb['manoeuvre_x'] - ra['manoeuvre_x']:+.4g} m, "
-                     f"dy = {rb['manoeuvre_y'] - ra['manoeuvre_y']:+.4g} m")
+        lines.append(
+            f"  {b} - {a} after the manoeuvre: dx = {rb['manoeuvre_x'] - ra['manoeuvre_x']:+.4g} m, "
+            f"dy = {rb['manoeuvre_y'] - ra['manoeuvre_y']:+.4g} m"
+        )
     return "\n".join(lines)
 
 

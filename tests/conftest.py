@@ -28,9 +28,9 @@ if "PYTEST_XDIST_WORKER" in os.environ and "QUADGEN_CACHE" in os.environ:
 else:
     _OWN_CACHE = os.environ["QUADGEN_CACHE"] = tempfile.mkdtemp(prefix="quadgen-test-cache-")
 
-import pytest  # noqa: E402
+import pytest
 
-from quadgen.model import build_model, load_parameters  # noqa: E402
+from quadgen.model import build_model, load_parameters
 
 
 def pytest_sessionfinish(session, exitstatus):
@@ -96,6 +96,7 @@ def built(tmp_path_factory, paper_params):
     replaced, into a folder of the session, and the folder's C loaded (cached)."""
     from quadgen.codegen.build import build
     from quadgen.codegen.c_runtime import CModel
+
     cache = {}
 
     def make(**options):
@@ -125,8 +126,11 @@ def compiled(functions_factory):
             fns = functions_factory(**options)
             trim = solve_trim(fns)
             no_hover = limit_violation(fns.model.params, trim)
-            c = (compile_functions(fns, None, None, no_hover) if no_hover else
-                 compile_functions(fns, trim, linearize(fns, trim)))
+            c = (
+                compile_functions(fns, None, None, no_hover)
+                if no_hover
+                else compile_functions(fns, trim, linearize(fns, trim))
+            )
             cache[key] = (fns, c)
         return cache[key]
 

@@ -18,8 +18,9 @@ from quadgen.model.signals import SignalKind
 # rotation x input mode x frame, and the inductance for voltage inputs: 30 configurations.
 ALL_CONFIGURATIONS = [
     dict(rotation=r, inputs=i, frame=f, inductance=ind)
-    for r, i, f in itertools.product(("paper", "exact", "quaternion"), ("wrench", "speed", "voltage", "speed_command"),
-                                     ("plus", "x"))
+    for r, i, f in itertools.product(
+        ("paper", "exact", "quaternion"), ("wrench", "speed", "voltage", "speed_command"), ("plus", "x")
+    )
     for ind in ((False, True) if i == "voltage" else (False,))
 ]
 
@@ -42,9 +43,14 @@ REPRESENTATIVE_CONFIGURATION = [COVERING_CONFIGURATIONS[0]]
 def first_fast(values, ids=None):
     """``values`` as pytest params, all but the first marked slow: a list of chosen cases of which
     the fast lane runs one.  A tuple is the values of several argument names."""
-    return [pytest.param(*(v if isinstance(v, tuple) else (v,)), id=None if ids is None else ids(v),
-                         marks=[] if k == 0 else [pytest.mark.slow])
-            for k, v in enumerate(values)]
+    return [
+        pytest.param(
+            *(v if isinstance(v, tuple) else (v,)),
+            id=None if ids is None else ids(v),
+            marks=[] if k == 0 else [pytest.mark.slow],
+        )
+        for k, v in enumerate(values)
+    ]
 
 
 def config_id(c: dict) -> str:
@@ -64,8 +70,9 @@ def sweep(configs, ids=config_id, covering=COVERING_CONFIGURATIONS):
     configuration.)
     """
     base_covering = [base_config(c) for c in covering]
-    return [pytest.param(c, id=ids(c), marks=[] if base_config(c) in base_covering else [pytest.mark.slow])
-            for c in configs]
+    return [
+        pytest.param(c, id=ids(c), marks=[] if base_config(c) in base_covering else [pytest.mark.slow]) for c in configs
+    ]
 
 
 # --- closed forms --------------------------------------------------------------------------------

@@ -11,7 +11,6 @@ import numpy as np
 import pytest
 
 from helpers import first_fast
-
 from quadgen.codegen.functions import build_functions
 from quadgen.model import build_model
 from quadgen.model.errors import ParameterError
@@ -55,7 +54,14 @@ def state(v=(0.0, 0.0, 0.0), angles=(0.0, 0.0, 0.0), rates=(0.0, 0.0, 0.0)):
 
 
 def _rot(phi, theta, psi):
-    cf, sf, ct, st, cp, sp_ = math.cos(phi), math.sin(phi), math.cos(theta), math.sin(theta), math.cos(psi), math.sin(psi)
+    cf, sf, ct, st, cp, sp_ = (
+        math.cos(phi),
+        math.sin(phi),
+        math.cos(theta),
+        math.sin(theta),
+        math.cos(psi),
+        math.sin(psi),
+    )
     rx = np.array([[1, 0, 0], [0, cf, -sf], [0, sf, cf]])
     ry = np.array([[ct, 0, st], [0, 1, 0], [-st, 0, ct]])
     rz = np.array([[cp, -sp_, 0], [sp_, cp, 0], [0, 0, 1]])
@@ -63,9 +69,13 @@ def _rot(phi, theta, psi):
 
 
 def _w(phi, theta):
-    return np.array([[1, 0, -math.sin(theta)],
-                     [0, math.cos(phi), math.sin(phi) * math.cos(theta)],
-                     [0, -math.sin(phi), math.cos(phi) * math.cos(theta)]])
+    return np.array(
+        [
+            [1, 0, -math.sin(theta)],
+            [0, math.cos(phi), math.sin(phi) * math.cos(theta)],
+            [0, -math.sin(phi), math.cos(phi) * math.cos(theta)],
+        ]
+    )
 
 
 def numpy_exact_xdot(params, x, speeds):
@@ -94,10 +104,16 @@ def numpy_exact_xdot(params, x, speeds):
     acc = r @ force / m - g * ez
     omega_dot = (torque - np.cross(omega, inertia * omega)) / inertia
     # W_dot eta_dot by the derivative of W along (phi_dot, theta_dot), by hand:
-    dw_dphi = np.array([[0, 0, 0], [0, -math.sin(phi), math.cos(phi) * math.cos(theta)],
-                        [0, -math.cos(phi), -math.sin(phi) * math.cos(theta)]])
-    dw_dtheta = np.array([[0, 0, -math.cos(theta)], [0, 0, -math.sin(phi) * math.sin(theta)],
-                          [0, 0, -math.cos(phi) * math.sin(theta)]])
+    dw_dphi = np.array(
+        [
+            [0, 0, 0],
+            [0, -math.sin(phi), math.cos(phi) * math.cos(theta)],
+            [0, -math.cos(phi), -math.sin(phi) * math.cos(theta)],
+        ]
+    )
+    dw_dtheta = np.array(
+        [[0, 0, -math.cos(theta)], [0, 0, -math.sin(phi) * math.sin(theta)], [0, 0, -math.cos(phi) * math.sin(theta)]]
+    )
     w_dot = dw_dphi * eta_dot[0] + dw_dtheta * eta_dot[1]
     eta_ddot = np.linalg.solve(_w(phi, theta), omega_dot - w_dot @ eta_dot)
     out = np.zeros(12)
@@ -112,7 +128,10 @@ def numpy_exact_xdot(params, x, speeds):
 def test_paper_form_rejects_aero_with_one_line_reason():
     params = load_parameters()
     for key in (*AERO_COEFFICIENTS, "w_x"):
-        with pytest.raises(ParameterError, match=rf'aero\.{key} = 0\.5: needs rotation = "exact" or "quaternion": the paper form has no body rates'):
+        with pytest.raises(
+            ParameterError,
+            match=rf'aero\.{key} = 0\.5: needs rotation = "exact" or "quaternion": the paper form has no body rates',
+        ):
             params.replace(**{key: 0.5})
 
 
@@ -233,11 +252,11 @@ def test_tiny_airspeeds_give_finite_dynamics_and_jacobians(base, rotation):
     u = [HOVER_W] * 4
     for k in range(0, 301, 5):
         x = level.copy()
-        x[fns.model.state_index("x_dot")] = 10.0 ** -k
+        x[fns.model.state_index("x_dot")] = 10.0**-k
         xdot = np.array(fns.dynamics(x, u)).ravel()
         a, b = (np.array(m) for m in fns.jacobian(x, u))
         assert np.isfinite(xdot).all() and np.isfinite(a).all() and np.isfinite(b).all(), k
-        if 10.0 ** -k >= 1e-10:
+        if 10.0**-k >= 1e-10:
             accel = float(drag_only.dynamics(x, u)[drag_only.model.state_index("x_dot")])
             assert accel == pytest.approx(-0.3 * 10.0 ** (-2 * k) / base["m"], rel=4 * np.finfo(float).eps), k
 
@@ -343,8 +362,12 @@ def quaternion_state(v=(0.0, 0.0, 0.0), angles=(0.0, 0.0, 0.0), omega=(0.0, 0.0,
     """The 13-entry state of the quaternion form: velocity, q of the ZYX angles
     (q = q_z(psi) q_y(theta) q_x(phi), scalar first) and body rates."""
     (cf, sf), (ct, st), (cp, sp_) = ((math.cos(a / 2), math.sin(a / 2)) for a in angles)
-    q = (cp * ct * cf + sp_ * st * sf, cp * ct * sf - sp_ * st * cf, cp * st * cf + sp_ * ct * sf,
-         sp_ * ct * cf - cp * st * sf)
+    q = (
+        cp * ct * cf + sp_ * st * sf,
+        cp * ct * sf - sp_ * st * cf,
+        cp * st * cf + sp_ * ct * sf,
+        sp_ * ct * cf - cp * st * sf,
+    )
     x = np.zeros(13)
     x[[1, 3, 5]] = v
     x[6:10] = q

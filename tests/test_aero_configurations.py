@@ -83,8 +83,8 @@ def check_configuration(config, folder: Path) -> None:
     a_all, b_all = (np.array(m) for m in fns.jacobian_p.map(N_POINTS)(X, U, p))
     for k in range(0, N_POINTS, 20):
         a, b = c.jacobian(xs[k], us[k])
-        np.testing.assert_array_equal(a, a_all[:, k * nx:(k + 1) * nx])
-        np.testing.assert_array_equal(b, b_all[:, k * nu:(k + 1) * nu])
+        np.testing.assert_array_equal(a, a_all[:, k * nx : (k + 1) * nx])
+        np.testing.assert_array_equal(b, b_all[:, k * nu : (k + 1) * nu])
 
     flight = solve_trim(fns, velocity=FLIGHT)
     n = int(round(1.0 / dt))
@@ -120,15 +120,21 @@ def test_float_c_with_aero_is_within_the_float_bound(rotation, tmp_path):
     the C's float bound (64 float eps of each entry's scale over the points) of CasADi's
     in double, at the points the configurations above use (the C sees them rounded to float)."""
     params = aero_parameters(dict(rotation=rotation, inputs="voltage", frame="x", inductance=False)).replace(
-        real="float")
+        real="float"
+    )
     result = build(params, tmp_path / "generated")
     fns, c = result.functions, CModel.from_folder(tmp_path / "generated")
     xs, us = _points(fns, result.trim)
     xs, us = xs.astype(np.float32).astype(float), us.astype(np.float32).astype(float)
     dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
     for got, want in (
-            (np.array([c.dynamics(x, u) for x, u in zip(xs, us)], dtype=float),
-             np.array(fns.dynamics.map(N_POINTS)(xs.T, us.T)).T),
-            (np.array([c.step(x, u, dt) for x, u in zip(xs, us)], dtype=float),
-             np.array(fns.step.map(N_POINTS)(xs.T, us.T, dt)).T)):
+        (
+            np.array([c.dynamics(x, u) for x, u in zip(xs, us)], dtype=float),
+            np.array(fns.dynamics.map(N_POINTS)(xs.T, us.T)).T,
+        ),
+        (
+            np.array([c.step(x, u, dt) for x, u in zip(xs, us)], dtype=float),
+            np.array(fns.step.map(N_POINTS)(xs.T, us.T, dt)).T,
+        ),
+    ):
         assert np.all(np.abs(got - want) <= FLOAT_RTOL * entry_scale(want))

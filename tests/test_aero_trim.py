@@ -108,16 +108,24 @@ POWER_RTOL = 4 * SPEED_RTOL
 
 def _body_rate_matrix(phi, theta):
     """W(phi, theta), omega = W eta_dot (docs/conventions.md, the exact form)."""
-    return np.array([[1, 0, -math.sin(theta)],
-                     [0, math.cos(phi), math.sin(phi) * math.cos(theta)],
-                     [0, -math.sin(phi), math.cos(phi) * math.cos(theta)]])
+    return np.array(
+        [
+            [1, 0, -math.sin(theta)],
+            [0, math.cos(phi), math.sin(phi) * math.cos(theta)],
+            [0, -math.sin(phi), math.cos(phi) * math.cos(theta)],
+        ]
+    )
 
 
-@pytest.mark.parametrize(("velocity", "yaw", "wind"), [
-    ((10.0, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0)),
-    ((8.0 * math.cos(0.5), 8.0 * math.sin(0.5), -1.0), 0.5, (1.5 * math.cos(0.5), 1.5 * math.sin(0.5), 0.3)),
-    ((10.0, 2.0, 0.5), 0.3, (0.0, 0.0, 0.0)),
-], ids=["10-m-s-along-x", "along-the-heading-climbing-in-wind", "rolled-and-pitched"])
+@pytest.mark.parametrize(
+    ("velocity", "yaw", "wind"),
+    [
+        ((10.0, 0.0, 0.0), 0.0, (0.0, 0.0, 0.0)),
+        ((8.0 * math.cos(0.5), 8.0 * math.sin(0.5), -1.0), 0.5, (1.5 * math.cos(0.5), 1.5 * math.sin(0.5), 0.3)),
+        ((10.0, 2.0, 0.5), 0.3, (0.0, 0.0, 0.0)),
+    ],
+    ids=["10-m-s-along-x", "along-the-heading-climbing-in-wind", "rolled-and-pitched"],
+)
 def test_exact_and_quaternion_forms_give_the_same_flight_trim(velocity, yaw, wind):
     """The aero preset (quaternion form) and the same file in the exact form: one flight, the
     same attitude, rotor speeds and power, and linearisations related by the change of
@@ -157,8 +165,9 @@ def test_exact_and_quaternion_forms_give_the_same_flight_trim(velocity, yaw, win
     a_e, a_q = lins["exact"].A, lins["quaternion"].A
     assert lins["quaternion"].state_names[6:9] == ("delta_x", "delta_y", "delta_z")
     np.testing.assert_allclose(a_q @ t, t @ a_e, rtol=0, atol=1e-11 * np.abs(a_e).max())
-    np.testing.assert_allclose(lins["quaternion"].B, t @ lins["exact"].B, rtol=0,
-                               atol=1e-11 * np.abs(lins["exact"].B).max())
+    np.testing.assert_allclose(
+        lins["quaternion"].B, t @ lins["exact"].B, rtol=0, atol=1e-11 * np.abs(lins["exact"].B).max()
+    )
 
 
 def test_cli_trim_velocity_reports_attitude_and_power(capsys):

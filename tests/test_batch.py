@@ -81,8 +81,9 @@ def test_a_diverging_trajectory_stops_and_the_others_go_on(design, cmodel):
     assert np.all(np.isnan(states[1, 9:]))  # not written by the C: NaN
     np.testing.assert_array_equal(states[2], cmodel.simulate_p(x0s[2], us[2], 1e-3, params[2]))
     x0s[3, 0] = np.inf  # closed loop: a non-finite start gives period 0
-    states, status = cmodel.simulate_feedback(x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max,
-                                              1e-3, 5, 10, params)
+    states, status = cmodel.simulate_feedback(
+        x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, 1e-3, 5, 10, params
+    )
     assert list(status) == [BATCH_DONE, BATCH_DONE, BATCH_DONE, 0]
 
 
@@ -97,8 +98,9 @@ def test_simulate_feedback_equals_a_python_loop_and_the_casadi_backend(request, 
     cmodel = mc.c_model_for(fns)
     x0s, params = _samples(design, 5)
     n_sub, periods, dt = 4, 50, 2.5e-3
-    states, status = cmodel.simulate_feedback(x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max,
-                                              dt, n_sub, periods, params, threads=2)
+    states, status = cmodel.simulate_feedback(
+        x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, dt, n_sub, periods, params, threads=2
+    )
     assert list(status) == [BATCH_DONE] * 5
     for i in (0, 3):
         x = x0s[i].copy()
@@ -110,8 +112,21 @@ def test_simulate_feedback_equals_a_python_loop_and_the_casadi_backend(request, 
             for _ in range(n_sub):
                 x = cmodel.step_p(x, u, dt, params[i])
             np.testing.assert_array_equal(states[i, k + 1], x)
-    ref, first = mc.rollout_feedback(fns, x0s, params, design.K, design.x_ref, design.u_ref, design.u_min,
-                                     design.u_max, dt, n_sub, periods, threads=2, backend="casadi")
+    ref, first = mc.rollout_feedback(
+        fns,
+        x0s,
+        params,
+        design.K,
+        design.x_ref,
+        design.u_ref,
+        design.u_min,
+        design.u_max,
+        dt,
+        n_sub,
+        periods,
+        threads=2,
+        backend="casadi",
+    )
     assert list(first) == [-1] * 5
     np.testing.assert_array_equal(states, ref)
     assert np.max(np.abs(states[:, -1] - states[:, 0])) > 1e-2  # the loop moved the vehicles
@@ -147,8 +162,15 @@ def test_openmp_build_gives_the_same_trajectories(design, cmodel, tmp_path):
     sources = generate_c(fns, None, None, "not needed here")
     (tmp_path / sources.header_name).write_text(sources.header)
     (tmp_path / sources.source_name).write_text(sources.source)
-    omp = CModel(tmp_path / sources.source_name, "quadrotor", "double", cmodel.nx, cmodel.nu, ("-fopenmp",),
-                 n_params=len(fns.parameter_names))
+    omp = CModel(
+        tmp_path / sources.source_name,
+        "quadrotor",
+        "double",
+        cmodel.nx,
+        cmodel.nu,
+        ("-fopenmp",),
+        n_params=len(fns.parameter_names),
+    )
     assert "gomp" in " ".join(_linked(omp.library_path))
     x0s, params = _samples(design, 9)
     args = (design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, 2e-3, 3, 40)

@@ -1,8 +1,9 @@
 """The benchmark runs end to end on a short loop (its timings are not asserted: they are
 measurements, not tests) and its hand-written baseline integrates the same equations."""
 
-import pytest
 import re
+
+import pytest
 
 from quadgen.model import load_parameters
 from quadgen.sims.benchmark import _stack_chain, run_benchmark
@@ -12,11 +13,27 @@ from quadgen.sims.benchmark import _stack_chain, run_benchmark
 def test_benchmark_runs_and_baseline_matches(capsys):
     report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50))
     table = report.table()
-    for row in ("generated quadrotor_step", "generated float step", "hand-written RK4", "casadi.Function step", "CasADi map",
-                "C simulate", "solve_ivp", "quadgen build, end to end", "-Os: object text", "stack",
-                "interpreter start-up", "CLI: quadgen --help", "CLI: quadgen params", "generated quadrotor_step_p",
-                "C batch: simulate_feedback, 2 threads", "CasADi map (thread, 2) of the same loop",
-                "Python loop of C simulate_p", "Monte Carlo rollouts", "C: quaternion + aero quadrotor_qaero_step"):
+    for row in (
+        "generated quadrotor_step",
+        "generated float step",
+        "hand-written RK4",
+        "casadi.Function step",
+        "CasADi map",
+        "C simulate",
+        "solve_ivp",
+        "quadgen build, end to end",
+        "-Os: object text",
+        "stack",
+        "interpreter start-up",
+        "CLI: quadgen --help",
+        "CLI: quadgen params",
+        "generated quadrotor_step_p",
+        "C batch: simulate_feedback, 2 threads",
+        "CasADi map (thread, 2) of the same loop",
+        "Python loop of C simulate_p",
+        "Monte Carlo rollouts",
+        "C: quaternion + aero quadrotor_qaero_step",
+    ):
         assert row in table, row
     # The quaternion + aero step against the paper-form step timed in the same rounds.
     aero = next(r for r in report.rows if r.name.startswith("C: quaternion + aero"))
@@ -26,7 +43,9 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     agreement = float(re.search(r"trajectories agree to ([0-9.e+-]+) relative", table).group(1))
     assert agreement < 1e-10  # 2000 RK4 steps of the same equations in another operation order
     errors = {r.name: r.note for r in report.rows if r.name.startswith("16 s study")}
-    cvodes = float(re.search(r"max \|z error\| ([0-9.e+-]+) m", errors["16 s study: quadgen CVODES (rtol 1e-12)"]).group(1))
+    cvodes = float(
+        re.search(r"max \|z error\| ([0-9.e+-]+) m", errors["16 s study: quadgen CVODES (rtol 1e-12)"]).group(1)
+    )
     assert cvodes < 1e-9
     # Each target is printed as met or MISSED: step, float step, step_p, batch speed-up and
     # scaling, simulate, build, CLI start-up.
@@ -36,9 +55,11 @@ def test_benchmark_runs_and_baseline_matches(capsys):
 
 
 def test_stack_chain_sums_the_call_chain():
-    su = ("quadrotor.c:10:13:quadrotor_input_stage\t48\tstatic\n"
-          "quadrotor.c:20:13:quadrotor_state_stage\t160\tstatic\n"
-          "quadrotor.c:30:13:quadrotor_rk4\t600\tstatic\n"
-          "quadrotor.c:40:5:quadrotor_step\t64\tstatic\n")
+    su = (
+        "quadrotor.c:10:13:quadrotor_input_stage\t48\tstatic\n"
+        "quadrotor.c:20:13:quadrotor_state_stage\t160\tstatic\n"
+        "quadrotor.c:30:13:quadrotor_rk4\t600\tstatic\n"
+        "quadrotor.c:40:5:quadrotor_step\t64\tstatic\n"
+    )
     total, usage = _stack_chain(su, "quadrotor")
     assert total == 64 + max(48, 600 + 160) and usage["quadrotor_rk4"] == 600

@@ -17,13 +17,22 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import (C_CONFIGS, DOUBLE_RTOL, FLOAT_EPS, FLOAT_RTOL, REPRESENTATIVE_CONFIGURATION, aero_values,
-                     c_config_id, entry_scale, first_fast, sweep)
+from helpers import (
+    C_CONFIGS,
+    DOUBLE_RTOL,
+    FLOAT_EPS,
+    FLOAT_RTOL,
+    REPRESENTATIVE_CONFIGURATION,
+    aero_values,
+    c_config_id,
+    entry_scale,
+    first_fast,
+    sweep,
+)
 from quadgen.codegen.build import VERIFY_POINTS, build, random_operating_points
 from quadgen.codegen.c_code import parametric_functions
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, NonFiniteState
 from quadgen.codegen.functions import rk4_steps
-from quadgen.codegen.linearize import error_states
 from quadgen.model import load_parameters
 from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.signals import SignalKind
@@ -48,9 +57,15 @@ def test_generated_folder_is_current(tmp_path):
     for name in want:
         a, b = (committed / name).read_bytes(), (fresh / name).read_bytes()
         if a != b:
-            diff = "".join(difflib.unified_diff(a.decode(errors="replace").splitlines(True)[:4000],
-                                                b.decode(errors="replace").splitlines(True)[:4000],
-                                                f"generated/{name} (committed)", f"{name} (regenerated)", n=2))
+            diff = "".join(
+                difflib.unified_diff(
+                    a.decode(errors="replace").splitlines(True)[:4000],
+                    b.decode(errors="replace").splitlines(True)[:4000],
+                    f"generated/{name} (committed)",
+                    f"{name} (regenerated)",
+                    n=2,
+                )
+            )
             pytest.fail(f"generated/{name} is stale; {fix}\n{diff[:6000]}")
 
 
@@ -64,8 +79,9 @@ def test_build_is_byte_identical(tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", first_fast([C_CONFIGS[0], C_CONFIGS[-1], C_CONFIGS[5], C_CONFIGS[10], AERO_CONFIG],
-                                              c_config_id))
+@pytest.mark.parametrize(
+    "config", first_fast([C_CONFIGS[0], C_CONFIGS[-1], C_CONFIGS[5], C_CONFIGS[10], AERO_CONFIG], c_config_id)
+)
 def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     result, _ = built(**config)
     assert shutil.which(compiler), f"{compiler} is required (.ci/run installs it)"
@@ -73,8 +89,9 @@ def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     # Beyond the promised flags: no implicit conversions, and a float build does no double
     # arithmetic (a Cortex-M4F has a single-precision FPU only).
     extra = ["-Wconversion"] + (["-Wdouble-promotion"] if config["real"] == "float" else [])
-    proc = subprocess.run([compiler, *WARNING_FLAGS, *extra, "-c", str(src), "-o", str(tmp_path / "q.o")],
-                          capture_output=True, text=True)
+    proc = subprocess.run(
+        [compiler, *WARNING_FLAGS, *extra, "-c", str(src), "-o", str(tmp_path / "q.o")], capture_output=True, text=True
+    )
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     # No heap, no mutable globals: only text and read-only data in the object.
     text = src.read_text()
@@ -102,8 +119,9 @@ def _parametric_references(fns):
     p = ca.DM(fp.p_default)
     v = fp.input_stage(u, p)
     quaternion = m.state_indices(SignalKind.ATTITUDE_QUATERNION)  # renormalised after each sub-step, as P_step
-    step = ca.Function("step_p", [x, u, dt], [rk4_steps(lambda xx, vv: fp.state_stage(xx, vv, p), x, v, dt,
-                                                        fns.substeps, quaternion)])
+    step = ca.Function(
+        "step_p", [x, u, dt], [rk4_steps(lambda xx, vv: fp.state_stage(xx, vv, p), x, v, dt, fns.substeps, quaternion)]
+    )
     dynamics = ca.Function("dynamics_p", [x, u], [fns.dynamics_p(x, u, p)])
     a, b = fp.jacobian(x, u, p)
     jacobian = ca.Function("jacobian_p", [x, u], [ca.densify(a), ca.densify(b)])
@@ -177,15 +195,25 @@ def test_jacobian_layout_is_row_major(built):
 
 def _compile_program(result, program: Path, tmp_path: Path, compiler="gcc", extra=()):
     exe = tmp_path / program.stem
-    cmd = [compiler, *WARNING_FLAGS, *extra, f"-I{result.out_dir}", str(program), str(result.out_dir / "quadrotor.c"),
-           "-o", str(exe), "-lm"]
+    cmd = [
+        compiler,
+        *WARNING_FLAGS,
+        *extra,
+        f"-I{result.out_dir}",
+        str(program),
+        str(result.out_dir / "quadrotor.c"),
+        "-o",
+        str(exe),
+        "-lm",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     return exe
 
 
-@pytest.mark.parametrize("config", first_fast([C_CONFIGS[2], C_CONFIGS[3], C_CONFIGS[-2], C_CONFIGS[-3], C_CONFIGS[9]],
-                                              c_config_id))
+@pytest.mark.parametrize(
+    "config", first_fast([C_CONFIGS[2], C_CONFIGS[3], C_CONFIGS[-2], C_CONFIGS[-3], C_CONFIGS[9]], c_config_id)
+)
 def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
     result, _ = built(**config)
     exe = _compile_program(result, C_TESTS / "hover_check.c", tmp_path)
@@ -200,14 +228,24 @@ def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
 
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
-@pytest.mark.parametrize("config", first_fast([C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[-1], C_CONFIGS[12], AERO_CONFIG],
-                                              c_config_id))
+@pytest.mark.parametrize(
+    "config", first_fast([C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[-1], C_CONFIGS[12], AERO_CONFIG], c_config_id)
+)
 def test_sanitizers(built, compiler, config, tmp_path):
     result, _ = built(**config)
-    exe = _compile_program(result, C_TESTS / "sanitize_harness.c", tmp_path, compiler,
-                           ("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"))
-    proc = subprocess.run([str(exe)], capture_output=True, text=True,
-                          env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "PATH": "/usr/bin:/bin"})
+    exe = _compile_program(
+        result,
+        C_TESTS / "sanitize_harness.c",
+        tmp_path,
+        compiler,
+        ("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"),
+    )
+    proc = subprocess.run(
+        [str(exe)],
+        capture_output=True,
+        text=True,
+        env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "PATH": "/usr/bin:/bin"},
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "all checks passed" in proc.stdout and "runtime error" not in proc.stderr
 
@@ -215,17 +253,17 @@ def test_sanitizers(built, compiler, config, tmp_path):
 def test_mixer_runs_once_per_step(built):
     result, _ = built(rotation="exact", inputs="speed", frame="x", inductance=False, real="double")
     text = (result.out_dir / "quadrotor.c").read_text()
-    rk4 = text[text.index("static int quadrotor_rk4("):text.index("static int quadrotor_dt_invalid")]
+    rk4 = text[text.index("static int quadrotor_rk4(") : text.index("static int quadrotor_dt_invalid")]
     assert "input_stage" not in rk4 and rk4.count("quadrotor_state_stage(") == 4
     assert "static inline void quadrotor_state_stage(" in text  # the compiler may see the stages as one
-    step = text[text.index("int quadrotor_step("):text.index("int quadrotor_jacobian(")]
+    step = text[text.index("int quadrotor_step(") : text.index("int quadrotor_jacobian(")]
     assert step.count("quadrotor_input_stage(") == 1
 
 
 def _function(text: str, signature: str) -> str:
     """The body of the function that ``signature`` opens, without its parameter list."""
     start = text.index("\n{\n", text.index(signature))
-    return text[start:text.index("\n}\n", start) + 3]
+    return text[start : text.index("\n}\n", start) + 3]
 
 
 READ_CONFIGS = [C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[12], C_CONFIGS[-1], C_CONFIGS[-5]]
@@ -238,9 +276,14 @@ def test_generated_c_reads_as_reviewed_code(built, config):
     result, _ = built(**config)
     text = (result.out_dir / "quadrotor.c").read_text()
     model = result.functions.model
-    bodies = {name: _function(text, sig) for name, sig in (
-        ("input", "static void quadrotor_input_stage("), ("state", "static inline void quadrotor_state_stage("),
-        ("jacobian", "static void quadrotor_jacobian_unchecked("))}
+    bodies = {
+        name: _function(text, sig)
+        for name, sig in (
+            ("input", "static void quadrotor_input_stage("),
+            ("state", "static inline void quadrotor_state_stage("),
+            ("jacobian", "static void quadrotor_jacobian_unchecked("),
+        )
+    }
     for name, body in bodies.items():
         # No work array, and every value is named once.
         assert not re.search(r"\bw\[", body), name
@@ -248,15 +291,19 @@ def test_generated_c_reads_as_reviewed_code(built, config):
         assert len(names) == len(set(names)) and (names or name == "input"), name  # voltage: v = u
         # Arrays are indexed through the layout macros only (the zeroing loops aside).
         for array, index in re.findall(r"\b(x|u|v|xdot|A|B)\[([^\]]+)\]", body):
-            assert index == "i" or re.fullmatch(r"QUADROTOR_(STATE|INPUT|V)_\w+( \* QUADROTOR_N[XU] \+ "
-                                                r"QUADROTOR_(STATE|INPUT)_\w+)?", index), (name, array, index)
+            assert index == "i" or re.fullmatch(
+                r"QUADROTOR_(STATE|INPUT|V)_\w+( \* QUADROTOR_N[XU] \+ "
+                r"QUADROTOR_(STATE|INPUT)_\w+)?",
+                index,
+            ), (name, array, index)
         # The only numbers are structural: small fractions like the 2 of a derivative and the 1/4
         # of the inverted mixer, or such a fraction times sqrt(2) (the 'x' frame).
         code = re.sub(r"/\*.*?\*/", "", body, flags=re.S)
         for literal in re.findall(r"(?<![\w.])(\d+\.\d*(?:e[-+]?\d+)?f?)", code):
             value = float(literal.rstrip("f"))
-            assert any(abs(value / f * 16 - round(value / f * 16)) < 1e-6 and value / f <= 16
-                       for f in (1.0, math.sqrt(2.0))), (name, literal)
+            assert any(
+                abs(value / f * 16 - round(value / f * 16)) < 1e-6 and value / f <= 16 for f in (1.0, math.sqrt(2.0))
+            ), (name, literal)
     # Every parameter of the model is a static const with its unit, and its value appears nowhere else.
     for q in model.parameters:
         line = next(l for l in text.splitlines() if l.startswith(f"static const quadrotor_real quadrotor_{q.name} ="))
@@ -385,7 +432,8 @@ def test_rotor_table_is_the_layout_of_model_md(built, tmp_path, frame):
     assert f"Rotors, '{frame}' frame" in header and "1      " in header
     rotors = json.loads((result.out_dir / "model.json").read_text())["rotors"]
     assert [(r["x_B_m"], r["y_B_m"], r["spin"]) for r in rotors] == [
-        (macros[f"ROTOR{i}_X"], macros[f"ROTOR{i}_Y"], macros[f"ROTOR{i}_SPIN"]) for i in range(1, 5)]
+        (macros[f"ROTOR{i}_X"], macros[f"ROTOR{i}_Y"], macros[f"ROTOR{i}_SPIN"]) for i in range(1, 5)
+    ]
 
 
 def test_euler_rate_states_are_described_as_such(built):
@@ -413,7 +461,7 @@ def test_voltage_inductance_at_1_ms_diverges_and_stops(built):
     assert status == 4
     bad = [k for k in range(1, n + 1) if not np.all(np.isfinite(out[k]))]
     k = bad[0] - 1  # the step that failed
-    assert np.all(np.isfinite(out[: k + 1])) and np.all(out[k + 2:] == -7.0)  # stopped: later rows untouched
+    assert np.all(np.isfinite(out[: k + 1])) and np.all(out[k + 2 :] == -7.0)  # stopped: later rows untouched
     # The valid rows are CasADi's RK4 steps of the graph the C is emitted from (the same
     # operations, so bit for bit), diverging from the trim.
     step_p = _parametric_references(fns)[1]
@@ -472,18 +520,30 @@ def test_infeasible_vehicle_builds_without_trim(tmp_path, compiler):
     assert f"hover needs {needed:.4g} V" in result.no_hover
     header, source = (out / "quadrotor.h").read_text(), (out / "quadrotor.c").read_text()
     assert "No hover trim" in header and f"hover needs {needed:.4g} V on motor 1" in header
-    assert "extern const quadrotor_real quadrotor_trim" not in header and "const quadrotor_real quadrotor_trim" not in source
+    assert (
+        "extern const quadrotor_real quadrotor_trim" not in header
+        and "const quadrotor_real quadrotor_trim" not in source
+    )
     assert "QUADROTOR_MAX_STABLE_DT is not defined" in header
-    proc = subprocess.run([compiler, *WARNING_FLAGS, "-Wconversion", "-c", str(out / "quadrotor.c"), "-o",
-                           str(tmp_path / "q.o")], capture_output=True, text=True)
+    proc = subprocess.run(
+        [compiler, *WARNING_FLAGS, "-Wconversion", "-c", str(out / "quadrotor.c"), "-o", str(tmp_path / "q.o")],
+        capture_output=True,
+        text=True,
+    )
     assert proc.returncode == 0 and proc.stderr == "", proc.stderr
     syms = subprocess.run(["nm", str(tmp_path / "q.o")], capture_output=True, text=True, check=True).stdout
     assert "trim" not in syms and "quadrotor_step" in syms
     # A program that uses the trim constants does not compile against this header.
     user = tmp_path / "user.c"
     user.write_text('#include "quadrotor.h"\nint main(void) { return (int)quadrotor_trim_x[0]; }\n')
-    assert subprocess.run([compiler, *WARNING_FLAGS, f"-I{out}", "-c", str(user), "-o", str(tmp_path / "u.o")],
-                          capture_output=True, text=True).returncode != 0
+    assert (
+        subprocess.run(
+            [compiler, *WARNING_FLAGS, f"-I{out}", "-c", str(user), "-o", str(tmp_path / "u.o")],
+            capture_output=True,
+            text=True,
+        ).returncode
+        != 0
+    )
     # The compiled model holds the (unreachable) equilibrium: xdot = 0 there, to rounding.
     m = result.functions.model
     c = CModel(out / "quadrotor.c", "quadrotor", "double", m.nx, m.nu)
@@ -500,15 +560,18 @@ def test_infeasible_build_cli_warns_and_trim_still_fails(tmp_path, capsys):
     assert main(["build", "--params", str(heavy), "--out", str(out)]) == 0
     captured = capsys.readouterr()
     assert captured.err.startswith("quadgen: warning: ") and "no hover trim: hover needs" in captured.err
-    assert "V_nom = 12 V" in captured.err and "no hover trim" in captured.out and "verified against CasADi" in captured.out
+    assert (
+        "V_nom = 12 V" in captured.err and "no hover trim" in captured.out and "verified against CasADi" in captured.out
+    )
     assert (out / "quadrotor.h").exists()
     assert main(["trim", "--params", str(heavy)]) == 2
     assert "quadgen: error:" in capsys.readouterr().err
 
 
 def test_build_beyond_the_no_load_speed_names_the_speed(tmp_path):
-    path = _heavy_file(tmp_path, 0.53, **{'no_load_speed = "15900 rpm"': "no_load_speed = 250.0",
-                                          "V_nom = 12.0": "V_nom = 40.0"})
+    path = _heavy_file(
+        tmp_path, 0.53, **{'no_load_speed = "15900 rpm"': "no_load_speed = 250.0", "V_nom = 12.0": "V_nom = 40.0"}
+    )
     with pytest.warns(QuadgenWarning) as record:
         result = build(load_parameters(path), tmp_path / "g")
     texts = [str(w.message) for w in record]

@@ -15,14 +15,24 @@ tests/test_runtime_parameters.py (CasADi folds the constants there and re-associ
 import numpy as np
 import pytest
 
-from helpers import (ALL_CONFIGURATIONS, C_CONFIGS, CHANGES, DT, EPS, FLOAT_RTOL, REPRESENTATIVE_CONFIGURATION,
-                     assert_equal_to_rounding, c_config_id, random_point, sweep, term_scale)
-from quadgen.codegen.compiled import compile_functions
+from helpers import (
+    ALL_CONFIGURATIONS,
+    C_CONFIGS,
+    CHANGES,
+    DT,
+    EPS,
+    FLOAT_RTOL,
+    REPRESENTATIVE_CONFIGURATION,
+    assert_equal_to_rounding,
+    c_config_id,
+    random_point,
+    sweep,
+    term_scale,
+)
 from quadgen.codegen.functions import build_functions, check_parameter_vector
-from quadgen.codegen.linearize import linearize
-from quadgen.codegen.trim import limit_violation, solve_trim
 from quadgen.model import build_model
 from quadgen.model.errors import QuadgenError
+
 
 def _changed(paper_params, config):
     """A model regenerated from the file with some values changed, and its p."""
@@ -63,8 +73,10 @@ def test_p_forms_with_changed_parameters(paper_params, compiled, config):
         if not double:  # the point the float C sees
             x, u = x.astype(np.float32).astype(float), u.astype(np.float32).astype(float)
         pc = p.astype(c.dtype).astype(float)
-        pairs = [(c.dynamics_p(x, u, p), fns.dynamics_p(x, u, pc), other.dynamics(x, u), fns.dynamics_p, "xdot", None),
-                 (c.step_p(x, u, DT, p), fns.step_p(x, u, DT, pc), other.step(x, u, DT), fns.step_p, "x_next", DT)]
+        pairs = [
+            (c.dynamics_p(x, u, p), fns.dynamics_p(x, u, pc), other.dynamics(x, u), fns.dynamics_p, "xdot", None),
+            (c.step_p(x, u, DT, p), fns.step_p(x, u, DT, pc), other.step(x, u, DT), fns.step_p, "x_next", DT),
+        ]
         A, B = c.jacobian_p(x, u, p)
         A_ca, B_ca = fns.jacobian_p(x, u, pc)
         A_o, B_o = other.jacobian(x, u)
@@ -113,7 +125,7 @@ def _checker_cases(fns):
     names = fns.parameter_names
     p0 = fns.default_parameters
     cases = [p0]
-    for k, name in enumerate(names):
+    for k in range(len(names)):
         for value in (0.0, -abs(p0[k]), np.nan, np.inf, -np.inf, 2 * p0[k], 1e-30):
             p = p0.copy()
             p[k] = value
@@ -152,7 +164,7 @@ def test_p_struct_layout_and_header(compiled):
     from quadgen.codegen.c_code import generate_c
 
     header = generate_c(fns, None, None, "test").header
-    struct = header[header.index("typedef struct {"):header.index("} quadrotor_params;")]
+    struct = header[header.index("typedef struct {") : header.index("} quadrotor_params;")]
     fields = [line.split()[1].rstrip(";") for line in struct.splitlines()[1:]]
     assert fields == list(fns.parameter_names)
     for q in fns.model.parameters:

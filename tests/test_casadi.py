@@ -8,7 +8,6 @@ from helpers import ALL_CONFIGURATIONS, config_id, random_point, sweep
 from quadgen.codegen.functions import FUNCTION_NAMES, load_function
 from quadgen.codegen.sympy_to_casadi import UnsupportedExpression, to_casadi
 from quadgen.codegen.trim import solve_hover
-from quadgen.model.signals import SignalKind
 
 EPS = np.finfo(float).eps
 
@@ -54,7 +53,7 @@ def test_jacobian_against_central_differences(model_factory, functions_factory, 
     A, B = (np.array(m) for m in fns.jacobian(x, u))
     z = np.concatenate([x, u])
     J = np.hstack([A, B])
-    f = lambda zz: np.array(fns.dynamics(zz[: model.nx], zz[model.nx:])).ravel()  # noqa: E731
+    f = lambda zz: np.array(fns.dynamics(zz[: model.nx], zz[model.nx :])).ravel()  # noqa: E731
     fd = np.empty_like(J)
     steps = EPS ** (1 / 3) * np.maximum(1.0, np.abs(z))
     for j, h in enumerate(steps):

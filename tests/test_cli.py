@@ -25,14 +25,16 @@ def test_version(capsys):
 def test_help_and_params_import_nothing_heavy():
     """--help, <cmd> --help and params answer without SymPy, CasADi, pint or matplotlib (the
     time is measured in `quadgen bench`, not here)."""
-    probe = ("import sys\n"
-             "from quadgen.sims import cli\n"
-             "for argv in (['--help'], ['simulate', 'all', '--help'], ['build', '--help'], ['params']):\n"
-             "    try:\n"
-             "        cli.main(argv)\n"
-             "    except SystemExit:\n"
-             "        pass\n"
-             f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))\n")
+    probe = (
+        "import sys\n"
+        "from quadgen.sims import cli\n"
+        "for argv in (['--help'], ['simulate', 'all', '--help'], ['build', '--help'], ['params']):\n"
+        "    try:\n"
+        "        cli.main(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        f"print(sorted(m for m in {HEAVY!r} if m in sys.modules))\n"
+    )
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert proc.stdout.strip().splitlines()[-1] == "[]"
 

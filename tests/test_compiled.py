@@ -27,7 +27,9 @@ def test_compile_model_gives_the_builds_c(voltage_build, voltage_params):
     built = voltage_build
     from_build = CModel.from_folder(built.out_dir)
     compiled = compile_model(voltage_params)
-    assert (compiled.nx, compiled.nu, compiled.dtype) == (from_build.nx, from_build.nu, np.float64) == (20, 4, np.float64)
+    assert (
+        (compiled.nx, compiled.nu, compiled.dtype) == (from_build.nx, from_build.nu, np.float64) == (20, 4, np.float64)
+    )
     # The same C source: the same library in the content-addressed cache.
     assert compiled.library_path == from_build.library_path
     xs, us = random_operating_points(built.functions, built.trim, 16, 99)
@@ -64,7 +66,11 @@ def test_from_folder_reads_prefix_real_and_sizes(tmp_path, paper_params):
     out = build(params, tmp_path / "out").out_dir
     cmodel = CModel.from_folder(out)
     data = json.loads((out / "model.json").read_text())
-    assert (cmodel.nx, cmodel.nu, cmodel.dtype) == (len(data["states"]), len(data["inputs"]), np.float32) == (12, 4, np.float32)
+    assert (
+        (cmodel.nx, cmodel.nu, cmodel.dtype)
+        == (len(data["states"]), len(data["inputs"]), np.float32)
+        == (12, 4, np.float32)
+    )
     trim = data["trim"]
     xdot = cmodel.dynamics(trim["x"], trim["u"])  # hover: every rate is zero to float rounding
     assert np.max(np.abs(xdot)) < 1e-4
@@ -78,8 +84,16 @@ def test_from_folder_without_model_json_is_one_clear_error(tmp_path):
 
 
 def test_from_folder_with_model_json_but_no_c(tmp_path):
-    (tmp_path / "model.json").write_text(json.dumps({"codegen": {"prefix": "quadrotor", "real": "double"},
-                                                     "states": [{}] * 12, "inputs": [{}] * 4, "model_parameters": []}))
+    (tmp_path / "model.json").write_text(
+        json.dumps(
+            {
+                "codegen": {"prefix": "quadrotor", "real": "double"},
+                "states": [{}] * 12,
+                "inputs": [{}] * 4,
+                "model_parameters": [],
+            }
+        )
+    )
     with pytest.raises(QuadgenError, match="quadrotor.c or quadrotor.h is missing"):
         CModel.from_folder(tmp_path)
     (tmp_path / "model.json").write_text("{}")

@@ -10,8 +10,24 @@ from quadgen.model import paper_equations as paper
 from quadgen.model.conformance import compare_expressions, conformance_report
 from quadgen.sims.cli import main
 
-EXPECTED_ITEMS = ["2", "7.U1", "7.U2", "7.U3", "7.U4", "8", "9", "10", "11", "12", "13", "14", "18", "19",
-                  "IV.apex", "IV.z16"]
+EXPECTED_ITEMS = [
+    "2",
+    "7.U1",
+    "7.U2",
+    "7.U3",
+    "7.U4",
+    "8",
+    "9",
+    "10",
+    "11",
+    "12",
+    "13",
+    "14",
+    "18",
+    "19",
+    "IV.apex",
+    "IV.z16",
+]
 
 a, b, k, x, y = sp.symbols("a b k x y", real=True)
 
@@ -46,7 +62,10 @@ def test_report_follows_the_transcription(paper_params, monkeypatch):
     before = {f.equation: f.verdict for f in conformance_report(paper_params)}
     fixed = dict(paper.EQ7_INPUTS, U4=-paper.EQ7_INPUTS["U4"])
     monkeypatch.setattr(paper, "EQ7_INPUTS", fixed)
-    broken = dict(paper.EQ9_14_ACCELERATIONS, **{"11": -paper.g + 2 * sp.cos(paper.phi) * sp.cos(paper.theta) * paper.U1 / paper.m})
+    broken = dict(
+        paper.EQ9_14_ACCELERATIONS,
+        **{"11": -paper.g + 2 * sp.cos(paper.phi) * sp.cos(paper.theta) * paper.U1 / paper.m},
+    )
     monkeypatch.setattr(paper, "EQ9_14_ACCELERATIONS", broken)
     after = {f.equation: f for f in conformance_report(paper_params)}
     assert before["7.U4"] != after["7.U4"].verdict == "agrees"
@@ -156,7 +175,9 @@ def test_other_propeller_b_and_d_use_the_papers_propeller(tmp_path, capsys):
     mine, preset = _cli_rows(capsys, "--params", str(path)), _cli_rows(capsys)
     for item in ("18", "19"):
         assert mine[item]["verdict"] == preset[item]["verdict"]
-        assert mine[item]["detail"].startswith(preset[item]["detail"] + "; with the paper's own vehicle (preset:paper, Table II")
+        assert mine[item]["detail"].startswith(
+            preset[item]["detail"] + "; with the paper's own vehicle (preset:paper, Table II"
+        )
         assert mine[item]["detail"].endswith(f"{path} has propeller.D = 0.3 m")
     for item in ("IV.apex", "IV.z16"):  # m and g are the paper's
         assert mine[item]["detail"] == preset[item]["detail"]

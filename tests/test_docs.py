@@ -95,6 +95,8 @@ def test_link_checker_finds_a_dead_link():
 
 
 def test_link_finder_sees_markdown_links_and_images():
-    text = ("See [a](docs/a.md) and ![b](img/b.png \"t\"), not [c](https://x.org), [d](#top),\n"
-            "`[e](code.md)` or\n```\n[f](fenced.md)\n```\n[g]: ref/g.md\n<img src=\"h.png\">\n")
+    text = (
+        'See [a](docs/a.md) and ![b](img/b.png "t"), not [c](https://x.org), [d](#top),\n'
+        '`[e](code.md)` or\n```\n[f](fenced.md)\n```\n[g]: ref/g.md\n<img src="h.png">\n'
+    )
     assert relative_links(text) == ["docs/a.md", "img/b.png", "ref/g.md", "h.png"]

@@ -31,10 +31,10 @@ CHECKED = ("toml", "c")
 # Tags a test does not run, and why.
 EXEMPT = {
     "text": "program output (compared with the block before it, where that is a sh or python block), "
-            "diagrams and equations: not code",
+    "diagrams and equations: not code",
     "matlab": "MATLAB code: there is no MATLAB on the build machine",
     "sh-install": "creates a virtual environment and installs quadgen from the network; the README's "
-                  "quick start, which .ci/run runs, is the same command",
+    "quick start, which .ci/run runs, is the same command",
 }
 IN_REPOSITORY = "<!-- docs-test: run in the repository -->"
 
@@ -52,10 +52,17 @@ def blocks(path: Path) -> list[dict]:
     text = path.read_text(encoding="utf-8")
     out, end = [], 0
     for m in FENCE.finditer(text):
-        before = text[end:m.start()]
-        body = "\n".join(line[len(m["indent"]):] for line in m["body"].splitlines())
-        out.append(dict(lang=m["lang"], body=body, before=before, in_repo=before.strip().endswith(IN_REPOSITORY),
-                        line=text.count("\n", 0, m.start()) + 1))
+        before = text[end : m.start()]
+        body = "\n".join(line[len(m["indent"]) :] for line in m["body"].splitlines())
+        out.append(
+            dict(
+                lang=m["lang"],
+                body=body,
+                before=before,
+                in_repo=before.strip().endswith(IN_REPOSITORY),
+                line=text.count("\n", 0, m.start()) + 1,
+            )
+        )
         end = m.end()
     return out
 
@@ -65,8 +72,11 @@ def page_id(path: Path) -> str:
 
 
 def runnable_pages() -> list:
-    return [pytest.param(p, id=page_id(p), marks=pytest.mark.slow) for p in pages()
-            if any(b["lang"] in RUN for b in blocks(p))]
+    return [
+        pytest.param(p, id=page_id(p), marks=pytest.mark.slow)
+        for p in pages()
+        if any(b["lang"] in RUN for b in blocks(p))
+    ]
 
 
 # --- the rules themselves ------------------------------------------------------------------------
@@ -80,15 +90,19 @@ def test_block_finder_sees_fences_indented_and_tagged():
     finally:
         path.unlink()
     assert [(b["lang"], b["body"], b["in_repo"]) for b in found] == [
-        ("sh", "quadgen trim", False), ("text", "out", False), ("python", "x = 1", True)]
+        ("sh", "quadgen trim", False),
+        ("text", "out", False),
+        ("python", "x = 1", True),
+    ]
 
 
 @pytest.mark.parametrize("path", pages(), ids=page_id)
 def test_every_block_has_a_known_language(path):
-    unknown = [(b["line"], b["lang"] or "(none)") for b in blocks(path)
-               if b["lang"] not in (*RUN, *CHECKED, *EXEMPT)]
-    assert not unknown, (f"{page_id(path)}: blocks whose language is neither run ({RUN}), checked ({CHECKED}) nor "
-                         f"exempt ({sorted(EXEMPT)}): {unknown}")
+    unknown = [(b["line"], b["lang"] or "(none)") for b in blocks(path) if b["lang"] not in (*RUN, *CHECKED, *EXEMPT)]
+    assert not unknown, (
+        f"{page_id(path)}: blocks whose language is neither run ({RUN}), checked ({CHECKED}) nor "
+        f"exempt ({sorted(EXEMPT)}): {unknown}"
+    )
 
 
 def test_the_site_has_blocks_of_each_kind():
@@ -151,9 +165,11 @@ def test_page_blocks_run(path, tmp_path):
         previous = None
         if block["lang"] in RUN:
             result = run_block(block, tmp_path)
-            assert result.returncode == 0, (f"{page_id(path)}:{block['line']} ({block['lang']}) exited with "
-                                            f"{result.returncode}:\n{block['body']}\n--- stdout\n{result.stdout[-3000:]}"
-                                            f"\n--- stderr\n{result.stderr[-3000:]}")
+            assert result.returncode == 0, (
+                f"{page_id(path)}:{block['line']} ({block['lang']}) exited with "
+                f"{result.returncode}:\n{block['body']}\n--- stdout\n{result.stdout[-3000:]}"
+                f"\n--- stderr\n{result.stderr[-3000:]}"
+            )
             previous = result
 
 
@@ -170,8 +186,19 @@ def _compile_and_run_embed(tmp_path) -> str:
     assert compiler, "the embedding example needs a C compiler (cc): apt-get install gcc"
     exe = tmp_path / "embed"
     flags = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
-    subprocess.run([compiler, *flags, f"-I{ROOT / 'generated'}", str(EXAMPLES / "embed.c"),
-                    str(ROOT / "generated" / "quadrotor.c"), "-lm", "-o", str(exe)], check=True)
+    subprocess.run(
+        [
+            compiler,
+            *flags,
+            f"-I{ROOT / 'generated'}",
+            str(EXAMPLES / "embed.c"),
+            str(ROOT / "generated" / "quadrotor.c"),
+            "-lm",
+            "-o",
+            str(exe),
+        ],
+        check=True,
+    )
     return subprocess.run([str(exe)], check=True, capture_output=True, text=True).stdout
 
 

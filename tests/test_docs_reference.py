@@ -86,10 +86,13 @@ def test_c_api_page_documents_every_function_of_the_header():
 
 def test_c_api_page_adds_what_only_the_quaternion_header_declares():
     header = (ROOT / "generated" / "quadrotor.h").read_text()
-    extra = header.replace("#ifdef __cplusplus\n}",
-                           "/* euler: the ZYX angles.  Returns QUADROTOR_OK. */\n"
-                           "int quadrotor_euler(const quadrotor_real x[QUADROTOR_NX], quadrotor_real eta[3]);\n\n"
-                           "#ifdef __cplusplus\n}", 1)
+    extra = header.replace(
+        "#ifdef __cplusplus\n}",
+        "/* euler: the ZYX angles.  Returns QUADROTOR_OK. */\n"
+        "int quadrotor_euler(const quadrotor_real x[QUADROTOR_NX], quadrotor_real eta[3]);\n\n"
+        "#ifdef __cplusplus\n}",
+        1,
+    )
     page = hooks.c_api_markdown(header, quaternion=extra)
     assert "### Only in the quaternion form" in page and "#### quadrotor_euler" in page
     assert "### Only in the quaternion form" not in hooks.c_api_markdown(header, quaternion=header)
@@ -112,7 +115,8 @@ def test_markers_are_expanded_and_unknown_ones_refused():
 def test_figure_links_point_to_the_site_copy():
     md = "![a](../../sims/figures/tilt.png) ![b](../sims/figures/x.png)"
     assert hooks.rewrite_figure_links(md, "explanation/studies.md") == (
-        "![a](../assets/figures/tilt.png) ![b](../sims/figures/x.png)")  # the second is not the repository's sims/
+        "![a](../assets/figures/tilt.png) ![b](../sims/figures/x.png)"
+    )  # the second is not the repository's sims/
 
 
 # --- the site builds ---------------------------------------------------------------------------
@@ -121,12 +125,13 @@ def test_site_builds_strictly_with_generated_pages(tmp_path):
     mkdocs = shutil.which("mkdocs", path=str(Path(sys.executable).parent)) or shutil.which("mkdocs")
     assert mkdocs, "the docs site needs mkdocs: pip install mkdocs-material 'mkdocstrings[python]'"
     site = tmp_path / "site"
-    result = subprocess.run([mkdocs, "build", "--strict", "--site-dir", str(site)], cwd=ROOT,
-                            capture_output=True, text=True, timeout=600)
+    result = subprocess.run(
+        [mkdocs, "build", "--strict", "--site-dir", str(site)], cwd=ROOT, capture_output=True, text=True, timeout=600
+    )
     assert result.returncode == 0, result.stderr[-4000:]
     python_api = (site / "reference" / "python-api" / "index.html").read_text()
     for name in ("load_parameters", "build_functions", "solve_hover", "CModel", "simulate_batch"):
-        assert f'id="quadgen.' in python_api and name in python_api, name
+        assert 'id="quadgen.' in python_api and name in python_api, name
     assert python_api.count('class="doc doc-heading"') >= 20, "mkdocstrings rendered (almost) nothing"
     cli = (site / "reference" / "cli" / "index.html").read_text()
     assert "quadgen simulate montecarlo" in cli and "--scheduler" in cli
@@ -180,13 +185,20 @@ def code_citations() -> list[tuple[str, str, str | None]]:
 
 
 def test_citation_finder_reads_the_forms_in_use():
-    text = ('x (docs/conventions.md "Quaternion\n    attitude") and docs/conventions.md, "A", "B"\n'
-            '# (docs/conventions.md "Rotor angular\n# momentum") (docs/conventions.md, Aerodynamic effects)\n'
-            'see docs/conventions.md; and docs/other.md: "C"')
-    assert citations(text) == [("conventions.md", "Quaternion attitude"), ("conventions.md", "A"),
-                               ("conventions.md", "B"), ("conventions.md", "Rotor angular momentum"),
-                               ("conventions.md", "Aerodynamic effects"), ("conventions.md", None),
-                               ("other.md", "C")]
+    text = (
+        'x (docs/conventions.md "Quaternion\n    attitude") and docs/conventions.md, "A", "B"\n'
+        '# (docs/conventions.md "Rotor angular\n# momentum") (docs/conventions.md, Aerodynamic effects)\n'
+        'see docs/conventions.md; and docs/other.md: "C"'
+    )
+    assert citations(text) == [
+        ("conventions.md", "Quaternion attitude"),
+        ("conventions.md", "A"),
+        ("conventions.md", "B"),
+        ("conventions.md", "Rotor angular momentum"),
+        ("conventions.md", "Aerodynamic effects"),
+        ("conventions.md", None),
+        ("other.md", "C"),
+    ]
     titles = ["Aerodynamic effects (`[aero]`)", "State vector"]
     assert section_exists("Aerodynamic effects", titles) and section_exists("State vector", titles)
     assert not section_exists("State", titles) and not section_exists("State and inputs", titles)

@@ -82,8 +82,9 @@ def _one_line_refusal(capsys, argv, purpose, package, extra):
     assert captured.out == ""  # refused before any work
     lines = captured.err.splitlines()
     assert len(lines) == 1, captured.err
-    assert re.fullmatch(MISSING_LINE.format(purpose=re.escape(purpose), package=re.escape(package), extra=extra),
-                        lines[0]), lines[0]
+    assert re.fullmatch(
+        MISSING_LINE.format(purpose=re.escape(purpose), package=re.escape(package), extra=extra), lines[0]
+    ), lines[0]
     assert "Traceback" not in captured.err
 
 
@@ -102,15 +103,23 @@ def test_export_fmu_without_fmpy(tmp_path, capsys, monkeypatch):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("options, purpose", [
-    (["--executor", "dask"], "simulate montecarlo --executor dask"),
-    (["--scheduler", "tcp://127.0.0.1:1"], "simulate montecarlo --scheduler"),
-    (["--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"], "simulate montecarlo --scheduler"),
-])
+@pytest.mark.parametrize(
+    "options, purpose",
+    [
+        (["--executor", "dask"], "simulate montecarlo --executor dask"),
+        (["--scheduler", "tcp://127.0.0.1:1"], "simulate montecarlo --scheduler"),
+        (["--executor", "dask", "--scheduler", "tcp://127.0.0.1:1"], "simulate montecarlo --scheduler"),
+    ],
+)
 def test_montecarlo_on_dask_without_dask(options, purpose, tmp_path, capsys, monkeypatch):
     _missing(monkeypatch, "dask.distributed", "distributed")
-    _one_line_refusal(capsys, ["simulate", "montecarlo", "--samples", "8", "--out", str(tmp_path), *options],
-                      purpose, "dask[distributed]", "dask")
+    _one_line_refusal(
+        capsys,
+        ["simulate", "montecarlo", "--samples", "8", "--out", str(tmp_path), *options],
+        purpose,
+        "dask[distributed]",
+        "dask",
+    )
 
 
 def test_montecarlo_auto_without_dask_runs_here(monkeypatch):
@@ -123,9 +132,12 @@ def test_montecarlo_auto_without_dask_runs_here(monkeypatch):
     config = MonteCarloConfig(load_parameters(None), samples=1000)
     assert choose_executor(config) == "dask"
     _missing(monkeypatch, "dask.distributed", "distributed")
-    with pytest.warns(QuadgenWarning, match=r"^simulate montecarlo: needs dask\[distributed\], from the dask extra: "
-                                            r"pip install 'quadgen\[dask\]'; --executor auto runs the 1000 samples "
-                                            r"in this process instead$"):
+    with pytest.warns(
+        QuadgenWarning,
+        match=r"^simulate montecarlo: needs dask\[distributed\], from the dask extra: "
+        r"pip install 'quadgen\[dask\]'; --executor auto runs the 1000 samples "
+        r"in this process instead$",
+    ):
         assert choose_executor(config) == "local"
 
 
@@ -145,7 +157,9 @@ def test_to_control_without_python_control(hover_linear_model, monkeypatch):
     _missing(monkeypatch, "control")
     with pytest.raises(MissingExtraError) as refused:
         hover_linear_model.to_control()
-    assert str(refused.value) == "to_control: needs python-control, from the control extra: pip install 'quadgen[control]'"
+    assert (
+        str(refused.value) == "to_control: needs python-control, from the control extra: pip install 'quadgen[control]'"
+    )
     assert refused.value.extra == "control"
 
 
@@ -167,23 +181,30 @@ def test_require_names_a_broken_install(monkeypatch):
         raise ImportError("libfoo.so: cannot open shared object file\nmore detail")
 
     monkeypatch.setattr(importlib, "import_module", broken)
-    with pytest.raises(MissingExtraError, match=r"^export fmu: needs fmpy, from the fmu extra: pip install "
-                                                r"'quadgen\[fmu\]' \(import failed: libfoo.so: cannot open shared "
-                                                r"object file\)$"):
+    with pytest.raises(
+        MissingExtraError,
+        match=r"^export fmu: needs fmpy, from the fmu extra: pip install "
+        r"'quadgen\[fmu\]' \(import failed: libfoo.so: cannot open shared "
+        r"object file\)$",
+    ):
         require("fmpy", "export fmu")
 
 
-CORE_IMPORTS = ("import quadgen.model, quadgen.codegen.functions, quadgen.codegen.trim, quadgen.codegen.linearize, "
-                "quadgen.codegen.build, quadgen.codegen.fmu, quadgen.sims.benchmark, quadgen.sims.montecarlo")
+CORE_IMPORTS = (
+    "import quadgen.model, quadgen.codegen.functions, quadgen.codegen.trim, quadgen.codegen.linearize, "
+    "quadgen.codegen.build, quadgen.codegen.fmu, quadgen.sims.benchmark, quadgen.sims.montecarlo"
+)
 
 
 def test_core_imports_pull_in_no_extra():
     """The modules of the core commands (bench included) import no extra.  Bare ``dask`` is not
     in the list: pint imports dask.base for its own optional dask-array support when dask is
     installed; quadgen's use is dask.distributed."""
-    probe = (f"{CORE_IMPORTS}; import sys; "
-             "print(sorted(m for m in ('matplotlib', 'control', 'fmpy', 'dask.distributed', 'distributed') "
-             "if m in sys.modules))")
+    probe = (
+        f"{CORE_IMPORTS}; import sys; "
+        "print(sorted(m for m in ('matplotlib', 'control', 'fmpy', 'dask.distributed', 'distributed') "
+        "if m in sys.modules))"
+    )
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
     assert proc.stdout.strip() == "[]"
 
@@ -192,23 +213,26 @@ def test_core_works_where_no_extra_is_installed(tmp_path):
     """In a fresh interpreter where the four extras cannot be found at all (every finder is
     filtered, so ``importlib.util.find_spec`` says None, as for an uninstalled package), the core
     imports and ``quadgen trim`` work, and ``simulate`` refuses in one line."""
-    probe = ("import sys\n"
-             "HIDDEN = ('matplotlib', 'control', 'fmpy', 'dask', 'distributed')\n"
-             "class Hide:\n"
-             "    def __init__(self, finder):\n"
-             "        self.finder = finder\n"
-             "    def find_spec(self, name, path=None, target=None):\n"
-             "        if name.split('.')[0] in HIDDEN:\n"
-             "            return None\n"
-             "        return self.finder.find_spec(name, path, target)\n"
-             "sys.meta_path[:] = [Hide(f) for f in sys.meta_path]\n"
-             f"{CORE_IMPORTS}\n"
-             "from quadgen.sims.cli import main\n"
-             "print(main(['trim']), main(['simulate', 'paper', '--out', sys.argv[1]]))\n"
-             "print(sorted(m for m in HIDDEN if m in sys.modules))\n")
+    probe = (
+        "import sys\n"
+        "HIDDEN = ('matplotlib', 'control', 'fmpy', 'dask', 'distributed')\n"
+        "class Hide:\n"
+        "    def __init__(self, finder):\n"
+        "        self.finder = finder\n"
+        "    def find_spec(self, name, path=None, target=None):\n"
+        "        if name.split('.')[0] in HIDDEN:\n"
+        "            return None\n"
+        "        return self.finder.find_spec(name, path, target)\n"
+        "sys.meta_path[:] = [Hide(f) for f in sys.meta_path]\n"
+        f"{CORE_IMPORTS}\n"
+        "from quadgen.sims.cli import main\n"
+        "print(main(['trim']), main(['simulate', 'paper', '--out', sys.argv[1]]))\n"
+        "print(sorted(m for m in HIDDEN if m in sys.modules))\n"
+    )
     proc = subprocess.run([sys.executable, "-c", probe, str(tmp_path / "figures")], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     out = proc.stdout.splitlines()
     assert out[0].startswith("Hover trim") and out[-2:] == ["0 2", "[]"], proc.stdout
-    assert proc.stderr == ("quadgen: error: simulate: needs matplotlib, from the studies extra: "
-                           "pip install 'quadgen[studies]'\n")
+    assert proc.stderr == (
+        "quadgen: error: simulate: needs matplotlib, from the studies extra: pip install 'quadgen[studies]'\n"
+    )

@@ -22,9 +22,7 @@ import pytest
 from scipy.integrate import quad
 from scipy.spatial.transform import Rotation
 
-from helpers import ALL_CONFIGURATIONS, config_id
-from helpers import assert_png
-
+from helpers import ALL_CONFIGURATIONS, assert_png, config_id
 from quadgen.codegen.functions import build_functions
 from quadgen.model import build_model, load_parameters
 from quadgen.model.errors import QuadgenError
@@ -59,8 +57,9 @@ def vehicle():
 
 
 def _profile(params, beta_deg):
-    return flip.make_profile(flip.flip_parameters(params)[0], "pitch" if beta_deg == 0 else "diagonal", beta_deg,
-                             FLIP_TIME, None)
+    return flip.make_profile(
+        flip.flip_parameters(params)[0], "pitch" if beta_deg == 0 else "diagonal", beta_deg, FLIP_TIME, None
+    )
 
 
 def _tolerance(fns, profile):
@@ -115,8 +114,12 @@ def test_pitch_flip_paper_form_completes_and_equals_the_quaternion_form(rigid):
     paper = flip.fly(fns["paper"], profile, H)
     steps = np.maximum(np.arange(len(paper.run.t)), 1)
     assert paper.completed and np.all(paper.closed_form_error <= ROUNDING_ULPS * EPS * steps)
-    np.testing.assert_allclose(paper.run.state("theta"), profile.angle(paper.run.t), rtol=0,
-                               atol=ROUNDING_ULPS * EPS * len(steps) * 2 * math.pi)
+    np.testing.assert_allclose(
+        paper.run.state("theta"),
+        profile.angle(paper.run.t),
+        rtol=0,
+        atol=ROUNDING_ULPS * EPS * len(steps) * 2 * math.pi,
+    )
 
 
 def test_diagonal_flip_exact_form_agrees_with_the_quaternion_form(vehicle):
@@ -184,8 +187,9 @@ def test_exact_form_is_stopped_at_the_singularity(vehicle):
     assert n == len(run.run.t)
     diff = (quat.attitude[:n].inv() * exact.attitude).magnitude()
     assert np.all(diff <= tol_e + tol_q[:n]), np.max(diff / (tol_e + tol_q[:n]))
-    raw = simulate(fns["exact"], np.zeros(12), profile.segments(fns["exact"].model), profile.duration,
-                   integrator="rk4", dt=H)
+    raw = simulate(
+        fns["exact"], np.zeros(12), profile.segments(fns["exact"].model), profile.duration, integrator="rk4", dt=H
+    )
     assert not np.all(np.isfinite(raw.x))  # what the check keeps out of the report
 
 
@@ -194,8 +198,9 @@ def test_exact_form_is_stopped_even_where_it_passes_quietly(rigid):
     run crosses 90 deg without a blow-up, yet its representation is singular there, and it is stopped."""
     params, fns = rigid
     profile = _profile(params, 0.0)
-    raw = simulate(fns["exact"], np.zeros(12), profile.segments(fns["exact"].model), profile.duration,
-                   integrator="rk4", dt=H)
+    raw = simulate(
+        fns["exact"], np.zeros(12), profile.segments(fns["exact"].model), profile.duration, integrator="rk4", dt=H
+    )
     assert np.all(np.isfinite(raw.x)) and np.max(raw.state("theta")) > math.radians(359)
     run = flip.fly(fns["exact"], profile, H)
     assert run.singularity is not None and 89.0 < math.degrees(run.singularity.theta) < 90.0
@@ -206,8 +211,9 @@ def _exact_run(theta, h_rates=0.0):
     x = np.zeros((len(theta), 12))
     x[:, 8] = theta
     x[:, 9] = h_rates
-    return SimulationResult(np.arange(len(theta)) * 0.1, x, np.zeros((len(theta), 4)), names,
-                            ("U1", "U2", "U3", "U4"), "rk4")
+    return SimulationResult(
+        np.arange(len(theta)) * 0.1, x, np.zeros((len(theta), 4)), names, ("U1", "U2", "U3", "U4"), "rk4"
+    )
 
 
 def test_singularity_detector_crossing_and_non_finite_states():
@@ -259,14 +265,17 @@ def test_cli_flip_writes_its_figures(tmp_path, capsys):
         assert_png(path)
 
 
-@pytest.mark.parametrize("argv,fragment", [
-    (["--flip-time", "-1"], "> 0"),
-    (["--flip-axis", "nan"], "finite"),
-    (["--flip-thrust", "0"], "> 0"),
-    (["--flip-time", "0.2"], "shortest flip"),
-    (["--flip-axis", "1e300"], "must lie in [-90, 90] deg"),
-    (["--flip-time", "1e6"], "at most 1000 s"),
-])
+@pytest.mark.parametrize(
+    "argv,fragment",
+    [
+        (["--flip-time", "-1"], "> 0"),
+        (["--flip-axis", "nan"], "finite"),
+        (["--flip-thrust", "0"], "> 0"),
+        (["--flip-time", "0.2"], "shortest flip"),
+        (["--flip-axis", "1e300"], "must lie in [-90, 90] deg"),
+        (["--flip-time", "1e6"], "at most 1000 s"),
+    ],
+)
 def test_cli_flip_bad_options_are_one_line(argv, fragment, tmp_path, capsys):
     assert main(["simulate", "flip", *argv, "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err.strip()
@@ -275,9 +284,11 @@ def test_cli_flip_bad_options_are_one_line(argv, fragment, tmp_path, capsys):
 
 # The study replaces the file's inputs and rotation, so the frame is what remains to vary:
 # both frames, and the file's rotation and inputs at a few of their values.
-FLIP_CONFIGS = [c for c in ALL_CONFIGURATIONS
-                if (c["rotation"], c["inputs"], c["inductance"]) in (("quaternion", "speed", False),
-                                                                     ("paper", "voltage", True))]
+FLIP_CONFIGS = [
+    c
+    for c in ALL_CONFIGURATIONS
+    if (c["rotation"], c["inputs"], c["inductance"]) in (("quaternion", "speed", False), ("paper", "voltage", True))
+]
 
 
 @pytest.mark.slow

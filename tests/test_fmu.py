@@ -15,8 +15,15 @@ import fmpy
 import numpy as np
 import pytest
 from fmpy.fmi1 import FMICallException
-from fmpy.fmi2 import (FMU2Model, FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                       fmi2CallbackFunctions, fmi2CallbackLoggerTYPE, fmi2Real)
+from fmpy.fmi2 import (
+    FMU2Model,
+    FMU2Slave,
+    fmi2CallbackAllocateMemoryTYPE,
+    fmi2CallbackFreeMemoryTYPE,
+    fmi2CallbackFunctions,
+    fmi2CallbackLoggerTYPE,
+    fmi2Real,
+)
 from fmpy.validation import validate_fmu
 
 from helpers import z16_of_the_paper
@@ -86,8 +93,13 @@ def test_archive_layout_and_bytes_repeat(paper_fmu, tmp_path):
     with zipfile.ZipFile(paper_fmu) as z:
         names = z.namelist()
         assert names == sorted(names)
-        assert {"modelDescription.xml", "binaries/linux64/quadrotor.so", "sources/quadrotor.c",
-                "sources/quadrotor.h", "sources/fmi2_wrapper.c"} <= set(names)
+        assert {
+            "modelDescription.xml",
+            "binaries/linux64/quadrotor.so",
+            "sources/quadrotor.c",
+            "sources/quadrotor.h",
+            "sources/fmi2_wrapper.c",
+        } <= set(names)
         for h in FMI2_HEADERS:  # FMI's own headers, as FMPy ships them
             assert z.read(f"sources/{h}") == (fmi2_header_folder() / h).read_bytes()
         assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())
@@ -104,8 +116,20 @@ def test_sources_compile_elsewhere(paper_fmu, tmp_path):
         src.extractall(build, members=names)
         kept = {i.filename: src.read(i) for i in src.infolist() if not i.filename.startswith("binaries/")}
     sources = sorted(str(p) for p in (build / "sources").glob("*.c"))
-    subprocess.run([c_compiler(), "-O2", "-fPIC", "-shared", f"-I{build / 'sources'}", *sources, "-o",
-                    str(build / "quadrotor.so"), "-lm"], check=True)
+    subprocess.run(
+        [
+            c_compiler(),
+            "-O2",
+            "-fPIC",
+            "-shared",
+            f"-I{build / 'sources'}",
+            *sources,
+            "-o",
+            str(build / "quadrotor.so"),
+            "-lm",
+        ],
+        check=True,
+    )
     copy = tmp_path / "copy.fmu"
     with zipfile.ZipFile(copy, "w") as dst:
         for name, data in kept.items():
@@ -113,8 +137,15 @@ def test_sources_compile_elsewhere(paper_fmu, tmp_path):
         dst.writestr("binaries/linux64/quadrotor.so", (build / "quadrotor.so").read_bytes())
     params = load_parameters()
     u = np.full(4, rotor_speed_for(params, 19.8))
-    res = fmpy.simulate_fmu(str(copy), fmi_type="CoSimulation", stop_time=0.5, step_size=1e-3, output_interval=1e-3,
-                            start_values={f"Omega_{i}": u[0] for i in range(1, 5)}, output=["z"])
+    res = fmpy.simulate_fmu(
+        str(copy),
+        fmi_type="CoSimulation",
+        stop_time=0.5,
+        step_size=1e-3,
+        output_interval=1e-3,
+        start_values={f"Omega_{i}": u[0] for i in range(1, 5)},
+        output=["z"],
+    )
     x0 = np.zeros(12)
     ref = compile_model(params).simulate(x0, np.tile(u, (500, 1)), 1e-3)
     # other flags may reorder or contract (FMA) the arithmetic on other targets: rounding only
@@ -185,11 +216,21 @@ def test_model_exchange_reproduces_the_19_8N_closed_form(paper_fmu):
     params = load_parameters()
     w = rotor_speed_for(params, 19.8)
     names = [f"Omega_{i}" for i in range(1, 5)]
-    signal = np.array([(0.0, *[w] * 4), (2.0, *[w] * 4), (2.0, *[0.0] * 4), (16.0, *[0.0] * 4)],
-                      dtype=[("time", float)] + [(n, float) for n in names])
-    res = fmpy.simulate_fmu(str(paper_fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=RTOL,
-                            stop_time=16.0, output_interval=0.01, input=signal, output=["z", "T"],
-                            start_values=dict.fromkeys(names, 0.0))
+    signal = np.array(
+        [(0.0, *[w] * 4), (2.0, *[w] * 4), (2.0, *[0.0] * 4), (16.0, *[0.0] * 4)],
+        dtype=[("time", float)] + [(n, float) for n in names],
+    )
+    res = fmpy.simulate_fmu(
+        str(paper_fmu),
+        fmi_type="ModelExchange",
+        solver="CVode",
+        relative_tolerance=RTOL,
+        stop_time=16.0,
+        output_interval=0.01,
+        input=signal,
+        output=["z", "T"],
+        start_values=dict.fromkeys(names, 0.0),
+    )
     assert res["time"][-1] == 16.0
     z16 = z16_of_the_paper(params)
     assert abs(res["z"][-1] - z16) <= 10 * RTOL * np.max(np.abs(res["z"]))
@@ -199,14 +240,14 @@ def test_model_exchange_reproduces_the_19_8N_closed_form(paper_fmu):
 # --- Co-Simulation: bit for bit against the generated C ------------------------------------------
 def _slave(path: Path, tmp_path: Path, callbacks=None):
     folder, md = unzip(path, tmp_path)
-    fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(folder), modelIdentifier=md.coSimulation.modelIdentifier,
-                    instanceName="q")
+    fmu = FMU2Slave(
+        guid=md.guid, unzipDirectory=str(folder), modelIdentifier=md.coSimulation.modelIdentifier, instanceName="q"
+    )
     fmu.instantiate(callbacks=callbacks)
     return fmu, md
 
 
 def _run_cs(fmu, md, u_rows: np.ndarray, h: float, x_start=None) -> np.ndarray:
-    v = vrs(md)
     n_states = sum(1 for var in md.modelVariables if var.derivative is not None)
     state_vrs = list(range(n_states))  # value references 0 .. nx - 1 are the states (codegen/fmu.py)
     input_vrs = [var.valueReference for var in md.modelVariables if var.causality == "input"]
@@ -306,9 +347,15 @@ def test_quaternion_fmu_without_a_hover_trim_starts_level(tmp_path):
 def test_co_simulation_with_simulate_fmu(paper_fmu):
     params = load_parameters()
     w = rotor_speed_for(params, 19.8)
-    res = fmpy.simulate_fmu(str(paper_fmu), fmi_type="CoSimulation", stop_time=1.0, step_size=1e-3,
-                            output_interval=1e-3, start_values={f"Omega_{i}": w for i in range(1, 5)},
-                            output=["z", "z_dot"])
+    res = fmpy.simulate_fmu(
+        str(paper_fmu),
+        fmi_type="CoSimulation",
+        stop_time=1.0,
+        step_size=1e-3,
+        output_interval=1e-3,
+        start_values={f"Omega_{i}": w for i in range(1, 5)},
+        output=["z", "z_dot"],
+    )
     want = compile_model(params).simulate(np.zeros(12), np.full((1000, 4), w), 1e-3)
     # FMPy passes h = t_(k+1) - t_k from its time grid, which differs from 1e-3 by up to an ulp of t
     # (0.0010000000000000009 at 0.999 s): equal to rounding here, bit for bit in the test above.
@@ -463,14 +510,26 @@ def test_a_parameter_set_in_the_fmu_equals_the_regenerated_model(paper_fmu, tmp_
     assert np.array_equal(got, compile_model(params).simulate(np.zeros(12), u, 1e-3))
     w = rotor_speed_for(params, 19.8)
     names = [f"Omega_{i}" for i in range(1, 5)]
-    signal = np.array([(0.0, *[w] * 4), (2.0, *[w] * 4), (2.0, *[0.0] * 4), (4.0, *[0.0] * 4)],
-                      dtype=[("time", float)] + [(n, float) for n in names])
-    res = fmpy.simulate_fmu(str(paper_fmu), fmi_type="ModelExchange", solver="CVode", relative_tolerance=RTOL,
-                            stop_time=4.0, output_interval=0.01, input=signal, output=["z"],
-                            start_values={"m": 0.7, **dict.fromkeys(names, 0.0)})
+    signal = np.array(
+        [(0.0, *[w] * 4), (2.0, *[w] * 4), (2.0, *[0.0] * 4), (4.0, *[0.0] * 4)],
+        dtype=[("time", float)] + [(n, float) for n in names],
+    )
+    res = fmpy.simulate_fmu(
+        str(paper_fmu),
+        fmi_type="ModelExchange",
+        solver="CVode",
+        relative_tolerance=RTOL,
+        stop_time=4.0,
+        output_interval=0.01,
+        input=signal,
+        output=["z"],
+        start_values={"m": 0.7, **dict.fromkeys(names, 0.0)},
+    )
     # The tolerance of the 19.8 N test above: 10 x rtol x the largest |z|.
     assert abs(res["z"][-1] - z_at(params, 4.0)) <= 10 * RTOL * np.max(np.abs(res["z"]))
     assert abs(res["z"][-1] - z_at(load_parameters(), 4.0)) > 1.0  # the 0.53 kg vehicle is elsewhere
+
+
 def test_instantiate_refuses_a_wrong_guid_and_missing_callbacks(paper_fmu, tmp_path):
     folder, md = unzip(paper_fmu, tmp_path)
     rec = Recorder()

@@ -62,7 +62,23 @@ def test_cli_forward(tmp_path, capsys):
     assert "least power" in out and (tmp_path / "forward.png").is_file()
     assert main(["simulate", "forward", "--max-speed", "0"]) == 2
     capsys.readouterr()
-    assert main(["simulate", "forward", "--params", "aero", "--max-speed", "10", "--speed-step", "5",
-                 "--out", str(tmp_path / "aero"), "--json"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "forward",
+                "--params",
+                "aero",
+                "--max-speed",
+                "10",
+                "--speed-step",
+                "5",
+                "--out",
+                str(tmp_path / "aero"),
+                "--json",
+            ]
+        )
+        == 0
+    )
     sweep = json.loads(capsys.readouterr().out)
     assert sweep["aero_source"] == "preset:aero" and 20 < sweep["pitch_deg"][-1] < 22  # 21.0 deg at 10 m/s (README)

@@ -6,7 +6,7 @@ import math
 import numpy as np
 import pytest
 
-from helpers import ALL_CONFIGURATIONS, config_id, sweep
+from helpers import ALL_CONFIGURATIONS, sweep
 from quadgen.model.errors import ParameterError
 from quadgen.model.input_modes import INPUT_MODES, SpeedMode, VoltageMode, WrenchMode
 from quadgen.model.motor import steady_speed
@@ -14,18 +14,34 @@ from quadgen.model.parameters import FRAMES, OPTION_CHOICES, ROTATIONS
 from quadgen.model.signals import Signal, SignalKind
 
 # The unit of each kind, as docs/conventions.md states it (written here by hand, not read from the code).
-UNIT_OF_KIND = {SignalKind.POSITION: "m", SignalKind.VELOCITY: "m/s", SignalKind.ANGLE: "rad",
-                SignalKind.ANGLE_RATE: "rad/s", SignalKind.ROTOR_SPEED: "rad/s", SignalKind.CURRENT: "A",
-                SignalKind.THRUST: "N", SignalKind.MOMENT: "N*m", SignalKind.VOLTAGE: "V",
-                SignalKind.COMMANDED_SPEED: "rad/s", SignalKind.BODY_RATE: "rad/s", SignalKind.ATTITUDE_QUATERNION: "1"}
+UNIT_OF_KIND = {
+    SignalKind.POSITION: "m",
+    SignalKind.VELOCITY: "m/s",
+    SignalKind.ANGLE: "rad",
+    SignalKind.ANGLE_RATE: "rad/s",
+    SignalKind.ROTOR_SPEED: "rad/s",
+    SignalKind.CURRENT: "A",
+    SignalKind.THRUST: "N",
+    SignalKind.MOMENT: "N*m",
+    SignalKind.VOLTAGE: "V",
+    SignalKind.COMMANDED_SPEED: "rad/s",
+    SignalKind.BODY_RATE: "rad/s",
+    SignalKind.ATTITUDE_QUATERNION: "1",
+}
 # docs/conventions.md "State vector": name -> (kind, axis) of the rigid body's states.
 DOCUMENTED_STATES = {
-    "x": (SignalKind.POSITION, "x"), "x_dot": (SignalKind.VELOCITY, "x"),
-    "y": (SignalKind.POSITION, "y"), "y_dot": (SignalKind.VELOCITY, "y"),
-    "z": (SignalKind.POSITION, "z"), "z_dot": (SignalKind.VELOCITY, "z"),
-    "phi": (SignalKind.ANGLE, "x"), "phi_dot": (SignalKind.ANGLE_RATE, "x"),
-    "theta": (SignalKind.ANGLE, "y"), "theta_dot": (SignalKind.ANGLE_RATE, "y"),
-    "psi": (SignalKind.ANGLE, "z"), "psi_dot": (SignalKind.ANGLE_RATE, "z"),
+    "x": (SignalKind.POSITION, "x"),
+    "x_dot": (SignalKind.VELOCITY, "x"),
+    "y": (SignalKind.POSITION, "y"),
+    "y_dot": (SignalKind.VELOCITY, "y"),
+    "z": (SignalKind.POSITION, "z"),
+    "z_dot": (SignalKind.VELOCITY, "z"),
+    "phi": (SignalKind.ANGLE, "x"),
+    "phi_dot": (SignalKind.ANGLE_RATE, "x"),
+    "theta": (SignalKind.ANGLE, "y"),
+    "theta_dot": (SignalKind.ANGLE_RATE, "y"),
+    "psi": (SignalKind.ANGLE, "z"),
+    "psi_dot": (SignalKind.ANGLE_RATE, "z"),
 }
 # docs/conventions.md "Quaternion attitude": the rigid body's states of the quaternion form.
 DOCUMENTED_QUATERNION_STATES = {
@@ -40,13 +56,17 @@ def test_every_signal_has_kind_unit_axis_and_rotor(model_factory, config):
     model = model_factory(**config)
     for s in (*model.states, *model.inputs):
         assert s.unit == UNIT_OF_KIND[s.kind], s
-        has_rotor = s.kind in (SignalKind.ROTOR_SPEED, SignalKind.CURRENT, SignalKind.VOLTAGE,
-                               SignalKind.COMMANDED_SPEED)
+        has_rotor = s.kind in (
+            SignalKind.ROTOR_SPEED,
+            SignalKind.CURRENT,
+            SignalKind.VOLTAGE,
+            SignalKind.COMMANDED_SPEED,
+        )
         assert (s.rotor is not None) == has_rotor and (s.axis is None) == has_rotor, s
         if has_rotor:
             assert s.name.endswith(f"_{s.rotor}")
     documented = DOCUMENTED_QUATERNION_STATES if config["rotation"] == "quaternion" else DOCUMENTED_STATES
-    assert model.state_names[:len(documented)] == tuple(documented)
+    assert model.state_names[: len(documented)] == tuple(documented)
     for name, (kind, axis) in documented.items():
         assert model.state_index_of(kind, axis=axis) == model.state_index(name)
     # The mode's states follow the rigid body's and are the ones it declares.
@@ -59,7 +79,11 @@ def test_lookups_by_kind_find_exactly_one_or_say_why(model_factory):
     assert model.state_names[model.state_index_of(SignalKind.CURRENT, rotor=3)] == "i_3"
     assert model.input_names[model.input_index_of(SignalKind.VOLTAGE, rotor=2)] == "V_2"
     assert [model.state_names[i] for i in model.state_indices(SignalKind.ROTOR_SPEED)] == [
-        "Omega_1", "Omega_2", "Omega_3", "Omega_4"]
+        "Omega_1",
+        "Omega_2",
+        "Omega_3",
+        "Omega_4",
+    ]
     assert [s.name for s in model.states_of_kind(SignalKind.ANGLE)] == ["phi", "theta", "psi"]
     with pytest.raises(KeyError, match="not exactly one state of kind position .found: x, y, z"):
         model.state_index_of(SignalKind.POSITION)

@@ -107,13 +107,18 @@ def test_to_control_names_units_and_timebases(voltage_lin):
 def test_to_control_errors(voltage_lin, functions_factory, monkeypatch):
     fns = functions_factory(rotation="paper", inputs="speed", frame="plus")
     continuous = linearize(fns, solve_hover(fns))
-    with pytest.raises(QuadgenError, match=r"^to_control\(discrete=True\): this model has no Ad, Bd; linearise with dt"):
+    with pytest.raises(
+        QuadgenError, match=r"^to_control\(discrete=True\): this model has no Ad, Bd; linearise with dt"
+    ):
         continuous.to_control(discrete=True)
     with pytest.raises(QuadgenError, match=r"^to_control\(dt=-0.1\): must be a finite number > 0 \[s\]$"):
         continuous.to_control(dt=-0.1)
     monkeypatch.setitem(sys.modules, "control", None)  # import control now raises ImportError
-    with pytest.raises(QuadgenError, match=r"^to_control: needs python-control, from the control extra: "
-                                           r"pip install 'quadgen\[control\]'$"):
+    with pytest.raises(
+        QuadgenError,
+        match=r"^to_control: needs python-control, from the control extra: "
+        r"pip install 'quadgen\[control\]'$",
+    ):
         voltage_lin[1].to_control()
 
 
@@ -178,15 +183,16 @@ def test_how_to_casadi_example_runs(tmp_path, monkeypatch, paper_params):
     blocks = re.findall(r"```python\n(.*?)```", casadi_section, re.S)
     assert blocks
     for block in blocks:
-        exec(compile(block, str(HOW_TO), "exec"), namespace)  # noqa: S102 - the project's own docs
+        exec(compile(block, str(HOW_TO), "exec"), namespace)
     heavier = build_functions(build_model(paper_params.replace(m=0.7)))
     want = np.array(heavier.step(namespace["x"], namespace["u"], namespace["dt"])).ravel()
     got = np.array(namespace["x_next"]).ravel()
     # One RK4 step of the same equations in two graphs: a few hundred operations, each within
     # eps of the state's scale (|x| + dt |xdot|, here |x| + 1).
     assert np.max(np.abs(got - want)) <= heavier.step.n_instructions() * EPS * (np.max(np.abs(want)) + 1)
-    nominal = np.array(build_functions(build_model(paper_params)).step(namespace["x"], namespace["u"],
-                                                                        namespace["dt"])).ravel()
+    nominal = np.array(
+        build_functions(build_model(paper_params)).step(namespace["x"], namespace["u"], namespace["dt"])
+    ).ravel()
     z_dot = heavier.model.state_index("z_dot")
     assert abs(got[z_dot] - nominal[z_dot]) > 0.01  # the mass reached the step: 0.048 against 0.095 m/s
     assert f"{got[z_dot]:.4f} m/s" in _how_to_page()  # the value the example's comment states

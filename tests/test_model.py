@@ -7,7 +7,7 @@ import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
 
-from helpers import ALL_CONFIGURATIONS, config_id, first_fast, sweep
+from helpers import ALL_CONFIGURATIONS, first_fast, sweep
 from quadgen.model.signals import SignalKind
 
 RNG_SEED = 20261213
@@ -44,8 +44,26 @@ def _hover_point(model):
 def test_paper_form_equals_hand_derivation(model_factory):
     """Speed inputs, '+' frame, paper form, derived by hand under the conventions of docs/conventions.md."""
     m = model_factory(rotation="paper", inputs="speed", frame="plus")
-    S = {n: m.symbol(n) for n in ("phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot",
-                                  "m", "g", "Ix", "Iy", "Iz", "l", "b", "d", "J_rot")}
+    S = {
+        n: m.symbol(n)
+        for n in (
+            "phi",
+            "theta",
+            "psi",
+            "phi_dot",
+            "theta_dot",
+            "psi_dot",
+            "m",
+            "g",
+            "Ix",
+            "Iy",
+            "Iz",
+            "l",
+            "b",
+            "d",
+            "J_rot",
+        )
+    }
     O = [m.symbol(f"Omega_{i}") for i in range(1, 5)]
     c, s = sp.cos, sp.sin
     ph, th, ps = S["phi"], S["theta"], S["psi"]
@@ -126,7 +144,9 @@ def test_wrench_mode_equals_speed_mode_through_the_mixer(model_factory):
     for _ in range(5):
         x = rng.uniform(-0.6, 0.6, 12)
         omegas = rng.uniform(200, 400, 4)
-        u_wrench = np.array(speed.stage_exprs[:4, 0].xreplace(dict(zip(speed.u, omegas))).xreplace(speed.parameter_values), dtype=float).ravel()
+        u_wrench = np.array(
+            speed.stage_exprs[:4, 0].xreplace(dict(zip(speed.u, omegas))).xreplace(speed.parameter_values), dtype=float
+        ).ravel()
         f_speed = [_num(speed, e, {**dict(zip(speed.x, x)), **dict(zip(speed.u, omegas))}) for e in speed.f]
         f_wrench = [_num(wrench, e, {**dict(zip(wrench.x, x)), **dict(zip(wrench.u, u_wrench))}) for e in wrench.f]
         np.testing.assert_allclose(f_wrench, f_speed, rtol=1e-10, atol=1e-10)
@@ -146,8 +166,15 @@ def test_exact_and_paper_forms_agree_at_hover_and_differ_away(model_factory, inp
     x, u = _hover_point(paper)
     np.testing.assert_allclose(_jacobian_at(exact, {**x, **u}), _jacobian_at(paper, {**x, **u}), rtol=0, atol=1e-12)
     away = dict(x)
-    away.update({paper.symbol("phi"): 0.3, paper.symbol("theta"): -0.2,
-                 paper.symbol("phi_dot"): 0.5, paper.symbol("theta_dot"): 0.4, paper.symbol("psi_dot"): -0.7})
+    away.update(
+        {
+            paper.symbol("phi"): 0.3,
+            paper.symbol("theta"): -0.2,
+            paper.symbol("phi_dot"): 0.5,
+            paper.symbol("theta_dot"): 0.4,
+            paper.symbol("psi_dot"): -0.7,
+        }
+    )
     f_paper = np.array([_num(paper, e, {**away, **u}) for e in paper.f])
     f_exact = np.array([_num(exact, e, {**away, **u}) for e in exact.f])
     assert np.max(np.abs(f_paper - f_exact)) > 1e-2
@@ -215,7 +242,9 @@ def test_voltage_mode_yaw_moment_includes_the_spin_up_reaction(model_factory, ro
     O = [m.symbol(f"Omega_{i}") for i in range(1, 5)]
     V = [m.symbol(f"V_{i}") for i in range(1, 5)]
     rates = [(S["Kt"] * (v - S["Ke"] * w) / S["R"] - S["d"] * w**2) / S["J_rot"] for v, w in zip(V, O)]
-    want = (-sum(s * S["d"] * w**2 for s, w in zip(SPIN, O)) - S["J_rot"] * sum(s * a for s, a in zip(SPIN, rates))) / S["Iz"]
+    want = (
+        -sum(s * S["d"] * w**2 for s, w in zip(SPIN, O)) - S["J_rot"] * sum(s * a for s, a in zip(SPIN, rates))
+    ) / S["Iz"]
     level = {m.symbol(n): 0 for n in ("phi", "theta", "phi_dot", "theta_dot")}
     got = m.f[m.state_index("psi_dot")].xreplace(level)
     assert sp.simplify(got - want) == 0

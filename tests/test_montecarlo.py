@@ -19,8 +19,21 @@ from quadgen.sims.cli import main
 from quadgen.sims.study_configs import KeyValues, MonteCarloConfig
 
 # Numbers a run's outcome is made of; executor, worker count and wall time are not among them.
-OUTCOME = ("index", "values", "initial", "redraws", "recovered", "settling", "score", "diverged_at", "final_error",
-           "altitude_hist", "tilt_hist", "nominal_altitude", "nominal_tilt")
+OUTCOME = (
+    "index",
+    "values",
+    "initial",
+    "redraws",
+    "recovered",
+    "settling",
+    "score",
+    "diverged_at",
+    "final_error",
+    "altitude_hist",
+    "tilt_hist",
+    "nominal_altitude",
+    "nominal_tilt",
+)
 
 
 def assert_same_outcome(a: mc.MonteCarloResult, b: mc.MonteCarloResult):
@@ -55,11 +68,27 @@ def test_rollout_is_the_generated_step_of_the_perturbed_vehicle(paper_params):
     x0[:6] += [0.3, 0.0, -0.2, 0.0, 0.4, 0.0]  # x, x_dot, y, y_dot, z, z_dot
     x0[6] += math.radians(12)
     steps, dt = 80, 0.01
-    states, first = mc.rollout_feedback(design.functions, np.array([x0, x0]), np.array([nominal, perturbed]), design.K,
-                                        design.x_ref, design.u_ref, design.u_min, design.u_max, dt, 1, steps, threads=2)
+    states, first = mc.rollout_feedback(
+        design.functions,
+        np.array([x0, x0]),
+        np.array([nominal, perturbed]),
+        design.K,
+        design.x_ref,
+        design.u_ref,
+        design.u_min,
+        design.u_max,
+        dt,
+        1,
+        steps,
+        threads=2,
+    )
     assert states.shape == (2, steps + 1, design.functions.model.nx) and list(first) == [-1, -1]
     for row, changes in ((0, {}), (1, {"m": paper_params["m"] * 1.15, "Ix": paper_params["Ix"] * 0.8})):
-        fns = design.functions if not changes else build_functions(build_model(design.functions.model.params.replace(**changes)))
+        fns = (
+            design.functions
+            if not changes
+            else build_functions(build_model(design.functions.model.params.replace(**changes)))
+        )
         x = x0.copy()
         for k in range(steps):
             u = np.clip(design.u_ref - design.K @ (x - design.x_ref), design.u_min, design.u_max)
@@ -119,8 +148,9 @@ def test_mass_spread_lowers_recovery_as_derived(paper_params, rotation):
     quaternion form the law acts on the error state (delta_z in place of psi) and the closed
     form is the same, since at rest level the law is linear in that state."""
     params = paper_params.replace(rotation=rotation)
-    config = MonteCarloConfig(params, samples=48, duration=6.0, executor="local",
-                              spread=KeyValues((("m", 0.3),)), initial=KeyValues())
+    config = MonteCarloConfig(
+        params, samples=48, duration=6.0, executor="local", spread=KeyValues((("m", 0.3),)), initial=KeyValues()
+    )
     result = mc.run(config)
     design = mc.nominal_design(params, config.control_period)
     j = result.plan.parameter_names.index("m")
@@ -139,8 +169,9 @@ def test_a_vehicle_too_heavy_to_hover_never_recovers(paper_params):
     V_nom (about 3 m0 g) cannot hover; such a vehicle sinks and does not recover."""
     from quadgen.codegen.trim import solve_hover
 
-    config = MonteCarloConfig(paper_params, samples=32, duration=3.0, executor="local",
-                              spread=KeyValues((("m", 3.0),)), initial=KeyValues())
+    config = MonteCarloConfig(
+        paper_params, samples=32, duration=3.0, executor="local", spread=KeyValues((("m", 3.0),)), initial=KeyValues()
+    )
     result = mc.run(config)
     j = result.plan.parameter_names.index("m")
     max_thrust = solve_hover(mc.nominal_design(paper_params, 0.01).functions).max_thrust
@@ -152,18 +183,21 @@ def test_a_vehicle_too_heavy_to_hover_never_recovers(paper_params):
     assert np.all(result.final_error[heavy] >= 0.99 * sink)
 
 
-@pytest.mark.parametrize("argv,words", [
-    (["--spread", "q=0.1"], "'q' is not a parameter"),
-    (["--spread", "m=abc"], "is not a number"),
-    (["--spread", "m=-0.1"], "must be >= 0"),
-    (["--spread", "m0.1"], "is not KEY=VALUE"),
-    (["--spread", "Iz=1e6"], "no physical vehicle"),
-    (["--initial", "tilt=95"], "below 90 deg"),
-    (["--initial", "spin=1"], "unknown key 'spin'"),
-    (["--distribution", "cauchy"], "invalid choice"),
-    (["--samples", "0"], "must be >= 1"),
-    (["--executor", "local", "--scheduler", "tcp://127.0.0.1:1"], "cannot be combined"),
-])
+@pytest.mark.parametrize(
+    "argv,words",
+    [
+        (["--spread", "q=0.1"], "'q' is not a parameter"),
+        (["--spread", "m=abc"], "is not a number"),
+        (["--spread", "m=-0.1"], "must be >= 0"),
+        (["--spread", "m0.1"], "is not KEY=VALUE"),
+        (["--spread", "Iz=1e6"], "no physical vehicle"),
+        (["--initial", "tilt=95"], "below 90 deg"),
+        (["--initial", "spin=1"], "unknown key 'spin'"),
+        (["--distribution", "cauchy"], "invalid choice"),
+        (["--samples", "0"], "must be >= 1"),
+        (["--executor", "local", "--scheduler", "tcp://127.0.0.1:1"], "cannot be combined"),
+    ],
+)
 def test_invalid_options_are_one_line_exit_2(argv, words, tmp_path, capsys):
     assert main(["simulate", "montecarlo", "--out", str(tmp_path), *argv]) == 2
     err = capsys.readouterr().err.strip().splitlines()
@@ -171,8 +205,9 @@ def test_invalid_options_are_one_line_exit_2(argv, words, tmp_path, capsys):
 
 
 def test_cli_json_and_figure(tmp_path, capsys):
-    assert main(["simulate", "montecarlo", "--samples", "12", "--mc-duration", "3", "--out", str(tmp_path),
-                 "--json"]) == 0
+    assert (
+        main(["simulate", "montecarlo", "--samples", "12", "--mc-duration", "3", "--out", str(tmp_path), "--json"]) == 0
+    )
     data = json.loads(capsys.readouterr().out)
     assert data["samples"] == 12 and data["executor"] == "local"  # below DASK_THRESHOLD
     assert set(data["settling_s"]) == {"p50", "p90", "p99"} and len(data["worst"]) == 5
@@ -203,12 +238,22 @@ def cluster(tmp_path):
     dask = str(Path(sys.executable).parent / "dask")
     address = f"tcp://127.0.0.1:{_free_port()}"
     logs = [open(tmp_path / f"{n}.log", "w") for n in ("scheduler", "worker-0", "worker-1")]
-    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1],
-                               "--no-dashboard"], stdout=logs[0], stderr=subprocess.STDOUT)]
+    procs = [
+        subprocess.Popen(
+            [dask, "scheduler", "--host", "127.0.0.1", "--port", address.rsplit(":", 1)[1], "--no-dashboard"],
+            stdout=logs[0],
+            stderr=subprocess.STDOUT,
+        )
+    ]
     try:
         for log in logs[1:]:
-            procs.append(subprocess.Popen([dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1",
-                                           "--no-nanny", "--no-dashboard"], stdout=log, stderr=subprocess.STDOUT))
+            procs.append(
+                subprocess.Popen(
+                    [dask, "worker", address, "--host", "127.0.0.1", "--nthreads", "1", "--no-nanny", "--no-dashboard"],
+                    stdout=log,
+                    stderr=subprocess.STDOUT,
+                )
+            )
         with Client(address, timeout="30s") as client:
             client.wait_for_workers(2, timeout=60)
         yield address, procs
@@ -230,13 +275,32 @@ def cluster(tmp_path):
 def test_external_cluster_through_scheduler_option(small, cluster, tmp_path, capsys):
     config, reference = small
     address, _ = cluster
-    assert main(["simulate", "montecarlo", "--scheduler", address, "--samples", "24", "--mc-duration", "4",
-                 "--chunk", "6", "--out", str(tmp_path), "--json"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "montecarlo",
+                "--scheduler",
+                address,
+                "--samples",
+                "24",
+                "--mc-duration",
+                "4",
+                "--chunk",
+                "6",
+                "--out",
+                str(tmp_path),
+                "--json",
+            ]
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out)
     assert data["executor"] == f"dask {address}" and data["workers"] == 2 and data["chunks"] == 4
     skip = {"executor", "workers", "chunks", "samples_per_second"}
-    assert {k: v for k, v in data.items() if k not in skip | {"figures"}} == \
-        json.loads(json.dumps({k: v for k, v in reference.as_dict().items() if k not in skip}))
+    assert {k: v for k, v in data.items() if k not in skip | {"figures"}} == json.loads(
+        json.dumps({k: v for k, v in reference.as_dict().items() if k not in skip})
+    )
 
 
 @pytest.mark.slow
@@ -249,8 +313,9 @@ def test_a_worker_killed_mid_study_does_not_change_the_result(paper_params, smal
         if done == 1:
             os.kill(victim.pid, signal.SIGKILL)  # a process this test started
 
-    result = mc.run(MonteCarloConfig(paper_params, samples=24, duration=4.0, scheduler=address, chunk=2),
-                    on_chunk=kill_after_first)
+    result = mc.run(
+        MonteCarloConfig(paper_params, samples=24, duration=4.0, scheduler=address, chunk=2), on_chunk=kill_after_first
+    )
     assert victim.wait(timeout=10) == -signal.SIGKILL
     assert result.chunks == 12
     assert_same_outcome(reference, result)

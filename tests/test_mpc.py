@@ -6,11 +6,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import assert_png
 from quadgen.sims import mpc
 from quadgen.sims.cli import main
 from quadgen.sims.study_configs import MpcConfig
-
-from helpers import assert_png
 
 
 @pytest.fixture(scope="module")
@@ -34,8 +33,9 @@ def test_mpc_keeps_the_bounds_and_uses_them(result):
     """IPOPT relaxes each bound by bound_relax_factor * max(1, |bound|) (4.9e-6 rad/s at the
     upper limit; measured: 4.9e-6, the relaxed bound itself, clipped): no first control may leave the limits by more.  The applied inputs are clipped,
     so they lie within the limits exactly.  The move is sized so that the limits are active."""
-    tol = mpc.IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, np.abs(result.u_max)) \
-        + 4 * np.finfo(float).eps * np.abs(result.u_max)  # the rounding of the relaxed bound
+    tol = mpc.IPOPT_OPTIONS["bound_relax_factor"] * np.maximum(1.0, np.abs(result.u_max)) + 4 * np.finfo(
+        float
+    ).eps * np.abs(result.u_max)  # the rounding of the relaxed bound
     assert np.all(result.mpc_u <= result.u_max + tol) and np.all(result.mpc_u >= result.u_min - tol)
     assert np.all(result.mpc.u <= result.u_max) and np.all(result.mpc.u >= result.u_min)
     assert result.active_periods() >= 1
@@ -62,8 +62,28 @@ def test_warm_start_shift_moves_every_block_one_interval():
 
 @pytest.mark.slow
 def test_simulate_mpc_cli_json_and_figure(tmp_path, capsys):
-    assert main(["simulate", "mpc", "--json", "--out", str(tmp_path), "--duration", "2", "--horizon", "5",
-                 "--dx", "1", "--dy", "0", "--dz", "0.5"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "mpc",
+                "--json",
+                "--out",
+                str(tmp_path),
+                "--duration",
+                "2",
+                "--horizon",
+                "5",
+                "--dx",
+                "1",
+                "--dy",
+                "0",
+                "--dz",
+                "0.5",
+            ]
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out)
     assert data["target_offset"] == [1.0, 0.0, 0.5] and data["horizon"] == 5 and data["solves"] == 40
     assert data["max_bound_violation"] <= max(data["bound_tolerance"])

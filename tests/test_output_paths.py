@@ -204,12 +204,16 @@ def _cases(kind: str, suffixes: tuple[str, ...]):
     return cases
 
 
-TABLE = [(argv, out, name, make, fragment) for argv, out in OUTPUT_OPTIONS
-         for name, make, fragment in _cases(out.kind, out.suffixes)]
+TABLE = [
+    (argv, out, name, make, fragment)
+    for argv, out in OUTPUT_OPTIONS
+    for name, make, fragment in _cases(out.kind, out.suffixes)
+]
 
 
-@pytest.mark.parametrize("argv,out,case,make,fragment", TABLE,
-                         ids=[f"{' '.join(a)} {o.flag}: {c}" for a, o, c, _, _ in TABLE])
+@pytest.mark.parametrize(
+    "argv,out,case,make,fragment", TABLE, ids=[f"{' '.join(a)} {o.flag}: {c}" for a, o, c, _, _ in TABLE]
+)
 def test_bad_output_path_is_one_line_and_writes_nothing(argv, out, case, make, fragment, tmp_path, capsys, no_work):
     (tmp_path / "afile").write_text("mine")
     (tmp_path / f"adir{out.suffixes[0] if out.suffixes else ''}").mkdir()

@@ -83,30 +83,55 @@ BAD_INPUTS = {
     "negative propeller inertia": (_replace("J = 0.0", "J = -1e-6"), ["propeller.J", ">= 0"]),
     "wrong dimension": (_replace('L = "0.254 mH"', 'L = "0.254 m"'), ["motor.L", "0.254 m", "dimension"]),
     "triangle inequality": (_replace("Iz = 8.9e-3", "Iz = 2e-2"), ["body.Iz", "0.02", "triangle"]),
-    "option outside list": (_replace('rotation = "paper"', 'rotation = "euler"'), ["model.rotation", "'euler'", '"exact"']),
+    "option outside list": (
+        _replace('rotation = "paper"', 'rotation = "euler"'),
+        ["model.rotation", "'euler'", '"exact"'],
+    ),
     "bool option": (_replace("inductance = false", 'inductance = "no"'), ["model.inductance", "'no'", "false"]),
-    "prefix not identifier": (_replace('prefix = "quadrotor"', 'prefix = "quad-rotor"'), ["codegen.prefix", "'quad-rotor'", "C identifier"]),
-    "prefix keyword": (_replace('prefix = "quadrotor"', 'prefix = "static"'), ["codegen.prefix", "'static'", "keyword"]),
+    "prefix not identifier": (
+        _replace('prefix = "quadrotor"', 'prefix = "quad-rotor"'),
+        ["codegen.prefix", "'quad-rotor'", "C identifier"],
+    ),
+    "prefix keyword": (
+        _replace('prefix = "quadrotor"', 'prefix = "static"'),
+        ["codegen.prefix", "'static'", "keyword"],
+    ),
     "substeps zero": (_replace("substeps = 1", "substeps = 0"), ["codegen.substeps", "0", ">= 1"]),
     "invalid toml": ("[body\nm = 1", ["not valid TOML"]),
-    "inductance without voltage inputs": (_replace("inductance = false", "inductance = true"),
-                                          ["model.inductance", "True", 'model.inputs is "speed"', 'inputs = "voltage"']),
-    "zero inductance where modelled": (_replace('L = "0.254 mH"', "L = 0")
-                                       .replace('inputs = "speed"', 'inputs = "voltage"').replace("inductance = false", "inductance = true"),
-                                       ["motor.L", "0.0", "> 0", "inductance = false"]),
+    "inductance without voltage inputs": (
+        _replace("inductance = false", "inductance = true"),
+        ["model.inductance", "True", 'model.inputs is "speed"', 'inputs = "voltage"'],
+    ),
+    "zero inductance where modelled": (
+        _replace('L = "0.254 mH"', "L = 0")
+        .replace('inputs = "speed"', 'inputs = "voltage"')
+        .replace("inductance = false", "inductance = true"),
+        ["motor.L", "0.0", "> 0", "inductance = false"],
+    ),
     "negative inductance": (_replace('L = "0.254 mH"', 'L = "-0.254 mH"'), ["motor.L", "'-0.254 mH'", ">= 0"]),
-    "zero rotating inertia with voltage inputs": (_replace('Jr = "2.82 g*cm^2"', "Jr = 0").replace('inputs = "speed"', 'inputs = "voltage"'),
-                                                  ["motor.Jr", "0.0", "J_rot", "propeller.J", "> 0", "rotor speeds are states",
-                                                   "rotating inertia"]),
+    "zero rotating inertia with voltage inputs": (
+        _replace('Jr = "2.82 g*cm^2"', "Jr = 0").replace('inputs = "speed"', 'inputs = "voltage"'),
+        ["motor.Jr", "0.0", "J_rot", "propeller.J", "> 0", "rotor speeds are states", "rotating inertia"],
+    ),
     "negative rotor inertia": (_replace('Jr = "2.82 g*cm^2"', "Jr = -1e-7"), ["motor.Jr", "-1e-07", ">= 0"]),
-    "mass as a string without unit": (_replace("m = 0.53", 'm = "0.53"'),
-                                      ["body.m", "'0.53'", "no unit was given", "write 0.53", '"0.53 kg"']),
+    "mass as a string without unit": (
+        _replace("m = 0.53", 'm = "0.53"'),
+        ["body.m", "'0.53'", "no unit was given", "write 0.53", '"0.53 kg"'],
+    ),
     "inertia as a string without unit": (_replace("Ix = 5e-3", 'Ix = "5e-3"'), ["body.Ix", "no unit", '"5e-3 kg*m^2"']),
-    "dimensionless unit for a mass": (_replace("m = 0.53", 'm = "0.53 dimensionless"'),
-                                      ["body.m", "dimensionless cannot be converted to [kg]"]),
-    "unit on a pure number": (_replace("CT = 0.121", 'CT = "0.121 m"'), ["propeller.CT", "meter cannot be converted", "[dimensionless]"]),
+    "dimensionless unit for a mass": (
+        _replace("m = 0.53", 'm = "0.53 dimensionless"'),
+        ["body.m", "dimensionless cannot be converted to [kg]"],
+    ),
+    "unit on a pure number": (
+        _replace("CT = 0.121", 'CT = "0.121 m"'),
+        ["propeller.CT", "meter cannot be converted", "[dimensionless]"],
+    ),
     "empty string": (_replace("m = 0.53", 'm = ""'), ["body.m", "''"]),
-    "section not a table": ("codegen = 1\n" + PRESET[:PRESET.index("[codegen]")], ["codegen = 1", "must be a table ([codegen])"]),
+    "section not a table": (
+        "codegen = 1\n" + PRESET[: PRESET.index("[codegen]")],
+        ["codegen = 1", "must be a table ([codegen])"],
+    ),
 }
 
 
@@ -130,10 +155,13 @@ def test_bad_option_is_one_line(capsys):
     assert err.count("\n") == 0 and "--frobnicate" in err
 
 
-@pytest.mark.parametrize("old,new,pattern", [
-    ('Kt = "0.0072 N*m/A"', 'Kt = "0.0080 N*m/A"', r"Ke.*Kt.*differ"),
-    ('no_load_speed = "15900 rpm"', 'no_load_speed = "9000 rpm"', r"no_load_speed .* far from V_nom/Ke"),
-])
+@pytest.mark.parametrize(
+    "old,new,pattern",
+    [
+        ('Kt = "0.0072 N*m/A"', 'Kt = "0.0080 N*m/A"', r"Ke.*Kt.*differ"),
+        ('no_load_speed = "15900 rpm"', 'no_load_speed = "9000 rpm"', r"no_load_speed .* far from V_nom/Ke"),
+    ],
+)
 def test_inconsistent_motor_data_warns_without_failing(tmp_path, old, new, pattern):
     path = tmp_path / "p.toml"
     path.write_text(_replace(old, new))
@@ -181,7 +209,7 @@ def test_model_and_codegen_tables_may_be_omitted(tmp_path):
     import tomllib
 
     preset = tomllib.loads(PRESET)
-    without = PRESET[:PRESET.index("[model]")] + PRESET[PRESET.index("[body]"):PRESET.index("[codegen]")]
+    without = PRESET[: PRESET.index("[model]")] + PRESET[PRESET.index("[body]") : PRESET.index("[codegen]")]
     p = load_parameters(_write(tmp_path, without))
     for key, value in preset["model"].items():
         assert getattr(p.options, key) == value, key
@@ -200,7 +228,9 @@ def test_plain_number_string_is_accepted_for_dimensionless_values(tmp_path):
 
 @pytest.mark.parametrize("inputs", ["speed", "voltage"])
 def test_zero_inductance_is_accepted_where_it_is_not_modelled(tmp_path, inputs):
-    p = load_parameters(_write(tmp_path, _replace('L = "0.254 mH"', "L = 0").replace('inputs = "speed"', f'inputs = "{inputs}"')))
+    p = load_parameters(
+        _write(tmp_path, _replace('L = "0.254 mH"', "L = 0").replace('inputs = "speed"', f'inputs = "{inputs}"'))
+    )
     assert p["L"] == 0.0 and not p.options.inductance
     assert {q.name: q.value for q in p.derived()}["tau_e"] == 0.0
 
@@ -251,8 +281,10 @@ REPLACE_CASES = {
     "nan mass": (dict(m=float("nan")), ("m = 0.53", "m = nan")),
     "mass without unit": (dict(m="0.53"), ("m = 0.53", 'm = "0.53"')),
     "inductance in speed mode": (dict(inductance=True), ("inductance = false", "inductance = true")),
-    "zero rotor inertia in voltage mode": (dict(inputs="voltage", Jr=0.0),
-                                           ('Jr = "2.82 g*cm^2"', 'Jr = 0.0\n[model]\ninputs = "voltage"')),
+    "zero rotor inertia in voltage mode": (
+        dict(inputs="voltage", Jr=0.0),
+        ('Jr = "2.82 g*cm^2"', 'Jr = 0.0\n[model]\ninputs = "voltage"'),
+    ),
 }
 
 
@@ -310,8 +342,10 @@ def test_changed_set_is_named_in_show_header_and_model_json(paper_params, tmp_pa
     # 2 kg hovers at 14.7 V per motor, so the supply is doubled as well.
     heavy = paper_params.replace(m=2.0, V_nom=24.0)
     table = parameter_table(heavy)
-    assert table.splitlines()[0] == (f"Parameters (preset:paper with m = 2.0, V_nom = 24.0; sha256 {paper_params.sha256[:12]} "
-                                     "is of preset:paper, before the changes)")
+    assert table.splitlines()[0] == (
+        f"Parameters (preset:paper with m = 2.0, V_nom = 24.0; sha256 {paper_params.sha256[:12]} "
+        "is of preset:paper, before the changes)"
+    )
     mass_row = next(r for r in table.splitlines() if r.strip().startswith("body.m "))
     assert "replace()" in mass_row and "Table I" not in mass_row
     result = build(heavy, tmp_path / "gen", verify=False)
@@ -350,15 +384,22 @@ WIND_BAD_INPUTS = {
     "four entries": ("wind = [3, 0, 0, 0]", ["aero.wind", "[3, 0, 0, 0]", "array of three"]),
     "not an array": ('wind = "3 m/s"', ["aero.wind", "'3 m/s'", "array of three"]),
     "a table": ("wind = { x = 3 }", ["aero.wind", "{'x': 3}", "array of three"]),
-    "not a number": ('wind = [3, "fast", 0]', ["aero.wind", "[3, 'fast', 0]", "its y component 'fast'",
-                                               "not a number with a unit (expected [m/s])"]),
+    "not a number": (
+        'wind = [3, "fast", 0]',
+        ["aero.wind", "[3, 'fast', 0]", "its y component 'fast'", "not a number with a unit (expected [m/s])"],
+    ),
     "a boolean": ("wind = [true, 0, 0]", ["aero.wind", "its x component True", "must be a number"]),
     "nested": ("wind = [[3], 0, 0]", ["aero.wind", "its x component [3]", "must be a number"]),
     "nan": ("wind = [0, 0, nan]", ["aero.wind", "its z component nan", "finite"]),
-    "wrong dimension": ('wind = ["3 m", 0, 0]', ["aero.wind", "its x component '3 m'", "meter cannot be converted to [m/s]"]),
+    "wrong dimension": (
+        'wind = ["3 m", 0, 0]',
+        ["aero.wind", "its x component '3 m'", "meter cannot be converted to [m/s]"],
+    ),
     "string without unit": ('wind = ["3", 0, 0]', ["aero.wind", "its x component '3'", "no unit was given", '"3 m/s"']),
-    "both forms": ("wind = [3, 0, 0]\nw_y = 1.0", ["aero.wind", "[3, 0, 0]", "given together with aero.w_y",
-                                                   "wind = [wx, wy, wz] or as the keys w_x, w_y, w_z"]),
+    "both forms": (
+        "wind = [3, 0, 0]\nw_y = 1.0",
+        ["aero.wind", "[3, 0, 0]", "given together with aero.w_y", "wind = [wx, wy, wz] or as the keys w_x, w_y, w_z"],
+    ),
     "misspelt": ("winds = [3, 0, 0]", ["aero.winds", "unknown key", "did you mean 'aero.wind'?"]),
 }
 
@@ -375,7 +416,7 @@ def test_bad_wind_is_one_line_exit_2(tmp_path, capsys, case):
 def test_wind_in_the_paper_form_is_named_as_the_file_gives_it(tmp_path, capsys):
     paper_with_wind = PRESET + '\n[aero]\nwind = ["2 m/s", 0, 0]\n'
     line = _run_bad(tmp_path, capsys, paper_with_wind)
-    assert "aero.wind = ['2 m/s', 0, 0]: needs rotation = \"exact\" or \"quaternion\"" in line
+    assert 'aero.wind = [\'2 m/s\', 0, 0]: needs rotation = "exact" or "quaternion"' in line
     line = _run_bad(tmp_path, capsys, PRESET + "\n[aero]\nw_y = 2.0\n")
     assert "aero.w_y = 2.0: needs rotation" in line
 
@@ -391,8 +432,11 @@ def test_replace_takes_the_wind_as_array_or_components(tmp_path, capsys):
         aero.replace(winds=[1, 0, 0])
     # the same message as the file gives
     good = load_parameters(_write(tmp_path, AERO_PRESET, "bad.toml"))  # the path _run_bad writes
-    for changes, line in ((dict(wind=[3, "fast", 0]), 'wind = [3, "fast", 0]'), (dict(wind=[3, 0]), "wind = [3, 0]"),
-                          (dict(wind=[3, 0, 0], w_y=1.0), "wind = [3, 0, 0]\nw_y = 1.0")):
+    for changes, line in (
+        (dict(wind=[3, "fast", 0]), 'wind = [3, "fast", 0]'),
+        (dict(wind=[3, 0]), "wind = [3, 0]"),
+        (dict(wind=[3, 0, 0], w_y=1.0), "wind = [3, 0, 0]\nw_y = 1.0"),
+    ):
         with pytest.raises(ParameterError) as caught:
             good.replace(**changes)
         assert _run_bad(tmp_path, capsys, _aero_with(line)) == f"quadgen: error: {caught.value}"

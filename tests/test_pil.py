@@ -39,8 +39,10 @@ from quadgen.model import load_parameters
 
 PIL = Path(__file__).parent / "pil"
 TOOLS = ("arm-none-eabi-gcc", "arm-none-eabi-objdump", "arm-none-eabi-nm", "qemu-system-arm")
-INSTALL = ("install the Debian packages gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm "
-           "(`apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm`; .ci/run does this)")
+INSTALL = (
+    "install the Debian packages gcc-arm-none-eabi, libnewlib-arm-none-eabi and qemu-system-arm "
+    "(`apt-get install gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm`; .ci/run does this)"
+)
 TARGET_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-mfpu=fpv4-sp-d16", "-mfloat-abi=hard", "-Os")
 CONTRACTIONS = ("off", "fast")  # -ffp-contract
 QEMU = ("qemu-system-arm", "-M", "mps2-an386", "-nographic", "-monitor", "none", "-semihosting")
@@ -101,16 +103,18 @@ def _reference_header(xs, us, x0, u, x_large) -> str:
     nx, nu = xs.shape[1], us.shape[1]
     rows_x = ",\n  ".join("{" + _c_floats(r) + "}" for r in xs)
     rows_u = ",\n  ".join("{" + _c_floats(r) + "}" for r in us)
-    return (f"/* pil_reference.h: reference set for tests/pil/main.c, written by tests/test_pil.py. */\n"
-            f"#define PIL_N_POINTS {len(xs)}\n"
-            f"#define PIL_TRAJECTORY_STEPS {PIL_STEPS}\n"
-            f"#define PIL_DT {DT.hex()}f /* [s] float(1e-3) */\n"
-            f"#if QUADROTOR_NX != {nx} || QUADROTOR_NU != {nu}\n#error \"layout differs from the test's model\"\n#endif\n"
-            f"static const quadrotor_real pil_points_x[PIL_N_POINTS][QUADROTOR_NX] = {{\n  {rows_x}\n}};\n"
-            f"static const quadrotor_real pil_points_u[PIL_N_POINTS][QUADROTOR_NU] = {{\n  {rows_u}\n}};\n"
-            f"static const quadrotor_real pil_trajectory_x0[QUADROTOR_NX] = {{{_c_floats(x0)}}};\n"
-            f"static const quadrotor_real pil_trajectory_u[QUADROTOR_NU] = {{{_c_floats(u)}}};\n"
-            f"static const quadrotor_real pil_stack_x[QUADROTOR_NX] = {{{_c_floats(x_large)}}};\n")
+    return (
+        f"/* pil_reference.h: reference set for tests/pil/main.c, written by tests/test_pil.py. */\n"
+        f"#define PIL_N_POINTS {len(xs)}\n"
+        f"#define PIL_TRAJECTORY_STEPS {PIL_STEPS}\n"
+        f"#define PIL_DT {DT.hex()}f /* [s] float(1e-3) */\n"
+        f'#if QUADROTOR_NX != {nx} || QUADROTOR_NU != {nu}\n#error "layout differs from the test\'s model"\n#endif\n'
+        f"static const quadrotor_real pil_points_x[PIL_N_POINTS][QUADROTOR_NX] = {{\n  {rows_x}\n}};\n"
+        f"static const quadrotor_real pil_points_u[PIL_N_POINTS][QUADROTOR_NU] = {{\n  {rows_u}\n}};\n"
+        f"static const quadrotor_real pil_trajectory_x0[QUADROTOR_NX] = {{{_c_floats(x0)}}};\n"
+        f"static const quadrotor_real pil_trajectory_u[QUADROTOR_NU] = {{{_c_floats(u)}}};\n"
+        f"static const quadrotor_real pil_stack_x[QUADROTOR_NX] = {{{_c_floats(x_large)}}};\n"
+    )
 
 
 def _run(cmd, **kw):
@@ -130,8 +134,16 @@ def _run_on_target(tmp: Path, contract: str) -> PilRun:
     xs, us = random_operating_points(fns, trim, PIL_N_POINTS, PIL_SEED)
     xs, us = (a.astype(np.float32).astype(float) for a in (xs, us))
     x0 = trim.x.copy()  # tilted and rotating, moving; the rotor-speed differential keeps it turning
-    for name, value in (("phi", 0.3), ("theta", -0.2), ("psi", 0.4), ("phi_dot", 0.5), ("theta_dot", -0.3),
-                        ("psi_dot", 0.2), ("x_dot", 1.0), ("z_dot", -0.5)):
+    for name, value in (
+        ("phi", 0.3),
+        ("theta", -0.2),
+        ("psi", 0.4),
+        ("phi_dot", 0.5),
+        ("theta_dot", -0.3),
+        ("psi_dot", 0.2),
+        ("x_dot", 1.0),
+        ("z_dot", -0.5),
+    ):
         x0[m.state_index(name)] = value
     u = trim.u * (1.0 + np.array([0.01, -0.005, 0.0, 0.005])[: m.nu])
     x0, u = (a.astype(np.float32).astype(float) for a in (x0, u))
@@ -144,11 +156,40 @@ def _run_on_target(tmp: Path, contract: str) -> PilRun:
     inc = [f"-I{result.out_dir}", f"-I{tmp}"]
     strict = [*WARNING_FLAGS, f"-ffp-contract={contract}"]
     # quadrotor.c exactly as an embedded user compiles it; -fstack-usage writes quadrotor.su.
-    _run([gcc, *TARGET_FLAGS, *strict, "-fstack-usage", "-ffunction-sections", *inc, "-c",
-          result.out_dir / "quadrotor.c", "-o", tmp / "quadrotor.o"])
+    _run(
+        [
+            gcc,
+            *TARGET_FLAGS,
+            *strict,
+            "-fstack-usage",
+            "-ffunction-sections",
+            *inc,
+            "-c",
+            result.out_dir / "quadrotor.c",
+            "-o",
+            tmp / "quadrotor.o",
+        ]
+    )
     elf = tmp / "pil.elf"
-    _run([gcc, *TARGET_FLAGS, *strict, *inc, "--specs=rdimon.specs", "-nostartfiles", "-T", PIL / "mps2_an386.ld",
-          "-Wl,--gc-sections", PIL / "startup.c", PIL / "main.c", tmp / "quadrotor.o", "-lm", "-o", elf])
+    _run(
+        [
+            gcc,
+            *TARGET_FLAGS,
+            *strict,
+            *inc,
+            "--specs=rdimon.specs",
+            "-nostartfiles",
+            "-T",
+            PIL / "mps2_an386.ld",
+            "-Wl,--gc-sections",
+            PIL / "startup.c",
+            PIL / "main.c",
+            tmp / "quadrotor.o",
+            "-lm",
+            "-o",
+            elf,
+        ]
+    )
     start = time.perf_counter()
     try:
         proc = subprocess.run([*QEMU, "-kernel", str(elf)], capture_output=True, text=True, timeout=QEMU_TIMEOUT)
@@ -167,9 +208,22 @@ def _run_on_target(tmp: Path, contract: str) -> PilRun:
     (stack_line,) = [ln for ln in lines if ln.startswith("S ")]
     (codes_line,) = [ln for ln in lines if ln.startswith("E ")]
     stack, stack_large = (int(w, 16) for w in stack_line.split()[1:])
-    return PilRun(xs, us, np.array(rows["P"]), x0, u, np.array(rows["T"]),
-                  tuple(int(w, 16) for w in codes_line.split()[1:]), stack, stack_large,
-                  result.out_dir / "quadrotor.h", elf, tmp / "quadrotor.su", fns, seconds)
+    return PilRun(
+        xs,
+        us,
+        np.array(rows["P"]),
+        x0,
+        u,
+        np.array(rows["T"]),
+        tuple(int(w, 16) for w in codes_line.split()[1:]),
+        stack,
+        stack_large,
+        result.out_dir / "quadrotor.h",
+        elf,
+        tmp / "quadrotor.su",
+        fns,
+        seconds,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -255,7 +309,9 @@ def test_target_trajectory_within_propagated_float_bound(pil, contract):
 def test_target_error_codes(pil, contract):
     run = pil(contract)
     header = run.header.read_text()
-    code = {name: int(re.search(rf"#define QUADROTOR_{name}\s+(\d+)", header).group(1)) for name in ("ERR_DT", "ERR_NULL")}
+    code = {
+        name: int(re.search(rf"#define QUADROTOR_{name}\s+(\d+)", header).group(1)) for name in ("ERR_DT", "ERR_NULL")
+    }
     assert run.error_codes == (code["ERR_DT"], code["ERR_NULL"])  # dt = 0, then x = NULL
 
 
@@ -306,10 +362,13 @@ def footprint(run: PilRun) -> dict:
         own = [g for g in graph.get(f, ()) if g in frames]
         return frames.get(f, 0) + max((deepest(g, path + (f,)) for g in own), default=0)
 
-    return {"callees": sorted(callees), "code": sum(sizes[f] for f in callees),
-            "code_quadrotor": sum(sizes[f] for f in callees if f.startswith("quadrotor_")),
-            "static_stack": deepest("quadrotor_step"),
-            "painted_stack": max(run.painted_stack, run.painted_stack_large)}
+    return {
+        "callees": sorted(callees),
+        "code": sum(sizes[f] for f in callees),
+        "code_quadrotor": sum(sizes[f] for f in callees if f.startswith("quadrotor_")),
+        "static_stack": deepest("quadrotor_step"),
+        "painted_stack": max(run.painted_stack, run.painted_stack_large),
+    }
 
 
 @pytest.mark.parametrize("contract", CONTRACTIONS)

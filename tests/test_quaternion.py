@@ -19,11 +19,10 @@ import math
 import casadi as ca
 import numpy as np
 import pytest
-
-from helpers import first_fast
 import sympy as sp
 from scipy.spatial.transform import Rotation
 
+from helpers import first_fast
 from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.model import build_model
 from quadgen.model.frames import euler_rate_matrix
@@ -61,7 +60,7 @@ def exact_to_quaternion(xe: np.ndarray, nx_mode: int) -> np.ndarray:
     q = np.roll(quat_xyzw, 1, axis=1).T  # scalar first
     rates = np.stack([phid, thetad, psid])
     omega = np.column_stack([np.array(_W(phi[j], theta[j]), dtype=float) @ rates[:, j] for j in range(phi.size)])
-    return np.vstack([xe[:6], q, omega, xe[12:12 + nx_mode]])
+    return np.vstack([xe[:6], q, omega, xe[12 : 12 + nx_mode]])
 
 
 def random_points(exact_fns, quat_fns, n: int, rng):
@@ -72,11 +71,12 @@ def random_points(exact_fns, quat_fns, n: int, rng):
     """
     model, params = exact_fns.model, exact_fns.model.params
     xe = np.zeros((model.nx, n))
-    for k, axis in enumerate("xyz"):
+    for axis in "xyz":
         xe[model.state_index_of(SignalKind.POSITION, axis)] = rng.uniform(-5, 5, n)
         xe[model.state_index_of(SignalKind.VELOCITY, axis)] = rng.uniform(-3, 3, n)
-        xe[model.state_index_of(SignalKind.ANGLE, axis)] = rng.uniform(-0.6, 0.6, n) if axis != "z" else \
-            rng.uniform(-math.pi, math.pi, n)
+        xe[model.state_index_of(SignalKind.ANGLE, axis)] = (
+            rng.uniform(-0.6, 0.6, n) if axis != "z" else rng.uniform(-math.pi, math.pi, n)
+        )
         xe[model.state_index_of(SignalKind.ANGLE_RATE, axis)] = rng.uniform(-0.3, 0.3, n)
     hover = math.sqrt(params["m"] * params["g"] / (4 * params.b))
     speeds = hover * (1 + rng.uniform(-2e-3, 2e-3, (4, n)))
@@ -138,8 +138,10 @@ def compare_forms(paper_params, inputs, frame, inductance, n, dt, steps, seed):
     return float(np.max(np.abs(xq1 - xe1) / tol)), float(np.max(np.abs(xq1 - xe1))), worst_theta
 
 
-@pytest.mark.parametrize(("dt", "steps"), [pytest.param(1e-3, 1, id="one-step"),
-                                           pytest.param(1e-3, 1000, id="one-second", marks=pytest.mark.slow)])
+@pytest.mark.parametrize(
+    ("dt", "steps"),
+    [pytest.param(1e-3, 1, id="one-step"), pytest.param(1e-3, 1000, id="one-second", marks=pytest.mark.slow)],
+)
 def test_quaternion_form_equals_exact_form_at_1000_random_states(paper_params, dt, steps):
     ratio, err, worst_theta = compare_forms(paper_params, "speed", "plus", False, 1000, dt, steps, seed=11)
     assert worst_theta < 1.3, f"the exact runs came within {math.pi / 2 - worst_theta:.2f} rad of theta = pi/2"
@@ -147,9 +149,13 @@ def test_quaternion_form_equals_exact_form_at_1000_random_states(paper_params, d
 
 
 @pytest.mark.parametrize("frame", ["plus", "x"])
-@pytest.mark.parametrize(("inputs", "inductance"), [pytest.param(m, L, id=m + ("-L" if L else ""),
-                                                                 marks=[pytest.mark.slow] if k else [])
-                                                    for k, (m, L) in enumerate(MODES)])
+@pytest.mark.parametrize(
+    ("inputs", "inductance"),
+    [
+        pytest.param(m, L, id=m + ("-L" if L else ""), marks=[pytest.mark.slow] if k else [])
+        for k, (m, L) in enumerate(MODES)
+    ],
+)
 def test_every_input_mode_and_frame_agree_with_the_exact_form(paper_params, inputs, inductance, frame):
     """100 steps at 50 random points; with the inductance 0.1 ms steps (RK4 is stable only for
     dt < 2.78 L/R = 0.74 ms), else 1 ms."""
@@ -185,7 +191,10 @@ def test_quaternion_norm_stays_one_over_1e5_steps(paper_params):
     # 10^5 steps drift by ~4e-14 plus the rounding walk, well above the renormalised bound.
     xs_, us_, dts_ = ca.SX.sym("x", model.nx), ca.SX.sym("u", model.nu), ca.SX.sym("dt")
     f = quat.dynamics
-    k1 = f(xs_, us_); k2 = f(xs_ + dts_ / 2 * k1, us_); k3 = f(xs_ + dts_ / 2 * k2, us_); k4 = f(xs_ + dts_ * k3, us_)
+    k1 = f(xs_, us_)
+    k2 = f(xs_ + dts_ / 2 * k1, us_)
+    k3 = f(xs_ + dts_ / 2 * k2, us_)
+    k4 = f(xs_ + dts_ * k3, us_)
     raw = ca.Function("raw", [xs_, us_, dts_], [xs_ + dts_ / 6 * (k1 + 2 * k2 + 2 * k3 + k4)]).mapaccum("acc", block)
     x, drift = ca.DM(x0), 0.0
     for _ in range(100):
@@ -205,8 +214,11 @@ def _conserved(model, p_values: dict, x: np.ndarray):
     inertia = np.diag([p_values["Ix"], p_values["Iy"], p_values["Iz"]])
     omega = x[list(model.state_indices(SignalKind.BODY_RATE))]
     q = x[list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))]
-    speeds = x[list(model.state_indices(SignalKind.ROTOR_SPEED))] if model.state_indices(SignalKind.ROTOR_SPEED) \
+    speeds = (
+        x[list(model.state_indices(SignalKind.ROTOR_SPEED))]
+        if model.state_indices(SignalKind.ROTOR_SPEED)
         else p_values["speeds"]
+    )
     omega_r = float(np.dot([-1, 1, -1, 1], speeds))
     h = np.array([0.0, 0.0, p_values["J_rot"] * omega_r])
     return 0.5 * omega @ inertia @ omega, _quaternion_matrix(q) @ (inertia @ omega + h), inertia @ omega + h
@@ -350,14 +362,17 @@ def test_tangent_space_jacobians_equal_finite_differences_through_exp(paper_para
 
     x_err = np.array([abs(x_bar[i]) if i is not None else 0.0 for _, _, i in error_states(model)])
     scale_e = (np.abs(A) @ (x_err + 1) + np.abs(B) @ (np.abs(u_bar) + 1))[:, None]
-    for M, fun, n, size in ((A, lambda d: _error_rate(quat, x_bar, u_bar, d, np.zeros(model.nu)), ne, 1.0),
-                            (B, lambda d: _error_rate(quat, x_bar, u_bar, np.zeros(ne), d), model.nu,
-                             max(1.0, float(np.abs(u_bar).max())))):
+    for M, fun, n, size in (
+        (A, lambda d: _error_rate(quat, x_bar, u_bar, d, np.zeros(model.nu)), ne, 1.0),
+        (B, lambda d: _error_rate(quat, x_bar, u_bar, np.zeros(ne), d), model.nu, max(1.0, float(np.abs(u_bar).max()))),
+    ):
         h = size * 1e-4
         d1, d2 = _central_difference(fun, n, h), _central_difference(fun, n, h / 2)
         tol = 2 * (4 / 3 * np.abs(d1 - d2) + EPS * scale_e * 64 / (h / 2))
         bad = np.argwhere(np.abs(M - d2) > tol)
-        assert bad.size == 0, f"{bad[:3]}: |M - FD| {np.abs(M - d2)[tuple(bad[0])]:.3e} > {tol[tuple(bad[0])]:.3e}, M {M[tuple(bad[0])]:.6e}, d1-d2 {(d1-d2)[tuple(bad[0])]:.3e}"
+        assert bad.size == 0, (
+            f"{bad[:3]}: |M - FD| {np.abs(M - d2)[tuple(bad[0])]:.3e} > {tol[tuple(bad[0])]:.3e}, M {M[tuple(bad[0])]:.6e}, d1-d2 {(d1 - d2)[tuple(bad[0])]:.3e}"
+        )
 
 
 def test_hover_trim_is_the_yaw_quaternion_and_matches_the_exact_form(paper_params):
@@ -374,8 +389,10 @@ def test_hover_trim_is_the_yaw_quaternion_and_matches_the_exact_form(paper_param
     np.testing.assert_allclose(tq.x[iq], [math.cos(yaw / 2), 0, 0, math.sin(yaw / 2)], atol=4 * EPS, rtol=0)
     np.testing.assert_allclose(tq.u, te.u, rtol=8 * EPS, atol=0)
     lq, le = linearize(quat, tq), linearize(exact, te)
-    order = [exact.model.state_index(n) for n in ("x", "x_dot", "y", "y_dot", "z", "z_dot", "phi", "theta", "psi",
-                                                  "phi_dot", "theta_dot", "psi_dot")]
+    order = [
+        exact.model.state_index(n)
+        for n in ("x", "x_dot", "y", "y_dot", "z", "z_dot", "phi", "theta", "psi", "phi_dot", "theta_dot", "psi_dot")
+    ]
     order += list(exact.model.mode_state_indices)
     assert lq.state_names[6:9] == ("delta_x", "delta_y", "delta_z") and lq.x_names == quat.model.state_names
     scale = np.abs(le.A).max()
@@ -385,10 +402,12 @@ def test_hover_trim_is_the_yaw_quaternion_and_matches_the_exact_form(paper_param
 
 
 # --- generated C ---------------------------------------------------------------------------------
-C_CONFIGS = [dict(inputs="speed", frame="plus", inductance=False, real="double"),
-             dict(inputs="voltage", frame="x", inductance=True, real="double"),
-             dict(inputs="wrench", frame="x", inductance=False, real="float"),
-             dict(inputs="speed_command", frame="plus", inductance=False, real="float")]
+C_CONFIGS = [
+    dict(inputs="speed", frame="plus", inductance=False, real="double"),
+    dict(inputs="voltage", frame="x", inductance=True, real="double"),
+    dict(inputs="wrench", frame="x", inductance=False, real="float"),
+    dict(inputs="speed_command", frame="plus", inductance=False, real="float"),
+]
 FLOAT_EPS = float(np.finfo(np.float32).eps)
 _BUILT: dict = {}
 
@@ -496,12 +515,27 @@ def test_c_sanitizers(paper_params, tmp_path_factory, tmp_path, compiler):
     result, _ = built_c(paper_params, tmp_path_factory, **C_CONFIGS[1])
     harness = Path(__file__).parent / "c" / "sanitize_harness.c"
     exe = tmp_path / "sanitize"
-    cmd = [compiler, *WARNING_FLAGS, "-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all",
-           "-fno-omit-frame-pointer", f"-I{result.out_dir}", str(harness), str(result.out_dir / "quadrotor.c"),
-           "-o", str(exe), "-lm"]
+    cmd = [
+        compiler,
+        *WARNING_FLAGS,
+        "-g",
+        "-fsanitize=address,undefined",
+        "-fno-sanitize-recover=all",
+        "-fno-omit-frame-pointer",
+        f"-I{result.out_dir}",
+        str(harness),
+        str(result.out_dir / "quadrotor.c"),
+        "-o",
+        str(exe),
+        "-lm",
+    ]
     proc = subprocess.run(cmd, capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
-    proc = subprocess.run([str(exe)], capture_output=True, text=True,
-                          env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "PATH": "/usr/bin:/bin"})
+    proc = subprocess.run(
+        [str(exe)],
+        capture_output=True,
+        text=True,
+        env={"ASAN_OPTIONS": "detect_leaks=1:abort_on_error=0", "PATH": "/usr/bin:/bin"},
+    )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     assert "all checks passed" in proc.stdout and "runtime error" not in proc.stderr

@@ -48,9 +48,9 @@ def test_readme_python_example_gives_the_closed_forms_of_hover():
     """Hover: 4 b Omega^2 = m g, so Omega = sqrt(m g / (4 b)); d(z_ddot)/d(Omega_i) = 2 b Omega / m
     at level attitude (z_ddot = b sum Omega_i^2 / m - g), by hand from eq. (11)."""
     namespace: dict = {}
-    exec(compile(block("python"), "README.md", "exec"), namespace)  # noqa: S102 - the project's own docs
+    exec(compile(block("python"), "README.md", "exec"), namespace)
     p = load_parameters()
-    b = p["CT"] * p["rho"] * p["D"] ** 4 / (2 * math.pi) ** 2     # eq. (16), n in rev/s, per (rad/s)^2
+    b = p["CT"] * p["rho"] * p["D"] ** 4 / (2 * math.pi) ** 2  # eq. (16), n in rev/s, per (rad/s)^2
     omega = math.sqrt(p["m"] * p["g"] / (4 * b))
     np.testing.assert_allclose(namespace["trim"].u, [omega] * 4, rtol=1e-12)
     lin = namespace["lin"]
@@ -63,8 +63,9 @@ def test_readme_python_example_gives_the_closed_forms_of_hover():
 def test_readme_regenerate_example_builds_the_committed_model(tmp_path):
     """quadgen params > my_vehicle.toml; quadgen build ...: the same C and CasADi functions as the
     committed generated/ (built from the preset itself), except for the lines naming the source."""
-    subprocess.run(["bash", "-euo", "pipefail", "-c", block("sh", 1)], cwd=tmp_path, env=_env(), check=True,
-                   capture_output=True)
+    subprocess.run(
+        ["bash", "-euo", "pipefail", "-c", block("sh", 1)], cwd=tmp_path, env=_env(), check=True, capture_output=True
+    )
     built = tmp_path / "my_build"
     committed = ROOT / "generated"
     assert sorted(p.name for p in built.iterdir()) == sorted(p.name for p in committed.iterdir())
@@ -87,8 +88,16 @@ def test_readme_c_example_hovers_and_compiles_strictly(tmp_path):
     command = re.search(r"`(cc -std=c99 [^`]+)`", README.read_text()).group(1).split()
     assert command[:6] == ["cc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
     command = [compiler, *command[1:]] + ["-o", str(tmp_path / "hover")]
-    command = [f"-I{ROOT / 'generated'}" if a == "-Igenerated" else str(ROOT / a) if a.startswith("generated/")
-               else str(source) if a == "hover.c" else a for a in command]
+    command = [
+        f"-I{ROOT / 'generated'}"
+        if a == "-Igenerated"
+        else str(ROOT / a)
+        if a.startswith("generated/")
+        else str(source)
+        if a == "hover.c"
+        else a
+        for a in command
+    ]
     subprocess.run(command, check=True)
     out = subprocess.run([str(tmp_path / "hover")], check=True, capture_output=True, text=True).stdout
     assert out.strip() == "status 0, z = 0.000000 m after 1000 steps"

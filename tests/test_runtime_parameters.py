@@ -10,26 +10,37 @@ with a state, input or parameter factor, and its factor times the derivative rec
 (Euler's relation for monomials), so terms that cancel in g still count in the scale.
 """
 
-import casadi as ca
 import numpy as np
 import pytest
 
-from helpers import (ALL_CONFIGURATIONS, CHANGES, DT, EPS, assert_equal_to_rounding, config_id, random_point, sweep, term_scale)
+from helpers import (
+    ALL_CONFIGURATIONS,
+    CHANGES,
+    DT,
+    EPS,
+    assert_equal_to_rounding,
+    random_point,
+    sweep,
+    term_scale,
+)
 from quadgen.codegen.functions import FUNCTION_NAMES, build_functions, check_parameter_vector, load_function
 from quadgen.model import build_model
 from quadgen.model.errors import QuadgenError
 
+
 def assert_p_forms_equal(fns, p, reference, x, u):
     """dynamics_p, jacobian_p and step_p of ``fns`` at p equal ``reference``'s built-in
     dynamics, jacobian and step at (x, u), to rounding (see assert_equal_to_rounding)."""
-    assert_equal_to_rounding(fns.dynamics_p(x, u, p), reference.dynamics(x, u), fns.dynamics_p,
-                             term_scale(fns.dynamics_p, "xdot", x, u, p))
+    assert_equal_to_rounding(
+        fns.dynamics_p(x, u, p), reference.dynamics(x, u), fns.dynamics_p, term_scale(fns.dynamics_p, "xdot", x, u, p)
+    )
     A, B = reference.jacobian(x, u)
     A_p, B_p = fns.jacobian_p(x, u, p)
     assert_equal_to_rounding(A_p, A, fns.jacobian_p, term_scale(fns.jacobian_p, "A", x, u, p))
     assert_equal_to_rounding(B_p, B, fns.jacobian_p, term_scale(fns.jacobian_p, "B", x, u, p))
-    assert_equal_to_rounding(fns.step_p(x, u, DT, p), reference.step(x, u, DT), fns.step_p,
-                             term_scale(fns.step_p, "x_next", x, u, p, dt=DT))
+    assert_equal_to_rounding(
+        fns.step_p(x, u, DT, p), reference.step(x, u, DT), fns.step_p, term_scale(fns.step_p, "x_next", x, u, p, dt=DT)
+    )
 
 
 @pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
@@ -116,8 +127,12 @@ def test_p_functions_are_saved_with_named_inputs_and_outputs(functions_factory, 
     fns.save(tmp_path)
     for name in ("dynamics_p", "step_p", "jacobian_p", "jacobian_params"):
         assert name in FUNCTION_NAMES and (tmp_path / f"{name}.casadi").is_file()
-    signatures = {"dynamics_p": (["x", "u", "p"], ["xdot"]), "step_p": (["x", "u", "dt", "p"], ["x_next"]),
-                  "jacobian_p": (["x", "u", "p"], ["A", "B"]), "jacobian_params": (["x", "u", "p"], ["dxdot_dp"])}
+    signatures = {
+        "dynamics_p": (["x", "u", "p"], ["xdot"]),
+        "step_p": (["x", "u", "dt", "p"], ["x_next"]),
+        "jacobian_p": (["x", "u", "p"], ["A", "B"]),
+        "jacobian_params": (["x", "u", "p"], ["dxdot_dp"]),
+    }
     x, u = random_point(fns.model, np.random.default_rng(4))
     p = fns.parameter_vector(m=0.6)
     for name, (ins, outs) in signatures.items():
@@ -183,7 +198,8 @@ def test_checker_messages(voltage_fns):
     assert _message(fns, b=float("inf")).startswith(f"p[{i('b')}] = b = inf N*s^2: must be finite")
     assert _message(fns, Iz=0.02) == (
         f"p[{i('Iz')}] = Iz = 0.02 kg*m^2: violates the triangle inequality of principal inertias: "
-        "Ix + Iy = 0.01 < Iz; no rigid body has these inertias")
+        "Ix + Iy = 0.01 < Iz; no rigid body has these inertias"
+    )
     assert _message(fns, J_rot=0.0).startswith(f"p[{i('J_rot')}] = J_rot = 0.0 kg*m^2: must be > 0")
     assert _message(fns, L=0.0).startswith(f"p[{i('L')}] = L = 0.0 H: must be > 0")
 

@@ -3,11 +3,10 @@
 import numpy as np
 import pytest
 
-from quadgen.model import load_parameters
 from helpers import z16_of_the_paper
-
-from quadgen.model.kinematics import ThrustPulse, VerticalMotion
+from quadgen.model import load_parameters
 from quadgen.model.errors import QuadgenError
+from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.signals import SignalKind
 from quadgen.sims.simulate import Segment, simulate, thrust_schedule
 
@@ -27,7 +26,9 @@ KINEMATIC_TOLERANCE = 1e-9  # m, issue #3; CVODES at rtol = atol = 1e-12, RK4 ex
 def test_vertical_studies_match_closed_form(functions_factory, paper_params, integrator, inputs, study):
     pulses, t_end = STUDIES[study]
     fns = functions_factory(rotation="exact", inputs=inputs, frame="plus")
-    run = simulate(fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, t_end), t_end, integrator=integrator, dt=0.01)
+    run = simulate(
+        fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, t_end), t_end, integrator=integrator, dt=0.01
+    )
     ref = VerticalMotion(pulses, m=paper_params["m"], g=paper_params["g"])
     z, v, a = ref.state(run.t)
     assert np.max(np.abs(run.state("z") - z)) < KINEMATIC_TOLERANCE
@@ -57,11 +58,15 @@ def test_ground_stop_and_clamp(functions_factory, paper_params, integrator):
     a = 10.0 / m - g
     v1, z1 = a, a / 2
     t_contact = 1.0 + (v1 + np.sqrt(v1**2 + 2 * g * z1)) / g  # eq. (23) solved for z = 0
-    stop = simulate(fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="stop")
+    stop = simulate(
+        fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="stop"
+    )
     (event,) = stop.events
     assert event.kind == "ground" and event.t == pytest.approx(t_contact, abs=1e-9)
     assert stop.t[-1] == event.t and abs(stop.state("z")[-1]) < 1e-9
-    clamp = simulate(fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="clamp")
+    clamp = simulate(
+        fns, np.zeros(fns.model.nx), thrust_schedule(fns, pulses, 12.0), 12.0, integrator=integrator, ground="clamp"
+    )
     assert [e.kind for e in clamp.events] == ["ground", "liftoff"]
     assert clamp.events[1].t == 5.0
     resting = (clamp.t > t_contact) & (clamp.t <= 5.0)

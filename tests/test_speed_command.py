@@ -48,13 +48,16 @@ def test_a_file_may_set_tau(tmp_path):
     assert p["tau"] == pytest.approx(0.025, rel=1e-15) and p.computed == ()
 
 
-@pytest.mark.parametrize("value, message", [
-    ("0", r"motor\.tau = 0: must be > 0"),
-    ("-0.01", r"motor\.tau = -0\.01: must be > 0"),
-    ("nan", r"motor\.tau = nan: must be finite"),
-    ('"3 kg"', r"motor\.tau = '3 kg': unit of the wrong dimension: kilogram cannot be converted to \[s\]"),
-    ('"0.02"', r"motor\.tau = '0\.02': no unit was given"),
-])
+@pytest.mark.parametrize(
+    "value, message",
+    [
+        ("0", r"motor\.tau = 0: must be > 0"),
+        ("-0.01", r"motor\.tau = -0\.01: must be > 0"),
+        ("nan", r"motor\.tau = nan: must be finite"),
+        ('"3 kg"', r"motor\.tau = '3 kg': unit of the wrong dimension: kilogram cannot be converted to \[s\]"),
+        ('"0.02"', r"motor\.tau = '0\.02': no unit was given"),
+    ],
+)
 def test_bad_tau_is_a_one_line_error(tmp_path, value, message):
     text = preset_path().read_text().replace("[motor]", f"[motor]\ntau = {value}")
     text = text.replace('inputs = "speed"', 'inputs = "speed_command"')
@@ -65,7 +68,9 @@ def test_bad_tau_is_a_one_line_error(tmp_path, value, message):
 
 
 def test_speed_command_needs_a_rotating_inertia(paper_params):
-    with pytest.raises(ParameterError, match=r"J_rot = motor.Jr \+ propeller.J = 0 .* model\.inputs = \"speed_command\""):
+    with pytest.raises(
+        ParameterError, match=r"J_rot = motor.Jr \+ propeller.J = 0 .* model\.inputs = \"speed_command\""
+    ):
         paper_params.replace(inputs="speed_command", Jr=0.0, J=0.0)
 
 

@@ -2,18 +2,24 @@
 
 import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 
-from quadgen.model import load_parameters
-from helpers import (ALL_CONFIGURATIONS, REPRESENTATIVE_CONFIGURATION, assert_png, config_id, first_fast, sweep,
-                     z16_of_the_paper)
-
+from helpers import (
+    ALL_CONFIGURATIONS,
+    REPRESENTATIVE_CONFIGURATION,
+    assert_png,
+    config_id,
+    first_fast,
+    sweep,
+    z16_of_the_paper,
+)
 from quadgen.codegen.trim import steady_speed
+from quadgen.model import load_parameters
 from quadgen.sims import lqr_hover, motor_step, paper_studies, tilt
 from quadgen.sims.cli import main
+
 
 @pytest.fixture(scope="module")
 def paper_result(paper_params, tmp_path_factory):
@@ -91,8 +97,19 @@ def test_simulate_paper_cli_json(tmp_path, capsys):
     names = [s["name"] for s in data["studies"]]
     assert len(names) == 4
     for s in data["studies"]:
-        for key in ("name", "thrust", "t_end", "z_end", "v_end", "apex", "t_apex", "max_error", "figures",
-                    "needed_voltage", "feasible"):
+        for key in (
+            "name",
+            "thrust",
+            "t_end",
+            "z_end",
+            "v_end",
+            "apex",
+            "t_apex",
+            "max_error",
+            "figures",
+            "needed_voltage",
+            "feasible",
+        ):
             assert key in s
     main_study = data["studies"][1]
     assert main_study["thrust"] == [[0.0, 2.0, 19.8]]
@@ -237,8 +254,14 @@ def test_lqr_in_the_quaternion_form_is_the_exact_forms_design_and_recovers(paper
     quaternion = lqr_hover.run(lqr_hover.LqrConfig(paper_params.replace(rotation="quaternion")))
     assert quaternion.K.shape == exact.K.shape == (4, 12)
     assert quaternion.error_names[6:9] == ("delta_x", "delta_y", "delta_z")
-    as_euler = {"delta_x": "phi", "delta_y": "theta", "delta_z": "psi",
-                "omega_x": "phi_dot", "omega_y": "theta_dot", "omega_z": "psi_dot"}
+    as_euler = {
+        "delta_x": "phi",
+        "delta_y": "theta",
+        "delta_z": "psi",
+        "omega_x": "phi_dot",
+        "omega_y": "theta_dot",
+        "omega_z": "psi_dot",
+    }
     columns = [exact.error_names.index(as_euler.get(n, n)) for n in quaternion.error_names]
     np.testing.assert_allclose(quaternion.K, exact.K[:, columns], rtol=1e-9, atol=1e-9 * np.max(np.abs(exact.K)))
     for q_run, e_run in zip(quaternion.runs, exact.runs):
@@ -263,8 +286,7 @@ def test_lqr_in_steady_flight_on_the_aero_preset_recovers(rotation):
     for r in result.runs:
         assert r.diverged_at is None and result.final_error(r) < _decay_bound(result, r)
         # The run started at the trim attitude plus the upset.
-        np.testing.assert_allclose(r.euler[0], np.array(result.trim_euler) + np.radians([15.0, -10.0, 0.0]),
-                                   atol=1e-12)
+        np.testing.assert_allclose(r.euler[0], np.array(result.trim_euler) + np.radians([15.0, -10.0, 0.0]), atol=1e-12)
     data = result.as_dict()
     assert data["velocity_m_s"] == [10.0, 0.0, 0.0]
     assert "steady flight at v = (10, 0, 0) m/s" in lqr_hover.summary_table(result)
@@ -305,14 +327,17 @@ def test_simulate_motor_and_lqr_cli(tmp_path, capsys):
     assert main(["simulate", "bogus"]) == 2
 
 
-@pytest.mark.parametrize("argv,fragment", [
-    (["simulate", "tilt", "--roll", "95"], "between -90 and 90"),
-    (["simulate", "tilt", "--pitch", "nan"], "finite"),
-    (["simulate", "motor", "--step", "inf"], "finite"),
-    (["simulate", "motor", "--motor", "7"], "invalid choice"),
-    (["simulate", "lqr", "--dt", "0"], "> 0"),
-    (["trim", "--yaw", "nan"], "finite"),
-])
+@pytest.mark.parametrize(
+    "argv,fragment",
+    [
+        (["simulate", "tilt", "--roll", "95"], "between -90 and 90"),
+        (["simulate", "tilt", "--pitch", "nan"], "finite"),
+        (["simulate", "motor", "--step", "inf"], "finite"),
+        (["simulate", "motor", "--motor", "7"], "invalid choice"),
+        (["simulate", "lqr", "--dt", "0"], "> 0"),
+        (["trim", "--yaw", "nan"], "finite"),
+    ],
+)
 def test_simulate_bad_options_are_one_line(argv, fragment, tmp_path, capsys):
     assert main([*argv, *(["--out", str(tmp_path)] if argv[0] == "simulate" else [])]) == 2
     err = capsys.readouterr().err.strip()
@@ -333,9 +358,11 @@ def _params_file(tmp_path, config):
     return path
 
 
-@pytest.mark.parametrize("config", [*sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION),
-                                    pytest.param("aero", marks=pytest.mark.slow)],
-                         ids=lambda c: c if c == "aero" else config_id(c))
+@pytest.mark.parametrize(
+    "config",
+    [*sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION), pytest.param("aero", marks=pytest.mark.slow)],
+    ids=lambda c: c if c == "aero" else config_id(c),
+)
 def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     """Every study runs and reports in every configuration, and on the aero preset (short
     horizons for speed, ``--no-figures``: each study's figures are tested above).  The paper
@@ -344,9 +371,35 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     (4.8e-10 m measured; 1e-8 allowed)."""
     path = "aero" if config == "aero" else _params_file(tmp_path, config)
     out = tmp_path / "figures"
-    assert main(["simulate", "all", "--params", str(path), "--out", str(out), "--json", "--no-figures",
-                 "--time", "1", "--duration", "2", "--horizon", "5", "--samples", "16", "--mc-duration", "2",
-                 "--max-speed", "3", "--speed-step", "1.5"]) == 0
+    assert (
+        main(
+            [
+                "simulate",
+                "all",
+                "--params",
+                str(path),
+                "--out",
+                str(out),
+                "--json",
+                "--no-figures",
+                "--time",
+                "1",
+                "--duration",
+                "2",
+                "--horizon",
+                "5",
+                "--samples",
+                "16",
+                "--mc-duration",
+                "2",
+                "--max-speed",
+                "3",
+                "--speed-step",
+                "1.5",
+            ]
+        )
+        == 0
+    )
     data = json.loads(capsys.readouterr().out)
     assert sorted(data) == ["flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
     assert max(s["max_error"] for s in data["paper"]["studies"]) < 1e-8

@@ -9,7 +9,7 @@ import scipy.io
 import scipy.linalg
 import scipy.signal
 
-from helpers import ALL_CONFIGURATIONS, config_id, sweep
+from helpers import ALL_CONFIGURATIONS, sweep
 from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, limit_violation, solve_hover, solve_trim
 from quadgen.model.parameters import preset_path
@@ -24,8 +24,12 @@ def test_trim_residual_every_configuration(functions_factory, config):
     m = fns.model
     assert trim.x[m.state_index("z")] == 3.0
     if config["rotation"] == "quaternion":  # the yaw quaternion (cos(psi/2), 0, 0, sin(psi/2)), by hand
-        np.testing.assert_allclose(trim.x[[m.state_index(n) for n in ("qw", "qx", "qy", "qz")]],
-                                   [math.cos(0.35), 0.0, 0.0, math.sin(0.35)], rtol=0, atol=2 * np.finfo(float).eps)
+        np.testing.assert_allclose(
+            trim.x[[m.state_index(n) for n in ("qw", "qx", "qy", "qz")]],
+            [math.cos(0.35), 0.0, 0.0, math.sin(0.35)],
+            rtol=0,
+            atol=2 * np.finfo(float).eps,
+        )
     else:
         assert trim.x[m.state_index("psi")] == 0.7
     p = m.params
@@ -95,8 +99,9 @@ def test_infeasible_hover_names_the_needed_voltage(tmp_path, capsys, paper_param
 
 
 def test_infeasible_hover_above_no_load_speed(tmp_path, capsys):
-    path = _params_file(tmp_path, **{'no_load_speed = "15900 rpm"': "no_load_speed = 250.0",
-                                     "V_nom = 12.0": "V_nom = 40.0"})
+    path = _params_file(
+        tmp_path, **{'no_load_speed = "15900 rpm"': "no_load_speed = 250.0", "V_nom = 12.0": "V_nom = 40.0"}
+    )
     assert main(["trim", "--params", str(path)]) == 2
     warning, err = capsys.readouterr().err.strip().splitlines()
     assert warning.startswith("quadgen: warning:") and "far from V_nom/Ke" in warning
@@ -145,9 +150,18 @@ def test_speed_mode_jacobians_against_hand_derivation(functions_factory, paper_p
     assert lin.B[S("theta_dot"), U("Omega_1")] == pytest.approx(-2 * p.b * p["l"] * omega_h / p["Iy"], rel=1e-12)
     # Yaw: CW rotor 1 spun faster reacts counter-clockwise on the body (+z).
     assert lin.B[S("psi_dot"), U("Omega_1")] == pytest.approx(2 * p.d * omega_h / p["Iz"], rel=1e-12)
-    kinematic = {(S(a), S(b)) for a, b in [("x", "x_dot"), ("y", "y_dot"), ("z", "z_dot"), ("phi", "phi_dot"),
-                                             ("theta", "theta_dot"), ("psi", "psi_dot")]}
-    for (i, j) in kinematic:
+    kinematic = {
+        (S(a), S(b))
+        for a, b in [
+            ("x", "x_dot"),
+            ("y", "y_dot"),
+            ("z", "z_dot"),
+            ("phi", "phi_dot"),
+            ("theta", "theta_dot"),
+            ("psi", "psi_dot"),
+        ]
+    }
+    for i, j in kinematic:
         assert lin.A[i, j] == 1.0
     assert lin.controllability_rank == 12 and np.all(lin.eigenvalues == 0)
 
@@ -246,8 +260,20 @@ def test_linearize_cli_json_and_save(tmp_path, capsys):
     npz, mat = tmp_path / "lin.npz", tmp_path / "lin.mat"
     assert main(["linearize", "--dt", "0.01", "--json", "--save", str(npz)]) == 0
     out = json.loads(capsys.readouterr().out)
-    for key in ("state_names", "input_names", "x", "u", "A", "B", "eigenvalues", "controllability_rank",
-                "max_stable_dt", "dt", "Ad", "Bd"):
+    for key in (
+        "state_names",
+        "input_names",
+        "x",
+        "u",
+        "A",
+        "B",
+        "eigenvalues",
+        "controllability_rank",
+        "max_stable_dt",
+        "dt",
+        "Ad",
+        "Bd",
+    ):
         assert key in out
     assert np.array(out["A"]).shape == (12, 12) and np.array(out["Bd"]).shape == (12, 4)
     saved = np.load(npz)
@@ -277,9 +303,8 @@ def test_linearize_warns_when_dt_exceeds_rk4_limit(tmp_path, capsys, paper_param
 def test_cli_trim_prints_the_quaternion_in_that_form(tmp_path, capsys):
     """The quaternion form's trim text has the attitude state: at yaw 30 deg the yaw quaternion
     (cos 15 deg, 0, 0, sin 15 deg), by hand; the Euler forms print no quaternion."""
-    from quadgen.sims.cli import main
-
     from quadgen.model.presets import preset_path
+    from quadgen.sims.cli import main
 
     path = tmp_path / "q.toml"
     path.write_text(preset_path().read_text().replace('rotation = "paper"', 'rotation = "quaternion"', 1))

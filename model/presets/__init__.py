@@ -15,5 +15,6 @@ def preset_path(name: str = DEFAULT_PRESET) -> Path:
 
 def preset_names() -> tuple[str, ...]:
     """The shipped presets (``aero``, ``paper``), sorted."""
-    return tuple(sorted(f.name.removesuffix(".toml") for f in resources.files(__name__).iterdir()
-                        if f.name.endswith(".toml")))
+    return tuple(
+        sorted(f.name.removesuffix(".toml") for f in resources.files(__name__).iterdir() if f.name.endswith(".toml"))
+    )
