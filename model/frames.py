@@ -5,6 +5,8 @@ Inertial frame z up; ZYX Euler angles (roll phi, pitch theta, yaw psi).
 
 from __future__ import annotations
 
+from functools import lru_cache
+
 import sympy as sp
 
 
@@ -49,12 +51,18 @@ def euler_rate_matrix_inverse(phi, theta) -> sp.Matrix:
     """W^-1, so that eta_dot = W^-1 omega; singular at theta = +-pi/2.
 
     Computed as adjugate / determinant of :func:`euler_rate_matrix`, each entry reduced with
-    ``trigsimp`` (nine small entries, not a blanket simplify of the model).
+    ``trigsimp`` (nine small entries, not a blanket simplify of the model).  The reduction is
+    computed once per pair of symbols (about 0.2 s) and a fresh copy returned each call.
     """
+    return sp.Matrix(_euler_rate_matrix_inverse(phi, theta))
+
+
+@lru_cache(maxsize=16)
+def _euler_rate_matrix_inverse(phi, theta) -> sp.ImmutableMatrix:
     w = euler_rate_matrix(phi, theta)
     det = sp.trigsimp(w.det())
     adj = w.adjugate()
-    return adj.applyfunc(lambda e: sp.trigsimp(e) / det)
+    return sp.ImmutableMatrix(adj.applyfunc(lambda e: sp.trigsimp(e) / det))
 
 
 # --- unit quaternions (docs/conventions.md "Quaternion attitude") -------------------------------------------

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from functools import lru_cache
 from typing import ClassVar
 
 from quadgen.model import motor
@@ -231,7 +232,7 @@ class WrenchMode(InputMode):
     def rotor_speeds(self, mixer) -> tuple:
         import sympy as sp
 
-        squares = mixer.inv().applyfunc(sp.cancel) * self.wrench(mixer, None)
+        squares = _inverse_mixer(sp.ImmutableMatrix(mixer)) * self.wrench(mixer, None)
         return tuple(sp.sqrt(q) for q in squares)
 
     def wrench(self, mixer, speeds):
@@ -406,6 +407,14 @@ class SpeedCommandMode(InputMode):
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The speeds themselves [rad/s]: in steady state a rotor turns at its command."""
         return tuple(float(w) for w in speeds)
+
+
+@lru_cache(maxsize=16)
+def _inverse_mixer(mixer):
+    """M^-1, each entry cancelled (the wrench mode's Omega_i^2 = M^-1 w), once per mixer (about 0.2 s)."""
+    import sympy as sp
+
+    return sp.ImmutableMatrix(mixer.inv().applyfunc(sp.cancel))
 
 
 INPUT_MODES: dict[str, type[InputMode]] = {m.name: m for m in (WrenchMode, SpeedMode, VoltageMode, SpeedCommandMode)}

@@ -1,6 +1,7 @@
 """The optional dependencies (issue 19): the core install is six packages; studies, FMU, Dask and
 python-control are extras, and a command that needs a missing one says which, in one line."""
 
+import json
 import re
 import subprocess
 import sys
@@ -94,6 +95,17 @@ def test_simulate_without_matplotlib(study, tmp_path, capsys, monkeypatch):
     out = tmp_path / "figures"
     _one_line_refusal(capsys, ["simulate", study, "--out", str(out)], "simulate", "matplotlib", "studies")
     assert not out.exists() or not any(out.rglob("*.png"))
+
+
+def test_simulate_without_matplotlib_runs_with_no_figures(tmp_path, capsys, monkeypatch):
+    """--no-figures draws nothing, so the studies extra is not needed: the study runs and reports."""
+    _missing(monkeypatch, "matplotlib")
+    out = tmp_path / "figures"
+    assert main(["simulate", "tilt", "--time", "1", "--no-figures", "--json", "--out", str(out)]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["figures"] == [] and all(r["hold_max_error"] < 1e-9 for r in data["runs"])
+    assert not out.exists()
+    assert sys.modules.get("matplotlib") is None  # still the stand-in: nothing imported it
 
 
 def test_export_fmu_without_fmpy(tmp_path, capsys, monkeypatch):
