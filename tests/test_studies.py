@@ -358,6 +358,12 @@ def _params_file(tmp_path, config):
     return path
 
 
+# Short horizons for speed (a smoke test of every study; each study's own tests check its numbers).
+SWEEP_OPTIONS = (
+    "--json --no-figures --time 1 --duration 2 --horizon 5 --samples 16 --mc-duration 2 --max-speed 3 --speed-step 1.5"
+).split()
+
+
 @pytest.mark.parametrize(
     "config",
     [*sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION), pytest.param("aero", marks=pytest.mark.slow)],
@@ -371,35 +377,7 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     (4.8e-10 m measured; 1e-8 allowed)."""
     path = "aero" if config == "aero" else _params_file(tmp_path, config)
     out = tmp_path / "figures"
-    assert (
-        main(
-            [
-                "simulate",
-                "all",
-                "--params",
-                str(path),
-                "--out",
-                str(out),
-                "--json",
-                "--no-figures",
-                "--time",
-                "1",
-                "--duration",
-                "2",
-                "--horizon",
-                "5",
-                "--samples",
-                "16",
-                "--mc-duration",
-                "2",
-                "--max-speed",
-                "3",
-                "--speed-step",
-                "1.5",
-            ]
-        )
-        == 0
-    )
+    assert main(["simulate", "all", "--params", str(path), "--out", str(out), *SWEEP_OPTIONS]) == 0
     data = json.loads(capsys.readouterr().out)
     assert sorted(data) == ["flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
     assert max(s["max_error"] for s in data["paper"]["studies"]) < 1e-8
