@@ -40,15 +40,19 @@ def pytest_sessionfinish(session, exitstatus):
 
 
 def pytest_collection_modifyitems(config, items):
-    """Every test with a ``config`` parameter (a configuration dict) joins the xdist group of its
-    configuration, so that ``--dist loadgroup`` sends all tests of one configuration, across
-    modules, to the worker that holds its builds."""
+    """The xdist groups of ``--dist loadgroup``: a test with a ``config`` parameter (a
+    configuration dict) joins the group of its configuration, so that all tests of one
+    configuration, across modules, run in the worker that holds its builds; every other test
+    joins the group of its module, so that a module's fixtures are made once (as ``loadscope``
+    would)."""
     from helpers import base_config, config_id
 
     for item in items:
         c = getattr(item, "callspec", None) and item.callspec.params.get("config")
         if isinstance(c, dict) and "rotation" in c:
             item.add_marker(pytest.mark.xdist_group(config_id(base_config(c))))
+        elif item.get_closest_marker("xdist_group") is None:
+            item.add_marker(pytest.mark.xdist_group(item.module.__name__))
 
 
 def _key(options: dict) -> tuple:
