@@ -1,7 +1,7 @@
 """Compile the generated C with the system's C compiler and call it from Python via ctypes.
 
-The shared library goes into a cache folder keyed by the hash of the source and the
-compiler flags (``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE``
+The shared library goes into a cache folder keyed by the hash of the source, the compiler
+and its flags (``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE``
 overrides), never into the output folder, so that ``generated/`` stays exactly what
 ``quadgen build`` writes.
 """
@@ -9,6 +9,7 @@ overrides), never into the output folder, so that ``generated/`` stays exactly w
 from __future__ import annotations
 
 import ctypes
+import functools
 import hashlib
 import json
 import os
@@ -77,14 +78,32 @@ def compile_check(source: Path, compiler: str | None = None, extra: tuple[str, .
         raise QuadgenError(f"{source}: C compilation failed with {cc}: {first}")
 
 
+@functools.lru_cache(maxsize=8)
+def compiler_identity(cc: str) -> str:
+    """The compiler as the cache key knows it: its resolved path and what ``cc --version`` prints,
+    so that an upgraded compiler compiles (and checks the warnings) afresh.  Once per process."""
+    path = shutil.which(cc) or cc
+    try:
+        proc = subprocess.run([path, "--version"], capture_output=True, text=True, timeout=30)
+        version = proc.stdout
+    except (OSError, subprocess.TimeoutExpired):
+        version = ""
+    return f"{os.path.realpath(path)}\n{version}"
+
+
 def build_shared_library(source: Path, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile ``source`` (its header beside it) into a cached shared library; returns its path."""
+    """Compile ``source`` (its header beside it) into a cached shared library; returns its path.
+
+    The cache key is the sha256 of the source, the header, the compiler (:func:`compiler_identity`)
+    and the flags, which include WARNING_FLAGS: a cached library is one that compiled cleanly
+    under them with this compiler.
+    """
     source = Path(source)
     header = source.with_suffix(".h")
     cc = c_compiler()
     flags = (*WARNING_FLAGS, *LIBRARY_FLAGS, *extra_flags)
     digest = hashlib.sha256()
-    for part in (source.read_bytes(), header.read_bytes(), cc.encode(), " ".join(flags).encode()):
+    for part in (source.read_bytes(), header.read_bytes(), compiler_identity(cc).encode(), " ".join(flags).encode()):
         digest.update(part)
         digest.update(b"\0")
     target = cache_dir() / digest.hexdigest()[:24] / f"lib{source.stem}.so"

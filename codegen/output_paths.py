@@ -1,6 +1,6 @@
 """Where quadgen may write: checks made before any work, and the manifest of a build folder.
 
-One rule for every output path of every command (README "Output paths"):
+One rule for every output path of every command (docs/reference/cli.md, "Output paths"):
 
 * a missing folder on the way is created, when the output is written, not before;
 * the nearest existing ancestor must be a folder that quadgen can write into (probed by

@@ -7,8 +7,9 @@
   two workers (or two tests) compile is compiled once, and the user's ``~/.cache/quadgen`` is
   never touched.
 - Builds, models and functions are cached per worker by their configuration (the options
-  replaced on the default preset).  Tests of one configuration carry its ``xdist_group``
-  (``helpers.sweep``), so under ``--dist loadgroup`` they run in one worker and share them.
+  replaced on the default preset).  :func:`pytest_collection_modifyitems` puts the tests of one
+  configuration in one ``xdist_group``, so under ``--dist loadgroup`` they run in one worker and
+  share them; every other test is in the group of its module (its module fixtures are made once).
 
 Helpers (configurations, closed forms, tolerances) are in ``helpers.py``.
 """
@@ -19,24 +20,28 @@ import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
-
-# The process that runs the session (pytest's, or pytest-xdist's controller) makes the run's
-# compile cache; the workers it starts inherit QUADGEN_CACHE through their environment.  A
-# worker, or a pytest that a test runs inside one, uses the cache it inherited and never removes it.
-if "PYTEST_XDIST_WORKER" in os.environ and "QUADGEN_CACHE" in os.environ:
-    _OWN_CACHE = None
-else:
-    _OWN_CACHE = os.environ["QUADGEN_CACHE"] = tempfile.mkdtemp(prefix="quadgen-test-cache-")
-
 import pytest
 
 from quadgen.model import build_model, load_parameters
 
+_OWN_CACHE: list[str] = []
 
-def pytest_sessionfinish(session, exitstatus):
+
+def pytest_configure(config):
+    """The run's compile cache.  The process that runs the session (pytest's, or pytest-xdist's
+    controller, before it starts its workers) makes it; the workers inherit QUADGEN_CACHE through
+    their environment.  A worker, or a pytest that a test runs inside one, uses the cache it
+    inherited and never removes it."""
+    if "PYTEST_XDIST_WORKER" in os.environ and "QUADGEN_CACHE" in os.environ:
+        return
+    os.environ["QUADGEN_CACHE"] = tempfile.mkdtemp(prefix="quadgen-test-cache-")
+    _OWN_CACHE.append(os.environ["QUADGEN_CACHE"])
+
+
+def pytest_unconfigure(config):
     """The process that made the run's compile cache removes it."""
-    if _OWN_CACHE is not None:
-        shutil.rmtree(_OWN_CACHE, ignore_errors=True)
+    while _OWN_CACHE:
+        shutil.rmtree(_OWN_CACHE.pop(), ignore_errors=True)
 
 
 def pytest_collection_modifyitems(config, items):

@@ -66,8 +66,8 @@ def sweep(configs, ids=config_id, covering=COVERING_CONFIGURATIONS):
     """``configs`` as pytest params, the ones outside the covering set marked slow: an
     exhaustive sweep runs in full in the whole suite and on the covering set in the fast lane.
 
-    (conftest.py puts every test with a ``config`` parameter in the xdist group of its
-    configuration.)
+    (conftest.py puts every test whose ``config`` parameter is a configuration dict in the xdist
+    group of its configuration.)
     """
     base_covering = [base_config(c) for c in covering]
     return [
@@ -90,6 +90,23 @@ def z_after_burn(m: float, g: float, thrust: float, t_burn: float, t: float) -> 
 def z16_of_the_paper(params) -> float:
     """The paper's main study: 19.8 N for 2 s, z at 16 s (the paper prints -134.49 m)."""
     return z_after_burn(params["m"], params["g"], 19.8, 2.0, 16.0)
+
+
+# --- the documentation's hooks -----------------------------------------------------------------
+def docs_hooks():
+    """docs/hooks.py as a module (it is MkDocs' hook file, not part of the package), loaded once."""
+    import importlib.util
+    import sys
+    from pathlib import Path
+
+    name = "quadgen_docs_hooks"
+    if name not in sys.modules:
+        path = Path(__file__).resolve().parents[1] / "docs" / "hooks.py"
+        spec = importlib.util.spec_from_file_location(name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # dataclasses look their module up there
+        spec.loader.exec_module(module)
+    return sys.modules[name]
 
 
 # --- files ---------------------------------------------------------------------------------------

@@ -10,7 +10,7 @@ C and verifies it against CasADi), and then, through the folder's C (``CModel.fr
   parameters bit for bit (the double C performs the operations of that parameter-symbolic graph
   in its order; tests/test_c_code.py, tests/test_c_params.py), and the functions with the
   numbers built in to the C's DOUBLE_RTOL (tests/helpers.py) of the row scale.  (The graph with p bound to
-  its values as constants, test_c_code's ``_parametric_references``, is not the reference here:
+  its values as constants, tests/test_c_code.py's ``_parametric_references``, is not the reference here:
   CasADi folds the constants into the aerodynamic terms, which changes the last bit at some
   points.);
 - ``simulate`` holds the steady flight trim at 5 m/s in the wind for 1 s and equals the chain

@@ -128,7 +128,7 @@ def _parametric_references(fns):
     return dynamics, step, jacobian
 
 
-@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id, covering=REPRESENTATIVE_CONFIGURATION))
+@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id))
 def test_c_matches_casadi_at_random_points(built, config):
     result, c = built(**config)
     fns = result.functions

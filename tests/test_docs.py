@@ -85,6 +85,7 @@ def test_readme_reaches_the_key_pages_in_one_click():
 
 
 def test_link_checker_finds_a_dead_link():
+    # Inside the repository (build/ is ignored by git), so that ../../ leaves it.
     page = ROOT / "build" / "docs-link-sample.md"
     page.parent.mkdir(exist_ok=True)
     page.write_text("[ok](docs-link-sample.md) [dead](nothing-here.md) ![img](../../outside.png)")

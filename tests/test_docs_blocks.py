@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pytest
 
+from helpers import docs_hooks, z16_of_the_paper
+
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 EXAMPLES = DOCS / "examples"
@@ -48,8 +50,9 @@ def pages() -> list[Path]:
 
 def blocks(path: Path) -> list[dict]:
     """The fenced blocks of a page in order: language, body, whether the run-in-repository line
-    precedes it, and the text between it and the previous block."""
-    text = path.read_text(encoding="utf-8")
+    precedes it, and the text between it and the previous block.  The blocks generated from the
+    code (docs/hooks.py) are not the page's own: tests/test_docs_reference.py checks them."""
+    text = docs_hooks().without_generated_blocks(path.read_text(encoding="utf-8"))
     out, end = [], 0
     for m in FENCE.finditer(text):
         before = text[end : m.start()]
@@ -80,15 +83,11 @@ def runnable_pages() -> list:
 
 
 # --- the rules themselves ------------------------------------------------------------------------
-def test_block_finder_sees_fences_indented_and_tagged():
+def test_block_finder_sees_fences_indented_and_tagged(tmp_path):
     sample = "a\n```sh\nquadgen trim\n```\n- item\n\n  ```text\n  out\n  ```\n<!-- docs-test: run in the repository -->\n```python\nx = 1\n```\n"
-    path = ROOT / "build" / "docs-test-sample.md"
-    path.parent.mkdir(exist_ok=True)
+    path = tmp_path / "docs-test-sample.md"
     path.write_text(sample)
-    try:
-        found = blocks(path)
-    finally:
-        path.unlink()
+    found = blocks(path)
     assert [(b["lang"], b["body"], b["in_repo"]) for b in found] == [
         ("sh", "quadgen trim", False),
         ("text", "out", False),
@@ -222,3 +221,28 @@ def test_embedding_example_checks_the_status_of_every_step():
     assert '#include "quadrotor.h"' in source
     assert re.search(r"status = quadrotor_step\(", source) and "status != QUADROTOR_OK" in source
     assert "quadrotor_trim_x" in source and "quadrotor_trim_u" in source
+
+
+def test_python_api_examples_give_what_their_comments_say():
+    """docs/reference/python-api.md: the first example's z(16 s) is the closed form of the
+    paper's 19.8 N study, its Ad is 12 x 12; the second (the quaternion form, after the first):
+    the aero preset's 10 m/s trim is pitched 21 deg (tests/test_aero_trim.py has its closed
+    form), the error state has 12 entries, and the Euler angles read off q are the ones set."""
+    import numpy as np
+
+    from quadgen.model import load_parameters
+
+    page = DOCS / "reference" / "python-api.md"
+    namespace: dict = {}
+    python = [b for b in blocks(page) if b["lang"] == "python"]
+    assert len(python) == 2
+    for block in python:
+        exec(compile(block["body"], str(page), "exec"), namespace)
+    first_run = namespace["run"]
+    assert first_run.state("z")[-1] == pytest.approx(z16_of_the_paper(load_parameters()), abs=1e-6)
+    assert namespace["lin"].Ad.shape == (12, 12)
+    fns = namespace["fns"]
+    assert namespace["e"].shape == (12,) and fns.model.params.options.rotation == "quaternion"
+    assert np.degrees(namespace["trim"].euler_angles[1]) == pytest.approx(21.0, abs=0.05)
+    euler = np.array(namespace["euler_function"](fns.model)(namespace["x0"])).ravel()
+    np.testing.assert_allclose(euler, [0.1, 0.4, 0.0], atol=1e-15)

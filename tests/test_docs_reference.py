@@ -1,7 +1,6 @@
 """The generated reference pages (docs/hooks.py) cover what the code defines, the site builds
 strictly, and every section of the docs that the code cites exists."""
 
-import importlib.util
 import re
 import shutil
 import subprocess
@@ -10,19 +9,13 @@ from pathlib import Path
 
 import pytest
 
+from helpers import docs_hooks
+
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
 
 
-def _hooks():
-    spec = importlib.util.spec_from_file_location("quadgen_docs_hooks", DOCS / "hooks.py")
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[spec.name] = module  # dataclasses look their module up there
-    spec.loader.exec_module(module)
-    return module
-
-
-hooks = _hooks()
+hooks = docs_hooks()
 
 
 # --- CLI ---------------------------------------------------------------------------------------
@@ -106,10 +99,25 @@ def test_quaternion_header_declares_euler():
 
 
 def test_markers_are_expanded_and_unknown_ones_refused():
-    page = hooks.expand_markers("# CLI\n\n<!-- quadgen:parameters -->\n")
-    assert "### `[body]`" in page and "<!-- quadgen:" not in page
+    empty = "<!-- quadgen:parameters begin -->\n<!-- quadgen:parameters end -->"
+    page = hooks.expand_markers(f"# Parameters\n\n{empty}\n\nafter\n")
+    assert "### `[body]`" in page and page.endswith("<!-- quadgen:parameters end -->\n\nafter\n")
+    assert hooks.expand_markers(page) == page  # a current block stays as it is
+    assert hooks.without_generated_blocks(page).count("### `[body]`") == 0
     with pytest.raises(KeyError, match="unknown marker"):
-        hooks.expand_markers("<!-- quadgen:nothing -->\n")
+        hooks.expand_markers("<!-- quadgen:nothing begin -->\n<!-- quadgen:nothing end -->\n")
+
+
+def test_generated_blocks_are_committed_and_current():
+    """The generated blocks are in the pages as committed (so that they read in full on GitHub),
+    and equal what the code gives now."""
+    pages = {str(p.relative_to(DOCS)) for p in hooks.generated_pages()}
+    assert {"reference/cli.md", "reference/parameters.md", "reference/c-api.md", "explanation/equations.md"} <= pages
+    for page in hooks.generated_pages():
+        text = page.read_text(encoding="utf-8")
+        assert hooks.expand_markers(text) == text, (
+            f"docs/{page.relative_to(DOCS)} is stale: run `python docs/hooks.py` and commit the page"
+        )
 
 
 def test_figure_links_point_to_the_site_copy():

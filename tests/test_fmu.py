@@ -1,6 +1,6 @@
 """`quadgen export fmu`: the FMI 2.0 FMU of the generated C, checked with FMPy.
 
-References: the closed form of the paper's 19.8 N study (conftest.z16_of_the_paper), the
+References: the closed form of the paper's 19.8 N study (helpers.z16_of_the_paper), the
 generated C itself through CModel (bit for bit in Co-Simulation), CasADi's Jacobian evaluated
 at random points (the declared dependencies), and FMPy's own checker of modelDescription.xml.
 """

@@ -81,4 +81,6 @@ def test_cli_forward(tmp_path, capsys):
         == 0
     )
     sweep = json.loads(capsys.readouterr().out)
-    assert sweep["aero_source"] == "preset:aero" and 20 < sweep["pitch_deg"][-1] < 22  # 21.0 deg at 10 m/s (README)
+    assert (
+        sweep["aero_source"] == "preset:aero" and 20 < sweep["pitch_deg"][-1] < 22
+    )  # 21.0 deg at 10 m/s (docs/explanation/studies.md)

@@ -33,6 +33,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from helpers import FLOAT_EPS, FLOAT_RTOL
 from quadgen.codegen.build import build, random_operating_points
 from quadgen.codegen.c_runtime import WARNING_FLAGS
 from quadgen.model import load_parameters
@@ -52,13 +53,11 @@ PIL_N_POINTS = 256
 PIL_SEED = 9
 PIL_STEPS = 500
 DT = float(np.float32(1e-3))  # [s] the float the target receives (1e-3 is not a float)
-FLOAT_EPS = float(np.finfo(np.float32).eps)
-# One float step against CasADi in double: the bound of tests/test_c_code.py, float32 rounding
+# One float step against CasADi in double: FLOAT_RTOL of tests/helpers.py, float32 rounding
 # through chains of ~100 operations, 64 eps_f relative to the row's scale.
-FLOAT_RTOL = 64 * FLOAT_EPS
 
 # Footprint limits for a small Cortex-M4F (64 KiB of flash: the plant model with its libm
-# under 10 %), above the measured numbers (README, "Processor-in-the-loop").  Code: quadrotor_step
+# under 10 %), above the measured numbers (docs/how-to/pil.md).  Code: quadrotor_step
 # with everything it calls in the linked image, 882 bytes of quadrotor.c functions plus 3,282 of
 # newlib's sinf/cosf (1,660 of them the Payne-Hanek reduction for huge angles); a float build
 # that slipped into double (soft-float __aeabi_d* calls, double libm) would exceed 6 KiB.
@@ -240,7 +239,7 @@ def pil(tmp_path_factory):
 
 
 def _row_bound(want: np.ndarray) -> np.ndarray:
-    """FLOAT_RTOL * (|want| + max|want| over the row + 1): tests/test_c_code.py's float bound."""
+    """FLOAT_RTOL * (|want| + max|want| over the row + 1): the float bound of tests/helpers.py."""
     return FLOAT_RTOL * (np.abs(want) + np.max(np.abs(want), axis=-1, keepdims=True) + 1.0)
 
 

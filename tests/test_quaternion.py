@@ -22,7 +22,7 @@ import pytest
 import sympy as sp
 from scipy.spatial.transform import Rotation
 
-from helpers import first_fast
+from helpers import FLOAT_EPS, FLOAT_RTOL, first_fast
 from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.model import build_model
 from quadgen.model.frames import euler_rate_matrix
@@ -402,28 +402,12 @@ def test_hover_trim_is_the_yaw_quaternion_and_matches_the_exact_form(paper_param
 
 
 # --- generated C ---------------------------------------------------------------------------------
-C_CONFIGS = [
-    dict(inputs="speed", frame="plus", inductance=False, real="double"),
-    dict(inputs="voltage", frame="x", inductance=True, real="double"),
-    dict(inputs="wrench", frame="x", inductance=False, real="float"),
-    dict(inputs="speed_command", frame="plus", inductance=False, real="float"),
+QUATERNION_C_CONFIGS = [
+    dict(rotation="quaternion", inputs="speed", frame="plus", inductance=False, real="double"),
+    dict(rotation="quaternion", inputs="voltage", frame="x", inductance=True, real="double"),
+    dict(rotation="quaternion", inputs="wrench", frame="x", inductance=False, real="float"),
+    dict(rotation="quaternion", inputs="speed_command", frame="plus", inductance=False, real="float"),
 ]
-FLOAT_EPS = float(np.finfo(np.float32).eps)
-_BUILT: dict = {}
-
-
-def built_c(paper_params, tmp_path_factory, real, **options):
-    """(BuildResult, CModel) of the quaternion form (cached per configuration)."""
-    from quadgen.codegen.build import build
-    from quadgen.codegen.c_runtime import CModel
-
-    key = (real, *sorted(options.items()))
-    if key not in _BUILT:
-        out = tmp_path_factory.mktemp("quaternion") / "generated"
-        result = build(quaternion_params(paper_params, real=real, **options), out)
-        m = result.functions.model
-        _BUILT[key] = (result, CModel(out / "quadrotor.c", "quadrotor", real, m.nx, m.nu))
-    return _BUILT[key]
 
 
 def _unit_points(model, trim, n, rng):
@@ -439,12 +423,14 @@ def _unit_points(model, trim, n, rng):
     return xs, us
 
 
-@pytest.mark.parametrize("config", first_fast(C_CONFIGS, lambda c: f"{c['inputs']}-{c['frame']}-{c['real']}"))
-def test_c_equals_casadi(paper_params, tmp_path_factory, config):
+@pytest.mark.parametrize(
+    "config", first_fast(QUATERNION_C_CONFIGS, lambda c: f"{c['inputs']}-{c['frame']}-{c['real']}")
+)
+def test_c_equals_casadi(built, config):
     """Double: P_dynamics, P_step (with its renormalisation) and P_euler bit-identical to the
     parametric CasADi graphs at the file's p (the C is emitted from them).  Float: within the
-    float bound of tests/test_c_code.py, 64 eps_f of each row's scale."""
-    result, c = built_c(paper_params, tmp_path_factory, **config)
+    float bound of tests/helpers.py (FLOAT_RTOL), 64 eps_f of each row's scale."""
+    result, c = built(**config)
     fns, model = result.functions, result.functions.model
     xs, us = _unit_points(model, result.trim, 200, np.random.default_rng(8))
     p = fns.default_parameters
@@ -474,15 +460,15 @@ def test_c_equals_casadi(paper_params, tmp_path_factory, config):
     else:
         for got, want in ((got_f, want_f), (got_s, want_s), (got_e, want_e)):
             scale = np.abs(want).max(axis=1, keepdims=True) + 1
-            assert np.all(np.abs(got - want) <= 64 * FLOAT_EPS * scale)
+            assert np.all(np.abs(got - want) <= FLOAT_RTOL * scale)
     # P_step's q is a unit quaternion to the rounding of its scalar type.
     eps = EPS if double else FLOAT_EPS
     assert np.max(np.abs(np.linalg.norm(got_s[:, iq], axis=1) - 1)) <= 4 * eps
 
 
-def test_c_simulate_keeps_q_unit_over_1e5_steps(paper_params, tmp_path_factory):
+def test_c_simulate_keeps_q_unit_over_1e5_steps(built):
     """CModel.simulate (P_simulate) over 10^5 steps of 1 ms, tumbling at |omega| ~ 4 rad/s."""
-    result, c = built_c(paper_params, tmp_path_factory, **C_CONFIGS[0])
+    result, c = built(**QUATERNION_C_CONFIGS[0])
     model = result.functions.model
     iq = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
     x0 = result.trim.x.copy()
@@ -492,11 +478,11 @@ def test_c_simulate_keeps_q_unit_over_1e5_steps(paper_params, tmp_path_factory):
     assert np.max(np.abs(np.linalg.norm(xs[:, iq], axis=1) - 1)) <= 4 * EPS
 
 
-def test_c_header_carries_the_error_model(paper_params, tmp_path_factory):
+def test_c_header_carries_the_error_model(built):
     """The trim A, B constants of the header are linearize's error model, NE x NE and NE x NU."""
     import ctypes
 
-    result, c = built_c(paper_params, tmp_path_factory, **C_CONFIGS[1])
+    result, c = built(**QUATERNION_C_CONFIGS[1])
     header = (result.out_dir / "quadrotor.h").read_text()
     ne = result.functions.model.nx - 1
     assert f"#define QUADROTOR_NE {ne} " in header and "QUADROTOR_ERR_STATE_DELTA_Z" in header
@@ -505,14 +491,14 @@ def test_c_header_carries_the_error_model(paper_params, tmp_path_factory):
 
 
 @pytest.mark.parametrize("compiler", first_fast(["gcc", "clang"]))
-def test_c_sanitizers(paper_params, tmp_path_factory, tmp_path, compiler):
-    """The sanitizer harness of tests/test_c_code.py on the quaternion form's C."""
+def test_c_sanitizers(built, tmp_path, compiler):
+    """The sanitizer harness (tests/c/sanitize_harness.c, as tests/test_c_code.py runs it) on the quaternion form's C."""
     import subprocess
     from pathlib import Path
 
     from quadgen.codegen.c_runtime import WARNING_FLAGS
 
-    result, _ = built_c(paper_params, tmp_path_factory, **C_CONFIGS[1])
+    result, _ = built(**QUATERNION_C_CONFIGS[1])
     harness = Path(__file__).parent / "c" / "sanitize_harness.c"
     exe = tmp_path / "sanitize"
     cmd = [
