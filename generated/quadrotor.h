@@ -38,7 +38,7 @@ extern "C" {
  *   aero.c_Dz               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along z_B
  *   aero.k_d                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor drag (H force) in the rotor plane, H_i = -Omega_i K v_i
  *   aero.k_z                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor induced-inflow drag along z_B (K = diag(k_d, k_d, k_z))
- *   aero.k_flap             = 0.0 N*m/((m/s)*(rad/s)) (not in the paper): blade flapping moment, M_i = -k_flap Omega_i (v_i x z_B)
+ *   aero.k_flap             = 0.0 N*m/((m/s)*(rad/s)) (not in the paper): blade flapping moment, M_i = +k_flap Omega_i (v_i x z_B): nose up into the airflow
  *   aero.k_h                = 0.0 N/(m/s)^2 (not in the paper): translational lift, T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2)
  *   aero.w_x                = 0.0 m/s (not in the paper): wind velocity, inertial x
  *   aero.w_y                = 0.0 m/s (not in the paper): wind velocity, inertial y

@@ -7,7 +7,7 @@ terms that vanish at hover in still air and grow with the airspeed, in body axes
 * at rotor i, at r_i: v_i = v_a + omega x r_i, omega the body rate [rad/s];
 * parasitic drag at the centre of mass: D = -|v_a| C_D v_a, C_D = diag(c_Dx, c_Dy, c_Dz);
 * rotor drag (H force) at hub i: H_i = -Omega_i K v_i, K = diag(k_d, k_d, k_z);
-* blade flapping moment at hub i: M_i = -k_flap Omega_i (v_i x z_B);
+* blade flapping moment at hub i: M_i = +k_flap Omega_i (v_i x z_B) (nose up into the airflow);
 * translational lift: T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2).
 
 The b Omega_i^2 part of the thrust, its moments and the drag reactions are the mixer's
@@ -91,8 +91,15 @@ def rotor_drag(speed_i: sp.Expr, v_i: sp.Matrix, k_d: sp.Expr, k_z: sp.Expr) -> 
 
 
 def flapping_moment(speed_i: sp.Expr, v_i: sp.Matrix, k_flap: sp.Expr) -> sp.Matrix:
-    """M_i = -k_flap Omega_i (v_i x z_B) [N m]."""
-    return -k_flap * speed_i * v_i.cross(_EZ)
+    """M_i = +k_flap Omega_i (v_i x z_B) [N m] (docs/conventions.md, "Aerodynamic effects").
+
+    The advancing blade lifts more; the flap response lags by 90 degrees, so the disc tilts back,
+    away from the relative wind: a small tilt of the disc normal towards -v_hat is the rotation
+    (v_hat x z_B), and the hub spring and the tilted thrust turn the body with it.  Forward
+    airspeed v_i = (V, 0, 0) gives M_y = -k_flap Omega_i V: nose up.  (RotorPy 3.0 and quadgen
+    0.3 had the opposite sign, nose down, a positive feedback with speed.)
+    """
+    return k_flap * speed_i * v_i.cross(_EZ)
 
 
 def translational_lift(v_i: sp.Matrix, k_h: sp.Expr) -> sp.Expr:

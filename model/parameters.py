@@ -125,7 +125,7 @@ AERO_PARAMETERS: tuple[ParameterSpec, ...] = (
         "aero",
         "k_flap",
         "N*m/((m/s)*(rad/s))",
-        "blade flapping moment, M_i = -k_flap Omega_i (v_i x z_B)",
+        "blade flapping moment, M_i = +k_flap Omega_i (v_i x z_B): nose up into the airflow",
         _AERO,
         positive=False,
         default=0.0,

@@ -98,7 +98,7 @@ def numpy_exact_xdot(params, x, speeds):
         t_i = b * w_i**2 + v["k_h"] * (v_i[0] ** 2 + v_i[1] ** 2)
         hub = t_i * ez - w_i * kmat @ v_i
         force += hub
-        torque += np.cross(r_i, hub) - s_i * d * w_i**2 * ez - v["k_flap"] * w_i * np.cross(v_i, ez)
+        torque += np.cross(r_i, hub) - s_i * d * w_i**2 * ez + v["k_flap"] * w_i * np.cross(v_i, ez)
     omega_r = sum(s * w for s, w in zip(SPIN_DIRECTIONS, speeds))
     torque += -np.cross(omega, jr * omega_r * ez)
     acc = r @ force / m - g * ez
@@ -169,8 +169,8 @@ def test_each_term_against_a_hand_derivation(base, airspeed):
     - parasitic drag, v = (V, 0, 0): x_ddot = -c_Dx V^2 / m; v = (0, 0, V): z_ddot gains -c_Dz V^2/m;
     - rotor drag, v = (V, 0, 0): x_ddot = -4 W k_d V / m; v = (0, 0, V): z_ddot gains -4 W k_z V / m;
     - translational lift, v = (V, 0, 0): z_ddot gains 4 k_h V^2 / m;
-    - flapping, v = (V, 0, 0): v_i x z_B = (0, -V, 0), M_i = (0, k_flap W V, 0) at each hub,
-      theta_ddot = 4 k_flap W V / Iy (W = I at level attitude without rates).
+    - flapping, v = (V, 0, 0): v_i x z_B = (0, -V, 0), M_i = (0, -k_flap W V, 0) at each hub,
+      theta_ddot = -4 k_flap W V / Iy (W = I at level attitude without rates): nose up.
     """
     v, V, W = base.values, airspeed, HOVER_W
     m = v["m"]
@@ -182,7 +182,7 @@ def test_each_term_against_a_hand_derivation(base, airspeed):
         (dict(k_d=2e-4), (V, 0, 0), 1, -4 * W * 2e-4 * V / m),
         (dict(k_z=3e-4), (0, 0, V), 5, -4 * W * 3e-4 * V / m),
         (dict(k_h=5e-3), (V, 0, 0), 5, 4 * 5e-3 * V**2 / m),
-        (dict(k_flap=4e-6), (V, 0, 0), 9, 4 * 4e-6 * W * V / v["Iy"]),
+        (dict(k_flap=4e-6), (V, 0, 0), 9, -4 * 4e-6 * W * V / v["Iy"]),
     ]
     for coeff, vel, index, expected in cases:
         x = state(v=vel)
@@ -191,6 +191,55 @@ def test_each_term_against_a_hand_derivation(base, airspeed):
         want[index] = expected
         # The hand values are sums of a few products: rounding of order 1e-15 of the largest.
         np.testing.assert_allclose(gain, want, rtol=0, atol=1e-12 * max(1.0, abs(expected)), err_msg=str(coeff))
+
+
+@pytest.mark.parametrize("rotation", ["exact", "quaternion"])
+def test_every_aerodynamic_term_has_its_physical_sign(base, rotation):
+    """Signs from physics, not from a peer (RotorPy 3.0 has flapping the other way round).
+
+    Level, no rates, every rotor at the hover speed, one term at a time against the model
+    without it, in body axes (x forward, y left, z up; a positive pitch rate tips the nose down):
+    - parasitic drag and the H force oppose the airspeed, along x and along y;
+    - flapping pitches the nose up in forward flight (the disc tilts back, away from the
+      relative wind) and rolls away from a sideslip: flying left (+y), the vehicle rolls right;
+    - translational lift raises the thrust, whichever way the air crosses the disc;
+    - the induced-inflow drag opposes the axial airspeed, climbing and descending.
+    """
+    params = base.replace(rotation=rotation)
+    model_of = {k: fns_of(params.replace(**{k: ALL_ON[k]})) for k in ALL_ON}
+    plain = fns_of(params)
+    names = [s.name for s in plain.model.states]
+    accel = {"x": "x_dot", "y": "y_dot", "z": "z_dot"}
+
+    def gain(term, velocity, name):
+        """What ``term`` adds to d(name)/dt at level hover with the inertial velocity given [m/s]."""
+        fns = model_of[term]
+        x = np.zeros(plain.model.nx)
+        if rotation == "quaternion":
+            x[names.index("qw")] = 1.0
+        for axis, value in zip("xyz", velocity):
+            x[names.index(accel[axis])] = value
+        u = [HOVER_W] * 4
+        i = names.index(name)
+        return float(np.asarray(fns.dynamics(x, u)).ravel()[i] - np.asarray(plain.dynamics(x, u)).ravel()[i])
+
+    rate = {"x": "omega_x", "y": "omega_y"} if rotation == "quaternion" else {"x": "phi_dot", "y": "theta_dot"}
+    for V in (4.0, -4.0):
+        for term in ("c_Dx", "k_d"):  # against the airspeed along x
+            assert np.sign(gain(term, (V, 0, 0), "x_dot")) == -np.sign(V), (term, V)
+        for term in ("c_Dy", "k_d"):  # and along y
+            assert np.sign(gain(term, (0, V, 0), "y_dot")) == -np.sign(V), (term, V)
+        for term in ("c_Dz", "k_z"):  # against the axial airspeed, climbing (V > 0) and descending
+            assert np.sign(gain(term, (0, 0, V), "z_dot")) == -np.sign(V), (term, V)
+        for axis in ((V, 0, 0), (0, V, 0)):  # more thrust in any in-plane airflow
+            assert gain("k_h", axis, "z_dot") > 0, axis
+    # Flapping: forward flight pitches the nose up (d(pitch rate)/dt < 0), a sideslip to the left
+    # rolls to the right (d(roll rate)/dt > 0), and it does not roll in forward flight.
+    assert gain("k_flap", (5.0, 0, 0), rate["y"]) < 0
+    assert gain("k_flap", (-5.0, 0, 0), rate["y"]) > 0
+    assert gain("k_flap", (0, 5.0, 0), rate["x"]) > 0
+    assert gain("k_flap", (0, -5.0, 0), rate["x"]) < 0
+    assert gain("k_flap", (5.0, 0, 0), rate["x"]) == 0
 
 
 def test_full_model_against_numpy_transcription(base):

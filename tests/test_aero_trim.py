@@ -75,15 +75,29 @@ def test_body_axis_drag_alone_tilts_by_the_same_angle_with_less_thrust(exact):
 
 def test_flight_trim_of_the_aero_coefficients_and_its_linearisation_in_the_exact_form():
     """Every aerodynamic term at 10 m/s (the aero preset's coefficients, exact form): residual,
-    the flapping moment balanced by the rotors (front rotor faster), and A against central
-    differences of f at the trim."""
+    the flapping moment (nose up) balanced by the rotors (rear rotor faster), and A against
+    central differences of f at the trim.
+
+    The pitch balance by hand, level in roll, no rates, body airspeed (u, 0, w) = R^T v: rotor
+    1 at +x_B and rotor 3 at -x_B carry T_i = b W_i^2 + k_h u^2 and the axial H force
+    -k_z W_i w at the arm l, and each hub's flapping moment about y_B is -k_flap W_i u; so
+    l ((b W_3^2 - k_z W_3 w) - (b W_1^2 - k_z W_1 w)) = k_flap u sum_i W_i.
+    """
     params = load_parameters("aero").replace(rotation="exact")
     fns = _fns(params)
     trim = solve_hover(fns, velocity=(10.0, 0.0, 0.0))
     assert trim.residual <= RESIDUAL_TOLERANCE
     assert trim.euler_angles[1] > 0  # nose down into the flight
     speeds = [r.speed for r in trim.rotors]
-    assert speeds[0] > speeds[2] and speeds[1] == pytest.approx(speeds[3], rel=1e-12)
+    assert speeds[2] > speeds[0] and speeds[1] == pytest.approx(speeds[3], rel=1e-12)
+    phi, theta, psi = trim.euler_angles
+    assert abs(phi) < 1e-9 and abs(psi) < 1e-9
+    u_b, w_b = 10.0 * math.cos(theta), 10.0 * math.sin(theta)  # R_y(theta)^T (10, 0, 0)
+    b, l, k_z, k_flap = params.b, params["l"], params["k_z"], params["k_flap"]
+    w1, w3 = speeds[0], speeds[2]
+    lhs = l * ((b * w3**2 - k_z * w3 * w_b) - (b * w1**2 - k_z * w1 * w_b))
+    # The moment rows balance to 1e-12 rad/s^2 (RESIDUAL_TOLERANCE): Iy 1e-12 N m at most.
+    assert lhs == pytest.approx(k_flap * u_b * sum(speeds), abs=params["Iy"] * RESIDUAL_TOLERANCE * 10)
     lin = linearize(fns, trim)
     x, u = trim.x, trim.u
     fd = np.zeros_like(lin.A)
@@ -220,3 +234,19 @@ def test_presets_by_name(capsys, tmp_path, monkeypatch):
 def test_default_preset_is_unchanged_by_the_aero_schema(paper_params):
     assert paper_params.source == "preset:paper" and not paper_params.aero
     assert paper_params.options.rotation == "paper"
+
+
+def test_flapping_with_its_physical_sign_leaves_no_real_unstable_mode_at_10_m_s():
+    """The README's "changed since 0.3": with the nose-up flapping moment, the aero preset's
+    linearisation at 10 m/s has no real unstable eigenvalue (0.3's nose-down sign gave two, at
+    +1.14 and +1.15 1/s) but two unstable oscillatory pairs, real parts +0.62 and +0.67 1/s as
+    the README states, and the rear rotor turns faster than the front one."""
+    fns = _fns(load_parameters("aero"))
+    trim = solve_hover(fns, velocity=(10.0, 0.0, 0.0))
+    eig = np.linalg.eigvals(linearize(fns, trim).A)
+    unstable = eig[eig.real > 1e-6]
+    assert np.all(np.abs(unstable.imag) > 1e-3), unstable  # none real
+    assert sorted({round(float(e.real), 2) for e in unstable}) == [0.62, 0.67]
+    assert len(unstable) == 4
+    speeds = [r.speed for r in trim.rotors]
+    assert speeds[2] > speeds[0]
