@@ -451,6 +451,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         os.close(fd)
         try:
             _zip(Path(staging), entries)
+            os.chmod(staging, 0o644)  # mkstemp makes it 0600; the FMU is an output like the others
             os.replace(staging, out)
         except BaseException:
             Path(staging).unlink(missing_ok=True)

@@ -58,9 +58,16 @@ def _check_writable_folder(folder: Path, path: Path, option: str) -> None:
     os.unlink(probe)
 
 
+def _given(path: str | Path, option: str) -> Path:
+    """``path`` as an absolute path; an empty one is refused (``Path("")`` would be the current folder)."""
+    if str(path) == "":
+        raise QuadgenError(f"{option} '': the path is empty")
+    return Path(path).absolute()
+
+
 def check_output_folder(path: str | Path, option: str = "--out") -> Path:
     """A folder that files will be added to (figures): absent, or an existing writable folder."""
-    path = Path(path).absolute()
+    path = _given(path, option)
     if path.exists():
         if not path.is_dir():
             raise QuadgenError(f"{option} {path}: exists and is not a folder")
@@ -72,7 +79,7 @@ def check_output_folder(path: str | Path, option: str = "--out") -> Path:
 
 def check_output_file(path: str | Path, suffixes: Iterable[str], option: str) -> Path:
     """A file to be written: a supported suffix, not a folder, its folder writable or creatable."""
-    path = Path(path).absolute()
+    path = _given(path, option)
     suffixes = tuple(suffixes)
     if path.suffix not in suffixes:
         shown = f"'{path.suffix}'" if path.suffix else "no suffix"
@@ -133,7 +140,7 @@ def check_build_folder(path: str | Path, option: str = "--out") -> Path:
     are not in its manifest (a user's notes, ``.git``, a source tree), a folder without a
     manifest, and a file of the manifest that was changed after the build wrote it.
     """
-    path = Path(path).resolve()  # a symlink to a folder: the folder it points to is replaced
+    path = _given(path, option).resolve()  # a symlink to a folder: the folder it points to is replaced
     if not path.exists():
         _check_creatable(path, option)
         return path

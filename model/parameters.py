@@ -16,6 +16,7 @@ import functools
 import hashlib
 import math
 import numbers
+import stat
 import tomllib
 import warnings
 from collections.abc import Mapping
@@ -431,15 +432,45 @@ def load_parameters(path: str | Path | None = None) -> Parameters:
         source = f"preset:{name}"
     else:
         source = str(path)
-        try:
-            raw = Path(path).read_bytes()
-        except OSError as exc:
-            raise ParameterError(source, "", NO_VALUE, f"cannot read the file ({exc.strerror})") from None
+        raw = _read_parameter_file(path, source)
     try:
-        table = tomllib.loads(raw.decode("utf-8"))
+        # A UTF-8 byte-order mark (some Windows editors write one) is not part of the TOML.
+        table = tomllib.loads(raw.decode("utf-8").removeprefix("\ufeff"))
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ParameterError(source, "", NO_VALUE, f"not valid TOML: {exc}") from None
     return parse_parameters(table, source, hashlib.sha256(raw).hexdigest())
+
+
+MAX_PARAMETER_FILE_BYTES = 1 << 20  # [bytes] a parameter file is a few kB; anything near this is not one
+
+
+def _read_parameter_file(path, source: str) -> bytes:
+    """The bytes of a parameter file: a regular file of at most MAX_PARAMETER_FILE_BYTES.
+
+    An empty path, a folder, a device or a pipe (``/dev/zero`` would be read for ever) is refused
+    before it is read, in one line naming it.
+    """
+    if str(path) == "":
+        raise ParameterError("''", "", NO_VALUE, "the path is empty; give a parameter file (.toml)")
+    file = Path(path)
+    try:
+        info = file.stat()
+    except OSError as exc:
+        raise ParameterError(source, "", NO_VALUE, f"cannot read the file ({exc.strerror})") from None
+    if not stat.S_ISREG(info.st_mode):
+        kind = "a folder" if stat.S_ISDIR(info.st_mode) else "not a regular file"
+        raise ParameterError(source, "", NO_VALUE, f"is {kind}; give a parameter file (.toml)")
+    if info.st_size > MAX_PARAMETER_FILE_BYTES:
+        raise ParameterError(
+            source,
+            "",
+            NO_VALUE,
+            f"is {info.st_size} bytes, more than a parameter file ({MAX_PARAMETER_FILE_BYTES} at most)",
+        )
+    try:
+        return file.read_bytes()
+    except OSError as exc:
+        raise ParameterError(source, "", NO_VALUE, f"cannot read the file ({exc.strerror})") from None
 
 
 def parse_parameters(table: Mapping, source: str, sha256: str = "") -> Parameters:

@@ -20,6 +20,7 @@ from quadgen.sims.studies import DEFAULT_OUT, STUDIES
 from quadgen.sims.study_configs import add_options, finite_float, positive_float, positive_int
 
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
 LINEAR_MODEL_SUFFIXES = (".npz", ".mat")
 
 
@@ -323,7 +324,7 @@ def _cmd_simulate(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="quadgen", description=__doc__.splitlines()[0])
+    parser = _Parser(prog="quadgen", description=__doc__.splitlines()[0].replace("``", ""))
     parser.add_argument("--version", action="version", version=f"quadgen {_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -451,6 +452,11 @@ def main(argv: list[str] | None = None) -> int:
     except QuadgenError as exc:
         print(f"quadgen: error: {exc}", file=sys.stderr)
         return EXIT_USAGE
+    except KeyboardInterrupt:
+        # Every writer stages its output and removes the staging on any exception, so nothing is
+        # left behind; one line, and the shell's status for SIGINT.
+        print("quadgen: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
     finally:
         warnings.showwarning = previous
 

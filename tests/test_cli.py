@@ -88,3 +88,26 @@ def test_trim_json_has_current_and_power_per_rotor(inputs, prefix, tmp_path, cap
     for r in rotors:
         volts, amps, watts = (r[f"{prefix}{k}"] for k in ("voltage_V", "current_A", "electrical_power_W"))
         assert watts == pytest.approx(volts * amps, rel=1e-15) and amps > 0
+
+
+def test_help_shows_no_markup(capsys):
+    with pytest.raises(SystemExit):
+        main(["--help"])
+    out = capsys.readouterr().out
+    assert "The quadgen command line" in out and "``" not in out
+
+
+def test_ctrl_c_is_one_line_exit_130(monkeypatch, capsys, tmp_path):
+    """KeyboardInterrupt in any command: one line, the shell's status for SIGINT, no traceback;
+    a build interrupted while it runs leaves no staging folder and no output."""
+    from quadgen.codegen import build as build_module
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(build_module, "verify_c", interrupted)
+    out = tmp_path / "generated"
+    assert main(["build", "--out", str(out)]) == 130
+    err = capsys.readouterr().err
+    assert err.strip() == "quadgen: interrupted" and "Traceback" not in err
+    assert list(tmp_path.iterdir()) == []  # neither the output nor its staging folder

@@ -72,6 +72,11 @@ def vrs(md) -> dict:
 
 
 # --- the archive ------------------------------------------------------------------------------------
+def test_fmu_file_is_readable_by_others_like_every_output(paper_fmu):
+    """0644, as the build's files and the figures (the staging file of mkstemp is 0600)."""
+    assert paper_fmu.stat().st_mode & 0o777 == 0o644
+
+
 @pytest.mark.slow
 def test_validate_fmu_reports_no_problems(paper_fmu, voltage_fmu, tmp_path):
     no_hover = tmp_path / "heavy.fmu"

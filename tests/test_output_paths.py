@@ -231,3 +231,19 @@ def test_save_creates_missing_folders(tmp_path, capsys):
     target = tmp_path / "new" / "deeper" / "lin.npz"
     assert main(["linearize", "--save", str(target)]) == 0
     assert sorted(np.load(target, allow_pickle=False).files) >= ["A", "B"]
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["build", "--out", ""],
+        ["simulate", "tilt", "--out", ""],
+        ["linearize", "--save", ""],
+        ["export", "fmu", "--out", ""],
+    ],
+)
+def test_an_empty_output_path_is_refused(argv, capsys):
+    """``Path("")`` is the current folder: an empty --out must not act on it."""
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "'': the path is empty" in err

@@ -453,3 +453,40 @@ def test_aero_preset_printed_and_changed_sets_round_trip(tmp_path, capsys):
     assert dict(mine.values) == dict(aero.values) and mine.options == aero.options and mine.sha256 == aero.sha256
     gust = aero.replace(wind=[4.0, -2.5, 1.0])
     assert dict(parse_parameters(_as_table(gust), "t").values) == dict(gust.values)
+
+
+def test_a_utf8_byte_order_mark_is_accepted(tmp_path):
+    """Some Windows editors start a UTF-8 file with a BOM; it is not part of the TOML."""
+    from quadgen.model.presets import preset_path
+
+    text = preset_path().read_text()
+    plain, marked = tmp_path / "plain.toml", tmp_path / "bom.toml"
+    plain.write_text(text)
+    marked.write_bytes(b"\xef\xbb\xbf" + text.encode())
+    assert load_parameters(marked).values == load_parameters(plain).values
+
+
+@pytest.mark.parametrize(
+    "path, fragment",
+    [
+        ("", "'': the path is empty"),
+        ("/dev/zero", "/dev/zero: is not a regular file"),
+        (".", ".: is a folder"),
+    ],
+)
+def test_a_path_that_is_not_a_parameter_file_is_refused_before_reading(path, fragment, capsys):
+    """``/dev/zero`` would be read for ever, ``''`` would be the current folder: one line, exit 2."""
+    from quadgen.sims.cli import main
+
+    assert main(["trim", "--params", path]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and fragment in err and "Traceback" not in err
+
+
+def test_a_file_too_large_for_a_parameter_file_is_refused(tmp_path):
+    from quadgen.model.parameters import MAX_PARAMETER_FILE_BYTES
+
+    big = tmp_path / "big.toml"
+    big.write_bytes(b"#" * (MAX_PARAMETER_FILE_BYTES + 1))
+    with pytest.raises(ParameterError, match=f"is {MAX_PARAMETER_FILE_BYTES + 1} bytes"):
+        load_parameters(big)
