@@ -62,6 +62,29 @@ class BuildResult:
     def no_hover(self) -> str | None:
         return limit_violation(self.functions.model.params, self.trim)
 
+    def as_dict(self) -> dict:
+        """What ``quadgen build --json`` prints: the folder, its files, the verification, and the
+        facts of the summary as ``model.json`` holds them (trim, eigenvalues, rank, step limit)."""
+        description = model_description(self.functions, self.trim, self.linear)
+        keys = (
+            "parameter_file",
+            "parameter_sha256",
+            "configuration",
+            "codegen",
+            "trim",
+            "no_hover_trim",
+            "eigenvalues",
+            "controllability_rank",
+            "max_stable_dt",
+        )
+        return {
+            "out_dir": str(self.out_dir),
+            "files": list(self.files),
+            "verified_points": self.verified_points,
+            "compiler_flags": list(WARNING_FLAGS),
+            **{key: description[key] for key in keys},
+        }
+
 
 def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearModel | None) -> dict:
     """The content of ``model.json``: parameters with units, derived values, names, trim, A, B.

@@ -35,7 +35,7 @@ import subprocess
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from importlib import resources
 from pathlib import Path
 
@@ -86,6 +86,13 @@ class BenchReport:
 
     def add(self, *args, **kw):
         self.rows.append(BenchRow(*args, **kw))
+
+    def as_dict(self) -> dict:
+        """What :meth:`table` prints, as ``quadgen bench --json`` writes it (value None: n/a)."""
+        return {
+            "rows": [asdict(r) for r in self.rows],
+            "targets": [{"name": name, "met": ok, "detail": detail} for name, ok, detail in self.checks],
+        }
 
     def table(self) -> str:
         w = max(len(r.name) for r in self.rows) + 2

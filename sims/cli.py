@@ -270,7 +270,7 @@ def _cmd_build(args) -> int:
     from quadgen.codegen.build import build, summary
 
     result = build(_load(args), Path(args.out))
-    print(summary(result))
+    print(json.dumps(result.as_dict(), indent=2) if args.json else summary(result))
     return 0
 
 
@@ -304,7 +304,7 @@ def _cmd_bench(args) -> int:
         repeats=args.repeats,
         progress=lambda msg: print(msg, file=sys.stderr, flush=True),
     )
-    print(report.table())
+    print(json.dumps(report.as_dict(), indent=2) if args.json else report.table())
     return 0
 
 
@@ -379,6 +379,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="output folder (default: ./generated): absent, empty, or an earlier build, which is "
         "replaced as a whole; any other folder is refused",
     )
+    p.add_argument("--json", action="store_true", help="print what was built as JSON (the summary's facts)")
     p.set_defaults(run=_cmd_build)
 
     p = sub.add_parser("simulate", help="simulation studies with figures: " + ", ".join([*STUDIES, "all"]))
@@ -432,6 +433,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(p)
     p.add_argument("--steps", type=positive_int, default=1_000_000, help="C loop length (default 1e6)")
     p.add_argument("--repeats", type=positive_int, default=5, help="best of this many C loops (default 5)")
+    p.add_argument("--json", action="store_true", help="print the rows and targets as JSON")
     p.set_defaults(run=_cmd_bench)
     return parser
 

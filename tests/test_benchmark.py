@@ -1,6 +1,7 @@
 """The benchmark runs end to end on a short loop (its timings are not asserted: they are
 measurements, not tests) and its hand-written baseline integrates the same equations."""
 
+import json
 import re
 
 import pytest
@@ -52,6 +53,11 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     assert len(report.checks) == 8
     assert "C equals it bit for bit: True" in table and "identical to 1 thread: True" in table
     assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
+    # bench --json: the same rows and targets, as JSON.
+    data = json.loads(json.dumps(report.as_dict()))
+    assert [r["name"] for r in data["rows"]] == [r.name for r in report.rows]
+    assert [r["value"] for r in data["rows"]] == [r.value for r in report.rows]
+    assert [(t["name"], t["met"]) for t in data["targets"]] == [(n, ok) for n, ok, _ in report.checks]
 
 
 def test_stack_chain_sums_the_call_chain():

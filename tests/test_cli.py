@@ -111,3 +111,24 @@ def test_ctrl_c_is_one_line_exit_130(monkeypatch, capsys, tmp_path):
     err = capsys.readouterr().err
     assert err.strip() == "quadgen: interrupted" and "Traceback" not in err
     assert list(tmp_path.iterdir()) == []  # neither the output nor its staging folder
+
+
+def test_build_json_gives_the_folder_and_the_hover_by_hand(tmp_path, capsys):
+    """build --json: the files in the folder, the parameter file's sha256, and the hover trim of
+    the default preset against its closed form Omega = sqrt(m g / (4 b)); at hover in speed mode A
+    is a chain of integrators, so every eigenvalue is 0."""
+    import hashlib
+
+    from quadgen.model import load_parameters
+    from quadgen.model.parameters import preset_path
+
+    out = tmp_path / "generated"
+    assert main(["build", "--out", str(out), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["out_dir"] == str(out) and data["files"] == sorted(p.name for p in out.iterdir())
+    assert data["parameter_sha256"] == hashlib.sha256(preset_path().read_bytes()).hexdigest()
+    p = load_parameters()
+    hover = math.sqrt(p["m"] * p["g"] / (4 * p.b))
+    np.testing.assert_allclose(data["trim"]["u"], [hover] * 4, rtol=1e-12)
+    assert data["verified_points"] == 64 and data["no_hover_trim"] is None
+    assert all(abs(complex(*e) if isinstance(e, list) else e) == 0 for e in data["eigenvalues"])
