@@ -101,7 +101,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
     linear = lin.as_dict() if hover else {}
     return {
         "generator": "quadgen",
-        "parameter_file": p.source,
+        "parameter_file": p.provenance,
         "parameter_sha256": p.sha256,
         "configuration": {
             "rotation": p.options.rotation,

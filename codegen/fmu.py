@@ -406,7 +406,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         M=M,
         nx=model.nx,
         nu=model.nu,
-        source=params.source,
+        source=params.provenance,
         parameters=[
             dict(name=q.name, unit=q.unit, description=q.description, literal=c_literal(float(q.value), "double"))
             for q in model.parameters
@@ -428,11 +428,11 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         sources.header,
         sources.source,
         wrapper_template.render(guid="", **context),
-        _model_description(*md_args, "", kind, identifier, thrust_deps, params.source),
+        _model_description(*md_args, "", kind, identifier, thrust_deps, params.provenance),
     )
     guid = _guid(*unsigned)
     wrapper = wrapper_template.render(guid=guid, **context)
-    description = _model_description(*md_args, guid, kind, identifier, thrust_deps, params.source)
+    description = _model_description(*md_args, guid, kind, identifier, thrust_deps, params.provenance)
 
     out = Path(out)
     entries: dict[str, bytes] = {"modelDescription.xml": description.encode()}

@@ -312,6 +312,15 @@ class Parameters:
     def __getitem__(self, key: str) -> float:
         return self.values[key]
 
+    @property
+    def provenance(self) -> str:
+        """The set as generated files name it: :attr:`source` with the file's path reduced to its
+        name (``my.toml with m = 0.7``), so the same file gives the same bytes however its path
+        is written; :attr:`sha256` identifies the content.  Messages keep :attr:`source`."""
+        if not self.file or self.file.startswith("preset:") or not self.source.startswith(self.file):
+            return self.source
+        return Path(self.file).name + self.source[len(self.file) :]
+
     # --- derived values (docs/conventions.md "From CT and CP to b and d", "Motor model") ---------------
     @property
     def b(self) -> float:

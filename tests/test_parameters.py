@@ -269,7 +269,7 @@ def test_zero_rotating_inertia_speed_mode_trims_and_builds(tmp_path, capsys):
     assert main(["build", "--params", str(path), "--out", str(out)]) == 0
     model = json.loads((out / "model.json").read_text())
     assert {d["name"]: d["value"] for d in model["derived"]}["J_rot"] == 0.0
-    assert model["parameter_file"] == str(path)
+    assert model["parameter_file"] == path.name  # the name, not the path as typed (byte-stable builds)
 
 
 # --- Parameters.replace: the loader's checks, and an honest record of the change ------------------
