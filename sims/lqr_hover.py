@@ -136,18 +136,24 @@ def actuator_limits(params: Parameters, model) -> tuple[np.ndarray, np.ndarray]:
     return np.array(limits.u_min), np.array(limits.u_max)
 
 
-def integration_step(config: LqrConfig, max_stable_dt: float) -> tuple[float, int]:
+def integration_step(config: LqrConfig, max_stable_dt: float, flag: str = "--dt") -> tuple[float, int]:
     """(RK4 step [s], steps per control period) for ``config``.
 
-    ``--dt`` beyond the model's largest stable RK4 step is refused.  The default is half of
-    that step, rounded down to one significant digit: the limit holds at hover, and the motor
-    poles are faster at higher rotor speeds (1/tau grows with 2 d Omega / J_rot).  The control
-    period is split into equal steps no longer than that.
+    A step (``flag``, the option that set it) beyond the model's largest stable RK4 step, or
+    longer than the control period that the steps divide, is refused: the run would not use it.
+    The default is half of the stable step, rounded down to one significant digit: the limit
+    holds at hover, and the motor poles are faster at higher rotor speeds (1/tau grows with
+    2 d Omega / J_rot).  The control period is split into equal steps no longer than that.
     """
     if config.dt is not None and config.dt > max_stable_dt:
         raise QuadgenError(
-            f"--dt {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
-            f"{max_stable_dt:.4g} s; choose --dt <= {max_stable_dt:.4g}"
+            f"{flag} {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
+            f"{max_stable_dt:.4g} s; choose {flag} <= {max_stable_dt:.4g}"
+        )
+    if config.dt is not None and config.dt > config.control_period * (1 + 1e-12):
+        raise QuadgenError(
+            f"{flag} {config.dt:g} s: longer than the control period {config.control_period:g} s, which the "
+            f"RK4 steps divide; choose {flag} <= {config.control_period:g}"
         )
     if config.dt is not None:
         dt = config.dt

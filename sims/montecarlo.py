@@ -307,7 +307,7 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
             f"{design.max_stable_dt:.4g} s; choose --mc-dt <= {design.max_stable_dt:.4g}"
         )
     step, n_sub = lqr_hover.integration_step(
-        LqrConfig(config.params, dt=config.dt, control_period=config.control_period), design.max_stable_dt
+        LqrConfig(config.params, dt=config.dt, control_period=config.control_period), design.max_stable_dt, "--mc-dt"
     )
     steps = int(round(config.duration / config.control_period))
     if steps < 4:

@@ -448,3 +448,19 @@ def test_motor_step_below_zero_speed_is_refused(paper_params, tmp_path, capsys):
     # The largest step down is allowed: the rotor coasts to a stop and does not reverse.
     result = motor_step.run(motor_step.MotorStepConfig(paper_params, step_volts=-hover_volts * (1 - 1e-9)))
     assert np.all(result.speed >= 0)
+
+
+@pytest.mark.parametrize(
+    "argv, flag",
+    [
+        (["simulate", "lqr", "--dt", "1"], "--dt"),
+        (["simulate", "montecarlo", "--mc-dt", "1", "--samples", "4"], "--mc-dt"),
+    ],
+)
+def test_an_rk4_step_longer_than_the_control_period_is_refused(argv, flag, tmp_path, capsys):
+    """Speed inputs have no stable-step limit at hover, so a step of 1 s passed that check and the
+    run silently used the 0.01 s control period instead; it is refused, naming the period."""
+    assert main([*argv, "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and f"{flag} 1 s: longer than the control period 0.01 s" in err
+    assert not any(tmp_path.iterdir())
