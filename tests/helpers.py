@@ -109,6 +109,20 @@ def docs_hooks():
     return sys.modules[name]
 
 
+def tool_environment(**extra: str) -> dict:
+    """os.environ with this interpreter's bin folder first on PATH, so that a shell command of the
+    docs runs this environment's ``quadgen`` and ``python``; ``extra`` is added on top."""
+    import os
+    import sys
+    from pathlib import Path
+
+    return {
+        **os.environ,
+        "PATH": os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]),
+        **extra,
+    }
+
+
 # --- files ---------------------------------------------------------------------------------------
 PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 

@@ -12,7 +12,6 @@ language tag for a stated reason.
   with -Werror and runs.
 """
 
-import os
 import re
 import shutil
 import subprocess
@@ -22,7 +21,7 @@ from pathlib import Path
 
 import pytest
 
-from helpers import docs_hooks, z16_of_the_paper
+from helpers import docs_hooks, tool_environment, z16_of_the_paper
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -132,14 +131,6 @@ def test_c_blocks_include_the_compiled_examples():
 
 
 # --- running the pages ---------------------------------------------------------------------------
-def _environment() -> dict:
-    env = dict(os.environ)
-    env["PATH"] = os.pathsep.join([str(Path(sys.executable).parent), env.get("PATH", "")])
-    env["MPLBACKEND"] = "Agg"
-    env["PYTEST_ADDOPTS"] = "-p no:cacheprovider"
-    return env
-
-
 def run_block(block: dict, folder: Path) -> subprocess.CompletedProcess:
     cwd = ROOT if block["in_repo"] else folder
     if block["lang"] == "sh":
@@ -148,7 +139,14 @@ def run_block(block: dict, folder: Path) -> subprocess.CompletedProcess:
         script = folder / f"block_{block['line']}.py"
         script.write_text(block["body"] + "\n")
         command = [sys.executable, str(script)]
-    return subprocess.run(command, cwd=cwd, env=_environment(), capture_output=True, text=True, timeout=600)
+    return subprocess.run(
+        command,
+        cwd=cwd,
+        env=tool_environment(MPLBACKEND="Agg", PYTEST_ADDOPTS="-p no:cacheprovider"),
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
 
 
 @pytest.mark.parametrize("path", runnable_pages())

@@ -3,16 +3,15 @@ independent of the code that produced it; its quick start is the two commands CI
 
 import filecmp
 import math
-import os
 import re
 import shutil
 import subprocess
-import sys
 from pathlib import Path
 
 import numpy as np
 import pytest
 
+from helpers import tool_environment
 from quadgen.model import load_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -22,10 +21,6 @@ TEST_COMMAND = "python -m pytest -n auto --dist loadgroup"
 
 def block(lang: str, index: int = 0) -> str:
     return re.findall(rf"^```{lang}\n(.*?)^```", README.read_text(), re.S | re.M)[index]
-
-
-def _env() -> dict:
-    return dict(os.environ, PATH=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
 
 
 def test_readme_quick_start_is_two_commands():
@@ -64,7 +59,11 @@ def test_readme_regenerate_example_builds_the_committed_model(tmp_path):
     """quadgen params > my_vehicle.toml; quadgen build ...: the same C and CasADi functions as the
     committed generated/ (built from the preset itself), except for the lines naming the source."""
     subprocess.run(
-        ["bash", "-euo", "pipefail", "-c", block("sh", 1)], cwd=tmp_path, env=_env(), check=True, capture_output=True
+        ["bash", "-euo", "pipefail", "-c", block("sh", 1)],
+        cwd=tmp_path,
+        env=tool_environment(),
+        check=True,
+        capture_output=True,
     )
     built = tmp_path / "my_build"
     committed = ROOT / "generated"
