@@ -21,12 +21,13 @@ from pathlib import Path
 
 import numpy as np
 
-from quadgen.codegen.c_code import generate_c, rotor_table
+from quadgen.codegen.c_code import effectiveness_of, generate_c, rotor_table
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions, build_functions
 from quadgen.codegen.linearize import LinearModel, error_states, linearize
 from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
 from quadgen.codegen.trim import TrimResult, limit_violation, solve_trim, steady_speed
+from quadgen.model.airframe import effectiveness_rank
 from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
 from quadgen.model.quadrotor import build_model
@@ -99,6 +100,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
     if hover != (lin is not None):
         raise ValueError("model_description: lin must be given exactly when the vehicle can hover")
     linear = lin.as_dict() if hover else {}
+    effectiveness = effectiveness_of(p)
     return {
         "generator": "quadgen",
         "parameter_file": p.provenance,
@@ -119,6 +121,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
                 "source": s.source,
             }
             for s in NUMERIC_PARAMETERS
+            if s.key in p.values  # body.l is absent where [[rotor]] tables place the rotors
         ],
         "derived": [{"name": q.name, "value": q.value, "unit": q.unit, "formula": q.formula} for q in p.derived()],
         "states": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.states],
@@ -126,7 +129,20 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
         "error_states": [{"name": n, "unit": u} for n, u, _ in error_states(model)],
         "inputs": [{"name": s.name, "unit": s.unit, "description": s.description} for s in model.inputs],
         "model_parameters": [{"name": q.name, "value": q.value, "unit": q.unit} for q in model.parameters],
-        "rotors": [{"index": i, "x_B_m": x, "y_B_m": y, "spin": s} for i, x, y, s in rotor_table(p)],
+        "rotors": [
+            {
+                "index": r.index,
+                "x_B_m": r.position[0],
+                "y_B_m": r.position[1],
+                "z_B_m": r.position[2],
+                "axis": list(r.axis),
+                "spin": r.spin,
+            }
+            for r in rotor_table(p)
+        ],
+        # E (6 x N): rows F_x, F_y, F_z [N], M_x, M_y, M_z [N m] per newton of rotor thrust, body axes.
+        "effectiveness": effectiveness.tolist(),
+        "effectiveness_rank": effectiveness_rank(effectiveness),
         "actuator_limits": {"V_nom_V": p["V_nom"], "max_rotor_speed_rad_s": steady_speed(p, p["V_nom"])},
         "trim": trim.as_dict() if hover else None,
         "no_hover_trim": no_hover,

@@ -23,6 +23,7 @@ from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
 from quadgen.codegen.functions import ModelFunctions, _parameter_rule, euler_function, normalize_quaternion
 from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt, state_error_function
 from quadgen.codegen.trim import TrimResult, steady_speed
+from quadgen.model.airframe import RotorGeometry, effectiveness_matrix, effectiveness_rank
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
 from quadgen.model.rotors import rotor_layout
 from quadgen.model.signals import SignalKind
@@ -57,10 +58,16 @@ def _array(values, real: str, per_line: int = 4, indent: str = "    ") -> str:
     return ",\n".join(indent + r for r in rows)
 
 
-def rotor_table(params) -> tuple[tuple[int, float, float, int], ...]:
-    """(index, x_B [m], y_B [m], spin s) of each rotor, from the model's layout (model/rotors.py)."""
+def rotor_table(params):
+    """Each rotor's :class:`quadgen.model.airframe.RotorGeometry` (position [m], axis, spin): the
+    ``[[rotor]]`` tables, or the shorthand frame's layout evaluated from model/rotors.py."""
+    if not params.is_shorthand_frame:
+        return params.rotors
     layout = rotor_layout(params.options.frame, sp.Float(params["l"], 17))
-    return tuple((r.index, float(r.position[0]), float(r.position[1]), r.spin) for r in layout)
+    return tuple(
+        RotorGeometry(r.index, tuple(float(c) for c in r.position), tuple(float(c) for c in r.axis), r.spin)
+        for r in layout
+    )
 
 
 @dataclass(frozen=True)
@@ -243,6 +250,7 @@ def generate_c(
         state_stage=state_body,
         jacobian=jac_body,
         zero=c_literal(0.0, real),
+        effectiveness=_array(effectiveness_of(params), real, per_line=params.n_rotors),
         substeps=c_literal(params.codegen.substeps, real),
         two=c_literal(2.0, real),
         six=c_literal(6.0, real),
@@ -368,18 +376,32 @@ def _step_limit(params, lin) -> dict | None:
 
 def _rotor_rows(params) -> list[dict]:
     real = params.codegen.real
-    return [
-        dict(
-            index=i,
-            x=repr(x),
-            y=repr(y),
-            spin=f"{s:+d}",
-            sense="counter-clockwise" if s > 0 else "clockwise",
-            x_c=c_literal(x, real),
-            y_c=c_literal(y, real),
+    rows = []
+    for r in rotor_table(params):
+        (x, y, z), (ax, ay, az) = r.position, r.axis
+        rows.append(
+            dict(
+                index=r.index,
+                x=repr(x),
+                y=repr(y),
+                z=repr(z),
+                axis=f"({ax!r}, {ay!r}, {az!r})",
+                spin=f"{r.spin:+d}",
+                sense="counter-clockwise" if r.spin > 0 else "clockwise",
+                x_c=c_literal(x, real),
+                y_c=c_literal(y, real),
+                z_c=c_literal(z, real),
+                ax_c=c_literal(ax, real),
+                ay_c=c_literal(ay, real),
+                az_c=c_literal(az, real),
+            )
         )
-        for i, x, y, s in rotor_table(params)
-    ]
+    return rows
+
+
+def effectiveness_of(params) -> np.ndarray:
+    """E (6 x N) of the rotor table (:func:`rotor_table`), per newton of thrust, body axes."""
+    return effectiveness_matrix(rotor_table(params), params.b, params.d)
 
 
 def _header(model, params, P, M, trim, lin, no_trim) -> str:
@@ -396,6 +418,7 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
                 description=spec.description,
             )
             for spec in NUMERIC_PARAMETERS
+            if spec.key in params.values  # body.l is absent where [[rotor]] tables place the rotors
         ],
         derived=[dict(name=q.name, value=repr(q.value), unit=q.unit, formula=q.formula) for q in params.derived()],
         ctype="double" if real == "double" else "float",
@@ -406,6 +429,9 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
         v_nom=c_literal(params["V_nom"], real),
         omega_max=c_literal(w, real),
         rotors=_rotor_rows(params),
+        b_c=c_literal(params.b, real),
+        d_c=c_literal(params.d, real),
+        effectiveness_rank=effectiveness_rank(effectiveness_of(params)),
         drive=model.mode.rotor_drive,
         have_trim=trim is not None,
         step_limit=_step_limit(params, lin),

@@ -43,7 +43,7 @@ import sympy as sp
 
 from quadgen.codegen.sympy_to_casadi import to_casadi
 from quadgen.model.errors import QuadgenError
-from quadgen.model.parameters import SPEC_BY_KEY
+from quadgen.model.parameters import INERTIA_KEYS, SPEC_BY_KEY, check_inertia_tensor
 from quadgen.model.quadrotor import QuadrotorModel
 from quadgen.model.signals import SignalKind
 
@@ -169,16 +169,16 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
             raise QuadgenError(f"{where}: must be > 0 ({q.description})")
         if rule == "non-negative" and value < 0:
             raise QuadgenError(f"{where}: must be >= 0 ({q.description})")
-    inertia = {n: float(values[names.index(n)]) for n in ("Ix", "Iy", "Iz") if n in names}
-    if len(inertia) == 3:
-        for big in inertia:
-            a, b = (k for k in inertia if k != big)
-            if inertia[a] + inertia[b] < inertia[big]:
-                raise QuadgenError(
-                    f"p[{names.index(big)}] = {big} = {inertia[big]!r} kg*m^2: violates the triangle inequality "
-                    f"of principal inertias: {a} + {b} = {inertia[a] + inertia[b]:g} < {big}; "
-                    "no rigid body has these inertias"
-                )
+    if all(n in names for n in ("Ix", "Iy", "Iz")):
+        entry = {n: float(values[names.index(n)]) for n in INERTIA_KEYS.values() if n in names}
+        tensor = np.zeros((3, 3))
+        for (i, j), n in INERTIA_KEYS.items():
+            tensor[i, j] = tensor[j, i] = entry.get(n, 0.0)
+
+        def error(key, value, reason):
+            return QuadgenError(f"p[{names.index(key)}] = {key} = {entry[key]!r} kg*m^2: {reason}")
+
+        check_inertia_tensor(tensor, error)
     return values.copy()
 
 
@@ -192,7 +192,9 @@ def _parameter_rule(model: QuadrotorModel, name: str) -> str:
         return "positive" if rotor_speed_states else "non-negative"
     if name == "L":  # in f only with the inductance modelled, where the file needs L > 0 too
         return "positive"
-    if SPEC_BY_KEY[name].signed:  # the wind components: any finite value
+    if name not in SPEC_BY_KEY or SPEC_BY_KEY[name].signed:
+        # the wind and the products of inertia; a [[rotor]] table's coordinates and the wrench
+        # modes' allocation (model/quadrotor.py AirframeModel): any finite value
         return "finite"
     return "positive" if SPEC_BY_KEY[name].positive else "non-negative"
 

@@ -35,6 +35,7 @@ from quadgen.model.motor import steady_speed, steady_state
 from quadgen.model.signals import SignalKind
 
 __all__ = [
+    "AllocationReport",
     "InfeasibleHover",
     "RotorOperatingPoint",
     "TrimResult",
@@ -72,6 +73,39 @@ class RotorOperatingPoint:
 
 
 @dataclass(frozen=True)
+class AllocationReport:
+    """How the trim used the rotors (docs/conventions.md "Trim with N rotors").
+
+    rank : int
+        Rank of the effectiveness matrix E (6 x N) of the working rotors.
+    fully_actuated : bool
+        rank 6: force and moment independently, so the vehicle hovers at any attitude.
+    failed_rotors : tuple[int, ...]
+        Rotors that give no force and no moment (held at zero input).
+    objective : str
+        What the trim minimised where the equations left freedom (more unknowns than
+        equations), or "none" (a square system, one solution).
+    attitude_given : bool
+        Whether roll and pitch were given rather than solved for.
+    """
+
+    rank: int
+    fully_actuated: bool
+    failed_rotors: tuple[int, ...] = ()
+    objective: str = "none"
+    attitude_given: bool = False
+
+    def as_dict(self) -> dict:
+        return {
+            "effectiveness_rank": self.rank,
+            "fully_actuated": self.fully_actuated,
+            "failed_rotors": list(self.failed_rotors),
+            "objective": self.objective,
+            "attitude_given": self.attitude_given,
+        }
+
+
+@dataclass(frozen=True)
 class TrimResult:
     """The hover operating point and its report."""
 
@@ -89,6 +123,7 @@ class TrimResult:
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s], inertial; 0 for hover
     # (phi, theta, psi) [rad] of the trim: the Euler states, or the ZYX angles of q (quaternion form)
     euler_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    allocation: AllocationReport | None = None
 
     @property
     def electrical_power(self) -> float:
@@ -137,6 +172,7 @@ class TrimResult:
             "velocity_m_s": list(self.velocity),
             "euler_deg": [math.degrees(a) for a in self.euler_angles],
             "electrical_power_W": self.electrical_power,
+            **(self.allocation.as_dict() if self.allocation else {}),
         }
 
 
@@ -145,13 +181,15 @@ def steady_voltage(params, speed: float) -> tuple[float, float]:
     return steady_state(params, speed)
 
 
-def _initial_guess(functions: ModelFunctions, position, yaw) -> tuple[np.ndarray, np.ndarray]:
-    """Level, at ``position`` [m] and ``yaw`` [rad], each rotor carrying a quarter of the weight,
-    the mode's states (motor) in steady state at that speed."""
+def _initial_guess(functions: ModelFunctions, position, yaw, failed=()) -> tuple[np.ndarray, np.ndarray]:
+    """Level, at ``position`` [m] and ``yaw`` [rad], the working rotors at one speed that carries
+    the weight (:meth:`InputMode.thrust_to_input`), the failed ones at rest, the mode's states
+    (motor) in steady state at those speeds."""
     model = functions.model
     p = model.params
     weight = p["m"] * p["g"]
-    omega_h = math.sqrt(weight / (4 * p.b))
+    lift = sum(r.axis[2] for r in p.geometry if r.index not in failed)
+    omega_h = math.sqrt(weight / (max(lift, 1e-3) * p.b))
     x = np.zeros(model.nx)
     for axis, value in zip("xyz", position):
         x[model.state_index_of(SignalKind.POSITION, axis=axis)] = value
@@ -159,8 +197,15 @@ def _initial_guess(functions: ModelFunctions, position, yaw) -> tuple[np.ndarray
         x[list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
     else:
         x[model.state_index_of(SignalKind.ANGLE, axis="z")] = yaw
-    x[list(model.mode_state_indices)] = model.mode.steady_states(p, omega_h)
-    return x, np.array(model.mode.thrust_to_input(p, weight), dtype=float)
+    working, resting = model.mode.steady_states(p, omega_h), model.mode.steady_states(p, 0.0)
+    mode_states = model.states[len(model.states) - len(working) :]
+    x[list(model.mode_state_indices)] = [
+        rest if s.rotor in failed else work for s, work, rest in zip(mode_states, working, resting)
+    ]
+    if not failed:
+        return x, np.array(model.mode.thrust_to_input(p, weight), dtype=float)
+    speeds = [0.0 if i in failed else omega_h for i in model.mode.rotor_numbers]
+    return x, np.array(model.mode.inputs_for_speeds(p, speeds), dtype=float)
 
 
 # The equation of each kind of motor state, scaled to its physical balance (module docstring).
@@ -176,18 +221,70 @@ def _row_scales(functions: ModelFunctions) -> np.ndarray:
     return scale
 
 
+def effectiveness_report(params, failed=()) -> tuple[int, bool]:
+    """(rank, fully actuated) of the effectiveness matrix E of the rotors that work."""
+    from quadgen.model.airframe import effectiveness_rank
+
+    working = [i for i, r in enumerate(params.geometry) if r.index not in failed]
+    rank = effectiveness_rank(params.effectiveness()[:, working])
+    return rank, rank == 6
+
+
+def _check_failed_rotors(model, failed_rotors) -> tuple[int, ...]:
+    failed = tuple(sorted({int(k) for k in failed_rotors}))
+    n = model.airframe.n_rotors if model.airframe else len(model.params.geometry)
+    for k in failed:
+        if not 1 <= k <= n:
+            raise QuadgenError(f"--failed-rotor {k}: the airframe has rotors 1 to {n}")
+    if failed and not any(s.rotor for s in model.inputs):
+        raise QuadgenError(
+            f"--failed-rotor with {model.mode.name} inputs: the allocation spreads the wrench over every "
+            "rotor; fly per-rotor inputs (speed, speed_command or voltage)"
+        )
+    if len(failed) == n:
+        raise InfeasibleHover(f"{model.params.source}: every rotor has failed; nothing carries the weight")
+    return failed
+
+
+def _objective(model, x, u, omega_h: float):
+    """What an underdetermined trim minimises, dimensionless (docs/conventions.md "Trim with N
+    rotors"): the electrical power sum_i V_i i_i over the hover power of equal speeds where the
+    motor is in the model (voltage inputs), else sum_i (Omega_i / Omega_hover)^2."""
+    p = model.params
+    if model.mode.motor_in_model:
+        volts = [u[model.input_index_of(SignalKind.VOLTAGE, rotor=i)] for i in model.mode.rotor_numbers]
+        speeds = [x[model.state_index_of(SignalKind.ROTOR_SPEED, rotor=i)] for i in model.mode.rotor_numbers]
+        if model.state_indices(SignalKind.CURRENT):
+            amps = [x[model.state_index_of(SignalKind.CURRENT, rotor=i)] for i in model.mode.rotor_numbers]
+        else:
+            amps = [(v - p["Ke"] * w) / p["R"] for v, w in zip(volts, speeds)]
+        v_h, i_h = steady_state(p, omega_h)
+        return sum(v * i for v, i in zip(volts, amps)) / (len(volts) * v_h * i_h), "least electrical power"
+    return None, "least sum of Omega_i^2"
+
+
 def solve_trim(
     functions: ModelFunctions,
     position=(0.0, 0.0, 0.0),
     yaw: float = 0.0,
     initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
     velocity=(0.0, 0.0, 0.0),
+    attitude: tuple[float, float] | None = None,
+    failed_rotors=(),
 ) -> TrimResult:
     """Solve the trim f(x*, u*) = 0 (hover, or steady flight at ``velocity``), whatever the
     actuator limits.
 
     The equilibrium exists mathematically for any mass: it may need more than V_nom or a speed
     above the no-load speed (see :func:`limit_violation`; :func:`solve_hover` checks both).
+
+    The unknowns are roll and pitch (unless ``attitude`` gives them), the mode's states and the
+    inputs of the working rotors; the equations the rigid body's and the mode's rates.  With as
+    many unknowns as equations (the paper's quadrotor) Newton's method solves them.  With more
+    (six or eight rotors) the trim is the solution of least sum Omega_i^2, or least electrical
+    power with voltage inputs (:func:`_objective`): Newton's method on its optimality (KKT)
+    conditions, and IPOPT with the actuator limits [0, Omega_max] or [0, V_nom] where that
+    solution leaves them (docs/conventions.md "Trim with N rotors").
 
     Parameters
     ----------
@@ -199,16 +296,26 @@ def solve_trim(
         solve starts at ``velocity`` without continuation.
     velocity : (vx, vy, vz) [m/s]
         The constant inertial velocity v* of the flight (default 0: hover).
+    attitude : (roll, pitch) [rad], optional
+        Hold this attitude (ZYX roll and pitch with ``yaw``) instead of solving for it: a fully
+        actuated vehicle hovers at any attitude.
+    failed_rotors : rotor numbers (from 1)
+        Rotors that give no force and no moment: their inputs (and motor states) are held at 0.
 
     Raises
     ------
+    InfeasibleHover
+        Where no equilibrium can exist: fewer unknowns than equations (a quadrotor that lost a
+        rotor; an attitude given to a vehicle that is not fully actuated).
     QuadgenError
-        If the rootfinder does not reach the residual tolerance.
+        If the solver does not reach the residual tolerance.
     """
     model = functions.model
     p = model.params
     velocity = tuple(float(v) for v in velocity)
-    x_guess, u_guess = _initial_guess(functions, position, yaw)
+    failed = _check_failed_rotors(model, failed_rotors)
+    rank, fully_actuated = effectiveness_report(p, failed)
+    x_guess, u_guess = _initial_guess(functions, position, yaw, failed)
     speed_states = [model.state_index_of(SignalKind.VELOCITY, axis=axis) for axis in "xyz"]
     # Unknowns: roll, pitch and the mode's states; equations: every rate of the rigid body and
     # the mode's states (the positions and yaw are fixed, so their rows are the velocities').
@@ -217,27 +324,22 @@ def solve_trim(
     # is the given yaw exactly, as in the Euler forms.
     mode_states = list(model.mode_state_indices)
     quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
-    n_tilt = 2 if quaternion else 0
-    free_states = sorted(
-        [
-            *(
-                []
-                if quaternion
-                else [
-                    model.state_index_of(SignalKind.ANGLE, axis="x"),
-                    model.state_index_of(SignalKind.ANGLE, axis="y"),
-                ]
-            ),
-            *mode_states,
-        ]
-    )
+    tilt_states = [] if quaternion else [model.state_index_of(SignalKind.ANGLE, axis=a) for a in "xy"]
+    if attitude is not None:
+        x_guess = model.with_attitude(x_guess, attitude[0], attitude[1], yaw)
+        tilt_states = []
+    n_tilt = 2 if quaternion and attitude is None else 0
+    free_states = sorted([*tilt_states, *mode_states])
+    fixed_inputs = [i for i, s in enumerate(model.inputs) if s.rotor in failed]
+    free_inputs = [i for i in range(model.nu) if i not in fixed_inputs]
+    u_guess[fixed_inputs] = 0.0
     rows = sorted(
         [*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE), *mode_states]
     )
     scale = _row_scales(functions)
     roll_pitch = ca.SX.sym("roll_pitch", 2)
     angles = sp.symbols("phi theta", real=True)
-    attitude = ca.Function(
+    attitude_fn = ca.Function(
         "attitude",
         [roll_pitch],
         [
@@ -249,50 +351,78 @@ def solve_trim(
     )
 
     def tilted(phi, theta):
-        return attitude(ca.vertcat(phi, theta))
+        return attitude_fn(ca.vertcat(phi, theta))
 
-    z = ca.SX.sym("z", n_tilt + len(free_states) + model.nu)
+    n_z = n_tilt + len(free_states) + len(free_inputs)
+    what = "hover trim" if not any(velocity) else f"flight trim at v = {_vector_text(velocity)} m/s"
+    if n_z < len(rows):
+        why = (
+            f"with rotor {', '.join(map(str, failed))} failed the {model.nu - len(fixed_inputs)} remaining rotors "
+            f"(effectiveness rank {rank}) cannot balance the force and the three moments: no {what} with "
+            "constant yaw exists"
+            if failed
+            else f"a held attitude needs a fully actuated vehicle (effectiveness rank 6); this one has rank {rank}"
+        )
+        raise InfeasibleHover(f"{p.source}: {why}")
+
+    z = ca.SX.sym("z", n_z)
     v_sym = ca.SX.sym("v", 3)
     x_sym = ca.SX(x_guess)
     for k, idx in enumerate(free_states):
         x_sym[idx] = z[n_tilt + k]
-    if quaternion:
+    if n_tilt:
         q_sym = tilted(z[0], z[1])
         for k, idx in enumerate(quaternion):
             x_sym[idx] = q_sym[k]
     for k, idx in enumerate(speed_states):
         x_sym[idx] = v_sym[k]
-    u_sym = z[n_tilt + len(free_states) :]
+    u_sym = ca.SX(u_guess)
+    for k, idx in enumerate(free_inputs):
+        u_sym[idx] = z[n_tilt + len(free_states) + k]
     xdot = functions.dynamics(x_sym, u_sym)
     residual = ca.vertcat(*[xdot[r] * scale[r] for r in rows])
     equations = ca.Function("trim_equations", [z, v_sym], [residual], ["z", "v"], ["residual"])
-    solver = ca.rootfinder("trim", "newton", equations, _NEWTON_OPTIONS)
+
     tilt0 = np.zeros(n_tilt)
     if initial_guess is None:
-        z_star = np.concatenate([tilt0, x_guess[free_states], u_guess])
+        z_star = np.concatenate([tilt0, x_guess[free_states], u_guess[free_inputs]])
         n_steps = max(1, math.ceil(math.hypot(*velocity) / CONTINUATION_STEP))
         targets = [np.array(velocity) * k / n_steps for k in range(1, n_steps + 1)]
     else:
         x_given = np.asarray(initial_guess[0], float)
-        if quaternion:  # the ZYX roll and pitch of the given q
+        if n_tilt:  # the ZYX roll and pitch of the given q
             tilt0 = np.array(_euler_of(model, x_given)[:2])
-        z_star = np.concatenate([tilt0, x_given[free_states], np.asarray(initial_guess[1], float)])
+        u_given = np.asarray(initial_guess[1], float)
+        z_star = np.concatenate([tilt0, x_given[free_states], u_given[free_inputs]])
         targets = [np.array(velocity)]
-    iterations = 0
-    for target in targets:
-        z_star = np.array(solver(z_star, target)).ravel()
-        iterations += int(solver.stats().get("iter_count", -1))
+
+    objective_text = "none"
+    if n_z == len(rows):
+        solver = ca.rootfinder("trim", "newton", equations, _NEWTON_OPTIONS)
+        iterations = 0
+        for target in targets:
+            z_star = np.array(solver(z_star, target)).ravel()
+            iterations += int(solver.stats().get("iter_count", -1))
+    else:
+        lift = sum(r.axis[2] for r in p.geometry if r.index not in failed)
+        omega_h = math.sqrt(p["m"] * p["g"] / (max(lift, 1e-3) * p.b))
+        power, objective_text = _objective(model, x_sym, u_sym, omega_h)
+        if power is None:
+            w = functions.rotor_speeds(x_sym, u_sym)
+            power = ca.sumsqr(w) / (omega_h**2 * model.airframe.n_rotors)
+        bounds = _unknown_bounds(model, n_tilt, free_states, free_inputs)
+        z_star, iterations = _least_objective_trim(equations, power, z, v_sym, z_star, targets, bounds, p.source)
 
     x_guess[speed_states] = velocity
     x_star = x_guess.copy()
     x_star[free_states] = z_star[n_tilt : n_tilt + len(free_states)]
-    if quaternion:
+    if n_tilt:
         x_star[quaternion] = np.array(tilted(z_star[0], z_star[1])).ravel()
-    u_star = z_star[n_tilt + len(free_states) :]
+    u_star = u_guess.copy()
+    u_star[free_inputs] = z_star[n_tilt + len(free_states) :]
     full = np.array(functions.dynamics(x_star, u_star)).ravel() * scale
     res = float(np.max(np.abs(full[rows])))  # the positions' rows are v*, not equations
     if not np.isfinite(res) or res > RESIDUAL_TOLERANCE:
-        what = "hover trim" if not any(velocity) else f"flight trim at v = {_vector_text(velocity)} m/s"
         raise QuadgenError(f"{p.source}: {what} did not converge (residual {res:.3g} > {RESIDUAL_TOLERANCE:g})")
 
     speeds = np.array(functions.rotor_speeds(x_star, u_star)).ravel()
@@ -306,7 +436,7 @@ def solve_trim(
                 i,
                 float(w),
                 float(w) * RPM_PER_RAD_S,
-                float(p.b * w**2 + lift),
+                float(p.b * w**2 + (lift if i not in failed else 0.0)),
                 float(p.d * w**2),
                 float(volts),
                 float(current),
@@ -314,7 +444,7 @@ def solve_trim(
             )
         )
     max_speed = steady_speed(p, p["V_nom"])
-    max_thrust = 4 * p.b * max_speed**2
+    max_thrust = len(speeds) * p.b * max_speed**2
     return TrimResult(
         model.state_names,
         model.input_names,
@@ -329,7 +459,97 @@ def solve_trim(
         model.mode,
         velocity,
         euler,
+        AllocationReport(rank, fully_actuated, failed, objective_text, attitude is not None),
     )
+
+
+def _unknown_bounds(model, n_tilt: int, free_states, free_inputs) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds of the trim's unknowns: tilt within +-90 deg, rotor speeds and currents >= 0, the
+    inputs within the mode's actuator limits (none for the wrench modes)."""
+    lower = [-math.pi / 2] * n_tilt
+    upper = [math.pi / 2] * n_tilt
+    for i in free_states:
+        kind = model.states[i].kind
+        non_negative = kind in (SignalKind.ROTOR_SPEED, SignalKind.CURRENT)
+        lower.append(0.0 if non_negative else -math.pi / 2)
+        upper.append(math.inf if non_negative else math.pi / 2)
+    limits = model.mode.actuator_limits(model.params)
+    for i in free_inputs:
+        lower.append(limits.u_min[i] if limits else -math.inf)
+        upper.append(limits.u_max[i] if limits else math.inf)
+    return np.array(lower), np.array(upper)
+
+
+def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, source):
+    """The solution of equations(z, v) = 0 of least ``objective`` (an SX of z), within ``bounds``.
+
+    Newton's method on the KKT conditions grad(objective) + J^T lambda = 0, equations = 0 (a
+    square system) gives the unconstrained optimum to the rounding level; where it leaves the
+    bounds, IPOPT finds the bounded optimum and the KKT Newton step is repeated with the active
+    bounds held, so that the residual again reaches the rounding level.
+    """
+    lower, upper = bounds
+    residual = equations(z, v_sym)
+    n_eq = residual.shape[0]
+    iterations = 0
+    for target in targets:
+        z_new, its = _kkt_newton(residual, objective, z, v_sym, z0, target, held=())
+        iterations += its
+        if np.all(z_new >= lower - 1e-9 * np.maximum(1, abs(lower))) and np.all(
+            z_new <= upper + 1e-9 * np.maximum(1, abs(upper))
+        ):
+            z0 = z_new
+            continue
+        nlp = {"x": z, "p": v_sym, "f": objective, "g": residual}
+        solver = ca.nlpsol("trim_nlp", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-12})
+        start = np.clip(z0, lower, upper)
+        sol = solver(x0=start, p=target, lbx=lower, ubx=upper, lbg=np.zeros(n_eq), ubg=np.zeros(n_eq))
+        iterations += int(solver.stats().get("iter_count", 0))
+        z_opt = np.array(sol["x"]).ravel()
+        gap = 1e-7 * np.maximum(1.0, np.abs(z_opt))
+        held = tuple(
+            (k, lower[k] if abs(z_opt[k] - lower[k]) < gap[k] else upper[k])
+            for k in range(len(z_opt))
+            if abs(z_opt[k] - lower[k]) < gap[k] or abs(z_opt[k] - upper[k]) < gap[k]
+        )
+        if len(z_opt) - len(held) < n_eq:
+            raise InfeasibleHover(
+                f"{source}: the equilibrium needs {len(held)} unknowns at their limits and then has fewer "
+                "unknowns than equations: the rotors cannot hold it within their limits"
+            )
+        z0, its = _kkt_newton(residual, objective, z, v_sym, z_opt, target, held)
+        iterations += its
+    return z0, iterations
+
+
+def _kkt_newton(residual, objective, z, v_sym, z0, target, held):
+    """Newton's method on the KKT conditions of min objective s.t. residual = 0, with the unknowns
+    in ``held`` ((index, value) pairs) fixed; returns (z, iterations)."""
+    held_index = [k for k, _ in held]
+    free = [k for k in range(z.shape[0]) if k not in held_index]
+    y = ca.SX.sym("y", len(free))
+    z_of_y = ca.SX(z.shape[0], 1)
+    for j, k in enumerate(free):
+        z_of_y[k] = y[j]
+    for k, value in held:
+        z_of_y[k] = value
+    g = ca.substitute(residual, z, z_of_y)
+    f = ca.substitute(objective, z, z_of_y)
+    lam = ca.SX.sym("lam", g.shape[0])
+    stationarity = ca.gradient(f, y) + ca.mtimes(ca.jacobian(g, y).T, lam)
+    kkt = ca.Function("trim_kkt", [ca.vertcat(y, lam), v_sym], [ca.vertcat(stationarity, g)])
+    y0 = np.asarray(z0, float)[free]
+    # The multipliers that best satisfy stationarity at the start: J^T lambda = -grad f.
+    jac0 = np.array(ca.Function("j", [y, v_sym], [ca.jacobian(g, y)])(y0, target))
+    grad0 = np.array(ca.Function("gf", [y, v_sym], [ca.gradient(f, y)])(y0, target)).ravel()
+    lam0 = np.linalg.lstsq(jac0.T, -grad0, rcond=None)[0]
+    solver = ca.rootfinder("trim_kkt", "newton", kkt, _NEWTON_OPTIONS)
+    out = np.array(solver(np.concatenate([y0, lam0]), target)).ravel()
+    z_out = np.asarray(z0, float).copy()
+    z_out[free] = out[: len(free)]
+    for k, value in held:
+        z_out[k] = value
+    return z_out, int(solver.stats().get("iter_count", -1))
 
 
 def _vector_text(v) -> str:
@@ -396,6 +616,8 @@ def solve_hover(
     yaw: float = 0.0,
     initial_guess: tuple[np.ndarray, np.ndarray] | None = None,
     velocity=(0.0, 0.0, 0.0),
+    attitude: tuple[float, float] | None = None,
+    failed_rotors=(),
 ) -> TrimResult:
     """Solve the trim (:func:`solve_trim`; hover, or steady flight at ``velocity`` [m/s]) and
     check the actuator limits.
@@ -407,7 +629,7 @@ def solve_hover(
     QuadgenError
         If the rootfinder does not reach the residual tolerance.
     """
-    trim = solve_trim(functions, position, yaw, initial_guess, velocity)
+    trim = solve_trim(functions, position, yaw, initial_guess, velocity, attitude, failed_rotors)
     reason = limit_violation(functions.model.params, trim)
     if reason is not None:
         raise InfeasibleHover(f"{functions.model.params.source}: {reason}")

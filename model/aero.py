@@ -6,9 +6,13 @@ terms that vanish at hover in still air and grow with the airspeed, in body axes
 * air-relative velocity v_a = R^T (v - w), w the wind [m/s] in inertial axes;
 * at rotor i, at r_i: v_i = v_a + omega x r_i, omega the body rate [rad/s];
 * parasitic drag at the centre of mass: D = -|v_a| C_D v_a, C_D = diag(c_Dx, c_Dy, c_Dz);
-* rotor drag (H force) at hub i: H_i = -Omega_i K v_i, K = diag(k_d, k_d, k_z);
-* blade flapping moment at hub i: M_i = +k_flap Omega_i (v_i x z_B) (nose up into the airflow);
-* translational lift: T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2).
+* rotor drag (H force) at hub i: H_i = -Omega_i K v_i, K = diag(k_d, k_d, k_z) in the rotor's
+  disc frame (k_d in its plane, k_z along its axis a_i);
+* blade flapping moment at hub i: M_i = +k_flap Omega_i (v_i x a_i) (nose up into the airflow);
+* translational lift: T_i = b Omega_i^2 + k_h |v_i in the disc plane|^2, along a_i.
+
+Each term is written for a rotor along z_B (a_i = z_B, the paper's vehicle) and for any axis a_i;
+the general form reduces to the first.
 
 The b Omega_i^2 part of the thrust, its moments and the drag reactions are the mixer's
 (:mod:`quadgen.model.rotors`); :func:`aero_wrench` returns what the effects above add to them.
@@ -85,26 +89,36 @@ def rotor_velocity(v_a: sp.Matrix, omega: sp.Matrix, position: sp.Matrix) -> sp.
     return v_a + omega.cross(position)
 
 
-def rotor_drag(speed_i: sp.Expr, v_i: sp.Matrix, k_d: sp.Expr, k_z: sp.Expr) -> sp.Matrix:
-    """H_i = -Omega_i diag(k_d, k_d, k_z) v_i [N], at hub i."""
-    return -speed_i * sp.diag(k_d, k_d, k_z) * v_i
+def rotor_drag(speed_i: sp.Expr, v_i: sp.Matrix, k_d: sp.Expr, k_z: sp.Expr, axis=_EZ) -> sp.Matrix:
+    """H_i = -Omega_i K_i v_i [N] at hub i, K_i = k_d (1 - a_i a_i^T) + k_z a_i a_i^T: k_d in the
+    rotor's plane, k_z along its axis a_i (diag(k_d, k_d, k_z) for a rotor along z_B)."""
+    if axis == _EZ:
+        return -speed_i * sp.diag(k_d, k_d, k_z) * v_i
+    a = sp.Matrix(axis)
+    axial = (v_i.T * a)[0, 0]
+    return -speed_i * (k_d * (v_i - axial * a) + k_z * axial * a)
 
 
-def flapping_moment(speed_i: sp.Expr, v_i: sp.Matrix, k_flap: sp.Expr) -> sp.Matrix:
-    """M_i = +k_flap Omega_i (v_i x z_B) [N m] (docs/conventions.md, "Aerodynamic effects").
+def flapping_moment(speed_i: sp.Expr, v_i: sp.Matrix, k_flap: sp.Expr, axis=_EZ) -> sp.Matrix:
+    """M_i = +k_flap Omega_i (v_i x a_i) [N m] (docs/conventions.md, "Aerodynamic effects").
 
     The advancing blade lifts more; the flap response lags by 90 degrees, so the disc tilts back,
-    away from the relative wind: a small tilt of the disc normal towards -v_hat is the rotation
-    (v_hat x z_B), and the hub spring and the tilted thrust turn the body with it.  Forward
-    airspeed v_i = (V, 0, 0) gives M_y = -k_flap Omega_i V: nose up.  (RotorPy 3.0 and quadgen
-    0.3 had the opposite sign, nose down, a positive feedback with speed.)
+    away from the relative wind: a small tilt of the disc normal a_i towards -v_hat is the
+    rotation (v_hat x a_i), and the hub spring and the tilted thrust turn the body with it.
+    Forward airspeed v_i = (V, 0, 0) at a rotor along z_B gives M_y = -k_flap Omega_i V: nose up.
+    Only the in-plane part of v_i contributes.  (RotorPy 3.0 and quadgen 0.3 had the opposite
+    sign, nose down, a positive feedback with speed.)
     """
-    return k_flap * speed_i * v_i.cross(_EZ)
+    return k_flap * speed_i * v_i.cross(sp.Matrix(axis))
 
 
-def translational_lift(v_i: sp.Matrix, k_h: sp.Expr) -> sp.Expr:
-    """k_h (v_i,x^2 + v_i,y^2) [N], the thrust that rotor i gains from in-plane airflow."""
-    return k_h * (v_i[0] ** 2 + v_i[1] ** 2)
+def translational_lift(v_i: sp.Matrix, k_h: sp.Expr, axis=_EZ) -> sp.Expr:
+    """k_h |v_i in the rotor plane|^2 [N], the thrust that rotor i gains from in-plane airflow:
+    k_h (v_i,x^2 + v_i,y^2) for a rotor along z_B, k_h (|v_i|^2 - (v_i . a_i)^2) in general."""
+    if axis == _EZ:
+        return k_h * (v_i[0] ** 2 + v_i[1] ** 2)
+    axial = (v_i.T * sp.Matrix(axis))[0, 0]
+    return k_h * ((v_i.T * v_i)[0, 0] - axial**2)
 
 
 @dataclass(frozen=True)
@@ -129,7 +143,9 @@ def aero_wrench(layout, speeds, v_a: sp.Matrix, omega: sp.Matrix, coeffs: AeroCo
     moment = sp.zeros(3, 1)
     for rotor, speed_i in zip(layout, speeds, strict=True):
         v_i = rotor_velocity(v_a, omega, rotor.position)
-        hub_force = translational_lift(v_i, coeffs.k_h) * _EZ + rotor_drag(speed_i, v_i, coeffs.k_d, coeffs.k_z)
+        a = rotor.axis
+        lift = translational_lift(v_i, coeffs.k_h, a) * sp.Matrix(a)
+        hub_force = lift + rotor_drag(speed_i, v_i, coeffs.k_d, coeffs.k_z, a)
         force += hub_force
-        moment += rotor.position.cross(hub_force) + flapping_moment(speed_i, v_i, coeffs.k_flap)
+        moment += rotor.position.cross(hub_force) + flapping_moment(speed_i, v_i, coeffs.k_flap, a)
     return AeroWrench(force, moment)

@@ -20,7 +20,7 @@ that samples, so that the parameter loader can import it.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import ClassVar
 
@@ -28,8 +28,7 @@ from quadgen.model import motor
 from quadgen.model.errors import ParameterError, QuadgenError
 from quadgen.model.signals import Signal, SignalKind
 
-N_ROTORS = 4
-_ROTORS = tuple(range(1, N_ROTORS + 1))
+PAPER_ROTORS = 4  # the paper's vehicle, and the number of rotors of the shorthand frames
 
 
 @dataclass(frozen=True)
@@ -40,8 +39,10 @@ class ActuatorLimits:
     u_max: tuple[float, ...]
 
 
+@dataclass(frozen=True)
 class InputMode:
-    """Base class of the input modes; a mode is a frozen dataclass of its options.
+    """Base class of the input modes; a mode is a frozen dataclass of its options and of the
+    number of rotors ``n_rotors`` it drives (keyword only; 4 for the paper's vehicle).
 
     Class attributes
     ----------------
@@ -61,12 +62,18 @@ class InputMode:
     rotor_drive: ClassVar[str]
     has_input_stage: ClassVar[bool] = True
     motor_in_model: ClassVar[bool] = False
+    n_rotors: int = field(default=PAPER_ROTORS, kw_only=True)
 
     # --- options ---------------------------------------------------------------------------
     @classmethod
     def from_options(cls, options) -> InputMode:
         """The mode of a ``[model]`` table (:class:`~quadgen.model.parameters.ModelOptions`)."""
-        return cls()
+        return cls(n_rotors=options.n_rotors)
+
+    @property
+    def rotor_numbers(self) -> range:
+        """1..N, the rotors' numbers."""
+        return range(1, self.n_rotors + 1)
 
     def options(self) -> dict:
         """The ``Parameters.replace`` keywords that select this mode with its options."""
@@ -133,15 +140,17 @@ class InputMode:
             )
 
     # --- equations (SymPy) -----------------------------------------------------------------
-    def rotor_speeds(self, mixer) -> tuple:
-        """Omega_i [rad/s] as expressions of the model's states and inputs."""
+    def rotor_speeds(self, airframe) -> tuple:
+        """Omega_i [rad/s] as expressions of the model's states and inputs; ``airframe`` is the
+        :class:`quadgen.model.quadrotor.AirframeModel` of the derivation."""
         raise NotImplementedError(f"{type(self).__name__} must say where the rotor speeds come from")
 
-    def wrench(self, mixer, speeds):
-        """[T, tau_x, tau_y, tau_z] [N, N m] from the rotor speeds: M Omega^2 (eq. 7)."""
+    def wrench(self, airframe, speeds):
+        """The wrench on the body from the rotor speeds: [T, tau_x, tau_y, tau_z] [N, N m] =
+        M Omega^2 (eq. 7) for rotors along z_B, else [F; tau] = W Omega^2 (6 rows)."""
         import sympy as sp
 
-        return mixer * sp.Matrix([w**2 for w in speeds])
+        return airframe.wrench_rows * sp.Matrix([w**2 for w in speeds])
 
     def state_equations(self, speeds, sym: dict) -> list:
         """d/dt of :meth:`states`, in order; ``sym`` maps parameter names to symbols."""
@@ -162,7 +171,8 @@ class InputMode:
         """
         if thrust < 0:
             raise QuadgenError(f"thrust {thrust} N: must be >= 0")
-        return self._inputs_for_thrust(params, thrust, math.sqrt(thrust / (N_ROTORS * params.b)))
+        lift = sum(r.axis[2] for r in params.geometry)
+        return self._inputs_for_thrust(params, thrust, math.sqrt(thrust / (lift * params.b)) if lift > 0 else 0.0)
 
     def _inputs_for_thrust(self, params, thrust: float, speed: float) -> tuple[float, ...]:
         raise NotImplementedError(f"{type(self).__name__} must map a thrust to its inputs")
@@ -207,49 +217,126 @@ class InputMode:
 
 @dataclass(frozen=True)
 class WrenchMode(InputMode):
-    """Total thrust U1 [N] and body moments U2..U4 [N m] as inputs.
+    """Total thrust U1 [N] along z_B and body moments U2..U4 [N m] as inputs.
 
-    The rotor speeds, needed by the gyroscopic term, come from the inverted mixer.  There are no
-    box limits: the wrenches the rotors can give are the image of the speed box
-    [0, Omega_max]^4 under the mixer, a polytope of coupled thrust and moments, not a box
+    The rotor speeds, needed by the gyroscopic term, come from the allocation Omega^2 = A U:
+    for the paper's four rotors the inverted mixer M^-1 (symbolic in l, b, d); for a
+    ``[[rotor]]`` airframe the minimum-norm solution A = W^T (W W^T)^-1 of its effectiveness
+    rows, evaluated exactly at the file's geometry and held as the parameters ``alloc<i>_U<j>``.
+    With more rotors than rows, A leaves out the null space of W: speed combinations that change
+    no force or moment (docs/conventions.md "Airframes: any rotor set").  On a fully actuated
+    airframe (tilted rotors, rank 6) U holds no in-plane force: A is the allocation of the 6-D
+    wrench with F_x = F_y = 0 (the 6-D wrench is :class:`BodyWrenchMode`).
+
+    There are no box limits: the wrenches the rotors can give are the image of the speed box
+    [0, Omega_max]^N under the mixer, a polytope of coupled thrust and moments, not a box
     (:meth:`actuator_limits` is None).  Fly it as rotor speeds (:meth:`with_box_limits`).
     """
 
     name: ClassVar[str] = "wrench"
-    rotor_drive: ClassVar[str] = "the mixer, from U1..U4"
+    rotor_drive: ClassVar[str] = "the allocation, from U1..U4"
+    needs_full_rank: ClassVar[bool] = False
 
     def inputs(self) -> tuple[Signal, ...]:
         return (
-            Signal("U1", "N", "total thrust", SignalKind.THRUST, axis="z"),
+            Signal("U1", "N", "total thrust along z_B", SignalKind.THRUST, axis="z"),
             Signal("U2", "N*m", "roll moment about x_B", SignalKind.MOMENT, axis="x"),
             Signal("U3", "N*m", "pitch moment about y_B", SignalKind.MOMENT, axis="y"),
             Signal("U4", "N*m", "yaw moment about z_B", SignalKind.MOMENT, axis="z"),
         )
 
     def with_box_limits(self) -> InputMode:
-        return SpeedMode()
+        return SpeedMode(n_rotors=self.n_rotors)
 
-    def rotor_speeds(self, mixer) -> tuple:
+    def validate(self, params) -> None:
+        """The rotors must set the wrench the inputs name: rank 4 of (F_z, M) for rotors along
+        z_B, rank 6 for tilted rotors (else the allocation would give a different wrench)."""
+        super().validate(params)
+        from quadgen.model import airframe
+
+        geometry = params.geometry
+        matrix = params.effectiveness()[airframe.controllable_rows(geometry)]
+        rank = airframe.effectiveness_rank(matrix)
+        needed = 6 if self.needs_full_rank else matrix.shape[0]
+        if rank < needed or (self.needs_full_rank and matrix.shape[0] < 6):
+            what = (
+                "a fully actuated airframe (tilted rotors, effectiveness rank 6)"
+                if self.needs_full_rank
+                else "rotors that set thrust and the moments independently"
+            )
+            raise ParameterError(
+                params.source,
+                "model.inputs",
+                self.name,
+                f"needs {what}; these {len(geometry)} rotors have rank {rank} of {matrix.shape[0]} "
+                "controlled rows: use speed inputs",
+            )
+
+    def rotor_speeds(self, airframe) -> tuple:
         import sympy as sp
 
-        squares = _inverse_mixer(sp.ImmutableMatrix(mixer)) * self.wrench(mixer, None)
+        squares = airframe.allocation(self.inputs()) * sp.Matrix([s.symbol for s in self.inputs()])
         return tuple(sp.sqrt(q) for q in squares)
 
-    def wrench(self, mixer, speeds):
+    def wrench(self, airframe, speeds):
+        """The inputs themselves: [U1, U2, U3, U4], or [0, 0, U1, U2, U3, U4] on tilted rotors."""
         import sympy as sp
 
-        return sp.Matrix([s.symbol for s in self.inputs()])
+        u = [s.symbol for s in self.inputs()]
+        return sp.Matrix(u if airframe.axial else [0, 0, *u])
 
     def _inputs_for_thrust(self, params, thrust, speed):
         return tuple(thrust if s.kind is SignalKind.THRUST else 0.0 for s in self.inputs())
 
     def realisable_inputs(self, model, us, hover_speed, rng):
-        """The wrench of rotor speeds within +-30 % of hover: any wrench would give NaN speeds."""
+        """The wrench of rotor speeds within +-30 % of hover (any wrench would give NaN speeds),
+        drawn again where the allocation's minimum-norm speeds of it are not all real."""
         import numpy as np
 
-        speeds = hover_speed * rng.uniform(0.7, 1.3, (us.shape[0], N_ROTORS))
-        mixer = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
-        return (speeds**2) @ mixer.T
+        values = model.parameter_values
+        wrench = np.array(model.airframe.wrench_rows.xreplace(values), dtype=float)
+        allocation = np.array(model.airframe.allocation(self.inputs()).xreplace(values), dtype=float)
+        rows = slice(None) if model.airframe.axial or len(self.inputs()) == 6 else slice(2, 6)
+        out = np.empty((us.shape[0], len(self.inputs())))
+        for k in range(us.shape[0]):
+            while True:
+                w = wrench[rows] @ (hover_speed * rng.uniform(0.7, 1.3, self.n_rotors)) ** 2
+                if np.all(allocation @ w >= 0):
+                    break
+            out[k] = w
+        return out
+
+
+@dataclass(frozen=True)
+class BodyWrenchMode(WrenchMode):
+    """Force F_x, F_y, F_z [N] and moment M_x, M_y, M_z [N m] in body axes as inputs: the 6-D
+    wrench of a fully actuated airframe (tilted rotors, effectiveness rank 6).
+
+    The rotor speeds come from the exact allocation Omega^2 = A [F; M], A = W^T (W W^T)^-1
+    (:class:`WrenchMode`); the inputs act on the body as given.
+    """
+
+    name: ClassVar[str] = "body_wrench"
+    rotor_drive: ClassVar[str] = "the allocation, from F_x..M_z"
+    needs_full_rank: ClassVar[bool] = True
+
+    def inputs(self) -> tuple[Signal, ...]:
+        return (
+            Signal("F_x", "N", "force along x_B", SignalKind.FORCE, axis="x"),
+            Signal("F_y", "N", "force along y_B", SignalKind.FORCE, axis="y"),
+            Signal("F_z", "N", "force along z_B", SignalKind.FORCE, axis="z"),
+            Signal("M_x", "N*m", "moment about x_B", SignalKind.MOMENT, axis="x"),
+            Signal("M_y", "N*m", "moment about y_B", SignalKind.MOMENT, axis="y"),
+            Signal("M_z", "N*m", "moment about z_B", SignalKind.MOMENT, axis="z"),
+        )
+
+    def wrench(self, airframe, speeds):
+        import sympy as sp
+
+        return sp.Matrix([s.symbol for s in self.inputs()])
+
+    def _inputs_for_thrust(self, params, thrust, speed):
+        return tuple(thrust if s.kind is SignalKind.FORCE and s.axis == "z" else 0.0 for s in self.inputs())
 
 
 @dataclass(frozen=True)
@@ -260,20 +347,18 @@ class SpeedMode(InputMode):
     rotor_drive: ClassVar[str] = "input Omega_i"
 
     def inputs(self) -> tuple[Signal, ...]:
-        return tuple(
-            Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i) for i in _ROTORS
-        )
+        return tuple(_speed_signal(i) for i in self.rotor_numbers)
 
-    def rotor_speeds(self, mixer) -> tuple:
+    def rotor_speeds(self, airframe) -> tuple:
         return tuple(s.symbol for s in self.inputs())
 
     def actuator_limits(self, params) -> ActuatorLimits:
         """[0, Omega_max] [rad/s]: Omega_max the steady speed at V_nom (:func:`motor.steady_speed`)."""
         top = motor.steady_speed(params, params["V_nom"])
-        return ActuatorLimits((0.0,) * N_ROTORS, (top,) * N_ROTORS)
+        return ActuatorLimits((0.0,) * self.n_rotors, (top,) * self.n_rotors)
 
     def _inputs_for_thrust(self, params, thrust, speed):
-        return (speed,) * N_ROTORS
+        return (speed,) * self.n_rotors
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The speeds themselves [rad/s]."""
@@ -294,36 +379,37 @@ class VoltageMode(InputMode):
     motor_in_model: ClassVar[bool] = True
     inductance: bool = False
 
-    @classmethod
-    def from_options(cls, options) -> VoltageMode:
-        return cls(inductance=options.inductance)
-
     def options(self) -> dict:
         return {"inputs": self.name, "inductance": self.inductance}
 
     def option_items(self) -> tuple[tuple[str, str], ...]:
         return (("inductance", "true" if self.inductance else "false"),)
 
+    @classmethod
+    def from_options(cls, options) -> VoltageMode:
+        return cls(inductance=options.inductance, n_rotors=options.n_rotors)
+
     def without_motor(self) -> InputMode:
-        return SpeedMode()
+        return SpeedMode(n_rotors=self.n_rotors)
 
     def inputs(self) -> tuple[Signal, ...]:
-        return tuple(Signal(f"V_{i}", "V", f"voltage of motor {i}", SignalKind.VOLTAGE, rotor=i) for i in _ROTORS)
+        return tuple(
+            Signal(f"V_{i}", "V", f"voltage of motor {i}", SignalKind.VOLTAGE, rotor=i) for i in self.rotor_numbers
+        )
 
     def states(self) -> tuple[Signal, ...]:
-        speeds = tuple(
-            Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i) for i in _ROTORS
-        )
+        speeds = tuple(_speed_signal(i) for i in self.rotor_numbers)
         if not self.inductance:
             return speeds
         return speeds + tuple(
-            Signal(f"i_{i}", "A", f"winding current of motor {i}", SignalKind.CURRENT, rotor=i) for i in _ROTORS
+            Signal(f"i_{i}", "A", f"winding current of motor {i}", SignalKind.CURRENT, rotor=i)
+            for i in self.rotor_numbers
         )
 
     def _of_kind(self, kind: SignalKind) -> list:
         return [s.symbol for s in self.states() if s.kind is kind]
 
-    def rotor_speeds(self, mixer) -> tuple:
+    def rotor_speeds(self, airframe) -> tuple:
         return tuple(self._of_kind(SignalKind.ROTOR_SPEED))
 
     def state_equations(self, speeds, sym: dict) -> list:
@@ -342,11 +428,11 @@ class VoltageMode(InputMode):
 
     def actuator_limits(self, params) -> ActuatorLimits:
         """[0, V_nom] [V]."""
-        return ActuatorLimits((0.0,) * N_ROTORS, (params["V_nom"],) * N_ROTORS)
+        return ActuatorLimits((0.0,) * self.n_rotors, (params["V_nom"],) * self.n_rotors)
 
     def _inputs_for_thrust(self, params, thrust, speed):
         """The steady-state voltage of that speed (reached after the motor's lag)."""
-        return self.inputs_for_speeds(params, (speed,) * N_ROTORS)
+        return self.inputs_for_speeds(params, (speed,) * self.n_rotors)
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The steady-state voltages [V] of the speeds: Kt i = d Omega^2, V = R i + Ke Omega."""
@@ -377,20 +463,18 @@ class SpeedCommandMode(InputMode):
     has_input_stage: ClassVar[bool] = False
 
     def without_motor(self) -> InputMode:
-        return SpeedMode()
+        return SpeedMode(n_rotors=self.n_rotors)
 
     def inputs(self) -> tuple[Signal, ...]:
         return tuple(
             Signal(f"Omega_c_{i}", "rad/s", f"commanded speed of rotor {i}", SignalKind.COMMANDED_SPEED, rotor=i)
-            for i in _ROTORS
+            for i in self.rotor_numbers
         )
 
     def states(self) -> tuple[Signal, ...]:
-        return tuple(
-            Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i) for i in _ROTORS
-        )
+        return tuple(_speed_signal(i) for i in self.rotor_numbers)
 
-    def rotor_speeds(self, mixer) -> tuple:
+    def rotor_speeds(self, airframe) -> tuple:
         return tuple(s.symbol for s in self.states())
 
     def state_equations(self, speeds, sym: dict) -> list:
@@ -399,25 +483,31 @@ class SpeedCommandMode(InputMode):
 
     def actuator_limits(self, params) -> ActuatorLimits:
         """[0, Omega_max] [rad/s], as :meth:`SpeedMode.actuator_limits`."""
-        return SpeedMode().actuator_limits(params)
+        return SpeedMode(n_rotors=self.n_rotors).actuator_limits(params)
 
     def _inputs_for_thrust(self, params, thrust, speed):
-        return (speed,) * N_ROTORS
+        return (speed,) * self.n_rotors
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The speeds themselves [rad/s]: in steady state a rotor turns at its command."""
         return tuple(float(w) for w in speeds)
 
 
+def _speed_signal(i: int) -> Signal:
+    return Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
+
+
 @lru_cache(maxsize=16)
-def _inverse_mixer(mixer):
+def inverse_mixer(mixer):
     """M^-1, each entry cancelled (the wrench mode's Omega_i^2 = M^-1 w), once per mixer (about 0.2 s)."""
     import sympy as sp
 
     return sp.ImmutableMatrix(mixer.inv().applyfunc(sp.cancel))
 
 
-INPUT_MODES: dict[str, type[InputMode]] = {m.name: m for m in (WrenchMode, SpeedMode, VoltageMode, SpeedCommandMode)}
+INPUT_MODES: dict[str, type[InputMode]] = {
+    m.name: m for m in (WrenchMode, SpeedMode, VoltageMode, SpeedCommandMode, BodyWrenchMode)
+}
 
 
 def input_mode(options) -> InputMode:

@@ -60,8 +60,15 @@ def lag_time_constant(J, Kt, Ke, R, d, speed):
 
 
 def hover_speed(params) -> float:
-    """Rotor speed [rad/s] at which four rotors carry the weight: sqrt(m g / (4 b))."""
-    return math.sqrt(params["m"] * params["g"] / (4 * params.b))
+    """Rotor speed [rad/s] at which the rotors, level and all at one speed, carry the weight:
+    sqrt(m g / (b sum_i a_i,z)), a_i,z the vertical part of rotor i's axis (N = 4 rotors along
+    z_B: sqrt(m g / (4 b))).  Where the axes sum to no upward part (an omnidirectional
+    airframe) it is the speed at which the N thrusts add up to the weight, sqrt(m g / (N b))."""
+    geometry = params.geometry
+    lift = sum(r.axis[2] for r in geometry)
+    if lift <= 0.0:
+        lift = len(geometry)
+    return math.sqrt(params["m"] * params["g"] / (lift * params.b))
 
 
 def time_constant(params) -> float:

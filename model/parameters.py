@@ -27,7 +27,8 @@ from types import MappingProxyType
 
 import pint
 
-from quadgen.model import motor
+from quadgen.model import airframe, motor
+from quadgen.model.airframe import RotorGeometry
 from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
 from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
 from quadgen.model.presets import preset_names
@@ -159,6 +160,20 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
     ParameterSpec("body", "Ix", "kg*m^2", "inertia about x_B", "Table I"),
     ParameterSpec("body", "Iy", "kg*m^2", "inertia about y_B", "Table I"),
     ParameterSpec("body", "Iz", "kg*m^2", "inertia about z_B", "Table I"),
+    *(
+        ParameterSpec(
+            "body",
+            f"I{a}{b}",
+            "kg*m^2",
+            f"product of inertia: the ({a},{b}) entry of the inertia tensor, -integral {a} {b} dm",
+            "not in the paper",
+            positive=False,
+            default=0.0,
+            signed=True,
+        )
+        for a, b in ("xy", "xz", "yz")
+    ),
+    # Required with frame = "plus" | "x"; absent with [[rotor]] tables (ARM_LENGTH, _rotor_tables).
     ParameterSpec("body", "l", "m", "arm length, rotor axis to centre of mass", "Table I"),
     ParameterSpec("propeller", "D", "m", "propeller diameter", "Table II"),
     ParameterSpec("propeller", "CT", "", "thrust coefficient, T = CT rho n^2 D^4, n in rev/s", "Table II"),
@@ -181,7 +196,7 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
         "s",
         "rotor-speed lag of speed_command inputs",
         "Table III, hover",
-        default_formula="J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(4*b))",
+        default_formula="J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(N*b)) for N rotors along z_B",
     ),
     *AERO_PARAMETERS,
 )
@@ -191,6 +206,10 @@ SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in N
 # The choices of each option: the one source (the loader, the studies and the tests read them).
 ROTATIONS: tuple[str, ...] = ("paper", "exact", "quaternion")
 FRAMES: tuple[str, ...] = ("plus", "x")
+# The frame of a file that lists its rotors as [[rotor]] tables (not a value a file may give).
+ROTOR_TABLE_FRAME = "rotors"
+ROTOR_SECTION = "rotor"
+ARM_LENGTH = "l"  # the shorthand frames' one geometric key
 INPUT_MODE_NAMES: tuple[str, ...] = tuple(INPUT_MODES)
 
 
@@ -202,6 +221,9 @@ class ModelOptions:
     inputs: str = "speed"
     frame: str = "plus"
     inductance: bool = False
+    # Not a file key: how many rotors the airframe has (4 for the shorthand frames, else the
+    # number of [[rotor]] tables, whose frame is ROTOR_TABLE_FRAME).
+    n_rotors: int = field(default=4, metadata={"file": False})
 
     @property
     def mode(self) -> InputMode:
@@ -211,8 +233,12 @@ class ModelOptions:
     def text(self, separator: str = " ") -> str:
         """``rotation=paper inputs=voltage frame=plus inductance=true``: the configuration as
         printed by the build summary, ``quadgen trim``, ``quadgen show`` and the C banner.
-        A mode's own options (the inductance of the voltage mode) follow ``frame``."""
-        items = (("rotation", self.rotation), ("inputs", self.inputs), ("frame", self.frame), *self.mode.option_items())
+        A mode's own options (the inductance of the voltage mode) follow ``frame``; an airframe
+        of ``[[rotor]]`` tables reads ``frame=rotors n_rotors=6``."""
+        frame = [("frame", self.frame)]
+        if self.frame == ROTOR_TABLE_FRAME:
+            frame.append(("n_rotors", str(self.n_rotors)))
+        items = (("rotation", self.rotation), ("inputs", self.inputs), *frame, *self.mode.option_items())
         return separator.join(f"{k}={v}" for k, v in items)
 
 
@@ -241,6 +267,7 @@ _OPTION_DEFAULTS = {
     f"{section}.{f.name}": f.default
     for section, cls in (("model", ModelOptions), ("codegen", CodegenOptions))
     for f in dataclasses.fields(cls)
+    if f.metadata.get("file", True)
 }
 
 SCHEMA_KEYS: tuple[str, ...] = tuple([f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS))
@@ -298,6 +325,9 @@ class Parameters:
     changes : tuple[tuple[str, object], ...]
         ``(key, value)`` for every key whose value :meth:`replace` changed from the file's,
         in schema order; numbers in SI units.  Empty for a set read from a file.
+    rotors : tuple[RotorGeometry, ...]
+        The file's ``[[rotor]]`` tables (:mod:`quadgen.model.airframe`); empty for the
+        shorthand frames ``plus`` and ``x``, whose rotors :attr:`geometry` expands.
     """
 
     source: str
@@ -308,6 +338,7 @@ class Parameters:
     file: str = ""
     changes: tuple[tuple[str, object], ...] = ()
     computed: tuple[str, ...] = ()
+    rotors: tuple[RotorGeometry, ...] = ()
 
     def __getitem__(self, key: str) -> float:
         return self.values[key]
@@ -333,6 +364,36 @@ class Parameters:
         """Drag-torque factor per (rad/s)^2 [N m s^2]: d = CP rho D^5 / (2 pi)^3 (docs/conventions.md)."""
         v = self.values
         return v["CP"] * v["rho"] * v["D"] ** 5 / (2 * math.pi) ** 3
+
+    @property
+    def geometry(self) -> tuple[RotorGeometry, ...]:
+        """Every rotor's position [m], axis and spin: the ``[[rotor]]`` tables, or the four
+        rotors of the shorthand frame (:func:`quadgen.model.airframe.shorthand_rotors`)."""
+        if self.rotors:
+            return self.rotors
+        return airframe.shorthand_rotors(self.options.frame, self.values[ARM_LENGTH])
+
+    @property
+    def n_rotors(self) -> int:
+        """How many rotors the airframe has."""
+        return self.options.n_rotors
+
+    @property
+    def is_shorthand_frame(self) -> bool:
+        """Whether the rotors are the paper's four of ``frame = "plus" | "x"`` with ``l``."""
+        return not self.rotors
+
+    def inertia_tensor(self):
+        """The 3 x 3 inertia tensor [kg m^2] about the centre of mass, body axes (NumPy)."""
+        import numpy as np
+
+        v = self.values
+        return np.array([[v["Ix"], v["Ixy"], v["Ixz"]], [v["Ixy"], v["Iy"], v["Iyz"]], [v["Ixz"], v["Iyz"], v["Iz"]]])
+
+    def effectiveness(self):
+        """E (6 x N) with [F; M] = E (b Omega_i^2), per newton of rotor thrust, body axes
+        (:func:`quadgen.model.airframe.effectiveness_matrix`)."""
+        return airframe.effectiveness_matrix(self.geometry, self.b, self.d)
 
     @property
     def aero(self) -> bool:
@@ -502,11 +563,14 @@ def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
     _reject_unknown_keys(table, source)
     wind = table.get("aero", {}).get(WIND)
     table = _wind_components(table, source)
+    rotors = _rotor_tables(table, source)
     values = {}
     computed = []
     for spec in NUMERIC_PARAMETERS:
         key = f"{spec.section}.{spec.key}"
         section = table.get(spec.section, {})
+        if rotors and spec.key == ARM_LENGTH:  # the rotor tables place every rotor (checked above)
+            continue
         if spec.key not in section:
             if spec.default_formula:
                 computed.append(spec.key)
@@ -524,20 +588,45 @@ def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
         section_name, name = key.split(".")
         section = table.get(section_name, {})
         opts[name] = _check_option(key, section[name], source) if name in section else default
+    if rotors:
+        opts.update(frame=ROTOR_TABLE_FRAME, n_rotors=len(rotors))
 
     params = Parameters(
         source=source,
         sha256=sha256,
-        options=ModelOptions(**{f.name: opts[f.name] for f in dataclasses.fields(ModelOptions)}),
+        options=ModelOptions(**{f.name: opts[f.name] for f in dataclasses.fields(ModelOptions) if f.name in opts}),
         codegen=CodegenOptions(**{f.name: opts[f.name] for f in dataclasses.fields(CodegenOptions)}),
         values=MappingProxyType(values),
         file=source,
+        rotors=rotors,
     )
     if computed:  # from the primary values, which are all read and checked by now
         values.update((k, float(_COMPUTED_DEFAULTS[k](params))) for k in computed)
         params = dataclasses.replace(params, values=MappingProxyType(values), computed=tuple(computed))
     _validate_whole(params, wind)
     return params
+
+
+def _rotor_tables(table: Mapping, source: str) -> tuple[RotorGeometry, ...]:
+    """The ``[[rotor]]`` tables, read and checked (:func:`quadgen.model.airframe.parse_rotor_tables`),
+    or () where the file uses the shorthand ``frame`` and ``l``; both at once is an error."""
+    if ROTOR_SECTION not in table:
+        return ()
+    for section, key in (("model", "frame"), ("body", ARM_LENGTH)):
+        if key in table.get(section, {}):
+            raise ParameterError(
+                source,
+                f"{section}.{key}",
+                table[section][key],
+                "given together with [[rotor]] tables; the tables place every rotor, so remove "
+                f"{section}.{key} (frame and l are the shorthand of the paper's four rotors)",
+            )
+    spec = ParameterSpec("rotor", "position", "m", "rotor position, body axes", "", positive=False, signed=True)
+
+    def length(value, key: str) -> float:
+        return _to_si(value, dataclasses.replace(spec, key=key.split(".", 1)[1]), source)
+
+    return airframe.parse_rotor_tables(table[ROTOR_SECTION], source, length)
 
 
 def _wind_components(table: Mapping, source: str) -> Mapping:
@@ -578,8 +667,12 @@ def _as_table(params: Parameters) -> dict:
     table: dict = {}
     for short, key in _REPLACE_KEYS.items():
         section = key.split(".")[0]
+        if params.rotors and short in ("frame", ARM_LENGTH):  # the rotor tables stand for both
+            continue
         if short not in params.computed:  # absent in the file: computed again from the new values
             table.setdefault(section, {})[short] = _value_of(params, short)
+    if params.rotors:
+        table[ROTOR_SECTION] = [r.as_table() for r in params.rotors]
     return table
 
 
@@ -605,8 +698,10 @@ def _unit_text(unit: str) -> str:
 
 
 def _reject_unknown_keys(table: Mapping, source: str) -> None:
-    sections = sorted({k.split(".")[0] for k in FILE_KEYS})
+    sections = sorted({k.split(".")[0] for k in FILE_KEYS} | {ROTOR_SECTION})
     for name, section in table.items():
+        if name == ROTOR_SECTION:  # an array of tables, read by _rotor_tables
+            continue
         if name not in sections:
             raise ParameterError(source, name, NO_VALUE, f"unknown section{_nearest(name, sections)}")
         if not isinstance(section, dict):
@@ -717,21 +812,101 @@ def _validate_whole(params: Parameters, wind=None) -> None:
                     'needs rotation = "exact" or "quaternion": the paper form has no body rates to evaluate the '
                     "aerodynamic terms with (docs/conventions.md, Aerodynamic effects)",
                 )
-    inertias = {"Ix": v["Ix"], "Iy": v["Iy"], "Iz": v["Iz"]}
-    for big in inertias:
-        a, b = (k for k in inertias if k != big)
-        if inertias[a] + inertias[b] < inertias[big]:
+    if params.options.rotation == "paper":
+        _paper_form_airframe(params)
+    check_inertia_tensor(params.inertia_tensor(), lambda key, value, reason: ParameterError(source, f"body.{key}", value, reason))
+
+
+INERTIA_KEYS = {(0, 0): "Ix", (1, 1): "Iy", (2, 2): "Iz", (0, 1): "Ixy", (0, 2): "Ixz", (1, 2): "Iyz"}
+
+
+def check_inertia_tensor(tensor, error) -> None:
+    """Raise ``error(key, value, reason)`` unless the 3 x 3 ``tensor`` [kg m^2] is that of a rigid
+    body: symmetric positive definite, with principal moments satisfying the triangle inequality
+    (each at most the sum of the other two).  The one check of the loader and of
+    :func:`quadgen.codegen.functions.check_parameter_vector`.  For a diagonal tensor the principal
+    moments are Ix, Iy, Iz and the message names the one that is too large."""
+    import numpy as np
+
+    tensor = np.asarray(tensor, float)
+    diagonal = not np.any(tensor - np.diag(np.diag(tensor)))
+    if diagonal:
+        moments = {"Ix": tensor[0, 0], "Iy": tensor[1, 1], "Iz": tensor[2, 2]}
+        for big in moments:
+            a, b = (k for k in moments if k != big)
+            if moments[a] + moments[b] < moments[big]:
+                raise error(
+                    big,
+                    float(moments[big]),
+                    f"violates the triangle inequality of principal inertias: {a} + {b} = "
+                    f"{moments[a] + moments[b]:g} < {big}; no rigid body has these inertias",
+                )
+        return
+    principal = np.linalg.eigvalsh(tensor)
+    products = ", ".join(f"{INERTIA_KEYS[ij]} = {tensor[ij]:g}" for ij in ((0, 1), (0, 2), (1, 2)) if tensor[ij])
+    if principal[0] <= 0:
+        raise error(
+            "Ixy" if tensor[0, 1] else ("Ixz" if tensor[0, 2] else "Iyz"),
+            float(tensor[0, 1] or tensor[0, 2] or tensor[1, 2]),
+            f"with {products} the inertia tensor is not positive definite (principal moments "
+            f"{', '.join(f'{m:.4g}' for m in principal)} kg*m^2); no rigid body has these inertias",
+        )
+    if principal[0] + principal[1] < principal[2] * (1 - 1e-12):
+        raise error(
+            "Iz" if tensor[2, 2] >= max(tensor[0, 0], tensor[1, 1]) else ("Iy" if tensor[1, 1] > tensor[0, 0] else "Ix"),
+            float(max(np.diag(tensor))),
+            f"the principal moments {', '.join(f'{m:.4g}' for m in principal)} kg*m^2 (with {products}) violate "
+            "the triangle inequality; no rigid body has these inertias",
+        )
+
+
+def _paper_form_airframe(params: Parameters) -> None:
+    """The paper form (eqs. 12-14) is the paper's quadrotor: the '+' or 'x' frame, principal axes."""
+    source = params.source
+    if params.rotors:
+        raise ParameterError(
+            source,
+            "model.rotation",
+            "paper",
+            f'the paper form (eqs. 12-14) models the paper\'s plus or x quadrotor only; this file has '
+            f'{len(params.rotors)} [[rotor]] tables: set rotation = "exact" or "quaternion"',
+        )
+    for key in ("Ixy", "Ixz", "Iyz"):
+        if params.values[key] != 0.0:
             raise ParameterError(
                 source,
-                f"body.{big}",
-                inertias[big],
-                f"violates the triangle inequality of principal inertias: {a} + {b} = "
-                f"{inertias[a] + inertias[b]:g} < {big}; no rigid body has these inertias",
+                f"body.{key}",
+                params.values[key],
+                'the paper form (eqs. 12-14) assumes principal body axes: set rotation = "exact" or '
+                '"quaternion" for a tensor with products of inertia',
             )
+
+
+def _warn_rank_deficient(params: Parameters) -> None:
+    """Warn where the rotors cannot set the controlled wrench independently: the rows of E an
+    allocation controls (:func:`quadgen.model.airframe.controllable_rows`) have lower rank than
+    their number.  A warning, not an error: such a vehicle is a valid model (it may still fall,
+    or spin), and trim reports the rank again; the rotors at the centre of mass are named."""
+    geometry = params.geometry
+    rows = airframe.controllable_rows(geometry)
+    matrix = params.effectiveness()[rows]
+    rank = airframe.effectiveness_rank(matrix)
+    if rank < matrix.shape[0]:
+        at_centre = [r.index for r in geometry if math.hypot(*r.position) < airframe.SAME_POSITION_TOLERANCE]
+        where = f"; rotor {', '.join(map(str, at_centre))} is at the centre of mass" if at_centre else ""
+        controlled = "thrust and the three moments" if matrix.shape[0] == 4 else "the force and moment"
+        warnings.warn(
+            f"{params.source}: the {len(geometry)} rotors cannot set {controlled} independently "
+            f"(effectiveness rank {rank} < {matrix.shape[0]}){where}",
+            QuadgenWarning,
+            stacklevel=4,
+        )
 
 
 def _warn_inconsistencies(params: Parameters) -> None:
     v = params.values
+    if params.rotors:
+        _warn_rank_deficient(params)
     if abs(v["Ke"] - v["Kt"]) > KE_KT_TOLERANCE * max(v["Ke"], v["Kt"]):
         warnings.warn(
             f"{params.source}: motor.Ke = {v['Ke']:g} V*s/rad and motor.Kt = {v['Kt']:g} N*m/A differ; "

@@ -94,12 +94,26 @@ STAGE_SIGNALS = (
     Signal("Omega_r", "rad/s", "residual rotor speed, eq. (8)", SignalKind.ROTOR_SPEED),
 )
 
-# With aerodynamic effects (Parameters.aero) the state stage needs the rotor speeds too: in the
-# modes with an input stage they join it, after STAGE_SIGNALS.
-AERO_STAGE_SIGNALS = tuple(
-    Signal(f"Omega_s_{i}", "rad/s", f"speed of rotor {i} (input stage)", SignalKind.ROTOR_SPEED, rotor=i)
-    for i in range(1, rotors.N_ROTORS + 1)
+# The input stage of an airframe with tilted rotors: the force and moment in body axes, and the
+# rotors' angular momentum over J_rot (docs/conventions.md "Airframes: any rotor set").
+TILTED_STAGE_SIGNALS = (
+    *(Signal(f"force_{a}", "N", f"rotor force along {a}_B", SignalKind.FORCE, a) for a in "xyz"),
+    *STAGE_SIGNALS[1:4],
+    *(
+        Signal(f"Omega_r_{a}", "rad/s", f"sum_i s_i Omega_i a_i, {a}_B component", SignalKind.ROTOR_SPEED, a)
+        for a in "xyz"
+    ),
 )
+
+
+def aero_stage_signals(n_rotors: int) -> tuple[Signal, ...]:
+    """With aerodynamic effects (Parameters.aero) the state stage needs the rotor speeds too: in
+    the modes with an input stage they join it, after the stage signals."""
+    return tuple(
+        Signal(f"Omega_s_{i}", "rad/s", f"speed of rotor {i} (input stage)", SignalKind.ROTOR_SPEED, rotor=i)
+        for i in range(1, n_rotors + 1)
+    )
+
 
 # Parameters of f that are not primary file keys: (name, unit, description, value getter).
 _DERIVED_SYMBOLS = {
@@ -107,6 +121,129 @@ _DERIVED_SYMBOLS = {
     "d": ("N*m*s^2", "drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s", lambda p: p.d),
     "J_rot": ("kg*m^2", "rotating inertia of one rotor, Jr + propeller J", lambda p: p.J_rot),
 }
+
+
+@dataclass(frozen=True)
+class AirframeModel:
+    """The rotors of a derivation with the matrices the input modes need (:mod:`quadgen.model.rotors`).
+
+    Attributes
+    ----------
+    rotors : tuple[rotors.Rotor, ...]
+    b, d : sp.Symbol
+        Thrust and drag-torque factors per (rad/s)^2 [N s^2, N m s^2].
+    params : Parameters
+        The file's values, for the allocation of ``[[rotor]]`` airframes.
+    geometry_symbols : tuple[rotors.GeometrySymbol, ...]
+        The parameters the rotor tables introduce (empty for the shorthand frames).
+    """
+
+    rotors: tuple
+    b: sp.Symbol
+    d: sp.Symbol
+    params: Parameters
+    geometry_symbols: tuple = ()
+
+    @classmethod
+    def of(cls, params: Parameters, sym: dict) -> AirframeModel:
+        if params.is_shorthand_frame:
+            return cls(rotors.rotor_layout(params.options.frame, sym["l"]), sym["b"], sym["d"], params)
+        layout, symbols = rotors.table_layout(params.rotors)
+        return cls(layout, sym["b"], sym["d"], params, symbols)
+
+    @property
+    def n_rotors(self) -> int:
+        return len(self.rotors)
+
+    @property
+    def axial(self) -> bool:
+        """Every rotor along +z_B: the wrench is [T, tau], the rotors' momentum J_rot Omega_r z_B."""
+        return rotors.is_axial(self.rotors)
+
+    @functools.cached_property
+    def wrench_matrix(self) -> sp.Matrix:
+        """W (6 x N): [F; tau] = W Omega^2 (:func:`quadgen.model.rotors.wrench_matrix`)."""
+        return rotors.wrench_matrix(self.rotors, self.b, self.d)
+
+    @functools.cached_property
+    def mixer(self) -> sp.Matrix:
+        """M (4 x N) with [T, tau] = M Omega^2 for rotors along z_B (paper eq. 7); W otherwise."""
+        return rotors.mixer_matrix(self.rotors, self.b, self.d) if self.axial else self.wrench_matrix
+
+    @property
+    def wrench_rows(self) -> sp.Matrix:
+        """The matrix the input stage applies to Omega^2: M (axial) or W (tilted rotors)."""
+        return self.mixer
+
+    @functools.cached_property
+    def effectiveness(self) -> sp.Matrix:
+        """E (6 x N) = d[F; tau]/d(b Omega_i^2) (:func:`quadgen.model.rotors.effectiveness_matrix`)."""
+        return rotors.effectiveness_matrix(self.rotors, self.b, self.d)
+
+    def momentum(self, speeds):
+        """Omega_r (axial, eq. 8) or the vector sum_i s_i Omega_i a_i [rad/s]."""
+        if self.axial:
+            return rotors.residual_rotor_speed(self.rotors, speeds)
+        return rotors.rotor_momentum_direction(self.rotors, speeds)
+
+    def allocation(self, inputs) -> sp.Matrix:
+        """A (N x len(inputs)) with Omega^2 = A U, the wrench modes' allocation (:class:`WrenchMode`);
+        ``inputs`` are the mode's input signals (4: [T, tau] along z_B; 6: [F; tau]).
+
+        The paper's four rotors: M^-1, symbolic.  ``[[rotor]]`` airframes: the minimum-norm
+        right inverse W^T (W W^T)^-1 of the controlled rows of W at the file's values, computed
+        in exact rational arithmetic from the binary values (a symmetric geometry gives exact
+        zeros), each non-zero entry the parameter ``alloc<i>_<input>``.
+        """
+        from quadgen.model.input_modes import inverse_mixer
+
+        if self.params.is_shorthand_frame:
+            return inverse_mixer(sp.ImmutableMatrix(self.mixer))
+        return self._table_allocation(tuple(inputs))[0]
+
+    def allocation_symbols(self, inputs) -> tuple:
+        """The ``alloc<i>_<input>`` parameters of :meth:`allocation` (none for the shorthand frames)."""
+        return () if self.params.is_shorthand_frame else self._table_allocation(tuple(inputs))[1]
+
+    @functools.cached_property
+    def _allocations(self) -> dict:
+        return {}
+
+    def _table_allocation(self, inputs):
+        if inputs in self._allocations:
+            return self._allocations[inputs]
+        p = self.params
+        numeric = {self.b: sp.Rational(p.b), self.d: sp.Rational(p.d)}
+        numeric.update({sp.Symbol(g.name, real=True): sp.Rational(g.value) for g in self.geometry_symbols})
+        w = self.wrench_matrix.xreplace(numeric)
+        if self.axial:
+            w = w[2:6, :]
+        right_inverse = w.T * (w * w.T).inv()
+        if not self.axial and len(inputs) == 4:  # the 4-D wrench on tilted rotors: F_x = F_y = 0
+            right_inverse = right_inverse[:, 2:6]
+        entries, symbols = [], []
+        for i in range(right_inverse.rows):
+            row = []
+            for j, signal in enumerate(inputs):
+                value = right_inverse[i, j]
+                if value == 0:
+                    row.append(sp.Integer(0))
+                    continue
+                name = f"alloc{i + 1}_{signal.name}"
+                what = f"allocation: Omega_{i + 1}^2 per unit {signal.name} (minimum norm, at the file's geometry)"
+                symbols.append(rotors.GeometrySymbol(name, f"1/({signal.unit}*s^2)", what, float(value)))
+                row.append(sp.Symbol(name, real=True))
+            entries.append(row)
+        self._allocations[inputs] = (sp.ImmutableMatrix(entries), tuple(symbols))
+        return self._allocations[inputs]
+
+    def parameter_symbols(self, mode) -> tuple:
+        """Every parameter this airframe may put in f: the geometry, and the allocation of a
+        wrench mode (the ``used`` filter of :func:`build_model` keeps those that appear)."""
+        from quadgen.model.input_modes import WrenchMode
+
+        extra = self.allocation_symbols(mode.inputs()) if isinstance(mode, WrenchMode) else ()
+        return (*self.geometry_symbols, *extra)
 
 
 @dataclass(frozen=True)
@@ -132,9 +269,11 @@ class QuadrotorModel:
     moments_of_rotors : sp.Matrix
         [T, tau_x, tau_y, tau_z] from the rotor speeds (eq. 7 with eqs. 15-17), for reports.
     mixer : sp.Matrix
-        M with [T, tau] = M Omega^2.
+        M with [T, tau] = M Omega^2 (rotors along z_B), or W with [F; tau] = W Omega^2.
     rotor_speeds : tuple[sp.Expr, ...]
-        Omega_i in terms of x and u (inputs, states, or the inverted mixer in wrench mode).
+        Omega_i in terms of x and u (inputs, states, or the allocation in wrench mode).
+    airframe : AirframeModel
+        The rotors, the wrench and effectiveness matrices and the allocation.
     """
 
     params: Parameters
@@ -147,6 +286,12 @@ class QuadrotorModel:
     h: sp.Matrix
     mixer: sp.Matrix
     rotor_speeds: tuple[sp.Expr, ...]
+    airframe: AirframeModel | None = None
+
+    @property
+    def effectiveness(self) -> sp.Matrix:
+        """E (6 x N) = d[F; tau]/d(b Omega_i^2), body axes: the control-allocation matrix."""
+        return self.airframe.effectiveness
 
     # --- names and symbols ---------------------------------------------------------------
     @property
@@ -276,31 +421,36 @@ def build_model(params: Parameters) -> QuadrotorModel:
     sym = {name: _sym(name) for name in (*SPEC_BY_KEY, *_DERIVED_SYMBOLS)}
     s = {sig.name: sig.symbol for sig in states}
 
-    layout = rotors.rotor_layout(opts.frame, sym["l"])
-    mixer = rotors.mixer_matrix(layout, sym["b"], sym["d"])
+    airframe = AirframeModel.of(params, sym)
+    layout = airframe.rotors
+    sym.update((g.name, _sym(g.name)) for g in airframe.parameter_symbols(mode))
+    mixer = airframe.mixer
 
-    # Input stage: thrust, moments and residual rotor speed, where they depend on u only.
-    speeds = mode.rotor_speeds(mixer)
-    wrench = mode.wrench(mixer, speeds)
+    # Input stage: force (thrust), moments and the rotors' momentum, where they depend on u only.
+    speeds = mode.rotor_speeds(airframe)
+    wrench = mode.wrench(airframe, speeds)
+    momentum = airframe.momentum(speeds)
+    n_force = 1 if airframe.axial else 3  # T along z_B, or F in body axes
     aero_speeds = speeds
     if mode.has_input_stage:
-        stage = STAGE_SIGNALS
-        stage_exprs = sp.Matrix([*wrench, rotors.residual_rotor_speed(layout, speeds)])
+        stage = STAGE_SIGNALS if airframe.axial else TILTED_STAGE_SIGNALS
+        stage_exprs = wrench.col_join(sp.Matrix([momentum]) if airframe.axial else momentum)
         if params.aero:
-            stage += AERO_STAGE_SIGNALS
+            aero_stage = aero_stage_signals(airframe.n_rotors)
+            stage += aero_stage
             stage_exprs = stage_exprs.col_join(sp.Matrix(speeds))
-            aero_speeds = tuple(sig.symbol for sig in AERO_STAGE_SIGNALS)
-        thrust = stage[0].symbol
-        moments = sp.Matrix([sig.symbol for sig in stage[1:4]])
-        omega_r = stage[4].symbol
+            aero_speeds = tuple(sig.symbol for sig in aero_stage)
+        force = sp.Matrix([sig.symbol for sig in stage[:n_force]])
+        moments = sp.Matrix([sig.symbol for sig in stage[n_force : n_force + 3]])
+        momentum = stage[n_force + 3].symbol if airframe.axial else sp.Matrix([g.symbol for g in stage[6:9]])
     else:
-        omega_r = rotors.residual_rotor_speed(layout, speeds)
         stage, stage_exprs = (), sp.Matrix(0, 1, [])
-        thrust, moments = wrench[0], wrench[1:4, 0]
+        force, moments = wrench[:n_force, 0], wrench[n_force : n_force + 3, 0]
+    thrust = force[0] if airframe.axial else None
 
     # The mode's own states (rotor speeds, currents).  Where the rotor speeds are states their
-    # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot)
-    # about z_B, joins the body moment (docs/conventions.md "Rotor angular momentum and the spin-up
+    # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot a_i),
+    # joins the body moment (docs/conventions.md "Rotor angular momentum and the spin-up
     # reaction"; in the paper form a yaw torque like the drag reaction, in the exact form a body torque).
     mode_rates = mode.state_equations(speeds, sym)
     speed_rates = sorted(
@@ -314,26 +464,32 @@ def build_model(params: Parameters) -> QuadrotorModel:
     if speed_rates:
         moments = moments + rotors.spin_up_reaction(layout, sym["J_rot"], [rate for _, rate in speed_rates])
 
-    inertia = sp.diag(sym["Ix"], sym["Iy"], sym["Iz"])
+    inertia = _inertia_tensor(params, sym)
     if opts.rotation == "quaternion":
         q = [s[name] for name in ("qw", "qx", "qy", "qz")]
         omega = [s[name] for name in ("omega_x", "omega_y", "omega_z")]
-        lin = translational_acceleration_quaternion(q, thrust, sym["m"], sym["g"])
+        if airframe.axial:
+            lin = translational_acceleration_quaternion(q, thrust, sym["m"], sym["g"])
+        else:
+            lin = quaternion_to_matrix(q) * force / sym["m"] - sp.Matrix([0, 0, sym["g"]])
         if params.aero:  # docs/conventions.md "Aerodynamic effects": the body rates are states here
             extra = _aero_wrench(layout, aero_speeds, quaternion_to_matrix(q), s, sym, sp.Matrix(omega))
             lin = lin + quaternion_to_matrix(q) * extra.force / sym["m"]
             moments = moments + extra.moment
-        attitude = [*quaternion_rate(q, omega), *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], omega_r)]
+        attitude = [*quaternion_rate(q, omega), *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], momentum)]
     else:
         phi, theta, psi = s["phi"], s["theta"], s["psi"]
         rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
-        lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
+        if airframe.axial:
+            lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
+        else:
+            lin = body_to_inertial(phi, theta, psi) * force / sym["m"] - sp.Matrix([0, 0, sym["g"]])
         if params.aero:  # docs/conventions.md "Aerodynamic effects" (the exact form: body rates by ZYX kinematics)
             r_bi = body_to_inertial(phi, theta, psi)
             extra = _aero_wrench(layout, aero_speeds, r_bi, s, sym, euler_rate_matrix(phi, theta) * sp.Matrix(rates))
             lin = lin + r_bi * extra.force / sym["m"]
             moments = moments + extra.moment
-        ang = angular_acceleration(opts.rotation, (phi, theta, psi), rates, inertia, moments, sym["J_rot"], omega_r)
+        ang = angular_acceleration(opts.rotation, (phi, theta, psi), rates, inertia, moments, sym["J_rot"], momentum)
         attitude = [rates[0], ang[0], rates[1], ang[1], rates[2], ang[2]]
 
     h = [s["x_dot"], lin[0], s["y_dot"], lin[1], s["z_dot"], lin[2], *attitude]
@@ -341,7 +497,10 @@ def build_model(params: Parameters) -> QuadrotorModel:
     h = sp.Matrix(h)
 
     used = (h.free_symbols | stage_exprs.free_symbols) & set(sym.values())
-    parameters = tuple(_model_parameter(name, symbol, params) for name, symbol in sorted(sym.items()) if symbol in used)
+    extra = {g.name: g for g in airframe.parameter_symbols(mode)}
+    parameters = tuple(
+        _model_parameter(name, symbol, params, extra) for name, symbol in sorted(sym.items()) if symbol in used
+    )
     return QuadrotorModel(
         params=params,
         mode=mode,
@@ -353,7 +512,18 @@ def build_model(params: Parameters) -> QuadrotorModel:
         h=h,
         mixer=mixer,
         rotor_speeds=tuple(speeds),
+        airframe=airframe,
     )
+
+
+def _inertia_tensor(params: Parameters, sym: dict) -> sp.Matrix:
+    """diag(Ix, Iy, Iz), with the products of inertia Ixy, Ixz, Iyz [kg m^2] where the file gives
+    them non-zero (each then a parameter of f)."""
+    tensor = sp.diag(sym["Ix"], sym["Iy"], sym["Iz"])
+    for (i, j), key in (((0, 1), "Ixy"), ((0, 2), "Ixz"), ((1, 2), "Iyz")):
+        if params[key] != 0.0:
+            tensor[i, j] = tensor[j, i] = sym[key]
+    return tensor
 
 
 def _aero_wrench(layout, speeds, r_bi, s, sym, body_rates) -> aero.AeroWrench:
@@ -365,7 +535,10 @@ def _aero_wrench(layout, speeds, r_bi, s, sym, body_rates) -> aero.AeroWrench:
     return aero.aero_wrench(layout, speeds, v_a, body_rates, aero.AeroCoefficients.from_symbols(sym))
 
 
-def _model_parameter(name: str, symbol: sp.Symbol, params: Parameters) -> ModelParameter:
+def _model_parameter(name: str, symbol: sp.Symbol, params: Parameters, extra: dict) -> ModelParameter:
+    if name in extra:  # the geometry of [[rotor]] tables and the wrench modes' allocation
+        g = extra[name]
+        return ModelParameter(name, g.unit, g.description, symbol, g.value)
     if name in _DERIVED_SYMBOLS:
         unit, description, getter = _DERIVED_SYMBOLS[name]
         return ModelParameter(name, unit, description, symbol, float(getter(params)))

@@ -62,12 +62,15 @@ def body_rate_acceleration(inertia, omega, moments, rotating_inertia, omega_r) -
 
 
 def euler_equations(inertia: sp.Matrix, omega: sp.Matrix, torque: sp.Matrix) -> sp.Matrix:
-    """omega_dot [rad/s^2] = I^-1 (tau - omega x I omega) for principal axes (eqs. 3-5).
+    """omega_dot [rad/s^2] = I^-1 (tau - omega x I omega) (eqs. 3-5 for principal axes).
 
-    inertia: diagonal 3x3 [kg m^2]; omega [rad/s]; torque [N m].
+    inertia: 3x3 [kg m^2], diagonal (principal axes: each row divided by its moment) or with
+    products of inertia (then I^-1 symbolic); omega [rad/s]; torque [N m].
     """
     rhs = torque - omega.cross(inertia * omega)
-    return sp.Matrix([rhs[k] / inertia[k, k] for k in range(3)])
+    if inertia.is_diagonal():
+        return sp.Matrix([rhs[k] / inertia[k, k] for k in range(3)])
+    return inertia.inv() * rhs
 
 
 def angular_acceleration(rotation: str, angles, rates, inertia, moments, rotating_inertia, omega_r) -> sp.Matrix:

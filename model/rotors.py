@@ -1,9 +1,19 @@
-"""Rotor layout, rotor forces and the mixer (docs/conventions.md: "Rotor layout and spin
-directions", "Forces, torques and the mixer").
+"""The rotors of the derivation, the wrench they give and the allocation matrices (docs/conventions.md:
+"Rotor layout and spin directions", "Forces, torques and the mixer", "Airframes: any rotor set").
 
-Paper eqs. (7), (8), (15)-(17).  The mixer is derived from each rotor's position and spin
-direction, not typed in: thrust T_i = b Omega_i^2 along +z_B at r_i gives the moment
-r_i x (T_i z_B); the drag torque Q_i = d Omega_i^2 reacts on the body as -s_i Q_i about z_B.
+Paper eqs. (6)-(8), (15)-(17), for any rotor set.  Rotor i at r_i with unit axis a_i and spin s_i
+turning at Omega_i gives (nothing is typed in; every matrix is derived from the geometry):
+
+* the force b_i Omega_i^2 a_i [N] and the moment r_i x (b_i Omega_i^2 a_i) - s_i d_i Omega_i^2 a_i
+  [N m], the second term the reaction of its drag torque;
+* its angular momentum J_rot s_i Omega_i a_i, whose reaction on the body is the gyroscopic torque
+  and the spin-up reaction.
+
+The paper's vehicle (``frame = "plus" | "x"``) is :func:`rotor_layout`: four rotors along z_B at
+arm length l, their positions exact expressions of l.  A ``[[rotor]]`` airframe is
+:func:`table_layout`: each non-zero coordinate of a position or axis is a named parameter
+(``rotor3_x`` [m], ``axis3_y`` [1]), so that the generated code holds no geometric number but
+0 and 1.
 """
 
 from __future__ import annotations
@@ -12,27 +22,40 @@ from dataclasses import dataclass
 
 import sympy as sp
 
+from quadgen.model.airframe import PLUS_ANGLES_DEG, SHORTHAND_SPINS
 from quadgen.model.frames import rot_z
 
-N_ROTORS = 4
-
-# '+' frame, rotor i at angle ANGLES_PLUS[i] from +x_B about z_B (docs/conventions.md):
-# rotor 1 at +x_B, 2 at -y_B, 3 at -x_B, 4 at +y_B.
-_ANGLES_PLUS = (0, -sp.pi / 2, sp.pi, sp.pi / 2)
+EZ = sp.ImmutableMatrix([0, 0, 1])
+# '+' frame, rotor i at angle _ANGLES_PLUS[i] from +x_B about z_B (docs/conventions.md):
+# rotor 1 at +x_B, 2 at -y_B, 3 at -x_B, 4 at +y_B; the exact angles of PLUS_ANGLES_DEG.
+_ANGLES_PLUS = tuple(sp.pi * sp.Rational(int(a), 180) for a in PLUS_ANGLES_DEG)
 # Spin direction s_i: +1 counter-clockwise seen from above (spin vector +z_B), -1 clockwise.
 # Paper section II: rotors 1 and 3 clockwise, 2 and 4 counter-clockwise.
-SPIN_DIRECTIONS = (-1, 1, -1, 1)
+SPIN_DIRECTIONS = SHORTHAND_SPINS
 # The 'x' frame turns the same rotors by +45 degrees about z_B.
 FRAME_ROTATION = {"plus": sp.Integer(0), "x": sp.pi / 4}
 
 
 @dataclass(frozen=True)
 class Rotor:
-    """One rotor: position in the body frame [m] and spin direction s (+1 CCW, -1 CW)."""
+    """One rotor of the derivation: position r [m] and unit thrust axis a in the body frame (SymPy
+    column vectors of numbers and parameter symbols) and spin direction s (+1 CCW, -1 CW seen
+    from the side the thrust points to)."""
 
     index: int
     position: sp.Matrix
     spin: int
+    axis: sp.ImmutableMatrix = EZ
+
+
+@dataclass(frozen=True)
+class GeometrySymbol:
+    """A parameter of f that a ``[[rotor]]`` table gives: one coordinate of a position or an axis."""
+
+    name: str
+    unit: str
+    description: str
+    value: float
 
 
 def rotor_layout(frame: str, arm_length: sp.Expr) -> tuple[Rotor, ...]:
@@ -45,13 +68,65 @@ def rotor_layout(frame: str, arm_length: sp.Expr) -> tuple[Rotor, ...]:
     return tuple(rotors)
 
 
+def table_layout(geometry) -> tuple[tuple[Rotor, ...], tuple[GeometrySymbol, ...]]:
+    """The rotors of ``[[rotor]]`` tables (:class:`quadgen.model.airframe.RotorGeometry`), with the
+    parameters they introduce.
+
+    A coordinate that is exactly 0 stays 0, and an axis coordinate of exactly +-1 stays +-1 (so a
+    rotor along z_B has the structure of the paper's); every other coordinate is the symbol of a
+    parameter whose value is the file's (the axis normalised).
+    """
+    rotors, symbols = [], []
+    for g in geometry:
+
+        def coordinate(value, name, unit, what, structural):
+            if value == 0.0 or value in structural:
+                return sp.Integer(int(value))
+            symbols.append(GeometrySymbol(name, unit, what, float(value)))
+            return sp.Symbol(name, real=True)
+
+        position = sp.Matrix(
+            [
+                coordinate(c, f"rotor{g.index}_{a}", "m", f"rotor {g.index} position, {a}_B", ())
+                for a, c in zip("xyz", g.position)
+            ]
+        )
+        axis = sp.ImmutableMatrix(
+            [
+                coordinate(c, f"axis{g.index}_{a}", "", f"rotor {g.index} thrust axis, {a}_B component", (1.0, -1.0))
+                for a, c in zip("xyz", g.axis)
+            ]
+        )
+        rotors.append(Rotor(g.index, position, g.spin, axis))
+    return tuple(rotors), tuple(symbols)
+
+
+def is_axial(rotors) -> bool:
+    """Whether every rotor's axis is +z_B exactly: the wrench is then [T, tau] with T along z_B."""
+    return all(rotor.axis == EZ for rotor in rotors)
+
+
+def wrench_matrix(rotors, b: sp.Expr, d: sp.Expr) -> sp.Matrix:
+    """W (6 x N) with [F; M] = W [Omega_1^2 .. Omega_N^2]: force [N] and moment [N m], body axes.
+
+    Column i is [b a_i; r_i x (b a_i) - s_i d a_i] (module docstring).
+    """
+    columns = []
+    for rotor in rotors:
+        force = b * sp.Matrix(rotor.axis)
+        moment = rotor.position.cross(force) - rotor.spin * d * sp.Matrix(rotor.axis)
+        columns.append(force.col_join(moment))
+    return sp.Matrix.hstack(*columns)
+
+
 def mixer_matrix(rotors, b: sp.Expr, d: sp.Expr) -> sp.Matrix:
-    """M with [T, tau_x, tau_y, tau_z] = M [Omega_1^2 .. Omega_4^2]  (paper eq. 7).
+    """M with [T, tau_x, tau_y, tau_z] = M [Omega_1^2 .. Omega_N^2] (paper eq. 7), for rotors
+    along z_B: rows F_z, M_x, M_y, M_z of :func:`wrench_matrix`.
 
     Row 1 is the total thrust [N]; rows 2-4 the body moments [N m] from r_i x (b Omega_i^2 z_B)
     and the drag reaction -s_i d Omega_i^2 z_B.
     """
-    ez = sp.Matrix([0, 0, 1])
+    ez = sp.Matrix(EZ)
     columns = []
     for rotor in rotors:
         moment = rotor.position.cross(b * ez) - rotor.spin * d * ez
@@ -59,27 +134,48 @@ def mixer_matrix(rotors, b: sp.Expr, d: sp.Expr) -> sp.Matrix:
     return sp.Matrix.hstack(*columns)
 
 
+def effectiveness_matrix(rotors, b: sp.Expr, d: sp.Expr) -> sp.Matrix:
+    """E (6 x N) = d[F; M] / d(b Omega_i^2): column i is [a_i; r_i x a_i - s_i (d / b) a_i], the
+    force [N] and moment [N m] per newton of rotor i's thrust (PX4's control-allocation matrix in
+    body FLU axes)."""
+    return wrench_matrix(rotors, b, d).applyfunc(lambda e: sp.cancel(e / b))
+
+
 def residual_rotor_speed(rotors, speeds) -> sp.Expr:
     """Omega_r = sum_i s_i Omega_i [rad/s], the net spin about +z_B (paper eq. 8)."""
     return sp.Add(*[rotor.spin * w for rotor, w in zip(rotors, speeds)])
 
 
+def rotor_momentum_direction(rotors, speeds) -> sp.Matrix:
+    """sum_i s_i Omega_i a_i [rad/s]: the rotors' angular momentum divided by J_rot, body axes
+    (Omega_r z_B for rotors along z_B, eq. 8)."""
+    return sp.Matrix.hstack(*[rotor.spin * w * sp.Matrix(rotor.axis) for rotor, w in zip(rotors, speeds)]) * sp.ones(
+        len(rotors), 1
+    )
+
+
 def spin_up_reaction(rotors, rotating_inertia: sp.Expr, accelerations) -> sp.Matrix:
     """Reaction on the body of the rotors' angular acceleration [N m], in body axes.
 
-    The rotors' angular momentum is h = J sum_i(s_i Omega_i) z_B; its reaction is
-    -dh/dt = -omega x h - J sum_i(s_i Omega_i_dot) z_B (docs/conventions.md, "Rotor angular
-    momentum and the spin-up reaction").  This is the second term, (0, 0, -J sum_i s_i Omega_i_dot); the first is
-    :func:`gyroscopic_torque`.  ``accelerations`` are the Omega_i_dot [rad/s^2] of rotors 1..4.
+    The rotors' angular momentum is h = J sum_i(s_i Omega_i a_i); its reaction is
+    -dh/dt = -omega x h - J sum_i(s_i Omega_i_dot a_i) (docs/conventions.md, "Rotor angular
+    momentum and the spin-up reaction").  This is the second term, (0, 0, -J sum_i s_i Omega_i_dot)
+    for rotors along z_B; the first is :func:`gyroscopic_torque`.  ``accelerations`` are the
+    Omega_i_dot [rad/s^2] of rotors 1..N.
     """
-    net = sp.Add(*[rotor.spin * a for rotor, a in zip(rotors, accelerations, strict=True)])
-    return sp.Matrix([0, 0, -rotating_inertia * net])
+    if is_axial(rotors):
+        net = sp.Add(*[rotor.spin * a for rotor, a in zip(rotors, accelerations, strict=True)])
+        return sp.Matrix([0, 0, -rotating_inertia * net])
+    return -rotating_inertia * rotor_momentum_direction(rotors, list(accelerations))
 
 
-def gyroscopic_torque(omega: sp.Matrix, rotating_inertia: sp.Expr, omega_r: sp.Expr) -> sp.Matrix:
+def gyroscopic_torque(omega: sp.Matrix, rotating_inertia: sp.Expr, omega_r) -> sp.Matrix:
     """Gyroscopic torque of the spinning rotors on the body [N m] (paper eq. 6).
 
     -omega x (J Omega_r z_B), with omega the body angular velocity [rad/s] and J the whole
-    rotating inertia of one rotor [kg m^2].
+    rotating inertia of one rotor [kg m^2]; ``omega_r`` is the residual speed Omega_r (rotors
+    along z_B) or the vector sum_i s_i Omega_i a_i (:func:`rotor_momentum_direction`).
     """
+    if isinstance(omega_r, sp.MatrixBase):
+        return -omega.cross(rotating_inertia * sp.Matrix(omega_r))
     return -omega.cross(sp.Matrix([0, 0, rotating_inertia * omega_r]))

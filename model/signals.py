@@ -33,6 +33,7 @@ class SignalKind(enum.Enum):
     ROTOR_SPEED = "rotor speed"  # [rad/s], magnitude of a rotor's speed
     CURRENT = "current"  # [A], winding current of a motor
     THRUST = "thrust"  # [N], along +z_B
+    FORCE = "force"  # [N], along a body axis (the 6-D wrench, and the input stage of tilted rotors)
     MOMENT = "moment"  # [N m], about a body axis
     VOLTAGE = "voltage"  # [V], motor terminal voltage
     COMMANDED_SPEED = "commanded speed"  # [rad/s], a speed set-point a rotor follows
