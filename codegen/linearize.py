@@ -312,13 +312,17 @@ def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = No
 
     In the quaternion form A and B are those of the 12-entry error state (translation, delta,
     omega, then the mode's states; :func:`error_states`); ``x`` stays the 13-entry trim state,
-    named by ``x_names``.
+    named by ``x_names``.  The columns of B of the trim's failed rotors are zero.
     """
     model = functions.model
     if model.state_indices(SignalKind.ATTITUDE_QUATERNION):
         A, B = tangent_jacobian(functions, trim.x, trim.u)
     else:
         A, B = (np.array(m) for m in functions.jacobian(trim.x, trim.u))
+    failed = trim.allocation.failed_rotors if trim.allocation else ()
+    if failed:  # a failed rotor's input acts on nothing (docs/conventions.md "Trim with N rotors")
+        B = B.copy()
+        B[:, [k for k, s in enumerate(model.inputs) if s.rotor in failed]] = 0.0
     eigenvalues = np.linalg.eigvals(A)
     # Repeated zero eigenvalues of chains of integrators scatter by ~sqrt(eps)|A| in rounding.
     zero_tol = np.sqrt(np.finfo(float).eps) * max(np.linalg.norm(A, 2), 1.0)

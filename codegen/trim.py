@@ -52,6 +52,9 @@ RESIDUAL_TOLERANCE = 1e-12
 # level, a little above abstol, is a solution; anything else fails there, with its residual).
 _NEWTON_OPTIONS = {"abstol": 1e-14, "abstolStep": 1e-15, "max_iter": 50, "error_on_fail": False}
 CONTINUATION_STEP = 1.0  # [m/s], largest change of v* between two Newton solves
+# IPOPT for the bounded trim (sb: no banner on stdout); and how near a limit an unknown is held at it.
+_IPOPT_OPTIONS = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12}
+HELD_FRACTION = 1e-4
 
 
 class InfeasibleHover(QuadgenError):
@@ -501,12 +504,20 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
             z0 = z_new
             continue
         nlp = {"x": z, "p": v_sym, "f": objective, "g": residual}
-        solver = ca.nlpsol("trim_nlp", "ipopt", nlp, {"ipopt.print_level": 0, "print_time": False, "ipopt.tol": 1e-12})
+        solver = ca.nlpsol("trim_nlp", "ipopt", nlp, _IPOPT_OPTIONS)
         start = np.clip(z0, lower, upper)
         sol = solver(x0=start, p=target, lbx=lower, ubx=upper, lbg=np.zeros(n_eq), ubg=np.zeros(n_eq))
         iterations += int(solver.stats().get("iter_count", 0))
+        if not solver.stats().get("success", False):
+            raise InfeasibleHover(
+                f"{source}: no equilibrium within the actuator limits: the rotors cannot balance the weight "
+                f"and the moments between their limits (IPOPT: {solver.stats().get('return_status')})"
+            )
         z_opt = np.array(sol["x"]).ravel()
-        gap = 1e-7 * np.maximum(1.0, np.abs(z_opt))
+        # An unknown this near a limit is at it: a rotor speed of 1e-4 of hover gives 1e-8 of
+        # its thrust (and Omega = 0 is a degenerate point of an even function of Omega, where
+        # IPOPT stops a little above it).
+        gap = HELD_FRACTION * np.maximum(1.0, np.abs(z0))
         held = tuple(
             (k, lower[k] if abs(z_opt[k] - lower[k]) < gap[k] else upper[k])
             for k in range(len(z_opt))

@@ -28,6 +28,15 @@ static const quadrotor_real quadrotor_g = 9.81; /* g [m/s^2]: gravitational acce
 static const quadrotor_real quadrotor_l = 0.225; /* l [m]: arm length, rotor axis to centre of mass; body.l (Table I) */
 static const quadrotor_real quadrotor_m = 0.53; /* m [kg]: vehicle mass; body.m (Table I) */
 
+const quadrotor_real quadrotor_effectiveness[6 * QUADROTOR_N_ROTORS] = {
+    0.0, 0.0, 0.0, 0.0,
+    0.0, 0.0, 0.0, 0.0,
+    1.0, 1.0, 1.0, 1.0,
+    0.0, -0.225, 0.0, 0.225,
+    -0.225, 0.0, 0.225, 0.0,
+    0.016537645450366945, -0.016537645450366945, 0.016537645450366945, -0.016537645450366945
+};
+
 const quadrotor_real quadrotor_trim_x[QUADROTOR_NX] = {
     0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0
 };

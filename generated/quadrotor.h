@@ -18,6 +18,9 @@ extern "C" {
  *   body.Ix                 = 0.005 kg*m^2 (Table I): inertia about x_B
  *   body.Iy                 = 0.005 kg*m^2 (Table I): inertia about y_B
  *   body.Iz                 = 0.0089 kg*m^2 (Table I): inertia about z_B
+ *   body.Ixy                = 0.0 kg*m^2 (not in the paper): product of inertia: the (x,y) entry of the inertia tensor, -integral x y dm
+ *   body.Ixz                = 0.0 kg*m^2 (not in the paper): product of inertia: the (x,z) entry of the inertia tensor, -integral x z dm
+ *   body.Iyz                = 0.0 kg*m^2 (not in the paper): product of inertia: the (y,z) entry of the inertia tensor, -integral y z dm
  *   body.l                  = 0.225 m (Table I): arm length, rotor axis to centre of mass
  *   propeller.D             = 0.254 m (Table II): propeller diameter
  *   propeller.CT            = 0.121 [-] (Table II): thrust coefficient, T = CT rho n^2 D^4, n in rev/s
@@ -94,28 +97,52 @@ typedef double quadrotor_real;
 #define QUADROTOR_V_NOM 12.0 /* [V] nominal motor voltage, motor.V_nom */
 #define QUADROTOR_OMEGA_MAX 491.3814255771447 /* [rad/s] */
 
-/* Rotors, 'plus' frame: hub positions in the body frame (x_B forward, z_B up along the
- * rotor axes, origin at the centre of mass) and spin s seen from above (+1 counter-clockwise,
- * spin vector +z_B; -1 clockwise).  Rotor i is driven by input Omega_i.
- *   rotor  x_B [m]               y_B [m]               spin
- *   1      0.225                 0.0                   -1 (clockwise)
- *   2      0.0                   -0.225                +1 (counter-clockwise)
- *   3      -0.225                0.0                   -1 (clockwise)
- *   4      0.0                   0.225                 +1 (counter-clockwise)
+/* Rotors, 'plus' frame: hub positions in the body frame (x_B forward, y_B left, z_B up,
+ * origin at the centre of mass), unit thrust axis a and spin s: the rotor turns at s Omega a
+ * (+1 counter-clockwise seen from the side the thrust points to, -1 clockwise).  Thrust
+ * b Omega^2 a, drag-torque reaction -s d Omega^2 a.  Rotor i is driven by input Omega_i.
+ *   rotor  x_B [m]               y_B [m]               z_B [m]               axis (x, y, z)              spin
+ *   1      0.225                 0.0                   0.0                   (0.0, 0.0, 1.0)             -1 (clockwise)
+ *   2      0.0                   -0.225                0.0                   (0.0, 0.0, 1.0)             +1 (counter-clockwise)
+ *   3      -0.225                0.0                   0.0                   (0.0, 0.0, 1.0)             -1 (clockwise)
+ *   4      0.0                   0.225                 0.0                   (0.0, 0.0, 1.0)             +1 (counter-clockwise)
  */
 #define QUADROTOR_N_ROTORS 4
+#define QUADROTOR_B 1.6010475335645554e-05 /* [N*s^2] thrust factor per (rad/s)^2, every rotor */
+#define QUADROTOR_D 2.6477556459275087e-07 /* [N*m*s^2] drag-torque factor per (rad/s)^2, every rotor */
 #define QUADROTOR_ROTOR1_X 0.225 /* [m] */
 #define QUADROTOR_ROTOR1_Y 0.0 /* [m] */
+#define QUADROTOR_ROTOR1_Z 0.0 /* [m] */
+#define QUADROTOR_ROTOR1_AXIS_X 0.0
+#define QUADROTOR_ROTOR1_AXIS_Y 0.0
+#define QUADROTOR_ROTOR1_AXIS_Z 1.0
 #define QUADROTOR_ROTOR1_SPIN (-1)
 #define QUADROTOR_ROTOR2_X 0.0 /* [m] */
 #define QUADROTOR_ROTOR2_Y -0.225 /* [m] */
+#define QUADROTOR_ROTOR2_Z 0.0 /* [m] */
+#define QUADROTOR_ROTOR2_AXIS_X 0.0
+#define QUADROTOR_ROTOR2_AXIS_Y 0.0
+#define QUADROTOR_ROTOR2_AXIS_Z 1.0
 #define QUADROTOR_ROTOR2_SPIN (+1)
 #define QUADROTOR_ROTOR3_X -0.225 /* [m] */
 #define QUADROTOR_ROTOR3_Y 0.0 /* [m] */
+#define QUADROTOR_ROTOR3_Z 0.0 /* [m] */
+#define QUADROTOR_ROTOR3_AXIS_X 0.0
+#define QUADROTOR_ROTOR3_AXIS_Y 0.0
+#define QUADROTOR_ROTOR3_AXIS_Z 1.0
 #define QUADROTOR_ROTOR3_SPIN (-1)
 #define QUADROTOR_ROTOR4_X 0.0 /* [m] */
 #define QUADROTOR_ROTOR4_Y 0.225 /* [m] */
+#define QUADROTOR_ROTOR4_Z 0.0 /* [m] */
+#define QUADROTOR_ROTOR4_AXIS_X 0.0
+#define QUADROTOR_ROTOR4_AXIS_Y 0.0
+#define QUADROTOR_ROTOR4_AXIS_Z 1.0
 #define QUADROTOR_ROTOR4_SPIN (+1)
+
+/* Effectiveness (control-allocation) matrix E, 6 x QUADROTOR_N_ROTORS row-major: rows F_x, F_y, F_z [N]
+ * and M_x, M_y, M_z [N m] in body axes per newton of each rotor's thrust b Omega_i^2; column i is
+ * (a_i, r_i x a_i - s_i (d / b) a_i).  Rank 4. */
+extern const quadrotor_real quadrotor_effectiveness[6 * QUADROTOR_N_ROTORS];
 
 /* Step size: no RK4 step limit at the hover trim.  Every eigenvalue of A there is 0 (chains
  * of integrators) or has a positive real part (unstable in the model itself), so RK4 is stable

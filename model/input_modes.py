@@ -56,12 +56,15 @@ class InputMode:
         trim reports the motor's steady state at the rotor speed.
     rotor_drive : str
         What drives rotor i, for headers: ``"input Omega_i"``, ``"input V_i"``, ...
+    needs_full_rank : bool
+        Whether the mode needs a fully actuated airframe (effectiveness rank 6).
     """
 
     name: ClassVar[str]
     rotor_drive: ClassVar[str]
     has_input_stage: ClassVar[bool] = True
     motor_in_model: ClassVar[bool] = False
+    needs_full_rank: ClassVar[bool] = False
     n_rotors: int = field(default=PAPER_ROTORS, kw_only=True)
 
     # --- options ---------------------------------------------------------------------------
@@ -235,7 +238,6 @@ class WrenchMode(InputMode):
 
     name: ClassVar[str] = "wrench"
     rotor_drive: ClassVar[str] = "the allocation, from U1..U4"
-    needs_full_rank: ClassVar[bool] = False
 
     def inputs(self) -> tuple[Signal, ...]:
         return (

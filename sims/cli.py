@@ -155,13 +155,43 @@ def _add_point(p: argparse.ArgumentParser) -> None:
         help="steady flight at this inertial velocity [m/s] (default 0: hover); the attitude and "
         "rotor speeds balance the aerodynamic forces of the parameter file",
     )
+    p.add_argument(
+        "--roll",
+        type=finite_float,
+        metavar="DEG",
+        help="hold this roll angle [deg] (fully actuated airframes; default: solved for)",
+    )
+    p.add_argument(
+        "--pitch",
+        type=finite_float,
+        metavar="DEG",
+        help="hold this pitch angle [deg] (fully actuated airframes; default: solved for)",
+    )
+    p.add_argument(
+        "--failed-rotor",
+        type=positive_int,
+        action="append",
+        default=[],
+        metavar="K",
+        help="rotor K gives no force and no moment (repeatable)",
+    )
 
 
 def _hover(args, functions):
     """The hover trim at ``--position`` and ``--yaw`` (degrees on the command line)."""
     from quadgen.codegen.trim import solve_hover
 
-    return solve_hover(functions, tuple(args.position), math.radians(args.yaw), velocity=tuple(args.velocity))
+    attitude = None
+    if args.roll is not None or args.pitch is not None:
+        attitude = (math.radians(args.roll or 0.0), math.radians(args.pitch or 0.0))
+    return solve_hover(
+        functions,
+        tuple(args.position),
+        math.radians(args.yaw),
+        velocity=tuple(args.velocity),
+        attitude=attitude,
+        failed_rotors=tuple(args.failed_rotor),
+    )
 
 
 def _trim_text(params, trim, position, yaw_deg) -> str:
@@ -175,6 +205,14 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
         f"  residual {trim.residual:.3g} after {trim.iterations} Newton iteration(s)",
         "  inputs: " + ", ".join(f"{n} = {v:.6g}" for n, v in zip(trim.input_names, trim.u)),
     ]
+    a = trim.allocation
+    if a is not None:
+        lines.append(
+            f"  effectiveness rank {a.rank} of 6 ({'fully actuated' if a.fully_actuated else 'not fully actuated'})"
+            + (f"; failed rotor(s) {', '.join(map(str, a.failed_rotors))}" if a.failed_rotors else "")
+            + (f"; {a.objective} of the solutions" if a.objective != "none" else "")
+            + ("; roll and pitch held" if a.attitude_given else "")
+        )
     head = f"  {'rotor':<6}{'speed rad/s':>12}{'rpm':>10}{'thrust N':>11}{'drag N*m':>12}{'V':>9}{'i A':>9}{'P W':>9}"
     lines.append(head)
     for r in trim.rotors:
@@ -187,13 +225,13 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
     quaternion = [(n, v) for n, v in zip(trim.state_names, trim.x) if n in ("qw", "qx", "qy", "qz")]
     if quaternion:  # the quaternion form's attitude state
         lines.append("  attitude quaternion: " + ", ".join(f"{n} = {v + 0.0:.9g}" for n, v in quaternion))
-    if not trim.is_hover:
+    if not trim.is_hover or (a is not None and a.attitude_given):
         phi, theta, psi = (math.degrees(a) for a in trim.euler_angles)
         lines.append(
             f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
             f"electrical power {trim.electrical_power:.6g} W"
         )
-        if not params.aero:
+        if not params.aero and not trim.is_hover:
             lines.append("  (no aerodynamic effects in this parameter file: the hover solution at every velocity)")
     lines.append(
         f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "

@@ -6,22 +6,26 @@ fixtures (builds, compiled C, models) live in ``conftest.py``.
 
 from __future__ import annotations
 
+import dataclasses
 import itertools
 
 import casadi as ca
 import numpy as np
 import pytest
 
+from quadgen.model.input_modes import INPUT_MODES
+from quadgen.model.parameters import FRAMES, ROTATIONS
 from quadgen.model.signals import SignalKind
 
 # --- configurations ------------------------------------------------------------------------------
-# rotation x input mode x frame, and the inductance for voltage inputs: 30 configurations.
+# From the registries: every rotational form x every input mode the paper's quadrotor has (the 6-D
+# body wrench needs a fully actuated airframe) x both shorthand frames, and the inductance for
+# voltage inputs: 30 configurations.  A new mode or form is tested without editing a list.
+QUAD_INPUT_MODES = tuple(name for name, mode in INPUT_MODES.items() if not mode.needs_full_rank)
 ALL_CONFIGURATIONS = [
     dict(rotation=r, inputs=i, frame=f, inductance=ind)
-    for r, i, f in itertools.product(
-        ("paper", "exact", "quaternion"), ("wrench", "speed", "voltage", "speed_command"), ("plus", "x")
-    )
-    for ind in ((False, True) if i == "voltage" else (False,))
+    for r, i, f in itertools.product(ROTATIONS, QUAD_INPUT_MODES, FRAMES)
+    for ind in ((False, True) if "inductance" in {f.name for f in dataclasses.fields(INPUT_MODES[i])} else (False,))
 ]
 
 # The covering set of the fast lane (``pytest -m "not slow"``): every rotation, every input mode

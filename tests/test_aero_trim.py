@@ -219,7 +219,7 @@ def test_presets_by_name(capsys, tmp_path, monkeypatch):
     assert main(["params"]) == 0
     assert capsys.readouterr().out == preset_path("paper").read_text()
     assert main(["params", "--preset", "nope"]) == 2
-    assert "valid: aero, paper" in capsys.readouterr().err
+    assert "valid: " + ", ".join(preset_names()) in capsys.readouterr().err
     aero = load_parameters("aero")
     assert aero.source == "preset:aero" and aero.options.rotation == "quaternion" and aero.aero
     assert load_parameters("preset:aero").values == aero.values

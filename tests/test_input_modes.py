@@ -142,7 +142,8 @@ def test_configuration_text_and_choices_have_one_source(paper_params):
     assert volt.text() == "rotation=paper inputs=voltage frame=plus inductance=true"
     assert volt.text(", ") == "rotation=paper, inputs=voltage, frame=plus, inductance=true"
     assert paper_params.replace(inputs="wrench").options.text() == "rotation=paper inputs=wrench frame=plus"
-    assert OPTION_CHOICES["model.inputs"] == tuple(INPUT_MODES) == ("wrench", "speed", "voltage", "speed_command")
+    assert OPTION_CHOICES["model.inputs"] == tuple(INPUT_MODES)
+    assert tuple(INPUT_MODES) == ("wrench", "speed", "voltage", "speed_command", "body_wrench")
     assert OPTION_CHOICES["model.rotation"] == ROTATIONS and OPTION_CHOICES["model.frame"] == FRAMES
     for name in INPUT_MODES:
         options = paper_params.replace(inputs=name).options
