@@ -10,6 +10,7 @@ Jinja2 templates in ``codegen/templates`` (``header.h.j2``, ``source.c.j2``).
 
 from __future__ import annotations
 
+import re
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
@@ -126,6 +127,12 @@ def _parameter_source(params, name: str) -> str:
     if name in SPEC_BY_KEY:
         spec = SPEC_BY_KEY[name]
         return f"{spec.section}.{spec.key} ({spec.source})"
+    geometry = re.fullmatch(r"(rotor|axis)(\d+)_([xyz])", name)
+    if geometry:
+        kind, index, axis = geometry.groups()
+        return f"rotor[{index}].{'position' if kind == 'rotor' else 'axis'} {axis} (the file's [[rotor]] table)"
+    if name.startswith("alloc"):
+        return "derived, the minimum-norm allocation of the file's rotors (docs/conventions.md)"
     formula = next((q.formula for q in params.derived() if q.name == name), "")
     return f"derived, {name} = {formula}"
 

@@ -138,12 +138,19 @@ def row_major(rows: int, cols: int) -> Callable[[int], int]:
     return lambda k: (k % rows) * cols + k // rows
 
 
+# The smallest normal float [-]: a float literal below it in magnitude is written 0 (rounding noise
+# of a trim, 1e-46 rad of roll, would otherwise be "truncated to zero" by the compiler, an error
+# under -Werror, or become a subnormal that float arithmetic on many MCUs flushes anyway).
+FLOAT_MIN_NORMAL = 1.1754943508222875e-38
+
+
 def c_literal(value: float, real: str) -> str:
-    """A C floating literal that round-trips ``value`` (17 significant digits for double)."""
+    """A C floating literal that round-trips ``value`` (17 significant digits for double; 9 for
+    float, where a magnitude below FLOAT_MIN_NORMAL is written 0)."""
     if not math.isfinite(value):
         raise QuadgenError(f"the generated code would hold a non-finite constant ({value})")
     if real == "float":
-        text = f"{float(value):.9g}"
+        text = f"{float(value) if abs(value) >= FLOAT_MIN_NORMAL else 0.0:.9g}"
     else:
         text = repr(float(value))
     if not any(c in text for c in ".en"):

@@ -252,7 +252,13 @@ def _check_failed_rotors(model, failed_rotors) -> tuple[int, ...]:
 def _objective(model, x, u, omega_h: float):
     """What an underdetermined trim minimises, dimensionless (docs/conventions.md "Trim with N
     rotors"): the electrical power sum_i V_i i_i over the hover power of equal speeds where the
-    motor is in the model (voltage inputs), else sum_i (Omega_i / Omega_hover)^2."""
+    motor is in the model (voltage inputs), else sum_i (Omega_i / Omega_hover)^4, the squared norm
+    of the rotor thrusts b Omega_i^2.
+
+    Not sum_i Omega_i^2: for rotors along z_B that sum is m g / b at every level hover, the same
+    for all solutions, so it chooses none.  The thrusts of least norm are the wrench mode's
+    minimum-norm allocation, so that speed and wrench inputs trim alike; both objectives are
+    strictly convex in the thrusts, so the trim is unique."""
     p = model.params
     if model.mode.motor_in_model:
         volts = [u[model.input_index_of(SignalKind.VOLTAGE, rotor=i)] for i in model.mode.rotor_numbers]
@@ -263,7 +269,7 @@ def _objective(model, x, u, omega_h: float):
             amps = [(v - p["Ke"] * w) / p["R"] for v, w in zip(volts, speeds)]
         v_h, i_h = steady_state(p, omega_h)
         return sum(v * i for v, i in zip(volts, amps)) / (len(volts) * v_h * i_h), "least electrical power"
-    return None, "least sum of Omega_i^2"
+    return None, "least sum of Omega_i^4 (thrusts of least norm)"
 
 
 def solve_trim(
@@ -284,8 +290,8 @@ def solve_trim(
     The unknowns are roll and pitch (unless ``attitude`` gives them), the mode's states and the
     inputs of the working rotors; the equations the rigid body's and the mode's rates.  With as
     many unknowns as equations (the paper's quadrotor) Newton's method solves them.  With more
-    (six or eight rotors) the trim is the solution of least sum Omega_i^2, or least electrical
-    power with voltage inputs (:func:`_objective`): Newton's method on its optimality (KKT)
+    (six or eight rotors) the trim is the solution of least sum Omega_i^4 (thrusts of least
+    norm), or least electrical power with voltage inputs (:func:`_objective`): Newton's method on its optimality (KKT)
     conditions, and IPOPT with the actuator limits [0, Omega_max] or [0, V_nom] where that
     solution leaves them (docs/conventions.md "Trim with N rotors").
 
@@ -411,8 +417,8 @@ def solve_trim(
         omega_h = math.sqrt(p["m"] * p["g"] / (max(lift, 1e-3) * p.b))
         power, objective_text = _objective(model, x_sym, u_sym, omega_h)
         if power is None:
-            w = functions.rotor_speeds(x_sym, u_sym)
-            power = ca.sumsqr(w) / (omega_h**2 * model.airframe.n_rotors)
+            w = functions.rotor_speeds(x_sym, u_sym) / omega_h
+            power = ca.sumsqr(w * w) / model.airframe.n_rotors
         bounds = _unknown_bounds(model, n_tilt, free_states, free_inputs)
         z_star, iterations = _least_objective_trim(equations, power, z, v_sym, z_star, targets, bounds, p.source)
 
@@ -495,12 +501,18 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
     residual = equations(z, v_sym)
     n_eq = residual.shape[0]
     iterations = 0
+    scale = np.maximum(1.0, np.abs(z0))  # the guess: the size of each unknown
     for target in targets:
         z_new, its = _kkt_newton(residual, objective, z, v_sym, z0, target, held=())
         iterations += its
-        if np.all(z_new >= lower - 1e-9 * np.maximum(1, abs(lower))) and np.all(
-            z_new <= upper + 1e-9 * np.maximum(1, abs(upper))
-        ):
+        if np.all(z_new >= lower - HELD_FRACTION * scale) and np.all(z_new <= upper + HELD_FRACTION * scale):
+            # Within the limits.  A rotor whose least-norm thrust would be negative ends near
+            # Omega = 0, where the objective and the equations are flat (even in Omega) and Newton
+            # creeps towards it: such an unknown is held at its limit and the rest solved again.
+            held = _held_at_limits(z_new, lower, upper, HELD_FRACTION * scale)
+            if held:
+                z_new, its = _kkt_newton(residual, objective, z, v_sym, z_new, target, held)
+                iterations += its
             z0 = z_new
             continue
         nlp = {"x": z, "p": v_sym, "f": objective, "g": residual}
@@ -514,15 +526,7 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
                 f"and the moments between their limits (IPOPT: {solver.stats().get('return_status')})"
             )
         z_opt = np.array(sol["x"]).ravel()
-        # An unknown this near a limit is at it: a rotor speed of 1e-4 of hover gives 1e-8 of
-        # its thrust (and Omega = 0 is a degenerate point of an even function of Omega, where
-        # IPOPT stops a little above it).
-        gap = HELD_FRACTION * np.maximum(1.0, np.abs(z0))
-        held = tuple(
-            (k, lower[k] if abs(z_opt[k] - lower[k]) < gap[k] else upper[k])
-            for k in range(len(z_opt))
-            if abs(z_opt[k] - lower[k]) < gap[k] or abs(z_opt[k] - upper[k]) < gap[k]
-        )
+        held = _held_at_limits(z_opt, lower, upper, HELD_FRACTION * scale)
         if len(z_opt) - len(held) < n_eq:
             raise InfeasibleHover(
                 f"{source}: the equilibrium needs {len(held)} unknowns at their limits and then has fewer "
@@ -531,6 +535,17 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
         z0, its = _kkt_newton(residual, objective, z, v_sym, z_opt, target, held)
         iterations += its
     return z0, iterations
+
+
+def _held_at_limits(z, lower, upper, gap) -> tuple[tuple[int, float], ...]:
+    """(index, limit) of each unknown within ``gap`` of a limit: there it is at the limit (a rotor
+    speed of 1e-4 of hover gives 1e-8 of its thrust; Omega = 0 is a flat point of the even
+    functions of Omega, where Newton's method and IPOPT stop a little above it)."""
+    return tuple(
+        (k, float(lower[k] if abs(z[k] - lower[k]) < gap[k] else upper[k]))
+        for k in range(len(z))
+        if abs(z[k] - lower[k]) < gap[k] or abs(z[k] - upper[k]) < gap[k]
+    )
 
 
 def _kkt_newton(residual, objective, z, v_sym, z0, target, held):

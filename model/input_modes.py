@@ -295,7 +295,7 @@ class WrenchMode(InputMode):
         drawn again where the allocation's minimum-norm speeds of it are not all real."""
         import numpy as np
 
-        values = model.parameter_values
+        values = {**model.airframe.values(), **model.parameter_values}
         wrench = np.array(model.airframe.wrench_rows.xreplace(values), dtype=float)
         allocation = np.array(model.airframe.allocation(self.inputs()).xreplace(values), dtype=float)
         rows = slice(None) if model.airframe.axial or len(self.inputs()) == 6 else slice(2, 6)

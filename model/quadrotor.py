@@ -209,13 +209,20 @@ class AirframeModel:
     def _allocations(self) -> dict:
         return {}
 
+    def values(self, exact: bool = False) -> dict:
+        """The file's value of b, d, l and each geometry symbol (floats, or with ``exact`` the
+        rationals of their binary values), to evaluate the matrices above."""
+        p, number = self.params, (sp.Rational if exact else float)
+        table = {self.b: number(p.b), self.d: number(p.d)}
+        table.update({sp.Symbol(g.name, real=True): number(g.value) for g in self.geometry_symbols})
+        if p.is_shorthand_frame:
+            table[sp.Symbol("l", real=True)] = number(p["l"])
+        return table
+
     def _table_allocation(self, inputs):
         if inputs in self._allocations:
             return self._allocations[inputs]
-        p = self.params
-        numeric = {self.b: sp.Rational(p.b), self.d: sp.Rational(p.d)}
-        numeric.update({sp.Symbol(g.name, real=True): sp.Rational(g.value) for g in self.geometry_symbols})
-        w = self.wrench_matrix.xreplace(numeric)
+        w = self.wrench_matrix.xreplace(self.values(exact=True))
         if self.axial:
             w = w[2:6, :]
         right_inverse = w.T * (w * w.T).inv()

@@ -69,6 +69,13 @@ def paper_params():
     return load_parameters()
 
 
+def _params(paper_params, options: dict):
+    """The default preset with ``options`` replaced, or, where ``options`` name a ``preset``, that one."""
+    options = dict(options)
+    base = load_parameters(options.pop("preset")) if "preset" in options else paper_params
+    return base.replace(**options)
+
+
 @pytest.fixture(scope="session")
 def model_factory(paper_params):
     """options -> the model of the default preset with ``options`` replaced (cached)."""
@@ -77,7 +84,7 @@ def model_factory(paper_params):
     def make(**options):
         key = _key(options)
         if key not in cache:
-            cache[key] = build_model(paper_params.replace(**options))
+            cache[key] = build_model(_params(paper_params, options))
         return cache[key]
 
     return make
@@ -112,7 +119,7 @@ def built(tmp_path_factory, paper_params):
         key = _key(options)
         if key not in cache:
             out = tmp_path_factory.mktemp("build") / "generated"
-            result = build(paper_params.replace(**options), out)
+            result = build(_params(paper_params, options), out)
             cache[key] = (result, CModel.from_folder(out))
         return cache[key]
 

@@ -13,8 +13,10 @@ import casadi as ca
 import numpy as np
 import pytest
 
+from quadgen.model.airframe import effectiveness_rank
 from quadgen.model.input_modes import INPUT_MODES
-from quadgen.model.parameters import FRAMES, ROTATIONS
+from quadgen.model.parameters import FRAMES, ROTATIONS, load_parameters
+from quadgen.model.presets import preset_names
 from quadgen.model.signals import SignalKind
 
 # --- configurations ------------------------------------------------------------------------------
@@ -57,13 +59,35 @@ def first_fast(values, ids=None):
     ]
 
 
+# The airframes of [[rotor]] tables, from the preset registry: each in the exact and quaternion
+# forms (the paper form is the paper's quadrotor), in every input mode it has (the 6-D body
+# wrench on fully actuated airframes only), the inductance for voltage inputs.
+AIRFRAME_PRESETS = tuple(name for name in preset_names() if load_parameters(name).rotors)
+AIRFRAME_CONFIGURATIONS = [
+    dict(preset=name, rotation=r, inputs=i, inductance=ind)
+    for name in AIRFRAME_PRESETS
+    for r in ROTATIONS
+    if r != "paper"
+    for i, mode in INPUT_MODES.items()
+    if not mode.needs_full_rank or effectiveness_rank(load_parameters(name).effectiveness()) == 6
+    for ind in ((False, True) if "inductance" in {f.name for f in dataclasses.fields(mode)} else (False,))
+]
+# The fast lane's airframe configurations: each preset once, in speed inputs, and the body wrench.
+AIRFRAME_COVERING = [
+    *(dict(preset=name, rotation="exact", inputs="speed", inductance=False) for name in AIRFRAME_PRESETS),
+    dict(preset="tilted-hexa", rotation="quaternion", inputs="body_wrench", inductance=False),
+]
+
+
 def config_id(c: dict) -> str:
-    return f"{c['rotation']}-{c['inputs']}-{c['frame']}" + ("-L" if c["inductance"] else "")
+    head = f"{c['preset']}-" if "preset" in c else ""
+    frame = f"-{c['frame']}" if "frame" in c else ""
+    return f"{head}{c['rotation']}-{c['inputs']}{frame}" + ("-L" if c["inductance"] else "")
 
 
 def base_config(c: dict) -> dict:
-    """The configuration part of ``c`` (rotation, inputs, frame, inductance), without its other keys."""
-    return {k: c[k] for k in ("rotation", "inputs", "frame", "inductance")}
+    """The configuration part of ``c`` (preset, rotation, inputs, frame, inductance), without its other keys."""
+    return {k: c[k] for k in ("preset", "rotation", "inputs", "frame", "inductance") if k in c}
 
 
 def sweep(configs, ids=config_id, covering=COVERING_CONFIGURATIONS):

@@ -11,6 +11,7 @@ from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, solve_hover, solve_trim
 from quadgen.model import build_model
 from quadgen.model.parameters import load_parameters, preset_path
+from quadgen.model.presets import preset_names
 from quadgen.sims.cli import main
 
 # The trim residual is <= 1e-12 m/s^2; an angle error e changes the balance by about g e, so

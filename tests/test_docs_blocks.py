@@ -115,7 +115,12 @@ def test_toml_blocks_are_parameter_files_that_load(path):
     for block in (b for b in blocks(path) if b["lang"] == "toml"):
         table = tomllib.loads(preset_path().read_text())
         for section, values in tomllib.loads(block["body"]).items():
-            table.setdefault(section, {}).update(values)
+            if isinstance(values, list):  # [[rotor]] tables replace the preset's frame and l
+                table[section] = values
+                del table["model"]["frame"], table["body"]["l"]
+                table["model"]["rotation"] = "exact"
+            else:
+                table.setdefault(section, {}).update(values)
         parse_parameters(table, f"{page_id(path)}:{block['line']}")
 
 

@@ -10,7 +10,7 @@ from helpers import ALL_CONFIGURATIONS, sweep
 from quadgen.model.errors import ParameterError
 from quadgen.model.input_modes import INPUT_MODES, SpeedMode, VoltageMode, WrenchMode
 from quadgen.model.motor import steady_speed
-from quadgen.model.parameters import FRAMES, OPTION_CHOICES, ROTATIONS
+from quadgen.model.parameters import FRAMES, OPTION_CHOICES, ROTATIONS, load_parameters
 from quadgen.model.signals import Signal, SignalKind
 
 # The unit of each kind, as docs/conventions.md states it (written here by hand, not read from the code).
@@ -145,10 +145,12 @@ def test_configuration_text_and_choices_have_one_source(paper_params):
     assert OPTION_CHOICES["model.inputs"] == tuple(INPUT_MODES)
     assert tuple(INPUT_MODES) == ("wrench", "speed", "voltage", "speed_command", "body_wrench")
     assert OPTION_CHOICES["model.rotation"] == ROTATIONS and OPTION_CHOICES["model.frame"] == FRAMES
+    tilted = load_parameters("tilted-hexa")
     for name in INPUT_MODES:
-        options = paper_params.replace(inputs=name).options
+        base = tilted if INPUT_MODES[name].needs_full_rank else paper_params
+        options = base.replace(inputs=name).options
         assert options.mode.name == name and options.mode == INPUT_MODES[name].from_options(options)
-        assert paper_params.replace(**options.mode.options()).options == options
+        assert base.replace(**options.mode.options()).options == options
 
 
 def test_the_mode_validates_its_own_rules(paper_params):
