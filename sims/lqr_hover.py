@@ -173,7 +173,10 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     fns = build_functions(build_model(params))
     model = fns.model
     velocity = np.array(config.velocity, dtype=float)
-    trim = solve_hover(fns, velocity=tuple(velocity))  # hover, or the steady flight at that velocity
+    failed = tuple(config.failed_rotor)
+    # hover, or the steady flight at that velocity; at a held attitude, without the failed rotors
+    trim = solve_hover(fns, velocity=tuple(velocity), attitude=config.held_attitude, failed_rotors=failed)
+    dead = [k for k, s in enumerate(model.inputs) if s.rotor in failed]  # held at 0 in flight
     lin = linearize(fns, trim, dt=config.control_period)
     step, n_sub = integration_step(config, lin.max_stable_dt)
     positions = list(model.state_indices(SignalKind.POSITION))
@@ -211,6 +214,7 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
                 clipped = np.clip(u, u_min, u_max)
                 saturated += int(np.any(clipped != u))
                 u = clipped
+            u[dead] = 0.0
             us[k] = u
             try:
                 xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), step)[-1]

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from quadgen.sims.study_configs import (
+    FailureConfig,
     FlipConfig,
     ForwardConfig,
     LqrConfig,
@@ -61,6 +62,12 @@ STUDIES = {
         "LQR recovery at hover (or in steady flight, --velocity) on the nonlinear model through the generated C",
         LqrConfig,
         "quadgen.sims.lqr_hover",
+    ),
+    "failure": StudyEntry(
+        "failure",
+        "a rotor fails in hover: the LQR redesigned on the remaining rotors after a detection delay",
+        FailureConfig,
+        "quadgen.sims.failure",
     ),
     "mpc": StudyEntry(
         "mpc",

@@ -189,13 +189,62 @@ class LqrConfig:
     )
     control_period: float = option(0.01, "control-period", positive_float, "LQR sample time [s]")
     duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
+    failed_rotor: tuple[int, ...] = option(
+        (),
+        "failed-rotor",
+        positive_int,
+        "rotor K gives no force and no moment: the trim, the design and the flight do without it (repeatable)",
+        action="append",
+    )
+    hold_roll_deg: float | None = option(
+        None, "hold-roll", finite_float, "trim at this roll angle [deg] (fully actuated airframes)"
+    )
+    hold_pitch_deg: float | None = option(
+        None, "hold-pitch", finite_float, "trim at this pitch angle [deg] (fully actuated airframes)"
+    )
     roll_deg: float = 15.0
     pitch_deg: float = -10.0
     offset: tuple[float, float, float] = (1.0, -1.0, 0.5)  # [m] initial position error
+
+    @property
+    def held_attitude(self) -> tuple[float, float] | None:
+        """(roll, pitch) [rad] of the trim where --hold-roll or --hold-pitch is given, else None."""
+        if self.hold_roll_deg is None and self.hold_pitch_deg is None:
+            return None
+        return (math.radians(self.hold_roll_deg or 0.0), math.radians(self.hold_pitch_deg or 0.0))
     position_weight: float = 10.0
     angle_weight: float = 10.0
     input_weight: float = 1e-4  # per unit^2 of each input (rad/s or V)
     velocity_weight: float = 1.0
+
+
+@dataclass(frozen=True)
+class FailureConfig:
+    """A rotor fails in hover; after a detection delay the LQR is redesigned on the rest.
+
+    Until ``fail_time`` [s] the LQR of the healthy hover flies (the LQR study's weights and
+    control period, inputs clipped to the actuator limits); then rotor ``rotor`` gives no force and
+    no moment (its input is held at 0).  ``detection_delay`` [s] later the controller is redesigned
+    about the hover trim without that rotor, where one exists (docs/conventions.md "Trim with N
+    rotors"); where none exists (a quadrotor) the healthy LQR flies on.
+    """
+
+    params: Parameters
+    rotor: int = option(1, "fail-rotor", positive_int, "the rotor that fails")
+    fail_time: float = option(1.0, "fail-time", positive_float, "time of the failure [s]")
+    detection_delay: float = option(
+        0.1, "detection-delay", finite_float, "from the failure to the redesigned controller [s], >= 0"
+    )
+    duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
+    dt: float | None = option(
+        None, "dt", positive_float, "RK4 step of the simulation [s], at most the model's largest stable step"
+    )
+    control_period: float = 0.01  # [s], the LQR study's
+    position_weight: float = 10.0
+    angle_weight: float = 10.0
+    input_weight: float = 1e-4
+    velocity_weight: float = 1.0
+    lost_altitude: float = 20.0  # [m] below the start a run that has not recovered is stopped
 
 
 @dataclass(frozen=True)
