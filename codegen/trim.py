@@ -338,12 +338,15 @@ def solve_trim(
         x_guess = model.with_attitude(x_guess, attitude[0], attitude[1], yaw)
         tilt_states = []
     n_tilt = 2 if quaternion and attitude is None else 0
-    free_states = sorted([*tilt_states, *mode_states])
+    # A failed rotor's input and its motor states are held at 0 (at rest, unpowered), where their
+    # own equations hold, so they are neither unknowns nor equations.
+    working_states = [i for i in mode_states if model.states[i].rotor not in failed]
+    free_states = sorted([*tilt_states, *working_states])
     fixed_inputs = [i for i, s in enumerate(model.inputs) if s.rotor in failed]
     free_inputs = [i for i in range(model.nu) if i not in fixed_inputs]
     u_guess[fixed_inputs] = 0.0
     rows = sorted(
-        [*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE), *mode_states]
+        [*model.state_indices(SignalKind.VELOCITY, SignalKind.ANGLE_RATE, SignalKind.BODY_RATE), *working_states]
     )
     scale = _row_scales(functions)
     roll_pitch = ca.SX.sym("roll_pitch", 2)
@@ -364,6 +367,10 @@ def solve_trim(
 
     n_z = n_tilt + len(free_states) + len(free_inputs)
     what = "hover trim" if not any(velocity) else f"flight trim at v = {_vector_text(velocity)} m/s"
+    if attitude is not None and not fully_actuated:
+        raise InfeasibleHover(
+            f"{p.source}: a held attitude needs a fully actuated vehicle (effectiveness rank 6); this one has rank {rank}"
+        )
     if n_z < len(rows):
         why = (
             f"with rotor {', '.join(map(str, failed))} failed the {model.nu - len(fixed_inputs)} remaining rotors "
@@ -505,14 +512,23 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
     for target in targets:
         z_new, its = _kkt_newton(residual, objective, z, v_sym, z0, target, held=())
         iterations += its
-        if np.all(z_new >= lower - HELD_FRACTION * scale) and np.all(z_new <= upper + HELD_FRACTION * scale):
+        inside = np.all(z_new >= lower - HELD_FRACTION * scale) and np.all(z_new <= upper + HELD_FRACTION * scale)
+        if np.all(np.isfinite(z_new)) and inside:
             # Within the limits.  A rotor whose least-norm thrust would be negative ends near
             # Omega = 0, where the objective and the equations are flat (even in Omega) and Newton
             # creeps towards it: such an unknown is held at its limit and the rest solved again.
             held = _held_at_limits(z_new, lower, upper, HELD_FRACTION * scale)
             if held:
-                z_new, its = _kkt_newton(residual, objective, z, v_sym, z_new, target, held)
+                z_held, its = _kkt_newton(residual, objective, z, v_sym, z_new, target, held)
                 iterations += its
+                # Where the rotors left cannot move every balance independently (rank deficient)
+                # that system is singular and Newton's method fails: the first solution stands,
+                # with the held unknowns at their limits.
+                if np.all(np.isfinite(z_held)):
+                    z_new = z_held
+                else:
+                    for k, value in held:
+                        z_new[k] = value
             z0 = z_new
             continue
         nlp = {"x": z, "p": v_sym, "f": objective, "g": residual}
@@ -532,8 +548,10 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
                 f"{source}: the equilibrium needs {len(held)} unknowns at their limits and then has fewer "
                 "unknowns than equations: the rotors cannot hold it within their limits"
             )
-        z0, its = _kkt_newton(residual, objective, z, v_sym, z_opt, target, held)
+        z_polished, its = _kkt_newton(residual, objective, z, v_sym, z_opt, target, held)
         iterations += its
+        # IPOPT's point where the polish fails (the residual check of solve_trim then decides)
+        z0 = z_polished if np.all(np.isfinite(z_polished)) else z_opt
     return z0, iterations
 
 

@@ -1,0 +1,506 @@
+"""Airframes as data: [[rotor]] tables, the effectiveness matrix, N-rotor trims, failures, presets.
+
+Each number is checked against something independent of the code under test: a derivation by
+hand (the hexacopter's effectiveness matrix), the shorthand '+' frame (the same vehicle as
+tables), linear programs and closed forms (which hovers exist, the least-norm thrusts), rotation
+covariance (the aerodynamic terms of a tilted rotor) and the lumped mass model the presets state.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import tomllib
+
+import numpy as np
+import pytest
+import sympy as sp
+from helpers import AIRFRAME_CONFIGURATIONS, AIRFRAME_COVERING, AIRFRAME_PRESETS, config_id, sweep
+from scipy.optimize import linprog, minimize
+
+from quadgen.codegen.functions import build_functions
+from quadgen.codegen.linearize import linearize
+from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover
+from quadgen.model import aero
+from quadgen.model.airframe import MAX_ROTORS, effectiveness_rank
+from quadgen.model.errors import ParameterError, QuadgenWarning
+from quadgen.model.motor import steady_speed, steady_state
+from quadgen.model.parameters import load_parameters, parse_parameters, preset_path
+from quadgen.model.quadrotor import build_model
+from quadgen.model.rotors import Rotor
+from quadgen.sims.cli import main
+
+HEXA_ARM = 0.275  # [m], the hexa preset's (its file's comment)
+
+
+def _functions(name: str, **changes):
+    return build_functions(build_model(load_parameters(name).replace(**changes)))
+
+
+def _table(name: str) -> dict:
+    return tomllib.loads(preset_path(name).read_text())
+
+
+# --- the effectiveness matrix ----------------------------------------------------------------------
+def test_hexa_effectiveness_matrix_equals_a_derivation_by_hand():
+    """Rotor i at r_i = l (cos psi_i, sin psi_i, 0), psi_i = 30 + 60 (i - 1) deg, along z_B: per newton,
+    force (0, 0, 1); moment r_i x z_B = (l sin psi_i, -l cos psi_i, 0) and the drag reaction
+    -s_i (d / b) z_B, with s = (+1, +1, -1, -1, +1, -1) as the file says (by hand)."""
+    p = load_parameters("hexa")
+    spins = (1, 1, -1, -1, 1, -1)
+    by_hand = np.zeros((6, 6))
+    for i in range(6):
+        psi = math.radians(30 + 60 * i)
+        by_hand[:, i] = [0, 0, 1, HEXA_ARM * math.sin(psi), -HEXA_ARM * math.cos(psi), -spins[i] * p.d / p.b]
+    np.testing.assert_allclose(p.effectiveness(), by_hand, rtol=1e-14, atol=1e-16)
+    model = build_model(p)
+    symbolic = np.array(model.effectiveness.xreplace(model.airframe.values()), dtype=float)
+    np.testing.assert_allclose(symbolic, by_hand, rtol=1e-14, atol=1e-16)
+    assert effectiveness_rank(by_hand) == 4
+
+
+def test_model_json_and_c_header_hold_the_effectiveness_matrix(tmp_path):
+    assert main(["build", "--params", "hexa", "--out", str(tmp_path / "g")]) == 0
+    description = json.loads((tmp_path / "g" / "model.json").read_text())
+    p = load_parameters("hexa")
+    np.testing.assert_array_equal(np.array(description["effectiveness"]), p.effectiveness())
+    assert description["effectiveness_rank"] == 4
+    assert [r["spin"] for r in description["rotors"]] == [1, 1, -1, -1, 1, -1]
+    source = (tmp_path / "g" / "quadrotor.c").read_text()
+    block = source.split("quadrotor_effectiveness[6 * QUADROTOR_N_ROTORS] = {")[1].split("};")[0]
+    values = np.array([float(v) for v in block.replace("\n", " ").split(",")]).reshape(6, 6)
+    np.testing.assert_array_equal(values, p.effectiveness())
+    header = (tmp_path / "g" / "quadrotor.h").read_text()
+    assert "#define QUADROTOR_N_ROTORS 6" in header and "Rank 4." in header
+    assert "#define QUADROTOR_ROTOR6_SPIN (-1)" in header
+
+
+def test_the_plus_frame_as_rotor_tables_is_the_same_model(paper_params):
+    """The '+' frame written out as four [[rotor]] tables (exact form, speed inputs) has the shorthand's
+    dynamics at random points: the tables' path and the paper's layout agree."""
+    shorthand = paper_params.replace(rotation="exact")
+    table = tomllib.loads(preset_path().read_text())
+    del table["model"]["frame"], table["body"]["l"]
+    table["model"]["rotation"] = "exact"
+    l = paper_params["l"]
+    table["rotor"] = [
+        {"position": [l, 0, 0], "spin": -1},
+        {"position": [0, -l, 0], "spin": 1},
+        {"position": [-l, 0, 0], "spin": -1},
+        {"position": [0, l, 0], "spin": 1},
+    ]
+    tables = parse_parameters(table, "plus-as-tables")
+    a, b = build_functions(build_model(shorthand)), build_functions(build_model(tables))
+    rng = np.random.default_rng(3)
+    for _ in range(20):
+        x, u = rng.uniform(-1, 1, 12), rng.uniform(200, 400, 4)
+        np.testing.assert_allclose(np.array(b.dynamics(x, u)), np.array(a.dynamics(x, u)), rtol=1e-13, atol=1e-13)
+    np.testing.assert_array_equal(tables.effectiveness(), shorthand.effectiveness())
+
+
+def test_geometry_coordinates_are_runtime_parameters():
+    """A non-zero coordinate is a parameter of f (its value the file's), a zero stays structural."""
+    model = build_model(load_parameters("tilted-hexa"))
+    names = {q.name: q.value for q in model.parameters}
+    assert names["rotor2_y"] == pytest.approx(HEXA_ARM, rel=1e-15) and "rotor2_x" not in names
+    assert "rotor1_z" not in names  # every rotor at z = 0
+    assert names["axis2_x"] == pytest.approx(-math.sin(math.radians(20)), rel=1e-13)
+    assert "axis2_y" not in names  # rotor 2 (at 90 deg) tilts about x_B only
+
+
+# --- the input modes with N rotors -----------------------------------------------------------------
+def test_wrench_allocation_is_the_exact_minimum_norm_right_inverse():
+    """A W = I on the controlled rows, and A's columns lie in the row space of W (minimum norm):
+    A = W^T (W W^T)^-1, checked with NumPy's pseudo-inverse."""
+    for name, n_inputs in (("hexa", 4), ("octo", 4), ("tilted-hexa", 4), ("tilted-hexa", 6)):
+        inputs = "wrench" if n_inputs == 4 else "body_wrench"
+        model = build_model(load_parameters(name).replace(inputs=inputs))
+        values = {**model.airframe.values(), **model.parameter_values}
+        A = np.array(model.airframe.allocation(model.mode.inputs()).xreplace(values), dtype=float)
+        W = np.array(model.airframe.wrench_matrix.xreplace(values), dtype=float)
+        rows = slice(2, 6) if model.airframe.axial else slice(0, 6)
+        pinv = np.linalg.pinv(W[rows])
+        if n_inputs == 4 and not model.airframe.axial:
+            pinv = pinv[:, 2:6]
+        np.testing.assert_allclose(A, pinv, rtol=1e-12, atol=1e-12 * np.max(np.abs(pinv)))
+
+
+def test_speed_and_wrench_inputs_trim_alike_on_the_octocopter():
+    """The speed-mode trim (thrusts of least norm) is the wrench mode's allocation of the weight."""
+    speed = solve_hover(_functions("octo"))
+    wrench = solve_hover(_functions("octo", inputs="wrench"))
+    np.testing.assert_allclose([r.speed for r in speed.rotors], [r.speed for r in wrench.rotors], rtol=1e-12)
+    p = load_parameters("octo")
+    np.testing.assert_allclose(speed.u, math.sqrt(p["m"] * p["g"] / (8 * p.b)), rtol=1e-12)
+
+
+def test_body_wrench_inputs_act_on_the_body_as_given():
+    """F, M in body axes: level, at rest, xdot's accelerations are F / m - g z and the Euler equations
+    at omega = 0 give I^-1 M (diagonal inertia here)."""
+    fns = _functions("tilted-hexa", inputs="body_wrench", rotation="quaternion")
+    p = fns.model.params
+    x = fns.model.with_attitude(np.zeros(fns.model.nx), 0, 0, 0)
+    u = np.array([0.4, -0.3, p["m"] * p["g"] + 1.0, 2e-3, -1e-3, 5e-4])
+    xdot = np.array(fns.dynamics(x, u)).ravel()
+    names = fns.model.state_names
+    acc = [xdot[names.index(n)] for n in ("x_dot", "y_dot", "z_dot")]
+    np.testing.assert_allclose(acc, [0.4 / p["m"], -0.3 / p["m"], 1.0 / p["m"]], rtol=1e-12, atol=1e-15)
+    rates = [xdot[names.index(n)] for n in ("omega_x", "omega_y", "omega_z")]
+    np.testing.assert_allclose(rates, u[3:] / [p["Ix"], p["Iy"], p["Iz"]], rtol=1e-12)
+
+
+@pytest.mark.parametrize("name", ["hexa", "hframe"])
+def test_body_wrench_needs_a_fully_actuated_airframe(name, tmp_path, capsys):
+    table = _table(name)
+    table["model"]["inputs"] = "body_wrench"
+    assert main(["trim", "--params", _write(tmp_path, table)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "model.inputs = 'body_wrench'" in err and "rank 4" in err
+
+
+# --- trim with N rotors ----------------------------------------------------------------------------
+def test_hexa_trim_after_a_failure_is_the_least_norm_thrust_of_a_linear_program():
+    """Level hover is linear in the thrusts T_i = b Omega_i^2: E_rows T = (m g, 0, 0, 0).  The trim
+    after rotor 1 fails must be the least-norm T >= 0 of that (SciPy's SLSQP on the thrusts, an
+    independent method), every working rotor turning (the PPNNPN spins)."""
+    p = load_parameters("hexa")
+    trim = solve_hover(_functions("hexa"), failed_rotors=(1,))
+    assert trim.residual <= RESIDUAL_TOLERANCE and trim.u[0] == 0.0
+    assert trim.allocation.failed_rotors == (1,) and trim.allocation.rank == 4
+    E = p.effectiveness()[2:6, 1:]
+    w = [p["m"] * p["g"], 0, 0, 0]
+    qp = minimize(
+        lambda t: t @ t,
+        np.full(5, w[0] / 5),
+        jac=lambda t: 2 * t,
+        constraints=[{"type": "eq", "fun": lambda t: E @ t - w, "jac": lambda t: E}],
+        bounds=[(0, None)] * 5,
+        method="SLSQP",
+        options={"ftol": 1e-15, "maxiter": 500},
+    )
+    assert qp.success
+    np.testing.assert_allclose([r.thrust for r in trim.rotors[1:]], qp.x, rtol=1e-6)
+    assert min(r.speed for r in trim.rotors[1:]) > 200  # every remaining rotor turns
+
+
+def test_alternating_hexa_hovers_after_a_failure_only_with_the_opposite_rotor_stopped(tmp_path):
+    """With spins + - + - + -, the largest smallest thrust of any level hover without rotor 1 is 0
+    (a linear program): the trim stops the opposite rotor 4 too, and the four left cannot set the
+    yaw moment independently (Du et al., 2015)."""
+    table = _table("hexa")
+    for rotor, spin in zip(table["rotor"], (1, -1, 1, -1, 1, -1)):
+        rotor["spin"] = spin
+    p = parse_parameters(table, "alternating hexa")
+    E = p.effectiveness()[2:6]
+    keep = [1, 2, 3, 4, 5]
+    # maximise t subject to E T = w, T_i >= t
+    lp = linprog(
+        np.r_[np.zeros(5), -1.0],
+        A_ub=np.hstack([-np.eye(5), np.ones((5, 1))]),
+        b_ub=np.zeros(5),
+        A_eq=np.hstack([E[:, keep], np.zeros((4, 1))]),
+        b_eq=[p["m"] * p["g"], 0, 0, 0],
+        bounds=[(0, None)] * 5 + [(None, None)],
+    )
+    assert lp.status == 0 and -lp.fun == pytest.approx(0.0, abs=1e-9)
+    trim = solve_hover(build_functions(build_model(p)), failed_rotors=(1,))
+    speeds = [r.speed for r in trim.rotors]
+    assert speeds[0] == 0.0 and speeds[3] == 0.0 and min(speeds[1:3] + speeds[4:]) > 300
+    assert effectiveness_rank(E[:, [1, 2, 4, 5]]) == 3
+
+
+def test_octocopter_without_two_neighbours_cannot_hover_as_a_linear_program_says(capsys):
+    p = load_parameters("octo")
+    keep = [0, 3, 4, 5, 6, 7]
+    t_max = p.b * steady_speed(p, p["V_nom"]) ** 2
+    lp = linprog(
+        np.ones(6), A_eq=p.effectiveness()[2:6, keep], b_eq=[p["m"] * p["g"], 0, 0, 0], bounds=[(0, t_max)] * 6
+    )
+    assert lp.status == 2  # infeasible
+    assert main(["trim", "--params", "octo", "--failed-rotor", "2", "--failed-rotor", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no equilibrium within the actuator limits" in err
+
+
+def test_quadrotor_with_a_failed_rotor_has_no_hover(capsys):
+    assert main(["trim", "--failed-rotor", "3"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no hover trim with constant yaw exists" in err and "rank 3" in err
+    assert main(["trim", "--failed-rotor", "5"]) == 2
+    assert "the airframe has rotors 1 to 4" in capsys.readouterr().err
+
+
+def test_voltage_trim_after_a_failure_is_the_least_electrical_power():
+    """With voltage inputs the trim minimises sum V_i i_i.  Level hover fixes the thrusts' balance,
+    E T = w; in steady state P(T) = R i^2 + Ke Omega i with Omega = sqrt(T / b), i = d Omega^2 / Kt
+    (docs/conventions.md "Motor model"), so the optimum is that of SLSQP on T (independent)."""
+    p = load_parameters("hexa")
+    trim = solve_hover(_functions("hexa", inputs="voltage"), failed_rotors=(2,))
+    assert trim.allocation.objective == "least electrical power"
+
+    def power(t):
+        w = np.sqrt(np.maximum(t, 0) / p.b)
+        i = p.d * w**2 / p["Kt"]
+        return float(np.sum(p["R"] * i**2 + p["Ke"] * w * i))
+
+    E = p.effectiveness()[2:6, [0, 2, 3, 4, 5]]
+    weight = [p["m"] * p["g"], 0, 0, 0]
+    qp = minimize(
+        power,
+        np.full(5, weight[0] / 5),
+        constraints=[{"type": "eq", "fun": lambda t: E @ t - weight}],
+        bounds=[(0, None)] * 5,
+        method="SLSQP",
+        options={"ftol": 1e-14, "maxiter": 500},
+    )
+    assert qp.success
+    thrusts = [r.thrust for k, r in enumerate(trim.rotors) if k != 1]
+    np.testing.assert_allclose(thrusts, qp.x, rtol=1e-5)
+    volts = [steady_state(p, r.speed)[0] for r in trim.rotors]
+    np.testing.assert_allclose(trim.u, volts, rtol=1e-12, atol=1e-12)
+
+
+def test_tilted_hexa_holds_a_pitched_hover(capsys):
+    """trim --pitch 10: in body axes the rotor thrusts E (b Omega^2) carry the weight R^T (0, 0, m g)
+    with no moment (fully actuated); level-hover vehicles refuse a held attitude."""
+    assert main(["trim", "--params", "tilted-hexa", "--pitch", "10", "--json"]) == 0
+    trim = json.loads(capsys.readouterr().out)
+    assert trim["fully_actuated"] and trim["effectiveness_rank"] == 6 and trim["attitude_given"]
+    assert trim["euler_deg"] == pytest.approx([0.0, 10.0, 0.0], abs=1e-12)
+    p = load_parameters("tilted-hexa")
+    thrusts = np.array([r["thrust_N"] for r in trim["rotors"]])
+    wrench = p.effectiveness() @ thrusts
+    theta = math.radians(10)
+    weight_body = p["m"] * p["g"] * np.array([-math.sin(theta), 0.0, math.cos(theta)])
+    np.testing.assert_allclose(wrench[:3], weight_body, rtol=1e-12, atol=1e-12)
+    np.testing.assert_allclose(wrench[3:], 0.0, atol=1e-13)
+    assert main(["trim", "--params", "hexa", "--pitch", "10"]) == 2
+    assert "needs a fully actuated vehicle" in capsys.readouterr().err
+
+
+def test_failed_rotor_columns_of_b_are_zero():
+    fns = _functions("hexa", inputs="voltage")
+    lin = linearize(fns, solve_hover(fns, failed_rotors=(3,)))
+    k = fns.model.input_index("V_3")
+    assert not np.any(lin.B[:, k]) and np.any(lin.B[:, fns.model.input_index("V_2")])
+
+
+# --- the studies -----------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_tilted_hexa_lqr_recovers_from_an_upset_about_a_pitched_hover(capsys):
+    assert main(["simulate", "lqr", "--params", "tilted-hexa", "--hold-pitch", "10", "--no-figures", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["trim_euler_deg"] == pytest.approx([0.0, 10.0, 0.0], abs=1e-9)
+    clipped = result["runs"][1]
+    assert clipped["diverged_at"] is None and clipped["final_max_error"] < 1e-3
+
+
+def test_failure_study_recovers_on_the_hexa_and_reports_the_loss_on_the_paper_quadrotor(capsys):
+    assert main(["simulate", "failure", "--params", "hexa", "--no-figures", "--json"]) == 0
+    hexa = json.loads(capsys.readouterr().out)
+    assert hexa["recovered"] and hexa["ended"] == "end of the run"
+    assert max(abs(e) for e in hexa["final_position_error_m"]) < 1e-3 and hexa["altitude_loss_m"] < 0.2
+    assert hexa["failed_trim_u"][0] == 0.0 and min(hexa["failed_trim_u"][1:]) > 200
+    assert main(["simulate", "failure", "--no-figures", "--json"]) == 0
+    quad = json.loads(capsys.readouterr().out)
+    assert not quad["recovered"] and quad["failed_trim_u"] is None
+    assert "no hover trim with constant yaw exists" in quad["no_trim_reason"]
+    assert quad["ended"] in ("lost altitude", "non-finite state")
+
+
+# --- the sweep over every airframe preset ----------------------------------------------------------
+@pytest.mark.parametrize("config", sweep(AIRFRAME_CONFIGURATIONS, ids=config_id, covering=AIRFRAME_COVERING))
+def test_every_airframe_preset_trims_and_holds_its_hover_in_c(built, config):
+    """Build (C = CasADi is the build's verification, and test_c_code's bit-for-bit sweep), trim to
+    the residual tolerance, and fly 1 s of the C's simulate at the trim: the hover holds."""
+    result, c = built(**config, real="double")
+    trim = result.trim
+    assert trim.residual <= RESIDUAL_TOLERANCE and result.no_hover is None
+    assert result.verified_points > 0
+    limit = result.linear.max_stable_dt
+    dt = min(0.01, 0.5 * limit) if math.isfinite(limit) else 0.01
+    n = int(math.ceil(1.0 / dt))
+    x = c.simulate(trim.x, np.tile(trim.u, (n, 1)), dt)
+    model = result.functions.model
+    drift = np.abs(x[-1] - trim.x)
+    scale = np.maximum(1.0, np.abs(trim.x))
+    assert np.all(drift <= 1e-9 * scale), dict(zip(model.state_names, drift))
+
+
+def test_presets_state_their_lumped_inertia():
+    """Each airframe preset's inertia is the lumped model its comment states: motor point masses at
+    the hubs plus a central sphere (I = 0.4 m r^2), Ix = sum m (y^2 + z^2) + I_hub, ..."""
+    lumped = {"hexa": (0.08, 0.08), "octo": (0.08, 0.1), "coax8": (0.08, 0.1), "hframe": (0.06, 0.05)}
+    lumped["tilted-hexa"] = lumped["hexa"]
+    assert set(lumped) == set(AIRFRAME_PRESETS)
+    for name, (m_motor, radius) in lumped.items():
+        p = load_parameters(name)
+        r = np.array([g.position for g in p.rotors])
+        hub = p["m"] - m_motor * len(r)
+        i_hub = 0.4 * hub * radius**2
+        expected = [
+            m_motor * np.sum(r[:, 1] ** 2 + r[:, 2] ** 2) + i_hub,
+            m_motor * np.sum(r[:, 0] ** 2 + r[:, 2] ** 2) + i_hub,
+            m_motor * np.sum(r[:, 0] ** 2 + r[:, 1] ** 2) + i_hub,
+        ]
+        np.testing.assert_allclose([p["Ix"], p["Iy"], p["Iz"]], expected, rtol=1e-9, err_msg=name)
+        assert "Source:" in preset_path(name).read_text()
+
+
+def test_coaxial_pairs_share_an_axis_line_and_spin_opposite():
+    rotors = load_parameters("coax8").rotors
+    for upper, lower in zip(rotors[0::2], rotors[1::2]):
+        assert upper.position[:2] == lower.position[:2] and upper.position[2] > lower.position[2]
+        assert upper.spin == -lower.spin
+
+
+# --- the aerodynamic terms of a tilted rotor ------------------------------------------------------
+def test_aerodynamic_terms_of_a_tilted_rotor_rotate_with_it():
+    """The disc-frame terms are covariant: a rotor along R0 z_B at R0 r in the airflow R0 v has the
+    force and moment R0 F, R0 M of the rotor along z_B at r in the airflow v (R0 any rotation)."""
+    k = aero.AeroCoefficients((0, 0, 0), sp.Float(0.3), sp.Float(0.1), sp.Float(0.02), sp.Float(0.05), (0, 0, 0))
+    r = sp.Matrix([0.2, -0.1, 0.05])
+    v = sp.Matrix([3.0, -1.0, 0.5])
+    omega = sp.Matrix([0.3, -0.2, 0.1])
+    R0 = sp.Matrix(sp.rot_axis1(0.4).T * sp.rot_axis2(-0.7).T * sp.rot_axis3(1.1).T)
+    plain = aero.aero_wrench((Rotor(1, r, 1),), (400.0,), v, omega, k)
+    tilted = aero.aero_wrench((Rotor(1, R0 * r, 1, sp.ImmutableMatrix(R0 * sp.Matrix([0, 0, 1]))),), (400.0,), R0 * v, R0 * omega, k)
+    np.testing.assert_allclose(np.array(tilted.force, float), np.array(R0 * plain.force, float), rtol=1e-12)
+    np.testing.assert_allclose(np.array(tilted.moment, float), np.array(R0 * plain.moment, float), rtol=1e-12)
+
+
+# --- bad rotor tables ------------------------------------------------------------------------------
+def _hexa_with(tmp_path, edit) -> str:
+    table = _table("hexa")
+    edit(table)
+    return _write(tmp_path, table)
+
+
+def _write(tmp_path, table) -> str:
+    lines = ["rotor = []"] if table.get("rotor") == [] else []
+    for section, values in table.items():
+        if section == "rotor":
+            continue
+        lines.append(f"[{section}]")
+        lines += [f"{k} = {_toml(v)}" for k, v in values.items()]
+    for rotor in table.get("rotor", []):
+        lines.append("[[rotor]]")
+        lines += [f"{k} = {_toml(v)}" for k, v in rotor.items()]
+    path = tmp_path / "bad.toml"
+    path.write_text("\n".join(lines) + "\n")
+    return str(path)
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, list):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return repr(v)
+
+
+def _set(path, value):
+    def edit(table):
+        *keys, last = path
+        target = table
+        for key in keys:
+            target = target[key]
+        target[last] = value
+
+    return edit
+
+
+BAD_TABLES = {
+    "zero axis": (_set(("rotor", 2, "axis"), [0, 0, 0]), "rotor[3].axis = [0, 0, 0]: is zero"),
+    "spin 2": (_set(("rotor", 0, "spin"), 2), "rotor[1].spin = 2: must be +1"),
+    "spin true": (_set(("rotor", 0, "spin"), True), "rotor[1].spin = True: must be +1"),
+    "spin missing": (lambda t: t["rotor"][4].pop("spin"), "rotor[5].spin: missing"),
+    "same disc": (
+        lambda t: t["rotor"][1].update(position=list(t["rotor"][0]["position"])),
+        "rotor[2].position = [0.238156986040721, 0.1375, 0.0]: rotor 1 is at the same position with the same axis",
+    ),
+    "no rotor": (lambda t: t.update(rotor=[]), "rotor: 0 rotors; an airframe has 1 to 16"),
+    "too many": (
+        lambda t: t.update(rotor=[{"position": [0.3 * math.cos(k), 0.3 * math.sin(k), 0.0], "spin": 1} for k in range(MAX_ROTORS + 1)]),
+        "rotor: 17 rotors; an airframe has 1 to 16",
+    ),
+    "with frame": (_set(("model", "frame"), "x"), 'model.frame = \'x\': given together with [[rotor]] tables'),
+    "with l": (_set(("body", "l"), 0.2), "body.l = 0.2: given together with [[rotor]] tables"),
+    "unknown key": (_set(("rotor", 0, "tilt"), 10), "rotor[1].tilt = 10: unknown key"),
+    "short position": (_set(("rotor", 0, "position"), [0.1, 0.2]), "rotor[1].position = [0.1, 0.2]: must be an array of three"),
+    "bad unit": (_set(("rotor", 0, "position"), ["2 kg", 0, 0]), "its x component '2 kg': unit of the wrong dimension"),
+    "paper form": (_set(("model", "rotation"), "paper"), 'model.rotation = \'paper\': the paper form (eqs. 12-14) models the paper\'s plus or x quadrotor only'),
+    "not positive definite": (
+        lambda t: t["body"].update(Ixy=0.03),
+        "body.Ixy = 0.03: with Ixy = 0.03 the inertia tensor is not positive definite",
+    ),
+}
+
+
+@pytest.mark.parametrize("case", list(BAD_TABLES))
+def test_bad_rotor_table_is_one_line_and_exit_2(case, tmp_path, capsys):
+    edit, message = BAD_TABLES[case]
+    path = _hexa_with(tmp_path, edit)
+    assert main(["show", "--params", path]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith(f"quadgen: error: {path}: ") and message in err, err
+
+
+def test_a_rank_deficient_rotor_set_warns_naming_the_rotor_at_the_centre(tmp_path):
+    table = _table("hexa")
+    table["rotor"] = [{"position": [0.0, 0.0, 0.0], "spin": 1}, {"position": [0.2, 0.0, 0.0], "spin": -1}]
+    with pytest.warns(QuadgenWarning, match=r"rank 2 < 4\); rotor 1 is at the centre of mass"):
+        parse_parameters(table, "two rotors")
+
+
+def test_products_of_inertia_enter_eulers_equations(tmp_path):
+    """With Ixz != 0, omega_dot = I^-1 (tau - omega x I omega) (NumPy's solve, independent of SymPy's
+    symbolic inverse) in the hframe preset, at a random state with zero inputs' moments aside."""
+    fns = _functions("hframe", rotation="quaternion")
+    p = fns.model.params
+    assert p["Ixz"] != 0 and "Ixz" in fns.parameter_names
+    rng = np.random.default_rng(7)
+    x = fns.model.with_attitude(np.zeros(fns.model.nx), 0.1, -0.2, 0.3)
+    names = fns.model.state_names
+    omega = rng.uniform(-2, 2, 3)
+    x[[names.index(n) for n in ("omega_x", "omega_y", "omega_z")]] = omega
+    u = rng.uniform(250, 350, 4)
+    xdot = np.array(fns.dynamics(x, u)).ravel()
+    got = xdot[[names.index(n) for n in ("omega_x", "omega_y", "omega_z")]]
+    wrench = p.effectiveness() @ (p.b * u**2)
+    J, I = p.J_rot, p.inertia_tensor()
+    h = J * sum(r.spin * w * np.array(r.axis) for r, w in zip(p.rotors, u))
+    want = np.linalg.solve(I, wrench[3:] - np.cross(omega, I @ omega) - np.cross(omega, h))
+    np.testing.assert_allclose(got, want, rtol=1e-12)
+
+
+def test_inertia_checks_of_a_runtime_parameter_vector():
+    fns = _functions("hframe")
+    names = fns.parameter_names
+    p = fns.default_parameters
+    p[names.index("Ixz")] = 0.02
+    from quadgen.codegen.functions import check_parameter_vector
+
+    with pytest.raises(Exception, match="not positive definite"):
+        check_parameter_vector(fns.model, p)
+
+
+def test_wrench_mode_refuses_a_rank_deficient_airframe(tmp_path):
+    table = _table("hexa")
+    table["rotor"] = [{"position": [0.2 * k, 0.0, 0.0], "spin": (-1) ** k} for k in range(1, 5)]
+    table["model"]["inputs"] = "wrench"
+    with pytest.raises(ParameterError, match="rank 3 of 4"):
+        parse_parameters(table, "collinear")
+
+
+def test_failed_rotor_refused_with_wrench_inputs():
+    with pytest.raises(Exception, match="--failed-rotor with wrench inputs"):
+        solve_hover(_functions("hexa", inputs="wrench"), failed_rotors=(1,))
+
+
+def test_held_attitude_of_a_trim_that_cannot_exist_is_one_line(capsys):
+    with pytest.raises(InfeasibleHover):
+        solve_hover(_functions("coax8"), attitude=(0.0, 0.1))
