@@ -174,3 +174,20 @@ def check_build_folder(path: str | Path, option: str = "--out") -> Path:
                 )
     _check_writable_folder(path.parent, path, option)  # the new build is staged beside it
     return path
+
+
+def write_text_atomically(path: str | Path, text: str) -> Path:
+    """Write ``text`` to ``path`` through a temporary file beside it, renamed over it at the end:
+    a failed or interrupted write leaves the previous file as it was.  Missing folders are created."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, staging = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    try:
+        with os.fdopen(fd, "w") as handle:
+            handle.write(text)
+        os.chmod(staging, 0o644)
+        os.replace(staging, path)
+    except BaseException:
+        Path(staging).unlink(missing_ok=True)
+        raise
+    return path

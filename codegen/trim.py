@@ -185,14 +185,13 @@ def steady_voltage(params, speed: float) -> tuple[float, float]:
 
 
 def _initial_guess(functions: ModelFunctions, position, yaw, failed=()) -> tuple[np.ndarray, np.ndarray]:
-    """Level, at ``position`` [m] and ``yaw`` [rad], the working rotors at one speed that carries
-    the weight (:meth:`InputMode.thrust_to_input`), the failed ones at rest, the mode's states
-    (motor) in steady state at those speeds."""
+    """Level, at ``position`` [m] and ``yaw`` [rad], the working rotors whose axes point up at one
+    speed that carries the weight (:func:`_guess_speed`), the others at rest, the mode's states
+    (motor) in steady state at those speeds; the wrench modes' inputs hold the weight."""
     model = functions.model
     p = model.params
     weight = p["m"] * p["g"]
-    lift = sum(r.axis[2] for r in p.geometry if r.index not in failed)
-    omega_h = math.sqrt(weight / (max(lift, 1e-3) * p.b))
+    omega_h = _guess_speed(p, failed)
     x = np.zeros(model.nx)
     for axis, value in zip("xyz", position):
         x[model.state_index_of(SignalKind.POSITION, axis=axis)] = value
@@ -200,15 +199,25 @@ def _initial_guess(functions: ModelFunctions, position, yaw, failed=()) -> tuple
         x[list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))] = [math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]
     else:
         x[model.state_index_of(SignalKind.ANGLE, axis="z")] = yaw
+    # The rotors that lift (axis up) turn, the others (failed, or pointing down) rest.
+    resting_rotors = {r.index for r in p.geometry if r.index in failed or r.axis[2] <= 0.0}
     working, resting = model.mode.steady_states(p, omega_h), model.mode.steady_states(p, 0.0)
     mode_states = model.states[len(model.states) - len(working) :]
     x[list(model.mode_state_indices)] = [
-        rest if s.rotor in failed else work for s, work, rest in zip(mode_states, working, resting)
+        rest if s.rotor in resting_rotors else work for s, work, rest in zip(mode_states, working, resting)
     ]
-    if not failed:
+    if not any(s.rotor for s in model.inputs):  # the wrench modes: the weight along z_B
         return x, np.array(model.mode.thrust_to_input(p, weight), dtype=float)
-    speeds = [0.0 if i in failed else omega_h for i in model.mode.rotor_numbers]
+    speeds = [0.0 if i in resting_rotors else omega_h for i in model.mode.rotor_numbers]
     return x, np.array(model.mode.inputs_for_speeds(p, speeds), dtype=float)
+
+
+def _guess_speed(params, failed=()) -> float:
+    """The rotor speed [rad/s] of the hover guess: the working rotors at one speed whose upward
+    thrust components carry the weight, sqrt(m g / (b sum_i max(a_i,z, 0))) (rotors that point
+    down do not help; an omnidirectional airframe has some of each)."""
+    lift = sum(max(r.axis[2], 0.0) for r in params.geometry if r.index not in failed)
+    return math.sqrt(params["m"] * params["g"] / (max(lift, 1e-3) * params.b))
 
 
 # The equation of each kind of motor state, scaled to its physical balance (module docstring).
@@ -420,8 +429,7 @@ def solve_trim(
             z_star = np.array(solver(z_star, target)).ravel()
             iterations += int(solver.stats().get("iter_count", -1))
     else:
-        lift = sum(r.axis[2] for r in p.geometry if r.index not in failed)
-        omega_h = math.sqrt(p["m"] * p["g"] / (max(lift, 1e-3) * p.b))
+        omega_h = _guess_speed(p, failed)
         power, objective_text = _objective(model, x_sym, u_sym, omega_h)
         if power is None:
             w = functions.rotor_speeds(x_sym, u_sym) / omega_h
@@ -552,6 +560,8 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
         iterations += its
         # IPOPT's point where the polish fails (the residual check of solve_trim then decides)
         z0 = z_polished if np.all(np.isfinite(z_polished)) else z_opt
+    for k, value in _held_at_limits(z0, lower, upper, HELD_FRACTION * scale):  # exactly at its limit
+        z0[k] = value
     return z0, iterations
 
 
@@ -582,6 +592,9 @@ def _kkt_newton(residual, objective, z, v_sym, z0, target, held):
     lam = ca.SX.sym("lam", g.shape[0])
     stationarity = ca.gradient(f, y) + ca.mtimes(ca.jacobian(g, y).T, lam)
     kkt = ca.Function("trim_kkt", [ca.vertcat(y, lam), v_sym], [ca.vertcat(stationarity, g)])
+    if len(free) < g.shape[0] or ca.sprank(ca.jacobian(g, y).sparsity()) < g.shape[0]:
+        # fewer free unknowns than equations, or equations that no free unknown enters: no Newton step
+        return np.full(z.shape[0], np.nan), 0
     y0 = np.asarray(z0, float)[free]
     # The multipliers that best satisfy stationarity at the start: J^T lambda = -grad f.
     jac0 = np.array(ca.Function("j", [y, v_sym], [ca.jacobian(g, y)])(y0, target))

@@ -333,6 +333,45 @@ def _cmd_export(args) -> int:
     return 0
 
 
+def _write_or_print(text: str, out) -> None:
+    if out is None:
+        sys.stdout.write(text)
+        return
+    from quadgen.codegen.output_paths import write_text_atomically
+
+    print(f"wrote {write_text_atomically(out, text)}")
+
+
+def _cmd_export_px4(args) -> int:
+    from quadgen.model.motor import steady_speed
+    from quadgen.model.px4 import px4_lines
+
+    params = _load(args)
+    full_speed = args.full_speed if args.full_speed is not None else steady_speed(params, params["V_nom"])
+    _write_or_print(px4_lines(params, full_speed), args.out)
+    return 0
+
+
+def _cmd_import_px4(args) -> int:
+    from pathlib import Path
+
+    from quadgen.model.parameters import _read_parameter_file, load_parameters, parse_parameters, preset_of, preset_path
+    from quadgen.model.px4 import parameter_file, read_px4
+
+    text = _read_parameter_file(args.file, args.file).decode("utf-8", errors="replace")
+    rotors = read_px4(text, args.file)
+    preset = preset_of(args.base)
+    base_path = preset_path(preset) if preset is not None else Path(args.base)
+    base_name = f"preset:{preset}" if preset is not None else str(args.base)
+    load_parameters(args.base)  # a bad base file is refused as any parameter file is
+    result = parameter_file(rotors, args.file, base_path.read_text(), base_name, args.full_speed)
+    import tomllib
+
+    parse_parameters(tomllib.loads(result), args.out or "the imported file")  # it loads, or the import fails here
+    _write_or_print(result, args.out)
+    return 0
+
+
 def _cmd_bench(args) -> int:
     from quadgen.sims.benchmark import run_benchmark
 
@@ -466,6 +505,40 @@ def build_parser() -> argparse.ArgumentParser:
         help="Model Exchange, Co-Simulation or both (default both)",
     )
     q.set_defaults(run=_cmd_export)
+    q = targets.add_parser(
+        "px4", help="PX4's CA_ROTOR_COUNT and CA_ROTOR* lines (FRD) of the parameter file's rotors"
+    )
+    _add_params(q)
+    q.add_argument(
+        "--full-speed",
+        type=positive_float,
+        metavar="RAD_S",
+        help="rotor speed at full command [rad/s], for CA_ROTOR*_CT = b Omega^2 (default: Omega_max at V_nom)",
+    )
+    _output_option(q, "--out", "file", (".params", ".txt", ""), metavar="FILE", help="write to FILE (default: print)")
+    q.set_defaults(run=_cmd_export_px4)
+
+    p = sub.add_parser("import", help="import another tool's vehicle description: px4 (rotor geometry)")
+    sources = p.add_subparsers(dest="source", required=True, parser_class=_Parser)
+    q = sources.add_parser(
+        "px4", help="a quadgen parameter file from a PX4 airframe or parameter file's CA_ROTOR* lines"
+    )
+    q.add_argument("file", metavar="FILE", help="PX4 airframe file (param set-default lines) or parameter dump")
+    q.add_argument(
+        "--base",
+        metavar="PARAMS",
+        help="parameter file or preset for what PX4 does not describe: mass, inertia, propeller, motor "
+        "(default: the paper's preset)",
+    )
+    q.add_argument(
+        "--full-speed",
+        type=positive_float,
+        metavar="RAD_S",
+        help="rotor speed at full command [rad/s]: b = CT / Omega^2 and d = |KM| b from PX4's CT and KM "
+        "(default: the base file's propeller)",
+    )
+    _output_option(q, "--out", "file", (".toml",), metavar="FILE.toml", help="write to FILE.toml (default: print)")
+    q.set_defaults(run=_cmd_import_px4)
 
     p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")
     _add_params(p)

@@ -233,7 +233,7 @@ class FailureConfig:
     rotor: int = option(1, "fail-rotor", positive_int, "the rotor that fails")
     fail_time: float = option(1.0, "fail-time", positive_float, "time of the failure [s]")
     detection_delay: float = option(
-        0.1, "detection-delay", finite_float, "from the failure to the redesigned controller [s], >= 0"
+        0.1, "detection-delay", finite_float, "from the failure to the switch to the redesigned LQR [s], >= 0"
     )
     duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
     dt: float | None = option(

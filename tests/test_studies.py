@@ -379,7 +379,7 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     out = tmp_path / "figures"
     assert main(["simulate", "all", "--params", str(path), "--out", str(out), *SWEEP_OPTIONS]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert sorted(data) == ["flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
+    assert sorted(data) == ["failure", "flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
     assert max(s["max_error"] for s in data["paper"]["studies"]) < 1e-8
     assert all(r["hold_max_error"] < 1e-9 for r in data["tilt"]["runs"])
     assert data["mpc"]["max_bound_violation"] <= max(data["mpc"]["bound_tolerance"])
