@@ -273,6 +273,24 @@ class WrenchMode(InputMode):
                 f"needs {what}; these {len(geometry)} rotors have rank {rank} of {matrix.shape[0]} "
                 "controlled rows: use speed inputs",
             )
+        import numpy as np
+
+        # The allocation of the level hover's wrench (the weight along z_B) must need no negative
+        # thrust: quadgen's rotors do not reverse (thrust b Omega^2 >= 0).
+        full = params.effectiveness()
+        rows = full if self.needs_full_rank or not airframe.is_axial(geometry) else full[2:6]
+        weight = np.zeros(rows.shape[0])
+        weight[2 if rows.shape[0] == 6 else 0] = params["m"] * params["g"]
+        thrusts = np.linalg.pinv(rows) @ weight
+        negative = [g.index for g, t in zip(geometry, thrusts) if t < -1e-9 * np.max(np.abs(thrusts))]
+        if negative:
+            raise ParameterError(
+                params.source,
+                "model.inputs",
+                self.name,
+                f"the minimum-norm allocation of the hover's weight needs negative thrust on rotor "
+                f"{', '.join(map(str, negative))}, and rotors here do not reverse: use speed inputs",
+            )
 
     def rotor_speeds(self, airframe) -> tuple:
         import sympy as sp
@@ -301,10 +319,12 @@ class WrenchMode(InputMode):
         rows = slice(None) if model.airframe.axial or len(self.inputs()) == 6 else slice(2, 6)
         out = np.empty((us.shape[0], len(self.inputs())))
         for k in range(us.shape[0]):
-            while True:
+            for _attempt in range(1000):
                 w = wrench[rows] @ (hover_speed * rng.uniform(0.7, 1.3, self.n_rotors)) ** 2
                 if np.all(allocation @ w >= 0):
                     break
+            else:  # validate() has checked the hover; a null space this large is not expected
+                raise QuadgenError(f"{self.name} inputs: no wrench near hover whose allocation has real rotor speeds")
             out[k] = w
         return out
 

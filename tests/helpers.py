@@ -13,7 +13,7 @@ import casadi as ca
 import numpy as np
 import pytest
 
-from quadgen.model.airframe import effectiveness_rank
+from quadgen.model.errors import ParameterError
 from quadgen.model.input_modes import INPUT_MODES
 from quadgen.model.parameters import FRAMES, ROTATIONS, load_parameters
 from quadgen.model.presets import preset_names
@@ -63,13 +63,25 @@ def first_fast(values, ids=None):
 # forms (the paper form is the paper's quadrotor), in every input mode it has (the 6-D body
 # wrench on fully actuated airframes only), the inductance for voltage inputs.
 AIRFRAME_PRESETS = tuple(name for name in preset_names() if load_parameters(name).rotors)
+
+
+def _accepts(preset: str, inputs: str) -> bool:
+    """Whether the preset's airframe takes these inputs (the 6-D body wrench needs rank 6, the
+    wrench modes an allocation of the hover without negative thrust)."""
+    try:
+        load_parameters(preset).replace(inputs=inputs)
+    except ParameterError:
+        return False
+    return True
+
+
 AIRFRAME_CONFIGURATIONS = [
     dict(preset=name, rotation=r, inputs=i, inductance=ind)
     for name in AIRFRAME_PRESETS
     for r in ROTATIONS
     if r != "paper"
     for i, mode in INPUT_MODES.items()
-    if not mode.needs_full_rank or effectiveness_rank(load_parameters(name).effectiveness()) == 6
+    if _accepts(name, i)
     for ind in ((False, True) if "inductance" in {f.name for f in dataclasses.fields(mode)} else (False,))
 ]
 # The fast lane's airframe configurations: each preset once, in speed inputs, and the body wrench.

@@ -331,6 +331,7 @@ def test_presets_state_their_lumped_inertia():
     """Each airframe preset's inertia is the lumped model its comment states: motor point masses at
     the hubs plus a central sphere (I = 0.4 m r^2), Ix = sum m (y^2 + z^2) + I_hub, ..."""
     lumped = {"hexa": (0.08, 0.08), "octo": (0.08, 0.1), "coax8": (0.08, 0.1), "hframe": (0.06, 0.05)}
+    lumped["omnicopter"] = (0.04, 0.06)
     lumped["tilted-hexa"] = lumped["hexa"]
     assert set(lumped) == set(AIRFRAME_PRESETS)
     for name, (m_motor, radius) in lumped.items():

@@ -148,14 +148,10 @@ class _at_parameters:
         return lambda *args: mapped(*args, ca.repmat(self.p, 1, n))
 
 
-# Every airframe configuration in double (the bit-for-bit check), its covering set in float too,
-# but for the tilted hexacopter's body wrench: there the float Jacobian entry d(omega_z_dot)/d(omega_y)
-# is J_rot sum_i s_i Omega_i a_i,x, a sum that the alternating tilts and spins cancel, and its
-# float rounding reaches 156 eps_f of the entry's scale, beyond this bound of 64 eps_f (measured;
-# the dynamics stay within 2 eps_f).  A bound for it would need the sum of the terms' magnitudes.
+# Every airframe configuration in double (the bit-for-bit check), its covering set in float too.
 AIRFRAME_C_CONFIGS = [
     *(dict(c, real="double") for c in AIRFRAME_CONFIGURATIONS),
-    *(dict(c, real="float") for c in AIRFRAME_COVERING if c["inputs"] != "body_wrench"),
+    *(dict(c, real="float") for c in AIRFRAME_COVERING),
 ]
 
 
@@ -198,7 +194,13 @@ def test_c_matches_casadi_at_random_points(built, config):
             if exact:
                 np.testing.assert_array_equal(got_m, want_m)
             else:
+                # Each entry's own scale, and no less than its row's largest entry at that point
+                # (the row's scale, as the tolerances are stated in helpers.py): an entry that the
+                # airframe's symmetry makes a cancelling sum (the omnicopter's
+                # d(theta_ddot)/d(theta_dot), 1e-17 in a row of 12) carries the rounding of its
+                # terms, not of its own size (normwise error, Higham 2002, ch. 3).
                 scale = entry_scale(want_m.reshape(N_POINTS, -1)).reshape(want_m.shape)
+                scale = np.maximum(scale, np.max(np.abs(want_m), axis=2, keepdims=True))
                 assert np.all(np.abs(got_m - want_m) <= rtol * scale)
 
     # simulate: 0.2 s from each of a few points (short enough that no run tumbles into the
