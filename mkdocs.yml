@@ -69,6 +69,7 @@ nav:
       - Your own vehicle: tutorials/own-vehicle.md
   - How-to guides:
       - Embed the C in firmware: how-to/embed-c.md
+      - Any multirotor, PX4 geometry, failures: how-to/airframes.md
       - Export an FMU: how-to/fmu.md
       - MATLAB, python-control and CasADi: how-to/matlab-python-control.md
       - Runtime parameters and batches: how-to/runtime-parameters.md

@@ -114,9 +114,7 @@ def effectiveness_rank(matrix: np.ndarray) -> int:
 
 
 # --- reading [[rotor]] tables ---------------------------------------------------------------------
-def parse_rotor_tables(
-    tables, source: str, length_to_si: Callable[[object, str], float]
-) -> tuple[RotorGeometry, ...]:
+def parse_rotor_tables(tables, source: str, length_to_si: Callable[[object, str], float]) -> tuple[RotorGeometry, ...]:
     """The rotors of a file's ``[[rotor]]`` array, checked; ``length_to_si(value, key)`` reads one
     position component (a number in m or a string with a unit) and raises ParameterError.
 

@@ -814,7 +814,9 @@ def _validate_whole(params: Parameters, wind=None) -> None:
                 )
     if params.options.rotation == "paper":
         _paper_form_airframe(params)
-    check_inertia_tensor(params.inertia_tensor(), lambda key, value, reason: ParameterError(source, f"body.{key}", value, reason))
+    check_inertia_tensor(
+        params.inertia_tensor(), lambda key, value, reason: ParameterError(source, f"body.{key}", value, reason)
+    )
 
 
 INERTIA_KEYS = {(0, 0): "Ix", (1, 1): "Iy", (2, 2): "Iz", (0, 1): "Ixy", (0, 2): "Ixz", (1, 2): "Iyz"}
@@ -853,7 +855,9 @@ def check_inertia_tensor(tensor, error) -> None:
         )
     if principal[0] + principal[1] < principal[2] * (1 - 1e-12):
         raise error(
-            "Iz" if tensor[2, 2] >= max(tensor[0, 0], tensor[1, 1]) else ("Iy" if tensor[1, 1] > tensor[0, 0] else "Ix"),
+            "Iz"
+            if tensor[2, 2] >= max(tensor[0, 0], tensor[1, 1])
+            else ("Iy" if tensor[1, 1] > tensor[0, 0] else "Ix"),
             float(max(np.diag(tensor))),
             f"the principal moments {', '.join(f'{m:.4g}' for m in principal)} kg*m^2 (with {products}) violate "
             "the triangle inequality; no rigid body has these inertias",
@@ -868,7 +872,7 @@ def _paper_form_airframe(params: Parameters) -> None:
             source,
             "model.rotation",
             "paper",
-            f'the paper form (eqs. 12-14) models the paper\'s plus or x quadrotor only; this file has '
+            f"the paper form (eqs. 12-14) models the paper's plus or x quadrotor only; this file has "
             f'{len(params.rotors)} [[rotor]] tables: set rotation = "exact" or "quaternion"',
         )
     for key in ("Ixy", "Ixz", "Iyz"):

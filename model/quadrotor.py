@@ -483,7 +483,10 @@ def build_model(params: Parameters) -> QuadrotorModel:
             extra = _aero_wrench(layout, aero_speeds, quaternion_to_matrix(q), s, sym, sp.Matrix(omega))
             lin = lin + quaternion_to_matrix(q) * extra.force / sym["m"]
             moments = moments + extra.moment
-        attitude = [*quaternion_rate(q, omega), *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], momentum)]
+        attitude = [
+            *quaternion_rate(q, omega),
+            *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], momentum),
+        ]
     else:
         phi, theta, psi = s["phi"], s["theta"], s["psi"]
         rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])

@@ -16,6 +16,7 @@ import warnings
 from dataclasses import dataclass
 
 from quadgen.model.errors import QuadgenError, QuadgenWarning
+from quadgen.model.presets import preset_names
 from quadgen.sims.studies import DEFAULT_OUT, STUDIES
 from quadgen.sims.study_configs import add_options, finite_float, positive_float, positive_int
 
@@ -406,7 +407,12 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("params", help="print a preset (default: the paper's Tables I-III) to start a file from")
-    p.add_argument("--preset", default="paper", metavar="NAME", help="the preset to print: paper (default) or aero")
+    p.add_argument(
+        "--preset",
+        default="paper",
+        metavar="NAME",
+        help="the preset to print: " + ", ".join(preset_names()) + " (default paper)",
+    )
     p.set_defaults(run=_cmd_params)
 
     p = sub.add_parser("show", help="print the derived equations, parameters and derived values")
@@ -505,9 +511,7 @@ def build_parser() -> argparse.ArgumentParser:
         help="Model Exchange, Co-Simulation or both (default both)",
     )
     q.set_defaults(run=_cmd_export)
-    q = targets.add_parser(
-        "px4", help="PX4's CA_ROTOR_COUNT and CA_ROTOR* lines (FRD) of the parameter file's rotors"
-    )
+    q = targets.add_parser("px4", help="PX4's CA_ROTOR_COUNT and CA_ROTOR* lines (FRD) of the parameter file's rotors")
     _add_params(q)
     q.add_argument(
         "--full-speed",

@@ -212,6 +212,7 @@ class LqrConfig:
         if self.hold_roll_deg is None and self.hold_pitch_deg is None:
             return None
         return (math.radians(self.hold_roll_deg or 0.0), math.radians(self.hold_pitch_deg or 0.0))
+
     position_weight: float = 10.0
     angle_weight: float = 10.0
     input_weight: float = 1e-4  # per unit^2 of each input (rad/s or V)

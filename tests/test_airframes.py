@@ -15,9 +15,9 @@ import tomllib
 import numpy as np
 import pytest
 import sympy as sp
-from helpers import AIRFRAME_CONFIGURATIONS, AIRFRAME_COVERING, AIRFRAME_PRESETS, config_id, sweep
 from scipy.optimize import linprog, minimize
 
+from helpers import AIRFRAME_CONFIGURATIONS, AIRFRAME_COVERING, AIRFRAME_PRESETS, config_id, sweep
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover
@@ -365,7 +365,9 @@ def test_aerodynamic_terms_of_a_tilted_rotor_rotate_with_it():
     omega = sp.Matrix([0.3, -0.2, 0.1])
     R0 = sp.Matrix(sp.rot_axis1(0.4).T * sp.rot_axis2(-0.7).T * sp.rot_axis3(1.1).T)
     plain = aero.aero_wrench((Rotor(1, r, 1),), (400.0,), v, omega, k)
-    tilted = aero.aero_wrench((Rotor(1, R0 * r, 1, sp.ImmutableMatrix(R0 * sp.Matrix([0, 0, 1]))),), (400.0,), R0 * v, R0 * omega, k)
+    tilted = aero.aero_wrench(
+        (Rotor(1, R0 * r, 1, sp.ImmutableMatrix(R0 * sp.Matrix([0, 0, 1]))),), (400.0,), R0 * v, R0 * omega, k
+    )
     np.testing.assert_allclose(np.array(tilted.force, float), np.array(R0 * plain.force, float), rtol=1e-12)
     np.testing.assert_allclose(np.array(tilted.moment, float), np.array(R0 * plain.moment, float), rtol=1e-12)
 
@@ -424,15 +426,23 @@ BAD_TABLES = {
     ),
     "no rotor": (lambda t: t.update(rotor=[]), "rotor: 0 rotors; an airframe has 1 to 16"),
     "too many": (
-        lambda t: t.update(rotor=[{"position": [0.3 * math.cos(k), 0.3 * math.sin(k), 0.0], "spin": 1} for k in range(MAX_ROTORS + 1)]),
+        lambda t: t.update(
+            rotor=[{"position": [0.3 * math.cos(k), 0.3 * math.sin(k), 0.0], "spin": 1} for k in range(MAX_ROTORS + 1)]
+        ),
         "rotor: 17 rotors; an airframe has 1 to 16",
     ),
-    "with frame": (_set(("model", "frame"), "x"), 'model.frame = \'x\': given together with [[rotor]] tables'),
+    "with frame": (_set(("model", "frame"), "x"), "model.frame = 'x': given together with [[rotor]] tables"),
     "with l": (_set(("body", "l"), 0.2), "body.l = 0.2: given together with [[rotor]] tables"),
     "unknown key": (_set(("rotor", 0, "tilt"), 10), "rotor[1].tilt = 10: unknown key"),
-    "short position": (_set(("rotor", 0, "position"), [0.1, 0.2]), "rotor[1].position = [0.1, 0.2]: must be an array of three"),
+    "short position": (
+        _set(("rotor", 0, "position"), [0.1, 0.2]),
+        "rotor[1].position = [0.1, 0.2]: must be an array of three",
+    ),
     "bad unit": (_set(("rotor", 0, "position"), ["2 kg", 0, 0]), "its x component '2 kg': unit of the wrong dimension"),
-    "paper form": (_set(("model", "rotation"), "paper"), 'model.rotation = \'paper\': the paper form (eqs. 12-14) models the paper\'s plus or x quadrotor only'),
+    "paper form": (
+        _set(("model", "rotation"), "paper"),
+        "model.rotation = 'paper': the paper form (eqs. 12-14) models the paper's plus or x quadrotor only",
+    ),
     "not positive definite": (
         lambda t: t["body"].update(Ixy=0.03),
         "body.Ixy = 0.03: with Ixy = 0.03 the inertia tensor is not positive definite",

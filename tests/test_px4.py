@@ -120,7 +120,9 @@ def test_a_parameter_dump_is_read_too(tmp_path):
             "1\t1\tCA_ROTOR_COUNT\t4\t6",
             *(
                 f"1\t1\tCA_ROTOR{i}_{k}\t{v}\t9"
-                for i, (x, y, km) in enumerate([(0.15, 0.15, 0.05), (-0.15, -0.15, 0.05), (0.15, -0.15, -0.05), (-0.15, 0.15, -0.05)])
+                for i, (x, y, km) in enumerate(
+                    [(0.15, 0.15, 0.05), (-0.15, -0.15, 0.05), (0.15, -0.15, -0.05), (-0.15, 0.15, -0.05)]
+                )
                 for k, v in (("PX", x), ("PY", y), ("KM", km))
             ),
         ]
