@@ -136,7 +136,7 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
 
     The rules are those that ``load_parameters`` applies to the file's keys, carried over to
     the parameters of f: every entry finite; g, m, Ix, Iy, Iz, l, b, d, R, Ke, Kt > 0;
-    J_rot >= 0, and > 0 where the rotor speeds are states (voltage inputs); L > 0 (it is a
+    J_rot >= 0, and > 0 where the motor is in the model (voltage inputs); L > 0 (it is a
     parameter of f only when the inductance is modelled); Ix, Iy, Iz satisfy the triangle
     inequality of principal inertias (each <= the sum of the other two); the wind w_x, w_y,
     w_z of aerodynamic models may have any sign.
@@ -187,9 +187,8 @@ def _parameter_rule(model: QuadrotorModel, name: str) -> str:
     :func:`check_parameter_vector`)."""
     if name in ("b", "d"):  # CT rho D^4 / (2 pi)^2 and CP rho D^5 / (2 pi)^3 of positive keys
         return "positive"
-    if name == "J_rot":
-        rotor_speed_states = any(s.kind is SignalKind.ROTOR_SPEED for s in model.mode.states())
-        return "positive" if rotor_speed_states else "non-negative"
+    if name == "J_rot":  # divides the motor's torque balance (voltage inputs); else it scales terms
+        return "positive" if model.mode.motor_in_model else "non-negative"
     if name == "L":  # in f only with the inductance modelled, where the file needs L > 0 too
         return "positive"
     if name not in SPEC_BY_KEY or SPEC_BY_KEY[name].signed:

@@ -12,7 +12,8 @@ most :data:`CONTINUATION_STEP`, each started from the last.  Without aerodynamic
 v* has the hover solution.
 
 The residual is reported in the units of the equations solved: accelerations [m/s^2, rad/s^2],
-the rotor torque balance J_rot dOmega/dt [N m] and the winding voltage balance L di/dt [V].
+the rotor torque balance J_rot dOmega/dt [N m] (with the speed lag of speed-command inputs, the
+tracking error tau dOmega/dt [rad/s]) and the winding voltage balance L di/dt [V].
 Scaling the motor rows by J_rot and L keeps the residual at the rounding level of the terms
 balanced (J_rot = 2.8e-7 kg m^2 would otherwise magnify it to ~1e-11 rad/s^2).
 """
@@ -220,16 +221,16 @@ def _guess_speed(params, failed=()) -> float:
     return math.sqrt(params["m"] * params["g"] / (max(lift, 1e-3) * params.b))
 
 
-# The equation of each kind of motor state, scaled to its physical balance (module docstring).
-_ROW_SCALES = {SignalKind.ROTOR_SPEED: lambda p: p.J_rot, SignalKind.CURRENT: lambda p: p["L"]}
-
-
 def _row_scales(functions: ModelFunctions) -> np.ndarray:
-    """Per state: J_rot for rotor speeds (J_rot dOmega/dt [N m]), L for currents (L di/dt [V]), else 1."""
+    """Per state, the equation scaled to its physical balance (module docstring): rotor speeds
+    J_rot dOmega/dt [N m] where the motor is in the model, tau dOmega/dt = Omega_c - Omega [rad/s]
+    with the speed lag; currents L di/dt [V]; every other row 1."""
     model = functions.model
+    p = model.params
+    speed_scale = p.J_rot if model.mode.motor_in_model else p["tau"]
     scale = np.ones(model.nx)
     for i in model.mode_state_indices:
-        scale[i] = _ROW_SCALES[model.states[i].kind](model.params)
+        scale[i] = {SignalKind.ROTOR_SPEED: speed_scale, SignalKind.CURRENT: p["L"]}[model.states[i].kind]
     return scale
 
 

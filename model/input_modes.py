@@ -131,14 +131,22 @@ class InputMode:
                 'must be > 0 [H] when the inductance is modelled (inputs = "voltage", inductance = true): '
                 "L di/dt = V - R i - Ke Omega needs an inductance; set inductance = false to neglect it",
             )
-        if SignalKind.ROTOR_SPEED in kinds and params.J_rot <= 0:
+        # Where the motor is in the model J_rot dOmega/dt is its torque balance; with the speed
+        # lag the default tau is J_rot over the motor's damping (tau = 0 for J_rot = 0), while a
+        # given tau needs no inertia (then there are no gyroscopic and spin-up terms).
+        needs_inertia = self.motor_in_model or "tau" in params.computed
+        if SignalKind.ROTOR_SPEED in kinds and params.J_rot <= 0 and needs_inertia:
+            why = (
+                "J_rot dOmega/dt is the rotor's torque balance"
+                if self.motor_in_model
+                else "the default [motor] tau is J_rot over the motor's damping, 0 here; give tau to fly without it"
+            )
             raise ParameterError(
                 source,
                 "motor.Jr",
                 v["Jr"],
                 f"J_rot = motor.Jr + propeller.J = {params.J_rot:g} [kg*m^2] must be > 0 with model.inputs = "
-                f"{toml_literal(o.inputs)}: the rotor speeds are states, and a rotor whose speed changes needs a "
-                f"rotating inertia (J_rot dOmega/dt is its torque balance and its reaction on the body); "
+                f"{toml_literal(o.inputs)}: the rotor speeds are states, and {why}; "
                 f"J_rot = 0 is valid with speed or wrench inputs",
             )
 

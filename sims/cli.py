@@ -353,6 +353,13 @@ def _cmd_export_px4(args) -> int:
     return 0
 
 
+def _cmd_export_rotorpy(args) -> int:
+    from quadgen.model.rotorpy import quad_params_module
+
+    _write_or_print(quad_params_module(_load(args)), args.out)
+    return 0
+
+
 def _cmd_import_px4(args) -> int:
     from pathlib import Path
 
@@ -490,7 +497,9 @@ def build_parser() -> argparse.ArgumentParser:
                 add_options(q, entry.config, seen)
         q.set_defaults(run=_cmd_simulate)
 
-    p = sub.add_parser("export", help="export the model for other tools: fmu (FMI 2.0, from the generated C)")
+    p = sub.add_parser(
+        "export", help="export the model for other tools: fmu (FMI 2.0, from the generated C), px4, rotorpy"
+    )
     targets = p.add_subparsers(dest="target", required=True, parser_class=_Parser)
     q = targets.add_parser("fmu", help="an FMI 2.0 FMU: Model Exchange (P_dynamics) and Co-Simulation (RK4 P_step)")
     _add_params(q)
@@ -521,6 +530,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _output_option(q, "--out", "file", (".params", ".txt", ""), metavar="FILE", help="write to FILE (default: print)")
     q.set_defaults(run=_cmd_export_px4)
+    q = targets.add_parser(
+        "rotorpy", help="a RotorPy 3.0 quad_params module (rotors along z_B; flapping sign converted)"
+    )
+    _add_params(q)
+    _output_option(q, "--out", "file", (".py",), metavar="FILE.py", help="write to FILE.py (default: print)")
+    q.set_defaults(run=_cmd_export_rotorpy)
 
     p = sub.add_parser("import", help="import another tool's vehicle description: px4 (rotor geometry)")
     sources = p.add_subparsers(dest="source", required=True, parser_class=_Parser)

@@ -56,7 +56,8 @@ def test_extras_exist_all_is_their_union_and_test_has_everything(project):
     assert {"matplotlib", "fmpy", "dask", "control"} == _expand(extras, "all")
     assert {"mkdocs", "mkdocs-material", "mkdocstrings"} == _expand(extras, "docs")
     test = _expand(extras, "test")
-    assert _expand(extras, "all") | _expand(extras, "docs") | {"pytest", "pytest-xdist"} == test
+    # rotorpy: the peer implementation tests/test_rotorpy.py compares quadgen export rotorpy with
+    assert _expand(extras, "all") | _expand(extras, "docs") | {"pytest", "pytest-xdist", "rotorpy"} == test
     assert "ruff" not in test and "ruff" in _expand(extras, "dev")
     assert not CORE & _expand(extras, "dev")  # no extra repeats a core package
 

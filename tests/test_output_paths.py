@@ -173,7 +173,8 @@ def test_every_writing_command_declares_its_output():
     """build, linearize and every study write files; each declares the option that says where."""
     declared = {(" ".join(argv), out.flag) for argv, out in OUTPUT_OPTIONS}
     studies = {f"simulate {name} --out" for name in [*cli.STUDIES, "all"]}
-    assert {"build --out", "linearize --save", "export fmu --out"} | studies == {f"{a} {f}" for a, f in declared}
+    writers = {"build --out", "linearize --save", "export fmu --out", "export px4 --out", "import px4 --out"}
+    assert writers | {"export rotorpy --out"} | studies == {f"{a} {f}" for a, f in declared}
 
 
 def _unwritable(tmp_path: Path) -> Path:
@@ -197,15 +198,18 @@ def _cases(kind: str, suffixes: tuple[str, ...]):
         cases += [
             ("an existing folder where a file is needed", lambda t: t / f"adir{good}", "is a folder, not a file"),
             ("an unsupported suffix", lambda t: t / "out.csv", "'.csv' is not supported"),
-            ("no suffix", lambda t: t / "out", "no suffix is not supported"),
         ]
+        if "" not in suffixes:  # a PX4 airframe file has no suffix
+            cases.append(("no suffix", lambda t: t / "out", "no suffix is not supported"))
     else:
         cases += [("an existing file as the folder", lambda t: t / "afile", "exists and is not a folder")]
     return cases
 
 
+# The positional arguments a command needs besides its output (an input file).
+POSITIONAL = {"import px4": [str(Path(__file__).parent / "data" / "px4" / "4001_quad_x")]}
 TABLE = [
-    (argv, out, name, make, fragment)
+    (argv + POSITIONAL.get(" ".join(argv), []), out, name, make, fragment)
     for argv, out in OUTPUT_OPTIONS
     for name, make, fragment in _cases(out.kind, out.suffixes)
 ]

@@ -67,11 +67,13 @@ def test_bad_tau_is_a_one_line_error(tmp_path, value, message):
     assert "\n" not in str(info.value) and str(path) in str(info.value)
 
 
-def test_speed_command_needs_a_rotating_inertia(paper_params):
+def test_speed_command_needs_a_rotating_inertia_or_a_given_tau(paper_params):
     with pytest.raises(
-        ParameterError, match=r"J_rot = motor.Jr \+ propeller.J = 0 .* model\.inputs = \"speed_command\""
+        ParameterError, match=r"J_rot = motor.Jr \+ propeller.J = 0 .* model\.inputs = \"speed_command\".*give tau"
     ):
         paper_params.replace(inputs="speed_command", Jr=0.0, J=0.0)
+    lagged = paper_params.replace(inputs="speed_command", Jr=0.0, J=0.0, tau=0.02)
+    assert lagged.J_rot == 0.0 and lagged["tau"] == 0.02
 
 
 @pytest.mark.parametrize("rotation", ["paper", "exact"])
