@@ -116,11 +116,21 @@ def parameter_checks(model) -> tuple[list[dict], list[tuple[str, str, str]]]:
     names = [q.name for q in model.parameters]
     inertia = [n for n in ("Ix", "Iy", "Iz") if n in names]
     triangle = []
-    if len(inertia) == 3:
+    if len(inertia) == 3 and not inertia_products(model):
         for big in inertia:
             a, b = (k for k in inertia if k != big)
             triangle.append((big, a, b))
     return rules, triangle
+
+
+def inertia_products(model) -> dict[str, str]:
+    """The C text of each inertia tensor entry (``p->Ixz``, or ``0`` where a product is not a
+    parameter of f) when some product of inertia is, else {}: the general tensor check of
+    P_params_check (model/parameters.py ``check_inertia_tensor``), in the same arithmetic."""
+    names = {q.name for q in model.parameters}
+    if not names & {"Ixy", "Ixz", "Iyz"}:
+        return {}
+    return {n: (f"p->{n}" if n in names else "0") for n in ("Ix", "Iy", "Iz", "Ixy", "Ixz", "Iyz")}
 
 
 def _parameter_source(params, name: str) -> str:
@@ -359,6 +369,7 @@ def _common_context(model, params, P, M, real, nx, nu) -> dict:
         model_parameters=model_parameters,
         param_rules=parameter_checks(model)[0],
         triangle=parameter_checks(model)[1],
+        tensor=inertia_products(model),
     )
 
 

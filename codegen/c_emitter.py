@@ -28,6 +28,7 @@ from dataclasses import dataclass
 
 import casadi as ca
 
+from quadgen.model.aero import NORM_FLOOR
 from quadgen.model.errors import QuadgenError
 
 _LIBM = {
@@ -61,14 +62,23 @@ _COMPARISONS = {ca.OP_LT: "<", ca.OP_LE: "<="}
 _OP_NAMES = {getattr(ca, n): n for n in dir(ca) if n.startswith("OP_")}
 
 
+# Numbers of the derivation that are neither parameters nor structural, each with what it is.
+NAMED_LITERALS = {float(NORM_FLOOR): "NORM_FLOOR, the airspeed floor of model/aero.py [m^2/s^2]"}
+
+
 def structural_literal(c: float) -> str | None:
-    """What a literal of the derivation is, if it is structural: a small dyadic fraction (the 2 of
-    a derivative, the 1/4 of the inverted mixer) or one times sqrt(2) (the 'x' frame's 45-degree
-    arms), as text ("2", "-1/4", "sqrt(2)/4"); None for any other number, which must be a named
-    parameter instead."""
+    """What a literal of the derivation is, if it is structural: 0, a small dyadic fraction (the 2
+    of a derivative, the 1/4 of the inverted mixer) or one times sqrt(2) (the 'x' frame's 45-degree
+    arms), as text ("2", "-1/4", "sqrt(2)/4"), or one of NAMED_LITERALS; None for any other
+    number, which must be a named parameter instead.  The test is relative: a literal matches a
+    fraction to 1e-9 of its own size (1e-20 is not "0", and sqrt(3) is no fraction)."""
+    if c == 0:
+        return "0"
+    if c in NAMED_LITERALS:
+        return NAMED_LITERALS[c]
     for factor, name in ((1.0, ""), (math.sqrt(2.0), "sqrt(2)")):
         q16 = c / factor * 16
-        if abs(q16) > 256 or abs(q16 - round(q16)) > 1e-9 * max(1.0, abs(q16)) or (name and c == 0):
+        if abs(q16) > 256 or round(q16) == 0 or abs(q16 - round(q16)) > 1e-9 * abs(q16):
             continue
         num, den = round(q16), 16
         while den > 1 and num % 2 == 0:
@@ -249,7 +259,7 @@ def emit_body(
             known = structural_literal(c)
             if known is None:
                 raise QuadgenError(
-                    f"{fn.name()}: the literal {c!r} is not structural (a small fraction, or one "
+                    f"{fn.name()}: the literal {c!r} is not structural (0, a small fraction, or one "
                     "times sqrt(2)); it should be a named parameter"
                 )
             if _plain(known):

@@ -178,7 +178,8 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
         def error(key, value, reason):
             return QuadgenError(f"p[{names.index(key)}] = {key} = {entry[key]!r} kg*m^2: {reason}")
 
-        check_inertia_tensor(tensor, error)
+        # the test of the C's P_params_check: the general one where products are parameters of f
+        check_inertia_tensor(tensor, error, general=len(entry) > 3)
     return values.copy()
 
 

@@ -15,6 +15,7 @@ from dataclasses import dataclass
 import sympy as sp
 
 from quadgen.model import paper_equations as paper
+from quadgen.model.errors import QuadgenError
 from quadgen.model.frames import body_to_inertial
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.parameters import SPEC_BY_KEY, Parameters, load_parameters
@@ -282,6 +283,11 @@ def conformance_report(params: Parameters) -> list[Finding]:
     values where they agree with Tables I-III, else the shipped preset's (see
     :data:`NUMERIC_ROW_KEYS`), and the detail then names both.
     """
+    if not params.is_shorthand_frame:
+        raise QuadgenError(
+            f"{params.source}: check-paper compares the paper's printed equations, which are those of its "
+            f'quadrotor (frame = "plus" | "x"); this file has {params.n_rotors} [[rotor]] tables'
+        )
     model = _check_model(params)
     findings = _rotation_findings()
     findings += _mixer_findings(model)

@@ -59,16 +59,22 @@ def lag_time_constant(J, Kt, Ke, R, d, speed):
     return J / (Kt * Ke / R + 2 * d * speed)
 
 
-def hover_speed(params) -> float:
-    """Rotor speed [rad/s] at which the rotors, level and all at one speed, carry the weight:
-    sqrt(m g / (b sum_i a_i,z)), a_i,z the vertical part of rotor i's axis (N = 4 rotors along
-    z_B: sqrt(m g / (4 b))).  Where the axes sum to no upward part (an omnidirectional
-    airframe) it is the speed at which the N thrusts add up to the weight, sqrt(m g / (N b))."""
+def speed_for_thrust(params, thrust: float) -> float:
+    """Rotor speed [rad/s] at which the rotors, level and all at one speed, give ``thrust`` [N]
+    upwards: sqrt(T / (b sum_i a_i,z)), a_i,z the vertical part of rotor i's axis (4 rotors along
+    z_B: sqrt(T / (4 b))).  Where the axes sum to no upward part (an omnidirectional airframe) it
+    is the speed at which the N thrusts add up to T, sqrt(T / (N b))."""
     geometry = params.geometry
     lift = sum(r.axis[2] for r in geometry)
     if lift <= 0.0:
         lift = len(geometry)
-    return math.sqrt(params["m"] * params["g"] / (lift * params.b))
+    return math.sqrt(thrust / (lift * params.b))
+
+
+def hover_speed(params) -> float:
+    """Rotor speed [rad/s] at which the rotors, level and all at one speed, carry the weight
+    (:func:`speed_for_thrust` of m g)."""
+    return speed_for_thrust(params, params["m"] * params["g"])
 
 
 def time_constant(params) -> float:

@@ -822,17 +822,25 @@ def _validate_whole(params: Parameters, wind=None) -> None:
 INERTIA_KEYS = {(0, 0): "Ix", (1, 1): "Iy", (2, 2): "Iz", (0, 1): "Ixy", (0, 2): "Ixz", (1, 2): "Iyz"}
 
 
-def check_inertia_tensor(tensor, error) -> None:
+def check_inertia_tensor(tensor, error, general: bool | None = None) -> None:
     """Raise ``error(key, value, reason)`` unless the 3 x 3 ``tensor`` [kg m^2] is that of a rigid
-    body: symmetric positive definite, with principal moments satisfying the triangle inequality
-    (each at most the sum of the other two).  The one check of the loader and of
-    :func:`quadgen.codegen.functions.check_parameter_vector`.  For a diagonal tensor the principal
-    moments are Ix, Iy, Iz and the message names the one that is too large."""
+    body: positive definite, with principal moments satisfying the triangle inequality (each at
+    most the sum of the other two).  The one check of the loader, of
+    :func:`quadgen.codegen.functions.check_parameter_vector` and (in the same arithmetic) of the
+    C's ``P_params_check``.
+
+    ``general`` chooses the test: for principal axes (False; the default where every product is
+    0) the triangle inequality of Ix, Iy, Iz, naming the moment that is too large; with products
+    of inertia (True) the principal minors of I (positive definite) and of S = tr(I)/2 1 - I, the
+    second moment of the mass (positive semidefinite: the triangle inequality of the principal
+    moments), naming a product.
+    """
     import numpy as np
 
     tensor = np.asarray(tensor, float)
-    diagonal = not np.any(tensor - np.diag(np.diag(tensor)))
-    if diagonal:
+    if general is None:
+        general = bool(np.any(tensor - np.diag(np.diag(tensor))))
+    if not general:
         moments = {"Ix": tensor[0, 0], "Iy": tensor[1, 1], "Iz": tensor[2, 2]}
         for big in moments:
             a, b = (k for k in moments if k != big)
@@ -844,24 +852,57 @@ def check_inertia_tensor(tensor, error) -> None:
                     f"{moments[a] + moments[b]:g} < {big}; no rigid body has these inertias",
                 )
         return
-    principal = np.linalg.eigvalsh(tensor)
-    products = ", ".join(f"{INERTIA_KEYS[ij]} = {tensor[ij]:g}" for ij in ((0, 1), (0, 2), (1, 2)) if tensor[ij])
-    if principal[0] <= 0:
+    places = {name: ij for ij, name in INERTIA_KEYS.items()}
+    named = next((n for n in ("Ixy", "Ixz", "Iyz") if tensor[places[n]]), "Ixy")
+    products = ", ".join(f"{n} = {tensor[places[n]]:g}" for n in ("Ixy", "Ixz", "Iyz"))
+    if not inertia_tensor_is_positive_definite(tensor):
         raise error(
-            "Ixy" if tensor[0, 1] else ("Ixz" if tensor[0, 2] else "Iyz"),
-            float(tensor[0, 1] or tensor[0, 2] or tensor[1, 2]),
-            f"with {products} the inertia tensor is not positive definite (principal moments "
-            f"{', '.join(f'{m:.4g}' for m in principal)} kg*m^2); no rigid body has these inertias",
+            named,
+            float(tensor[places[named]]),
+            f"with {products} the inertia tensor is not positive definite; no rigid body has these inertias",
         )
-    if principal[0] + principal[1] < principal[2] * (1 - 1e-12):
+    if not inertia_tensor_has_a_mass_distribution(tensor):
+        principal = np.linalg.eigvalsh(tensor)
         raise error(
-            "Iz"
-            if tensor[2, 2] >= max(tensor[0, 0], tensor[1, 1])
-            else ("Iy" if tensor[1, 1] > tensor[0, 0] else "Ix"),
-            float(max(np.diag(tensor))),
+            named,
+            float(tensor[places[named]]),
             f"the principal moments {', '.join(f'{m:.4g}' for m in principal)} kg*m^2 (with {products}) violate "
             "the triangle inequality; no rigid body has these inertias",
         )
+
+
+def inertia_tensor_is_positive_definite(I) -> bool:
+    """I > 0 by its leading principal minors (Sylvester), in the arithmetic of the C checker."""
+    m1 = I[0][0]
+    m2 = I[0][0] * I[1][1] - I[0][1] * I[0][1]
+    m3 = _det3(I)
+    return bool(m1 > 0 and m2 > 0 and m3 > 0)
+
+
+def inertia_tensor_has_a_mass_distribution(I) -> bool:
+    """Whether S = tr(I)/2 1 - I, the second moment integral r r^T dm, is positive semidefinite:
+    every principal minor >= 0.  For principal moments this is the triangle inequality (each
+    at most the sum of the other two); the C checker computes the same minors in this order."""
+    t = (I[0][0] + I[1][1] + I[2][2]) / 2
+    S = [[t - I[0][0], -I[0][1], -I[0][2]], [-I[0][1], t - I[1][1], -I[1][2]], [-I[0][2], -I[1][2], t - I[2][2]]]
+    minors = (
+        S[0][0],
+        S[1][1],
+        S[2][2],
+        S[0][0] * S[1][1] - S[0][1] * S[0][1],
+        S[0][0] * S[2][2] - S[0][2] * S[0][2],
+        S[1][1] * S[2][2] - S[1][2] * S[1][2],
+        _det3(S),
+    )
+    return bool(all(m >= 0 for m in minors))
+
+
+def _det3(A) -> float:
+    return (
+        A[0][0] * (A[1][1] * A[2][2] - A[1][2] * A[1][2])
+        - A[0][1] * (A[0][1] * A[2][2] - A[1][2] * A[0][2])
+        + A[0][2] * (A[0][1] * A[1][2] - A[1][1] * A[0][2])
+    )
 
 
 def _paper_form_airframe(params: Parameters) -> None:

@@ -20,7 +20,10 @@ Rows (nanoseconds per RK4 step unless stated):
   quaternion form with aerodynamic effects (the file's ``[aero]`` coefficients, or the ``aero``
   preset's where it has none), in steady flight at :data:`AERO_FLIGHT`, against the paper-form
   step, each in its own translation unit and timed in alternating rounds of one program, as
-  the rows above.
+  the rows above;
+* the airframes' steps (:data:`AIRFRAME_BENCH`): the hexacopter and the 8-rotor tilted
+  omnicopter, exact form with speed inputs, near their hover, against the paper-form step in
+  the same way.
 
 The comparison runs the paper form with speed inputs in the '+' frame (the hand-written
 baseline's equations), with the numbers of the chosen parameter file (its ``[aero]`` table
@@ -283,6 +286,8 @@ def run_benchmark(
         )
         progress("bench: the quaternion + aero step against the paper-form step ...")
         _aero_step_rows(report, cc, aero_params, aero_source, result, tmp, round_steps, rounds)
+        progress("bench: the airframes' steps against the paper step ...")
+        _airframe_step_rows(report, cc, result, tmp, round_steps, rounds)
 
         progress("bench: CasADi from Python (per-step calls and map) ...")
         # One generic operating point for every Python-side row: tilted, rotating, unequal
@@ -451,28 +456,7 @@ def _aero_step_rows(
     x[iq] = np.array(quaternion_product_ca(x[iq], [np.cos(0.005), np.sin(0.005), 0.0, 0.0])).ravel()
     x[model.state_index_of(SignalKind.BODY_RATE, axis="y")] = -0.02
     u = flight.u * (1.0 + 1e-3 * np.arange(model.nu))
-    x_paper, u_paper = bench_operating_point(paper.functions, paper.trim)
-    # sims/bench/bench_pair.c: the start points as exact hexadecimal literals, by -D.
-    points = {"BENCH_X_PAPER": x_paper, "BENCH_U_PAPER": u_paper, "BENCH_X_AERO": x, "BENCH_U_AERO": u}
-    exe = tmp / "bench_pair"
-    _run(
-        [
-            cc,
-            "-std=c99",
-            *C_BENCH_FLAGS,
-            *(f"-D{k}={_c_array(v)}" for k, v in points.items()),
-            f"-I{paper.out_dir}",
-            f"-I{aero.out_dir}",
-            str(_bench_source("bench_pair.c")),
-            str(paper.out_dir / "quadrotor.c"),
-            str(aero.out_dir / f"{AERO_PREFIX}.c"),
-            "-o",
-            str(exe),
-            "-lm",
-        ]
-    )
-    out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
-    paper_ns, aero_ns = float(out["paper"]), float(out["quaternion_aero"])
+    paper_ns, aero_ns = _pair(cc, paper, aero, AERO_PREFIX, x, u, tmp, round_steps, rounds)
     flags = " ".join(C_BENCH_FLAGS)
     report.add(
         f"C: quaternion + aero {AERO_PREFIX}_step ({flags})",
@@ -481,6 +465,72 @@ def _aero_step_rows(
         f"{aero_ns / paper_ns:.2f} x paper-form step",
         f"{model.nx} states, {aero_source}, flight at {AERO_FLIGHT[0]:g} m/s; paper step {paper_ns:.1f} ns in the same rounds",
     )
+
+
+def _pair(cc: str, paper, other, prefix: str, x, u, tmp: Path, round_steps: int, rounds: int) -> tuple[float, float]:
+    """(paper ns/step, other ns/step): sims/bench/bench_pair.c on the paper build and ``other``
+    (a build of C prefix ``prefix``), the other started at (x, u), the paper at
+    :func:`bench_operating_point`, the start points as exact hexadecimal literals by -D."""
+    x_paper, u_paper = bench_operating_point(paper.functions, paper.trim)
+    macro = prefix.upper()
+    defines = {
+        "BENCH_X_PAPER": _c_array(x_paper),
+        "BENCH_U_PAPER": _c_array(u_paper),
+        "BENCH_X_OTHER": _c_array(x),
+        "BENCH_U_OTHER": _c_array(u),
+        "BENCH_OTHER_HEADER": f'"{prefix}.h"',
+        "BENCH_OTHER_STEP": f"{prefix}_step",
+        "BENCH_OTHER_NX": f"{macro}_NX",
+        "BENCH_OTHER_NU": f"{macro}_NU",
+    }
+    exe = tmp / f"bench_pair_{prefix}"
+    _run(
+        [
+            cc,
+            "-std=c99",
+            *C_BENCH_FLAGS,
+            *(f"-D{k}={v}" for k, v in defines.items()),
+            f"-I{paper.out_dir}",
+            f"-I{other.out_dir}",
+            str(_bench_source("bench_pair.c")),
+            str(paper.out_dir / "quadrotor.c"),
+            str(other.out_dir / f"{prefix}.c"),
+            "-o",
+            str(exe),
+            "-lm",
+        ]
+    )
+    out = dict(line.split() for line in _run([str(exe), str(round_steps), str(rounds)]).stdout.splitlines())
+    return float(out["paper"]), float(out["other"])
+
+
+# The airframe rows: a preset, its C prefix, and what it is.
+AIRFRAME_BENCH = (
+    ("hexa", "quadrotor_hexa", "6 rotors along z_B"),
+    ("omnicopter", "quadrotor_omni", "8 tilted rotors (PX4's omnicopter), fully actuated"),
+)
+
+
+def _airframe_step_rows(report: BenchReport, cc: str, paper, tmp: Path, round_steps: int, rounds: int) -> None:
+    """The P_step of the hexacopter and the 8-rotor tilted omnicopter (exact form, speed inputs,
+    double) against the paper-form step, from their hover trim rolled by 0.01 rad with each rotor
+    at (1 + 0.001 i) times its trim speed."""
+    from quadgen.codegen.build import build
+
+    for preset, prefix, what in AIRFRAME_BENCH:
+        params = load_parameters(preset).replace(rotation="exact", inputs="speed", real="double", prefix=prefix)
+        other = build(params, tmp / f"gen_{prefix}", verify=False)
+        model = other.functions.model
+        x = model.with_attitude(other.trim.x, 0.01, 0.0, 0.0)
+        u = other.trim.u * (1.0 + 1e-3 * np.arange(model.nu))
+        paper_ns, ns = _pair(cc, paper, other, prefix, x, u, tmp, round_steps, rounds)
+        report.add(
+            f"C: {preset} {prefix}_step ({' '.join(C_BENCH_FLAGS)})",
+            ns,
+            "ns/step",
+            f"{ns / paper_ns:.2f} x paper-form step",
+            f"{what}, {model.nx} states, {model.nu} inputs, exact form; paper step {paper_ns:.1f} ns in the same rounds",
+        )
 
 
 def cmodel_p(folder: Path, fns):

@@ -402,7 +402,14 @@ def _cmd_simulate(args) -> int:
     out = Path(args.out)
     names = list(STUDIES) if args.study == "all" else [args.study]
     figures_out = None if args.no_figures else out
-    collected = {name: run_study(name, params, args, figures_out, args.json) for name in names}
+    collected = {}
+    for name in names:
+        refusal = STUDIES[name].refusal(params)
+        if refusal is not None and args.study == "all":  # all runs the studies that apply, and says which not
+            print(f"{name}: not run: {refusal}", file=sys.stderr)
+            collected[name] = {"not_run": refusal}
+            continue
+        collected[name] = run_study(name, params, args, figures_out, args.json)
     if args.json:
         print(dump(collected[names[0]] if len(names) == 1 else collected))
     return 0

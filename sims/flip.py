@@ -79,7 +79,7 @@ from quadgen.model.motor import steady_speed
 from quadgen.model.parameters import ROTATIONS, WIND_KEYS
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
-from quadgen.sims import cli, figures_io
+from quadgen.sims import figures_io
 from quadgen.sims.simulate import Segment, SimulationResult, simulate
 from quadgen.sims.study_configs import FlipConfig
 
@@ -554,8 +554,3 @@ def plot(result: FlipResult, folder) -> list[str]:
         figures_io.label(ax[1][j], "y [m]", "z [m]")
     paths.append(figures_io.save(fig, folder, "flip_path"))
     return paths
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate flip [options]``."""
-    return cli.main(["simulate", "flip", *(argv or [])])

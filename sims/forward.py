@@ -24,7 +24,7 @@ from quadgen.codegen.functions import build_functions
 from quadgen.codegen.trim import limit_violation, solve_trim
 from quadgen.model.parameters import AERO_COEFFICIENTS, load_parameters
 from quadgen.model.quadrotor import build_model
-from quadgen.sims import cli, figures_io
+from quadgen.sims import figures_io
 from quadgen.sims.study_configs import ForwardConfig
 
 
@@ -143,8 +143,3 @@ def plot(result: ForwardResult, folder) -> list[str]:
         ax[3][0].plot([], [], "r--", label=f"beyond the actuators from {result.limit_speed:g} m/s")
     figures_io.label(ax[3][0], "speed [m/s]", "voltage [V]")
     return [figures_io.save(fig, folder, "forward")]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate forward [options]``."""
-    return cli.main(["simulate", "forward", *(argv or [])])

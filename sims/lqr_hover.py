@@ -31,7 +31,7 @@ from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
-from quadgen.sims import cli, figures_io
+from quadgen.sims import figures_io
 from quadgen.sims.study_configs import LqrConfig
 
 
@@ -334,8 +334,3 @@ def plot(result: LqrResult, folder) -> list[str]:
         ax[2][col].axhline(result.u_min[0], color="k", ls=":", lw=0.8)
         figures_io.label(ax[2][col], "time [s]", f"input [{result.input_unit}]")
     return [figures_io.save(fig, folder, "lqr_hover")]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate lqr [options]``."""
-    return cli.main(["simulate", "lqr", *(argv or [])])

@@ -57,7 +57,7 @@ import numpy as np
 
 from quadgen.model.errors import QuadgenError
 from quadgen.model.signals import SignalKind
-from quadgen.sims import cli, figures_io
+from quadgen.sims import figures_io
 from quadgen.sims.study_configs import LqrConfig, MonteCarloConfig
 
 MAX_REDRAWS = 1000  # per sample; beyond it the spread is refused as unphysical
@@ -891,8 +891,3 @@ def plot(result: MonteCarloResult, folder) -> list[str]:
         a.text(0.5, 0.5, "fewer than two parameters spread", ha="center", va="center", transform=a.transAxes)
         figures_io.label(a, "", "", "recovery against the parameters", legend=False)
     return [figures_io.save(fig, folder, "montecarlo")]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate montecarlo [options]``."""
-    return cli.main(["simulate", "montecarlo", *(argv or [])])

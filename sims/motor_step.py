@@ -22,7 +22,7 @@ from quadgen.model.errors import QuadgenError
 from quadgen.model.input_modes import VoltageMode
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
-from quadgen.sims import cli, figures_io
+from quadgen.sims import figures_io
 from quadgen.sims.simulate import Segment, SimulationResult, simulate
 from quadgen.sims.study_configs import MotorStepConfig
 
@@ -147,8 +147,3 @@ def plot(result: MotorStepResult, folder) -> list[str]:
     ax[1][0].plot(t_ms, result.linear_current, "--", label="linearisation")
     figures_io.label(ax[1][0], "time [ms]", "winding current [A]")
     return [figures_io.save(fig, folder, "motor_step")]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate motor [options]``."""
-    return cli.main(["simulate", "motor", *(argv or [])])

@@ -52,7 +52,7 @@ from quadgen.codegen.trim import solve_hover
 from quadgen.model.errors import QuadgenError
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
-from quadgen.sims import cli, figures_io, lqr_hover
+from quadgen.sims import figures_io, lqr_hover
 from quadgen.sims.study_configs import LqrConfig, MpcConfig
 
 IPOPT_OPTIONS = {
@@ -502,8 +502,3 @@ def plot(result: MpcResult, folder) -> list[str]:
     ax[1][1].set_yscale("log")
     figures_io.label(ax[1][1], "time [s]", "solve time [s]", "solve time per control period")
     return [figures_io.save(fig, folder, "mpc")]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate mpc [options]``."""
-    return cli.main(["simulate", "mpc", *(argv or [])])

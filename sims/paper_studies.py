@@ -9,7 +9,6 @@ and a study needing more than V_nom is also run saturated at V_nom.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,11 +17,11 @@ from quadgen.codegen.functions import build_functions
 from quadgen.model import paper_equations as paper
 from quadgen.model.input_modes import VoltageMode
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
-from quadgen.model.motor import steady_state
+from quadgen.model.motor import speed_for_thrust, steady_state
 from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
-from quadgen.sims import cli, figures_io
+from quadgen.sims import figures_io
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_schedule
 from quadgen.sims.study_configs import PaperStudiesConfig
 
@@ -146,7 +145,7 @@ def _ideal_params(params: Parameters) -> Parameters:
 
 def needed_voltage(params: Parameters, pulses) -> float:
     """Largest steady-state motor voltage [V] the pulses ask for (thrust split over 4 rotors)."""
-    return max(steady_state(params, math.sqrt(p.thrust / (4 * params.b)))[0] for p in pulses)
+    return max(steady_state(params, speed_for_thrust(params, p.thrust))[0] for p in pulses)
 
 
 def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesResult:
@@ -284,8 +283,3 @@ def _plot_motor(s: StudyResult, folder) -> str:
         ax[1][col].plot(run_.t, run_.state("Omega_1") / 50.0, label="rotor speed / 50 [rad/s]")
         figures_io.label(ax[1][col], "time [s]", "V [V], Omega/50 [rad/s]")
     return figures_io.save(fig, folder, f"motor_{s.study.key}")
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate paper [options]``."""
-    return cli.main(["simulate", "paper", *(argv or [])])

@@ -14,6 +14,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
+from quadgen.model.errors import QuadgenError
 from quadgen.sims.study_configs import (
     FailureConfig,
     FlipConfig,
@@ -36,6 +37,19 @@ class StudyEntry:
     help: str
     config: type
     module: str  # imported when the study runs
+    # Whether the study compares the three rotational forms, the paper's among them: then it
+    # needs the paper's quadrotor (frame = "plus" | "x"), which the paper form is.
+    paper_quadrotor_only: bool = False
+
+    def refusal(self, params) -> str | None:
+        """Why the study cannot fly ``params`` (one line), or None."""
+        if self.paper_quadrotor_only and not params.is_shorthand_frame:
+            return (
+                f"simulate {self.name} compares the three rotational forms, the paper's among them, and the paper "
+                f'form models the paper\'s quadrotor only (frame = "plus" | "x"); {params.source} has '
+                f"{params.n_rotors} [[rotor]] tables"
+            )
+        return None
 
 
 STUDIES = {
@@ -50,6 +64,7 @@ STUDIES = {
         "tilt and hold: lateral motion against a = g tan(theta), the three rotational forms",
         TiltConfig,
         "quadgen.sims.tilt",
+        paper_quadrotor_only=True,
     ),
     "motor": StudyEntry(
         "motor",
@@ -92,6 +107,7 @@ STUDIES = {
         "a 360 deg flip through theta = 90 deg: quaternion form against the Euler forms",
         FlipConfig,
         "quadgen.sims.flip",
+        paper_quadrotor_only=True,
     ),
 }
 
@@ -107,6 +123,9 @@ def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
 
         figures_io.require_matplotlib()  # before the study's work, not after it
     entry = STUDIES[name]
+    refusal = entry.refusal(params)
+    if refusal is not None:
+        raise QuadgenError(refusal)
     module = importlib.import_module(entry.module)
     progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
     result = module.run(config_from_args(entry.config, params, args), progress=progress)

@@ -153,7 +153,7 @@ class MotorStepConfig:
     """A voltage step on one motor from hover."""
 
     params: Parameters
-    motor: int = option(1, "motor", int, "which motor", choices=(1, 2, 3, 4))
+    motor: int = option(1, "motor", positive_int, "which motor (1 to the number of rotors)")
     step_volts: float = option(
         0.5,
         "step",

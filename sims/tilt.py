@@ -27,7 +27,7 @@ from quadgen.model.input_modes import WrenchMode
 from quadgen.model.parameters import ROTATIONS
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
-from quadgen.sims import cli, figures_io
+from quadgen.sims import figures_io
 from quadgen.sims.simulate import Segment, SimulationResult, simulate, thrust_to_input
 from quadgen.sims.study_configs import TiltConfig
 
@@ -187,8 +187,3 @@ def plot(result: TiltResult, folder) -> list[str]:
     figures_io.label(ax[0][1], "time [s]", "position [m]", "bang-bang tilt from level, then hold")
     figures_io.label(ax[1][1], "time [s]", "angle [deg]")
     return [figures_io.save(fig, folder, "tilt")]
-
-
-def main(argv: list[str] | None = None) -> int:
-    """``quadgen simulate tilt [options]``."""
-    return cli.main(["simulate", "tilt", *(argv or [])])

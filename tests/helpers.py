@@ -193,14 +193,12 @@ def random_point(model, rng):
         x[quaternion] = rng.normal(size=4)
         x[quaternion] /= np.linalg.norm(x[quaternion])
     input_kinds = {s.kind for s in model.inputs}
-    if input_kinds == {SignalKind.ROTOR_SPEED}:
-        u = rng.uniform(200, 450, 4)
+    if input_kinds <= {SignalKind.ROTOR_SPEED, SignalKind.COMMANDED_SPEED}:
+        u = rng.uniform(200, 450, model.nu)
     elif input_kinds == {SignalKind.VOLTAGE}:
-        u = rng.uniform(3, 10, 4)
-    else:  # a wrench that the mixer can realise: from positive rotor speeds
-        speeds = rng.uniform(200, 450, 4)
-        M = np.array(model.mixer.xreplace(model.parameter_values), dtype=float)
-        u = M @ speeds**2
+        u = rng.uniform(3, 10, model.nu)
+    else:  # a wrench that the allocation can realise: from positive rotor speeds (the mode's own draw)
+        u = model.mode.realisable_inputs(model, np.zeros((1, model.nu)), 325.0, rng)[0]
     return x, u
 
 

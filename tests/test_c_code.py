@@ -659,3 +659,20 @@ def test_c_state_error_equals_casadi(built, config):
     if config["rotation"] != "quaternion":
         np.testing.assert_array_equal(want, xs - x_ref)
     assert np.all(c.state_error(x_ref, x_ref) == 0)
+
+
+def test_the_literal_guard_is_relative():
+    """0, small dyadic fractions and their sqrt(2) multiples are structural; NORM_FLOOR is named;
+    anything else, however small, must be a parameter (1e-10 was taken for "0", sqrt(3) refused)."""
+    from quadgen.codegen.c_emitter import structural_literal
+
+    assert [structural_literal(c) for c in (0.0, 0.5, -0.25, 2.0, math.sqrt(2) / 4)] == [
+        "0",
+        "1/2",
+        "-1/4",
+        "2",
+        "sqrt(2)/4",
+    ]
+    assert "NORM_FLOOR" in structural_literal(1e-20)
+    for c in (1e-10, 1e-21, 3e-20, math.sqrt(3), math.sqrt(3) / 2, 0.3, 1 + 1e-7):
+        assert structural_literal(c) is None, c

@@ -16,6 +16,8 @@ import numpy as np
 import pytest
 
 from helpers import (
+    AIRFRAME_CONFIGURATIONS,
+    AIRFRAME_COVERING,
     ALL_CONFIGURATIONS,
     C_CONFIGS,
     CHANGES,
@@ -29,7 +31,7 @@ from helpers import (
     sweep,
     term_scale,
 )
-from quadgen.codegen.functions import build_functions, check_parameter_vector
+from quadgen.codegen.functions import _parameter_rule, build_functions, check_parameter_vector
 from quadgen.model import build_model
 from quadgen.model.errors import QuadgenError
 
@@ -42,7 +44,18 @@ def _changed(paper_params, config):
     return other, other.default_parameters, base
 
 
-@pytest.mark.parametrize("config", sweep(C_CONFIGS, ids=c_config_id, covering=REPRESENTATIVE_CONFIGURATION))
+# Airframes of [[rotor]] tables (their coordinates are runtime parameters): every configuration in
+# double in the whole suite, the hframe (a product of inertia) in the fast lane.
+AIRFRAMES = sweep(
+    [dict(c, real="double") for c in AIRFRAME_CONFIGURATIONS],
+    ids=c_config_id,
+    covering=[c for c in AIRFRAME_COVERING if c["preset"] == "hframe"],
+)
+
+
+@pytest.mark.parametrize(
+    "config", [*sweep(C_CONFIGS, ids=c_config_id, covering=REPRESENTATIVE_CONFIGURATION), *AIRFRAMES]
+)
 def test_p_forms_at_the_default_equal_the_built_in_forms_bit_for_bit(compiled, config):
     fns, c = compiled(**config)
     p = c.params_default
@@ -100,11 +113,11 @@ def test_p_forms_with_changed_parameters(paper_params, compiled, config):
             assert np.all(np.abs(J - J_ca) * np.abs(pc) <= FLOAT_RTOL * scale[:, None])
 
 
-@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION))
+@pytest.mark.parametrize("config", [*sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION), *AIRFRAMES])
 def test_jacobian_params_against_central_differences(compiled, config):
     """Central differences of the C's dynamics_p, with the error bound of
     tests/test_runtime_parameters.py (truncation 4 eps^(2/3) S plus rounding n eps^(2/3) S)."""
-    fns, c = compiled(**config, real="double")
+    fns, c = compiled(**{**config, "real": "double"})
     p = c.params_default
     x, u = random_point(fns.model, np.random.default_rng(12))
     J = c.jacobian_params(x, u, p)
@@ -136,12 +149,17 @@ def _checker_cases(fns):
             p = p0.copy()
             p[i[big]] = (p[i[a]] + p[i[b]]) * excess
             cases.append(p)
+    for product in (n for n in ("Ixy", "Ixz", "Iyz") if n in names):  # up to and beyond definiteness
+        for scale in (0.5, 0.99, 1.01, 2.0):
+            p = p0.copy()
+            p[names.index(product)] = scale * np.sqrt(p0[i["Ix"]] * p0[i["Iz"]])
+            cases.append(p)
     return cases
 
 
-@pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
+@pytest.mark.parametrize("config", [*sweep(ALL_CONFIGURATIONS), *AIRFRAMES])
 def test_params_check_mirrors_the_python_checker(compiled, config):
-    fns, c = compiled(**config, real="double")
+    fns, c = compiled(**{**config, "real": "double"})
     refused = 0
     for p in _checker_cases(fns):
         try:
@@ -155,7 +173,10 @@ def test_params_check_mirrors_the_python_checker(compiled, config):
             x, u = random_point(fns.model, np.random.default_rng(1))
             with pytest.raises(QuadgenError, match="P_params_check"):
                 c.step_p(x, u, DT, p)
-    assert refused > 4 * len(fns.parameter_names)  # the cases reach the rules
+    # the cases reach the rules: 0, -|p|, NaN, inf and -inf are refused for a positive entry, all but
+    # 0 for a non-negative one, the three non-finite for a finite one (a coordinate, the wind)
+    per_rule = {"positive": 5, "non-negative": 4, "finite": 3}
+    assert refused >= sum(per_rule[_parameter_rule(fns.model, n)] for n in fns.parameter_names)
 
 
 def test_p_struct_layout_and_header(compiled):

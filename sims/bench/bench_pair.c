@@ -1,11 +1,13 @@
-/* The quaternion + aero row of `quadgen bench` (sims/benchmark.py, _aero_step_rows).
+/* The paired step rows of `quadgen bench` (sims/benchmark.py, _pair_rows): the quaternion + aero
+ * step and the airframes' steps, each against the paper form's.
  *
  * Times P_step of two builds (double, one translation unit each: the paper form, prefix
- * quadrotor, and the quaternion form with aerodynamic effects, prefix quadrotor_qaero) in
- * alternating rounds, called through function pointers, from start points given by -D as
- * exact hexadecimal literals (BENCH_X_PAPER, BENCH_U_PAPER, BENCH_X_AERO, BENCH_U_AERO).
- * Prints "paper NS" and "quaternion_aero NS" (the best round) and exits 3 if a round ends
- * non-finite.  Usage: bench_pair STEPS_PER_ROUND ROUNDS
+ * quadrotor, and another build whose header, step function and sizes are given by -D:
+ * BENCH_OTHER_HEADER, BENCH_OTHER_STEP, BENCH_OTHER_NX, BENCH_OTHER_NU) in alternating rounds,
+ * called through function pointers, from start points given by -D as exact hexadecimal literals
+ * (BENCH_X_PAPER, BENCH_U_PAPER, BENCH_X_OTHER, BENCH_U_OTHER).  Prints "paper NS" and
+ * "other NS" (the best round) and exits 3 if a round ends non-finite.
+ * Usage: bench_pair STEPS_PER_ROUND ROUNDS
  */
 #define _POSIX_C_SOURCE 199309L
 #include <math.h>
@@ -13,11 +15,11 @@
 #include <stdlib.h>
 #include <time.h>
 #include "quadrotor.h"
-#include "quadrotor_qaero.h" /* AERO_PREFIX of sims/benchmark.py */
+#include BENCH_OTHER_HEADER
 
 typedef int (*step_fn)(const double *, const double *, double, double *);
 static const double x_paper[QUADROTOR_NX] = {BENCH_X_PAPER}, u_paper[QUADROTOR_NU] = {BENCH_U_PAPER};
-static const double x_aero[QUADROTOR_QAERO_NX] = {BENCH_X_AERO}, u_aero[QUADROTOR_QAERO_NU] = {BENCH_U_AERO};
+static const double x_other[BENCH_OTHER_NX] = {BENCH_X_OTHER}, u_other[BENCH_OTHER_NU] = {BENCH_U_OTHER};
 
 static double cpu_ns(void)
 {
@@ -51,24 +53,24 @@ static double round_ns(step_fn f, const double *x0, const double *u, int nx, lon
 
 int main(int argc, char **argv)
 {
-  volatile step_fn paper_fn = quadrotor_step, aero_fn = quadrotor_qaero_step;
-  double best_paper = 1e300, best_aero = 1e300, sink = 0.0;
+  volatile step_fn paper_fn = quadrotor_step, other_fn = BENCH_OTHER_STEP;
+  double best_paper = 1e300, best_other = 1e300, sink = 0.0;
   long steps;
   int rounds, r;
-  if (argc != 3 || QUADROTOR_NX > 64 || QUADROTOR_QAERO_NX > 64) {
+  if (argc != 3 || QUADROTOR_NX > 64 || BENCH_OTHER_NX > 64) {
     return 2;
   }
   steps = atol(argv[1]);
   rounds = atoi(argv[2]);
   for (r = 0; r < rounds; ++r) {
     double a = round_ns(paper_fn, x_paper, u_paper, QUADROTOR_NX, steps, &sink);
-    double b = round_ns(aero_fn, x_aero, u_aero, QUADROTOR_QAERO_NX, steps, &sink);
+    double b = round_ns(other_fn, x_other, u_other, BENCH_OTHER_NX, steps, &sink);
     if (a == 0.0 || b == 0.0) {
       return 3;
     }
     best_paper = fmin(best_paper, a);
-    best_aero = fmin(best_aero, b);
+    best_other = fmin(best_other, b);
   }
-  printf("paper %.3f\nquaternion_aero %.3f\nsink %.17g\n", best_paper, best_aero, sink);
+  printf("paper %.3f\nother %.3f\nsink %.17g\n", best_paper, best_other, sink);
   return 0;
 }
