@@ -137,7 +137,7 @@ class InputMode:
         needs_inertia = self.motor_in_model or "tau" in params.computed
         if SignalKind.ROTOR_SPEED in kinds and params.J_rot <= 0 and needs_inertia:
             why = (
-                "J_rot dOmega/dt is the rotor's torque balance"
+                "a rotor whose speed changes needs a rotating inertia (J_rot dOmega/dt is its torque balance)"
                 if self.motor_in_model
                 else "the default [motor] tau is J_rot over the motor's damping, 0 here; give tau to fly without it"
             )

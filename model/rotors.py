@@ -93,7 +93,7 @@ def table_layout(geometry) -> tuple[tuple[Rotor, ...], tuple[GeometrySymbol, ...
         )
         axis = sp.ImmutableMatrix(
             [
-                coordinate(c, f"axis{g.index}_{a}", "", f"rotor {g.index} thrust axis, {a}_B component", (1.0, -1.0))
+                coordinate(c, f"axis{g.index}_{a}", "1", f"rotor {g.index} thrust axis, {a}_B component", (1.0, -1.0))
                 for a, c in zip("xyz", g.axis)
             ]
         )

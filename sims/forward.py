@@ -36,12 +36,14 @@ class ForwardResult:
     aero_source: str  # where the [aero] coefficients come from
     speeds: np.ndarray  # [m/s]
     pitch_deg: np.ndarray
-    rotor_speeds: np.ndarray  # (n, 4) [rad/s]
-    voltages: np.ndarray  # (n, 4) [V], the motors' (steady) voltages
+    rotor_speeds: np.ndarray  # (n, N) [rad/s]
+    voltages: np.ndarray  # (n, N) [V], the motors' (steady) voltages
     power: np.ndarray  # [W], total electrical power
     limit_speed: float | None  # [m/s], the first speed beyond the actuators, or None
     limit_reason: str | None
     v_nom: float  # [V]
+    # the front-most and the rear-most rotor (largest and smallest x_B; the first of equals), from 0
+    front_rear: tuple[int, int] = (0, 2)
 
     @property
     def min_power_speed(self) -> float:
@@ -101,18 +103,26 @@ def run(config: ForwardConfig, progress=lambda msg: None) -> ForwardResult:
         limit_speed,
         limit_reason,
         params["V_nom"],
+        _front_and_rear(params),
     )
 
 
+def _front_and_rear(params) -> tuple[int, int]:
+    x = [r.position[0] for r in params.geometry]
+    return x.index(max(x)), x.index(min(x))
+
+
 def summary_table(result: ForwardResult) -> str:
+    front, rear = result.front_rear
     lines = [
         f"Forward flight along x, trims 0 to {result.speeds[-1]:g} m/s ({result.aero_source})",
-        f"  {'v m/s':>6}{'pitch deg':>11}{'Omega_1':>9}{'Omega_3':>9}{'max V':>8}{'P W':>9}",
+        f"  {'v m/s':>6}{'pitch deg':>11}{f'Omega_{front + 1}':>9}{f'Omega_{rear + 1}':>9}{'max V':>8}{'P W':>9}"
+        "   (the front-most and the rear-most rotor)",
     ]
     for k in range(len(result.speeds)):
         lines.append(
-            f"  {result.speeds[k]:>6.3g}{result.pitch_deg[k]:>11.4g}{result.rotor_speeds[k, 0]:>9.5g}"
-            f"{result.rotor_speeds[k, 2]:>9.5g}{result.voltages[k].max():>8.4g}{result.power[k]:>9.5g}"
+            f"  {result.speeds[k]:>6.3g}{result.pitch_deg[k]:>11.4g}{result.rotor_speeds[k, front]:>9.5g}"
+            f"{result.rotor_speeds[k, rear]:>9.5g}{result.voltages[k].max():>8.4g}{result.power[k]:>9.5g}"
         )
     lines.append(
         f"  least power {result.power.min():.5g} W at {result.min_power_speed:g} m/s (hover {result.power[0]:.5g} W)"

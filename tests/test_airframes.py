@@ -445,7 +445,7 @@ BAD_TABLES = {
     ),
     "not positive definite": (
         lambda t: t["body"].update(Ixy=0.03),
-        "body.Ixy = 0.03: with Ixy = 0.03 the inertia tensor is not positive definite",
+        "body.Ixy = 0.03: with Ixy = 0.03, Ixz = 0, Iyz = 0 the inertia tensor is not positive definite",
     ),
 }
 
@@ -515,3 +515,29 @@ def test_failed_rotor_refused_with_wrench_inputs():
 def test_held_attitude_of_a_trim_that_cannot_exist_is_one_line(capsys):
     with pytest.raises(InfeasibleHover):
         solve_hover(_functions("coax8"), attitude=(0.0, 0.1))
+
+
+def test_batch_runs_of_an_airframe_equal_single_runs(built):
+    """P_simulate_batch of the hexacopter: each run equals P_simulate bit for bit, with the
+    geometry among the runtime parameters (rotor 2 moved for the second run)."""
+    result, c = built(preset="hexa", rotation="exact", inputs="speed", inductance=False, real="double")
+    trim, model = result.trim, result.functions.model
+    rng = np.random.default_rng(4)
+    x0s = np.tile(trim.x, (3, 1)) + rng.uniform(-0.05, 0.05, (3, model.nx))
+    us = np.tile(trim.u, (3, 200, 1)) * rng.uniform(0.99, 1.01, (3, 200, model.nu))
+    params = np.tile(c.params_default, (3, 1))
+    params[1, list(result.functions.parameter_names).index("rotor2_y")] *= 1.05
+    states, status = c.simulate_batch(x0s, us, 1e-3, params=params, threads=2)
+    assert np.all(status == -1)
+    for k in range(3):
+        np.testing.assert_array_equal(states[k], c.simulate_p(x0s[k], us[k], 1e-3, params[k]))
+    assert np.max(np.abs(states[1] - c.simulate(x0s[1], us[1], 1e-3))) > 0  # the moved rotor acts
+
+
+def test_monte_carlo_on_an_airframe(capsys):
+    """The LQR Monte Carlo study on the hexacopter: the nominal vehicle (zero spread) recovers in
+    every sample, as on the paper's."""
+    argv = ["simulate", "montecarlo", "--params", "hexa", "--samples", "8", "--executor", "local"]
+    assert main([*argv, "--spread", "m=0", "--mc-duration", "4", "--no-figures", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["recovery"] == 1.0 and data["samples"] == 8

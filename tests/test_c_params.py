@@ -16,7 +16,6 @@ import numpy as np
 import pytest
 
 from helpers import (
-    AIRFRAME_CONFIGURATIONS,
     AIRFRAME_COVERING,
     ALL_CONFIGURATIONS,
     C_CONFIGS,
@@ -44,10 +43,12 @@ def _changed(paper_params, config):
     return other, other.default_parameters, base
 
 
-# Airframes of [[rotor]] tables (their coordinates are runtime parameters): every configuration in
-# double in the whole suite, the hframe (a product of inertia) in the fast lane.
+# Airframes of [[rotor]] tables (their coordinates are runtime parameters): the covering set (each
+# preset once, and the body wrench) in double in the whole suite, the hframe (a product of
+# inertia) in the fast lane.  (Every airframe configuration is checked bit for bit against CasADi
+# by tests/test_c_code.py; here each would compile its C once more, about a minute of the suite.)
 AIRFRAMES = sweep(
-    [dict(c, real="double") for c in AIRFRAME_CONFIGURATIONS],
+    [dict(c, real="double") for c in AIRFRAME_COVERING],
     ids=c_config_id,
     covering=[c for c in AIRFRAME_COVERING if c["preset"] == "hframe"],
 )

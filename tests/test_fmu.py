@@ -588,3 +588,26 @@ def test_model_exchange_low_level(paper_fmu, tmp_path):
     assert _fails(fmu.fmi2CompletedIntegratorStep, c, 1, None, None) == FMI2_ERROR
     fmu.terminate()
     fmu.freeInstance()
+
+
+@pytest.mark.parametrize("preset", ["hexa", "omnicopter"])
+def test_airframe_fmu_validates_and_co_simulates_as_its_c(preset, tmp_path):
+    """N rotors: N inputs, the geometry among the parameters; FMPy's checker finds no problem, and
+    Co-Simulation from the hover trim under one rotor's change equals CModel.simulate bit for bit."""
+    params = load_parameters(preset)
+    path = export_fmu(params, tmp_path / f"{preset}.fmu").path
+    assert validate_fmu(str(path)) == []
+    md = fmpy.read_model_description(str(path))
+    inputs = [v.name for v in md.modelVariables if v.causality == "input"]
+    assert inputs == [f"Omega_{i}" for i in range(1, params.n_rotors + 1)]
+    c = compile_model(params)
+    trim = solve_hover(build_functions(build_model(params)))
+    u = np.tile(trim.u, (500, 1))
+    u[:50, int(np.argmax(trim.u))] *= 1.01  # a rotor that turns (the omnicopter hovers on four)
+    fmu, md = _slave(path, tmp_path)
+    got = _run_cs(fmu, md, u, 1e-3)
+    fmu.terminate()
+    fmu.freeInstance()
+    np.testing.assert_array_equal(got[0], trim.x)
+    assert np.array_equal(got, c.simulate(got[0], u, 1e-3))
+    assert np.max(np.abs(got[-1] - trim.x)) > 1e-6  # the change moved it

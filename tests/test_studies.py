@@ -333,7 +333,7 @@ def test_simulate_motor_and_lqr_cli(tmp_path, capsys):
         (["simulate", "tilt", "--roll", "95"], "between -90 and 90"),
         (["simulate", "tilt", "--pitch", "nan"], "finite"),
         (["simulate", "motor", "--step", "inf"], "finite"),
-        (["simulate", "motor", "--motor", "7"], "invalid choice"),
+        (["simulate", "motor", "--motor", "7"], "--motor 7: must be 1, 2, 3 or 4"),
         (["simulate", "lqr", "--dt", "0"], "> 0"),
         (["trim", "--yaw", "nan"], "finite"),
     ],
