@@ -80,9 +80,20 @@ def test_build_is_byte_identical(tmp_path):
     assert all(filecmp.cmp(a / f, b / f, shallow=False) for f in cmp.common_files)
 
 
+# Two airframes for the compiler and sanitizer checks: the fully actuated body wrench (tilted axes,
+# the allocation's parameters) in double, and the hframe (a product of inertia) in float.
+AIRFRAME_C_SAMPLES = [
+    dict(AIRFRAME_COVERING[-1], real="double"),
+    dict(next(c for c in AIRFRAME_COVERING if c["preset"] == "hframe"), real="float"),
+]
+
+
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
 @pytest.mark.parametrize(
-    "config", first_fast([C_CONFIGS[0], C_CONFIGS[-1], C_CONFIGS[5], C_CONFIGS[10], AERO_CONFIG], c_config_id)
+    "config",
+    first_fast(
+        [C_CONFIGS[0], C_CONFIGS[-1], C_CONFIGS[5], C_CONFIGS[10], AERO_CONFIG, *AIRFRAME_C_SAMPLES], c_config_id
+    ),
 )
 def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     result, _ = built(**config)
@@ -272,7 +283,10 @@ def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
 
 @pytest.mark.parametrize("compiler", ["gcc", "clang"])
 @pytest.mark.parametrize(
-    "config", first_fast([C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[-1], C_CONFIGS[12], AERO_CONFIG], c_config_id)
+    "config",
+    first_fast(
+        [C_CONFIGS[0], C_CONFIGS[7], C_CONFIGS[-1], C_CONFIGS[12], AERO_CONFIG, *AIRFRAME_C_SAMPLES], c_config_id
+    ),
 )
 def test_sanitizers(built, compiler, config, tmp_path):
     result, _ = built(**config)

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from helpers import (
-    ALL_CONFIGURATIONS,
+    COVERING_CONFIGURATIONS,
     REPRESENTATIVE_CONFIGURATION,
     assert_png,
     config_id,
@@ -364,13 +364,19 @@ SWEEP_OPTIONS = (
 ).split()
 
 
+# The covering configurations (every form, input mode and frame at least once) and the aero
+# preset: `simulate all` takes 4 to 5 s per configuration, and each study's own tests sweep the
+# forms and modes it depends on, so all 30 would add a minute to the suite for no new path.
 @pytest.mark.parametrize(
     "config",
-    [*sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION), pytest.param("aero", marks=pytest.mark.slow)],
+    [
+        *sweep(COVERING_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION),
+        pytest.param("aero", marks=pytest.mark.slow),
+    ],
     ids=lambda c: c if c == "aero" else config_id(c),
 )
 def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
-    """Every study runs and reports in every configuration, and on the aero preset (short
+    """Every study runs and reports in the covering configurations, and on the aero preset (short
     horizons for speed, ``--no-figures``: each study's figures are tested above).  The paper
     studies match their closed forms in every one: a start state the form cannot fly (q = 0 in
     the quaternion form) would fall freely, far outside CVODES's rtol = atol = 1e-12 over 16 s
@@ -391,6 +397,22 @@ def test_simulate_all_in_every_configuration(config, tmp_path, capsys):
     assert all(study["figures"] == [] for study in data.values())
     assert all(s["figures"] == [] for s in data["paper"]["studies"])
     assert not out.exists()
+
+
+@pytest.mark.slow
+def test_simulate_all_on_an_airframe_runs_what_applies_and_names_the_rest(tmp_path, capsys):
+    """The hexacopter: tilt and flip compare with the paper form, the paper's quadrotor only, and
+    are named as not run; every other study runs, the failure study recovering."""
+    out = tmp_path / "figures"
+    assert main(["simulate", "all", "--params", "hexa", "--out", str(out), *SWEEP_OPTIONS]) == 0
+    captured = capsys.readouterr()
+    data = json.loads(captured.out)
+    assert sorted(data) == ["failure", "flip", "forward", "lqr", "montecarlo", "motor", "mpc", "paper", "tilt"]
+    for name in ("tilt", "flip"):
+        assert "the paper form models the paper's quadrotor only" in data[name]["not_run"]
+        assert f"{name}: not run:" in captured.err
+    assert data["failure"]["ended"] == "end of the run" and data["lqr"]["runs"][1]["diverged_at"] is None
+    assert main(["simulate", "tilt", "--params", "hexa", "--no-figures"]) == 2
 
 
 def test_simulate_no_figures_text_says_so_and_writes_nothing(tmp_path, capsys):
