@@ -19,11 +19,19 @@ def parameter_table(params: Parameters) -> str:
     lines = [f"Parameters ({where})", f"  {'key':<24}{'value':>14}  {'unit':<10} {'source':<16} description"]
     changed = dict(params.changes)
     for spec in NUMERIC_PARAMETERS:
+        if spec.key not in params.values:  # body.l, where [[rotor]] tables place the rotors
+            continue
         origin = "replace()" if spec.key in changed else "computed" if spec.key in params.computed else spec.source
         lines.append(
             f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
             f"{origin:<16} {spec.description}"
         )
+    shorthand = "" if params.rotors else f" (frame = {params.options.frame!r}, l)"
+    lines.append(f"Rotors{shorthand}: position [m], axis, spin (+1 counter-clockwise seen from the thrust side)")
+    for g in params.geometry:
+        position = ", ".join(f"{c:.6g}" for c in g.position)
+        axis = ", ".join(f"{c:.6g}" for c in g.axis)
+        lines.append(f"  {g.index:<4}({position})  ({axis})  {g.spin:+d}")
     lines.append("Derived")
     for q in params.derived():
         lines.append(f"  {q.name:<24}{q.value:>14.6g}  {q.unit:<10} {q.formula}")

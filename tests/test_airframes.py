@@ -541,3 +541,11 @@ def test_monte_carlo_on_an_airframe(capsys):
     assert main([*argv, "--spread", "m=0", "--mc-duration", "4", "--no-figures", "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert data["recovery"] == 1.0 and data["samples"] == 8
+
+
+def test_show_lists_the_rotors_of_an_airframe(capsys):
+    assert main(["show", "--params", "tilted-hexa"]) == 0
+    out = capsys.readouterr().out
+    assert "body.l" not in out and "Rotors: position [m], axis, spin" in out
+    assert "  2   (0, 0.275, 0)  (-0.34202, 0, 0.939693)  +1" in out  # rotor 2 at 90 deg, tilted about x_B
+    assert "force_x = " in out and "n_rotors=6" in out

@@ -128,9 +128,9 @@ int main(void)
     CHECK(quadrotor_simulate_batch(-1, x0s, us, STEPS, dt, ps, outs, status) == QUADROTOR_ERR_N_STEPS, "batch n < 0");
     CHECK(quadrotor_simulate_batch(N, x0s, us, STEPS, dt, ps, outs, NULL) == QUADROTOR_ERR_NULL, "batch NULL status");
     CHECK(quadrotor_simulate_batch(N, x0s, us, STEPS, -dt, ps, outs, status) == QUADROTOR_ERR_DT, "batch dt < 0");
-    ps[1].l = 0;
-    CHECK(quadrotor_simulate_batch(N, x0s, us, STEPS, dt, ps, outs, status) == QUADROTOR_ERR_PARAMS, "batch l = 0");
-    ps[1].l = quadrotor_params_default.l;
+    ps[1].m = 0; /* every model has m > 0 (l only the shorthand frames) */
+    CHECK(quadrotor_simulate_batch(N, x0s, us, STEPS, dt, ps, outs, status) == QUADROTOR_ERR_PARAMS, "batch m = 0");
+    ps[1].m = quadrotor_params_default.m;
     for (i = 0; i < QUADROTOR_NU * QUADROTOR_NX; ++i) K[i] = 0;
     for (i = 0; i < QUADROTOR_NU; ++i) {
       lo[i] = quadrotor_trim_u[i] - (quadrotor_real)1;
