@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
 import sys
 import warnings
 from dataclasses import dataclass
@@ -22,6 +23,7 @@ from quadgen.sims.study_configs import add_options, finite_float, positive_float
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
+EXIT_BROKEN_PIPE = 141  # 128 + SIGPIPE: the reader of stdout went away
 LINEAR_MODEL_SUFFIXES = (".npz", ".mat")
 
 
@@ -596,6 +598,15 @@ def main(argv: list[str] | None = None) -> int:
         # left behind; one line, and the shell's status for SIGINT.
         print("quadgen: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # The reader of the output went away (quadgen show | head): stop quietly, as a Unix tool
+        # does, with the shell's status for SIGPIPE; what is still buffered for stdout goes to
+        # /dev/null, so that Python's flush at exit does not report the pipe a second time.
+        try:
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        except (OSError, ValueError):  # stdout is not a file (a test's capture)
+            pass
+        return EXIT_BROKEN_PIPE
     finally:
         warnings.showwarning = previous
 

@@ -113,6 +113,20 @@ def test_ctrl_c_is_one_line_exit_130(monkeypatch, capsys, tmp_path):
     assert list(tmp_path.iterdir()) == []  # neither the output nor its staging folder
 
 
+def test_a_closed_pipe_is_a_quiet_stop(tmp_path):
+    """quadgen show | head: the reader goes away after a few bytes; no traceback, and the shell's
+    status for SIGPIPE (141)."""
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "quadgen.sims.cli", "show", "--params", "aero"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+    )
+    assert proc.stdout.read(20)
+    proc.stdout.close()
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=120) == 141 and "Traceback" not in err and "BrokenPipe" not in err, err
+
+
 def test_build_json_gives_the_folder_and_the_hover_by_hand(tmp_path, capsys):
     """build --json: the files in the folder, the parameter file's sha256, and the hover trim of
     the default preset against its closed form Omega = sqrt(m g / (4 b)); at hover in speed mode A
