@@ -95,12 +95,32 @@ def random_points(exact_fns, quat_fns, n: int, rng):
     return xe, us
 
 
+# Above this many point-steps a run goes through the generated C (P_simulate_batch, about 200 ns
+# per point-step) instead of CasADi's step (about 4 us in its virtual machine): the same RK4,
+# equal to CasADi to rounding (tests/test_c_code.py), within ROUNDING_ULPS per step as well.
+C_RUN_THRESHOLD = 100_000
+C_BLOCK = 100  # steps per batch call: the states of a block are kept to track theta
+
+
 def rk4_run(fns, x0, us, dt: float, steps: int, track_theta: bool = False):
-    """``steps`` calls of ``step`` (mapped over the columns); with ``track_theta`` also the
-    largest |theta| met on the way (exact form)."""
+    """``steps`` RK4 steps of every column of x0 (inputs ``us``, held); with ``track_theta`` also
+    the largest |theta| met on the way (exact form)."""
+    ith = fns.model.state_index_of(SignalKind.ANGLE, "y") if track_theta else None
+    if x0.shape[1] * steps >= C_RUN_THRESHOLD:
+        from quadgen.codegen.compiled import compile_functions
+
+        c = compile_functions(fns, None, None, "not needed: no trim point in this test")
+        x, worst = np.array(x0.T), 0.0
+        for start in range(0, steps, C_BLOCK):
+            n = min(C_BLOCK, steps - start)
+            states, status = c.simulate_batch(x, np.repeat(us.T[:, None, :], n, axis=1), dt)
+            assert np.all(status == -1), "a run turned non-finite"
+            if track_theta:
+                worst = max(worst, float(np.max(np.abs(states[:, 1:, ith]))))
+            x = states[:, -1, :]
+        return x.T, worst
     step = fns.step.map(x0.shape[1])
     x, worst = ca.DM(x0), 0.0
-    ith = fns.model.state_index_of(SignalKind.ANGLE, "y") if track_theta else None
     for _ in range(steps):
         x = step(x, us, dt)
         if track_theta:
