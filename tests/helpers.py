@@ -84,11 +84,14 @@ AIRFRAME_CONFIGURATIONS = [
     if _accepts(name, i)
     for ind in ((False, True) if "inductance" in {f.name for f in dataclasses.fields(mode)} else (False,))
 ]
-# The fast lane's airframe configurations: each preset once, in speed inputs, and the body wrench.
+# Each airframe preset once, in speed inputs, and the body wrench: the covering set of the sweeps
+# that are costly per configuration.  The fast lane runs one (AIRFRAME_FAST): the tilted hexacopter's
+# body wrench, with tilted axes, the allocation's parameters, the quaternion form and six inputs.
 AIRFRAME_COVERING = [
     *(dict(preset=name, rotation="exact", inputs="speed", inductance=False) for name in AIRFRAME_PRESETS),
     dict(preset="tilted-hexa", rotation="quaternion", inputs="body_wrench", inductance=False),
 ]
+AIRFRAME_FAST = [c for c in AIRFRAME_COVERING if c["inputs"] == "body_wrench"]
 
 
 def config_id(c: dict) -> str:

@@ -17,7 +17,7 @@ import pytest
 import sympy as sp
 from scipy.optimize import linprog, minimize
 
-from helpers import AIRFRAME_CONFIGURATIONS, AIRFRAME_COVERING, AIRFRAME_PRESETS, config_id, sweep
+from helpers import AIRFRAME_CONFIGURATIONS, AIRFRAME_FAST, AIRFRAME_PRESETS, config_id, sweep
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover
@@ -59,6 +59,7 @@ def test_hexa_effectiveness_matrix_equals_a_derivation_by_hand():
     assert effectiveness_rank(by_hand) == 4
 
 
+@pytest.mark.slow
 def test_model_json_and_c_header_hold_the_effectiveness_matrix(tmp_path):
     assert main(["build", "--params", "hexa", "--out", str(tmp_path / "g")]) == 0
     description = json.loads((tmp_path / "g" / "model.json").read_text())
@@ -295,6 +296,7 @@ def test_tilted_hexa_lqr_recovers_from_an_upset_about_a_pitched_hover(capsys):
     assert clipped["diverged_at"] is None and clipped["final_max_error"] < 1e-3
 
 
+@pytest.mark.slow
 def test_failure_study_recovers_on_the_hexa_and_reports_the_loss_on_the_paper_quadrotor(capsys):
     assert main(["simulate", "failure", "--params", "hexa", "--no-figures", "--json"]) == 0
     hexa = json.loads(capsys.readouterr().out)
@@ -309,7 +311,7 @@ def test_failure_study_recovers_on_the_hexa_and_reports_the_loss_on_the_paper_qu
 
 
 # --- the sweep over every airframe preset ----------------------------------------------------------
-@pytest.mark.parametrize("config", sweep(AIRFRAME_CONFIGURATIONS, ids=config_id, covering=AIRFRAME_COVERING))
+@pytest.mark.parametrize("config", sweep(AIRFRAME_CONFIGURATIONS, ids=config_id, covering=AIRFRAME_FAST))
 def test_every_airframe_preset_trims_and_holds_its_hover_in_c(built, config):
     """Build (C = CasADi is the build's verification, and test_c_code's bit-for-bit sweep), trim to
     the residual tolerance, and fly 1 s of the C's simulate at the trim: the hover holds."""
@@ -534,6 +536,7 @@ def test_batch_runs_of_an_airframe_equal_single_runs(built):
     assert np.max(np.abs(states[1] - c.simulate(x0s[1], us[1], 1e-3))) > 0  # the moved rotor acts
 
 
+@pytest.mark.slow
 def test_monte_carlo_on_an_airframe(capsys):
     """The LQR Monte Carlo study on the hexacopter: the nominal vehicle (zero spread) recovers in
     every sample, as on the paper's."""

@@ -20,6 +20,7 @@ import pytest
 from helpers import (
     AIRFRAME_CONFIGURATIONS,
     AIRFRAME_COVERING,
+    AIRFRAME_FAST,
     C_CONFIGS,
     DOUBLE_RTOL,
     FLOAT_EPS,
@@ -174,7 +175,7 @@ AIRFRAME_C_CONFIGS = [
     "config",
     [
         *sweep(C_CONFIGS, ids=c_config_id),
-        *sweep(AIRFRAME_C_CONFIGS, ids=c_config_id, covering=[AIRFRAME_COVERING[0], AIRFRAME_COVERING[-1]]),
+        *sweep(AIRFRAME_C_CONFIGS, ids=c_config_id, covering=AIRFRAME_FAST),
     ],
 )
 def test_c_matches_casadi_at_random_points(built, config):

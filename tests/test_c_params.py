@@ -44,13 +44,13 @@ def _changed(paper_params, config):
 
 
 # Airframes of [[rotor]] tables (their coordinates are runtime parameters): the covering set (each
-# preset once, and the body wrench) in double in the whole suite, the hframe (a product of
-# inertia) in the fast lane.  (Every airframe configuration is checked bit for bit against CasADi
+# preset once, and the body wrench) in double, in the whole suite only (the fast lane has the
+# tilted hexacopter's C in tests/test_c_code.py).  (Every airframe configuration is checked bit for bit against CasADi
 # by tests/test_c_code.py; here each would compile its C once more, about a minute of the suite.)
 AIRFRAMES = sweep(
     [dict(c, real="double") for c in AIRFRAME_COVERING],
     ids=c_config_id,
-    covering=[c for c in AIRFRAME_COVERING if c["preset"] == "hframe"],
+    covering=[],
 )
 
 

@@ -113,6 +113,7 @@ def test_ctrl_c_is_one_line_exit_130(monkeypatch, capsys, tmp_path):
     assert list(tmp_path.iterdir()) == []  # neither the output nor its staging folder
 
 
+@pytest.mark.slow
 def test_a_closed_pipe_is_a_quiet_stop(tmp_path):
     """quadgen show | head: the reader goes away after a few bytes; no traceback, and the shell's
     status for SIGPIPE (141)."""

@@ -590,6 +590,7 @@ def test_model_exchange_low_level(paper_fmu, tmp_path):
     fmu.freeInstance()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("preset", ["hexa", "omnicopter"])
 def test_airframe_fmu_validates_and_co_simulates_as_its_c(preset, tmp_path):
     """N rotors: N inputs, the geometry among the parameters; FMPy's checker finds no problem, and

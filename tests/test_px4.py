@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import first_fast
 from quadgen.model.parameters import load_parameters, preset_path
 from quadgen.model.px4 import read_px4
 from quadgen.sims.cli import main
@@ -43,7 +44,7 @@ def _import(tmp_path, name: str, *options) -> Path:
     return out
 
 
-@pytest.mark.parametrize("name", AIRFRAMES)
+@pytest.mark.parametrize("name", first_fast(AIRFRAMES))
 def test_px4_geometry_round_trips_and_the_effectiveness_is_px4s(name, tmp_path, capsys):
     px4 = read_px4((DATA / name).read_text(), name)
     path = _import(tmp_path, name, "--full-speed", str(FULL_SPEED))

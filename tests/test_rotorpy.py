@@ -70,10 +70,14 @@ def _rotorpy_vehicle(params):
 AERO = dict(c_Dx=0.02, c_Dy=0.03, c_Dz=0.04, k_d=1.2e-4, k_z=2.3e-4, k_h=3.4e-3, wind=[1.0, -2.0, 0.5])
 
 
+CASES = [("hframe", AERO), ("hexa", dict(AERO, k_flap=2.4e-6)), ("hexa", {}), ("hexa", AERO)]
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "preset,aero",
-    [("hexa", {}), ("hexa", AERO), ("hexa", dict(AERO, k_flap=2.4e-6)), ("hframe", AERO)],
-    ids=["hexa", "hexa-aero", "hexa-aero-flapping", "hframe-aero"],
+    CASES,
+    ids=[f"{p}-{'aero' if a else 'still'}{'-flapping' if 'k_flap' in a else ''}" for p, a in CASES],
 )
 def test_rotorpy_export_has_quadgens_state_derivatives(preset, aero, tmp_path):
     params = _vehicle(preset, **aero)
