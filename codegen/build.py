@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadgen.codegen.c_code import effectiveness_of, generate_c, rotor_table
+from quadgen.codegen.c_code import generate_c
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions, build_functions
 from quadgen.codegen.linearize import LinearModel, error_states, linearize
@@ -100,7 +100,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
     if hover != (lin is not None):
         raise ValueError("model_description: lin must be given exactly when the vehicle can hover")
     linear = lin.as_dict() if hover else {}
-    effectiveness = effectiveness_of(p)
+    effectiveness = p.effectiveness()
     return {
         "generator": "quadgen",
         "parameter_file": p.provenance,
@@ -138,7 +138,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
                 "axis": list(r.axis),
                 "spin": r.spin,
             }
-            for r in rotor_table(p)
+            for r in p.geometry
         ],
         # E (6 x N): rows F_x, F_y, F_z [N], M_x, M_y, M_z [N m] per newton of rotor thrust, body axes.
         "effectiveness": effectiveness.tolist(),

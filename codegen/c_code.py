@@ -18,15 +18,13 @@ from importlib import resources
 import casadi as ca
 import jinja2
 import numpy as np
-import sympy as sp
 
 from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
 from quadgen.codegen.functions import ModelFunctions, _parameter_rule, euler_function, normalize_quaternion
 from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt, state_error_function
 from quadgen.codegen.trim import TrimResult, steady_speed
-from quadgen.model.airframe import RotorGeometry, effectiveness_matrix, effectiveness_rank
+from quadgen.model.airframe import effectiveness_rank
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
-from quadgen.model.rotors import rotor_layout
 from quadgen.model.signals import SignalKind
 
 ERROR_CODES = (
@@ -57,18 +55,6 @@ def _array(values, real: str, per_line: int = 4, indent: str = "    ") -> str:
     items = [c_literal(float(v), real) for v in np.ravel(values)]
     rows = [", ".join(items[i : i + per_line]) for i in range(0, len(items), per_line)]
     return ",\n".join(indent + r for r in rows)
-
-
-def rotor_table(params):
-    """Each rotor's :class:`quadgen.model.airframe.RotorGeometry` (position [m], axis, spin): the
-    ``[[rotor]]`` tables, or the shorthand frame's layout evaluated from model/rotors.py."""
-    if not params.is_shorthand_frame:
-        return params.rotors
-    layout = rotor_layout(params.options.frame, sp.Float(params["l"], 17))
-    return tuple(
-        RotorGeometry(r.index, tuple(float(c) for c in r.position), tuple(float(c) for c in r.axis), r.spin)
-        for r in layout
-    )
 
 
 @dataclass(frozen=True)
@@ -267,7 +253,7 @@ def generate_c(
         state_stage=state_body,
         jacobian=jac_body,
         zero=c_literal(0.0, real),
-        effectiveness=_array(effectiveness_of(params), real, per_line=params.n_rotors),
+        effectiveness=_array(params.effectiveness(), real, per_line=params.n_rotors),
         substeps=c_literal(params.codegen.substeps, real),
         two=c_literal(2.0, real),
         six=c_literal(6.0, real),
@@ -395,7 +381,7 @@ def _step_limit(params, lin) -> dict | None:
 def _rotor_rows(params) -> list[dict]:
     real = params.codegen.real
     rows = []
-    for r in rotor_table(params):
+    for r in params.geometry:
         (x, y, z), (ax, ay, az) = r.position, r.axis
         rows.append(
             dict(
@@ -415,11 +401,6 @@ def _rotor_rows(params) -> list[dict]:
             )
         )
     return rows
-
-
-def effectiveness_of(params) -> np.ndarray:
-    """E (6 x N) of the rotor table (:func:`rotor_table`), per newton of thrust, body axes."""
-    return effectiveness_matrix(rotor_table(params), params.b, params.d)
 
 
 def _header(model, params, P, M, trim, lin, no_trim) -> str:
@@ -449,7 +430,7 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
         rotors=_rotor_rows(params),
         b_c=c_literal(params.b, real),
         d_c=c_literal(params.d, real),
-        effectiveness_rank=effectiveness_rank(effectiveness_of(params)),
+        effectiveness_rank=effectiveness_rank(params.effectiveness()),
         drive=model.mode.rotor_drive,
         have_trim=trim is not None,
         step_limit=_step_limit(params, lin),

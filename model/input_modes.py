@@ -19,7 +19,6 @@ that samples, so that the parameter loader can import it.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from functools import lru_cache
 from typing import ClassVar
@@ -182,8 +181,7 @@ class InputMode:
         """
         if thrust < 0:
             raise QuadgenError(f"thrust {thrust} N: must be >= 0")
-        lift = sum(r.axis[2] for r in params.geometry)
-        return self._inputs_for_thrust(params, thrust, math.sqrt(thrust / (lift * params.b)) if lift > 0 else 0.0)
+        return self._inputs_for_thrust(params, thrust, motor.speed_for_thrust(params, thrust))
 
     def _inputs_for_thrust(self, params, thrust: float, speed: float) -> tuple[float, ...]:
         raise NotImplementedError(f"{type(self).__name__} must map a thrust to its inputs")
