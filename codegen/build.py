@@ -137,19 +137,30 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
                 "z_B_m": r.position[2],
                 "axis": list(r.axis),
                 "spin": r.spin,
+                **({} if p.has_uniform_rotors else {"b": c.b, "d": c.d, "J_rot": c.J_rot}),
             }
-            for r in p.geometry
+            for r, c in zip(p.geometry, p.rotor_coefficients)
         ],
         # E (6 x N): rows F_x, F_y, F_z [N], M_x, M_y, M_z [N m] per newton of rotor thrust, body axes.
         "effectiveness": effectiveness.tolist(),
         "effectiveness_rank": effectiveness_rank(effectiveness),
-        "actuator_limits": {"V_nom_V": p["V_nom"], "max_rotor_speed_rad_s": steady_speed(p, p["V_nom"])},
+        "actuator_limits": _actuator_limits(p),
         "trim": trim.as_dict() if hover else None,
         "no_hover_trim": no_hover,
         # A, B, eigenvalues and rank as LinearModel.as_dict writes them (quadgen linearize --json).
         # max_stable_dt is per RK4 sub-step; the C's P_MAX_STABLE_DT is per call (substeps x this).
         **{key: linear.get(key) for key in ("A", "B", "eigenvalues", "controllability_rank", "max_stable_dt")},
     }
+
+
+def _actuator_limits(p: Parameters) -> dict:
+    """V_nom and the rotors' largest steady speed [rad/s] at it: one number, or one per rotor
+    (``max_rotor_speeds_rad_s``) where rotors have their own propellers."""
+    limits = {"V_nom_V": p["V_nom"], "max_rotor_speed_rad_s": steady_speed(p, p["V_nom"])}
+    if not p.has_uniform_rotors:
+        speeds = [steady_speed(p, p["V_nom"], r.index) for r in p.geometry]
+        limits.update(max_rotor_speed_rad_s=min(speeds), max_rotor_speeds_rad_s=speeds)
+    return limits
 
 
 def random_operating_points(functions: ModelFunctions, trim: TrimResult, n: int, seed: int):

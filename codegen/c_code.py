@@ -381,7 +381,7 @@ def _step_limit(params, lin) -> dict | None:
 def _rotor_rows(params) -> list[dict]:
     real = params.codegen.real
     rows = []
-    for r in params.geometry:
+    for r, own in zip(params.geometry, params.rotor_coefficients):
         (x, y, z), (ax, ay, az) = r.position, r.axis
         rows.append(
             dict(
@@ -398,6 +398,10 @@ def _rotor_rows(params) -> list[dict]:
                 ax_c=c_literal(ax, real),
                 ay_c=c_literal(ay, real),
                 az_c=c_literal(az, real),
+                b_c=c_literal(own.b, real),
+                d_c=c_literal(own.d, real),
+                j_c=c_literal(own.J_rot, real),
+                omega_max_c=c_literal(steady_speed(params, params["V_nom"], r.index), real),
             )
         )
     return rows
@@ -406,7 +410,7 @@ def _rotor_rows(params) -> list[dict]:
 def _header(model, params, P, M, trim, lin, no_trim) -> str:
     real = params.codegen.real
     context = _common_context(model, params, P, M, real, model.nx, model.nu)
-    w = steady_speed(params, params["V_nom"])
+    w = min(steady_speed(params, params["V_nom"], r.index) for r in params.geometry)
     context.update(
         parameter_rows=[
             dict(
@@ -428,6 +432,7 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
         v_nom=c_literal(params["V_nom"], real),
         omega_max=c_literal(w, real),
         rotors=_rotor_rows(params),
+        uniform_rotors=params.has_uniform_rotors,
         b_c=c_literal(params.b, real),
         d_c=c_literal(params.d, real),
         effectiveness_rank=effectiveness_rank(params.effectiveness()),

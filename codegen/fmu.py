@@ -146,15 +146,12 @@ def _c_name(symbol_text: str) -> sp.Symbol:
 
 def thrust_expression(functions: ModelFunctions) -> sp.Expr:
     """Total rotor thrust along z_B, T [N]: the mixer's T where the inputs pass a mixer (force_z
-    for tilted rotors), else sum_i b Omega_i^2 a_i,z (b sum Omega_i^2 for rotors along z_B)."""
+    for tilted rotors), else sum_i b_i Omega_i^2 a_i,z (sum_i b_i Omega_i^2 for rotors along z_B)."""
     model = functions.model
     if model.stage:
         names = [s.name for s in model.stage]
         return model.stage_exprs[names.index("T" if "T" in names else "force_z")]
-    if model.airframe.axial:
-        b = model.symbol("b")
-        return sp.Add(*[b * w**2 for w in model.rotor_speeds])
-    row = model.airframe.wrench_matrix[2, :]
+    row = model.airframe.mixer[0, :] if model.airframe.axial else model.airframe.wrench_matrix[2, :]
     return sp.Add(*[row[i] * w**2 for i, w in enumerate(model.rotor_speeds)])
 
 

@@ -33,6 +33,7 @@ meaningless numbers, not an error.
 from __future__ import annotations
 
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -135,7 +136,8 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
     """p as a float array of shape (np,), after the physical checks of a parameter file.
 
     The rules are those that ``load_parameters`` applies to the file's keys, carried over to
-    the parameters of f: every entry finite; g, m, Ix, Iy, Iz, l, b, d, R, Ke, Kt > 0;
+    the parameters of f: every entry finite; g, m, Ix, Iy, Iz, l, b, d (and a rotor's own
+    rotor<i>_b, rotor<i>_d), R, Ke, Kt > 0;
     J_rot >= 0, and > 0 where the motor is in the model (voltage inputs); L > 0 (it is a
     parameter of f only when the inductance is modelled); Ix, Iy, Iz satisfy the triangle
     inequality of principal inertias (each <= the sum of the other two); the wind w_x, w_y,
@@ -183,9 +185,13 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
     return values.copy()
 
 
+_OWN_COEFFICIENT = re.compile(r"^rotor\d+_(?=(b|d|J_rot)$)")
+
+
 def _parameter_rule(model: QuadrotorModel, name: str) -> str:
     """ "positive", "non-negative" or "finite" (the wind) for one parameter of f (see
     :func:`check_parameter_vector`)."""
+    name = _OWN_COEFFICIENT.sub("", name)  # a rotor's own b, d, J_rot (rotor3_b) follow the airframe's rule
     if name in ("b", "d"):  # CT rho D^4 / (2 pi)^2 and CP rho D^5 / (2 pi)^3 of positive keys
         return "positive"
     if name == "J_rot":  # divides the motor's torque balance (voltage inputs); else it scales terms

@@ -120,7 +120,7 @@ class TrimResult:
     residual: float  # max |scaled f| (see module docstring)
     iterations: int
     rotors: tuple[RotorOperatingPoint, ...]
-    max_speed: float  # [rad/s] steady speed at V_nom against the propeller drag
+    max_speed: float  # [rad/s] steady speed at V_nom against the propeller drag (the lowest rotor's)
     max_thrust: float  # [N] total at max_speed
     thrust_to_weight: float
     mode: InputMode
@@ -215,10 +215,12 @@ def _initial_guess(functions: ModelFunctions, position, yaw, failed=()) -> tuple
 
 def _guess_speed(params, failed=()) -> float:
     """The rotor speed [rad/s] of the hover guess: the working rotors at one speed whose upward
-    thrust components carry the weight, sqrt(m g / (b sum_i max(a_i,z, 0))) (rotors that point
+    thrust components carry the weight, sqrt(m g / sum_i b_i max(a_i,z, 0)) (rotors that point
     down do not help; an omnidirectional airframe has some of each)."""
-    lift = sum(max(r.axis[2], 0.0) for r in params.geometry if r.index not in failed)
-    return math.sqrt(params["m"] * params["g"] / (max(lift, 1e-3) * params.b))
+    lift = sum(
+        max(r.axis[2], 0.0) * c.b for r, c in zip(params.geometry, params.rotor_coefficients) if r.index not in failed
+    )
+    return math.sqrt(params["m"] * params["g"] / max(lift, 1e-3 * params.b))
 
 
 def _row_scales(functions: ModelFunctions) -> np.ndarray:
@@ -227,10 +229,13 @@ def _row_scales(functions: ModelFunctions) -> np.ndarray:
     with the speed lag; currents L di/dt [V]; every other row 1."""
     model = functions.model
     p = model.params
-    speed_scale = p.J_rot if model.mode.motor_in_model else p["tau"]
     scale = np.ones(model.nx)
     for i in model.mode_state_indices:
-        scale[i] = {SignalKind.ROTOR_SPEED: speed_scale, SignalKind.CURRENT: p["L"]}[model.states[i].kind]
+        state = model.states[i]
+        if state.kind is SignalKind.CURRENT:
+            scale[i] = p["L"]
+        else:  # each rotor's own J where the motor is in the model
+            scale[i] = p.rotor(state.rotor).J_rot if model.mode.motor_in_model else p["tau"]
     return scale
 
 
@@ -461,15 +466,16 @@ def solve_trim(
                 i,
                 float(w),
                 float(w) * RPM_PER_RAD_S,
-                float(p.b * w**2 + (lift if i not in failed else 0.0)),
-                float(p.d * w**2),
+                float(p.rotor(i).b * w**2 + (lift if i not in failed else 0.0)),
+                float(p.rotor(i).d * w**2),
                 float(volts),
                 float(current),
                 float(volts * current),
             )
         )
-    max_speed = steady_speed(p, p["V_nom"])
-    max_thrust = len(speeds) * p.b * max_speed**2
+    top = [steady_speed(p, p["V_nom"], i) for i in range(1, len(speeds) + 1)]
+    max_speed = min(top)  # the one limit, or the lowest where rotors have their own propellers
+    max_thrust = math.fsum(p.rotor(i).b * w**2 for i, w in enumerate(top, start=1))
     return TrimResult(
         model.state_names,
         model.input_names,

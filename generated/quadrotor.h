@@ -141,7 +141,7 @@ typedef double quadrotor_real;
 
 /* Effectiveness (control-allocation) matrix E, 6 x QUADROTOR_N_ROTORS row-major: rows F_x, F_y, F_z [N]
  * and M_x, M_y, M_z [N m] in body axes per newton of each rotor's thrust b Omega_i^2; column i is
- * (a_i, r_i x a_i - s_i (d / b) a_i).  Rank 4. */
+ * (a_i, r_i x a_i - s_i (d_i / b_i) a_i).  Rank 4. */
 extern const quadrotor_real quadrotor_effectiveness[6 * QUADROTOR_N_ROTORS];
 
 /* Step size: no RK4 step limit at the hover trim.  Every eigenvalue of A there is 0 (chains

@@ -10,6 +10,12 @@ in the body frame (x_B forward, y_B left, z_B up, origin at the centre of mass):
     axis = [0, 0, 1]             # thrust direction; normalised here; default [0, 0, 1]
     spin = -1                    # the rotor turns at spin * Omega * axis: +1 counter-clockwise
                                  # seen from the side the thrust points to
+    CT = 0.11                    # optional: this rotor's own coefficients (ROTOR_COEFFICIENTS)
+
+A rotor without coefficients of its own has the airframe's, ``[propeller]`` and ``[motor]``; one
+may give its thrust and drag factors ``b`` and ``d`` directly, or its own propeller (``D``,
+``CT``, ``CP``, with the air density of ``[propeller]``), and its propeller's inertia ``J``
+(:func:`rotor_coefficients`).
 
 This module reads and checks the tables (:func:`parse_rotor_tables`) and gives the numeric
 geometry of either form (:class:`RotorGeometry`) and the effectiveness matrix of a geometry
@@ -29,7 +35,21 @@ import numpy as np
 from quadgen.model.errors import NO_VALUE, ParameterError
 
 MAX_ROTORS = 16  # a documented bound: the largest airframe a file may describe
-ROTOR_KEYS = ("position", "axis", "spin")
+# A rotor's own coefficients, each optional, with its SI unit and meaning.  The default of each is
+# the airframe's: b and d from [propeller] (b = CT rho D^4 / (2 pi)^2, d = CP rho D^5 / (2 pi)^3),
+# J from [propeller] J.
+ROTOR_COEFFICIENTS = {
+    "b": ("N*s^2", "thrust factor per (rad/s)^2 (instead of its propeller's D and CT)"),
+    "d": ("N*m*s^2", "drag-torque factor per (rad/s)^2 (instead of its propeller's D and CP)"),
+    "D": ("m", "propeller diameter"),
+    "CT": ("", "propeller thrust coefficient, T = CT rho n^2 D^4, n in rev/s"),
+    "CP": ("", "propeller power coefficient, P = CP rho n^3 D^5, n in rev/s"),
+    "J": ("kg*m^2", "propeller inertia about its axis (J_rot = [motor] Jr + J)"),
+}
+# Keys that set one quantity twice when given together in one rotor: b is its propeller's D and CT,
+# d its D and CP.
+_EXCLUSIVE = {"b": ("D", "CT"), "d": ("D", "CP")}
+ROTOR_KEYS = ("position", "axis", "spin", *ROTOR_COEFFICIENTS)
 DEFAULT_AXIS = (0.0, 0.0, 1.0)
 # Two rotors closer than this [m] with axes closer than this (1 - cos) are one rotor twice.
 SAME_POSITION_TOLERANCE = 1e-9
@@ -47,7 +67,9 @@ FRAME_TURN_DEG = {"plus": 0.0, "x": 45.0}
 
 @dataclass(frozen=True)
 class RotorGeometry:
-    """One rotor, numerically: body-frame position [m], unit thrust axis, spin (+1 / -1).
+    """One rotor, numerically: body-frame position [m], unit thrust axis, spin (+1 / -1), and the
+    coefficients its table gives (``(key, SI value)`` pairs of ROTOR_COEFFICIENTS; empty where the
+    rotor has the airframe's).
 
     The rotor's angular velocity is ``spin * Omega * axis``; its thrust ``b Omega^2 axis``; the
     reaction of its drag torque on the body ``-spin d Omega^2 axis``.
@@ -57,10 +79,39 @@ class RotorGeometry:
     position: tuple[float, float, float]
     axis: tuple[float, float, float]
     spin: int
+    coefficients: tuple[tuple[str, float], ...] = ()
 
     def as_table(self) -> dict:
         """The ``[[rotor]]`` table that reads back as this rotor."""
-        return {"position": list(self.position), "axis": list(self.axis), "spin": self.spin}
+        return {"position": list(self.position), "axis": list(self.axis), "spin": self.spin, **dict(self.coefficients)}
+
+    def own(self, *keys: str) -> bool:
+        """Whether the rotor's table gives any of these coefficients."""
+        return any(k in keys for k, _ in self.coefficients)
+
+
+@dataclass(frozen=True)
+class RotorCoefficients:
+    """What one rotor's propeller and motor give the model: thrust factor b [N s^2], drag-torque
+    factor d [N m s^2] (both per (rad/s)^2) and rotating inertia J_rot [kg m^2]."""
+
+    b: float
+    d: float
+    J_rot: float
+
+
+def rotor_coefficients(rotor: RotorGeometry, values) -> RotorCoefficients:
+    """The coefficients of one rotor: its own (``rotor.coefficients``) where its table gives them,
+    else the airframe's ``values`` (the file's SI values: D, CT, CP, rho, J, Jr).
+
+    b = CT rho D^4 / (2 pi)^2 and d = CP rho D^5 / (2 pi)^3 with the rotor's own D, CT, CP where
+    given (docs/conventions.md "From CT and CP to b and d"); J_rot = Jr + J.
+    """
+    own = dict(rotor.coefficients)
+    diameter, rho = own.get("D", values["D"]), values["rho"]
+    b = own.get("b", own.get("CT", values["CT"]) * rho * diameter**4 / (2 * math.pi) ** 2)
+    d = own.get("d", own.get("CP", values["CP"]) * rho * diameter**5 / (2 * math.pi) ** 3)
+    return RotorCoefficients(b, d, values["Jr"] + own.get("J", values["J"]))
 
 
 def shorthand_rotors(frame: str, arm_length: float) -> tuple[RotorGeometry, ...]:
@@ -114,17 +165,24 @@ def effectiveness_rank(matrix: np.ndarray) -> int:
 
 
 # --- reading [[rotor]] tables ---------------------------------------------------------------------
-def parse_rotor_tables(tables, source: str, length_to_si: Callable[[object, str], float]) -> tuple[RotorGeometry, ...]:
+def parse_rotor_tables(
+    tables,
+    source: str,
+    length_to_si: Callable[[object, str], float],
+    coefficient_to_si: Callable[[object, str], float],
+) -> tuple[RotorGeometry, ...]:
     """The rotors of a file's ``[[rotor]]`` array, checked; ``length_to_si(value, key)`` reads one
-    position component (a number in m or a string with a unit) and raises ParameterError.
+    position component (a number in m or a string with a unit) and ``coefficient_to_si(value,
+    key)`` one coefficient (``key`` is ``rotor[i].CT``), each raising ParameterError.
 
     Raises
     ------
     ParameterError
         One line naming ``rotor[i].key`` (i from 1) and the value: not an array of tables,
         fewer than 1 or more than MAX_ROTORS rotors, an unknown key, a position or axis that is
-        not three finite numbers, a zero axis, a spin other than +1 or -1, or two rotors at the
-        same position with the same axis.
+        not three finite numbers, a zero axis, a spin other than +1 or -1, a quantity given twice
+        (``b`` with the propeller's ``D`` or ``CT``, ``d`` with ``D`` or ``CP``), or two rotors at
+        the same position with the same axis.
     """
     if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
         raise ParameterError(
@@ -162,7 +220,20 @@ def parse_rotor_tables(tables, source: str, length_to_si: Callable[[object, str]
                 "must be +1 (counter-clockwise seen from the side the thrust points to) or -1 (clockwise)",
             )
         unit = tuple(c / norm for c in axis) if norm != 1.0 else axis
-        rotors.append(RotorGeometry(i, position, tuple(0.0 if c == 0 else c for c in unit), int(spin)))
+        for factor, parts in _EXCLUSIVE.items():
+            clash = [k for k in parts if k in table]
+            if factor in table and clash:
+                raise ParameterError(
+                    source,
+                    f"{where}.{factor}",
+                    table[factor],
+                    f"given together with {where}.{clash[0]}, which also sets it; give {factor} or the "
+                    f"propeller ({', '.join(parts)}), not both",
+                )
+        coefficients = tuple(
+            (key, coefficient_to_si(table[key], f"{where}.{key}")) for key in ROTOR_COEFFICIENTS if key in table
+        )
+        rotors.append(RotorGeometry(i, position, tuple(0.0 if c == 0 else c for c in unit), int(spin), coefficients))
     for j, later in enumerate(rotors):
         for earlier in rotors[:j]:
             apart = math.dist(later.position, earlier.position)

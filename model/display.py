@@ -27,11 +27,22 @@ def parameter_table(params: Parameters) -> str:
             f"{origin:<16} {spec.description}"
         )
     shorthand = "" if params.rotors else f" (frame = {params.options.frame!r}, l)"
-    lines.append(f"Rotors{shorthand}: position [m], axis, spin (+1 counter-clockwise seen from the thrust side)")
-    for g in params.geometry:
-        position = ", ".join(f"{c:.6g}" for c in g.position)
-        axis = ", ".join(f"{c:.6g}" for c in g.axis)
-        lines.append(f"  {g.index:<4}({position})  ({axis})  {g.spin:+d}")
+    own = not params.has_uniform_rotors  # then each rotor's b, d, J_rot, its own marked *
+    columns = ", b [N s^2], d [N m s^2], J_rot [kg m^2] (* its own)" if own else ""
+    lines.append(
+        f"Rotors{shorthand}: position [m], axis, spin (+1 counter-clockwise seen from the thrust side){columns}"
+    )
+    for g, c in zip(params.geometry, params.rotor_coefficients):
+        position = ", ".join(f"{v:.6g}" for v in g.position)
+        axis = ", ".join(f"{v:.6g}" for v in g.axis)
+        line = f"  {g.index:<4}({position})  ({axis})  {g.spin:+d}"
+        if own:
+            marks = [
+                f"{value:.6g}{'*' if g.own(*keys) else ''}"
+                for value, keys in ((c.b, ("b", "D", "CT")), (c.d, ("d", "D", "CP")), (c.J_rot, ("J",)))
+            ]
+            line += "  " + "  ".join(marks)
+        lines.append(line)
     lines.append("Derived")
     for q in params.derived():
         lines.append(f"  {q.name:<24}{q.value:>14.6g}  {q.unit:<10} {q.formula}")

@@ -134,7 +134,7 @@ class InputMode:
         # lag the default tau is J_rot over the motor's damping (tau = 0 for J_rot = 0), while a
         # given tau needs no inertia (then there are no gyroscopic and spin-up terms).
         needs_inertia = self.motor_in_model or "tau" in params.computed
-        if SignalKind.ROTOR_SPEED in kinds and params.J_rot <= 0 and needs_inertia:
+        if SignalKind.ROTOR_SPEED in kinds and min(c.J_rot for c in params.rotor_coefficients) <= 0 and needs_inertia:
             why = (
                 "a rotor whose speed changes needs a rotating inertia (J_rot dOmega/dt is its torque balance)"
                 if self.motor_in_model
@@ -162,8 +162,9 @@ class InputMode:
 
         return airframe.wrench_rows * sp.Matrix([w**2 for w in speeds])
 
-    def state_equations(self, speeds, sym: dict) -> list:
-        """d/dt of :meth:`states`, in order; ``sym`` maps parameter names to symbols."""
+    def state_equations(self, speeds, sym: dict, airframe) -> list:
+        """d/dt of :meth:`states`, in order; ``sym`` maps parameter names to symbols and
+        ``airframe`` holds each rotor's coefficients (:class:`quadgen.model.rotors.Rotor`)."""
         return []
 
     # --- operating points ------------------------------------------------------------------
@@ -202,14 +203,16 @@ class InputMode:
         Rotor speeds are ``speed``; winding currents hold it against the propeller,
         Kt i = d Omega^2 (:func:`quadgen.model.motor.steady_state`).
         """
-        values = {SignalKind.ROTOR_SPEED: speed, SignalKind.CURRENT: motor.steady_state(params, speed)[1]}
         out = []
         for s in self.states():
-            if s.kind not in values:
+            if s.kind is SignalKind.ROTOR_SPEED:
+                out.append(speed)
+            elif s.kind is SignalKind.CURRENT:
+                out.append(motor.steady_state(params, speed, s.rotor)[1])
+            else:
                 raise TypeError(
                     f"{type(self).__name__}: no steady value for a state of kind {s.kind.value}; override steady_states"
                 )
-            out.append(values[s.kind])
         return tuple(out)
 
     def rotor_electrics(self, model, x, u, rotor: int, speed: float) -> tuple[float, float]:
@@ -217,7 +220,7 @@ class InputMode:
 
         Here the motor is not in the model: its steady state at that speed.
         """
-        return motor.steady_state(model.params, speed)
+        return motor.steady_state(model.params, speed, rotor)
 
     def realisable_inputs(self, model, us, hover_speed: float, rng):
         """Inputs near hover the actuators can produce, for verification (``us`` as drawn)."""
@@ -381,9 +384,10 @@ class SpeedMode(InputMode):
         return tuple(s.symbol for s in self.inputs())
 
     def actuator_limits(self, params) -> ActuatorLimits:
-        """[0, Omega_max] [rad/s]: Omega_max the steady speed at V_nom (:func:`motor.steady_speed`)."""
-        top = motor.steady_speed(params, params["V_nom"])
-        return ActuatorLimits((0.0,) * self.n_rotors, (top,) * self.n_rotors)
+        """[0, Omega_max,i] [rad/s]: Omega_max,i the steady speed of rotor i at V_nom
+        (:func:`motor.steady_speed`; one value unless rotors have their own propellers)."""
+        top = tuple(motor.steady_speed(params, params["V_nom"], i) for i in self.rotor_numbers)
+        return ActuatorLimits((0.0,) * self.n_rotors, top)
 
     def _inputs_for_thrust(self, params, thrust, speed):
         return (speed,) * self.n_rotors
@@ -440,14 +444,18 @@ class VoltageMode(InputMode):
     def rotor_speeds(self, airframe) -> tuple:
         return tuple(self._of_kind(SignalKind.ROTOR_SPEED))
 
-    def state_equations(self, speeds, sym: dict) -> list:
-        """J_rot dOmega/dt = Kt i - d Omega^2, and with the inductance L di/dt = V - R i - Ke Omega."""
+    def state_equations(self, speeds, sym: dict, airframe) -> list:
+        """J_i dOmega_i/dt = Kt i_i - d_i Omega_i^2 (each rotor's own d and J), and with the
+        inductance L di/dt = V - R i - Ke Omega."""
         volts = [s.symbol for s in self.inputs()]
         if self.inductance:
             currents = self._of_kind(SignalKind.CURRENT)
         else:
             currents = [motor.current_without_inductance(v, w, sym["R"], sym["Ke"]) for v, w in zip(volts, speeds)]
-        rates = [motor.speed_rate(i, w, sym["Kt"], sym["d"], sym["J_rot"]) for i, w in zip(currents, speeds)]
+        rates = [
+            motor.speed_rate(i, w, sym["Kt"], rotor.d, rotor.J)
+            for i, w, rotor in zip(currents, speeds, airframe.rotors, strict=True)
+        ]
         if self.inductance:
             rates += [
                 motor.current_rate(v, i, w, sym["R"], sym["L"], sym["Ke"]) for v, i, w in zip(volts, currents, speeds)
@@ -463,8 +471,8 @@ class VoltageMode(InputMode):
         return self.inputs_for_speeds(params, (speed,) * self.n_rotors)
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
-        """The steady-state voltages [V] of the speeds: Kt i = d Omega^2, V = R i + Ke Omega."""
-        return tuple(motor.steady_state(params, float(w))[0] for w in speeds)
+        """The steady-state voltages [V] of the speeds: Kt i = d_i Omega_i^2, V = R i + Ke Omega."""
+        return tuple(motor.steady_state(params, float(w), i)[0] for i, w in enumerate(speeds, start=1))
 
     def rotor_electrics(self, model, x, u, rotor, speed):
         """The input voltage, and the current state (with L) or (V - Ke Omega) / R."""
@@ -505,7 +513,7 @@ class SpeedCommandMode(InputMode):
     def rotor_speeds(self, airframe) -> tuple:
         return tuple(s.symbol for s in self.states())
 
-    def state_equations(self, speeds, sym: dict) -> list:
+    def state_equations(self, speeds, sym: dict, airframe) -> list:
         """Omega_i_dot = (Omega_c,i - Omega_i) / tau (docs/conventions.md "Rotor-speed lag")."""
         return [(c.symbol - w) / sym["tau"] for c, w in zip(self.inputs(), speeds, strict=True)]
 

@@ -30,22 +30,24 @@ def speed_rate(current, speed, Kt, d, J) -> sp.Expr:
     return (Kt * current - d * speed**2) / J
 
 
-def steady_speed(params, voltage: float) -> float:
+def steady_speed(params, voltage: float, rotor: int | None = None) -> float:
     """Rotor speed [rad/s] of a motor held at ``voltage`` [V] against its propeller, without L.
 
     The positive root of Kt (V - Ke Omega) / R = d Omega^2 (the two equations above in steady
-    state); at V_nom it is the largest speed the motor gives, Omega_max.
+    state); at V_nom it is the largest speed the motor gives, Omega_max.  ``rotor`` (1..N) takes
+    that rotor's d (its own propeller); None the airframe's (``Parameters.rotor``).
     """
-    a, b_, c = params.d, params["Kt"] * params["Ke"] / params["R"], -params["Kt"] * voltage / params["R"]
+    a, b_, c = params.rotor(rotor).d, params["Kt"] * params["Ke"] / params["R"], -params["Kt"] * voltage / params["R"]
     return (-b_ + math.sqrt(b_ * b_ - 4 * a * c)) / (2 * a)
 
 
-def steady_state(params, speed: float) -> tuple[float, float]:
+def steady_state(params, speed: float, rotor: int | None = None) -> tuple[float, float]:
     """(V [V], i [A]) that hold a rotor at ``speed`` [rad/s] against its propeller.
 
-    Kt i = d Omega^2 (no angular acceleration) and V = R i + Ke Omega (di/dt = 0).
+    Kt i = d Omega^2 (no angular acceleration) and V = R i + Ke Omega (di/dt = 0); ``rotor`` as
+    in :func:`steady_speed`.
     """
-    current = params.d * speed**2 / params["Kt"]
+    current = params.rotor(rotor).d * speed**2 / params["Kt"]
     return params["R"] * current + params["Ke"] * speed, current
 
 
@@ -61,14 +63,14 @@ def lag_time_constant(J, Kt, Ke, R, d, speed):
 
 def speed_for_thrust(params, thrust: float) -> float:
     """Rotor speed [rad/s] at which the rotors, level and all at one speed, give ``thrust`` [N]
-    upwards: sqrt(T / (b sum_i a_i,z)), a_i,z the vertical part of rotor i's axis (4 rotors along
+    upwards: sqrt(T / sum_i b_i a_i,z), a_i,z the vertical part of rotor i's axis (4 rotors along
     z_B: sqrt(T / (4 b))).  Where the axes sum to no upward part (an omnidirectional airframe) it
-    is the speed at which the N thrusts add up to T, sqrt(T / (N b))."""
-    geometry = params.geometry
-    lift = sum(r.axis[2] for r in geometry)
+    is the speed at which the N thrusts add up to T, sqrt(T / sum_i b_i)."""
+    factors = [c.b for c in params.rotor_coefficients]
+    lift = math.fsum(b * r.axis[2] for b, r in zip(factors, params.geometry))  # 4 b exactly for 4 equal rotors
     if lift <= 0.0:
-        lift = len(geometry)
-    return math.sqrt(thrust / (lift * params.b))
+        lift = math.fsum(factors)
+    return math.sqrt(thrust / lift)
 
 
 def hover_speed(params) -> float:
@@ -78,5 +80,8 @@ def hover_speed(params) -> float:
 
 
 def time_constant(params) -> float:
-    """The motor's own time constant at hover [s]: J_rot / (Kt Ke/R + 2 d Omega_hover)."""
-    return lag_time_constant(params.J_rot, params["Kt"], params["Ke"], params["R"], params.d, hover_speed(params))
+    """The motor's own time constant at hover [s]: J_rot / (Kt Ke/R + 2 d Omega_hover), of the
+    slowest rotor where the rotors have coefficients of their own (the one lag of speed-command
+    inputs)."""
+    v, speed = params.values, hover_speed(params)
+    return max(lag_time_constant(c.J_rot, v["Kt"], v["Ke"], v["R"], c.d, speed) for c in params.rotor_coefficients)

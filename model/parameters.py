@@ -196,7 +196,10 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
         "s",
         "rotor-speed lag of speed_command inputs",
         "Table III, hover",
-        default_formula="J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(N*b)) for N rotors along z_B",
+        default_formula=(
+            "J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(N*b)) for N rotors along z_B "
+            "(the slowest rotor's where rotors have their own coefficients)"
+        ),
     ),
     *AERO_PARAMETERS,
 )
@@ -390,10 +393,29 @@ class Parameters:
         v = self.values
         return np.array([[v["Ix"], v["Ixy"], v["Ixz"]], [v["Ixy"], v["Iy"], v["Iyz"]], [v["Ixz"], v["Iyz"], v["Iz"]]])
 
+    @property
+    def rotor_coefficients(self) -> tuple[airframe.RotorCoefficients, ...]:
+        """Each rotor's b [N s^2], d [N m s^2] and J_rot [kg m^2], in :attr:`geometry` order: its
+        table's own where it gives them, else the airframe's (:func:`quadgen.model.airframe.rotor_coefficients`)."""
+        return tuple(airframe.rotor_coefficients(r, self.values) for r in self.geometry)
+
+    def rotor(self, index: int | None) -> airframe.RotorCoefficients:
+        """The coefficients of rotor ``index`` (1..N), or of the airframe's default rotor
+        (``[propeller]`` and ``[motor]``) for ``index=None``."""
+        if index is None:
+            return airframe.RotorCoefficients(self.b, self.d, self.J_rot)
+        return self.rotor_coefficients[index - 1]
+
+    @property
+    def has_uniform_rotors(self) -> bool:
+        """Whether every rotor has the airframe's coefficients (no ``[[rotor]]`` table gives its own)."""
+        return not any(r.coefficients for r in self.rotors)
+
     def effectiveness(self):
-        """E (6 x N) with [F; M] = E (b Omega_i^2), per newton of rotor thrust, body axes
+        """E (6 x N) with [F; M] = E (b_i Omega_i^2), per newton of rotor thrust, body axes
         (:func:`quadgen.model.airframe.effectiveness_matrix`)."""
-        return airframe.effectiveness_matrix(self.geometry, self.b, self.d)
+        c = self.rotor_coefficients
+        return airframe.effectiveness_matrix(self.geometry, [r.b for r in c], [r.d for r in c])
 
     @property
     def aero(self) -> bool:
@@ -626,7 +648,16 @@ def _rotor_tables(table: Mapping, source: str) -> tuple[RotorGeometry, ...]:
     def length(value, key: str) -> float:
         return _to_si(value, dataclasses.replace(spec, key=key.split(".", 1)[1]), source)
 
-    return airframe.parse_rotor_tables(table[ROTOR_SECTION], source, length)
+    def coefficient(value, key: str) -> float:
+        where, name = key.split(".", 1)
+        unit, what = airframe.ROTOR_COEFFICIENTS[name]
+        own = ParameterSpec(ROTOR_SECTION, name, unit, what, "", positive=name != "J")
+        try:
+            return _to_si(value, own, source)
+        except ParameterError as exc:  # name the rotor: rotor[3].CT
+            raise ParameterError(source, key, value, exc.reason) from None
+
+    return airframe.parse_rotor_tables(table[ROTOR_SECTION], source, length, coefficient)
 
 
 def _wind_components(table: Mapping, source: str) -> Mapping:

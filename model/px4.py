@@ -17,7 +17,8 @@ reaction on the body is -spin d Omega^2 axis; PX4's is -KM CT u^2 axis.  So
   describe it, so the user gives it (``--full-speed``), or the propeller of the base file stays.
 
 PX4 does not describe the mass, the inertia, the propeller's diameter or the motor: those come
-from a base parameter file (default: the paper's preset), and the written file says so.
+from a base parameter file (default: the paper's preset), and the written file says so.  Rotors
+that differ in CT or |KM| get their own b and d in their tables (this needs Omega_full).
 """
 
 from __future__ import annotations
@@ -114,22 +115,11 @@ def to_quadgen(rotors, source: str) -> tuple[RotorGeometry, ...]:
     return tuple(out)
 
 
-def common_coefficients(rotors, source: str) -> tuple[float, float]:
-    """(|KM| [m], CT [N]) shared by every rotor.
-
-    Raises
-    ------
-    QuadgenError
-        Where rotors differ: quadgen's rotors share one propeller ([propeller]) and motor.
-    """
+def common_coefficients(rotors) -> tuple[float, float] | None:
+    """(|KM| [m], CT [N]) where every rotor has the same, else None (rotors of their own)."""
     km = {abs(r.km) for r in rotors}
     ct = {r.ct for r in rotors}
-    if len(km) > 1 or len(ct) > 1:
-        raise QuadgenError(
-            f"{source}: the rotors have different |KM| ({', '.join(f'{k:g}' for k in sorted(km))}) or CT "
-            f"({', '.join(f'{c:g}' for c in sorted(ct))}); quadgen's rotors share one propeller and motor"
-        )
-    return km.pop(), ct.pop()
+    return (km.pop(), ct.pop()) if len(km) == 1 and len(ct) == 1 else None
 
 
 def parameter_file(rotors, source: str, base_text: str, base_name: str, full_speed: float | None) -> str:
@@ -143,7 +133,15 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
     from quadgen.model.parameters import parse_parameters, toml_literal
 
     geometry = to_quadgen(rotors, source)
-    km, ct = common_coefficients(rotors, source)
+    common = common_coefficients(rotors)
+    if common is None and full_speed is None:
+        kms = sorted({abs(r.km) for r in rotors})
+        cts = sorted({r.ct for r in rotors})
+        raise QuadgenError(
+            f"{source}: the rotors have different |KM| ({', '.join(f'{k:g}' for k in kms)}) or CT "
+            f"({', '.join(f'{c:g}' for c in cts)}); give --full-speed (the rotor speed at full command) "
+            "to write each rotor's own b and d"
+        )
     base = tomllib.loads(base_text)
     base.get("model", {}).pop("frame", None)
     base.get("body", {}).pop("l", None)
@@ -156,7 +154,18 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
         "# PX4 does not describe the mass, the inertia, the propeller or the motor: they are",
         f"# those of {base_name}.",
     ]
-    if full_speed is not None:
+    own: dict[int, dict] = {}
+    if common is None:  # each rotor its own b = CT / Omega_full^2 and d = |KM| b
+        own = {
+            g.index: {"b": r.ct / full_speed**2, "d": abs(r.km) * r.ct / full_speed**2}
+            for g, r in zip(geometry, rotors)
+        }
+        notes.append(
+            f"# Each rotor's b = CA_ROTOR*_CT / Omega_full^2 (Omega_full = {full_speed:g} rad/s) and d = |KM| b are in its"
+        )
+        notes.append("# table (the rotors differ in CT or |KM|); [propeller] is the base's.")
+    elif full_speed is not None:
+        km, ct = common
         props = parse_parameters(tomllib.loads(base_text), base_name)
         b = ct / full_speed**2
         d = km * b
@@ -168,6 +177,7 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
         )
         notes.append("# propeller's CT and CP below are set to give them with its D and rho.")
     else:
+        km, ct = common
         notes.append(
             f"# PX4's CT = {ct:g} N and |KM| = {km:g} m are not used (no --full-speed): b and d are the base propeller's."
         )
@@ -182,6 +192,7 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
         if g.axis != DEFAULT_AXIS:
             lines.append("axis = [" + ", ".join(repr(c) for c in g.axis) + "]")
         lines.append(f"spin = {g.spin:+d}")
+        lines += [f"{key} = {value!r}" for key, value in own.get(g.index, {}).items()]
         lines.append("")
     return "\n".join(lines)
 
@@ -189,17 +200,16 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
 def px4_lines(params, full_speed: float) -> str:
     """``param set-default CA_ROTOR_COUNT`` and ``CA_ROTOR{i}_PX .. CT`` lines of a parameter set
     (FLU to FRD; KM = spin d / b; CT = b Omega_full^2, ``full_speed`` = Omega_full [rad/s] the rotor
-    speed at full command)."""
-    km = params.d / params.b
-    ct = params.b * full_speed**2
+    speed at full command); each rotor's own b and d where it has them."""
     lines = [
         f"# PX4 rotor geometry of {params.provenance} (quadgen export px4; FLU -> FRD: y and z negated).",
-        f"# KM = d / b = {km!r} m with the rotor's spin; CT = b Omega_full^2 with Omega_full = {full_speed!r} rad/s",
+        f"# KM = d / b [m] with the rotor's spin; CT = b Omega_full^2 with Omega_full = {full_speed!r} rad/s",
         "# (the rotor speed at full command).  The effectiveness matrix PX4 computes from these is quadgen's.",
         f"param set-default CA_ROTOR_COUNT {len(params.geometry)}",
     ]
-    for g in params.geometry:
+    for g, own in zip(params.geometry, params.rotor_coefficients):
         i = g.index - 1
+        km, ct = own.d / own.b, own.b * full_speed**2
         (px, py, pz), (ax, ay, az) = _frd_flu(g.position), _frd_flu(g.axis)
         for name, value in (("PX", px), ("PY", py), ("PZ", pz), ("AX", ax), ("AY", ay), ("AZ", az)):
             lines.append(f"param set-default CA_ROTOR{i}_{name} {value!r}")

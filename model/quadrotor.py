@@ -106,6 +106,28 @@ TILTED_STAGE_SIGNALS = (
 )
 
 
+# The input stage where the rotors' rotating inertias differ (a [[rotor]] table gives its own J):
+# the wrench as above, then the rotors' angular momentum itself (rotors.common_inertia).
+MOMENTUM_SIGNALS = tuple(
+    Signal(
+        f"h_r_{a}",
+        "N*m*s",
+        f"rotors' angular momentum sum_i J_i s_i Omega_i a_i, {a}_B component",
+        SignalKind.MOMENTUM,
+        a,
+    )
+    for a in "xyz"
+)
+
+
+def stage_signals(airframe: AirframeModel) -> tuple[Signal, ...]:
+    """The input-stage signals of an airframe: the wrench ([T, tau] for rotors along z_B, else
+    [F; tau]) and the rotors' momentum (Omega_r, its vector over a common J, or the momentum)."""
+    if airframe.common_inertia is None:
+        return (*(STAGE_SIGNALS[:4] if airframe.axial else TILTED_STAGE_SIGNALS[:6]), *MOMENTUM_SIGNALS)
+    return STAGE_SIGNALS if airframe.axial else TILTED_STAGE_SIGNALS
+
+
 def aero_stage_signals(n_rotors: int) -> tuple[Signal, ...]:
     """With aerodynamic effects (Parameters.aero) the state stage needs the rotor speeds too: in
     the modes with an input stage they join it, after the stage signals."""
@@ -130,12 +152,14 @@ class AirframeModel:
     Attributes
     ----------
     rotors : tuple[rotors.Rotor, ...]
+        Each with its b, d and J: the airframe's symbols, or its own parameters.
     b, d : sp.Symbol
-        Thrust and drag-torque factors per (rad/s)^2 [N s^2, N m s^2].
+        The airframe's thrust and drag-torque factors per (rad/s)^2 [N s^2, N m s^2].
     params : Parameters
         The file's values, for the allocation of ``[[rotor]]`` airframes.
     geometry_symbols : tuple[rotors.GeometrySymbol, ...]
-        The parameters the rotor tables introduce (empty for the shorthand frames).
+        The parameters the rotor tables introduce (empty for the shorthand frames): coordinates,
+        and the coefficients of rotors that have their own.
     """
 
     rotors: tuple
@@ -148,7 +172,7 @@ class AirframeModel:
     def of(cls, params: Parameters, sym: dict) -> AirframeModel:
         if params.is_shorthand_frame:
             return cls(rotors.rotor_layout(params.options.frame, sym["l"]), sym["b"], sym["d"], params)
-        layout, symbols = rotors.table_layout(params.rotors)
+        layout, symbols = rotors.table_layout(params.rotors, params.rotor_coefficients)
         return cls(layout, sym["b"], sym["d"], params, symbols)
 
     @property
@@ -160,15 +184,27 @@ class AirframeModel:
         """Every rotor along +z_B: the wrench is [T, tau], the rotors' momentum J_rot Omega_r z_B."""
         return rotors.is_axial(self.rotors)
 
+    @property
+    def common_inertia(self) -> sp.Expr | None:
+        """The rotating inertia every rotor shares (``J_rot``), or None (:func:`quadgen.model.rotors.common_inertia`)."""
+        return rotors.common_inertia(self.rotors)
+
+    @property
+    def rotating_inertia(self) -> sp.Expr:
+        """The factor of :meth:`momentum` in the rotors' angular momentum: the common J, or 1
+        where the momentum carries each rotor's own J."""
+        common = self.common_inertia
+        return sp.Integer(1) if common is None else common
+
     @functools.cached_property
     def wrench_matrix(self) -> sp.Matrix:
         """W (6 x N): [F; tau] = W Omega^2 (:func:`quadgen.model.rotors.wrench_matrix`)."""
-        return rotors.wrench_matrix(self.rotors, self.b, self.d)
+        return rotors.wrench_matrix(self.rotors)
 
     @functools.cached_property
     def mixer(self) -> sp.Matrix:
         """M (4 x N) with [T, tau] = M Omega^2 for rotors along z_B (paper eq. 7); W otherwise."""
-        return rotors.mixer_matrix(self.rotors, self.b, self.d) if self.axial else self.wrench_matrix
+        return rotors.mixer_matrix(self.rotors) if self.axial else self.wrench_matrix
 
     @property
     def wrench_rows(self) -> sp.Matrix:
@@ -177,12 +213,20 @@ class AirframeModel:
 
     @functools.cached_property
     def effectiveness(self) -> sp.Matrix:
-        """E (6 x N) = d[F; tau]/d(b Omega_i^2) (:func:`quadgen.model.rotors.effectiveness_matrix`)."""
-        return rotors.effectiveness_matrix(self.rotors, self.b, self.d)
+        """E (6 x N) = d[F; tau]/d(b_i Omega_i^2) (:func:`quadgen.model.rotors.effectiveness_matrix`)."""
+        return rotors.effectiveness_matrix(self.rotors)
+
+    @property
+    def scalar_momentum(self) -> bool:
+        """Whether the rotors' momentum is the one number Omega_r (eq. 8): rotors along z_B with a
+        common J; otherwise it is a body-axes vector (:meth:`momentum`)."""
+        return self.axial and self.common_inertia is not None
 
     def momentum(self, speeds):
-        """Omega_r (axial, eq. 8) or the vector sum_i s_i Omega_i a_i [rad/s]."""
-        if self.axial:
+        """The rotors' angular momentum over :attr:`rotating_inertia`: Omega_r (rotors along z_B,
+        eq. 8) or the vector sum_i s_i Omega_i a_i [rad/s] with a common J; the momentum
+        sum_i J_i s_i Omega_i a_i [N m s] where the rotors' J differ."""
+        if self.scalar_momentum:
             return rotors.residual_rotor_speed(self.rotors, speeds)
         return rotors.rotor_momentum_direction(self.rotors, speeds)
 
@@ -213,7 +257,7 @@ class AirframeModel:
         """The file's value of b, d, l and each geometry symbol (floats, or with ``exact`` the
         rationals of their binary values), to evaluate the matrices above."""
         p, number = self.params, (sp.Rational if exact else float)
-        table = {self.b: number(p.b), self.d: number(p.d)}
+        table = {self.b: number(p.b), self.d: number(p.d), rotors.ROTATING_INERTIA: number(p.J_rot)}
         table.update({sp.Symbol(g.name, real=True): number(g.value) for g in self.geometry_symbols})
         if p.is_shorthand_frame:
             table[sp.Symbol("l", real=True)] = number(p["l"])
@@ -440,8 +484,8 @@ def build_model(params: Parameters) -> QuadrotorModel:
     n_force = 1 if airframe.axial else 3  # T along z_B, or F in body axes
     aero_speeds = speeds
     if mode.has_input_stage:
-        stage = STAGE_SIGNALS if airframe.axial else TILTED_STAGE_SIGNALS
-        stage_exprs = wrench.col_join(sp.Matrix([momentum]) if airframe.axial else momentum)
+        stage = stage_signals(airframe)
+        stage_exprs = wrench.col_join(sp.Matrix([momentum]) if airframe.scalar_momentum else momentum)
         if params.aero:
             aero_stage = aero_stage_signals(airframe.n_rotors)
             stage += aero_stage
@@ -449,7 +493,10 @@ def build_model(params: Parameters) -> QuadrotorModel:
             aero_speeds = tuple(sig.symbol for sig in aero_stage)
         force = sp.Matrix([sig.symbol for sig in stage[:n_force]])
         moments = sp.Matrix([sig.symbol for sig in stage[n_force : n_force + 3]])
-        momentum = stage[n_force + 3].symbol if airframe.axial else sp.Matrix([g.symbol for g in stage[6:9]])
+        if airframe.scalar_momentum:
+            momentum = stage[n_force + 3].symbol
+        else:
+            momentum = sp.Matrix([g.symbol for g in stage[n_force + 3 : n_force + 6]])
     else:
         stage, stage_exprs = (), sp.Matrix(0, 1, [])
         force, moments = wrench[:n_force, 0], wrench[n_force : n_force + 3, 0]
@@ -459,7 +506,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
     # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot a_i),
     # joins the body moment (docs/conventions.md "Rotor angular momentum and the spin-up
     # reaction"; in the paper form a yaw torque like the drag reaction, in the exact form a body torque).
-    mode_rates = mode.state_equations(speeds, sym)
+    mode_rates = mode.state_equations(speeds, sym, airframe)
     speed_rates = sorted(
         (
             (sig.rotor, rate)
@@ -469,7 +516,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
         key=lambda pair: pair[0],
     )
     if speed_rates:
-        moments = moments + rotors.spin_up_reaction(layout, sym["J_rot"], [rate for _, rate in speed_rates])
+        moments = moments + rotors.spin_up_reaction(layout, [rate for _, rate in speed_rates])
 
     inertia = _inertia_tensor(params, sym)
     if opts.rotation == "quaternion":
@@ -485,7 +532,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
             moments = moments + extra.moment
         attitude = [
             *quaternion_rate(q, omega),
-            *body_rate_acceleration(inertia, omega, moments, sym["J_rot"], momentum),
+            *body_rate_acceleration(inertia, omega, moments, airframe.rotating_inertia, momentum),
         ]
     else:
         phi, theta, psi = s["phi"], s["theta"], s["psi"]
@@ -499,7 +546,9 @@ def build_model(params: Parameters) -> QuadrotorModel:
             extra = _aero_wrench(layout, aero_speeds, r_bi, s, sym, euler_rate_matrix(phi, theta) * sp.Matrix(rates))
             lin = lin + r_bi * extra.force / sym["m"]
             moments = moments + extra.moment
-        ang = angular_acceleration(opts.rotation, (phi, theta, psi), rates, inertia, moments, sym["J_rot"], momentum)
+        ang = angular_acceleration(
+            opts.rotation, (phi, theta, psi), rates, inertia, moments, airframe.rotating_inertia, momentum
+        )
         attitude = [rates[0], ang[0], rates[1], ang[1], rates[2], ang[2]]
 
     h = [s["x_dot"], lin[0], s["y_dot"], lin[1], s["z_dot"], lin[2], *attitude]

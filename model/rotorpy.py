@@ -36,7 +36,8 @@ def quad_params_module(params) -> str:
     Raises
     ------
     QuadgenError
-        Where RotorPy cannot express the vehicle (tilted rotors, g != 9.81 m/s^2).
+        Where RotorPy cannot express the vehicle (tilted rotors, rotors with their own b or d,
+        g != 9.81 m/s^2).
     """
     geometry = params.geometry
     if not is_axial(geometry):
@@ -45,11 +46,18 @@ def quad_params_module(params) -> str:
             f"{params.source}: rotor {', '.join(map(str, tilted))} is tilted; RotorPy 3.0's rotors all thrust "
             "along z_B, so it cannot express this vehicle"
         )
+    distinct = sorted({(c.b, c.d) for c in params.rotor_coefficients})
+    if len(distinct) > 1:
+        own = [g.index for g in geometry if g.coefficients]
+        raise QuadgenError(
+            f"{params.source}: rotor {', '.join(map(str, own))} has its own coefficients; RotorPy 3.0 has one "
+            "k_eta and one k_m for every rotor, so it cannot express this vehicle"
+        )
     if params["g"] != ROTORPY_G:
         raise QuadgenError(
             f"{params.source}: body.g = {params['g']!r}: RotorPy 3.0 fixes g = {ROTORPY_G} m/s^2; set g = {ROTORPY_G}"
         )
-    if params.J_rot > 0:
+    if max(c.J_rot for c in params.rotor_coefficients) > 0:
         warnings.warn(
             f"{params.source}: J_rot = {params.J_rot:g} kg*m^2 is left out: RotorPy has no rotor inertia "
             "(gyroscopic and spin-up terms), so its derivatives equal quadgen's only with J_rot = 0",
@@ -74,15 +82,15 @@ def quad_params_module(params) -> str:
         ("c_Dx", v["c_Dx"], "N/(m/s)^2"),
         ("c_Dy", v["c_Dy"], "N/(m/s)^2"),
         ("c_Dz", v["c_Dz"], "N/(m/s)^2"),
-        ("k_eta", params.b, "N/(rad/s)^2, quadgen's b"),
-        ("k_m", params.d, "N*m/(rad/s)^2, quadgen's d"),
+        ("k_eta", distinct[0][0], "N/(rad/s)^2, quadgen's b"),
+        ("k_m", distinct[0][1], "N*m/(rad/s)^2, quadgen's d"),
         ("k_d", v["k_d"], "N/((m/s)(rad/s))"),
         ("k_z", v["k_z"], "N/((m/s)(rad/s))"),
         ("k_h", v["k_h"], "N/(m/s)^2"),
         ("k_flap", -v["k_flap"], "N*m/((m/s)(rad/s)): minus quadgen's, RotorPy's sign is the opposite"),
         ("tau_m", v["tau"], "s, quadgen's [motor] tau"),
         ("rotor_speed_min", 0.0, "rad/s"),
-        ("rotor_speed_max", motor.steady_speed(params, v["V_nom"]), "rad/s, Omega_max at V_nom"),
+        ("rotor_speed_max", motor.steady_speed(params, v["V_nom"], 1), "rad/s, Omega_max at V_nom"),
         ("motor_noise_std", 0.0, "rad/s"),
     ]
     lines = [

@@ -6,8 +6,11 @@ turning at Omega_i gives (nothing is typed in; every matrix is derived from the 
 
 * the force b_i Omega_i^2 a_i [N] and the moment r_i x (b_i Omega_i^2 a_i) - s_i d_i Omega_i^2 a_i
   [N m], the second term the reaction of its drag torque;
-* its angular momentum J_rot s_i Omega_i a_i, whose reaction on the body is the gyroscopic torque
+* its angular momentum J_i s_i Omega_i a_i, whose reaction on the body is the gyroscopic torque
   and the spin-up reaction.
+
+b_i, d_i and J_i are the airframe's ``b``, ``d`` and ``J_rot`` unless the rotor's table gives
+its own (then the parameters ``rotor<i>_b``, ``rotor<i>_d``, ``rotor<i>_J_rot``).
 
 The paper's vehicle (``frame = "plus" | "x"``) is :func:`rotor_layout`: four rotors along z_B at
 arm length l, their positions exact expressions of l.  A ``[[rotor]]`` airframe is
@@ -36,16 +39,25 @@ SPIN_DIRECTIONS = SHORTHAND_SPINS
 FRAME_ROTATION = {"plus": sp.Integer(0), "x": sp.pi / 4}
 
 
+# The airframe's coefficients, shared by every rotor without its own (parameters of f).
+THRUST_FACTOR, DRAG_FACTOR, ROTATING_INERTIA = (sp.Symbol(n, real=True) for n in ("b", "d", "J_rot"))
+
+
 @dataclass(frozen=True)
 class Rotor:
     """One rotor of the derivation: position r [m] and unit thrust axis a in the body frame (SymPy
-    column vectors of numbers and parameter symbols) and spin direction s (+1 CCW, -1 CW seen
-    from the side the thrust points to)."""
+    column vectors of numbers and parameter symbols), spin direction s (+1 CCW, -1 CW seen
+    from the side the thrust points to), and its thrust factor b [N s^2], drag-torque factor d
+    [N m s^2] and rotating inertia J [kg m^2]: the airframe's symbols ``b``, ``d``, ``J_rot``, or
+    the rotor's own (``rotor3_b``) where its table gives them."""
 
     index: int
     position: sp.Matrix
     spin: int
     axis: sp.ImmutableMatrix = EZ
+    b: sp.Expr = THRUST_FACTOR
+    d: sp.Expr = DRAG_FACTOR
+    J: sp.Expr = ROTATING_INERTIA
 
 
 @dataclass(frozen=True)
@@ -68,16 +80,28 @@ def rotor_layout(frame: str, arm_length: sp.Expr) -> tuple[Rotor, ...]:
     return tuple(rotors)
 
 
-def table_layout(geometry) -> tuple[tuple[Rotor, ...], tuple[GeometrySymbol, ...]]:
+# A rotor's own coefficients as parameters of f: (symbol suffix, unit, what, the file keys that
+# give it, the RotorCoefficients field of its value).
+_OWN_COEFFICIENTS = (
+    ("b", "N*s^2", "thrust factor per (rad/s)^2", ("b", "D", "CT"), "b"),
+    ("d", "N*m*s^2", "drag-torque factor per (rad/s)^2", ("d", "D", "CP"), "d"),
+    ("J_rot", "kg*m^2", "rotating inertia, Jr + its propeller's J", ("J",), "J_rot"),
+)
+
+
+def table_layout(geometry, coefficients) -> tuple[tuple[Rotor, ...], tuple[GeometrySymbol, ...]]:
     """The rotors of ``[[rotor]]`` tables (:class:`quadgen.model.airframe.RotorGeometry`), with the
-    parameters they introduce.
+    parameters they introduce; ``coefficients`` are the rotors' numeric b, d and J_rot
+    (:class:`quadgen.model.airframe.RotorCoefficients`, ``Parameters.rotor_coefficients``).
 
     A coordinate that is exactly 0 stays 0, and an axis coordinate of exactly +-1 stays +-1 (so a
     rotor along z_B has the structure of the paper's); every other coordinate is the symbol of a
-    parameter whose value is the file's (the axis normalised).
+    parameter whose value is the file's (the axis normalised).  A coefficient the rotor's table
+    gives (its own b, or a propeller D, CT, CP that sets it) is the parameter ``rotor<i>_b``
+    (``_d``, ``_J_rot``); the others are the airframe's ``b``, ``d``, ``J_rot``.
     """
     rotors, symbols = [], []
-    for g in geometry:
+    for g, numbers in zip(geometry, coefficients, strict=True):
 
         def coordinate(value, name, unit, what, structural):
             if value == 0.0 or value in structural:
@@ -97,7 +121,13 @@ def table_layout(geometry) -> tuple[tuple[Rotor, ...], tuple[GeometrySymbol, ...
                 for a, c in zip("xyz", g.axis)
             ]
         )
-        rotors.append(Rotor(g.index, position, g.spin, axis))
+        own = {}
+        for suffix, unit, what, keys, field in _OWN_COEFFICIENTS:
+            if g.own(*keys):
+                name = f"rotor{g.index}_{suffix}"
+                symbols.append(GeometrySymbol(name, unit, f"rotor {g.index} {what}", float(getattr(numbers, field))))
+                own[suffix if suffix != "J_rot" else "J"] = sp.Symbol(name, real=True)
+        rotors.append(Rotor(g.index, position, g.spin, axis, **own))
     return tuple(rotors), tuple(symbols)
 
 
@@ -106,39 +136,53 @@ def is_axial(rotors) -> bool:
     return all(rotor.axis == EZ for rotor in rotors)
 
 
-def wrench_matrix(rotors, b: sp.Expr, d: sp.Expr) -> sp.Matrix:
+def wrench_matrix(rotors) -> sp.Matrix:
     """W (6 x N) with [F; M] = W [Omega_1^2 .. Omega_N^2]: force [N] and moment [N m], body axes.
 
-    Column i is [b a_i; r_i x (b a_i) - s_i d a_i] (module docstring).
+    Column i is [b_i a_i; r_i x (b_i a_i) - s_i d_i a_i] (module docstring).
     """
     columns = []
     for rotor in rotors:
-        force = b * sp.Matrix(rotor.axis)
-        moment = rotor.position.cross(force) - rotor.spin * d * sp.Matrix(rotor.axis)
+        force = rotor.b * sp.Matrix(rotor.axis)
+        moment = rotor.position.cross(force) - rotor.spin * rotor.d * sp.Matrix(rotor.axis)
         columns.append(force.col_join(moment))
     return sp.Matrix.hstack(*columns)
 
 
-def mixer_matrix(rotors, b: sp.Expr, d: sp.Expr) -> sp.Matrix:
+def mixer_matrix(rotors) -> sp.Matrix:
     """M with [T, tau_x, tau_y, tau_z] = M [Omega_1^2 .. Omega_N^2] (paper eq. 7), for rotors
     along z_B: rows F_z, M_x, M_y, M_z of :func:`wrench_matrix`.
 
-    Row 1 is the total thrust [N]; rows 2-4 the body moments [N m] from r_i x (b Omega_i^2 z_B)
-    and the drag reaction -s_i d Omega_i^2 z_B.
+    Row 1 is the total thrust [N]; rows 2-4 the body moments [N m] from r_i x (b_i Omega_i^2 z_B)
+    and the drag reaction -s_i d_i Omega_i^2 z_B.
     """
     ez = sp.Matrix(EZ)
     columns = []
     for rotor in rotors:
-        moment = rotor.position.cross(b * ez) - rotor.spin * d * ez
-        columns.append(sp.Matrix([b, moment[0], moment[1], moment[2]]))
+        moment = rotor.position.cross(rotor.b * ez) - rotor.spin * rotor.d * ez
+        columns.append(sp.Matrix([rotor.b, moment[0], moment[1], moment[2]]))
     return sp.Matrix.hstack(*columns)
 
 
-def effectiveness_matrix(rotors, b: sp.Expr, d: sp.Expr) -> sp.Matrix:
-    """E (6 x N) = d[F; M] / d(b Omega_i^2): column i is [a_i; r_i x a_i - s_i (d / b) a_i], the
-    force [N] and moment [N m] per newton of rotor i's thrust (PX4's control-allocation matrix in
-    body FLU axes)."""
-    return wrench_matrix(rotors, b, d).applyfunc(lambda e: sp.cancel(e / b))
+def effectiveness_matrix(rotors) -> sp.Matrix:
+    """E (6 x N) = d[F; M] / d(b_i Omega_i^2): column i is [a_i; r_i x a_i - s_i (d_i / b_i) a_i],
+    the force [N] and moment [N m] per newton of rotor i's thrust (PX4's control-allocation
+    matrix in body FLU axes)."""
+    w = wrench_matrix(rotors)
+    return sp.Matrix.hstack(
+        *[w[:, i].applyfunc(lambda e, b=rotor.b: sp.cancel(e / b)) for i, rotor in enumerate(rotors)]
+    )
+
+
+def common_inertia(rotors) -> sp.Expr | None:
+    """The rotating inertia J every rotor shares (``J_rot``), or None where a rotor has its own.
+
+    With a common J the rotors' angular momentum is J sum_i s_i Omega_i a_i and the model carries
+    the sum (the residual speed Omega_r of eq. 8 for rotors along z_B); otherwise it carries the
+    momentum sum_i J_i s_i Omega_i a_i [N m s] itself.
+    """
+    first = rotors[0].J
+    return first if all(rotor.J == first for rotor in rotors) else None
 
 
 def residual_rotor_speed(rotors, speeds) -> sp.Expr:
@@ -147,26 +191,31 @@ def residual_rotor_speed(rotors, speeds) -> sp.Expr:
 
 
 def rotor_momentum_direction(rotors, speeds) -> sp.Matrix:
-    """sum_i s_i Omega_i a_i [rad/s]: the rotors' angular momentum divided by J_rot, body axes
-    (Omega_r z_B for rotors along z_B, eq. 8)."""
-    return sp.Matrix.hstack(*[rotor.spin * w * sp.Matrix(rotor.axis) for rotor, w in zip(rotors, speeds)]) * sp.ones(
-        len(rotors), 1
-    )
+    """sum_i s_i Omega_i a_i [rad/s]: the rotors' angular momentum divided by their common J
+    (Omega_r z_B for rotors along z_B, eq. 8); sum_i J_i s_i Omega_i a_i [N m s], the momentum
+    itself, where the rotors' J differ (:func:`common_inertia`)."""
+    weights = [1] * len(rotors) if common_inertia(rotors) is not None else [rotor.J for rotor in rotors]
+    return sp.Matrix.hstack(
+        *[j * rotor.spin * w * sp.Matrix(rotor.axis) for j, rotor, w in zip(weights, rotors, speeds)]
+    ) * sp.ones(len(rotors), 1)
 
 
-def spin_up_reaction(rotors, rotating_inertia: sp.Expr, accelerations) -> sp.Matrix:
+def spin_up_reaction(rotors, accelerations) -> sp.Matrix:
     """Reaction on the body of the rotors' angular acceleration [N m], in body axes.
 
-    The rotors' angular momentum is h = J sum_i(s_i Omega_i a_i); its reaction is
-    -dh/dt = -omega x h - J sum_i(s_i Omega_i_dot a_i) (docs/conventions.md, "Rotor angular
+    The rotors' angular momentum is h = sum_i J_i s_i Omega_i a_i; its reaction is
+    -dh/dt = -omega x h - sum_i J_i s_i Omega_i_dot a_i (docs/conventions.md, "Rotor angular
     momentum and the spin-up reaction").  This is the second term, (0, 0, -J sum_i s_i Omega_i_dot)
-    for rotors along z_B; the first is :func:`gyroscopic_torque`.  ``accelerations`` are the
-    Omega_i_dot [rad/s^2] of rotors 1..N.
+    for rotors along z_B with a common J; the first is :func:`gyroscopic_torque`.
+    ``accelerations`` are the Omega_i_dot [rad/s^2] of rotors 1..N.
     """
+    common = common_inertia(rotors)
+    if common is None:
+        return -rotor_momentum_direction(rotors, list(accelerations))
     if is_axial(rotors):
         net = sp.Add(*[rotor.spin * a for rotor, a in zip(rotors, accelerations, strict=True)])
-        return sp.Matrix([0, 0, -rotating_inertia * net])
-    return -rotating_inertia * rotor_momentum_direction(rotors, list(accelerations))
+        return sp.Matrix([0, 0, -common * net])
+    return -common * rotor_momentum_direction(rotors, list(accelerations))
 
 
 def gyroscopic_torque(omega: sp.Matrix, rotating_inertia: sp.Expr, omega_r) -> sp.Matrix:

@@ -35,6 +35,7 @@ class SignalKind(enum.Enum):
     THRUST = "thrust"  # [N], along +z_B
     FORCE = "force"  # [N], along a body axis (the 6-D wrench, and the input stage of tilted rotors)
     MOMENT = "moment"  # [N m], about a body axis
+    MOMENTUM = "momentum"  # [N m s], angular momentum along a body axis (of the rotors)
     VOLTAGE = "voltage"  # [V], motor terminal voltage
     COMMANDED_SPEED = "commanded speed"  # [rad/s], a speed set-point a rotor follows
 

@@ -84,7 +84,8 @@ def run(config: MotorStepConfig, progress=lambda msg: None) -> MotorStepResult:
     omega_h = next(r.speed for r in trim.rotors if r.index == k)
     closed = None
     if not ii:
-        closed = 1.0 / (2 * p.d * omega_h / p.J_rot + p["Kt"] * p["Ke"] / (p["R"] * p.J_rot))
+        own = p.rotor(k)  # motor k's propeller: its own d and J where its [[rotor]] table gives them
+        closed = 1.0 / (2 * own.d * omega_h / own.J_rot + p["Kt"] * p["Ke"] / (p["R"] * own.J_rot))
     duration = config.duration or 8 * max(taus)
     u = trim.u.copy()
     u[iv] += config.step_volts

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
+from pathlib import Path
 
 import casadi as ca
 import numpy as np
@@ -63,6 +64,9 @@ def first_fast(values, ids=None):
 # forms (the paper form is the paper's quadrotor), in every input mode it has (the 6-D body
 # wrench on fully actuated airframes only), the inductance for voltage inputs.
 AIRFRAME_PRESETS = tuple(name for name in preset_names() if load_parameters(name).rotors)
+# Test airframes that exercise what no preset has (rotors with coefficients of their own): every
+# file of tests/data/airframes, swept like a preset (``preset=`` takes a path too).
+AIRFRAME_FILES = tuple(sorted((Path(__file__).parent / "data" / "airframes").glob("*.toml")))
 
 
 def _accepts(preset: str, inputs: str) -> bool:
@@ -84,18 +88,33 @@ AIRFRAME_CONFIGURATIONS = [
     if _accepts(name, i)
     for ind in ((False, True) if "inductance" in {f.name for f in dataclasses.fields(mode)} else (False,))
 ]
-# Each airframe preset once, in speed inputs, and the body wrench: the covering set of the sweeps
+# Each test airframe file in one rotational form per input mode (the quaternion form where the
+# rotors' momentum and motors differ most from the exact), not in all: what they add over the
+# presets is per rotor, not per form.
+AIRFRAME_CONFIGURATIONS += [
+    dict(preset=str(path), rotation=r, inputs=i, inductance=ind)
+    for path in AIRFRAME_FILES
+    for r, i, ind in (
+        ("exact", "speed", False),
+        ("exact", "speed_command", False),
+        ("quaternion", "voltage", True),
+        ("quaternion", "wrench", False),
+    )
+]
+# Each airframe preset once, in speed inputs, each test airframe with its motors in the model, and
+# the body wrench: the covering set of the sweeps
 # that are costly per configuration.  The fast lane runs one (AIRFRAME_FAST): the tilted hexacopter's
 # body wrench, with tilted axes, the allocation's parameters, the quaternion form and six inputs.
 AIRFRAME_COVERING = [
     *(dict(preset=name, rotation="exact", inputs="speed", inductance=False) for name in AIRFRAME_PRESETS),
+    *(dict(preset=str(path), rotation="quaternion", inputs="voltage", inductance=True) for path in AIRFRAME_FILES),
     dict(preset="tilted-hexa", rotation="quaternion", inputs="body_wrench", inductance=False),
 ]
 AIRFRAME_FAST = [c for c in AIRFRAME_COVERING if c["inputs"] == "body_wrench"]
 
 
 def config_id(c: dict) -> str:
-    head = f"{c['preset']}-" if "preset" in c else ""
+    head = f"{Path(c['preset']).stem}-" if "preset" in c else ""
     frame = f"-{c['frame']}" if "frame" in c else ""
     return f"{head}{c['rotation']}-{c['inputs']}{frame}" + ("-L" if c["inductance"] else "")
 

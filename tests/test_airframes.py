@@ -445,6 +445,16 @@ BAD_TABLES = {
         _set(("model", "rotation"), "paper"),
         "model.rotation = 'paper': the paper form (eqs. 12-14) models the paper's plus or x quadrotor only",
     ),
+    "b with CT": (
+        lambda t: t["rotor"][1].update(b=1.5e-5, CT=0.1),
+        "rotor[2].b = 1.5e-05: given together with rotor[2].CT, which also sets it; give b or the propeller",
+    ),
+    "d with D": (
+        lambda t: t["rotor"][2].update(d=2.5e-7, D=0.2),
+        "rotor[3].d = 2.5e-07: given together with rotor[3].D, which also sets it",
+    ),
+    "negative b": (_set(("rotor", 3, "b"), -1e-5), "rotor[4].b = -1e-05: must be > 0"),
+    "J of the wrong unit": (_set(("rotor", 0, "J"), "2 g*cm"), "rotor[1].J = '2 g*cm': unit of the wrong dimension"),
     "not positive definite": (
         lambda t: t["body"].update(Ixy=0.03),
         "body.Ixy = 0.03: with Ixy = 0.03, Ixz = 0, Iyz = 0 the inertia tensor is not positive definite",
