@@ -314,14 +314,23 @@ def euler_function(model: QuadrotorModel) -> ca.Function:
     """
     x = ca.SX.sym("x", model.nx)
     table = {s: x[i] for i, s in enumerate(model.x)}
-    if model.params.options.rotation == "quaternion":
-        from quadgen.model.frames import quaternion_to_euler
-
-        q = [model.x[i] for i in model.state_indices(SignalKind.ATTITUDE_QUATERNION)]
-        eta = to_casadi(quaternion_to_euler(q), table)
-    else:
-        eta = ca.vertcat(*[x[model.state_index_of(SignalKind.ANGLE, axis=a)] for a in ("x", "y", "z")])
+    eta = to_casadi(model.form.euler_angles({s.name: s.symbol for s in model.states}), table)
     return ca.Function("euler", [x], [eta], ["x"], ["eta"])
+
+
+def attitude_function(model: QuadrotorModel) -> ca.Function:
+    """``attitude``: x -> (R, eta, omega): the rotation matrix body -> inertial (3 x 3), the ZYX
+    angles [rad] and the body rates [rad/s] in body axes of the state x, each as the model's
+    rotational form defines it (:mod:`quadgen.model.rotational_forms`: R(q) and the rate states
+    in the quaternion form; R(phi, theta, psi) and W(phi, theta) eta_dot in the Euler forms)."""
+    x = ca.SX.sym("x", model.nx)
+    table = {s: x[i] for i, s in enumerate(model.x)}
+    s = {sig.name: sig.symbol for sig in model.states}
+    form = model.form
+    outputs = [
+        to_casadi(sp.Matrix(e), table) for e in (form.attitude_matrix(s), form.euler_angles(s), form.body_rates(s))
+    ]
+    return ca.Function("attitude", [x], outputs, ["x"], ["R", "eta", "omega"])
 
 
 def _quaternion_product_function() -> ca.Function:

@@ -32,6 +32,7 @@ from quadgen.model.airframe import RotorGeometry
 from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
 from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
 from quadgen.model.presets import preset_names
+from quadgen.model.rotational_forms import ROTATIONAL_FORMS, RotationalForm, rotational_form
 
 
 @functools.lru_cache(maxsize=1)
@@ -207,7 +208,7 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
 SPEC_BY_KEY: Mapping[str, ParameterSpec] = MappingProxyType({s.key: s for s in NUMERIC_PARAMETERS})
 
 # The choices of each option: the one source (the loader, the studies and the tests read them).
-ROTATIONS: tuple[str, ...] = ("paper", "exact", "quaternion")
+ROTATIONS: tuple[str, ...] = tuple(ROTATIONAL_FORMS)
 FRAMES: tuple[str, ...] = ("plus", "x")
 # The frame of a file that lists its rotors as [[rotor]] tables (not a value a file may give).
 ROTOR_TABLE_FRAME = "rotors"
@@ -232,6 +233,11 @@ class ModelOptions:
     def mode(self) -> InputMode:
         """The input mode object (:mod:`quadgen.model.input_modes`) of ``inputs`` and its options."""
         return input_mode(self)
+
+    @property
+    def form(self) -> RotationalForm:
+        """The rotational formulation object (:mod:`quadgen.model.rotational_forms`) of ``rotation``."""
+        return rotational_form(self.rotation)
 
     def text(self, separator: str = " ") -> str:
         """``rotation=paper inputs=voltage frame=plus inductance=true``: the configuration as
@@ -827,24 +833,12 @@ def toml_literal(value) -> str:
 
 def _validate_whole(params: Parameters, wind=None) -> None:
     """Checks across keys: the input mode's rules (options that need each other, the motor
-    values its states need; :meth:`InputMode.validate`), the aerodynamic terms' rotation form
-    (a non-zero wind named as given: ``wind``, the array as written, or its component), and the
-    triangle inequality of the principal inertias."""
-    v, source = params.values, params.source
+    values its states need; :meth:`InputMode.validate`), the rotational form's
+    (:meth:`RotationalForm.validate`: the paper form's quadrotor in still air; a non-zero wind
+    named as given, ``wind`` the array as written), and the inertia tensor."""
+    source = params.source
     params.options.mode.validate(params)
-    if params.options.rotation == "paper":
-        for key in (*AERO_COEFFICIENTS, *WIND_KEYS):
-            if v[key] != 0.0:
-                named, value = (WIND, list(wind)) if key in WIND_KEYS and wind is not None else (key, v[key])
-                raise ParameterError(
-                    source,
-                    f"aero.{named}",
-                    value,
-                    'needs rotation = "exact" or "quaternion": the paper form has no body rates to evaluate the '
-                    "aerodynamic terms with (docs/conventions.md, Aerodynamic effects)",
-                )
-    if params.options.rotation == "paper":
-        _paper_form_airframe(params)
+    params.options.form.validate(params, wind)
     check_inertia_tensor(
         params.inertia_tensor(), lambda key, value, reason: ParameterError(source, f"body.{key}", value, reason)
     )
@@ -934,28 +928,6 @@ def _det3(A) -> float:
         - A[0][1] * (A[0][1] * A[2][2] - A[1][2] * A[0][2])
         + A[0][2] * (A[0][1] * A[1][2] - A[1][1] * A[0][2])
     )
-
-
-def _paper_form_airframe(params: Parameters) -> None:
-    """The paper form (eqs. 12-14) is the paper's quadrotor: the '+' or 'x' frame, principal axes."""
-    source = params.source
-    if params.rotors:
-        raise ParameterError(
-            source,
-            "model.rotation",
-            "paper",
-            f"the paper form (eqs. 12-14) models the paper's plus or x quadrotor only; this file has "
-            f'{len(params.rotors)} [[rotor]] tables: set rotation = "exact" or "quaternion"',
-        )
-    for key in ("Ixy", "Ixz", "Iyz"):
-        if params.values[key] != 0.0:
-            raise ParameterError(
-                source,
-                f"body.{key}",
-                params.values[key],
-                'the paper form (eqs. 12-14) assumes principal body axes: set rotation = "exact" or '
-                '"quaternion" for a tensor with products of inertia',
-            )
 
 
 def _warn_rank_deficient(params: Parameters) -> None:

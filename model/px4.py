@@ -126,11 +126,12 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
     """The text of a quadgen parameter file: the PX4 rotors as ``[[rotor]]`` tables, everything PX4
     does not describe from ``base_text`` (a parameter file's text, without its frame, l and
     rotors), and, with ``full_speed`` [rad/s], the propeller's CT and CP set so that b and d are
-    PX4's: b = CT_px4 / Omega_full^2, d = |KM| b.  The rotation form becomes "exact" where the
-    base's is "paper" (the paper form is the paper's quadrotor only)."""
+    PX4's: b = CT_px4 / Omega_full^2, d = |KM| b.  The rotation form becomes the first that models
+    any airframe ("exact") where the base's does not ("paper", the paper's quadrotor only)."""
     import tomllib
 
-    from quadgen.model.parameters import parse_parameters, toml_literal
+    from quadgen.model.parameters import ModelOptions, parse_parameters, toml_literal
+    from quadgen.model.rotational_forms import ROTATIONAL_FORMS
 
     geometry = to_quadgen(rotors, source)
     common = common_coefficients(rotors)
@@ -146,8 +147,9 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
     base.get("model", {}).pop("frame", None)
     base.get("body", {}).pop("l", None)
     base.pop("rotor", None)
-    if base.get("model", {}).get("rotation", "paper") == "paper":
-        base.setdefault("model", {})["rotation"] = "exact"
+    rotation = base.get("model", {}).get("rotation", ModelOptions.rotation)
+    if rotation in ROTATIONAL_FORMS and not ROTATIONAL_FORMS[rotation].any_airframe:
+        base.setdefault("model", {})["rotation"] = next(n for n, f in ROTATIONAL_FORMS.items() if f.any_airframe)
     notes = [
         f"# quadgen parameter file of the PX4 rotor geometry in {Path(source).name}",
         "# (quadgen import px4; PX4's FRD body frame turned into quadgen's FLU: y and z negated).",

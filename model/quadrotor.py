@@ -22,16 +22,10 @@ from dataclasses import dataclass
 import sympy as sp
 
 from quadgen.model import aero, rotors
-from quadgen.model.frames import body_to_inertial, euler_rate_matrix, euler_to_quaternion, quaternion_to_matrix
+from quadgen.model.frames import euler_to_quaternion
 from quadgen.model.input_modes import InputMode
 from quadgen.model.parameters import SPEC_BY_KEY, Parameters
-from quadgen.model.rigid_body import (
-    angular_acceleration,
-    body_rate_acceleration,
-    quaternion_rate,
-    translational_acceleration,
-    translational_acceleration_quaternion,
-)
+from quadgen.model.rotational_forms import RotationalForm
 from quadgen.model.signals import Signal, SignalKind, index_of, indices
 
 
@@ -48,41 +42,6 @@ class ModelParameter:
 
 def _sym(name: str) -> sp.Symbol:
     return sp.Symbol(name, real=True)
-
-
-_P, _V, _A, _R = SignalKind.POSITION, SignalKind.VELOCITY, SignalKind.ANGLE, SignalKind.ANGLE_RATE
-RIGID_BODY_STATES = (
-    Signal("x", "m", "position x, inertial", _P, "x"),
-    Signal("x_dot", "m/s", "velocity x, inertial", _V, "x"),
-    Signal("y", "m", "position y, inertial", _P, "y"),
-    Signal("y_dot", "m/s", "velocity y, inertial", _V, "y"),
-    Signal("z", "m", "altitude z (up), inertial", _P, "z"),
-    Signal("z_dot", "m/s", "velocity z, inertial", _V, "z"),
-    Signal("phi", "rad", "roll angle", _A, "x"),
-    Signal("phi_dot", "rad/s", "roll Euler-angle rate d(phi)/dt, not the body rate p", _R, "x"),
-    Signal("theta", "rad", "pitch angle", _A, "y"),
-    Signal("theta_dot", "rad/s", "pitch Euler-angle rate d(theta)/dt, not the body rate q", _R, "y"),
-    Signal("psi", "rad", "yaw angle", _A, "z"),
-    Signal("psi_dot", "rad/s", "yaw Euler-angle rate d(psi)/dt, not the body rate r", _R, "z"),
-)
-_Q, _W = SignalKind.ATTITUDE_QUATERNION, SignalKind.BODY_RATE
-# The rigid-body states of the quaternion form (docs/conventions.md "Quaternion attitude"): translation as
-# in eq. (1), then the unit quaternion body -> inertial, then the body rates.
-QUATERNION_STATES = (
-    *RIGID_BODY_STATES[:6],
-    Signal("qw", "1", "attitude quaternion body -> inertial, scalar part", _Q, "w"),
-    Signal("qx", "1", "attitude quaternion body -> inertial, x_B part", _Q, "x"),
-    Signal("qy", "1", "attitude quaternion body -> inertial, y_B part", _Q, "y"),
-    Signal("qz", "1", "attitude quaternion body -> inertial, z_B part", _Q, "z"),
-    Signal("omega_x", "rad/s", "body rate p about x_B", _W, "x"),
-    Signal("omega_y", "rad/s", "body rate q_r about y_B", _W, "y"),
-    Signal("omega_z", "rad/s", "body rate r about z_B", _W, "z"),
-)
-
-
-def rigid_body_states(rotation: str) -> tuple[Signal, ...]:
-    """The rigid-body states of a rotational formulation, in order (the mode's states follow)."""
-    return QUATERNION_STATES if rotation == "quaternion" else RIGID_BODY_STATES
 
 
 # The input stage v = g(u, p) of the modes that have one (InputMode.has_input_stage).
@@ -340,6 +299,11 @@ class QuadrotorModel:
     airframe: AirframeModel | None = None
 
     @property
+    def form(self) -> RotationalForm:
+        """The rotational formulation (``params.options.form``): its states, attitude and equations."""
+        return self.params.options.form
+
+    @property
     def effectiveness(self) -> sp.Matrix:
         """E (6 x N) = d[F; tau]/d(b Omega_i^2), body axes: the control-allocation matrix."""
         return self.airframe.effectiveness
@@ -439,7 +403,7 @@ class QuadrotorModel:
     @property
     def mode_state_indices(self) -> tuple[int, ...]:
         """Indices of the states the input mode adds (rotor speeds, currents), in order."""
-        return tuple(range(len(rigid_body_states(self.params.options.rotation)), self.nx))
+        return tuple(range(len(self.form.states), self.nx))
 
     @property
     def parameter_values(self) -> dict[sp.Symbol, float]:
@@ -467,7 +431,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
     """
     opts = params.options
     mode = opts.mode
-    states = [*rigid_body_states(opts.rotation), *mode.states()]
+    states = [*opts.form.states, *mode.states()]
     inputs = list(mode.inputs())
     sym = {name: _sym(name) for name in (*SPEC_BY_KEY, *_DERIVED_SYMBOLS)}
     s = {sig.name: sig.symbol for sig in states}
@@ -519,37 +483,15 @@ def build_model(params: Parameters) -> QuadrotorModel:
         moments = moments + rotors.spin_up_reaction(layout, [rate for _, rate in speed_rates])
 
     inertia = _inertia_tensor(params, sym)
-    if opts.rotation == "quaternion":
-        q = [s[name] for name in ("qw", "qx", "qy", "qz")]
-        omega = [s[name] for name in ("omega_x", "omega_y", "omega_z")]
-        if airframe.axial:
-            lin = translational_acceleration_quaternion(q, thrust, sym["m"], sym["g"])
-        else:
-            lin = quaternion_to_matrix(q) * force / sym["m"] - sp.Matrix([0, 0, sym["g"]])
-        if params.aero:  # docs/conventions.md "Aerodynamic effects": the body rates are states here
-            extra = _aero_wrench(layout, aero_speeds, quaternion_to_matrix(q), s, sym, sp.Matrix(omega))
-            lin = lin + quaternion_to_matrix(q) * extra.force / sym["m"]
-            moments = moments + extra.moment
-        attitude = [
-            *quaternion_rate(q, omega),
-            *body_rate_acceleration(inertia, omega, moments, airframe.rotating_inertia, momentum),
-        ]
-    else:
-        phi, theta, psi = s["phi"], s["theta"], s["psi"]
-        rates = (s["phi_dot"], s["theta_dot"], s["psi_dot"])
-        if airframe.axial:
-            lin = translational_acceleration(phi, theta, psi, thrust, sym["m"], sym["g"])
-        else:
-            lin = body_to_inertial(phi, theta, psi) * force / sym["m"] - sp.Matrix([0, 0, sym["g"]])
-        if params.aero:  # docs/conventions.md "Aerodynamic effects" (the exact form: body rates by ZYX kinematics)
-            r_bi = body_to_inertial(phi, theta, psi)
-            extra = _aero_wrench(layout, aero_speeds, r_bi, s, sym, euler_rate_matrix(phi, theta) * sp.Matrix(rates))
-            lin = lin + r_bi * extra.force / sym["m"]
-            moments = moments + extra.moment
-        ang = angular_acceleration(
-            opts.rotation, (phi, theta, psi), rates, inertia, moments, airframe.rotating_inertia, momentum
-        )
-        attitude = [rates[0], ang[0], rates[1], ang[1], rates[2], ang[2]]
+    form = opts.form
+    r_bi = form.attitude_matrix(s)  # body -> inertial
+    gravity = sp.Matrix([0, 0, sym["g"]])
+    lin = (r_bi[:, 2] * thrust if airframe.axial else r_bi * force) / sym["m"] - gravity  # eqs. (9)-(11)
+    if params.aero:  # docs/conventions.md "Aerodynamic effects", at the form's body rates
+        extra = _aero_wrench(layout, aero_speeds, r_bi, s, sym, form.body_rates(s))
+        lin = lin + r_bi * extra.force / sym["m"]
+        moments = moments + extra.moment
+    attitude = form.attitude_equations(s, inertia, moments, airframe.rotating_inertia, momentum)
 
     h = [s["x_dot"], lin[0], s["y_dot"], lin[1], s["z_dot"], lin[2], *attitude]
     h += mode_rates

@@ -72,7 +72,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-from quadgen.codegen.functions import build_functions, euler_function
+from quadgen.codegen.functions import attitude_function, build_functions
 from quadgen.model.errors import QuadgenError
 from quadgen.model.input_modes import WrenchMode
 from quadgen.model.motor import steady_speed
@@ -326,19 +326,13 @@ def euler_rate_matrix(phi: np.ndarray, theta: np.ndarray) -> np.ndarray:
 
 
 def _attitude_and_rates(fns, run: SimulationResult) -> tuple[Rotation, np.ndarray, np.ndarray]:
-    """(R per sample, ZYX angles (n, 3) [rad], body rates (n, 3) [rad/s]) of a run."""
-    model = fns.model
-    if model.params.options.rotation == "quaternion":
-        q = run.x[:, list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))]
-        attitude = Rotation.from_quat(np.column_stack([q[:, 1:], q[:, 0]]))
-        euler = np.asarray(euler_function(model).map(len(run.t))(run.x.T)).T
-        rates = run.x[:, list(model.state_indices(SignalKind.BODY_RATE))]
-        return attitude, euler, rates
-    euler = np.column_stack([run.x[:, model.state_index_of(SignalKind.ANGLE, axis=a)] for a in "xyz"])
-    eta_dot = np.column_stack([run.x[:, model.state_index_of(SignalKind.ANGLE_RATE, axis=a)] for a in "xyz"])
-    attitude = Rotation.from_euler("ZYX", euler[:, ::-1])  # intrinsic ZYX: R = Rz(psi) Ry(theta) Rx(phi)
-    rates = np.einsum("nij,nj->ni", euler_rate_matrix(euler[:, 0], euler[:, 1]), eta_dot)
-    return attitude, euler, rates
+    """(R per sample, ZYX angles (n, 3) [rad], body rates (n, 3) [rad/s]) of a run, as the
+    model's rotational form defines them (:func:`quadgen.codegen.functions.attitude_function`)."""
+    n = len(run.t)
+    matrices, euler, rates = attitude_function(fns.model).map(n)(run.x.T)
+    # CasADi stacks the n 3 x 3 matrices side by side (column-major): sample k is columns 3k..3k+2.
+    stacked = np.asarray(matrices).reshape(3, n, 3).transpose(1, 0, 2)
+    return Rotation.from_matrix(stacked), np.asarray(euler).T, np.asarray(rates).T
 
 
 def find_singularity(run: SimulationResult, h: float) -> tuple[int, str] | None:
@@ -386,7 +380,7 @@ def fly(fns, profile: FlipProfile, dt: float) -> FlipRun:
     x0 = model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)
     with np.errstate(invalid="ignore", over="ignore"):
         run = simulate(fns, x0, profile.segments(model), profile.duration, integrator="rk4", dt=dt)
-    found = find_singularity(run, dt) if rotation == "exact" else None
+    found = find_singularity(run, dt) if model.form.inverts_euler_rates else None
     if found is not None:
         run = _cut(run, found[0])
     attitude, euler, rates = _attitude_and_rates(fns, run)

@@ -6,8 +6,12 @@ import numpy as np
 import pytest
 import sympy as sp
 from scipy.integrate import solve_ivp
+from scipy.spatial.transform import Rotation
 
 from helpers import ALL_CONFIGURATIONS, first_fast, sweep
+from quadgen.codegen.functions import attitude_function
+from quadgen.model.parameters import ROTATIONS
+from quadgen.model.rotational_forms import ROTATIONAL_FORMS
 from quadgen.model.signals import SignalKind
 
 RNG_SEED = 20261213
@@ -315,3 +319,28 @@ def test_yaw_spin_up_conserves_total_angular_momentum(functions_factory, rotatio
     want = -(J / Iz) * np.dot(SPIN, targets) * (1 - factor**n)
     assert want > 0 and x[ipsi] == pytest.approx(want, rel=1e-9)
     assert np.max(np.abs(x[[model.state_index(k) for k in ("phi", "theta", "phi_dot", "theta_dot")]])) == 0.0
+
+
+@pytest.mark.parametrize("rotation", ROTATIONS)
+def test_each_rotational_form_gives_its_attitude_euler_angles_and_body_rates(functions_factory, rotation):
+    """attitude_function, from the form object: R is the ZYX rotation of its Euler angles (scipy's
+    intrinsic ZYX, independent of the derivation), and omega is the rate states (quaternion form)
+    or W(phi, theta) eta_dot written out here (Euler forms)."""
+    model = functions_factory(rotation=rotation, inputs="speed", frame="plus", inductance=False).model
+    assert model.form is ROTATIONAL_FORMS[rotation] and model.form.name == rotation
+    assert model.state_names[: len(model.form.states)] == tuple(s.name for s in model.form.states)
+    rng = np.random.default_rng(3)
+    f = attitude_function(model)
+    for _ in range(5):
+        x = model.with_attitude(rng.normal(size=model.nx), *rng.uniform(-1.2, 1.2, 3))
+        R, eta, omega = (np.array(v) for v in f(x))
+        assert R == pytest.approx(Rotation.from_euler("ZYX", eta.ravel()[::-1]).as_matrix(), abs=1e-14)
+        if rotation == "quaternion":
+            expected = x[list(model.state_indices(SignalKind.BODY_RATE))]
+        else:
+            phi, theta = (x[model.state_index_of(SignalKind.ANGLE, axis=a)] for a in "xy")
+            eta_dot = x[list(model.state_indices(SignalKind.ANGLE_RATE))]
+            sp_, cp, st, ct = math.sin(phi), math.cos(phi), math.sin(theta), math.cos(theta)
+            w = np.array([[1, 0, -st], [0, cp, sp_ * ct], [0, -sp_, cp * ct]])
+            expected = w @ eta_dot
+        assert omega.ravel() == pytest.approx(expected, rel=1e-14, abs=1e-14)
