@@ -15,22 +15,20 @@ import json
 import os
 import shutil
 import tempfile
-import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from quadgen.codegen.c_code import generate_c
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
-from quadgen.codegen.functions import ModelFunctions, build_functions
-from quadgen.codegen.linearize import LinearModel, error_states, linearize
+from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.linearize import LinearModel, error_states
 from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
-from quadgen.codegen.trim import TrimResult, limit_violation, solve_trim, steady_speed
+from quadgen.codegen.pipeline import generate
+from quadgen.codegen.trim import TrimResult, limit_violation, steady_speed
 from quadgen.model.airframe import effectiveness_rank
-from quadgen.model.errors import QuadgenError, QuadgenWarning
+from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
-from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 
 MODEL_JSON = "model.json"
@@ -40,8 +38,6 @@ VERIFY_SEED = 1234
 DOUBLE_RTOL = 1e-12
 # Float build: float32 rounding (eps 1.2e-7) over the ~100 operations of a row.
 FLOAT_RTOL = 2e-5
-# Below this thrust-to-weight ratio at V_nom the build warns: little thrust is left for control.
-LOW_THRUST_TO_WEIGHT = 1.3
 
 
 @dataclass(frozen=True)
@@ -198,27 +194,13 @@ def verify_c(cmodel: CModel, functions: ModelFunctions, trim: TrimResult, n: int
 
 
 def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult:
-    """Regenerate ``out_dir`` for ``params``; the old folder survives any failure."""
+    """Regenerate ``out_dir`` for ``params`` (:func:`quadgen.codegen.pipeline.generate`, then the
+    files, the compiled C's verification against CasADi and the manifest); the old folder
+    survives any failure."""
     out_dir = check_build_folder(out_dir)
-    functions = build_functions(build_model(params))
-    trim = solve_trim(functions)
-    no_hover = limit_violation(params, trim)
-    if no_hover is not None:
-        warnings.warn(
-            f"{params.source}: no hover trim: {no_hover}; building the model and C without trim point and A, B",
-            QuadgenWarning,
-            stacklevel=2,
-        )
-    elif trim.thrust_to_weight < LOW_THRUST_TO_WEIGHT:
-        warnings.warn(
-            f"{params.source}: thrust-to-weight at V_nom is {trim.thrust_to_weight:.3g}, below "
-            f"{LOW_THRUST_TO_WEIGHT:g}: the thrust above hover left for control is only "
-            f"{100 * (trim.thrust_to_weight - 1):.0f} % of the weight",
-            QuadgenWarning,
-            stacklevel=2,
-        )
-    lin = linearize(functions, trim) if no_hover is None else None
-    sources = generate_c(functions, None if lin is None else trim, lin, no_hover)
+    generated = generate(params)  # the pipeline of compile_model and the FMU too
+    generated.warn(stacklevel=2)
+    functions, trim, lin, sources = generated.functions, generated.trim, generated.lin, generated.sources
 
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)

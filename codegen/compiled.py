@@ -1,9 +1,9 @@
 """The generated C of a parameter set as a ctypes-backed :class:`~quadgen.codegen.c_runtime.CModel`,
 without a build.
 
-:func:`compile_model` derives the model, solves the hover trim and linearises it as
-``quadgen build`` does, renders the C (:func:`quadgen.codegen.c_code.generate_c`) and compiles it
-into the content-addressed cache of :mod:`quadgen.codegen.c_runtime`.  It writes no output
+:func:`compile_model` runs the pipeline of ``quadgen build`` (:func:`quadgen.codegen.pipeline.generate`:
+derive, trim, linearise, render the C) and compiles the C into the content-addressed cache of
+:mod:`quadgen.codegen.c_runtime`.  It writes no output
 folder, no ``model.json`` and does not verify the C against CasADi (the build does).  The same
 C source and compiler give the same cached library, so a second call compiles nothing.
 
@@ -15,13 +15,13 @@ from __future__ import annotations
 import tempfile
 from pathlib import Path
 
-from quadgen.codegen.c_code import generate_c
+from quadgen.codegen.c_code import CSources, generate_c
 from quadgen.codegen.c_runtime import CModel
-from quadgen.codegen.functions import ModelFunctions, build_functions
-from quadgen.codegen.linearize import LinearModel, error_states, linearize
-from quadgen.codegen.trim import TrimResult, limit_violation, solve_trim
+from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.linearize import LinearModel, error_states
+from quadgen.codegen.pipeline import generate
+from quadgen.codegen.trim import TrimResult
 from quadgen.model.parameters import Parameters
-from quadgen.model.quadrotor import build_model
 
 
 def compile_functions(
@@ -30,10 +30,30 @@ def compile_functions(
     """The C of ``functions`` with the trim constants of ``trim`` and ``lin``, compiled (cached).
 
     ``trim`` and ``lin`` are None, and ``no_hover`` says why, for a vehicle that cannot hover
-    (as for :func:`~quadgen.codegen.c_code.generate_c`).
+    (as for :func:`~quadgen.codegen.c_code.generate_c`).  For the studies that trim elsewhere than
+    the build's hover; :func:`compile_model` is the build's C.
     """
+    return _compile(functions, generate_c(functions, trim, lin, no_hover))
+
+
+def compile_model(params: Parameters) -> CModel:
+    """The C that ``quadgen build`` would write for ``params``, compiled into the cache.
+
+    The same pipeline as the build (:func:`quadgen.codegen.pipeline.generate`): the hover trim at
+    the origin, yaw 0, linearised without discretisation.  A vehicle that cannot hover gets its C
+    without them, as in the build (which also warns; this function does not).
+
+    Raises
+    ------
+    QuadgenError
+        If the trim does not converge, no C compiler is found or the C does not compile.
+    """
+    generated = generate(params)
+    return _compile(generated.functions, generated.sources)
+
+
+def _compile(functions: ModelFunctions, sources: CSources) -> CModel:
     params = functions.model.params
-    sources = generate_c(functions, trim, lin, no_hover)
     with tempfile.TemporaryDirectory(prefix="quadgen-c-") as tmp:
         folder = Path(tmp)
         (folder / sources.header_name).write_text(sources.header)
@@ -47,23 +67,3 @@ def compile_functions(
             n_params=len(functions.model.parameters),
             n_error=len(error_states(functions.model)),
         )
-
-
-def compile_model(params: Parameters) -> CModel:
-    """The C that ``quadgen build`` would write for ``params``, compiled into the cache.
-
-    The trim and A, B in the C are those of the build: the hover trim at the origin, yaw 0,
-    linearised without discretisation.  A vehicle that cannot hover gets its C without them,
-    as in the build (which also warns; this function does not).
-
-    Raises
-    ------
-    QuadgenError
-        If the trim does not converge, no C compiler is found or the C does not compile.
-    """
-    functions = build_functions(build_model(params))
-    trim = solve_trim(functions)
-    no_hover = limit_violation(params, trim)
-    if no_hover is not None:
-        return compile_functions(functions, None, None, no_hover)
-    return compile_functions(functions, trim, linearize(functions, trim))

@@ -34,16 +34,13 @@ import jinja2
 import numpy as np
 import sympy as sp
 
-from quadgen.codegen.c_code import generate_c
 from quadgen.codegen.c_emitter import c_literal
 from quadgen.codegen.c_runtime import LIBRARY_FLAGS, WARNING_FLAGS, c_compiler
-from quadgen.codegen.functions import ModelFunctions, build_functions
-from quadgen.codegen.linearize import linearize
-from quadgen.codegen.trim import limit_violation, solve_trim
+from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.pipeline import generate
 from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import require
 from quadgen.model.parameters import Parameters
-from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 
 FMI_VERSIONS = ("2",)
@@ -381,14 +378,8 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     if kind not in KINDS:
         raise QuadgenError(f"--kind {kind}: not supported; use " + ", ".join(KINDS))
     headers = fmi2_header_folder()
-    functions = build_functions(build_model(params))
-    trim = solve_trim(functions)
-    no_trim = limit_violation(params, trim)
-    if no_trim is not None:
-        trim, lin = None, None
-    else:
-        lin = linearize(functions, trim)
-    sources = generate_c(functions, trim, lin, no_trim)
+    generated = generate(params)  # the pipeline of quadgen build: its C, trim and A, B
+    functions, trim, no_trim, sources = generated.functions, generated.hover, generated.no_hover, generated.sources
     model = functions.model
     identifier = params.codegen.prefix
     P, M = identifier.lower(), identifier.upper()
@@ -399,6 +390,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         1 + 2 * model.nx + k for k in range(model.nu) if model.u[k] in thrust_expr.free_symbols
     ]
     limit = None
+    lin = generated.lin
     if lin is not None and math.isfinite(lin.max_stable_dt):
         limit = params.codegen.substeps * lin.max_stable_dt
     context = dict(

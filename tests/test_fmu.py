@@ -91,6 +91,15 @@ def test_validate_fmu_reports_no_problems(paper_fmu, voltage_fmu, tmp_path):
         assert (md.modelExchange is not None, md.coSimulation is not None) == (kind == "me", kind == "cs")
 
 
+def test_fmu_holds_the_c_of_quadgen_build(paper_fmu):
+    """One pipeline (codegen/pipeline.py): the FMU's C of the default preset is generated/'s, the
+    folder quadgen build writes for it (test_c_code checks that generated/ is current)."""
+    generated = Path(__file__).resolve().parents[1] / "generated"
+    with zipfile.ZipFile(paper_fmu) as z:
+        for name in ("quadrotor.c", "quadrotor.h"):
+            assert z.read(f"sources/{name}") == (generated / name).read_bytes(), name
+
+
 @pytest.mark.slow
 def test_archive_layout_and_bytes_repeat(paper_fmu, tmp_path):
     again = export_fmu(load_parameters(), tmp_path / "again.fmu").path
