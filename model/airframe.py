@@ -39,8 +39,9 @@ MAX_ROTORS = 16  # a documented bound: the largest airframe a file may describe
 # the airframe's: b and d from [propeller] (b = CT rho D^4 / (2 pi)^2, d = CP rho D^5 / (2 pi)^3),
 # J from [propeller] J.
 ROTOR_COEFFICIENTS = {
-    "b": ("N*s^2", "thrust factor per (rad/s)^2 (instead of its propeller's D and CT)"),
-    "d": ("N*m*s^2", "drag-torque factor per (rad/s)^2 (instead of its propeller's D and CP)"),
+    # b and d in units that show the angle, so that "N/Hz^2" is refused as ambiguous (parameters._to_si)
+    "b": ("N/(rad/s)^2", "thrust factor per (rad/s)^2 (instead of its propeller's D and CT)"),
+    "d": ("N*m/(rad/s)^2", "drag-torque factor per (rad/s)^2 (instead of its propeller's D and CP)"),
     "D": ("m", "propeller diameter"),
     "CT": ("", "propeller thrust coefficient, T = CT rho n^2 D^4, n in rev/s"),
     "CP": ("", "propeller power coefficient, P = CP rho n^3 D^5, n in rev/s"),

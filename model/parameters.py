@@ -783,6 +783,14 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
             raise ParameterError(
                 source, key, value, f"unit of the wrong dimension: {quantity.units} cannot be converted to {unit}"
             ) from None
+        if _angle_exponent(spec.unit) != 0 and _is_frequency(quantity.units):
+            raise ParameterError(
+                source,
+                key,
+                value,
+                f"{quantity.units} is a frequency, ambiguous for a rotation rate (pint reads 1 Hz as 1 rad/s, "
+                "while a rotor at 1 Hz turns one revolution per second, 2 pi rad/s); write rps, rpm or rad/s",
+            )
     else:
         number = float(value)
     if not math.isfinite(number):
@@ -792,6 +800,22 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
     if number < 0 and not spec.signed:
         raise ParameterError(source, key, value, f"must be >= 0 ({spec.description})")
     return number
+
+
+def _angle_exponent(unit) -> int:
+    """The power of the angle in a unit (rad/s: 1, V*s/rad: -1, rpm: 1, N*s^2: 0)."""
+    if not unit:
+        return 0
+    _factor, root = unit_registry().get_root_units(unit)
+    return int(dict(root._units).get("radian", 0))
+
+
+def _is_frequency(units) -> bool:
+    """Whether a unit holds hertz without an angle (Hz, kHz, V/Hz; not rpm or rad/s): pint counts the
+    radian as 1, so it would read Hz as rad/s one to one, where a rotation rate in Hz means
+    revolutions per second.  1/s stays SI's rad/s."""
+    names = list(units._units)  # {unit name: power}
+    return any(name.endswith("hertz") for name in names) and _angle_exponent(units) == 0
 
 
 def _is_plain_number(text: str) -> bool:

@@ -49,6 +49,45 @@ def test_units_in_strings_are_converted(tmp_path):
     assert p.source == str(path) and len(p.sha256) == 64
 
 
+RPM, INCH, OUNCE_FORCE_INCH = 2 * math.pi / 60, 0.0254, 0.0254 * 0.45359237 / 16 * 9.80665
+# Units a user might write for each kind of parameter, each with its SI value by hand (not by pint).
+UNIT_CASES = {
+    "m": [("530 g", 0.53), ("0.53 kg", 0.53), ("1.1684 lb", 1.1684 * 0.45359237)],
+    "l": [("22.5 cm", 0.225), ("225 mm", 0.225), ("8.858 in", 8.858 * INCH)],
+    "Ix": [("5e4 g*cm^2", 5e-3), ("5 g*m^2", 5e-3), ("5e-3 kg*m^2", 5e-3)],
+    "D": [("10 in", 0.254), ("25.4 cm", 0.254)],
+    "rho": [("1.255 g/L", 1.255), ("1.255 kg/m^3", 1.255)],
+    "V_nom": [("12000 mV", 12.0), ("12 V", 12.0)],
+    "rated_speed": [("13027 rpm", 13027 * RPM), ("217.1 rps", 217.1 * 2 * math.pi), ("1364 rad/s", 1364.0)],
+    "no_load_speed": [("95400 deg/s", 95400 * math.pi / 180), ("15900 rpm", 15900 * RPM), ("1665 1/s", 1665.0)],
+    "R": [("953 mohm", 0.953), ("0.953 ohm", 0.953)],
+    "L": [("0.254 mH", 0.254e-3), ("254 uH", 0.254e-3)],
+    "Ke": [("0.754 mV/rpm", 0.754e-3 / RPM), ("0.0072 V*s/rad", 0.0072), ("0.0072 V/(rad/s)", 0.0072)],
+    "Kt": [("7.2 mN*m/A", 0.0072), ("1.0196 ozf*in/A", 1.0196 * OUNCE_FORCE_INCH)],
+    "Jr": [("2.82 g*cm^2", 2.82e-7), ("2.82e-7 kg*m^2", 2.82e-7)],
+}
+# Hertz where a rotation rate is meant: ambiguous (a rotor at 1 Hz turns at 2 pi rad/s, pint would read
+# 1 rad/s).  1/s is SI's rad/s (the radian is 1) and stays accepted.
+AMBIGUOUS_FREQUENCIES = [("rated_speed", "2171 Hz"), ("no_load_speed", "0.265 kHz"), ("Ke", "0.0452 V/Hz")]
+
+
+@pytest.mark.parametrize(("key", "text", "si"), [(k, t, v) for k, cases in UNIT_CASES.items() for t, v in cases])
+def test_every_unit_a_user_might_write_converts_to_si(key, text, si, tmp_path):
+    line = next(ln for ln in PRESET.splitlines() if ln.split("=")[0].strip() == key)
+    path = tmp_path / "units.toml"
+    path.write_text(PRESET.replace(line, f'{key} = "{text}"', 1))
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuadgenWarning)  # a changed motor value may disagree with the rest
+        assert load_parameters(path)[key] == pytest.approx(si, rel=1e-12)
+
+
+@pytest.mark.parametrize(("key", "text"), AMBIGUOUS_FREQUENCIES)
+def test_a_frequency_for_a_rotation_rate_is_refused_as_ambiguous(key, text, tmp_path, capsys):
+    line = next(ln for ln in PRESET.splitlines() if ln.split("=")[0].strip() == key)
+    message = _run_bad(tmp_path, capsys, PRESET.replace(line, f'{key} = "{text}"', 1))
+    assert f"motor.{key} = '{text}'" in message and "is a frequency, ambiguous for a rotation rate" in message
+
+
 def _run_bad(tmp_path, capsys, text):
     path = tmp_path / "bad.toml"
     path.write_text(text)

@@ -238,3 +238,24 @@ def test_px4_rotors_with_different_ct_and_km_get_their_own_b_and_d(tmp_path, cap
     for i, (_pos, km, ct) in enumerate(frd):
         assert float(exported[f"CA_ROTOR{i}_CT"]) == pytest.approx(ct, rel=1e-14)
         assert float(exported[f"CA_ROTOR{i}_KM"]) == pytest.approx(km, rel=1e-14)
+
+
+@pytest.mark.parametrize(
+    ("text", "si"),
+    [
+        ('"1.5e-5 N/(rad/s)^2"', 1.5e-5),
+        ('"1.5e-5 N*s^2"', 1.5e-5),
+        ('"1.6449e-7 N/rpm^2"', 1.6449e-7 / (2 * math.pi / 60) ** 2),
+    ],
+)
+def test_a_rotors_own_b_in_units(text, si, tmp_path):
+    path = tmp_path / "units.toml"
+    path.write_text(MIXED.read_text().replace("b = 1.5e-5 ", f"b = {text} ", 1))
+    assert load_parameters(path).rotor_coefficients[3].b == pytest.approx(si, rel=1e-12)
+
+
+def test_a_rotors_own_b_per_hertz_squared_is_ambiguous(tmp_path, capsys):
+    path = tmp_path / "hz.toml"
+    path.write_text(MIXED.read_text().replace("b = 1.5e-5 ", 'b = "5.9e-4 N/Hz^2" ', 1))
+    assert main(["show", "--params", str(path)]) == 2
+    assert "rotor[4].b = '5.9e-4 N/Hz^2': " in capsys.readouterr().err
