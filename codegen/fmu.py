@@ -52,45 +52,40 @@ ZIP_DATE = (1980, 1, 1, 0, 0, 0)  # the earliest zip timestamp: fixed, so the by
 DEFAULT_STOP_TIME = 16.0  # [s] the length of the paper's section IV studies
 DEFAULT_STEP = 1e-3  # [s] communication step of the default experiment
 
-# SI base-unit exponents (FMI's BaseUnit attributes kg, m, s, A, K, mol, cd, rad) of each unit
-# symbol the parameter specs and signals use.
-_BASE = ("kg", "m", "s", "A", "K", "mol", "cd", "rad")
-_SYMBOLS = {
-    "kg": {"kg": 1},
-    "m": {"m": 1},
-    "s": {"s": 1},
-    "A": {"A": 1},
-    "rad": {"rad": 1},
-    "N": {"kg": 1, "m": 1, "s": -2},
-    "V": {"kg": 1, "m": 2, "s": -3, "A": -1},
-    "ohm": {"kg": 1, "m": 2, "s": -3, "A": -2},
-    "H": {"kg": 1, "m": 2, "s": -2, "A": -2},
-    "1": {},  # a pure number (the quaternion's entries; "1/s" is then s^-1)
+# FMI's BaseUnit attributes (kg, m, s, A, K, mol, cd, rad), by the name of pint's root unit.
+_FMI_BASE = {
+    "gram": "kg",
+    "meter": "m",
+    "second": "s",
+    "ampere": "A",
+    "kelvin": "K",
+    "mole": "mol",
+    "candela": "cd",
+    "radian": "rad",
 }
 
 
 def base_units(unit: str) -> dict[str, int]:
-    """SI base-unit exponents of ``unit`` ("N*m/A", "kg*m^2", "m/s^2"), e.g. {"kg": 1, "m": 2}.
+    """SI base-unit exponents of ``unit`` ("N*m/A", "kg*m^2", "N/(m/s)^2"), e.g. {"kg": 1, "m": 2}:
+    the dimensionality pint gives its root units (the radian kept, as FMI has it).
 
-    The grammar is that of quadgen's unit strings: factors joined by "*", at most one "/" and
-    integer powers "^n".  Anything else raises QuadgenError naming the unit.
+    Raises QuadgenError naming a unit pint does not read, or one that is not SI (a factor other
+    than 1 on its base units).
     """
-    exps = dict.fromkeys(_BASE, 0)
-    parts = unit.split("/")
-    if len(parts) > 2 or not unit:
-        raise QuadgenError(f"FMU export: unit '{unit}' is not of the form a*b^n/c*d^n")
-    for sign, part in zip((1, -1), parts):
-        for factor in part.split("*"):
-            symbol, _, power = factor.partition("^")
-            if symbol not in _SYMBOLS or (power and not power.lstrip("-").isdigit()):
-                raise QuadgenError(
-                    f"FMU export: unit '{unit}': '{factor}' is not one of "
-                    + ", ".join(_SYMBOLS)
-                    + " with an integer power"
-                )
-            for base, e in _SYMBOLS[symbol].items():
-                exps[base] += sign * e * int(power or 1)
-    return {b: e for b, e in exps.items() if e}
+    from quadgen.model.parameters import unit_registry
+
+    if unit in ("", "1"):
+        return {}
+    try:
+        factor, root = unit_registry().get_root_units(unit)
+    except Exception:
+        raise QuadgenError(f"FMU export: unit '{unit}' is not a unit pint reads") from None
+    exps = {_FMI_BASE[name]: int(power) for name, power in dict(root._units).items() if name in _FMI_BASE}
+    others = [name for name in dict(root._units) if name not in _FMI_BASE]
+    # pint's root of the kilogram is the gram: an SI unit has the factor 1000^(its kg power)
+    if others or not math.isclose(factor, 1000.0 ** exps.get("kg", 0), rel_tol=1e-12):
+        raise QuadgenError(f"FMU export: unit '{unit}' is not an SI unit of FMI's base units")
+    return {b: exps[b] for b in _FMI_BASE.values() if exps.get(b)}  # in FMI's attribute order
 
 
 def per_second(unit: str) -> str:

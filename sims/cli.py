@@ -328,7 +328,7 @@ def _cmd_export(args) -> int:
         else f"RK4 sub-steps of at most {r.substep_limit:.6g} s per communication step"
     )
     print(
-        f"wrote {r.path}: FMI 2.0 {kinds}, {r.n_states} states, {r.n_inputs} inputs, {r.n_parameters} fixed "
+        f"wrote {r.path}: FMI 2.0 {kinds}, {r.n_states} states, {r.n_inputs} inputs, {r.n_parameters} tunable "
         f"parameters; Co-Simulation: {steps}; GUID {r.guid}"
     )
     if r.no_trim is not None:

@@ -33,6 +33,7 @@ from quadgen.codegen.fmu import FMI2_HEADERS, base_units, export_fmu, fmi2_heade
 from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.codegen.trim import solve_hover
 from quadgen.model import build_model, load_parameters
+from quadgen.model.errors import QuadgenError
 from quadgen.model.presets import preset_path
 from quadgen.sims.cli import main
 
@@ -172,6 +173,39 @@ def test_base_units():
     assert base_units("V*s/rad") == {"kg": 1, "m": 2, "s": -2, "A": -1, "rad": -1}
     assert base_units("kg*m^2") == {"kg": 1, "m": 2}
     assert base_units("rad/s^2") == {"rad": 1, "s": -2}
+    # the aerodynamic coefficients' units, which the hand-written grammar of 0.3 refused
+    assert base_units("N/(m/s)^2") == {"kg": 1, "m": -1}
+    assert base_units("N*m/((m/s)*(rad/s))") == {"kg": 1, "m": 1, "rad": -1}
+    assert base_units("1") == {} and base_units("1/s") == {"s": -1}
+    with pytest.raises(QuadgenError, match="not an SI unit"):
+        base_units("km")
+
+
+@pytest.mark.slow
+def test_fmu_of_the_aero_preset_validates_and_flies_its_c(tmp_path):
+    """An FMU of a file with [aero] (export fmu refused every such file): FMPy validates it, and
+    its co-simulation in a 3 m/s headwind follows the build's C."""
+    params = load_parameters("aero")
+    result = export_fmu(params, tmp_path / "aero.fmu")
+    assert validate_fmu(str(result.path)) == []
+    md = fmpy.read_model_description(str(result.path))
+    assert {"k_flap", "w_x"} <= {v.name for v in md.modelVariables}
+    c = compile_model(params)
+    model = build_model(params)
+    trim = solve_hover(build_functions(model))
+    res = fmpy.simulate_fmu(
+        str(result.path),
+        fmi_type="CoSimulation",
+        stop_time=0.2,
+        step_size=1e-3,
+        output_interval=1e-3,
+        start_values={"w_x": -3.0},
+        output=["x_dot", "z"],
+    )
+    p = np.array([q.value for q in model.parameters])
+    p[[q.name for q in model.parameters].index("w_x")] = -3.0
+    ref = c.simulate_p(trim.x, np.tile(trim.u, (200, 1)), 1e-3, p)
+    assert abs(res["x_dot"][-1] - ref[-1, 1]) <= 1e-12 * max(1.0, abs(ref[-1, 1]))
 
 
 def test_model_description(paper_fmu):
@@ -402,7 +436,7 @@ def test_co_simulation_substeps_inside_the_stable_step(voltage_fmu, tmp_path):
 
 
 @pytest.mark.slow
-def test_another_mass_from_a_parameter_file(paper_fmu, tmp_path):
+def test_another_mass_from_a_parameter_file(paper_fmu, tmp_path, capsys):
     """Parameters are built into the C: another mass is another FMU, equal to that model's C."""
     text = preset_path().read_text()
     assert "m = 0.53" in text
@@ -410,6 +444,8 @@ def test_another_mass_from_a_parameter_file(paper_fmu, tmp_path):
     file.write_text(text.replace("m = 0.53", "m = 0.7", 1))
     out = tmp_path / "heavier.fmu"
     assert main(["export", "fmu", "--params", str(file), "--out", str(out)]) == 0
+    # the parameters are declared variability="tunable", and the summary says so
+    assert f"{len(build_model(load_parameters(file)).parameters)} tunable parameters" in capsys.readouterr().out
     params = load_parameters(file)
     assert params["m"] == 0.7
     u = _burn(params, 2000, 4000)
@@ -611,7 +647,8 @@ def test_airframe_fmu_validates_and_co_simulates_as_its_c(preset, tmp_path):
     inputs = [v.name for v in md.modelVariables if v.causality == "input"]
     assert inputs == [f"Omega_{i}" for i in range(1, params.n_rotors + 1)]
     c = compile_model(params)
-    trim = solve_hover(build_functions(build_model(params)))
+    model = build_model(params)
+    trim = solve_hover(build_functions(model))
     u = np.tile(trim.u, (500, 1))
     u[:50, int(np.argmax(trim.u))] *= 1.01  # a rotor that turns (the omnicopter hovers on four)
     fmu, md = _slave(path, tmp_path)
