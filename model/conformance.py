@@ -18,7 +18,7 @@ from quadgen.model import paper_equations as paper
 from quadgen.model.errors import QuadgenError
 from quadgen.model.frames import body_to_inertial
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
-from quadgen.model.parameters import SPEC_BY_KEY, Parameters, load_parameters
+from quadgen.model.parameters import SPEC_BY_KEY, Parameters, load_parameters, toml_literal
 from quadgen.model.quadrotor import QuadrotorModel, build_model
 from quadgen.model.rotors import residual_rotor_speed, rotor_layout
 
@@ -100,8 +100,24 @@ def _finding(equation: str, differences: list[str], agree_detail: str) -> Findin
 
 # --- the derived counterparts of each printed equation -------------------------------------------
 def _check_model(params: Parameters) -> QuadrotorModel:
-    """The paper's formulation in speed mode, in the parameter file's frame."""
-    return build_model(params.replace(rotation="paper", inputs="speed", inductance=False))
+    """The paper's formulation in speed mode, in the parameter file's frame, without aerodynamic
+    terms (the paper has none; :func:`comparison_scope` says so)."""
+    return build_model(params.without_aero(rotation="paper", inputs="speed", inductance=False))
+
+
+def comparison_scope(params: Parameters) -> list[str]:
+    """What the report compares where the file is not the paper's form: the equations are always
+    those of the paper form with speed inputs, without aerodynamic terms, in the file's frame."""
+    notes = []
+    o = params.options
+    if (o.rotation, o.inputs) != ("paper", "speed"):
+        notes.append(
+            f"the paper's equations are compared with quadgen's paper form and speed inputs, in the file's "
+            f"frame; this file's model is rotation = {toml_literal(o.rotation)}, inputs = {toml_literal(o.inputs)}"
+        )
+    if params.aero:
+        notes.append("the file's [aero] terms are left out: the paper's model has none")
+    return notes
 
 
 def _rotation_findings() -> list[Finding]:

@@ -118,12 +118,15 @@ def _cmd_params(args) -> int:
 
 
 def _cmd_check_paper(args) -> int:
-    from quadgen.model.conformance import conformance_report
+    from quadgen.model.conformance import comparison_scope, conformance_report
 
-    findings = conformance_report(_load(args))
+    params = _load(args)
+    findings = conformance_report(params)
     if args.json:
         print(json.dumps([f.as_dict() for f in findings], indent=2))
         return 0
+    for note in comparison_scope(params):
+        print(f"note: {note}")
     width = max(len(f.equation) for f in findings)
     for f in findings:
         print(f"({f.equation}){' ' * (width - len(f.equation))}  {f.verdict:<7}  {f.detail}")

@@ -181,3 +181,23 @@ def test_other_propeller_b_and_d_use_the_papers_propeller(tmp_path, capsys):
         assert mine[item]["detail"].endswith(f"{path} has propeller.D = 0.3 m")
     for item in ("IV.apex", "IV.z16"):  # m and g are the paper's
         assert mine[item]["detail"] == preset[item]["detail"]
+
+
+def test_check_paper_on_a_file_with_aero_compares_the_paper_form_and_says_so(paper_params, capsys):
+    """The aero preset (quaternion form, [aero] terms; check-paper refused it) is compared as the
+    paper's vehicle in the paper form without the aerodynamic terms: its report is the default
+    preset's, row by row, and the text says what was left out."""
+    from quadgen.model import load_parameters
+
+    aero = load_parameters("aero")
+    assert aero.aero and aero.options.rotation == "quaternion"
+    got = [f.as_dict() for f in conformance_report(aero)]
+    assert got == [f.as_dict() for f in conformance_report(paper_params)]
+    main(["check-paper", "--params", "aero"])
+    out = capsys.readouterr().out.splitlines()
+    assert out[0].startswith("note: the paper's equations are compared with quadgen's paper form") and (
+        'rotation = "quaternion"' in out[0]
+    )
+    assert out[1] == "note: the file's [aero] terms are left out: the paper's model has none"
+    main(["check-paper"])
+    assert not capsys.readouterr().out.startswith("note:")
