@@ -189,6 +189,13 @@ def run_benchmark(
     from quadgen.codegen.c_runtime import CModel, c_compiler
     from quadgen.sims.simulate import simulate, thrust_schedule
 
+    if not params.is_shorthand_frame:
+        raise QuadgenError(
+            f"{params.source}: bench times the paper form's step against a hand-written RK4 of the paper's "
+            f"quadrotor (frame = \"plus\" | \"x\"); this file has {params.n_rotors} [[rotor]] tables (the bench's "
+            "airframe rows build the hexa and omnicopter presets)"
+        )
+    cli_build = cli_build_arguments(params)
     aero_params, aero_source = quaternion_aero_parameters(params)
     params = params.without_aero(**BENCH_OPTIONS)
     round_steps = min(steps, ROUND_STEPS)
@@ -201,10 +208,7 @@ def run_benchmark(
         _cli_startup(report)
         progress("bench: quadgen build, end to end (a fresh process) ...")
         t0 = time.perf_counter()
-        _run(
-            [sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out")]
-            + ([] if params.source.startswith("preset:") else ["--params", params.source])
-        )
+        _run([sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out"), *cli_build])
         build_seconds = time.perf_counter() - t0
         result = build(params, tmp / "gen")
         fns, trim = result.functions, result.trim
@@ -415,6 +419,18 @@ def run_benchmark(
                 "Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)"
             )
     return report
+
+
+def cli_build_arguments(params: Parameters) -> list[str]:
+    """The ``--params`` of the end-to-end ``quadgen build`` row: the file as given (a path, or
+    ``preset:NAME``), without the changes of :meth:`Parameters.replace`, which a command line
+    cannot carry (its source text is not a path)."""
+    if params.changes:
+        raise QuadgenError(
+            f"{params.source}: bench builds the file end to end from the command line, which cannot "
+            "carry values changed in Python; write them into the file"
+        )
+    return ["--params", params.file]
 
 
 def quaternion_aero_parameters(params: Parameters) -> tuple[Parameters, str]:

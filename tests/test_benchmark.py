@@ -7,6 +7,7 @@ import re
 import pytest
 
 from quadgen.model import load_parameters
+from quadgen.model.errors import QuadgenError
 from quadgen.sims.benchmark import _stack_chain, run_benchmark
 
 
@@ -69,3 +70,21 @@ def test_stack_chain_sums_the_call_chain():
     )
     total, usage = _stack_chain(su, "quadrotor")
     assert total == 64 + max(48, 600 + 160) and usage["quadrotor_rk4"] == 600
+
+
+def test_bench_builds_the_file_it_was_given_from_the_command_line(tmp_path, capsys):
+    """The end-to-end build row runs ``quadgen build --params`` on the file itself (it passed the
+    description of the replaced set as a path, which failed for every file not in the paper form,
+    and a preset's silently built the default); a [[rotor]] file is refused in one line."""
+    from quadgen.sims.benchmark import cli_build_arguments
+    from quadgen.sims.cli import main
+
+    aero = load_parameters("aero")
+    assert cli_build_arguments(aero) == ["--params", "preset:aero"]
+    assert main(["build", "--out", str(tmp_path / "out"), *cli_build_arguments(aero)]) == 0
+    assert "rotation=quaternion" in capsys.readouterr().out  # the aero preset, not the default
+    with pytest.raises(QuadgenError, match="cannot carry values changed in Python"):
+        cli_build_arguments(aero.replace(m=0.6))
+    assert main(["bench", "--params", "hexa"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bench times the paper form's step" in err[0]
