@@ -56,6 +56,9 @@ CONTINUATION_STEP = 1.0  # [m/s], largest change of v* between two Newton solves
 # IPOPT for the bounded trim (sb: no banner on stdout); and how near a limit an unknown is held at it.
 _IPOPT_OPTIONS = {"ipopt.print_level": 0, "ipopt.sb": "yes", "print_time": False, "ipopt.tol": 1e-12}
 HELD_FRACTION = 1e-4
+# A rotor speed below -this fraction of the hover speed is a rotor turning backwards (rounding at a
+# stopped rotor is far smaller).
+BACKWARDS_TOLERANCE = 1e-9
 
 
 class InfeasibleHover(QuadgenError):
@@ -425,7 +428,11 @@ def solve_trim(
             tilt0 = np.array(_euler_of(model, x_given)[:2])
         u_given = np.asarray(initial_guess[1], float)
         z_star = np.concatenate([tilt0, x_given[free_states], u_given[free_inputs]])
-        targets = [np.array(velocity)]
+        # from the guess's own velocity to v*, in steps of at most CONTINUATION_STEP (a long jump
+        # lets Newton land on the mirror branch of rotors turning backwards)
+        start = x_given[speed_states]
+        n_steps = max(1, math.ceil(float(np.linalg.norm(np.array(velocity) - start)) / CONTINUATION_STEP))
+        targets = [start + (np.array(velocity) - start) * k / n_steps for k in range(1, n_steps + 1)]
 
     objective_text = "none"
     if n_z == len(rows):
@@ -456,6 +463,13 @@ def solve_trim(
         raise QuadgenError(f"{p.source}: {what} did not converge (residual {res:.3g} > {RESIDUAL_TOLERANCE:g})")
 
     speeds = np.array(functions.rotor_speeds(x_star, u_star)).ravel()
+    backwards = [i for i, w in enumerate(speeds, start=1) if w < -BACKWARDS_TOLERANCE * _guess_speed(p, failed)]
+    if backwards:  # b Omega^2 is even in Omega: Newton can converge to rotors turning the wrong way
+        shown = ", ".join(f"Omega_{i} = {speeds[i - 1]:.5g} rad/s" for i in backwards)
+        raise QuadgenError(
+            f"{p.source}: {what} converged to rotors turning backwards ({shown}), which the model's rotors "
+            "do not do; start from a trim nearer this one"
+        )
     euler = _euler_of(model, x_star)
     lift = _translational_lift(p, x_star, model.state_names, euler)
     rotors = []

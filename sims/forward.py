@@ -22,6 +22,7 @@ import numpy as np
 
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.trim import limit_violation, solve_trim
+from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import AERO_COEFFICIENTS, load_parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.sims import figures_io
@@ -44,6 +45,8 @@ class ForwardResult:
     v_nom: float  # [V]
     # the front-most and the rear-most rotor (largest and smallest x_B; the first of equals), from 0
     front_rear: tuple[int, int] = (0, 2)
+    # why the sweep ended before max_speed (the first speed whose trim did not converge), or None
+    stopped: str | None = None
 
     @property
     def min_power_speed(self) -> float:
@@ -61,6 +64,7 @@ class ForwardResult:
             "min_power_speed_m_s": self.min_power_speed,
             "limit_speed_m_s": self.limit_speed,
             "limit_reason": self.limit_reason,
+            "stopped": self.stopped,
         }
 
 
@@ -82,8 +86,16 @@ def run(config: ForwardConfig, progress=lambda msg: None) -> ForwardResult:
     pitch, rotors, volts, power = [], [], [], []
     limit_speed = limit_reason = None
     guess = None
+    stopped = None
     for v in speeds:
-        trim = solve_trim(functions, velocity=(float(v), 0.0, 0.0), initial_guess=guess)
+        try:
+            trim = solve_trim(functions, velocity=(float(v), 0.0, 0.0), initial_guess=guess)
+        except QuadgenError as exc:  # report the sweep up to here, and why it ends
+            if v == speeds[0]:
+                raise
+            stopped = f"no trim at {v:g} m/s: {exc}"
+            speeds = speeds[: len(pitch)]
+            break
         guess = (trim.x, trim.u)
         pitch.append(math.degrees(trim.euler_angles[1]))
         rotors.append([r.speed for r in trim.rotors])
@@ -104,6 +116,7 @@ def run(config: ForwardConfig, progress=lambda msg: None) -> ForwardResult:
         limit_reason,
         params["V_nom"],
         _front_and_rear(params),
+        stopped,
     )
 
 
@@ -132,6 +145,8 @@ def summary_table(result: ForwardResult) -> str:
         if result.limit_speed is None
         else f"  beyond the actuators from {result.limit_speed:g} m/s: {result.limit_reason}"
     )
+    if result.stopped is not None:
+        lines.append(f"  the sweep ends early, before {result.config.max_speed:g} m/s: {result.stopped}")
     return "\n".join(lines)
 
 

@@ -9,6 +9,7 @@ import pytest
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.trim import solve_hover, solve_trim
 from quadgen.model import build_model
+from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import load_parameters
 from quadgen.sims import forward
 from quadgen.sims.cli import main
@@ -47,6 +48,45 @@ def test_power_curve_and_the_voltage_limit_of_the_aero_preset(tmp_path):
     direct = solve_trim(fns, velocity=(12.0, 0.0, 0.0))
     np.testing.assert_allclose(result.rotor_speeds[12], [r.speed for r in direct.rotors], rtol=1e-10)
     assert all(Path(p).is_file() for p in forward.plot(result, tmp_path))
+
+
+def test_a_coarse_sweep_stays_on_the_branch_of_forward_turning_rotors():
+    """Steps of 10 m/s (Newton jumped from 20 to 30 m/s onto the mirror branch, rotors at -254
+    rad/s, and reported 2.4 W at 30 m/s): the trims equal those solved on their own, with
+    continuation from hover, and every rotor turns forward."""
+    params = load_parameters("aero")
+    result = forward.run(ForwardConfig(params, max_speed=30.0, step=10.0))
+    fns = build_functions(build_model(params))
+    assert np.all(result.rotor_speeds > 0)
+    direct = solve_trim(fns, velocity=(30.0, 0.0, 0.0))
+    np.testing.assert_allclose(result.rotor_speeds[-1], [r.speed for r in direct.rotors], rtol=1e-9)
+
+
+def test_a_trim_on_rotors_turning_backwards_is_refused():
+    """b Omega^2 is even in Omega: from a guess of rotors at -Omega_h Newton finds the mirror hover,
+    which is no trim of a vehicle whose rotors do not reverse."""
+    fns = build_functions(build_model(load_parameters()))
+    hover = solve_hover(fns)
+    with pytest.raises(QuadgenError, match=r"converged to rotors turning backwards \(Omega_1 = -"):
+        solve_trim(fns, initial_guess=(hover.x, -hover.u))
+
+
+def test_a_sweep_that_ends_early_reports_the_table_up_to_there(monkeypatch):
+    """A trim that does not converge ends the sweep: the table keeps the speeds before it, and
+    the summary and JSON say where and why (it printed nothing)."""
+    real = forward.solve_trim
+
+    def failing(functions, velocity, **kw):
+        if velocity[0] >= 2.5:
+            raise QuadgenError("flight trim at v = (3, 0, 0) m/s did not converge (residual 1e-11 > 1e-12)")
+        return real(functions, velocity=velocity, **kw)
+
+    monkeypatch.setattr(forward, "solve_trim", failing)
+    result = forward.run(ForwardConfig(load_parameters("aero"), max_speed=5.0, step=1.0))
+    assert result.speeds.tolist() == [0.0, 1.0, 2.0] and result.rotor_speeds.shape == (3, 4)
+    assert result.stopped.startswith("no trim at 3 m/s: flight trim at v = (3, 0, 0) m/s did not converge")
+    assert "the sweep ends early, before 5 m/s: no trim at 3 m/s" in forward.summary_table(result)
+    assert json.loads(json.dumps(result.as_dict()))["stopped"] == result.stopped
 
 
 def test_a_file_without_aero_takes_the_aero_preset_coefficients(paper_params):
