@@ -14,6 +14,7 @@ used, so CasADi differentiates polynomials (no |delta| at 0) and the result is e
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -24,7 +25,7 @@ import scipy.linalg
 
 from quadgen.codegen.functions import ModelFunctions, quaternion_product_ca
 from quadgen.codegen.trim import TrimResult
-from quadgen.model.errors import QuadgenError
+from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.extras import require
 from quadgen.model.signals import SignalKind
 
@@ -159,14 +160,50 @@ class LinearModel:
         )
 
 
+# The largest entry of a usable ZOH model: beyond it the rounding of its entries exceeds 1e-8 in
+# the states' own units (double epsilon 2.2e-16 x 4.5e7).
+ZOH_GROWTH_LIMIT = 1e-8 / np.finfo(float).eps
+
+
 def zoh_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
-    """Exact zero-order-hold discretisation: expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]]."""
+    """Exact zero-order-hold discretisation: expm([[A, B], [0, 0]] dt) = [[Ad, Bd], [0, I]].
+
+    Entry (i, j) of expm(M) is a sum over the paths from j to i in the graph of M (the series
+    sum_k M^k dt^k / k!); where no path exists it is 0 exactly, and is written 0 here: expm's Padé
+    solve spreads rounding into such entries (at dt = 1e9 s the hover's Ad[x, phi] came out -127.7).
+    """
     n, m = B.shape
     block = np.zeros((n + m, n + m))
     block[:n, :n] = A
     block[:n, n:] = B
     e = scipy.linalg.expm(block * dt)
+    e[~_reachable(block != 0)] = 0.0
     return e[:n, :n], e[:n, n:]
+
+
+def _reachable(pattern: np.ndarray) -> np.ndarray:
+    """R[i, j]: whether i is reached from j along the non-zero entries of ``pattern`` (or i = j)."""
+    reach = pattern | np.eye(len(pattern), dtype=bool)
+    while True:  # square until closed: at most log2(n) products
+        step = (reach.astype(np.int64) @ reach.astype(np.int64)) > 0
+        if np.array_equal(step, reach):
+            return reach
+        reach = step
+
+
+def zoh_growth_warning(Ad: np.ndarray, Bd: np.ndarray, dt: float) -> str | None:
+    """Why a ZOH model over ``dt`` [s] is not usable, or None: its entries grow beyond
+    ZOH_GROWTH_LIMIT (integrator chains grow as dt^k / k!, unstable modes as exp(lambda dt)), so
+    that one step predicts far outside the linearisation and its rounding exceeds 1e-8 of the
+    states' own units."""
+    largest = float(max(np.max(np.abs(Ad)), np.max(np.abs(Bd)) if Bd.size else 0.0))
+    if largest <= ZOH_GROWTH_LIMIT:
+        return None
+    return (
+        f"dt = {dt:g} s: the discrete model's entries reach {largest:.3g} (integrator chains and unstable "
+        f"modes grow over the step), so its rounding, {largest * np.finfo(float).eps:.2g} in the states' units, "
+        "swamps small couplings and one step predicts far outside the linearisation; choose a shorter dt"
+    )
 
 
 def controllable_dimension(A: np.ndarray, B: np.ndarray) -> int:
@@ -334,6 +371,9 @@ def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = No
         if not (np.isfinite(dt) and dt > 0):
             raise QuadgenError(f"--dt {dt!r}: must be a finite number > 0 [s]")
         Ad, Bd = zoh_discretize(A, B, dt)
+        growth = zoh_growth_warning(Ad, Bd, dt)
+        if growth is not None:
+            warnings.warn(f"{model.params.source}: {growth}", QuadgenWarning, stacklevel=2)
     if (trim.state_names, trim.input_names) != (model.state_names, model.input_names):
         raise QuadgenError(
             "linearize: the trim point was solved for another model "

@@ -192,7 +192,7 @@ def run_benchmark(
     if not params.is_shorthand_frame:
         raise QuadgenError(
             f"{params.source}: bench times the paper form's step against a hand-written RK4 of the paper's "
-            f"quadrotor (frame = \"plus\" | \"x\"); this file has {params.n_rotors} [[rotor]] tables (the bench's "
+            f'quadrotor (frame = "plus" | "x"); this file has {params.n_rotors} [[rotor]] tables (the bench\'s '
             "airframe rows build the hexa and omnicopter presets)"
         )
     cli_build = cli_build_arguments(params)

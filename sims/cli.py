@@ -200,6 +200,16 @@ def _hover(args, functions):
     )
 
 
+# Angles [deg] below this print as 0: the trim's residual (1e-12 m/s^2) fixes an angle to about
+# 1e-13 rad, so smaller values (1.9e-29 deg) are rounding, not attitude.
+ANGLE_NOISE_DEG = 1e-9
+
+
+def _rounding_as_zero(value: float, floor: float) -> float:
+    """``value``, or 0.0 where its magnitude is below ``floor`` (rounding printed as data)."""
+    return 0.0 if abs(value) < floor else value + 0.0
+
+
 def _trim_text(params, trim, position, yaw_deg) -> str:
     title = "Hover trim" if trim.is_hover else "Flight trim"
     lines = [
@@ -230,15 +240,17 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
         lines.append("  (V, i, P: the motor's steady state at that speed)")
     quaternion = [(n, v) for n, v in zip(trim.state_names, trim.x) if n in ("qw", "qx", "qy", "qz")]
     if quaternion:  # the quaternion form's attitude state
-        lines.append("  attitude quaternion: " + ", ".join(f"{n} = {v + 0.0:.9g}" for n, v in quaternion))
-    if not trim.is_hover or (a is not None and a.attitude_given):
-        phi, theta, psi = (math.degrees(a) for a in trim.euler_angles)
         lines.append(
-            f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
-            f"electrical power {trim.electrical_power:.6g} W"
+            "  attitude quaternion: " + ", ".join(f"{n} = {_rounding_as_zero(v, 1e-12):.9g}" for n, v in quaternion)
         )
-        if not params.aero and not trim.is_hover:
-            lines.append("  (no aerodynamic effects in this parameter file: the hover solution at every velocity)")
+    # Always the Euler angles: a hover in wind is tilted, and the quaternion alone hides it.
+    phi, theta, psi = (_rounding_as_zero(math.degrees(a), ANGLE_NOISE_DEG) for a in trim.euler_angles)
+    lines.append(
+        f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
+        f"electrical power {trim.electrical_power:.6g} W"
+    )
+    if not params.aero and not trim.is_hover:
+        lines.append("  (no aerodynamic effects in this parameter file: the hover solution at every velocity)")
     lines.append(
         f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "
         f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}"
@@ -274,7 +286,8 @@ def _cmd_linearize(args) -> int:
     lin = linearize(functions, _hover(args, functions), args.dt)
     if args.dt is not None and args.dt > lin.max_stable_dt:
         warnings.warn(
-            f"--dt {args.dt:g} s exceeds the largest stable RK4 step {lin.max_stable_dt:.4g} s of the fastest mode",
+            f"--dt {args.dt:g} s exceeds the largest stable RK4 step {lin.max_stable_dt:.4g} s of the fastest mode: "
+            "Ad, Bd are exact (expm), but the generated C's P_step (RK4) would diverge at this step",
             QuadgenWarning,
             stacklevel=2,
         )

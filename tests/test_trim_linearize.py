@@ -2,6 +2,7 @@
 
 import json
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -12,6 +13,7 @@ import scipy.signal
 from helpers import ALL_CONFIGURATIONS, sweep
 from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, limit_violation, solve_hover, solve_trim
+from quadgen.model.errors import QuadgenWarning
 from quadgen.model.parameters import preset_path
 from quadgen.sims.cli import main
 
@@ -313,3 +315,54 @@ def test_cli_trim_prints_the_quaternion_in_that_form(tmp_path, capsys):
     expect = f"attitude quaternion: qw = {math.cos(math.radians(15)):.9g}, qx = 0, qy = 0, qz = {math.sin(math.radians(15)):.9g}"
     assert expect in out
     assert main(["trim", "--yaw", "30"]) == 0 and "quaternion" not in capsys.readouterr().out
+
+
+def test_cli_trim_prints_the_attitude_of_a_hover_in_wind_without_rounding_noise(tmp_path, capsys):
+    """The aero preset in a 3 m/s wind along x hovers pitched into it: the text gives roll, pitch
+    and yaw (it gave only the quaternion; the pitch was in --json alone), the pitch equal to the
+    JSON's, and the roll and yaw of a wind along x print as 0, not as 1e-29 deg of rounding."""
+    from quadgen.model.presets import preset_path
+    from quadgen.sims.cli import main
+
+    text = preset_path("aero").read_text()
+    assert "wind = [0.0, 0.0, 0.0]" in text
+    path = tmp_path / "wind.toml"
+    path.write_text(text.replace("wind = [0.0, 0.0, 0.0]", "wind = [3.0, 0.0, 0.0]", 1))
+    args = ["trim", "--params", str(path)]
+    assert main([*args, "--json"]) == 0
+    roll, pitch, yaw = json.loads(capsys.readouterr().out)["euler_deg"]
+    assert abs(pitch) > 1 and abs(roll) < 1e-9 and abs(yaw) < 1e-9
+    assert main(args) == 0
+    line = next(ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("  attitude: "))
+    assert line.startswith(f"  attitude: roll 0 deg, pitch {pitch:.6g} deg, yaw 0 deg;"), line
+
+
+def test_zoh_of_a_chain_and_a_decay_is_the_closed_form_with_exact_zeros():
+    """A double integrator beside a decoupled lag: Ad = [[1, dt, 0], [0, 1, 0], [0, 0, e^-dt]],
+    Bd = [dt^2/2, dt, 1 - e^-dt]; the entries no path reaches are 0 exactly, at any dt."""
+    from quadgen.codegen.linearize import zoh_discretize
+
+    A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, -1.0]])
+    B = np.array([[0.0], [1.0], [1.0]])
+    for dt in (0.01, 1.0, 1e3):
+        Ad, Bd = zoh_discretize(A, B, dt)
+        want = np.array([[1.0, dt, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, math.exp(-dt)]])
+        np.testing.assert_allclose(Ad, want, rtol=1e-12, atol=0)
+        np.testing.assert_allclose(Bd.ravel(), [dt**2 / 2, dt, -math.expm1(-dt)], rtol=1e-12)
+        assert Ad[0, 2] == Ad[2, 0] == Ad[2, 1] == Ad[1, 0] == 0.0
+
+
+def test_a_step_too_long_for_a_discrete_model_warns_and_keeps_structural_zeros(functions_factory):
+    """linearize dt = 1e9 s (accepted silently, with Ad[x, phi] = -127.7 where no coupling exists):
+    the uncoupled entries are 0 and a warning says why the model is not usable; 0.01 s is quiet."""
+    fns = functions_factory(rotation="paper", inputs="speed", frame="plus", inductance=False)
+    trim = solve_hover(fns)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        short = linearize(fns, trim, 0.01)
+    names = list(short.state_names)
+    with pytest.warns(QuadgenWarning, match=r"dt = 1e\+09 s: the discrete model's entries reach"):
+        long = linearize(fns, trim, 1e9)
+    assert long.Ad[names.index("x"), names.index("phi")] == 0.0
+    assert long.Ad[names.index("y"), names.index("theta")] == 0.0
+    assert short.Ad[names.index("x"), names.index("theta")] > 0  # x is reached from theta (g theta)
