@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadgen.model.errors import NO_VALUE, ParameterError
+from quadgen.model.errors import NO_VALUE, ParameterError, toml_literal
 
 MAX_ROTORS = 16  # a documented bound: the largest airframe a file may describe
 # A rotor's own coefficients, each optional, with its SI unit and meaning.  The default of each is
@@ -264,9 +264,13 @@ def _vector(value, key: str, source: str, component: Callable[[object, str], flo
         try:
             number = component(item, key)
         except ParameterError as exc:
-            raise ParameterError(source, key, value, f"its {axis} component {item!r}: {exc.reason}") from None
+            raise ParameterError(
+                source, key, value, f"its {axis} component {toml_literal(item)}: {exc.reason}"
+            ) from None
         except ValueError:
-            raise ParameterError(source, key, value, f"its {axis} component {item!r} is not a number") from None
+            raise ParameterError(
+                source, key, value, f"its {axis} component {toml_literal(item)} is not a number"
+            ) from None
         if not math.isfinite(number):
             raise ParameterError(source, key, value, f"its {axis} component must be finite (not NaN or inf)")
         out.append(0.0 if number == 0 else number)

@@ -29,7 +29,7 @@ import pint
 
 from quadgen.model import airframe, motor
 from quadgen.model.airframe import RotorGeometry
-from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning
+from quadgen.model.errors import NO_VALUE, ParameterError, QuadgenWarning, toml_literal
 from quadgen.model.input_modes import INPUT_MODES, InputMode, input_mode
 from quadgen.model.presets import preset_names
 from quadgen.model.rotational_forms import ROTATIONAL_FORMS, RotationalForm, rotational_form
@@ -695,7 +695,9 @@ def _wind_components(table: Mapping, source: str) -> Mapping:
         try:
             components[name] = _to_si(item, SPEC_BY_KEY[name], source)
         except ParameterError as exc:
-            raise ParameterError(source, key, list(wind), f"its {axis} component {item!r}: {exc.reason}") from None
+            raise ParameterError(
+                source, key, list(wind), f"its {axis} component {toml_literal(item)}: {exc.reason}"
+            ) from None
     return {**table, "aero": {**{k: v for k, v in aero.items() if k != WIND}, **components}}
 
 
@@ -844,15 +846,6 @@ def _check_option(key: str, value, source: str):
         valid = " | ".join(toml_literal(c) for c in choices)
         raise ParameterError(source, key, value, f"must be one of {valid}")
     return value
-
-
-def toml_literal(value) -> str:
-    """A value as TOML writes it: ``true``, ``"voltage"``, ``4``, ``2.0`` (repr of a float)."""
-    if isinstance(value, bool):
-        return "true" if value else "false"
-    if isinstance(value, str):
-        return f'"{value}"'
-    return repr(value)
 
 
 def _validate_whole(params: Parameters, wind=None) -> None:

@@ -156,7 +156,7 @@ def test_body_wrench_needs_a_fully_actuated_airframe(name, tmp_path, capsys):
     table["model"]["inputs"] = "body_wrench"
     assert main(["trim", "--params", _write(tmp_path, table)]) == 2
     err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "model.inputs = 'body_wrench'" in err and "rank 4" in err
+    assert len(err.splitlines()) == 1 and 'model.inputs = "body_wrench"' in err and "rank 4" in err
 
 
 # --- trim with N rotors ----------------------------------------------------------------------------
@@ -420,7 +420,7 @@ def _set(path, value):
 BAD_TABLES = {
     "zero axis": (_set(("rotor", 2, "axis"), [0, 0, 0]), "rotor[3].axis = [0, 0, 0]: is zero"),
     "spin 2": (_set(("rotor", 0, "spin"), 2), "rotor[1].spin = 2: must be +1"),
-    "spin true": (_set(("rotor", 0, "spin"), True), "rotor[1].spin = True: must be +1"),
+    "spin true": (_set(("rotor", 0, "spin"), True), "rotor[1].spin = true: must be +1"),
     "spin missing": (lambda t: t["rotor"][4].pop("spin"), "rotor[5].spin: missing"),
     "same disc": (
         lambda t: t["rotor"][1].update(position=list(t["rotor"][0]["position"])),
@@ -433,17 +433,17 @@ BAD_TABLES = {
         ),
         "rotor: 17 rotors; an airframe has 1 to 16",
     ),
-    "with frame": (_set(("model", "frame"), "x"), "model.frame = 'x': given together with [[rotor]] tables"),
+    "with frame": (_set(("model", "frame"), "x"), 'model.frame = "x": given together with [[rotor]] tables'),
     "with l": (_set(("body", "l"), 0.2), "body.l = 0.2: given together with [[rotor]] tables"),
     "unknown key": (_set(("rotor", 0, "tilt"), 10), "rotor[1].tilt = 10: unknown key"),
     "short position": (
         _set(("rotor", 0, "position"), [0.1, 0.2]),
         "rotor[1].position = [0.1, 0.2]: must be an array of three",
     ),
-    "bad unit": (_set(("rotor", 0, "position"), ["2 kg", 0, 0]), "its x component '2 kg': unit of the wrong dimension"),
+    "bad unit": (_set(("rotor", 0, "position"), ["2 kg", 0, 0]), 'its x component "2 kg": unit of the wrong dimension'),
     "paper form": (
         _set(("model", "rotation"), "paper"),
-        "model.rotation = 'paper': the paper form (eqs. 12-14) models the paper's plus or x quadrotor only",
+        'model.rotation = "paper": the paper form (eqs. 12-14) models the paper\'s plus or x quadrotor only',
     ),
     "b with CT": (
         lambda t: t["rotor"][1].update(b=1.5e-5, CT=0.1),
@@ -454,7 +454,7 @@ BAD_TABLES = {
         "rotor[3].d = 2.5e-07: given together with rotor[3].D, which also sets it",
     ),
     "negative b": (_set(("rotor", 3, "b"), -1e-5), "rotor[4].b = -1e-05: must be > 0"),
-    "J of the wrong unit": (_set(("rotor", 0, "J"), "2 g*cm"), "rotor[1].J = '2 g*cm': unit of the wrong dimension"),
+    "J of the wrong unit": (_set(("rotor", 0, "J"), "2 g*cm"), 'rotor[1].J = "2 g*cm": unit of the wrong dimension'),
     "not positive definite": (
         lambda t: t["body"].update(Ixy=0.03),
         "body.Ixy = 0.03: with Ixy = 0.03, Ixz = 0, Iyz = 0 the inertia tensor is not positive definite",

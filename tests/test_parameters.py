@@ -85,7 +85,7 @@ def test_every_unit_a_user_might_write_converts_to_si(key, text, si, tmp_path):
 def test_a_frequency_for_a_rotation_rate_is_refused_as_ambiguous(key, text, tmp_path, capsys):
     line = next(ln for ln in PRESET.splitlines() if ln.split("=")[0].strip() == key)
     message = _run_bad(tmp_path, capsys, PRESET.replace(line, f'{key} = "{text}"', 1))
-    assert f"motor.{key} = '{text}'" in message and "is a frequency, ambiguous for a rotation rate" in message
+    assert f'motor.{key} = "{text}"' in message and "is a frequency, ambiguous for a rotation rate" in message
 
 
 def _run_bad(tmp_path, capsys, text):
@@ -110,8 +110,8 @@ BAD_INPUTS = {
     "missing key": (_replace("Iz = 8.9e-3 ", "# Iz "), ["body.Iz", "missing"]),
     "unknown key": (_replace("Ix = 5e-3", "Ix = 5e-3\nIxx = 1.0"), ["body.Ixx", "unknown", "body.Ix"]),
     "unknown section": (PRESET + "\n[bodyy]\n", ["bodyy", "unknown section", "body"]),
-    "not a number": (_replace("m = 0.53", 'm = "heavy"'), ["body.m", "'heavy'", "not a number"]),
-    "boolean as number": (_replace("m = 0.53", "m = true"), ["body.m", "True"]),
+    "not a number": (_replace("m = 0.53", 'm = "heavy"'), ["body.m", '"heavy"', "not a number"]),
+    "boolean as number": (_replace("m = 0.53", "m = true"), ["body.m", "body.m = true"]),
     "nan": (_replace("m = 0.53", "m = nan"), ["body.m", "nan", "finite"]),
     "inf": (_replace("l = 0.225", "l = inf"), ["body.l", "inf", "finite"]),
     "zero mass": (_replace("m = 0.53", "m = 0"), ["body.m", "= 0", "> 0"]),
@@ -124,22 +124,22 @@ BAD_INPUTS = {
     "triangle inequality": (_replace("Iz = 8.9e-3", "Iz = 2e-2"), ["body.Iz", "0.02", "triangle"]),
     "option outside list": (
         _replace('rotation = "paper"', 'rotation = "euler"'),
-        ["model.rotation", "'euler'", '"exact"'],
+        ["model.rotation", '"euler"', '"exact"'],
     ),
-    "bool option": (_replace("inductance = false", 'inductance = "no"'), ["model.inductance", "'no'", "false"]),
+    "bool option": (_replace("inductance = false", 'inductance = "no"'), ["model.inductance", '"no"', "false"]),
     "prefix not identifier": (
         _replace('prefix = "quadrotor"', 'prefix = "quad-rotor"'),
-        ["codegen.prefix", "'quad-rotor'", "C identifier"],
+        ["codegen.prefix", '"quad-rotor"', "C identifier"],
     ),
     "prefix keyword": (
         _replace('prefix = "quadrotor"', 'prefix = "static"'),
-        ["codegen.prefix", "'static'", "keyword"],
+        ["codegen.prefix", '"static"', "keyword"],
     ),
     "substeps zero": (_replace("substeps = 1", "substeps = 0"), ["codegen.substeps", "0", ">= 1"]),
     "invalid toml": ("[body\nm = 1", ["not valid TOML"]),
     "inductance without voltage inputs": (
         _replace("inductance = false", "inductance = true"),
-        ["model.inductance", "True", 'model.inputs is "speed"', 'inputs = "voltage"'],
+        ["model.inductance = true", 'model.inputs is "speed"', 'inputs = "voltage"'],
     ),
     "zero inductance where modelled": (
         _replace('L = "0.254 mH"', "L = 0")
@@ -147,7 +147,7 @@ BAD_INPUTS = {
         .replace("inductance = false", "inductance = true"),
         ["motor.L", "0.0", "> 0", "inductance = false"],
     ),
-    "negative inductance": (_replace('L = "0.254 mH"', 'L = "-0.254 mH"'), ["motor.L", "'-0.254 mH'", ">= 0"]),
+    "negative inductance": (_replace('L = "0.254 mH"', 'L = "-0.254 mH"'), ["motor.L", '"-0.254 mH"', ">= 0"]),
     "zero rotating inertia with voltage inputs": (
         _replace('Jr = "2.82 g*cm^2"', "Jr = 0").replace('inputs = "speed"', 'inputs = "voltage"'),
         ["motor.Jr", "0.0", "J_rot", "propeller.J", "> 0", "rotor speeds are states", "rotating inertia"],
@@ -155,7 +155,7 @@ BAD_INPUTS = {
     "negative rotor inertia": (_replace('Jr = "2.82 g*cm^2"', "Jr = -1e-7"), ["motor.Jr", "-1e-07", ">= 0"]),
     "mass as a string without unit": (
         _replace("m = 0.53", 'm = "0.53"'),
-        ["body.m", "'0.53'", "no unit was given", "write 0.53", '"0.53 kg"'],
+        ["body.m", 'body.m = "0.53"', "no unit was given", "write 0.53", '"0.53 kg"'],
     ),
     "inertia as a string without unit": (_replace("Ix = 5e-3", 'Ix = "5e-3"'), ["body.Ix", "no unit", '"5e-3 kg*m^2"']),
     "dimensionless unit for a mass": (
@@ -166,7 +166,7 @@ BAD_INPUTS = {
         _replace("CT = 0.121", 'CT = "0.121 m"'),
         ["propeller.CT", "meter cannot be converted", "[dimensionless]"],
     ),
-    "empty string": (_replace("m = 0.53", 'm = ""'), ["body.m", "''"]),
+    "empty string": (_replace("m = 0.53", 'm = ""'), ['body.m = ""']),
     "section not a table": (
         "codegen = 1\n" + PRESET[: PRESET.index("[codegen]")],
         ["codegen = 1", "must be a table ([codegen])"],
@@ -228,7 +228,7 @@ def test_bad_input_messages_have_no_double_spaces_or_empty_names(tmp_path, capsy
         line = _run_bad(tmp_path, capsys, text)
         message = line.removeprefix("quadgen: error: ")
         assert "  " not in message, (case, line)
-        assert "''" not in message.replace("= ''", "") and '""' not in message, (case, line)
+        assert "''" not in message and '""' not in message.replace('= ""', ""), (case, line)
         assert ": :" not in message and " .:" not in message and not message.endswith(":"), (case, line)
     for case, (changes, _) in sorted(REPLACE_CASES.items()):
         with pytest.raises(ParameterError) as caught:
@@ -366,7 +366,7 @@ def test_replace_records_only_what_changed(paper_params):
 def test_replace_changes_dependent_options_together(paper_params):
     coil = paper_params.replace(inputs="voltage", inductance=True)
     assert coil.source == 'preset:paper with inputs = "voltage", inductance = true'
-    with pytest.raises(ParameterError, match=r"model\.inductance = True: .*inductance = false"):
+    with pytest.raises(ParameterError, match=r"model\.inductance = true: .*inductance = false"):
         coil.replace(inputs="speed")
     back = coil.replace(inputs="speed", inductance=False)
     assert back.options == paper_params.options and back.values == paper_params.values
@@ -421,20 +421,20 @@ def test_wind_components_as_three_keys_are_still_accepted(tmp_path):
 WIND_BAD_INPUTS = {
     "two entries": ("wind = [3, 0]", ["aero.wind", "[3, 0]", "array of three velocities [wx, wy, wz]", "[m/s]"]),
     "four entries": ("wind = [3, 0, 0, 0]", ["aero.wind", "[3, 0, 0, 0]", "array of three"]),
-    "not an array": ('wind = "3 m/s"', ["aero.wind", "'3 m/s'", "array of three"]),
-    "a table": ("wind = { x = 3 }", ["aero.wind", "{'x': 3}", "array of three"]),
+    "not an array": ('wind = "3 m/s"', ["aero.wind", '"3 m/s"', "array of three"]),
+    "a table": ("wind = { x = 3 }", ["aero.wind", "{ x = 3 }", "array of three"]),
     "not a number": (
         'wind = [3, "fast", 0]',
-        ["aero.wind", "[3, 'fast', 0]", "its y component 'fast'", "not a number with a unit (expected [m/s])"],
+        ["aero.wind", '[3, "fast", 0]', 'its y component "fast"', "not a number with a unit (expected [m/s])"],
     ),
-    "a boolean": ("wind = [true, 0, 0]", ["aero.wind", "its x component True", "must be a number"]),
+    "a boolean": ("wind = [true, 0, 0]", ["aero.wind", "its x component true", "must be a number"]),
     "nested": ("wind = [[3], 0, 0]", ["aero.wind", "its x component [3]", "must be a number"]),
     "nan": ("wind = [0, 0, nan]", ["aero.wind", "its z component nan", "finite"]),
     "wrong dimension": (
         'wind = ["3 m", 0, 0]',
-        ["aero.wind", "its x component '3 m'", "meter cannot be converted to [m/s]"],
+        ["aero.wind", 'its x component "3 m"', "meter cannot be converted to [m/s]"],
     ),
-    "string without unit": ('wind = ["3", 0, 0]', ["aero.wind", "its x component '3'", "no unit was given", '"3 m/s"']),
+    "string without unit": ('wind = ["3", 0, 0]', ["aero.wind", 'its x component "3"', "no unit was given", '"3 m/s"']),
     "both forms": (
         "wind = [3, 0, 0]\nw_y = 1.0",
         ["aero.wind", "[3, 0, 0]", "given together with aero.w_y", "wind = [wx, wy, wz] or as the keys w_x, w_y, w_z"],
@@ -455,7 +455,7 @@ def test_bad_wind_is_one_line_exit_2(tmp_path, capsys, case):
 def test_wind_in_the_paper_form_is_named_as_the_file_gives_it(tmp_path, capsys):
     paper_with_wind = PRESET + '\n[aero]\nwind = ["2 m/s", 0, 0]\n'
     line = _run_bad(tmp_path, capsys, paper_with_wind)
-    assert 'aero.wind = [\'2 m/s\', 0, 0]: needs rotation = "exact" or "quaternion"' in line
+    assert 'aero.wind = ["2 m/s", 0, 0]: needs rotation = "exact" or "quaternion"' in line
     line = _run_bad(tmp_path, capsys, PRESET + "\n[aero]\nw_y = 2.0\n")
     assert "aero.w_y = 2.0: needs rotation" in line
 

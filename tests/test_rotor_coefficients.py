@@ -258,4 +258,4 @@ def test_a_rotors_own_b_per_hertz_squared_is_ambiguous(tmp_path, capsys):
     path = tmp_path / "hz.toml"
     path.write_text(MIXED.read_text().replace("b = 1.5e-5 ", 'b = "5.9e-4 N/Hz^2" ', 1))
     assert main(["show", "--params", str(path)]) == 2
-    assert "rotor[4].b = '5.9e-4 N/Hz^2': " in capsys.readouterr().err
+    assert 'rotor[4].b = "5.9e-4 N/Hz^2": ' in capsys.readouterr().err

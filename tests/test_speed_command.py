@@ -54,8 +54,8 @@ def test_a_file_may_set_tau(tmp_path):
         ("0", r"motor\.tau = 0: must be > 0"),
         ("-0.01", r"motor\.tau = -0\.01: must be > 0"),
         ("nan", r"motor\.tau = nan: must be finite"),
-        ('"3 kg"', r"motor\.tau = '3 kg': unit of the wrong dimension: kilogram cannot be converted to \[s\]"),
-        ('"0.02"', r"motor\.tau = '0\.02': no unit was given"),
+        ('"3 kg"', r'motor\.tau = "3 kg": unit of the wrong dimension: kilogram cannot be converted to \[s\]'),
+        ('"0.02"', r'motor\.tau = "0\.02": no unit was given'),
     ],
 )
 def test_bad_tau_is_a_one_line_error(tmp_path, value, message):
