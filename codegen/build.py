@@ -114,7 +114,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
                 "value": p[s.key],
                 "unit": s.unit or "1",
                 "description": s.description,
-                "source": s.source,
+                "source": p.origin(s.key),
             }
             for s in NUMERIC_PARAMETERS
             if s.key in p.values  # body.l is absent where [[rotor]] tables place the rotors

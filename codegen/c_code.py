@@ -122,7 +122,10 @@ def inertia_products(model) -> dict[str, str]:
 def _parameter_source(params, name: str) -> str:
     if name in SPEC_BY_KEY:
         spec = SPEC_BY_KEY[name]
-        return f"{spec.section}.{spec.key} ({spec.source})"
+        return f"{spec.section}.{spec.key} ({params.origin(name)})"
+    own = re.fullmatch(r"rotor(\d+)_(b|d|J_rot)", name)
+    if own:
+        return f"rotor[{own.group(1)}]'s own {own.group(2)} (its [[rotor]] table)"
     geometry = re.fullmatch(r"(rotor|axis)(\d+)_([xyz])", name)
     if geometry:
         kind, index, axis = geometry.groups()
@@ -417,7 +420,7 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
                 key=f"{spec.section}.{spec.key}",
                 value=repr(params[spec.key]),
                 unit=spec.unit or "[-]",
-                source=spec.source,
+                source=params.origin(spec.key),
                 description=spec.description,
             )
             for spec in NUMERIC_PARAMETERS

@@ -35,7 +35,7 @@ extern "C" {
  *   motor.Ke                = 0.0072 V*s/rad (Table III): back-EMF constant
  *   motor.Kt                = 0.0072 N*m/A (Table III): torque constant
  *   motor.Jr                = 2.82e-07 kg*m^2 (Table III): rotor inertia of the motor
- *   motor.tau               = 0.0013737174234202322 s (Table III, hover): rotor-speed lag of speed_command inputs
+ *   motor.tau               = 0.0013737174234202322 s (computed): rotor-speed lag of speed_command inputs
  *   aero.c_Dx               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along x_B, D = -|v_a| C_D v_a
  *   aero.c_Dy               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along y_B
  *   aero.c_Dz               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along z_B

@@ -17,11 +17,10 @@ def parameter_table(params: Parameters) -> str:
     if params.changes:  # the hash is of the file as read, not of the changed set
         where = f"{params.source}; sha256 {params.sha256[:12]} is of {params.file}, before the changes"
     lines = [f"Parameters ({where})", f"  {'key':<24}{'value':>14}  {'unit':<10} {'source':<16} description"]
-    changed = dict(params.changes)
     for spec in NUMERIC_PARAMETERS:
         if spec.key not in params.values:  # body.l, where [[rotor]] tables place the rotors
             continue
-        origin = "replace()" if spec.key in changed else "computed" if spec.key in params.computed else spec.source
+        origin = params.origin(spec.key)
         lines.append(
             f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
             f"{origin:<16} {spec.description}"

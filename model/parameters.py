@@ -361,6 +361,23 @@ class Parameters:
             return self.source
         return Path(self.file).name + self.source[len(self.file) :]
 
+    def origin(self, key: str) -> str:
+        """Where the value of ``key`` comes from, for ``show``, the C header and ``model.json``:
+        ``replace()`` for a value changed in Python, ``computed`` for a key the file leaves to its
+        formula (``tau``), the schema's source (``Table I``) where the value is the paper
+        vehicle's (or the schema default's), else ``this file`` (a user's own value is
+        not the paper's)."""
+        spec = SPEC_BY_KEY[key]
+        if key in dict(self.changes):
+            return "replace()"
+        if key in self.computed:
+            return "computed"
+        paper = _paper_values()
+        reference = spec.default if spec.default is not None and key not in paper else paper.get(key)
+        if reference is not None and math.isclose(self.values[key], reference, rel_tol=1e-12, abs_tol=0.0):
+            return spec.source
+        return "this file"
+
     # --- derived values (docs/conventions.md "From CT and CP to b and d", "Motor model") ---------------
     @property
     def b(self) -> float:
@@ -492,6 +509,13 @@ class Parameters:
 
 
 # ----------------------------------------------------------------------------------------------
+@functools.lru_cache(maxsize=1)
+def _paper_values() -> Mapping[str, float]:
+    """The paper vehicle's values (the shipped preset, Tables I-III), against which
+    :meth:`Parameters.origin` tells the paper's numbers from a user's."""
+    return load_parameters(PRESET_NAME).values
+
+
 def preset_path(name: str = PRESET_NAME) -> Path:
     """Path of a shipped preset (default: the paper's Tables I-III)."""
     return Path(str(resources.files("quadgen.model.presets").joinpath(f"{name}.toml")))

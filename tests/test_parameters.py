@@ -529,3 +529,32 @@ def test_a_file_too_large_for_a_parameter_file_is_refused(tmp_path):
     big.write_bytes(b"#" * (MAX_PARAMETER_FILE_BYTES + 1))
     with pytest.raises(ParameterError, match=f"is {MAX_PARAMETER_FILE_BYTES + 1} bytes"):
         load_parameters(big)
+
+
+def test_a_users_own_value_is_not_labelled_with_the_papers_table(tmp_path, capsys):
+    """show, the C header and model.json name the source of each value: the paper's table where
+    the value is the paper vehicle's, "this file" for a user's own mass, "computed" for a tau the
+    file leaves to its formula, "replace()" for a value changed in Python."""
+    import json as json_
+
+    from quadgen.codegen.build import build
+
+    path = tmp_path / "mine.toml"
+    path.write_text(_replace("m = 0.53", "m = 0.8"))
+    params = load_parameters(path)
+    assert [params.origin(k) for k in ("m", "Ix", "tau", "J")] == [
+        "this file",
+        "Table I",
+        "computed",
+        "not in the paper",
+    ]
+    assert params.replace(Iy=6e-3).origin("Iy") == "replace()"
+    assert main(["show", "--params", str(path)]) == 0
+    row = next(ln for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("body.m "))
+    assert "this file" in row and "Table I" not in row
+    result = build(params, tmp_path / "out")
+    described = {p["key"]: p["source"] for p in json_.loads((result.out_dir / "model.json").read_text())["parameters"]}
+    assert described["body.m"] == "this file" and described["body.Iz"] == "Table I"
+    assert described["motor.tau"] == "computed"
+    header = (result.out_dir / "quadrotor.h").read_text()
+    assert "body.m                  = 0.8 kg (this file)" in header
