@@ -72,6 +72,7 @@ def test_stack_chain_sums_the_call_chain():
     assert total == 64 + max(48, 600 + 160) and usage["quadrotor_rk4"] == 600
 
 
+@pytest.mark.slow
 def test_bench_builds_the_file_it_was_given_from_the_command_line(tmp_path, capsys):
     """The end-to-end build row runs ``quadgen build --params`` on the file itself (it passed the
     description of the replaced set as a path, which failed for every file not in the paper form,

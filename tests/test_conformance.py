@@ -183,6 +183,7 @@ def test_other_propeller_b_and_d_use_the_papers_propeller(tmp_path, capsys):
         assert mine[item]["detail"] == preset[item]["detail"]
 
 
+@pytest.mark.slow
 def test_check_paper_on_a_file_with_aero_compares_the_paper_form_and_says_so(paper_params, capsys):
     """The aero preset (quaternion form, [aero] terms; check-paper refused it) is compared as the
     paper's vehicle in the paper form without the aerodynamic terms: its report is the default

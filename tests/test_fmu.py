@@ -92,6 +92,7 @@ def test_validate_fmu_reports_no_problems(paper_fmu, voltage_fmu, tmp_path):
         assert (md.modelExchange is not None, md.coSimulation is not None) == (kind == "me", kind == "cs")
 
 
+@pytest.mark.slow
 def test_fmu_holds_the_c_of_quadgen_build(paper_fmu):
     """One pipeline (codegen/pipeline.py): the FMU's C of the default preset is generated/'s, the
     folder quadgen build writes for it (test_c_code checks that generated/ is current)."""

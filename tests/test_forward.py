@@ -50,6 +50,7 @@ def test_power_curve_and_the_voltage_limit_of_the_aero_preset(tmp_path):
     assert all(Path(p).is_file() for p in forward.plot(result, tmp_path))
 
 
+@pytest.mark.slow
 def test_a_coarse_sweep_stays_on_the_branch_of_forward_turning_rotors():
     """Steps of 10 m/s (Newton jumped from 20 to 30 m/s onto the mirror branch, rotors at -254
     rad/s, and reported 2.4 W at 30 m/s): the trims equal those solved on their own, with
@@ -71,6 +72,7 @@ def test_a_trim_on_rotors_turning_backwards_is_refused():
         solve_trim(fns, initial_guess=(hover.x, -hover.u))
 
 
+@pytest.mark.slow
 def test_a_sweep_that_ends_early_reports_the_table_up_to_there(monkeypatch):
     """A trim that does not converge ends the sweep: the table keeps the speeds before it, and
     the summary and JSON say where and why (it printed nothing)."""

@@ -531,6 +531,7 @@ def test_a_file_too_large_for_a_parameter_file_is_refused(tmp_path):
         load_parameters(big)
 
 
+@pytest.mark.slow
 def test_a_users_own_value_is_not_labelled_with_the_papers_table(tmp_path, capsys):
     """show, the C header and model.json name the source of each value: the paper's table where
     the value is the paper vehicle's, "this file" for a user's own mass, "computed" for a tau the

@@ -317,6 +317,7 @@ def test_cli_trim_prints_the_quaternion_in_that_form(tmp_path, capsys):
     assert main(["trim", "--yaw", "30"]) == 0 and "quaternion" not in capsys.readouterr().out
 
 
+@pytest.mark.slow
 def test_cli_trim_prints_the_attitude_of_a_hover_in_wind_without_rounding_noise(tmp_path, capsys):
     """The aero preset in a 3 m/s wind along x hovers pitched into it: the text gives roll, pitch
     and yaw (it gave only the quaternion; the pitch was in --json alone), the pitch equal to the
