@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sympy as sp
 
-from quadgen.model.parameters import NUMERIC_PARAMETERS, Parameters
+from quadgen.model.parameters import NUMERIC_PARAMETERS, WIND, WIND_KEYS, Parameters
 from quadgen.model.quadrotor import QuadrotorModel
 
 
@@ -20,11 +20,19 @@ def parameter_table(params: Parameters) -> str:
     for spec in NUMERIC_PARAMETERS:
         if spec.key not in params.values:  # body.l, where [[rotor]] tables place the rotors
             continue
+        if spec.key in WIND_KEYS:  # the wind as the file writes it: one array (after the loop)
+            continue
         origin = params.origin(spec.key)
         lines.append(
             f"  {spec.section + '.' + spec.key:<24}{params[spec.key]:>14.6g}  {spec.unit or '-':<10} "
             f"{origin:<16} {spec.description}"
         )
+    wind = "[" + ", ".join(f"{params[k]:g}" for k in WIND_KEYS) + "]"
+    origins = {params.origin(k) for k in WIND_KEYS}
+    lines.append(
+        f"  {'aero.' + WIND:<24}{wind:>14}  {'m/s':<10} {' / '.join(sorted(origins)):<16} "
+        f"wind velocity [wx, wy, wz], inertial (z up); runtime parameters {', '.join(WIND_KEYS)}"
+    )
     shorthand = "" if params.rotors else f" (frame = {params.options.frame!r}, l)"
     own = not params.has_uniform_rotors  # then each rotor's b, d, J_rot, its own marked *
     columns = ", b [N s^2], d [N m s^2], J_rot [kg m^2] (* its own)" if own else ""

@@ -559,3 +559,13 @@ def test_a_users_own_value_is_not_labelled_with_the_papers_table(tmp_path, capsy
     assert described["motor.tau"] == "computed"
     header = (result.out_dir / "quadrotor.h").read_text()
     assert "body.m                  = 0.8 kg (this file)" in header
+
+
+def test_show_gives_the_wind_as_the_file_writes_it(tmp_path, capsys):
+    """One row aero.wind = [wx, wy, wz], the form of a file, not three rows aero.w_x/w_y/w_z."""
+    text = preset_path("aero").read_text().replace("wind = [0.0, 0.0, 0.0]", 'wind = ["3 m/s", -1, 0]', 1)
+    path = tmp_path / "wind.toml"
+    path.write_text(text)
+    assert main(["show", "--params", str(path)]) == 0
+    rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("aero.w")]
+    assert [r[:4] for r in rows] == [["aero.wind", "[3,", "-1,", "0]"]]
