@@ -148,6 +148,10 @@ extern const quadrotor_real quadrotor_effectiveness[6 * QUADROTOR_N_ROTORS];
  * of integrators) or has a positive real part (unstable in the model itself), so RK4 is stable
  * for any dt in the linearisation; choose dt for accuracy.  QUADROTOR_MAX_STABLE_DT is not defined. */
 
+/* QUADROTOR_HAVE_TRIM: 1 where the hover trim and A, B below are defined, 0 where the vehicle cannot
+ * hover within its actuator limits (guard code that uses them with #if QUADROTOR_HAVE_TRIM). */
+#define QUADROTOR_HAVE_TRIM 1
+
 /* Hover trim at the origin, yaw 0, and its linearisation (quadgen trim / linearize).
  * quadrotor_trim_A: (12x12) row-major, d xdot / d x.  quadrotor_trim_B: (12x4) row-major, d xdot / d u. */
 extern const quadrotor_real quadrotor_trim_x[QUADROTOR_NX];

@@ -602,6 +602,18 @@ def test_infeasible_vehicle_builds_without_trim(tmp_path, compiler):
         ).returncode
         != 0
     )
+    # ... and one guarded by QUADROTOR_HAVE_TRIM compiles, and takes the branch without the trim.
+    guarded = tmp_path / "guarded.c"
+    guarded.write_text(
+        '#include "quadrotor.h"\n'
+        "int main(void) {\n#if QUADROTOR_HAVE_TRIM\n  return (int)quadrotor_trim_x[0];\n#else\n  return 7;\n#endif\n}\n"
+    )
+    exe = tmp_path / "guarded"
+    subprocess.run(
+        [compiler, *WARNING_FLAGS, f"-I{out}", str(guarded), str(out / "quadrotor.c"), "-lm", "-o", str(exe)],
+        check=True,
+    )
+    assert subprocess.run([str(exe)]).returncode == 7
     # The compiled model holds the (unreachable) equilibrium: xdot = 0 there, to rounding.
     m = result.functions.model
     c = CModel(out / "quadrotor.c", "quadrotor", "double", m.nx, m.nu)
