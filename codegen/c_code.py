@@ -20,21 +20,13 @@ import jinja2
 import numpy as np
 
 from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
+from quadgen.codegen.c_runtime import ERROR_CODES
 from quadgen.codegen.functions import ModelFunctions, _parameter_rule, euler_function, normalize_quaternion
 from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt, state_error_function
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.airframe import effectiveness_rank
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
 from quadgen.model.signals import SignalKind
-
-ERROR_CODES = (
-    ("OK", 0, "success"),
-    ("ERR_NULL", 1, "a required pointer argument is NULL"),
-    ("ERR_DT", 2, "dt is not a finite number > 0"),
-    ("ERR_N_STEPS", 3, "n_steps < 0"),
-    ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"),
-    ("ERR_PARAMS", 5, "a runtime parameter set fails P_params_check"),
-)
 
 
 @dataclass(frozen=True)

@@ -24,10 +24,19 @@ import numpy as np
 from quadgen.model.errors import QuadgenError
 
 WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
-# The generated C's P_ERR_NONFINITE: a state computed by P_step or P_simulate is NaN or infinite.
-STATUS_NONFINITE = 4
-# P_ERR_PARAMS: a runtime parameter set fails P_params_check.
-STATUS_PARAMS = 5
+# The generated C's return codes (P_OK, P_ERR_*): (name, value, meaning), the one source of the
+# header's #defines (codegen/c_code.py) and of the messages here.
+ERROR_CODES = (
+    ("OK", 0, "success"),
+    ("ERR_NULL", 1, "a required pointer argument is NULL"),
+    ("ERR_DT", 2, "dt is not a finite number > 0"),
+    ("ERR_N_STEPS", 3, "n_steps < 0"),
+    ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"),
+    ("ERR_PARAMS", 5, "a runtime parameter set fails P_params_check"),
+)
+_CODE = {name: value for name, value, _ in ERROR_CODES}
+STATUS_NONFINITE = _CODE["ERR_NONFINITE"]  # a state computed by P_step or P_simulate is NaN or infinite
+STATUS_PARAMS = _CODE["ERR_PARAMS"]  # a runtime parameter set fails P_params_check
 # P_BATCH_DONE: the status entry of a batch trajectory that finished with finite states.
 BATCH_DONE = -1
 
@@ -65,6 +74,14 @@ def cache_dir() -> Path:
         os.environ.get("XDG_CACHE_HOME") or os.path.expanduser("~/.cache"), "quadgen"
     )
     return Path(root)
+
+
+def error_text(prefix: str, status: int) -> str:
+    """``QUADROTOR_ERR_DT (2): dt is not a finite number > 0`` for a return code of the C."""
+    for name, value, meaning in ERROR_CODES:
+        if value == status:
+            return f"{prefix.upper()}_{name} ({value}): {meaning}"
+    return f"unknown return code {status}"
 
 
 def compile_check(source: Path, compiler: str | None = None, extra: tuple[str, ...] = ()) -> None:
@@ -163,6 +180,7 @@ class CModel:
         ptr = ctypes.POINTER(ctype)
         self._ptr = ptr
         p = prefix.lower()
+        self.prefix = p
         self._dynamics = self._bind(f"{p}_dynamics", [ptr, ptr, ptr])
         self._step = self._bind(f"{p}_step", [ptr, ptr, ctype, ptr])
         self._jacobian = self._bind(f"{p}_jacobian", [ptr, ptr, ptr, ptr])
@@ -249,10 +267,9 @@ class CModel:
     def _p(self, arr):
         return arr.ctypes.data_as(self._ptr)
 
-    @staticmethod
-    def _check(status: int, name: str) -> None:
+    def _check(self, status: int, name: str) -> None:
         if status != 0:
-            raise QuadgenError(f"{name} returned error code {status}")
+            raise QuadgenError(f"{self.prefix}_{name}: {error_text(self.prefix, status)}")
 
     @staticmethod
     def _nonfinite_names(row: np.ndarray) -> str:

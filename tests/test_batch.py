@@ -17,6 +17,7 @@ from quadgen.codegen.c_runtime import BATCH_DONE, CModel
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import solve_trim
+from quadgen.model.errors import QuadgenError
 from quadgen.sims import montecarlo as mc
 
 
@@ -193,9 +194,9 @@ def test_batch_argument_errors(design, cmodel):
     bad[1, design.functions.parameter_names.index("m")] = -1.0
     with pytest.raises(Exception, match="P_params_check"):
         cmodel.simulate_batch(x0s, us, 1e-3, bad)
-    with pytest.raises(Exception, match="error code 2"):
+    with pytest.raises(QuadgenError, match=r"simulate_batch: QUADROTOR_ERR_DT \(2\): dt is not a finite number > 0"):
         cmodel.simulate_batch(x0s, us, -1e-3, params)
     with pytest.raises(ValueError):
         cmodel.simulate_batch(x0s, us[:, :, :2], 1e-3, params)
-    with pytest.raises(Exception, match="error code 3"):
+    with pytest.raises(QuadgenError, match=r"QUADROTOR_ERR_N_STEPS \(3\): n_steps < 0"):
         cmodel.simulate_feedback(x0s, design.K, design.x_ref, design.u_ref, design.u_min, design.u_max, 1e-3, 0, 5)

@@ -390,7 +390,9 @@ def test_python_access_error_codes(built):
     result, c = built(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double")
     x, u = result.trim.x, result.trim.u
     for bad in (0.0, -1.0, float("nan"), float("inf")):
-        with pytest.raises(Exception, match="error code 2"):
+        with pytest.raises(
+            QuadgenError, match=r"quadrotor_step: QUADROTOR_ERR_DT \(2\): dt is not a finite number > 0"
+        ):
             c.step(x, u, bad)
     step = c.raw("step")
     out = np.empty(12)
