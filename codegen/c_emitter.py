@@ -143,11 +143,6 @@ class Body:
     outputs: tuple[OutputBlock, ...]
 
 
-def row_major(rows: int, cols: int) -> Callable[[int], int]:
-    """Column-major nonzero k of a dense rows x cols matrix to its row-major C index."""
-    return lambda k: (k % rows) * cols + k // rows
-
-
 # The smallest normal float [-]: a float literal below it in magnitude is written 0 (rounding noise
 # of a trim, 1e-46 rad of roll, would otherwise be "truncated to zero" by the compiler, an error
 # under -Werror, or become a subnormal that float arithmetic on many MCUs flushes anyway).

@@ -90,11 +90,6 @@ class ModelFunctions:
         return tuple(q.name for q in self.model.parameters)
 
     @property
-    def parameter_units(self) -> tuple[str, ...]:
-        """SI unit of each entry of p (``kg``, ``kg*m^2``, ``N*s^2``, ...)."""
-        return tuple(q.unit for q in self.model.parameters)
-
-    @property
     def default_parameters(self) -> np.ndarray:
         """p of the parameter file, shape (np,), SI units; a new array on every access."""
         return np.array([q.value for q in self.model.parameters], dtype=float)

@@ -141,11 +141,6 @@ class TrimResult:
     def is_hover(self) -> bool:
         return not any(self.velocity)
 
-    @property
-    def inputs_mode(self) -> str:
-        """The ``[model] inputs`` of the trim (``mode.name``)."""
-        return self.mode.name
-
     def as_dict(self) -> dict:
         rotors = []
         for r in self.rotors:

@@ -128,13 +128,3 @@ def quaternion_to_euler(q) -> sp.Matrix:
             sp.atan2(r[1, 0], r[0, 0]),
         ]
     )
-
-
-def quaternion_exp(delta) -> sp.Matrix:
-    """Exp(delta) = (cos(|delta|/2), sin(|delta|/2) delta/|delta|) for a rotation vector delta [rad].
-
-    Written with sinc so that it is smooth at delta = 0: sin(a/2)/a = sinc(a/2)/2.
-    """
-    delta = sp.Matrix(delta)
-    angle = sp.sqrt(delta.dot(delta))
-    return sp.Matrix([sp.cos(angle / 2), *(delta * sp.sinc(angle / 2) / 2)])

@@ -362,7 +362,7 @@ def run_benchmark(
         )
 
         progress(f"bench: batched closed-loop rollouts, {batch[0]:,} x {batch[1]:,} steps ...")
-        _batch_rows(report, fns, trim, result.linear, cmodel_p(gen, fns), *batch)
+        _batch_rows(report, fns, trim, result.linear, CModel.from_folder(gen), *batch)
 
         progress("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
         _study(report, params, fns, cmodel, simulate, thrust_schedule)
@@ -547,13 +547,6 @@ def _airframe_step_rows(report: BenchReport, cc: str, paper, tmp: Path, round_st
             f"{ns / paper_ns:.2f} x paper-form step",
             f"{what}, {model.nx} states, {model.nu} inputs, exact form; paper step {paper_ns:.1f} ns in the same rounds",
         )
-
-
-def cmodel_p(folder: Path, fns):
-    """The folder's C with its _p and batch functions bound."""
-    from quadgen.codegen.c_runtime import CModel
-
-    return CModel.from_folder(folder)
 
 
 def _batch_rows(
