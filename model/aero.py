@@ -32,10 +32,7 @@ import sympy as sp
 # active branch, and ds = 2 v . dv = 0 at v = 0), so the drag D = -|v_a| C_D v_a has the exact
 # Jacobian 0 at zero airspeed; sqrt(s) alone has an infinite derivative there, and 0 * inf is
 # NaN.  The floor also keeps the derivatives away from underflow: sqrt(max(s, 1e-20)) >= 1e-10,
-# whose cube is a normal number in single precision too.  (An earlier form,
-# s / sqrt(s + 1e-20 (1 - sign(s))), was exact for every s > 0, but SymPy distributes the floor
-# term and s + 1e-20 - 1e-20 sign(s) cancels to 0 for 0 < s < 1e-36: |v| was s / 0 = inf at
-# airspeeds below 1e-18 m/s, which CVODES meets near hover.)  fmax is written by the C emitter.
+# whose cube is a normal number in single precision too.  fmax is written by the C emitter.
 NORM_FLOOR = sp.Float(1e-20)
 
 _EZ = sp.Matrix([0, 0, 1])

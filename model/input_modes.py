@@ -2,7 +2,8 @@
 
 Each mode owns everything it means:
 
-* its signals: the inputs, and the states it adds after the rigid body's twelve;
+* its signals: the inputs, and the states it adds after the rigid body's (12, or 13 in the
+  quaternion form);
 * the rotor speeds and the wrench [T, tau_x, tau_y, tau_z] it gives the rigid body, and the
   equations of its own states;
 * its validation of a parameter set (called by the loader, :mod:`quadgen.model.parameters`);

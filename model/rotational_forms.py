@@ -1,4 +1,4 @@
-"""The rotational formulations, as one object per form (docs/conventions.md "The two rotational
+"""The rotational formulations, as one object per form (docs/conventions.md "The rotational
 formulations", "Quaternion attitude"), registered in :data:`ROTATIONAL_FORMS` like the input modes.
 
 Each form owns everything it means:

@@ -58,8 +58,8 @@ TARGET_FLOAT_RATIO = 0.7  # the float build's step against the double hand-writt
 TARGET_P_RATIO = 1.3  # P_step_p (parameters from a struct) against the built-in P_step
 TARGET_BATCH_SPEEDUP = 25.0  # P_simulate_feedback against CasADi map (thread) over the same work
 TARGET_BATCH_SCALING = 1.8  # the C batch from 1 to 2 threads
-# The batch rows: the issue asks for 10,000 trajectories x 1,000 steps; the default bench runs
-# a tenth of the steps times a fifth of the trajectories (per vehicle-step the work is the same).
+# The batch rows: 2,000 trajectories x 500 steps (a Monte Carlo of 10,000 x 1,000 is 10 times the
+# work; per vehicle-step the work is the same).
 BATCH_TRAJECTORIES, BATCH_STEPS = 2_000, 500
 # The C step rows: every step function in its own translation unit, the same flags for all, no
 # LTO, each called through a function pointer (sims/bench/bench_step.c).

@@ -18,7 +18,7 @@ so the rotation angle reaches 360 deg at T with zero rate: a full flip.
 
 **Closed form.** When n is a principal axis (beta = 0 or 90 deg, or any beta when Ix = Iy, as
 in the paper's Table I) omega = alpha_dot n gives omega x I omega = 0, so Euler's equations
-I omega_dot = tau - omega x I omega (docs/conventions.md "The two rotational formulations")
+I omega_dot = tau - omega x I omega (docs/conventions.md "The rotational formulations")
 leave the body turning about the fixed axis n: q(t) = (cos(alpha/2), sin(alpha/2) n), which
 ends at q = -1, the identity rotation.  The rotors' gyroscopic torque -omega x (J_rot Omega_r
 z_B) is not in it: the unequal rotor speeds of the wrench give Omega_r != 0 and a small torque

@@ -105,7 +105,7 @@ def test_section_iv_figures_against_hand_kinematics(paper_params):
     findings = {f.equation: f for f in conformance_report(paper_params)}
     assert f"{apex:.6g}" in findings["IV.apex"].detail and findings["IV.apex"].verdict == "agrees"
     assert f"{z16:.6g}" in findings["IV.z16"].detail and findings["IV.z16"].verdict == "differs"
-    assert z16 == pytest.approx(-134.925283, abs=1e-6)  # the figure issue #5 asks of the simulation
+    assert z16 == pytest.approx(-134.925283, abs=1e-6)  # the section IV figure, from the simulation
 
 
 def test_cli_json_lists_the_same_items(capsys):

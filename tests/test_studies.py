@@ -1,4 +1,4 @@
-"""Simulation studies (issue 5): closed forms, stability claims, figures, CLI and JSON."""
+"""Simulation studies: closed forms, stability claims, figures, CLI and JSON."""
 
 import json
 import math
