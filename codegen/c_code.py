@@ -39,7 +39,9 @@ class CSources:
     source: str
 
 
-def _macro(name: str) -> str:
+def macro_name(name: str) -> str:
+    """The C macro form of a signal or parameter name: ``Omega_1`` -> ``OMEGA_1`` (the header's
+    ``P_STATE_*``, ``P_INPUT_*``; the FMU's wrapper uses the same)."""
     return "".join(c if c.isalnum() else "_" for c in name).upper()
 
 
@@ -128,14 +130,17 @@ def _parameter_source(params, name: str) -> str:
     return f"derived, {name} = {formula}"
 
 
-@lru_cache(maxsize=1)
-def _templates() -> jinja2.Environment:
-    folder = resources.files("quadgen.codegen").joinpath("templates")
+@lru_cache(maxsize=4)
+def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
+    """The Jinja2 templates of ``codegen/templates/<subfolder>``: strict (an undefined name is an
+    error), no autoescape (C, not HTML); ``trim`` drops the newline after a block tag and the
+    spaces before one (the C templates; the FMU's are written without)."""
+    folder = resources.files("quadgen.codegen").joinpath("templates", *([subfolder] if subfolder else []))
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(folder)),
         undefined=jinja2.StrictUndefined,
-        trim_blocks=True,
-        lstrip_blocks=True,
+        trim_blocks=trim,
+        lstrip_blocks=trim,
         keep_trailing_newline=True,
         autoescape=False,
     )
@@ -143,7 +148,8 @@ def _templates() -> jinja2.Environment:
 
 def _layout(group: str, signals) -> list[dict]:
     return [
-        dict(group=group, macro=_macro(s.name), name=s.name, unit=s.unit, description=s.description) for s in signals
+        dict(group=group, macro=macro_name(s.name), name=s.name, unit=s.unit, description=s.description)
+        for s in signals
     ]
 
 
@@ -166,9 +172,9 @@ def generate_c(
     fp = parametric_functions(functions)
     nv = fp.input_stage.nnz_out(0)
     stage_signals = model.stage if model.stage else model.inputs
-    states = [f"{M}_STATE_{_macro(s.name)}" for s in model.states]
-    inputs = [f"{M}_INPUT_{_macro(s.name)}" for s in model.inputs]
-    stage = [f"{M}_V_{_macro(s.name)}" for s in stage_signals]
+    states = [f"{M}_STATE_{macro_name(s.name)}" for s in model.states]
+    inputs = [f"{M}_INPUT_{macro_name(s.name)}" for s in model.inputs]
+    stage = [f"{M}_V_{macro_name(s.name)}" for s in stage_signals]
     p_arg = CParameters(
         tuple(parameter_constant(P, q.name) for q in model.parameters), tuple(q.name for q in model.parameters)
     )
@@ -261,7 +267,7 @@ def generate_c(
             trim_B=_array(lin.B, real, per_line=nu),
         )
     header = _header(model, params, P, M, trim, lin, no_trim)
-    source = _templates().get_template("source.c.j2").render(context)
+    source = templates().get_template("source.c.j2").render(context)
     return CSources(f"{P}.h", header, f"{P}.c", source)
 
 
@@ -306,7 +312,7 @@ def _state_error_body(model, states: list[str], M: str, real: str):
     (the function the Python studies and Monte Carlo's CasADi rollout call)."""
     errors = error_states(model)
     quaternion_form = len(errors) != model.nx
-    element = [f"{M}_ERR_STATE_{_macro(name)}" if quaternion_form else states[i] for name, _, i in errors]
+    element = [f"{M}_ERR_STATE_{macro_name(name)}" if quaternion_form else states[i] for name, _, i in errors]
     return emit_body(
         state_error_function(model),
         [CArray("x", states.__getitem__), CArray("x_ref", states.__getitem__)],
@@ -327,7 +333,7 @@ def _common_context(model, params, P, M, real, nx, nu) -> dict:
     model_parameters = [
         dict(
             name=q.name,
-            macro=_macro(q.name),
+            macro=macro_name(q.name),
             unit=q.unit or "-",
             description=q.description,
             literal=c_literal(q.value, real),
@@ -345,7 +351,7 @@ def _common_context(model, params, P, M, real, nx, nu) -> dict:
         nu=nu,
         ne=len(errors),
         quaternion_form=len(errors) != nx,
-        error_states=[dict(macro=_macro(n), name=n, unit=u, index=k) for k, (n, u, _) in enumerate(errors)],
+        error_states=[dict(macro=macro_name(n), name=n, unit=u, index=k) for k, (n, u, _) in enumerate(errors)],
         np_=len(model.parameters),
         model_parameters=model_parameters,
         param_rules=parameter_checks(model)[0],
@@ -436,4 +442,4 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
         step_limit=_step_limit(params, lin),
         no_trim=no_trim,
     )
-    return _templates().get_template("header.h.j2").render(context)
+    return templates().get_template("header.h.j2").render(context)

@@ -22,6 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.model.errors import QuadgenError
+from quadgen.model.extras import usable_cores
 
 WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
 # The generated C's return codes (P_OK, P_ERR_*): (name, value, meaning), the one source of the
@@ -140,10 +141,7 @@ def build_shared_library(source: Path, extra_flags: tuple[str, ...] = ()) -> Pat
 
 def default_threads() -> int:
     """Threads of the batch calls by default: the cores this process may run on."""
-    try:
-        return max(1, len(os.sched_getaffinity(0)))
-    except AttributeError:  # not on Linux
-        return max(1, os.cpu_count() or 1)
+    return usable_cores()
 
 
 class CModel:

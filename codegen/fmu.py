@@ -25,21 +25,19 @@ import subprocess
 import tempfile
 import zipfile
 from dataclasses import dataclass
-from functools import lru_cache
-from importlib import resources
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-import jinja2
 import numpy as np
 import sympy as sp
 
+from quadgen.codegen.c_code import macro_name, templates
 from quadgen.codegen.c_emitter import c_literal
 from quadgen.codegen.c_runtime import LIBRARY_FLAGS, WARNING_FLAGS, c_compiler
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.codegen.pipeline import generate
 from quadgen.model.errors import QuadgenError
-from quadgen.model.extras import require
+from quadgen.model.extras import installed_version, require
 from quadgen.model.parameters import Parameters
 from quadgen.model.signals import SignalKind
 
@@ -111,17 +109,6 @@ class FmuResult:
     no_trim: str | None  # why the vehicle has no hover trim (inputs and states then start at 0)
 
 
-@lru_cache(maxsize=1)
-def _templates() -> jinja2.Environment:
-    folder = resources.files("quadgen.codegen") / "templates" / "fmu"
-    return jinja2.Environment(
-        loader=jinja2.FunctionLoader(lambda name: (folder / name).read_text()),
-        undefined=jinja2.StrictUndefined,
-        keep_trailing_newline=True,
-        autoescape=False,
-    )
-
-
 def fmi2_header_folder() -> Path:
     """The folder of FMI 2.0's standard headers inside the installed FMPy package."""
     fmpy = require("fmpy", "export fmu")  # FMPy ships FMI 2.0's standard headers
@@ -152,18 +139,14 @@ def _thrust_c(functions: ModelFunctions, M: str, param_index: dict[str, int]) ->
     expr = thrust_expression(functions)
     subs = {}
     for i, s in enumerate(model.states):
-        subs[model.x[i]] = _c_name(f"x[{M}_STATE_{_macro(s.name)}]")
+        subs[model.x[i]] = _c_name(f"x[{M}_STATE_{macro_name(s.name)}]")
     for i, s in enumerate(model.inputs):
-        subs[model.u[i]] = _c_name(f"u[{M}_INPUT_{_macro(s.name)}]")
+        subs[model.u[i]] = _c_name(f"u[{M}_INPUT_{macro_name(s.name)}]")
     used = sorted((q for q in model.parameters if q.symbol in expr.free_symbols), key=lambda q: q.name)
     for q in used:
         subs[q.symbol] = _c_name(f"FMU_P_{q.name}")
     text = sp.ccode(expr.xreplace(subs), standard="c99")
     return text, str(expr), [dict(name=q.name, unit=q.unit, index=param_index[q.name]) for q in used]
-
-
-def _macro(name: str) -> str:
-    return "".join(c if c.isalnum() else "_" for c in name).upper()
 
 
 def _dependencies(row: np.ndarray, offset: int) -> list[int]:
@@ -285,7 +268,7 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         '<?xml version="1.0" encoding="UTF-8"?>\n'
         f'<fmiModelDescription fmiVersion="2.0" modelName="{identifier}" guid="{guid}"\n'
         f"  description={quoteattr(description)}\n"
-        f'  generationTool="quadgen {_quadgen_version()}" variableNamingConvention="flat" '
+        f'  generationTool="quadgen {installed_version()}" variableNamingConvention="flat" '
         f'numberOfEventIndicators="0">\n'
         + interfaces.replace("{files}", files)
         + "  <UnitDefinitions>\n"
@@ -314,15 +297,6 @@ def _level_start(model) -> str:
     where that is all zeros (the Euler forms)."""
     level = model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)
     return "" if not np.any(level) else ", ".join(c_literal(float(v), model.params.codegen.real) for v in level)
-
-
-def _quadgen_version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("quadgen")
-    except PackageNotFoundError:
-        return "unknown"
 
 
 def _guid(*texts: str) -> str:
@@ -410,7 +384,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         x_start="fmu_x_start" if trim is None else f"{P}_trim_x",
         u_start="fmu_u_start" if trim is None else f"{P}_trim_u",
     )
-    wrapper_template = _templates().get_template(f"{WRAPPER}.j2")
+    wrapper_template = templates("fmu", trim=False).get_template(f"{WRAPPER}.j2")
     md_args = (functions, trim, no_trim)
     unsigned = (
         sources.header,

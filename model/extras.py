@@ -61,3 +61,25 @@ def available(module: str) -> bool:
     except MissingExtraError:
         return False
     return True
+
+
+def installed_version() -> str:
+    """quadgen's version as installed (``pyproject.toml``'s), or ``unknown (not installed)`` for a
+    source tree run without installing: ``quadgen --version`` and the FMU's generationTool."""
+    from importlib.metadata import PackageNotFoundError, version
+
+    try:
+        return version("quadgen")
+    except PackageNotFoundError:
+        return "unknown (not installed)"
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity on Linux, else the machine's): the default
+    thread count of the C batch calls and the default worker count of the Monte Carlo."""
+    import os
+
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except AttributeError:  # not on Linux
+        return max(1, os.cpu_count() or 1)

@@ -17,6 +17,7 @@ import warnings
 from dataclasses import dataclass
 
 from quadgen.model.errors import QuadgenError, QuadgenWarning
+from quadgen.model.extras import installed_version
 from quadgen.model.presets import preset_names
 from quadgen.sims.studies import DEFAULT_OUT, STUDIES
 from quadgen.sims.study_configs import add_options, finite_float, positive_float, positive_int
@@ -62,15 +63,6 @@ def check_outputs(args) -> None:
             output_paths.check_output_folder(value, out.flag)
         else:
             output_paths.check_output_file(value, out.suffixes, out.flag)
-
-
-def _version() -> str:
-    from importlib.metadata import PackageNotFoundError, version
-
-    try:
-        return version("quadgen")
-    except PackageNotFoundError:  # run from a source tree that is not installed
-        return "unknown (not installed)"
 
 
 class _Parser(argparse.ArgumentParser):
@@ -435,7 +427,7 @@ def _cmd_simulate(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="quadgen", description=__doc__.splitlines()[0].replace("``", ""))
-    parser.add_argument("--version", action="version", version=f"quadgen {_version()}")
+    parser.add_argument("--version", action="version", version=f"quadgen {installed_version()}")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
     p = sub.add_parser("params", help="print a preset (default: the paper's Tables I-III) to start a file from")

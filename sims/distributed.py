@@ -20,12 +20,12 @@ import time
 import warnings
 
 from quadgen.model.errors import QuadgenError, QuadgenWarning
-from quadgen.model.extras import MissingExtraError, require
+from quadgen.model.extras import MissingExtraError, require, usable_cores
 
 
 def default_workers() -> int:
     """One worker process per core of this machine."""
-    return max(1, len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count() or 1)
+    return usable_cores()
 
 
 def choose_executor(config) -> str:
