@@ -301,12 +301,7 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
     unknown = [k for k in spread if k not in names]
     if unknown:
         raise QuadgenError(f"--spread: {unknown[0]!r} is not a parameter of this model; valid: {', '.join(names)}")
-    if config.dt is not None and config.dt > design.max_stable_dt:
-        raise QuadgenError(
-            f"--mc-dt {config.dt:g} s: beyond this model's largest stable RK4 step at hover, "
-            f"{design.max_stable_dt:.4g} s; choose --mc-dt <= {design.max_stable_dt:.4g}"
-        )
-    step, n_sub = lqr_hover.integration_step(
+    step, n_sub = lqr_hover.integration_step(  # refuses a step beyond the stable RK4 step or the period
         LqrConfig(config.params, dt=config.dt, control_period=config.control_period), design.max_stable_dt, "--mc-dt"
     )
     steps = int(round(config.duration / config.control_period))
