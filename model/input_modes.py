@@ -227,6 +227,12 @@ class InputMode:
         """Inputs near hover the actuators can produce, for verification (``us`` as drawn)."""
         return us
 
+    def negative_input_effect(self) -> str | None:
+        """What a negative input does to this model, for the reports of a controller that asked
+        for one (a rotor speed: thrust b Omega^2 stays positive); None where negative inputs are
+        ordinary (moments)."""
+        return "a negative rotor speed still gives positive thrust b Omega^2, so the linear law loses its sign"
+
 
 @dataclass(frozen=True)
 class WrenchMode(InputMode):
@@ -317,6 +323,9 @@ class WrenchMode(InputMode):
 
     def _inputs_for_thrust(self, params, thrust, speed):
         return tuple(thrust if s.kind is SignalKind.THRUST else 0.0 for s in self.inputs())
+
+    def negative_input_effect(self) -> str | None:
+        return None  # negative moments are ordinary; a negative thrust is refused by the allocation
 
     def realisable_inputs(self, model, us, hover_speed, rng):
         """The wrench of rotor speeds within +-30 % of hover (any wrench would give NaN speeds),
@@ -474,6 +483,12 @@ class VoltageMode(InputMode):
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The steady-state voltages [V] of the speeds: Kt i = d_i Omega_i^2, V = R i + Ke Omega."""
         return tuple(motor.steady_state(params, float(w), i)[0] for i, w in enumerate(speeds, start=1))
+
+    def negative_input_effect(self) -> str | None:
+        return (
+            "a negative voltage drives the rotor into reverse, where this model, valid for Omega >= 0, has the "
+            "drag torque d Omega^2 push it further, and the speed runs away"
+        )
 
     def rotor_electrics(self, model, x, u, rotor, speed):
         """The input voltage, and the current state (with L) or (V - Ke Omega) / R."""

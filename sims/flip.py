@@ -263,7 +263,7 @@ class FlipResult:
 def flip_parameters(params) -> tuple[object, tuple[str, ...]]:
     """The file's vehicle with wrench inputs and without [aero] terms; notes saying what changed."""
     notes = []
-    if params.options.inputs != "wrench":
+    if type(params.options.mode) is not WrenchMode:  # the 4-D wrench [T, tau] (not body_wrench)
         notes.append(
             f'inputs = "{params.options.inputs}" of the file replaced by wrench inputs (a torque '
             "profile is a wrench; the rotor speeds it needs are reported)"

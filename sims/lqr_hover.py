@@ -257,16 +257,9 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
 def _divergence_reason(result: LqrResult, run: LqrRun) -> str:
     """Why a run diverged, in the inputs' own quantity and unit."""
     u, lo, hi = result.input_unit, float(np.min(run.u)), float(np.max(run.u))
-    if lo < 0 and u == "V":
-        return (
-            f"the law asked for {lo:.4g} V; a negative voltage drives the rotor into reverse, where this "
-            "model, valid for Omega >= 0, has the drag torque d Omega^2 push it further, and the speed runs away"
-        )
-    if lo < 0:
-        return (
-            f"the law asked for {lo:.4g} rad/s; a negative rotor speed still gives positive thrust "
-            "b Omega^2, so the linear law loses its sign"
-        )
+    effect = _flight_params(result.config.params).options.mode.negative_input_effect()
+    if lo < 0 and effect is not None:
+        return f"the law asked for {lo:.4g} {u}; {effect}"
     return f"inputs in [{lo:.4g}, {hi:.4g}] {u}, far beyond the actuator limit {result.u_max[0]:.4g} {u}"
 
 

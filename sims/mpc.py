@@ -255,7 +255,7 @@ def _shift_lam_g(lam_g: np.ndarray, nx: int, N: int) -> np.ndarray:
 
 
 # --- the study ---------------------------------------------------------------------------------
-PREDICTION_NOTE = " of the speed-input model (volts from the motors' steady state)"
+PREDICTION_NOTE = " of the speed-input model (the plant's inputs hold the planned speeds in steady state)"
 
 
 def _prediction_model(params):
@@ -278,6 +278,11 @@ def _prediction_model(params):
         return params, None
     speed_params = params.replace(**mode.without_motor().options())
     return speed_params, (lambda speeds: np.array(mode.inputs_for_speeds(params, speeds)))
+
+
+def _plans_without_motor(params) -> bool:
+    """Whether the MPC of ``params`` predicts with the speed-input model (:func:`_prediction_model`)."""
+    return _prediction_model(lqr_hover._flight_params(params))[1] is not None
 
 
 def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
@@ -448,7 +453,8 @@ def summary_table(result: MpcResult) -> str:
     lines = [
         f"Nonlinear MPC (IPOPT, multiple shooting): move ({c.dx:g}, {c.dy:g}, {c.dz:g}) m from hover; "
         f"horizon {c.horizon} x {c.control_period:g} s, each {result.steps_per_interval} RK4 steps of "
-        f"{result.step:.4g} s{PREDICTION_NOTE if unit == 'V' else ''}; NLP built in {result.build_time:.2f} s",
+        f"{result.step:.4g} s{PREDICTION_NOTE if _plans_without_motor(c.params) else ''}; "
+        f"NLP built in {result.build_time:.2f} s",
         f"  limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit}; IPOPT tol {c.ipopt_tol:g}, "
         f"bound_relax_factor {IPOPT_OPTIONS['bound_relax_factor']:g} "
         f"-> bound tolerance {np.max(result.bound_tolerance):.3g} {unit}",

@@ -162,3 +162,18 @@ def test_the_mode_validates_its_own_rules(paper_params):
         paper_params.replace(inputs="voltage", Jr=0.0, J=0.0)
     # J_rot = 0 is valid where the rotor speeds are not states.
     assert paper_params.replace(inputs="speed", Jr=0.0, J=0.0).J_rot == 0.0
+
+
+def test_each_mode_says_what_a_negative_input_does():
+    """The reports of a controller that asked for a negative input read the mode's own words (they
+    chose by the unit string "V"): per-rotor commands say why it breaks the model, the wrench
+    modes' negative moments are ordinary."""
+    from quadgen.model.input_modes import INPUT_MODES
+
+    for name, cls in INPUT_MODES.items():
+        mode = cls()
+        effect = mode.negative_input_effect()
+        per_rotor = all(s.rotor is not None for s in mode.inputs())
+        assert (effect is not None) == per_rotor, name
+    assert "reverse" in INPUT_MODES["voltage"]().negative_input_effect()
+    assert "b Omega^2" in INPUT_MODES["speed_command"]().negative_input_effect()
