@@ -14,6 +14,7 @@ import dataclasses
 import difflib
 import functools
 import hashlib
+import json
 import math
 import numbers
 import stat
@@ -352,6 +353,19 @@ class Parameters:
     def __getitem__(self, key: str) -> float:
         return self.values[key]
 
+    def __reduce__(self):
+        """Picklable (the values are a read-only mapping, which pickle refuses): the fields, with
+        the values as a dict; unpickling makes them read-only again.  Dask sends sets this way."""
+        state = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        state["values"] = dict(self.values)
+        return (_restore_parameters, (state,))
+
+    @property
+    def fingerprint(self) -> str:
+        """sha256 of the set's content (every value, option and rotor, as a table of SI numbers):
+        equal for equal sets however they were made, so a cache can key on it."""
+        return hashlib.sha256(json.dumps(_as_table(self), sort_keys=True).encode()).hexdigest()
+
     @property
     def provenance(self) -> str:
         """The set as generated files name it: :attr:`source` with the file's path reduced to its
@@ -509,6 +523,10 @@ class Parameters:
 
 
 # ----------------------------------------------------------------------------------------------
+def _restore_parameters(state: dict) -> Parameters:
+    return Parameters(**{**state, "values": MappingProxyType(state["values"])})
+
+
 @functools.lru_cache(maxsize=1)
 def _paper_values() -> Mapping[str, float]:
     """The paper vehicle's values (the shipped preset, Tables I-III), against which

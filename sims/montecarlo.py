@@ -47,8 +47,6 @@ Reduction (no trajectory is gathered whole)
 
 from __future__ import annotations
 
-import hashlib
-import json
 import math
 import time
 from dataclasses import dataclass, field
@@ -56,6 +54,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from quadgen.model.errors import QuadgenError
+from quadgen.model.parameters import Parameters
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io
 from quadgen.sims.study_configs import LqrConfig, MonteCarloConfig
@@ -99,34 +98,22 @@ def nominal_design(params, control_period: float) -> Design:
     return Design(fns, np.asarray(trim.x, float), np.asarray(trim.u, float), K, u_min, u_max, lin.max_stable_dt)
 
 
-# --- the parameters travel as a table; workers rebuild and cache the model -------------------
-def _recipe(params) -> tuple[dict, str, str]:
-    from quadgen.model.parameters import _as_table
-
-    return _as_table(params), params.source, params.sha256
-
-
-def _digest(table: dict) -> str:
-    return hashlib.sha256(json.dumps(table, sort_keys=True).encode()).hexdigest()
-
-
-_FUNCTIONS: dict[str, object] = {}  # digest -> ModelFunctions, one build per process
+# --- the parameters travel pickled; workers rebuild and cache the model by its fingerprint ------
+_FUNCTIONS: dict[str, object] = {}  # Parameters.fingerprint -> ModelFunctions, one build per process
 _ROLLOUTS: dict[tuple, object] = {}  # the mapped CasADi closed loops, per shape
 
 
 def _remember(params, fns) -> None:
-    _FUNCTIONS[_digest(_recipe(params)[0])] = fns
+    _FUNCTIONS[params.fingerprint] = fns
 
 
 def functions_for(plan: Plan):
     """The plan's model functions, built once per process (about 1 s) and cached by content."""
     if plan.digest not in _FUNCTIONS:
         from quadgen.codegen.functions import build_functions
-        from quadgen.model.parameters import _from_table
         from quadgen.model.quadrotor import build_model
 
-        table, source, sha = plan.recipe
-        _FUNCTIONS[plan.digest] = build_functions(build_model(_from_table(table, source, sha)))
+        _FUNCTIONS[plan.digest] = build_functions(build_model(plan.recipe))
     return _FUNCTIONS[plan.digest]
 
 
@@ -264,7 +251,7 @@ def _casadi_period(functions, dt, n_sub):
 # --- the plan: everything a chunk needs, picklable ---------------------------------------------
 @dataclass(frozen=True)
 class Plan:
-    recipe: tuple  # (table, source, sha256) of the flight parameters
+    recipe: Parameters  # the flight parameters (picklable), from which a worker builds the model
     digest: str
     parameter_names: tuple[str, ...]
     nominal: np.ndarray  # (np,) SI
@@ -318,10 +305,9 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
         )
     span_z = 2 * max(offset, 0.05)
     span_tilt = max(3 * tilt, 5.0)
-    table, source, sha = _recipe(model.params)
     return Plan(
-        recipe=(table, source, sha),
-        digest=_digest(table),
+        recipe=model.params,
+        digest=model.params.fingerprint,
         parameter_names=names,
         nominal=np.array([q.value for q in model.parameters]),
         spread=np.array([spread.get(n, 0.0) for n in names]),

@@ -569,3 +569,19 @@ def test_show_gives_the_wind_as_the_file_writes_it(tmp_path, capsys):
     assert main(["show", "--params", str(path)]) == 0
     rows = [ln.split() for ln in capsys.readouterr().out.splitlines() if ln.strip().startswith("aero.w")]
     assert [r[:4] for r in rows] == [["aero.wind", "[3,", "-1,", "0]"]]
+
+
+def test_parameters_pickle_and_their_fingerprint_is_their_content():
+    """A set pickles (Dask sends it to workers; the read-only values refused), comes back equal and
+    read-only, and its fingerprint is that of its content: the same for a set made another way,
+    different for another value."""
+    import pickle
+
+    for params in (load_parameters(), load_parameters("hexa").replace(m=1.2), load_parameters("aero")):
+        again = pickle.loads(pickle.dumps(params))
+        assert again == params and again.fingerprint == params.fingerprint
+        with pytest.raises(TypeError):
+            again.values["m"] = 1.0
+    paper = load_parameters()
+    assert paper.replace(m=0.6).replace(m=0.53).fingerprint == paper.fingerprint
+    assert paper.replace(m=0.6).fingerprint != paper.fingerprint
