@@ -206,7 +206,7 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
     except OSError as exc:
-        raise QuadgenError(f"--out {out_dir}: cannot write beside it ({exc.strerror})") from None
+        raise QuadgenError(f"output folder {out_dir}: cannot write beside it ({exc.strerror})") from None
     try:
         (staging / sources.header_name).write_text(sources.header)
         (staging / sources.source_name).write_text(sources.source)
@@ -235,7 +235,7 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
         _replace_folder(staging, out_dir)
     except OSError as exc:
         shutil.rmtree(staging, ignore_errors=True)
-        raise QuadgenError(f"--out {out_dir}: {exc.strerror or exc}") from None
+        raise QuadgenError(f"output folder {out_dir}: {exc.strerror or exc}") from None
     except BaseException:
         shutil.rmtree(staging, ignore_errors=True)
         raise

@@ -343,9 +343,9 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         "me" (Model Exchange), "cs" (Co-Simulation) or "both".
     """
     if fmi not in FMI_VERSIONS:
-        raise QuadgenError(f"--fmi {fmi}: not supported; use " + " or ".join(FMI_VERSIONS))
+        raise QuadgenError(f"FMI version {fmi}: not supported; use " + " or ".join(FMI_VERSIONS))
     if kind not in KINDS:
-        raise QuadgenError(f"--kind {kind}: not supported; use " + ", ".join(KINDS))
+        raise QuadgenError(f"FMU kind {kind}: not supported; use " + ", ".join(KINDS))
     headers = fmi2_header_folder()
     generated = generate(params)  # the pipeline of quadgen build: its C, trim and A, B
     functions, trim, no_trim, sources = generated.functions, generated.hover, generated.no_hover, generated.sources
@@ -419,5 +419,5 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
             Path(staging).unlink(missing_ok=True)
             raise
     except OSError as exc:
-        raise QuadgenError(f"--out {out}: {exc.strerror or exc}") from None
+        raise QuadgenError(f"FMU file {out}: {exc.strerror or exc}") from None
     return FmuResult(out, guid, identifier, model.nx, model.nu, len(model.parameters), limit, no_trim)

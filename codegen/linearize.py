@@ -100,7 +100,7 @@ class LinearModel:
             cells = {k: np.array(list(v), dtype=object).reshape(-1, 1) for k, v in labels.items()}
             scipy.io.savemat(path, {**data, **cells})
         else:
-            raise QuadgenError(f"--save {path}: unknown suffix '{path.suffix}'; use .npz or .mat")
+            raise QuadgenError(f"linearisation file {path}: unknown suffix '{path.suffix}'; use .npz or .mat")
 
     def to_control(self, discrete: bool = False, dt: float | None = None, name: str | None = None):
         """This model as a ``control.StateSpace`` (python-control >= 0.10), with y = x.
@@ -369,7 +369,7 @@ def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = No
     Ad = Bd = None
     if dt is not None:
         if not (np.isfinite(dt) and dt > 0):
-            raise QuadgenError(f"--dt {dt!r}: must be a finite number > 0 [s]")
+            raise QuadgenError(f"discretisation step dt = {dt!r}: must be a finite number > 0 [s]")
         Ad, Bd = zoh_discretize(A, B, dt)
         growth = zoh_growth_warning(Ad, Bd, dt)
         if growth is not None:

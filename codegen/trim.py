@@ -251,10 +251,10 @@ def _check_failed_rotors(model, failed_rotors) -> tuple[int, ...]:
     n = model.airframe.n_rotors if model.airframe else len(model.params.geometry)
     for k in failed:
         if not 1 <= k <= n:
-            raise QuadgenError(f"--failed-rotor {k}: the airframe has rotors 1 to {n}")
+            raise QuadgenError(f"failed rotor {k}: the airframe has rotors 1 to {n}")
     if failed and not any(s.rotor for s in model.inputs):
         raise QuadgenError(
-            f"--failed-rotor with {model.mode.name} inputs: the allocation spreads the wrench over every "
+            f"a failed rotor with {model.mode.name} inputs: the allocation spreads the wrench over every "
             "rotor; fly per-rotor inputs (speed, speed_command or voltage)"
         )
     if len(failed) == n:

@@ -520,7 +520,7 @@ def test_wrench_mode_refuses_a_rank_deficient_airframe(tmp_path):
 
 
 def test_failed_rotor_refused_with_wrench_inputs():
-    with pytest.raises(Exception, match="--failed-rotor with wrench inputs"):
+    with pytest.raises(Exception, match="a failed rotor with wrench inputs"):
         solve_hover(_functions("hexa", inputs="wrench"), failed_rotors=(1,))
 
 
