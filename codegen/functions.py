@@ -32,6 +32,7 @@ meaningless numbers, not an error.
 
 from __future__ import annotations
 
+import functools
 import math
 import re
 from collections.abc import Sequence
@@ -328,6 +329,7 @@ def attitude_function(model: QuadrotorModel) -> ca.Function:
     return ca.Function("attitude", [x], outputs, ["x"], ["R", "eta", "omega"])
 
 
+@functools.cache
 def _quaternion_product_function() -> ca.Function:
     """``quaternion_product``: (a, b) -> a b, the Hamilton product of
     :func:`quadgen.model.frames.quaternion_product` translated to CasADi (one source)."""
@@ -341,10 +343,4 @@ def _quaternion_product_function() -> ca.Function:
 
 def quaternion_product_ca(a, b):
     """The Hamilton product a b of two quaternions (w, x, y, z) given as CasADi or numeric 4-vectors."""
-    global _QUATERNION_PRODUCT
-    if _QUATERNION_PRODUCT is None:
-        _QUATERNION_PRODUCT = _quaternion_product_function()
-    return _QUATERNION_PRODUCT(a, b)
-
-
-_QUATERNION_PRODUCT: ca.Function | None = None
+    return _quaternion_product_function()(a, b)

@@ -592,8 +592,12 @@ def _print_warning(message, category, filename, lineno, file=None, line=None):
 
 def main(argv: list[str] | None = None) -> int:
     """Run the CLI; returns the exit status (0 ok, 2 bad input or infeasible request)."""
-    previous = warnings.showwarning
-    warnings.showwarning = _print_warning
+    with warnings.catch_warnings():  # restores showwarning and the filters when the command ends
+        warnings.showwarning = _print_warning
+        return _run(argv)
+
+
+def _run(argv) -> int:
     try:
         args = build_parser().parse_args(argv)
         check_outputs(args)
@@ -615,8 +619,6 @@ def main(argv: list[str] | None = None) -> int:
         except (OSError, ValueError):  # stdout is not a file (a test's capture)
             pass
         return EXIT_BROKEN_PIPE
-    finally:
-        warnings.showwarning = previous
 
 
 if __name__ == "__main__":

@@ -173,28 +173,28 @@ def rollout_feedback(
     return states, first
 
 
-_C_MODELS: dict[int, tuple[object, object]] = {}  # id(functions) -> (functions, CModel), one compile per process
+_C_MODELS: dict[str, object] = {}  # Parameters.fingerprint -> CModel, one compile per process
 
 
 def c_model_for(functions):
     """The generated C of ``functions`` (without trim constants, which the rollouts do not use),
-    compiled into the cache once per process."""
-    key = id(functions)
-    if key not in _C_MODELS or _C_MODELS[key][0] is not functions:
+    compiled into the cache once per process (keyed by the parameters' content, not by object id,
+    which Python reuses)."""
+    key = functions.model.params.fingerprint
+    if key not in _C_MODELS:
         from quadgen.codegen.compiled import compile_functions
 
-        _C_MODELS[key] = (
-            functions,
-            compile_functions(functions, None, None, "not solved for the Monte Carlo rollouts, which do not use it"),
+        _C_MODELS[key] = compile_functions(
+            functions, None, None, "not solved for the Monte Carlo rollouts, which do not use it"
         )
-    return _C_MODELS[key][1]
+    return _C_MODELS[key]
 
 
 def _rollout_casadi(functions, x0s, params_matrix, K, x_ref, u_ref, u_min, u_max, dt, n_sub, steps, threads):
     """The closed loop as a CasADi ``map`` over the n vehicles, one call per control period."""
     x0s = np.atleast_2d(np.asarray(x0s, float))
     n, nx = x0s.shape
-    key = (id(functions), float(dt), int(n_sub), n, int(threads))
+    key = (functions.model.params.fingerprint, float(dt), int(n_sub), n, int(threads))
     if key not in _ROLLOUTS:
         _ROLLOUTS.clear()  # one chunk shape at a time (the last chunk may be shorter)
         _ROLLOUTS[key] = _casadi_period(functions, dt, n_sub).map(n, "thread", threads)
@@ -379,7 +379,7 @@ def _initial_state(plan: Plan, model, angles, offsets) -> np.ndarray:
     return x0
 
 
-_EULER: dict[tuple[int, int], tuple] = {}  # (id(functions), n) -> (functions, the mapped euler function)
+_EULER: dict[tuple[str, int], object] = {}  # (Parameters.fingerprint, n) -> the mapped euler function
 
 
 def euler_angles(functions, states: np.ndarray) -> np.ndarray:
@@ -389,13 +389,12 @@ def euler_angles(functions, states: np.ndarray) -> np.ndarray:
 
     states = np.asarray(states, float)
     rows = states.reshape(-1, states.shape[-1])
-    key = (id(functions), rows.shape[0])
-    cached = _EULER.get(key)
-    if cached is None or cached[0] is not functions:
+    key = (functions.model.params.fingerprint, rows.shape[0])
+    if key not in _EULER:
         if len(_EULER) > 8:
             _EULER.clear()
-        cached = _EULER[key] = (functions, euler_function(functions.model).map(rows.shape[0]))
-    return np.array(cached[1](rows.T)).T.reshape(*states.shape[:-1], 3)
+        _EULER[key] = euler_function(functions.model).map(rows.shape[0])
+    return np.array(_EULER[key](rows.T)).T.reshape(*states.shape[:-1], 3)
 
 
 # --- one chunk: rollouts and their statistics --------------------------------------------------
