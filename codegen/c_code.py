@@ -21,7 +21,13 @@ import numpy as np
 
 from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
 from quadgen.codegen.c_runtime import ERROR_CODES
-from quadgen.codegen.functions import ModelFunctions, _parameter_rule, euler_function, normalize_quaternion
+from quadgen.codegen.functions import (
+    PARAMETER_RULES,
+    ModelFunctions,
+    _parameter_rule,
+    euler_function,
+    normalize_quaternion,
+)
 from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt, state_error_function
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.airframe import effectiveness_rank
@@ -92,7 +98,11 @@ def parameter_checks(model) -> tuple[list[dict], list[tuple[str, str, str]]]:
     parameters of f.  The rule of each parameter comes from the same function the Python
     checker uses, so the two cannot drift apart.
     """
-    rules = [dict(name=q.name, rule=_parameter_rule(model, q.name)) for q in model.parameters]
+    rules = []
+    for q in model.parameters:
+        rule = _parameter_rule(model, q.name)
+        op, text = PARAMETER_RULES[rule]
+        rules.append(dict(name=q.name, rule=rule, op=op, text=text))
     names = [q.name for q in model.parameters]
     inertia = [n for n in ("Ix", "Iy", "Iz") if n in names]
     triangle = []

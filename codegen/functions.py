@@ -181,6 +181,14 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
     return values.copy()
 
 
+# The rules of a parameter of f (:func:`_parameter_rule`) as data: the C comparison with 0 that
+# P_params_check makes (None: finiteness only) and the text the header documents.
+PARAMETER_RULES = {
+    "positive": (">", "> 0"),
+    "non-negative": (">=", ">= 0"),
+    "finite": (None, "any finite value"),
+}
+
 _OWN_COEFFICIENT = re.compile(r"^rotor\d+_(?=(b|d|J_rot)$)")
 
 

@@ -31,7 +31,7 @@ from helpers import (
     term_scale,
 )
 from quadgen.codegen.functions import _parameter_rule, build_functions, check_parameter_vector
-from quadgen.model import build_model
+from quadgen.model import build_model, load_parameters
 from quadgen.model.errors import QuadgenError
 
 
@@ -195,3 +195,23 @@ def test_p_struct_layout_and_header(compiled):
     for k, name in enumerate(fns.parameter_names):
         assert f"#define QUADROTOR_PARAM_{name:<8} {k:2d} " in header
     assert c.n_params == len(fns.parameter_names)
+
+
+@pytest.mark.slow
+def test_the_header_documents_each_parameter_rule_as_the_check_makes_it(tmp_path):
+    """The header's list of P_params_check's rules comes from the same data as the check (the
+    wind, which may have any sign, was documented as >= 0): every rule of check_parameter_vector
+    appears with its own text, and the source compares exactly the signed ones."""
+    from quadgen.codegen.build import build
+    from quadgen.codegen.functions import PARAMETER_RULES, _parameter_rule
+
+    result = build(load_parameters("aero"), tmp_path / "aero")
+    header = (result.out_dir / "quadrotor.h").read_text()
+    source = (result.out_dir / "quadrotor.c").read_text()
+    model = result.functions.model
+    for q in model.parameters:
+        rule = _parameter_rule(model, q.name)
+        op, text = PARAMETER_RULES[rule]
+        assert f" *   {q.name} {text}\n" in header, q.name
+        assert (f"p->{q.name} {op} " in source) == (op is not None), q.name
+    assert " *   w_x any finite value\n" in header
