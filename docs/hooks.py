@@ -183,7 +183,7 @@ def parameters_markdown() -> str:
                 if choices
                 else {
                     "codegen.prefix": "a C identifier that is not a C keyword",
-                    "codegen.substeps": "an integer >= 1",
+                    "codegen.substeps": f"an integer from 1 to {P.MAX_SUBSTEPS}",
                 }.get(key, "")
             )
             out.append(f"| `{key}` | {shown} | `{P.toml_literal(f.default)}` |")

@@ -252,6 +252,11 @@ class ModelOptions:
         return separator.join(f"{k}={v}" for k, v in items)
 
 
+# The most RK4 sub-steps one P_step call may unroll: 64 sub-steps of the paper's model are 21,645
+# CasADi instructions in one C function (100 were 33,777), and more buy nothing a smaller dt does not.
+MAX_SUBSTEPS = 64
+
+
 @dataclass(frozen=True)
 class CodegenOptions:
     """The ``[codegen]`` table: how the C code is emitted."""
@@ -880,8 +885,14 @@ def _check_option(key: str, value, source: str):
             raise ParameterError(source, key, value, "is a C keyword; choose another prefix")
         return value
     if key == "codegen.substeps":
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ParameterError(source, key, value, "must be an integer >= 1")
+        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_SUBSTEPS:
+            raise ParameterError(
+                source,
+                key,
+                value,
+                f"must be an integer from 1 to {MAX_SUBSTEPS} (each sub-step is unrolled in the C and CasADi "
+                "step: for a finer step, call P_step more often with a smaller dt)",
+            )
         return value
     choices = OPTION_CHOICES[key]
     if isinstance(value, bool) != isinstance(choices[0], bool) or value not in choices:

@@ -135,7 +135,11 @@ BAD_INPUTS = {
         _replace('prefix = "quadrotor"', 'prefix = "static"'),
         ["codegen.prefix", '"static"', "keyword"],
     ),
-    "substeps zero": (_replace("substeps = 1", "substeps = 0"), ["codegen.substeps", "0", ">= 1"]),
+    "substeps zero": (_replace("substeps = 1", "substeps = 0"), ["codegen.substeps = 0", "from 1 to 64"]),
+    "substeps beyond the bound": (
+        _replace("substeps = 1", "substeps = 65"),
+        ["codegen.substeps = 65", "from 1 to 64", "call P_step more often with a smaller dt"],
+    ),
     "invalid toml": ("[body\nm = 1", ["not valid TOML"]),
     "inductance without voltage inputs": (
         _replace("inductance = false", "inductance = true"),
