@@ -20,7 +20,7 @@ from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.extras import installed_version
 from quadgen.model.presets import preset_names
 from quadgen.sims.studies import DEFAULT_OUT, STUDIES
-from quadgen.sims.study_configs import add_options, finite_float, positive_float, positive_int
+from quadgen.sims.study_configs import ANGLE, DISTANCE, ROTOR, SPEED, Bounded, add_options
 
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, as a shell reports Ctrl-C
@@ -137,16 +137,22 @@ def _functions(params):
 def _add_point(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--position",
-        type=finite_float,
+        type=DISTANCE,
         nargs=3,
         metavar=("X", "Y", "Z"),
         default=(0.0, 0.0, 0.0),
         help="hover position [m] (default: the origin)",
     )
-    p.add_argument("--yaw", type=finite_float, default=0.0, metavar="DEG", help="hover yaw angle [deg] (default 0)")
+    p.add_argument(
+        "--yaw",
+        type=Bounded(-360.0, 360.0, "deg"),
+        default=0.0,
+        metavar="DEG",
+        help="hover yaw angle [deg] (default 0)",
+    )
     p.add_argument(
         "--velocity",
-        type=finite_float,
+        type=SPEED,
         nargs=3,
         metavar=("VX", "VY", "VZ"),
         default=(0.0, 0.0, 0.0),
@@ -155,19 +161,19 @@ def _add_point(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--roll",
-        type=finite_float,
+        type=ANGLE,
         metavar="DEG",
         help="hold this roll angle [deg] (fully actuated airframes; default: solved for)",
     )
     p.add_argument(
         "--pitch",
-        type=finite_float,
+        type=ANGLE,
         metavar="DEG",
         help="hold this pitch angle [deg] (fully actuated airframes; default: solved for)",
     )
     p.add_argument(
         "--failed-rotor",
-        type=positive_int,
+        type=ROTOR,
         action="append",
         default=[],
         metavar="K",
@@ -463,7 +469,9 @@ def build_parser() -> argparse.ArgumentParser:
     )
     _add_params(p)
     _add_point(p)
-    p.add_argument("--dt", type=positive_float, help="sample time [s] for the zero-order-hold Ad, Bd")
+    p.add_argument(
+        "--dt", type=Bounded(0.0, 1000.0, "s", low_open=True), help="sample time [s] for the zero-order-hold Ad, Bd"
+    )
     p.add_argument("--json", action="store_true", help="print the linear model as JSON")
     _output_option(
         p,
@@ -508,6 +516,11 @@ def build_parser() -> argparse.ArgumentParser:
             action="store_true",
             help="run and report without drawing or writing any figure (faster; --out is not written)",
         )
+        q.add_argument(
+            "--yes-long",
+            action="store_true",
+            help="run even where the options ask for many minutes of work (refused otherwise, naming the limit)",
+        )
         seen: dict = {}
         for entry in STUDIES.values():
             if name in (entry.name, "all"):
@@ -541,7 +554,7 @@ def build_parser() -> argparse.ArgumentParser:
     _add_params(q)
     q.add_argument(
         "--full-speed",
-        type=positive_float,
+        type=Bounded(0.0, 1e5, "rad/s", low_open=True),
         metavar="RAD_S",
         help="rotor speed at full command [rad/s], for CA_ROTOR*_CT = b Omega^2 (default: Omega_max at V_nom)",
     )
@@ -568,7 +581,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     q.add_argument(
         "--full-speed",
-        type=positive_float,
+        type=Bounded(0.0, 1e5, "rad/s", low_open=True),
         metavar="RAD_S",
         help="rotor speed at full command [rad/s]: b = CT / Omega^2 and d = |KM| b from PX4's CT and KM "
         "(default: the base file's propeller)",
@@ -578,11 +591,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("bench", help="benchmark the generated step against baselines (a table, not a test)")
     _add_params(p)
-    p.add_argument("--steps", type=positive_int, default=1_000_000, help="C loop length (default 1e6)")
-    p.add_argument("--repeats", type=positive_int, default=5, help="best of this many C loops (default 5)")
+    p.add_argument(
+        "--steps", type=Bounded(1, 10**8, integer=True), default=1_000_000, help="C loop length (default 1e6)"
+    )
+    p.add_argument(
+        "--repeats", type=Bounded(1, 100, integer=True), default=5, help="best of this many C loops (default 5)"
+    )
     p.add_argument("--json", action="store_true", help="print the rows and targets as JSON")
     p.set_defaults(run=_cmd_bench)
+    _show_ranges(parser)
     return parser
+
+
+def _show_ranges(parser: argparse.ArgumentParser) -> None:
+    """Append each numeric option's range (its Bounded parser's text) to its --help, in every
+    subcommand, where the help does not state it already."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for sub in action.choices.values():
+                _show_ranges(sub)
+        elif isinstance(action.type, Bounded) and action.help and action.type.text not in action.help:
+            action.help = f"{action.help}; {action.type.text}"
 
 
 def _print_warning(message, category, filename, lineno, file=None, line=None):

@@ -128,7 +128,13 @@ def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
         raise QuadgenError(refusal)
     module = importlib.import_module(entry.module)
     progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
-    result = module.run(config_from_args(entry.config, params, args), progress=progress)
+    config = config_from_args(entry.config, params, args)
+    long_run = getattr(config, "long_run", lambda: None)()
+    if long_run is not None and not getattr(args, "yes_long", False):
+        raise QuadgenError(
+            f"simulate {name}: {long_run}; pass --yes-long to run it anyway, or call {entry.module}.run from Python"
+        )
+    result = module.run(config, progress=progress)
     figures = [] if out is None else module.plot(result, out)
     data = result.as_dict()
     data.setdefault("figures", figures)  # the paper studies list theirs per study as well

@@ -55,6 +55,65 @@ def non_negative_int(text: str) -> int:
     return _int_at_least(text, 0)
 
 
+@dataclass(frozen=True)
+class Bounded:
+    """An argparse ``type=`` for a number in a documented range: finite, within [low, high] (low
+    excluded with ``low_open``), an integer with ``integer``.  Every numeric option has one, so
+    that 0, a negative, NaN, inf or an absurd value is refused in one line before any work; the
+    range is shown in ``--help`` (:attr:`text`)."""
+
+    low: float | None
+    high: float | None
+    unit: str = ""
+    integer: bool = False
+    low_open: bool = False
+
+    @property
+    def text(self) -> str:
+        unit = f" {self.unit}" if self.unit else ""
+        kind = "an integer" if self.integer else "a number"
+        if self.low is None:
+            return f"{kind} <= {self.high:g}{unit}"
+        if self.high is None:
+            return f"{kind} {'>' if self.low_open else '>='} {self.low:g}{unit}"
+        if self.low_open:
+            return f"{kind} > {self.low:g} and <= {self.high:g}{unit}"
+        return f"{kind} from {self.low:g} to {self.high:g}{unit}"
+
+    def __call__(self, text: str):
+        number = _int_at_least(text, -(2**63)) if self.integer else finite_float(text)
+        return self.check(number, repr(text))
+
+    def check(self, number, what: str):
+        """``number`` if it lies in the range, else ArgumentTypeError naming ``what``."""
+        below = self.low is not None and (number <= self.low if self.low_open else number < self.low)
+        if below or (self.high is not None and number > self.high):
+            raise argparse.ArgumentTypeError(f"{what} must be {self.text}")
+        return number
+
+
+# The ranges of the studies' and commands' options (one object per flag, so that studies sharing
+# a flag share its parser).  Beyond them a run is not meaningful on a multirotor model.
+DURATION = Bounded(0.0, 3600.0, "s", low_open=True)
+STEP = Bounded(0.0, 1.0, "s", low_open=True)  # an RK4 step or a control period
+ANGLE = Bounded(-89.0, 89.0, "deg")  # a held roll or pitch: within the Euler angles' range
+ROTOR = Bounded(1, 16, integer=True)  # a rotor's number (quadgen.model.airframe.MAX_ROTORS)
+SPEED = Bounded(-100.0, 100.0, "m/s")  # a velocity component
+DISTANCE = Bounded(-1000.0, 1000.0, "m")  # a move or a position component
+
+# Work beyond which a study would run for minutes on a 2-core machine: it is refused before it
+# starts unless asked for (``--yes-long``, or the study's ``run`` from Python).  Each is about ten
+# times the default run.
+LONG_RUN_PERIODS = 100_000  # LQR and failure: control periods of a run (1,000 s at 10 ms)
+LONG_RUN_SOLVES = 10_000  # MPC: IPOPT solves x horizon intervals (the default is 80 x 10)
+LONG_RUN_VEHICLE_PERIODS = 5_000_000  # Monte Carlo: samples x control periods (default 1,000 x 500)
+LONG_RUN_TRIMS = 2_000  # forward sweep: trims (the default is 31)
+
+
+def _long(work: float, limit: float, what: str) -> str | None:
+    return None if work <= limit else f"{what} is {work:,.0f}, beyond {limit:,.0f}: a run of many minutes"
+
+
 def option(default, flag: str, parse: Callable | None, help: str, **argparse_kw):
     """A config field that is also a command-line option ``--flag`` of its study.
 
@@ -109,7 +168,13 @@ def add_options(parser: argparse.ArgumentParser, config_class, seen: dict[str, t
             kw["type"] = meta["parse"]
             if "choices" not in kw:
                 kw.setdefault("metavar", flag.upper().replace("-", "_"))
-        shown = "" if kw.get("action") else f" (default {_shown(meta['default'])})"
+        shown = (
+            ""
+            if kw.get("action") == "store_false" or kw.get("action") == "store_true"
+            else (f" (default {_shown(meta['default'])})")
+        )
+        if isinstance(meta["parse"], Bounded):
+            shown += f"; {meta['parse'].text}"
         parser.add_argument(f"--{flag}", dest=_dest(flag), default=argparse.SUPPRESS, help=meta["help"] + shown, **kw)
 
 
@@ -141,9 +206,9 @@ class TiltConfig:
     """Tilt and hold, and the manoeuvre to the same attitude from level."""
 
     params: Parameters
-    roll_deg: float = option(0.0, "roll", finite_float, "roll angle to hold [deg]")
-    pitch_deg: float = option(10.0, "pitch", finite_float, "pitch angle to hold [deg]")
-    hold_time: float = option(5.0, "time", positive_float, "hold time [s]")
+    roll_deg: float = option(0.0, "roll", ANGLE, "roll angle to hold [deg]")
+    pitch_deg: float = option(10.0, "pitch", ANGLE, "pitch angle to hold [deg]")
+    hold_time: float = option(5.0, "time", Bounded(0.0, 600.0, "s", low_open=True), "hold time [s]")
     rotate_time: float = 0.5  # [s] of the bang-bang manoeuvre from level
     dt: float = 0.01  # [s] output spacing
 
@@ -153,11 +218,11 @@ class MotorStepConfig:
     """A voltage step on one motor from hover."""
 
     params: Parameters
-    motor: int = option(1, "motor", positive_int, "which motor (1 to the number of rotors)")
+    motor: int = option(1, "motor", ROTOR, "which motor (1 to the number of rotors)")
     step_volts: float = option(
         0.5,
         "step",
-        finite_float,
+        Bounded(-100.0, 100.0, "V"),
         "voltage step above hover [V]; at least minus the hover voltage, since the rotor does not reverse",
     )
     duration: float | None = None  # [s]; default 8 of the motor's slowest time constants
@@ -179,32 +244,36 @@ class LqrConfig:
     velocity: tuple[float, float, float] = option(
         (0.0, 0.0, 0.0),
         "velocity",
-        finite_float,
+        SPEED,
         "design and fly the LQR about the steady-flight trim at this inertial velocity [m/s] (lqr only)",
         nargs=3,
         metavar=("VX", "VY", "VZ"),
     )
     dt: float | None = option(
-        None, "dt", positive_float, "RK4 step of the simulation [s], at most the model's largest stable step"
+        None, "dt", STEP, "RK4 step of the simulation [s], at most the model's largest stable step"
     )
-    control_period: float = option(0.01, "control-period", positive_float, "LQR sample time [s]")
-    duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
+    control_period: float = option(0.01, "control-period", STEP, "LQR sample time [s]")
+    duration: float = option(10.0, "duration", DURATION, "run length [s] (lqr: 10 s, mpc: 4 s)")
     failed_rotor: tuple[int, ...] = option(
         (),
         "failed-rotor",
-        positive_int,
+        ROTOR,
         "rotor K gives no force and no moment: the trim, the design and the flight do without it (repeatable)",
         action="append",
     )
     hold_roll_deg: float | None = option(
-        None, "hold-roll", finite_float, "trim at this roll angle [deg] (fully actuated airframes)"
+        None, "hold-roll", ANGLE, "trim at this roll angle [deg] (fully actuated airframes)"
     )
     hold_pitch_deg: float | None = option(
-        None, "hold-pitch", finite_float, "trim at this pitch angle [deg] (fully actuated airframes)"
+        None, "hold-pitch", ANGLE, "trim at this pitch angle [deg] (fully actuated airframes)"
     )
     roll_deg: float = 15.0
     pitch_deg: float = -10.0
     offset: tuple[float, float, float] = (1.0, -1.0, 0.5)  # [m] initial position error
+
+    def long_run(self) -> str | None:
+        """Why this run would take many minutes (``LONG_RUN_PERIODS``), or None."""
+        return _long(self.duration / self.control_period, LONG_RUN_PERIODS, "--duration / --control-period")
 
     @property
     def held_attitude(self) -> tuple[float, float] | None:
@@ -231,14 +300,14 @@ class FailureConfig:
     """
 
     params: Parameters
-    rotor: int = option(1, "fail-rotor", positive_int, "the rotor that fails")
-    fail_time: float = option(1.0, "fail-time", positive_float, "time of the failure [s]")
+    rotor: int = option(1, "fail-rotor", ROTOR, "the rotor that fails")
+    fail_time: float = option(1.0, "fail-time", DURATION, "time of the failure [s]")
     detection_delay: float = option(
-        0.1, "detection-delay", finite_float, "from the failure to the switch to the redesigned LQR [s], >= 0"
+        0.1, "detection-delay", Bounded(0.0, 60.0, "s"), "from the failure to the switch to the redesigned LQR [s]"
     )
-    duration: float = option(10.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
+    duration: float = option(10.0, "duration", DURATION, "run length [s] (lqr: 10 s, mpc: 4 s)")
     dt: float | None = option(
-        None, "dt", positive_float, "RK4 step of the simulation [s], at most the model's largest stable step"
+        None, "dt", STEP, "RK4 step of the simulation [s], at most the model's largest stable step"
     )
     control_period: float = 0.01  # [s], the LQR study's
     position_weight: float = 10.0
@@ -246,6 +315,10 @@ class FailureConfig:
     input_weight: float = 1e-4
     velocity_weight: float = 1.0
     lost_altitude: float = 20.0  # [m] below the start a run that has not recovered is stopped
+
+    def long_run(self) -> str | None:
+        """Why this run would take many minutes (``LONG_RUN_PERIODS``), or None."""
+        return _long(self.duration / self.control_period, LONG_RUN_PERIODS, "--duration / the control period")
 
 
 @dataclass(frozen=True)
@@ -259,16 +332,21 @@ class MpcConfig:
     """
 
     params: Parameters
-    horizon: int = option(10, "horizon", positive_int, "MPC horizon [control periods]")
-    duration: float = option(4.0, "duration", positive_float, "run length [s] (lqr: 10 s, mpc: 4 s)")
-    dx: float = option(0.0, "dx", finite_float, "MPC move along x [m]")
-    dy: float = option(2.0, "dy", finite_float, "MPC move along y [m]")
-    dz: float = option(1.0, "dz", finite_float, "MPC move along z (up) [m]")
+    horizon: int = option(10, "horizon", Bounded(1, 200, integer=True), "MPC horizon [control periods]")
+    duration: float = option(4.0, "duration", DURATION, "run length [s] (lqr: 10 s, mpc: 4 s)")
+    dx: float = option(0.0, "dx", DISTANCE, "MPC move along x [m]")
+    dy: float = option(2.0, "dy", DISTANCE, "MPC move along y [m]")
+    dz: float = option(1.0, "dz", DISTANCE, "MPC move along z (up) [m]")
     control_period: float = 0.05  # [s]; a multiple of the LQR study's control period
     settle_radius: float = 0.05  # [m] "reached": the position error stays within this radius
     input_weight_ratio: float = 0.1  # the MPC's R over the LQR's: bolder, so that the limits are reached
     ipopt_tol: float = 1e-6
     max_iter: int = 100
+
+    def long_run(self) -> str | None:
+        """Why this run would take many minutes (``LONG_RUN_SOLVES``), or None."""
+        solves = self.duration / self.control_period
+        return _long(solves * self.horizon, LONG_RUN_SOLVES, "IPOPT solves x --horizon")
 
 
 # --- Monte Carlo robustness (quadgen.sims.montecarlo) ------------------------------------------
@@ -303,14 +381,32 @@ def key_values(text: str) -> KeyValues:
 
 
 INITIAL_KEYS = {"tilt": "deg", "offset": "m", "yaw": "deg"}
+# The ranges of --initial's keys: a tilt below 90 deg (the Euler angles' range), a yaw of at most
+# half a turn, offsets of a kilometre at most.
+INITIAL_RANGES = {
+    "tilt": Bounded(0.0, 89.0, "deg"),
+    "offset": Bounded(0.0, 1000.0, "m"),
+    "yaw": Bounded(0.0, 180.0, "deg"),
+}
+# A spread is relative (a half-width or a standard deviation over the nominal value): at most 1.
+SPREAD_RANGE = Bounded(0.0, 1.0)
+
+
+def spreads(text: str) -> KeyValues:
+    """``--spread``: key_values, each a relative spread within :data:`SPREAD_RANGE`."""
+    given = key_values(text)
+    for key, value in given:
+        SPREAD_RANGE.check(value, key)
+    return given
 
 
 def upset(text: str) -> KeyValues:
-    """``--initial``: key_values restricted to :data:`INITIAL_KEYS`."""
+    """``--initial``: key_values restricted to :data:`INITIAL_KEYS`, each within its range."""
     given = key_values(text)
-    for key, _ in given:
+    for key, value in given:
         if key not in INITIAL_KEYS:
             raise argparse.ArgumentTypeError(f"unknown key {key!r}; valid: {', '.join(INITIAL_KEYS)}")
+        INITIAL_RANGES[key].check(value, key)
     return given
 
 
@@ -327,12 +423,12 @@ class MonteCarloConfig:
     """
 
     params: Parameters
-    samples: int = option(1000, "samples", positive_int, "number of perturbed vehicles")
-    seed: int = option(0, "seed", non_negative_int, "seed of every sample's generator")
+    samples: int = option(1000, "samples", Bounded(1, 10_000_000, integer=True), "number of perturbed vehicles")
+    seed: int = option(0, "seed", Bounded(0, 2**32 - 1, integer=True), "seed of every sample's generator")
     spread: KeyValues = option(
         KeyValues((("m", 0.2), ("Ix", 0.3), ("Iy", 0.3), ("Iz", 0.3), ("b", 0.1), ("d", 0.1))),
         "spread",
-        key_values,
+        spreads,
         "relative spread of model parameters, NAME=FRACTION,... (names as in model.json's model_parameters)",
     )
     distribution: str = option(
@@ -348,10 +444,8 @@ class MonteCarloConfig:
         upset,
         "upset: roll, pitch uniform in +-tilt [deg], x, y, z uniform in +-offset [m], yaw uniform in +-yaw [deg]",
     )
-    duration: float = option(5.0, "mc-duration", positive_float, "run length of every sample [s]")
-    dt: float | None = option(
-        None, "mc-dt", positive_float, "RK4 step [s], at most the nominal model's largest stable step"
-    )
+    duration: float = option(5.0, "mc-duration", DURATION, "run length of every sample [s]")
+    dt: float | None = option(None, "mc-dt", STEP, "RK4 step [s], at most the nominal model's largest stable step")
     scheduler: str | None = option(
         None,
         "scheduler",
@@ -360,10 +454,12 @@ class MonteCarloConfig:
         "in-process LocalCluster sized to the machine",
     )
     workers: int | None = option(
-        None, "workers", positive_int, "worker processes of the local cluster (default: one per core)"
+        None, "workers", Bounded(1, 1024, integer=True), "worker processes of the local cluster (default: one per core)"
     )
-    threads: int = option(1, "threads", positive_int, "CasADi map threads per worker (or in a local run)")
-    chunk: int | None = option(None, "chunk", positive_int, "samples per Dask task (default: about 4 tasks per worker)")
+    threads: int = option(1, "threads", Bounded(1, 256, integer=True), "threads per worker (or in a local run)")
+    chunk: int | None = option(
+        None, "chunk", Bounded(1, 10_000_000, integer=True), "samples per Dask task (default: about 4 tasks per worker)"
+    )
     executor: str = option(
         "auto",
         "executor",
@@ -373,6 +469,12 @@ class MonteCarloConfig:
         choices=("auto", "dask", "local"),
     )
     control_period: float = 0.01  # [s], LqrConfig's default: the same discrete design
+
+    def long_run(self) -> str | None:
+        """Why this run would take many minutes (``LONG_RUN_VEHICLE_PERIODS``), or None."""
+        work = self.samples * self.duration / self.control_period
+        return _long(work, LONG_RUN_VEHICLE_PERIODS, "--samples x --mc-duration / the control period")
+
     settle_position: float = 0.05  # [m] recovery band on every position error
     settle_angle_deg: float = 1.0  # [deg] recovery band on roll, pitch and yaw error
     hold: float = 1.0  # [s] a recovered run stays in the band at least this long before the end
@@ -386,8 +488,14 @@ class ForwardConfig:
     """Steady-flight trims along x from 0 to ``max_speed`` [m/s] in steps of ``step`` [m/s]."""
 
     params: Parameters
-    max_speed: float = option(15.0, "max-speed", positive_float, "largest flight speed of the sweep [m/s]")
-    step: float = option(0.5, "speed-step", positive_float, "speed step of the sweep [m/s]")
+    max_speed: float = option(
+        15.0, "max-speed", Bounded(0.0, 100.0, "m/s", low_open=True), "largest flight speed of the sweep [m/s]"
+    )
+    step: float = option(0.5, "speed-step", Bounded(0.0, 100.0, "m/s", low_open=True), "speed step of the sweep [m/s]")
+
+    def long_run(self) -> str | None:
+        """Why this sweep would take many minutes (``LONG_RUN_TRIMS``), or None."""
+        return _long(self.max_speed / self.step, LONG_RUN_TRIMS, "--max-speed / --speed-step")
 
 
 @dataclass(frozen=True)
@@ -401,11 +509,19 @@ class FlipConfig:
     """
 
     params: Parameters
-    flip_time: float = option(1.0, "flip-time", positive_float, "duration of the 360 deg flip [s]")
+    flip_time: float = option(
+        1.0, "flip-time", Bounded(0.0, 60.0, "s", low_open=True), "duration of the 360 deg flip [s]"
+    )
     axis_deg: float = option(
-        45.0, "flip-axis", finite_float, "axis of the second flip, from y_B towards x_B [deg] (the first is about y_B)"
+        45.0,
+        "flip-axis",
+        Bounded(-360.0, 360.0, "deg"),
+        "axis of the second flip, from y_B towards x_B [deg] (the first is about y_B)",
     )
     thrust: float | None = option(
-        None, "flip-thrust", positive_float, "total thrust held during the flip [N]; automatic: the weight m g"
+        None,
+        "flip-thrust",
+        Bounded(0.0, 10_000.0, "N", low_open=True),
+        "total thrust held during the flip [N]; automatic: the weight m g",
     )
     dt: float = 1e-3  # [s] RK4 step

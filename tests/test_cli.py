@@ -147,3 +147,85 @@ def test_build_json_gives_the_folder_and_the_hover_by_hand(tmp_path, capsys):
     np.testing.assert_allclose(data["trim"]["u"], [hover] * 4, rtol=1e-12)
     assert data["verified_points"] == 64 and data["no_hover_trim"] is None
     assert all(abs(complex(*e) if isinstance(e, list) else e) == 0 for e in data["eigenvalues"])
+
+
+def _numeric_options(parser, path=()):
+    """(command path, flag, action) of every option that parses a value, in every subcommand."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            for name, sub in action.choices.items():
+                yield from _numeric_options(sub, (*path, name))
+        elif action.option_strings and action.type is not None:
+            yield path, action.option_strings[-1], action
+
+
+def test_every_numeric_option_of_every_command_has_a_documented_range():
+    """A table-driven walk of the parser: every option that takes a number parses it with a
+    Bounded range (shown in --help), which refuses 0 or a negative below it, NaN, inf and an
+    absurd value, and accepts its own default (--duration 1e6 ran for minutes with 7 GB)."""
+    from quadgen.sims.cli import build_parser
+    from quadgen.sims.study_configs import Bounded, spreads, upset
+
+    key_value_cases = {spreads: ["m=nan", "m=inf", "m=-0.1", "m=1e300", "m=1.5"], upset: ["tilt=95", "offset=1e6"]}
+    checked = 0
+    for path, flag, action in _numeric_options(build_parser()):
+        where = " ".join((*path, flag))
+        if action.type in key_value_cases:  # NAME=VALUE lists: each value within its range
+            for text in key_value_cases[action.type]:
+                with pytest.raises(argparse.ArgumentTypeError):
+                    action.type(text)
+            checked += 1
+            continue
+        if not callable(action.type) or action.type is str:
+            continue
+        assert isinstance(action.type, Bounded), f"{where} parses numbers without a range ({action.type})"
+        rng = action.type
+        assert rng.text in action.help, where  # --help states it
+        absurd = ["nan", "inf", "-inf", "1e300", "-1e300"]
+        if rng.low is not None:
+            absurd.append(repr(rng.low) if rng.low_open else repr(rng.low - 1))
+        if rng.high is not None:
+            absurd.append(repr(rng.high * 10 + 1))
+        for text in absurd:
+            with pytest.raises(argparse.ArgumentTypeError):
+                rng(text)
+        default = action.default
+        if isinstance(default, (int, float)) and not isinstance(default, bool):
+            assert rng(repr(default)) == default, where
+        checked += 1
+    assert checked >= 40  # every study's and command's numeric options
+
+
+@pytest.mark.parametrize(
+    "argv",
+    [
+        ["simulate", "lqr", "--duration", "1e6"],
+        ["simulate", "mpc", "--horizon", "100000"],
+        ["simulate", "montecarlo", "--samples", "0"],
+        ["simulate", "forward", "--max-speed", "inf"],
+        ["trim", "--pitch", "nan"],
+        ["linearize", "--dt", "1e9"],
+        ["bench", "--steps", "-1"],
+    ],
+)
+def test_an_absurd_option_is_one_line_and_exit_2_before_any_work(argv, capsys):
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and f"argument {argv[-2]}: '{argv[-1]}' must be" in err[0], err
+
+
+@pytest.mark.parametrize(
+    ("argv", "what"),
+    [
+        (["simulate", "lqr", "--duration", "3000"], "--duration / --control-period is 300,000, beyond 100,000"),
+        (["simulate", "mpc", "--horizon", "200", "--duration", "10"], "IPOPT solves x --horizon is 40,000"),
+        (["simulate", "montecarlo", "--samples", "100000"], "--samples x --mc-duration / the control period"),
+        (["simulate", "forward", "--max-speed", "100", "--speed-step", "0.01"], "--max-speed / --speed-step"),
+    ],
+)
+def test_a_run_of_many_minutes_is_refused_unless_asked_for(argv, what, capsys):
+    """Work beyond about ten times the default run is refused before it starts, naming the limit
+    and the way past it (--yes-long, or the study's run from Python)."""
+    assert main([*argv, "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and what in err[0] and "pass --yes-long to run it anyway" in err[0], err

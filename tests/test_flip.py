@@ -272,8 +272,8 @@ def test_cli_flip_writes_its_figures(tmp_path, capsys):
         (["--flip-axis", "nan"], "finite"),
         (["--flip-thrust", "0"], "> 0"),
         (["--flip-time", "0.2"], "shortest flip"),
-        (["--flip-axis", "1e300"], "must lie in [-90, 90] deg"),
-        (["--flip-time", "1e6"], "at most 1000 s"),
+        (["--flip-axis", "1e300"], "must be a number from -360 to 360 deg"),
+        (["--flip-time", "1e6"], "must be a number > 0 and <= 60 s"),
     ],
 )
 def test_cli_flip_bad_options_are_one_line(argv, fragment, tmp_path, capsys):

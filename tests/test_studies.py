@@ -330,7 +330,7 @@ def test_simulate_motor_and_lqr_cli(tmp_path, capsys):
 @pytest.mark.parametrize(
     "argv,fragment",
     [
-        (["simulate", "tilt", "--roll", "95"], "between -90 and 90"),
+        (["simulate", "tilt", "--roll", "95"], "must be a number from -89 to 89 deg"),
         (["simulate", "tilt", "--pitch", "nan"], "finite"),
         (["simulate", "motor", "--step", "inf"], "finite"),
         (["simulate", "motor", "--motor", "7"], "--motor 7: must be 1, 2, 3 or 4"),
