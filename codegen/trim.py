@@ -315,7 +315,8 @@ def solve_trim(
     initial_guess : (x, u), optional
         Replaces the physics-based guess for the free unknowns (roll, pitch, inputs, motor
         states); position, yaw, velocity and the zero rates are still imposed, and the
-        solve starts at ``velocity`` without continuation.
+        solve continues from the guess's own velocity to ``velocity`` in steps of at most
+        CONTINUATION_STEP.
     velocity : (vx, vy, vz) [m/s]
         The constant inertial velocity v* of the flight (default 0: hover).
     attitude : (roll, pitch) [rad], optional
@@ -330,10 +331,14 @@ def solve_trim(
         Where no equilibrium can exist: fewer unknowns than equations (a quadrotor that lost a
         rotor; an attitude given to a vehicle that is not fully actuated).
     QuadgenError
-        If the solver does not reach the residual tolerance.
+        If the solver does not reach the residual tolerance, converges to rotors turning
+        backwards, or a position, yaw, velocity or attitude is not finite.
     """
     model = functions.model
     p = model.params
+    for what, values in (("position", position), ("yaw", (yaw,)), ("velocity", velocity), ("attitude", attitude or ())):
+        if not all(math.isfinite(float(v)) for v in values):
+            raise QuadgenError(f"trim {what} {tuple(float(v) for v in values)}: must be finite numbers")
     velocity = tuple(float(v) for v in velocity)
     failed = _check_failed_rotors(model, failed_rotors)
     rank, fully_actuated = effectiveness_report(p, failed)

@@ -6,18 +6,35 @@ model reduces to z_ddot = T(t)/m - g, piecewise constant when T is.
 
 from __future__ import annotations
 
+import math
+import numbers
 from dataclasses import dataclass
 
 import numpy as np
 
+from quadgen.model.errors import QuadgenError
+
 
 @dataclass(frozen=True)
 class ThrustPulse:
-    """Total thrust ``thrust`` [N] applied on [t_start, t_end) [s]; zero elsewhere."""
+    """Total thrust ``thrust`` [N] applied on [t_start, t_end) [s]; zero elsewhere.
+
+    Raises QuadgenError for times or a thrust that are not finite, a start before 0, an end not
+    after the start, or a negative thrust (rotors do not reverse).
+    """
 
     t_start: float
     t_end: float
     thrust: float
+
+    def __post_init__(self):
+        values = (self.t_start, self.t_end, self.thrust)
+        if not all(isinstance(v, numbers.Real) and math.isfinite(v) for v in values):
+            raise QuadgenError(f"thrust pulse {values}: times and thrust must be finite numbers")
+        if self.t_start < 0 or self.t_end <= self.t_start:
+            raise QuadgenError(f"thrust pulse on [{self.t_start:g}, {self.t_end:g}) s: needs 0 <= t_start < t_end")
+        if self.thrust < 0:
+            raise QuadgenError(f"thrust pulse of {self.thrust:g} N: a thrust is >= 0 (rotors do not reverse)")
 
 
 @dataclass(frozen=True)

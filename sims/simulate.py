@@ -78,6 +78,12 @@ def thrust_schedule(functions: ModelFunctions, pulses, t_end: float) -> list[Seg
     the rotors, in the model's input mode; zero thrust between pulses (:func:`thrust_to_input`).
     """
     p = functions.model.params
+    late = [q for q in pulses if q.t_start >= t_end]
+    if late:
+        raise QuadgenError(
+            f"thrust pulse on [{late[0].t_start:g}, {late[0].t_end:g}) s starts at or after the horizon "
+            f"{t_end:g} s: it would never act"
+        )
     times = sorted({0.0, *(q.t_start for q in pulses), *(q.t_end for q in pulses)} - {t_end})
     segments = []
     for t0 in (t for t in times if 0.0 <= t < t_end):

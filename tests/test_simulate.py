@@ -99,3 +99,24 @@ def test_a_quaternion_start_that_is_not_unit_is_refused(functions_factory):
         simulate(fns, np.zeros(fns.model.nx), schedule, 1.0)
     level = fns.model.with_attitude(np.zeros(fns.model.nx), 0.0, 0.0, 0.0)
     assert abs(simulate(fns, level, schedule, 1.0).state("z")[-1]) < 1e-9  # hovers: T = m g, level
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((1.0, 0.5, 10.0), r"on \[1, 0.5\) s: needs 0 <= t_start < t_end"),
+        ((-1.0, 0.5, 10.0), "needs 0 <= t_start < t_end"),
+        ((0.0, 1.0, -5.0), "a thrust is >= 0"),
+        ((0.0, float("inf"), 5.0), "must be finite numbers"),
+    ],
+)
+def test_a_thrust_pulse_that_cannot_be_is_refused(args, message):
+    """ThrustPulse accepted an end before its start; a pulse after the horizon never acts."""
+    with pytest.raises(QuadgenError, match=message):
+        ThrustPulse(*args)
+
+
+def test_a_pulse_after_the_horizon_is_refused(functions_factory):
+    fns = functions_factory(rotation="paper", inputs="speed", frame="plus", inductance=False)
+    with pytest.raises(QuadgenError, match=r"starts at or after the horizon 4 s: it would never act"):
+        thrust_schedule(fns, (ThrustPulse(0.0, 1.0, 10.0), ThrustPulse(5.0, 6.0, 10.0)), 4.0)

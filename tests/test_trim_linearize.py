@@ -367,3 +367,14 @@ def test_a_step_too_long_for_a_discrete_model_warns_and_keeps_structural_zeros(f
     assert long.Ad[names.index("x"), names.index("phi")] == 0.0
     assert long.Ad[names.index("y"), names.index("theta")] == 0.0
     assert short.Ad[names.index("x"), names.index("theta")] > 0  # x is reached from theta (g theta)
+
+
+def test_a_trim_request_that_is_not_finite_is_one_clear_error(functions_factory):
+    """solve_hover(velocity=(nan, 0, 0)) raised a bare numpy error."""
+    from quadgen.model.errors import QuadgenError
+
+    fns = functions_factory(rotation="paper", inputs="speed", frame="plus", inductance=False)
+    with pytest.raises(QuadgenError, match=r"trim velocity \(nan, 0.0, 0.0\): must be finite numbers"):
+        solve_hover(fns, velocity=(float("nan"), 0.0, 0.0))
+    with pytest.raises(QuadgenError, match=r"trim yaw \(inf,\): must be finite"):
+        solve_trim(fns, yaw=float("inf"))
