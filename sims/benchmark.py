@@ -98,11 +98,14 @@ class BenchReport:
         }
 
     def table(self) -> str:
+        # each column as wide as its widest entry and two spaces (units like ns/veh-step ran into the ratio)
         w = max(len(r.name) for r in self.rows) + 2
-        lines = [f"{'measurement':<{w}}{'value':>14}  {'unit':<10}{'ratio':<28}note", "-" * (w + 70)]
+        wu = max(len("unit"), *(len(r.unit) for r in self.rows)) + 2
+        wr = max(len("ratio"), *(len(r.ratio) for r in self.rows)) + 2
+        lines = [f"{'measurement':<{w}}{'value':>14}  {'unit':<{wu}}{'ratio':<{wr}}note", "-" * (w + 16 + wu + wr + 20)]
         for r in self.rows:
             value = "n/a" if r.value is None else f"{r.value:,.4g}" if abs(r.value) < 1e6 else f"{r.value:,.0f}"
-            lines.append(f"{r.name:<{w}}{value:>14}  {r.unit:<10}{r.ratio:<28}{r.note}")
+            lines.append(f"{r.name:<{w}}{value:>14}  {r.unit:<{wu}}{r.ratio:<{wr}}{r.note}")
         lines.append("")
         for name, ok, detail in self.checks:
             lines.append(f"target {'met' if ok else 'MISSED'}: {name} ({detail})")

@@ -89,3 +89,16 @@ def test_bench_builds_the_file_it_was_given_from_the_command_line(tmp_path, caps
     assert main(["bench", "--params", "hexa"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bench times the paper form's step" in err[0]
+
+
+def test_the_bench_table_keeps_its_columns_apart():
+    """Each column is as wide as its widest entry plus two spaces ("ns/veh-step1.78 x 1 thread"
+    ran a unit into the ratio)."""
+    from quadgen.sims.benchmark import BenchReport
+
+    report = BenchReport()
+    report.add("batch", 12.5, "ns/veh-step", "1.78 x 1 thread", "note one")
+    report.add("step", 3.0, "ns", "0.9 x hand RK4", "note two")
+    rows = report.table().splitlines()[2:4]
+    assert "ns/veh-step  1.78 x 1 thread" in rows[0]
+    assert [r.index("note") for r in rows] == [rows[0].index("note")] * 2  # aligned
