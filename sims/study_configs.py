@@ -267,9 +267,11 @@ class LqrConfig:
     hold_pitch_deg: float | None = option(
         None, "hold-pitch", ANGLE, "trim at this pitch angle [deg] (fully actuated airframes)"
     )
-    roll_deg: float = 15.0
-    pitch_deg: float = -10.0
-    offset: tuple[float, float, float] = (1.0, -1.0, 0.5)  # [m] initial position error
+    roll_deg: float = option(15.0, "roll", ANGLE, "initial roll upset [deg] (lqr)")
+    pitch_deg: float = option(-10.0, "pitch", ANGLE, "initial pitch upset [deg] (lqr)")
+    offset: tuple[float, float, float] = option(
+        (1.0, -1.0, 0.5), "offset", DISTANCE, "initial position error [m] (lqr)", nargs=3, metavar=("DX", "DY", "DZ")
+    )
 
     def long_run(self) -> str | None:
         """Why this run would take many minutes (``LONG_RUN_PERIODS``), or None."""

@@ -486,3 +486,13 @@ def test_an_rk4_step_longer_than_the_control_period_is_refused(argv, flag, tmp_p
     err = capsys.readouterr().err.strip()
     assert err.count("\n") == 0 and f"{flag} 1 s: longer than the control period 0.01 s" in err
     assert not any(tmp_path.iterdir())
+
+
+@pytest.mark.slow
+def test_cli_lqr_takes_the_upset_that_the_docs_describe(capsys):
+    """--roll, --pitch and --offset set the initial upset: the docs' 30 deg case diverges unclipped
+    and recovers clipped, as test_lqr_saturation_saves_a_large_upset finds through the API."""
+    argv = ["simulate", "lqr", "--roll", "30", "--pitch", "-20", "--offset", "3", "-3", "2", "--no-figures", "--json"]
+    assert main(argv) == 0
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    assert runs[0]["diverged_at"] is not None and runs[1]["diverged_at"] is None
