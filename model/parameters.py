@@ -1021,8 +1021,49 @@ def _warn_rank_deficient(params: Parameters) -> None:
         )
 
 
+# Values beyond any multirotor, from a 10 g micro drone to a 1,000 kg cargo vehicle: a value outside
+# is most likely a unit slip ("25 furlong" for an arm) and gets a warning, not an error.
+PLAUSIBLE = {
+    "m": (0.005, 1000.0),
+    "l": (0.01, 10.0),
+    "D": (0.01, 5.0),
+    "Ix": (1e-7, 1e4),
+    "Iy": (1e-7, 1e4),
+    "Iz": (1e-7, 1e4),
+    "g": (1.0, 30.0),
+    "rho": (0.01, 3.0),
+    "V_nom": (1.0, 1000.0),
+    "R": (1e-3, 100.0),
+    "rated_speed": (10.0, 1e5),
+    "no_load_speed": (10.0, 1e5),
+}
+ROTOR_POSITION_PLAUSIBLE = 10.0  # [m] from the centre of mass
+
+
+def _warn_implausible(params: Parameters) -> None:
+    v = params.values
+    for key, (low, high) in PLAUSIBLE.items():
+        if key in v and not low <= v[key] <= high:
+            spec = SPEC_BY_KEY[key]
+            warnings.warn(
+                f"{params.source}: {spec.section}.{key} = {v[key]:g} {spec.unit} is outside any multirotor "
+                f"({low:g} to {high:g} {spec.unit}); check its unit",
+                QuadgenWarning,
+                stacklevel=4,
+            )
+    for r in params.rotors:
+        if math.hypot(*r.position) > ROTOR_POSITION_PLAUSIBLE:
+            warnings.warn(
+                f"{params.source}: rotor[{r.index}].position is {math.hypot(*r.position):g} m from the centre of "
+                f"mass, beyond any multirotor ({ROTOR_POSITION_PLAUSIBLE:g} m); check its unit",
+                QuadgenWarning,
+                stacklevel=4,
+            )
+
+
 def _warn_inconsistencies(params: Parameters) -> None:
     v = params.values
+    _warn_implausible(params)
     if params.rotors:
         _warn_rank_deficient(params)
     if abs(v["Ke"] - v["Kt"]) > KE_KT_TOLERANCE * max(v["Ke"], v["Kt"]):

@@ -1,6 +1,7 @@
 """Parameter files: units, derived values, and one clear error line for every bad input."""
 
 import math
+import re
 import sys
 import warnings
 
@@ -589,3 +590,29 @@ def test_parameters_pickle_and_their_fingerprint_is_their_content():
     paper = load_parameters()
     assert paper.replace(m=0.6).replace(m=0.53).fingerprint == paper.fingerprint
     assert paper.replace(m=0.6).fingerprint != paper.fingerprint
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "fragment"),
+    [
+        ("l = 0.225", 'l = "25 furlong"', "body.l = 5029.21 m is outside any multirotor (0.01 to 10 m)"),
+        ("m = 0.53", 'm = "5.3 t"', "body.m = 5300 kg is outside any multirotor"),
+        ("D = 0.254", 'D = "0.254 km"', "propeller.D = 254 m is outside any multirotor"),
+    ],
+)
+def test_a_value_beyond_any_multirotor_warns(tmp_path, old, new, fragment):
+    """A unit slip (an arm of 25 furlong) loads, with a warning naming the key, its SI value and
+    the range of real multirotors; every shipped preset loads without one."""
+    path = tmp_path / "odd.toml"
+    path.write_text(_replace(old, new))
+    with pytest.warns(QuadgenWarning, match=re.escape(fragment)):
+        load_parameters(path)
+
+
+def test_no_preset_is_implausible():
+    from quadgen.model.presets import preset_names
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        for name in preset_names():
+            load_parameters(name)
