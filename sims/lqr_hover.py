@@ -326,4 +326,5 @@ def plot(result: LqrResult, folder) -> list[str]:
         ax[2][col].axhline(result.u_max[0], color="k", ls=":", lw=0.8, label="limit")
         ax[2][col].axhline(result.u_min[0], color="k", ls=":", lw=0.8)
         figures_io.label(ax[2][col], "time [s]", f"input [{result.input_unit}]")
-    return [figures_io.save(fig, folder, "lqr_hover")]
+    # lqr_hover.png about the hover, lqr_flight.png about a steady flight (it was lqr_hover.png too)
+    return [figures_io.save(fig, folder, "lqr_hover" if not any(result.config.velocity) else "lqr_flight")]

@@ -9,6 +9,7 @@ and a study needing more than V_nom is also run saturated at V_nom.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -18,7 +19,7 @@ from quadgen.model import paper_equations as paper
 from quadgen.model.input_modes import VoltageMode
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.motor import speed_for_thrust, steady_state
-from quadgen.model.parameters import Parameters
+from quadgen.model.parameters import Parameters, load_parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io
@@ -189,12 +190,23 @@ def _motor_run(fns, params: Parameters, study: Study, t_end: float, config: Pape
     return MotorRun(volts_needed, feasible, sim, saturated)
 
 
+MOTOR_KEYS = ("V_nom", "rated_speed", "no_load_speed", "R", "L", "Ke", "Kt", "Jr")
+
+
+def motor_name(params) -> str:
+    """ "BN12" where the file's motor is the paper's (Table III, every [motor] value), else "the
+    file's": a user's own motor is not the BN12."""
+    paper = load_parameters()
+    same = all(math.isclose(params[k], paper[k], rel_tol=1e-12) for k in MOTOR_KEYS)
+    return "BN12" if same else "the file's"
+
+
 # ------------------------------------------------------------------------------------------------
 def summary_table(result: PaperStudiesResult) -> str:
     """The table of every study, then the paper's own figures beside ours."""
     lines = [
         f"{'study':<48}{'apex m':>10}{'t_apex s':>10}{'z_end m':>13}{'v_end m/s':>11}{'max |err|':>12}"
-        + ("  motor (BN12 at V_nom)" if result.config.motor_in_the_loop else "")
+        + (f"  motor ({motor_name(result.config.params)} at V_nom)" if result.config.motor_in_the_loop else "")
     ]
     if result.config.params.aero:
         lines.insert(0, "(the file's [aero] terms are left out: the closed forms (20)-(23) are those of still air)")
@@ -259,12 +271,12 @@ def plot(result: PaperStudiesResult, folder) -> list[str]:
         s.figures.append(figures_io.save(fig, folder, name))
         if s.motor is not None:
             if s.study.pulses not in motor_figures:
-                motor_figures[s.study.pulses] = _plot_motor(s, folder)
+                motor_figures[s.study.pulses] = _plot_motor(s, folder, motor_name(result.config.params))
             s.figures.append(motor_figures[s.study.pulses])
     return list(dict.fromkeys(f for s in result.studies for f in s.figures))
 
 
-def _plot_motor(s: StudyResult, folder) -> str:
+def _plot_motor(s: StudyResult, folder, motor: str) -> str:
     m = s.motor
     cols = 2 if m.saturated is not None else 1
     fig, ax = figures_io.new_figure(
@@ -277,7 +289,7 @@ def _plot_motor(s: StudyResult, folder) -> str:
     runs = [("at the requested voltage", m.requested)] + ([("saturated at V_nom", m.saturated)] if m.saturated else [])
     for col, (title, run_) in enumerate(runs):
         ax[0][col].plot(s.run.t, s.z_ref, "--", label="ideal thrust, eq. (23)")
-        ax[0][col].plot(run_.t, run_.state("z"), label="BN12 motor model")
+        ax[0][col].plot(run_.t, run_.state("z"), label=f"{motor} motor model")
         figures_io.label(ax[0][col], "time [s]", "altitude z [m]", title)
         ax[1][col].plot(run_.t, run_.input("V_1"), label="voltage V_1 [V]")
         ax[1][col].plot(run_.t, run_.state("Omega_1") / 50.0, label="rotor speed / 50 [rad/s]")

@@ -496,3 +496,12 @@ def test_cli_lqr_takes_the_upset_that_the_docs_describe(capsys):
     assert main(argv) == 0
     runs = json.loads(capsys.readouterr().out)["runs"]
     assert runs[0]["diverged_at"] is not None and runs[1]["diverged_at"] is None
+
+
+def test_the_paper_study_names_the_bn12_only_for_the_papers_motor(paper_params):
+    """A user's own motor is not labelled the BN12 in the table or the figure legend."""
+    from quadgen.sims.paper_studies import motor_name
+
+    assert motor_name(paper_params) == "the BN12"
+    assert motor_name(paper_params.replace(R=0.8)) == "the file's motor"
+    assert motor_name(paper_params.replace(m=0.7)) == "the BN12"  # the vehicle, not the motor
