@@ -194,11 +194,12 @@ MOTOR_KEYS = ("V_nom", "rated_speed", "no_load_speed", "R", "L", "Ke", "Kt", "Jr
 
 
 def motor_name(params) -> str:
-    """ "BN12" where the file's motor is the paper's (Table III, every [motor] value), else "the
-    file's": a user's own motor is not the BN12."""
+    """The motor's name in the table and the legend: "the BN12" where the file's motor is the
+    paper's (Table III, every [motor] value), else "the file's motor" (a user's own motor is not
+    the BN12)."""
     paper = load_parameters()
     same = all(math.isclose(params[k], paper[k], rel_tol=1e-12) for k in MOTOR_KEYS)
-    return "BN12" if same else "the file's"
+    return "the BN12" if same else "the file's motor"
 
 
 # ------------------------------------------------------------------------------------------------
@@ -206,7 +207,7 @@ def summary_table(result: PaperStudiesResult) -> str:
     """The table of every study, then the paper's own figures beside ours."""
     lines = [
         f"{'study':<48}{'apex m':>10}{'t_apex s':>10}{'z_end m':>13}{'v_end m/s':>11}{'max |err|':>12}"
-        + (f"  motor ({motor_name(result.config.params)} at V_nom)" if result.config.motor_in_the_loop else "")
+        + (f"  {motor_name(result.config.params)} at V_nom" if result.config.motor_in_the_loop else "")
     ]
     if result.config.params.aero:
         lines.insert(0, "(the file's [aero] terms are left out: the closed forms (20)-(23) are those of still air)")
@@ -289,7 +290,7 @@ def _plot_motor(s: StudyResult, folder, motor: str) -> str:
     runs = [("at the requested voltage", m.requested)] + ([("saturated at V_nom", m.saturated)] if m.saturated else [])
     for col, (title, run_) in enumerate(runs):
         ax[0][col].plot(s.run.t, s.z_ref, "--", label="ideal thrust, eq. (23)")
-        ax[0][col].plot(run_.t, run_.state("z"), label=f"{motor} motor model")
+        ax[0][col].plot(run_.t, run_.state("z"), label=f"{motor} (motor model)")
         figures_io.label(ax[0][col], "time [s]", "altitude z [m]", title)
         ax[1][col].plot(run_.t, run_.input("V_1"), label="voltage V_1 [V]")
         ax[1][col].plot(run_.t, run_.state("Omega_1") / 50.0, label="rotor speed / 50 [rad/s]")
