@@ -56,29 +56,79 @@ def parameter_table(params: Parameters) -> str:
     return "\n".join(lines)
 
 
-def equations_text(model: QuadrotorModel, latex: bool = False) -> str:
-    """The input stage v = g(u) and the state equations xdot = h(x, v), one per line."""
+# Equations whose pretty form is wider than this are shown with their common subexpressions
+# named (``quadgen show``; ``--full`` prints them expanded): the aero preset's ran to 4,600 columns.
+WIDE = 160
+
+
+def equations_text(model: QuadrotorModel, latex: bool = False, full: bool = False) -> str:
+    """The input stage v = g(u) and the state equations xdot = h(x, v), one per line.
+
+    Where an equation is wider than WIDE columns (and not ``full``), the common subexpressions of
+    every equation are named a0, a1, ... (SymPy's cse) and listed first, one per line.  ``latex``
+    gives a LaTeX document (amsmath), compilable as it is.
+    """
+    if latex:
+        return _latex_document(model)
     lines = [
         f"Configuration: {model.params.options.text()}",
         "States: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states),
         "Inputs: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.inputs),
     ]
+    stage = list(zip(model.stage, model.stage_exprs)) if model.stage else []
+    states = list(zip(model.states, model.h))
 
-    def show(lhs: str, rhs: sp.Expr) -> str:
-        if latex:
-            return f"{lhs} = {sp.latex(rhs)}"
+    def pretty(lhs: str, rhs: sp.Expr) -> str:
         body = sp.pretty(rhs, use_unicode=False, wrap_line=False)
         pad = " " * (len(lhs) + 3)
         rows = body.split("\n")
         mid = len(rows) // 2
         return "\n".join((f"{lhs} = " if k == mid else pad) + r for k, r in enumerate(rows))
 
-    if model.stage:
+    shown = [pretty(f"  {sig.name}", e) for sig, e in stage] + [pretty(f"  d({sig.name})/dt", e) for sig, e in states]
+    if full or max(len(row) for block in shown for row in block.split("\n")) <= WIDE:
+        if stage:
+            lines.append("Input stage (mixer, eq. 7, and residual speed, eq. 8):")
+            lines += shown[: len(stage)]
+        lines.append("State equations:")
+        lines += shown[len(stage) :]
+        return "\n".join(lines)
+    named, reduced = sp.cse([e for _, e in stage] + [e for _, e in states], symbols=sp.numbered_symbols("a"))
+    lines.append(
+        f"Common subexpressions (a0 to a{len(named) - 1}; the equations are wider than {WIDE} columns, "
+        "quadgen show --full prints them expanded):"
+    )
+    lines += [f"  {w} = {sp.sstr(e)}" for w, e in named]
+    if stage:
         lines.append("Input stage (mixer, eq. 7, and residual speed, eq. 8):")
-        for sig, expr in zip(model.stage, model.stage_exprs):
-            lines.append(show(f"  {sig.name}", expr))
+        lines += [f"  {sig.name} = {sp.sstr(e)}" for (sig, _), e in zip(stage, reduced)]
     lines.append("State equations:")
-    for sig, expr in zip(model.states, model.h):
-        name = f"d({sig.name})/dt" if not latex else rf"\dot{{{sp.latex(sig.symbol)}}}"
-        lines.append(show(f"  {name}", expr))
+    lines += [f"  d({sig.name})/dt = {sp.sstr(e)}" for (sig, _), e in zip(states, reduced[len(stage) :])]
     return "\n".join(lines)
+
+
+def _latex_document(model: QuadrotorModel) -> str:
+    """The equations as a LaTeX document (amsmath): one align* per section, every left-hand side in
+    math (the input stage's signals, d/dt of the states); a long line may run past the margin of
+    the landscape page, but the document compiles as it is."""
+    o = model.params.options
+
+    def name(symbol) -> str:
+        return sp.latex(symbol)
+
+    out = [
+        r"\documentclass{article}",
+        r"\usepackage{amsmath}",
+        r"\usepackage[margin=1cm,landscape]{geometry}",
+        r"\allowdisplaybreaks",
+        r"\begin{document}",
+        rf"\section*{{Model: rotation={o.rotation}, inputs={o.inputs}, frame={o.frame}}}",
+    ]
+    if model.stage:
+        out += [r"\subsection*{Input stage}", r"\begin{align*}"]
+        rows = [rf"{name(sig.symbol)} &= {sp.latex(e)}" for sig, e in zip(model.stage, model.stage_exprs)]
+        out += [" \\\\\n".join(rows), r"\end{align*}"]
+    out += [r"\subsection*{State equations}", r"\begin{align*}"]
+    rows = [rf"\frac{{d}}{{dt}} {name(sig.symbol)} &= {sp.latex(e)}" for sig, e in zip(model.states, model.h)]
+    out += [" \\\\\n".join(rows), r"\end{align*}", r"\end{document}"]
+    return "\n".join(out)

@@ -93,7 +93,7 @@ def _cmd_show(args) -> int:
     from quadgen.model.quadrotor import build_model
 
     params = _load(args)
-    print(equations_text(build_model(params), latex=args.latex))
+    print(equations_text(build_model(params), latex=args.latex, full=args.full))
     print()
     print(parameter_table(params))
     return 0
@@ -447,7 +447,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("show", help="print the derived equations, parameters and derived values")
     _add_params(p)
-    p.add_argument("--latex", action="store_true", help="print the equations as LaTeX")
+    p.add_argument("--latex", action="store_true", help="print the equations as a LaTeX document")
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="print every equation expanded (by default, equations wider than 160 columns are shown with their "
+        "common subexpressions named a0, a1, ...)",
+    )
     p.set_defaults(run=_cmd_show)
 
     p = sub.add_parser("check-paper", help="compare the paper's printed equations with the derivation")

@@ -202,3 +202,46 @@ def test_check_paper_on_a_file_with_aero_compares_the_paper_form_and_says_so(pap
     assert out[1] == "note: the file's [aero] terms are left out: the paper's model has none"
     main(["check-paper"])
     assert not capsys.readouterr().out.startswith("note:")
+
+
+@pytest.mark.slow
+def test_show_names_common_subexpressions_of_long_equations_and_they_read_back(capsys):
+    """show --params aero printed 176 KB, lines of 4,600 columns: its equations are now given with
+    their common subexpressions named, a few KB, and the text read back (each a_k substituted in
+    order) is the model's f at random points; --full prints them expanded; --latex is a document."""
+    import numpy as np
+
+    from quadgen.model import build_model, load_parameters
+
+    assert main(["show", "--params", "aero"]) == 0
+    out = capsys.readouterr().out
+    assert len(out) < 12_000 and "Common subexpressions (a0 to a" in out
+    text = out.split("Parameters (")[0]
+    names, model = {}, build_model(load_parameters("aero"))
+    symbols = {s.name: s for s in model.h.free_symbols | model.stage_exprs.free_symbols}
+    equations = {}
+    for line in text.splitlines():
+        lhs, eq, rhs = line.strip().partition(" = ")
+        if not eq:
+            continue
+        expr = sp.sympify(rhs, locals={**symbols, **names, "Max": sp.Max})
+        if lhs[0] == "a" and lhs[1:].isdigit():
+            names[lhs] = expr
+        else:
+            equations[lhs] = expr
+    rng = np.random.default_rng(1)
+    for _ in range(3):
+        stage_symbols = {sig.symbol for sig in model.stage}
+        point = {s: sp.Float(rng.uniform(0.5, 1.5)) for s in symbols.values() if s not in stage_symbols}
+        stage = {sig.symbol: equations[sig.name].xreplace(point) for sig in model.stage}
+        for sig, expr in zip(model.states, model.h):
+            want = float(sp.sympify(expr).xreplace(stage).xreplace(point))
+            got = float(equations[f"d({sig.name})/dt"].xreplace(stage).xreplace(point))
+            assert got == pytest.approx(want, rel=1e-12, abs=1e-12), sig.name
+    assert main(["show", "--params", "aero", "--full"]) == 0
+    assert len(capsys.readouterr().out) > 100_000
+    assert main(["show", "--latex"]) == 0
+    latex = capsys.readouterr().out.split("\nParameters (")[0].strip()
+    assert latex.startswith(r"\documentclass{article}") and latex.endswith(r"\end{document}")
+    assert latex.count(r"\begin{align*}") == latex.count(r"\end{align*}") == 2
+    assert r"\frac{d}{dt} \psi_{dot} &=" in latex and r"\tau_{x} &=" in latex
