@@ -134,19 +134,53 @@ def thrust_expression(functions: ModelFunctions) -> sp.Expr:
     return sp.Add(*[row[i] * w**2 for i, w in enumerate(model.rotor_speeds)])
 
 
-def _thrust_c(functions: ModelFunctions, M: str, param_index: dict[str, int]) -> tuple[str, str, list]:
-    model = functions.model
-    expr = thrust_expression(functions)
+def _c_substitutions(model, M: str) -> dict:
+    """SymPy symbols of x, u and p -> their C names in the wrapper (x[P_STATE_*], u[P_INPUT_*], FMU_P_*)."""
     subs = {}
     for i, s in enumerate(model.states):
         subs[model.x[i]] = _c_name(f"x[{M}_STATE_{macro_name(s.name)}]")
     for i, s in enumerate(model.inputs):
         subs[model.u[i]] = _c_name(f"u[{M}_INPUT_{macro_name(s.name)}]")
-    used = sorted((q for q in model.parameters if q.symbol in expr.free_symbols), key=lambda q: q.name)
-    for q in used:
+    for q in model.parameters:
         subs[q.symbol] = _c_name(f"FMU_P_{q.name}")
+    return subs
+
+
+def _thrust_c(functions: ModelFunctions, M: str, param_index: dict[str, int]) -> tuple[str, str, list]:
+    model = functions.model
+    expr = thrust_expression(functions)
+    subs = _c_substitutions(model, M)
+    used = sorted((q for q in model.parameters if q.symbol in expr.free_symbols), key=lambda q: q.name)
     text = sp.ccode(expr.xreplace(subs), standard="c99")
     return text, str(expr), [dict(name=q.name, unit=q.unit, index=param_index[q.name]) for q in used]
+
+
+def _output_gradients(functions: ModelFunctions, M: str) -> tuple[list[dict], list[dict]]:
+    """The non-zero partial derivatives of the FMU's computed outputs, for
+    fmi2GetDirectionalDerivative: of the thrust T by each state and input, and (quaternion form)
+    of phi, theta, psi by q; each ``dict(row, known, c)`` with ``known`` "x" or "u" and its index,
+    ``c`` the C expression (SymPy's derivative, in the wrapper's names)."""
+    from quadgen.model.frames import quaternion_to_euler
+
+    model = functions.model
+    subs = _c_substitutions(model, M)
+    thrust = thrust_expression(functions)
+    rows = []
+    for kind, symbols in (("x", model.x), ("u", model.u)):
+        for j, symbol in enumerate(symbols):
+            derivative = sp.diff(thrust, symbol)
+            if derivative != 0:
+                rows.append(dict(kind=kind, index=j, c=sp.ccode(derivative.xreplace(subs), standard="c99")))
+    euler = []
+    quaternion = model.state_indices(SignalKind.ATTITUDE_QUATERNION)
+    if quaternion:
+        q = [model.x[i] for i in quaternion]
+        for k, angle in enumerate(quaternion_to_euler(q)):
+            for i, qi in zip(quaternion, q):
+                derivative = sp.diff(angle, qi)
+                if derivative != 0:
+                    euler.append(dict(row=k, index=i, c=sp.ccode(derivative.xreplace(subs), standard="c99")))
+    return rows, euler
 
 
 def _dependencies(row: np.ndarray, offset: int) -> list[int]:
@@ -249,14 +283,14 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         unit_defs.append(f"    <Unit name={quoteattr(name)}>\n      <BaseUnit {base}/>\n    </Unit>")
     me = (
         f'  <ModelExchange modelIdentifier="{identifier}" canNotUseMemoryManagementFunctions="false" '
-        f'canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="false">\n'
+        f'canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="true">\n'
         f"    <SourceFiles>\n{{files}}    </SourceFiles>\n  </ModelExchange>\n"
     )
     cs = (
         f'  <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="true" '
         f'canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
         f'canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="false" canSerializeFMUstate="false" '
-        f'providesDirectionalDerivative="false">\n    <SourceFiles>\n{{files}}    </SourceFiles>\n  </CoSimulation>\n'
+        f'providesDirectionalDerivative="true">\n    <SourceFiles>\n{{files}}    </SourceFiles>\n  </CoSimulation>\n'
     )
     files = "".join(f'      <File name="{n}"/>\n' for n in (f"{identifier}.c", WRAPPER))
     interfaces = (me if kind in ("me", "both") else "") + (cs if kind in ("cs", "both") else "")
@@ -354,6 +388,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     P, M = identifier.lower(), identifier.upper()
     pindex = {q.name: k for k, q in enumerate(model.parameters)}
     thrust_c, thrust_text, thrust_params = _thrust_c(functions, M, pindex)
+    thrust_gradient, euler_gradient = _output_gradients(functions, M)
     thrust_expr = thrust_expression(functions)
     thrust_deps = [1 + i for i in range(model.nx) if model.x[i] in thrust_expr.free_symbols] + [
         1 + 2 * model.nx + k for k in range(model.nu) if model.u[k] in thrust_expr.free_symbols
@@ -376,6 +411,8 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         thrust_parameters=thrust_params,
         thrust_c=thrust_c,
         thrust_text=thrust_text,
+        thrust_gradient=thrust_gradient,
+        euler_gradient=euler_gradient,
         start_arrays=trim is None,
         no_trim=no_trim,
         euler_outputs=_has_quaternion(model),

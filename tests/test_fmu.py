@@ -659,3 +659,49 @@ def test_airframe_fmu_validates_and_co_simulates_as_its_c(preset, tmp_path):
     np.testing.assert_array_equal(got[0], trim.x)
     assert np.array_equal(got, c.simulate(got[0], u, 1e-3))
     assert np.max(np.abs(got[-1] - trim.x)) > 1e-6  # the change moved it
+
+
+@pytest.mark.parametrize("preset", ["paper", "aero"])
+def test_directional_derivatives_equal_central_differences(preset, tmp_path):
+    """providesDirectionalDerivative: fmi2GetDirectionalDerivative of every derivative and output
+    (the states, the thrust T, and in the quaternion form phi, theta, psi) along a random
+    direction of the states and inputs equals central differences of fmi2GetReal, to the
+    difference's truncation and rounding (h = 1e-6 on values of order 1: about 1e-7 relative)."""
+    params = load_parameters(preset)
+    path = tmp_path / f"{preset}.fmu"
+    export_fmu(params, path)
+    folder, md = unzip(path, tmp_path)
+    assert md.modelExchange.providesDirectionalDerivative and md.coSimulation.providesDirectionalDerivative
+    by_name = {v.name: v.valueReference for v in md.modelVariables}
+    model = build_model(params)
+    states = [by_name[s.name] for s in model.states]
+    inputs = [by_name[s.name] for s in model.inputs]
+    unknowns = [by_name[f"der({s.name})"] for s in model.states] + states + [by_name["T"]]
+    unknowns += [by_name[a] for a in ("phi", "theta", "psi") if a in by_name]
+    fmu = FMU2Model(guid=md.guid, unzipDirectory=str(folder), modelIdentifier="quadrotor", instanceName="d")
+    fmu.instantiate()
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    fmu.newDiscreteStates()
+    fmu.enterContinuousTimeMode()
+    rng = np.random.default_rng(5)
+    nx = len(states)
+    x0 = np.array(fmu.getReal(states)) + 0.05 * rng.normal(size=nx)
+    u0 = np.array(fmu.getReal(inputs)) * (1 + 0.05 * rng.normal(size=len(inputs)))
+    direction = rng.normal(size=nx + len(inputs))
+
+    def values(t: float) -> np.ndarray:
+        point = np.concatenate([x0, u0]) + t * direction
+        fmu.fmi2SetContinuousStates(fmu.component, (fmi2Real * nx)(*point[:nx]), nx)
+        fmu.setReal(inputs, list(point[nx:]))
+        return np.array(fmu.getReal(unknowns))
+
+    h = 1e-6
+    want = (values(h) - values(-h)) / (2 * h)
+    values(0.0)
+    got = np.array(fmu.getDirectionalDerivative(unknowns, states + inputs, list(direction)))
+    fmu.terminate()
+    fmu.freeInstance()
+    scale = np.maximum(1.0, np.abs(want))
+    assert np.all(np.abs(got - want) <= 1e-6 * scale), dict(zip(unknowns, got - want))
