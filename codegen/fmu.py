@@ -158,7 +158,7 @@ def _thrust_c(functions: ModelFunctions, M: str, param_index: dict[str, int]) ->
 def _output_gradients(functions: ModelFunctions, M: str) -> tuple[list[dict], list[dict]]:
     """The non-zero partial derivatives of the FMU's computed outputs, for
     fmi2GetDirectionalDerivative: of the thrust T by each state and input, and (quaternion form)
-    of phi, theta, psi by q; each ``dict(row, known, c)`` with ``known`` "x" or "u" and its index,
+    of phi, theta, psi by q; each ``dict(kind, index, c)`` with ``kind`` "x", "u" or "p" and its index,
     ``c`` the C expression (SymPy's derivative, in the wrapper's names)."""
     from quadgen.model.frames import quaternion_to_euler
 
@@ -166,7 +166,7 @@ def _output_gradients(functions: ModelFunctions, M: str) -> tuple[list[dict], li
     subs = _c_substitutions(model, M)
     thrust = thrust_expression(functions)
     rows = []
-    for kind, symbols in (("x", model.x), ("u", model.u)):
+    for kind, symbols in (("x", model.x), ("u", model.u), ("p", [q.symbol for q in model.parameters])):
         for j, symbol in enumerate(symbols):
             derivative = sp.diff(thrust, symbol)
             if derivative != 0:
@@ -195,6 +195,7 @@ def _structure(functions: ModelFunctions) -> tuple[np.ndarray, np.ndarray]:
 
 def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_deps, source) -> str:
     model = functions.model
+    thrust_symbols = thrust_expression(functions).free_symbols
     nx, nu = model.nx, model.nu
     A, B = _structure(functions)
     # Without a trim: level at rest at the origin (q = (1, 0, 0, 0) in the quaternion form).
@@ -275,7 +276,13 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
     euler = [unknown(index, q_deps) for index in euler_indices]
     outputs = [unknown(idx_state(i), [idx_state(i)]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps), *euler]
     derivs = [unknown(idx_der(i), der_deps[i]) for i in range(nx)]
-    initial = [unknown(idx_der(i), der_deps[i]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps), *euler]
+    # At initialization the parameters (initial="exact") are knowns too: the derivatives depend on
+    # those with a structural non-zero in d xdot/dp, the thrust on those in its expression.
+    P = np.array(functions.jacobian_params.sparsity_out(0)) != 0
+    idx_param = idx_thrust + 1
+    thrust_params = [idx_param + k for k, q in enumerate(model.parameters) if q.symbol in thrust_symbols]
+    initial = [unknown(idx_der(i), der_deps[i] + _dependencies(P[i], idx_param)) for i in range(nx)]
+    initial += [unknown(idx_thrust, thrust_deps + thrust_params), *euler]
 
     unit_defs = []
     for name in sorted(units):

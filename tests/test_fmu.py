@@ -665,8 +665,9 @@ def test_airframe_fmu_validates_and_co_simulates_as_its_c(preset, tmp_path):
 def test_directional_derivatives_equal_central_differences(preset, tmp_path):
     """providesDirectionalDerivative: fmi2GetDirectionalDerivative of every derivative and output
     (the states, the thrust T, and in the quaternion form phi, theta, psi) along a random
-    direction of the states and inputs equals central differences of fmi2GetReal, to the
-    difference's truncation and rounding (h = 1e-6 on values of order 1: about 1e-7 relative)."""
+    direction of the states, inputs and parameters equals central differences of fmi2GetReal, to
+    the difference's truncation and rounding (h = 1e-6 on values of order 1: about 1e-7 relative).
+    The InitialUnknowns' dependencies name the parameters the derivatives depend on."""
     params = load_parameters(preset)
     path = tmp_path / f"{preset}.fmu"
     export_fmu(params, path)
@@ -676,6 +677,12 @@ def test_directional_derivatives_equal_central_differences(preset, tmp_path):
     model = build_model(params)
     states = [by_name[s.name] for s in model.states]
     inputs = [by_name[s.name] for s in model.inputs]
+    parameters = [by_name[q.name] for q in model.parameters]
+    index_of = {v.valueReference: k + 1 for k, v in enumerate(md.modelVariables)}
+    derivative_of_z = next(u for u in md.initialUnknowns if u.variable.name == "der(z_dot)")
+    depends = {d.name for d in derivative_of_z.dependencies}
+    assert {"m", "g"} <= depends  # z_ddot = T/m - g at init, with the parameters known
+    assert index_of[by_name["m"]] > index_of[inputs[-1]]
     unknowns = [by_name[f"der({s.name})"] for s in model.states] + states + [by_name["T"]]
     unknowns += [by_name[a] for a in ("phi", "theta", "psi") if a in by_name]
     fmu = FMU2Model(guid=md.guid, unzipDirectory=str(folder), modelIdentifier="quadrotor", instanceName="d")
@@ -686,21 +693,25 @@ def test_directional_derivatives_equal_central_differences(preset, tmp_path):
     fmu.newDiscreteStates()
     fmu.enterContinuousTimeMode()
     rng = np.random.default_rng(5)
-    nx = len(states)
+    nx, nu = len(states), len(inputs)
     x0 = np.array(fmu.getReal(states)) + 0.05 * rng.normal(size=nx)
-    u0 = np.array(fmu.getReal(inputs)) * (1 + 0.05 * rng.normal(size=len(inputs)))
-    direction = rng.normal(size=nx + len(inputs))
+    u0 = np.array(fmu.getReal(inputs)) * (1 + 0.05 * rng.normal(size=nu))
+    p0 = np.array(fmu.getReal(parameters))
+    # states and inputs along N(0, 1), each parameter along a tenth of its own size (or 0.1)
+    direction = np.concatenate(
+        [rng.normal(size=nx + nu), 0.1 * np.maximum(np.abs(p0), 1e-3) * rng.normal(size=len(p0))]
+    )
 
     def values(t: float) -> np.ndarray:
-        point = np.concatenate([x0, u0]) + t * direction
+        point = np.concatenate([x0, u0, p0]) + t * direction
         fmu.fmi2SetContinuousStates(fmu.component, (fmi2Real * nx)(*point[:nx]), nx)
-        fmu.setReal(inputs, list(point[nx:]))
+        fmu.setReal(inputs + parameters, list(point[nx:]))
         return np.array(fmu.getReal(unknowns))
 
     h = 1e-6
     want = (values(h) - values(-h)) / (2 * h)
     values(0.0)
-    got = np.array(fmu.getDirectionalDerivative(unknowns, states + inputs, list(direction)))
+    got = np.array(fmu.getDirectionalDerivative(unknowns, states + inputs + parameters, list(direction)))
     fmu.terminate()
     fmu.freeInstance()
     scale = np.maximum(1.0, np.abs(want))
