@@ -39,6 +39,7 @@ from quadgen.codegen.pipeline import generate
 from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import installed_version, require
 from quadgen.model.parameters import Parameters
+from quadgen.model.quadrotor import translational_lift_along_z
 from quadgen.model.signals import SignalKind
 
 FMI_VERSIONS = ("2",)
@@ -125,13 +126,15 @@ def _c_name(symbol_text: str) -> sp.Symbol:
 
 def thrust_expression(functions: ModelFunctions) -> sp.Expr:
     """Total rotor thrust along z_B, T [N]: the mixer's T where the inputs pass a mixer (force_z
-    for tilted rotors), else sum_i b_i Omega_i^2 a_i,z (sum_i b_i Omega_i^2 for rotors along z_B)."""
+    for tilted rotors), else sum_i b_i Omega_i^2 a_i,z (sum_i b_i Omega_i^2 for rotors along z_B);
+    plus the translational lift where the model has it (as the trim's rotor thrusts do)."""
     model = functions.model
+    lift = translational_lift_along_z(model)
     if model.stage:
         names = [s.name for s in model.stage]
-        return model.stage_exprs[names.index("T" if "T" in names else "force_z")]
+        return model.stage_exprs[names.index("T" if "T" in names else "force_z")] + lift
     row = model.airframe.mixer[0, :] if model.airframe.axial else model.airframe.wrench_matrix[2, :]
-    return sp.Add(*[row[i] * w**2 for i, w in enumerate(model.rotor_speeds)])
+    return sp.Add(*[row[i] * w**2 for i, w in enumerate(model.rotor_speeds)]) + lift
 
 
 def _c_substitutions(model, M: str) -> dict:
@@ -244,7 +247,7 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
         vr += 1
     lines.append(
         f'    <ScalarVariable name="T" valueReference="{vr}" '
-        f'description="total rotor thrust along z_B [N]" causality="output" variability="continuous" '
+        f'description="total rotor thrust along z_B [N], translational lift included" causality="output" variability="continuous" '
         f'initial="calculated">\n      <Real{unit_attr("N")}/>\n    </ScalarVariable>'
     )
     vr += 1

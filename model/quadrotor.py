@@ -517,6 +517,28 @@ def build_model(params: Parameters) -> QuadrotorModel:
     )
 
 
+def translational_lift_along_z(model: QuadrotorModel) -> sp.Expr:
+    """sum_i k_h (|v_i|^2 - (v_i . a_i)^2) a_i,z [N]: the translational lift's part of the thrust
+    along z_B at the model's state (docs/conventions.md "Aerodynamic effects"), 0 without
+    aerodynamic terms; v_i is rotor i's air-relative velocity, with the form's body rates."""
+    if not model.params.aero:
+        return sp.Integer(0)
+    s = {sig.name: sig.symbol for sig in model.states}
+    sym = {name: _sym(name) for name in ("k_h", "w_x", "w_y", "w_z")}
+    form = model.form
+    v_a = aero.air_velocity(
+        form.attitude_matrix(s),
+        sp.Matrix([s["x_dot"], s["y_dot"], s["z_dot"]]),
+        sp.Matrix([sym["w_x"], sym["w_y"], sym["w_z"]]),
+    )
+    omega = form.body_rates(s)
+    total = sp.Integer(0)
+    for rotor in model.airframe.rotors:
+        v_i = aero.rotor_velocity(v_a, omega, rotor.position)
+        total += aero.translational_lift(v_i, sym["k_h"], rotor.axis) * rotor.axis[2]
+    return total
+
+
 def _inertia_tensor(params: Parameters, sym: dict) -> sp.Matrix:
     """diag(Ix, Iy, Iz), with the products of inertia Ixy, Ixz, Iyz [kg m^2] where the file gives
     them non-zero (each then a parameter of f)."""

@@ -716,3 +716,29 @@ def test_directional_derivatives_equal_central_differences(preset, tmp_path):
     fmu.freeInstance()
     scale = np.maximum(1.0, np.abs(want))
     assert np.all(np.abs(got - want) <= 1e-6 * scale), dict(zip(unknowns, got - want))
+
+
+@pytest.mark.slow
+def test_the_thrust_output_includes_the_translational_lift(tmp_path):
+    """The FMU's T at the aero preset's hover in a 4 m/s wind is the sum of the trim's rotor
+    thrusts, b Omega_i^2 plus the translational lift k_h |v_a in the disc|^2 (it left the lift out)."""
+    from quadgen.codegen.trim import solve_hover
+    from quadgen.model.presets import preset_path
+
+    text = preset_path("aero").read_text().replace("wind = [0.0, 0.0, 0.0]", "wind = [4.0, 0.0, 0.0]", 1)
+    file = tmp_path / "wind.toml"
+    file.write_text(text)
+    params = load_parameters(file)
+    trim = solve_hover(build_functions(build_model(params)))
+    lift = [r.thrust - params.b * r.speed**2 for r in trim.rotors]
+    assert min(lift) > 1e-3  # the wind gives the rotors a lift worth testing
+    path = tmp_path / "wind.fmu"
+    export_fmu(params, path)
+    fmu, md = _slave(path, tmp_path)
+    fmu.setupExperiment(startTime=0.0)
+    fmu.enterInitializationMode()
+    fmu.exitInitializationMode()
+    thrust = fmu.getReal([next(v.valueReference for v in md.modelVariables if v.name == "T")])[0]
+    fmu.terminate()
+    fmu.freeInstance()
+    assert thrust == pytest.approx(sum(r.thrust for r in trim.rotors), rel=1e-12)
