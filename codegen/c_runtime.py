@@ -86,14 +86,29 @@ def error_text(prefix: str, status: int) -> str:
 
 
 def compile_check(source: Path, compiler: str | None = None, extra: tuple[str, ...] = ()) -> None:
-    """Compile ``source`` to an object file under the strict warning flags; raise on failure."""
+    """Compile ``source`` to an object file under the strict warning flags; raise on failure,
+    naming a copy of the source that outlives the call (the build's staging folder does not)."""
     cc = compiler or c_compiler()
+    source = Path(source)
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [cc, *WARNING_FLAGS, *extra, "-c", str(source), "-o", os.path.join(tmp, "check.o")]
         proc = subprocess.run(cmd, capture_output=True, text=True)
     if proc.returncode != 0:
-        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-        raise QuadgenError(f"{source}: C compilation failed with {cc}: {first}")
+        kept = _keep_failed_source(source, source.with_suffix(".h"), cache_dir() / "failed")
+        first = (proc.stderr.strip().splitlines() or ["(no output)"])[0].replace(str(source), str(kept))
+        raise QuadgenError(f"{kept}: C compilation failed with {cc}: {first}")
+
+
+def _keep_failed_source(source: Path, header: Path, folder: Path) -> Path:
+    """A copy of a source that failed to compile (and its header), in ``folder`` of the cache, so
+    that the error names a file that exists: the source itself is often in a temporary folder
+    that is gone by the time the message is read."""
+    folder.mkdir(parents=True, exist_ok=True)
+    kept = folder / source.name
+    shutil.copyfile(source, kept)
+    if header.exists():
+        shutil.copyfile(header, folder / header.name)
+    return kept
 
 
 @functools.lru_cache(maxsize=8)
@@ -133,8 +148,9 @@ def build_shared_library(source: Path, extra_flags: tuple[str, ...] = ()) -> Pat
         cmd = [cc, *flags, f"-I{source.parent}", str(source), "-o", str(out), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
-            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0]
-            raise QuadgenError(f"{source}: C compilation failed with {cc}: {first}")
+            kept = _keep_failed_source(source, header, target.parent)
+            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0].replace(str(source), str(kept))
+            raise QuadgenError(f"{kept}: C compilation failed with {cc}: {first}")
         os.replace(out, target)  # atomic: a concurrent build of the same source is harmless
     return target
 

@@ -150,9 +150,13 @@ def test_failed_build_leaves_the_previous_build_untouched(previous_build, tmp_pa
     out = copy_tree(previous_build[0], tmp_path / "generated")
     monkeypatch.setenv("CC", "false")  # a compiler that always fails
     assert main(["build", "--out", str(out)]) == 2
-    assert "C compilation failed" in one_line_error(capsys)
+    message = one_line_error(capsys)
+    assert "C compilation failed" in message
     assert snapshot(out) == previous_build[1]
     assert sorted(os.listdir(tmp_path)) == ["generated"]  # no staging left behind
+    # the message names a copy of the failing source that still exists (the staging is gone)
+    named = Path(message.split("quadgen: error: ", 1)[-1].split(": C compilation failed")[0])
+    assert named.is_file() and named.read_text() == (out / "quadrotor.c").read_text()
 
 
 # --- every output option of every command -------------------------------------------------------
