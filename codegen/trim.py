@@ -221,6 +221,15 @@ def _guess_speed(params, failed=()) -> float:
     return math.sqrt(params["m"] * params["g"] / max(lift, 1e-3 * params.b))
 
 
+def _rounding_as_zero(x: np.ndarray, u: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """x and u with every entry below double epsilon times the largest entry's magnitude written
+    0: such an entry (the aero hover's qx = -2e-27) is the rounding of the solver's arithmetic,
+    not a value, and it reached the C arrays and the text as data.  The residual is checked on
+    the result."""
+    floor = np.finfo(float).eps * max(np.max(np.abs(x)), np.max(np.abs(u)), 1.0)
+    return np.where(np.abs(x) < floor, 0.0, x), np.where(np.abs(u) < floor, 0.0, u)
+
+
 def _row_scales(functions: ModelFunctions) -> np.ndarray:
     """Per state, the equation scaled to its physical balance (module docstring): rotor speeds
     J_rot dOmega/dt [N m] where the motor is in the model, tau dOmega/dt = Omega_c - Omega [rad/s]
@@ -457,6 +466,7 @@ def solve_trim(
         x_star[quaternion] = np.array(tilted(z_star[0], z_star[1])).ravel()
     u_star = u_guess.copy()
     u_star[free_inputs] = z_star[n_tilt + len(free_states) :]
+    x_star, u_star = _rounding_as_zero(x_star, u_star)
     full = np.array(functions.dynamics(x_star, u_star)).ravel() * scale
     res = float(np.max(np.abs(full[rows])))  # the positions' rows are v*, not equations
     if not np.isfinite(res) or res > RESIDUAL_TOLERANCE:

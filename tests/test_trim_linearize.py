@@ -378,3 +378,18 @@ def test_a_trim_request_that_is_not_finite_is_one_clear_error(functions_factory)
         solve_hover(fns, velocity=(float("nan"), 0.0, 0.0))
     with pytest.raises(QuadgenError, match=r"trim yaw \(inf,\): must be finite"):
         solve_trim(fns, yaw=float("inf"))
+
+
+def test_rounding_in_a_trim_is_written_zero(tmp_path):
+    """The aero preset hovering in a wind along x has qx = qz = 0 exactly (the wind has no y part);
+    the solver left -2e-27 and -9e-29 there, which reached the C arrays as data.  Entries below
+    double epsilon times the largest are 0, and the residual still meets the tolerance."""
+    from quadgen.codegen.functions import build_functions
+    from quadgen.model.parameters import load_parameters
+    from quadgen.model.quadrotor import build_model
+
+    params = load_parameters("aero").replace(wind=[3.0, 0.0, 0.0])
+    trim = solve_hover(build_functions(build_model(params)))
+    q = dict(zip(trim.state_names, trim.x))
+    assert q["qx"] == 0.0 and q["qz"] == 0.0 and q["qy"] < -0.01  # pitched into the wind
+    assert trim.residual <= RESIDUAL_TOLERANCE
