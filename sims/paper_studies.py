@@ -163,7 +163,7 @@ def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesRe
     for k, study in enumerate(STUDIES, start=1):
         progress(f"paper study {k}/{len(STUDIES)}: {study.name}")
         t_end = study.t_end if config.max_t_end is None else min(study.t_end, config.max_t_end)
-        schedule = thrust_schedule(ideal, study.pulses, t_end)
+        schedule = thrust_schedule(ideal, _within(study.pulses, t_end), t_end)
         x0 = ideal.model.with_attitude(np.zeros(ideal.model.nx), 0.0, 0.0, 0.0)  # level at rest at the origin
         sim = simulate(ideal, x0, schedule, t_end, dt=config.dt, rtol=config.rtol, atol=config.atol)
         ref = VerticalMotion(study.pulses, m=params["m"], g=params["g"])
@@ -176,12 +176,18 @@ def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesRe
     return PaperStudiesResult(config, tuple(results))
 
 
+def _within(pulses, t_end: float) -> tuple:
+    """The pulses that act before ``t_end`` [s] (a horizon shortened by ``max_t_end`` drops the
+    later ones, which thrust_schedule refuses as never acting)."""
+    return tuple(p for p in pulses if p.t_start < t_end)
+
+
 def _motor_run(fns, params: Parameters, study: Study, t_end: float, config: PaperStudiesConfig) -> MotorRun:
     volts_needed = needed_voltage(params, study.pulses)
     feasible = volts_needed <= params["V_nom"]
     # Start spun down, at rest: the motor has to spin up, which the ideal study ignores.
     x0 = fns.model.with_attitude(np.zeros(fns.model.nx), 0.0, 0.0, 0.0)
-    requested = thrust_schedule(fns, study.pulses, t_end)
+    requested = thrust_schedule(fns, _within(study.pulses, t_end), t_end)
     sim = simulate(fns, x0, requested, t_end, dt=config.dt, rtol=1e-10, atol=1e-10)
     saturated = None
     if not feasible:
