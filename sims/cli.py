@@ -523,6 +523,12 @@ def build_parser() -> argparse.ArgumentParser:
             help="run and report without drawing or writing any figure (faster; --out is not written)",
         )
         q.add_argument(
+            "--format",
+            choices=("png", "svg", "pdf"),
+            default="png",
+            help="the figures' format (default png); every array of the result is written too, as NAME.npz",
+        )
+        q.add_argument(
             "--yes-long",
             action="store_true",
             help="run even where the options ask for many minutes of work (refused otherwise, naming the limit)",

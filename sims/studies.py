@@ -113,14 +113,16 @@ STUDIES = {
 
 
 def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
-    """Run, plot into ``out``, print; returns the study's JSON-ready dict (with its figure paths).
+    """Run, plot into ``out``, print; returns the study's JSON-ready dict (with its figure paths
+    and ``trajectories``, the ``.npz`` of every array of the result).
 
     With ``out`` None (``--no-figures``) nothing is plotted or written, the figure lists are
-    empty and matplotlib (the studies extra) is not needed.
+    empty and matplotlib (the studies extra) is not needed.  ``args.format`` is the figures'
+    format (png, svg or pdf).
     """
-    if out is not None:
-        from quadgen.sims import figures_io
+    from quadgen.sims import figures_io
 
+    if out is not None:
         figures_io.require_matplotlib()  # before the study's work, not after it
     entry = STUDIES[name]
     refusal = entry.refusal(params)
@@ -135,12 +137,16 @@ def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
             f"simulate {name}: {long_run}; pass --yes-long to run it anyway, or call {entry.module}.run from Python"
         )
     result = module.run(config, progress=progress)
-    figures = [] if out is None else module.plot(result, out)
+    fmt = getattr(args, "format", "png")
+    figures = [] if out is None else module.plot(result, figures_io.FigureFolder(Path(out), fmt))
     data = result.as_dict()
     data.setdefault("figures", figures)  # the paper studies list theirs per study as well
+    data["trajectories"] = None if out is None else figures_io.save_arrays(result, out, name)
     if not as_json:
         print(module.summary_table(result))
         print("figures: " + (", ".join(figures) if out is not None else "none (--no-figures)"))
+        if data["trajectories"]:
+            print(f"trajectories: {data['trajectories']} (numpy .npz, every array of the result by name)")
     return data
 
 

@@ -298,7 +298,7 @@ def test_external_cluster_through_scheduler_option(small, cluster, tmp_path, cap
     data = json.loads(capsys.readouterr().out)
     assert data["executor"] == f"dask {address}" and data["workers"] == 2 and data["chunks"] == 4
     skip = {"executor", "workers", "chunks", "samples_per_second"}
-    assert {k: v for k, v in data.items() if k not in skip | {"figures"}} == json.loads(
+    assert {k: v for k, v in data.items() if k not in skip | {"figures", "trajectories"}} == json.loads(
         json.dumps({k: v for k, v in reference.as_dict().items() if k not in skip})
     )
 

@@ -505,3 +505,24 @@ def test_the_paper_study_names_the_bn12_only_for_the_papers_motor(paper_params):
     assert motor_name(paper_params) == "the BN12"
     assert motor_name(paper_params.replace(R=0.8)) == "the file's motor"
     assert motor_name(paper_params.replace(m=0.7)) == "the BN12"  # the vehicle, not the motor
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("fmt", ["svg", "pdf"])
+def test_a_study_writes_its_trajectories_and_figures_in_the_format_asked(fmt, tmp_path, capsys):
+    """Every study writes every array of its result as NAME.npz (it wrote only figures and a JSON
+    summary), named by its path in the result, and its figures as --format asks."""
+    import numpy as np
+
+    from quadgen.sims import lqr_hover
+
+    out = tmp_path / "lqr"
+    assert main(["simulate", "lqr", "--out", str(out), "--format", fmt, "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["figures"] == [str(out / f"lqr_hover.{fmt}")] and (out / f"lqr_hover.{fmt}").stat().st_size > 1000
+    arrays = np.load(data["trajectories"])
+    assert list(arrays["state_names"][:3]) == ["x", "x_dot", "y"]
+    result = lqr_hover.run(lqr_hover.LqrConfig(load_parameters()))
+    np.testing.assert_array_equal(arrays["K"], result.K)
+    np.testing.assert_array_equal(arrays["runs.1.x"], result.runs[1].x)
+    assert not any(k.startswith("config") for k in arrays)
