@@ -256,6 +256,7 @@ class Plan:
     parameter_names: tuple[str, ...]
     nominal: np.ndarray  # (np,) SI
     spread: np.ndarray  # (np,) relative
+    absolute: np.ndarray  # (np,) absolute, in each parameter's SI unit (0 where it is spread relatively)
     distribution: str
     seed: int
     upset: tuple[float, float, float]  # tilt [rad], offset [m], yaw [rad]
@@ -284,10 +285,14 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
 
     model = design.functions.model
     names = tuple(q.name for q in model.parameters)
-    spread = dict(config.spread)
-    unknown = [k for k in spread if k not in names]
-    if unknown:
-        raise QuadgenError(f"--spread: {unknown[0]!r} is not a parameter of this model; valid: {', '.join(names)}")
+    spread, absolute = dict(config.spread), dict(config.absolute_spread)
+    for flag, given in (("--spread", spread), ("--spread-abs", absolute)):
+        unknown = [k for k in given if k not in names]
+        if unknown:
+            raise QuadgenError(f"{flag}: {unknown[0]!r} is not a parameter of this model; valid: {', '.join(names)}")
+    both = [k for k in absolute if spread.get(k)]
+    if both:
+        raise QuadgenError(f"--spread-abs: {both[0]!r} is spread relatively too (--spread); spread it one way")
     step, n_sub = lqr_hover.integration_step(  # refuses a step beyond the stable RK4 step or the period
         LqrConfig(config.params, dt=config.dt, control_period=config.control_period), design.max_stable_dt, "--mc-dt"
     )
@@ -311,6 +316,7 @@ def make_plan(config: MonteCarloConfig, design: Design) -> Plan:
         parameter_names=names,
         nominal=np.array([q.value for q in model.parameters]),
         spread=np.array([spread.get(n, 0.0) for n in names]),
+        absolute=np.array([absolute.get(n, 0.0) for n in names]),
         distribution=config.distribution,
         seed=config.seed,
         upset=(math.radians(tilt), offset, math.radians(yaw)),
@@ -359,7 +365,7 @@ def draw_sample(plan: Plan, index: int, model) -> tuple[np.ndarray, np.ndarray, 
             if plan.distribution == "uniform"
             else rng.standard_normal(plan.nominal.size)
         )
-        values = plan.nominal * (1.0 + plan.spread * noise)
+        values = plan.nominal * (1.0 + plan.spread * noise) + plan.absolute * noise
         if physical(model, values):
             break
     else:
@@ -565,12 +571,14 @@ class MonteCarloResult:
         return np.where(k >= 0, centers[np.clip(k, 0, centers.size - 1)], np.nan)
 
     def by_decile(self) -> dict[str, dict]:
-        """Recovery rate per decile of every spread parameter (relative deviation from nominal)."""
+        """Recovery rate per decile of every spread parameter (its deviation from nominal: relative,
+        or in its own unit where it is spread absolutely)."""
         out = {}
         for j, name in enumerate(self.plan.parameter_names):
-            if self.plan.spread[j] == 0:
+            if self.plan.spread[j] == 0 and self.plan.absolute[j] == 0:
                 continue
-            rel = self.values[:, j] / self.plan.nominal[j] - 1.0
+            deviation = self.values[:, j] - self.plan.nominal[j]
+            rel = deviation if self.plan.absolute[j] else deviation / self.plan.nominal[j]
             edges = np.quantile(rel, np.linspace(0, 1, 11))
             which = np.clip(np.searchsorted(edges, rel, side="right") - 1, 0, 9)
             rates = [float(np.mean(self.recovered[which == d])) if np.any(which == d) else None for d in range(10)]
@@ -593,6 +601,7 @@ class MonteCarloResult:
             "seed": plan.seed,
             "distribution": plan.distribution,
             "spread": dict(zip(plan.parameter_names, plan.spread.tolist())),
+            "absolute_spread": {k: v for k, v in zip(plan.parameter_names, plan.absolute.tolist()) if v},
             "initial": dict(self.config.initial),
             "criterion": {
                 "position_m": plan.band[0],
@@ -790,7 +799,13 @@ def summary_table(result: MonteCarloResult) -> str:
     c = d["criterion"]
     s = d["settling_s"]
     fmt = lambda v: "-" if v is None else f"{v:.3g} s"  # noqa: E731
-    spread = ", ".join(f"{k}={v:g}" for k, v in d["spread"].items() if v) or "none"
+    spread = (
+        ", ".join(
+            [f"{k}={v:g}" for k, v in d["spread"].items() if v]
+            + [f"{k}=+-{v:g}" for k, v in d["absolute_spread"].items()]
+        )
+        or "none"
+    )
     lines = [
         f"Monte Carlo LQR hover recovery: {d['samples']} vehicles, seed {d['seed']}, {d['distribution']} "
         f"spread {spread} ({d['redraws']} unphysical draws redrawn); upset {result.config.initial}",
@@ -814,9 +829,12 @@ def summary_table(result: MonteCarloResult) -> str:
     lines.append("  worst cases:")
     for w in d["worst"]:
         pars = ", ".join(
-            f"{k}={v / result.plan.nominal[result.plan.parameter_names.index(k)]:.3f}x"
-            for k, v in w["parameters"].items()
-            if d["spread"][k]
+            [
+                f"{k}={v / result.plan.nominal[result.plan.parameter_names.index(k)]:.3f}x"
+                for k, v in w["parameters"].items()
+                if d["spread"][k]
+            ]
+            + [f"{k}={v:.3g}" for k, v in w["parameters"].items() if k in d["absolute_spread"]]
         )
         verdict = (
             "recovered"

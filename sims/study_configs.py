@@ -402,6 +402,18 @@ def spreads(text: str) -> KeyValues:
     return given
 
 
+# An absolute spread, in the parameter's SI unit (a wind of a few m/s; at most 1,000 units).
+ABSOLUTE_SPREAD_RANGE = Bounded(0.0, 1000.0)
+
+
+def absolute_spreads(text: str) -> KeyValues:
+    """``--spread-abs``: key_values, each an absolute spread within :data:`ABSOLUTE_SPREAD_RANGE`."""
+    given = key_values(text)
+    for key, value in given:
+        ABSOLUTE_SPREAD_RANGE.check(value, key)
+    return given
+
+
 def upset(text: str) -> KeyValues:
     """``--initial``: key_values restricted to :data:`INITIAL_KEYS`, each within its range."""
     given = key_values(text)
@@ -432,6 +444,13 @@ class MonteCarloConfig:
         "spread",
         spreads,
         "relative spread of model parameters, NAME=FRACTION,... (names as in model.json's model_parameters)",
+    )
+    absolute_spread: KeyValues = option(
+        KeyValues(),
+        "spread-abs",
+        absolute_spreads,
+        "absolute spread of model parameters, NAME=VALUE,... in each parameter's SI unit, about its nominal "
+        "value (a wind component about 0: w_x=2); a parameter is spread one way or the other",
     )
     distribution: str = option(
         "uniform",

@@ -326,3 +326,33 @@ def test_a_worker_killed_mid_study_does_not_change_the_result(paper_params, smal
         while len(client.scheduler_info()["workers"]) != 1 and time.monotonic() < deadline:
             time.sleep(0.2)
         assert len(client.scheduler_info()["workers"]) == 1
+
+
+def test_an_absolute_spread_draws_about_a_zero_nominal_value(capsys):
+    """--spread-abs w_x=2: the wind of the aero preset, nominally 0, which a relative spread cannot
+    move, is drawn uniformly in [-2, 2] m/s about it (so its sample mean and variance match the
+    uniform law's within a few standard errors); a parameter spread both ways is refused."""
+    from quadgen.model import load_parameters
+
+    params = load_parameters("aero")
+    config = MonteCarloConfig(
+        params,
+        samples=64,
+        duration=1.0,
+        executor="local",
+        spread=KeyValues(),
+        absolute_spread=KeyValues((("w_x", 2.0),)),
+    )
+    result = mc.run(config)
+    j = result.plan.parameter_names.index("w_x")
+    w = result.values[:, j]
+    assert np.all(np.abs(w) <= 2.0) and np.std(w) > 0
+    n = w.size
+    assert abs(np.mean(w)) < 4 * (2.0 / math.sqrt(3)) / math.sqrt(n)  # uniform on [-2, 2]: sd 2/sqrt(3)
+    assert abs(np.var(w) - 4.0 / 3.0) < 4 * math.sqrt(4 / 45 * 16) / math.sqrt(n)  # var of U(-a, a): a^2/3
+    others = [k for k in range(len(result.plan.parameter_names)) if k != j]
+    assert np.all(result.values[:, others] == result.plan.nominal[others])  # nothing else moves
+    assert result.as_dict()["absolute_spread"] == {"w_x": 2.0}
+    argv = ["simulate", "montecarlo", "--params", "aero", "--spread", "m=0.1", "--spread-abs", "m=0.1", "--no-figures"]
+    assert main(argv) == 2
+    assert "'m' is spread relatively too" in capsys.readouterr().err
