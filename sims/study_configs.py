@@ -136,6 +136,8 @@ def cli_options(config_class) -> list[tuple[str, dict]]:
 def _shown(default) -> str:
     if default is None:
         return "automatic"
+    if isinstance(default, tuple) and not default:
+        return "none"
     if isinstance(default, bool):
         return "on" if default else "off"
     return f"{default:g}" if isinstance(default, float) else str(default)

@@ -164,9 +164,13 @@ def test_every_numeric_option_of_every_command_has_a_documented_range():
     Bounded range (shown in --help), which refuses 0 or a negative below it, NaN, inf and an
     absurd value, and accepts its own default (--duration 1e6 ran for minutes with 7 GB)."""
     from quadgen.sims.cli import build_parser
-    from quadgen.sims.study_configs import Bounded, spreads, upset
+    from quadgen.sims.study_configs import Bounded, absolute_spreads, spreads, upset
 
-    key_value_cases = {spreads: ["m=nan", "m=inf", "m=-0.1", "m=1e300", "m=1.5"], upset: ["tilt=95", "offset=1e6"]}
+    key_value_cases = {
+        spreads: ["m=nan", "m=inf", "m=-0.1", "m=1e300", "m=1.5"],
+        absolute_spreads: ["w_x=nan", "w_x=-1", "w_x=1e300"],
+        upset: ["tilt=95", "offset=1e6"],
+    }
     checked = 0
     for path, flag, action in _numeric_options(build_parser()):
         where = " ".join((*path, flag))
