@@ -394,26 +394,25 @@ INITIAL_RANGES = {
 }
 # A spread is relative (a half-width or a standard deviation over the nominal value): at most 1.
 SPREAD_RANGE = Bounded(0.0, 1.0)
-
-
-def spreads(text: str) -> KeyValues:
-    """``--spread``: key_values, each a relative spread within :data:`SPREAD_RANGE`."""
-    given = key_values(text)
-    for key, value in given:
-        SPREAD_RANGE.check(value, key)
-    return given
-
-
 # An absolute spread, in the parameter's SI unit (a wind of a few m/s; at most 1,000 units).
 ABSOLUTE_SPREAD_RANGE = Bounded(0.0, 1000.0)
 
 
-def absolute_spreads(text: str) -> KeyValues:
-    """``--spread-abs``: key_values, each an absolute spread within :data:`ABSOLUTE_SPREAD_RANGE`."""
-    given = key_values(text)
-    for key, value in given:
-        ABSOLUTE_SPREAD_RANGE.check(value, key)
-    return given
+def _values_within(rng: Bounded, flag: str) -> Callable[[str], KeyValues]:
+    """The parser of ``flag``: key_values, each value within ``rng``."""
+
+    def parse(text: str) -> KeyValues:
+        given = key_values(text)
+        for key, value in given:
+            rng.check(value, key)
+        return given
+
+    parse.__doc__ = f"``{flag}``: key_values, each value {rng.text}."
+    return parse
+
+
+spreads = _values_within(SPREAD_RANGE, "--spread")
+absolute_spreads = _values_within(ABSOLUTE_SPREAD_RANGE, "--spread-abs")
 
 
 def upset(text: str) -> KeyValues:
