@@ -260,7 +260,12 @@ def test_cli_flip_writes_its_figures(tmp_path, capsys):
     assert main(["simulate", "flip", "--out", str(tmp_path), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
     assert [m["name"] for m in data["manoeuvres"]] == ["pitch", "diagonal"]
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["flip_attitude.png", "flip_path.png", "flip_rates.png"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == [
+        "flip.npz",
+        "flip_attitude.png",
+        "flip_path.png",
+        "flip_rates.png",
+    ]
     for path in data["figures"]:
         assert_png(path)
 
