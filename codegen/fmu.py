@@ -149,16 +149,15 @@ def _c_substitutions(model, M: str) -> dict:
     return subs
 
 
-def _thrust_c(functions: ModelFunctions, M: str, param_index: dict[str, int]) -> tuple[str, str, list]:
+def _thrust_c(functions: ModelFunctions, expr: sp.Expr, M: str, param_index: dict[str, int]) -> tuple[str, str, list]:
     model = functions.model
-    expr = thrust_expression(functions)
     subs = _c_substitutions(model, M)
     used = sorted((q for q in model.parameters if q.symbol in expr.free_symbols), key=lambda q: q.name)
     text = sp.ccode(expr.xreplace(subs), standard="c99")
     return text, str(expr), [dict(name=q.name, unit=q.unit, index=param_index[q.name]) for q in used]
 
 
-def _output_gradients(functions: ModelFunctions, M: str) -> tuple[list[dict], list[dict]]:
+def _output_gradients(functions: ModelFunctions, thrust: sp.Expr, M: str) -> tuple[list[dict], list[dict]]:
     """The non-zero partial derivatives of the FMU's computed outputs, for
     fmi2GetDirectionalDerivative: of the thrust T by each state and input, and (quaternion form)
     of phi, theta, psi by q; each ``dict(kind, index, c)`` with ``kind`` "x", "u" or "p" and its index,
@@ -167,7 +166,6 @@ def _output_gradients(functions: ModelFunctions, M: str) -> tuple[list[dict], li
 
     model = functions.model
     subs = _c_substitutions(model, M)
-    thrust = thrust_expression(functions)
     rows = []
     for kind, symbols in (("x", model.x), ("u", model.u), ("p", [q.symbol for q in model.parameters])):
         for j, symbol in enumerate(symbols):
@@ -196,9 +194,8 @@ def _structure(functions: ModelFunctions) -> tuple[np.ndarray, np.ndarray]:
     return (np.array(jac.sparsity_out(0)) != 0, np.array(jac.sparsity_out(1)) != 0)
 
 
-def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_deps, source) -> str:
+def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_symbols, source) -> str:
     model = functions.model
-    thrust_symbols = thrust_expression(functions).free_symbols
     nx, nu = model.nx, model.nu
     A, B = _structure(functions)
     # Without a trim: level at rest at the origin (q = (1, 0, 0, 0) in the quaternion form).
@@ -208,6 +205,8 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
     idx_der = lambda i: 1 + nx + i  # noqa: E731
     idx_input = lambda k: 1 + 2 * nx + k  # noqa: E731
     idx_thrust = 1 + 2 * nx + nu
+    thrust_deps = [idx_state(i) for i in range(nx) if model.x[i] in thrust_symbols]
+    thrust_deps += [idx_input(k) for k in range(nu) if model.u[k] in thrust_symbols]
     units: dict[str, dict[str, int]] = {}
 
     def unit_attr(unit: str) -> str:
@@ -397,12 +396,9 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     identifier = params.codegen.prefix
     P, M = identifier.lower(), identifier.upper()
     pindex = {q.name: k for k, q in enumerate(model.parameters)}
-    thrust_c, thrust_text, thrust_params = _thrust_c(functions, M, pindex)
-    thrust_gradient, euler_gradient = _output_gradients(functions, M)
-    thrust_expr = thrust_expression(functions)
-    thrust_deps = [1 + i for i in range(model.nx) if model.x[i] in thrust_expr.free_symbols] + [
-        1 + 2 * model.nx + k for k in range(model.nu) if model.u[k] in thrust_expr.free_symbols
-    ]
+    thrust_expr = thrust_expression(functions)  # derived once: the C, its gradient, its dependencies
+    thrust_c, thrust_text, thrust_params = _thrust_c(functions, thrust_expr, M, pindex)
+    thrust_gradient, euler_gradient = _output_gradients(functions, thrust_expr, M)
     limit = None
     lin = generated.lin
     if lin is not None and math.isfinite(lin.max_stable_dt):
@@ -437,11 +433,11 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         sources.header,
         sources.source,
         wrapper_template.render(guid="", **context),
-        _model_description(*md_args, "", kind, identifier, thrust_deps, params.provenance),
+        _model_description(*md_args, "", kind, identifier, thrust_expr.free_symbols, params.provenance),
     )
     guid = _guid(*unsigned)
     wrapper = wrapper_template.render(guid=guid, **context)
-    description = _model_description(*md_args, guid, kind, identifier, thrust_deps, params.provenance)
+    description = _model_description(*md_args, guid, kind, identifier, thrust_expr.free_symbols, params.provenance)
 
     out = Path(out)
     entries: dict[str, bytes] = {"modelDescription.xml": description.encode()}

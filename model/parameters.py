@@ -365,7 +365,7 @@ class Parameters:
         state["values"] = dict(self.values)
         return (_restore_parameters, (state,))
 
-    @property
+    @functools.cached_property
     def fingerprint(self) -> str:
         """sha256 of the set's content (every value, option and rotor, as a table of SI numbers):
         equal for equal sets however they were made, so a cache can key on it."""
@@ -435,7 +435,7 @@ class Parameters:
         v = self.values
         return np.array([[v["Ix"], v["Ixy"], v["Ixz"]], [v["Ixy"], v["Iy"], v["Iyz"]], [v["Ixz"], v["Iyz"], v["Iz"]]])
 
-    @property
+    @functools.cached_property
     def rotor_coefficients(self) -> tuple[airframe.RotorCoefficients, ...]:
         """Each rotor's b [N s^2], d [N m s^2] and J_rot [kg m^2], in :attr:`geometry` order: its
         table's own where it gives them, else the airframe's (:func:`quadgen.model.airframe.rotor_coefficients`)."""
