@@ -198,16 +198,6 @@ def _hover(args, functions):
     )
 
 
-# Angles [deg] below this print as 0: the trim's residual (1e-12 m/s^2) fixes an angle to about
-# 1e-13 rad, so smaller values (1.9e-29 deg) are rounding, not attitude.
-ANGLE_NOISE_DEG = 1e-9
-
-
-def _rounding_as_zero(value: float, floor: float) -> float:
-    """``value``, or 0.0 where its magnitude is below ``floor`` (rounding printed as data)."""
-    return 0.0 if abs(value) < floor else value + 0.0
-
-
 def _trim_text(params, trim, position, yaw_deg) -> str:
     title = "Hover trim" if trim.is_hover else "Flight trim"
     lines = [
@@ -238,11 +228,10 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
         lines.append("  (V, i, P: the motor's steady state at that speed)")
     quaternion = [(n, v) for n, v in zip(trim.state_names, trim.x) if n in ("qw", "qx", "qy", "qz")]
     if quaternion:  # the quaternion form's attitude state
-        lines.append(
-            "  attitude quaternion: " + ", ".join(f"{n} = {_rounding_as_zero(v, 1e-12):.9g}" for n, v in quaternion)
-        )
+        lines.append("  attitude quaternion: " + ", ".join(f"{n} = {v + 0.0:.9g}" for n, v in quaternion))
     # Always the Euler angles: a hover in wind is tilted, and the quaternion alone hides it.
-    phi, theta, psi = (_rounding_as_zero(math.degrees(a), ANGLE_NOISE_DEG) for a in trim.euler_angles)
+    # + 0.0: -0.0 prints as 0 (the trim writes its rounding 0, codegen/trim._rounding_as_zero)
+    phi, theta, psi = (math.degrees(a) + 0.0 for a in trim.euler_angles)
     lines.append(
         f"  attitude: roll {phi:.6g} deg, pitch {theta:.6g} deg, yaw {psi:.6g} deg; "
         f"electrical power {trim.electrical_power:.6g} W"
