@@ -23,6 +23,7 @@ import numpy as np
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.codegen.linearize import LinearModel, error_states
+from quadgen.codegen.options import codegen_options
 from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
 from quadgen.codegen.pipeline import generate
 from quadgen.codegen.trim import TrimResult, limit_violation, steady_speed
@@ -91,6 +92,7 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
     """
     model = functions.model
     p = model.params
+    options = codegen_options(p)
     no_hover = limit_violation(p, trim)
     hover = no_hover is None
     if hover != (lin is not None):
@@ -107,7 +109,11 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
             "frame": p.options.frame,
             "inductance": p.options.inductance,
         },
-        "codegen": {"prefix": p.codegen.prefix, "substeps": p.codegen.substeps, "real": p.codegen.real},
+        "codegen": {
+            "prefix": options.prefix,
+            "substeps": options.substeps,
+            "real": options.real,
+        },
         "parameters": [
             {
                 "key": f"{s.section}.{s.key}",
@@ -201,7 +207,7 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
     generated = generate(params)  # the pipeline of compile_model and the FMU too
     generated.warn(stacklevel=2)
     functions, trim, lin, sources = generated.functions, generated.trim, generated.lin, generated.sources
-
+    options = codegen_options(params)
     try:
         out_dir.parent.mkdir(parents=True, exist_ok=True)
         staging = Path(tempfile.mkdtemp(prefix=f".{out_dir.name}.", dir=out_dir.parent))
@@ -220,8 +226,8 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
             # build of C that was verified before compiles nothing.
             cmodel = CModel(
                 source_path,
-                params.codegen.prefix,
-                params.codegen.real,
+                options.prefix,
+                options.real,
                 functions.model.nx,
                 functions.model.nu,
                 n_error=len(error_states(functions.model)),
@@ -267,11 +273,12 @@ def _replace_folder(new: Path, target: Path) -> None:
 def summary(result: BuildResult) -> str:
     """The short text ``quadgen build`` prints."""
     p = result.functions.model.params
+    options = codegen_options(p)
     t = result.trim
     no_hover = result.no_hover
     lines = [
         f"quadgen build: {p.source} (sha256 {p.sha256[:12]})",
-        f"  configuration: {p.options.text()}; C prefix {p.codegen.prefix}, {p.codegen.real}, {p.codegen.substeps} RK4 sub-step(s)",
+        f"  configuration: {p.options.text()}; C prefix {options.prefix}, {options.real}, {options.substeps} RK4 sub-step(s)",
     ]
     if no_hover is None:
         eig = ", ".join(

@@ -29,6 +29,7 @@ from quadgen.codegen.functions import (
     normalize_quaternion,
 )
 from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt, state_error_function
+from quadgen.codegen.options import codegen_options
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.airframe import effectiveness_rank
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
@@ -175,9 +176,9 @@ def generate_c(
         raise ValueError("generate_c needs trim and lin, or neither and the reason (no_trim)")
     model = functions.model
     params = model.params
-    prefix = params.codegen.prefix
-    P, M = prefix.lower(), prefix.upper()
-    real = params.codegen.real
+    options = codegen_options(params)
+    P, M = options.prefix.lower(), options.prefix.upper()
+    real = options.real
     nx, nu = model.nx, model.nu
     fp = parametric_functions(functions)
     nv = fp.input_stage.nnz_out(0)
@@ -265,7 +266,7 @@ def generate_c(
         jacobian=jac_body,
         zero=c_literal(0.0, real),
         effectiveness=_array(params.effectiveness(), real, per_line=params.n_rotors),
-        substeps=c_literal(params.codegen.substeps, real),
+        substeps=c_literal(options.substeps, real),
         two=c_literal(2.0, real),
         six=c_literal(6.0, real),
     )
@@ -382,15 +383,16 @@ def _step_limit(params, lin) -> dict | None:
         return None
     lam = _fastest_mode(lin)
     shown = f"{lam.real:.6g}" + (f" {'+-'[lam.imag < 0]} {abs(lam.imag):.6g}i" if lam.imag else "")
+    options = codegen_options(params)
     return dict(
         per_substep=repr(lin.max_stable_dt),
         mode=shown,
-        per_call=c_literal(params.codegen.substeps * lin.max_stable_dt, params.codegen.real),
+        per_call=c_literal(options.substeps * lin.max_stable_dt, options.real),
     )
 
 
 def _rotor_rows(params) -> list[dict]:
-    real = params.codegen.real
+    real = codegen_options(params).real
     rows = []
     for r, own in zip(params.geometry, params.rotor_coefficients):
         (x, y, z), (ax, ay, az) = r.position, r.axis
@@ -419,7 +421,7 @@ def _rotor_rows(params) -> list[dict]:
 
 
 def _header(model, params, P, M, trim, lin, no_trim) -> str:
-    real = params.codegen.real
+    real = codegen_options(params).real
     context = _common_context(model, params, P, M, real, model.nx, model.nu)
     w = min(steady_speed(params, params["V_nom"], r.index) for r in params.geometry)
     context.update(

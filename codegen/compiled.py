@@ -19,6 +19,7 @@ from quadgen.codegen.c_code import CSources, generate_c
 from quadgen.codegen.c_runtime import CModel
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.codegen.linearize import LinearModel, error_states
+from quadgen.codegen.options import codegen_options
 from quadgen.codegen.pipeline import generate
 from quadgen.codegen.trim import TrimResult
 from quadgen.model.parameters import Parameters
@@ -53,15 +54,15 @@ def compile_model(params: Parameters) -> CModel:
 
 
 def _compile(functions: ModelFunctions, sources: CSources) -> CModel:
-    params = functions.model.params
+    options = codegen_options(functions.model.params)
     with tempfile.TemporaryDirectory(prefix="quadgen-c-") as tmp:
         folder = Path(tmp)
         (folder / sources.header_name).write_text(sources.header)
         (folder / sources.source_name).write_text(sources.source)
         return CModel(
             folder / sources.source_name,
-            params.codegen.prefix,
-            params.codegen.real,
+            options.prefix,
+            options.real,
             functions.model.nx,
             functions.model.nu,
             n_params=len(functions.model.parameters),

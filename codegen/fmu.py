@@ -35,6 +35,7 @@ from quadgen.codegen.c_code import macro_name, templates
 from quadgen.codegen.c_emitter import c_literal
 from quadgen.codegen.c_runtime import LIBRARY_FLAGS, WARNING_FLAGS, c_compiler
 from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.options import codegen_options
 from quadgen.codegen.pipeline import generate
 from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import installed_version, require
@@ -339,7 +340,9 @@ def _level_start(model) -> str:
     """The C initialiser of the level state at rest (``model.with_attitude(0, 0, 0, 0)``), or ""
     where that is all zeros (the Euler forms)."""
     level = model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)
-    return "" if not np.any(level) else ", ".join(c_literal(float(v), model.params.codegen.real) for v in level)
+    return (
+        "" if not np.any(level) else ", ".join(c_literal(float(v), codegen_options(model.params).real) for v in level)
+    )
 
 
 def _guid(*texts: str) -> str:
@@ -393,7 +396,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     generated = generate(params)  # the pipeline of quadgen build: its C, trim and A, B
     functions, trim, no_trim, sources = generated.functions, generated.hover, generated.no_hover, generated.sources
     model = functions.model
-    identifier = params.codegen.prefix
+    identifier = codegen_options(params).prefix
     P, M = identifier.lower(), identifier.upper()
     pindex = {q.name: k for k, q in enumerate(model.parameters)}
     thrust_expr = thrust_expression(functions)  # derived once: the C, its gradient, its dependencies
@@ -402,7 +405,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     limit = None
     lin = generated.lin
     if lin is not None and math.isfinite(lin.max_stable_dt):
-        limit = params.codegen.substeps * lin.max_stable_dt
+        limit = codegen_options(params).substeps * lin.max_stable_dt
     context = dict(
         wrapper_name=WRAPPER,
         P=P,

@@ -43,6 +43,7 @@ import casadi as ca
 import numpy as np
 import sympy as sp
 
+from quadgen.codegen.options import codegen_options
 from quadgen.codegen.sympy_to_casadi import to_casadi
 from quadgen.model.errors import QuadgenError
 from quadgen.model.parameters import INERTIA_KEYS, SPEC_BY_KEY, check_inertia_tensor
@@ -83,7 +84,7 @@ class ModelFunctions:
 
     @property
     def substeps(self) -> int:
-        return self.model.params.codegen.substeps
+        return codegen_options(self.model.params).substeps
 
     @property
     def parameter_names(self) -> tuple[str, ...]:
@@ -277,7 +278,7 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
         "jacobian_p", [x, u, p], [ca.jacobian(xdot_p, x), ca.jacobian(xdot_p, u)], ["x", "u", "p"], ["A", "B"]
     )
     jacobian_params = ca.Function("jacobian_params", [x, u, p], [ca.jacobian(xdot_p, p)], ["x", "u", "p"], ["dxdot_dp"])
-    substeps = model.params.codegen.substeps
+    substeps = codegen_options(model.params).substeps
     quaternion = model.state_indices(SignalKind.ATTITUDE_QUATERNION)
     x_next = rk4_steps(state_stage, x, input_stage(u), dt, substeps, quaternion)
     step = ca.Function("step", [x, u, dt], [x_next], ["x", "u", "dt"], ["x_next"])

@@ -11,7 +11,7 @@ either.  The generators:
 - ``cli``: the argparse parser of ``quadgen`` (``quadgen.sims.cli.build_parser``), every
   subcommand and sub-subcommand;
 - ``parameters``: the parameter-file schema (``quadgen.model.parameters``: NUMERIC_PARAMETERS,
-  the option dataclasses and OPTION_CHOICES) with the default preset's values;
+  ModelOptions, OPTION_CHOICES, CODEGEN_DEFAULTS, and the [codegen] rules of quadgen.codegen.options) with the default preset's values;
 - ``c-api``: the documented declarations of the committed header ``generated/quadrotor.h``
   (the default preset, which a test keeps equal to the template's rendering byte for byte),
   and those that only the quaternion form declares, from the header that
@@ -138,6 +138,7 @@ def cli_markdown(parser: argparse.ArgumentParser | None = None) -> str:
 def parameters_markdown() -> str:
     """The parameter-file schema: every key with its SI unit, meaning, source, rule, default and
     the values of the two shipped presets (SI); then the options with their choices and defaults."""
+    from quadgen.codegen.options import REAL_TYPES, RULES
     from quadgen.model import parameters as P
 
     presets = {name: P.load_parameters(name) for name in ("paper", "aero")}
@@ -174,19 +175,13 @@ def parameters_markdown() -> str:
             ]
         out.append("")
     out += ["### Options (`[model]`, `[codegen]`)", "", "| key | choices | default |", "| --- | --- | --- |"]
-    for section, cls in (("model", P.ModelOptions), ("codegen", P.CodegenOptions)):
-        for f in dataclasses.fields(cls):
-            key = f"{section}.{f.name}"
-            choices = P.OPTION_CHOICES.get(key)
-            shown = (
-                " \\| ".join(_code(P.toml_literal(c)) for c in choices)
-                if choices
-                else {
-                    "codegen.prefix": "a C identifier that is not a C keyword",
-                    "codegen.substeps": f"an integer from 1 to {P.MAX_SUBSTEPS}",
-                }.get(key, "")
-            )
-            out.append(f"| `{key}` | {shown} | `{P.toml_literal(f.default)}` |")
+    for f in dataclasses.fields(P.ModelOptions):
+        if f.metadata.get("file", True):
+            shown = " \\| ".join(_code(P.toml_literal(c)) for c in P.OPTION_CHOICES[f"model.{f.name}"])
+            out.append(f"| `model.{f.name}` | {shown} | `{P.toml_literal(f.default)}` |")
+    for key, default in P.CODEGEN_DEFAULTS.items():  # checked by quadgen.codegen.options
+        shown = " \\| ".join(_code(f'"{t}"') for t in REAL_TYPES) if key == "real" else RULES[key]
+        out.append(f"| `codegen.{key}` | {shown} | `{P.toml_literal(default)}` |")
     return "\n".join(out).rstrip() + "\n"
 
 

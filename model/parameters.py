@@ -252,18 +252,10 @@ class ModelOptions:
         return separator.join(f"{k}={v}" for k, v in items)
 
 
-# The most RK4 sub-steps one P_step call may unroll: 64 sub-steps of the paper's model are 21,645
-# CasADi instructions in one C function (100 were 33,777), and more buy nothing a smaller dt does not.
-MAX_SUBSTEPS = 64
-
-
-@dataclass(frozen=True)
-class CodegenOptions:
-    """The ``[codegen]`` table: how the C code is emitted."""
-
-    prefix: str = "quadrotor"
-    substeps: int = 1
-    real: str = "double"
+# The [codegen] table (how the C is emitted) as the file gives it: its keys and their defaults,
+# the values of the shipped preset.  quadgen.codegen.options owns what they mean and checks them
+# (a C identifier, the unrolled sub-steps, the C type); this module only reads and carries them.
+CODEGEN_DEFAULTS: Mapping[str, object] = MappingProxyType({"prefix": "quadrotor", "substeps": 1, "real": "double"})
 
 
 OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType(
@@ -272,17 +264,14 @@ OPTION_CHOICES: Mapping[str, tuple] = MappingProxyType(
         "model.inputs": INPUT_MODE_NAMES,
         "model.frame": FRAMES,
         "model.inductance": (False, True),
-        "codegen.real": ("double", "float"),
     }
 )
 
-# Every option key and its default: the field defaults of the two dataclasses above, which
+# Every option key and its default: the field defaults of ModelOptions and CODEGEN_DEFAULTS, which
 # are the values of the shipped preset (a test checks this).  Every option may be omitted.
 _OPTION_DEFAULTS = {
-    f"{section}.{f.name}": f.default
-    for section, cls in (("model", ModelOptions), ("codegen", CodegenOptions))
-    for f in dataclasses.fields(cls)
-    if f.metadata.get("file", True)
+    **{f"model.{f.name}": f.default for f in dataclasses.fields(ModelOptions) if f.metadata.get("file", True)},
+    **{f"codegen.{key}": value for key, value in CODEGEN_DEFAULTS.items()},
 }
 
 SCHEMA_KEYS: tuple[str, ...] = tuple([f"{s.section}.{s.key}" for s in NUMERIC_PARAMETERS] + list(_OPTION_DEFAULTS))
@@ -292,13 +281,6 @@ SCHEMA_KEYS: tuple[str, ...] = tuple([f"{s.section}.{s.key}" for s in NUMERIC_PA
 _REPLACE_KEYS: Mapping[str, str] = MappingProxyType({k.split(".")[1]: k for k in SCHEMA_KEYS})
 # The keys a file may have: the schema's and the wind array.
 FILE_KEYS: tuple[str, ...] = (*SCHEMA_KEYS, f"aero.{WIND}")
-
-C_KEYWORDS = frozenset(
-    "auto break case char const continue default do double else enum extern float for goto if "
-    "inline int long register restrict return short signed sizeof static struct switch typedef "
-    "union unsigned void volatile while _Bool _Complex _Imaginary _Alignas _Alignof _Atomic "
-    "_Generic _Noreturn _Static_assert _Thread_local".split()
-)
 
 # Self-consistency checks that warn: relative difference allowed.
 KE_KT_TOLERANCE = 1e-3
@@ -328,7 +310,9 @@ class Parameters:
     sha256 : str
         Hash of the bytes of ``file``, the file as read, before any :meth:`replace`.
     options : ModelOptions
-    codegen : CodegenOptions
+    codegen : Mapping[str, object]
+        The ``[codegen]`` table as written, with ``CODEGEN_DEFAULTS`` for the keys it omits;
+        :func:`quadgen.codegen.options.codegen_options` checks it and is how the C reads it.
     values : Mapping[str, float]
         Primary numeric parameters by key (``m``, ``Ix``, ``CT``, ...), SI units.
     file : str
@@ -348,7 +332,7 @@ class Parameters:
     source: str
     sha256: str
     options: ModelOptions
-    codegen: CodegenOptions
+    codegen: Mapping[str, object] = field(repr=False)
     values: Mapping[str, float] = field(repr=False)
     file: str = ""
     changes: tuple[tuple[str, object], ...] = ()
@@ -362,7 +346,7 @@ class Parameters:
         """Picklable (the values are a read-only mapping, which pickle refuses): the fields, with
         the values as a dict; unpickling makes them read-only again.  Dask sends sets this way."""
         state = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
-        state["values"] = dict(self.values)
+        state["values"], state["codegen"] = dict(self.values), dict(self.codegen)
         return (_restore_parameters, (state,))
 
     @functools.cached_property
@@ -522,14 +506,16 @@ class Parameters:
         new = _from_table(table, self.source, self.sha256)
         merged = dict(self.changes)
         keys = [k for k in changes if k != WIND] + (list(WIND_KEYS) if WIND in changes else [])
-        merged.update((k, _value_of(new, k)) for k in keys if _value_of(new, k) != _value_of(self, k))
+        merged.update((k, _value_of(new, k)) for k in keys if _differs(_value_of(new, k), _value_of(self, k)))
         recorded = tuple((k, merged[k]) for k in _REPLACE_KEYS if k in merged)
         return dataclasses.replace(new, source=_describe(self.file, recorded), file=self.file, changes=recorded)
 
 
 # ----------------------------------------------------------------------------------------------
 def _restore_parameters(state: dict) -> Parameters:
-    return Parameters(**{**state, "values": MappingProxyType(state["values"])})
+    return Parameters(
+        **{**state, "values": MappingProxyType(state["values"]), "codegen": MappingProxyType(state["codegen"])}
+    )
 
 
 @functools.lru_cache(maxsize=1)
@@ -670,7 +656,7 @@ def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
         source=source,
         sha256=sha256,
         options=ModelOptions(**{f.name: opts[f.name] for f in dataclasses.fields(ModelOptions) if f.name in opts}),
-        codegen=CodegenOptions(**{f.name: opts[f.name] for f in dataclasses.fields(CodegenOptions)}),
+        codegen=MappingProxyType({key: opts[key] for key in CODEGEN_DEFAULTS}),
         values=MappingProxyType(values),
         file=source,
         rotors=rotors,
@@ -767,8 +753,14 @@ def _value_of(params: Parameters, short: str):
     if section == "model":
         return getattr(params.options, short)
     if section == "codegen":
-        return getattr(params.codegen, short)
+        return params.codegen[short]
     return params.values[short]
+
+
+def _differs(a, b) -> bool:
+    """Whether a replaced value is a change: by type too, since ``true == 1`` in Python and a
+    ``substeps = true`` must be recorded (and refused) as written."""
+    return (type(a), a) != (type(b), b)
 
 
 def _describe(file: str, changes: tuple[tuple[str, object], ...]) -> str:
@@ -876,23 +868,7 @@ def _is_plain_number(text: str) -> bool:
 
 
 def _check_option(key: str, value, source: str):
-    if key == "codegen.prefix":
-        if not isinstance(value, str) or not value.isidentifier() or not value.isascii():
-            raise ParameterError(
-                source, key, value, "must be a C identifier (letters, digits, '_', not starting with a digit)"
-            )
-        if value in C_KEYWORDS or value.lower() in C_KEYWORDS:
-            raise ParameterError(source, key, value, "is a C keyword; choose another prefix")
-        return value
-    if key == "codegen.substeps":
-        if isinstance(value, bool) or not isinstance(value, int) or not 1 <= value <= MAX_SUBSTEPS:
-            raise ParameterError(
-                source,
-                key,
-                value,
-                f"must be an integer from 1 to {MAX_SUBSTEPS} (each sub-step is unrolled in the C and CasADi "
-                "step: for a finer step, call P_step more often with a smaller dt)",
-            )
+    if key.startswith("codegen."):  # read as written; quadgen.codegen.options checks it
         return value
     choices = OPTION_CHOICES[key]
     if isinstance(value, bool) != isinstance(choices[0], bool) or value not in choices:

@@ -82,9 +82,11 @@ def _add_params(p: argparse.ArgumentParser) -> None:
 
 
 def _load(args):
-    from quadgen.model.parameters import load_parameters
+    """The ``--params`` set, with its ``[codegen]`` table checked too (every command refuses a bad
+    file, whether or not it emits C)."""
+    from quadgen.codegen.options import load_checked
 
-    return load_parameters(args.params)
+    return load_checked(args.params)
 
 
 # --- subcommands -------------------------------------------------------------------------------
@@ -368,7 +370,8 @@ def _cmd_export_rotorpy(args) -> int:
 def _cmd_import_px4(args) -> int:
     from pathlib import Path
 
-    from quadgen.model.parameters import _read_parameter_file, load_parameters, parse_parameters, preset_of, preset_path
+    from quadgen.codegen.options import load_checked
+    from quadgen.model.parameters import _read_parameter_file, parse_parameters, preset_of, preset_path
     from quadgen.model.px4 import parameter_file, read_px4
 
     if str(args.file).lower().endswith(".ulg"):  # a flight log: the parameters it was flown with
@@ -381,7 +384,7 @@ def _cmd_import_px4(args) -> int:
     preset = preset_of(args.base)
     base_path = preset_path(preset) if preset is not None else Path(args.base)
     base_name = f"preset:{preset}" if preset is not None else str(args.base)
-    load_parameters(args.base)  # a bad base file is refused as any parameter file is
+    load_checked(args.base)  # a bad base file is refused as any parameter file is
     result = parameter_file(rotors, args.file, base_path.read_text(), base_name, args.full_speed)
     import tomllib
 

@@ -249,3 +249,26 @@ def test_core_works_where_no_extra_is_installed(tmp_path):
     assert proc.stderr == (
         "quadgen: error: simulate: needs matplotlib, from the studies extra: pip install 'quadgen[studies]'\n"
     )
+
+
+LAYERS = {"model": set(), "codegen": {"model"}, "sims": {"model", "codegen"}}
+
+
+@pytest.mark.parametrize("layer", sorted(LAYERS))
+def test_a_layer_imports_no_layer_above_it(layer):
+    """ARCHITECTURE.md's layers, read from the source: model/ imports nothing of quadgen above it,
+    codegen/ only model/ (so what C means, :mod:`quadgen.codegen.options`, stays out of model/)."""
+    import ast
+
+    root = Path(__file__).resolve().parents[1] / layer
+    found = {}
+    for path in sorted(root.rglob("*.py")):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            names = [a.name for a in node.names] if isinstance(node, ast.Import) else []
+            if isinstance(node, ast.ImportFrom) and node.module:
+                names = [node.module]
+            for name in names:
+                parts = name.split(".")
+                if parts[0] == "quadgen" and len(parts) > 1 and parts[1] not in LAYERS[layer] | {layer}:
+                    found.setdefault(str(path.relative_to(root.parent)), []).append(name)
+    assert found == {}

@@ -7,6 +7,7 @@ import warnings
 
 import pytest
 
+from quadgen.codegen.options import CodegenOptions, codegen_options
 from quadgen.model import QuadgenWarning, load_parameters
 from quadgen.model.errors import ParameterError
 from quadgen.model.parameters import preset_path
@@ -237,7 +238,7 @@ def test_bad_input_messages_have_no_double_spaces_or_empty_names(tmp_path, capsy
         assert ": :" not in message and " .:" not in message and not message.endswith(":"), (case, line)
     for case, (changes, _) in sorted(REPLACE_CASES.items()):
         with pytest.raises(ParameterError) as caught:
-            load_parameters().replace(**changes)
+            codegen_options(load_parameters().replace(**changes))
         assert "  " not in str(caught.value) and '""' not in str(caught.value), (case, caught.value)
 
 
@@ -258,7 +259,7 @@ def test_model_and_codegen_tables_may_be_omitted(tmp_path):
     for key, value in preset["model"].items():
         assert getattr(p.options, key) == value, key
     for key, value in preset["codegen"].items():
-        assert getattr(p.codegen, key) == value, key
+        assert p.codegen[key] == value, key
     only_frame = without.replace("[body]", '[model]\nframe = "x"\n\n[body]')
     q = load_parameters(_write(tmp_path, only_frame, "x.toml"))
     assert q.options.frame == "x" and q.options.rotation == preset["model"]["rotation"]
@@ -336,13 +337,14 @@ REPLACE_CASES = {
 def test_replace_raises_what_the_file_gives(tmp_path, capsys, case):
     changes, (old, new) = REPLACE_CASES[case]
     good = _write(tmp_path, PRESET, "bad.toml")  # the path _run_bad writes, so both name one file
-    with pytest.raises(ParameterError) as caught:
-        load_parameters(good).replace(**changes)
+    with pytest.raises(ParameterError) as caught:  # codegen_options: the C rules of [codegen], as the CLI checks
+        codegen_options(load_parameters(good).replace(**changes))
+    error = caught.value
     text = _replace(old, new)
     if "[model]\ninputs" in new:  # move the option into the existing [model] table
         text = _replace(old, new.split("\n")[0]).replace('inputs = "speed"', 'inputs = "voltage"')
     line = _run_bad(tmp_path, capsys, text)
-    assert line == f"quadgen: error: {caught.value}"
+    assert line == f"quadgen: error: {ParameterError(str(good), error.key, error.value, error.reason)}"
 
 
 def test_replace_rejects_unknown_keys(paper_params):
@@ -616,3 +618,23 @@ def test_no_preset_is_implausible():
         warnings.simplefilter("error")
         for name in preset_names():
             load_parameters(name)
+
+
+def test_the_codegen_table_is_read_as_written_and_checked_by_codegen(tmp_path):
+    """model/ carries [codegen] as written (it knows no C); quadgen.codegen.options refuses what
+    would not compile, and the build does so before it writes anything."""
+    from quadgen.codegen.build import build
+
+    p = load_parameters(_write(tmp_path, _replace('prefix = "quadrotor"', 'prefix = "while"')))
+    assert p.codegen["prefix"] == "while"
+    with pytest.raises(ParameterError, match=r'codegen\.prefix = "while": is a C keyword'):
+        codegen_options(p)
+    out = tmp_path / "gen"
+    with pytest.raises(ParameterError, match=r"codegen\.prefix"):
+        build(p, out)
+    assert not out.exists()
+    for changes, key in ((dict(real="half"), "codegen.real"), (dict(substeps=True), "codegen.substeps")):
+        with pytest.raises(ParameterError, match=rf"^preset:paper with .*: {re.escape(key)} = "):
+            codegen_options(load_parameters().replace(**changes))
+    want = CodegenOptions(prefix="q2", substeps=64, real="float")
+    assert codegen_options(load_parameters().replace(real="float", substeps=64, prefix="q2")) == want

@@ -49,13 +49,14 @@ def log_format(path: str, given: str | None) -> str:
 
 
 def run(args) -> int:
+    from quadgen.codegen.options import load_checked
     from quadgen.model.motor import steady_speed
-    from quadgen.model.parameters import load_parameters, preset_of, preset_path
+    from quadgen.model.parameters import preset_of, preset_path
     from quadgen.sims.identification import estimate, report
     from quadgen.sims.identification.logs import read_log
     from quadgen.sims.identification.parameter_file import identified_file
 
-    params = load_parameters(args.params)
+    params = load_checked(args.params)
     if args.synthesize is not None:
         return _synthesize(args, params)
     if not args.logs:
