@@ -61,15 +61,13 @@ def parameter_table(params: Parameters) -> str:
 WIDE = 160
 
 
-def equations_text(model: QuadrotorModel, latex: bool = False, full: bool = False) -> str:
+def equations_text(model: QuadrotorModel, full: bool = False) -> str:
     """The input stage v = g(u) and the state equations xdot = h(x, v), one per line.
 
     Where an equation is wider than WIDE columns (and not ``full``), the common subexpressions of
-    every equation are named a0, a1, ... (SymPy's cse) and listed first, one per line.  ``latex``
-    gives a LaTeX document (amsmath), compilable as it is.
+    every equation are named a0, a1, ... (SymPy's cse) and listed first, one per line
+    (:func:`latex_document` is the same as a LaTeX document).
     """
-    if latex:
-        return _latex_document(model)
     lines = [
         f"Configuration: {model.params.options.text()}",
         "States: " + ", ".join(f"{s.name} [{s.unit}]" for s in model.states),
@@ -78,15 +76,8 @@ def equations_text(model: QuadrotorModel, latex: bool = False, full: bool = Fals
     stage = list(zip(model.stage, model.stage_exprs)) if model.stage else []
     states = list(zip(model.states, model.h))
 
-    def pretty(lhs: str, rhs: sp.Expr) -> str:
-        body = sp.pretty(rhs, use_unicode=False, wrap_line=False)
-        pad = " " * (len(lhs) + 3)
-        rows = body.split("\n")
-        mid = len(rows) // 2
-        return "\n".join((f"{lhs} = " if k == mid else pad) + r for k, r in enumerate(rows))
-
-    shown = [pretty(f"  {sig.name}", e) for sig, e in stage] + [pretty(f"  d({sig.name})/dt", e) for sig, e in states]
-    if full or max(len(row) for block in shown for row in block.split("\n")) <= WIDE:
+    shown = _pretty_equations(stage, states)
+    if full or not _is_wide(shown):
         if stage:
             lines.append("Input stage (mixer, eq. 7, and residual speed, eq. 8):")
             lines += shown[: len(stage)]
@@ -107,28 +98,83 @@ def equations_text(model: QuadrotorModel, latex: bool = False, full: bool = Fals
     return "\n".join(lines)
 
 
-def _latex_document(model: QuadrotorModel) -> str:
-    """The equations as a LaTeX document (amsmath): one align* per section, every left-hand side in
-    math (the input stage's signals, d/dt of the states); a long line may run past the margin of
-    the landscape page, but the document compiles as it is."""
+def _pretty(lhs: str, rhs: sp.Expr) -> str:
+    """``lhs = rhs`` in SymPy's ASCII pretty form, the = on the middle row of a tall rhs."""
+    body = sp.pretty(rhs, use_unicode=False, wrap_line=False)
+    pad = " " * (len(lhs) + 3)
+    rows = body.split("\n")
+    mid = len(rows) // 2
+    return "\n".join((f"{lhs} = " if k == mid else pad) + r for k, r in enumerate(rows))
+
+
+def _pretty_equations(stage, states) -> list[str]:
+    return [_pretty(f"  {sig.name}", e) for sig, e in stage] + [_pretty(f"  d({sig.name})/dt", e) for sig, e in states]
+
+
+def _is_wide(shown: list[str]) -> bool:
+    """Whether any pretty-printed equation is wider than WIDE columns: the common subexpressions
+    are then named, in the text and in LaTeX alike, unless ``full``."""
+    return max(len(row) for block in shown for row in block.split("\n")) > WIDE
+
+
+_LATEX_SPECIAL = {c: "\\" + c for c in "&%$#_{}"} | {"~": r"\textasciitilde{}", "^": r"\textasciicircum{}"}
+
+
+def _latex_text(text: str) -> str:
+    """Plain text for LaTeX's text mode: its special characters escaped (``speed_command``)."""
+    return "".join(_LATEX_SPECIAL.get(c, r"\textbackslash{}" if c == "\\" else c) for c in text)
+
+
+def latex_document(model: QuadrotorModel, full: bool = False, appendix: str = "") -> str:
+    r"""The equations as a LaTeX document, compilable as it is (amsmath and geometry, both in every
+    LaTeX installation): one align* per section, every left-hand side in math (the input stage's
+    signals, d/dt of the states), a rate state ``phi_dot`` written as its dot, ``\dot{\phi}``.
+    Where an equation is wider than WIDE columns (and not ``full``), the common subexpressions are
+    named :math:`a_0, a_1, \dots` first, as in the text.  ``appendix`` (``quadgen show``'s
+    parameter table) follows verbatim, in a small font."""
     o = model.params.options
+    dotted = {
+        s.symbol: r"\dot{" + sp.latex(sp.Symbol(s.name.removesuffix("_dot"))) + "}"
+        for s in model.states
+        if s.name.endswith("_dot")
+    }
 
-    def name(symbol) -> str:
-        return sp.latex(symbol)
+    def tex(expr) -> str:
+        return sp.latex(expr, symbol_names=dotted)
 
+    def align(rows: list[str]) -> list[str]:
+        return [r"\begin{align*}", " \\\\\n".join(rows), r"\end{align*}"]
+
+    stage = list(zip(model.stage, model.stage_exprs)) if model.stage else []
+    states = list(zip(model.states, model.h))
     out = [
         r"\documentclass{article}",
         r"\usepackage{amsmath}",
         r"\usepackage[margin=1cm,landscape]{geometry}",
         r"\allowdisplaybreaks",
         r"\begin{document}",
-        rf"\section*{{Model: rotation={o.rotation}, inputs={o.inputs}, frame={o.frame}}}",
+        r"\section*{Model: " + _latex_text(o.text(", ")) + "}",
     ]
-    if model.stage:
-        out += [r"\subsection*{Input stage}", r"\begin{align*}"]
-        rows = [rf"{name(sig.symbol)} &= {sp.latex(e)}" for sig, e in zip(model.stage, model.stage_exprs)]
-        out += [" \\\\\n".join(rows), r"\end{align*}"]
-    out += [r"\subsection*{State equations}", r"\begin{align*}"]
-    rows = [rf"\frac{{d}}{{dt}} {name(sig.symbol)} &= {sp.latex(e)}" for sig, e in zip(model.states, model.h)]
-    out += [" \\\\\n".join(rows), r"\end{align*}", r"\end{document}"]
+    if not full and _is_wide(_pretty_equations(stage, states)):
+        named, reduced = sp.cse([e for _, e in stage + states], symbols=sp.numbered_symbols("a_"))
+        stage, states = (
+            [(sig, e) for (sig, _), e in zip(stage, reduced)],
+            [(sig, e) for (sig, _), e in zip(states, reduced[len(stage) :])],
+        )
+        out += [
+            r"\subsection*{Common subexpressions}",
+            f"The equations are wider than {WIDE} columns, so their common subexpressions are named "
+            f"${tex(named[0][0])}$ to ${tex(named[-1][0])}$ "
+            r"(\texttt{quadgen show -{}-latex -{}-full} prints them expanded).",
+            *align([f"{tex(w)} &= {tex(e)}" for w, e in named]),
+        ]
+    if stage:
+        out += [r"\subsection*{Input stage}", *align([f"{tex(sig.symbol)} &= {tex(e)}" for sig, e in stage])]
+    out += [
+        r"\subsection*{State equations}",
+        *align([rf"\frac{{d}}{{dt}} {tex(sig.symbol)} &= {tex(e)}" for sig, e in states]),
+    ]
+    if appendix:
+        out += [r"\subsection*{Parameters}", r"{\footnotesize", r"\begin{verbatim}", appendix, r"\end{verbatim}", "}"]
+    out.append(r"\end{document}")
     return "\n".join(out)

@@ -91,11 +91,14 @@ def _load(args):
 
 # --- subcommands -------------------------------------------------------------------------------
 def _cmd_show(args) -> int:
-    from quadgen.model.display import equations_text, parameter_table
+    from quadgen.model.display import equations_text, latex_document, parameter_table
     from quadgen.model.quadrotor import build_model
 
     params = _load(args)
-    print(equations_text(build_model(params), latex=args.latex, full=args.full))
+    if args.latex:  # one document, the parameter table inside it: `quadgen show --latex > model.tex`
+        print(latex_document(build_model(params), args.full, appendix=parameter_table(params)))
+        return 0
+    print(equations_text(build_model(params), full=args.full))
     print()
     print(parameter_table(params))
     return 0
@@ -475,7 +478,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("show", help="print the derived equations, parameters and derived values")
     _add_params(p)
-    p.add_argument("--latex", action="store_true", help="print the equations as a LaTeX document")
+    p.add_argument(
+        "--latex",
+        action="store_true",
+        help="print the equations and the parameters as one LaTeX document (amsmath; pdflatex compiles it as it is)",
+    )
     p.add_argument(
         "--full",
         action="store_true",

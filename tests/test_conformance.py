@@ -8,6 +8,7 @@ import sympy as sp
 
 from quadgen.model import paper_equations as paper
 from quadgen.model.conformance import compare_expressions, conformance_report
+from quadgen.model.parameters import preset_names
 from quadgen.sims.cli import main
 
 EXPECTED_ITEMS = [
@@ -241,7 +242,38 @@ def test_show_names_common_subexpressions_of_long_equations_and_they_read_back(c
     assert main(["show", "--params", "aero", "--full"]) == 0
     assert len(capsys.readouterr().out) > 100_000
     assert main(["show", "--latex"]) == 0
-    latex = capsys.readouterr().out.split("\nParameters (")[0].strip()
+    latex = capsys.readouterr().out.strip()
     assert latex.startswith(r"\documentclass{article}") and latex.endswith(r"\end{document}")
     assert latex.count(r"\begin{align*}") == latex.count(r"\end{align*}") == 2
-    assert r"\frac{d}{dt} \psi_{dot} &=" in latex and r"\tau_{x} &=" in latex
+    assert r"\frac{d}{dt} \dot{\psi} &=" in latex and r"\tau_{x} &=" in latex
+    assert "motor.rated_speed" in latex.split(r"\begin{verbatim}")[1]  # the parameter table, inside
+
+
+# Every shipped vehicle (aero: its subexpressions named), and the widest equations expanded; the
+# fast lane compiles the aero preset's.
+LATEX_CASES = [
+    pytest.param(args, marks=() if args == ["--params", "aero"] else pytest.mark.slow)
+    for args in ([["--params", name] for name in preset_names()] + [["--params", "aero", "--full"]])
+]
+
+
+@pytest.mark.parametrize("args", LATEX_CASES, ids=lambda a: "-".join(x.strip("-") for x in a[1:]))
+def test_show_latex_compiles_with_pdflatex(args, tmp_path, capsys):
+    """``quadgen show --latex > model.tex`` is a document pdflatex compiles as it is, for every
+    shipped vehicle (configurations with ``_`` in their names, the aero preset's named
+    subexpressions) and the expanded aero equations."""
+    import shutil
+    import subprocess
+
+    assert shutil.which("pdflatex"), "pdflatex is required (.ci/run installs texlive-latex-base)"
+    assert main(["show", "--latex", *args]) == 0
+    (tmp_path / "model.tex").write_text(capsys.readouterr().out)
+    run = subprocess.run(
+        ["pdflatex", "-interaction=nonstopmode", "-halt-on-error", "model.tex"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert run.returncode == 0, run.stdout[-2000:]
+    assert (tmp_path / "model.pdf").stat().st_size > 0
