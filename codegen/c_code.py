@@ -143,8 +143,10 @@ def _parameter_source(params, name: str) -> str:
 @lru_cache(maxsize=4)
 def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
     """The Jinja2 templates of ``codegen/templates/<subfolder>``: strict (an undefined name is an
-    error), no autoescape (C, not HTML); ``trim`` drops the newline after a block tag and the
-    spaces before one (the C templates; the FMU's are written without)."""
+    error); ``trim`` drops the newline after a block tag and the spaces before one (the C
+    templates; the FMU's are written without).  Templates named ``*.xml.j2`` (the FMU's
+    ``modelDescription.xml``) autoescape every value for XML (``&``, ``<``, ``>``, ``"``, ``'``);
+    the C templates do not (C, not markup)."""
     folder = resources.files("quadgen.codegen").joinpath("templates", *([subfolder] if subfolder else []))
     return jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(folder)),
@@ -152,7 +154,7 @@ def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
         trim_blocks=trim,
         lstrip_blocks=trim,
         keep_trailing_newline=True,
-        autoescape=False,
+        autoescape=jinja2.select_autoescape(enabled_extensions=("xml.j2",), default_for_string=False, default=False),
     )
 
 

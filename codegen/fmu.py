@@ -1,7 +1,9 @@
 """An FMI 2.0 FMU (Model Exchange and Co-Simulation) built from the generated C.
 
-The archive holds ``modelDescription.xml``, ``binaries/linux64/P.so`` compiled here with the
-strict warning flags of :mod:`quadgen.codegen.c_runtime`, and ``sources/``: the generated
+The archive holds ``modelDescription.xml`` (its content computed here, a :class:`ModelDescription`,
+laid out by the template ``codegen/templates/fmu/modelDescription.xml.j2``),
+``binaries/linux64/P.so`` compiled here with the strict warning flags of
+:mod:`quadgen.codegen.c_runtime`, and ``sources/``: the generated
 ``P.h``/``P.c``, the FMI wrapper (``codegen/templates/fmu/fmi2_wrapper.c.j2``) and FMI's standard
 headers, copied from the installed FMPy package, so that other platforms can compile it.
 
@@ -18,6 +20,7 @@ the sha256 of the sources, no timestamps in the XML.
 
 from __future__ import annotations
 
+import dataclasses
 import hashlib
 import math
 import os
@@ -26,7 +29,6 @@ import tempfile
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from xml.sax.saxutils import quoteattr
 
 import numpy as np
 import sympy as sp
@@ -194,7 +196,103 @@ def _structure(functions: ModelFunctions) -> tuple[np.ndarray, np.ndarray]:
     return (np.array(jac.sparsity_out(0)) != 0, np.array(jac.sparsity_out(1)) != 0)
 
 
-def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_symbols, source) -> str:
+# --- modelDescription.xml (FMI 2.0, chapter 2.2 "FMU Description Schema") --------------------------
+# The data is computed here, in the dataclasses below; the template
+# codegen/templates/fmu/modelDescription.xml.j2 lays it out, XML-escaping every value.
+MODEL_DESCRIPTION_TEMPLATE = "modelDescription.xml.j2"
+# The categories fmi2SetDebugLogging accepts (the wrapper logs its errors as logStatusError).
+LOG_CATEGORIES = (("logStatusError", "errors at the FMI boundary"), ("logAll", "every message"))
+# The capability flags of both interfaces, after modelIdentifier (ModelExchange has these alone).
+_CAPABILITIES = (
+    ("canNotUseMemoryManagementFunctions", "false"),
+    ("canGetAndSetFMUstate", "false"),
+    ("canSerializeFMUstate", "false"),
+    ("providesDirectionalDerivative", "true"),
+)
+_CO_SIMULATION_CAPABILITIES = (
+    ("canHandleVariableCommunicationStepSize", "true"),
+    ("canInterpolateInputs", "false"),
+    ("maxOutputDerivativeOrder", "0"),
+    ("canRunAsynchronuously", "false"),  # the spec's spelling
+    *_CAPABILITIES,
+)
+
+
+@dataclass(frozen=True)
+class ScalarVariable:
+    """A ``<ScalarVariable>`` of ``<ModelVariables>`` with its ``<Real>`` element (the spec's
+    "Definition of Model Variables"); None leaves an attribute out."""
+
+    name: str
+    value_reference: int  # its position in ModelVariables from 0; its index there is this + 1
+    description: str
+    causality: str  # "output", "local" (a derivative), "input" or "parameter"
+    variability: str  # "continuous" or "tunable"
+    initial: str | None  # "exact" or "calculated"; None for the inputs, which the spec gives none
+    unit: str  # a <Unit> of UnitDefinitions
+    start: str | None = None  # repr(float): the shortest text that reads back as the same double
+    derivative: int | None = None  # der(x): the index of the state x
+
+
+@dataclass(frozen=True)
+class Unknown:
+    """An ``<Unknown>`` of ``<ModelStructure>`` (the spec's "Definition of the Model Structure"):
+    a variable's index and the indices of the knowns it depends on.  An empty ``dependencies``
+    is written as such (it depends on none); a missing attribute would mean on all."""
+
+    index: int
+    dependencies: tuple[int, ...]
+
+
+@dataclass(frozen=True)
+class UnitDefinition:
+    """A ``<Unit>`` of ``<UnitDefinitions>`` (the spec's "Definition of Units"): its name and its
+    ``<BaseUnit>`` exponents, in FMI's attribute order, the zero ones left out (:func:`base_units`)."""
+
+    name: str
+    base: tuple[tuple[str, int], ...]
+
+
+@dataclass(frozen=True)
+class Interface:
+    """``<ModelExchange>`` or ``<CoSimulation>``: the element's name, its attributes in order
+    (modelIdentifier and the capability flags) and its ``<SourceFiles>``."""
+
+    element: str
+    attributes: tuple[tuple[str, str], ...]
+    source_files: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ModelDescription:
+    """Everything ``modelDescription.xml`` holds, in the order of its elements; the GUID is
+    empty until :func:`export_fmu` derives it from the sources (this text among them)."""
+
+    model_name: str
+    guid: str
+    description: str
+    generation_tool: str
+    interfaces: tuple[Interface, ...]
+    units: tuple[UnitDefinition, ...]
+    log_categories: tuple[tuple[str, str], ...]
+    default_experiment: tuple[tuple[str, str], ...]  # startTime, stopTime, stepSize [s] as text
+    variables: tuple[ScalarVariable, ...]
+    outputs: tuple[Unknown, ...]
+    derivatives: tuple[Unknown, ...]
+    initial_unknowns: tuple[Unknown, ...]
+    variable_naming_convention: str = "flat"
+    number_of_event_indicators: int = 0
+
+
+def _model_description(functions, trim, no_trim, kind, identifier, thrust_symbols, source) -> ModelDescription:
+    """The content of ``modelDescription.xml`` for the model of ``functions``, GUID empty.
+
+    ModelVariables, in value-reference order: the states (outputs, starting at the hover trim,
+    or at rest and level without one), their derivatives ``der(x)``, the inputs (at the trim's),
+    the total thrust T, every model parameter (tunable, at its value) and, in the quaternion form,
+    the Euler angles phi, theta, psi of q.  ModelStructure's dependencies are CasADi's Jacobian
+    sparsity, and ``thrust_symbols`` (the free symbols of :func:`thrust_expression`) the thrust's.
+    """
     model = functions.model
     nx, nu = model.nx, model.nu
     A, B = _structure(functions)
@@ -204,130 +302,91 @@ def _model_description(functions, trim, no_trim, guid, kind, identifier, thrust_
     idx_state = lambda i: 1 + i  # noqa: E731 - ScalarVariable indices are 1-based, vr + 1
     idx_der = lambda i: 1 + nx + i  # noqa: E731
     idx_input = lambda k: 1 + 2 * nx + k  # noqa: E731
-    idx_thrust = 1 + 2 * nx + nu
-    thrust_deps = [idx_state(i) for i in range(nx) if model.x[i] in thrust_symbols]
-    thrust_deps += [idx_input(k) for k in range(nu) if model.u[k] in thrust_symbols]
+    variables: list[ScalarVariable] = []
     units: dict[str, dict[str, int]] = {}
 
-    def unit_attr(unit: str) -> str:
+    def add(name, description, causality, variability, initial, unit, start=None, derivative=None) -> int:
+        """Append the next variable (value reference = their count); its index."""
         units.setdefault(unit, base_units(unit))
-        return f" unit={quoteattr(unit)}"
+        text = None if start is None else repr(float(start))
+        variables.append(
+            ScalarVariable(name, len(variables), description, causality, variability, initial, unit, text, derivative)
+        )
+        return len(variables)
 
     tunable = "a runtime parameter of the generated C (P_params), tunable"
     start_note = (
         "at the hover trim (P_trim_x/_u)" if trim is not None else f"0: the vehicle has no hover trim ({no_trim})"
     )
-    lines = []
-    vr = 0
     for s, v in zip(model.states, x0):
-        lines.append(
-            f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
-            f"description={quoteattr(f'{s.description} [{s.unit}]; starts {start_note}')} "
-            f'causality="output" variability="continuous" initial="exact">\n'
-            f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>'
-        )
-        vr += 1
+        add(s.name, f"{s.description} [{s.unit}]; starts {start_note}", "output", "continuous", "exact", s.unit, v)
     for i, s in enumerate(model.states):
         u = per_second(s.unit)
-        lines.append(
-            f'    <ScalarVariable name={quoteattr(f"der({s.name})")} valueReference="{vr}" '
-            f"description={quoteattr(f'time derivative of {s.name} [{u}], P_dynamics')} "
-            f'causality="local" variability="continuous" initial="calculated">\n'
-            f'      <Real{unit_attr(u)} derivative="{idx_state(i)}"/>\n    </ScalarVariable>'
-        )
-        vr += 1
+        description = f"time derivative of {s.name} [{u}], P_dynamics"
+        add(f"der({s.name})", description, "local", "continuous", "calculated", u, derivative=idx_state(i))
     for s, v in zip(model.inputs, u0):
-        lines.append(
-            f'    <ScalarVariable name={quoteattr(s.name)} valueReference="{vr}" '
-            f"description={quoteattr(f'{s.description} [{s.unit}]; start {start_note}')} "
-            f'causality="input" variability="continuous">\n'
-            f'      <Real{unit_attr(s.unit)} start="{float(v)!r}"/>\n    </ScalarVariable>'
-        )
-        vr += 1
-    lines.append(
-        f'    <ScalarVariable name="T" valueReference="{vr}" '
-        f'description="total rotor thrust along z_B [N], translational lift included" causality="output" variability="continuous" '
-        f'initial="calculated">\n      <Real{unit_attr("N")}/>\n    </ScalarVariable>'
-    )
-    vr += 1
+        add(s.name, f"{s.description} [{s.unit}]; start {start_note}", "input", "continuous", None, s.unit, v)
+    description = "total rotor thrust along z_B [N], translational lift included"
+    idx_thrust = add("T", description, "output", "continuous", "calculated", "N")
+    idx_param = idx_thrust + 1  # the first parameter's
     for q in model.parameters:
-        lines.append(
-            f'    <ScalarVariable name={quoteattr(q.name)} valueReference="{vr}" '
-            f"description={quoteattr(f'{q.description} [{q.unit}]; {tunable}')} "
-            f'causality="parameter" variability="tunable" initial="exact">\n'
-            f'      <Real{unit_attr(q.unit)} start="{float(q.value)!r}"/>\n    </ScalarVariable>'
-        )
-        vr += 1
+        add(q.name, f"{q.description} [{q.unit}]; {tunable}", "parameter", "tunable", "exact", q.unit, q.value)
     euler_indices = []
     if _has_quaternion(model):  # the ZYX angles of q, for people to read (docs/conventions.md "The quaternion form")
         for name, what in zip(("phi", "theta", "psi"), ("roll", "pitch", "yaw")):
-            lines.append(
-                f'    <ScalarVariable name="{name}" valueReference="{vr}" '
-                f"description={quoteattr(f'ZYX {what} angle of the attitude quaternion [rad], P_euler')} "
-                f'causality="output" variability="continuous" initial="calculated">\n'
-                f"      <Real{unit_attr('rad')}/>\n    </ScalarVariable>"
-            )
-            euler_indices.append(vr + 1)
-            vr += 1
+            description = f"ZYX {what} angle of the attitude quaternion [rad], P_euler"
+            euler_indices.append(add(name, description, "output", "continuous", "calculated", "rad"))
+
+    def unknown(index: int, deps) -> Unknown:
+        return Unknown(int(index), tuple(int(d) for d in deps))
+
+    thrust_deps = [idx_state(i) for i in range(nx) if model.x[i] in thrust_symbols]
+    thrust_deps += [idx_input(k) for k in range(nu) if model.u[k] in thrust_symbols]
     q_deps = [idx_state(i) for i in model.state_indices(SignalKind.ATTITUDE_QUATERNION)]
-
-    def unknown(index: int, deps: list[int]) -> str:
-        return f'      <Unknown index="{index}" dependencies="{" ".join(map(str, deps))}"/>'
-
     der_deps = [_dependencies(A[i], 1) + _dependencies(B[i], idx_input(0)) for i in range(nx)]
     euler = [unknown(index, q_deps) for index in euler_indices]
     outputs = [unknown(idx_state(i), [idx_state(i)]) for i in range(nx)] + [unknown(idx_thrust, thrust_deps), *euler]
-    derivs = [unknown(idx_der(i), der_deps[i]) for i in range(nx)]
+    derivatives = [unknown(idx_der(i), der_deps[i]) for i in range(nx)]
     # At initialization the parameters (initial="exact") are knowns too: the derivatives depend on
     # those with a structural non-zero in d xdot/dp, the thrust on those in its expression.
     P = np.array(functions.jacobian_params.sparsity_out(0)) != 0
-    idx_param = idx_thrust + 1
     thrust_params = [idx_param + k for k, q in enumerate(model.parameters) if q.symbol in thrust_symbols]
     initial = [unknown(idx_der(i), der_deps[i] + _dependencies(P[i], idx_param)) for i in range(nx)]
     initial += [unknown(idx_thrust, thrust_deps + thrust_params), *euler]
 
-    unit_defs = []
-    for name in sorted(units):
-        base = " ".join(f'{b}="{e}"' for b, e in units[name].items())
-        unit_defs.append(f"    <Unit name={quoteattr(name)}>\n      <BaseUnit {base}/>\n    </Unit>")
-    me = (
-        f'  <ModelExchange modelIdentifier="{identifier}" canNotUseMemoryManagementFunctions="false" '
-        f'canGetAndSetFMUstate="false" canSerializeFMUstate="false" providesDirectionalDerivative="true">\n'
-        f"    <SourceFiles>\n{{files}}    </SourceFiles>\n  </ModelExchange>\n"
+    files = (f"{identifier}.c", WRAPPER)
+    interfaces = []
+    if kind in ("me", "both"):
+        interfaces.append(Interface("ModelExchange", (("modelIdentifier", identifier), *_CAPABILITIES), files))
+    if kind in ("cs", "both"):
+        attributes = (("modelIdentifier", identifier), *_CO_SIMULATION_CAPABILITIES)
+        interfaces.append(Interface("CoSimulation", attributes, files))
+    return ModelDescription(
+        model_name=identifier,
+        guid="",
+        description=(
+            f"Quadrotor plant model of Idrissi & Annaz from {source}, "
+            f"{model.params.options.text()}; model parameters tunable (P_params)"
+        ),
+        generation_tool=f"quadgen {installed_version()}",
+        interfaces=tuple(interfaces),
+        units=tuple(UnitDefinition(name, tuple(units[name].items())) for name in sorted(units)),
+        log_categories=LOG_CATEGORIES,
+        default_experiment=(
+            ("startTime", "0.0"),
+            ("stopTime", repr(DEFAULT_STOP_TIME)),
+            ("stepSize", repr(DEFAULT_STEP)),
+        ),
+        variables=tuple(variables),
+        outputs=tuple(outputs),
+        derivatives=tuple(derivatives),
+        initial_unknowns=tuple(initial),
     )
-    cs = (
-        f'  <CoSimulation modelIdentifier="{identifier}" canHandleVariableCommunicationStepSize="true" '
-        f'canInterpolateInputs="false" maxOutputDerivativeOrder="0" canRunAsynchronuously="false" '
-        f'canNotUseMemoryManagementFunctions="false" canGetAndSetFMUstate="false" canSerializeFMUstate="false" '
-        f'providesDirectionalDerivative="true">\n    <SourceFiles>\n{{files}}    </SourceFiles>\n  </CoSimulation>\n'
-    )
-    files = "".join(f'      <File name="{n}"/>\n' for n in (f"{identifier}.c", WRAPPER))
-    interfaces = (me if kind in ("me", "both") else "") + (cs if kind in ("cs", "both") else "")
-    description = (
-        f"Quadrotor plant model of Idrissi & Annaz from {source}, "
-        f"{model.params.options.text()}; model parameters tunable (P_params)"
-    )
-    return (
-        '<?xml version="1.0" encoding="UTF-8"?>\n'
-        f'<fmiModelDescription fmiVersion="2.0" modelName="{identifier}" guid="{guid}"\n'
-        f"  description={quoteattr(description)}\n"
-        f'  generationTool="quadgen {installed_version()}" variableNamingConvention="flat" '
-        f'numberOfEventIndicators="0">\n'
-        + interfaces.replace("{files}", files)
-        + "  <UnitDefinitions>\n"
-        + "\n".join(unit_defs)
-        + "\n  </UnitDefinitions>\n"
-        '  <LogCategories>\n    <Category name="logStatusError" description="errors at the FMI boundary"/>\n'
-        '    <Category name="logAll" description="every message"/>\n  </LogCategories>\n'
-        f'  <DefaultExperiment startTime="0.0" stopTime="{DEFAULT_STOP_TIME!r}" stepSize="{DEFAULT_STEP!r}"/>\n'
-        "  <ModelVariables>\n" + "\n".join(lines) + "\n  </ModelVariables>\n"
-        "  <ModelStructure>\n"
-        "    <Outputs>\n" + "\n".join(outputs) + "\n    </Outputs>\n"
-        "    <Derivatives>\n" + "\n".join(derivs) + "\n    </Derivatives>\n"
-        "    <InitialUnknowns>\n" + "\n".join(initial) + "\n    </InitialUnknowns>\n"
-        "  </ModelStructure>\n"
-        "</fmiModelDescription>\n"
-    )
+
+
+def render_model_description(description: ModelDescription) -> str:
+    """The text of ``modelDescription.xml``: ``description`` through the template (autoescaped)."""
+    return templates("fmu", trim=False).get_template(MODEL_DESCRIPTION_TEMPLATE).render(md=description)
 
 
 def _has_quaternion(model) -> bool:
@@ -428,16 +487,16 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         u_start="fmu_u_start" if trim is None else f"{P}_trim_u",
     )
     wrapper_template = templates("fmu", trim=False).get_template(f"{WRAPPER}.j2")
-    md_args = (functions, trim, no_trim)
+    md = _model_description(functions, trim, no_trim, kind, identifier, thrust_expr.free_symbols, params.provenance)
     unsigned = (
         sources.header,
         sources.source,
         wrapper_template.render(guid="", **context),
-        _model_description(*md_args, "", kind, identifier, thrust_expr.free_symbols, params.provenance),
+        render_model_description(md),
     )
     guid = _guid(*unsigned)
     wrapper = wrapper_template.render(guid=guid, **context)
-    description = _model_description(*md_args, guid, kind, identifier, thrust_expr.free_symbols, params.provenance)
+    description = render_model_description(dataclasses.replace(md, guid=guid))
 
     out = Path(out)
     entries: dict[str, bytes] = {"modelDescription.xml": description.encode()}

@@ -8,6 +8,7 @@ at random points (the declared dependencies), and FMPy's own checker of modelDes
 import ctypes
 import math
 import subprocess
+import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
@@ -26,15 +27,27 @@ from fmpy.fmi2 import (
 )
 from fmpy.validation import validate_fmu
 
-from helpers import z16_of_the_paper
+from helpers import first_fast, z16_of_the_paper
 from quadgen.codegen.c_runtime import c_compiler
 from quadgen.codegen.compiled import compile_model
-from quadgen.codegen.fmu import FMI2_HEADERS, base_units, export_fmu, fmi2_header_folder
+from quadgen.codegen.fmu import (
+    FMI2_HEADERS,
+    ModelDescription,
+    ScalarVariable,
+    UnitDefinition,
+    Unknown,
+    base_units,
+    export_fmu,
+    fmi2_header_folder,
+    per_second,
+    render_model_description,
+)
 from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.codegen.trim import solve_hover
 from quadgen.model import build_model, load_parameters
 from quadgen.model.errors import QuadgenError
 from quadgen.model.presets import preset_path
+from quadgen.model.signals import SignalKind
 from quadgen.sims.cli import main
 
 FMI2_ERROR = 3
@@ -251,6 +264,171 @@ def test_model_description(paper_fmu):
     thrust = next(o for o in md.outputs if o.variable.name == "T")
     assert sorted(d.name for d in thrust.dependencies) == [f"Omega_{i}" for i in range(1, 5)]
     assert md.defaultExperiment.stopTime == "16.0"
+
+
+# The configurations whose modelDescription.xml is checked against the model by ElementTree
+# alone (neither FMPy nor the template): the default preset (the fast lane's), the quaternion form
+# (q's unit "1", the outputs phi, theta, psi), the aero preset (its coefficients and wind), a
+# vehicle without hover trim and the tilted hexacopter's body wrench; each kind of FMU.
+STRUCTURE_CASES = [
+    ({}, "both"),
+    ({"rotation": "quaternion"}, "both"),
+    ({"preset": "aero"}, "me"),
+    ({"m": 2.0, "inputs": "voltage"}, "cs"),
+    ({"preset": "tilted-hexa", "rotation": "quaternion", "inputs": "body_wrench"}, "both"),
+]
+
+
+def _xml_of(path: Path) -> ET.Element:
+    with zipfile.ZipFile(path) as z:
+        return ET.fromstring(z.read("modelDescription.xml"))
+
+
+def _attributes(element: ET.Element, *names: str) -> tuple:
+    return tuple(element.get(n) for n in names)
+
+
+def _case_id(case) -> str:
+    options, kind = case
+    return "-".join([options.get("preset", "paper"), *(f"{k}={v}" for k, v in options.items() if k != "preset"), kind])
+
+
+@pytest.mark.parametrize("options, kind", first_fast(STRUCTURE_CASES, ids=_case_id))
+def test_model_description_matches_the_model(options, kind, paper_fmu, tmp_path):
+    """modelDescription.xml, parsed by ElementTree, against the model: every state, derivative,
+    input, the thrust, every parameter (and phi, theta, psi in the quaternion form) once, in that
+    order, with consecutive value references from 0; der(x) names x's index; every unit used has
+    a <Unit> with base_units' exponents and every <Unit> is used; starts are repr(float) text
+    (parameters at their values); the ModelStructure lists the outputs, derivatives and initial
+    unknowns with dependencies on knowns only; the interfaces are those of ``kind``."""
+    options = dict(options)
+    preset = options.pop("preset", None)
+    params = load_parameters(preset).replace(**options)
+    if preset is None and not options and kind == "both":
+        path = paper_fmu  # the module's FMU of the default preset
+    else:
+        path = export_fmu(params, tmp_path / "m.fmu", kind=kind).path
+    root = _xml_of(path)
+    model = build_model(params)
+    quaternion = bool(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    euler = list(EULER_OUTPUTS) if quaternion else []
+    states = [s.name for s in model.states]
+    groups = [
+        (states, ("output", "continuous", "exact"), [s.unit for s in model.states]),
+        (
+            [f"der({n})" for n in states],
+            ("local", "continuous", "calculated"),
+            [per_second(s.unit) for s in model.states],
+        ),
+        ([s.name for s in model.inputs], ("input", "continuous", None), [s.unit for s in model.inputs]),
+        (["T"], ("output", "continuous", "calculated"), ["N"]),
+        ([q.name for q in model.parameters], ("parameter", "tunable", "exact"), [q.unit for q in model.parameters]),
+        (euler, ("output", "continuous", "calculated"), ["rad"] * len(euler)),
+    ]
+    variables = root.find("ModelVariables").findall("ScalarVariable")
+    names = [v.get("name") for v in variables]
+    assert names == [n for group, _, _ in groups for n in group] and len(set(names)) == len(names)
+    assert [int(v.get("valueReference")) for v in variables] == list(range(len(variables)))
+    index = {n: k + 1 for k, n in enumerate(names)}  # ScalarVariable indices are 1-based
+    reals = {v.get("name"): v.find("Real") for v in variables}
+    k = 0
+    for group, attributes, units in groups:
+        for name, unit in zip(group, units):
+            v = variables[k]
+            assert _attributes(v, "causality", "variability", "initial") == attributes, name
+            assert reals[name].get("unit") == unit, name
+            k += 1
+    # der(x) points at x; nothing else is a derivative
+    for name in names:
+        derivative = reals[name].get("derivative")
+        if name.startswith("der("):
+            assert names[int(derivative) - 1] == name[4:-1]
+        else:
+            assert derivative is None, name
+    # starts: the states, inputs and parameters have one, as repr(float) text; the rest are calculated
+    with_start = {*states, *(s.name for s in model.inputs), *(q.name for q in model.parameters)}
+    for name in names:
+        start = reals[name].get("start")
+        assert (start is not None) == (name in with_start), name
+        if start is not None:
+            assert repr(float(start)) == start, name
+    for q in model.parameters:
+        assert reals[q.name].get("start") == repr(float(q.value)), q.name
+    if "no hover trim" in variables[0].get("description"):  # at rest, level (q = (1, 0, 0, 0))
+        level = model.with_attitude(np.zeros(model.nx), 0.0, 0.0, 0.0)
+        assert [float(reals[n].get("start")) for n in states] == list(level)
+    # units: those used, each defined once with its SI base-unit exponents
+    definitions = root.find("UnitDefinitions").findall("Unit")
+    defined = {u.get("name"): {b: int(e) for b, e in u.find("BaseUnit").attrib.items()} for u in definitions}
+    assert len(defined) == len(definitions)
+    assert set(defined) == {r.get("unit") for r in reals.values()}
+    assert all(defined[name] == base_units(name) for name in defined)
+    # ModelStructure: outputs, derivatives and initial unknowns, each depending on knowns only
+    knowns = [index[n] for n in (*states, *(s.name for s in model.inputs))]
+    parameters = [index[q.name] for q in model.parameters]
+    structure = root.find("ModelStructure")
+
+    def unknowns(group: str) -> list[tuple[int, list[int]]]:
+        elements = structure.find(group).findall("Unknown")
+        assert all(u.get("dependencies") is not None for u in elements)  # absent would mean: on all
+        return [(int(u.get("index")), [int(d) for d in u.get("dependencies").split()]) for u in elements]
+
+    outputs, derivatives, initial = (unknowns(g) for g in ("Outputs", "Derivatives", "InitialUnknowns"))
+    assert [i for i, _ in outputs] == [index[n] for n in (*states, "T", *euler)]
+    assert [i for i, _ in derivatives] == [index[f"der({n})"] for n in states]
+    assert [i for i, _ in initial] == [index[n] for n in (*(f"der({n})" for n in states), "T", *euler)]
+    assert all(set(deps) <= set(knowns) for _, deps in outputs + derivatives)
+    assert all(set(deps) <= set(knowns + parameters) for _, deps in initial)
+    assert all(deps == [i] for i, deps in outputs[: len(states)])  # a state output is the state
+    # the interfaces of the kind, each compiling the model's C and the wrapper
+    prefix = params.codegen.prefix
+    interfaces = {e: root.find(e) for e in ("ModelExchange", "CoSimulation")}
+    assert {e for e, found in interfaces.items() if found is not None} == {
+        "me": {"ModelExchange"},
+        "cs": {"CoSimulation"},
+        "both": {"ModelExchange", "CoSimulation"},
+    }[kind]
+    for element in filter(lambda e: e is not None, interfaces.values()):
+        assert element.get("modelIdentifier") == prefix
+        assert element.get("providesDirectionalDerivative") == "true"
+        assert [f.get("name") for f in element.find("SourceFiles")] == [f"{prefix}.c", "fmi2_wrapper.c"]
+    experiment = root.find("DefaultExperiment")
+    assert _attributes(experiment, "startTime", "stopTime", "stepSize") == ("0.0", "16.0", "0.001")
+
+
+ODD = "a<b & \"c\" > 'd' &amp;"  # markup, both quotes and an entity's text: each must come back as written
+
+
+def test_model_description_escapes_what_it_quotes(tmp_path):
+    """Names and descriptions holding <, &, ", ', > and "&amp;" read back as written: the file's
+    name in the FMU's description, through export_fmu (FMPy's checker reads it too), and a
+    variable's name, description and unit through the template alone."""
+    file = tmp_path / f"{ODD}.toml"
+    file.write_text(preset_path().read_text())
+    path = export_fmu(load_parameters(file), tmp_path / "odd.fmu").path
+    assert _xml_of(path).get("description").startswith(f"Quadrotor plant model of Idrissi & Annaz from {ODD}.toml, ")
+    assert validate_fmu(str(path)) == []
+    variable = ScalarVariable(ODD, 0, f"{ODD} [{ODD}]", "output", "continuous", "exact", ODD, "0.1")
+    description = ModelDescription(
+        model_name="m",
+        guid="{g}",
+        description=ODD,
+        generation_tool=ODD,
+        interfaces=(),
+        units=(UnitDefinition(ODD, ()),),
+        log_categories=(("c", ODD),),
+        default_experiment=(),
+        variables=(variable,),
+        outputs=(Unknown(1, (1,)),),
+        derivatives=(),
+        initial_unknowns=(),
+    )
+    root = ET.fromstring(render_model_description(description))
+    v = root.find("ModelVariables/ScalarVariable")
+    assert (v.get("name"), v.get("description"), v.find("Real").get("unit")) == (ODD, f"{ODD} [{ODD}]", ODD)
+    assert root.get("description") == ODD and root.get("generationTool") == ODD
+    assert root.find("UnitDefinitions/Unit").get("name") == ODD
+    assert root.find("LogCategories/Category").get("description") == ODD
 
 
 # --- Model Exchange: the paper's 19.8 N study with CVode ----------------------------------------
