@@ -381,7 +381,7 @@ def test_model_description_matches_the_model(options, kind, paper_fmu, tmp_path)
     assert all(set(deps) <= set(knowns + parameters) for _, deps in initial)
     assert all(deps == [i] for i, deps in outputs[: len(states)])  # a state output is the state
     # the interfaces of the kind, each compiling the model's C and the wrapper
-    prefix = params.codegen.prefix
+    prefix = params.codegen["prefix"]
     interfaces = {e: root.find(e) for e in ("ModelExchange", "CoSimulation")}
     assert {e for e, found in interfaces.items() if found is not None} == {
         "me": {"ModelExchange"},
