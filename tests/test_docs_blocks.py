@@ -74,8 +74,10 @@ def page_id(path: Path) -> str:
 
 
 def runnable_pages() -> list:
+    """The pages with blocks to run, each its own xdist group: they share nothing but the run's
+    compile cache, and together (minutes) they would hold one worker while the other idles."""
     return [
-        pytest.param(p, id=page_id(p), marks=pytest.mark.slow)
+        pytest.param(p, id=page_id(p), marks=(pytest.mark.slow, pytest.mark.xdist_group(f"docs-{page_id(p)}")))
         for p in pages()
         if any(b["lang"] in RUN for b in blocks(p))
     ]

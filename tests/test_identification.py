@@ -236,6 +236,7 @@ def test_the_intervals_shrink_as_one_over_the_square_root_of_the_duration(vehicl
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("identification-coverage")  # a minute on its own: the other worker takes the module
 def test_the_95_percent_intervals_hold_the_truth_95_percent_of_the_time(vehicle, start, fitter):
     """200 seeded noise realisations of one flight (gyro noise 0.005 rad/s, accelerometer noise
     0.3 m/s^2 and offsets on x and y, two gaps): the truth inside each 95 % interval in 95 % of
