@@ -1,10 +1,11 @@
 """Scale-out of the Monte Carlo study on ``dask.distributed``.
 
-Each task is one chunk of samples, ``montecarlo.evaluate_chunk(plan, start, stop)``.  The plan
-is a few kilobytes of NumPy arrays and the parameter table; a worker rebuilds the model from
-that table once per process (cached by the table's SHA-256), so a cluster needs only the
-installed package.  Chunks come back as statistics (see :mod:`quadgen.sims.montecarlo`) and
-are reduced on the client as they complete, so the client never holds every trajectory.
+Each task is one chunk of samples, :func:`quadgen.sims.montecarlo.driver.evaluate_chunk` (plan,
+start, stop).  The plan is a few kilobytes of NumPy arrays and the parameter table; a worker
+rebuilds the model from that table once per process (cached by the table's SHA-256), so a
+cluster needs only the installed package.  Chunks come back as statistics
+(:mod:`quadgen.sims.montecarlo.statistics`) and are reduced on the client as they complete, so
+the client never holds every trajectory.
 
 Default: an in-process ``LocalCluster`` (one single-threaded worker process per core, on
 127.0.0.1, no dashboard).  ``--scheduler tcp://HOST:PORT`` uses a running cluster instead.  If a
