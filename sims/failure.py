@@ -2,11 +2,11 @@
 
 The vehicle hovers under the discrete LQR of :mod:`quadgen.sims.lqr_hover` (the same weights
 and control period, inputs clipped to the actuator limits, the nonlinear model integrated by the
-generated C).  At ``fail_time`` rotor K stops giving force and moment: its input is held at 0
-from then on (with voltage inputs its motor then spins down through its own dynamics).  For
-``detection_delay`` the healthy LQR flies on, unaware; then the controller switches to the LQR
-designed about the hover trim without rotor K (docs/conventions.md "Trim with N rotors"),
-whose linearisation has B's column of rotor K zero.
+generated C: :func:`quadgen.sims.closed_loop.run_closed_loop`).  At ``fail_time`` rotor K stops
+giving force and moment: its input is held at 0 from then on (with voltage inputs its motor
+then spins down through its own dynamics).  For ``detection_delay`` the healthy LQR flies on,
+unaware; then the controller switches to the LQR designed about the hover trim without rotor K
+(docs/conventions.md "Trim with N rotors"), whose linearisation has B's column of rotor K zero.
 
 A hexacopter or an octocopter has such a trim: it recovers, at a new set of rotor speeds (for
 the hexacopter, the rotor opposite the failed one stops too, and the four others carry the
@@ -23,7 +23,6 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadgen.codegen.c_runtime import NonFiniteState
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.codegen.linearize import linearize, state_error_function
@@ -32,6 +31,7 @@ from quadgen.model.errors import QuadgenError
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io
+from quadgen.sims.closed_loop import END_OF_RUN, ClippedLqr, run_closed_loop
 from quadgen.sims.lqr_hover import _flight_params, actuator_limits, design, integration_step, weights
 from quadgen.sims.study_configs import FailureConfig
 
@@ -61,7 +61,7 @@ class FailureResult:
     @property
     def recovered(self) -> bool:
         """The run reached its end within RECOVERED_POSITION and RECOVERED_ANGLE_DEG of a hover."""
-        if self.failed_trim is None or self.ended != "end of the run":
+        if self.failed_trim is None or self.ended != END_OF_RUN:
             return False
         tilt = np.degrees(np.abs(self.euler[-1, :2] - np.array(self.failed_trim.euler_angles[:2])))
         return bool(np.max(np.abs(self.position_error[-1])) < RECOVERED_POSITION and np.max(tilt) < RECOVERED_ANGLE_DEG)
@@ -113,39 +113,33 @@ def run(config: FailureConfig, progress=lambda msg: None) -> FailureResult:
         failed, reason = None, str(exc).removeprefix(f"{params.source}: ")
     step, n_sub = integration_step(config, lin.max_stable_dt)
     Q, R = weights(model, config)
-    laws = [(healthy, design(lin.Ad, lin.Bd, Q, R))]
-    if failed is not None:
-        lin_f = linearize(fns, failed, dt=period)
-        laws.append((failed, design(lin_f.Ad, lin_f.Bd, Q, R)))
-    progress("failure: generating and compiling the C model")
-    cmodel = compile_functions(fns, healthy, lin)
     u_min, u_max = actuator_limits(params, model)
     error, euler = state_error_function(model), euler_function(model)
+    laws = [ClippedLqr(design(lin.Ad, lin.Bd, Q, R), healthy.x, healthy.u, u_min, u_max, error)]
+    if failed is not None:
+        lin_f = linearize(fns, failed, dt=period)
+        laws.append(ClippedLqr(design(lin_f.Ad, lin_f.Bd, Q, R), failed.x, failed.u, u_min, u_max, error))
+    progress("failure: generating and compiling the C model")
+    cmodel = compile_functions(fns, healthy, lin)
     dead = [k for k, s in enumerate(model.inputs) if s.rotor == rotor]
     positions = list(model.state_indices(SignalKind.POSITION))
 
     n = int(round(config.duration / period))
     k_fail = int(round(config.fail_time / period))
     k_detect = k_fail + int(math.ceil(config.detection_delay / period - 1e-12))
-    xs = np.empty((n + 1, model.nx))
-    us = np.empty((n, model.nu))
-    xs[0] = healthy.x
-    ended = "end of the run"
     progress(f"failure: rotor {rotor} fails at {config.fail_time:g} s")
-    for k in range(n):
-        trim, K = laws[-1] if k >= k_detect else laws[0]
-        u = np.clip(trim.u - K @ np.array(error(xs[k], trim.x)).ravel(), u_min, u_max)
-        if k >= k_fail:
-            u[dead] = 0.0
-        us[k] = u
-        try:
-            xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), step)[-1]
-        except NonFiniteState:
-            xs, us, ended = xs[: k + 1], us[: k + 1], "non-finite state"
-            break
-        if xs[k + 1, positions[2]] < healthy.x[positions[2]] - config.lost_altitude:
-            xs, us, ended = xs[: k + 2], us[: k + 1], "lost altitude"
-            break
+    floor = healthy.x[positions[2]] - config.lost_altitude
+    flown = run_closed_loop(
+        cmodel,
+        lambda k: laws[-1] if k >= k_detect else laws[0],
+        healthy.x,
+        n,
+        n_sub,
+        step,
+        dead=lambda k: dead if k >= k_fail else (),
+        stop=lambda k, x: "lost altitude" if x[positions[2]] < floor else None,
+    )
+    xs, us, ended = flown.states, flown.inputs, flown.ended
     t = np.arange(len(xs)) * period
     return FailureResult(
         config,

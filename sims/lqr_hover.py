@@ -5,7 +5,8 @@ The gain comes from scipy's discrete Riccati solver, u = u* - K e, e = x (-) x* 
 of the linearisation (x - x* in the Euler forms; position, velocity, the rotation vector
 delta and the body rates in the quaternion form), evaluated every
 control period; between updates the compiled ``P_simulate`` integrates the nonlinear model in
-equal RK4 steps within the model's stability limit (:func:`integration_step`).  The vehicle starts tilted and displaced.  A second run clips
+equal RK4 steps within the model's stability limit (:func:`integration_step`); the loop is
+:func:`quadgen.sims.closed_loop.run_closed_loop`'s.  The vehicle starts tilted and displaced.  A second run clips
 the inputs to the actuator limits: rotor speeds in [0, Omega_max(V_nom)], or voltages in
 [0, V_nom].  Wrench inputs are flown as rotor speeds, whose limits are physical.
 
@@ -22,7 +23,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import scipy.linalg
 
-from quadgen.codegen.c_runtime import NonFiniteState
 from quadgen.codegen.compiled import compile_functions
 from quadgen.codegen.functions import build_functions, euler_function
 from quadgen.codegen.linearize import error_states, state_error_function
@@ -32,6 +32,7 @@ from quadgen.model.parameters import Parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io
+from quadgen.sims.closed_loop import ClippedLqr, run_closed_loop
 from quadgen.sims.study_configs import LqrConfig
 
 
@@ -199,29 +200,26 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     x0 = model.with_attitude(trim.x, phi + math.radians(config.roll_deg), theta + math.radians(config.pitch_deg), psi)
     for axis, off in zip("xyz", config.offset):
         x0[model.state_index_of(SignalKind.POSITION, axis=axis)] += off
+    law = ClippedLqr(K, trim.x, trim.u, u_min, u_max, error)
     runs = []
     for label, clip in (("unsaturated", False), ("saturated at the actuator limits", True)):
         progress(f"lqr: closed loop, {label}")
-        n = int(round(config.duration / config.control_period))
-        xs = np.empty((n + 1, model.nx))
-        us = np.empty((n, model.nu))
-        xs[0] = x0
-        saturated = 0
+        flown = run_closed_loop(
+            cmodel,
+            law,
+            x0,
+            int(round(config.duration / config.control_period)),
+            n_sub,
+            step,
+            reference=lambda k: reference(np.array([k * config.control_period]))[0],
+            clip=clip,
+            dead=dead,
+        )
+        xs, us, saturated = flown.states, flown.inputs, flown.saturated
         diverged = None
-        for k in range(n):
-            u = trim.u - K @ np.array(error(xs[k], reference(np.array([k * config.control_period]))[0])).ravel()
-            if clip:
-                clipped = np.clip(u, u_min, u_max)
-                saturated += int(np.any(clipped != u))
-                u = clipped
-            u[dead] = 0.0
-            us[k] = u
-            try:
-                xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), step)[-1]
-            except NonFiniteState as exc:  # P_simulate stopped at the first non-finite state
-                diverged = k * config.control_period + (exc.step + 1) * step
-                xs, us = xs[: k + 1], us[: k + 1]
-                break
+        if flown.nonfinite is not None:  # the C stopped at the first non-finite state
+            k, sub = flown.nonfinite
+            diverged = k * config.control_period + (sub + 1) * step
         t = np.arange(len(xs)) * config.control_period
         runs.append(
             LqrRun(

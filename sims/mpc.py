@@ -53,6 +53,7 @@ from quadgen.model.errors import QuadgenError
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io, lqr_hover
+from quadgen.sims.closed_loop import ClippedLqr, run_closed_loop
 from quadgen.sims.study_configs import LqrConfig, MpcConfig
 
 IPOPT_OPTIONS = {
@@ -394,18 +395,16 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
 
     progress("mpc: the clipped LQR on the same move")
     K = lqr_hover.design(lin_lqr.Ad, lin_lqr.Bd, Q, R)
-    x = trim.x.copy()
-    xs, us, saturated = [x], [], 0
-    for _ in range(n_periods * outputs_per_period):
-        u_lin = trim.u - K @ np.array(error(x, x_ref)).ravel()
-        u = np.clip(u_lin, u_min, u_max)
-        saturated += int(np.any(u != u_lin))
-        x = cmodel.simulate(x, np.tile(u, (lqr_sub, 1)), step)[-1]
-        xs.append(x)
-        us.append(u)
-        if not np.all(np.isfinite(x)):
-            raise QuadgenError("mpc: the clipped LQR's state became non-finite")
-    lqr_run = ClosedLoop("clipped LQR", t_out, np.array(xs), np.array(us), errors(xs))
+    flown = run_closed_loop(
+        cmodel, ClippedLqr(K, x_ref, trim.u, u_min, u_max, error), trim.x, n_periods * outputs_per_period, lqr_sub, step
+    )
+    if flown.nonfinite is not None:
+        k, sub = flown.nonfinite
+        raise QuadgenError(
+            f"mpc: the clipped LQR's state became non-finite (control period {k}, RK4 step {sub} of {lqr_sub})"
+        )
+    saturated = flown.saturated
+    lqr_run = ClosedLoop("clipped LQR", t_out, flown.states, flown.inputs, errors(flown.states))
 
     # IPOPT relaxes each bound by bound_relax_factor max(1, |bound|); 4 ulps of the bound cover
     # the rounding of that relaxed bound.

@@ -3,8 +3,9 @@
 :func:`rollout_feedback` has plain NumPy arguments and results, so that the batched C runtime
 can replace the CasADi implementation behind it: the default backend is the generated C's
 ``P_simulate_feedback``, compiled once per process (:func:`c_model_for`); ``backend="casadi"``
-runs the same closed loop as a CasADi ``map``.  tests/test_batch.py checks that the two agree
-bit for bit.  The compiled models and the mapped CasADi periods are cached per process
+runs the same closed loop as a CasADi ``map``, its law
+:meth:`quadgen.sims.closed_loop.ClippedLqr.symbolic`.  tests/test_batch.py checks that the two
+agree bit for bit.  The compiled models and the mapped CasADi periods are cached per process
 (module-level dictionaries, keyed by the parameters' fingerprint).
 """
 
@@ -13,6 +14,7 @@ from __future__ import annotations
 import numpy as np
 
 from quadgen.model.signals import SignalKind
+from quadgen.sims.closed_loop import ClippedLqr
 
 _ROLLOUTS: dict[tuple, object] = {}  # the mapped CasADi closed loops, per shape
 
@@ -132,7 +134,7 @@ def _casadi_period(functions, dt, n_sub):
     K = ca.SX.sym("K", model.nu, error.size1_out(0))
     x_ref, u_ref = ca.SX.sym("x_ref", model.nx), ca.SX.sym("u_ref", model.nu)
     u_min, u_max = ca.SX.sym("u_min", model.nu), ca.SX.sym("u_max", model.nu)
-    u = ca.fmin(ca.fmax(u_ref - ca.mtimes(K, error(x, x_ref)), u_min), u_max)
+    u = ClippedLqr(K, x_ref, u_ref, u_min, u_max, error).symbolic(x)
     stage = lambda xs, us: functions.dynamics_p(xs, us, p)  # noqa: E731 - u is constant over a step
     quaternion = model.state_indices(SignalKind.ATTITUDE_QUATERNION)  # renormalised after each sub-step, as P_step
     x_next = x
