@@ -18,6 +18,7 @@ from quadgen.model.errors import QuadgenError
 # module -> (extra, the package as the message names it)
 EXTRA_OF = {
     "matplotlib": ("studies", "matplotlib"),
+    "tqdm": ("studies", "tqdm"),  # progress bars on a terminal; without it, none
     "fmpy": ("fmu", "fmpy"),
     "dask.distributed": ("dask", "dask[distributed]"),
     "control": ("control", "python-control"),

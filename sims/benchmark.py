@@ -47,6 +47,7 @@ import numpy as np
 from quadgen.model.errors import QuadgenError
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters
+from quadgen.sims.progress import stages
 
 BENCH_OPTIONS = dict(
     rotation="paper", inputs="speed", frame="plus", inductance=False, real="double", prefix="quadrotor", substeps=1
@@ -65,6 +66,7 @@ BATCH_TRAJECTORIES, BATCH_STEPS = 2_000, 500
 # LTO, each called through a function pointer (sims/bench/bench_step.c).
 C_BENCH_FLAGS = ("-O3",)
 ROUND_STEPS = 20_000  # steps per timed round; rounds alternate between the step functions
+BENCH_STAGES = 10  # the stages run_benchmark reports (the count of its progress bar)
 TARGET_BUILD_SECONDS = 2.0
 TARGET_CLI_SECONDS = 0.5
 CLI_LIGHT_COMMANDS = (("--help",), ("params",), ("simulate", "all", "--help"))
@@ -205,11 +207,11 @@ def run_benchmark(
     rounds = max(1, repeats * steps // round_steps)
     report = BenchReport()
     cc = c_compiler()
-    with tempfile.TemporaryDirectory(prefix="quadgen-bench-") as tmp:
+    with tempfile.TemporaryDirectory(prefix="quadgen-bench-") as tmp, stages(progress, BENCH_STAGES, "bench") as stage:
         tmp = Path(tmp)
-        progress("bench: command-line start-up (fresh processes) ...")
+        stage("bench: command-line start-up (fresh processes) ...")
         _cli_startup(report)
-        progress("bench: quadgen build, end to end (a fresh process) ...")
+        stage("bench: quadgen build, end to end (a fresh process) ...")
         t0 = time.perf_counter()
         _run([sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out"), *cli_build])
         build_seconds = time.perf_counter() - t0
@@ -217,7 +219,7 @@ def run_benchmark(
         fns, trim = result.functions, result.trim
         gen = result.out_dir
 
-        progress(
+        stage(
             f"bench: C steps, {rounds * round_steps:,} per function in {rounds} alternating rounds "
             f"({' '.join(C_BENCH_FLAGS)}) ..."
         )
@@ -291,12 +293,12 @@ def run_benchmark(
                 f"{float_ns:.1f} vs {hand_ns:.1f} ns, {float_ns / hand_ns:.3f} x",
             )
         )
-        progress("bench: the quaternion + aero step against the paper-form step ...")
+        stage("bench: the quaternion + aero step against the paper-form step ...")
         _aero_step_rows(report, cc, aero_params, aero_source, result, tmp, round_steps, rounds)
-        progress("bench: the airframes' steps against the paper step ...")
+        stage("bench: the airframes' steps against the paper step ...")
         _airframe_step_rows(report, cc, result, tmp, round_steps, rounds)
 
-        progress("bench: CasADi from Python (per-step calls and map) ...")
+        stage("bench: CasADi from Python (per-step calls and map) ...")
         # One generic operating point for every Python-side row: tilted, rotating, unequal
         # rotor speeds (at zero angles libm's sincos takes a fast path and flatters the C).
         x, u = bench_operating_point(fns, trim)
@@ -339,7 +341,7 @@ def run_benchmark(
         )
         report.add(f"Python: CasADi map over {n_map:,} states", map_ns, "ns/step", f"{casadi_ns / map_ns:.1f} x faster")
 
-        progress("bench: Python-facing C simulate (ctypes) ...")
+        stage("bench: Python-facing C simulate (ctypes) ...")
         cmodel = CModel(gen / "quadrotor.c", "quadrotor", "double", fns.model.nx, fns.model.nu)
         n_sim = 200_000
         useq = np.tile(u, (n_sim, 1))
@@ -364,10 +366,10 @@ def run_benchmark(
             )
         )
 
-        progress(f"bench: batched closed-loop rollouts, {batch[0]:,} x {batch[1]:,} steps ...")
+        stage(f"bench: batched closed-loop rollouts, {batch[0]:,} x {batch[1]:,} steps ...")
         _batch_rows(report, fns, trim, result.linear, CModel.from_folder(gen), *batch)
 
-        progress("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
+        stage("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
         _study(report, params, fns, cmodel, simulate, thrust_schedule)
 
         report.add(
@@ -384,7 +386,7 @@ def run_benchmark(
             )
         )
 
-        progress("bench: footprint (-Os text, -fstack-usage) ...")
+        stage("bench: footprint (-Os text, -fstack-usage) ...")
         size_tool = shutil.which("size") or "size"
         text, step_bytes, stack = _footprint(cc, gen / "quadrotor.c", ("-Os",), tmp, "quadrotor", size_tool)
         report.add(

@@ -423,12 +423,13 @@ class _SpanAction(argparse.Action):
 
 def _cmd_bench(args) -> int:
     from quadgen.sims.benchmark import run_benchmark
+    from quadgen.sims.progress import for_command_line
 
     report = run_benchmark(
         _load(args),
         steps=args.steps,
         repeats=args.repeats,
-        progress=lambda msg: print(msg, file=sys.stderr, flush=True),
+        progress=for_command_line(args.json),  # quiet under --json; lines, and a bar on a terminal
     )
     print(json.dumps(report.as_dict(), indent=2) if args.json else report.table())
     return 0

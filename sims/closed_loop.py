@@ -117,6 +117,7 @@ def run_closed_loop(
     clip: bool = True,
     dead: Sequence[int] | Callable[[int], Sequence[int]] = (),
     stop: Callable[[int, np.ndarray], str | None] | None = None,
+    on_period: Callable[[int], None] | None = None,
 ) -> ClosedLoopRun:
     """Fly ``law`` on the compiled model ``cmodel`` (a :class:`~quadgen.codegen.c_runtime.CModel`)
     for ``periods`` control periods of ``n_sub`` RK4 steps of ``step`` [s], from ``x0``.
@@ -128,6 +129,7 @@ def run_closed_loop(
     (:data:`END_OF_RUN`), at the first period whose RK4 steps give a non-finite state
     (:data:`NON_FINITE`, the C stops there: that state is not kept, ``nonfinite`` says where), or
     once ``stop(k, x_next)`` returns a reason (a non-empty string) after period k (x_next kept).
+    ``on_period(k)`` is called after each period flown to a finite state (a progress bar's count).
     """
     x0 = np.asarray(x0, float)
     law_of = law if callable(law) and not isinstance(law, ClippedLqr) else (lambda k: law)
@@ -144,6 +146,8 @@ def run_closed_loop(
             xs[k + 1] = cmodel.simulate(xs[k], np.tile(u, (n_sub, 1)), step)[-1]
         except NonFiniteState as exc:  # P_simulate stopped at the first non-finite state
             return ClosedLoopRun(xs[: k + 1], us[: k + 1], saturated, NON_FINITE, (k, exc.step))
+        if on_period is not None:
+            on_period(k)
         reason = None if stop is None else stop(k, xs[k + 1])
         if reason:
             return ClosedLoopRun(xs[: k + 2], us[: k + 1], saturated, reason)

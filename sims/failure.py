@@ -33,6 +33,7 @@ from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io
 from quadgen.sims.closed_loop import END_OF_RUN, ClippedLqr, run_closed_loop
 from quadgen.sims.lqr_hover import _flight_params, actuator_limits, design, integration_step, weights
+from quadgen.sims.progress import bar as progress_bar
 from quadgen.sims.study_configs import FailureConfig
 
 # A recovered run ends within these of the hover it was redesigned for.
@@ -129,16 +130,18 @@ def run(config: FailureConfig, progress=lambda msg: None) -> FailureResult:
     k_detect = k_fail + int(math.ceil(config.detection_delay / period - 1e-12))
     progress(f"failure: rotor {rotor} fails at {config.fail_time:g} s")
     floor = healthy.x[positions[2]] - config.lost_altitude
-    flown = run_closed_loop(
-        cmodel,
-        lambda k: laws[-1] if k >= k_detect else laws[0],
-        healthy.x,
-        n,
-        n_sub,
-        step,
-        dead=lambda k: dead if k >= k_fail else (),
-        stop=lambda k, x: "lost altitude" if x[positions[2]] < floor else None,
-    )
+    with progress_bar(progress, n, "failure", "periods") as advance:
+        flown = run_closed_loop(
+            cmodel,
+            lambda k: laws[-1] if k >= k_detect else laws[0],
+            healthy.x,
+            n,
+            n_sub,
+            step,
+            dead=lambda k: dead if k >= k_fail else (),
+            stop=lambda k, x: "lost altitude" if x[positions[2]] < floor else None,
+            on_period=lambda k: advance(),
+        )
     xs, us, ended = flown.states, flown.inputs, flown.ended
     t = np.arange(len(xs)) * period
     return FailureResult(

@@ -33,6 +33,7 @@ from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io
 from quadgen.sims.closed_loop import ClippedLqr, run_closed_loop
+from quadgen.sims.progress import bar as progress_bar
 from quadgen.sims.study_configs import LqrConfig
 
 
@@ -204,17 +205,20 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     runs = []
     for label, clip in (("unsaturated", False), ("saturated at the actuator limits", True)):
         progress(f"lqr: closed loop, {label}")
-        flown = run_closed_loop(
-            cmodel,
-            law,
-            x0,
-            int(round(config.duration / config.control_period)),
-            n_sub,
-            step,
-            reference=lambda k: reference(np.array([k * config.control_period]))[0],
-            clip=clip,
-            dead=dead,
-        )
+        periods = int(round(config.duration / config.control_period))
+        with progress_bar(progress, periods, f"lqr, {label}", "periods") as advance:
+            flown = run_closed_loop(
+                cmodel,
+                law,
+                x0,
+                periods,
+                n_sub,
+                step,
+                reference=lambda k: reference(np.array([k * config.control_period]))[0],
+                clip=clip,
+                dead=dead,
+                on_period=lambda k: advance(),
+            )
         xs, us, saturated = flown.states, flown.inputs, flown.saturated
         diverged = None
         if flown.nonfinite is not None:  # the C stopped at the first non-finite state

@@ -54,6 +54,7 @@ from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io, lqr_hover
 from quadgen.sims.closed_loop import ClippedLqr, run_closed_loop
+from quadgen.sims.progress import bar as progress_bar
 from quadgen.sims.study_configs import LqrConfig, MpcConfig
 
 IPOPT_OPTIONS = {
@@ -357,37 +358,39 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     x = trim.x.copy()
     xs, us, first, times, iters, statuses = [x], [], [], [], [], []
     progress(f"mpc: closed loop, {n_periods} periods")
-    for _ in range(n_periods):
-        t0 = time.perf_counter()
-        sol = prob.solver(
-            x0=w,
-            lam_x0=lam_x,
-            lam_g0=lam_g,
-            p=np.concatenate([x[body], pred_ref]),
-            lbx=prob.lbw,
-            ubx=prob.ubw,
-            lbg=0.0,
-            ubg=0.0,
-        )
-        times.append(time.perf_counter() - t0)
-        stats = prob.solver.stats()
-        iters.append(int(stats["iter_count"]))
-        statuses.append(str(stats["return_status"]))
-        w_opt = np.asarray(sol["x"]).ravel()
-        u0 = w_opt[nx * (N + 1) : nx * (N + 1) + nu]
-        if not np.all(np.isfinite(u0)):
-            raise QuadgenError(f"mpc: IPOPT returned a non-finite control ({statuses[-1]})")
-        first.append(to_plant(u0))
-        u = np.clip(first[-1], u_min, u_max)
-        traj = cmodel.simulate(x, np.tile(u, (n_sub, 1)), step)
-        xs.extend(traj[lqr_sub::lqr_sub])
-        us.extend([u] * outputs_per_period)
-        x = traj[-1]
-        if not np.all(np.isfinite(x)):
-            raise QuadgenError("mpc: the plant state became non-finite")
-        w = _shift(w_opt, nx, nu, N)
-        lam_x = _shift(np.asarray(sol["lam_x"]).ravel(), nx, nu, N)
-        lam_g = _shift_lam_g(np.asarray(sol["lam_g"]).ravel(), nx, N)
+    with progress_bar(progress, n_periods, "mpc", "solves") as advance:
+        for _ in range(n_periods):
+            t0 = time.perf_counter()
+            sol = prob.solver(
+                x0=w,
+                lam_x0=lam_x,
+                lam_g0=lam_g,
+                p=np.concatenate([x[body], pred_ref]),
+                lbx=prob.lbw,
+                ubx=prob.ubw,
+                lbg=0.0,
+                ubg=0.0,
+            )
+            times.append(time.perf_counter() - t0)
+            stats = prob.solver.stats()
+            iters.append(int(stats["iter_count"]))
+            statuses.append(str(stats["return_status"]))
+            w_opt = np.asarray(sol["x"]).ravel()
+            u0 = w_opt[nx * (N + 1) : nx * (N + 1) + nu]
+            if not np.all(np.isfinite(u0)):
+                raise QuadgenError(f"mpc: IPOPT returned a non-finite control ({statuses[-1]})")
+            first.append(to_plant(u0))
+            u = np.clip(first[-1], u_min, u_max)
+            traj = cmodel.simulate(x, np.tile(u, (n_sub, 1)), step)
+            xs.extend(traj[lqr_sub::lqr_sub])
+            us.extend([u] * outputs_per_period)
+            x = traj[-1]
+            if not np.all(np.isfinite(x)):
+                raise QuadgenError("mpc: the plant state became non-finite")
+            w = _shift(w_opt, nx, nu, N)
+            lam_x = _shift(np.asarray(sol["lam_x"]).ravel(), nx, nu, N)
+            lam_g = _shift_lam_g(np.asarray(sol["lam_g"]).ravel(), nx, N)
+            advance()
     t_out = np.arange(len(xs)) * lqr_config.control_period
     error = state_error_function(model)
     errors = lambda states: np.array(error.map(len(states))(np.array(states).T, x_ref)).T  # noqa: E731

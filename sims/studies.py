@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import importlib
 import json
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -121,6 +120,7 @@ def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
     format (png, svg or pdf).
     """
     from quadgen.sims import figures_io
+    from quadgen.sims.progress import for_command_line
 
     if out is not None:
         figures_io.require_matplotlib()  # before the study's work, not after it
@@ -129,7 +129,7 @@ def run_study(name: str, params, args, out: Path | None, as_json: bool) -> dict:
     if refusal is not None:
         raise QuadgenError(refusal)
     module = importlib.import_module(entry.module)
-    progress = lambda msg: print(msg, file=sys.stderr, flush=True)  # noqa: E731
+    progress = for_command_line(as_json)  # quiet under --json; lines, and bars on a terminal
     config = config_from_args(entry.config, params, args)
     long_run = getattr(config, "long_run", lambda: None)()
     if long_run is not None and not getattr(args, "yes_long", False):

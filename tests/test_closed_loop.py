@@ -194,6 +194,17 @@ def test_a_non_finite_state_ends_the_run_where_the_c_stopped():
     assert run.saturated == 0
 
 
+def test_on_period_counts_the_periods_flown_to_a_finite_state():
+    flown = []
+    run_closed_loop(ToyPlant(), _toy_law(), np.array([1.0, 0.5]), 4, 2, 0.5, on_period=flown.append)
+    assert flown == [0, 1, 2, 3]
+    flown.clear()
+    run = run_closed_loop(
+        ToyPlant(blow_up=3.0), _toy_law(), np.array([1.0, 0.5]), 10, 2, 0.5, clip=False, on_period=flown.append
+    )
+    assert run.nonfinite == (3, 1) and flown == [0, 1, 2]  # not the period that diverged
+
+
 def test_no_period_is_an_empty_run():
     run = run_closed_loop(ToyPlant(), _toy_law(), np.array([1.0, 0.5]), 0, 2, 0.5)
     assert run.states.shape == (1, 2) and run.inputs.shape == (0, 2) and run.ended == END_OF_RUN

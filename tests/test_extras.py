@@ -53,7 +53,7 @@ def test_extras_exist_all_is_their_union_and_test_has_everything(project):
     extras = project["optional-dependencies"]
     assert EXTRAS | {"all", "docs", "test", "dev"} == set(extras)
     assert _expand(extras, "all") == set().union(*(_expand(extras, e) for e in EXTRAS))
-    assert {"matplotlib", "fmpy", "dask", "control", "pyulog"} == _expand(extras, "all")
+    assert {"matplotlib", "tqdm", "fmpy", "dask", "control", "pyulog"} == _expand(extras, "all")
     assert {"mkdocs", "mkdocs-material", "mkdocstrings"} == _expand(extras, "docs")
     test = _expand(extras, "test")
     # rotorpy: the peer implementation tests/test_rotorpy.py compares quadgen export rotorpy with
@@ -215,7 +215,7 @@ def test_core_imports_pull_in_no_extra():
     installed; quadgen's use is dask.distributed."""
     probe = (
         f"{CORE_IMPORTS}; import sys; "
-        "print(sorted(m for m in ('matplotlib', 'control', 'fmpy', 'dask.distributed', 'distributed') "
+        "print(sorted(m for m in ('matplotlib', 'control', 'fmpy', 'dask.distributed', 'distributed', 'tqdm') "
         "if m in sys.modules))"
     )
     proc = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True)
@@ -228,7 +228,7 @@ def test_core_works_where_no_extra_is_installed(tmp_path):
     imports and ``quadgen trim`` work, and ``simulate`` refuses in one line."""
     probe = (
         "import sys\n"
-        "HIDDEN = ('matplotlib', 'control', 'fmpy', 'dask', 'distributed')\n"
+        "HIDDEN = ('matplotlib', 'control', 'fmpy', 'dask', 'distributed', 'tqdm')\n"
         "class Hide:\n"
         "    def __init__(self, finder):\n"
         "        self.finder = finder\n"

@@ -26,6 +26,7 @@ from quadgen.sims.montecarlo.statistics import (
     measures,
     settle,
 )
+from quadgen.sims.progress import bar as progress_bar
 from quadgen.sims.study_configs import MonteCarloConfig
 
 DASK_THRESHOLD = 64  # samples; --executor auto runs fewer in this process (a cluster costs seconds)
@@ -84,7 +85,8 @@ def chunks_of(samples: int, chunk: int) -> list[tuple[int, int]]:
 def run(config: MonteCarloConfig, progress=lambda msg: None, on_chunk=None) -> MonteCarloResult:
     """Design on the nominal vehicle, sample, roll out (locally or on Dask), reduce.
 
-    ``on_chunk(done, total)`` is called on the client after every finished chunk (tests use it).
+    ``on_chunk(done, total)`` is called on the client after every finished chunk (tests use it);
+    a :class:`~quadgen.sims.progress.Reporter` as ``progress`` shows a bar of the vehicles done.
     """
     from quadgen.sims import distributed
 
@@ -108,21 +110,24 @@ def run(config: MonteCarloConfig, progress=lambda msg: None, on_chunk=None) -> M
     t0 = time.perf_counter()
     done = 0
 
-    def collect(part: ChunkResult) -> None:
-        nonlocal done
-        reducer.add(part, plan.worst)
-        done += 1
-        if on_chunk is not None:
-            on_chunk(done, len(spans))
+    with progress_bar(progress, config.samples, "montecarlo", "vehicles") as advance:
 
-    if executor == "local":
-        for start, stop in spans:
-            collect(evaluate_chunk(plan, start, stop))
-        label, n_workers, seconds = "local", 1, time.perf_counter() - t0
-    else:
-        label, n_workers, seconds = distributed.run_chunks(
-            plan, spans, collect, config.scheduler, workers, config.threads
-        )
+        def collect(part: ChunkResult) -> None:
+            nonlocal done
+            reducer.add(part, plan.worst)
+            done += 1
+            advance(part.index.size)
+            if on_chunk is not None:
+                on_chunk(done, len(spans))
+
+        if executor == "local":
+            for start, stop in spans:
+                collect(evaluate_chunk(plan, start, stop))
+            label, n_workers, seconds = "local", 1, time.perf_counter() - t0
+        else:
+            label, n_workers, seconds = distributed.run_chunks(
+                plan, spans, collect, config.scheduler, workers, config.threads
+            )
     merged = reducer.merged()
     worst = []
     for score, index, alt, tilt in reducer.worst:
