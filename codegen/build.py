@@ -22,7 +22,7 @@ import numpy as np
 
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions
-from quadgen.codegen.linearize import LinearModel, error_states
+from quadgen.codegen.linearize import LinearModel, error_states, state_error_function
 from quadgen.codegen.options import codegen_options
 from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
 from quadgen.codegen.pipeline import generate
@@ -35,6 +35,9 @@ from quadgen.model.signals import SignalKind
 MODEL_JSON = "model.json"
 VERIFY_POINTS = 64
 VERIFY_SEED = 1234
+VERIFY_DT = 0.01  # [s] the step of the step and simulate checks, or half the RK4 limit below it (verify_dt)
+VERIFY_DT_NO_TRIM = 1e-4  # [s] the same for a vehicle without a hover trim, whose linearisation is not made
+VERIFY_STEPS = 5  # P_simulate's rows against CasADi's step applied as many times
 # Relative agreement of the double build with CasADi: same operations in the same order.
 DOUBLE_RTOL = 1e-12
 # Float build: float32 rounding (eps 1.2e-7) over the ~100 operations of a row.
@@ -186,16 +189,69 @@ def random_operating_points(functions: ModelFunctions, trim: TrimResult, n: int,
     return xs, us
 
 
-def verify_c(cmodel: CModel, functions: ModelFunctions, trim: TrimResult, n: int = VERIFY_POINTS) -> int:
-    """Compare the compiled C with CasADi at seeded points; raise QuadgenError on a mismatch."""
+def verify_dt(lin: LinearModel | None, substeps: int) -> float:
+    """The step [s] of the step and simulate checks: half the RK4 limit of one P_step call
+    (``substeps`` sub-steps) where the linearisation has one (a stiff motor's inductance can put
+    it well below 1 ms), else 0.01 s, or VERIFY_DT_NO_TRIM without a linearisation.  The
+    arithmetic compared is the same for any dt; a stable one keeps the states finite."""
+    if lin is None:
+        return VERIFY_DT_NO_TRIM
+    if not np.isfinite(lin.max_stable_dt):
+        return VERIFY_DT
+    return min(VERIFY_DT, 0.5 * lin.max_stable_dt * substeps)
+
+
+def verify_c(
+    cmodel: CModel, functions: ModelFunctions, trim: TrimResult, n: int = VERIFY_POINTS, dt: float = VERIFY_DT
+) -> int:
+    """Compare every function of the compiled C with its CasADi twin at ``n`` seeded operating
+    points (:func:`random_operating_points`); raise QuadgenError naming the function and the point
+    at the first mismatch.  Returns ``n``.
+
+    At each point: P_dynamics, P_step over ``dt`` [s], P_jacobian (A and B), P_state_error against
+    the next point, P_simulate over VERIFY_STEPS steps (CasADi's step applied as often), and the
+    _p forms (P_dynamics_p, P_step_p, P_jacobian_p, P_jacobian_params, P_simulate_p) at the file's
+    parameters and at all of them scaled by one factor in [0.9, 1.1] (which keeps every rule of
+    P_params_check), with P_params_check accepting both.  Agreement: DOUBLE_RTOL or FLOAT_RTOL of
+    each output's largest entry (the double build is the same operations in the same order)."""
+    model = functions.model
     rtol = DOUBLE_RTOL if cmodel.dtype == np.float64 else FLOAT_RTOL
     xs, us = random_operating_points(functions, trim, n, VERIFY_SEED)
-    for x, u in zip(xs, us):
-        want = np.array(functions.dynamics(x, u)).ravel()
-        got = cmodel.dynamics(x, u).astype(float)
-        scale = np.max(np.abs(want)) + 1.0
-        if not np.all(np.abs(got - want) <= rtol * (np.abs(want) + scale)):
-            raise QuadgenError(f"generated C disagrees with CasADi at x = {x.tolist()}, u = {u.tolist()}")
+    factors = np.random.default_rng(VERIFY_SEED + 1).uniform(0.9, 1.1, n)
+    nominal = np.array([q.value for q in model.parameters], dtype=float)
+    error = state_error_function(model)
+
+    def casadi_simulate(step, x, u, *p):
+        rows = [np.asarray(x, float)]
+        for _ in range(VERIFY_STEPS):
+            rows.append(np.array(step(rows[-1], u, dt, *p)).ravel())
+        return np.array(rows)
+
+    for k, (x, u) in enumerate(zip(xs, us)):
+        x_ref = xs[(k + 1) % n]
+        held = np.tile(u, (VERIFY_STEPS, 1))
+        pairs = [
+            ("dynamics", cmodel.dynamics(x, u), functions.dynamics(x, u)),
+            ("step", cmodel.step(x, u, dt), functions.step(x, u, dt)),
+            *zip(("jacobian A", "jacobian B"), cmodel.jacobian(x, u), functions.jacobian(x, u)),
+            ("state_error", cmodel.state_error(x, x_ref), error(x, x_ref)),
+            ("simulate", cmodel.simulate(x, held, dt), casadi_simulate(functions.step, x, u)),
+        ]
+        for p in (nominal, nominal * factors[k]):
+            if cmodel.params_check(p) != 0:
+                raise QuadgenError(f"generated C: params_check refuses the parameters {p.tolist()}")
+            pairs += [
+                ("dynamics_p", cmodel.dynamics_p(x, u, p), functions.dynamics_p(x, u, p)),
+                ("step_p", cmodel.step_p(x, u, dt, p), functions.step_p(x, u, dt, p)),
+                *zip(("jacobian_p A", "jacobian_p B"), cmodel.jacobian_p(x, u, p), functions.jacobian_p(x, u, p)),
+                ("jacobian_params", cmodel.jacobian_params(x, u, p), functions.jacobian_params(x, u, p)),
+                ("simulate_p", cmodel.simulate_p(x, held, dt, p), casadi_simulate(functions.step_p, x, u, p)),
+            ]
+        for name, got, want in pairs:
+            got, want = np.asarray(got, float), np.array(want, float).reshape(np.shape(got))
+            scale = np.max(np.abs(want)) + 1.0
+            if not np.all(np.abs(got - want) <= rtol * (np.abs(want) + scale)):
+                raise QuadgenError(f"generated C disagrees with CasADi in {name} at x = {x.tolist()}, u = {u.tolist()}")
     return n
 
 
@@ -230,9 +286,10 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
                 options.real,
                 functions.model.nx,
                 functions.model.nu,
+                n_params=len(functions.model.parameters),
                 n_error=len(error_states(functions.model)),
             )
-            points = verify_c(cmodel, functions, trim)
+            points = verify_c(cmodel, functions, trim, dt=verify_dt(lin, options.substeps))
         else:
             compile_check(source_path)
         written = sorted(p.name for p in staging.iterdir())
@@ -298,6 +355,7 @@ def summary(result: BuildResult) -> str:
         ]
     lines += [
         f"  wrote {result.out_dir}: " + ", ".join(result.files),
-        f"  C compiled under {' '.join(WARNING_FLAGS)} and verified against CasADi at {result.verified_points} points",
+        f"  C compiled under {' '.join(WARNING_FLAGS)}; every function (dynamics, step, jacobian, state_error, "
+        f"simulate and the _p forms) verified against CasADi at {result.verified_points} points",
     ]
     return "\n".join(lines)

@@ -99,3 +99,51 @@ def test_from_folder_with_model_json_but_no_c(tmp_path):
     (tmp_path / "model.json").write_text("{}")
     with pytest.raises(QuadgenError, match="not a quadgen model description"):
         CModel.from_folder(tmp_path)
+
+
+VERIFIED = (
+    "dynamics",
+    "step",
+    "jacobian",
+    "state_error",
+    "simulate",
+    "dynamics_p",
+    "step_p",
+    "jacobian_p",
+    "jacobian_params",
+    "simulate_p",
+)
+
+
+class _OneWrong:
+    """A CModel whose function ``name`` is off in one output entry by 1e-9 of the output's largest
+    (a thousand times the double build's tolerance), every other function as compiled."""
+
+    def __init__(self, cmodel, name):
+        self._cmodel, self._name = cmodel, name
+
+    def __getattr__(self, attr):
+        value = getattr(self._cmodel, attr)
+        if attr != self._name:
+            return value
+
+        def wrong(*args):
+            out = value(*args)
+            first = out[0] if isinstance(out, tuple) else out
+            first.flat[-1] += 1e-9 * (np.max(np.abs(first)) + 1.0)
+            return out
+
+        return wrong
+
+
+@pytest.mark.parametrize("name", VERIFIED)
+def test_the_build_verifies_every_emitted_function(built, name):
+    """verify_c (the build's check before the folder is replaced) compares each of these with its
+    CasADi twin: the compiled C passes, and a C wrong in only one of them is refused by name."""
+    from quadgen.codegen.build import verify_c, verify_dt
+
+    result, cmodel = built()
+    dt = verify_dt(result.linear, 1)
+    assert verify_c(cmodel, result.functions, result.trim, n=4, dt=dt) == 4
+    with pytest.raises(QuadgenError, match=rf"disagrees with CasADi in {name}\b"):
+        verify_c(_OneWrong(cmodel, name), result.functions, result.trim, n=4, dt=dt)
