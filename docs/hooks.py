@@ -361,6 +361,8 @@ def link_api_sources() -> Path:
     """API_PATH/quadgen/{model,codegen,sims}: links (or copies, where links are not possible) of
     the repository's folders, so that mkdocstrings finds ``quadgen.model`` and the others."""
     package = API_PATH / "quadgen"
+    if all((package / name).is_symlink() and (package / name).resolve() == ROOT / name for name in SUBPACKAGES):
+        return API_PATH  # already there: a build running beside this one keeps reading them
     if package.exists():
         shutil.rmtree(package)
     package.mkdir(parents=True)
@@ -384,6 +386,18 @@ class _UnitBrackets(logging.Filter):
         return not UNIT_REFERENCE.search(record.getMessage())
 
 
+def _first(event):
+    """Run a hook before every plugin's (mkdocstrings resolves its ``paths`` in its own on_config,
+    so the links must exist by then: on a fresh checkout with an editable install they did not,
+    and the first build could not find the API)."""
+    try:
+        from mkdocs.plugins import event_priority
+    except ImportError:  # run as a script (python docs/hooks.py), without MkDocs
+        return event
+    return event_priority(100)(event)
+
+
+@_first
 def on_config(config, **kwargs):
     link_api_sources()
     logging.getLogger("mkdocs.plugins.mkdocs_autorefs._internal.plugin").addFilter(_UnitBrackets())
