@@ -641,7 +641,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser(
         "identify",
-        help="fit the vehicle's coefficients (b, d, inertia, tau) to flight logs; writes the identified parameter file",
+        help="fit the vehicle's coefficients (b, d, inertia, tau, drag) to flight logs; writes the identified parameter file",
     )
     _add_params(p)
     p.add_argument(
@@ -672,7 +672,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--estimate",
         metavar="NAMES",
-        help="comma-separated: b, d, Ix, Iy, Iz, tau, or b_i, d_i for rotor i's own (default b,d,Ix,Iy,tau; "
+        help="comma-separated: b, d, Ix, Iy, Iz, tau, or b_i, d_i for rotor i's own, and where the file has [aero] "
+        "terms and the log velocity and attitude c_Dx, c_Dy, c_Dz, k_d, k_z, k_flap, k_h (default b,d,Ix,Iy,tau; "
         "a flight log fixes only d / Iz, not both)",
     )
     p.add_argument(
@@ -725,6 +726,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--seed", type=Bounded(0, 2**31 - 1, integer=True), default=0, help="--synthesize: noise seed (default 0)"
+    )
+    p.add_argument(
+        "--speed",
+        type=Bounded(0.0, 50.0, "m/s"),
+        default=0.0,
+        metavar="M_S",
+        help="--synthesize: fly about, tracking a velocity set-point multisine of this peak [m/s] on x and y (a "
+        "quarter on z), for the [aero] coefficients (default 0: near hover); the log has motion-capture attitude, "
+        "position and velocity columns with it or when the file has [aero] terms",
     )
     p.set_defaults(run=_cmd_identify, logs=[])
 

@@ -20,7 +20,15 @@ from quadgen.sims.cli import main
 from quadgen.sims.identification import estimate, filters
 from quadgen.sims.identification.crazyflie_log import decode
 from quadgen.sims.identification.logs import G_STANDARD, read_log
-from quadgen.sims.identification.synthetic import SensorModel, default_full_speed, fly, synthesize
+from quadgen.sims.identification.synthetic import (
+    Excitation,
+    MotionCapture,
+    SensorModel,
+    csv_text,
+    default_full_speed,
+    fly,
+    synthesize,
+)
 
 DATA = Path(__file__).parent / "data"
 CRAZYFLIE = DATA / "crazyflie"
@@ -325,6 +333,11 @@ def test_identify_writes_a_file_that_loads_with_its_provenance(tmp_path, capsys)
         (["--estimate", "b,mass"], "--estimate mass: one of"),
         (["--format", "bin"], "argument --format: invalid choice"),
         (["--window", "3:1"], "needs finite T0 < T1"),
+        (
+            ["--estimate", "b,c_Dx"],
+            "--estimate c_Dx: the file has no [aero] terms, so its model has no c_Dx; add to the file an [aero] "
+            "table with a non-zero starting value (e.g. c_Dx = 0.01)",
+        ),
     ],
 )
 def test_bad_identify_input_is_one_line_and_exit_2(tmp_path, capsys, extra, message):
@@ -541,3 +554,156 @@ def test_samples_with_every_motor_off_are_not_fitted(vehicle, start, fitter):
     for name in TRUTH_KEYS:
         e = result.estimates[name]
         assert abs(e.value - _truth(params)[name]) < 4 * e.se, name
+
+
+# --- the drag coefficients ([aero]) ----------------------------------------------------------------------
+# The Crazyflie with drag of its published order: k_d, k_z as Foerster's rotor drag (ETH 2015,
+# about 9.2e-7 and 1.0e-6 N/((m/s)(rad/s))), parasitic drag 0.5 rho Cd A of a few cm^2 of frame,
+# flapping k_d times a hub height of about 5 mm, translational lift a few per cent of a rotor's
+# hover thrust at 5 m/s.
+AERO_TRUTH = {"c_Dx": 2e-3, "c_Dy": 2.5e-3, "c_Dz": 5e-3, "k_d": 9.2e-7, "k_z": 1.0e-6, "k_flap": 5e-9, "k_h": 8e-5}
+# a velocity set-point multisine: the flight of aero_vehicle has 1.9, 1.6, 0.6 m/s rms on x, y, z, 3.9 m/s at most
+AERO_SPEED = Excitation(speed_amplitude=(12.0, 12.0, 3.0))
+
+
+def _aero_table(values) -> str:
+    return "\n[aero]\n" + "".join(f"{k} = {v!r}\n" for k, v in values.items())
+
+
+@pytest.fixture(scope="module")
+def aero_vehicle(vehicle):
+    """The Crazyflie with AERO_TRUTH flown 10 s at 300 Hz about the room (AERO_SPEED), with the
+    states a motion-capture system logs."""
+    params, full, _ = vehicle
+    truth = params.replace(**AERO_TRUTH)
+    return truth, full, fly(truth, 10.0, 300.0, seed=0, full_speed=full, excitation=AERO_SPEED, motion=True)
+
+
+@pytest.mark.slow
+def test_the_drag_coefficients_are_identified_where_the_log_has_velocity(aero_vehicle, start, tmp_path):
+    """b, d, Ix, Iy, tau and every [aero] coefficient together, from a start 50 % off, with the
+    accelerometer offsets fitted (an offset on x or y otherwise leaks into the drag, whose
+    regressors have a mean where the mean airspeed is not zero).  Each estimate within 4 standard
+    errors of the truth: 12 intervals of a correct covariance all hold 4 standard errors but for a
+    chance of 12 * 6.3e-5 < 1e-3.  Measured (seed 3): |z| <= 1.35 (over seeds 3, 10-16: <= 2.6); the
+    standard errors relative to the estimates 0.03 (c_Dx, c_Dy, k_d), 0.016 (c_Dz), 0.01 (k_z),
+    0.005 (k_flap), 0.14 (k_h, translational lift, the weakest: its v^2 shares the z channel with
+    the thrust; 0.10-0.15 over those seeds).  The
+    identified file carries the estimates in its [aero] table with their provenance."""
+    from quadgen.model.presets import preset_path
+    from quadgen.sims.identification.parameter_file import identified_file
+
+    truth_params, full, flight = aero_vehicle
+    begin = {k: 1.5 * v for k, v in AERO_TRUTH.items()}
+    base = start.replace(**begin)
+    names = ("b", "d", "Ix", "Iy", "tau", *AERO_TRUTH)
+    settings = estimate.Settings(names, full_speed=full, accel_bias=True)
+    log = synthesize(truth_params, seed=3, trajectory=flight, motion_capture=MotionCapture())
+    result = estimate.identify(base, [log], settings)
+    truth = {**_truth(truth_params), **AERO_TRUTH}
+    for name in names:
+        e = result.estimates[name]
+        assert abs(e.value - truth[name]) < 4 * e.se, (name, e.value, truth[name], e.se)
+    for name in AERO_TRUTH:
+        assert result.estimates[name].se < (0.2 if name == "k_h" else 0.05) * result.estimates[name].value, name
+    base_text = preset_path("crazyflie").read_text() + _aero_table(begin)
+    text = identified_file(result, base_text, "a base file", ["a synthetic log"])
+    written = parse_parameters(tomllib.loads(text), "identified")
+    for name in AERO_TRUTH:
+        assert written[name] == pytest.approx(result.estimates[name].value, rel=1e-12), name
+        line = next(ln for ln in text.splitlines() if ln.startswith(f"{name} = "))
+        assert "identified:" in line and f"the base file's {begin[name]:.6g}" in line, line
+
+
+@pytest.mark.slow
+def test_identify_and_build_a_vehicle_with_drag_from_the_command_line(tmp_path, capsys):
+    """--synthesize --speed writes the motion-capture columns; identify --estimate with the drag
+    coefficients (k_z, c_Dz from 0: the file has other terms) writes them into [aero], the report
+    and the JSON have them, and quadgen build takes the identified file."""
+    from quadgen.model.presets import preset_path
+
+    cf = preset_path("crazyflie").read_text()
+    truth, base = tmp_path / "truth.toml", tmp_path / "base.toml"
+    drag = {k: v for k, v in AERO_TRUTH.items() if k not in ("k_flap", "k_h")}  # the truth: what is estimated
+    truth.write_text(cf + _aero_table(drag))
+    base.write_text(cf + _aero_table({"c_Dx": 0.01, "c_Dy": 0.01, "k_d": 1e-6}))  # k_z etc. start from 0
+    log = tmp_path / "flight.csv"
+    argv = ["identify", "--params", str(truth), "--synthesize", str(log), "--duration", "10", "--rate", "300"]
+    assert main([*argv, "--speed", "12"]) == 0
+    assert "motion capture" in capsys.readouterr().out
+    assert log.read_text().splitlines()[0].endswith("ax,ay,az,qw,qx,qy,qz,x,y,z,vx,vy,vz")
+    out = tmp_path / "ident"
+    names = "b,d,Ix,Iy,tau,c_Dx,c_Dy,c_Dz,k_d,k_z"
+    argv = ["identify", "--params", str(base), "--log", str(log), "--command", "normalized", "--accel-bias"]
+    assert main([*argv, "--estimate", names, "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    identified = load_parameters(str(out / "identified.toml"))
+    for name in ("c_Dx", "c_Dy", "c_Dz", "k_d", "k_z"):
+        e = report["estimates"][name]
+        assert identified[name] == pytest.approx(e["value"], rel=1e-12), name
+        assert abs(e["value"] - AERO_TRUTH[name]) < 4 * e["se"], (name, e)
+        assert e["unit"] == estimate.UNITS[name]
+    assert identified["k_h"] == 0.0 and identified["k_flap"] == 0.0  # not estimated: the base file's
+    assert "k_d" in (out / "identification.txt").read_text()
+    assert main(["build", "--params", str(out / "identified.toml"), "--out", str(tmp_path / "build")]) == 0
+
+
+def test_drag_coefficients_need_a_log_with_velocity_and_attitude(tmp_path, capsys):
+    """A file with [aero] terms and a log without the motion-capture columns: one line naming them."""
+    from quadgen.model.presets import preset_path
+
+    log = tmp_path / "flight.csv"
+    assert (
+        main(["identify", "--params", "crazyflie", "--synthesize", str(log), "--duration", "3", "--rate", "200"]) == 0
+    )
+    base = tmp_path / "base.toml"
+    base.write_text(preset_path("crazyflie").read_text() + _aero_table({"c_Dx": 0.01}))
+    capsys.readouterr()
+    argv = ["identify", "--params", str(base), "--log", str(log), "--command", "normalized", "--estimate", "c_Dx"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [
+        "quadgen: error: the vehicle has [aero] terms, which need the velocity and attitude: the log has no vx, vy, "
+        "vz or qw..qz"
+    ]
+
+
+def test_a_log_without_airspeed_does_not_excite_the_drag(tmp_path, capsys):
+    """A hover with constant commands, standing still (velocity 0, level): c_Dx is refused,
+    naming the flight it needs."""
+    from quadgen.model.presets import preset_path
+
+    t = np.arange(0, 3, 0.002)
+    rows = [[ti, 0.6, 0.6, 0.6, 0.6, 0, 0, 0, 0, 0, 9.81, 1, 0, 0, 0, 0, 0, 0, 0, 0, 0] for ti in t]
+    path = _csv(tmp_path / "hover.csv", rows, header="t,u1,u2,u3,u4,gx,gy,gz,ax,ay,az,qw,qx,qy,qz,x,y,z,vx,vy,vz")
+    base = tmp_path / "base.toml"
+    base.write_text(preset_path("crazyflie").read_text() + _aero_table({"c_Dx": 0.01}))
+    argv = ["identify", "--params", str(base), "--log", str(path), "--command", "normalized"]
+    assert main([*argv, "--estimate", "c_Dx", "--tau", "0.05"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == [f"quadgen: error: the log does not excite c_Dx: its fit needs {estimate.EXCITED_BY['c_Dx']}"]
+
+
+def test_the_motion_capture_columns_round_trip_through_the_csv(vehicle, tmp_path):
+    """csv_text writes qw..qz, x, y, z, vx..vz when the log has them; the reader reads them back
+    (to the csv's 10 significant digits)."""
+    params, full, _ = vehicle
+    truth = params.replace(**AERO_TRUTH)
+    log = synthesize(truth, 2.0, 200.0, seed=1, full_speed=full, excitation=AERO_SPEED, motion_capture=MotionCapture())
+    path = tmp_path / "mocap.csv"
+    path.write_text(csv_text(log))
+    back = read_log(path, "csv", "normalized")
+    for key in ("attitude", "position", "velocity", "accel"):
+        assert getattr(back, key) == pytest.approx(getattr(log, key), rel=1e-8, abs=1e-9), key
+    assert np.max(np.linalg.norm(log.velocity, axis=1)) > 0.3  # it flies
+
+
+def test_a_drag_coefficient_the_hover_does_not_determine_is_refused(vehicle):
+    """3 s of the rate and thrust multisines without the speed excitation: the vehicle drifts at
+    up to about 1 m/s, which moves c_Dx but leaves its standard error above half the estimate."""
+    params, full, _ = vehicle
+    drag = params.replace(c_Dx=2e-3, k_d=9.2e-7)
+    log = synthesize(drag, 3.0, 200.0, seed=1, full_speed=full, motion_capture=MotionCapture())
+    settings = estimate.Settings(("b", "c_Dx"), full_speed=full, tau=drag["tau"])
+    with pytest.raises(QuadgenError, match=r"not identifiable .* c_Dx = .*needs airspeed along x_B"):
+        estimate.identify(drag, [log], settings)

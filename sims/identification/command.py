@@ -145,15 +145,39 @@ def run(args) -> int:
 
 def _synthesize(args, params) -> int:
     from quadgen.codegen.output_paths import write_text_atomically
-    from quadgen.sims.identification.synthetic import csv_text, default_full_speed, synthesize
+    from quadgen.sims.identification.synthetic import (
+        Excitation,
+        MotionCapture,
+        csv_text,
+        default_full_speed,
+        synthesize,
+    )
 
     if args.logs:
         raise QuadgenError("identify --synthesize writes a log; it does not read --log")
     full = args.full_speed if args.full_speed is not None else default_full_speed(params)
-    log = synthesize(params, duration=args.duration, rate=args.rate, seed=args.seed, full_speed=full)
+    speed = getattr(args, "speed", 0.0)
+    excitation = Excitation(speed_amplitude=(speed, speed, speed / 4)) if speed > 0 else Excitation()
+    mocap = MotionCapture() if speed > 0 or params.aero else None
+    log = synthesize(
+        params,
+        duration=args.duration,
+        rate=args.rate,
+        seed=args.seed,
+        full_speed=full,
+        excitation=excitation,
+        motion_capture=mocap,
+    )
     path = write_text_atomically(args.synthesize, csv_text(log))
+    moving = ""
+    if mocap is not None:
+        airspeed = np.linalg.norm(log.velocity, axis=1)
+        moving = (
+            f", motion capture (attitude, position, velocity; speed {np.sqrt(np.mean(airspeed**2)):.2g} m/s rms, "
+            f"{airspeed.max():.2g} m/s at most)"
+        )
     print(
-        f"wrote {path}: {args.duration:g} s at {args.rate:g} Hz of {params.source}, normalised commands "
+        f"wrote {path}: {args.duration:g} s at {args.rate:g} Hz of {params.source}{moving}, normalised commands "
         f"(Omega_full = {full:g} rad/s, the file's Omega_max at V_nom unless --full-speed; identify with "
         f"--command normalized{'' if args.full_speed is None else f' --full-speed {full:g}'})"
     )

@@ -36,7 +36,7 @@ import numpy as np
 from scipy import optimize, signal, stats
 
 from quadgen.model.errors import QuadgenError
-from quadgen.model.parameters import Parameters
+from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters
 from quadgen.model.signals import SignalKind
 from quadgen.sims.identification import filters
 from quadgen.sims.identification.logs import FlightLog
@@ -56,8 +56,18 @@ EXCITED_BY = {
     "bias_x": "nothing: it is an offset",
     "bias_y": "nothing: it is an offset",
     "bias_z": "the thrust to vary, apart from its mean",
+    # the [aero] coefficients (docs/conventions.md "Aerodynamic effects"): each needs airspeed
+    # that varies over the log, so that its force is not a constant offset
+    "c_Dx": "airspeed along x_B that varies (forward and backward flight at a few m/s)",
+    "c_Dy": "airspeed along y_B that varies (sideways flight at a few m/s)",
+    "c_Dz": "airspeed along z_B that varies (climbs and descents at speed, or fast flight tilted)",
+    "k_d": "horizontal flight at speed (airspeed in the rotor plane), varying",
+    "k_z": "climbs and descents at speed (airspeed along the rotor axes)",
+    "k_flap": "horizontal flight at speed (the flapping moment rolls and pitches with the airspeed)",
+    "k_h": "horizontal flight whose speed varies (translational lift), apart from the thrust's changes",
 }
-ESTIMABLE = ("b", "d", "Ix", "Iy", "Iz", "tau")
+AERO = AERO_COEFFICIENTS  # estimable where the file has [aero] terms and the log velocity and attitude
+ESTIMABLE = ("b", "d", "Ix", "Iy", "Iz", "tau", *AERO)
 BIASES = ("bias_x", "bias_y", "bias_z")  # accelerometer offsets [m/s^2], nuisance parameters
 DEFAULT_ESTIMATE = ("b", "d", "Ix", "Iy", "tau")
 TAU_BOUNDS = (1e-3, 0.5)  # [s] the range of the lag's start scan
@@ -76,6 +86,14 @@ UNITS = {
     "bias_x": "m/s^2",
     "bias_y": "m/s^2",
     "bias_z": "m/s^2",
+    # as the parameter file reference gives them (rad is 1: N/((m/s)*(rad/s)) is N*s^2/m)
+    "c_Dx": "N/(m/s)^2",
+    "c_Dy": "N/(m/s)^2",
+    "c_Dz": "N/(m/s)^2",
+    "k_d": "N/((m/s)*(rad/s))",
+    "k_z": "N/((m/s)*(rad/s))",
+    "k_flap": "N*m/((m/s)*(rad/s))",
+    "k_h": "N/(m/s)^2",
 }
 
 
@@ -173,6 +191,8 @@ class Selection:
         return keep
 
 
+# a starting value to suggest for an [aero] coefficient (of the order of the aero preset's)
+_AERO_START = {"c_Dx": 0.01, "c_Dy": 0.01, "c_Dz": 0.01, "k_d": 1e-4, "k_z": 1e-4, "k_flap": 1e-6, "k_h": 1e-3}
 PER_ROTOR = re.compile(r"^(b|d)_(\d+)$")  # rotor i's own b or d
 
 
@@ -235,6 +255,12 @@ class Vehicle:
                 )
             if per_rotor and per_rotor[1] in estimate:
                 raise QuadgenError(f"--estimate {per_rotor[1]} and {name}: the shared and a rotor's own; choose one")
+        aero = [name for name in estimate if name in AERO]
+        if aero and not self.model.params.aero:
+            raise QuadgenError(
+                f"--estimate {aero[0]}: the file has no [aero] terms, so its model has no {aero[0]}; add to the file "
+                f"an [aero] table with a non-zero starting value (e.g. {aero[0]} = {_AERO_START[aero[0]]}) so that the model has the term"
+            )
         if "Iz" in estimate and s.inertia_ratio is not None:
             raise QuadgenError("--estimate Iz with --inertia-ratio: the ratio sets Iz from Ix and Iy; drop one")
         if "d" in estimate and "Iz" in estimate:
@@ -309,7 +335,7 @@ class Problem:
         self.valid = cat("valid")
         self.attitude = None if any(lg.attitude is None for lg in logs) else cat("attitude")
         self.velocity = None if any(lg.velocity is None for lg in logs) else cat("velocity")
-        if params.aero and self.velocity is None:
+        if params.aero and (self.velocity is None or self.attitude is None):
             raise QuadgenError(
                 "the vehicle has [aero] terms, which need the velocity and attitude: the log has no vx, vy, vz or qw..qz"
             )
@@ -541,6 +567,7 @@ def solve(problem: Problem) -> Identification:
     scale = np.where(theta0 != 0, np.abs(theta0), 1.0)
     predicted0, d0 = problem.predict(theta0, tau0, jacobian=True)
     sigma = _channel_sigma(problem.measured - predicted0)
+    _scale_zero_starts(problem.theta_names, theta0, d0, sigma, scale)
     _check_excitation(problem.theta_names, d0, sigma, scale)
     k = len(theta0)
 
@@ -666,6 +693,21 @@ def solve(problem: Problem) -> Identification:
         settings=s,
         notes=list(problem.notes),
     )
+
+
+def _scale_zero_starts(names, theta0, d: np.ndarray, sigma: np.ndarray, scale: np.ndarray) -> None:
+    """An [aero] coefficient that starts from 0 (the file gives another one) has no magnitude of
+    its own to scale by: scale it so that its weighted Jacobian column has the median norm of the
+    others' (in place), so that the iteration's tolerances mean the same for it."""
+    zero = [j for j, n in enumerate(names) if n in AERO and theta0[j] == 0]
+    if not zero:
+        return
+    norms = np.linalg.norm((d / sigma[None, :, None]).reshape(-1, len(scale)), axis=0)
+    others = [norms[j] * scale[j] for j in range(len(scale)) if j not in zero and names[j] not in BIASES]
+    reference = float(np.median(others)) if others and np.median(others) > 0 else 1.0
+    for j in zero:
+        if norms[j] > 0 and np.isfinite(norms[j]):
+            scale[j] = reference / norms[j]
 
 
 def _channel_sigma(residual: np.ndarray) -> np.ndarray:

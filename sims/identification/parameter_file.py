@@ -8,7 +8,10 @@ Where the estimates go:
   (CT = b (2 pi)^2 / (rho D^4), CP = d (2 pi)^3 / (rho D^5)), or, for rotors whose tables give
   their own coefficients, each such table's ``b`` and ``d``;
 - ``Ix``, ``Iy``, ``Iz``: ``[body]``;
-- ``tau``: ``[motor] tau`` (the lag of ``speed_command`` inputs).
+- ``tau``: ``[motor] tau`` (the lag of ``speed_command`` inputs);
+- the drag coefficients ``c_Dx`` .. ``k_h``: ``[aero]``, in SI (a value the base file gave with
+  a unit string is replaced by the number).  A negative estimate, which the table does not
+  allow, is refused.
 
 Accelerometer offsets are the sensor's, not the vehicle's: the report gives them, the file not.
 """
@@ -18,9 +21,10 @@ from __future__ import annotations
 import math
 import tomllib
 
+from quadgen.model.errors import QuadgenError
 from quadgen.model.parameter_text import parameter_file_text
 from quadgen.model.parameters import parse_parameters
-from quadgen.sims.identification.estimate import PER_ROTOR, Identification
+from quadgen.sims.identification.estimate import AERO, PER_ROTOR, Identification
 
 _ROTOR_PROPELLER = ("D", "CT", "CP")
 
@@ -87,6 +91,18 @@ def identified_file(result: Identification, base_text: str, base_name: str, prov
     if "tau" in est:
         base.setdefault("motor", {})["tau"] = est["tau"].value
         comments[("motor", "tau")] = note(est["tau"])
+    for name in AERO:
+        if name not in est:
+            continue
+        e = est[name]
+        if e.value < 0:
+            raise QuadgenError(
+                f"{name} = {e.value:.4g} +- {e.se:.2g} {e.unit}: a negative drag coefficient, which the model's "
+                f"[aero] table does not allow; the log disagrees with the model's term (an accelerometer offset? "
+                f"try --accel-bias), or leave {name} out of --estimate"
+            )
+        base.setdefault("aero", {})[name] = e.value
+        comments[("aero", name)] = note(e)
     header = [
         f"quadgen parameter file identified from flight logs (quadgen identify), from the base {base_name}.",
         *provenance,
