@@ -9,7 +9,9 @@ For each sample of the log the model predicts, from the logged body rates and th
 
 Both come from quadgen's own model (``build_model`` in the quaternion form with speed inputs,
 its CasADi ``dynamics_p`` and ``jacobian_params``), so any airframe the model describes is
-identified by the same code.  The residuals are
+identified by the same code.  Where the file has ``[aero]`` terms the model's drag needs the air
+velocity: the log's velocity and attitude are the states (:attr:`Problem.x_all`), and the drag
+coefficients (:data:`AERO`) are estimable like any other parameter of f, by name.  The residuals are
 
     r_f = S a_meas - S f(x, Omega(tau), p)        r_w = D omega_meas - S omega_dot(x, Omega(tau), p)
 
