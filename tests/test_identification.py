@@ -707,3 +707,21 @@ def test_a_drag_coefficient_the_hover_does_not_determine_is_refused(vehicle):
     settings = estimate.Settings(("b", "c_Dx"), full_speed=full, tau=drag["tau"])
     with pytest.raises(QuadgenError, match=r"not identifiable .* c_Dx = .*needs airspeed along x_B"):
         estimate.identify(drag, [log], settings)
+
+
+@pytest.mark.slow
+def test_a_lag_shorter_than_the_sample_interval_is_refused_in_one_line(tmp_path, capsys):
+    """The paper vehicle's 1.4 ms lag in a 300 Hz log (3.3 ms between samples): the fit drives tau
+    towards 0, where its Jacobian column vanishes; one line naming the interval and what to give,
+    not a singular covariance.  With the lag given, the same log identifies the rest."""
+    log = tmp_path / "paper.csv"
+    assert main(["identify", "--params", "paper", "--synthesize", str(log), "--duration", "4", "--rate", "300"]) == 0
+    capsys.readouterr()
+    argv = ["identify", "--params", "paper", "--log", str(log), "--command", "normalized"]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "below the log's sample interval 0.00333 s" in err
+    assert "--estimate b,d,Ix,Iy --tau SECONDS" in err
+    assert main([*argv, "--estimate", "b,d,Ix,Iy", "--tau", "0.00137", "--json"]) == 0
+    estimates = json.loads(capsys.readouterr().out)["estimates"]
+    assert set(estimates) == {"b", "d", "Ix", "Iy"}

@@ -637,6 +637,7 @@ def solve(problem: Problem) -> Identification:
         jac[:, :, k] /= tau  # d/d tau = d/d ln tau / tau
         names.append("tau")
         values.append(tau)
+    _check_resolved(names, values, jac, problem.dt)
     covariance, lags, white = _sandwich(jac, residual, problem.fit_segments, problem.window)
     starts = dict(zip(problem.theta_names, problem.start()))
     starts["tau"] = tau0
@@ -710,6 +711,27 @@ def _scale_zero_starts(names, theta0, d: np.ndarray, sigma: np.ndarray, scale: n
     for j in zero:
         if norms[j] > 0 and np.isfinite(norms[j]):
             scale[j] = reference / norms[j]
+
+
+def _check_resolved(names, values, jac: np.ndarray, dt: float) -> None:
+    """Refuse, in one line, a fit whose covariance does not exist: tau driven below a tenth of the
+    sample interval (a lag the log's rate cannot resolve: its column of the Jacobian vanishes),
+    or estimates whose Jacobian columns are dependent (rank below their number)."""
+    if "tau" in names:
+        tau = values[names.index("tau")]
+        if tau < 0.1 * dt:
+            raise QuadgenError(
+                f"tau: the fit drives the rotor lag to {tau:.3g} s, far below the log's sample interval "
+                f"{dt:.3g} s, which cannot resolve it; give a measured lag instead (--estimate "
+                f"{','.join(n for n in names if n != 'tau' and n not in BIASES)} --tau SECONDS) or a log sampled "
+                "faster than the lag"
+            )
+    flat = jac.reshape(-1, len(names))
+    if not np.all(np.isfinite(flat)) or np.linalg.matrix_rank(flat) < len(names):
+        raise QuadgenError(
+            f"{', '.join(names)}: not identifiable together from this log (their effects on the measurements are "
+            "linearly dependent); estimate fewer, or give the others in the file"
+        )
 
 
 def _channel_sigma(residual: np.ndarray) -> np.ndarray:
