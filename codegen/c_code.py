@@ -32,6 +32,7 @@ from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_
 from quadgen.codegen.options import codegen_options
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.airframe import effectiveness_rank
+from quadgen.model.extras import installed_version
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
 from quadgen.model.signals import SignalKind
 
@@ -81,47 +82,83 @@ def parametric_functions(functions: ModelFunctions) -> ParametricFunctions:
     )
 
 
-def parameter_constant(prefix: str, name: str) -> str:
-    """The C name of the ``static const`` that holds parameter ``name`` (``quadrotor_m``)."""
-    return f"{prefix.lower()}_{name}"
+def c_parameter_names(names) -> dict[str, str]:
+    """The C name of each model parameter (the ``P_params`` field, the tail of ``P_PARAM_*`` and of
+    the ``static const P_p_*``), by its Python name (model.json's ``model_parameters``).
+
+    C names must not differ only in case (MISRA C:2012 rules 5.x; the voltage mode with
+    inductance has both the inductance ``L`` and the arm length ``l``).  The rule: a parameter
+    keeps its name, unless another parameter of the model has the same name but for case.  Then,
+    of the names equal but for case, the one with the fewest upper-case letters (then: the first
+    in model order) keeps it, and each other one gets its section of the parameter file as a
+    suffix, ``L`` -> ``L_motor`` (a number, ``_2``, ``_3``, ..., for a derived parameter, which has
+    no section), repeated until no two C names are equal but for case.
+    """
+    names = list(names)
+    groups: dict[str, list[str]] = {}
+    for name in names:
+        groups.setdefault(name.lower(), []).append(name)
+    c_names = {name: name for name in names}
+    taken = {name.lower() for name in names}
+    for group in groups.values():
+        if len(group) < 2:
+            continue
+        keeper = min(group, key=lambda n: (sum(c.isupper() for c in n), names.index(n)))
+        for k, name in enumerate((n for n in group if n != keeper), start=2):
+            suffix = SPEC_BY_KEY[name].section if name in SPEC_BY_KEY else str(k)
+            c_name = f"{name}_{suffix}"
+            while c_name.lower() in taken:
+                c_name += "_"
+            taken.add(c_name.lower())
+            c_names[name] = c_name
+    return c_names
 
 
-def parameter_field(name: str) -> str:
-    """How a ``_p`` function reads parameter ``name``: the field of the ``P_params`` struct."""
-    return f"p->{name}"
+def parameter_constant(prefix: str, c_name: str) -> str:
+    """The C name of the ``static const`` that holds a parameter, by its C name (``quadrotor_p_m``;
+    ``quadrotor_m`` would differ only in case from a macro such as ``QUADROTOR_D`` for ``d``)."""
+    return f"{prefix.lower()}_p_{c_name}"
+
+
+def parameter_field(c_name: str) -> str:
+    """How a ``_p`` function reads a parameter, by its C name: the field of the ``P_params`` struct."""
+    return f"p->{c_name}"
 
 
 def parameter_checks(model) -> tuple[list[dict], list[tuple[str, str, str]]]:
     """The rules of :func:`quadgen.codegen.functions.check_parameter_vector` for the C checker.
 
-    Returns (one dict per parameter: name and rule "positive" or "non-negative"), and the
+    Returns (one dict per parameter: name, C name and rule "positive" or "non-negative"), and the
     triangle-inequality triples (big, a, b: a + b < big is refused) when Ix, Iy, Iz are all
     parameters of f.  The rule of each parameter comes from the same function the Python
     checker uses, so the two cannot drift apart.
     """
     rules = []
+    c_names = c_parameter_names(q.name for q in model.parameters)
     for q in model.parameters:
         rule = _parameter_rule(model, q.name)
         op, text = PARAMETER_RULES[rule]
-        rules.append(dict(name=q.name, rule=rule, op=op, text=text))
+        rules.append(dict(name=q.name, c_name=c_names[q.name], rule=rule, op=op, text=text))
     names = [q.name for q in model.parameters]
     inertia = [n for n in ("Ix", "Iy", "Iz") if n in names]
     triangle = []
     if len(inertia) == 3 and not inertia_products(model):
         for big in inertia:
             a, b = (k for k in inertia if k != big)
-            triangle.append((big, a, b))
+            c_names = c_parameter_names(names)
+            triangle.append((c_names[big], c_names[a], c_names[b]))
     return rules, triangle
 
 
-def inertia_products(model) -> dict[str, str]:
-    """The C text of each inertia tensor entry (``p->Ixz``, or ``0`` where a product is not a
+def inertia_products(model, zero: str = "0") -> dict[str, str]:
+    """The C text of each inertia tensor entry (``p->Ixz``, or ``zero`` where a product is not a
     parameter of f) when some product of inertia is, else {}: the general tensor check of
     P_params_check (model/parameters.py ``check_inertia_tensor``), in the same arithmetic."""
     names = {q.name for q in model.parameters}
     if not names & {"Ixy", "Ixz", "Iyz"}:
         return {}
-    return {n: (f"p->{n}" if n in names else "0") for n in ("Ix", "Iy", "Iz", "Ixy", "Ixz", "Iyz")}
+    c_names = c_parameter_names(q.name for q in model.parameters)
+    return {n: (parameter_field(c_names[n]) if n in names else zero) for n in ("Ix", "Iy", "Iz", "Ixy", "Ixz", "Iyz")}
 
 
 def _parameter_source(params, name: str) -> str:
@@ -141,6 +178,13 @@ def _parameter_source(params, name: str) -> str:
     return f"derived, {name} = {formula}"
 
 
+def macro_value(text: str) -> str:
+    """A macro's replacement text as C reads it in any context: a negative number or an
+    expression in parentheses (``(-0.225)``), a plain non-negative number or name as it is."""
+    text = str(text)
+    return text if re.fullmatch(r"[\w.]+(?:[eE][-+]\d+f?)?", text) else f"({text})"
+
+
 @lru_cache(maxsize=4)
 def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
     """The Jinja2 templates of ``codegen/templates/<subfolder>``: strict (an undefined name is an
@@ -149,7 +193,7 @@ def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
     ``modelDescription.xml``) autoescape every value for XML (``&``, ``<``, ``>``, ``"``, ``'``);
     the C templates do not (C, not markup)."""
     folder = resources.files("quadgen.codegen").joinpath("templates", *([subfolder] if subfolder else []))
-    return jinja2.Environment(
+    env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(folder)),
         undefined=jinja2.StrictUndefined,
         trim_blocks=trim,
@@ -157,6 +201,8 @@ def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
         keep_trailing_newline=True,
         autoescape=jinja2.select_autoescape(enabled_extensions=("xml.j2",), default_for_string=False, default=False),
     )
+    env.filters["macro_value"] = macro_value
+    return env
 
 
 def _layout(group: str, signals) -> list[dict]:
@@ -188,8 +234,10 @@ def generate_c(
     states = [f"{M}_STATE_{macro_name(s.name)}" for s in model.states]
     inputs = [f"{M}_INPUT_{macro_name(s.name)}" for s in model.inputs]
     stage = [f"{M}_V_{macro_name(s.name)}" for s in stage_signals]
+    c_names = c_parameter_names(q.name for q in model.parameters)
     p_arg = CParameters(
-        tuple(parameter_constant(P, q.name) for q in model.parameters), tuple(q.name for q in model.parameters)
+        tuple(parameter_constant(P, c_names[q.name]) for q in model.parameters),
+        tuple(q.name for q in model.parameters),
     )
     x_arg = CArray("x", states.__getitem__)
     u_arg = CArray("u", inputs.__getitem__)
@@ -215,23 +263,23 @@ def generate_c(
     def jacobian_output(name: str, k: int, cols: list[str], n_cols: str, wrt: str) -> CArray:
         rows_, cols_ = fp.jacobian.sparsity_out(k).get_triplet()
         what = f"{name} = d xdot / d {wrt}, row-major: zeroed, then its {len(rows_)} structural nonzeros"
-        return CArray(name, lambda j: f"{states[rows_[j]]} * {n_cols} + {cols[cols_[j]]}", what)
+        return CArray(name, lambda j: f"({states[rows_[j]]} * {n_cols}) + {cols[cols_[j]]}", what)
 
     jac_outputs = [jacobian_output("A", 0, states, f"{M}_NX", "x"), jacobian_output("B", 1, inputs, f"{M}_NU", "u")]
     jac_body = emit_body(fp.jacobian, [x_arg, u_arg, p_arg], jac_outputs, real)
     # The _p forms: the same graphs, each parameter read from the caller's P_params struct.
     p_field = CParameters(
-        tuple(parameter_field(q.name) for q in model.parameters), tuple(q.name for q in model.parameters), "p"
+        tuple(parameter_field(c_names[q.name]) for q in model.parameters), tuple(q.name for q in model.parameters), "p"
     )
     input_body_p = emit_body(fp.input_stage, [u_arg, p_field], input_body_outputs, real)
     state_body_p = emit_body(fp.state_stage, [x_arg, v_in, p_field], state_body_outputs, real)
     jac_body_p = emit_body(fp.jacobian, [x_arg, u_arg, p_field], jac_outputs, real)
-    # Case kept (QUADROTOR_PARAM_L and QUADROTOR_PARAM_l are the inductance and the arm length).
-    params_macros = [f"{M}_PARAM_{q.name}" for q in model.parameters]
+    # By C name (c_parameter_names: QUADROTOR_PARAM_L_motor, the inductance, beside QUADROTOR_PARAM_l).
+    params_macros = [f"{M}_PARAM_{c_names[q.name]}" for q in model.parameters]
     jp_rows, jp_cols = functions.jacobian_params.sparsity_out(0).get_triplet()
     jp_output = CArray(
         "dxdot_dp",
-        lambda j: f"{states[jp_rows[j]]} * {M}_NP + {params_macros[jp_cols[j]]}",
+        lambda j: f"({states[jp_rows[j]]} * {M}_NP) + {params_macros[jp_cols[j]]}",
         f"dxdot_dp = d xdot / d p, row-major ({M}_NX x {M}_NP): zeroed, then its {len(jp_rows)} structural nonzeros",
     )
     jp_body = emit_body(functions.jacobian_params, [x_arg, u_arg, p_field], [jp_output], real)
@@ -248,7 +296,7 @@ def generate_c(
         have_trim=trim is not None,
         parameters=[
             dict(
-                c_name=parameter_constant(P, q.name),
+                c_name=parameter_constant(P, c_names[q.name]),
                 literal=c_literal(q.value, real),
                 name=q.name,
                 unit=q.unit or "-",
@@ -268,7 +316,8 @@ def generate_c(
         jacobian=jac_body,
         zero=c_literal(0.0, real),
         effectiveness=_array(params.effectiveness(), real, per_line=params.n_rotors),
-        substeps=c_literal(options.substeps, real),
+        substeps=options.substeps,
+        substeps_literal=c_literal(options.substeps, real),
         two=c_literal(2.0, real),
         six=c_literal(6.0, real),
     )
@@ -343,9 +392,13 @@ def _state_error_body(model, states: list[str], M: str, real: str):
 
 def _common_context(model, params, P, M, real, nx, nu) -> dict:
     errors = error_states(model)
+    c_names = c_parameter_names(q.name for q in model.parameters)
     model_parameters = [
         dict(
             name=q.name,
+            c_name=c_names[q.name],
+            renamed=c_names[q.name] != q.name,
+            source=_parameter_source(params, q.name),
             macro=macro_name(q.name),
             unit=q.unit or "-",
             description=q.description,
@@ -369,7 +422,7 @@ def _common_context(model, params, P, M, real, nx, nu) -> dict:
         model_parameters=model_parameters,
         param_rules=parameter_checks(model)[0],
         triangle=parameter_checks(model)[1],
-        tensor=inertia_products(model),
+        tensor=inertia_products(model, c_literal(0.0, real)),
     )
 
 
@@ -427,18 +480,8 @@ def _header(model, params, P, M, trim, lin, no_trim) -> str:
     context = _common_context(model, params, P, M, real, model.nx, model.nu)
     w = min(steady_speed(params, params["V_nom"], r.index) for r in params.geometry)
     context.update(
-        parameter_rows=[
-            dict(
-                key=f"{spec.section}.{spec.key}",
-                value=repr(params[spec.key]),
-                unit=spec.unit or "[-]",
-                source=params.origin(spec.key),
-                description=spec.description,
-            )
-            for spec in NUMERIC_PARAMETERS
-            if spec.key in params.values  # body.l is absent where [[rotor]] tables place the rotors
-        ],
-        derived=[dict(name=q.name, value=repr(q.value), unit=q.unit, formula=q.formula) for q in params.derived()],
+        n_file_parameters=sum(spec.key in params.values for spec in NUMERIC_PARAMETERS),
+        generator_version=installed_version(),
         ctype="double" if real == "double" else "float",
         states=_layout("STATE", model.states),
         inputs=_layout("INPUT", model.inputs),

@@ -133,14 +133,58 @@ class OutputBlock:
     stores: tuple[Statement, ...]
 
 
+# How an operation is counted in a body's comment (SymForce prints such a count per function):
+# CasADi's operation -> the category of the C it becomes (x * x is a multiplication, x + x an
+# addition, 1 / x a division).
+_COUNTED = {
+    ca.OP_ADD: "addition",
+    ca.OP_TWICE: "addition",
+    ca.OP_SUB: "subtraction",
+    ca.OP_MUL: "multiplication",
+    ca.OP_SQ: "multiplication",
+    ca.OP_DIV: "division",
+    ca.OP_INV: "division",
+    ca.OP_NEG: "negation",
+    ca.OP_SIGN: "sign",
+    **{op: "comparison" for op in _COMPARISONS},
+    **{op: f"{name} call" for op, name in {**_LIBM, **_LIBM2}.items()},
+}
+_PLURAL = {"addition": "additions", "subtraction": "subtractions", "multiplication": "multiplications"}
+
+
+def _count_text(counts: dict[str, int]) -> str:
+    """``{"addition": 2, "sin call": 1}`` -> "2 additions, 1 sin call" (a fixed order: the
+    arithmetic first, then the calls by name)."""
+    order = ["addition", "subtraction", "multiplication", "division", "negation", "comparison", "sign"]
+    keys = [k for k in order if k in counts] + sorted(k for k in counts if k not in order)
+    return ", ".join(f"{counts[k]} {k if counts[k] == 1 else _PLURAL.get(k, k + 's')}" for k in keys)
+
+
 @dataclass(frozen=True)
 class Body:
-    """A function body: unread inputs, parameter-derived values, temporaries, output stores."""
+    """A function body: unread inputs, parameter-derived values, temporaries, output stores.
+
+    ``operations`` counts the operations of the temporaries (run time) and ``parameter_operations``
+    those of the constants (parameter-only: folded by the compiler where the parameters are
+    constants, computed on each call in a ``_p`` function), by category (``"multiplication"``,
+    ``"sin call"``, ...): the emitted graph after value numbering, one per C operator or call.
+    """
 
     unused: tuple[str, ...]
     constants: tuple[Statement, ...]
     temporaries: tuple[Statement, ...]
     outputs: tuple[OutputBlock, ...]
+    operations: tuple[tuple[str, int], ...] = ()
+    parameter_operations: tuple[tuple[str, int], ...] = ()
+
+    @property
+    def operation_text(self) -> str:
+        """The count for the function's comment: "12 additions, 3 sin calls" (or "none")."""
+        return _count_text(dict(self.operations)) or "none"
+
+    @property
+    def parameter_operation_text(self) -> str:
+        return _count_text(dict(self.parameter_operations))
 
 
 # The smallest normal float [-]: a float literal below it in magnitude is written 0 (rounding noise
@@ -212,6 +256,8 @@ def emit_body(
     temporaries: list[Statement] = []
     stores: dict[int, list[Statement]] = {k: [] for k in range(fn.n_out())}
     read: set[int] = set()
+    counts: dict[str, int] = {}  # operations of the temporaries, by category (_COUNTED)
+    parameter_counts: dict[str, int] = {}  # ... and of the constants
 
     def number(key: tuple, make: Callable[[], _Value]) -> int:
         if key not in numbering:
@@ -225,9 +271,11 @@ def emit_body(
             formula, precedence = _formula(op, operands)
             name = f"{name_prefix}c{len(constants) + 1}"
             constants.append(Statement(name, expr, formula))
+            parameter_counts[_COUNTED[op]] = parameter_counts.get(_COUNTED[op], 0) + 1
             return _Value(name, "constant", formula, precedence)
         name = f"{name_prefix}t{len(temporaries) + 1}"
         temporaries.append(Statement(name, expr))
+        counts[_COUNTED[op]] = counts.get(_COUNTED[op], 0) + 1
         return _Value(name, "temporary")
 
     for k in range(fn.n_instructions()):
@@ -289,13 +337,20 @@ def emit_body(
         elif op in _LIBM2:
             expr = f"{_LIBM2[op]}{suffix}({a[0]}, {a[1]})"
         elif op == ca.OP_SIGN:
-            expr = f"{a[0]} > 0 ? {lit(1.0)} : ({a[0]} < 0 ? -{lit(1.0)} : {lit(0.0)})"
+            expr = f"({a[0]} > {lit(0.0)}) ? {lit(1.0)} : (({a[0]} < {lit(0.0)}) ? -{lit(1.0)} : {lit(0.0)})"
         elif op in _COMPARISONS:  # 1 or 0, as CasADi evaluates them (the derivative of fmax/fmin has them)
-            expr = f"{a[0]} {_COMPARISONS[op]} {a[1]} ? {lit(1.0)} : {lit(0.0)}"
+            expr = f"({a[0]} {_COMPARISONS[op]} {a[1]}) ? {lit(1.0)} : {lit(0.0)}"
         else:
             raise QuadgenError(f"{fn.name()}: CasADi operation {_OP_NAMES.get(op, op)} has no C emission")
         work[o[0]] = number(("op", op, *args), lambda op=op, args=args, expr=expr: derived(op, args, expr))
 
     unused = tuple(arg.name for j, arg in enumerate(inputs) if j not in read and arg.name)
     blocks = tuple(OutputBlock(res.what, res.name, tuple(stores[k])) for k, res in enumerate(outputs))
-    return Body(unused, tuple(constants), tuple(temporaries), blocks)
+    return Body(
+        unused,
+        tuple(constants),
+        tuple(temporaries),
+        blocks,
+        tuple(sorted(counts.items())),
+        tuple(sorted(parameter_counts.items())),
+    )

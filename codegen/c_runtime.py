@@ -24,14 +24,14 @@ import numpy as np
 from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import usable_cores
 
-WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror")
+WARNING_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Wconversion", "-Wshadow", "-Wcast-qual", "-Werror")
 # The generated C's return codes (P_OK, P_ERR_*): (name, value, meaning), the one source of the
 # header's #defines (codegen/c_code.py) and of the messages here.
 ERROR_CODES = (
     ("OK", 0, "success"),
     ("ERR_NULL", 1, "a required pointer argument is NULL"),
     ("ERR_DT", 2, "dt is not a finite number > 0"),
-    ("ERR_N_STEPS", 3, "n_steps < 0"),
+    ("ERR_N_STEPS", 3, "n_steps < 0 (the batches: also n < 0, n_periods < 0 or n_sub < 1)"),
     ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"),
     ("ERR_PARAMS", 5, "a runtime parameter set fails P_params_check"),
 )

@@ -33,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import sympy as sp
 
-from quadgen.codegen.c_code import macro_name, templates
+from quadgen.codegen.c_code import c_parameter_names, macro_name, templates
 from quadgen.codegen.c_emitter import c_literal
 from quadgen.codegen.c_runtime import LIBRARY_FLAGS, WARNING_FLAGS, c_compiler
 from quadgen.codegen.functions import ModelFunctions
@@ -147,8 +147,9 @@ def _c_substitutions(model, M: str) -> dict:
         subs[model.x[i]] = _c_name(f"x[{M}_STATE_{macro_name(s.name)}]")
     for i, s in enumerate(model.inputs):
         subs[model.u[i]] = _c_name(f"u[{M}_INPUT_{macro_name(s.name)}]")
+    c_names = c_parameter_names(q.name for q in model.parameters)
     for q in model.parameters:
-        subs[q.symbol] = _c_name(f"FMU_P_{q.name}")
+        subs[q.symbol] = _c_name(f"FMU_P_{c_names[q.name]}")
     return subs
 
 
@@ -157,7 +158,12 @@ def _thrust_c(functions: ModelFunctions, expr: sp.Expr, M: str, param_index: dic
     subs = _c_substitutions(model, M)
     used = sorted((q for q in model.parameters if q.symbol in expr.free_symbols), key=lambda q: q.name)
     text = sp.ccode(expr.xreplace(subs), standard="c99")
-    return text, str(expr), [dict(name=q.name, unit=q.unit, index=param_index[q.name]) for q in used]
+    c_names = c_parameter_names(q.name for q in model.parameters)
+    return (
+        text,
+        str(expr),
+        [dict(name=q.name, c_name=c_names[q.name], unit=q.unit, index=param_index[q.name]) for q in used],
+    )
 
 
 def _output_gradients(functions: ModelFunctions, thrust: sp.Expr, M: str) -> tuple[list[dict], list[dict]]:
@@ -458,6 +464,7 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     identifier = codegen_options(params).prefix
     P, M = identifier.lower(), identifier.upper()
     pindex = {q.name: k for k, q in enumerate(model.parameters)}
+    c_names = c_parameter_names(pindex)  # the P_params fields (the C names of the parameters)
     thrust_expr = thrust_expression(functions)  # derived once: the C, its gradient, its dependencies
     thrust_c, thrust_text, thrust_params = _thrust_c(functions, thrust_expr, M, pindex)
     thrust_gradient, euler_gradient = _output_gradients(functions, thrust_expr, M)
@@ -473,7 +480,13 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
         nu=model.nu,
         source=params.provenance,
         parameters=[
-            dict(name=q.name, unit=q.unit, description=q.description, literal=c_literal(float(q.value), "double"))
+            dict(
+                name=q.name,
+                c_name=c_names[q.name],
+                unit=q.unit,
+                description=q.description,
+                literal=c_literal(float(q.value), "double"),
+            )
             for q in model.parameters
         ],
         thrust_parameters=thrust_params,

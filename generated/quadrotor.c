@@ -7,6 +7,8 @@
 #include "quadrotor.h"
 
 #include <math.h>
+#include <stdbool.h>
+#include <stddef.h>
 
 /* Input-stage vector v (the mixer's output; the inputs themselves in voltage mode), layout. */
 #define QUADROTOR_NV 5 /* size of v */
@@ -18,15 +20,15 @@
 
 /* Model parameters, SI units: the only numbers in the model code below (see quadrotor.h for the
  * whole parameter file).  Each is named by its symbol in model.json. */
-static const quadrotor_real quadrotor_Ix = 0.005; /* Ix [kg*m^2]: inertia about x_B; body.Ix (Table I) */
-static const quadrotor_real quadrotor_Iy = 0.005; /* Iy [kg*m^2]: inertia about y_B; body.Iy (Table I) */
-static const quadrotor_real quadrotor_Iz = 0.0089; /* Iz [kg*m^2]: inertia about z_B; body.Iz (Table I) */
-static const quadrotor_real quadrotor_J_rot = 2.82e-07; /* J_rot [kg*m^2]: rotating inertia of one rotor, Jr + propeller J; derived, J_rot = Jr + J */
-static const quadrotor_real quadrotor_b = 1.6010475335645554e-05; /* b [N*s^2]: thrust factor per (rad/s)^2, eq. (16) with n in rev/s; derived, b = CT*rho*D^4/(2*pi)^2 */
-static const quadrotor_real quadrotor_d = 2.6477556459275087e-07; /* d [N*m*s^2]: drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s; derived, d = CP*rho*D^5/(2*pi)^3 */
-static const quadrotor_real quadrotor_g = 9.81; /* g [m/s^2]: gravitational acceleration; body.g (Table I) */
-static const quadrotor_real quadrotor_l = 0.225; /* l [m]: arm length, rotor axis to centre of mass; body.l (Table I) */
-static const quadrotor_real quadrotor_m = 0.53; /* m [kg]: vehicle mass; body.m (Table I) */
+static const quadrotor_real quadrotor_p_Ix = 0.005; /* Ix [kg*m^2]: inertia about x_B; body.Ix (Table I) */
+static const quadrotor_real quadrotor_p_Iy = 0.005; /* Iy [kg*m^2]: inertia about y_B; body.Iy (Table I) */
+static const quadrotor_real quadrotor_p_Iz = 0.0089; /* Iz [kg*m^2]: inertia about z_B; body.Iz (Table I) */
+static const quadrotor_real quadrotor_p_J_rot = 2.82e-07; /* J_rot [kg*m^2]: rotating inertia of one rotor, Jr + propeller J; derived, J_rot = Jr + J */
+static const quadrotor_real quadrotor_p_b = 1.6010475335645554e-05; /* b [N*s^2]: thrust factor per (rad/s)^2, eq. (16) with n in rev/s; derived, b = CT*rho*D^4/(2*pi)^2 */
+static const quadrotor_real quadrotor_p_d = 2.6477556459275087e-07; /* d [N*m*s^2]: drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s; derived, d = CP*rho*D^5/(2*pi)^3 */
+static const quadrotor_real quadrotor_p_g = 9.81; /* g [m/s^2]: gravitational acceleration; body.g (Table I) */
+static const quadrotor_real quadrotor_p_l = 0.225; /* l [m]: arm length, rotor axis to centre of mass; body.l (Table I) */
+static const quadrotor_real quadrotor_p_m = 0.53; /* m [kg]: vehicle mass; body.m (Table I) */
 
 const quadrotor_real quadrotor_effectiveness[6 * QUADROTOR_N_ROTORS] = {
     0.0, 0.0, 0.0, 0.0,
@@ -75,19 +77,20 @@ const quadrotor_real quadrotor_trim_B[QUADROTOR_NX * QUADROTOR_NU] = {
 /* Input stage: v = g(u), the mixer (paper eq. 7) and residual rotor speed (eq. 8). */
 static void quadrotor_input_stage(const quadrotor_real u[QUADROTOR_NU], quadrotor_real v[QUADROTOR_NV])
 {
+  /* Operations per call: 5 additions, 6 subtractions, 16 multiplications; on the parameters only (folded at compile time): 1 multiplication. */
   /* Constants: parameter-derived and structural, each with what it is (the compiler folds them) */
-  const quadrotor_real c1 = quadrotor_b * quadrotor_l; /* b*l */
+  const quadrotor_real c1 = quadrotor_p_b * quadrotor_p_l; /* b*l */
   /* Intermediate values, each named once */
   const quadrotor_real t1 = u[QUADROTOR_INPUT_OMEGA_1] * u[QUADROTOR_INPUT_OMEGA_1];
-  const quadrotor_real t2 = quadrotor_b * t1;
+  const quadrotor_real t2 = quadrotor_p_b * t1;
   const quadrotor_real t3 = u[QUADROTOR_INPUT_OMEGA_2] * u[QUADROTOR_INPUT_OMEGA_2];
-  const quadrotor_real t4 = quadrotor_b * t3;
+  const quadrotor_real t4 = quadrotor_p_b * t3;
   const quadrotor_real t5 = t2 + t4;
   const quadrotor_real t6 = u[QUADROTOR_INPUT_OMEGA_3] * u[QUADROTOR_INPUT_OMEGA_3];
-  const quadrotor_real t7 = quadrotor_b * t6;
+  const quadrotor_real t7 = quadrotor_p_b * t6;
   const quadrotor_real t8 = t5 + t7;
   const quadrotor_real t9 = u[QUADROTOR_INPUT_OMEGA_4] * u[QUADROTOR_INPUT_OMEGA_4];
-  const quadrotor_real t10 = quadrotor_b * t9;
+  const quadrotor_real t10 = quadrotor_p_b * t9;
   const quadrotor_real t11 = t8 + t10;
   const quadrotor_real t12 = c1 * t9;
   const quadrotor_real t13 = c1 * t3;
@@ -95,12 +98,12 @@ static void quadrotor_input_stage(const quadrotor_real u[QUADROTOR_NU], quadroto
   const quadrotor_real t15 = c1 * t6;
   const quadrotor_real t16 = c1 * t1;
   const quadrotor_real t17 = t15 - t16;
-  const quadrotor_real t18 = quadrotor_d * t1;
-  const quadrotor_real t19 = quadrotor_d * t6;
+  const quadrotor_real t18 = quadrotor_p_d * t1;
+  const quadrotor_real t19 = quadrotor_p_d * t6;
   const quadrotor_real t20 = t18 + t19;
-  const quadrotor_real t21 = quadrotor_d * t3;
+  const quadrotor_real t21 = quadrotor_p_d * t3;
   const quadrotor_real t22 = t20 - t21;
-  const quadrotor_real t23 = quadrotor_d * t9;
+  const quadrotor_real t23 = quadrotor_p_d * t9;
   const quadrotor_real t24 = t22 - t23;
   const quadrotor_real t25 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_4];
   const quadrotor_real t26 = t25 - u[QUADROTOR_INPUT_OMEGA_1];
@@ -117,8 +120,9 @@ static void quadrotor_input_stage(const quadrotor_real u[QUADROTOR_NU], quadroto
  * stages of quadrotor_rk4 as one straight-line block (at -Os it may keep one copy). */
 static inline void quadrotor_state_stage(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real xdot[QUADROTOR_NX])
 {
+  /* Operations per call: 5 additions, 6 subtractions, 24 multiplications, 4 divisions, 3 cos calls, 3 sin calls. */
   /* Intermediate values, each named once */
-  const quadrotor_real t1 = v[QUADROTOR_V_T] / quadrotor_m;
+  const quadrotor_real t1 = v[QUADROTOR_V_T] / quadrotor_p_m;
   const quadrotor_real t2 = sin(x[QUADROTOR_STATE_PHI]);
   const quadrotor_real t3 = sin(x[QUADROTOR_STATE_PSI]);
   const quadrotor_real t4 = t2 * t3;
@@ -137,32 +141,32 @@ static inline void quadrotor_state_stage(const quadrotor_real x[QUADROTOR_NX], c
   const quadrotor_real t17 = t1 * t5;
   const quadrotor_real t18 = cos(x[QUADROTOR_STATE_THETA]);
   const quadrotor_real t19 = t17 * t18;
-  const quadrotor_real t20 = t19 - quadrotor_g;
-  const quadrotor_real t21 = quadrotor_Iy * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t20 = t19 - quadrotor_p_g;
+  const quadrotor_real t21 = quadrotor_p_Iy * x[QUADROTOR_STATE_PSI_DOT];
   const quadrotor_real t22 = t21 * x[QUADROTOR_STATE_THETA_DOT];
   const quadrotor_real t23 = v[QUADROTOR_V_TAU_X] + t22;
-  const quadrotor_real t24 = quadrotor_Iz * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t24 = quadrotor_p_Iz * x[QUADROTOR_STATE_PSI_DOT];
   const quadrotor_real t25 = t24 * x[QUADROTOR_STATE_THETA_DOT];
   const quadrotor_real t26 = t23 - t25;
-  const quadrotor_real t27 = quadrotor_J_rot * v[QUADROTOR_V_OMEGA_R];
+  const quadrotor_real t27 = quadrotor_p_J_rot * v[QUADROTOR_V_OMEGA_R];
   const quadrotor_real t28 = t27 * x[QUADROTOR_STATE_THETA_DOT];
   const quadrotor_real t29 = t26 - t28;
-  const quadrotor_real t30 = t29 / quadrotor_Ix;
-  const quadrotor_real t31 = quadrotor_Iz * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t30 = t29 / quadrotor_p_Ix;
+  const quadrotor_real t31 = quadrotor_p_Iz * x[QUADROTOR_STATE_PHI_DOT];
   const quadrotor_real t32 = t31 * x[QUADROTOR_STATE_PSI_DOT];
   const quadrotor_real t33 = v[QUADROTOR_V_TAU_Y] + t32;
   const quadrotor_real t34 = t27 * x[QUADROTOR_STATE_PHI_DOT];
   const quadrotor_real t35 = t33 + t34;
-  const quadrotor_real t36 = quadrotor_Ix * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t36 = quadrotor_p_Ix * x[QUADROTOR_STATE_PHI_DOT];
   const quadrotor_real t37 = t36 * x[QUADROTOR_STATE_PSI_DOT];
   const quadrotor_real t38 = t35 - t37;
-  const quadrotor_real t39 = t38 / quadrotor_Iy;
+  const quadrotor_real t39 = t38 / quadrotor_p_Iy;
   const quadrotor_real t40 = t36 * x[QUADROTOR_STATE_THETA_DOT];
   const quadrotor_real t41 = v[QUADROTOR_V_TAU_Z] + t40;
-  const quadrotor_real t42 = quadrotor_Iy * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t42 = quadrotor_p_Iy * x[QUADROTOR_STATE_PHI_DOT];
   const quadrotor_real t43 = t42 * x[QUADROTOR_STATE_THETA_DOT];
   const quadrotor_real t44 = t41 - t43;
-  const quadrotor_real t45 = t44 / quadrotor_Iz;
+  const quadrotor_real t45 = t44 / quadrotor_p_Iz;
   /* xdot: the time derivative of each state */
   xdot[QUADROTOR_STATE_X] = x[QUADROTOR_STATE_X_DOT]; /* d(x)/dt [m/s] */
   xdot[QUADROTOR_STATE_X_DOT] = t11; /* d(x_dot)/dt [m/s^2] */
@@ -184,21 +188,22 @@ static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], c
     quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
 {
   int i;
+  /* Operations per call: 14 additions, 14 subtractions, 75 multiplications, 21 divisions, 7 negations, 3 cos calls, 3 sin calls; on the parameters only (folded at compile time): 1 multiplication. */
   /* Constants: parameter-derived and structural, each with what it is (the compiler folds them) */
-  const quadrotor_real c1 = quadrotor_b * quadrotor_l; /* b*l */
+  const quadrotor_real c1 = quadrotor_p_b * quadrotor_p_l; /* b*l */
   /* Intermediate values, each named once */
   const quadrotor_real t1 = u[QUADROTOR_INPUT_OMEGA_1] * u[QUADROTOR_INPUT_OMEGA_1];
-  const quadrotor_real t2 = quadrotor_b * t1;
+  const quadrotor_real t2 = quadrotor_p_b * t1;
   const quadrotor_real t3 = u[QUADROTOR_INPUT_OMEGA_2] * u[QUADROTOR_INPUT_OMEGA_2];
-  const quadrotor_real t4 = quadrotor_b * t3;
+  const quadrotor_real t4 = quadrotor_p_b * t3;
   const quadrotor_real t5 = t2 + t4;
   const quadrotor_real t6 = u[QUADROTOR_INPUT_OMEGA_3] * u[QUADROTOR_INPUT_OMEGA_3];
-  const quadrotor_real t7 = quadrotor_b * t6;
+  const quadrotor_real t7 = quadrotor_p_b * t6;
   const quadrotor_real t8 = t5 + t7;
   const quadrotor_real t9 = u[QUADROTOR_INPUT_OMEGA_4] * u[QUADROTOR_INPUT_OMEGA_4];
-  const quadrotor_real t10 = quadrotor_b * t9;
+  const quadrotor_real t10 = quadrotor_p_b * t9;
   const quadrotor_real t11 = t8 + t10;
-  const quadrotor_real t12 = t11 / quadrotor_m;
+  const quadrotor_real t12 = t11 / quadrotor_p_m;
   const quadrotor_real t13 = sin(x[QUADROTOR_STATE_PSI]);
   const quadrotor_real t14 = cos(x[QUADROTOR_STATE_PHI]);
   const quadrotor_real t15 = t13 * t14;
@@ -219,19 +224,19 @@ static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], c
   const quadrotor_real t30 = t12 * t18;
   const quadrotor_real t31 = t29 * t30;
   const quadrotor_real t32 = -t31;
-  const quadrotor_real t33 = x[QUADROTOR_STATE_PSI_DOT] * quadrotor_Iz;
+  const quadrotor_real t33 = x[QUADROTOR_STATE_PSI_DOT] * quadrotor_p_Iz;
   const quadrotor_real t34 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_4];
   const quadrotor_real t35 = t34 - u[QUADROTOR_INPUT_OMEGA_1];
   const quadrotor_real t36 = t35 - u[QUADROTOR_INPUT_OMEGA_3];
-  const quadrotor_real t37 = quadrotor_J_rot * t36;
+  const quadrotor_real t37 = quadrotor_p_J_rot * t36;
   const quadrotor_real t38 = t33 + t37;
-  const quadrotor_real t39 = x[QUADROTOR_STATE_PSI_DOT] * quadrotor_Ix;
+  const quadrotor_real t39 = x[QUADROTOR_STATE_PSI_DOT] * quadrotor_p_Ix;
   const quadrotor_real t40 = t38 - t39;
-  const quadrotor_real t41 = t40 / quadrotor_Iy;
-  const quadrotor_real t42 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_Ix;
-  const quadrotor_real t43 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_Iy;
+  const quadrotor_real t41 = t40 / quadrotor_p_Iy;
+  const quadrotor_real t42 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_p_Ix;
+  const quadrotor_real t43 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_p_Iy;
   const quadrotor_real t44 = t42 - t43;
-  const quadrotor_real t45 = t44 / quadrotor_Iz;
+  const quadrotor_real t45 = t44 / quadrotor_p_Iz;
   const quadrotor_real t46 = t14 * t17;
   const quadrotor_real t47 = t46 * t29;
   const quadrotor_real t48 = t12 * t47;
@@ -241,15 +246,15 @@ static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], c
   const quadrotor_real t52 = t12 * t14;
   const quadrotor_real t53 = t52 * t16;
   const quadrotor_real t54 = -t53;
-  const quadrotor_real t55 = quadrotor_Iy * x[QUADROTOR_STATE_PSI_DOT];
-  const quadrotor_real t56 = quadrotor_Iz * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t55 = quadrotor_p_Iy * x[QUADROTOR_STATE_PSI_DOT];
+  const quadrotor_real t56 = quadrotor_p_Iz * x[QUADROTOR_STATE_PSI_DOT];
   const quadrotor_real t57 = t55 - t56;
   const quadrotor_real t58 = t57 - t37;
-  const quadrotor_real t59 = t58 / quadrotor_Ix;
-  const quadrotor_real t60 = quadrotor_Ix * x[QUADROTOR_STATE_PHI_DOT];
-  const quadrotor_real t61 = quadrotor_Iy * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t59 = t58 / quadrotor_p_Ix;
+  const quadrotor_real t60 = quadrotor_p_Ix * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t61 = quadrotor_p_Iy * x[QUADROTOR_STATE_PHI_DOT];
   const quadrotor_real t62 = t60 - t61;
-  const quadrotor_real t63 = t62 / quadrotor_Iz;
+  const quadrotor_real t63 = t62 / quadrotor_p_Iz;
   const quadrotor_real t64 = t18 * t17;
   const quadrotor_real t65 = t16 * t49;
   const quadrotor_real t66 = t64 - t65;
@@ -258,124 +263,124 @@ static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], c
   const quadrotor_real t69 = t18 * t13;
   const quadrotor_real t70 = t68 + t69;
   const quadrotor_real t71 = t12 * t70;
-  const quadrotor_real t72 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_Iz;
+  const quadrotor_real t72 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_p_Iz;
   const quadrotor_real t73 = t43 - t72;
-  const quadrotor_real t74 = t73 / quadrotor_Ix;
-  const quadrotor_real t75 = quadrotor_Iz * x[QUADROTOR_STATE_PHI_DOT];
+  const quadrotor_real t74 = t73 / quadrotor_p_Ix;
+  const quadrotor_real t75 = quadrotor_p_Iz * x[QUADROTOR_STATE_PHI_DOT];
   const quadrotor_real t76 = t75 - t60;
-  const quadrotor_real t77 = t76 / quadrotor_Iy;
+  const quadrotor_real t77 = t76 / quadrotor_p_Iy;
   const quadrotor_real t78 = t46 * t16;
   const quadrotor_real t79 = t69 + t78;
   const quadrotor_real t80 = u[QUADROTOR_INPUT_OMEGA_1] + u[QUADROTOR_INPUT_OMEGA_1];
-  const quadrotor_real t81 = quadrotor_b * t80;
-  const quadrotor_real t82 = t81 / quadrotor_m;
+  const quadrotor_real t81 = quadrotor_p_b * t80;
+  const quadrotor_real t82 = t81 / quadrotor_p_m;
   const quadrotor_real t83 = t79 * t82;
   const quadrotor_real t84 = t49 * t16;
   const quadrotor_real t85 = t84 - t19;
   const quadrotor_real t86 = t85 * t82;
   const quadrotor_real t87 = t14 * t82;
   const quadrotor_real t88 = t29 * t87;
-  const quadrotor_real t89 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_J_rot;
-  const quadrotor_real t90 = t89 / quadrotor_Ix;
+  const quadrotor_real t89 = x[QUADROTOR_STATE_THETA_DOT] * quadrotor_p_J_rot;
+  const quadrotor_real t90 = t89 / quadrotor_p_Ix;
   const quadrotor_real t91 = c1 * t80;
-  const quadrotor_real t92 = x[QUADROTOR_STATE_PHI_DOT] * quadrotor_J_rot;
+  const quadrotor_real t92 = x[QUADROTOR_STATE_PHI_DOT] * quadrotor_p_J_rot;
   const quadrotor_real t93 = t91 + t92;
-  const quadrotor_real t94 = t93 / quadrotor_Iy;
+  const quadrotor_real t94 = t93 / quadrotor_p_Iy;
   const quadrotor_real t95 = -t94;
-  const quadrotor_real t96 = quadrotor_d * t80;
-  const quadrotor_real t97 = t96 / quadrotor_Iz;
+  const quadrotor_real t96 = quadrotor_p_d * t80;
+  const quadrotor_real t97 = t96 / quadrotor_p_Iz;
   const quadrotor_real t98 = u[QUADROTOR_INPUT_OMEGA_2] + u[QUADROTOR_INPUT_OMEGA_2];
-  const quadrotor_real t99 = quadrotor_b * t98;
-  const quadrotor_real t100 = t99 / quadrotor_m;
+  const quadrotor_real t99 = quadrotor_p_b * t98;
+  const quadrotor_real t100 = t99 / quadrotor_p_m;
   const quadrotor_real t101 = t79 * t100;
   const quadrotor_real t102 = t85 * t100;
   const quadrotor_real t103 = t14 * t100;
   const quadrotor_real t104 = t29 * t103;
   const quadrotor_real t105 = c1 * t98;
   const quadrotor_real t106 = t105 + t89;
-  const quadrotor_real t107 = t106 / quadrotor_Ix;
+  const quadrotor_real t107 = t106 / quadrotor_p_Ix;
   const quadrotor_real t108 = -t107;
-  const quadrotor_real t109 = t92 / quadrotor_Iy;
-  const quadrotor_real t110 = quadrotor_d * t98;
-  const quadrotor_real t111 = t110 / quadrotor_Iz;
+  const quadrotor_real t109 = t92 / quadrotor_p_Iy;
+  const quadrotor_real t110 = quadrotor_p_d * t98;
+  const quadrotor_real t111 = t110 / quadrotor_p_Iz;
   const quadrotor_real t112 = -t111;
   const quadrotor_real t113 = u[QUADROTOR_INPUT_OMEGA_3] + u[QUADROTOR_INPUT_OMEGA_3];
-  const quadrotor_real t114 = quadrotor_b * t113;
-  const quadrotor_real t115 = t114 / quadrotor_m;
+  const quadrotor_real t114 = quadrotor_p_b * t113;
+  const quadrotor_real t115 = t114 / quadrotor_p_m;
   const quadrotor_real t116 = t79 * t115;
   const quadrotor_real t117 = t85 * t115;
   const quadrotor_real t118 = t14 * t115;
   const quadrotor_real t119 = t29 * t118;
   const quadrotor_real t120 = c1 * t113;
   const quadrotor_real t121 = t120 - t92;
-  const quadrotor_real t122 = t121 / quadrotor_Iy;
-  const quadrotor_real t123 = quadrotor_d * t113;
-  const quadrotor_real t124 = t123 / quadrotor_Iz;
+  const quadrotor_real t122 = t121 / quadrotor_p_Iy;
+  const quadrotor_real t123 = quadrotor_p_d * t113;
+  const quadrotor_real t124 = t123 / quadrotor_p_Iz;
   const quadrotor_real t125 = u[QUADROTOR_INPUT_OMEGA_4] + u[QUADROTOR_INPUT_OMEGA_4];
-  const quadrotor_real t126 = quadrotor_b * t125;
-  const quadrotor_real t127 = t126 / quadrotor_m;
+  const quadrotor_real t126 = quadrotor_p_b * t125;
+  const quadrotor_real t127 = t126 / quadrotor_p_m;
   const quadrotor_real t128 = t79 * t127;
   const quadrotor_real t129 = t85 * t127;
   const quadrotor_real t130 = t14 * t127;
   const quadrotor_real t131 = t29 * t130;
   const quadrotor_real t132 = c1 * t125;
   const quadrotor_real t133 = t132 - t89;
-  const quadrotor_real t134 = t133 / quadrotor_Ix;
-  const quadrotor_real t135 = quadrotor_d * t125;
-  const quadrotor_real t136 = t135 / quadrotor_Iz;
+  const quadrotor_real t134 = t133 / quadrotor_p_Ix;
+  const quadrotor_real t135 = quadrotor_p_d * t125;
+  const quadrotor_real t136 = t135 / quadrotor_p_Iz;
   const quadrotor_real t137 = -t136;
   /* A = d xdot / d x, row-major: zeroed, then its 20 structural nonzeros */
-  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NX; ++i) {
+  for (i = 0; i < (QUADROTOR_NX * QUADROTOR_NX); ++i) {
     A[i] = 0.0;
   }
-  A[QUADROTOR_STATE_X * QUADROTOR_NX + QUADROTOR_STATE_X_DOT] = 1.0;
-  A[QUADROTOR_STATE_Y * QUADROTOR_NX + QUADROTOR_STATE_Y_DOT] = 1.0;
-  A[QUADROTOR_STATE_Z * QUADROTOR_NX + QUADROTOR_STATE_Z_DOT] = 1.0;
-  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t22;
-  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t28;
-  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t32;
-  A[QUADROTOR_STATE_PHI * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = 1.0;
-  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t41;
-  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t45;
-  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t48;
-  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t51;
-  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t54;
-  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t59;
-  A[QUADROTOR_STATE_THETA * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = 1.0;
-  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t63;
-  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t67;
-  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t71;
-  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t74;
-  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t77;
-  A[QUADROTOR_STATE_PSI * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = 1.0;
+  A[(QUADROTOR_STATE_X * QUADROTOR_NX) + QUADROTOR_STATE_X_DOT] = 1.0;
+  A[(QUADROTOR_STATE_Y * QUADROTOR_NX) + QUADROTOR_STATE_Y_DOT] = 1.0;
+  A[(QUADROTOR_STATE_Z * QUADROTOR_NX) + QUADROTOR_STATE_Z_DOT] = 1.0;
+  A[(QUADROTOR_STATE_X_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI] = t22;
+  A[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI] = t28;
+  A[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI] = t32;
+  A[(QUADROTOR_STATE_PHI * QUADROTOR_NX) + QUADROTOR_STATE_PHI_DOT] = 1.0;
+  A[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI_DOT] = t41;
+  A[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI_DOT] = t45;
+  A[(QUADROTOR_STATE_X_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA] = t48;
+  A[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA] = t51;
+  A[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA] = t54;
+  A[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA_DOT] = t59;
+  A[(QUADROTOR_STATE_THETA * QUADROTOR_NX) + QUADROTOR_STATE_THETA_DOT] = 1.0;
+  A[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA_DOT] = t63;
+  A[(QUADROTOR_STATE_X_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI] = t67;
+  A[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI] = t71;
+  A[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI_DOT] = t74;
+  A[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI_DOT] = t77;
+  A[(QUADROTOR_STATE_PSI * QUADROTOR_NX) + QUADROTOR_STATE_PSI_DOT] = 1.0;
   /* B = d xdot / d u, row-major: zeroed, then its 24 structural nonzeros */
-  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NU; ++i) {
+  for (i = 0; i < (QUADROTOR_NX * QUADROTOR_NU); ++i) {
     B[i] = 0.0;
   }
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t83;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t86;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t88;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t90;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t95;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t97;
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t101;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t102;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t104;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t108;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t109;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t112;
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t116;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t117;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t119;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t90;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t122;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t124;
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t128;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t129;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t131;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t134;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t109;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t137;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t83;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t86;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t88;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t90;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t95;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t97;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t101;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t102;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t104;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t108;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t109;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t112;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t116;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t117;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t119;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t90;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t122;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t124;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t128;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t129;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t131;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t134;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t109;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t137;
 }
 
 /* RK4 over dt in QUADROTOR_SUBSTEPS equal sub-steps, the input stage v already evaluated.
@@ -384,49 +389,58 @@ static void quadrotor_jacobian_unchecked(const quadrotor_real x[QUADROTOR_NX], c
  * sub-steps), not one per RK4 stage. */
 static int quadrotor_rk4(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX])
 {
-  quadrotor_real xs[QUADROTOR_NX], xt[QUADROTOR_NX], k1[QUADROTOR_NX], k2[QUADROTOR_NX], k3[QUADROTOR_NX], k4[QUADROTOR_NX];
-  const quadrotor_real h = dt / 1.0;
+  quadrotor_real xs[QUADROTOR_NX];
+  quadrotor_real xt[QUADROTOR_NX];
+  quadrotor_real k1[QUADROTOR_NX];
+  quadrotor_real k2[QUADROTOR_NX];
+  quadrotor_real k3[QUADROTOR_NX];
+  quadrotor_real k4[QUADROTOR_NX];
+  const quadrotor_real h = dt;
   const quadrotor_real half = h / 2.0;
   const quadrotor_real sixth = h / 6.0;
-  int i, s, nonfinite = 0;
+  int i;
+  int s;
+  int nonfinite = 0;
   for (i = 0; i < QUADROTOR_NX; ++i) {
     xs[i] = x[i];
   }
   for (s = 0; s < QUADROTOR_SUBSTEPS; ++s) {
     quadrotor_state_stage(xs, v, k1);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xt[i] = xs[i] + half * k1[i];
+      xt[i] = xs[i] + (half * k1[i]);
     }
     quadrotor_state_stage(xt, v, k2);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xt[i] = xs[i] + half * k2[i];
+      xt[i] = xs[i] + (half * k2[i]);
     }
     quadrotor_state_stage(xt, v, k3);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xt[i] = xs[i] + h * k3[i];
+      xt[i] = xs[i] + (h * k3[i]);
     }
     quadrotor_state_stage(xt, v, k4);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xs[i] = xs[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+      xs[i] = xs[i] + (sixth * (((k1[i] + (2.0 * k2[i])) + (2.0 * k3[i])) + k4[i]));
     }
   }
   for (i = 0; i < QUADROTOR_NX; ++i) {
     x_next[i] = xs[i];
-    nonfinite |= !isfinite(xs[i]);
+    if (isfinite(xs[i]) == 0) {
+      nonfinite = 1;
+    }
   }
   return nonfinite;
 }
 
 static int quadrotor_dt_invalid(quadrotor_real dt)
 {
-  return !(dt > 0) || !isfinite(dt);
+  return (!(dt > 0.0)) || (isfinite(dt) == 0);
 }
 
 int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real xdot[QUADROTOR_NX])
 {
-  quadrotor_real v[QUADROTOR_NV];
   int status = QUADROTOR_ERR_NULL;
-  if (x && u && xdot) {
+  if ((x != NULL) && (u != NULL) && (xdot != NULL)) {
+    quadrotor_real v[QUADROTOR_NV];
     quadrotor_input_stage(u, v);
     quadrotor_state_stage(x, v, xdot);
     status = QUADROTOR_OK;
@@ -438,13 +452,17 @@ int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[
 {
   quadrotor_real v[QUADROTOR_NV];
   int status;
-  if (!x || !u || !x_next) {
+  if ((x == NULL) || (u == NULL) || (x_next == NULL)) {
     status = QUADROTOR_ERR_NULL;
-  } else if (quadrotor_dt_invalid(dt)) {
+  } else if (quadrotor_dt_invalid(dt) != 0) {
     status = QUADROTOR_ERR_DT;
   } else {
     quadrotor_input_stage(u, v);
-    status = quadrotor_rk4(x, v, dt, x_next) ? QUADROTOR_ERR_NONFINITE : QUADROTOR_OK;
+    if (quadrotor_rk4(x, v, dt, x_next) != 0) {
+      status = QUADROTOR_ERR_NONFINITE;
+    } else {
+      status = QUADROTOR_OK;
+    }
   }
   return status;
 }
@@ -452,7 +470,7 @@ int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[
 int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
 {
   int status = QUADROTOR_ERR_NULL;
-  if (x && u && A && B) {
+  if ((x != NULL) && (u != NULL) && (A != NULL) && (B != NULL)) {
     quadrotor_jacobian_unchecked(x, u, A, B);
     status = QUADROTOR_OK;
   }
@@ -462,33 +480,34 @@ int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
 int quadrotor_state_error(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX], quadrotor_real e[QUADROTOR_NE])
 {
   int status = QUADROTOR_ERR_NULL;
-  if (x && x_ref && e) {
-  /* Intermediate values, each named once */
-  const quadrotor_real t1 = x[QUADROTOR_STATE_X] - x_ref[QUADROTOR_STATE_X];
-  const quadrotor_real t2 = x[QUADROTOR_STATE_X_DOT] - x_ref[QUADROTOR_STATE_X_DOT];
-  const quadrotor_real t3 = x[QUADROTOR_STATE_Y] - x_ref[QUADROTOR_STATE_Y];
-  const quadrotor_real t4 = x[QUADROTOR_STATE_Y_DOT] - x_ref[QUADROTOR_STATE_Y_DOT];
-  const quadrotor_real t5 = x[QUADROTOR_STATE_Z] - x_ref[QUADROTOR_STATE_Z];
-  const quadrotor_real t6 = x[QUADROTOR_STATE_Z_DOT] - x_ref[QUADROTOR_STATE_Z_DOT];
-  const quadrotor_real t7 = x[QUADROTOR_STATE_PHI] - x_ref[QUADROTOR_STATE_PHI];
-  const quadrotor_real t8 = x[QUADROTOR_STATE_PHI_DOT] - x_ref[QUADROTOR_STATE_PHI_DOT];
-  const quadrotor_real t9 = x[QUADROTOR_STATE_THETA] - x_ref[QUADROTOR_STATE_THETA];
-  const quadrotor_real t10 = x[QUADROTOR_STATE_THETA_DOT] - x_ref[QUADROTOR_STATE_THETA_DOT];
-  const quadrotor_real t11 = x[QUADROTOR_STATE_PSI] - x_ref[QUADROTOR_STATE_PSI];
-  const quadrotor_real t12 = x[QUADROTOR_STATE_PSI_DOT] - x_ref[QUADROTOR_STATE_PSI_DOT];
-  /* e = x (-) x_ref: the error state */
-  e[QUADROTOR_STATE_X] = t1; /* x [m] */
-  e[QUADROTOR_STATE_X_DOT] = t2; /* x_dot [m/s] */
-  e[QUADROTOR_STATE_Y] = t3; /* y [m] */
-  e[QUADROTOR_STATE_Y_DOT] = t4; /* y_dot [m/s] */
-  e[QUADROTOR_STATE_Z] = t5; /* z [m] */
-  e[QUADROTOR_STATE_Z_DOT] = t6; /* z_dot [m/s] */
-  e[QUADROTOR_STATE_PHI] = t7; /* phi [rad] */
-  e[QUADROTOR_STATE_PHI_DOT] = t8; /* phi_dot [rad/s] */
-  e[QUADROTOR_STATE_THETA] = t9; /* theta [rad] */
-  e[QUADROTOR_STATE_THETA_DOT] = t10; /* theta_dot [rad/s] */
-  e[QUADROTOR_STATE_PSI] = t11; /* psi [rad] */
-  e[QUADROTOR_STATE_PSI_DOT] = t12; /* psi_dot [rad/s] */
+  if ((x != NULL) && (x_ref != NULL) && (e != NULL)) {
+    /* Operations per call: 12 subtractions. */
+    /* Intermediate values, each named once */
+    const quadrotor_real t1 = x[QUADROTOR_STATE_X] - x_ref[QUADROTOR_STATE_X];
+    const quadrotor_real t2 = x[QUADROTOR_STATE_X_DOT] - x_ref[QUADROTOR_STATE_X_DOT];
+    const quadrotor_real t3 = x[QUADROTOR_STATE_Y] - x_ref[QUADROTOR_STATE_Y];
+    const quadrotor_real t4 = x[QUADROTOR_STATE_Y_DOT] - x_ref[QUADROTOR_STATE_Y_DOT];
+    const quadrotor_real t5 = x[QUADROTOR_STATE_Z] - x_ref[QUADROTOR_STATE_Z];
+    const quadrotor_real t6 = x[QUADROTOR_STATE_Z_DOT] - x_ref[QUADROTOR_STATE_Z_DOT];
+    const quadrotor_real t7 = x[QUADROTOR_STATE_PHI] - x_ref[QUADROTOR_STATE_PHI];
+    const quadrotor_real t8 = x[QUADROTOR_STATE_PHI_DOT] - x_ref[QUADROTOR_STATE_PHI_DOT];
+    const quadrotor_real t9 = x[QUADROTOR_STATE_THETA] - x_ref[QUADROTOR_STATE_THETA];
+    const quadrotor_real t10 = x[QUADROTOR_STATE_THETA_DOT] - x_ref[QUADROTOR_STATE_THETA_DOT];
+    const quadrotor_real t11 = x[QUADROTOR_STATE_PSI] - x_ref[QUADROTOR_STATE_PSI];
+    const quadrotor_real t12 = x[QUADROTOR_STATE_PSI_DOT] - x_ref[QUADROTOR_STATE_PSI_DOT];
+    /* e = x (-) x_ref: the error state */
+    e[QUADROTOR_STATE_X] = t1; /* x [m] */
+    e[QUADROTOR_STATE_X_DOT] = t2; /* x_dot [m/s] */
+    e[QUADROTOR_STATE_Y] = t3; /* y [m] */
+    e[QUADROTOR_STATE_Y_DOT] = t4; /* y_dot [m/s] */
+    e[QUADROTOR_STATE_Z] = t5; /* z [m] */
+    e[QUADROTOR_STATE_Z_DOT] = t6; /* z_dot [m/s] */
+    e[QUADROTOR_STATE_PHI] = t7; /* phi [rad] */
+    e[QUADROTOR_STATE_PHI_DOT] = t8; /* phi_dot [rad/s] */
+    e[QUADROTOR_STATE_THETA] = t9; /* theta [rad] */
+    e[QUADROTOR_STATE_THETA_DOT] = t10; /* theta_dot [rad/s] */
+    e[QUADROTOR_STATE_PSI] = t11; /* psi [rad] */
+    e[QUADROTOR_STATE_PSI_DOT] = t12; /* psi_dot [rad/s] */
     status = QUADROTOR_OK;
   }
   return status;
@@ -497,22 +516,23 @@ int quadrotor_state_error(const quadrotor_real x[QUADROTOR_NX], const quadrotor_
 int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, quadrotor_real *x_out)
 {
   quadrotor_real v[QUADROTOR_NV];
-  int i, k;
+  int i;
+  int step;
   int status = QUADROTOR_OK;
-  if (!x0 || !x_out || (n_steps > 0 && !u)) {
+  if ((x0 == NULL) || (x_out == NULL) || ((n_steps > 0) && (u == NULL))) {
     status = QUADROTOR_ERR_NULL;
   } else if (n_steps < 0) {
     status = QUADROTOR_ERR_N_STEPS;
-  } else if (quadrotor_dt_invalid(dt)) {
+  } else if (quadrotor_dt_invalid(dt) != 0) {
     status = QUADROTOR_ERR_DT;
   } else {
     for (i = 0; i < QUADROTOR_NX; ++i) {
       x_out[i] = x0[i];
     }
-    for (k = 0; k < n_steps && status == QUADROTOR_OK; ++k) {
-      quadrotor_input_stage(u + (long)k * QUADROTOR_NU, v);
-      if (quadrotor_rk4(x_out + (long)k * QUADROTOR_NX, v, dt, x_out + (long)(k + 1) * QUADROTOR_NX)) {
-        status = QUADROTOR_ERR_NONFINITE; /* row k + 1 is the first non-finite state */
+    for (step = 0; (step < n_steps) && (status == QUADROTOR_OK); ++step) {
+      quadrotor_input_stage(&u[(size_t)step * (size_t)QUADROTOR_NU], v);
+      if (quadrotor_rk4(&x_out[(size_t)step * (size_t)QUADROTOR_NX], v, dt, &x_out[((size_t)step + 1u) * (size_t)QUADROTOR_NX]) != 0) {
+        status = QUADROTOR_ERR_NONFINITE; /* row step + 1 is the first non-finite state */
       }
     }
   }
@@ -523,7 +543,7 @@ int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_re
 
 /* An array of n quadrotor_params is an (n x QUADROTOR_NP) array of quadrotor_real (no padding): checked here, at
  * compile time (C99 has no static_assert; the array size is -1 if the layout differs). */
-typedef char quadrotor_params_is_an_array_of_np_reals[sizeof(quadrotor_params) == QUADROTOR_NP * sizeof(quadrotor_real) ? 1 : -1];
+typedef char quadrotor_params_is_an_array_of_np_reals[(sizeof(quadrotor_params) == ((size_t)QUADROTOR_NP * sizeof(quadrotor_real))) ? 1 : -1];
 
 const quadrotor_params quadrotor_params_default = {
   0.005, /* Ix [kg*m^2] */
@@ -540,32 +560,36 @@ const quadrotor_params quadrotor_params_default = {
 int quadrotor_params_check(const quadrotor_params *p)
 {
   int status = QUADROTOR_ERR_NULL;
-  if (p) {
-    const int finite =
-        isfinite(p->Ix) &&
-        isfinite(p->Iy) &&
-        isfinite(p->Iz) &&
-        isfinite(p->J_rot) &&
-        isfinite(p->b) &&
-        isfinite(p->d) &&
-        isfinite(p->g) &&
-        isfinite(p->l) &&
-        isfinite(p->m);
+  if (p != NULL) {
+    const bool finite =
+        (isfinite(p->Ix) != 0) &&
+        (isfinite(p->Iy) != 0) &&
+        (isfinite(p->Iz) != 0) &&
+        (isfinite(p->J_rot) != 0) &&
+        (isfinite(p->b) != 0) &&
+        (isfinite(p->d) != 0) &&
+        (isfinite(p->g) != 0) &&
+        (isfinite(p->l) != 0) &&
+        (isfinite(p->m) != 0);
     /* The rules of check_parameter_vector (codegen/functions.py), one per field, then the inertias. */
-    const int physical = finite &&
-        p->Ix > 0.0 && /* Ix: positive */
-        p->Iy > 0.0 && /* Iy: positive */
-        p->Iz > 0.0 && /* Iz: positive */
-        p->J_rot >= 0.0 && /* J_rot: non-negative */
-        p->b > 0.0 && /* b: positive */
-        p->d > 0.0 && /* d: positive */
-        p->g > 0.0 && /* g: positive */
-        p->l > 0.0 && /* l: positive */
-        p->m > 0.0 && /* m: positive */
-        !(p->Iy + p->Iz < p->Ix) && /* triangle inequality of principal inertias */
-        !(p->Ix + p->Iz < p->Iy) && /* triangle inequality of principal inertias */
-        !(p->Ix + p->Iy < p->Iz); /* triangle inequality of principal inertias */
-    status = physical ? QUADROTOR_OK : QUADROTOR_ERR_PARAMS;
+    const bool physical = finite &&
+        (p->Ix > 0.0) && /* Ix: positive */
+        (p->Iy > 0.0) && /* Iy: positive */
+        (p->Iz > 0.0) && /* Iz: positive */
+        (p->J_rot >= 0.0) && /* J_rot: non-negative */
+        (p->b > 0.0) && /* b: positive */
+        (p->d > 0.0) && /* d: positive */
+        (p->g > 0.0) && /* g: positive */
+        (p->l > 0.0) && /* l: positive */
+        (p->m > 0.0) && /* m: positive */
+        (!((p->Iy + p->Iz) < p->Ix)) && /* triangle inequality of principal inertias */
+        (!((p->Ix + p->Iz) < p->Iy)) && /* triangle inequality of principal inertias */
+        (!((p->Ix + p->Iy) < p->Iz)); /* triangle inequality of principal inertias */
+    if (physical) {
+      status = QUADROTOR_OK;
+    } else {
+      status = QUADROTOR_ERR_PARAMS;
+    }
   }
   return status;
 }
@@ -573,6 +597,7 @@ int quadrotor_params_check(const quadrotor_params *p)
 /* Input stage with the parameters of *p. */
 static void quadrotor_input_stage_p(const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p, quadrotor_real v[QUADROTOR_NV])
 {
+  /* Operations per call: 5 additions, 6 subtractions, 16 multiplications; on the parameters only: 1 multiplication. */
   /* Constants: parameter-derived and structural, each with what it is */
   const quadrotor_real c1 = p->b * p->l; /* b*l */
   /* Intermediate values, each named once */
@@ -615,6 +640,7 @@ static void quadrotor_input_stage_p(const quadrotor_real u[QUADROTOR_NU], const 
 static inline void quadrotor_state_stage_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], const quadrotor_params *p,
     quadrotor_real xdot[QUADROTOR_NX])
 {
+  /* Operations per call: 5 additions, 6 subtractions, 24 multiplications, 4 divisions, 3 cos calls, 3 sin calls. */
   /* Intermediate values, each named once */
   const quadrotor_real t1 = v[QUADROTOR_V_T] / p->m;
   const quadrotor_real t2 = sin(x[QUADROTOR_STATE_PHI]);
@@ -682,35 +708,44 @@ static inline void quadrotor_state_stage_p(const quadrotor_real x[QUADROTOR_NX],
  * sub-steps), not one per RK4 stage. */
 static int quadrotor_rk4_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real v[QUADROTOR_NV], quadrotor_real dt, const quadrotor_params *p, quadrotor_real x_next[QUADROTOR_NX])
 {
-  quadrotor_real xs[QUADROTOR_NX], xt[QUADROTOR_NX], k1[QUADROTOR_NX], k2[QUADROTOR_NX], k3[QUADROTOR_NX], k4[QUADROTOR_NX];
-  const quadrotor_real h = dt / 1.0;
+  quadrotor_real xs[QUADROTOR_NX];
+  quadrotor_real xt[QUADROTOR_NX];
+  quadrotor_real k1[QUADROTOR_NX];
+  quadrotor_real k2[QUADROTOR_NX];
+  quadrotor_real k3[QUADROTOR_NX];
+  quadrotor_real k4[QUADROTOR_NX];
+  const quadrotor_real h = dt;
   const quadrotor_real half = h / 2.0;
   const quadrotor_real sixth = h / 6.0;
-  int i, s, nonfinite = 0;
+  int i;
+  int s;
+  int nonfinite = 0;
   for (i = 0; i < QUADROTOR_NX; ++i) {
     xs[i] = x[i];
   }
   for (s = 0; s < QUADROTOR_SUBSTEPS; ++s) {
     quadrotor_state_stage_p(xs, v, p, k1);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xt[i] = xs[i] + half * k1[i];
+      xt[i] = xs[i] + (half * k1[i]);
     }
     quadrotor_state_stage_p(xt, v, p, k2);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xt[i] = xs[i] + half * k2[i];
+      xt[i] = xs[i] + (half * k2[i]);
     }
     quadrotor_state_stage_p(xt, v, p, k3);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xt[i] = xs[i] + h * k3[i];
+      xt[i] = xs[i] + (h * k3[i]);
     }
     quadrotor_state_stage_p(xt, v, p, k4);
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      xs[i] = xs[i] + sixth * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i]);
+      xs[i] = xs[i] + (sixth * (((k1[i] + (2.0 * k2[i])) + (2.0 * k3[i])) + k4[i]));
     }
   }
   for (i = 0; i < QUADROTOR_NX; ++i) {
     x_next[i] = xs[i];
-    nonfinite |= !isfinite(xs[i]);
+    if (isfinite(xs[i]) == 0) {
+      nonfinite = 1;
+    }
   }
   return nonfinite;
 }
@@ -718,11 +753,11 @@ static int quadrotor_rk4_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor
 
 int quadrotor_dynamics_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p, quadrotor_real xdot[QUADROTOR_NX])
 {
-  quadrotor_real v[QUADROTOR_NV];
   int status = QUADROTOR_ERR_NULL;
-  if (x && u && p && xdot) {
+  if ((x != NULL) && (u != NULL) && (p != NULL) && (xdot != NULL)) {
     status = quadrotor_params_check(p);
     if (status == QUADROTOR_OK) {
+      quadrotor_real v[QUADROTOR_NV];
       quadrotor_input_stage_p(u, p, v);
       quadrotor_state_stage_p(x, v, p, xdot);
     }
@@ -735,15 +770,19 @@ int quadrotor_step_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real 
 {
   quadrotor_real v[QUADROTOR_NV];
   int status;
-  if (!x || !u || !p || !x_next) {
+  if ((x == NULL) || (u == NULL) || (p == NULL) || (x_next == NULL)) {
     status = QUADROTOR_ERR_NULL;
   } else if (quadrotor_params_check(p) != QUADROTOR_OK) {
     status = QUADROTOR_ERR_PARAMS;
-  } else if (quadrotor_dt_invalid(dt)) {
+  } else if (quadrotor_dt_invalid(dt) != 0) {
     status = QUADROTOR_ERR_DT;
   } else {
     quadrotor_input_stage_p(u, p, v);
-    status = quadrotor_rk4_p(x, v, dt, p, x_next) ? QUADROTOR_ERR_NONFINITE : QUADROTOR_OK;
+    if (quadrotor_rk4_p(x, v, dt, p, x_next) != 0) {
+      status = QUADROTOR_ERR_NONFINITE;
+    } else {
+      status = QUADROTOR_OK;
+    }
   }
   return status;
 }
@@ -753,6 +792,7 @@ static void quadrotor_jacobian_p_unchecked(const quadrotor_real x[QUADROTOR_NX],
     quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
 {
   int i;
+  /* Operations per call: 14 additions, 14 subtractions, 75 multiplications, 21 divisions, 7 negations, 3 cos calls, 3 sin calls; on the parameters only: 1 multiplication. */
   /* Constants: parameter-derived and structural, each with what it is */
   const quadrotor_real c1 = p->b * p->l; /* b*l */
   /* Intermediate values, each named once */
@@ -894,64 +934,64 @@ static void quadrotor_jacobian_p_unchecked(const quadrotor_real x[QUADROTOR_NX],
   const quadrotor_real t136 = t135 / p->Iz;
   const quadrotor_real t137 = -t136;
   /* A = d xdot / d x, row-major: zeroed, then its 20 structural nonzeros */
-  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NX; ++i) {
+  for (i = 0; i < (QUADROTOR_NX * QUADROTOR_NX); ++i) {
     A[i] = 0.0;
   }
-  A[QUADROTOR_STATE_X * QUADROTOR_NX + QUADROTOR_STATE_X_DOT] = 1.0;
-  A[QUADROTOR_STATE_Y * QUADROTOR_NX + QUADROTOR_STATE_Y_DOT] = 1.0;
-  A[QUADROTOR_STATE_Z * QUADROTOR_NX + QUADROTOR_STATE_Z_DOT] = 1.0;
-  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t22;
-  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t28;
-  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI] = t32;
-  A[QUADROTOR_STATE_PHI * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = 1.0;
-  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t41;
-  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PHI_DOT] = t45;
-  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t48;
-  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t51;
-  A[QUADROTOR_STATE_Z_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA] = t54;
-  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t59;
-  A[QUADROTOR_STATE_THETA * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = 1.0;
-  A[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX + QUADROTOR_STATE_THETA_DOT] = t63;
-  A[QUADROTOR_STATE_X_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t67;
-  A[QUADROTOR_STATE_Y_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI] = t71;
-  A[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t74;
-  A[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = t77;
-  A[QUADROTOR_STATE_PSI * QUADROTOR_NX + QUADROTOR_STATE_PSI_DOT] = 1.0;
+  A[(QUADROTOR_STATE_X * QUADROTOR_NX) + QUADROTOR_STATE_X_DOT] = 1.0;
+  A[(QUADROTOR_STATE_Y * QUADROTOR_NX) + QUADROTOR_STATE_Y_DOT] = 1.0;
+  A[(QUADROTOR_STATE_Z * QUADROTOR_NX) + QUADROTOR_STATE_Z_DOT] = 1.0;
+  A[(QUADROTOR_STATE_X_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI] = t22;
+  A[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI] = t28;
+  A[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI] = t32;
+  A[(QUADROTOR_STATE_PHI * QUADROTOR_NX) + QUADROTOR_STATE_PHI_DOT] = 1.0;
+  A[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI_DOT] = t41;
+  A[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PHI_DOT] = t45;
+  A[(QUADROTOR_STATE_X_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA] = t48;
+  A[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA] = t51;
+  A[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA] = t54;
+  A[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA_DOT] = t59;
+  A[(QUADROTOR_STATE_THETA * QUADROTOR_NX) + QUADROTOR_STATE_THETA_DOT] = 1.0;
+  A[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_THETA_DOT] = t63;
+  A[(QUADROTOR_STATE_X_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI] = t67;
+  A[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI] = t71;
+  A[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI_DOT] = t74;
+  A[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NX) + QUADROTOR_STATE_PSI_DOT] = t77;
+  A[(QUADROTOR_STATE_PSI * QUADROTOR_NX) + QUADROTOR_STATE_PSI_DOT] = 1.0;
   /* B = d xdot / d u, row-major: zeroed, then its 24 structural nonzeros */
-  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NU; ++i) {
+  for (i = 0; i < (QUADROTOR_NX * QUADROTOR_NU); ++i) {
     B[i] = 0.0;
   }
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t83;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t86;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t88;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t90;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t95;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_1] = t97;
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t101;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t102;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t104;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t108;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t109;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_2] = t112;
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t116;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t117;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t119;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t90;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t122;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_3] = t124;
-  B[QUADROTOR_STATE_X_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t128;
-  B[QUADROTOR_STATE_Y_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t129;
-  B[QUADROTOR_STATE_Z_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t131;
-  B[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t134;
-  B[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t109;
-  B[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU + QUADROTOR_INPUT_OMEGA_4] = t137;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t83;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t86;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t88;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t90;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t95;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_1] = t97;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t101;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t102;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t104;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t108;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t109;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_2] = t112;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t116;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t117;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t119;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t90;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t122;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_3] = t124;
+  B[(QUADROTOR_STATE_X_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t128;
+  B[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t129;
+  B[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t131;
+  B[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t134;
+  B[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t109;
+  B[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NU) + QUADROTOR_INPUT_OMEGA_4] = t137;
 }
 
 int quadrotor_jacobian_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
                    quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
 {
   int status = QUADROTOR_ERR_NULL;
-  if (x && u && p && A && B) {
+  if ((x != NULL) && (u != NULL) && (p != NULL) && (A != NULL) && (B != NULL)) {
     status = quadrotor_params_check(p);
     if (status == QUADROTOR_OK) {
       quadrotor_jacobian_p_unchecked(x, u, p, A, B);
@@ -966,6 +1006,7 @@ static void quadrotor_jacobian_params_unchecked(const quadrotor_real x[QUADROTOR
     const quadrotor_params *p, quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP])
 {
   int i;
+  /* Operations per call: 14 additions, 17 subtractions, 57 multiplications, 19 divisions, 10 negations, 3 cos calls, 3 sin calls; on the parameters only: 1 multiplication. */
   /* Constants: parameter-derived and structural, each with what it is */
   const quadrotor_real c1 = p->b * p->l; /* b*l */
   /* Intermediate values, each named once */
@@ -1093,39 +1134,39 @@ static void quadrotor_jacobian_params_unchecked(const quadrotor_real x[QUADROTOR
   const quadrotor_real t122 = t85 * t121;
   const quadrotor_real t123 = -t122;
   /* dxdot_dp = d xdot / d p, row-major (QUADROTOR_NX x QUADROTOR_NP): zeroed, then its 23 structural nonzeros */
-  for (i = 0; i < QUADROTOR_NX * QUADROTOR_NP; ++i) {
+  for (i = 0; i < (QUADROTOR_NX * QUADROTOR_NP); ++i) {
     dxdot_dp[i] = 0.0;
   }
-  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Ix] = t20;
-  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Ix] = t23;
-  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Ix] = t25;
-  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iy] = t27;
-  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iy] = t43;
-  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iy] = t44;
-  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iz] = t45;
-  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iz] = t22;
-  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_Iz] = t60;
-  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_J_rot] = t63;
-  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_J_rot] = t65;
-  dxdot_dp[QUADROTOR_STATE_X_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t79;
-  dxdot_dp[QUADROTOR_STATE_Y_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t84;
-  dxdot_dp[QUADROTOR_STATE_Z_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t87;
-  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t91;
-  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_b] = t95;
-  dxdot_dp[QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_d] = t99;
-  dxdot_dp[QUADROTOR_STATE_Z_DOT * QUADROTOR_NP + QUADROTOR_PARAM_g] = -1.0;
-  dxdot_dp[QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP + QUADROTOR_PARAM_l] = t103;
-  dxdot_dp[QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP + QUADROTOR_PARAM_l] = t107;
-  dxdot_dp[QUADROTOR_STATE_X_DOT * QUADROTOR_NP + QUADROTOR_PARAM_m] = t118;
-  dxdot_dp[QUADROTOR_STATE_Y_DOT * QUADROTOR_NP + QUADROTOR_PARAM_m] = t120;
-  dxdot_dp[QUADROTOR_STATE_Z_DOT * QUADROTOR_NP + QUADROTOR_PARAM_m] = t123;
+  dxdot_dp[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Ix] = t20;
+  dxdot_dp[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Ix] = t23;
+  dxdot_dp[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Ix] = t25;
+  dxdot_dp[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Iy] = t27;
+  dxdot_dp[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Iy] = t43;
+  dxdot_dp[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Iy] = t44;
+  dxdot_dp[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Iz] = t45;
+  dxdot_dp[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Iz] = t22;
+  dxdot_dp[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_Iz] = t60;
+  dxdot_dp[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_J_rot] = t63;
+  dxdot_dp[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_J_rot] = t65;
+  dxdot_dp[(QUADROTOR_STATE_X_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_b] = t79;
+  dxdot_dp[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_b] = t84;
+  dxdot_dp[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_b] = t87;
+  dxdot_dp[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_b] = t91;
+  dxdot_dp[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_b] = t95;
+  dxdot_dp[(QUADROTOR_STATE_PSI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_d] = t99;
+  dxdot_dp[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_g] = -1.0;
+  dxdot_dp[(QUADROTOR_STATE_PHI_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_l] = t103;
+  dxdot_dp[(QUADROTOR_STATE_THETA_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_l] = t107;
+  dxdot_dp[(QUADROTOR_STATE_X_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_m] = t118;
+  dxdot_dp[(QUADROTOR_STATE_Y_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_m] = t120;
+  dxdot_dp[(QUADROTOR_STATE_Z_DOT * QUADROTOR_NP) + QUADROTOR_PARAM_m] = t123;
 }
 
 int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
                         quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP])
 {
   int status = QUADROTOR_ERR_NULL;
-  if (x && u && p && dxdot_dp) {
+  if ((x != NULL) && (u != NULL) && (p != NULL) && (dxdot_dp != NULL)) {
     status = quadrotor_params_check(p);
     if (status == QUADROTOR_OK) {
       quadrotor_jacobian_params_unchecked(x, u, p, dxdot_dp);
@@ -1140,14 +1181,16 @@ static int quadrotor_run_p(const quadrotor_real x0[QUADROTOR_NX], const quadroto
     quadrotor_real *x_out)
 {
   quadrotor_real v[QUADROTOR_NV];
-  int i, k, first = QUADROTOR_BATCH_DONE;
+  int i;
+  int step;
+  int first = QUADROTOR_BATCH_DONE;
   for (i = 0; i < QUADROTOR_NX; ++i) {
     x_out[i] = x0[i];
   }
-  for (k = 0; k < n_steps && first == QUADROTOR_BATCH_DONE; ++k) {
-    quadrotor_input_stage_p(u + (long)k * QUADROTOR_NU, p, v);
-    if (quadrotor_rk4_p(x_out + (long)k * QUADROTOR_NX, v, dt, p, x_out + (long)(k + 1) * QUADROTOR_NX)) {
-      first = k; /* row k + 1 is the first non-finite state */
+  for (step = 0; (step < n_steps) && (first == QUADROTOR_BATCH_DONE); ++step) {
+    quadrotor_input_stage_p(&u[(size_t)step * (size_t)QUADROTOR_NU], p, v);
+    if (quadrotor_rk4_p(&x_out[(size_t)step * (size_t)QUADROTOR_NX], v, dt, p, &x_out[((size_t)step + 1u) * (size_t)QUADROTOR_NX]) != 0) {
+      first = step; /* row step + 1 is the first non-finite state */
     }
   }
   return first;
@@ -1157,16 +1200,20 @@ int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_
                    quadrotor_real *x_out)
 {
   int status;
-  if (!x0 || !x_out || !p || (n_steps > 0 && !u)) {
+  if ((x0 == NULL) || (x_out == NULL) || (p == NULL) || ((n_steps > 0) && (u == NULL))) {
     status = QUADROTOR_ERR_NULL;
   } else if (quadrotor_params_check(p) != QUADROTOR_OK) {
     status = QUADROTOR_ERR_PARAMS;
   } else if (n_steps < 0) {
     status = QUADROTOR_ERR_N_STEPS;
-  } else if (quadrotor_dt_invalid(dt)) {
+  } else if (quadrotor_dt_invalid(dt) != 0) {
     status = QUADROTOR_ERR_DT;
   } else {
-    status = quadrotor_run_p(x0, u, n_steps, dt, p, x_out) == QUADROTOR_BATCH_DONE ? QUADROTOR_OK : QUADROTOR_ERR_NONFINITE;
+    if (quadrotor_run_p(x0, u, n_steps, dt, p, x_out) == QUADROTOR_BATCH_DONE) {
+      status = QUADROTOR_OK;
+    } else {
+      status = QUADROTOR_ERR_NONFINITE;
+    }
   }
   return status;
 }
@@ -1176,9 +1223,12 @@ int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_
 /* QUADROTOR_OK if p is NULL or each of p[0..n-1] passes quadrotor_params_check, else QUADROTOR_ERR_PARAMS. */
 static int quadrotor_params_check_all(int n, const quadrotor_params *p)
 {
-  int i, status = QUADROTOR_OK;
-  for (i = 0; p && i < n && status == QUADROTOR_OK; ++i) {
-    status = quadrotor_params_check(p + i) == QUADROTOR_OK ? QUADROTOR_OK : QUADROTOR_ERR_PARAMS;
+  int i;
+  int status = QUADROTOR_OK;
+  for (i = 0; (p != NULL) && (i < n) && (status == QUADROTOR_OK); ++i) {
+    if (quadrotor_params_check(&p[i]) != QUADROTOR_OK) {
+      status = QUADROTOR_ERR_PARAMS;
+    }
   }
   return status;
 }
@@ -1186,12 +1236,13 @@ static int quadrotor_params_check_all(int n, const quadrotor_params *p)
 int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
                        const quadrotor_params *p, quadrotor_real *x_out, int *status)
 {
-  int i, result;
-  if (!x0 || !x_out || !status || (n > 0 && n_steps > 0 && !u)) {
+  int i;
+  int result;
+  if ((x0 == NULL) || (x_out == NULL) || (status == NULL) || ((n > 0) && (n_steps > 0) && (u == NULL))) {
     result = QUADROTOR_ERR_NULL;
-  } else if (n < 0 || n_steps < 0) {
+  } else if ((n < 0) || (n_steps < 0)) {
     result = QUADROTOR_ERR_N_STEPS;
-  } else if (quadrotor_dt_invalid(dt)) {
+  } else if (quadrotor_dt_invalid(dt) != 0) {
     result = QUADROTOR_ERR_DT;
   } else {
     result = quadrotor_params_check_all(n, p);
@@ -1201,8 +1252,9 @@ int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_re
 #pragma omp parallel for schedule(static)
 #endif
     for (i = 0; i < n; ++i) {
-      status[i] = quadrotor_run_p(x0 + (long)i * QUADROTOR_NX, u ? u + (long)i * n_steps * QUADROTOR_NU : u, n_steps, dt,
-                            p ? p + i : &quadrotor_params_default, x_out + (long)i * (n_steps + 1) * QUADROTOR_NX);
+      status[i] = quadrotor_run_p(&x0[(size_t)i * (size_t)QUADROTOR_NX], (u != NULL) ? &u[(size_t)i * (size_t)n_steps * (size_t)QUADROTOR_NU] : u,
+                            n_steps, dt, (p != NULL) ? &p[i] : &quadrotor_params_default,
+                            &x_out[(size_t)i * ((size_t)n_steps + 1u) * (size_t)QUADROTOR_NX]);
     }
   }
   return result;
@@ -1214,34 +1266,40 @@ static int quadrotor_feedback_run(const quadrotor_real x0[QUADROTOR_NX], const q
     const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX], const quadrotor_real u_ref[QUADROTOR_NU],
     const quadrotor_real u_min[QUADROTOR_NU], const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out)
 {
-  quadrotor_real e[QUADROTOR_NE], u[QUADROTOR_NU], v[QUADROTOR_NV];
-  int i, j, k, s, first = QUADROTOR_BATCH_DONE;
+  quadrotor_real e[QUADROTOR_NE];
+  quadrotor_real u[QUADROTOR_NU];
+  quadrotor_real v[QUADROTOR_NV];
+  int i;
+  int j;
+  int period;
+  int s;
+  int first = QUADROTOR_BATCH_DONE;
   for (i = 0; i < QUADROTOR_NX; ++i) {
     x_out[i] = x0[i];
   }
-  for (k = 0; k < n_periods && first == QUADROTOR_BATCH_DONE; ++k) {
-    const quadrotor_real *xk = x_out + (long)k * QUADROTOR_NX;
-    quadrotor_real *x_next = x_out + (long)(k + 1) * QUADROTOR_NX;
-    int nonfinite = 0;
-    (void)quadrotor_state_error(xk, x_ref, e);
+  for (period = 0; (period < n_periods) && (first == QUADROTOR_BATCH_DONE); ++period) {
+    const quadrotor_real *xk = &x_out[(size_t)period * (size_t)QUADROTOR_NX];
+    quadrotor_real *x_next = &x_out[((size_t)period + 1u) * (size_t)QUADROTOR_NX];
+    int nonfinite;
+    (void)quadrotor_state_error(xk, x_ref, e); /* always QUADROTOR_OK: the caller checked the pointers */
     /* u = clip(u_ref - K e, u_min, u_max); K e summed in the order of the error-state index. */
     for (i = 0; i < QUADROTOR_NU; ++i) {
-      quadrotor_real ke = K[i * QUADROTOR_NE] * e[0];
+      quadrotor_real ke = K[(size_t)i * (size_t)QUADROTOR_NE] * e[0];
       for (j = 1; j < QUADROTOR_NE; ++j) {
-        ke += K[i * QUADROTOR_NE + j] * e[j];
+        ke += K[((size_t)i * (size_t)QUADROTOR_NE) + (size_t)j] * e[j];
       }
       u[i] = fmin(fmax(u_ref[i] - ke, u_min[i]), u_max[i]);
     }
     quadrotor_input_stage_p(u, p, v);
-    quadrotor_rk4_p(xk, v, dt, p, x_next);
+    /* Each RK4 step reports whether its end state is non-finite (NaN and inf propagate). */
+    nonfinite = quadrotor_rk4_p(xk, v, dt, p, x_next);
     for (s = 1; s < n_sub; ++s) {
-      nonfinite |= quadrotor_rk4_p(x_next, v, dt, p, x_next);
+      if (quadrotor_rk4_p(x_next, v, dt, p, x_next) != 0) {
+        nonfinite = 1;
+      }
     }
-    for (j = 0; j < QUADROTOR_NX; ++j) {
-      nonfinite |= !isfinite(x_next[j]);
-    }
-    if (nonfinite) {
-      first = k;
+    if (nonfinite != 0) {
+      first = period;
     }
   }
   return first;
@@ -1252,12 +1310,13 @@ int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor
                           const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
                           const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status)
 {
-  int i, result;
-  if (!x0 || !K || !x_ref || !u_ref || !u_min || !u_max || !x_out || !status) {
+  int i;
+  int result;
+  if ((x0 == NULL) || (K == NULL) || (x_ref == NULL) || (u_ref == NULL) || (u_min == NULL) || (u_max == NULL) || (x_out == NULL) || (status == NULL)) {
     result = QUADROTOR_ERR_NULL;
-  } else if (n < 0 || n_periods < 0 || n_sub < 1) {
+  } else if ((n < 0) || (n_periods < 0) || (n_sub < 1)) {
     result = QUADROTOR_ERR_N_STEPS;
-  } else if (quadrotor_dt_invalid(dt)) {
+  } else if (quadrotor_dt_invalid(dt) != 0) {
     result = QUADROTOR_ERR_DT;
   } else {
     result = quadrotor_params_check_all(n, p);
@@ -1267,8 +1326,9 @@ int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor
 #pragma omp parallel for schedule(static)
 #endif
     for (i = 0; i < n; ++i) {
-      status[i] = quadrotor_feedback_run(x0 + (long)i * QUADROTOR_NX, p ? p + i : &quadrotor_params_default, n_periods, n_sub, dt,
-                                   K, x_ref, u_ref, u_min, u_max, x_out + (long)(i) * (n_periods + 1) * QUADROTOR_NX);
+      status[i] = quadrotor_feedback_run(&x0[(size_t)i * (size_t)QUADROTOR_NX], (p != NULL) ? &p[i] : &quadrotor_params_default,
+                                   n_periods, n_sub, dt, K, x_ref, u_ref, u_min, u_max,
+                                   &x_out[(size_t)i * ((size_t)n_periods + 1u) * (size_t)QUADROTOR_NX]);
     }
   }
   return result;

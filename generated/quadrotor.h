@@ -11,48 +11,26 @@
 extern "C" {
 #endif
 
-/* The parameters this code was generated from, SI units (quadrotor.c holds those of the model as named
- * constants, quadrotor_<name>):
- *   body.g                  = 9.81 m/s^2 (Table I): gravitational acceleration
- *   body.m                  = 0.53 kg (Table I): vehicle mass
- *   body.Ix                 = 0.005 kg*m^2 (Table I): inertia about x_B
- *   body.Iy                 = 0.005 kg*m^2 (Table I): inertia about y_B
- *   body.Iz                 = 0.0089 kg*m^2 (Table I): inertia about z_B
- *   body.Ixy                = 0.0 kg*m^2 (not in the paper): product of inertia: the (x,y) entry of the inertia tensor, -integral x y dm
- *   body.Ixz                = 0.0 kg*m^2 (not in the paper): product of inertia: the (x,z) entry of the inertia tensor, -integral x z dm
- *   body.Iyz                = 0.0 kg*m^2 (not in the paper): product of inertia: the (y,z) entry of the inertia tensor, -integral y z dm
- *   body.l                  = 0.225 m (Table I): arm length, rotor axis to centre of mass
- *   propeller.D             = 0.254 m (Table II): propeller diameter
- *   propeller.CT            = 0.121 [-] (Table II): thrust coefficient, T = CT rho n^2 D^4, n in rev/s
- *   propeller.CP            = 0.0495 [-] (Table II): power coefficient, P = CP rho n^3 D^5, n in rev/s
- *   propeller.rho           = 1.255 kg/m^3 (Table II): air density
- *   propeller.J             = 0.0 kg*m^2 (not in the paper): propeller inertia about its axis
- *   motor.V_nom             = 12.0 V (Table III): nominal voltage
- *   motor.rated_speed       = 1364.1842499438078 rad/s (Table III): rated speed
- *   motor.no_load_speed     = 1665.0441064025904 rad/s (Table III): no-load speed at V_nom
- *   motor.R                 = 0.953 ohm (Table III): terminal resistance
- *   motor.L                 = 0.000254 H (Table III): terminal inductance
- *   motor.Ke                = 0.0072 V*s/rad (Table III): back-EMF constant
- *   motor.Kt                = 0.0072 N*m/A (Table III): torque constant
- *   motor.Jr                = 2.82e-07 kg*m^2 (Table III): rotor inertia of the motor
- *   motor.tau               = 0.0013737174234202322 s (computed): rotor-speed lag of speed_command inputs
- *   aero.c_Dx               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along x_B, D = -|v_a| C_D v_a
- *   aero.c_Dy               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along y_B
- *   aero.c_Dz               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along z_B
- *   aero.k_d                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor drag (H force) in the rotor plane, H_i = -Omega_i K v_i
- *   aero.k_z                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor induced-inflow drag along z_B (K = diag(k_d, k_d, k_z))
- *   aero.k_flap             = 0.0 N*m/((m/s)*(rad/s)) (not in the paper): blade flapping moment, M_i = +k_flap Omega_i (v_i x z_B): nose up into the airflow
- *   aero.k_h                = 0.0 N/(m/s)^2 (not in the paper): translational lift, T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2)
- *   aero.w_x                = 0.0 m/s (not in the paper): wind velocity, inertial x
- *   aero.w_y                = 0.0 m/s (not in the paper): wind velocity, inertial y
- *   aero.w_z                = 0.0 m/s (not in the paper): wind velocity, inertial z (up)
- * derived:
- *   b                       = 1.6010475335645554e-05 N*s^2 = CT*rho*D^4/(2*pi)^2
- *   d                       = 2.6477556459275087e-07 N*m*s^2 = CP*rho*D^5/(2*pi)^3
- *   J_rot                   = 2.82e-07 kg*m^2 = Jr + J
- *   tau_e                   = 0.0002665267576075551 s = L/R (electrical time constant)
- *   tau_m                   = 0.005184143518518519 s = J_rot*R/(Kt*Ke) (mechanical time constant)
- *   weight                  = 5.199300000000001 N = m*g
+/* QUADROTOR_MODEL_SHA256: the sha256 of the parameter set this code was generated from (as in the
+ * banner above and model.json's "parameter_sha256"); QUADROTOR_GENERATOR_VERSION: the version of quadgen
+ * that generated it.  Both for firmware that checks at build or run time which model it holds. */
+#define QUADROTOR_MODEL_SHA256 "023538b3ad4feb261343cbc4a70db4296e095d5c3f1c9834abe720ac9dfe241a"
+#define QUADROTOR_GENERATOR_VERSION "0.3.0"
+
+/* The parameters of the model, SI units: those this code uses, in quadrotor_params order, each
+ * with its C name (the quadrotor_params field, QUADROTOR_PARAM_<C name>, and the static const
+ * quadrotor_p_<C name> of quadrotor.c), value, unit and source.  The whole parameter file (33
+ * values, with those the model does not use) and its derived values are in model.json ("parameters",
+ * "derived").
+ *   Ix         = 0.005 [kg*m^2]: inertia about x_B; body.Ix (Table I)
+ *   Iy         = 0.005 [kg*m^2]: inertia about y_B; body.Iy (Table I)
+ *   Iz         = 0.0089 [kg*m^2]: inertia about z_B; body.Iz (Table I)
+ *   J_rot      = 2.82e-07 [kg*m^2]: rotating inertia of one rotor, Jr + propeller J; derived, J_rot = Jr + J
+ *   b          = 1.6010475335645554e-05 [N*s^2]: thrust factor per (rad/s)^2, eq. (16) with n in rev/s; derived, b = CT*rho*D^4/(2*pi)^2
+ *   d          = 2.6477556459275087e-07 [N*m*s^2]: drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s; derived, d = CP*rho*D^5/(2*pi)^3
+ *   g          = 9.81 [m/s^2]: gravitational acceleration; body.g (Table I)
+ *   l          = 0.225 [m]: arm length, rotor axis to centre of mass; body.l (Table I)
+ *   m          = 0.53 [kg]: vehicle mass; body.m (Table I)
  */
 
 /* Scalar type of every argument: [codegen] real = "double". */
@@ -83,13 +61,14 @@ typedef double quadrotor_real;
 #define QUADROTOR_INPUT_OMEGA_3     2 /* Omega_3 [rad/s]: speed of rotor 3 */
 #define QUADROTOR_INPUT_OMEGA_4     3 /* Omega_4 [rad/s]: speed of rotor 4 */
 
-/* Return codes. */
+/* Return codes: every function of this header that returns int returns one of these (the
+ * batches' status entries are QUADROTOR_BATCH_DONE or a step index, see "Batches" below). */
 #define QUADROTOR_OK            0 /* success */
 #define QUADROTOR_ERR_NULL      1 /* a required pointer argument is NULL */
 #define QUADROTOR_ERR_DT        2 /* dt is not a finite number > 0 */
-#define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 */
+#define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 (the batches: also n < 0, n_periods < 0 or n_sub < 1) */
 #define QUADROTOR_ERR_NONFINITE 4 /* a computed state is NaN or infinite */
-#define QUADROTOR_ERR_PARAMS    5 /* a runtime parameter set fails P_params_check */
+#define QUADROTOR_ERR_PARAMS    5 /* a runtime parameter set fails quadrotor_params_check */
 
 /* Actuator limits (the model itself clamps nothing: inputs beyond them are extrapolated).
  * QUADROTOR_OMEGA_MAX: the steady rotor speed at QUADROTOR_V_NOM against the propeller,
@@ -118,13 +97,13 @@ typedef double quadrotor_real;
 #define QUADROTOR_ROTOR1_AXIS_Z 1.0
 #define QUADROTOR_ROTOR1_SPIN (-1)
 #define QUADROTOR_ROTOR2_X 0.0 /* [m] */
-#define QUADROTOR_ROTOR2_Y -0.225 /* [m] */
+#define QUADROTOR_ROTOR2_Y (-0.225) /* [m] */
 #define QUADROTOR_ROTOR2_Z 0.0 /* [m] */
 #define QUADROTOR_ROTOR2_AXIS_X 0.0
 #define QUADROTOR_ROTOR2_AXIS_Y 0.0
 #define QUADROTOR_ROTOR2_AXIS_Z 1.0
 #define QUADROTOR_ROTOR2_SPIN (+1)
-#define QUADROTOR_ROTOR3_X -0.225 /* [m] */
+#define QUADROTOR_ROTOR3_X (-0.225) /* [m] */
 #define QUADROTOR_ROTOR3_Y 0.0 /* [m] */
 #define QUADROTOR_ROTOR3_Z 0.0 /* [m] */
 #define QUADROTOR_ROTOR3_AXIS_X 0.0
@@ -209,8 +188,9 @@ int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_re
  * quadrotor_params: one field per parameter of f, named as in model.json's "model_parameters", in
  * that order, SI units.  Every field is a quadrotor_real, so the struct has no padding and an array of
  * n structs is the same memory as an (n x QUADROTOR_NP) row-major array of quadrotor_real (quadrotor.c checks
- * sizeof at compile time).  QUADROTOR_PARAM_<name> (the field's name, case kept) is the index of
- * each field in that order, and the column of quadrotor_jacobian_params. */
+ * sizeof at compile time).  QUADROTOR_PARAM_<C name> is the index of each field in that order, and
+ * the column of quadrotor_jacobian_params; the fields and macros carry the C names of the parameter
+ * list at the top of this file (the parameter's own name unless two would differ only in case). */
 #define QUADROTOR_NP 9 /* number of runtime parameters */
 #define QUADROTOR_PARAM_Ix        0 /* Ix [kg*m^2]: inertia about x_B */
 #define QUADROTOR_PARAM_Iy        1 /* Iy [kg*m^2]: inertia about y_B */

@@ -33,7 +33,7 @@ from helpers import (
     sweep,
 )
 from quadgen.codegen.build import VERIFY_POINTS, build, random_operating_points
-from quadgen.codegen.c_code import parametric_functions
+from quadgen.codegen.c_code import c_parameter_names, parametric_functions
 from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, NonFiniteState
 from quadgen.codegen.functions import rk4_steps
 from quadgen.model import load_parameters
@@ -100,9 +100,9 @@ def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     result, _ = built(**config)
     assert shutil.which(compiler), f"{compiler} is required (.ci/run installs it)"
     src = result.out_dir / "quadrotor.c"
-    # Beyond the promised flags: no implicit conversions, and a float build does no double
-    # arithmetic (a Cortex-M4F has a single-precision FPU only).
-    extra = ["-Wconversion"] + (["-Wdouble-promotion"] if config["real"] == "float" else [])
+    # Beyond the promised flags: a float build does no double arithmetic (a Cortex-M4F has a
+    # single-precision FPU only).
+    extra = ["-Wdouble-promotion"] if config["real"] == "float" else []
     proc = subprocess.run(
         [compiler, *WARNING_FLAGS, *extra, "-c", str(src), "-o", str(tmp_path / "q.o")], capture_output=True, text=True
     )
@@ -114,6 +114,189 @@ def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     syms = subprocess.run(["nm", str(tmp_path / "q.o")], capture_output=True, text=True, check=True).stdout
     kinds = {line.split()[-2] for line in syms.splitlines() if len(line.split()) >= 2}
     assert not kinds & {"B", "b", "D", "d", "C"}, syms
+
+
+# cppcheck on the plant file: the default preset (its float build too), the largest C (quaternion,
+# voltage with inductance, every aerodynamic term), and the hframe (products of inertia: the
+# tensor check of P_params_check).
+CPPCHECK_CONFIGS = [
+    C_CONFIGS[0],
+    C_CONFIGS[1],
+    AERO_CONFIG,
+    dict(AIRFRAME_C_SAMPLES[1], real="double"),
+]
+CPPCHECK_SUPPRESSIONS = C_TESTS / "cppcheck-suppressions.txt"
+
+
+@pytest.mark.parametrize("config", first_fast(CPPCHECK_CONFIGS, c_config_id))
+def test_cppcheck_finds_nothing_unsuppressed(built, config):
+    """cppcheck with its MISRA C:2012 addon reports nothing on P.c (and the P.h it includes) but
+    the findings of tests/c/cppcheck-suppressions.txt, each justified there."""
+    assert shutil.which("cppcheck"), "cppcheck is required (.ci/run installs it)"
+    result, _ = built(**config)
+    proc = subprocess.run(
+        [
+            "cppcheck",
+            "--enable=all",
+            "--std=c99",
+            "--addon=misra",
+            f"--suppressions-list={CPPCHECK_SUPPRESSIONS}",
+            "--error-exitcode=1",
+            "--quiet",
+            "--template={file}:{line}: {severity} {id}: {message}",
+            "quadrotor.c",
+        ],
+        cwd=result.out_dir,
+        capture_output=True,
+        text=True,
+    )
+    findings = (proc.stdout + proc.stderr).strip()
+    assert proc.returncode == 0 and not findings, findings
+
+
+def test_cppcheck_fails_on_a_finding(tmp_path):
+    """The check above would see a finding: a NULL test of a pointer as a boolean (MISRA C:2012
+    rule 14.4), which the generated C no longer has, is reported under the same suppressions."""
+    assert shutil.which("cppcheck"), "cppcheck is required (.ci/run installs it)"
+    bad = tmp_path / "bad.c"
+    bad.write_text(
+        "int f(const int *x);\nint f(const int *x)\n{\n  int r = 0;\n  if (x) {\n    r = *x;\n  }\n  return r;\n}\n"
+    )
+    proc = subprocess.run(
+        ["cppcheck", "--enable=all", "--std=c99", "--addon=misra", f"--suppressions-list={CPPCHECK_SUPPRESSIONS}"]
+        + ["--error-exitcode=1", "--quiet", "--template={id}", "bad.c"],
+        cwd=tmp_path,
+        capture_output=True,
+        text=True,
+    )
+    assert proc.returncode == 1 and "misra-c2012-14.4" in proc.stdout + proc.stderr, proc.stdout + proc.stderr
+
+
+def _identifiers(text: str) -> tuple[set[str], set[str]]:
+    """The identifiers of C text (comments and strings dropped): (ordinary ones, struct members:
+    those declared in a ``typedef struct`` or read after ``->`` or ``.``), C's two name spaces here."""
+    code = re.sub(r'"[^"\n]*"', " ", re.sub(r"/\*.*?\*/", " ", text, flags=re.S))
+    members = set(re.findall(r"(?:->|\.)\s*([A-Za-z_]\w*)", code))
+    for struct in re.findall(r"typedef struct \{(.*?)\}", code, flags=re.S):
+        members |= set(re.findall(r"(\w+)\s*;", struct))
+    code = re.sub(r"(?:->|\.)\s*[A-Za-z_]\w*", " ", code)
+    code = re.sub(r"typedef struct \{.*?\}", "typedef struct {}", code, flags=re.S)
+    ordinary = set(re.findall(r"\b[A-Za-z_]\w*\b", code)) - {"e", "f"}  # 1e-05, 2.0f
+    return ordinary, members
+
+
+@pytest.mark.parametrize(
+    "config", first_fast([next(c for c in C_CONFIGS if c["inductance"]), C_CONFIGS[0], AERO_CONFIG], c_config_id)
+)
+def test_no_two_identifiers_differ_only_in_case(built, config):
+    """MISRA C:2012 (directive 4.5, rules 5.x): in P.h and P.c no two names of one name space are
+    equal but for case.  With voltage inputs and inductance the model has both the inductance L
+    and the arm length l: their C names are L_motor and l (codegen/c_code.py c_parameter_names)."""
+    result, _ = built(**config)
+    text = (result.out_dir / "quadrotor.h").read_text() + (result.out_dir / "quadrotor.c").read_text()
+    for names in _identifiers(text):
+        folded: dict[str, set[str]] = {}
+        for name in names:
+            folded.setdefault(name.lower(), set()).add(name)
+        assert not [group for group in folded.values() if len(group) > 1]
+    names = [q.name for q in result.functions.model.parameters]
+    if config.get("inductance"):
+        assert "L" in names and "l" in names and "p->L_motor" in text and "p->L " not in text
+
+
+def test_c_parameter_names_rule():
+    """The rule of c_parameter_names: names kept unless two differ only in case; the one with the
+    fewest capitals keeps its name, the others take their section's name (a number if derived)."""
+    assert c_parameter_names(["m", "b", "Ix"]) == {"m": "m", "b": "b", "Ix": "Ix"}
+    assert c_parameter_names(["L", "R", "l"]) == {"L": "L_motor", "R": "R", "l": "l"}
+    assert c_parameter_names(["J_rot", "j_rot"]) == {"J_rot": "J_rot_2", "j_rot": "j_rot"}
+    assert c_parameter_names(["L", "l", "L_motor"])["L"] == "L_motor_"
+
+
+def test_operation_count_of_a_small_function_by_hand():
+    """The count in a body's comment, on a function small enough to count by hand:
+    f = sin(x) y + x / y - cos(x) + (p*p) x: sin, cos, 2 multiplications (sin(x) y, c1 x), 1 division,
+    1 addition, 2 operations with a subtraction or an addition, and p*p on the parameter only."""
+    from quadgen.codegen.c_emitter import CArray, CParameters, emit_body
+
+    x, y, p = ca.SX.sym("x"), ca.SX.sym("y"), ca.SX.sym("p")
+    f = ca.Function("f", [x, y, p], [ca.sin(x) * y + x / y - ca.cos(x) + (p * p) * x])
+    body = emit_body(
+        f, [CArray("x", str), CArray("y", str), CParameters(("q_p",), ("p",))], [CArray("out", str)], "double"
+    )
+    assert dict(body.operations) == {
+        "sin call": 1,
+        "cos call": 1,
+        "multiplication": 2,
+        "division": 1,
+        "addition": 2,
+        "subtraction": 1,
+    }
+    assert dict(body.parameter_operations) == {"multiplication": 1}  # p * p: CasADi's sq, written p * p
+    assert body.operation_text == "2 additions, 1 subtraction, 2 multiplications, 1 division, 1 cos call, 1 sin call"
+
+
+def test_operation_counts_match_the_operators_of_the_emitted_c(built):
+    """Each body's comment counts what its C computes: the arithmetic operators and libm calls of
+    its statements, counted here in the C text itself (the index arithmetic of the stores aside)."""
+    result, _ = built(**C_CONFIGS[0])
+    text = (result.out_dir / "quadrotor.c").read_text()
+    bodies = [chunk.split("\n}\n")[0] for chunk in text.split("/* Operations per call: ")[1:]]
+    assert len(bodies) == 8  # input and state stage, Jacobian, state error, and the four of the _p forms
+    for body in bodies:
+        counted = body.split(";")[0].split(". */")[0]
+        exprs = re.findall(r"const quadrotor_real t\d+ = (.*);", body)
+        code = " ".join(exprs)
+        by_hand = {
+            "additions": len(re.findall(r" \+ ", code)),
+            "subtractions": len(re.findall(r" - ", code)),
+            "multiplications": len(re.findall(r" \* ", code)),
+            "divisions": len(re.findall(r" / ", code)),
+            "negations": sum(re.match(r"-[A-Za-z_]", e) is not None for e in exprs),  # not -0.5 * t3
+            **{f"{fn} calls": len(re.findall(rf"\b{fn}\(", code)) for fn in ("sin", "cos", "sqrt", "atan2")},
+        }
+        claimed = {}
+        for item in [] if counted == "none" else counted.split(", "):
+            n, what = item.split(" ", 1)
+            claimed[what if what.endswith("s") else what + "s"] = int(n)
+        assert claimed == {k: v for k, v in by_hand.items() if v}, counted
+
+
+@pytest.mark.parametrize("config", first_fast([C_CONFIGS[0], AERO_CONFIG, AIRFRAME_C_SAMPLES[0]], c_config_id))
+def test_header_and_source_pass_a_misra_minded_read(built, config):
+    """Issue 18's list, checked on the text: the model's sha256 and quadgen's version as macros;
+    every negative or expression macro value in parentheses; the header lists the parameters the
+    model uses only (each with unit and source) and points to model.json for the rest; pointers
+    compared with NULL; no template artefacts (dt / 1.0, the placeholder P_params_check, a body
+    not indented as its block)."""
+    from quadgen.model.extras import installed_version
+
+    result, _ = built(**config)
+    header, source = (result.out_dir / "quadrotor.h").read_text(), (result.out_dir / "quadrotor.c").read_text()
+    params = result.functions.model.params
+    assert f'#define QUADROTOR_MODEL_SHA256 "{params.sha256}"\n' in header
+    assert f'#define QUADROTOR_GENERATOR_VERSION "{installed_version()}"\n' in header
+    assert json.loads((result.out_dir / "model.json").read_text())["parameter_sha256"] == params.sha256
+    for line in header.splitlines() + source.splitlines():
+        macro = re.match(r"#define \w+ +(.*?)\s*(/\*.*)?$", line)
+        if macro and macro.group(1) and not macro.group(1).startswith('"'):
+            value = macro.group(1)
+            assert re.fullmatch(r"[\w.]+(e[-+]\d+f?)?", value) or (value[0] == "(" and value[-1] == ")"), line
+    listed = header[header.index("/* The parameters of the model") : header.index("/* Scalar type")]
+    assert 'model.json ("parameters",' in listed
+    names = [q.name for q in result.functions.model.parameters]
+    rows = re.findall(r"^ \*   (\w+)\s+= (\S+) \[([^\]]*)\]: .*; (.+)$", listed, flags=re.M)
+    assert [r[0] for r in rows] == [c_parameter_names(names)[n] for n in names]
+    assert all(r[3] for r in rows) and "propeller.CT" not in listed  # no rows for what the model does not use
+    for text in (header, source):
+        assert "P_params_check" not in text and "dt / 1.0" not in text and "(long)" not in text
+    code = re.sub(r"/\*.*?\*/", "", source, flags=re.S)
+    pointers = "x|u|xdot|x_next|A|B|eta|x_ref|e|x0|x_out|p|K|u_ref|u_min|u_max|status|dxdot_dp"
+    assert not re.search(rf"(if \(|; |&& |\|\| )!?({pointers})(\)| &&| \|\|| \?)", code)  # no pointer as a boolean
+    for function in ("quadrotor_state_error(", "quadrotor_euler("):
+        if f"int {function}" in source:
+            body = _function(source, f"int {function}")
+            assert all(l.startswith("    ") for l in body.splitlines() if "const quadrotor_real t" in l), function
 
 
 def _parametric_references(fns):
@@ -350,8 +533,8 @@ def test_generated_c_reads_as_reviewed_code(built, config):
         # Arrays are indexed through the layout macros only (the zeroing loops aside).
         for array, index in re.findall(r"\b(x|u|v|xdot|A|B)\[([^\]]+)\]", body):
             assert index == "i" or re.fullmatch(
-                r"QUADROTOR_(STATE|INPUT|V)_\w+( \* QUADROTOR_N[XU] \+ "
-                r"QUADROTOR_(STATE|INPUT)_\w+)?",
+                r"QUADROTOR_(STATE|INPUT|V)_\w+|\(QUADROTOR_STATE_\w+ \* QUADROTOR_N[XU]\) \+ "
+                r"QUADROTOR_(STATE|INPUT)_\w+",
                 index,
             ), (name, array, index)
         # The only numbers are structural: small fractions like the 2 of a derivative and the 1/4
@@ -363,8 +546,11 @@ def test_generated_c_reads_as_reviewed_code(built, config):
                 abs(value / f * 16 - round(value / f * 16)) < 1e-6 and value / f <= 16 for f in (1.0, math.sqrt(2.0))
             ), (name, literal)
     # Every parameter of the model is a static const with its unit, and its value appears nowhere else.
+    c_names = c_parameter_names(q.name for q in model.parameters)
     for q in model.parameters:
-        line = next(l for l in text.splitlines() if l.startswith(f"static const quadrotor_real quadrotor_{q.name} ="))
+        line = next(
+            l for l in text.splitlines() if l.startswith(f"static const quadrotor_real quadrotor_p_{c_names[q.name]} =")
+        )
         assert f"/* {q.name} [{q.unit or '-'}]: " in line
     # Braces on every body: no for/if/else without one.
     for line in text.splitlines():
@@ -376,7 +562,9 @@ def test_generated_c_reads_as_reviewed_code(built, config):
     sparsity = [parametric_functions(result.functions).jacobian.sparsity_out(k) for k in (0, 1)]
     for array, sp_ in zip("AB", sparsity):
         assert jac.count(f"    {array}[i] = ") == 1
-        stores = re.findall(rf"^  {array}\[(QUADROTOR_STATE_\w+) \* QUADROTOR_N[XU] \+ (QUADROTOR_\w+)\] = ", jac, re.M)
+        stores = re.findall(
+            rf"^  {array}\[\((QUADROTOR_STATE_\w+) \* QUADROTOR_N[XU]\) \+ (QUADROTOR_\w+)\] = ", jac, re.M
+        )
         assert len(stores) == sp_.nnz() < sp_.numel() and len(set(stores)) == len(stores)
     # Each output block opens with a comment saying what it is.
     assert "/* xdot: the time derivative of each state */" in bodies["state"]
@@ -586,7 +774,7 @@ def test_infeasible_vehicle_builds_without_trim(tmp_path, compiler):
     )
     assert "QUADROTOR_MAX_STABLE_DT is not defined" in header
     proc = subprocess.run(
-        [compiler, *WARNING_FLAGS, "-Wconversion", "-c", str(out / "quadrotor.c"), "-o", str(tmp_path / "q.o")],
+        [compiler, *WARNING_FLAGS, "-c", str(out / "quadrotor.c"), "-o", str(tmp_path / "q.o")],
         capture_output=True,
         text=True,
     )

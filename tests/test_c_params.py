@@ -197,11 +197,17 @@ def test_p_struct_layout_and_header(compiled):
     header = generate_c(fns, None, None, "test").header
     struct = header[header.index("typedef struct {") : header.index("} quadrotor_params;")]
     fields = [line.split()[1].rstrip(";") for line in struct.splitlines()[1:]]
-    assert fields == list(fns.parameter_names)
-    for q in fns.model.parameters:
-        assert f"quadrotor_real {q.name}; /* [{q.unit or '-'}] {q.description} */" in struct
+    # The C names: the parameters' own, but for the inductance L beside the arm length l (C names
+    # must not differ only in case), which is L_motor; the header says which stands for which.
+    c_names = [{"L": "L_motor"}.get(name, name) for name in fns.parameter_names]
+    assert "L" in fns.parameter_names and "l" in fns.parameter_names
+    assert fields == c_names
+    assert ' *   L_motor is the parameter L of model.json\'s "model_parameters"\n' in header
+    for q, c_name in zip(fns.model.parameters, c_names):
+        renamed = f" (parameter {q.name})" if c_name != q.name else ""
+        assert f"quadrotor_real {c_name}; /* [{q.unit or '-'}] {q.description}{renamed} */" in struct
     assert f"#define QUADROTOR_NP {len(fns.parameter_names)} " in header
-    for k, name in enumerate(fns.parameter_names):
+    for k, name in enumerate(c_names):
         assert f"#define QUADROTOR_PARAM_{name:<8} {k:2d} " in header
     assert c.n_params == len(fns.parameter_names)
 
