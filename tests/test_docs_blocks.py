@@ -22,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from helpers import docs_hooks, tool_environment, z16_of_the_paper
+from quadgen.codegen.c_runtime import WARNING_FLAGS
 
 ROOT = Path(__file__).resolve().parents[1]
 DOCS = ROOT / "docs"
@@ -187,7 +188,7 @@ def _compile_and_run_embed(tmp_path) -> str:
     compiler = shutil.which("cc") or shutil.which("gcc")
     assert compiler, "the embedding example needs a C compiler (cc): apt-get install gcc"
     exe = tmp_path / "embed"
-    flags = ["-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+    flags = list(WARNING_FLAGS)  # the generated code's own
     subprocess.run(
         [
             compiler,

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from helpers import tool_environment
+from quadgen.codegen.c_runtime import WARNING_FLAGS
 from quadgen.model import load_parameters
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -85,7 +86,7 @@ def test_readme_c_example_hovers_and_compiles_strictly(tmp_path):
     source = tmp_path / "hover.c"
     source.write_text(block("c"))
     command = re.search(r"`(cc -std=c99 [^`]+)`", README.read_text()).group(1).split()
-    assert command[:6] == ["cc", "-std=c99", "-Wall", "-Wextra", "-Wpedantic", "-Werror"]
+    assert command[: 1 + len(WARNING_FLAGS)] == ["cc", *WARNING_FLAGS]
     command = [compiler, *command[1:]] + ["-o", str(tmp_path / "hover")]
     command = [
         f"-I{ROOT / 'generated'}"

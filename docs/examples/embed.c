@@ -3,7 +3,8 @@
  * Starts at the hover trim (quadrotor_trim_x, quadrotor_trim_u), raises every rotor speed by
  * 5 % for 1 s in steps of 1 ms, and checks the status of every step.  Build and run:
  *
- *   cc -std=c99 -Wall -Wextra -Wpedantic -Werror -Igenerated embed.c generated/quadrotor.c -lm -o embed
+ *   cc -std=c99 -Wall -Wextra -Wpedantic -Wconversion -Wshadow -Wcast-qual -Werror -Igenerated \
+ *      embed.c generated/quadrotor.c -lm -o embed
  *   ./embed
  */
 #include <stdio.h>
