@@ -766,7 +766,7 @@ int quadrotor_dynamics_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_r
 }
 
 int quadrotor_step_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, const quadrotor_params *p,
-               quadrotor_real x_next[QUADROTOR_NX])
+    quadrotor_real x_next[QUADROTOR_NX])
 {
   quadrotor_real v[QUADROTOR_NV];
   int status;
@@ -988,7 +988,7 @@ static void quadrotor_jacobian_p_unchecked(const quadrotor_real x[QUADROTOR_NX],
 }
 
 int quadrotor_jacobian_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                   quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
+    quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU])
 {
   int status = QUADROTOR_ERR_NULL;
   if ((x != NULL) && (u != NULL) && (p != NULL) && (A != NULL) && (B != NULL)) {
@@ -1163,7 +1163,7 @@ static void quadrotor_jacobian_params_unchecked(const quadrotor_real x[QUADROTOR
 }
 
 int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                        quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP])
+    quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP])
 {
   int status = QUADROTOR_ERR_NULL;
   if ((x != NULL) && (u != NULL) && (p != NULL) && (dxdot_dp != NULL)) {
@@ -1197,7 +1197,7 @@ static int quadrotor_run_p(const quadrotor_real x0[QUADROTOR_NX], const quadroto
 }
 
 int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p,
-                   quadrotor_real *x_out)
+    quadrotor_real *x_out)
 {
   int status;
   if ((x0 == NULL) || (x_out == NULL) || (p == NULL) || ((n_steps > 0) && (u == NULL))) {
@@ -1234,7 +1234,7 @@ static int quadrotor_params_check_all(int n, const quadrotor_params *p)
 }
 
 int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
-                       const quadrotor_params *p, quadrotor_real *x_out, int *status)
+    const quadrotor_params *p, quadrotor_real *x_out, int *status)
 {
   int i;
   int result;
@@ -1253,8 +1253,8 @@ int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_re
 #endif
     for (i = 0; i < n; ++i) {
       status[i] = quadrotor_run_p(&x0[(size_t)i * (size_t)QUADROTOR_NX], (u != NULL) ? &u[(size_t)i * (size_t)n_steps * (size_t)QUADROTOR_NU] : u,
-                            n_steps, dt, (p != NULL) ? &p[i] : &quadrotor_params_default,
-                            &x_out[(size_t)i * ((size_t)n_steps + 1u) * (size_t)QUADROTOR_NX]);
+          n_steps, dt, (p != NULL) ? &p[i] : &quadrotor_params_default,
+          &x_out[(size_t)i * ((size_t)n_steps + 1u) * (size_t)QUADROTOR_NX]);
     }
   }
   return result;
@@ -1306,9 +1306,9 @@ static int quadrotor_feedback_run(const quadrotor_real x0[QUADROTOR_NX], const q
 }
 
 int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
-                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
-                          const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
-                          const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status)
+    const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
+    const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
+    const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status)
 {
   int i;
   int result;
@@ -1327,8 +1327,8 @@ int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor
 #endif
     for (i = 0; i < n; ++i) {
       status[i] = quadrotor_feedback_run(&x0[(size_t)i * (size_t)QUADROTOR_NX], (p != NULL) ? &p[i] : &quadrotor_params_default,
-                                   n_periods, n_sub, dt, K, x_ref, u_ref, u_min, u_max,
-                                   &x_out[(size_t)i * ((size_t)n_periods + 1u) * (size_t)QUADROTOR_NX]);
+          n_periods, n_sub, dt, K, x_ref, u_ref, u_min, u_max,
+          &x_out[(size_t)i * ((size_t)n_periods + 1u) * (size_t)QUADROTOR_NX]);
     }
   }
   return result;

@@ -156,7 +156,7 @@ int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[
 /* jacobian: A = d xdot / d x, (12x12) row-major; B = d xdot / d u, (12x4) row-major,
  * exact (algorithmic differentiation).  Returns QUADROTOR_OK or QUADROTOR_ERR_NULL. */
 int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX],
-                 quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
+    quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
 
 /* state_error: e = x (-) x_ref, the error state of the linearisation (QUADROTOR_NE entries), on which quadrotor_trim_A, quadrotor_trim_B and the gain K of
  * quadrotor_simulate_feedback act.
@@ -238,13 +238,13 @@ int quadrotor_params_check(const quadrotor_params *p);
  * (quadrotor_params_check fails; nothing is written), then the twin's own (QUADROTOR_ERR_N_STEPS,
  * QUADROTOR_ERR_DT, QUADROTOR_ERR_NONFINITE). */
 int quadrotor_dynamics_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                   quadrotor_real xdot[QUADROTOR_NX]);
+    quadrotor_real xdot[QUADROTOR_NX]);
 int quadrotor_step_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, const quadrotor_params *p,
-               quadrotor_real x_next[QUADROTOR_NX]);
+    quadrotor_real x_next[QUADROTOR_NX]);
 int quadrotor_jacobian_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                   quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
+    quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
 int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p,
-                   quadrotor_real *x_out);
+    quadrotor_real *x_out);
 
 /* jacobian_params: dxdot_dp = d xdot / d p, (12x9) row-major,
  * dxdot_dp[QUADROTOR_STATE_<s> * QUADROTOR_NP + QUADROTOR_PARAM_<q>] = d(ds/dt) / dq, columns in the
@@ -252,7 +252,7 @@ int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_
  * the state's derivative divided by the parameter's).  Returns QUADROTOR_OK, QUADROTOR_ERR_NULL or
  * QUADROTOR_ERR_PARAMS. */
 int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                        quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP]);
+    quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP]);
 
 /* ---- Batches: n trajectories in one call ---------------------------------------------------------
  * Reentrant, no allocation.  Compiled with -fopenmp the trajectories run in parallel (one
@@ -276,7 +276,7 @@ int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadro
  *   x_out  (n x (n_steps + 1) x 12) row-major; x_out[(i * (n_steps + 1) + k) * QUADROTOR_NX + s]
  *   status (n) see above */
 int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
-                       const quadrotor_params *p, quadrotor_real *x_out, int *status);
+    const quadrotor_params *p, quadrotor_real *x_out, int *status);
 
 /* simulate_feedback: n runs in closed loop under the saturated linear feedback
  *   u = min(max(u_ref - K e, u_min), u_max)   (element-wise),  e = quadrotor_state_error(x, x_ref)
@@ -287,9 +287,9 @@ int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_re
  *   x_out  (n x (n_periods + 1) x 12) row-major: the state at each control instant, row 0 = x0
  *   status (n) see above (the index of the control period) */
 int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
-                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
-                          const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
-                          const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status);
+    const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
+    const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
+    const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status);
 
 #ifdef __cplusplus
 }
