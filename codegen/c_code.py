@@ -19,7 +19,7 @@ import casadi as ca
 import jinja2
 import numpy as np
 
-from quadgen.codegen.c_emitter import CArray, CParameters, c_literal, emit_body
+from quadgen.codegen.c_emitter import Body, CArray, CParameters, c_literal, count_text, emit_body
 from quadgen.codegen.c_runtime import ERROR_CODES
 from quadgen.codegen.functions import (
     PARAMETER_RULES,
@@ -328,7 +328,18 @@ def generate_c(
             trim_A=_array(lin.A, real, per_line=lin.A.shape[0]),
             trim_B=_array(lin.B, real, per_line=nu),
         )
-    header = _header(model, params, P, M, trim, lin, no_trim)
+    operations = public_operations(
+        nx,
+        options.substeps,
+        input_body,
+        state_body,
+        jac_body,
+        context["state_error"],
+        jp_body,
+        context.get("normalize_quaternion"),
+        context.get("euler"),
+    )
+    header = _header(model, params, P, M, trim, lin, no_trim, operations)
     source = templates().get_template("source.c.j2").render(context)
     return CSources(f"{P}.h", header, f"{P}.c", source)
 
@@ -475,9 +486,52 @@ def _rotor_rows(params) -> list[dict]:
     return rows
 
 
-def _header(model, params, P, M, trim, lin, no_trim) -> str:
+def _total(*terms: tuple[dict | tuple, int]) -> dict[str, int]:
+    total: dict[str, int] = {}
+    for counts, times in terms:
+        for name, n in dict(counts).items():
+            total[name] = total.get(name, 0) + times * n
+    return {k: v for k, v in total.items() if v}
+
+
+def public_operations(
+    nx: int,
+    substeps: int,
+    input_stage: Body,
+    state_stage: Body,
+    jacobian: Body,
+    state_error: Body,
+    jacobian_params: Body,
+    normalize: Body | None = None,
+    euler: Body | None = None,
+) -> dict[str, str]:
+    """The operation count of each public function of the header, from its bodies' counts
+    (:attr:`Body.operations`, the built-in forms, whose parameter-only operations the compiler
+    folds): dynamics is the input stage and the state stage; step the input stage once and per
+    sub-step four state stages, RK4's own sums (per state, 3 for the stage points and 4 for the
+    update: 7 additions and 6 multiplications) and the quaternion's renormalisation, with the
+    divisions of h / 2, h / 6 (and dt / P_SUBSTEPS); jacobian_params, a ``_p`` form, adds its
+    parameter-only operations."""
+    rk4 = {"addition": 7 * nx * substeps, "multiplication": 6 * nx * substeps, "division": 2 + (substeps > 1)}
+    step = [(input_stage.operations, 1), (state_stage.operations, 4 * substeps), (rk4, 1)]
+    if normalize is not None:
+        step.append((normalize.operations, substeps))
+    counts = dict(
+        dynamics=_total((input_stage.operations, 1), (state_stage.operations, 1)),
+        step=_total(*step),
+        jacobian=_total((jacobian.operations, 1)),
+        state_error=_total((state_error.operations, 1)),
+        jacobian_params=_total((jacobian_params.operations, 1), (jacobian_params.parameter_operations, 1)),
+    )
+    if euler is not None:
+        counts["euler"] = _total((euler.operations, 1))
+    return {name: count_text(c) or "none" for name, c in counts.items()}
+
+
+def _header(model, params, P, M, trim, lin, no_trim, operations: dict[str, str]) -> str:
     real = codegen_options(params).real
     context = _common_context(model, params, P, M, real, model.nx, model.nu)
+    context["operations"] = operations
     w = min(steady_speed(params, params["V_nom"], r.index) for r in params.geometry)
     context.update(
         n_file_parameters=sum(spec.key in params.values for spec in NUMERIC_PARAMETERS),

@@ -152,7 +152,7 @@ _COUNTED = {
 _PLURAL = {"addition": "additions", "subtraction": "subtractions", "multiplication": "multiplications"}
 
 
-def _count_text(counts: dict[str, int]) -> str:
+def count_text(counts: dict[str, int]) -> str:
     """``{"addition": 2, "sin call": 1}`` -> "2 additions, 1 sin call" (a fixed order: the
     arithmetic first, then the calls by name)."""
     order = ["addition", "subtraction", "multiplication", "division", "negation", "comparison", "sign"]
@@ -180,11 +180,11 @@ class Body:
     @property
     def operation_text(self) -> str:
         """The count for the function's comment: "12 additions, 3 sin calls" (or "none")."""
-        return _count_text(dict(self.operations)) or "none"
+        return count_text(dict(self.operations)) or "none"
 
     @property
     def parameter_operation_text(self) -> str:
-        return _count_text(dict(self.parameter_operations))
+        return count_text(dict(self.parameter_operations))
 
 
 # The smallest normal float [-]: a float literal below it in magnitude is written 0 (rounding noise

@@ -243,6 +243,7 @@ def test_operation_counts_match_the_operators_of_the_emitted_c(built):
     text = (result.out_dir / "quadrotor.c").read_text()
     bodies = [chunk.split("\n}\n")[0] for chunk in text.split("/* Operations per call: ")[1:]]
     assert len(bodies) == 8  # input and state stage, Jacobian, state error, and the four of the _p forms
+    counts = []
     for body in bodies:
         counted = body.split(";")[0].split(". */")[0]
         exprs = re.findall(r"const quadrotor_real t\d+ = (.*);", body)
@@ -260,6 +261,28 @@ def test_operation_counts_match_the_operators_of_the_emitted_c(built):
             n, what = item.split(" ", 1)
             claimed[what if what.endswith("s") else what + "s"] = int(n)
         assert claimed == {k: v for k, v in by_hand.items() if v}, counted
+        counts.append(claimed)
+    # The header's counts of the public functions: dynamics is the input and the state stage;
+    # step (one sub-step) the input stage, four state stages and RK4's sums, counted by hand in
+    # its template: 3 stage points and the update, 7 additions and 6 multiplications per state,
+    # and h / 2, h / 6.
+    header = (result.out_dir / "quadrotor.h").read_text()
+    nx = result.functions.model.nx
+    rk4 = {"additions": 7 * nx, "multiplications": 6 * nx, "divisions": 2}
+    for function, terms in (
+        ("dynamics", [(counts[0], 1), (counts[1], 1)]),
+        ("step", [(counts[0], 1), (counts[1], 4), (rk4, 1)]),
+    ):
+        want = {}
+        for c, times in terms:
+            for k, v in c.items():
+                want[k] = want.get(k, 0) + times * v
+        text = re.search(rf"\n \* Operations per call: ([^;.]*)[;.].*\nint quadrotor_{function}\(", header).group(1)
+        claimed = {}
+        for item in text.split(", "):
+            n, what = item.split(" ", 1)
+            claimed[what if what.endswith("s") else what + "s"] = int(n)
+        assert claimed == want, function
 
 
 @pytest.mark.parametrize("config", first_fast([C_CONFIGS[0], AERO_CONFIG, AIRFRAME_C_SAMPLES[0]], c_config_id))
