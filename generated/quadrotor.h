@@ -11,48 +11,26 @@
 extern "C" {
 #endif
 
-/* The parameters this code was generated from, SI units (quadrotor.c holds those of the model as named
- * constants, quadrotor_<name>):
- *   body.g                  = 9.81 m/s^2 (Table I): gravitational acceleration
- *   body.m                  = 0.53 kg (Table I): vehicle mass
- *   body.Ix                 = 0.005 kg*m^2 (Table I): inertia about x_B
- *   body.Iy                 = 0.005 kg*m^2 (Table I): inertia about y_B
- *   body.Iz                 = 0.0089 kg*m^2 (Table I): inertia about z_B
- *   body.Ixy                = 0.0 kg*m^2 (not in the paper): product of inertia: the (x,y) entry of the inertia tensor, -integral x y dm
- *   body.Ixz                = 0.0 kg*m^2 (not in the paper): product of inertia: the (x,z) entry of the inertia tensor, -integral x z dm
- *   body.Iyz                = 0.0 kg*m^2 (not in the paper): product of inertia: the (y,z) entry of the inertia tensor, -integral y z dm
- *   body.l                  = 0.225 m (Table I): arm length, rotor axis to centre of mass
- *   propeller.D             = 0.254 m (Table II): propeller diameter
- *   propeller.CT            = 0.121 [-] (Table II): thrust coefficient, T = CT rho n^2 D^4, n in rev/s
- *   propeller.CP            = 0.0495 [-] (Table II): power coefficient, P = CP rho n^3 D^5, n in rev/s
- *   propeller.rho           = 1.255 kg/m^3 (Table II): air density
- *   propeller.J             = 0.0 kg*m^2 (not in the paper): propeller inertia about its axis
- *   motor.V_nom             = 12.0 V (Table III): nominal voltage
- *   motor.rated_speed       = 1364.1842499438078 rad/s (Table III): rated speed
- *   motor.no_load_speed     = 1665.0441064025904 rad/s (Table III): no-load speed at V_nom
- *   motor.R                 = 0.953 ohm (Table III): terminal resistance
- *   motor.L                 = 0.000254 H (Table III): terminal inductance
- *   motor.Ke                = 0.0072 V*s/rad (Table III): back-EMF constant
- *   motor.Kt                = 0.0072 N*m/A (Table III): torque constant
- *   motor.Jr                = 2.82e-07 kg*m^2 (Table III): rotor inertia of the motor
- *   motor.tau               = 0.0013737174234202322 s (computed): rotor-speed lag of speed_command inputs
- *   aero.c_Dx               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along x_B, D = -|v_a| C_D v_a
- *   aero.c_Dy               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along y_B
- *   aero.c_Dz               = 0.0 N/(m/s)^2 (not in the paper): parasitic drag coefficient along z_B
- *   aero.k_d                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor drag (H force) in the rotor plane, H_i = -Omega_i K v_i
- *   aero.k_z                = 0.0 N/((m/s)*(rad/s)) (not in the paper): rotor induced-inflow drag along z_B (K = diag(k_d, k_d, k_z))
- *   aero.k_flap             = 0.0 N*m/((m/s)*(rad/s)) (not in the paper): blade flapping moment, M_i = +k_flap Omega_i (v_i x z_B): nose up into the airflow
- *   aero.k_h                = 0.0 N/(m/s)^2 (not in the paper): translational lift, T_i = b Omega_i^2 + k_h (v_i,x^2 + v_i,y^2)
- *   aero.w_x                = 0.0 m/s (not in the paper): wind velocity, inertial x
- *   aero.w_y                = 0.0 m/s (not in the paper): wind velocity, inertial y
- *   aero.w_z                = 0.0 m/s (not in the paper): wind velocity, inertial z (up)
- * derived:
- *   b                       = 1.6010475335645554e-05 N*s^2 = CT*rho*D^4/(2*pi)^2
- *   d                       = 2.6477556459275087e-07 N*m*s^2 = CP*rho*D^5/(2*pi)^3
- *   J_rot                   = 2.82e-07 kg*m^2 = Jr + J
- *   tau_e                   = 0.0002665267576075551 s = L/R (electrical time constant)
- *   tau_m                   = 0.005184143518518519 s = J_rot*R/(Kt*Ke) (mechanical time constant)
- *   weight                  = 5.199300000000001 N = m*g
+/* QUADROTOR_MODEL_SHA256: the sha256 of the parameter set this code was generated from (as in the
+ * banner above and model.json's "parameter_sha256"); QUADROTOR_GENERATOR_VERSION: the version of quadgen
+ * that generated it.  Both for firmware that checks at build or run time which model it holds. */
+#define QUADROTOR_MODEL_SHA256 "023538b3ad4feb261343cbc4a70db4296e095d5c3f1c9834abe720ac9dfe241a"
+#define QUADROTOR_GENERATOR_VERSION "0.3.0"
+
+/* The parameters of the model, SI units: those this code uses, in quadrotor_params order, each
+ * with its C name (the quadrotor_params field, QUADROTOR_PARAM_<C name>, and the static const
+ * quadrotor_p_<C name> of quadrotor.c), value, unit and source.  The whole parameter file (33
+ * values, with those the model does not use) and its derived values are in model.json ("parameters",
+ * "derived").
+ *   Ix         = 0.005 [kg*m^2]: inertia about x_B; body.Ix (Table I)
+ *   Iy         = 0.005 [kg*m^2]: inertia about y_B; body.Iy (Table I)
+ *   Iz         = 0.0089 [kg*m^2]: inertia about z_B; body.Iz (Table I)
+ *   J_rot      = 2.82e-07 [kg*m^2]: rotating inertia of one rotor, Jr + propeller J; derived, J_rot = Jr + J
+ *   b          = 1.6010475335645554e-05 [N*s^2]: thrust factor per (rad/s)^2, eq. (16) with n in rev/s; derived, b = CT*rho*D^4/(2*pi)^2
+ *   d          = 2.6477556459275087e-07 [N*m*s^2]: drag-torque factor per (rad/s)^2, eq. (17) with n in rev/s; derived, d = CP*rho*D^5/(2*pi)^3
+ *   g          = 9.81 [m/s^2]: gravitational acceleration; body.g (Table I)
+ *   l          = 0.225 [m]: arm length, rotor axis to centre of mass; body.l (Table I)
+ *   m          = 0.53 [kg]: vehicle mass; body.m (Table I)
  */
 
 /* Scalar type of every argument: [codegen] real = "double". */
@@ -83,13 +61,14 @@ typedef double quadrotor_real;
 #define QUADROTOR_INPUT_OMEGA_3     2 /* Omega_3 [rad/s]: speed of rotor 3 */
 #define QUADROTOR_INPUT_OMEGA_4     3 /* Omega_4 [rad/s]: speed of rotor 4 */
 
-/* Return codes. */
+/* Return codes: every function of this header that returns int returns one of these (the
+ * batches' status entries are QUADROTOR_BATCH_DONE or a step index, see "Batches" below). */
 #define QUADROTOR_OK            0 /* success */
 #define QUADROTOR_ERR_NULL      1 /* a required pointer argument is NULL */
 #define QUADROTOR_ERR_DT        2 /* dt is not a finite number > 0 */
-#define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 */
+#define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 (the batches: also n < 0, n_periods < 0 or n_sub < 1) */
 #define QUADROTOR_ERR_NONFINITE 4 /* a computed state is NaN or infinite */
-#define QUADROTOR_ERR_PARAMS    5 /* a runtime parameter set fails P_params_check */
+#define QUADROTOR_ERR_PARAMS    5 /* a runtime parameter set fails quadrotor_params_check */
 
 /* Actuator limits (the model itself clamps nothing: inputs beyond them are extrapolated).
  * QUADROTOR_OMEGA_MAX: the steady rotor speed at QUADROTOR_V_NOM against the propeller,
@@ -118,13 +97,13 @@ typedef double quadrotor_real;
 #define QUADROTOR_ROTOR1_AXIS_Z 1.0
 #define QUADROTOR_ROTOR1_SPIN (-1)
 #define QUADROTOR_ROTOR2_X 0.0 /* [m] */
-#define QUADROTOR_ROTOR2_Y -0.225 /* [m] */
+#define QUADROTOR_ROTOR2_Y (-0.225) /* [m] */
 #define QUADROTOR_ROTOR2_Z 0.0 /* [m] */
 #define QUADROTOR_ROTOR2_AXIS_X 0.0
 #define QUADROTOR_ROTOR2_AXIS_Y 0.0
 #define QUADROTOR_ROTOR2_AXIS_Z 1.0
 #define QUADROTOR_ROTOR2_SPIN (+1)
-#define QUADROTOR_ROTOR3_X -0.225 /* [m] */
+#define QUADROTOR_ROTOR3_X (-0.225) /* [m] */
 #define QUADROTOR_ROTOR3_Y 0.0 /* [m] */
 #define QUADROTOR_ROTOR3_Z 0.0 /* [m] */
 #define QUADROTOR_ROTOR3_AXIS_X 0.0
@@ -163,7 +142,8 @@ extern const quadrotor_real quadrotor_trim_B[QUADROTOR_NX * QUADROTOR_NU];
  *   x    (12) state, layout QUADROTOR_STATE_* [SI units as listed above]
  *   u    (4) input, layout QUADROTOR_INPUT_*
  *   xdot (12) time derivative of x [unit of the state per second]
- * Returns QUADROTOR_OK, or QUADROTOR_ERR_NULL. */
+ * Returns QUADROTOR_OK, or QUADROTOR_ERR_NULL.
+ * Operations per call: 10 additions, 12 subtractions, 40 multiplications, 4 divisions, 3 cos calls, 3 sin calls. */
 int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real xdot[QUADROTOR_NX]);
 
 /* step: x_next = x(t + dt) by classic RK4 in QUADROTOR_SUBSTEPS equal sub-steps, u held constant.
@@ -171,18 +151,21 @@ int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
  * The mixer (input stage) is evaluated once per call, not once per RK4 stage.
  * Returns QUADROTOR_OK, QUADROTOR_ERR_NULL, QUADROTOR_ERR_DT, or QUADROTOR_ERR_NONFINITE when an element of
  * x_next is NaN or infinite (x or u held a NaN or infinity, or the step diverged: see "Step
- * size" above); x_next is written all the same. */
+ * size" above); x_next is written all the same.
+ * Operations per call: 109 additions, 30 subtractions, 184 multiplications, 18 divisions, 12 cos calls, 12 sin calls; and QUADROTOR_NX isfinite tests. */
 int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX]);
 
 /* jacobian: A = d xdot / d x, (12x12) row-major; B = d xdot / d u, (12x4) row-major,
- * exact (algorithmic differentiation).  Returns QUADROTOR_OK or QUADROTOR_ERR_NULL. */
+ * exact (algorithmic differentiation).  Returns QUADROTOR_OK or QUADROTOR_ERR_NULL.
+ * Operations per call: 14 additions, 14 subtractions, 75 multiplications, 21 divisions, 7 negations, 3 cos calls, 3 sin calls (and the zeroing of A and B). */
 int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX],
-                 quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
+    quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
 
 /* state_error: e = x (-) x_ref, the error state of the linearisation (QUADROTOR_NE entries), on which quadrotor_trim_A, quadrotor_trim_B and the gain K of
  * quadrotor_simulate_feedback act.
  *   e = x - x_ref, entry by entry.
- * Returns QUADROTOR_OK or QUADROTOR_ERR_NULL. */
+ * Returns QUADROTOR_OK or QUADROTOR_ERR_NULL.
+ * Operations per call: 12 subtractions. */
 int quadrotor_state_error(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real x_ref[QUADROTOR_NX], quadrotor_real e[QUADROTOR_NE]);
 
 /* simulate: n_steps calls of quadrotor_step from x0.
@@ -209,8 +192,9 @@ int quadrotor_simulate(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_re
  * quadrotor_params: one field per parameter of f, named as in model.json's "model_parameters", in
  * that order, SI units.  Every field is a quadrotor_real, so the struct has no padding and an array of
  * n structs is the same memory as an (n x QUADROTOR_NP) row-major array of quadrotor_real (quadrotor.c checks
- * sizeof at compile time).  QUADROTOR_PARAM_<name> (the field's name, case kept) is the index of
- * each field in that order, and the column of quadrotor_jacobian_params. */
+ * sizeof at compile time).  QUADROTOR_PARAM_<C name> is the index of each field in that order, and
+ * the column of quadrotor_jacobian_params; the fields and macros carry the C names of the parameter
+ * list at the top of this file (the parameter's own name unless two would differ only in case). */
 #define QUADROTOR_NP 9 /* number of runtime parameters */
 #define QUADROTOR_PARAM_Ix        0 /* Ix [kg*m^2]: inertia about x_B */
 #define QUADROTOR_PARAM_Iy        1 /* Iy [kg*m^2]: inertia about y_B */
@@ -256,23 +240,24 @@ int quadrotor_params_check(const quadrotor_params *p);
 /* The _p forms.  Arguments and return codes as those of the built-in twin, plus p (not NULL);
  * the checks run in this order: QUADROTOR_ERR_NULL (p included), QUADROTOR_ERR_PARAMS
  * (quadrotor_params_check fails; nothing is written), then the twin's own (QUADROTOR_ERR_N_STEPS,
- * QUADROTOR_ERR_DT, QUADROTOR_ERR_NONFINITE). */
+ * QUADROTOR_ERR_DT, QUADROTOR_ERR_NONFINITE).  Each computes the operations of its twin (counted there) and
+ * those on the parameters only, which the compiler folds in the built-in form (counted in quadrotor.c). */
 int quadrotor_dynamics_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                   quadrotor_real xdot[QUADROTOR_NX]);
+    quadrotor_real xdot[QUADROTOR_NX]);
 int quadrotor_step_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, const quadrotor_params *p,
-               quadrotor_real x_next[QUADROTOR_NX]);
+    quadrotor_real x_next[QUADROTOR_NX]);
 int quadrotor_jacobian_p(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                   quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
+    quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX], quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
 int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p,
-                   quadrotor_real *x_out);
+    quadrotor_real *x_out);
 
 /* jacobian_params: dxdot_dp = d xdot / d p, (12x9) row-major,
  * dxdot_dp[QUADROTOR_STATE_<s> * QUADROTOR_NP + QUADROTOR_PARAM_<q>] = d(ds/dt) / dq, columns in the
  * quadrotor_params field order, exact (algorithmic differentiation; the unit of each entry is that of
  * the state's derivative divided by the parameter's).  Returns QUADROTOR_OK, QUADROTOR_ERR_NULL or
- * QUADROTOR_ERR_PARAMS. */
+ * QUADROTOR_ERR_PARAMS.  Operations per call: 14 additions, 17 subtractions, 58 multiplications, 19 divisions, 10 negations, 3 cos calls, 3 sin calls (and quadrotor_params_check). */
 int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
-                        quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP]);
+    quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP]);
 
 /* ---- Batches: n trajectories in one call ---------------------------------------------------------
  * Reentrant, no allocation.  Compiled with -fopenmp the trajectories run in parallel (one
@@ -296,7 +281,7 @@ int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadro
  *   x_out  (n x (n_steps + 1) x 12) row-major; x_out[(i * (n_steps + 1) + k) * QUADROTOR_NX + s]
  *   status (n) see above */
 int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
-                       const quadrotor_params *p, quadrotor_real *x_out, int *status);
+    const quadrotor_params *p, quadrotor_real *x_out, int *status);
 
 /* simulate_feedback: n runs in closed loop under the saturated linear feedback
  *   u = min(max(u_ref - K e, u_min), u_max)   (element-wise),  e = quadrotor_state_error(x, x_ref)
@@ -307,9 +292,9 @@ int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_re
  *   x_out  (n x (n_periods + 1) x 12) row-major: the state at each control instant, row 0 = x0
  *   status (n) see above (the index of the control period) */
 int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
-                          const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
-                          const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
-                          const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status);
+    const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
+    const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
+    const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status);
 
 #ifdef __cplusplus
 }
