@@ -565,7 +565,9 @@ def test_a_users_own_value_is_not_labelled_with_the_papers_table(tmp_path, capsy
     assert described["body.m"] == "this file" and described["body.Iz"] == "Table I"
     assert described["motor.tau"] == "computed"
     header = (result.out_dir / "quadrotor.h").read_text()
-    assert "body.m                  = 0.8 kg (this file)" in header
+    # the header lists the parameters of the model: C name, value, unit, what it is, key (source)
+    assert re.search(r"\* +m += 0\.8 \[kg\]: vehicle mass; body\.m \(this file\)\n", header)
+    assert re.search(r"\* +Iz += 0\.0089 \[kg\*m\^2\]: .*; body\.Iz \(Table I\)\n", header)
 
 
 def test_show_gives_the_wind_as_the_file_writes_it(tmp_path, capsys):
