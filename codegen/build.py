@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadgen.codegen.c_runtime import WARNING_FLAGS, CModel, compile_check
+from quadgen.codegen.c_runtime import BATCH_DONE, WARNING_FLAGS, CModel, compile_check
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.codegen.linearize import LinearModel, error_states, state_error_function
 from quadgen.codegen.options import codegen_options
@@ -38,6 +38,8 @@ VERIFY_SEED = 1234
 VERIFY_DT = 0.01  # [s] the step of the step and simulate checks, or half the RK4 limit below it (verify_dt)
 VERIFY_DT_NO_TRIM = 1e-4  # [s] the same for a vehicle without a hover trim, whose linearisation is not made
 VERIFY_STEPS = 5  # P_simulate's rows against CasADi's step applied as many times
+VERIFY_VEHICLES = 3  # P_batch.c's batches: this many runs in one call, each at its own parameters
+VERIFY_SUB = 2  # P_simulate_feedback: RK4 steps per control period (VERIFY_STEPS periods)
 # Relative agreement of the double build with CasADi: same operations in the same order.
 DOUBLE_RTOL = 1e-12
 # Float build: float32 rounding (eps 1.2e-7) over the ~100 operations of a row.
@@ -212,8 +214,9 @@ def verify_c(
     the next point, P_simulate over VERIFY_STEPS steps (CasADi's step applied as often), and the
     _p forms (P_dynamics_p, P_step_p, P_jacobian_p, P_jacobian_params, P_simulate_p) at the file's
     parameters and at all of them scaled by one factor in [0.9, 1.1] (which keeps every rule of
-    P_params_check), with P_params_check accepting both.  Agreement: DOUBLE_RTOL or FLOAT_RTOL of
-    each output's largest entry (the double build is the same operations in the same order)."""
+    P_params_check), with P_params_check accepting both.  Then P_batch.c's batches
+    (:func:`verify_batches`).  Agreement: DOUBLE_RTOL or FLOAT_RTOL of each output's largest
+    entry (the double build is the same operations in the same order)."""
     model = functions.model
     rtol = DOUBLE_RTOL if cmodel.dtype == np.float64 else FLOAT_RTOL
     xs, us = random_operating_points(functions, trim, n, VERIFY_SEED)
@@ -247,12 +250,73 @@ def verify_c(
                 ("jacobian_params", cmodel.jacobian_params(x, u, p), functions.jacobian_params(x, u, p)),
                 ("simulate_p", cmodel.simulate_p(x, held, dt, p), casadi_simulate(functions.step_p, x, u, p)),
             ]
-        for name, got, want in pairs:
-            got, want = np.asarray(got, float), np.array(want, float).reshape(np.shape(got))
-            scale = np.max(np.abs(want)) + 1.0
-            if not np.all(np.abs(got - want) <= rtol * (np.abs(want) + scale)):
-                raise QuadgenError(f"generated C disagrees with CasADi in {name} at x = {x.tolist()}, u = {u.tolist()}")
+        _compare(pairs, rtol, f"at x = {x.tolist()}, u = {u.tolist()}")
+    verify_batches(
+        cmodel, functions, xs[:VERIFY_VEHICLES], us[:VERIFY_VEHICLES], nominal * factors[:VERIFY_VEHICLES, None], dt
+    )
     return n
+
+
+def _compare(pairs, rtol: float, where: str) -> None:
+    for name, got, want in pairs:
+        got, want = np.asarray(got, float), np.array(want, float).reshape(np.shape(got))
+        scale = np.max(np.abs(want)) + 1.0
+        if not np.all(np.abs(got - want) <= rtol * (np.abs(want) + scale)):
+            raise QuadgenError(f"generated C disagrees with CasADi in {name} {where}")
+
+
+def verify_batches(cmodel: CModel, functions: ModelFunctions, xs, us, ps, dt: float) -> None:
+    """P_simulate_batch and P_simulate_feedback of P_batch.c against CasADi: one call for the
+    vehicles ``xs`` (their start states), ``us`` (each one's input) and ``ps`` (each one's
+    parameters, so that p[i] reaches run i), and P_simulate_batch once more with p = NULL (the
+    file's values for all).  The open loop holds each input over VERIFY_STEPS steps of ``dt``
+    (CasADi's step_p applied as often); the closed loop runs VERIFY_STEPS control periods of
+    VERIFY_SUB steps under u = clip(u_i - K e, u_min, u_max), e = x (-) x_ref (CasADi's
+    state_error), u_ref the first vehicle's input, a box of 1e-3 of the inputs' scale around it
+    (inputs the actuators can produce in every mode), a seeded K whose K e crosses its bounds,
+    and x_ref the second vehicle's start.  Every run must finish finite (status P_BATCH_DONE)."""
+    model = functions.model
+    rtol = DOUBLE_RTOL if cmodel.dtype == np.float64 else FLOAT_RTOL
+    error = state_error_function(model)
+    n = len(xs)
+    nominal = np.array([q.value for q in model.parameters], dtype=float)
+    held = np.repeat(np.asarray(us, float)[:, None, :], VERIFY_STEPS, axis=1)
+    x_ref = xs[1 % n]
+    scale = float(np.max(np.abs(us)))
+    K = np.random.default_rng(VERIFY_SEED + 2).uniform(-1.0, 1.0, (model.nu, cmodel.ne)) * (1.5e-3 * scale)
+
+    def open_loop(x, u, p):
+        rows = [np.asarray(x, float)]
+        for _ in range(VERIFY_STEPS):
+            rows.append(np.array(functions.step_p(rows[-1], u, dt, p)).ravel())
+        return np.array(rows)
+
+    def closed_loop(x, p):
+        rows = [np.asarray(x, float)]
+        for _ in range(VERIFY_STEPS):
+            e = np.array(error(rows[-1], x_ref)).ravel()
+            u = np.fmin(np.fmax(u_ref - K @ e, lo), hi)
+            x = rows[-1]
+            for _ in range(VERIFY_SUB):
+                x = np.array(functions.step_p(x, u, dt, p)).ravel()
+            rows.append(x)
+        return np.array(rows)
+
+    pairs = []
+    states, status = cmodel.simulate_batch(xs, held, dt, ps, threads=1)
+    default_states, default_status = cmodel.simulate_batch(xs, held, dt, None, threads=1)
+    pairs += [("simulate_batch", states, [open_loop(x, u, p) for x, u, p in zip(xs, us, ps)])]
+    pairs += [("simulate_batch", default_states, [open_loop(x, u, nominal) for x, u in zip(xs, us)])]
+    u_ref = np.asarray(us[0], float)  # shared by the runs, as x_ref
+    lo, hi = u_ref - 1e-3 * scale, u_ref + 1e-3 * scale
+    loop_states, loop_status = cmodel.simulate_feedback(
+        xs, K, x_ref, u_ref, lo, hi, dt, VERIFY_SUB, VERIFY_STEPS, ps, threads=1
+    )
+    pairs += [("simulate_feedback", loop_states, [closed_loop(x, p) for x, p in zip(xs, ps)])]
+    statuses = [status, default_status, loop_status]
+    if any(np.any(np.asarray(s) != BATCH_DONE) for s in statuses):
+        raise QuadgenError(f"generated C: a verification batch stopped on a non-finite state (status {statuses})")
+    _compare(pairs, rtol, f"for the vehicles x0 = {np.asarray(xs).tolist()}")
 
 
 def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult:
@@ -270,11 +334,9 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
     except OSError as exc:
         raise QuadgenError(f"output folder {out_dir}: cannot write beside it ({exc.strerror})") from None
     try:
-        (staging / sources.header_name).write_text(sources.header)
-        (staging / sources.source_name).write_text(sources.source)
+        source_path = sources.write(staging)  # P.h, P.c and the host batches P_batch.h, P_batch.c
         functions.save(staging)
         (staging / MODEL_JSON).write_text(json.dumps(model_description(functions, trim, lin), indent=2) + "\n")
-        source_path = staging / sources.source_name
         points = 0
         if verify:
             # The library is compiled under WARNING_FLAGS (with -O3, which only adds warnings), so
@@ -292,6 +354,7 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
             points = verify_c(cmodel, functions, trim, dt=verify_dt(lin, options.substeps))
         else:
             compile_check(source_path)
+            compile_check(staging / sources.batch_source_name)
         written = sorted(p.name for p in staging.iterdir())
         (staging / MANIFEST).write_text(manifest_text(staging, written))
         files = tuple(sorted([*written, MANIFEST]))
@@ -356,6 +419,7 @@ def summary(result: BuildResult) -> str:
     lines += [
         f"  wrote {result.out_dir}: " + ", ".join(result.files),
         f"  C compiled under {' '.join(WARNING_FLAGS)}; every function (dynamics, step, jacobian, state_error, "
-        f"simulate and the _p forms) verified against CasADi at {result.verified_points} points",
+        f"simulate and the _p forms) verified against CasADi at {result.verified_points} points, "
+        f"and the batches (simulate_batch, simulate_feedback) at {VERIFY_VEHICLES} vehicles",
     ]
     return "\n".join(lines)

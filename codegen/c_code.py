@@ -1,11 +1,16 @@
-"""The embeddable C code: one header ``P.h`` and one source ``P.c`` per prefix P.
+"""The embeddable C code: per prefix P the plant, one header ``P.h`` and one source ``P.c`` (the
+model, step, Jacobian, state error and the ``_p`` forms: all an embedded target compiles), and
+the batches for hosts, ``P_batch.h`` and ``P_batch.c`` (``P_simulate_batch``,
+``P_simulate_feedback``, OpenMP where compiled with ``-fopenmp``), which call the public
+functions of ``P.c`` only.
 
 The arithmetic comes from CasADi's SX graphs with the model parameters as symbols
 (:func:`parametric_functions`): the input stage (mixer), the state stage (rigid body and motors)
 and the Jacobian by algorithmic differentiation.  :mod:`quadgen.codegen.c_emitter` turns each
 into named single-assignment statements; each parameter is read through an access string, here
 the ``static const P_<name>`` that binds it to its value.  The C text itself comes from the
-Jinja2 templates in ``codegen/templates`` (``header.h.j2``, ``source.c.j2``).
+Jinja2 templates in ``codegen/templates`` (``header.h.j2``, ``source.c.j2``; ``batch.h.j2``,
+``batch.c.j2``).
 """
 
 from __future__ import annotations
@@ -14,6 +19,7 @@ import re
 from dataclasses import dataclass
 from functools import lru_cache
 from importlib import resources
+from pathlib import Path
 
 import casadi as ca
 import jinja2
@@ -39,12 +45,34 @@ from quadgen.model.signals import SignalKind
 
 @dataclass(frozen=True)
 class CSources:
-    """The two generated files, by name."""
+    """The generated files, by name: the plant ``P.h``, ``P.c`` (header, source) and the host
+    batches ``P_batch.h``, ``P_batch.c`` (batch_header, batch_source)."""
 
     header_name: str
     header: str
     source_name: str
     source: str
+    batch_header_name: str
+    batch_header: str
+    batch_source_name: str
+    batch_source: str
+
+    @property
+    def plant(self) -> dict[str, str]:
+        """``P.h`` and ``P.c`` by name: all an embedded target compiles (and the FMU packs)."""
+        return {self.header_name: self.header, self.source_name: self.source}
+
+    @property
+    def files(self) -> dict[str, str]:
+        """Every generated C file by name: the plant, then the batches."""
+        return {**self.plant, self.batch_header_name: self.batch_header, self.batch_source_name: self.batch_source}
+
+    def write(self, folder) -> Path:
+        """Write every file into ``folder``; returns the path of ``P.c`` there."""
+        folder = Path(folder)
+        for name, text in self.files.items():
+            (folder / name).write_text(text)
+        return folder / self.source_name
 
 
 def macro_name(name: str) -> str:
@@ -215,7 +243,8 @@ def _layout(group: str, signals) -> list[dict]:
 def generate_c(
     functions: ModelFunctions, trim: TrimResult | None, lin: LinearModel | None, no_trim: str | None = None
 ) -> CSources:
-    """Render ``P.h`` and ``P.c`` for the model, with trim point and A, B as constants.
+    """Render ``P.h`` and ``P.c`` for the model, with trim point and A, B as constants, and
+    ``P_batch.h``, ``P_batch.c``, the batches on top of them.
 
     ``trim`` and ``lin`` are None for a vehicle that cannot hover; ``no_trim`` says why, and the
     header says so in place of the ``P_trim_*`` constants.
@@ -341,7 +370,9 @@ def generate_c(
     )
     header = _header(model, params, P, M, trim, lin, no_trim, operations)
     source = templates().get_template("source.c.j2").render(context)
-    return CSources(f"{P}.h", header, f"{P}.c", source)
+    batch_header = templates().get_template("batch.h.j2").render(context)
+    batch_source = templates().get_template("batch.c.j2").render(context)
+    return CSources(f"{P}.h", header, f"{P}.c", source, f"{P}_batch.h", batch_header, f"{P}_batch.c", batch_source)
 
 
 def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) -> dict:

@@ -1,8 +1,8 @@
 """Compile the generated C with the system's C compiler and call it from Python via ctypes.
 
-The shared library goes into a cache folder keyed by the hash of the source, the compiler
-and its flags (``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE``
-overrides), never into the output folder, so that ``generated/`` stays exactly what
+The shared library (``P.c``, and ``P_batch.c`` where it sits beside it) goes into a cache
+folder keyed by the hash of the sources and headers, the compiler and its flags
+(``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE`` overrides), never into the output folder, so that ``generated/`` stays exactly what
 ``quadgen build`` writes.
 """
 
@@ -16,6 +16,7 @@ import os
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -124,32 +125,45 @@ def compiler_identity(cc: str) -> str:
     return f"{os.path.realpath(path)}\n{version}"
 
 
-def build_shared_library(source: Path, extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile ``source`` (its header beside it) into a cached shared library; returns its path.
-
-    The cache key is the sha256 of the source, the header, the compiler (:func:`compiler_identity`)
-    and the flags, which include WARNING_FLAGS: a cached library is one that compiled cleanly
-    under them with this compiler.
-    """
+def batch_source_of(source: Path) -> Path:
+    """``P_batch.c`` beside ``P.c``: the host batches (P_simulate_batch, P_simulate_feedback)."""
     source = Path(source)
-    header = source.with_suffix(".h")
+    return source.with_name(f"{source.stem}_batch.c")
+
+
+def build_shared_library(source: Path | Sequence[Path], extra_flags: tuple[str, ...] = ()) -> Path:
+    """Compile ``source`` (one file or several, e.g. ``P.c`` and ``P_batch.c``; each one's header
+    beside it) into one cached shared library, named after the first; returns its path.
+
+    The cache key is the sha256 of every source and header, the compiler
+    (:func:`compiler_identity`) and the flags, which include WARNING_FLAGS: a cached library is
+    one that compiled cleanly under them with this compiler.
+    """
+    sources = [Path(source)] if isinstance(source, (str, os.PathLike)) else [Path(s) for s in source]
     cc = c_compiler()
     flags = (*WARNING_FLAGS, *LIBRARY_FLAGS, *extra_flags)
     digest = hashlib.sha256()
-    for part in (source.read_bytes(), header.read_bytes(), compiler_identity(cc).encode(), " ".join(flags).encode()):
+    parts = [part for s in sources for part in (s.read_bytes(), s.with_suffix(".h").read_bytes())]
+    for part in (*parts, compiler_identity(cc).encode(), " ".join(flags).encode()):
         digest.update(part)
         digest.update(b"\0")
-    target = cache_dir() / digest.hexdigest()[:24] / f"lib{source.stem}.so"
+    target = cache_dir() / digest.hexdigest()[:24] / f"lib{sources[0].stem}.so"
     if target.exists():
         return target
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        cmd = [cc, *flags, f"-I{source.parent}", str(source), "-o", str(out), "-lm"]
+        includes = list(dict.fromkeys(f"-I{s.parent}" for s in sources))
+        cmd = [cc, *flags, *includes, *(str(s) for s in sources), "-o", str(out), "-lm"]
         proc = subprocess.run(cmd, capture_output=True, text=True)
         if proc.returncode != 0:
-            kept = _keep_failed_source(source, header, target.parent)
-            first = (proc.stderr.strip().splitlines() or ["(no output)"])[0].replace(str(source), str(kept))
+            stderr = proc.stderr.strip()
+            failed = next((s for s in sources if str(s) in stderr), sources[0])
+            kept = _keep_failed_source(failed, failed.with_suffix(".h"), target.parent)
+            for other in sources:  # the files it includes, beside it
+                if other != failed:
+                    _keep_failed_source(other, other.with_suffix(".h"), target.parent)
+            first = (stderr.splitlines() or ["(no output)"])[0].replace(str(failed), str(kept))
             raise QuadgenError(f"{kept}: C compilation failed with {cc}: {first}")
         os.replace(out, target)  # atomic: a concurrent build of the same source is harmless
     return target
@@ -166,7 +180,9 @@ class CModel:
     Parameters
     ----------
     source : Path
-        The generated ``P.c``; ``P.h`` must sit beside it.
+        The generated ``P.c``; ``P.h`` must sit beside it.  Where ``P_batch.c`` (with
+        ``P_batch.h``) sits beside it too, it is compiled into the same library, and the batch
+        functions are bound; ``batch_source`` names another one.
     prefix : str
         The C prefix P; ``real`` is "double" or "float".
     n_params : int, optional
@@ -184,8 +200,12 @@ class CModel:
         extra_flags: tuple[str, ...] = (),
         n_params: int | None = None,
         n_error: int | None = None,
+        batch_source: Path | None = None,
     ):
-        self.library_path = build_shared_library(Path(source), extra_flags)
+        source = Path(source)
+        batch = batch_source_of(source) if batch_source is None else Path(batch_source)
+        self.has_batch = batch.is_file()
+        self.library_path = build_shared_library([source, batch] if self.has_batch else [source], extra_flags)
         self._lib = ctypes.CDLL(str(self.library_path))
         self.nx, self.nu = nx, nu
         self.ne = nx if n_error is None else n_error  # P_NE: entries of the error state (nx - 1 with a quaternion)
@@ -219,9 +239,14 @@ class CModel:
                 "jacobian_p": [ptr, ptr, ptr, ptr, ptr],
                 "simulate_p": [ptr, ptr, c_int, ctype, ptr, ptr],
                 "jacobian_params": [ptr, ptr, ptr, ptr],
+            }
+            batches = {
                 "simulate_batch": [c_int, ptr, ptr, c_int, ctype, ptr, ptr, ip],
                 "simulate_feedback": [c_int, ptr, ptr, c_int, c_int, ctype, ptr, ptr, ptr, ptr, ptr, ptr, ip],
             }
+            # P_batch.c's functions; a folder of quadgen 0.3 has them in P.c itself.
+            if self.has_batch or hasattr(self._lib, f"{p}_simulate_batch"):
+                signatures.update(batches)
             for name, argtypes in signatures.items():
                 self._raw[name] = self._bind(f"{p}_{name}", argtypes)
             default = (ctype * n_params).in_dll(self._lib, f"{p}_params_default")
@@ -232,7 +257,8 @@ class CModel:
         """The C of a folder written by ``quadgen build``, compiled into the cache.
 
         The prefix, the real type and the sizes nx, nu are read from the folder's ``model.json``;
-        ``P.c`` and ``P.h`` must sit beside it.
+        ``P.c`` and ``P.h`` must sit beside it, and ``P_batch.c`` and ``P_batch.h`` (the batches)
+        are compiled with them.
 
         Raises
         ------
@@ -264,6 +290,11 @@ class CModel:
         source = folder / f"{prefix}.c"
         if not source.is_file() or not source.with_suffix(".h").is_file():
             raise QuadgenError(f"{folder}: model.json names prefix {prefix!r}, but {prefix}.c or {prefix}.h is missing")
+        batch = batch_source_of(source)
+        if batch.is_file() != batch.with_suffix(".h").is_file():
+            raise QuadgenError(
+                f"{folder}: {batch.name} and {batch.with_suffix('.h').name} come together; one is missing"
+            )
         return cls(source, prefix, real, nx, nu, extra_flags, n_params, n_error)
 
     def _bind(self, name, argtypes):
@@ -459,6 +490,15 @@ class CModel:
             self._check_p(code, name)
         return status
 
+    def _batch_function(self, name: str):
+        self._need_params()
+        if name not in self._raw:
+            raise QuadgenError(
+                f"{self.prefix}_{name} is in {self.prefix}_batch.c, which was not compiled into this "
+                "library (it is not beside the source); `quadgen build` writes it"
+            )
+        return self._raw[name]
+
     @staticmethod
     def _blank_after_stop(states: np.ndarray, status: np.ndarray) -> None:
         """Rows the C did not write (after row k + 1 of a stopped trajectory) become NaN."""
@@ -503,7 +543,7 @@ class CModel:
         steps = us.shape[1]
         p = self._batch_params(params, n)
         states = np.empty((n, steps + 1, self.nx), self.dtype)
-        fn = self._raw["simulate_batch"]
+        fn = self._batch_function("simulate_batch")
 
         def call(a, b, status):
             return fn(
@@ -568,7 +608,7 @@ class CModel:
         )
         p = self._batch_params(params, n)
         states = np.empty((n, int(n_periods) + 1, self.nx), self.dtype)
-        fn = self._raw["simulate_feedback"]
+        fn = self._batch_function("simulate_feedback")
 
         def call(a, b, status):
             return fn(

@@ -56,11 +56,9 @@ def compile_model(params: Parameters) -> CModel:
 def _compile(functions: ModelFunctions, sources: CSources) -> CModel:
     options = codegen_options(functions.model.params)
     with tempfile.TemporaryDirectory(prefix="quadgen-c-") as tmp:
-        folder = Path(tmp)
-        (folder / sources.header_name).write_text(sources.header)
-        (folder / sources.source_name).write_text(sources.source)
+        source = sources.write(Path(tmp))  # P.c and P_batch.c, compiled into one library
         return CModel(
-            folder / sources.source_name,
+            source,
             options.prefix,
             options.real,
             functions.model.nx,

@@ -518,7 +518,8 @@ def export_fmu(params: Parameters, out: Path, fmi: str = "2", kind: str = "both"
     entries: dict[str, bytes] = {"modelDescription.xml": description.encode()}
     with tempfile.TemporaryDirectory(prefix="quadgen-fmu-") as tmp:
         folder = Path(tmp)
-        files = {sources.header_name: sources.header, sources.source_name: sources.source, WRAPPER: wrapper}
+        # The plant only (P.h, P.c): the wrapper calls no batch function, so P_batch.c stays out.
+        files = {**sources.plant, WRAPPER: wrapper}
         for h in FMI2_HEADERS:
             files[h] = (headers / h).read_text()
         for name, text in files.items():

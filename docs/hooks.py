@@ -14,8 +14,8 @@ either.  The generators:
   ModelOptions, OPTION_CHOICES, CODEGEN_DEFAULTS, and the [codegen] rules of quadgen.codegen.options) with the default preset's values;
 - ``c-api``: the documented declarations of the committed header ``generated/quadrotor.h``
   (the default preset, which a test keeps equal to the template's rendering byte for byte),
-  and those that only the quaternion form declares, from the header that
-  ``generate_c`` renders for the ``aero`` preset;
+  those of the host batches' ``generated/quadrotor_batch.h``, and those that only the
+  quaternion form declares, from the header that ``generate_c`` renders for the ``aero`` preset;
 - ``equations``: the derived equations, as ``quadgen show`` prints them.
 
 The functions are plain and importable (tests/test_docs_reference.py calls them).  The hook
@@ -40,6 +40,7 @@ DOCS = ROOT / "docs"
 FIGURES = ROOT / "sims" / "figures"
 FIGURES_URI = "assets/figures"
 HEADER = ROOT / "generated" / "quadrotor.h"
+BATCH_HEADER = ROOT / "generated" / "quadrotor_batch.h"  # the host batches, beside the plant
 # The folder that mkdocs.yml gives mkdocstrings as its search path: quadgen/ with the three
 # subpackages linked in (build/ is ignored by git).
 API_PATH = ROOT / "build" / "api-src"
@@ -216,7 +217,11 @@ def header_declarations(text: str) -> list[Declaration]:
         if lines and lines[0].lstrip().startswith("/*"):
             end = next(i for i, line in enumerate(lines) if "*/" in line)
             comment, lines = lines[: end + 1], lines[end + 1 :]
-        code = [line for line in lines if not re.match(r"#(ifn?def|endif|define \w+_H$)|extern \"C\"|}$", line.strip())]
+        code = [
+            line
+            for line in lines
+            if not re.match(r"#(ifn?def|endif|define \w+_H$|include )|extern \"C\"|}$", line.strip())
+        ]
         if code or comment:
             blocks.append(Declaration("\n".join(comment), "\n".join(code)))
     return blocks
@@ -240,25 +245,44 @@ def quaternion_header() -> str:
     return generate_c(functions, trim, linearize(functions, trim)).header
 
 
-def c_api_markdown(header: str | None = None, quaternion: str | None = None) -> str:
-    """The C API: every documented function of ``generated/quadrotor.h`` with its comment, the
-    types, constants and layouts, and the functions only the quaternion form's header has."""
-    header = HEADER.read_text() if header is None else header
-    blocks = header_declarations(header)
-    functions = [b for b in blocks if b.functions]
-    others = [b for b in blocks if not b.functions]
-    out = ["### Functions", "", "| function | what it does |", "| --- | --- |"]
-    for block in functions:
+def _function_sections(blocks: list[Declaration]) -> list[str]:
+    out = ["| function | what it does |", "| --- | --- |"]
+    for block in blocks:
         names = ", ".join(f"`{n}`" for n in block.functions)
         out.append(f"| {names} | {_cell(block.summary)} |")
     out.append("")
-    for block in functions:
+    for block in blocks:
         out += [f"#### {', '.join(block.functions)}", "", *_render_block(block)]
+    return out
+
+
+def c_api_markdown(header: str | None = None, quaternion: str | None = None, batch: str | None = None) -> str:
+    """The C API: every documented function of ``generated/quadrotor.h`` with its comment, the
+    types, constants and layouts, the host batches of ``generated/quadrotor_batch.h``, and the
+    functions only the quaternion form's header has."""
+    header = HEADER.read_text() if header is None else header
+    batch = BATCH_HEADER.read_text() if batch is None else batch
+    blocks = header_declarations(header)
+    functions = [b for b in blocks if b.functions]
+    others = [b for b in blocks if not b.functions]
+    out = ["### Functions", "", *_function_sections(functions)]
     out += ["### Types, constants and layouts", ""]
     for block in others:
         out += _render_block(block)
-    quaternion = quaternion_header() if quaternion is None else quaternion
     known = {n for b in functions for n in b.functions}
+    batch_blocks = header_declarations(batch) if batch else []
+    if batch_blocks:
+        out += [
+            "### Batches for hosts: `quadrotor_batch.h`",
+            "",
+            "Declared by `quadrotor_batch.h`, which includes `quadrotor.h`; compile `quadrotor_batch.c` beside",
+            "`quadrotor.c` (with `-fopenmp` for parallel trajectories). An embedded target needs neither.",
+            "",
+            *(line for block in batch_blocks if not block.functions for line in _render_block(block)),
+            *_function_sections([b for b in batch_blocks if b.functions]),
+        ]
+        known |= {n for b in batch_blocks for n in b.functions}
+    quaternion = quaternion_header() if quaternion is None else quaternion
     extra = [b for b in header_declarations(quaternion) if b.functions and not set(b.functions) <= known]
     if extra:
         out += [

@@ -61,8 +61,8 @@ typedef double quadrotor_real;
 #define QUADROTOR_INPUT_OMEGA_3     2 /* Omega_3 [rad/s]: speed of rotor 3 */
 #define QUADROTOR_INPUT_OMEGA_4     3 /* Omega_4 [rad/s]: speed of rotor 4 */
 
-/* Return codes: every function of this header that returns int returns one of these (the
- * batches' status entries are QUADROTOR_BATCH_DONE or a step index, see "Batches" below). */
+/* Return codes: every function of this header (and of quadrotor_batch.h, the batches for hosts)
+ * that returns int returns one of these. */
 #define QUADROTOR_OK            0 /* success */
 #define QUADROTOR_ERR_NULL      1 /* a required pointer argument is NULL */
 #define QUADROTOR_ERR_DT        2 /* dt is not a finite number > 0 */
@@ -162,7 +162,7 @@ int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
     quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
 
 /* state_error: e = x (-) x_ref, the error state of the linearisation (QUADROTOR_NE entries), on which quadrotor_trim_A, quadrotor_trim_B and the gain K of
- * quadrotor_simulate_feedback act.
+ * quadrotor_simulate_feedback (quadrotor_batch.h) act.
  *   e = x - x_ref, entry by entry.
  * Returns QUADROTOR_OK or QUADROTOR_ERR_NULL.
  * Operations per call: 12 subtractions. */
@@ -258,43 +258,6 @@ int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_
  * QUADROTOR_ERR_PARAMS.  Operations per call: 14 additions, 17 subtractions, 58 multiplications, 19 divisions, 10 negations, 3 cos calls, 3 sin calls (and quadrotor_params_check). */
 int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
     quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP]);
-
-/* ---- Batches: n trajectories in one call ---------------------------------------------------------
- * Reentrant, no allocation.  Compiled with -fopenmp the trajectories run in parallel (one
- * trajectory per iteration of an OpenMP loop, so the results do not depend on the threads);
- * without it, plain C99.  p is an array of n parameter sets (p[i] for trajectory i), or NULL
- * for quadrotor_params_default for all.
- * status[i]: QUADROTOR_BATCH_DONE (-1) if trajectory i ran to the end with finite states, else the
- * index k of the first step (simulate_batch) or control period (simulate_feedback) whose end
- * state was NaN or infinite.  That trajectory stops there: its rows 0..k are valid, row k + 1
- * holds the non-finite state and its later rows are not written; the others go on.
- * Return: QUADROTOR_OK (whatever the status entries), or an argument error, with nothing written:
- * QUADROTOR_ERR_NULL, QUADROTOR_ERR_N_STEPS (n < 0, a step or period count < 0, or n_sub < 1),
- * QUADROTOR_ERR_DT, QUADROTOR_ERR_PARAMS (some p[i] fails quadrotor_params_check). */
-#define QUADROTOR_BATCH_DONE (-1) /* status[i] of a trajectory that finished with finite states */
-
-/* simulate_batch: n open-loop runs of quadrotor_simulate_p.
- *   x0     (n x 12) row-major initial states
- *   u      (n x n_steps x 4) row-major; u[(i * n_steps + k) * QUADROTOR_NU + j] held over step k of run i
- *          (may be NULL if n_steps == 0)
- *   dt     [s] RK4 step (QUADROTOR_SUBSTEPS sub-steps each, as quadrotor_step)
- *   x_out  (n x (n_steps + 1) x 12) row-major; x_out[(i * (n_steps + 1) + k) * QUADROTOR_NX + s]
- *   status (n) see above */
-int quadrotor_simulate_batch(int n, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
-    const quadrotor_params *p, quadrotor_real *x_out, int *status);
-
-/* simulate_feedback: n runs in closed loop under the saturated linear feedback
- *   u = min(max(u_ref - K e, u_min), u_max)   (element-wise),  e = quadrotor_state_error(x, x_ref)
- * evaluated at each control instant and held over n_sub RK4 steps of dt [s] (a control period
- * of n_sub dt), the input stage once per period.
- *   x0     (n x 12) row-major          K ((4x12) row-major, [input unit / error-state unit])
- *   x_ref  (12), u_ref, u_min, u_max (4) shared by all runs
- *   x_out  (n x (n_periods + 1) x 12) row-major: the state at each control instant, row 0 = x0
- *   status (n) see above (the index of the control period) */
-int quadrotor_simulate_feedback(int n, const quadrotor_real *x0, const quadrotor_params *p, int n_periods, int n_sub, quadrotor_real dt,
-    const quadrotor_real K[QUADROTOR_NU * QUADROTOR_NE], const quadrotor_real x_ref[QUADROTOR_NX],
-    const quadrotor_real u_ref[QUADROTOR_NU], const quadrotor_real u_min[QUADROTOR_NU],
-    const quadrotor_real u_max[QUADROTOR_NU], quadrotor_real *x_out, int *status);
 
 #ifdef __cplusplus
 }

@@ -161,10 +161,8 @@ def test_openmp_build_gives_the_same_trajectories(design, cmodel, tmp_path):
 
     fns = design.functions
     sources = generate_c(fns, None, None, "not needed here")
-    (tmp_path / sources.header_name).write_text(sources.header)
-    (tmp_path / sources.source_name).write_text(sources.source)
     omp = CModel(
-        tmp_path / sources.source_name,
+        sources.write(tmp_path),  # P.c and P_batch.c, both compiled with -fopenmp
         "quadrotor",
         "double",
         cmodel.nx,

@@ -114,6 +114,62 @@ def test_compiles_cleanly_standalone(built, compiler, config, tmp_path):
     syms = subprocess.run(["nm", str(tmp_path / "q.o")], capture_output=True, text=True, check=True).stdout
     kinds = {line.split()[-2] for line in syms.splitlines() if len(line.split()) >= 2}
     assert not kinds & {"B", "b", "D", "d", "C"}, syms
+    # The host batches, P_batch.c, under the same flags, as plain C99 and with OpenMP.
+    batch = result.out_dir / "quadrotor_batch.c"
+    for omp in ((), ("-fopenmp",)):
+        obj = tmp_path / f"b{len(omp)}.o"
+        proc = subprocess.run(
+            [compiler, *WARNING_FLAGS, *extra, *omp, "-c", str(batch), "-o", str(obj)], capture_output=True, text=True
+        )
+        assert proc.returncode == 0 and proc.stderr == "", (omp, proc.stderr)
+        syms = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
+        kinds = {line.split()[-2] for line in syms.splitlines() if len(line.split()) >= 2}
+        assert not kinds & {"B", "b", "D", "d", "C"}, syms
+    assert not {w for w in ("malloc", "calloc", "realloc", "free(") if w in batch.read_text()}
+
+
+def _code_of(text: str) -> str:
+    """C text without its comments."""
+    return re.sub(r"/\*.*?\*/", " ", text, flags=re.S)
+
+
+@pytest.mark.parametrize("config", first_fast([C_CONFIGS[0], C_CONFIGS[1], AERO_CONFIG], c_config_id))
+def test_the_plant_file_is_apart_from_the_batches(built, config, tmp_path):
+    """Issue 18: P.c/P.h hold the model, step, Jacobian, state error and the _p forms, and nothing
+    of the batches (no OpenMP, no simulate_batch, simulate_feedback or P_BATCH_DONE); P_batch.c
+    holds those and calls only public functions of P.h (its own are static); a program that uses
+    P.h compiles and links from P.c alone."""
+    result, _ = built(**config)
+    out = result.out_dir
+    header, source = (out / "quadrotor.h").read_text(), (out / "quadrotor.c").read_text()
+    batch_h, batch_c = (out / "quadrotor_batch.h").read_text(), (out / "quadrotor_batch.c").read_text()
+    # P.c in full; P.h in its code (its state_error comment points to the closed loop of P_batch.h).
+    for text in (source, _code_of(header)):
+        assert not re.search(r"\bomp\b|_OPENMP|simulate_batch|simulate_feedback|BATCH_DONE", text)
+    assert "#pragma omp parallel for" in batch_c and '#include "quadrotor.h"' in batch_h
+    for name in ("quadrotor_simulate_batch", "quadrotor_simulate_feedback"):
+        assert f"int {name}(" in batch_h and f"\nint {name}(" in batch_c
+    # Every quadrotor_* function P_batch.c calls but does not define is declared in quadrotor.h.
+    code = _code_of(batch_c)
+    defined = set(re.findall(r"^(?:static )?int (quadrotor_\w+)\(", code, re.M))
+    called = set(re.findall(r"\b(quadrotor_\w+)\(", code)) - defined
+    public = set(re.findall(r"^int (quadrotor_\w+)\(", header, re.M))
+    assert called and called <= public, called - public
+    for name in defined - {"quadrotor_simulate_batch", "quadrotor_simulate_feedback"}:
+        assert re.search(rf"^static int {name}\(", code, re.M), name
+    # A user of quadrotor.h links from quadrotor.c alone; the batch symbols are not in it.
+    user = tmp_path / "user.c"
+    user.write_text(
+        '#include "quadrotor.h"\n'
+        "int main(void)\n{\n  quadrotor_real x[QUADROTOR_NX] = {0};\n  quadrotor_real u[QUADROTOR_NU] = {0};\n"
+        "  return quadrotor_step_p(x, u, (quadrotor_real)0.001, &quadrotor_params_default, x) == QUADROTOR_OK ? 0 : 1;\n}\n"
+    )
+    exe = tmp_path / "user"
+    subprocess.run(
+        ["gcc", *WARNING_FLAGS, f"-I{out}", str(user), str(out / "quadrotor.c"), "-lm", "-o", str(exe)], check=True
+    )
+    syms = subprocess.run(["nm", str(exe)], capture_output=True, text=True, check=True).stdout
+    assert "quadrotor_step_p" in syms and "simulate_batch" not in syms and not re.search(r"GOMP_|omp_|__kmpc", syms)
 
 
 # cppcheck on the plant file: the default preset (its float build too), the largest C (quaternion,
@@ -131,27 +187,29 @@ CPPCHECK_SUPPRESSIONS = C_TESTS / "cppcheck-suppressions.txt"
 @pytest.mark.parametrize("config", first_fast(CPPCHECK_CONFIGS, c_config_id))
 def test_cppcheck_finds_nothing_unsuppressed(built, config):
     """cppcheck with its MISRA C:2012 addon reports nothing on P.c (and the P.h it includes) but
-    the findings of tests/c/cppcheck-suppressions.txt, each justified there."""
+    the findings of tests/c/cppcheck-suppressions.txt, each justified there; nor on the host
+    batches' P_batch.c, read on its own."""
     assert shutil.which("cppcheck"), "cppcheck is required (.ci/run installs it)"
     result, _ = built(**config)
-    proc = subprocess.run(
-        [
-            "cppcheck",
-            "--enable=all",
-            "--std=c99",
-            "--addon=misra",
-            f"--suppressions-list={CPPCHECK_SUPPRESSIONS}",
-            "--error-exitcode=1",
-            "--quiet",
-            "--template={file}:{line}: {severity} {id}: {message}",
-            "quadrotor.c",
-        ],
-        cwd=result.out_dir,
-        capture_output=True,
-        text=True,
-    )
-    findings = (proc.stdout + proc.stderr).strip()
-    assert proc.returncode == 0 and not findings, findings
+    for source in ("quadrotor.c", "quadrotor_batch.c"):
+        proc = subprocess.run(
+            [
+                "cppcheck",
+                "--enable=all",
+                "--std=c99",
+                "--addon=misra",
+                f"--suppressions-list={CPPCHECK_SUPPRESSIONS}",
+                "--error-exitcode=1",
+                "--quiet",
+                "--template={file}:{line}: {severity} {id}: {message}",
+                source,
+            ],
+            cwd=result.out_dir,
+            capture_output=True,
+            text=True,
+        )
+        findings = (proc.stdout + proc.stderr).strip()
+        assert proc.returncode == 0 and not findings, f"{source}: {findings}"
 
 
 def test_cppcheck_fails_on_a_finding(tmp_path):
@@ -454,7 +512,8 @@ def test_jacobian_layout_is_row_major(built):
     np.testing.assert_array_equal(A, result.linear.A)
 
 
-def _compile_program(result, program: Path, tmp_path: Path, compiler="gcc", extra=()):
+def _compile_program(result, program: Path, tmp_path: Path, compiler="gcc", extra=(), batch=False):
+    """``program`` linked with quadrotor.c, and with the host batches' quadrotor_batch.c if ``batch``."""
     exe = tmp_path / program.stem
     cmd = [
         compiler,
@@ -463,6 +522,7 @@ def _compile_program(result, program: Path, tmp_path: Path, compiler="gcc", extr
         f"-I{result.out_dir}",
         str(program),
         str(result.out_dir / "quadrotor.c"),
+        *([str(result.out_dir / "quadrotor_batch.c")] if batch else []),
         "-o",
         str(exe),
         "-lm",
@@ -503,6 +563,7 @@ def test_sanitizers(built, compiler, config, tmp_path):
         tmp_path,
         compiler,
         ("-g", "-fsanitize=address,undefined", "-fno-sanitize-recover=all", "-fno-omit-frame-pointer"),
+        batch=True,
     )
     proc = subprocess.run(
         [str(exe)],
@@ -614,10 +675,11 @@ def test_python_access_error_codes(built):
 
 
 def test_custom_prefix(tmp_path):
-    """Function names use P in lower case, macros in upper case; files are P.h and P.c."""
+    """Function names use P in lower case, macros in upper case; files are P.h and P.c (and the
+    host batches P_batch.h, P_batch.c)."""
     out = tmp_path / "g"
     result = build(load_parameters().replace(prefix="MyQuad", real="float"), out)
-    assert sorted(p.name for p in out.glob("*.[ch]")) == ["myquad.c", "myquad.h"]
+    assert sorted(p.name for p in out.glob("*.[ch]")) == ["myquad.c", "myquad.h", "myquad_batch.c", "myquad_batch.h"]
     header = (out / "myquad.h").read_text()
     assert "typedef float myquad_real;" in header and "#define MYQUAD_NX 12" in header
     assert "int myquad_step(const myquad_real x[MYQUAD_NX]" in header and "MYQUAD_STATE_PSI_DOT" in header

@@ -112,6 +112,8 @@ VERIFIED = (
     "jacobian_p",
     "jacobian_params",
     "simulate_p",
+    "simulate_batch",
+    "simulate_feedback",
 )
 
 
@@ -127,8 +129,8 @@ class _OneWrong:
         if attr != self._name:
             return value
 
-        def wrong(*args):
-            out = value(*args)
+        def wrong(*args, **kwargs):
+            out = value(*args, **kwargs)
             first = out[0] if isinstance(out, tuple) else out
             first.flat[-1] += 1e-9 * (np.max(np.abs(first)) + 1.0)
             return out

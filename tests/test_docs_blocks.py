@@ -225,6 +225,13 @@ def test_embedding_example_compiles_strictly_and_climbs_as_the_closed_form(tmp_p
 def test_embedding_example_checks_the_status_of_every_step():
     source = (EXAMPLES / "embed.c").read_text()
     assert '#include "quadrotor.h"' in source
+    # One file for the embedded user: the example, its page and its test compile quadrotor.c
+    # alone, never the host batches' quadrotor_batch.c.
+    page = (ROOT / "docs" / "how-to" / "embed-c.md").read_text()
+    for text in (source, page):
+        line = re.search(r"embed\.c generated/\S+\.c -lm", text)
+        assert line and line.group(0) == "embed.c generated/quadrotor.c -lm", text
+    assert "quadrotor_batch" not in source
     assert re.search(r"status = quadrotor_step\(", source) and "status != QUADROTOR_OK" in source
     assert "quadrotor_trim_x" in source and "quadrotor_trim_u" in source
 

@@ -66,12 +66,17 @@ def test_parameter_page_has_every_key_with_its_unit_and_every_option():
 
 # --- C API -------------------------------------------------------------------------------------
 def test_c_api_page_documents_every_function_of_the_header():
+    """Every function of the plant's header and of the host batches' header has its section."""
     header = (ROOT / "generated" / "quadrotor.h").read_text()
+    batch = (ROOT / "generated" / "quadrotor_batch.h").read_text()
     declared = re.findall(r"^int (\w+)\(", header, re.M)
-    assert len(declared) >= 13
-    page = hooks.c_api_markdown(header, quaternion=header)
-    for name in declared:
+    batches = re.findall(r"^int (\w+)\(", batch, re.M)
+    assert len(declared) >= 11 and batches == ["quadrotor_simulate_batch", "quadrotor_simulate_feedback"]
+    page = hooks.c_api_markdown(header, quaternion=header, batch=batch)
+    for name in declared + batches:
         assert re.search(rf"^#### .*\b{name}\b", page, re.M), f"{name} has no section"
+    assert page.index("### Batches for hosts: `quadrotor_batch.h`") < page.index("#### quadrotor_simulate_batch")
+    assert "#define QUADROTOR_BATCH_DONE (-1)" in page
     # the header's own documentation is carried over, not retyped
     assert "x_next may be the same array as x." in page
     assert "typedef struct {" in page and "#define QUADROTOR_STATE_Z" in page

@@ -129,6 +129,8 @@ def test_archive_layout_and_bytes_repeat(paper_fmu, tmp_path):
             "sources/quadrotor.h",
             "sources/fmi2_wrapper.c",
         } <= set(names)
+        # The plant only: the wrapper calls no batch function, so the host batches stay out.
+        assert not [n for n in names if "batch" in n]
         for h in FMI2_HEADERS:  # FMI's own headers, as FMPy ships them
             assert z.read(f"sources/{h}") == (fmi2_header_folder() / h).read_bytes()
         assert all(i.date_time == (1980, 1, 1, 0, 0, 0) for i in z.infolist())

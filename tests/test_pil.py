@@ -154,21 +154,22 @@ def _run_on_target(tmp: Path, contract: str) -> PilRun:
     gcc = "arm-none-eabi-gcc"
     inc = [f"-I{result.out_dir}", f"-I{tmp}"]
     strict = [*WARNING_FLAGS, f"-ffp-contract={contract}"]
-    # quadrotor.c exactly as an embedded user compiles it; -fstack-usage writes quadrotor.su.
-    _run(
-        [
-            gcc,
-            *TARGET_FLAGS,
-            *strict,
-            "-fstack-usage",
-            "-ffunction-sections",
-            *inc,
-            "-c",
-            result.out_dir / "quadrotor.c",
-            "-o",
-            tmp / "quadrotor.o",
-        ]
-    )
+    # quadrotor.c exactly as an embedded user compiles it, the one file of the plant (the host
+    # batches' quadrotor_batch.c stay out); -fstack-usage writes quadrotor.su.
+    compile_plant = [
+        gcc,
+        *TARGET_FLAGS,
+        *strict,
+        "-fstack-usage",
+        "-ffunction-sections",
+        *inc,
+        "-c",
+        result.out_dir / "quadrotor.c",
+        "-o",
+        tmp / "quadrotor.o",
+    ]
+    assert [a for a in compile_plant if str(a).endswith(".c")] == [result.out_dir / "quadrotor.c"]
+    _run(compile_plant)
     elf = tmp / "pil.elf"
     _run(
         [
@@ -376,6 +377,9 @@ def test_target_code_size_and_stack(pil, contract):
     fp = footprint(run)
     callees = set(fp["callees"])
     assert {"quadrotor_step", "sinf", "cosf"} <= callees, fp["callees"]
+    # The image holds the plant only: nothing of the host batches (quadrotor_batch.c) or OpenMP.
+    symbols = _run(["arm-none-eabi-nm", "--defined-only", run.elf]).stdout
+    assert not re.search(r"simulate_batch|simulate_feedback|GOMP_|omp_", symbols)
     # Single precision throughout: no soft-float double helpers, no double libm.
     assert not {f for f in callees if f.startswith("__aeabi_d") or f in ("sin", "cos", "sqrt")}, fp["callees"]
     assert 0 < fp["code_quadrotor"] <= CODE_LIMIT_GENERATED, fp

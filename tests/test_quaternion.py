@@ -531,6 +531,7 @@ def test_c_sanitizers(built, tmp_path, compiler):
         f"-I{result.out_dir}",
         str(harness),
         str(result.out_dir / "quadrotor.c"),
+        str(result.out_dir / "quadrotor_batch.c"),
         "-o",
         str(exe),
         "-lm",

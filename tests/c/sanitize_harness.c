@@ -6,7 +6,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#include "quadrotor.h"
+#include "quadrotor_batch.h" /* and quadrotor.h, which it includes */
 
 #define CHECK(cond, what) do { if (!(cond)) { fprintf(stderr, "FAILED: %s\n", what); return 1; } } while (0)
 
