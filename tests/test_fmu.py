@@ -841,7 +841,7 @@ def test_airframe_fmu_validates_and_co_simulates_as_its_c(preset, tmp_path):
     assert np.max(np.abs(got[-1] - trim.x)) > 1e-6  # the change moved it
 
 
-@pytest.mark.parametrize("preset", ["paper", "aero"])
+@pytest.mark.parametrize("preset", ["paper", pytest.param("aero", marks=pytest.mark.slow)])  # fast lane: paper
 def test_directional_derivatives_equal_central_differences(preset, tmp_path):
     """providesDirectionalDerivative: fmi2GetDirectionalDerivative of every derivative and output
     (the states, the thrust T, and in the quaternion form phi, theta, psi) along a random
