@@ -224,12 +224,6 @@ def verify_c(
     nominal = np.array([q.value for q in model.parameters], dtype=float)
     error = state_error_function(model)
 
-    def casadi_simulate(step, x, u, *p):
-        rows = [np.asarray(x, float)]
-        for _ in range(VERIFY_STEPS):
-            rows.append(np.array(step(rows[-1], u, dt, *p)).ravel())
-        return np.array(rows)
-
     for k, (x, u) in enumerate(zip(xs, us)):
         x_ref = xs[(k + 1) % n]
         held = np.tile(u, (VERIFY_STEPS, 1))
@@ -238,7 +232,7 @@ def verify_c(
             ("step", cmodel.step(x, u, dt), functions.step(x, u, dt)),
             *zip(("jacobian A", "jacobian B"), cmodel.jacobian(x, u), functions.jacobian(x, u)),
             ("state_error", cmodel.state_error(x, x_ref), error(x, x_ref)),
-            ("simulate", cmodel.simulate(x, held, dt), casadi_simulate(functions.step, x, u)),
+            ("simulate", cmodel.simulate(x, held, dt), _casadi_rows(functions.step, x, u, dt)),
         ]
         for p in (nominal, nominal * factors[k]):
             if cmodel.params_check(p) != 0:
@@ -248,13 +242,22 @@ def verify_c(
                 ("step_p", cmodel.step_p(x, u, dt, p), functions.step_p(x, u, dt, p)),
                 *zip(("jacobian_p A", "jacobian_p B"), cmodel.jacobian_p(x, u, p), functions.jacobian_p(x, u, p)),
                 ("jacobian_params", cmodel.jacobian_params(x, u, p), functions.jacobian_params(x, u, p)),
-                ("simulate_p", cmodel.simulate_p(x, held, dt, p), casadi_simulate(functions.step_p, x, u, p)),
+                ("simulate_p", cmodel.simulate_p(x, held, dt, p), _casadi_rows(functions.step_p, x, u, dt, p)),
             ]
         _compare(pairs, rtol, f"at x = {x.tolist()}, u = {u.tolist()}")
     verify_batches(
         cmodel, functions, xs[:VERIFY_VEHICLES], us[:VERIFY_VEHICLES], nominal * factors[:VERIFY_VEHICLES, None], dt
     )
     return n
+
+
+def _casadi_rows(step, x, u, dt: float, *p) -> np.ndarray:
+    """(VERIFY_STEPS + 1, nx): x, then CasADi's ``step`` (or ``step_p`` at ``p``) applied
+    VERIFY_STEPS times with u held, the reference of P_simulate, P_simulate_p and the batches."""
+    rows = [np.asarray(x, float)]
+    for _ in range(VERIFY_STEPS):
+        rows.append(np.array(step(rows[-1], u, dt, *p)).ravel())
+    return np.array(rows)
 
 
 def _compare(pairs, rtol: float, where: str) -> None:
@@ -284,12 +287,8 @@ def verify_batches(cmodel: CModel, functions: ModelFunctions, xs, us, ps, dt: fl
     x_ref = xs[1 % n]
     scale = float(np.max(np.abs(us)))
     K = np.random.default_rng(VERIFY_SEED + 2).uniform(-1.0, 1.0, (model.nu, cmodel.ne)) * (1.5e-3 * scale)
-
-    def open_loop(x, u, p):
-        rows = [np.asarray(x, float)]
-        for _ in range(VERIFY_STEPS):
-            rows.append(np.array(functions.step_p(rows[-1], u, dt, p)).ravel())
-        return np.array(rows)
+    u_ref = np.asarray(us[0], float)  # shared by the runs, as x_ref
+    lo, hi = u_ref - 1e-3 * scale, u_ref + 1e-3 * scale
 
     def closed_loop(x, p):
         rows = [np.asarray(x, float)]
@@ -305,10 +304,10 @@ def verify_batches(cmodel: CModel, functions: ModelFunctions, xs, us, ps, dt: fl
     pairs = []
     states, status = cmodel.simulate_batch(xs, held, dt, ps, threads=1)
     default_states, default_status = cmodel.simulate_batch(xs, held, dt, None, threads=1)
-    pairs += [("simulate_batch", states, [open_loop(x, u, p) for x, u, p in zip(xs, us, ps)])]
-    pairs += [("simulate_batch", default_states, [open_loop(x, u, nominal) for x, u in zip(xs, us)])]
-    u_ref = np.asarray(us[0], float)  # shared by the runs, as x_ref
-    lo, hi = u_ref - 1e-3 * scale, u_ref + 1e-3 * scale
+    pairs += [("simulate_batch", states, [_casadi_rows(functions.step_p, x, u, dt, p) for x, u, p in zip(xs, us, ps)])]
+    pairs += [
+        ("simulate_batch", default_states, [_casadi_rows(functions.step_p, x, u, dt, nominal) for x, u in zip(xs, us)])
+    ]
     loop_states, loop_status = cmodel.simulate_feedback(
         xs, K, x_ref, u_ref, lo, hi, dt, VERIFY_SUB, VERIFY_STEPS, ps, threads=1
     )
