@@ -224,7 +224,7 @@ def rk4_steps(state_stage, x, v, dt, substeps: int, quaternion: Sequence[int] = 
         k2 = state_stage(x + h / 2 * k1, v)
         k3 = state_stage(x + h / 2 * k2, v)
         k4 = state_stage(x + h * k3, v)
-        x = x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        x = x + h / 6 * (k1 + 2 * (k2 + k3) + k4)  # as the C: one multiplication fewer per state
         if quaternion:
             x = normalize_quaternion(x, quaternion)
     return x
@@ -258,18 +258,23 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
         return table
 
     constants = symbols(with_p=False)
-    stage_expr = to_casadi(model.stage_exprs, constants) if model.stage else u
+    parameter_symbols = [q.symbol for q in model.parameters]
+    stage_expr = to_casadi(model.stage_exprs, constants, parameter_symbols) if model.stage else u
     input_stage = ca.Function("input_stage", [u], [stage_expr], ["u"], ["v"])
-    state_stage = ca.Function("state_stage", [x, v], [to_casadi(model.h, constants)], ["x", "v"], ["xdot"])
+    state_stage = ca.Function(
+        "state_stage", [x, v], [to_casadi(model.h, constants, parameter_symbols)], ["x", "v"], ["xdot"]
+    )
 
     xdot = state_stage(x, input_stage(u))
     dynamics = ca.Function("dynamics", [x, u], [xdot], ["x", "u"], ["xdot"])
 
     # The same graphs with p as an input: the stages as functions of p, composed as above.
     with_p = symbols(with_p=True)
-    stage_p = to_casadi(model.stage_exprs, with_p) if model.stage else u
+    stage_p = to_casadi(model.stage_exprs, with_p, parameter_symbols) if model.stage else u
     input_stage_p = ca.Function("input_stage_p", [u, p], [stage_p], ["u", "p"], ["v"])
-    state_stage_p = ca.Function("state_stage_p", [x, v, p], [to_casadi(model.h, with_p)], ["x", "v", "p"], ["xdot"])
+    state_stage_p = ca.Function(
+        "state_stage_p", [x, v, p], [to_casadi(model.h, with_p, parameter_symbols)], ["x", "v", "p"], ["xdot"]
+    )
     xdot_p = state_stage_p(x, input_stage_p(u, p), p)
     dynamics_p = ca.Function("dynamics_p", [x, u, p], [xdot_p], ["x", "u", "p"], ["xdot"])
 
@@ -286,7 +291,7 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
     x_next_p = rk4_steps(lambda xs, vs: state_stage_p(xs, vs, p), x, v_p, dt, substeps, quaternion)
     step_p = ca.Function("step_p", [x, u, dt, p], [x_next_p], ["x", "u", "dt", "p"], ["x_next"])
 
-    speeds = to_casadi(sp.Matrix(list(model.rotor_speeds)), constants)
+    speeds = to_casadi(sp.Matrix(list(model.rotor_speeds)), constants, parameter_symbols)
     speeds = ca.substitute(speeds, v, stage_expr)
     rotor_speeds = ca.Function("rotor_speeds", [x, u], [speeds], ["x", "u"], ["omega"])
     return ModelFunctions(

@@ -356,6 +356,9 @@ def linearize(functions: ModelFunctions, trim: TrimResult, dt: float | None = No
         A, B = tangent_jacobian(functions, trim.x, trim.u)
     else:
         A, B = (np.array(m) for m in functions.jacobian(trim.x, trim.u))
+    # + 0.0 turns a signed zero into 0.0: a product with a zero rate at the trim (p q (Ix - Iy)/Iz
+    # differentiated) is -0.0, which means nothing in a Jacobian and would print as "-0.0".
+    A, B = A + 0.0, B + 0.0
     failed = trim.allocation.failed_rotors if trim.allocation else ()
     if failed:  # a failed rotor's input acts on nothing (docs/conventions.md "Trim with N rotors")
         B = B.copy()

@@ -2,11 +2,17 @@
 
 Each SymPy node is translated once (memoised on the node), so subexpressions that SymPy
 shares stay shared in the SX graph.  No strings, no ``lambdify``, no ``eval``.
+
+A product's factors that depend on the model parameters only (and numbers) are multiplied
+first, into one parameter-only value: SymPy flattens ``q r (Iy - Iz) / Ix`` into one product of
+four factors, and this keeps ``(Iy - Iz) / Ix`` together, so the C computes it once from the
+parameters (the compiler folds it) and the run-time product is ``q r c`` (two multiplications,
+no division).
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Collection, Mapping
 
 import casadi as ca
 import sympy as sp
@@ -42,10 +48,14 @@ class SympyToCasadi:
     ----------
     symbols : Mapping[sp.Symbol, ca.SX | float]
         What each free symbol becomes: an SX input element, or a constant.
+    parameters : Collection[sp.Symbol]
+        The model parameters among them: a product's parameter-only factors are multiplied first
+        (see the module docstring).
     """
 
-    def __init__(self, symbols: Mapping[sp.Symbol, object]):
+    def __init__(self, symbols: Mapping[sp.Symbol, object], parameters: Collection[sp.Symbol] = ()):
         self._memo: dict = dict(symbols)
+        self._parameter_only: dict = {s: True for s in parameters}
 
     def __call__(self, expr) -> ca.SX:
         """Translate a SymPy scalar expression or matrix (to an SX column or matrix)."""
@@ -68,10 +78,20 @@ class SympyToCasadi:
                 continue
             if current.is_Atom or expanded:
                 memo[current] = self._translate(current)
+                self._parameter_only[current] = self._is_parameter_only(current)
                 continue
             stack.append((current, True))
             stack.extend((arg, False) for arg in current.args if arg not in memo)
         return memo[node]
+
+    def _is_parameter_only(self, node) -> bool:
+        """True for a number, a parameter, or a node whose arguments all are (arguments first;
+        a symbol of the table that is not a parameter, a state or an input, is not)."""
+        if node in self._parameter_only:
+            return self._parameter_only[node]
+        if node.is_Atom:
+            return bool(node.is_number)
+        return all(self._parameter_only.get(a, False) for a in node.args)
 
     def _translate(self, node):
         memo = self._memo
@@ -92,7 +112,9 @@ class SympyToCasadi:
                 total = total + a
             return total
         if node.is_Mul:
-            args = [memo[a] for a in node.args]
+            # the parameter-only factors first, in SymPy's order, then the others in SymPy's order
+            ordered = sorted(node.args, key=lambda a: not self._parameter_only.get(a, False))
+            args = [memo[a] for a in ordered]
             prod = args[0]
             for a in args[1:]:
                 prod = prod * a
@@ -128,6 +150,6 @@ class SympyToCasadi:
         )
 
 
-def to_casadi(expr, symbols: Mapping[sp.Symbol, object]) -> ca.SX:
+def to_casadi(expr, symbols: Mapping[sp.Symbol, object], parameters: Collection[sp.Symbol] = ()) -> ca.SX:
     """Translate ``expr`` with the symbol mapping ``symbols`` (see :class:`SympyToCasadi`)."""
-    return SympyToCasadi(symbols)(expr)
+    return SympyToCasadi(symbols, parameters)(expr)

@@ -32,6 +32,8 @@ aside: the paper form has no aerodynamic terms).
 
 from __future__ import annotations
 
+import os
+import platform
 import re
 import shutil
 import subprocess
@@ -84,10 +86,35 @@ class BenchRow:
     note: str = ""
 
 
+def machine_description(cc: str) -> str:
+    """The machine the numbers belong to: CPU model, cores, vector extensions, compiler, OS.
+
+    From /proc/cpuinfo where there is one (Linux), else the platform module's answer.
+    """
+    model, flags = platform.processor() or platform.machine(), set()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            key, _, value = line.partition(":")
+            if key.strip() == "model name" and model in ("", platform.machine(), platform.processor()):
+                model = value.strip()
+            elif key.strip() == "flags" and not flags:
+                flags = set(value.split())
+    except OSError:
+        pass
+    vector = "/".join(f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f") if f in flags) or "none listed"
+    try:
+        compiler = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
+    except (OSError, subprocess.TimeoutExpired, IndexError):
+        compiler = cc
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+    return f"{model}, {cores} cores available, vector {vector}; {compiler}; {platform.system()} {platform.release()}"
+
+
 @dataclass
 class BenchReport:
     rows: list[BenchRow] = field(default_factory=list)
     checks: list[tuple[str, bool, str]] = field(default_factory=list)
+    machine: str = ""
 
     def add(self, *args, **kw):
         self.rows.append(BenchRow(*args, **kw))
@@ -95,6 +122,7 @@ class BenchReport:
     def as_dict(self) -> dict:
         """What :meth:`table` prints, as ``quadgen bench --json`` writes it (value None: n/a)."""
         return {
+            "machine": self.machine,
             "rows": [asdict(r) for r in self.rows],
             "targets": [{"name": name, "met": ok, "detail": detail} for name, ok, detail in self.checks],
         }
@@ -109,6 +137,8 @@ class BenchReport:
             value = "n/a" if r.value is None else f"{r.value:,.4g}" if abs(r.value) < 1e6 else f"{r.value:,.0f}"
             lines.append(f"{r.name:<{w}}{value:>14}  {r.unit:<{wu}}{r.ratio:<{wr}}{r.note}")
         lines.append("")
+        if self.machine:
+            lines.append(f"machine: {self.machine}")
         for name, ok, detail in self.checks:
             lines.append(f"target {'met' if ok else 'MISSED'}: {name} ({detail})")
         return "\n".join(lines)
@@ -205,8 +235,8 @@ def run_benchmark(
     params = params.without_aero(**BENCH_OPTIONS)
     round_steps = min(steps, ROUND_STEPS)
     rounds = max(1, repeats * steps // round_steps)
-    report = BenchReport()
     cc = c_compiler()
+    report = BenchReport(machine=machine_description(cc))
     with tempfile.TemporaryDirectory(prefix="quadgen-bench-") as tmp, stages(progress, BENCH_STAGES, "bench") as stage:
         tmp = Path(tmp)
         stage("bench: command-line start-up (fresh processes) ...")
@@ -247,9 +277,15 @@ def run_benchmark(
         gen_ns, hand_ns, agree = float(out["generated"]), float(out["hand"]), float(out["agreement"])
         float_ns = float(out["generated_float"])
         p_ns = float(out["generated_p"])
+        step_ratio = float(out["ratio_median"])  # median over the rounds of the side-by-side ratio
+        trig_ns = float(out["trig_floor"])
         flags = " ".join(C_BENCH_FLAGS)
         report.add(
-            f"C: generated quadrotor_step ({flags})", gen_ns, "ns/step", f"{gen_ns / hand_ns:.3f} x hand-written"
+            f"C: generated quadrotor_step ({flags})",
+            gen_ns,
+            "ns/step",
+            f"{step_ratio:.3f} x hand-written",
+            f"median over {rounds} interleaved rounds of the two side by side ({gen_ns / hand_ns:.3f} x best to best)",
         )
         report.add(
             f"C: generated float step ({flags})",
@@ -279,11 +315,18 @@ def run_benchmark(
             "1 (baseline)",
             f"trajectories agree to {agree:.1e} relative",
         )
+        report.add(
+            f"C: the step's 12 sin/cos pairs alone ({flags})",
+            trig_ns,
+            "ns/step",
+            f"{trig_ns / gen_ns:.2f} x the generated step",
+            "libm's sincos, chained as the RK4 stages: the floor of any scalar step",
+        )
         report.checks.append(
             (
                 f"generated step <= {TARGET_STEP_RATIO:.2f} x the hand-written RK4",
-                gen_ns <= TARGET_STEP_RATIO * hand_ns,
-                f"{gen_ns:.1f} vs {hand_ns:.1f} ns, {gen_ns / hand_ns:.3f} x",
+                step_ratio <= TARGET_STEP_RATIO,
+                f"median {step_ratio:.3f} x over {rounds} interleaved rounds ({gen_ns:.1f} vs {hand_ns:.1f} ns best)",
             )
         )
         report.checks.append(
@@ -358,11 +401,20 @@ def run_benchmark(
             "ns/step",
             f"{speedup:.0f} x per-call, {casadi_np_ns / sim_ns:.0f} x stored",
         )
+        # The bound: simulate is P_step in a loop, so it cannot beat the expert's step (hand_ns),
+        # itself mostly its twelve sincos calls (trig_ns); both measured above in the same run.
+        needed_ns = casadi_ns / TARGET_SIM_SPEEDUP
+        bound = (
+            f"; {TARGET_SIM_SPEEDUP:g} x needs {needed_ns:.0f} ns/step, less than the hand-written step "
+            f"({hand_ns:.0f} ns, {trig_ns:.0f} ns of it sin/cos): out of reach of a scalar step on this machine"
+            if needed_ns < hand_ns
+            else ""
+        )
         report.checks.append(
             (
                 f"C simulate >= {TARGET_SIM_SPEEDUP:g} x per-step casadi.Function",
                 speedup >= TARGET_SIM_SPEEDUP,
-                f"{speedup:.0f} x the DM-chained call, {casadi_np_ns / sim_ns:.0f} x the NumPy-storing loop",
+                f"{speedup:.0f} x the DM-chained call, {casadi_np_ns / sim_ns:.0f} x the NumPy-storing loop{bound}",
             )
         )
 

@@ -35,8 +35,14 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "Python loop of C simulate_p",
         "Monte Carlo rollouts",
         "C: quaternion + aero quadrotor_qaero_step",
+        "12 sin/cos pairs alone",
     ):
         assert row in table, row
+    # The trigonometry of a step alone costs less than the whole step (it is a part of it), and
+    # the machine the numbers belong to is named.
+    rows = {r.name.split(" (")[0]: r for r in report.rows}
+    assert rows["C: the step's 12 sin/cos pairs alone"].value < rows["C: generated quadrotor_step"].value
+    assert "machine: " in table and "cores available" in report.machine
     # The quaternion + aero step against the paper-form step timed in the same rounds.
     aero = next(r for r in report.rows if r.name.startswith("C: quaternion + aero"))
     paper_ns = float(re.search(r"paper step ([0-9.]+) ns in the same rounds", aero.note).group(1))
@@ -56,6 +62,7 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
     # bench --json: the same rows and targets, as JSON.
     data = json.loads(json.dumps(report.as_dict()))
+    assert data["machine"] == report.machine
     assert [r["name"] for r in data["rows"]] == [r.name for r in report.rows]
     assert [r["value"] for r in data["rows"]] == [r.value for r in report.rows]
     assert [(t["name"], t["met"]) for t in data["targets"]] == [(n, ok) for n, ok, _ in report.checks]

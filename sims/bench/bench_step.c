@@ -2,7 +2,11 @@
  * Usage: bench_step STEPS ROUNDS.  Prints "generated NS", "generated_p NS" (quadrotor_step_p at
  * quadrotor_params_default, which must end where quadrotor_step ends: exit 3 if not),
  * "generated_float NS" and "hand NS"
- * (nanoseconds per step, the best of ROUNDS rounds of STEPS steps each) and "agreement REL"
+ * (nanoseconds per step, the best of ROUNDS rounds of STEPS steps each), "ratio_median R" (the
+ * median over the rounds of generated / hand, each ratio of two runs of one round, side by side:
+ * robust to a shared machine's slow spells, which a best-of does not pair), "trig_floor NS" (the
+ * twelve sincos calls of a step alone, hand_trig_floor: what no scalar step can undercut) and
+ * "agreement REL"
  * (largest relative difference of the double trajectories, to show that they integrate the
  * same equations).
  *
@@ -25,6 +29,12 @@ typedef int (*double_step)(const double *, const double *, double, double *);
 typedef int (*float_step)(const float *, const float *, float, float *);
 typedef int (*double_step_p)(const double *, const double *, double, const quadrotor_params *, double *);
 
+static int compare_doubles(const void *a, const void *b)
+{
+  const double x = *(const double *)a, y = *(const double *)b;
+  return (x > y) - (x < y);
+}
+
 static double cpu_ns(void)
 {
   struct timespec ts;
@@ -35,6 +45,12 @@ static double cpu_ns(void)
 static int hand(const double *x, const double *u, double dt, double *x_next)
 {
   hand_step(x, u, dt, x_next);
+  return 0;
+}
+
+static int trig_floor(const double *x, const double *u, double dt, double *x_next)
+{
+  hand_trig_floor(x, u, dt, x_next);
   return 0;
 }
 
@@ -53,28 +69,32 @@ static void start_state(double x[QUADROTOR_NX])
 int main(int argc, char **argv)
 {
   const double dt = 1e-3;
-  volatile double_step gen_fn = quadrotor_step, hand_fn = hand;
+  volatile double_step gen_fn = quadrotor_step, hand_fn = hand, trig_fn = trig_floor;
   volatile float_step float_fn = quadrotor_float_step;
   volatile double_step_p gen_p_fn = quadrotor_step_p;
   quadrotor_params params = quadrotor_params_default;
   double best_p = 1e300, z = 0.0;
   long steps, k;
   int rounds, r, i;
-  double best_gen = 1e300, best_hand = 1e300, best_float = 1e300, worst = 0.0, sink = 0.0;
+  double best_gen = 1e300, best_hand = 1e300, best_float = 1e300, best_trig = 1e300, worst = 0.0, sink = 0.0;
   double x[QUADROTOR_NX], y[QUADROTOR_NX], u[QUADROTOR_NU];
   float xf[QUADROTOR_FLOAT_NX], uf[QUADROTOR_FLOAT_NU];
+  double *ratios, median;
   if (argc != 3) {
     return 2;
   }
   steps = atol(argv[1]);
   rounds = atoi(argv[2]);
+  if (steps < 1 || rounds < 1 || (ratios = malloc((size_t)rounds * sizeof *ratios)) == NULL) {
+    return 2;
+  }
   for (i = 0; i < QUADROTOR_NU; ++i) {
     u[i] = quadrotor_trim_u[i] * (1.0 + 1e-3 * i);
     uf[i] = (float)u[i];
   }
   for (r = 0; r < rounds; ++r) {
-    double t0;
-    double_step g = gen_fn, h = hand_fn;
+    double t0, gen_round, hand_round;
+    double_step g = gen_fn, h = hand_fn, tf = trig_fn;
     float_step f = float_fn;
     double_step_p gp = gen_p_fn;
     start_state(x);
@@ -82,7 +102,8 @@ int main(int argc, char **argv)
     for (k = 0; k < steps; ++k) {
       g(x, u, dt, x);
     }
-    best_gen = fmin(best_gen, (cpu_ns() - t0) / (double)steps);
+    gen_round = (cpu_ns() - t0) / (double)steps;
+    best_gen = fmin(best_gen, gen_round);
     z = x[QUADROTOR_STATE_Z];
     start_state(x);
     t0 = cpu_ns();
@@ -98,7 +119,9 @@ int main(int argc, char **argv)
     for (k = 0; k < steps; ++k) {
       h(y, u, dt, y);
     }
-    best_hand = fmin(best_hand, (cpu_ns() - t0) / (double)steps);
+    hand_round = (cpu_ns() - t0) / (double)steps;
+    best_hand = fmin(best_hand, hand_round);
+    ratios[r] = gen_round / hand_round;
     for (i = 0; i < QUADROTOR_NX; ++i) {
       double rel = fabs(x[i] - y[i]) / (fabs(y[i]) + 1.0);
       if (!(rel <= worst)) {
@@ -114,9 +137,19 @@ int main(int argc, char **argv)
       f(xf, uf, (float)dt, xf);
     }
     best_float = fmin(best_float, (cpu_ns() - t0) / (double)steps);
-    sink += x[QUADROTOR_STATE_Z] + y[QUADROTOR_STATE_Z] + (double)xf[QUADROTOR_FLOAT_STATE_Z];
+    start_state(y);
+    t0 = cpu_ns();
+    for (k = 0; k < steps; ++k) {
+      tf(y, u, dt, y);
+    }
+    best_trig = fmin(best_trig, (cpu_ns() - t0) / (double)steps);
+    sink += x[QUADROTOR_STATE_Z] + y[QUADROTOR_STATE_PHI] + (double)xf[QUADROTOR_FLOAT_STATE_Z];
   }
-  printf("generated %.3f\ngenerated_p %.3f\ngenerated_float %.3f\nhand %.3f\nagreement %.3e\nsink %.17g\n", best_gen,
-         best_p, best_float, best_hand, worst, sink);
+  qsort(ratios, (size_t)rounds, sizeof *ratios, compare_doubles);
+  median = (rounds % 2 == 1) ? ratios[rounds / 2] : 0.5 * (ratios[rounds / 2 - 1] + ratios[rounds / 2]);
+  free(ratios);
+  printf("generated %.3f\ngenerated_p %.3f\ngenerated_float %.3f\nhand %.3f\nratio_median %.4f\ntrig_floor %.3f\n"
+         "agreement %.3e\nsink %.17g\n",
+         best_gen, best_p, best_float, best_hand, median, best_trig, worst, sink);
   return 0;
 }

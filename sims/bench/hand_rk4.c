@@ -74,3 +74,29 @@ void hand_step(const double x[12], const double u[4], double dt, double x_next[1
     x_next[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
   }
 }
+
+/* The trigonometry of one step alone: the sin and cos of the three angles at each of the four
+ * stages (twelve sincos calls), each stage's angles moved by the previous stage's values as the
+ * RK4 stages are, and nothing else of the step.  No scalar step of these equations can cost
+ * less: the floor that `quadgen bench` sets beside the steps and C simulate.  x_next is x with
+ * the angles moved (by about 1e-9 rad), so that consecutive calls form one dependent chain. */
+void hand_trig_floor(const double x[12], const double u[4], double dt, double x_next[12])
+{
+  double phi = x[6], theta = x[8], psi = x[10];
+  int stage, i;
+  (void)u;
+  for (stage = 0; stage < 4; ++stage) {
+    const double cphi = cos(phi), sphi = sin(phi);
+    const double cth = cos(theta), sth = sin(theta);
+    const double cpsi = cos(psi), spsi = sin(psi);
+    phi += dt * 1e-6 * (cphi * sth);
+    theta += dt * 1e-6 * (cth * spsi);
+    psi += dt * 1e-6 * (cpsi * sphi);
+  }
+  for (i = 0; i < 12; ++i) {
+    x_next[i] = x[i];
+  }
+  x_next[6] = phi;
+  x_next[8] = theta;
+  x_next[10] = psi;
+}
