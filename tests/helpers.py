@@ -262,7 +262,12 @@ def aero_values() -> dict:
 # of the function.  The sum of the magnitudes of the terms of g(z, p) is estimated by
 # |dg/dz| |z| + |dg/dp| |p| + |g|: every term of f is a product with a state, input or parameter
 # factor, and its factor times the derivative recovers the term (Euler's relation for
-# monomials), so terms that cancel in g still count in the scale.
+# monomials), so terms that cancel in g still count in the scale.  Not where they cancel
+# exactly for every z: then g and its derivatives are 0 (the yaw acceleration of the voltage
+# mode does not depend on the rotor speeds: the drag reaction s d Omega^2 and the spin-up
+# reaction's -s d Omega^2 cancel), while another graph's order leaves a rounding residue of those
+# terms.  So the scale is the larger of that estimate and the sum itself, computed by evaluating
+# the graph in absolute arithmetic (:func:`absolute_magnitude`).
 EPS = np.finfo(float).eps
 DT = 1e-3  # [s] one RK4 step well inside every configuration's stability limit at these points
 CHANGES = {  # primary keys changed through Parameters.replace; CT changes the derived b
@@ -288,7 +293,117 @@ def term_scale(fn: ca.Function, output: str, x, u, p, dt=None) -> np.ndarray:
     scale_fn = ca.Function("scale", [X, U, P], [g, ca.jacobian(g, z)])
     value, jac = (np.array(m) for m in scale_fn(x, u, p))
     zz = np.abs(np.concatenate([x, u, p]))
-    return np.abs(jac) @ zz + np.abs(value.ravel())
+    inputs = {"x": x, "u": u, "p": p, **({} if dt is None else {"dt": [dt]})}
+    return np.maximum(np.abs(jac) @ zz + np.abs(value.ravel()), absolute_magnitude(fn, output, inputs))
+
+
+# The smooth unary operations, for absolute_magnitude: (f, |f'|)
+_SMOOTH = {
+    ca.OP_SIN: (np.sin, lambda a: abs(np.cos(a))),
+    ca.OP_COS: (np.cos, lambda a: abs(np.sin(a))),
+    ca.OP_TAN: (np.tan, lambda a: 1 / np.cos(a) ** 2),
+    ca.OP_SQRT: (np.sqrt, lambda a: 0.5 / np.sqrt(a) if a > 0 else np.inf),
+    ca.OP_EXP: (np.exp, np.exp),
+    ca.OP_LOG: (np.log, lambda a: 1 / abs(a)),
+    ca.OP_TANH: (np.tanh, lambda a: 1 - np.tanh(a) ** 2),
+    ca.OP_ATAN: (np.arctan, lambda a: 1 / (1 + a * a)),
+    ca.OP_ASIN: (np.arcsin, lambda a: 1 / np.sqrt(1 - a * a)),
+    ca.OP_ACOS: (np.arccos, lambda a: 1 / np.sqrt(1 - a * a)),
+    ca.OP_SINH: (np.sinh, np.cosh),
+    ca.OP_COSH: (np.cosh, lambda a: abs(np.sinh(a))),
+}
+_COMPARE = {  # exact: magnitude 0
+    ca.OP_LT: lambda a, b: float(a < b),
+    ca.OP_LE: lambda a, b: float(a <= b),
+    ca.OP_EQ: lambda a, b: float(a == b),
+    ca.OP_NE: lambda a, b: float(a != b),
+    ca.OP_AND: lambda a, b: float(bool(a) and bool(b)),
+    ca.OP_OR: lambda a, b: float(bool(a) or bool(b)),
+}
+_BINARY = {ca.OP_ADD, ca.OP_SUB, ca.OP_MUL, ca.OP_DIV, ca.OP_CONSTPOW, ca.OP_POW, ca.OP_ATAN2, ca.OP_FMIN}
+_BINARY |= {ca.OP_FMAX, ca.OP_IF_ELSE_ZERO, ca.OP_COPYSIGN, *_COMPARE}
+
+
+def absolute_magnitude(fn: ca.Function, output: str, inputs: dict) -> np.ndarray:
+    """The sum of the magnitudes of the terms of output ``output`` of the SX function ``fn`` at
+    ``inputs`` (by name), flattened column-major and dense: ``fn``'s own instructions evaluated in
+    absolute arithmetic, each value carried with its magnitude A.
+
+    An input or a constant is its own magnitude; a + b and a - b have Aa + Ab, a b has Aa Ab
+    (for sums of monomials: the sum of the magnitudes of the expanded terms); a / b has
+    Aa Ab / b^2 (Aa / |b| for a b without cancellation, times its condition Ab / |b|); a^c has
+    |a^c| (Aa / |a|)^|c|; a smooth f(a) has |f(a)| + |f'(a)| Aa (its value, and its argument's
+    terms through its slope); fmin, fmax and the branches keep the chosen operand's; a comparison
+    is exact (0).  The classical bound on the rounding of the evaluation is then gamma_n times this
+    magnitude (Higham, Accuracy and Stability of Numerical Algorithms, 3.1).
+    """
+    values = [np.asarray(inputs[name], float).ravel(order="F") for name in fn.name_in()]
+    k_out = fn.name_out().index(output)
+    sparsity = fn.sparsity_out(k_out)
+    rows, cols = sparsity.get_triplet()
+    out = np.zeros(sparsity.size1() * sparsity.size2())
+    work_v, work_a = {}, {}
+    for k in range(fn.n_instructions()):
+        op, i, o = fn.instruction_id(k), fn.instruction_input(k), fn.instruction_output(k)
+        if op == ca.OP_INPUT:
+            v = values[i[0]][i[1]]
+            work_v[o[0]], work_a[o[0]] = v, abs(v)
+            continue
+        if op == ca.OP_OUTPUT:
+            if o[0] == k_out:
+                out[cols[o[1]] * sparsity.size1() + rows[o[1]]] = work_a[i[0]]
+            continue
+        if op == ca.OP_CONST:
+            c = float(fn.instruction_constant(k))
+            work_v[o[0]], work_a[o[0]] = c, abs(c)
+            continue
+        a, aa = work_v[i[0]], work_a[i[0]]
+        b, ab = (work_v[i[1]], work_a[i[1]]) if op in _BINARY else (0.0, 0.0)
+        if op == ca.OP_ASSIGN:
+            v, m = a, aa
+        elif op in (ca.OP_ADD, ca.OP_SUB):
+            v, m = (a + b if op == ca.OP_ADD else a - b), aa + ab
+        elif op == ca.OP_MUL:
+            v, m = a * b, aa * ab
+        elif op == ca.OP_DIV:
+            v, m = a / b, aa * ab / (b * b)
+        elif op == ca.OP_INV:
+            v, m = 1 / a, aa / (a * a)
+        elif op == ca.OP_NEG:
+            v, m = -a, aa
+        elif op == ca.OP_SQ:
+            v, m = a * a, aa * aa
+        elif op == ca.OP_TWICE:
+            v, m = 2 * a, 2 * aa
+        elif op == ca.OP_FABS:
+            v, m = abs(a), aa
+        elif op in (ca.OP_CONSTPOW, ca.OP_POW):
+            v = a**b
+            m = abs(v) * (aa / abs(a)) ** abs(b) if a != 0 else aa ** abs(b)
+        elif op in _SMOOTH:
+            f, slope = _SMOOTH[op]
+            v = f(a)
+            m = abs(v) + slope(a) * aa
+        elif op == ca.OP_ATAN2:
+            v = np.arctan2(a, b)
+            m = abs(v) + (abs(b) * aa + abs(a) * ab) / (a * a + b * b)
+        elif op in (ca.OP_FMIN, ca.OP_FMAX):
+            pick_a = (a <= b) if op == ca.OP_FMIN else (a >= b)
+            v, m = (a, aa) if pick_a else (b, ab)
+        elif op == ca.OP_IF_ELSE_ZERO:
+            v, m = (b, ab) if a != 0 else (0.0, 0.0)
+        elif op == ca.OP_COPYSIGN:
+            v, m = np.copysign(a, b), aa
+        elif op in _COMPARE:
+            v, m = _COMPARE[op](a, b), 0.0
+        elif op == ca.OP_NOT:
+            v, m = float(not a), 0.0
+        elif op == ca.OP_SIGN:
+            v, m = float(np.sign(a)), 0.0
+        else:
+            raise NotImplementedError(f"absolute_magnitude: CasADi operation {op} in {fn.name()}")
+        work_v[o[0]], work_a[o[0]] = v, m
+    return out
 
 
 def assert_equal_to_rounding(got, want, fn: ca.Function, scale: np.ndarray):

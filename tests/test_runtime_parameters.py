@@ -10,6 +10,7 @@ with a state, input or parameter factor, and its factor times the derivative rec
 (Euler's relation for monomials), so terms that cancel in g still count in the scale.
 """
 
+import casadi as ca
 import numpy as np
 import pytest
 
@@ -18,6 +19,7 @@ from helpers import (
     CHANGES,
     DT,
     EPS,
+    absolute_magnitude,
     assert_equal_to_rounding,
     random_point,
     sweep,
@@ -41,6 +43,24 @@ def assert_p_forms_equal(fns, p, reference, x, u):
     assert_equal_to_rounding(
         fns.step_p(x, u, DT, p), reference.step(x, u, DT), fns.step_p, term_scale(fns.step_p, "x_next", x, u, p, dt=DT)
     )
+
+
+def test_absolute_magnitude_sums_the_terms_that_cancel():
+    """By hand: g = (x + y)^2 - x^2 - 2 x y - y^2 + 3 x / y is 3 x / y, and its terms have the
+    magnitude (|x| + |y|)^2 + x^2 + 2 |x y| + y^2 + 3 |x| / |y|; h = sin(x) sin(x) has
+    (|sin x| + |cos x| |x|)^2, the argument's term through the slope in each factor."""
+    x, y = ca.SX.sym("x"), ca.SX.sym("y")
+    g = (x + y) * (x + y) - x * x - 2 * x * y - y * y + 3 * x / y
+    fn = ca.Function("g", [x, y], [g, ca.sin(x) * ca.sin(x)], ["x", "y"], ["g", "h"])
+    a, b = -2.0, 0.5
+    assert float(fn(a, b)[0]) == 3 * a / b  # the squares cancel exactly at these numbers
+    terms = (abs(a) + abs(b)) ** 2 + a * a + 2 * abs(a * b) + b * b + 3 * abs(a) / abs(b)
+    assert absolute_magnitude(fn, "g", {"x": a, "y": b}) == pytest.approx([terms], rel=4 * EPS)
+    a_sin = abs(np.sin(a)) + abs(np.cos(a)) * abs(a)
+    assert absolute_magnitude(fn, "h", {"x": a, "y": b}) == pytest.approx([a_sin**2], rel=4 * EPS)
+    # Where terms cancel exactly for every x and y, the derivative estimate is 0 and the sum is not.
+    zero = ca.Function("c", [x, y], [(x + y) * (x + y) - x * x - 2 * x * y - y * y], ["x", "u"], ["c"])
+    assert absolute_magnitude(zero, "c", {"x": a, "u": b}) == pytest.approx([terms - 3 * abs(a) / abs(b)], rel=4 * EPS)
 
 
 @pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
