@@ -82,7 +82,7 @@ def error_text(prefix: str, status: int) -> str:
     """``QUADROTOR_ERR_DT (2): dt is not a finite number > 0`` for a return code of the C."""
     for name, value, meaning in ERROR_CODES:
         if value == status:
-            return f"{prefix.upper()}_{name} ({value}): {meaning}"
+            return f"{prefix.upper()}_{name} ({value}): {meaning.replace('P_', f'{prefix}_')}"
     return f"unknown return code {status}"
 
 
@@ -412,7 +412,7 @@ class CModel:
     def _check_p(self, status: int, name: str) -> None:
         if status == STATUS_PARAMS:
             raise QuadgenError(
-                f"{name}: the parameters fail P_params_check (a non-finite value, a mass, inertia "
+                f"{name}: the parameters fail {self.prefix}_params_check (a non-finite value, a mass, inertia "
                 "or length <= 0, or inertias that break the triangle inequality); see "
                 "check_parameter_vector for the rule by name"
             )

@@ -190,7 +190,7 @@ def test_batch_argument_errors(design, cmodel):
     us = np.tile(design.u_ref, (3, 5, 1))
     bad = params.copy()
     bad[1, design.functions.parameter_names.index("m")] = -1.0
-    with pytest.raises(Exception, match="P_params_check"):
+    with pytest.raises(Exception, match=r"the parameters fail quadrotor_params_check"):
         cmodel.simulate_batch(x0s, us, 1e-3, bad)
     with pytest.raises(QuadgenError, match=r"simulate_batch: QUADROTOR_ERR_DT \(2\): dt is not a finite number > 0"):
         cmodel.simulate_batch(x0s, us, -1e-3, params)

@@ -181,7 +181,7 @@ def test_params_check_mirrors_the_python_checker(compiled, config):
         assert c.params_check(p) == (0 if python_ok else 5), dict(zip(fns.parameter_names, p))
         if not python_ok:
             x, u = random_point(fns.model, np.random.default_rng(1))
-            with pytest.raises(QuadgenError, match="P_params_check"):
+            with pytest.raises(QuadgenError, match=rf"the parameters fail {c.prefix}_params_check"):
                 c.step_p(x, u, DT, p)
     # the cases reach the rules: 0, -|p|, NaN, inf and -inf are refused for a positive entry, all but
     # 0 for a non-negative one, the three non-finite for a finite one (a coordinate, the wind)
