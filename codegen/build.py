@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadgen.codegen.c_runtime import BATCH_DONE, WARNING_FLAGS, CModel, compile_check
+from quadgen.codegen.c_runtime import BATCH_DONE, WARNING_FLAGS, CModel, compile_check, simd_flags
 from quadgen.codegen.functions import ModelFunctions
 from quadgen.codegen.linearize import LinearModel, error_states, state_error_function
 from quadgen.codegen.options import codegen_options
@@ -269,7 +269,9 @@ def _compare(pairs, rtol: float, where: str) -> None:
 
 
 def verify_batches(cmodel: CModel, functions: ModelFunctions, xs, us, ps, dt: float) -> None:
-    """P_simulate_batch and P_simulate_feedback of P_batch.c against CasADi: one call for the
+    """P_simulate_batch and P_simulate_feedback of P_batch.c, and P_simulate_batch_soa and
+    P_step_batch_soa of P_simd.c (its scalar path, and its AVX2 kernel where the CPU runs it),
+    against CasADi: one call for the
     vehicles ``xs`` (their start states), ``us`` (each one's input) and ``ps`` (each one's
     parameters, so that p[i] reaches run i), and P_simulate_batch once more with p = NULL (the
     file's values for all).  The open loop holds each input over VERIFY_STEPS steps of ``dt``
@@ -302,17 +304,32 @@ def verify_batches(cmodel: CModel, functions: ModelFunctions, xs, us, ps, dt: fl
         return np.array(rows)
 
     pairs = []
-    states, status = cmodel.simulate_batch(xs, held, dt, ps, threads=1)
-    default_states, default_status = cmodel.simulate_batch(xs, held, dt, None, threads=1)
-    pairs += [("simulate_batch", states, [_casadi_rows(functions.step_p, x, u, dt, p) for x, u, p in zip(xs, us, ps)])]
-    pairs += [
-        ("simulate_batch", default_states, [_casadi_rows(functions.step_p, x, u, dt, nominal) for x, u in zip(xs, us)])
-    ]
+    rows = [_casadi_rows(functions.step_p, x, u, dt, p) for x, u, p in zip(xs, us, ps)]
+    default_rows = [_casadi_rows(functions.step_p, x, u, dt, nominal) for x, u in zip(xs, us)]
+    states, status = cmodel.simulate_batch(xs, held, dt, ps, threads=1, path="batch")
+    default_states, default_status = cmodel.simulate_batch(xs, held, dt, None, threads=1, path="batch")
+    pairs += [("simulate_batch", states, rows), ("simulate_batch", default_states, default_rows)]
+    statuses = [status, default_status]
+    # P_simd.c's SoA batches, on each path this machine runs (the AVX2 kernel within DOUBLE_RTOL:
+    # libmvec's sin and cos are within 4 ulp of libm's, over VERIFY_STEPS steps).
+    for path in ("scalar", "avx2") if cmodel.has_simd else ():
+        if path == "avx2" and cmodel.simd_path != "avx2":
+            continue
+        x_soa, u_soa = np.ascontiguousarray(np.asarray(xs, float).T), np.ascontiguousarray(held.transpose(1, 2, 0))
+        soa, soa_status = cmodel.simulate_batch_soa(x_soa, u_soa, dt, ps, threads=1, path=path)
+        soa_default, soa_default_status = cmodel.simulate_batch_soa(x_soa, u_soa, dt, None, threads=1, path=path)
+        pairs += [
+            (f"simulate_batch_soa ({path})", soa.transpose(2, 0, 1), rows),
+            (f"simulate_batch_soa ({path})", soa_default.transpose(2, 0, 1), default_rows),
+        ]
+        step, step_status = cmodel.step_batch_soa(np.asarray(xs, float).T, np.asarray(us, float).T, dt, ps, path=path)
+        pairs += [(f"step_batch_soa ({path})", step.T, [r[1] for r in rows])]
+        statuses += [soa_status, soa_default_status, step_status]
     loop_states, loop_status = cmodel.simulate_feedback(
         xs, K, x_ref, u_ref, lo, hi, dt, VERIFY_SUB, VERIFY_STEPS, ps, threads=1
     )
     pairs += [("simulate_feedback", loop_states, [closed_loop(x, p) for x, p in zip(xs, ps)])]
-    statuses = [status, default_status, loop_status]
+    statuses += [loop_status]
     if any(np.any(np.asarray(s) != BATCH_DONE) for s in statuses):
         raise QuadgenError(f"generated C: a verification batch stopped on a non-finite state (status {statuses})")
     _compare(pairs, rtol, f"for the vehicles x0 = {np.asarray(xs).tolist()}")
@@ -354,6 +371,7 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
         else:
             compile_check(source_path)
             compile_check(staging / sources.batch_source_name)
+            compile_check(staging / sources.simd_source_name, extra=simd_flags(options.prefix))
         written = sorted(p.name for p in staging.iterdir())
         (staging / MANIFEST).write_text(manifest_text(staging, written))
         files = tuple(sorted([*written, MANIFEST]))
@@ -419,6 +437,6 @@ def summary(result: BuildResult) -> str:
         f"  wrote {result.out_dir}: " + ", ".join(result.files),
         f"  C compiled under {' '.join(WARNING_FLAGS)}; every function (dynamics, step, jacobian, state_error, "
         f"simulate and the _p forms) verified against CasADi at {result.verified_points} points, "
-        f"and the batches (simulate_batch, simulate_feedback) at {VERIFY_VEHICLES} vehicles",
+        f"and the batches (simulate_batch, simulate_feedback, simulate_batch_soa, step_batch_soa) at {VERIFY_VEHICLES} vehicles",
     ]
     return "\n".join(lines)

@@ -2,7 +2,10 @@
 model, step, Jacobian, state error and the ``_p`` forms: all an embedded target compiles), and
 the batches for hosts, ``P_batch.h`` and ``P_batch.c`` (``P_simulate_batch``,
 ``P_simulate_feedback``, OpenMP where compiled with ``-fopenmp``), which call the public
-functions of ``P.c`` only.
+functions of ``P.c`` only, and the structure-of-arrays batches ``P_simd.h`` and ``P_simd.c``
+(``P_simulate_batch_soa``, ``P_step_batch_soa``: an AVX2 kernel across vehicles, emitted from the
+same graphs as the ``_p`` forms, with the scalar ``P_step_p`` as fallback), in their own
+translation unit, compiled with their own flags (:data:`quadgen.codegen.c_runtime.SIMD_FLAGS`).
 
 The arithmetic comes from CasADi's SX graphs with the model parameters as symbols
 (:func:`parametric_functions`): the input stage (mixer), the state stage (rigid body and motors)
@@ -10,7 +13,7 @@ and the Jacobian by algorithmic differentiation.  :mod:`quadgen.codegen.c_emitte
 into named single-assignment statements; each parameter is read through an access string, here
 the ``static const P_<name>`` that binds it to its value.  The C text itself comes from the
 Jinja2 templates in ``codegen/templates`` (``header.h.j2``, ``source.c.j2``; ``batch.h.j2``,
-``batch.c.j2``).
+``batch.c.j2``; ``simd.h.j2``, ``simd.c.j2``).
 """
 
 from __future__ import annotations
@@ -38,6 +41,7 @@ from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_
 from quadgen.codegen.options import codegen_options
 from quadgen.codegen.trim import TrimResult, steady_speed
 from quadgen.model.airframe import effectiveness_rank
+from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import installed_version
 from quadgen.model.parameters import NUMERIC_PARAMETERS, SPEC_BY_KEY
 from quadgen.model.signals import SignalKind
@@ -45,8 +49,9 @@ from quadgen.model.signals import SignalKind
 
 @dataclass(frozen=True)
 class CSources:
-    """The generated files, by name: the plant ``P.h``, ``P.c`` (header, source) and the host
-    batches ``P_batch.h``, ``P_batch.c`` (batch_header, batch_source)."""
+    """The generated files, by name: the plant ``P.h``, ``P.c`` (header, source), the host
+    batches ``P_batch.h``, ``P_batch.c`` (batch_header, batch_source) and the SoA batches
+    ``P_simd.h``, ``P_simd.c`` (simd_header, simd_source)."""
 
     header_name: str
     header: str
@@ -56,6 +61,10 @@ class CSources:
     batch_header: str
     batch_source_name: str
     batch_source: str
+    simd_header_name: str
+    simd_header: str
+    simd_source_name: str
+    simd_source: str
 
     @property
     def plant(self) -> dict[str, str]:
@@ -64,8 +73,14 @@ class CSources:
 
     @property
     def files(self) -> dict[str, str]:
-        """Every generated C file by name: the plant, then the batches."""
-        return {**self.plant, self.batch_header_name: self.batch_header, self.batch_source_name: self.batch_source}
+        """Every generated C file by name: the plant, then the batches, then the SoA batches."""
+        return {
+            **self.plant,
+            self.batch_header_name: self.batch_header,
+            self.batch_source_name: self.batch_source,
+            self.simd_header_name: self.simd_header,
+            self.simd_source_name: self.simd_source,
+        }
 
     def write(self, folder) -> Path:
         """Write every file into ``folder``; returns the path of ``P.c`` there."""
@@ -372,7 +387,93 @@ def generate_c(
     source = templates().get_template("source.c.j2").render(context)
     batch_header = templates().get_template("batch.h.j2").render(context)
     batch_source = templates().get_template("batch.c.j2").render(context)
-    return CSources(f"{P}.h", header, f"{P}.c", source, f"{P}_batch.h", batch_header, f"{P}_batch.c", batch_source)
+    context.update(_soa_bodies(functions, fp, states, inputs, stage, c_names, M, real))
+    context["ctype"] = "double" if real == "double" else "float"
+    simd_header = templates().get_template("simd.h.j2").render(context)
+    simd_source = templates().get_template("simd.c.j2").render(context)
+    return CSources(
+        f"{P}.h",
+        header,
+        f"{P}.c",
+        source,
+        f"{P}_batch.h",
+        batch_header,
+        f"{P}_batch.c",
+        batch_source,
+        f"{P}_simd.h",
+        simd_header,
+        f"{P}_simd.c",
+        simd_source,
+    )
+
+
+# The functions of glibc's vector math library (libmvec, glibc 2.36) with a 4-lane AVX2 double
+# variant (_ZGVdN4v_<name>, _ZGVdN4vv_<name>): a body's call of one of them is vectorised in
+# P_simd.c.  sqrt, fabs, fmin, fmax, copysign, floor and ceil are instructions, not calls.
+LIBMVEC_DOUBLE = frozenset(
+    {"sin", "cos", "tan", "exp", "log", "pow", "asin", "acos", "atan", "atan2", "sinh", "cosh", "tanh", "hypot"}
+)
+# The libm functions of one argument among them (the template declares a(real) -> real).
+_LIBMVEC_UNARY = LIBMVEC_DOUBLE - {"pow", "atan2", "hypot"}
+
+
+def _soa_bodies(functions: ModelFunctions, fp: ParametricFunctions, states, inputs, stage, c_names, M, real) -> dict:
+    """The bodies of P_simd.c's vector kernel: the input and state stages of the ``_p`` forms
+    (the same SX graphs as P.c's, so the kernel follows every change of the model) and the
+    quaternion's renormalisation, with every array read and written as row k, column j of an
+    SoA block (``x[QUADROTOR_STATE_PHI][j]``), the parameters from the block's rows
+    ``pp[QUADROTOR_PARAM_m][j]``.  The kernel is emitted for double builds only
+    (``simd_kernel``); ``vector_math`` names the libmvec functions the bodies call."""
+    model = functions.model
+    lane = "j"
+    p_soa = CParameters(
+        tuple(f"pp[{M}_PARAM_{c_names[q.name]}][{lane}]" for q in model.parameters),
+        tuple(q.name for q in model.parameters),
+        "pp",
+    )
+    v_rows = [f"{M}_SIMD_V_{s[len(M) + 3 :]}" for s in stage]
+    soa_input = emit_body(
+        fp.input_stage,
+        [CArray("u", inputs.__getitem__, lane=lane), p_soa],
+        [CArray("v", v_rows.__getitem__, "v, per vehicle", lane=lane)],
+        real,
+        name_prefix="i",
+    )
+    soa_state = emit_body(
+        fp.state_stage,
+        [CArray("x", states.__getitem__, lane=lane), CArray("v", v_rows.__getitem__, lane=lane), p_soa],
+        [CArray("xdot", states.__getitem__, "xdot, per vehicle", lane=lane)],
+        real,
+        name_prefix="s",
+    )
+    context = dict(
+        soa_input=soa_input,
+        soa_state=soa_state,
+        soa_input_read=_constants_read(soa_input),
+        soa_state_read=_constants_read(soa_state),
+        simd_kernel=real == "double",
+    )
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    calls = {name.removesuffix(" call") for body in (soa_input, soa_state) for name, _ in body.operations}
+    if quaternion:
+        norm_fn = _normalize_function(model, quaternion)
+        soa_normalize = emit_body(
+            norm_fn,
+            [CArray("x", lambda k: states[quaternion[k]], lane=lane)],
+            [CArray("q", lambda k: states[quaternion[k]], lane=lane)],
+            real,
+            name_prefix="n",
+        )
+        context["soa_normalize"] = soa_normalize
+        calls |= {name.removesuffix(" call") for name, _ in soa_normalize.operations}
+    two_argument = calls & (LIBMVEC_DOUBLE - _LIBMVEC_UNARY)
+    if two_argument:
+        raise QuadgenError(
+            f"P_simd.c: the model calls {sorted(two_argument)}, whose two-argument vector variants "
+            "the template does not declare yet"
+        )
+    context["vector_math"] = sorted(calls & _LIBMVEC_UNARY)
+    return context
 
 
 def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) -> dict:
@@ -383,11 +484,7 @@ def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) 
     quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
     if not quaternion:
         return dict(quaternion=[])
-    x = ca.SX.sym("x", model.nx)
-    q_in = ca.SX.sym("q", 4)
-    full = ca.vertcat(*[q_in[quaternion.index(i)] if i in quaternion else x[i] for i in range(model.nx)])
-    normed = normalize_quaternion(full, quaternion)
-    norm_fn = ca.Function("normalize_quaternion", [q_in], [ca.vertcat(*[normed[i] for i in quaternion])])
+    norm_fn = _normalize_function(model, quaternion)
     q_arg = CArray("x", lambda k: states[quaternion[k]])
     norm_body = emit_body(
         norm_fn,
@@ -409,6 +506,25 @@ def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) 
         real,
     )
     return dict(quaternion=[states[i] for i in quaternion], normalize_quaternion=norm_body, euler=euler_body)
+
+
+def _constants_read(body: Body) -> list[tuple[int, object]]:
+    """(row, statement) of each constant of ``body`` that its temporaries or stores read: the
+    rows of the SoA kernel's constant table a stage loads (the others only feed other constants,
+    which the table holds already)."""
+    text = " ".join([s.expr for s in body.temporaries] + [s.expr for b in body.outputs for s in b.stores])
+    read = set(re.findall(r"\b[a-z]*c\d+\b", text))
+    return [(k, c) for k, c in enumerate(body.constants) if c.name in read]
+
+
+def _normalize_function(model, quaternion: list[int]) -> ca.Function:
+    """q -> q / |q| on the quaternion entries (state indices ``quaternion``), from the SX of
+    ``step`` (:func:`quadgen.codegen.functions.normalize_quaternion`)."""
+    x = ca.SX.sym("x", model.nx)
+    q_in = ca.SX.sym("q", 4)
+    full = ca.vertcat(*[q_in[quaternion.index(i)] if i in quaternion else x[i] for i in range(model.nx)])
+    normed = normalize_quaternion(full, quaternion)
+    return ca.Function("normalize_quaternion", [q_in], [ca.vertcat(*[normed[i] for i in quaternion])])
 
 
 def _state_error_body(model, states: list[str], M: str, real: str):

@@ -103,9 +103,10 @@ class CArray:
     element: Callable[[int], str]
     what: str = ""  # the comment that opens this output's block
     label: Callable[[int], str] | None = None  # a comment on the store of nonzero k
+    lane: str = ""  # a second index after the element's (``x[QUADROTOR_STATE_PHI][j]``: column j of an SoA block)
 
     def access(self, k: int) -> str:
-        return f"{self.name}[{self.element(k)}]"
+        return f"{self.name}[{self.element(k)}]" + (f"[{self.lane}]" if self.lane else "")
 
 
 @dataclass(frozen=True)

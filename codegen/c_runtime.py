@@ -1,6 +1,7 @@
 """Compile the generated C with the system's C compiler and call it from Python via ctypes.
 
-The shared library (``P.c``, and ``P_batch.c`` where it sits beside it) goes into a cache
+The shared library (``P.c``, and ``P_batch.c`` and ``P_simd.c`` where they sit beside it; each
+source compiled on its own, ``P_simd.c`` with :func:`simd_flags` added) goes into a cache
 folder keyed by the hash of the sources and headers, the compiler and its flags
 (``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE`` overrides), never into the output folder, so that ``generated/`` stays exactly what
 ``quadgen build`` writes.
@@ -16,7 +17,7 @@ import os
 import shutil
 import subprocess
 import tempfile
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -41,6 +42,10 @@ STATUS_NONFINITE = _CODE["ERR_NONFINITE"]  # a state computed by P_step or P_sim
 STATUS_PARAMS = _CODE["ERR_PARAMS"]  # a runtime parameter set fails P_params_check
 # P_BATCH_DONE: the status entry of a batch trajectory that finished with finite states.
 BATCH_DONE = -1
+# P_simd.h's paths (P_SIMD_AVX2, P_SIMD_SCALAR) by name, and its own return code.
+SIMD_PATHS = {"auto": 0, "scalar": 1, "avx2": 2}
+SIMD_PATH_NAMES = {1: "scalar", 2: "avx2"}
+STATUS_SIMD_PATH = 16  # P_ERR_SIMD_PATH: a path that is not one, or AVX2 where it cannot run
 
 
 class NonFiniteState(QuadgenError):
@@ -83,6 +88,8 @@ def error_text(prefix: str, status: int) -> str:
     for name, value, meaning in ERROR_CODES:
         if value == status:
             return f"{prefix.upper()}_{name} ({value}): {meaning}"
+    if status == STATUS_SIMD_PATH:  # P_simd.h's own
+        return f"{prefix.upper()}_ERR_SIMD_PATH ({status}): not a path, or AVX2 where this build or CPU lacks it"
     return f"unknown return code {status}"
 
 
@@ -131,20 +138,59 @@ def batch_source_of(source: Path) -> Path:
     return source.with_name(f"{source.stem}_batch.c")
 
 
-def build_shared_library(source: Path | Sequence[Path], extra_flags: tuple[str, ...] = ()) -> Path:
-    """Compile ``source`` (one file or several, e.g. ``P.c`` and ``P_batch.c``; each one's header
-    beside it) into one cached shared library, named after the first; returns its path.
+def simd_source_of(source: Path) -> Path:
+    """``P_simd.c`` beside ``P.c``: the SoA batches (P_simulate_batch_soa, P_step_batch_soa)."""
+    source = Path(source)
+    return source.with_name(f"{source.stem}_simd.c")
+
+
+def is_clang(cc: str) -> bool:
+    """Whether ``cc`` is clang (its ``--version`` says so; Apple's ``cc`` is clang too)."""
+    return "clang" in compiler_identity(cc).split("\n", 1)[1].lower()
+
+
+def simd_flags(prefix: str, cc: str | None = None) -> tuple[str, ...]:
+    """The flags ``P_simd.c`` is compiled with, added to the others, for ``P_simd.c`` only (never
+    ``P.c`` or ``P_batch.c``, which stay bit-identical to CasADi):
+
+    - ``-fopenmp-simd -DP_OMP_SIMD``: its loops over the vehicles of a block are OpenMP SIMD loops
+      (no OpenMP runtime; ``-fopenmp`` as well runs its blocks on threads);
+    - ``-fno-math-errno``: sqrt is an instruction and sin, cos have no side effect, so that the
+      loops vectorise; not ``-ffast-math``, which would make isfinite always true (the batch's
+      non-finite stop) and allow the compiler to reorder the arithmetic;
+    - gcc: ``-fno-builtin-sin -fno-builtin-cos``, else gcc fuses sin(a), cos(a) into a scalar
+      sincos; the vector variants are declared in the file (``__attribute__((simd))``);
+    - clang: ``-fveclib=libmvec``, where clang finds the same vector variants (it vectorises
+      sincos pairs itself).
+    """
+    cc = cc or c_compiler()
+    common = ("-fopenmp-simd", f"-D{prefix.upper()}_OMP_SIMD", "-fno-math-errno")
+    return (*common, "-fveclib=libmvec") if is_clang(cc) else (*common, "-fno-builtin-sin", "-fno-builtin-cos")
+
+
+def build_shared_library(
+    source: Path | Sequence[Path],
+    extra_flags: tuple[str, ...] = (),
+    source_flags: Mapping[str, tuple[str, ...]] | None = None,
+) -> Path:
+    """Compile ``source`` (one file or several, e.g. ``P.c``, ``P_batch.c`` and ``P_simd.c``; each
+    one's header beside it) into one cached shared library, named after the first; returns its
+    path.  Each source is compiled to its own object with WARNING_FLAGS, LIBRARY_FLAGS,
+    ``extra_flags`` and ``source_flags[name]`` (its file name's own, e.g. :func:`simd_flags`),
+    then linked with -lm.
 
     The cache key is the sha256 of every source and header, the compiler
     (:func:`compiler_identity`) and the flags, which include WARNING_FLAGS: a cached library is
     one that compiled cleanly under them with this compiler.
     """
     sources = [Path(source)] if isinstance(source, (str, os.PathLike)) else [Path(s) for s in source]
+    own = {s.name: tuple((source_flags or {}).get(s.name, ())) for s in sources}
     cc = c_compiler()
     flags = (*WARNING_FLAGS, *LIBRARY_FLAGS, *extra_flags)
     digest = hashlib.sha256()
     parts = [part for s in sources for part in (s.read_bytes(), s.with_suffix(".h").read_bytes())]
-    for part in (*parts, compiler_identity(cc).encode(), " ".join(flags).encode()):
+    per_source = "\n".join(f"{name}: {' '.join(f)}" for name, f in own.items() if f)
+    for part in (*parts, compiler_identity(cc).encode(), " ".join(flags).encode(), per_source.encode()):
         digest.update(part)
         digest.update(b"\0")
     target = cache_dir() / digest.hexdigest()[:24] / f"lib{sources[0].stem}.so"
@@ -154,8 +200,18 @@ def build_shared_library(source: Path | Sequence[Path], extra_flags: tuple[str, 
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
         includes = list(dict.fromkeys(f"-I{s.parent}" for s in sources))
-        cmd = [cc, *flags, *includes, *(str(s) for s in sources), "-o", str(out), "-lm"]
-        proc = subprocess.run(cmd, capture_output=True, text=True)
+        objects = [Path(tmp) / f"{k}_{s.stem}.o" for k, s in enumerate(sources)]
+        proc = None
+        for s, obj in zip(sources, objects):
+            proc = subprocess.run(
+                [cc, *flags, *own[s.name], *includes, "-c", str(s), "-o", str(obj)], capture_output=True, text=True
+            )
+            if proc.returncode != 0:
+                break
+        else:
+            proc = subprocess.run(
+                [cc, *flags, *(str(o) for o in objects), "-o", str(out), "-lm"], capture_output=True, text=True
+            )
         if proc.returncode != 0:
             stderr = proc.stderr.strip()
             failed = next((s for s in sources if str(s) in stderr), sources[0])
@@ -182,7 +238,9 @@ class CModel:
     source : Path
         The generated ``P.c``; ``P.h`` must sit beside it.  Where ``P_batch.c`` (with
         ``P_batch.h``) sits beside it too, it is compiled into the same library, and the batch
-        functions are bound; ``batch_source`` names another one.
+        functions are bound; ``batch_source`` names another one.  So is ``P_simd.c`` (with
+        ``P_simd.h``, compiled with :func:`simd_flags`), whose SoA batches
+        :meth:`simulate_batch` then uses.
     prefix : str
         The C prefix P; ``real`` is "double" or "float".
     n_params : int, optional
@@ -204,8 +262,13 @@ class CModel:
     ):
         source = Path(source)
         batch = batch_source_of(source) if batch_source is None else Path(batch_source)
+        simd = simd_source_of(source)
         self.has_batch = batch.is_file()
-        self.library_path = build_shared_library([source, batch] if self.has_batch else [source], extra_flags)
+        self.has_simd = self.has_batch and simd.is_file() and simd.with_suffix(".h").is_file()
+        sources = [source, *([batch] if self.has_batch else []), *([simd] if self.has_simd else [])]
+        own_flags = {simd.name: simd_flags(prefix)} if self.has_simd else None
+        self.library_path = build_shared_library(sources, extra_flags, own_flags)
+        self.last_batch_path: str | None = None  # simulate_batch's last path: "avx2", "scalar" or "batch"
         self._lib = ctypes.CDLL(str(self.library_path))
         self.nx, self.nu = nx, nu
         self.ne = nx if n_error is None else n_error  # P_NE: entries of the error state (nx - 1 with a quaternion)
@@ -247,6 +310,12 @@ class CModel:
             # P_batch.c's functions; a folder of quadgen 0.3 has them in P.c itself.
             if self.has_batch or hasattr(self._lib, f"{p}_simulate_batch"):
                 signatures.update(batches)
+            if self.has_simd:
+                signatures.update(
+                    simulate_batch_soa=[c_int, c_int, ptr, ptr, c_int, ctype, ptr, c_int, ptr, ip],
+                    step_batch_soa=[c_int, c_int, ptr, ptr, ctype, ptr, c_int, ptr, ip],
+                    simd_path=[],
+                )
             for name, argtypes in signatures.items():
                 self._raw[name] = self._bind(f"{p}_{name}", argtypes)
             default = (ctype * n_params).in_dll(self._lib, f"{p}_params_default")
@@ -510,8 +579,19 @@ class CModel:
             return None
         return self._params(params, n)
 
-    def simulate_batch(self, x0s, us, dt: float, params=None, threads: int | None = None):
-        """n open-loop runs (P_simulate_batch), split across threads.
+    @property
+    def simd_path(self) -> str:
+        """The path ``simulate_batch`` takes by default: "avx2" (P_simd.c's vector kernel, where
+        it is compiled in and the CPU has AVX2 and FMA), "scalar" (P_simd.c without it: P_step_p
+        per vehicle) or "batch" (no P_simd.c: P_simulate_batch of P_batch.c)."""
+        self._need_params()
+        if "simd_path" not in self._raw:
+            return "batch"
+        return SIMD_PATH_NAMES[int(self._raw["simd_path"]())]
+
+    def simulate_batch(self, x0s, us, dt: float, params=None, threads: int | None = None, path: str = "auto"):
+        """n open-loop runs, split across threads: P_simulate_batch_soa of P_simd.c, on its AVX2
+        kernel where the CPU runs it, else P_simulate_batch of P_batch.c's results bit for bit.
 
         Parameters
         ----------
@@ -526,6 +606,12 @@ class CModel:
             P_params_default for all.
         threads : int, optional
             Threads (default: the cores of this process).  The results do not depend on it.
+        path : str
+            "auto" (:attr:`simd_path`), "avx2" (the vector kernel: within 1e-12 relative of the
+            scalar paths after 1,000 steps; QuadgenError where it cannot run), "scalar"
+            (P_simd.c's scalar path, P_step_p per vehicle) or "batch" (P_simulate_batch, the
+            state as rows of vehicles); the last two are the same bit for bit.  The path taken
+            is in :attr:`last_batch_path` afterwards.
 
         Returns
         -------
@@ -540,8 +626,109 @@ class CModel:
         us = np.ascontiguousarray(us, dtype=self.dtype)
         if x0s.shape != (n, self.nx) or us.ndim != 3 or us.shape[0] != n or us.shape[2] != self.nu:
             raise ValueError(f"x0s must be (n, {self.nx}) and us (n, n_steps, {self.nu}); got {x0s.shape}, {us.shape}")
-        steps = us.shape[1]
+        chosen = self._chosen_path(path)
         p = self._batch_params(params, n)
+        if chosen == "batch":
+            states, status = self._simulate_batch_rows(x0s, us, dt, p, threads)
+        else:
+            x_soa = np.ascontiguousarray(x0s.T)
+            u_soa = np.ascontiguousarray(us.transpose(1, 2, 0))
+            out = self.simulate_batch_soa(x_soa, u_soa, dt, p, threads, chosen)
+            states = np.ascontiguousarray(out[0].transpose(2, 0, 1))
+            status = out[1]
+        self._blank_after_stop(states, status)
+        self.last_batch_path = chosen
+        return states, status
+
+    def _chosen_path(self, path: str) -> str:
+        if path not in SIMD_PATHS and path not in ("auto", "batch"):
+            raise ValueError(f"path must be 'auto', 'avx2', 'scalar' or 'batch', not {path!r}")
+        available = self.simd_path
+        if path == "auto":
+            return available
+        if path != "batch" and available == "batch":
+            raise QuadgenError(f"path {path!r}: {self.prefix}_simd.c was not compiled into this library")
+        if path == "avx2" and available != "avx2":
+            raise QuadgenError(
+                f"path 'avx2': {self.prefix}_simd.c's vector kernel cannot run here (a float build, "
+                "a compiler without GNU C attributes for x86-64, or a CPU without AVX2 and FMA)"
+            )
+        return path
+
+    def simulate_batch_soa(self, x0, u, dt: float, params=None, threads: int | None = None, path: str = "auto"):
+        """P_simulate_batch_soa on structure-of-arrays data, split across threads (each a range
+        of columns, ld = n): x0 (nx, n), u (n_steps, nu, n), params (n, np) or None; path
+        "auto", "avx2" or "scalar".  Returns (states (n_steps + 1, nx, n), status (n,)); the rows
+        a stopped vehicle's column does not get are left as they were (uninitialised).  Sets
+        :attr:`last_batch_path`."""
+        x0 = np.ascontiguousarray(x0, dtype=self.dtype)
+        u = np.ascontiguousarray(u, dtype=self.dtype)
+        if x0.ndim != 2 or x0.shape[0] != self.nx or u.ndim != 3 or u.shape[1:] != (self.nu, x0.shape[1]):
+            raise ValueError(f"x0 must be ({self.nx}, n) and u (n_steps, {self.nu}, n); got {x0.shape}, {u.shape}")
+        chosen = self._chosen_path(path)
+        if chosen == "batch":
+            raise ValueError("simulate_batch_soa runs P_simd.c: path 'auto', 'avx2' or 'scalar'")
+        n, steps = x0.shape[1], u.shape[0]
+        p = self._batch_params(params, n)
+        states = np.empty((steps + 1, self.nx, n), self.dtype)
+        fn = self._batch_function("simulate_batch_soa")
+        code = SIMD_PATHS[chosen]
+
+        def call(a, b, status):
+            return fn(
+                b - a,
+                n,
+                self._column(x0, a),
+                self._column(u, a),
+                steps,
+                dt,
+                None if p is None else self._p(p[a:b]),
+                code,
+                self._column(states, a),
+                status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+            )
+
+        status = self._batch("simulate_batch_soa", n, threads, call)
+        self.last_batch_path = chosen
+        return states, status
+
+    def step_batch_soa(self, x, u, dt: float, params=None, path: str = "auto"):
+        """P_step_batch_soa: one RK4 step of dt [s] for each column of x (nx, n) under u (nu, n);
+        returns (x_next (nx, n), status (n,): -1, or 0 where the column is not finite)."""
+        x = np.ascontiguousarray(x, dtype=self.dtype)
+        u = np.ascontiguousarray(u, dtype=self.dtype)
+        if x.ndim != 2 or x.shape[0] != self.nx or u.shape != (self.nu, x.shape[1]):
+            raise ValueError(f"x must be ({self.nx}, n) and u ({self.nu}, n); got {x.shape}, {u.shape}")
+        chosen = self._chosen_path(path)
+        if chosen == "batch":
+            raise ValueError("step_batch_soa runs P_simd.c: path 'auto', 'avx2' or 'scalar'")
+        n = x.shape[1]
+        p = self._batch_params(params, n)
+        out = np.empty_like(x)
+        status = np.full(n, BATCH_DONE, dtype=np.intc)
+        fn = self._batch_function("step_batch_soa")
+        code = fn(
+            n,
+            n,
+            self._p(x),
+            self._p(u),
+            dt,
+            None if p is None else self._p(p),
+            SIMD_PATHS[chosen],
+            self._p(out),
+            status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+        )
+        self._check_p(code, "step_batch_soa")
+        self.last_batch_path = chosen
+        return out, status
+
+    def _column(self, arr: np.ndarray, a: int):
+        """A pointer to column a of the first row of an SoA array (its last axis: the vehicles)."""
+        return ctypes.cast(arr.ctypes.data + a * arr.itemsize, self._ptr)
+
+    def _simulate_batch_rows(self, x0s, us, dt: float, p, threads):
+        """P_simulate_batch of P_batch.c: (n, n_steps + 1, nx) states, (n,) status."""
+        n, steps = x0s.shape[0], us.shape[1]
         states = np.empty((n, steps + 1, self.nx), self.dtype)
         fn = self._batch_function("simulate_batch")
 
@@ -557,9 +744,7 @@ class CModel:
                 status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
             )
 
-        status = self._batch("simulate_batch", n, threads, call)
-        self._blank_after_stop(states, status)
-        return states, status
+        return states, self._batch("simulate_batch", n, threads, call)
 
     def simulate_feedback(
         self,

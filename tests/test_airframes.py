@@ -540,7 +540,7 @@ def test_batch_runs_of_an_airframe_equal_single_runs(built):
     us = np.tile(trim.u, (3, 200, 1)) * rng.uniform(0.99, 1.01, (3, 200, model.nu))
     params = np.tile(c.params_default, (3, 1))
     params[1, list(result.functions.parameter_names).index("rotor2_y")] *= 1.05
-    states, status = c.simulate_batch(x0s, us, 1e-3, params=params, threads=2)
+    states, status = c.simulate_batch(x0s, us, 1e-3, params=params, threads=2, path="batch")
     assert np.all(status == -1)
     for k in range(3):
         np.testing.assert_array_equal(states[k], c.simulate_p(x0s[k], us[k], 1e-3, params[k]))

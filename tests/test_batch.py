@@ -58,16 +58,17 @@ def test_simulate_batch_equals_single_runs_for_any_threads(design, cmodel):
     rng = np.random.default_rng(4)
     steps, dt = 60, 1e-3
     us = design.u_ref * rng.uniform(0.97, 1.03, (7, steps, cmodel.nu))
-    states, status = cmodel.simulate_batch(x0s, us, dt, params, threads=1)
+    states, status = cmodel.simulate_batch(x0s, us, dt, params, threads=1, path="batch")
+    assert cmodel.last_batch_path == "batch"
     assert states.shape == (7, steps + 1, cmodel.nx) and list(status) == [BATCH_DONE] * 7
     for i in range(7):
         np.testing.assert_array_equal(states[i], cmodel.simulate_p(x0s[i], us[i], dt, params[i]))
     for threads in (2, 3, 7):
-        again, st = cmodel.simulate_batch(x0s, us, dt, params, threads=threads)
+        again, st = cmodel.simulate_batch(x0s, us, dt, params, threads=threads, path="batch")
         np.testing.assert_array_equal(again, states)
         np.testing.assert_array_equal(st, status)
     # params=None: the default for all, which is the built-in simulate.
-    states, _ = cmodel.simulate_batch(x0s, us, dt)
+    states, _ = cmodel.simulate_batch(x0s, us, dt, path="batch")
     np.testing.assert_array_equal(states[2], cmodel.simulate(x0s[2], us[2], dt))
 
 
@@ -76,7 +77,7 @@ def test_a_diverging_trajectory_stops_and_the_others_go_on(design, cmodel):
     steps = 30
     us = np.tile(design.u_ref, (4, steps, 1))
     us[1, 7, 2] = np.nan  # run 1: a NaN input over step 7
-    states, status = cmodel.simulate_batch(x0s, us, 1e-3, params, threads=2)
+    states, status = cmodel.simulate_batch(x0s, us, 1e-3, params, threads=2, path="batch")
     assert list(status) == [BATCH_DONE, 7, BATCH_DONE, BATCH_DONE]
     assert np.all(np.isfinite(states[1, :8])) and not np.all(np.isfinite(states[1, 8]))
     assert np.all(np.isnan(states[1, 9:]))  # not written by the C: NaN
@@ -193,6 +194,10 @@ def test_batch_argument_errors(design, cmodel):
     with pytest.raises(Exception, match="P_params_check"):
         cmodel.simulate_batch(x0s, us, 1e-3, bad)
     with pytest.raises(QuadgenError, match=r"simulate_batch: QUADROTOR_ERR_DT \(2\): dt is not a finite number > 0"):
+        cmodel.simulate_batch(x0s, us, -1e-3, params, path="batch")
+    with pytest.raises(
+        QuadgenError, match=r"simulate_batch_soa: QUADROTOR_ERR_DT \(2\): dt is not a finite number > 0"
+    ):
         cmodel.simulate_batch(x0s, us, -1e-3, params)
     with pytest.raises(ValueError):
         cmodel.simulate_batch(x0s, us[:, :, :2], 1e-3, params)

@@ -676,10 +676,17 @@ def test_python_access_error_codes(built):
 
 def test_custom_prefix(tmp_path):
     """Function names use P in lower case, macros in upper case; files are P.h and P.c (and the
-    host batches P_batch.h, P_batch.c)."""
+    host batches P_batch.h, P_batch.c, P_simd.h, P_simd.c)."""
     out = tmp_path / "g"
     result = build(load_parameters().replace(prefix="MyQuad", real="float"), out)
-    assert sorted(p.name for p in out.glob("*.[ch]")) == ["myquad.c", "myquad.h", "myquad_batch.c", "myquad_batch.h"]
+    assert sorted(p.name for p in out.glob("*.[ch]")) == [
+        "myquad.c",
+        "myquad.h",
+        "myquad_batch.c",
+        "myquad_batch.h",
+        "myquad_simd.c",
+        "myquad_simd.h",
+    ]
     header = (out / "myquad.h").read_text()
     assert "typedef float myquad_real;" in header and "#define MYQUAD_NX 12" in header
     assert "int myquad_step(const myquad_real x[MYQUAD_NX]" in header and "MYQUAD_STATE_PSI_DOT" in header

@@ -114,6 +114,8 @@ VERIFIED = (
     "simulate_p",
     "simulate_batch",
     "simulate_feedback",
+    "simulate_batch_soa",
+    "step_batch_soa",
 )
 
 

@@ -113,7 +113,7 @@ def rk4_run(fns, x0, us, dt: float, steps: int, track_theta: bool = False):
         x, worst = np.array(x0.T), 0.0
         for start in range(0, steps, C_BLOCK):
             n = min(C_BLOCK, steps - start)
-            states, status = c.simulate_batch(x, np.repeat(us.T[:, None, :], n, axis=1), dt)
+            states, status = c.simulate_batch(x, np.repeat(us.T[:, None, :], n, axis=1), dt, path="batch")
             assert np.all(status == -1), "a run turned non-finite"
             if track_theta:
                 worst = max(worst, float(np.max(np.abs(states[:, 1:, ith]))))
