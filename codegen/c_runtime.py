@@ -156,7 +156,9 @@ def simd_flags(prefix: str, cc: str | None = None) -> tuple[str, ...]:
     - ``-fopenmp-simd -DP_OMP_SIMD``: its loops over the vehicles of a block are OpenMP SIMD loops
       (no OpenMP runtime; ``-fopenmp`` as well runs its blocks on threads);
     - ``-fno-math-errno``: sqrt is an instruction and sin, cos have no side effect, so that the
-      loops vectorise; not ``-ffast-math``, which would make isfinite always true (the batch's
+      loops vectorise; ``-ffp-contract=fast``: a product and a sum may become one FMA (rounded
+      once: the kernel is within its tolerance of the scalar path, not bit-identical); not
+      ``-ffast-math``, which would make isfinite always true (the batch's
       non-finite stop) and allow the compiler to reorder the arithmetic;
     - gcc: ``-fno-builtin-sin -fno-builtin-cos``, else gcc fuses sin(a), cos(a) into a scalar
       sincos; the vector variants are declared in the file (``__attribute__((simd))``);
@@ -164,7 +166,7 @@ def simd_flags(prefix: str, cc: str | None = None) -> tuple[str, ...]:
       sincos pairs itself).
     """
     cc = cc or c_compiler()
-    common = ("-fopenmp-simd", f"-D{prefix.upper()}_OMP_SIMD", "-fno-math-errno")
+    common = ("-fopenmp-simd", f"-D{prefix.upper()}_OMP_SIMD", "-fno-math-errno", "-ffp-contract=fast")
     return (*common, "-fveclib=libmvec") if is_clang(cc) else (*common, "-fno-builtin-sin", "-fno-builtin-cos")
 
 
@@ -655,11 +657,14 @@ class CModel:
             )
         return path
 
-    def simulate_batch_soa(self, x0, u, dt: float, params=None, threads: int | None = None, path: str = "auto"):
+    def simulate_batch_soa(
+        self, x0, u, dt: float, params=None, threads: int | None = None, path: str = "auto", out=None
+    ):
         """P_simulate_batch_soa on structure-of-arrays data, split across threads (each a range
         of columns, ld = n): x0 (nx, n), u (n_steps, nu, n), params (n, np) or None; path
-        "auto", "avx2" or "scalar".  Returns (states (n_steps + 1, nx, n), status (n,)); the rows
-        a stopped vehicle's column does not get are left as they were (uninitialised).  Sets
+        "auto", "avx2" or "scalar"; ``out`` an array to write the states into (C-contiguous,
+        (n_steps + 1, nx, n), of the build's real type), else a new one.  Returns (states, status
+        (n,)); the rows a stopped vehicle's column does not get are left as they were.  Sets
         :attr:`last_batch_path`."""
         x0 = np.ascontiguousarray(x0, dtype=self.dtype)
         u = np.ascontiguousarray(u, dtype=self.dtype)
@@ -670,7 +675,13 @@ class CModel:
             raise ValueError("simulate_batch_soa runs P_simd.c: path 'auto', 'avx2' or 'scalar'")
         n, steps = x0.shape[1], u.shape[0]
         p = self._batch_params(params, n)
-        states = np.empty((steps + 1, self.nx, n), self.dtype)
+        shape = (steps + 1, self.nx, n)
+        if out is None:
+            states = np.empty(shape, self.dtype)
+        elif out.shape != shape or out.dtype != self.dtype or not out.flags.c_contiguous:
+            raise ValueError(f"out must be a C-contiguous {np.dtype(self.dtype).name} array of shape {shape}")
+        else:
+            states = out
         fn = self._batch_function("simulate_batch_soa")
         code = SIMD_PATHS[chosen]
 

@@ -298,6 +298,7 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_block_vector(int m, int ld, const quad
   quadrotor_real k3[QUADROTOR_NX][QUADROTOR_SIMD_BLOCK] QUADROTOR_SIMD_ALIGNED;
   quadrotor_real k4[QUADROTOR_NX][QUADROTOR_SIMD_BLOCK] QUADROTOR_SIMD_ALIGNED;
   int running[QUADROTOR_SIMD_BLOCK];
+  int finite_lane[QUADROTOR_SIMD_BLOCK];
   /* The lanes computed: m rounded up to whole vectors, the extra lanes copies of vehicle m - 1
    * (never written out), so that every vehicle is computed by the same vector instructions
    * wherever it sits in the block: the results do not depend on n or on how a caller splits
@@ -330,21 +331,26 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_block_vector(int m, int ld, const quad
     }
   }
   for (i = 0; i < QUADROTOR_NX; ++i) {
-    for (j = 0; j < mv; ++j) {
-      const size_t column = (size_t)((j < m) ? j : (m - 1));
-      xs[i][j] = x0[((size_t)i * stride) + column];
-      if ((rows != 0) && (j < m)) {
-        x_out[((size_t)i * stride) + column] = xs[i][j];
-      }
+    for (j = 0; j < m; ++j) {
+      xs[i][j] = x0[((size_t)i * stride) + (size_t)j];
+    }
+    for (j = m; j < mv; ++j) {
+      xs[i][j] = xs[i][m - 1];
+    }
+    for (j = 0; (j < m) && (rows != 0); ++j) {
+      x_out[((size_t)i * stride) + (size_t)j] = xs[i][j];
     }
   }
   quadrotor_simd_constants(mv, pp, ci, cs);
   for (k = 0; (k < n_steps) && (left > 0); ++k) {
     const size_t row = (rows != 0) ? (((size_t)k + 1u) * (size_t)QUADROTOR_NX) : 0u;
     for (i = 0; i < QUADROTOR_NU; ++i) {
-      for (j = 0; j < mv; ++j) {
-        const size_t column = (size_t)((j < m) ? j : (m - 1));
-        uk[i][j] = u[((((size_t)k * (size_t)QUADROTOR_NU) + (size_t)i) * stride) + column];
+      const quadrotor_real *u_row = &u[(((size_t)k * (size_t)QUADROTOR_NU) + (size_t)i) * stride];
+      for (j = 0; j < m; ++j) {
+        uk[i][j] = u_row[j];
+      }
+      for (j = m; j < mv; ++j) {
+        uk[i][j] = uk[i][m - 1];
       }
     }
     quadrotor_simd_input_stage(mv, uk, pp, ci, v);
@@ -363,20 +369,32 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_block_vector(int m, int ld, const quad
         }
       }
     }
-    /* The end state of step k, for the vehicles still running; one that is not finite stops. */
+    /* The end state of step k, for the vehicles still running (plain stores while all are: a
+     * masked vector store is slow on some CPUs); one that is not finite stops. */
     for (i = 0; i < QUADROTOR_NX; ++i) {
-      for (j = 0; j < m; ++j) {
-        if (running[j] != 0) {
-          x_out[((row + (size_t)i) * stride) + (size_t)j] = xs[i][j];
+      quadrotor_real *out_row = &x_out[(row + (size_t)i) * stride];
+      if (left == m) {
+        for (j = 0; j < m; ++j) {
+          out_row[j] = xs[i][j];
+        }
+      } else {
+        for (j = 0; j < m; ++j) {
+          if (running[j] != 0) {
+            out_row[j] = xs[i][j];
+          }
         }
       }
     }
+    QUADROTOR_SIMD_LOOP
     for (j = 0; j < m; ++j) {
-      int finite = running[j];
-      for (i = 0; (i < QUADROTOR_NX) && (finite != 0); ++i) {
-        finite = (isfinite(xs[i][j]) != 0) ? 1 : 0;
+      int finite = 1;
+      for (i = 0; i < QUADROTOR_NX; ++i) {
+        finite &= (isfinite(xs[i][j]) != 0) ? 1 : 0;
       }
-      if ((running[j] != 0) && (finite == 0)) {
+      finite_lane[j] = finite;
+    }
+    for (j = 0; j < m; ++j) {
+      if ((running[j] != 0) && (finite_lane[j] == 0)) {
         running[j] = 0;
         status[j] = k;
         left -= 1;

@@ -21,6 +21,9 @@ Rows (nanoseconds per RK4 step unless stated):
   preset's where it has none), in steady flight at :data:`AERO_FLIGHT`, against the paper-form
   step, each in its own translation unit and timed in alternating rounds of one program, as
   the rows above;
+* the SIMD batch (:mod:`quadgen.sims.bench_simd`): ``P_simulate_batch_soa`` on its AVX2 path
+  against the scalar ``P_simulate_batch``, vehicle-steps per second on one thread each at 4,096
+  vehicles, and the SIMD batch on 2 threads, with the machine's CPU model and vector flags;
 * the airframes' steps (:data:`AIRFRAME_BENCH`): the hexacopter and the 8-rotor tilted
   omnicopter, exact form with speed inputs, near their hover, against the paper-form step in
   the same way.
@@ -47,6 +50,7 @@ import numpy as np
 from quadgen.model.errors import QuadgenError
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters
+from quadgen.sims.bench_simd import SIMD_STEPS, SIMD_VEHICLES, simd_batch_rows
 from quadgen.sims.progress import stages
 
 BENCH_OPTIONS = dict(
@@ -66,7 +70,7 @@ BATCH_TRAJECTORIES, BATCH_STEPS = 2_000, 500
 # LTO, each called through a function pointer (sims/bench/bench_step.c).
 C_BENCH_FLAGS = ("-O3",)
 ROUND_STEPS = 20_000  # steps per timed round; rounds alternate between the step functions
-BENCH_STAGES = 10  # the stages run_benchmark reports (the count of its progress bar)
+BENCH_STAGES = 11  # the stages run_benchmark reports (the count of its progress bar)
 TARGET_BUILD_SECONDS = 2.0
 TARGET_CLI_SECONDS = 0.5
 CLI_LIGHT_COMMANDS = (("--help",), ("params",), ("simulate", "all", "--help"))
@@ -183,12 +187,14 @@ def run_benchmark(
     repeats: int = 5,
     progress=print,
     batch: tuple[int, int] = (BATCH_TRAJECTORIES, BATCH_STEPS),
+    simd: tuple[int, int] = (SIMD_VEHICLES, SIMD_STEPS),
 ) -> BenchReport:
     """Measure everything in the module docstring; returns the report (see ``table()``).
 
     The C step rows time ``repeats`` x ``steps`` steps of each function, in rounds of at most
     ``ROUND_STEPS`` that alternate between them; each row is the best round.  ``batch`` is
-    (trajectories, steps) of the batch rows.
+    (trajectories, steps) of the batch rows, ``simd`` (vehicles, steps) of the SIMD batch rows
+    (:mod:`quadgen.sims.bench_simd`).
     """
     from quadgen.codegen.build import build
     from quadgen.codegen.c_runtime import CModel, c_compiler
@@ -367,7 +373,10 @@ def run_benchmark(
         )
 
         stage(f"bench: batched closed-loop rollouts, {batch[0]:,} x {batch[1]:,} steps ...")
-        _batch_rows(report, fns, trim, result.linear, CModel.from_folder(gen), *batch)
+        batch_model = CModel.from_folder(gen)
+        _batch_rows(report, fns, trim, result.linear, batch_model, *batch)
+        stage(f"bench: the SIMD batch against the scalar batch, {simd[0]:,} x {simd[1]:,} steps ...")
+        simd_batch_rows(report, fns, trim, batch_model, *simd)
 
         stage("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
         _study(report, params, fns, cmodel, simulate, thrust_schedule)
