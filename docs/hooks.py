@@ -14,7 +14,7 @@ either.  The generators:
   ModelOptions, OPTION_CHOICES, CODEGEN_DEFAULTS, and the [codegen] rules of quadgen.codegen.options) with the default preset's values;
 - ``c-api``: the documented declarations of the committed header ``generated/quadrotor.h``
   (the default preset, which a test keeps equal to the template's rendering byte for byte),
-  those of the host batches' ``generated/quadrotor_batch.h``, and those that only the
+  those of the host batches' ``generated/quadrotor_batch.h`` and ``generated/quadrotor_simd.h``, and those that only the
   quaternion form declares, from the header that ``generate_c`` renders for the ``aero`` preset;
 - ``equations``: the derived equations, as ``quadgen show`` prints them.
 
@@ -41,6 +41,7 @@ FIGURES = ROOT / "sims" / "figures"
 FIGURES_URI = "assets/figures"
 HEADER = ROOT / "generated" / "quadrotor.h"
 BATCH_HEADER = ROOT / "generated" / "quadrotor_batch.h"  # the host batches, beside the plant
+SIMD_HEADER = ROOT / "generated" / "quadrotor_simd.h"  # the SoA (SIMD) batches, beside them
 # The folder that mkdocs.yml gives mkdocstrings as its search path: quadgen/ with the three
 # subpackages linked in (build/ is ignored by git).
 API_PATH = ROOT / "build" / "api-src"
@@ -256,12 +257,16 @@ def _function_sections(blocks: list[Declaration]) -> list[str]:
     return out
 
 
-def c_api_markdown(header: str | None = None, quaternion: str | None = None, batch: str | None = None) -> str:
+def c_api_markdown(
+    header: str | None = None, quaternion: str | None = None, batch: str | None = None, simd: str | None = None
+) -> str:
     """The C API: every documented function of ``generated/quadrotor.h`` with its comment, the
-    types, constants and layouts, the host batches of ``generated/quadrotor_batch.h``, and the
-    functions only the quaternion form's header has."""
+    types, constants and layouts, the host batches of ``generated/quadrotor_batch.h`` and
+    ``generated/quadrotor_simd.h`` (``batch=""``, ``simd=""``: none), and the functions only the
+    quaternion form's header has."""
     header = HEADER.read_text() if header is None else header
     batch = BATCH_HEADER.read_text() if batch is None else batch
+    simd = SIMD_HEADER.read_text() if simd is None else simd
     blocks = header_declarations(header)
     functions = [b for b in blocks if b.functions]
     others = [b for b in blocks if not b.functions]
@@ -282,6 +287,19 @@ def c_api_markdown(header: str | None = None, quaternion: str | None = None, bat
             *_function_sections([b for b in batch_blocks if b.functions]),
         ]
         known |= {n for b in batch_blocks for n in b.functions}
+    simd_blocks = header_declarations(simd) if simd else []
+    if simd_blocks:
+        out += [
+            "### SoA batches for hosts: `quadrotor_simd.h`",
+            "",
+            "Declared by `quadrotor_simd.h`, which includes `quadrotor.h`; compile `quadrotor_simd.c` beside",
+            "`quadrotor.c` with the flags its comment names (`-fopenmp` too for parallel blocks). An embedded",
+            "target needs neither.",
+            "",
+            *(line for block in simd_blocks if not block.functions for line in _render_block(block)),
+            *_function_sections([b for b in simd_blocks if b.functions]),
+        ]
+        known |= {n for b in simd_blocks for n in b.functions}
     quaternion = quaternion_header() if quaternion is None else quaternion
     extra = [b for b in header_declarations(quaternion) if b.functions and not set(b.functions) <= known]
     if extra:

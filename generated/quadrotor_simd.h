@@ -21,16 +21,16 @@ extern "C" {
  * of several calls (threads).  p is an array of n parameter sets (p[i] for vehicle i, as in
  * quadrotor_simulate_batch), or NULL for quadrotor_params_default for all.
  *
- * Two paths compute the same RK4 step (QUADROTOR_SUBSTEPS sub-steps of the _p forms' graphs, in
- * the same operation order):
+ * Two paths compute the same RK4 step (QUADROTOR_SUBSTEPS sub-steps of the _p forms' graphs, the
+ * same operations in the same order):
  *   QUADROTOR_SIMD_AVX2    QUADROTOR_SIMD_WIDTH vehicles per instruction (AVX2 and FMA), sin and cos from
  *                  glibc's vector math library libmvec (_ZGVdN4v_sin, ...: at most 4 ulp from
- *                  libm's); within 1e-12 relative of the scalar path after 1,000 steps (quadgen's
- *                  tests).  Compiled where the compiler targets x86-64 with GNU C attributes
+ *                  libm's), a product and a sum fused into one FMA where the compiler chooses;
+ *                  within 1e-12 relative of the scalar path after 1,000 steps (quadgen's tests).  Compiled where the compiler targets x86-64 with GNU C attributes
  *                  (QUADROTOR_SIMD_HAVE_AVX2 is 1), run where the CPU has AVX2 and FMA.
  *   QUADROTOR_SIMD_SCALAR  quadrotor_step_p per vehicle and step: quadrotor_simulate_batch's arithmetic, bit for bit.
  *   QUADROTOR_SIMD_AUTO    the first where it can run, else the second (quadrotor_simd_path says which).
- * Compile quadrotor_simd.c with -O3 -fopenmp-simd -DQUADROTOR_OMP_SIMD -fno-math-errno, and with gcc
+ * Compile quadrotor_simd.c with -O3 -fopenmp-simd -DQUADROTOR_OMP_SIMD -fno-math-errno -ffp-contract=fast, and with gcc
  * -fno-builtin-sin -fno-builtin-cos (else gcc fuses sin and cos into a scalar sincos), with clang
  * -fveclib=libmvec; link with -lm (libm pulls in libmvec).  No -ffast-math: isfinite and the
  * order of the operations stay IEEE's.  Compiled with -fopenmp, blocks of QUADROTOR_SIMD_BLOCK vehicles run
@@ -51,8 +51,8 @@ extern "C" {
 #define QUADROTOR_SIMD_WIDTH 4 /* vehicles per AVX2 instruction (4 doubles) */
 #define QUADROTOR_ERR_SIMD_PATH 16 /* return: path is none of the three, or QUADROTOR_SIMD_AVX2 where this build or CPU lacks it */
 
-/* simd_path: the path QUADROTOR_SIMD_AUTO takes on this CPU in this build: QUADROTOR_SIMD_AVX2 or
- * QUADROTOR_SIMD_SCALAR.  No arguments, no state. */
+/* simd_path: the path QUADROTOR_SIMD_AUTO takes here, QUADROTOR_SIMD_AVX2 or QUADROTOR_SIMD_SCALAR.
+ * What this build has and this CPU runs (__builtin_cpu_supports); no arguments, no state. */
 int quadrotor_simd_path(void);
 
 /* simulate_batch_soa: n open-loop RK4 runs of n_steps steps of dt [s], the inputs of each step held over it.
@@ -66,8 +66,8 @@ int quadrotor_simd_path(void);
 int quadrotor_simulate_batch_soa(int n, int ld, const quadrotor_real *x0, const quadrotor_real *u, int n_steps, quadrotor_real dt,
     const quadrotor_params *p, int path, quadrotor_real *x_out, int *status);
 
-/* step_batch_soa: one RK4 step of dt [s] for each of n vehicles (simulate_batch_soa with one step,
- * the end state only).
+/* step_batch_soa: one RK4 step of dt [s] for each of n vehicles, into x_next.
+ * As simulate_batch_soa with n_steps = 1, writing the end state only.
  *   x      (12 x ld) states;  u (4 x ld) inputs;  p (n) or NULL;  path as above
  *   x_next (12 x ld) the states after dt (may be the same array as x)
  *   status (n) QUADROTOR_BATCH_DONE, or 0 where x_next's column is NaN or infinite */

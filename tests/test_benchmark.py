@@ -13,7 +13,9 @@ from quadgen.sims.benchmark import _stack_chain, run_benchmark
 
 @pytest.mark.slow
 def test_benchmark_runs_and_baseline_matches(capsys):
-    report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50))
+    report = run_benchmark(
+        load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50), simd=(40, 20)
+    )
     table = report.table()
     for row in (
         "generated quadrotor_step",
@@ -35,6 +37,9 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "Python loop of C simulate_p",
         "Monte Carlo rollouts",
         "C: quaternion + aero quadrotor_qaero_step",
+        "C scalar batch: simulate_batch, 1 thread",
+        "C SIMD batch: simulate_batch_soa (AVX2), 1 thread",
+        "C SIMD batch: simulate_batch_soa (AVX2), 2 threads",
     ):
         assert row in table, row
     # The quaternion + aero step against the paper-form step timed in the same rounds.
@@ -50,8 +55,8 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     )
     assert cvodes < 1e-9
     # Each target is printed as met or MISSED: step, float step, step_p, batch speed-up and
-    # scaling, simulate, build, CLI start-up.
-    assert len(report.checks) == 8
+    # scaling, simulate, SIMD batch speed-up and scaling, build, CLI start-up.
+    assert len(report.checks) == 10
     assert "C equals it bit for bit: True" in table and "identical to 1 thread: True" in table
     assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
     # bench --json: the same rows and targets, as JSON.

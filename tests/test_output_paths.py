@@ -138,6 +138,8 @@ def test_build_replaces_a_build_of_quadgen_0_1(previous_build, tmp_path):
         (out / name).unlink()
     for name in ("quadrotor_batch.c", "quadrotor_batch.h"):  # written since the plant and the batches split
         (out / name).unlink()
+    for name in ("quadrotor_simd.c", "quadrotor_simd.h"):  # written since the SIMD batches
+        (out / name).unlink()
     assert main(["build", "--out", str(out)]) == 0
     assert snapshot(out) == previous_build[1]
 

@@ -207,3 +207,26 @@ def test_the_library_calls_libmvec_and_clang_compiles_the_file_warning_free(pape
     symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
     assert "_ZGVdN4v_sin" in symbols and "_ZGVdN4v_cos" in symbols
     assert c_compiler()  # the default compiler built the cached library above
+
+
+def test_bench_rows_compare_the_two_batches_measured_in_the_same_run(paper):
+    """quadgen bench's SIMD rows (sims/bench_simd.py) on a small workload: the scalar and SIMD
+    rates, their ratio as printed, the agreement, the 2-thread row and both targets, with the CPU."""
+    import re
+
+    from quadgen.sims.bench_simd import cpu_description, simd_batch_rows
+    from quadgen.sims.benchmark import BenchReport
+
+    fns, c, trim = paper
+    report = BenchReport()
+    simd_batch_rows(report, fns, trim, c, n=64, steps=10)
+    scalar, simd, two = report.rows
+    assert scalar.name.startswith("C scalar batch") and simd.name.startswith("C SIMD batch") and "2 threads" in two.name
+    ratio = float(re.fullmatch(r"([0-9.]+) x the scalar batch", simd.ratio).group(1))
+    assert abs(ratio - simd.value / scalar.value) <= 0.006
+    assert float(re.search(r"within ([0-9.e+-]+) relative", simd.note).group(1)) <= SIMD_RTOL
+    assert cpu_description() in scalar.note and "avx2" in cpu_description()
+    assert [name for name, _, _ in report.checks] == [
+        "SIMD batch >= 2.5 x the scalar batch per core (AVX2)",
+        "SIMD batch scales >= 1.8 x from 1 to 2 threads",
+    ]
