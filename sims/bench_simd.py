@@ -8,7 +8,9 @@ rotating start, inputs within 1 % of hover at every step.  The scalar batch is
 called from one thread into an output array allocated once (so that the first touch of its
 pages is not timed).  The timed rounds alternate between them (the machine is shared: each row
 is the median of its rounds), and the SIMD batch is also timed on 2 threads (two ranges of
-columns, as :meth:`CModel.simulate_batch` splits them).  Every round's result is compared with
+columns, as :meth:`CModel.simulate_batch` splits them) beside the scalar batch on 2 threads (two
+ranges of vehicles): on a loaded machine the second shows what a second thread can give at all.
+Every round's result is compared with
 the scalar batch's: within 1e-12 relative (tests/test_simd.py).
 """
 
@@ -18,6 +20,7 @@ import ctypes
 import os
 import platform
 import time
+from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
@@ -87,26 +90,36 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
     scalar_batch = cmodel.raw("simulate_batch")
     pointer = cmodel._p
 
-    def scalar():
-        code = scalar_batch(
-            n,
-            pointer(x0),
-            pointer(us),
+    def scalar_range(a: int, b: int) -> int:
+        return scalar_batch(
+            b - a,
+            pointer(x0[a:b]),
+            pointer(us[a:b]),
             steps,
             dt,
-            pointer(params),
-            pointer(rows_out),
-            status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
+            pointer(params[a:b]),
+            pointer(rows_out[a:b]),
+            status[a:b].ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
         )
-        if code != 0 or np.any(status != -1):
-            raise RuntimeError(f"the scalar batch of the bench failed (code {code})")
+
+    def scalar(threads: int):
+        bounds = np.linspace(0, n, threads + 1).astype(int)
+        with ThreadPoolExecutor(max_workers=threads) as pool:
+            codes = list(pool.map(scalar_range, bounds[:-1], bounds[1:]))
+        if any(codes) or np.any(status != -1):
+            raise RuntimeError(f"the scalar batch of the bench failed (codes {codes})")
 
     def simd(threads: int):
         _, st = cmodel.simulate_batch_soa(x_soa, u_soa, dt, params, threads=threads, path="avx2", out=soa_out)
         if np.any(st != -1):
             raise RuntimeError("the SIMD batch of the bench stopped on a non-finite state")
 
-    runs = {"scalar": scalar, "simd": lambda: simd(1), "simd2": lambda: simd(2)}
+    runs = {
+        "scalar": lambda: scalar(1),
+        "simd": lambda: simd(1),
+        "scalar2": lambda: scalar(2),
+        "simd2": lambda: simd(2),
+    }
     for fn in runs.values():  # touch the output pages and warm the caches outside the timing
         fn()
     seconds = {name: [] for name in runs}
@@ -116,11 +129,12 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
             t0 = time.perf_counter()
             fn()
             seconds[name].append(time.perf_counter() - t0)
-            if name != "scalar":
+            if name.startswith("simd"):
                 got = soa_out.transpose(2, 0, 1)
                 worst = max(worst, float(np.max(np.abs(got - rows_out) / np.maximum(1.0, np.abs(rows_out)))))
     rate = {name: n * steps / float(np.median(t)) for name, t in seconds.items()}
     speedup, scaling = rate["simd"] / rate["scalar"], rate["simd2"] / rate["simd"]
+    scalar_scaling = rate["scalar2"] / rate["scalar"]
     work = f"{n:,} vehicles x {steps:,} steps, median of {SIMD_ROUNDS} interleaved rounds"
     report.add(
         "C scalar batch: simulate_batch, 1 thread",
@@ -135,6 +149,13 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
         "veh-steps/s",
         f"{speedup:.2f} x the scalar batch",
         f"{1e9 / rate['simd']:.1f} ns/veh-step; within {worst:.1e} relative of the scalar batch",
+    )
+    report.add(
+        "C scalar batch: simulate_batch, 2 threads",
+        rate["scalar2"],
+        "veh-steps/s",
+        f"{scalar_scaling:.2f} x 1 thread",
+        f"{1e9 / rate['scalar2']:.1f} ns/veh-step; the machine's scaling, for the SIMD row below",
     )
     report.add(
         "C SIMD batch: simulate_batch_soa (AVX2), 2 threads",
@@ -155,6 +176,6 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
         (
             f"SIMD batch scales >= {TARGET_SIMD_SCALING:g} x from 1 to 2 threads",
             scaling >= TARGET_SIMD_SCALING,
-            f"{scaling:.2f} x",
+            f"{scaling:.2f} x; the scalar batch {scalar_scaling:.2f} x in the same rounds",
         )
     )

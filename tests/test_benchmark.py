@@ -39,6 +39,7 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "C: quaternion + aero quadrotor_qaero_step",
         "C scalar batch: simulate_batch, 1 thread",
         "C SIMD batch: simulate_batch_soa (AVX2), 1 thread",
+        "C scalar batch: simulate_batch, 2 threads",
         "C SIMD batch: simulate_batch_soa (AVX2), 2 threads",
     ):
         assert row in table, row

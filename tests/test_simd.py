@@ -220,8 +220,9 @@ def test_bench_rows_compare_the_two_batches_measured_in_the_same_run(paper):
     fns, c, trim = paper
     report = BenchReport()
     simd_batch_rows(report, fns, trim, c, n=64, steps=10)
-    scalar, simd, two = report.rows
-    assert scalar.name.startswith("C scalar batch") and simd.name.startswith("C SIMD batch") and "2 threads" in two.name
+    scalar, simd, scalar_two, two = report.rows
+    assert scalar.name.startswith("C scalar batch") and simd.name.startswith("C SIMD batch")
+    assert "2 threads" in two.name and "2 threads" in scalar_two.name
     ratio = float(re.fullmatch(r"([0-9.]+) x the scalar batch", simd.ratio).group(1))
     assert abs(ratio - simd.value / scalar.value) <= 0.006
     assert float(re.search(r"within ([0-9.e+-]+) relative", simd.note).group(1)) <= SIMD_RTOL
@@ -230,3 +231,27 @@ def test_bench_rows_compare_the_two_batches_measured_in_the_same_run(paper):
         "SIMD batch >= 2.5 x the scalar batch per core (AVX2)",
         "SIMD batch scales >= 1.8 x from 1 to 2 threads",
     ]
+
+
+@pytest.mark.slow
+def test_openmp_blocks_and_a_build_without_the_kernel(paper, tmp_path):
+    """Compiled with -fopenmp, P_simd.c runs its blocks on OpenMP threads with the same result
+    (one block per iteration); compiled with -DQUADROTOR_SIMD_NO_AVX2 (as a compiler without the
+    GNU C target attribute would), it has the scalar path only, P_simulate_batch bit for bit."""
+    from quadgen.codegen.c_code import generate_c
+    from quadgen.codegen.c_runtime import CModel
+
+    fns, c, trim = paper
+    source = generate_c(fns, None, None, "not needed here").write(tmp_path)
+    args = ("quadrotor", "double", c.nx, c.nu)
+    omp = CModel(source, *args, ("-fopenmp",), n_params=c.n_params)
+    plain = CModel(source, *args, ("-DQUADROTOR_SIMD_NO_AVX2",), n_params=c.n_params)
+    x0, us, params = _vehicles(fns, trim, 100, 30)
+    want, _ = c.simulate_batch(x0, us, 1e-3, params, threads=1)
+    got, status = omp.simulate_batch(x0, us, 1e-3, params, threads=1)  # one call: OpenMP splits it
+    np.testing.assert_array_equal(got, want)
+    assert omp.last_batch_path == "avx2" and list(status) == [BATCH_DONE] * 100
+    assert plain.simd_path == "scalar"
+    scalar, _ = plain.simulate_batch(x0, us, 1e-3, params)
+    np.testing.assert_array_equal(scalar, c.simulate_batch(x0, us, 1e-3, params, path="batch")[0])
+    assert not {"_ZGVdN4v_sin", "_ZGVdN4v_cos"} & _undefined(plain.library_path)
