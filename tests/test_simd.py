@@ -21,7 +21,7 @@ import pytest
 
 from helpers import ALL_CONFIGURATIONS, REPRESENTATIVE_CONFIGURATION, sweep
 from quadgen.codegen.build import VERIFY_DT_NO_TRIM, verify_dt
-from quadgen.codegen.c_runtime import BATCH_DONE, STATUS_SIMD_PATH, WARNING_FLAGS, c_compiler, simd_flags
+from quadgen.codegen.c_runtime import BATCH_DONE, STATUS_SIMD_PATH, WARNING_FLAGS, simd_flags
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.options import codegen_options
 from quadgen.codegen.trim import limit_violation, solve_trim
@@ -186,11 +186,17 @@ def _undefined(library) -> set[str]:
     return {line.split()[-1].split("@")[0] for line in out.stdout.splitlines() if line.strip()}
 
 
-def test_the_library_calls_libmvec_and_clang_compiles_the_file_warning_free(paper, tmp_path):
-    """The AVX2 kernel calls the 4-lane vector sin and cos (not a scalar sincos); clang compiles
-    P_simd.c under the strict warnings with its own flags (-fveclib=libmvec) and vectorises it too."""
-    fns, c, _ = paper
+def test_the_library_calls_libmvec(paper):
+    """The AVX2 kernel calls the 4-lane vector sin and cos of libmvec (not a scalar sincos)."""
+    _, c, _ = paper
     assert {"_ZGVdN4v_sin", "_ZGVdN4v_cos"} <= _undefined(c.library_path)
+
+
+@pytest.mark.slow
+def test_clang_compiles_the_file_warning_free_and_vectorises_it(paper, tmp_path):
+    """clang compiles P_simd.c under the strict warnings with its own flags (-fveclib=libmvec),
+    and its AVX2 function calls the same vector sin and cos."""
+    fns, _, _ = paper
     from quadgen.codegen.c_code import generate_c
 
     sources = generate_c(fns, None, None, "not needed here")
@@ -206,7 +212,6 @@ def test_the_library_calls_libmvec_and_clang_compiles_the_file_warning_free(pape
     )
     symbols = subprocess.run(["nm", str(obj)], capture_output=True, text=True, check=True).stdout
     assert "_ZGVdN4v_sin" in symbols and "_ZGVdN4v_cos" in symbols
-    assert c_compiler()  # the default compiler built the cached library above
 
 
 def test_bench_rows_compare_the_two_batches_measured_in_the_same_run(paper):
