@@ -18,6 +18,7 @@ Jinja2 templates in ``codegen/templates`` (``header.h.j2``, ``source.c.j2``; ``b
 
 from __future__ import annotations
 
+import dataclasses
 import re
 from dataclasses import dataclass
 from functools import lru_cache
@@ -28,7 +29,7 @@ import casadi as ca
 import jinja2
 import numpy as np
 
-from quadgen.codegen.c_emitter import Body, CArray, CParameters, c_literal, count_text, emit_body
+from quadgen.codegen.c_emitter import Body, CArray, CParameters, Statement, c_literal, count_text, emit_body
 from quadgen.codegen.c_runtime import ERROR_CODES
 from quadgen.codegen.functions import (
     PARAMETER_RULES,
@@ -446,6 +447,7 @@ def _soa_bodies(functions: ModelFunctions, fp: ParametricFunctions, states, inpu
         real,
         name_prefix="s",
     )
+    soa_input, soa_state = _reciprocal_divisions(soa_input, "i", real), _reciprocal_divisions(soa_state, "s", real)
     context = dict(
         soa_input=soa_input,
         soa_state=soa_state,
@@ -506,6 +508,44 @@ def _quaternion_bodies(functions: ModelFunctions, states: list[str], real: str) 
         real,
     )
     return dict(quaternion=[states[i] for i in quaternion], normalize_quaternion=norm_body, euler=euler_body)
+
+
+def _reciprocal_divisions(body: Body, name_prefix: str, real: str) -> Body:
+    """``body`` with every division of a value by a parameter or a parameter-only constant,
+    ``t / p->m``, made a product with that divisor's reciprocal, ``t * c``, ``c = 1 / m`` a new
+    constant: the SIMD kernel computes its constants once per block, and a vector division costs
+    several multiplications.  Rounded twice (the reciprocal, the product) instead of once: within
+    an ulp of the quotient, inside the SIMD path's tolerance (it is not bit-identical anyway)."""
+    invariant = {c.name for c in body.constants}
+    constants = list(body.constants)
+    reciprocal: dict[str, str] = {}
+    temporaries = []
+    divisions = 0
+    for t in body.temporaries:
+        quotient = re.fullmatch(r"(\S+) / (\S+)", t.expr)
+        divisor = quotient.group(2) if quotient else None
+        if divisor is not None and (divisor in invariant or divisor.startswith("pp[")):
+            if divisor not in reciprocal:
+                reciprocal[divisor] = f"{name_prefix}c{len(constants) + 1}"
+                what = divisor if divisor in invariant else re.sub(r"pp\[\w+_PARAM_(\w+)\]\[j\]", r"\1", divisor)
+                constants.append(Statement(reciprocal[divisor], f"{c_literal(1.0, real)} / {divisor}", f"1/({what})"))
+            t = Statement(t.name, f"{quotient.group(1)} * {reciprocal[divisor]}", t.comment)
+            divisions += 1
+        temporaries.append(t)
+    counts = dict(body.operations)
+    if divisions:
+        counts["division"] -= divisions
+        counts["multiplication"] = counts.get("multiplication", 0) + divisions
+    parameter_counts = dict(body.parameter_operations)
+    if reciprocal:
+        parameter_counts["division"] = parameter_counts.get("division", 0) + len(reciprocal)
+    return dataclasses.replace(
+        body,
+        constants=tuple(constants),
+        temporaries=tuple(temporaries),
+        operations=tuple(sorted((k, v) for k, v in counts.items() if v)),
+        parameter_operations=tuple(sorted(parameter_counts.items())),
+    )
 
 
 def _constants_read(body: Body) -> list[tuple[int, object]]:

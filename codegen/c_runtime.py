@@ -227,6 +227,17 @@ def build_shared_library(
     return target
 
 
+def aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:
+    """np.empty(shape, dtype), C-contiguous, its first element on an ``alignment``-byte boundary
+    (a cache line): P_simd.c's rows then start on whole AVX2 vectors, which it stores without
+    first reading the line (non-temporal stores) and loads without a split."""
+    dtype = np.dtype(dtype)
+    count = int(np.prod(shape, dtype=np.int64))
+    raw = np.empty(count * dtype.itemsize + alignment, dtype=np.uint8)
+    start = (-raw.ctypes.data) % alignment
+    return raw[start : start + count * dtype.itemsize].view(dtype).reshape(shape)
+
+
 def default_threads() -> int:
     """Threads of the batch calls by default: the cores this process may run on."""
     return usable_cores()
@@ -633,8 +644,10 @@ class CModel:
         if chosen == "batch":
             states, status = self._simulate_batch_rows(x0s, us, dt, p, threads)
         else:
-            x_soa = np.ascontiguousarray(x0s.T)
-            u_soa = np.ascontiguousarray(us.transpose(1, 2, 0))
+            x_soa = aligned_empty((self.nx, n), self.dtype)
+            x_soa[...] = x0s.T
+            u_soa = aligned_empty((us.shape[1], self.nu, n), self.dtype)
+            u_soa[...] = us.transpose(1, 2, 0)
             out = self.simulate_batch_soa(x_soa, u_soa, dt, p, threads, chosen)
             states = np.ascontiguousarray(out[0].transpose(2, 0, 1))
             status = out[1]
@@ -677,7 +690,7 @@ class CModel:
         p = self._batch_params(params, n)
         shape = (steps + 1, self.nx, n)
         if out is None:
-            states = np.empty(shape, self.dtype)
+            states = aligned_empty(shape, self.dtype)
         elif out.shape != shape or out.dtype != self.dtype or not out.flags.c_contiguous:
             raise ValueError(f"out must be a C-contiguous {np.dtype(self.dtype).name} array of shape {shape}")
         else:

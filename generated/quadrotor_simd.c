@@ -101,6 +101,9 @@ static void quadrotor_simd_block_scalar(int m, int ld, const quadrotor_real *x0,
 
 #if QUADROTOR_SIMD_HAVE_AVX2
 
+#include <immintrin.h>
+#include <stdint.h>
+
 /* Each loop over the vehicles of a block is an OpenMP SIMD loop (-fopenmp-simd -DQUADROTOR_OMP_SIMD, or -fopenmp). */
 #if defined(_OPENMP) || defined(QUADROTOR_OMP_SIMD)
 #define QUADROTOR_SIMD_LOOP _Pragma("omp simd")
@@ -128,7 +131,7 @@ quadrotor_real sin(quadrotor_real a) __attribute__((const, simd("notinbranch")))
 /* The parameter-only values of the input and state stages (their bodies' constants c and the
  * literals they name), once per block and vehicle: ci (input stage), cs (state stage). */
 #define QUADROTOR_SIMD_NCI 1 /* rows of ci */
-#define QUADROTOR_SIMD_NCS 1 /* rows of cs */
+#define QUADROTOR_SIMD_NCS 4 /* rows of cs */
 
 QUADROTOR_SIMD_INLINE void quadrotor_simd_constants(int m, quadrotor_real pp[QUADROTOR_NP][QUADROTOR_SIMD_BLOCK],
     quadrotor_real ci[QUADROTOR_SIMD_NCI][QUADROTOR_SIMD_BLOCK], quadrotor_real cs[QUADROTOR_SIMD_NCS][QUADROTOR_SIMD_BLOCK])
@@ -140,7 +143,15 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_constants(int m, quadrotor_real pp[QUA
   QUADROTOR_SIMD_LOOP
   for (j = 0; j < m; ++j) {
     const quadrotor_real ic1 = pp[QUADROTOR_PARAM_b][j] * pp[QUADROTOR_PARAM_l][j]; /* b*l */
+    const quadrotor_real sc1 = 1.0 / pp[QUADROTOR_PARAM_m][j]; /* 1/(m) */
+    const quadrotor_real sc2 = 1.0 / pp[QUADROTOR_PARAM_Ix][j]; /* 1/(Ix) */
+    const quadrotor_real sc3 = 1.0 / pp[QUADROTOR_PARAM_Iy][j]; /* 1/(Iy) */
+    const quadrotor_real sc4 = 1.0 / pp[QUADROTOR_PARAM_Iz][j]; /* 1/(Iz) */
     ci[0][j] = ic1;
+    cs[0][j] = sc1;
+    cs[1][j] = sc2;
+    cs[2][j] = sc3;
+    cs[3][j] = sc4;
   }
 }
 
@@ -192,7 +203,7 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_input_stage(int m, quadrotor_real u[QU
   }
 }
 
-/* State stage xdot = h(x, v) of quadrotor.c, per vehicle j < m (5 additions, 6 subtractions, 24 multiplications, 4 divisions, 3 cos calls, 3 sin calls per vehicle). */
+/* State stage xdot = h(x, v) of quadrotor.c, per vehicle j < m (5 additions, 6 subtractions, 28 multiplications, 3 cos calls, 3 sin calls per vehicle). */
 QUADROTOR_SIMD_INLINE void quadrotor_simd_state_stage(int m, quadrotor_real x[QUADROTOR_NX][QUADROTOR_SIMD_BLOCK],
     quadrotor_real v[QUADROTOR_SIMD_NV][QUADROTOR_SIMD_BLOCK], quadrotor_real pp[QUADROTOR_NP][QUADROTOR_SIMD_BLOCK],
     quadrotor_real cs[QUADROTOR_SIMD_NCS][QUADROTOR_SIMD_BLOCK], quadrotor_real xdot[QUADROTOR_NX][QUADROTOR_SIMD_BLOCK])
@@ -204,7 +215,11 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_state_stage(int m, quadrotor_real x[QU
   (void)cs;
   QUADROTOR_SIMD_LOOP
   for (j = 0; j < m; ++j) {
-    const quadrotor_real st1 = v[QUADROTOR_SIMD_V_T][j] / pp[QUADROTOR_PARAM_m][j];
+    const quadrotor_real sc1 = cs[0][j]; /* 1/(m) */
+    const quadrotor_real sc2 = cs[1][j]; /* 1/(Ix) */
+    const quadrotor_real sc3 = cs[2][j]; /* 1/(Iy) */
+    const quadrotor_real sc4 = cs[3][j]; /* 1/(Iz) */
+    const quadrotor_real st1 = v[QUADROTOR_SIMD_V_T][j] * sc1;
     const quadrotor_real st2 = sin(x[QUADROTOR_STATE_PHI][j]);
     const quadrotor_real st3 = sin(x[QUADROTOR_STATE_PSI][j]);
     const quadrotor_real st4 = st2 * st3;
@@ -233,7 +248,7 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_state_stage(int m, quadrotor_real x[QU
     const quadrotor_real st27 = pp[QUADROTOR_PARAM_J_rot][j] * v[QUADROTOR_SIMD_V_OMEGA_R][j];
     const quadrotor_real st28 = st27 * x[QUADROTOR_STATE_THETA_DOT][j];
     const quadrotor_real st29 = st26 - st28;
-    const quadrotor_real st30 = st29 / pp[QUADROTOR_PARAM_Ix][j];
+    const quadrotor_real st30 = st29 * sc2;
     const quadrotor_real st31 = pp[QUADROTOR_PARAM_Iz][j] * x[QUADROTOR_STATE_PHI_DOT][j];
     const quadrotor_real st32 = st31 * x[QUADROTOR_STATE_PSI_DOT][j];
     const quadrotor_real st33 = v[QUADROTOR_SIMD_V_TAU_Y][j] + st32;
@@ -242,13 +257,13 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_state_stage(int m, quadrotor_real x[QU
     const quadrotor_real st36 = pp[QUADROTOR_PARAM_Ix][j] * x[QUADROTOR_STATE_PHI_DOT][j];
     const quadrotor_real st37 = st36 * x[QUADROTOR_STATE_PSI_DOT][j];
     const quadrotor_real st38 = st35 - st37;
-    const quadrotor_real st39 = st38 / pp[QUADROTOR_PARAM_Iy][j];
+    const quadrotor_real st39 = st38 * sc3;
     const quadrotor_real st40 = st36 * x[QUADROTOR_STATE_THETA_DOT][j];
     const quadrotor_real st41 = v[QUADROTOR_SIMD_V_TAU_Z][j] + st40;
     const quadrotor_real st42 = pp[QUADROTOR_PARAM_Iy][j] * x[QUADROTOR_STATE_PHI_DOT][j];
     const quadrotor_real st43 = st42 * x[QUADROTOR_STATE_THETA_DOT][j];
     const quadrotor_real st44 = st41 - st43;
-    const quadrotor_real st45 = st44 / pp[QUADROTOR_PARAM_Iz][j];
+    const quadrotor_real st45 = st44 * sc4;
     /* xdot, per vehicle */
     xdot[QUADROTOR_STATE_X][j] = x[QUADROTOR_STATE_X_DOT][j];
     xdot[QUADROTOR_STATE_X_DOT][j] = st11;
@@ -283,7 +298,7 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_axpy(int m, quadrotor_real a, quadroto
  * The RK4 of quadrotor.c (QUADROTOR_SUBSTEPS sub-steps, the quaternion renormalised after each), for
  * every vehicle of the block at once; a vehicle whose end state is not finite stops (its later
  * rows are not written) while the others go on. */
-QUADROTOR_SIMD_INLINE void quadrotor_simd_block_vector(int m, int ld, const quadrotor_real *x0, const quadrotor_real *u, int n_steps,
+__attribute__((target("avx2,fma"))) QUADROTOR_SIMD_INLINE void quadrotor_simd_block_vector(int m, int ld, const quadrotor_real *x0, const quadrotor_real *u, int n_steps,
     quadrotor_real dt, const quadrotor_params *p, int rows, quadrotor_real *x_out, int *status)
 {
   quadrotor_real pp[QUADROTOR_NP][QUADROTOR_SIMD_BLOCK] QUADROTOR_SIMD_ALIGNED;
@@ -369,11 +384,17 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_block_vector(int m, int ld, const quad
         }
       }
     }
-    /* The end state of step k, for the vehicles still running (plain stores while all are: a
-     * masked vector store is slow on some CPUs); one that is not finite stops. */
+    /* The end state of step k, for the vehicles still running; one that is not finite stops.
+     * While all run: a whole block to a 32-byte aligned row by non-temporal stores (the rows are
+     * not read again here, and a store that bypasses the cache does not first read the line),
+     * else plain stores; one by one only after a stop (a masked vector store is slow on some CPUs). */
     for (i = 0; i < QUADROTOR_NX; ++i) {
       quadrotor_real *out_row = &x_out[(row + (size_t)i) * stride];
-      if (left == m) {
+      if ((left == m) && (m == QUADROTOR_SIMD_BLOCK) && (((uintptr_t)out_row % 32u) == 0u)) {
+        for (j = 0; j < m; j += QUADROTOR_SIMD_WIDTH) {
+          _mm256_stream_pd(&out_row[j], _mm256_load_pd(&xs[i][j]));
+        }
+      } else if (left == m) {
         for (j = 0; j < m; ++j) {
           out_row[j] = xs[i][j];
         }
@@ -408,6 +429,7 @@ __attribute__((target("avx2,fma"))) static void quadrotor_simd_block_avx2(int m,
     const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p, int rows, quadrotor_real *x_out, int *status)
 {
   quadrotor_simd_block_vector(m, ld, x0, u, n_steps, dt, p, rows, x_out, status);
+  _mm_sfence(); /* the non-temporal stores are visible before the block is reported done */
 }
 
 #endif /* QUADROTOR_SIMD_HAVE_AVX2 */

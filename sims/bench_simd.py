@@ -6,7 +6,7 @@ rotating start, inputs within 1 % of hover at every step.  The scalar batch is
 ``P_simulate_batch`` of ``P_batch.c`` (the state as rows of vehicles), the SIMD batch
 ``P_simulate_batch_soa`` of ``P_simd.c`` on its AVX2 path (the state as rows of states), each
 called from one thread into an output array allocated once (so that the first touch of its
-pages is not timed).  The timed rounds alternate between them (the machine is shared: each row
+pages is not timed), every array on a 64-byte boundary.  The timed rounds alternate between them (the machine is shared: each row
 is the median of its rounds), and the SIMD batch is also timed on 2 threads (two ranges of
 columns, as :meth:`CModel.simulate_batch` splits them) beside the scalar batch on 2 threads (two
 ranges of vehicles): on a loaded machine the second shows what a second thread can give at all.
@@ -23,6 +23,8 @@ import time
 from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
+
+from quadgen.codegen.c_runtime import aligned_empty
 
 SIMD_VEHICLES = 4_096
 SIMD_STEPS = 200
@@ -64,6 +66,14 @@ def simd_workload(fns, trim, n: int, steps: int, seed: int = 2):
     return x0, us, params
 
 
+def _aligned_copy(a: np.ndarray) -> np.ndarray:
+    """``a`` as a C-contiguous double array on a 64-byte boundary (every array of both batches
+    is, so that neither is timed on split loads or stores the other does not have)."""
+    out = aligned_empty(a.shape, np.float64)
+    out[...] = a
+    return out
+
+
 def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: int = SIMD_STEPS) -> None:
     """Add the rows and targets of the module docstring to ``report`` (a BenchReport);
     ``cmodel`` is the build's :class:`~quadgen.codegen.c_runtime.CModel` (P.c, P_batch.c and
@@ -82,10 +92,10 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
         )
         return
     dt = 1e-3
-    x0, us, params = simd_workload(fns, trim, n, steps)
-    x_soa, u_soa = np.ascontiguousarray(x0.T), np.ascontiguousarray(us.transpose(1, 2, 0))
-    rows_out = np.empty((n, steps + 1, cmodel.nx), cmodel.dtype)
-    soa_out = np.empty((steps + 1, cmodel.nx, n), cmodel.dtype)
+    x0, us, params = (_aligned_copy(a) for a in simd_workload(fns, trim, n, steps))
+    x_soa, u_soa = _aligned_copy(x0.T), _aligned_copy(us.transpose(1, 2, 0))
+    rows_out = aligned_empty((n, steps + 1, cmodel.nx), cmodel.dtype)
+    soa_out = aligned_empty((steps + 1, cmodel.nx, n), cmodel.dtype)
     status = np.empty(n, dtype=np.intc)
     scalar_batch = cmodel.raw("simulate_batch")
     pointer = cmodel._p
