@@ -21,12 +21,13 @@ extern "C" {
  * of several calls (threads).  p is an array of n parameter sets (p[i] for vehicle i, as in
  * quadrotor_simulate_batch), or NULL for quadrotor_params_default for all.
  *
- * Two paths compute the same RK4 step (QUADROTOR_SUBSTEPS sub-steps of the _p forms' graphs, the
- * same operations in the same order):
+ * Two paths compute the same RK4 step (QUADROTOR_SUBSTEPS sub-steps of the _p forms' graphs):
  *   QUADROTOR_SIMD_AVX2    QUADROTOR_SIMD_WIDTH vehicles per instruction (AVX2 and FMA), sin and cos from
  *                  glibc's vector math library libmvec (_ZGVdN4v_sin, ...: at most 4 ulp from
- *                  libm's), a product and a sum fused into one FMA where the compiler chooses;
- *                  within 1e-12 relative of the scalar path after 1,000 steps (quadgen's tests).  Compiled where the compiler targets x86-64 with GNU C attributes
+ *                  libm's), a division by a parameter as a product with its reciprocal (once
+ *                  per block), a product and a sum fused into one FMA where the compiler
+ *                  chooses; within 1e-12 relative of the scalar path after 1,000 steps (quadgen's
+ *                  tests).  Compiled where the compiler targets x86-64 with GNU C attributes
  *                  (QUADROTOR_SIMD_HAVE_AVX2 is 1), run where the CPU has AVX2 and FMA.
  *   QUADROTOR_SIMD_SCALAR  quadrotor_step_p per vehicle and step: quadrotor_simulate_batch's arithmetic, bit for bit.
  *   QUADROTOR_SIMD_AUTO    the first where it can run, else the second (quadrotor_simd_path says which).

@@ -5,11 +5,13 @@ parameters (within 5 % of the file's), :data:`SIMD_STEPS` RK4 steps of 1 ms from
 rotating start, inputs within 1 % of hover at every step.  The scalar batch is
 ``P_simulate_batch`` of ``P_batch.c`` (the state as rows of vehicles), the SIMD batch
 ``P_simulate_batch_soa`` of ``P_simd.c`` on its AVX2 path (the state as rows of states), each
-called from one thread into an output array allocated once (so that the first touch of its
-pages is not timed), every array on a 64-byte boundary.  The timed rounds alternate between them (the machine is shared: each row
+called from this thread into an output array allocated once (so that the first touch of its
+pages is not timed), every array on a 64-byte boundary, and timed by this thread's CPU time
+(``time.thread_time``: the time it waits for a core on a shared machine is not counted).  The timed rounds alternate between them (the machine is shared: each row
 is the median of its rounds), and the SIMD batch is also timed on 2 threads (two ranges of
 columns, as :meth:`CModel.simulate_batch` splits them) beside the scalar batch on 2 threads (two
-ranges of vehicles): on a loaded machine the second shows what a second thread can give at all.
+ranges of vehicles), both by wall time: on a loaded machine the second shows what a second
+thread can give at all.
 Every round's result is compared with
 the scalar batch's: within 1e-12 relative (tests/test_simd.py).
 """
@@ -28,7 +30,7 @@ from quadgen.codegen.c_runtime import aligned_empty
 
 SIMD_VEHICLES = 4_096
 SIMD_STEPS = 200
-SIMD_ROUNDS = 5
+SIMD_ROUNDS = 7
 TARGET_SIMD_SPEEDUP = 2.5  # P_simulate_batch_soa (AVX2) against P_simulate_batch, one core each
 TARGET_SIMD_SCALING = 1.8  # the SIMD batch from 1 to 2 threads (as the C batch rows)
 SIMD_RTOL = 1e-12  # the SIMD batch against the scalar one: per state, max |d| / max(1, |x|)
@@ -114,8 +116,11 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
 
     def scalar(threads: int):
         bounds = np.linspace(0, n, threads + 1).astype(int)
-        with ThreadPoolExecutor(max_workers=threads) as pool:
-            codes = list(pool.map(scalar_range, bounds[:-1], bounds[1:]))
+        if threads == 1:  # in this thread, whose CPU time is measured
+            codes = [scalar_range(0, n)]
+        else:
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                codes = list(pool.map(scalar_range, bounds[:-1], bounds[1:]))
         if any(codes) or np.any(status != -1):
             raise RuntimeError(f"the scalar batch of the bench failed (codes {codes})")
 
@@ -132,20 +137,26 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
     }
     for fn in runs.values():  # touch the output pages and warm the caches outside the timing
         fn()
-    seconds = {name: [] for name in runs}
+    wall = {name: [] for name in runs}
+    cpu = {name: [] for name in runs}
     worst = 0.0
     for _ in range(SIMD_ROUNDS):
         for name, fn in runs.items():
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             fn()
-            seconds[name].append(time.perf_counter() - t0)
+            wall[name].append(time.perf_counter() - t0)
+            cpu[name].append(time.thread_time() - c0)
             if name.startswith("simd"):
                 got = soa_out.transpose(2, 0, 1)
                 worst = max(worst, float(np.max(np.abs(got - rows_out) / np.maximum(1.0, np.abs(rows_out)))))
-    rate = {name: n * steps / float(np.median(t)) for name, t in seconds.items()}
-    speedup, scaling = rate["simd"] / rate["scalar"], rate["simd2"] / rate["simd"]
-    scalar_scaling = rate["scalar2"] / rate["scalar"]
-    work = f"{n:,} vehicles x {steps:,} steps, median of {SIMD_ROUNDS} interleaved rounds"
+    # Per core: the CPU time of this thread (the 1-thread runs); across threads: wall time.
+    rate = {
+        name: n * steps / float(np.median(cpu[name] if name in ("scalar", "simd") else wall[name])) for name in runs
+    }
+    wall_rate = {name: n * steps / float(np.median(t)) for name, t in wall.items()}
+    speedup = rate["simd"] / rate["scalar"]
+    scaling, scalar_scaling = (wall_rate[f"{name}2"] / wall_rate[name] for name in ("simd", "scalar"))
+    work = f"{n:,} vehicles x {steps:,} steps, median of {SIMD_ROUNDS} interleaved rounds, CPU time"
     report.add(
         "C scalar batch: simulate_batch, 1 thread",
         rate["scalar"],
@@ -164,15 +175,15 @@ def simd_batch_rows(report, fns, trim, cmodel, n: int = SIMD_VEHICLES, steps: in
         "C scalar batch: simulate_batch, 2 threads",
         rate["scalar2"],
         "veh-steps/s",
-        f"{scalar_scaling:.2f} x 1 thread",
-        f"{1e9 / rate['scalar2']:.1f} ns/veh-step; the machine's scaling, for the SIMD row below",
+        f"{scalar_scaling:.2f} x 1 thread (wall)",
+        f"{1e9 / rate['scalar2']:.1f} ns/veh-step (wall time); the machine's scaling, for the SIMD row below",
     )
     report.add(
         "C SIMD batch: simulate_batch_soa (AVX2), 2 threads",
         rate["simd2"],
         "veh-steps/s",
-        f"{scaling:.2f} x 1 thread",
-        f"{1e9 / rate['simd2']:.1f} ns/veh-step; two ranges of columns",
+        f"{scaling:.2f} x 1 thread (wall)",
+        f"{1e9 / rate['simd2']:.1f} ns/veh-step (wall time); two ranges of columns",
     )
     report.checks.append(
         (
