@@ -604,7 +604,8 @@ class CModel:
 
     def simulate_batch(self, x0s, us, dt: float, params=None, threads: int | None = None, path: str = "auto"):
         """n open-loop runs, split across threads: P_simulate_batch_soa of P_simd.c, on its AVX2
-        kernel where the CPU runs it, else P_simulate_batch of P_batch.c's results bit for bit.
+        kernel where the CPU runs it, else on its scalar path (P_step_p per vehicle, which equals
+        P_simulate_batch of P_batch.c bit for bit); P_simulate_batch itself without P_simd.c.
 
         Parameters
         ----------
