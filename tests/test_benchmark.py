@@ -13,7 +13,9 @@ from quadgen.sims.benchmark import _stack_chain, run_benchmark
 
 @pytest.mark.slow
 def test_benchmark_runs_and_baseline_matches(capsys):
-    report = run_benchmark(load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50))
+    report = run_benchmark(
+        load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50), simd=(40, 20)
+    )
     table = report.table()
     for row in (
         "generated quadrotor_step",
@@ -36,6 +38,10 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "Monte Carlo rollouts",
         "C: quaternion + aero quadrotor_qaero_step",
         "12 sin/cos pairs alone",
+        "C scalar batch: simulate_batch, 1 thread",
+        "C SIMD batch: simulate_batch_soa (AVX2), 1 thread",
+        "C scalar batch: simulate_batch, 2 threads",
+        "C SIMD batch: simulate_batch_soa (AVX2), 2 threads",
     ):
         assert row in table, row
     # The trigonometry of a step alone costs less than the whole step (it is a part of it), and
@@ -56,8 +62,8 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     )
     assert cvodes < 1e-9
     # Each target is printed as met or MISSED: step, float step, step_p, batch speed-up and
-    # scaling, simulate, build, CLI start-up.
-    assert len(report.checks) == 8
+    # scaling, simulate, SIMD batch speed-up and scaling, build, CLI start-up.
+    assert len(report.checks) == 10
     assert "C equals it bit for bit: True" in table and "identical to 1 thread: True" in table
     assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
     # bench --json: the same rows and targets, as JSON.
