@@ -23,6 +23,7 @@ EXTRA_OF = {
     "dask.distributed": ("dask", "dask[distributed]"),
     "control": ("control", "python-control"),
     "pyulog": ("ulog", "pyulog"),
+    "gymnasium": ("gym", "gymnasium"),
 }
 
 

@@ -16,7 +16,7 @@ from quadgen.sims.cli import main
 
 PYPROJECT = Path(__file__).resolve().parents[1] / "pyproject.toml"
 CORE = {"casadi", "sympy", "numpy", "scipy", "pint", "jinja2"}
-EXTRAS = {"studies", "fmu", "dask", "control", "ulog"}
+EXTRAS = {"studies", "fmu", "dask", "control", "ulog", "gym"}
 MISSING_LINE = r"quadgen: error: {purpose}: needs {package}, from the {extra} extra: pip install 'quadgen\[{extra}\]'"
 
 
@@ -51,9 +51,12 @@ def test_core_dependencies_are_the_six(project):
 
 def test_extras_exist_all_is_their_union_and_test_has_everything(project):
     extras = project["optional-dependencies"]
-    assert EXTRAS | {"all", "docs", "test", "dev"} == set(extras)
+    assert EXTRAS | {"all", "docs", "test", "dev", "rl"} == set(extras)
     assert _expand(extras, "all") == set().union(*(_expand(extras, e) for e in EXTRAS))
-    assert {"matplotlib", "tqdm", "fmpy", "dask", "control", "pyulog"} == _expand(extras, "all")
+    assert {"matplotlib", "tqdm", "fmpy", "dask", "control", "pyulog", "gymnasium"} == _expand(extras, "all")
+    # the PPO example's extra (torch comes with stable-baselines3): in no other extra
+    assert _expand(extras, "rl") == {"gymnasium", "stable-baselines3"}
+    assert "stable-baselines3" not in _expand(extras, "dev")
     assert {"mkdocs", "mkdocs-material", "mkdocstrings"} == _expand(extras, "docs")
     test = _expand(extras, "test")
     # rotorpy: the peer implementation tests/test_rotorpy.py compares quadgen export rotorpy with
@@ -251,7 +254,8 @@ def test_core_works_where_no_extra_is_installed(tmp_path):
     )
 
 
-LAYERS = {"model": set(), "codegen": {"model"}, "sims": {"model", "codegen"}}
+# sims/gym/ is installed as quadgen.gym (pyproject's package-dir): part of the sims layer
+LAYERS = {"model": set(), "codegen": {"model"}, "sims": {"model", "codegen", "gym"}}
 
 
 @pytest.mark.parametrize("layer", sorted(LAYERS))
@@ -272,3 +276,15 @@ def test_a_layer_imports_no_layer_above_it(layer):
                 if parts[0] == "quadgen" and len(parts) > 1 and parts[1] not in LAYERS[layer] | {layer}:
                     found.setdefault(str(path.relative_to(root.parent)), []).append(name)
     assert found == {}
+
+
+def test_gym_without_gymnasium(monkeypatch):
+    """quadgen.gym needs the gym extra; without gymnasium, importing it says so in one line."""
+    import importlib
+
+    _missing(monkeypatch, "gymnasium")
+    for key in [k for k in sys.modules if k == "quadgen.gym" or k.startswith("quadgen.gym.")]:
+        monkeypatch.delitem(sys.modules, key)
+    with pytest.raises(MissingExtraError) as refused:
+        importlib.import_module("quadgen.gym")
+    assert str(refused.value) == "quadgen.gym: needs gymnasium, from the gym extra: pip install 'quadgen[gym]'"

@@ -1,0 +1,307 @@
+"""The plant the environments fly: a parameter set's generated C, compiled once per process, and
+the NumPy functions of the state that the observation, the reward and the termination read.
+
+What is flown (as the lqr study flies it, :func:`quadgen.sims.lqr_hover._flight_params`)
+    The parameter set with inputs that have box limits (wrench inputs are flown as rotor speeds,
+    whose limits are physical) in double precision.  Its C is :func:`compile_model`'s (the
+    pipeline of ``quadgen build``: the hover trim at the origin, yaw 0), compiled into the
+    content-addressed cache; :func:`plant_for` keeps one :class:`Plant` per parameter set and
+    process, so a second environment on the same file compiles and derives nothing.
+
+The batched step (:meth:`Plant.advance`)
+    n vehicles, each with its own state x_i, input u_i held over one control period, and runtime
+    parameters p_i (``P_params``), are advanced by one call of ``P_simulate_batch`` with
+    ``n_steps = n_sub`` RK4 steps of ``step`` seconds: no Python loop over vehicles.  The call
+    goes through the ctypes function itself (``CModel.raw``) on buffers allocated once, split
+    into contiguous slices over a pool of threads that lives as long as the environment (the C
+    releases the GIL); each vehicle's result is ``P_simulate_p``'s bit for bit whatever the
+    threads (``P_batch.h``).
+
+The state functions, vectorised over rows (n, nx), from the model's own definitions
+    - :meth:`Plant.error`: e = x (-) x_ref, the error state of ``P_state_error``
+      (:func:`quadgen.codegen.linearize.state_error_function`): x - x_ref in the Euler forms;
+      in the quaternion form the attitude entries are delta = 2 sgn(w_e) vec(q_e), q_e =
+      q_ref* q (the Hamilton product of :func:`quadgen.model.frames.quaternion_product`).
+    - :meth:`Plant.body_rates`: omega [rad/s] in body axes, the form's ``body_rates`` (W(phi,
+      theta) eta_dot in the Euler forms, the rate states in the quaternion form).
+    - :meth:`Plant.tilt_cosine`: R_33 = z_B . z_I, the cosine of the angle between the body's
+      thrust axis and the vertical, the form's attitude matrix.
+
+    Each is a SymPy expression of the model turned into NumPy by ``sympy.lambdify``;
+    tests/test_gym.py checks them against the C's ``P_state_error`` and CasADi's
+    ``attitude_function``.
+"""
+
+from __future__ import annotations
+
+import ctypes
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass
+
+import numpy as np
+
+from quadgen.codegen.c_runtime import BATCH_DONE, CModel
+from quadgen.codegen.compiled import compile_functions
+from quadgen.codegen.linearize import error_states
+from quadgen.codegen.pipeline import generate
+from quadgen.model.errors import QuadgenError
+from quadgen.model.parameters import Parameters
+from quadgen.model.signals import SignalKind
+
+
+@dataclass(frozen=True)
+class Plant:
+    """A compiled model and its state functions (module docstring).
+
+    Attributes
+    ----------
+    params : Parameters
+        The set flown (box-limited inputs, double).
+    functions : ModelFunctions
+        Its CasADi functions (``functions.model`` the derived model).
+    trim : TrimResult
+        Its hover trim (the C's constants).
+    cmodel : CModel
+        Its generated C, compiled.
+    x_trim, u_trim : np.ndarray
+        The hover trim (nx,), (nu,) the C holds.
+    u_min, u_max : np.ndarray
+        The actuator limits (nu,): [0, Omega_max(V_nom)] rad/s, or [0, V_nom] V in voltage mode.
+    max_stable_dt : float
+        [s] the largest stable RK4 step at hover (inf where the linearisation has no stable
+        pole to limit it).
+    """
+
+    params: Parameters
+    functions: object
+    trim: object
+    cmodel: CModel
+    x_trim: np.ndarray
+    u_trim: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+    max_stable_dt: float
+
+    @property
+    def model(self):
+        return self.functions.model
+
+    @property
+    def nx(self) -> int:
+        return self.model.nx
+
+    @property
+    def nu(self) -> int:
+        return self.model.nu
+
+    @property
+    def ne(self) -> int:
+        return self.cmodel.ne
+
+    # --- the state functions ---------------------------------------------------------------
+    def error(self, x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+        """e = x (-) x_ref (n, ne) for rows x (n, nx) and references x_ref (n, nx) or (nx,)."""
+        return _error_of(self)(np.asarray(x, float), np.broadcast_to(np.asarray(x_ref, float), np.shape(x)))
+
+    def body_rates(self, x: np.ndarray) -> np.ndarray:
+        """omega [rad/s] (n, 3) in body axes of rows x (n, nx)."""
+        x = np.asarray(x, float)
+        return np.stack([np.broadcast_to(f(*x.T), x.shape[:1]) for f in _lambdified(self)[0]], axis=1)
+
+    def tilt_cosine(self, x: np.ndarray) -> np.ndarray:
+        """R_33 = z_B . z_I (n,) of rows x (n, nx): cos of the tilt of the thrust axis."""
+        x = np.asarray(x, float)
+        return np.broadcast_to(_lambdified(self)[1](*x.T), x.shape[:1]).astype(float)
+
+    def position_error_columns(self) -> list[int]:
+        """The entries x, y, z of the error state (n, ne) that are the position error [m]."""
+        entries = error_states(self.model)
+        return [
+            k
+            for k, (_, _, i) in enumerate(entries)
+            if i is not None and self.model.states[i].kind is SignalKind.POSITION
+        ]
+
+    def position_states(self) -> list[int]:
+        """The state indices of x, y, z."""
+        return [self.model.state_index_of(SignalKind.POSITION, axis=a) for a in "xyz"]
+
+    # --- inputs ----------------------------------------------------------------------------
+    def inputs_of_actions(self, actions: np.ndarray) -> np.ndarray:
+        """u = u_min + (a + 1) / 2 (u_max - u_min) (eq. A1 of docs/how-to/gym.md) for actions
+        a (n, nu), clipped to [-1, 1] first."""
+        a = np.clip(np.asarray(actions, float), -1.0, 1.0)
+        return self.u_min + 0.5 * (a + 1.0) * (self.u_max - self.u_min)
+
+    def actions_of_inputs(self, u: np.ndarray) -> np.ndarray:
+        """The inverse of :meth:`inputs_of_actions`: a = 2 (u - u_min) / (u_max - u_min) - 1."""
+        return 2.0 * (np.asarray(u, float) - self.u_min) / (self.u_max - self.u_min) - 1.0
+
+
+_PLANTS: dict[str, Plant] = {}  # Parameters.fingerprint of the set flown -> Plant; one per process
+
+
+def flight_parameters(params: Parameters) -> Parameters:
+    """The set the environments fly, as the lqr study flies it: box-limited inputs, double."""
+    from quadgen.sims.lqr_hover import _flight_params
+
+    return _flight_params(params)
+
+
+def plant_for(params: Parameters) -> Plant:
+    """The :class:`Plant` of ``params`` (:func:`flight_parameters` of it), built once per process.
+
+    Raises
+    ------
+    QuadgenError
+        If the vehicle cannot hover within its actuator limits (the task needs a hover), the
+        trim does not converge or the C does not compile.
+    """
+    flight = flight_parameters(params)
+    key = flight.fingerprint
+    if key not in _PLANTS:
+        from quadgen.sims.lqr_hover import actuator_limits
+
+        generated = generate(flight)
+        if generated.no_hover is not None:
+            raise QuadgenError(f"{flight.source}: no hover trim within the actuator limits: {generated.no_hover}")
+        fns = generated.functions
+        cmodel = compile_functions(fns, generated.trim, generated.lin)
+        u_min, u_max = actuator_limits(flight, fns.model)
+        _PLANTS[key] = Plant(
+            flight,
+            fns,
+            generated.trim,
+            cmodel,
+            np.asarray(generated.trim.x, float),
+            np.asarray(generated.trim.u, float),
+            u_min,
+            u_max,
+            float(generated.lin.max_stable_dt),
+        )
+    return _PLANTS[key]
+
+
+# --- the lambdified state functions, once per plant -----------------------------------------
+_LAMBDIFIED: dict[int, tuple] = {}
+
+
+def _lambdified(plant: Plant) -> tuple:
+    """(body-rate functions (3), R_33 function, quaternion product or None), each a NumPy function
+    of the nx state columns (the product: of the 8 components a0..a3, b0..b3)."""
+    key = id(plant)
+    if key not in _LAMBDIFIED:
+        import sympy as sp
+
+        from quadgen.model.frames import quaternion_product
+
+        model = plant.model
+        symbols = list(model.x)
+        s = {sig.name: sig.symbol for sig in model.states}
+        rates = model.form.body_rates(s)
+        rate_fns = tuple(sp.lambdify(symbols, rates[k], "numpy") for k in range(3))
+        r33 = sp.lambdify(symbols, model.form.attitude_matrix(s)[2, 2], "numpy")
+        a, b = sp.symbols("a0:4", real=True), sp.symbols("b0:4", real=True)
+        product = quaternion_product(a, b)
+        product_fns = tuple(sp.lambdify([*a, *b], product[k], "numpy") for k in range(4))
+        _LAMBDIFIED[key] = (rate_fns, r33, product_fns)
+    return _LAMBDIFIED[key]
+
+
+def _error_of(plant: Plant):
+    """The function (x (n, nx), x_ref (n, nx)) -> e (n, ne) of :meth:`Plant.error`."""
+    model = plant.model
+    entries = error_states(model)
+    quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+    plain = [k for k, (_, _, i) in enumerate(entries) if i is not None]
+    plain_states = [i for _, _, i in entries if i is not None]
+    deltas = [k for k, (_, _, i) in enumerate(entries) if i is None]
+    product_fns = _lambdified(plant)[2]
+
+    def error(x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+        e = np.empty((x.shape[0], len(entries)))
+        e[:, plain] = x[:, plain_states] - x_ref[:, plain_states]
+        if quaternion:
+            q, r = x[:, quaternion].T, x_ref[:, quaternion].T
+            conj = (r[0], -r[1], -r[2], -r[3])
+            q_e = [np.broadcast_to(f(*conj, *q), x.shape[:1]) for f in product_fns]
+            sign = np.copysign(2.0, q_e[0])
+            for k, column in zip(deltas, q_e[1:]):
+                e[:, k] = sign * column
+        return e
+
+    return error
+
+
+# --- the batched C step ------------------------------------------------------------------------
+class BatchStepper:
+    """n vehicles advanced by one control period in one ``P_simulate_batch`` call per thread
+    (module docstring): ``n_sub`` RK4 steps of ``step`` [s] with each vehicle's input held.
+
+    Buffers are allocated once for n; the thread pool (``threads`` > 1) lives until
+    :meth:`close`.  The result of each vehicle does not depend on ``threads``.
+    """
+
+    def __init__(self, plant: Plant, n: int, step: float, n_sub: int, threads: int = 1):
+        self.plant, self.n, self.step, self.n_sub = plant, n, float(step), int(n_sub)
+        self.threads = max(1, min(int(threads), n))
+        nx, nu = plant.nx, plant.nu
+        self._u = np.empty((n, self.n_sub, nu))
+        self._out = np.empty((n, self.n_sub + 1, nx))
+        self._status = np.empty(n, dtype=np.intc)
+        self._x0 = np.empty((n, nx))
+        self._fn = plant.cmodel.raw("simulate_batch")
+        real = ctypes.POINTER(ctypes.c_double)
+        status = ctypes.POINTER(ctypes.c_int)
+        bounds = np.linspace(0, n, self.threads + 1).astype(int)
+        # the pointers of each slice, computed once (the buffers never move)
+        self._calls = []
+        self._p_rows: np.ndarray | None = None
+        for a, b in zip(bounds[:-1], bounds[1:]):
+            if b > a:
+                self._calls.append((int(a), int(b)))
+        self._real, self._status_ptr = real, status
+        self._pool = ThreadPoolExecutor(max_workers=len(self._calls)) if len(self._calls) > 1 else None
+
+    def _call(self, bounds: tuple[int, int], params: np.ndarray) -> int:
+        a, b = bounds
+        real = self._real
+        return self._fn(
+            b - a,
+            self._x0[a:b].ctypes.data_as(real),
+            self._u[a:b].ctypes.data_as(real),
+            self.n_sub,
+            self.step,
+            params[a:b].ctypes.data_as(real),
+            self._out[a:b].ctypes.data_as(real),
+            self._status[a:b].ctypes.data_as(self._status_ptr),
+        )
+
+    def advance(self, x: np.ndarray, u: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(x_next (n, nx), stopped (n,) bool) after one control period from x (n, nx) under u
+        (n, nu) held, at the parameters (n, np) (C-contiguous float64).
+
+        A vehicle whose RK4 steps gave a non-finite state is *stopped*: its x_next is the last
+        finite state of the period (``P_simulate_batch`` stops that trajectory there).
+        """
+        self._x0[...] = x
+        self._u[...] = u[:, None, :]
+        if not params.flags.c_contiguous or params.dtype != np.float64:
+            raise ValueError("params must be a C-contiguous float64 array (n, np)")
+        if self._pool is None:
+            codes = [self._call(c, params) for c in self._calls]
+        else:
+            codes = list(self._pool.map(lambda c: self._call(c, params), self._calls))
+        for code in codes:
+            if code != 0:
+                self.plant.cmodel._check_p(code, "simulate_batch")
+        x_next = self._out[:, -1].copy()
+        stopped = self._status != BATCH_DONE
+        for i in np.flatnonzero(stopped):  # only the vehicles whose state turned non-finite
+            x_next[i] = self._out[i, int(self._status[i])]
+        return x_next, stopped
+
+    def close(self) -> None:
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
