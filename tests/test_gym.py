@@ -306,45 +306,50 @@ def test_other_configurations(options):
 @pytest.mark.slow
 def test_cross_entropy_method_trains_a_linear_policy_that_hovers():
     """CEM in NumPy: a = clip(a* + W o), W (4 x 19) drawn from N(mean, sigma^2) per candidate,
-    each candidate flown on its own randomised vehicles, the best tenth refitted; about 3,000
-    episodes of 2 s.  The trained mean policy must beat the zero action and a uniformly random
-    policy by the alive bonus of one second of flight, b / Delta t = 100 (R1), and survive."""
+    each candidate flown on four randomised vehicles, the best eighth refitted; about 5,900
+    episodes of up to 3 s.  The trained mean policy must beat the zero action and a uniformly random
+    policy by the alive bonus of one second of flight, b / Delta t = 100 (R1), and nine in ten
+    of its randomised vehicles must hover to the time limit."""
     t0 = time.perf_counter()
-    population, episodes_each, iterations, elite = 48, 4, 16, 6
+    population, episodes_each, iterations, elite = 64, 4, 20, 8
     n = population * episodes_each
-    vec = QuadrotorVectorEnv(n, time_limit=2.0, threads=2)
+    vec = QuadrotorVectorEnv(n, time_limit=3.0, threads=2)
     a_star, steps = vec._batch.a_trim, vec.options.max_steps
     dim = vec.single_observation_space.shape[0]
     rng = np.random.default_rng(0)
 
-    def returns(weights: np.ndarray, seed: int, policy=None) -> np.ndarray:
-        """The return of each env's first episode (n,) under per-env weights (n, 4, dim)."""
+    def returns(weights: np.ndarray, seed: int, policy=None) -> tuple[np.ndarray, np.ndarray]:
+        """(return, reached the time limit) of each env's first episode (n,) under per-env weights
+        (n, 4, dim), or under ``policy``."""
         obs, _ = vec.reset(seed=seed)
-        total, alive = np.zeros(n), np.ones(n, bool)
+        total, alive, survived = np.zeros(n), np.ones(n, bool), np.zeros(n, bool)
         for _ in range(steps):
             actions = policy(obs) if policy else np.clip(a_star + np.einsum("nij,nj->ni", weights, obs), -1, 1)
             obs, reward, term, trunc, _ = vec.step(actions)
             total += np.where(alive, reward, 0.0)
+            survived |= alive & trunc & ~term
             alive &= ~(term | trunc)
             if not alive.any():
                 break
-        return total
+        return total, survived
 
     mean, sigma = np.zeros((4, dim)), np.full((4, dim), 0.3)
     for it in range(iterations):
         candidates = mean + sigma * rng.standard_normal((population, 4, dim))
-        score = returns(np.repeat(candidates, episodes_each, axis=0), seed=1000 * it).reshape(population, -1).mean(1)
-        best = candidates[np.argsort(score)[-elite:]]
+        score = returns(np.repeat(candidates, episodes_each, axis=0), seed=1000 * it)[0]
+        best = candidates[np.argsort(score.reshape(population, -1).mean(1))[-elite:]]
         mean, sigma = best.mean(0), best.std(0) + 0.01
-    trained = returns(np.broadcast_to(mean, (n, 4, dim)), seed=99)
-    zero = returns(None, seed=99, policy=lambda obs: np.zeros((n, 4)))
-    random_policy = returns(None, seed=99, policy=lambda obs: rng.uniform(-1, 1, (n, 4)))
+    trained, hovered = returns(np.broadcast_to(mean, (n, 4, dim)), seed=99)
+    zero = returns(None, seed=99, policy=lambda obs: np.zeros((n, 4)))[0]
+    random_policy = returns(None, seed=99, policy=lambda obs: rng.uniform(-1, 1, (n, 4)))[0]
     seconds = time.perf_counter() - t0
     margin = vec.options.alive_bonus / vec.options.control_period  # one second alive
     print(
-        f"CEM: {iterations * n + 3 * n} episodes in {seconds:.1f} s; mean return trained {trained.mean():.1f}, "
-        f"zero action {zero.mean():.1f}, random {random_policy.mean():.1f} (max {steps * vec.options.alive_bonus:g})"
+        f"CEM: {iterations * n + 3 * n} episodes in {seconds:.1f} s; mean return trained {trained.mean():.1f} "
+        f"({hovered.mean():.0%} to the time limit), zero action {zero.mean():.1f}, random {random_policy.mean():.1f} "
+        f"(at most {steps * vec.options.alive_bonus:g})"
     )
     assert seconds < 60
     assert trained.mean() > max(zero.mean(), random_policy.mean()) + margin
+    assert hovered.mean() > 0.9  # nine in ten randomised vehicles hover to the time limit
     vec.close()
