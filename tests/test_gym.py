@@ -219,29 +219,61 @@ def _check_state_functions(plant):
 
 
 # --- randomisation ----------------------------------------------------------------------------------
-def test_each_reset_draws_the_monte_carlo_sample_of_a_key_from_the_generator(hover):
-    from quadgen.gym.randomization import KEY_BOUND, MONTE_CARLO_SPREAD
-    from quadgen.sims.montecarlo.sampling import draw_sample
+def test_each_reset_draws_the_monte_carlo_spread_and_upset_from_the_generator(hover):
+    """The first reset after seed s, written out: the env's generator (Gymnasium's
+    np_random(s)) gives np numbers U(-1, 1), value = nominal (1 + spread U) (the Monte Carlo's
+    default spread of m, Ix, Iy, Iz, b, d), then 6 for the upset: roll, pitch 15 deg U, yaw 0,
+    x, y, z 1 m U about the trim; later resets draw again.  (Seed 5's first vehicle is
+    physical; seeds 2, 3 and 4 break Ix + Iy >= Iz and are redrawn.)"""
+    from quadgen.gym.randomization import MONTE_CARLO_SPREAD
+    from quadgen.sims.montecarlo.sampling import physical
 
     env = hover
-    r = env._batch.randomization
-    assert r.spread == MONTE_CARLO_SPREAD  # the paper's speed inputs: mass, inertia, b, d
-    draws = []
-    for seed in (3, None, None):
-        state = None if seed is None else np.random.default_rng(np.random.SeedSequence(seed))
-        env.reset(seed=seed)
-        draws.append(env.parameters)
-        if state is not None:
-            values, x0, _ = draw_sample(r.plan, int(state.integers(0, KEY_BOUND)), env.plant.model)
-            np.testing.assert_array_equal(env.parameters, values)
-            np.testing.assert_array_equal(env.state, x0)
-    assert not np.array_equal(draws[0], draws[1]) and not np.array_equal(draws[1], draws[2])
-    names = [q.name for q in env.plant.model.parameters]
-    varied = {n for k, n in enumerate(names) if draws[0][k] != env.plant.cmodel.params_default[k]}
-    assert varied == set(MONTE_CARLO_SPREAD)
+    assert env._batch.randomization.spread == MONTE_CARLO_SPREAD == dict(m=0.2, Ix=0.3, Iy=0.3, Iz=0.3, b=0.1, d=0.1)
+    model, nominal = env.plant.model, env.plant.cmodel.params_default
+    names = [q.name for q in model.parameters]
+    env.reset(seed=5)
+    gen = np.random.Generator(np.random.PCG64(np.random.SeedSequence(5)))
+    u = gen.uniform(-1.0, 1.0, len(names))
+    want = np.array([v * (1 + MONTE_CARLO_SPREAD.get(n, 0.0) * x) for v, n, x in zip(nominal, names, u)])
+    assert physical(model, want)
+    np.testing.assert_allclose(env.parameters, want, rtol=2 * np.finfo(float).eps, atol=0)
+    r = gen.uniform(-1.0, 1.0, 6)
+    x0 = model.with_attitude(env.plant.x_trim, math.radians(15) * r[0], math.radians(15) * r[1], 0.0)
+    x0[[0, 2, 4]] += 1.0 * r[3:6]
+    np.testing.assert_allclose(env.state, x0, rtol=2 * np.finfo(float).eps, atol=0)
+    first = env.parameters
+    env.reset()
+    assert not np.array_equal(first, env.parameters)
     fixed = QuadrotorEnv(randomize=False)
     fixed.reset(seed=3)
-    np.testing.assert_array_equal(fixed.parameters, fixed.plant.cmodel.params_default)
+    np.testing.assert_array_equal(fixed.parameters, nominal)
+
+
+def test_an_unphysical_draw_is_redrawn(hover):
+    """Inertias spread by 100 %: many draws break Ix + Iy >= Iz; every vehicle drawn passes the
+    Monte Carlo's physical() (check_parameter_vector), and the redraws keep a row's draws its own."""
+    from quadgen.sims.montecarlo.sampling import physical
+
+    vec = QuadrotorVectorEnv(200, threads=1, spread=dict(Ix=1.0, Iy=1.0, Iz=1.0))
+    vec.reset(seed=0)
+    assert all(physical(vec.plant.model, p) for p in vec.parameters)
+    alone = QuadrotorEnv(spread=dict(Ix=1.0, Iy=1.0, Iz=1.0))
+    for i in (0, 57, 199):
+        alone.reset(seed=i)
+        np.testing.assert_array_equal(alone.parameters, vec.parameters[i])
+    vec.close()
+
+
+def test_vectorised_attitudes_equal_the_models_with_attitude(hover):
+    rng = np.random.default_rng(0)
+    for plant in (hover.plant,):
+        angles = rng.uniform(-1.2, 1.2, (5, 3))
+        got = plant.with_attitudes(np.tile(plant.x_trim, (5, 1)), angles)
+        for row, (phi, theta, psi) in zip(got, angles):
+            np.testing.assert_allclose(
+                row, plant.model.with_attitude(plant.x_trim, phi, theta, psi), rtol=0, atol=4e-16
+            )
 
 
 # --- bad options ------------------------------------------------------------------------------------

@@ -5,8 +5,8 @@ one environment of the vector env is the single environment, bit for bit.
 :meth:`EpisodeBatch.step` is the task of :mod:`quadgen.gym.task` on every row at once: the
 action map (A1), one batched C call (:class:`~quadgen.gym.plant.BatchStepper`), the
 observation (O1), the reward (R1), the termination (T1) and the truncation (T2); no Python loop
-over rows except over the rows whose state turned non-finite.  :meth:`EpisodeBatch.reset_row`
-starts one row's episode from its own generator (:mod:`quadgen.gym.randomization`).
+over rows except over the rows whose state turned non-finite.  :meth:`EpisodeBatch.reset_rows`
+starts rows' episodes, each from its own generator (:mod:`quadgen.gym.randomization`).
 """
 
 from __future__ import annotations
@@ -76,22 +76,25 @@ class EpisodeBatch:
     def control_period(self) -> float:
         return self.options.control_period
 
-    def reset_row(self, i: int, rng: np.random.Generator) -> None:
-        """Start row i's episode: a vehicle and an upset drawn from ``rng``, then the waypoint's
-        goal (x, y, z uniform in +-goal_range about the trim), a_{-1} = a*, k = 0."""
-        p, x0 = self.randomization.draw(rng)
-        self.params[i] = p
-        self.x[i] = x0
-        self.goal[i] = self.plant.x_trim
+    def reset_rows(self, rows, rngs) -> None:
+        """Start the episodes of ``rows``, each from its own generator (``rngs``, in the same
+        order): a vehicle and an upset (:meth:`Randomization.draw`), then the waypoint's goal
+        (x, y, z uniform in +-goal_range about the trim), a_{-1} = a*, k = 0."""
+        rows = np.asarray(rows, dtype=np.intp)
+        p, x0 = self.randomization.draw(rngs)
+        self.params[rows] = p
+        self.x[rows] = x0
+        self.goal[rows] = self.plant.x_trim
         if self.task == "waypoint":
             r = self.options.goal_range
-            self.goal[i, self.position_states] += rng.uniform(-r, r, 3)
-        self.previous[i] = self.a_trim
-        self.steps[i] = 0
+            offsets = np.array([rng.uniform(-r, r, 3) for rng in rngs]).reshape(len(rows), 3)
+            self.goal[np.ix_(rows, self.position_states)] += offsets
+        self.previous[rows] = self.a_trim
+        self.steps[rows] = 0
 
     def observe(self, x: np.ndarray, goal: np.ndarray, previous: np.ndarray) -> np.ndarray:
         """(O1) for rows x (m, nx), goals (m, nx), previous actions (m, nu): (m, size)."""
-        parts = [self.plant.error(x, goal), self.plant.body_rates(x)]
+        parts = [self.plant.error(x, goal), self.plant.rates_and_tilt(x)[0]]
         if self.options.previous_action:
             parts.append(previous)
         return np.concatenate(parts, axis=1)
@@ -101,19 +104,34 @@ class EpisodeBatch:
 
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(observations (n, size), rewards (n,), terminated (n,), truncated (n,)) after one
-        control period of every row under ``actions`` (n, nu), each clipped to [-1, 1]."""
-        a = np.clip(np.asarray(actions, dtype=float).reshape(self.n, self.plant.nu), -1.0, 1.0)
-        u = self.plant.inputs_of_actions(a)
-        x_next, stopped = self.stepper.advance(self.x, u, self.params)
+        control period of every row under ``actions`` (n, nu), each clipped to [-1, 1].
+
+        Each slice of rows of the stepper (one per thread) runs the C and then (O1), (R1), (T1)
+        on its rows; every operation is row by row, so a row's result does not depend on the
+        slicing."""
         plant, options = self.plant, self.options
-        e = plant.error(x_next, self.goal)
-        parts = [e, plant.body_rates(x_next)]
-        if options.previous_action:
-            parts.append(a)
-        obs = np.concatenate(parts, axis=1)
-        done = terminated(e, plant.tilt_cosine(x_next), stopped, self.position_columns, options)
-        cost = quadratic_cost(e, a, self.weights, self.a_trim, options.action_weight)
-        reward = np.where(done, 0.0, options.alive_bonus) - cost
+        a = np.clip(np.asarray(actions, dtype=float).reshape(self.n, plant.nu), -1.0, 1.0)
+        u = plant.inputs_of_actions(a)
+        ne = plant.ne
+        obs = np.empty((self.n, self.observation_size))
+        reward, done = np.empty(self.n), np.empty(self.n, dtype=bool)
+        x_next = np.empty_like(self.x)
+
+        def work(lo: int, hi: int) -> None:
+            x, stopped = self.stepper.advance(lo, hi, self.x[lo:hi], u[lo:hi], self.params[lo:hi])
+            e = plant.error(x, self.goal[lo:hi])
+            omega, tilt_cosine = plant.rates_and_tilt(x)
+            obs[lo:hi, :ne] = e
+            obs[lo:hi, ne : ne + 3] = omega
+            if options.previous_action:
+                obs[lo:hi, ne + 3 :] = a[lo:hi]
+            cost = quadratic_cost(e, a[lo:hi], self.weights, self.a_trim, options.action_weight)
+            ended = terminated(e, cost, tilt_cosine, stopped, self.position_columns, options)
+            reward[lo:hi] = np.where(ended, 0.0, options.alive_bonus) - cost
+            done[lo:hi] = ended
+            x_next[lo:hi] = x
+
+        self.stepper.map(work)
         self.x = x_next
         self.previous = a
         self.steps += 1

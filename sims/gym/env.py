@@ -81,7 +81,7 @@ class QuadrotorEnv(gym.Env):
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
-        self._batch.reset_row(0, self.np_random)
+        self._batch.reset_rows([0], [self.np_random])
         self._started = True
         return self._batch.observations()[0], {}
 

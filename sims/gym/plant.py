@@ -103,15 +103,47 @@ class Plant:
         """e = x (-) x_ref (n, ne) for rows x (n, nx) and references x_ref (n, nx) or (nx,)."""
         return _error_of(self)(np.asarray(x, float), np.broadcast_to(np.asarray(x_ref, float), np.shape(x)))
 
+    def rates_and_tilt(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """(omega [rad/s] (n, 3) in body axes, R_33 = z_B . z_I (n,), the cosine of the thrust
+        axis's tilt) of rows x (n, nx), in one pass (their common sines and cosines once)."""
+        columns = np.ascontiguousarray(np.asarray(x, float).T)
+        n = columns.shape[1]
+        out = [np.broadcast_to(v, (n,)) for v in _lambdified(self)[0](*columns)]
+        return np.stack(out[:3], axis=1), np.array(out[3], dtype=float)
+
     def body_rates(self, x: np.ndarray) -> np.ndarray:
         """omega [rad/s] (n, 3) in body axes of rows x (n, nx)."""
-        x = np.asarray(x, float)
-        return np.stack([np.broadcast_to(f(*x.T), x.shape[:1]) for f in _lambdified(self)[0]], axis=1)
+        return self.rates_and_tilt(x)[0]
 
     def tilt_cosine(self, x: np.ndarray) -> np.ndarray:
         """R_33 = z_B . z_I (n,) of rows x (n, nx): cos of the tilt of the thrust axis."""
-        x = np.asarray(x, float)
-        return np.broadcast_to(_lambdified(self)[1](*x.T), x.shape[:1]).astype(float)
+        return self.rates_and_tilt(x)[1]
+
+    def with_attitudes(self, x: np.ndarray, angles: np.ndarray) -> np.ndarray:
+        """Rows x (m, nx) with the attitude of the ZYX angles (m, 3) [rad] (in place, returned):
+        :meth:`QuadrotorModel.with_attitude` on arrays (the angle states, or q = q_z q_y q_x of
+        :func:`quadgen.model.frames.euler_to_quaternion`)."""
+        model = self.model
+        quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
+        angles = np.asarray(angles, float)
+        if quaternion:
+            q = _lambdified(self)[3]
+            for column, f in zip(quaternion, q):
+                x[:, column] = f(angles[:, 0], angles[:, 1], angles[:, 2])
+        else:
+            for j, axis in enumerate("xyz"):
+                x[:, model.state_index_of(SignalKind.ANGLE, axis=axis)] = angles[:, j]
+        return x
+
+    def physical_rows(self, p: np.ndarray) -> np.ndarray:
+        """Whether each row of the parameters p (m, np) passes ``P_params_check`` (the rules of
+        :func:`quadgen.codegen.functions.check_parameter_vector`, as the Monte Carlo's
+        ``physical``), (m,) bool.  One C call per row, through a binding of its own that takes
+        the row's address (the CModel's, with pointer arguments, costs more than the check)."""
+        p = np.ascontiguousarray(p, dtype=np.float64)
+        check = _params_check(self)
+        base, stride = p.ctypes.data, p.strides[0]
+        return np.array([check(base + k * stride) == 0 for k in range(p.shape[0])], dtype=bool)
 
     def position_error_columns(self) -> list[int]:
         """The entries x, y, z of the error state (n, ne) that are the position error [m]."""
@@ -187,29 +219,52 @@ _LAMBDIFIED: dict[int, tuple] = {}
 
 
 def _lambdified(plant: Plant) -> tuple:
-    """(body-rate functions (3), R_33 function, quaternion product or None), each a NumPy function
-    of the nx state columns (the product: of the 8 components a0..a3, b0..b3)."""
+    """(the body rates and R_33 as one function (a list of 4), None, the quaternion product (4
+    functions), Euler angles to quaternion (4)), NumPy functions of the nx state columns (the
+    product: of the 8 components a0..a3, b0..b3; the quaternion: of phi, theta, psi)."""
     key = id(plant)
     if key not in _LAMBDIFIED:
         import sympy as sp
 
-        from quadgen.model.frames import quaternion_product
+        from quadgen.model.frames import euler_to_quaternion, quaternion_product
 
         model = plant.model
         symbols = list(model.x)
         s = {sig.name: sig.symbol for sig in model.states}
         rates = model.form.body_rates(s)
-        rate_fns = tuple(sp.lambdify(symbols, rates[k], "numpy") for k in range(3))
-        r33 = sp.lambdify(symbols, model.form.attitude_matrix(s)[2, 2], "numpy")
+        r33 = model.form.attitude_matrix(s)[2, 2]
+        rates_tilt = sp.lambdify(symbols, [rates[0], rates[1], rates[2], r33], "numpy", cse=True)
         a, b = sp.symbols("a0:4", real=True), sp.symbols("b0:4", real=True)
         product = quaternion_product(a, b)
         product_fns = tuple(sp.lambdify([*a, *b], product[k], "numpy") for k in range(4))
-        _LAMBDIFIED[key] = (rate_fns, r33, product_fns)
+        angles = sp.symbols("phi theta psi", real=True)
+        q = euler_to_quaternion(*angles)
+        quaternion_fns = tuple(sp.lambdify(angles, q[k], "numpy") for k in range(4))
+        _LAMBDIFIED[key] = (rates_tilt, None, product_fns, quaternion_fns)
     return _LAMBDIFIED[key]
 
 
+_ERRORS: dict[int, object] = {}
+_CHECKS: dict[int, object] = {}
+
+
+def _params_check(plant: Plant):
+    """``P_params_check`` of the plant's library, bound to take an address (an int)."""
+    if id(plant) not in _CHECKS:
+        fn = getattr(ctypes.CDLL(str(plant.cmodel.library_path)), f"{plant.cmodel.prefix}_params_check")
+        fn.argtypes, fn.restype = [ctypes.c_void_p], ctypes.c_int
+        _CHECKS[id(plant)] = fn
+    return _CHECKS[id(plant)]
+
+
 def _error_of(plant: Plant):
-    """The function (x (n, nx), x_ref (n, nx)) -> e (n, ne) of :meth:`Plant.error`."""
+    """The function (x (n, nx), x_ref (n, nx)) -> e (n, ne) of :meth:`Plant.error` (made once)."""
+    if id(plant) not in _ERRORS:
+        _ERRORS[id(plant)] = _make_error(plant)
+    return _ERRORS[id(plant)]
+
+
+def _make_error(plant: Plant):
     model = plant.model
     entries = error_states(model)
     quaternion = list(model.state_indices(SignalKind.ATTITUDE_QUATERNION))
@@ -217,6 +272,13 @@ def _error_of(plant: Plant):
     plain_states = [i for _, _, i in entries if i is not None]
     deltas = [k for k, (_, _, i) in enumerate(entries) if i is None]
     product_fns = _lambdified(plant)[2]
+
+    if not quaternion and plain_states == list(range(model.nx)):
+
+        def difference(x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
+            return x - x_ref  # the Euler forms: e = x - x_ref, entry by entry
+
+        return difference
 
     def error(x: np.ndarray, x_ref: np.ndarray) -> np.ndarray:
         e = np.empty((x.shape[0], len(entries)))
@@ -235,11 +297,14 @@ def _error_of(plant: Plant):
 
 # --- the batched C step ------------------------------------------------------------------------
 class BatchStepper:
-    """n vehicles advanced by one control period in one ``P_simulate_batch`` call per thread
-    (module docstring): ``n_sub`` RK4 steps of ``step`` [s] with each vehicle's input held.
+    """n vehicles advanced by one control period, one ``P_simulate_batch`` call per slice of
+    rows (module docstring): ``n_sub`` RK4 steps of ``step`` [s] with each vehicle's input held.
 
-    Buffers are allocated once for n; the thread pool (``threads`` > 1) lives until
-    :meth:`close`.  The result of each vehicle does not depend on ``threads``.
+    The rows are split into ``threads`` contiguous slices (:attr:`slices`); :meth:`map` runs a
+    function of a slice on each, in a pool of threads that lives until :meth:`close`, so that
+    the work on a slice's results (NumPy, which releases the GIL on arrays as the C call does)
+    runs in parallel too.  Buffers are allocated once for n.  A vehicle's result does not
+    depend on the slicing.
     """
 
     def __init__(self, plant: Plant, n: int, step: float, n_sub: int, threads: int = 1):
@@ -251,54 +316,49 @@ class BatchStepper:
         self._status = np.empty(n, dtype=np.intc)
         self._x0 = np.empty((n, nx))
         self._fn = plant.cmodel.raw("simulate_batch")
-        real = ctypes.POINTER(ctypes.c_double)
-        status = ctypes.POINTER(ctypes.c_int)
+        self._real, self._status_ptr = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
         bounds = np.linspace(0, n, self.threads + 1).astype(int)
-        # the pointers of each slice, computed once (the buffers never move)
-        self._calls = []
-        self._p_rows: np.ndarray | None = None
-        for a, b in zip(bounds[:-1], bounds[1:]):
-            if b > a:
-                self._calls.append((int(a), int(b)))
-        self._real, self._status_ptr = real, status
-        self._pool = ThreadPoolExecutor(max_workers=len(self._calls)) if len(self._calls) > 1 else None
+        self.slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        self._pool = ThreadPoolExecutor(max_workers=len(self.slices)) if len(self.slices) > 1 else None
 
-    def _call(self, bounds: tuple[int, int], params: np.ndarray) -> int:
-        a, b = bounds
-        real = self._real
-        return self._fn(
-            b - a,
-            self._x0[a:b].ctypes.data_as(real),
-            self._u[a:b].ctypes.data_as(real),
-            self.n_sub,
-            self.step,
-            params[a:b].ctypes.data_as(real),
-            self._out[a:b].ctypes.data_as(real),
-            self._status[a:b].ctypes.data_as(self._status_ptr),
-        )
+    def map(self, work) -> None:
+        """``work(lo, hi)`` for every slice of rows, in parallel where there are threads."""
+        if self._pool is None:
+            for lo, hi in self.slices:
+                work(lo, hi)
+        else:
+            for _ in self._pool.map(lambda bounds: work(*bounds), self.slices):
+                pass  # re-raises a slice's exception here
 
-    def advance(self, x: np.ndarray, u: np.ndarray, params: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """(x_next (n, nx), stopped (n,) bool) after one control period from x (n, nx) under u
-        (n, nu) held, at the parameters (n, np) (C-contiguous float64).
+    def advance(self, lo: int, hi: int, x: np.ndarray, u: np.ndarray, params: np.ndarray):
+        """(x_next (m, nx), stopped (m,) bool) of rows lo..hi after one control period from x
+        (m, nx) under u (m, nu) held, at the parameters (m, np) (C-contiguous float64).
 
         A vehicle whose RK4 steps gave a non-finite state is *stopped*: its x_next is the last
         finite state of the period (``P_simulate_batch`` stops that trajectory there).
         """
-        self._x0[...] = x
-        self._u[...] = u[:, None, :]
         if not params.flags.c_contiguous or params.dtype != np.float64:
-            raise ValueError("params must be a C-contiguous float64 array (n, np)")
-        if self._pool is None:
-            codes = [self._call(c, params) for c in self._calls]
-        else:
-            codes = list(self._pool.map(lambda c: self._call(c, params), self._calls))
-        for code in codes:
-            if code != 0:
-                self.plant.cmodel._check_p(code, "simulate_batch")
-        x_next = self._out[:, -1].copy()
-        stopped = self._status != BATCH_DONE
+            raise ValueError("params must be a C-contiguous float64 array (m, np)")
+        x0, us, out, status = self._x0[lo:hi], self._u[lo:hi], self._out[lo:hi], self._status[lo:hi]
+        x0[...] = x
+        us[...] = u[:, None, :]
+        real = self._real
+        code = self._fn(
+            hi - lo,
+            x0.ctypes.data_as(real),
+            us.ctypes.data_as(real),
+            self.n_sub,
+            self.step,
+            params.ctypes.data_as(real),
+            out.ctypes.data_as(real),
+            status.ctypes.data_as(self._status_ptr),
+        )
+        if code != 0:
+            self.plant.cmodel._check_p(code, "simulate_batch")
+        x_next = out[:, -1].copy()
+        stopped = status != BATCH_DONE
         for i in np.flatnonzero(stopped):  # only the vehicles whose state turned non-finite
-            x_next[i] = self._out[i, int(self._status[i])]
+            x_next[i] = out[i, int(status[i])]
         return x_next, stopped
 
     def close(self) -> None:

@@ -1,13 +1,23 @@
 """Domain randomisation: each reset draws a vehicle (its runtime parameters ``P_params``) and an
 upset, as ``quadgen simulate montecarlo`` draws a sample.
 
-The draws are the Monte Carlo's own (:func:`quadgen.sims.montecarlo.sampling.draw_sample` on a
-:class:`~quadgen.sims.montecarlo.sampling.Plan` made by its ``make_plan``): one number per model
-parameter, value = nominal (1 + s U(-1, 1)) + s_abs U(-1, 1) (``uniform``; N(0, 1) for
-``normal``), a vehicle that is not physical redrawn; roll and pitch uniform in +-tilt, yaw in
-+-yaw, x, y, z in +-offset about the hover trim.  A draw is a function of its key alone, and each
-reset takes its key from the environment's ``np_random`` (``integers(0, 2**63)``), so an episode
-is a function of the seed, whatever the threads.
+The spread, the distribution, the upset and the integration step are a Monte Carlo
+:class:`~quadgen.sims.montecarlo.sampling.Plan` (its ``make_plan``), and a draw is its formulas
+(:func:`~quadgen.sims.montecarlo.sampling.parameter_values`,
+:func:`~quadgen.sims.montecarlo.sampling.upset_of`): one number per model parameter, value =
+nominal (1 + s U(-1, 1)) + s_abs U(-1, 1) (``uniform``; N(0, 1) in place of U for ``normal``);
+roll and pitch uniform in +-tilt, yaw in +-yaw, x, y, z in +-offset about the hover trim.
+A vehicle that is not physical (``P_params_check``: the rules of ``check_parameter_vector``,
+which the Monte Carlo's ``physical`` applies) is redrawn.
+
+Where the draws come from
+    The Monte Carlo keys each sample's generator by (seed, sample); an environment draws from
+    its own ``np_random`` instead, in this order at each reset: the parameters' np numbers, the
+    upset's 6, the redraws of a vehicle that was not physical, then (waypoint) the goal's 3.
+    An episode is so a function of the environment's seed and of the episodes before it,
+    whatever the number of environments, their order or the threads; and the rows that reset
+    together are computed as arrays (only the per-generator draws loop in Python), which keeps
+    the autoreset of thousands of environments cheap.
 
 The spread by default (:data:`DEFAULT_SPREAD`, :data:`DEFAULT_SPREAD_ABS`, the parameters the
 model has): the Monte Carlo's default spread of mass, inertia, b and d (``MonteCarloConfig``),
@@ -28,13 +38,12 @@ from quadgen.gym.plant import Plant
 from quadgen.gym.task import TaskOptions
 from quadgen.model.errors import QuadgenError
 from quadgen.sims.montecarlo.design import Design
-from quadgen.sims.montecarlo.sampling import draw_sample, make_plan
+from quadgen.sims.montecarlo.sampling import MAX_REDRAWS, make_plan, parameter_values, upset_of
 from quadgen.sims.study_configs import ABSOLUTE_SPREAD_RANGE, SPREAD_RANGE, KeyValues, LqrConfig, MonteCarloConfig
 
 MONTE_CARLO_SPREAD = dict(next(f for f in dataclasses.fields(MonteCarloConfig) if f.name == "spread").default)
 DEFAULT_SPREAD = {**MONTE_CARLO_SPREAD, "R": 0.1, "Ke": 0.1, "Kt": 0.1, "tau": 0.1}
 DEFAULT_SPREAD_ABS = {"w_x": 1.0, "w_y": 1.0, "w_z": 0.5}  # [m/s]
-KEY_BOUND = 2**63  # a reset's key is drawn from [0, 2**63)
 
 
 def nominal_design(plant: Plant, control_period: float) -> Design:
@@ -103,9 +112,29 @@ class Randomization:
         """RK4 steps per control period."""
         return self.plan.n_sub
 
-    def draw(self, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
-        """(parameters (np,) in ``model.parameters`` order, SI; initial state (nx,)) of the next
-        episode, keyed by one integer drawn from ``rng``."""
-        key = int(rng.integers(0, KEY_BOUND))
-        values, x0, _redraws = draw_sample(self.plan, key, self.plant.model)
+    def draw(self, rngs) -> tuple[np.ndarray, np.ndarray]:
+        """(parameters (m, np) in ``model.parameters`` order, SI; initial states (m, nx)) of the
+        next episode of each of the m generators ``rngs`` (module docstring)."""
+        plan, plant = self.plan, self.plant
+        m, size = len(rngs), plan.nominal.size
+        normal = plan.distribution == "normal"
+        noise, r = np.empty((m, size)), np.empty((m, 6))
+        for k, rng in enumerate(rngs):
+            noise[k] = rng.standard_normal(size) if normal else rng.uniform(-1.0, 1.0, size)
+            r[k] = rng.uniform(-1.0, 1.0, 6)
+        values = parameter_values(plan, noise)
+        for k in np.flatnonzero(~plant.physical_rows(values)):
+            redraws = 0
+            while not plant.physical_rows(values[k : k + 1])[0]:
+                redraws += 1
+                if redraws > MAX_REDRAWS:
+                    raise QuadgenError(
+                        f"spread: no physical vehicle in {MAX_REDRAWS} draws (a parameter <= 0 or inertias "
+                        "breaking the triangle inequality); narrow the spread"
+                    )
+                again = rngs[k].standard_normal(size) if normal else rngs[k].uniform(-1.0, 1.0, size)
+                values[k] = parameter_values(plan, again)
+        angles, offsets = upset_of(plan, r)
+        x0 = plant.with_attitudes(np.tile(plan.x_ref, (m, 1)), plan.euler_ref + angles)
+        x0[:, list(plan.positions)] += offsets
         return values, x0

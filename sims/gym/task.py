@@ -143,24 +143,31 @@ def error_weights(model, options: TaskOptions) -> np.ndarray:
 def quadratic_cost(e: np.ndarray, a: np.ndarray, weights: np.ndarray, a_trim: np.ndarray, w_a: float) -> np.ndarray:
     """sum_j w_j e_j^2 + w_a |a - a*|^2 of (R1), per row (n,), summed entry by entry in index
     order (so that a row's cost does not depend on how many rows there are)."""
+    columns = np.ascontiguousarray(e.T)
+    da = np.ascontiguousarray((a - a_trim).T)
     cost = np.zeros(e.shape[0])
     for j, w in enumerate(weights):
         if w != 0.0:
-            cost += w * (e[:, j] * e[:, j])
-    da = a - a_trim
-    for i in range(da.shape[1]):
-        cost += w_a * (da[:, i] * da[:, i])
+            cost += w * (columns[j] * columns[j])
+    for column in da:
+        cost += w_a * (column * column)
     return cost
 
 
 def terminated(
-    e: np.ndarray, tilt_cosine: np.ndarray, stopped: np.ndarray, position_columns, options: TaskOptions
+    e: np.ndarray,
+    cost: np.ndarray,
+    tilt_cosine: np.ndarray,
+    stopped: np.ndarray,
+    position_columns,
+    options: TaskOptions,
 ) -> np.ndarray:
-    """(T1) per row (n,) bool: the position error leaves the box, the tilt exceeds its limit,
-    or the state turned non-finite (``stopped``, or any entry of e not finite)."""
-    out = np.asarray(stopped, bool).copy()
-    out |= ~np.all(np.isfinite(e), axis=1) | ~np.isfinite(tilt_cosine)
+    """(T1) per row (n,) bool: the position error leaves the box, the tilt exceeds its limit, or
+    the state turned non-finite (``stopped``; or a cost or tilt that is not finite: a NaN or
+    infinity in e reaches the cost, whose weights on the positions and attitude are > 0)."""
+    out = np.asarray(stopped, bool) | ~np.isfinite(cost) | ~np.isfinite(tilt_cosine)
     with np.errstate(invalid="ignore"):
-        out |= np.any(np.abs(e[:, position_columns]) > options.box, axis=1)
+        for j in position_columns:
+            out |= np.abs(e[:, j]) > options.box
         out |= tilt_cosine < math.cos(math.radians(options.tilt_limit_deg))
     return out

@@ -15,7 +15,8 @@ compares the two step by step):
 
 The step: (A1) for all rows, one ``P_simulate_batch`` per thread
 (:class:`~quadgen.gym.plant.BatchStepper`), then (O1), (R1), (T1), (T2) on arrays
-(:class:`~quadgen.gym.batch.EpisodeBatch`); Python loops only over the environments that reset.
+(:class:`~quadgen.gym.batch.EpisodeBatch`); Python loops only over the generators of the
+environments that reset.
 """
 
 from __future__ import annotations
@@ -113,7 +114,7 @@ class QuadrotorVectorEnv(VectorEnv):
         for i, s in enumerate(seeds):
             if s is not None:
                 self._rngs[i], self._seeds[i] = seeding.np_random(s)
-            self._batch.reset_row(i, self._generator(i))
+        self._batch.reset_rows(range(self.num_envs), [self._generator(i) for i in range(self.num_envs)])
         self._autoreset[:] = False
         self._started = True
         return self._batch.observations(), {}
@@ -125,8 +126,7 @@ class QuadrotorVectorEnv(VectorEnv):
         restart = np.flatnonzero(self._autoreset)
         if restart.size:
             batch = self._batch
-            for i in restart:
-                batch.reset_row(int(i), self._generator(int(i)))
+            batch.reset_rows(restart, [self._generator(int(i)) for i in restart])
             obs[restart] = batch.observe(batch.x[restart], batch.goal[restart], batch.previous[restart])
             reward[restart] = 0.0
             terminated[restart] = False

@@ -217,7 +217,7 @@ def draw_sample(plan: Plan, index: int, model) -> tuple[np.ndarray, np.ndarray, 
             if plan.distribution == "uniform"
             else rng.standard_normal(plan.nominal.size)
         )
-        values = plan.nominal * (1.0 + plan.spread * noise) + plan.absolute * noise
+        values = parameter_values(plan, noise)
         if plan.identified is not None:
             values = plan.identified.draw(values, identified_rng)
         if physical(model, values):
@@ -227,9 +227,22 @@ def draw_sample(plan: Plan, index: int, model) -> tuple[np.ndarray, np.ndarray, 
             f"--spread: sample {index} found no physical vehicle in {MAX_REDRAWS} draws "
             "(a parameter <= 0 or inertias breaking the triangle inequality); narrow the spread"
         )
+    angles, offsets = upset_of(plan, np.random.default_rng([plan.seed, index, 1]).uniform(-1.0, 1.0, 6))
+    return values, _initial_state(plan, model, angles, offsets), redraws
+
+
+def parameter_values(plan: Plan, noise: np.ndarray) -> np.ndarray:
+    """nominal (1 + spread noise) + absolute noise, per parameter: the values of a draw from its
+    noise (..., np), U(-1, 1) or N(0, 1) per the plan's distribution (the module docstring)."""
+    return plan.nominal * (1.0 + plan.spread * noise) + plan.absolute * noise
+
+
+def upset_of(plan: Plan, r: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(ZYX angle offsets (..., 3) [rad], position offsets (..., 3) [m]) of the upset from six
+    U(-1, 1) numbers r (..., 6): roll and pitch r tilt, yaw r yaw, x, y, z r offset."""
     tilt, offset, yaw = plan.upset
-    r = np.random.default_rng([plan.seed, index, 1]).uniform(-1.0, 1.0, 6)
-    return values, _initial_state(plan, model, (r[0] * tilt, r[1] * tilt, r[2] * yaw), offset * r[3:6]), redraws
+    r = np.asarray(r, float)
+    return r[..., :3] * np.array([tilt, tilt, yaw]), offset * r[..., 3:6]
 
 
 def _initial_state(plan: Plan, model, angles, offsets) -> np.ndarray:
