@@ -23,7 +23,9 @@ Rows (nanoseconds per RK4 step unless stated):
   the rows above;
 * the airframes' steps (:data:`AIRFRAME_BENCH`): the hexacopter and the 8-rotor tilted
   omnicopter, exact form with speed inputs, near their hover, against the paper-form step in
-  the same way.
+  the same way;
+* the Gymnasium environments' env-steps per second (:mod:`quadgen.gym.bench`): the vector env
+  at N = 4,096 against the single env and the per-step CasADi call.
 
 The comparison runs the paper form with speed inputs in the '+' frame (the hand-written
 baseline's equations), with the numbers of the chosen parameter file (its ``[aero]`` table
@@ -45,6 +47,7 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.model.errors import QuadgenError
+from quadgen.model.extras import available
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters
 from quadgen.sims.progress import stages
@@ -66,7 +69,7 @@ BATCH_TRAJECTORIES, BATCH_STEPS = 2_000, 500
 # LTO, each called through a function pointer (sims/bench/bench_step.c).
 C_BENCH_FLAGS = ("-O3",)
 ROUND_STEPS = 20_000  # steps per timed round; rounds alternate between the step functions
-BENCH_STAGES = 10  # the stages run_benchmark reports (the count of its progress bar)
+BENCH_STAGES = 11  # the stages run_benchmark reports (the count of its progress bar)
 TARGET_BUILD_SECONDS = 2.0
 TARGET_CLI_SECONDS = 0.5
 CLI_LIGHT_COMMANDS = (("--help",), ("params",), ("simulate", "all", "--help"))
@@ -368,6 +371,14 @@ def run_benchmark(
 
         stage(f"bench: batched closed-loop rollouts, {batch[0]:,} x {batch[1]:,} steps ...")
         _batch_rows(report, fns, trim, result.linear, CModel.from_folder(gen), *batch)
+
+        stage("bench: the Gymnasium environments (quadgen.gym, sims/gym/bench.py) ...")
+        if available("gymnasium"):
+            from quadgen.gym.bench import gym_rows
+
+            gym_rows(report, params)
+        else:
+            report.add("gym: QuadrotorVectorEnv", None, "", "", "gymnasium not installed (pip install 'quadgen[gym]')")
 
         stage("bench: the paper's 16 s study (19.8 N for 2 s): solve_ivp, CVODES, C RK4 ...")
         _study(report, params, fns, cmodel, simulate, thrust_schedule)

@@ -35,6 +35,9 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "Python loop of C simulate_p",
         "Monte Carlo rollouts",
         "C: quaternion + aero quadrotor_qaero_step",
+        "gym: QuadrotorVectorEnv, N = 4,096",
+        "gym: single QuadrotorEnv.step",
+        "gym: casadi.Function step_p per env-step",
     ):
         assert row in table, row
     # The quaternion + aero step against the paper-form step timed in the same rounds.
@@ -50,8 +53,8 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     )
     assert cvodes < 1e-9
     # Each target is printed as met or MISSED: step, float step, step_p, batch speed-up and
-    # scaling, simulate, build, CLI start-up.
-    assert len(report.checks) == 8
+    # scaling, simulate, build, CLI start-up, the gym vector env's env-steps/s.
+    assert len(report.checks) == 9
     assert "C equals it bit for bit: True" in table and "identical to 1 thread: True" in table
     assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
     # bench --json: the same rows and targets, as JSON.

@@ -385,3 +385,30 @@ def test_cross_entropy_method_trains_a_linear_policy_that_hovers():
     assert trained.mean() > max(zero.mean(), random_policy.mean()) + margin
     assert hovered.mean() > 0.9  # nine in ten randomised vehicles hover to the time limit
     vec.close()
+
+
+# --- the bench rows ---------------------------------------------------------------------------------
+@pytest.mark.slow
+def test_bench_rows_report_the_rates_and_their_ratios():
+    """quadgen bench's gym rows on a small N: the rows, ratios that are the quotients of the
+    values (as printed, rounded), and the target read MET or MISSED from the value."""
+    import re
+
+    from quadgen.gym.bench import TARGET_ENV_STEPS, gym_rows
+    from quadgen.sims.benchmark import BenchReport
+
+    report = BenchReport()
+    gym_rows(report, _params(), n=256)
+    rows = {r.name.split(", N =")[0] + (", LQR" if "LQR" in r.name else ""): r for r in report.rows}
+    vector, lqr = rows["gym: QuadrotorVectorEnv"], rows["gym: QuadrotorVectorEnv, LQR"]
+    single, casadi = rows["gym: single QuadrotorEnv.step"], rows["gym: casadi.Function step_p per env-step"]
+    assert all(r.value > 0 and r.unit == "env-steps/s" for r in report.rows)
+    ratio = float(re.fullmatch(r"([0-9,.]+) x CasADi step", vector.ratio).group(1).replace(",", ""))
+    assert ratio == pytest.approx(vector.value / casadi.value, rel=0.01, abs=0.5)
+    per_single = float(re.search(r"; ([0-9,.]+) x the single env", vector.note).group(1).replace(",", ""))
+    assert per_single == pytest.approx(vector.value / single.value, rel=0.01, abs=0.5)
+    assert float(re.search(r"([0-9.]+) autoresets per step", lqr.note).group(1)) < 1.0  # it hovers
+    assert float(re.search(r"([0-9.]+) autoresets per step", vector.note).group(1)) > 1.0
+    name, ok, detail = report.checks[0]
+    assert ok == (vector.value >= TARGET_ENV_STEPS) and "N = 256" in name
+    assert f"target {'met' if ok else 'MISSED'}: {name} ({detail})" in report.table()

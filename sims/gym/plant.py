@@ -108,8 +108,8 @@ class Plant:
         axis's tilt) of rows x (n, nx), in one pass (their common sines and cosines once)."""
         columns = np.ascontiguousarray(np.asarray(x, float).T)
         n = columns.shape[1]
-        out = [np.broadcast_to(v, (n,)) for v in _lambdified(self)[0](*columns)]
-        return np.stack(out[:3], axis=1), np.array(out[3], dtype=float)
+        out = [v if isinstance(v, np.ndarray) else np.full(n, v, dtype=float) for v in _lambdified(self)[0](*columns)]
+        return np.stack(out[:3], axis=1), out[3]
 
     def body_rates(self, x: np.ndarray) -> np.ndarray:
         """omega [rad/s] (n, 3) in body axes of rows x (n, nx)."""
@@ -315,10 +315,19 @@ class BatchStepper:
         self._out = np.empty((n, self.n_sub + 1, nx))
         self._status = np.empty(n, dtype=np.intc)
         self._x0 = np.empty((n, nx))
-        self._fn = plant.cmodel.raw("simulate_batch")
-        self._real, self._status_ptr = ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int)
+        # P_simulate_batch of the plant's library, bound to take addresses (ints): the buffers
+        # never move, so each slice's addresses are computed once
+        fn = getattr(ctypes.CDLL(str(plant.cmodel.library_path)), f"{plant.cmodel.prefix}_simulate_batch")
+        address = ctypes.c_void_p
+        fn.argtypes = [ctypes.c_int, address, address, ctypes.c_int, ctypes.c_double, address, address, address]
+        fn.restype = ctypes.c_int
+        self._fn = fn
         bounds = np.linspace(0, n, self.threads + 1).astype(int)
         self.slices = [(int(a), int(b)) for a, b in zip(bounds[:-1], bounds[1:]) if b > a]
+        self._addresses = {
+            (lo, hi): tuple(buf[lo:hi].ctypes.data for buf in (self._x0, self._u, self._out, self._status))
+            for lo, hi in self.slices
+        }
         self._pool = ThreadPoolExecutor(max_workers=len(self.slices)) if len(self.slices) > 1 else None
 
     def map(self, work) -> None:
@@ -342,17 +351,8 @@ class BatchStepper:
         x0, us, out, status = self._x0[lo:hi], self._u[lo:hi], self._out[lo:hi], self._status[lo:hi]
         x0[...] = x
         us[...] = u[:, None, :]
-        real = self._real
-        code = self._fn(
-            hi - lo,
-            x0.ctypes.data_as(real),
-            us.ctypes.data_as(real),
-            self.n_sub,
-            self.step,
-            params.ctypes.data_as(real),
-            out.ctypes.data_as(real),
-            status.ctypes.data_as(self._status_ptr),
-        )
+        x0_at, u_at, out_at, status_at = self._addresses[(lo, hi)]
+        code = self._fn(hi - lo, x0_at, u_at, self.n_sub, self.step, params.ctypes.data, out_at, status_at)
         if code != 0:
             self.plant.cmodel._check_p(code, "simulate_batch")
         x_next = out[:, -1].copy()

@@ -114,26 +114,42 @@ class Randomization:
 
     def draw(self, rngs) -> tuple[np.ndarray, np.ndarray]:
         """(parameters (m, np) in ``model.parameters`` order, SI; initial states (m, nx)) of the
-        next episode of each of the m generators ``rngs`` (module docstring)."""
+        next episode of each of the m generators ``rngs`` (module docstring).
+
+        The loops over generators only draw (one call each, and one per redraw); the formulas,
+        the physical check and the attitude run on the m rows at once.  U(-1, 1) is taken as
+        2 d - 1 from d = ``random()``, the numbers ``uniform(-1, 1)`` gives (it computes
+        -1 + 2 d), at less than half its cost per call.
+        """
         plan, plant = self.plan, self.plant
         m, size = len(rngs), plan.nominal.size
         normal = plan.distribution == "normal"
         noise, r = np.empty((m, size)), np.empty((m, 6))
-        for k, rng in enumerate(rngs):
-            noise[k] = rng.standard_normal(size) if normal else rng.uniform(-1.0, 1.0, size)
-            r[k] = rng.uniform(-1.0, 1.0, 6)
+        if normal:
+            for k, rng in enumerate(rngs):
+                noise[k] = rng.standard_normal(size)
+                r[k] = 2.0 * rng.random(6) - 1.0
+        else:
+            block = np.empty((m, size + 6))
+            for k, rng in enumerate(rngs):
+                block[k] = rng.random(size + 6)
+            block = 2.0 * block - 1.0
+            noise[:], r[:] = block[:, :size], block[:, size:]
         values = parameter_values(plan, noise)
-        for k in np.flatnonzero(~plant.physical_rows(values)):
-            redraws = 0
-            while not plant.physical_rows(values[k : k + 1])[0]:
-                redraws += 1
-                if redraws > MAX_REDRAWS:
-                    raise QuadgenError(
-                        f"spread: no physical vehicle in {MAX_REDRAWS} draws (a parameter <= 0 or inertias "
-                        "breaking the triangle inequality); narrow the spread"
-                    )
-                again = rngs[k].standard_normal(size) if normal else rngs[k].uniform(-1.0, 1.0, size)
-                values[k] = parameter_values(plan, again)
+        redraw = np.flatnonzero(~plant.physical_rows(values))
+        for _ in range(MAX_REDRAWS):
+            if redraw.size == 0:
+                break
+            again = np.array(
+                [rngs[k].standard_normal(size) if normal else 2.0 * rngs[k].random(size) - 1.0 for k in redraw]
+            )
+            values[redraw] = parameter_values(plan, again)
+            redraw = redraw[~plant.physical_rows(values[redraw])]
+        if redraw.size:
+            raise QuadgenError(
+                f"spread: no physical vehicle in {MAX_REDRAWS} draws (a parameter <= 0 or inertias "
+                "breaking the triangle inequality); narrow the spread"
+            )
         angles, offsets = upset_of(plan, r)
         x0 = plant.with_attitudes(np.tile(plan.x_ref, (m, 1)), plan.euler_ref + angles)
         x0[:, list(plan.positions)] += offsets

@@ -141,17 +141,12 @@ def error_weights(model, options: TaskOptions) -> np.ndarray:
 
 
 def quadratic_cost(e: np.ndarray, a: np.ndarray, weights: np.ndarray, a_trim: np.ndarray, w_a: float) -> np.ndarray:
-    """sum_j w_j e_j^2 + w_a |a - a*|^2 of (R1), per row (n,), summed entry by entry in index
-    order (so that a row's cost does not depend on how many rows there are)."""
-    columns = np.ascontiguousarray(e.T)
-    da = np.ascontiguousarray((a - a_trim).T)
-    cost = np.zeros(e.shape[0])
-    for j, w in enumerate(weights):
-        if w != 0.0:
-            cost += w * (columns[j] * columns[j])
-    for column in da:
-        cost += w_a * (column * column)
-    return cost
+    """sum_j w_j e_j^2 + w_a |a - a*|^2 of (R1), per row (n,).  The terms are summed in index
+    order (e's entries, then the action's) by a running sum, whose order does not depend on the
+    number of rows (``np.sum`` sums pairwise, in an order that depends on the array's shape)."""
+    da = a - a_trim
+    terms = np.concatenate([weights * (e * e), w_a * (da * da)], axis=1)
+    return np.cumsum(terms, axis=1)[:, -1]
 
 
 def terminated(
@@ -167,7 +162,6 @@ def terminated(
     infinity in e reaches the cost, whose weights on the positions and attitude are > 0)."""
     out = np.asarray(stopped, bool) | ~np.isfinite(cost) | ~np.isfinite(tilt_cosine)
     with np.errstate(invalid="ignore"):
-        for j in position_columns:
-            out |= np.abs(e[:, j]) > options.box
+        out |= np.max(np.abs(e[:, position_columns]), axis=1) > options.box
         out |= tilt_cosine < math.cos(math.radians(options.tilt_limit_deg))
     return out
