@@ -75,6 +75,7 @@ nav:
       - Runtime parameters and batches: how-to/runtime-parameters.md
       - Monte Carlo on a Dask cluster: how-to/monte-carlo-dask.md
       - Identify your vehicle from flight logs: how-to/identify.md
+      - Train a controller (Gymnasium): how-to/gym.md
       - Processor-in-the-loop (Cortex-M4, QEMU): how-to/pil.md
   - Reference:
       - Command line: reference/cli.md

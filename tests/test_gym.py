@@ -307,15 +307,27 @@ def test_a_bad_parameter_file_is_refused_in_one_line(tmp_path):
 # --- other configurations (the full suite) ------------------------------------------------------------
 @pytest.mark.slow
 @pytest.mark.parametrize(
-    "options", [QUATERNION, dict(preset="hexa"), dict(inputs="voltage")], ids=["quaternion", "hexa", "voltage"]
+    "options",
+    [QUATERNION, dict(preset="hexa"), dict(inputs="voltage"), dict(preset="aero")],
+    ids=["quaternion", "hexa", "voltage", "aero"],
 )
 def test_other_configurations(options):
-    """A quaternion configuration with motor lag, a hexacopter preset and voltage inputs: the
-    checker, the state functions, and the vector env equal to the single envs."""
+    """A quaternion configuration with motor lag, a hexacopter preset, voltage inputs and the
+    aerodynamic preset (the quaternion form, the wind spread): the checker, the state
+    functions, the spread of the parameters the model has, and the vector env equal to the
+    single envs."""
     from gymnasium.utils.env_checker import check_env
+
+    from quadgen.gym.randomization import DEFAULT_SPREAD, DEFAULT_SPREAD_ABS
 
     params = _params(**dict(options))
     env = QuadrotorEnv(params=params)
+    names = {q.name for q in env.plant.model.parameters}
+    randomization = env._batch.randomization
+    assert randomization.spread == {k: v for k, v in DEFAULT_SPREAD.items() if k in names}
+    assert randomization.absolute == {k: v for k, v in DEFAULT_SPREAD_ABS.items() if k in names}
+    assert ("w_x" in randomization.absolute) == (options.get("preset") == "aero")
+    assert ("R" in randomization.spread) == (options.get("inputs") == "voltage")
     with pytest.warns(UserWarning, match="infinity"):
         check_env(env, skip_render_check=True)
     _check_state_functions(env.plant)
@@ -398,7 +410,7 @@ def test_bench_rows_report_the_rates_and_their_ratios():
     from quadgen.sims.benchmark import BenchReport
 
     report = BenchReport()
-    gym_rows(report, _params(), n=256)
+    gym_rows(report, _params(), n=256)  # 5 s episodes: 500 steps, and the step that autoresets
     rows = {r.name.split(", N =")[0] + (", LQR" if "LQR" in r.name else ""): r for r in report.rows}
     vector, lqr = rows["gym: QuadrotorVectorEnv"], rows["gym: QuadrotorVectorEnv, LQR"]
     single, casadi = rows["gym: single QuadrotorEnv.step"], rows["gym: casadi.Function step_p per env-step"]
@@ -407,7 +419,8 @@ def test_bench_rows_report_the_rates_and_their_ratios():
     assert ratio == pytest.approx(vector.value / casadi.value, rel=0.01, abs=0.5)
     per_single = float(re.search(r"; ([0-9,.]+) x the single env", vector.note).group(1).replace(",", ""))
     assert per_single == pytest.approx(vector.value / single.value, rel=0.01, abs=0.5)
-    assert float(re.search(r"([0-9.]+) autoresets per step", lqr.note).group(1)) < 1.0  # it hovers
+    # the LQR hovers: its only autoresets are the time limit's, every env once per episode
+    assert float(re.search(r"([0-9.]+) autoresets per step", lqr.note).group(1)) == pytest.approx(256 / 501, abs=0.01)
     assert float(re.search(r"([0-9.]+) autoresets per step", vector.note).group(1)) > 1.0
     name, ok, detail = report.checks[0]
     assert ok == (vector.value >= TARGET_ENV_STEPS) and "N = 256" in name

@@ -6,13 +6,14 @@
   ``action_space.sample()``): an untrained agent, whose episodes end within a second or two,
   so autoresets are part of the count; against the target of :data:`TARGET_ENV_STEPS`;
 * the same vector env under the Monte Carlo's nominal LQR (a policy that hovers: episodes run
-  to the time limit), the regime of a trained agent;
+  to the time limit), the regime of a trained agent: one whole episode and the step that
+  autoresets every environment, timed once;
 * the single ``QuadrotorEnv`` (``step`` from Python, random actions, resets included);
 * the per-step CasADi call an environment written on CasADi would make: ``n_sub`` calls of
   ``casadi.Function`` ``step_p`` per env-step (its observation, reward and resets not counted).
 
-Env-steps per second are the best of :data:`ROUNDS` rounds, after a warm-up of one episode's
-worth of steps.  Without the gym extra, ``run_benchmark`` says so in one row and checks no target.
+Env-steps per second are the best of :data:`ROUNDS` rounds (random actions: after
+:data:`WARMUP_STEPS` steps, when the autoresets have reached their steady rate).  Without the gym extra, ``run_benchmark`` says so in one row and checks no target.
 """
 
 from __future__ import annotations
@@ -27,7 +28,7 @@ BENCH_ENVS = 4096
 TARGET_ENV_STEPS = 1_000_000  # env-steps/s of the vector env at N = BENCH_ENVS (issue 21)
 ROUNDS = 5
 ROUND_STEPS = 20  # vector steps per round
-WARMUP_STEPS = 100  # vector steps before the rounds: the autoresets reach their steady rate
+WARMUP_STEPS = 100  # vector steps before the rounds: random actions end an episode in about 40
 
 
 def _best_rate(step, work_per_call: int, calls: int, rounds: int = ROUNDS) -> float:
@@ -66,13 +67,19 @@ def gym_rows(report, params, n: int = BENCH_ENVS) -> None:
         return plant.actions_of_inputs(u)
 
     rates, resets = {}, {}
-    for name, policy in (("random", random_actions), ("lqr", lqr)):
-        state["obs"] = vec.reset(seed=1)[0]
-        for _ in range(WARMUP_STEPS):
-            step(policy)
-        state["ended"] = state["steps"] = 0
-        rates[name] = _best_rate(lambda policy=policy: step(policy), n, ROUND_STEPS)
-        resets[name] = state["ended"] / max(1, state["steps"])
+    state["obs"] = vec.reset(seed=1)[0]
+    for _ in range(WARMUP_STEPS):
+        step(random_actions)
+    state["ended"] = state["steps"] = 0
+    rates["random"] = _best_rate(lambda: step(random_actions), n, ROUND_STEPS)
+    resets["random"] = state["ended"] / max(1, state["steps"])
+    # the LQR: one whole episode (every vehicle hovers to the time limit) and the step that
+    # autoresets them all, timed once
+    state["obs"] = vec.reset(seed=1)[0]
+    state["ended"] = state["steps"] = 0
+    episode = vec.options.max_steps + 1
+    rates["lqr"] = _best_rate(lambda: step(lqr), n, episode, rounds=1)
+    resets["lqr"] = state["ended"] / max(1, state["steps"])
     vec.close()
 
     single = QuadrotorEnv(params=params)
