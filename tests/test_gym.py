@@ -197,7 +197,8 @@ def test_tilt_box_nonfinite_and_time_limit_end_the_episode():
 
 
 def test_plant_state_functions_equal_the_c_and_casadi(hover):
-    """The NumPy error state equals P_state_error, the body rates and R_33 CasADi's attitude."""
+    """The NumPy error state equals P_state_error, the body rates and R_33 CasADi's attitude,
+    the vectorised attitudes the model's with_attitude."""
     _check_state_functions(hover.plant)
 
 
@@ -216,6 +217,10 @@ def _check_state_functions(plant):
         R, _, w = attitude(x)
         np.testing.assert_allclose(omega, np.array(w).ravel(), rtol=0, atol=1e-14)
         assert r33 == pytest.approx(float(R[2, 2]), abs=1e-14)
+    angles = rng.uniform(-1.2, 1.2, (5, 3))  # the resets' upsets, as arrays
+    got = plant.with_attitudes(np.tile(plant.x_trim, (5, 1)), angles)
+    for row, (phi, theta, psi) in zip(got, angles):
+        np.testing.assert_allclose(row, plant.model.with_attitude(plant.x_trim, phi, theta, psi), rtol=0, atol=4e-16)
 
 
 # --- randomisation ----------------------------------------------------------------------------------
@@ -263,17 +268,6 @@ def test_an_unphysical_draw_is_redrawn(hover):
         alone.reset(seed=i)
         np.testing.assert_array_equal(alone.parameters, vec.parameters[i])
     vec.close()
-
-
-def test_vectorised_attitudes_equal_the_models_with_attitude(hover):
-    rng = np.random.default_rng(0)
-    for plant in (hover.plant,):
-        angles = rng.uniform(-1.2, 1.2, (5, 3))
-        got = plant.with_attitudes(np.tile(plant.x_trim, (5, 1)), angles)
-        for row, (phi, theta, psi) in zip(got, angles):
-            np.testing.assert_allclose(
-                row, plant.model.with_attitude(plant.x_trim, phi, theta, psi), rtol=0, atol=4e-16
-            )
 
 
 # --- bad options ------------------------------------------------------------------------------------

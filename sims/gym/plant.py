@@ -4,18 +4,20 @@ the NumPy functions of the state that the observation, the reward and the termin
 What is flown (as the lqr study flies it, :func:`quadgen.sims.lqr_hover._flight_params`)
     The parameter set with inputs that have box limits (wrench inputs are flown as rotor speeds,
     whose limits are physical) in double precision.  Its C is :func:`compile_model`'s (the
-    pipeline of ``quadgen build``: the hover trim at the origin, yaw 0), compiled into the
-    content-addressed cache; :func:`plant_for` keeps one :class:`Plant` per parameter set and
-    process, so a second environment on the same file compiles and derives nothing.
+    pipeline of ``quadgen build``, :func:`quadgen.codegen.pipeline.generate`: the hover trim at
+    the origin, yaw 0), compiled into the content-addressed cache; :func:`plant_for` keeps one
+    :class:`Plant` per parameter set and process, so a second environment on the same file
+    compiles and derives nothing.
 
-The batched step (:meth:`Plant.advance`)
+The batched step (:class:`BatchStepper`)
     n vehicles, each with its own state x_i, input u_i held over one control period, and runtime
-    parameters p_i (``P_params``), are advanced by one call of ``P_simulate_batch`` with
-    ``n_steps = n_sub`` RK4 steps of ``step`` seconds: no Python loop over vehicles.  The call
-    goes through the ctypes function itself (``CModel.raw``) on buffers allocated once, split
-    into contiguous slices over a pool of threads that lives as long as the environment (the C
-    releases the GIL); each vehicle's result is ``P_simulate_p``'s bit for bit whatever the
-    threads (``P_batch.h``).
+    parameters p_i (``P_params``), are advanced by one call of ``P_simulate_batch`` per slice of
+    rows with ``n_steps = n_sub`` RK4 steps of ``step`` seconds: no Python loop over vehicles.
+    The call goes to the plant's library through a ctypes binding of its own that takes the
+    addresses of buffers allocated once (``CModel.simulate_batch`` allocates, checks and copies
+    on every call, which at thousands of vehicles costs more than the step); the slices run on
+    a pool of threads that lives as long as the environment (the C releases the GIL).  Each
+    vehicle's result is ``P_simulate_p``'s bit for bit whatever the slicing (``P_batch.h``).
 
 The state functions, vectorised over rows (n, nx), from the model's own definitions
     - :meth:`Plant.error`: e = x (-) x_ref, the error state of ``P_state_error``
