@@ -65,6 +65,10 @@ def test_make_and_make_vec_by_id():
     np.testing.assert_array_equal(obs[:, :12], vec.states - vec._batch.goal)  # the error to each goal
     # the module form of the id imports the package itself
     assert isinstance(gym.make("quadgen.gym:quadgen/Hover-v0").unwrapped, QuadrotorEnv)
+    # a render mode is kept, as stable-baselines3's make_vec_env passes one ("rgb_array"); Gymnasium
+    # warns that the environment has none
+    with pytest.warns(UserWarning, match="render"):
+        assert gym.make("quadgen/Hover-v0", render_mode="rgb_array").unwrapped.render_mode == "rgb_array"
     vec.close()
 
 

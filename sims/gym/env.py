@@ -40,6 +40,10 @@ class QuadrotorEnv(gym.Env):
         the default preset.
     task : str
         ``"hover"`` or ``"waypoint"``.
+    render_mode : str, optional
+        Kept as Gymnasium asks (callers such as stable-baselines3's ``make_vec_env`` pass
+        ``"rgb_array"``); the environments render nothing (``metadata["render_modes"]`` is
+        empty, and ``gymnasium.make`` warns about any other mode).
     **options
         The task's options (:class:`~quadgen.gym.task.TaskOptions`): control period, time
         limit, box, tilt limit, weights, spread, upset, ...
@@ -47,8 +51,9 @@ class QuadrotorEnv(gym.Env):
 
     metadata = {"render_modes": []}
 
-    def __init__(self, params=None, task: str = "hover", **options):
+    def __init__(self, params=None, task: str = "hover", render_mode: str | None = None, **options):
         where = f"quadgen/{task.capitalize() if isinstance(task, str) else task}-v0"
+        self.render_mode = render_mode  # kept, as Gymnasium asks; there is nothing to render
         self._batch = EpisodeBatch(params, task, options, 1, 1, where)
         self.observation_space = observation_space(self._batch.observation_size)
         self.action_space = action_space(self._batch.plant.nu)

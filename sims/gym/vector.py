@@ -49,7 +49,7 @@ class QuadrotorVectorEnv(VectorEnv):
     ----------
     num_envs : int
         N >= 1.
-    params, task, **options
+    params, task, render_mode, **options
         As for :class:`~quadgen.gym.env.QuadrotorEnv`.
     threads : int, optional
         Threads of the batched C call (default: the cores of this process); the results do
@@ -58,8 +58,17 @@ class QuadrotorVectorEnv(VectorEnv):
 
     metadata = {"autoreset_mode": AutoresetMode.NEXT_STEP, "render_modes": []}
 
-    def __init__(self, num_envs: int = 1, params=None, task: str = "hover", threads: int | None = None, **options):
+    def __init__(
+        self,
+        num_envs: int = 1,
+        params=None,
+        task: str = "hover",
+        threads: int | None = None,
+        render_mode: str | None = None,
+        **options,
+    ):
         where = f"quadgen/{task.capitalize() if isinstance(task, str) else task}-v0"
+        self.render_mode = render_mode  # kept, as Gymnasium asks; there is nothing to render
         self.num_envs = _count(num_envs, "num_envs", where)
         threads = usable_cores() if threads is None else _count(threads, "threads", where)
         self._batch = EpisodeBatch(params, task, options, self.num_envs, threads, where)
