@@ -1,7 +1,9 @@
 """The rows of ``quadgen bench`` for the Gymnasium environments (called by
 :func:`quadgen.sims.benchmark.run_benchmark`), each measured in the same run:
 
-* ``QuadrotorVectorEnv`` at N = :data:`BENCH_ENVS`, on the process's cores, under uniformly
+* ``QuadrotorVectorEnv`` at N = :data:`BENCH_ENVS`, on 1 thread and on the process's cores
+  (the row gives the faster, its note the other: on a machine shared with other jobs a second
+  thread may wait for its core and slow the step down), under uniformly
   random actions (Gymnasium's own benchmark, ``gymnasium.utils.performance``, steps with
   ``action_space.sample()``): an untrained agent, whose episodes end within a second or two,
   so autoresets are part of the count; against the target of :data:`TARGET_ENV_STEPS`;
@@ -46,41 +48,44 @@ def gym_rows(report, params, n: int = BENCH_ENVS) -> None:
     """Add the rows of the module docstring to ``report`` (a BenchReport) for ``params``."""
     from quadgen.gym import QuadrotorEnv, QuadrotorVectorEnv
 
-    threads = usable_cores()
-    vec = QuadrotorVectorEnv(n, params=params, threads=threads)
-    batch = vec._batch
-    plant, K = batch.plant, batch.randomization.design.K
-    rng = np.random.default_rng(0)
-    state = {"obs": vec.reset(seed=0)[0], "ended": 0, "steps": 0}
-
-    def step(policy) -> None:
-        obs, _, terminated, truncated, _ = vec.step(policy(state["obs"]))
-        state["obs"] = obs
-        state["ended"] += int(np.count_nonzero(terminated | truncated))
-        state["steps"] += 1
-
-    def random_actions(obs):
-        return rng.uniform(-1.0, 1.0, (n, plant.nu))
-
-    def lqr(obs):
-        u = np.clip(plant.u_trim - obs[:, : plant.ne] @ K.T, plant.u_min, plant.u_max)
-        return plant.actions_of_inputs(u)
-
+    cores = usable_cores()
     rates, resets = {}, {}
-    state["obs"] = vec.reset(seed=1)[0]
-    for _ in range(WARMUP_STEPS):
-        step(random_actions)
-    state["ended"] = state["steps"] = 0
-    rates["random"] = _best_rate(lambda: step(random_actions), n, ROUND_STEPS)
-    resets["random"] = state["ended"] / max(1, state["steps"])
-    # the LQR: one whole episode (every vehicle hovers to the time limit) and the step that
-    # autoresets them all, timed once
-    state["obs"] = vec.reset(seed=1)[0]
-    state["ended"] = state["steps"] = 0
-    episode = vec.options.max_steps + 1
-    rates["lqr"] = _best_rate(lambda: step(lqr), n, episode, rounds=1)
-    resets["lqr"] = state["ended"] / max(1, state["steps"])
-    vec.close()
+    for threads in sorted({1, cores}):
+        vec = QuadrotorVectorEnv(n, params=params, threads=threads)
+        batch = vec._batch
+        plant, K = batch.plant, batch.randomization.design.K
+        rng = np.random.default_rng(0)
+        state = {"obs": vec.reset(seed=1)[0], "ended": 0, "steps": 0}
+
+        def step(policy, vec=vec, state=state) -> None:
+            obs, _, terminated, truncated, _ = vec.step(policy(state["obs"]))
+            state["obs"] = obs
+            state["ended"] += int(np.count_nonzero(terminated | truncated))
+            state["steps"] += 1
+
+        def random_actions(obs, rng=rng, nu=plant.nu):
+            return rng.uniform(-1.0, 1.0, (n, nu))
+
+        def lqr(obs, plant=plant, K=K):
+            u = np.clip(plant.u_trim - obs[:, : plant.ne] @ K.T, plant.u_min, plant.u_max)
+            return plant.actions_of_inputs(u)
+
+        for _ in range(WARMUP_STEPS):
+            step(random_actions)
+        state["ended"] = state["steps"] = 0
+        rates["random", threads] = _best_rate(lambda: step(random_actions), n, ROUND_STEPS)
+        resets["random"] = state["ended"] / max(1, state["steps"])
+        # the LQR: one whole episode (every vehicle hovers to the time limit) and the step that
+        # autoresets them all, timed once
+        state["obs"] = vec.reset(seed=1)[0]
+        state["ended"] = state["steps"] = 0
+        episode = vec.options.max_steps + 1
+        rates["lqr", threads] = _best_rate(lambda: step(lqr), n, episode, rounds=1)
+        resets["lqr"] = state["ended"] / max(1, state["steps"])
+        vec.close()
+    threads = max((t for _, t in rates), key=lambda t: rates["random", t])  # the faster of 1 and all cores
+    other = {t for _, t in rates} - {threads}
+    rates["random"], rates["lqr"] = rates["random", threads], rates["lqr", threads]
 
     single = QuadrotorEnv(params=params)
     single.reset(seed=0)
@@ -107,6 +112,9 @@ def gym_rows(report, params, n: int = BENCH_ENVS) -> None:
     casadi_rate = _best_rate(casadi_env_step, 1, 2000)
     vector = rates["random"]
     note = f"N = {n:,}, {threads} thread(s), random actions: {resets['random']:.1f} autoresets per step"
+    if other:
+        (t,) = other
+        note += f" ({t} thread(s): {rates['random', t]:,.0f})"
     report.add(
         f"gym: QuadrotorVectorEnv, N = {n:,}",
         vector,
@@ -139,6 +147,6 @@ def gym_rows(report, params, n: int = BENCH_ENVS) -> None:
         (
             f"gym vector env >= {TARGET_ENV_STEPS:,} env-steps/s at N = {n:,}",
             vector >= TARGET_ENV_STEPS,
-            f"{vector:,.0f} env-steps/s, random actions, {threads} thread(s)",
+            f"{vector:,.0f} env-steps/s, random actions, {threads} thread(s) of {cores} core(s)",
         )
     )
