@@ -35,7 +35,7 @@ EXEMPT = {
     "text": "program output (compared with the block before it, where that is a sh or python block), "
     "diagrams and equations: not code",
     "matlab": "MATLAB code: there is no MATLAB on the build machine",
-    "python-rl": "trains PPO with stable-baselines3 and torch (the rl extra, which the tests do not install): "
+    "rl-python": "trains PPO with stable-baselines3 and torch (the rl extra, which the tests do not install): "
     "minutes of training; the page states its measured result",
     "sh-install": "creates a virtual environment and installs quadgen from the network; the README's "
     "quick start, which .ci/run runs, is the same command",
