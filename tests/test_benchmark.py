@@ -42,6 +42,9 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "C SIMD batch: simulate_batch_soa (AVX2), 1 thread",
         "C scalar batch: simulate_batch, 2 threads",
         "C SIMD batch: simulate_batch_soa (AVX2), 2 threads",
+        "gym: QuadrotorVectorEnv, N = 4,096",
+        "gym: single QuadrotorEnv.step",
+        "gym: casadi.Function step_p per env-step",
     ):
         assert row in table, row
     # The trigonometry of a step alone costs less than the whole step (it is a part of it), and
@@ -62,8 +65,9 @@ def test_benchmark_runs_and_baseline_matches(capsys):
     )
     assert cvodes < 1e-9
     # Each target is printed as met or MISSED: step, float step, step_p, batch speed-up and
-    # scaling, simulate, SIMD batch speed-up and scaling, build, CLI start-up.
-    assert len(report.checks) == 10
+    # scaling, simulate, SIMD batch speed-up and scaling, build, CLI start-up, the gym vector env's
+    # env-steps/s.
+    assert len(report.checks) == 11
     assert "C equals it bit for bit: True" in table and "identical to 1 thread: True" in table
     assert all(f"target {'met' if ok else 'MISSED'}: {name}" in table for name, ok, _ in report.checks)
     # bench --json: the same rows and targets, as JSON.
