@@ -8,14 +8,17 @@ import pytest
 
 from quadgen.model import load_parameters
 from quadgen.model.errors import QuadgenError
-from quadgen.sims.benchmark import _stack_chain, run_benchmark
+from quadgen.sims.benchmark import BENCH_STAGES, _stack_chain, run_benchmark
 
 
 @pytest.mark.slow
 def test_benchmark_runs_and_baseline_matches(capsys):
+    messages = []
     report = run_benchmark(
-        load_parameters(), steps=2000, repeats=1, progress=lambda m: None, batch=(40, 50), simd=(40, 20)
+        load_parameters(), steps=2000, repeats=1, progress=messages.append, batch=(40, 50), simd=(40, 20)
     )
+    # the progress bar's length is the number of stages reported
+    assert sum(m.startswith("bench: ") for m in messages) == BENCH_STAGES
     table = report.table()
     for row in (
         "generated quadrotor_step",
