@@ -30,7 +30,7 @@ import jinja2
 import numpy as np
 
 from quadgen.codegen.c_emitter import Body, CArray, CParameters, Statement, c_literal, count_text, emit_body
-from quadgen.codegen.c_runtime import ERROR_CODES
+from quadgen.codegen.c_runtime import ERROR_CODES, cache_dir
 from quadgen.codegen.functions import (
     PARAMETER_RULES,
     ModelFunctions,
@@ -229,6 +229,20 @@ def macro_value(text: str) -> str:
     return text if re.fullmatch(r"[\w.]+(?:[eE][-+]\d+f?)?", text) else f"({text})"
 
 
+def _template_cache() -> jinja2.BytecodeCache | None:
+    """Jinja2's cache of compiled templates, in quadgen's cache folder (``QUADGEN_CACHE``, else
+    ``~/.cache/quadgen``; the compiled C libraries' too): compiling the C templates costs a new
+    process most of a second, loading them a few milliseconds.  Entries are keyed by the
+    template's source, so an edited template is compiled afresh.  None (compile every time) where
+    the folder cannot be made."""
+    folder = cache_dir() / "templates"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:
+        return None
+    return jinja2.FileSystemBytecodeCache(str(folder))
+
+
 @lru_cache(maxsize=4)
 def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
     """The Jinja2 templates of ``codegen/templates/<subfolder>``: strict (an undefined name is an
@@ -239,6 +253,7 @@ def templates(subfolder: str = "", trim: bool = True) -> jinja2.Environment:
     folder = resources.files("quadgen.codegen").joinpath("templates", *([subfolder] if subfolder else []))
     env = jinja2.Environment(
         loader=jinja2.FileSystemLoader(str(folder)),
+        bytecode_cache=_template_cache(),
         undefined=jinja2.StrictUndefined,
         trim_blocks=trim,
         lstrip_blocks=trim,

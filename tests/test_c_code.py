@@ -12,6 +12,7 @@ import shutil
 import subprocess
 import warnings
 from pathlib import Path
+from types import SimpleNamespace
 
 import casadi as ca
 import numpy as np
@@ -985,3 +986,30 @@ def test_the_literal_guard_is_relative():
     assert "NORM_FLOOR" in structural_literal(1e-20)
     for c in (1e-10, 1e-21, 3e-20, math.sqrt(3), math.sqrt(3) / 2, 0.3, 1 + 1e-7):
         assert structural_literal(c) is None, c
+
+
+def test_compiled_templates_are_cached_and_render_the_same(tmp_path, monkeypatch):
+    """The Jinja2 bytecode cache in QUADGEN_CACHE/templates: a first render writes it, a render
+    from it gives the same text as one without it, and an unusable folder means no cache."""
+    from quadgen.codegen import c_code
+
+    def render():
+        c_code.templates.cache_clear()
+        try:
+            params = SimpleNamespace(
+                provenance="preset:paper",
+                sha256="0",
+                options=SimpleNamespace(text=lambda sep: "rotation=paper"),
+                codegen=SimpleNamespace(real="double", substeps=1),
+            )
+            return c_code.templates().get_template("banner.j2").render(what="p.c", params=params)
+        finally:
+            c_code.templates.cache_clear()
+
+    monkeypatch.setenv("QUADGEN_CACHE", str(tmp_path / "cache"))
+    first = render()
+    assert list((tmp_path / "cache" / "templates").glob("__jinja2_*.cache"))
+    assert render() == first
+    (tmp_path / "blocked").write_text("a file where the folder would be")
+    monkeypatch.setenv("QUADGEN_CACHE", str(tmp_path / "blocked"))
+    assert c_code._template_cache() is None and render() == first
