@@ -19,6 +19,7 @@ Jinja2 templates in ``codegen/templates`` (``header.h.j2``, ``source.c.j2``; ``b
 from __future__ import annotations
 
 import dataclasses
+import os
 import re
 from dataclasses import dataclass
 from functools import lru_cache
@@ -239,6 +240,8 @@ def _template_cache() -> jinja2.BytecodeCache | None:
     try:
         folder.mkdir(parents=True, exist_ok=True)
     except OSError:
+        return None
+    if not os.access(folder, os.W_OK | os.X_OK):  # a read-only folder: Jinja2 would fail to write
         return None
     return jinja2.FileSystemBytecodeCache(str(folder))
 

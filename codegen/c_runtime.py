@@ -33,7 +33,7 @@ ERROR_CODES = (
     ("OK", 0, "success"),
     ("ERR_NULL", 1, "a required pointer argument is NULL"),
     ("ERR_DT", 2, "dt is not a finite number > 0"),
-    ("ERR_N_STEPS", 3, "n_steps < 0 (the batches: also n < 0, n_periods < 0 or n_sub < 1)"),
+    ("ERR_N_STEPS", 3, "n_steps < 0 (the batches: also n < 0, n_periods < 0, n_sub < 1, or ld < n)"),
     ("ERR_NONFINITE", 4, "a computed state is NaN or infinite"),
     ("ERR_PARAMS", 5, "a runtime parameter set fails P_params_check"),
 )

@@ -66,7 +66,7 @@ typedef double quadrotor_real;
 #define QUADROTOR_OK            0 /* success */
 #define QUADROTOR_ERR_NULL      1 /* a required pointer argument is NULL */
 #define QUADROTOR_ERR_DT        2 /* dt is not a finite number > 0 */
-#define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 (the batches: also n < 0, n_periods < 0 or n_sub < 1) */
+#define QUADROTOR_ERR_N_STEPS   3 /* n_steps < 0 (the batches: also n < 0, n_periods < 0, n_sub < 1, or ld < n) */
 #define QUADROTOR_ERR_NONFINITE 4 /* a computed state is NaN or infinite */
 #define QUADROTOR_ERR_PARAMS    5 /* a runtime parameter set fails quadrotor_params_check */
 

@@ -394,7 +394,7 @@ __attribute__((target("avx2,fma"))) QUADROTOR_SIMD_INLINE void quadrotor_simd_bl
       for (i = 0; i < QUADROTOR_NX; ++i) {
         QUADROTOR_SIMD_LOOP
         for (j = 0; j < mv; ++j) {
-          xs[i][j] = xs[i][j] + (sixth * (((k1[i][j] + (2.0 * k2[i][j])) + (2.0 * k3[i][j])) + k4[i][j]));
+          xs[i][j] = xs[i][j] + (sixth * ((k1[i][j] + (2.0 * (k2[i][j] + k3[i][j]))) + k4[i][j]));
         }
       }
     }

@@ -383,7 +383,7 @@ def absolute_magnitude(fn: ca.Function, output: str, inputs: dict) -> np.ndarray
         elif op in _SMOOTH:
             f, slope = _SMOOTH[op]
             v = f(a)
-            m = abs(v) + slope(a) * aa
+            m = abs(v) + (slope(a) * aa if aa else 0.0)  # sqrt(0) of an exact 0: no terms, no slope
         elif op == ca.OP_ATAN2:
             v = np.arctan2(a, b)
             m = abs(v) + (abs(b) * aa + abs(a) * ab) / (a * a + b * b)

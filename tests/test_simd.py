@@ -1,9 +1,10 @@
 """The structure-of-arrays batches of P_simd.c: P_simulate_batch_soa and P_step_batch_soa.
 
 The AVX2 kernel evaluates the graphs of the ``_p`` forms four vehicles at a time, with glibc's
-vector sin and cos (libmvec, within 4 ulp of libm's) in place of libm's; everything else is the
-same operations in the same order.  So it is not bit-identical to the scalar batch, and the
-tolerance is the issue's: after 1,000 RK4 steps, for every state s,
+vector sin and cos (libmvec, within 4 ulp of libm's) in place of libm's, a division by a
+parameter as a product with its reciprocal (computed once per block), and FMA contraction; the
+RK4 update is the scalar path's (codegen/templates/rk4.j2).  So it is not bit-identical to the
+scalar batch, and the tolerance is the issue's: after 1,000 RK4 steps, for every state s,
 
     max over vehicles and steps of |x_simd - x_scalar| / max(1, |x_scalar|) <= 1e-12
 
@@ -28,6 +29,18 @@ from quadgen.codegen.trim import limit_violation, solve_trim
 from quadgen.model.errors import QuadgenError
 
 SIMD_RTOL = 1e-12  # the norm of the module docstring, after SWEEP_STEPS steps
+
+
+def _cpu_flags() -> set[str]:
+    try:
+        with open("/proc/cpuinfo") as f:
+            return next((set(line.split(":", 1)[1].split()) for line in f if line.startswith("flags")), set())
+    except OSError:
+        return set()
+
+
+HAS_AVX2_FMA = {"avx2", "fma"} <= _cpu_flags()  # where the kernel runs (x86-64 Linux)
+needs_avx2 = pytest.mark.skipif(not HAS_AVX2_FMA, reason="this CPU has no AVX2 and FMA: no vector kernel to test")
 SWEEP_STEPS = 1_000
 SWEEP_VEHICLES = 6  # one block, not a multiple of the vector width (4): the loop's remainder runs too
 
@@ -75,6 +88,8 @@ def paper(compiled):
 @pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS, covering=REPRESENTATIVE_CONFIGURATION))
 def test_avx2_within_1e_12_of_the_scalar_batch_after_1000_steps(config, compiled):
     fns, c = compiled(**config)
+    if not HAS_AVX2_FMA:
+        pytest.skip("this CPU has no AVX2 and FMA: P_simd.c takes its scalar path (tested below)")
     assert c.simd_path == "avx2", "this machine has AVX2 and FMA; the double build must take the vector kernel"
     trim = solve_trim(fns)
     x0, us, params = _vehicles(fns, trim, SWEEP_VEHICLES, SWEEP_STEPS)
@@ -94,6 +109,7 @@ def test_avx2_within_1e_12_of_the_scalar_batch_after_1000_steps(config, compiled
 
 
 @pytest.mark.parametrize("n", [1, 3, 5, 4097])
+@needs_avx2
 def test_any_number_of_vehicles(paper, n):
     """Blocks of 32 vehicles, lanes of 4: n = 1, 3, 5 leave a partial vector, 4097 a block of one."""
     fns, c, trim = paper
@@ -109,7 +125,7 @@ def test_any_number_of_vehicles(paper, n):
     np.testing.assert_array_equal(alone[0], got[-1])  # nor where a vehicle sits in its block
 
 
-@pytest.mark.parametrize("path", ["avx2", "scalar"])
+@pytest.mark.parametrize("path", [pytest.param("avx2", marks=needs_avx2), "scalar"])
 def test_a_non_finite_vehicle_stops_and_the_others_go_on(paper, path):
     """As P_simulate_batch: a NaN input over step 7 stops vehicle 1 at 7 (rows 0..7 valid, row 8
     not finite, later rows not written), an infinite start stops vehicle 3 at 0; the rest of its
@@ -129,6 +145,7 @@ def test_a_non_finite_vehicle_stops_and_the_others_go_on(paper, path):
     assert np.all(relative_difference(got[1, :8], want[1, :8]) <= SIMD_RTOL)
 
 
+@needs_avx2
 def test_step_batch_soa_is_one_step_of_the_rollout(paper):
     fns, c, trim = paper
     x0, us, params = _vehicles(fns, trim, 7, 1)
@@ -186,6 +203,7 @@ def _undefined(library) -> set[str]:
     return {line.split()[-1].split("@")[0] for line in out.stdout.splitlines() if line.strip()}
 
 
+@needs_avx2
 def test_the_library_calls_libmvec(paper):
     """The AVX2 kernel calls the 4-lane vector sin and cos of libmvec (not a scalar sincos)."""
     _, c, _ = paper
@@ -193,6 +211,7 @@ def test_the_library_calls_libmvec(paper):
 
 
 @pytest.mark.slow
+@needs_avx2
 def test_clang_compiles_the_file_warning_free_and_vectorises_it(paper, tmp_path):
     """clang compiles P_simd.c under the strict warnings with its own flags (-fveclib=libmvec),
     and its AVX2 function calls the same vector sin and cos."""
@@ -214,6 +233,7 @@ def test_clang_compiles_the_file_warning_free_and_vectorises_it(paper, tmp_path)
     assert "_ZGVdN4v_sin" in symbols and "_ZGVdN4v_cos" in symbols
 
 
+@needs_avx2
 def test_bench_rows_compare_the_two_batches_measured_in_the_same_run(paper):
     """quadgen bench's SIMD rows (sims/bench_simd.py) on a small workload: the scalar and SIMD
     rates, their ratio as printed, the agreement, the 2-thread row and both targets, with the CPU."""
@@ -239,6 +259,7 @@ def test_bench_rows_compare_the_two_batches_measured_in_the_same_run(paper):
 
 
 @pytest.mark.slow
+@needs_avx2
 def test_openmp_blocks_and_a_build_without_the_kernel(paper, tmp_path):
     """Compiled with -fopenmp, P_simd.c runs its blocks on OpenMP threads with the same result
     (one block per iteration); compiled with -DQUADROTOR_SIMD_NO_AVX2 (as a compiler without the

@@ -79,7 +79,15 @@ class Randomization:
         names = tuple(q.name for q in plant.model.parameters)
         spread = _spread(options.spread, DEFAULT_SPREAD, names, "spread", SPREAD_RANGE, where)
         absolute = _spread(options.spread_abs, DEFAULT_SPREAD_ABS, names, "spread_abs", ABSOLUTE_SPREAD_RANGE, where)
-        absolute = {k: v for k, v in absolute.items() if not spread.get(k)}
+        both = sorted(set(options.spread or {}) & set(options.spread_abs or {}))
+        if both:
+            raise QuadgenError(
+                f"{where}: {', '.join(both)}: in both spread and spread_abs; give each parameter one spread"
+            )
+        if options.spread_abs is not None:  # an absolute spread asked for replaces a default relative one
+            spread = {k: v for k, v in spread.items() if k not in absolute}
+        else:  # the defaults: the relative spread of a parameter wins
+            absolute = {k: v for k, v in absolute.items() if not spread.get(k)}
         if not options.randomize:
             spread, absolute = {}, {}
         self.plant = plant

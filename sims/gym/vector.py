@@ -120,13 +120,32 @@ class QuadrotorVectorEnv(VectorEnv):
             seeds = list(seed)
             if len(seeds) != self.num_envs:
                 raise ValueError(f"seed: a list of {len(seeds)} seeds for num_envs = {self.num_envs}")
+        rows = self._rows_to_reset(options)
         for i, s in enumerate(seeds):
             if s is not None:
                 self._rngs[i], self._seeds[i] = seeding.np_random(s)
-        self._batch.reset_rows(range(self.num_envs), [self._generator(i) for i in range(self.num_envs)])
-        self._autoreset[:] = False
+        self._batch.reset_rows(rows, [self._generator(int(i)) for i in rows])
+        self._autoreset[rows] = False
         self._started = True
         return self._batch.observations(), {}
+
+    def _rows_to_reset(self, options: dict | None) -> np.ndarray:
+        """Every environment, or those of ``options["reset_mask"]`` (Gymnasium's partial reset:
+        a bool array of num_envs; the others keep their episodes, which needs a reset before)."""
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        if options:
+            raise QuadgenError(
+                f"reset: unknown option(s) {', '.join(map(repr, options))}; the vector env takes reset_mask"
+            )
+        if mask is None:
+            return np.arange(self.num_envs)
+        mask = np.asarray(mask)
+        if mask.shape != (self.num_envs,) or mask.dtype != np.bool_:
+            raise QuadgenError(f"reset: reset_mask must be a bool array of num_envs = {self.num_envs}, not {mask!r}")
+        if not self._started and not mask.all():
+            raise QuadgenError("reset: the first reset starts every environment (reset_mask all True, or none)")
+        return np.flatnonzero(mask)
 
     def step(self, actions):
         if not self._started:
