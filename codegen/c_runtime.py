@@ -1,7 +1,8 @@
 """Compile the generated C with the system's C compiler and call it from Python via ctypes.
 
-The shared library (``P.c``, and ``P_batch.c`` and ``P_simd.c`` where they sit beside it; each
-source compiled on its own, ``P_simd.c`` with :func:`simd_flags` added) goes into a cache
+The shared library (``P.c``, and ``P_batch.c`` where it sits beside it; each source compiled on
+its own) and, on the first batch that needs it, a second one of ``P.c`` and ``P_simd.c`` (with
+:func:`simd_flags` added for ``P_simd.c`` only) go into a cache
 folder keyed by the hash of the sources and headers, the compiler and its flags
 (``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE`` overrides), never into the output folder, so that ``generated/`` stays exactly what
 ``quadgen build`` writes.
@@ -278,9 +279,16 @@ class CModel:
         simd = simd_source_of(source)
         self.has_batch = batch.is_file()
         self.has_simd = self.has_batch and simd.is_file() and simd.with_suffix(".h").is_file()
-        sources = [source, *([batch] if self.has_batch else []), *([simd] if self.has_simd else [])]
-        own_flags = {simd.name: simd_flags(prefix)} if self.has_simd else None
-        self.library_path = build_shared_library(sources, extra_flags, own_flags)
+        self.library_path = build_shared_library([source, *([batch] if self.has_batch else [])], extra_flags)
+        # P_simd.c (with its own P.c) is a library of its own, compiled and loaded on the first
+        # call that needs it (_load_simd): most uses of a CModel never batch, and the vector kernel
+        # takes longer to compile than the plant.
+        # The texts are read now: the folder may be a temporary one, gone by the first batch.
+        self._simd_build = None
+        if self.has_simd:
+            texts = {f.name: f.read_bytes() for f in (source, source.with_suffix(".h"), simd, simd.with_suffix(".h"))}
+            self._simd_build = ((source.name, simd.name), texts, extra_flags, {simd.name: simd_flags(prefix)})
+        self._simd_signatures: dict = {}
         self.last_batch_path: str | None = None  # simulate_batch's last path: "avx2", "scalar" or "batch"
         self._lib = ctypes.CDLL(str(self.library_path))
         self.nx, self.nu = nx, nu
@@ -324,7 +332,7 @@ class CModel:
             if self.has_batch or hasattr(self._lib, f"{p}_simulate_batch"):
                 signatures.update(batches)
             if self.has_simd:
-                signatures.update(
+                self._simd_signatures = dict(
                     simulate_batch_soa=[c_int, c_int, ptr, ptr, c_int, ctype, ptr, c_int, ptr, ip],
                     step_batch_soa=[c_int, c_int, ptr, ptr, ctype, ptr, c_int, ptr, ip],
                     simd_path=[],
@@ -379,11 +387,25 @@ class CModel:
             )
         return cls(source, prefix, real, nx, nu, extra_flags, n_params, n_error)
 
-    def _bind(self, name, argtypes):
-        fn = getattr(self._lib, name)
+    def _bind(self, name, argtypes, lib=None):
+        fn = getattr(self._lib if lib is None else lib, name)
         fn.argtypes = argtypes
         fn.restype = ctypes.c_int
         return fn
+
+    def _load_simd(self) -> None:
+        """Compile (into the cache) and load P_simd.c's library, once, and bind its functions."""
+        if self._simd_build is None or "simd_path" in self._raw:
+            return
+        names, texts, extra_flags, own_flags = self._simd_build
+        with tempfile.TemporaryDirectory(prefix="quadgen-simd-") as tmp:
+            for name, text in texts.items():
+                (Path(tmp) / name).write_bytes(text)
+            self.simd_library_path = build_shared_library([Path(tmp) / n for n in names], extra_flags, own_flags)
+        lib = ctypes.CDLL(str(self.simd_library_path))
+        for name, argtypes in self._simd_signatures.items():
+            self._raw[name] = self._bind(f"{self.prefix}_{name}", argtypes, lib)
+        self._simd_lib = lib
 
     def _in(self, a, size: int, what: str) -> np.ndarray:
         arr = np.ascontiguousarray(a, dtype=self.dtype)
@@ -574,6 +596,8 @@ class CModel:
 
     def _batch_function(self, name: str):
         self._need_params()
+        if name in self._simd_signatures:
+            self._load_simd()
         if name not in self._raw:
             raise QuadgenError(
                 f"{self.prefix}_{name} is in {self.prefix}_batch.c, which was not compiled into this "
@@ -598,6 +622,7 @@ class CModel:
         it is compiled in and the CPU has AVX2 and FMA), "scalar" (P_simd.c without it: P_step_p
         per vehicle) or "batch" (no P_simd.c: P_simulate_batch of P_batch.c)."""
         self._need_params()
+        self._load_simd()
         if "simd_path" not in self._raw:
             return "batch"
         return SIMD_PATH_NAMES[int(self._raw["simd_path"]())]
@@ -843,4 +868,6 @@ class CModel:
 
     def raw(self, name: str):
         """The ctypes function ``P_<name>`` itself (for argument-check tests)."""
+        if name in self._simd_signatures:
+            self._load_simd()
         return self._raw[name]

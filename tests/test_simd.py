@@ -205,9 +205,12 @@ def _undefined(library) -> set[str]:
 
 @needs_avx2
 def test_the_library_calls_libmvec(paper):
-    """The AVX2 kernel calls the 4-lane vector sin and cos of libmvec (not a scalar sincos)."""
+    """The AVX2 kernel calls the 4-lane vector sin and cos of libmvec (not a scalar sincos); the
+    plant's own library (P.c, P_batch.c), built without P_simd.c until a batch needs it, does not."""
     _, c, _ = paper
-    assert {"_ZGVdN4v_sin", "_ZGVdN4v_cos"} <= _undefined(c.library_path)
+    assert c.simd_path == "avx2"  # loads P_simd.c's library
+    assert {"_ZGVdN4v_sin", "_ZGVdN4v_cos"} <= _undefined(c.simd_library_path)
+    assert not {"_ZGVdN4v_sin", "_ZGVdN4v_cos"} & _undefined(c.library_path)
 
 
 @pytest.mark.slow
@@ -280,4 +283,4 @@ def test_openmp_blocks_and_a_build_without_the_kernel(paper, tmp_path):
     assert plain.simd_path == "scalar"
     scalar, _ = plain.simulate_batch(x0, us, 1e-3, params)
     np.testing.assert_array_equal(scalar, c.simulate_batch(x0, us, 1e-3, params, path="batch")[0])
-    assert not {"_ZGVdN4v_sin", "_ZGVdN4v_cos"} & _undefined(plain.library_path)
+    assert not {"_ZGVdN4v_sin", "_ZGVdN4v_cos"} & _undefined(plain.simd_library_path)
