@@ -36,10 +36,11 @@ TARGET_SIMD_SCALING = 1.8  # the SIMD batch from 1 to 2 threads (as the C batch 
 SIMD_RTOL = 1e-12  # the SIMD batch against the scalar one: per state, max |d| / max(1, |x|)
 
 
-def cpu_description() -> str:
-    """The CPU model and its vector flags (AVX2, FMA, AVX-512F) as /proc/cpuinfo lists them,
-    and the cores this process may use: "AMD EPYC; avx2 fma; 2 cores"."""
-    model, flags = platform.processor() or platform.machine(), set()
+def cpu_info() -> tuple[str, frozenset[str], int]:
+    """(model, flags, cores) of this machine's CPU: the first processor's "model name" and
+    "flags" in /proc/cpuinfo (Linux; else the platform module's name and no flags), and the
+    cores this process may use."""
+    model, flags = platform.processor() or platform.machine(), frozenset()
     try:
         with open("/proc/cpuinfo") as f:
             for line in f:
@@ -47,12 +48,20 @@ def cpu_description() -> str:
                 if key.strip() == "model name":
                     model = value.strip()
                 elif key.strip() == "flags":
-                    flags = set(value.split())
+                    flags = frozenset(value.split())
                     break
     except OSError:
         pass
+    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+    return model, flags, cores
+
+
+def cpu_description() -> str:
+    """The CPU model, its vector flags (AVX2, FMA, AVX-512F) and the cores this process may use:
+    "AMD EPYC; avx2 fma; 2 cores"."""
+    model, flags, cores = cpu_info()
     vector = " ".join(flag for flag in ("avx2", "fma", "avx512f") if flag in flags) or "no AVX2"
-    return f"{model}; {vector}; {len(os.sched_getaffinity(0))} cores"
+    return f"{model}; {vector}; {cores} cores"
 
 
 def simd_workload(fns, trim, n: int, steps: int, seed: int = 2):

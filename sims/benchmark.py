@@ -37,7 +37,6 @@ aside: the paper form has no aerodynamic terms).
 
 from __future__ import annotations
 
-import os
 import platform
 import re
 import shutil
@@ -55,7 +54,7 @@ from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import available
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
 from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters
-from quadgen.sims.bench_simd import SIMD_STEPS, SIMD_VEHICLES, simd_batch_rows
+from quadgen.sims.bench_simd import SIMD_STEPS, SIMD_VEHICLES, cpu_info, simd_batch_rows
 from quadgen.sims.progress import stages
 
 BENCH_OPTIONS = dict(
@@ -94,26 +93,14 @@ class BenchRow:
 
 
 def machine_description(cc: str) -> str:
-    """The machine the numbers belong to: CPU model, cores, vector extensions, compiler, OS.
-
-    From /proc/cpuinfo where there is one (Linux), else the platform module's answer.
-    """
-    model, flags = platform.processor() or platform.machine(), set()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            key, _, value = line.partition(":")
-            if key.strip() == "model name" and model in ("", platform.machine(), platform.processor()):
-                model = value.strip()
-            elif key.strip() == "flags" and not flags:
-                flags = set(value.split())
-    except OSError:
-        pass
+    """The machine the numbers belong to: CPU model, cores, vector extensions, compiler, OS
+    (the CPU as :func:`quadgen.sims.bench_simd.cpu_info` reads it)."""
+    model, flags, cores = cpu_info()
     vector = "/".join(f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f") if f in flags) or "none listed"
     try:
         compiler = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
     except (OSError, subprocess.TimeoutExpired, IndexError):
         compiler = cc
-    cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     return f"{model}, {cores} cores available, vector {vector}; {compiler}; {platform.system()} {platform.release()}"
 
 

@@ -27,19 +27,12 @@ from quadgen.codegen.linearize import linearize
 from quadgen.codegen.options import codegen_options
 from quadgen.codegen.trim import limit_violation, solve_trim
 from quadgen.model.errors import QuadgenError
+from quadgen.sims.bench_simd import cpu_info
 
 SIMD_RTOL = 1e-12  # the norm of the module docstring, after SWEEP_STEPS steps
 
 
-def _cpu_flags() -> set[str]:
-    try:
-        with open("/proc/cpuinfo") as f:
-            return next((set(line.split(":", 1)[1].split()) for line in f if line.startswith("flags")), set())
-    except OSError:
-        return set()
-
-
-HAS_AVX2_FMA = {"avx2", "fma"} <= _cpu_flags()  # where the kernel runs (x86-64 Linux)
+HAS_AVX2_FMA = {"avx2", "fma"} <= cpu_info()[1]  # where the kernel runs (x86-64 Linux)
 needs_avx2 = pytest.mark.skipif(not HAS_AVX2_FMA, reason="this CPU has no AVX2 and FMA: no vector kernel to test")
 SWEEP_STEPS = 1_000
 SWEEP_VEHICLES = 6  # one block, not a multiple of the vector width (4): the loop's remainder runs too
