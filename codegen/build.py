@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.codegen.c_runtime import BATCH_DONE, WARNING_FLAGS, CModel, compile_check, simd_flags
-from quadgen.codegen.functions import ModelFunctions
+from quadgen.codegen.functions import ModelFunctions, _parameter_rule
 from quadgen.codegen.linearize import LinearModel, error_states, state_error_function
 from quadgen.codegen.options import codegen_options
 from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
@@ -203,6 +203,17 @@ def verify_dt(lin: LinearModel | None, substeps: int) -> float:
     return min(VERIFY_DT, 0.5 * lin.max_stable_dt * substeps)
 
 
+def scaled_parameters(model, nominal: np.ndarray, factors: np.ndarray) -> np.ndarray:
+    """(n, n_p): the parameters ``nominal`` scaled by ``factors`` near 1, one per row (shape (n,))
+    or one per entry (shape (n, n_p)), keeping every rule of P_params_check: a positive value
+    stays positive, and a fraction in [0, 1] (thrust_model_factor) is scaled by
+    min(factor, 1/factor), so that it stays at most 1."""
+    factors = np.asarray(factors, dtype=float)
+    factors = factors[:, None] if factors.ndim == 1 else factors
+    fraction = np.array([_parameter_rule(model, q.name) == "fraction" for q in model.parameters])
+    return nominal * np.where(fraction, np.minimum(factors, 1 / factors), factors)
+
+
 def verify_c(
     cmodel: CModel, functions: ModelFunctions, trim: TrimResult, n: int = VERIFY_POINTS, dt: float = VERIFY_DT
 ) -> int:
@@ -213,15 +224,15 @@ def verify_c(
     At each point: P_dynamics, P_step over ``dt`` [s], P_jacobian (A and B), P_state_error against
     the next point, P_simulate over VERIFY_STEPS steps (CasADi's step applied as often), and the
     _p forms (P_dynamics_p, P_step_p, P_jacobian_p, P_jacobian_params, P_simulate_p) at the file's
-    parameters and at all of them scaled by one factor in [0.9, 1.1] (which keeps every rule of
-    P_params_check), with P_params_check accepting both.  Then P_batch.c's batches
+    parameters and at all of them scaled by one factor in [0.9, 1.1] (:func:`scaled_parameters`,
+    which keeps every rule of P_params_check), with P_params_check accepting both.  Then P_batch.c's batches
     (:func:`verify_batches`).  Agreement: DOUBLE_RTOL or FLOAT_RTOL of each output's largest
     entry (the double build is the same operations in the same order)."""
     model = functions.model
     rtol = DOUBLE_RTOL if cmodel.dtype == np.float64 else FLOAT_RTOL
     xs, us = random_operating_points(functions, trim, n, VERIFY_SEED)
-    factors = np.random.default_rng(VERIFY_SEED + 1).uniform(0.9, 1.1, n)
     nominal = np.array([q.value for q in model.parameters], dtype=float)
+    scaled = scaled_parameters(model, nominal, np.random.default_rng(VERIFY_SEED + 1).uniform(0.9, 1.1, n))
     error = state_error_function(model)
 
     for k, (x, u) in enumerate(zip(xs, us)):
@@ -234,7 +245,7 @@ def verify_c(
             ("state_error", cmodel.state_error(x, x_ref), error(x, x_ref)),
             ("simulate", cmodel.simulate(x, held, dt), _casadi_rows(functions.step, x, u, dt)),
         ]
-        for p in (nominal, nominal * factors[k]):
+        for p in (nominal, scaled[k]):
             if cmodel.params_check(p) != 0:
                 raise QuadgenError(f"generated C: params_check refuses the parameters {p.tolist()}")
             pairs += [
@@ -245,9 +256,7 @@ def verify_c(
                 ("simulate_p", cmodel.simulate_p(x, held, dt, p), _casadi_rows(functions.step_p, x, u, dt, p)),
             ]
         _compare(pairs, rtol, f"at x = {x.tolist()}, u = {u.tolist()}")
-    verify_batches(
-        cmodel, functions, xs[:VERIFY_VEHICLES], us[:VERIFY_VEHICLES], nominal * factors[:VERIFY_VEHICLES, None], dt
-    )
+    verify_batches(cmodel, functions, xs[:VERIFY_VEHICLES], us[:VERIFY_VEHICLES], scaled[:VERIFY_VEHICLES], dt)
     return n
 
 

@@ -33,6 +33,7 @@ import numpy as np
 from quadgen.codegen.c_emitter import Body, CArray, CParameters, Statement, c_literal, count_text, emit_body
 from quadgen.codegen.c_runtime import ERROR_CODES, cache_dir
 from quadgen.codegen.functions import (
+    FRACTION_MAXIMUM,
     PARAMETER_RULES,
     ModelFunctions,
     _parameter_rule,
@@ -170,10 +171,11 @@ def parameter_field(c_name: str) -> str:
     return f"p->{c_name}"
 
 
-def parameter_checks(model) -> tuple[list[dict], list[tuple[str, str, str]]]:
+def parameter_checks(model, real: str = "double") -> tuple[list[dict], list[tuple[str, str, str]]]:
     """The rules of :func:`quadgen.codegen.functions.check_parameter_vector` for the C checker.
 
-    Returns (one dict per parameter: name, C name and rule "positive" or "non-negative"), and the
+    Returns (one dict per parameter: name, C name, rule "positive", "non-negative", "fraction" or
+    "finite", the C comparison with 0 and, for a fraction, the literal 1 of the C type ``real``), and the
     triangle-inequality triples (big, a, b: a + b < big is refused) when Ix, Iy, Iz are all
     parameters of f.  The rule of each parameter comes from the same function the Python
     checker uses, so the two cannot drift apart.
@@ -183,7 +185,8 @@ def parameter_checks(model) -> tuple[list[dict], list[tuple[str, str, str]]]:
     for q in model.parameters:
         rule = _parameter_rule(model, q.name)
         op, text = PARAMETER_RULES[rule]
-        rules.append(dict(name=q.name, c_name=c_names[q.name], rule=rule, op=op, text=text))
+        upper = c_literal(FRACTION_MAXIMUM, real) if rule == "fraction" else None
+        rules.append(dict(name=q.name, c_name=c_names[q.name], rule=rule, op=op, text=text, upper=upper))
     names = [q.name for q in model.parameters]
     inertia = [n for n in ("Ix", "Iy", "Iz") if n in names]
     triangle = []
@@ -636,8 +639,8 @@ def _common_context(model, params, P, M, real, nx, nu) -> dict:
         error_states=[dict(macro=macro_name(n), name=n, unit=u, index=k) for k, (n, u, _) in enumerate(errors)],
         np_=len(model.parameters),
         model_parameters=model_parameters,
-        param_rules=parameter_checks(model)[0],
-        triangle=parameter_checks(model)[1],
+        param_rules=parameter_checks(model, real)[0],
+        triangle=parameter_checks(model, real)[1],
         tensor=inertia_products(model, c_literal(0.0, real)),
     )
 

@@ -168,6 +168,8 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
             raise QuadgenError(f"{where}: must be > 0 ({q.description})")
         if rule == "non-negative" and value < 0:
             raise QuadgenError(f"{where}: must be >= 0 ({q.description})")
+        if rule == "fraction" and not 0 <= value <= 1:
+            raise QuadgenError(f"{where}: must be in [0, 1] ({q.description})")
     if all(n in names for n in ("Ix", "Iy", "Iz")):
         entry = {n: float(values[names.index(n)]) for n in INERTIA_KEYS.values() if n in names}
         tensor = np.zeros((3, 3))
@@ -183,18 +185,21 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
 
 
 # The rules of a parameter of f (:func:`_parameter_rule`) as data: the C comparison with 0 that
-# P_params_check makes (None: finiteness only) and the text the header documents.
+# P_params_check makes (None: finiteness only) and the text the header documents; a "fraction"
+# (PX4's THR_MDL_FAC) is also compared with 1 (FRACTION_MAXIMUM).
 PARAMETER_RULES = {
     "positive": (">", "> 0"),
     "non-negative": (">=", ">= 0"),
+    "fraction": (">=", "in [0, 1]"),
     "finite": (None, "any finite value"),
 }
+FRACTION_MAXIMUM = 1.0
 
 _OWN_COEFFICIENT = re.compile(r"^rotor\d+_(?=(b|d|J_rot)$)")
 
 
 def _parameter_rule(model: QuadrotorModel, name: str) -> str:
-    """ "positive", "non-negative" or "finite" (the wind) for one parameter of f (see
+    """ "positive", "non-negative", "fraction" (in [0, 1]) or "finite" (the wind) for one parameter of f (see
     :func:`check_parameter_vector`)."""
     name = _OWN_COEFFICIENT.sub("", name)  # a rotor's own b, d, J_rot (rotor3_b) follow the airframe's rule
     if name in ("b", "d"):  # CT rho D^4 / (2 pi)^2 and CP rho D^5 / (2 pi)^3 of positive keys
@@ -207,6 +212,8 @@ def _parameter_rule(model: QuadrotorModel, name: str) -> str:
         # the wind and the products of inertia; a [[rotor]] table's coordinates and the wrench
         # modes' allocation (model/quadrotor.py AirframeModel): any finite value
         return "finite"
+    if SPEC_BY_KEY[name].maximum == FRACTION_MAXIMUM:
+        return "fraction"
     return "positive" if SPEC_BY_KEY[name].positive else "non-negative"
 
 

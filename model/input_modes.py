@@ -545,6 +545,59 @@ class SpeedCommandMode(InputMode):
         return tuple(float(w) for w in speeds)
 
 
+@dataclass(frozen=True)
+class MotorCommandMode(SpeedCommandMode):
+    """Normalised motor commands u_1..4 in [0, 1] as inputs (PX4's ``actuator_motors``, a
+    Crazyflie's PWM / 65535), each setting its rotor's speed through PX4's thrust model and the
+    first-order lag of :class:`SpeedCommandMode`:
+
+        Omega_i_dot = (Omega_full sqrt(f u_i^2 + (1 - f) u_i) - Omega_i) / tau
+
+    so that in steady state the thrust b Omega_i^2 is T_full (f u_i^2 + (1 - f) u_i), T_full =
+    b Omega_full^2 the thrust at full command (PX4's ``CA_ROTOR<i>_CT``).  Omega_full [rad/s] is
+    ``[motor] full_speed`` (by default Omega_max, the steady speed at V_nom), f the dimensionless
+    ``[motor] thrust_model_factor`` in [0, 1] (PX4's ``THR_MDL_FAC``; 1 by default, a speed
+    proportional to the command), tau ``[motor] tau`` (docs/conventions.md "Motor commands").
+    """
+
+    name: ClassVar[str] = "motor_command"
+    rotor_drive: ClassVar[str] = "input u_i through f u^2 + (1 - f) u and the lag tau"
+
+    def inputs(self) -> tuple[Signal, ...]:
+        return tuple(
+            Signal(f"u_{i}", "1", f"normalised command of motor {i}, in [0, 1]", SignalKind.MOTOR_COMMAND, rotor=i)
+            for i in self.rotor_numbers
+        )
+
+    def state_equations(self, speeds, sym: dict, airframe) -> list:
+        """Omega_i_dot = (Omega_full sqrt(f u_i^2 + (1 - f) u_i) - Omega_i) / tau."""
+        import sympy as sp
+
+        factor, full = sym["thrust_model_factor"], sym["full_speed"]
+        return [
+            (full * sp.sqrt(motor.normalized_thrust(c.symbol, factor)) - w) / sym["tau"]
+            for c, w in zip(self.inputs(), speeds, strict=True)
+        ]
+
+    def actuator_limits(self, params) -> ActuatorLimits:
+        """[0, 1]: the normalised commands' range."""
+        return ActuatorLimits((0.0,) * self.n_rotors, (1.0,) * self.n_rotors)
+
+    def _inputs_for_thrust(self, params, thrust, speed):
+        return self.inputs_for_speeds(params, (speed,) * self.n_rotors)
+
+    def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
+        """The commands whose steady speeds are ``speeds`` [rad/s] (:func:`motor.command_for_speed`)."""
+        full, factor = params["full_speed"], params["thrust_model_factor"]
+        return tuple(motor.command_for_speed(float(w), full, factor) for w in speeds)
+
+    def negative_input_effect(self) -> str | None:
+        return (
+            "a negative motor command is outside [0, 1]: f u^2 + (1 - f) u is then negative for f < 1, its square "
+            "root not real, and the step's result not finite"
+        )
+
+
 def _speed_signal(i: int) -> Signal:
     return Signal(f"Omega_{i}", "rad/s", f"speed of rotor {i}", SignalKind.ROTOR_SPEED, rotor=i)
 
@@ -558,7 +611,7 @@ def inverse_mixer(mixer):
 
 
 INPUT_MODES: dict[str, type[InputMode]] = {
-    m.name: m for m in (WrenchMode, SpeedMode, VoltageMode, SpeedCommandMode, BodyWrenchMode)
+    m.name: m for m in (WrenchMode, SpeedMode, VoltageMode, SpeedCommandMode, BodyWrenchMode, MotorCommandMode)
 }
 
 

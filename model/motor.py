@@ -79,6 +79,29 @@ def hover_speed(params) -> float:
     return speed_for_thrust(params, params["m"] * params["g"])
 
 
+def full_command_speed(params) -> float:
+    """The default ``[motor] full_speed`` [rad/s], the rotor speed at a normalised command of 1:
+    Omega_max, the steady speed at V_nom (:func:`steady_speed`, the airframe's propeller)."""
+    return steady_speed(params, params["V_nom"])
+
+
+def normalized_thrust(command, factor):
+    """The steady thrust of a normalised command u in [0, 1] as a fraction of the thrust at u = 1:
+    f u^2 + (1 - f) u, PX4's thrust model with f = THR_MDL_FAC in [0, 1] (SymPy, CasADi or NumPy
+    alike; docs/conventions.md "Motor commands").  The rotor speed is then
+    Omega_full sqrt(f u^2 + (1 - f) u), so that b Omega^2 is this fraction of b Omega_full^2; f = 1
+    is a speed proportional to u, f = 0 a thrust linear in u."""
+    return factor * command**2 + (1 - factor) * command
+
+
+def command_for_speed(speed: float, full_speed: float, factor: float) -> float:
+    """The normalised command u >= 0 whose steady speed is ``speed`` [rad/s] (the inverse of
+    :func:`normalized_thrust`): the root of f u^2 + (1 - f) u = s, s = (Omega / Omega_full)^2, written
+    u = 2 s / ((1 - f) + sqrt((1 - f)^2 + 4 f s)) so that it holds at f = 0 and does not cancel."""
+    s = (speed / full_speed) ** 2
+    return 2 * s / ((1 - factor) + math.sqrt((1 - factor) ** 2 + 4 * factor * s)) if s > 0 else 0.0
+
+
 def time_constant(params) -> float:
     """The motor's own time constant at hover [s]: J_rot / (Kt Ke/R + 2 d Omega_hover), of the
     slowest rotor where the rotors have coefficients of their own (the one lag of speed-command

@@ -75,6 +75,8 @@ class ParameterSpec:
     signed : bool
         Whether a negative value is valid (a component of a vector, such as the wind);
         ``positive`` is then False.
+    maximum : float | None
+        The largest valid value, where there is one (a fraction: 1).
     """
 
     section: str
@@ -86,6 +88,7 @@ class ParameterSpec:
     default: float | None = None
     default_formula: str = ""
     signed: bool = False
+    maximum: float | None = None
 
 
 # Aerodynamic effects (docs/conventions.md "Aerodynamic effects"): lumped coefficients, all 0 by default,
@@ -196,12 +199,32 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
         "motor",
         "tau",
         "s",
-        "rotor-speed lag of speed_command inputs",
+        "rotor-speed lag of speed_command and motor_command inputs",
         "Table III, hover",
         default_formula=(
             "J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(N*b)) for N rotors along z_B "
             "(the slowest rotor's where rotors have their own coefficients)"
         ),
+    ),
+    # Normalised motor commands (motor_command inputs, docs/conventions.md "Motor commands").
+    ParameterSpec(
+        "motor",
+        "full_speed",
+        "rad/s",
+        "rotor speed at a normalised command of 1 (motor_command inputs)",
+        "Table III, V_nom",
+        default_formula="Omega_max, the steady speed at V_nom: Kt (V_nom - Ke Omega)/R = d Omega^2",
+    ),
+    ParameterSpec(
+        "motor",
+        "thrust_model_factor",
+        "",
+        "the steady thrust at a normalised command u is T_full (f u^2 + (1 - f) u), PX4's THR_MDL_FAC "
+        "(motor_command inputs)",
+        "not in the paper",
+        positive=False,
+        default=1.0,
+        maximum=1.0,
     ),
     *AERO_PARAMETERS,
 )
@@ -616,7 +639,7 @@ def parse_parameters(table: Mapping, source: str, sha256: str = "") -> Parameter
 
 # The values of the keys that may be absent (ParameterSpec.default_formula), from a set whose
 # other values are read: each the formula of its spec.
-_COMPUTED_DEFAULTS = {"tau": motor.time_constant}
+_COMPUTED_DEFAULTS = {"tau": motor.time_constant, "full_speed": motor.full_command_speed}
 
 
 def _from_table(table: Mapping, source: str, sha256: str) -> Parameters:
@@ -840,6 +863,8 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
         raise ParameterError(source, key, value, f"must be > 0 ({spec.description})")
     if number < 0 and not spec.signed:
         raise ParameterError(source, key, value, f"must be >= 0 ({spec.description})")
+    if spec.maximum is not None and number > spec.maximum:
+        raise ParameterError(source, key, value, f"must be <= {spec.maximum:g} ({spec.description})")
     return number
 
 

@@ -14,7 +14,10 @@ reaction on the body is -spin d Omega^2 axis; PX4's is -KM CT u^2 axis.  So
 * spin = sign(KM) (KM > 0 is counter-clockwise seen from the side the thrust points to, spin +1);
 * |KM| = d / b [m];
 * CT = b Omega_full^2, with Omega_full [rad/s] the rotor speed at full command u = 1: PX4 does not
-  describe it, so the user gives it (``--full-speed``), or the propeller of the base file stays.
+  describe it, so the user gives it (``--full-speed``, written as ``[motor] full_speed``), or the
+  propeller of the base file stays.
+* ``THR_MDL_FAC`` f, PX4's thrust model T = CT (f u^2 + (1 - f) u), is ``[motor]
+  thrust_model_factor`` (the ``motor_command`` inputs, docs/conventions.md "Motor commands").
 
 PX4 does not describe the mass, the inertia, the propeller's diameter or the motor: those come
 from a base parameter file (default: the paper's preset), and the written file says so.  Rotors
@@ -36,7 +39,8 @@ PX4_DEFAULTS = {"PX": 0.0, "PY": 0.0, "PZ": 0.0, "AX": 0.0, "AY": 0.0, "AZ": -1.
 _FIELDS = ("PX", "PY", "PZ", "AX", "AY", "AZ", "KM", "CT")
 # "param set-default NAME VALUE" (airframe files), "param set NAME VALUE", or "NAME VALUE" / "NAME,VALUE"
 # / "NAME\tVALUE" (a parameter dump: QGroundControl's .params has "1\t1\tNAME\tVALUE\tTYPE").
-_LINE = re.compile(r"(?:param\s+set(?:-default)?\s+)?(CA_ROTOR(?:_COUNT|\d+_[A-Z]+))[\s,=]+([-+0-9.eE]+)")
+_LINE = re.compile(r"(?:param\s+set(?:-default)?\s+)?(CA_ROTOR(?:_COUNT|\d+_[A-Z]+)|THR_MDL_FAC)[\s,=]+([-+0-9.eE]+)")
+THRUST_MODEL_FACTOR = "THR_MDL_FAC"  # PX4's; quadgen's [motor] thrust_model_factor
 
 
 @dataclass(frozen=True)
@@ -50,15 +54,9 @@ class Px4Rotor:
     ct: float
 
 
-def read_px4(text: str, source: str) -> tuple[Px4Rotor, ...]:
-    """The rotors of a PX4 airframe or parameter file (every ``CA_ROTOR_COUNT`` and ``CA_ROTOR{i}_*``
-    line; anything else is ignored, a later value of a name wins as in PX4).
-
-    Raises
-    ------
-    QuadgenError
-        No ``CA_ROTOR_COUNT``, a count outside 1..MAX_ROTORS, or a value that is not a number.
-    """
+def _values(text: str, source: str) -> dict[str, float]:
+    """Every ``CA_ROTOR_COUNT``, ``CA_ROTOR{i}_*`` and ``THR_MDL_FAC`` value of the text (anything
+    else is ignored; a later value of a name wins, as in PX4)."""
     values: dict[str, float] = {}
     for line in text.splitlines():
         line = line.split("#", 1)[0]
@@ -68,6 +66,33 @@ def read_px4(text: str, source: str) -> tuple[Px4Rotor, ...]:
                 values[name] = float(value)
             except ValueError:
                 raise QuadgenError(f"{source}: {name} = {value!r}: not a number") from None
+    return values
+
+
+def read_thrust_model_factor(text: str, source: str) -> float | None:
+    """PX4's ``THR_MDL_FAC`` of an airframe or parameter file, or None where it is not set.
+
+    Raises
+    ------
+    QuadgenError
+        A value outside [0, 1], PX4's range and quadgen's.
+    """
+    factor = _values(text, source).get(THRUST_MODEL_FACTOR)
+    if factor is not None and not 0.0 <= factor <= 1.0:
+        raise QuadgenError(f"{source}: {THRUST_MODEL_FACTOR} = {factor:g}: PX4's thrust model factor is in [0, 1]")
+    return factor
+
+
+def read_px4(text: str, source: str) -> tuple[Px4Rotor, ...]:
+    """The rotors of a PX4 airframe or parameter file (every ``CA_ROTOR_COUNT`` and ``CA_ROTOR{i}_*``
+    line; anything else is ignored, a later value of a name wins as in PX4).
+
+    Raises
+    ------
+    QuadgenError
+        No ``CA_ROTOR_COUNT``, a count outside 1..MAX_ROTORS, or a value that is not a number.
+    """
+    values = _values(text, source)
     if "CA_ROTOR_COUNT" not in values:
         raise QuadgenError(f"{source}: no CA_ROTOR_COUNT; not a PX4 multirotor airframe or parameter file")
     count = values["CA_ROTOR_COUNT"]
@@ -122,11 +147,19 @@ def common_coefficients(rotors) -> tuple[float, float] | None:
     return (km.pop(), ct.pop()) if len(km) == 1 and len(ct) == 1 else None
 
 
-def parameter_file(rotors, source: str, base_text: str, base_name: str, full_speed: float | None) -> str:
+def parameter_file(
+    rotors,
+    source: str,
+    base_text: str,
+    base_name: str,
+    full_speed: float | None,
+    thrust_model_factor: float | None = None,
+) -> str:
     """The text of a quadgen parameter file: the PX4 rotors as ``[[rotor]]`` tables, everything PX4
     does not describe from ``base_text`` (a parameter file's text, without its frame, l and
     rotors), and, with ``full_speed`` [rad/s], the propeller's CT and CP set so that b and d are
-    PX4's: b = CT_px4 / Omega_full^2, d = |KM| b.  The rotation form becomes the first that models
+    PX4's: b = CT_px4 / Omega_full^2, d = |KM| b, and ``[motor] full_speed``; with
+    ``thrust_model_factor`` (PX4's THR_MDL_FAC), ``[motor] thrust_model_factor``.  The rotation form becomes the first that models
     any airframe ("exact") where the base's does not ("paper", the paper's quadrotor only)."""
     import tomllib
 
@@ -184,6 +217,12 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
         notes.append(
             f"# PX4's CT = {ct:g} N and |KM| = {km:g} m are not used (no --full-speed): b and d are the base propeller's."
         )
+    motor = base.setdefault("motor", {})
+    if full_speed is not None:
+        motor["full_speed"] = full_speed
+    if thrust_model_factor is not None:
+        motor["thrust_model_factor"] = thrust_model_factor
+        notes.append(f"# [motor] thrust_model_factor is PX4's THR_MDL_FAC = {thrust_model_factor:g}.")
     rotor_tables = []
     for g in geometry:
         rotor = {"position": list(g.position)}
@@ -200,7 +239,8 @@ def parameter_file(rotors, source: str, base_text: str, base_name: str, full_spe
 def px4_lines(params, full_speed: float) -> str:
     """``param set-default CA_ROTOR_COUNT`` and ``CA_ROTOR{i}_PX .. CT`` lines of a parameter set
     (FLU to FRD; KM = spin d / b; CT = b Omega_full^2, ``full_speed`` = Omega_full [rad/s] the rotor
-    speed at full command); each rotor's own b and d where it has them."""
+    speed at full command), each rotor's own b and d where it has them, and ``THR_MDL_FAC``, the
+    file's ``[motor] thrust_model_factor``."""
     lines = [
         f"# PX4 rotor geometry of {params.provenance} (quadgen export px4; FLU -> FRD: y and z negated).",
         f"# KM = d / b [m] with the rotor's spin; CT = b Omega_full^2 with Omega_full = {full_speed!r} rad/s",
@@ -215,4 +255,8 @@ def px4_lines(params, full_speed: float) -> str:
             lines.append(f"param set-default CA_ROTOR{i}_{name} {value!r}")
         lines.append(f"param set-default CA_ROTOR{i}_KM {g.spin * km!r}")
         lines.append(f"param set-default CA_ROTOR{i}_CT {ct!r}")
+    lines.append(
+        "# THR_MDL_FAC: PX4's thrust T = CT (f u^2 + (1 - f) u) of a command u, f = [motor] thrust_model_factor"
+    )
+    lines.append(f"param set-default {THRUST_MODEL_FACTOR} {params['thrust_model_factor']!r}")
     return "\n".join(lines) + "\n"

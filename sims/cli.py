@@ -354,11 +354,10 @@ def _write_or_print(text: str, out) -> None:
 
 
 def _cmd_export_px4(args) -> int:
-    from quadgen.model.motor import steady_speed
     from quadgen.model.px4 import px4_lines
 
     params = _load(args)
-    full_speed = args.full_speed if args.full_speed is not None else steady_speed(params, params["V_nom"])
+    full_speed = args.full_speed if args.full_speed is not None else params["full_speed"]
     _write_or_print(px4_lines(params, full_speed), args.out)
     return 0
 
@@ -375,7 +374,7 @@ def _cmd_import_px4(args) -> int:
 
     from quadgen.codegen.options import load_checked
     from quadgen.model.parameters import _read_parameter_file, parse_parameters, preset_of, preset_path
-    from quadgen.model.px4 import parameter_file, read_px4
+    from quadgen.model.px4 import parameter_file, read_px4, read_thrust_model_factor
 
     if str(args.file).lower().endswith(".ulg"):  # a flight log: the parameters it was flown with
         from quadgen.sims.identification.ulog import parameter_lines
@@ -388,7 +387,8 @@ def _cmd_import_px4(args) -> int:
     base_path = preset_path(preset) if preset is not None else Path(args.base)
     base_name = f"preset:{preset}" if preset is not None else str(args.base)
     load_checked(args.base)  # a bad base file is refused as any parameter file is
-    result = parameter_file(rotors, args.file, base_path.read_text(), base_name, args.full_speed)
+    factor = read_thrust_model_factor(text, args.file)
+    result = parameter_file(rotors, args.file, base_path.read_text(), base_name, args.full_speed, factor)
     import tomllib
 
     parse_parameters(tomllib.loads(result), args.out or "the imported file")  # it loads, or the import fails here
@@ -604,7 +604,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--full-speed",
         type=Bounded(0.0, 1e5, "rad/s", low_open=True),
         metavar="RAD_S",
-        help="rotor speed at full command [rad/s], for CA_ROTOR*_CT = b Omega^2 (default: Omega_max at V_nom)",
+        help="rotor speed at full command [rad/s], for CA_ROTOR*_CT = b Omega^2 (default: the file's [motor] "
+        "full_speed, by default Omega_max at V_nom)",
     )
     _output_option(q, "--out", "file", (".params", ".txt", ""), metavar="FILE", help="write to FILE (default: print)")
     q.set_defaults(run=_cmd_export_px4)
@@ -633,8 +634,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--full-speed",
         type=Bounded(0.0, 1e5, "rad/s", low_open=True),
         metavar="RAD_S",
-        help="rotor speed at full command [rad/s]: b = CT / Omega^2 and d = |KM| b from PX4's CT and KM "
-        "(default: the base file's propeller)",
+        help="rotor speed at full command [rad/s]: b = CT / Omega^2 and d = |KM| b from PX4's CT and KM, and "
+        "[motor] full_speed (default: the base file's propeller)",
     )
     _output_option(q, "--out", "file", (".toml",), metavar="FILE.toml", help="write to FILE.toml (default: print)")
     q.set_defaults(run=_cmd_import_px4)
@@ -672,7 +673,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--estimate",
         metavar="NAMES",
-        help="comma-separated: b, d, Ix, Iy, Iz, tau, or b_i, d_i for rotor i's own, and where the file has [aero] "
+        help="comma-separated: b, d, Ix, Iy, Iz, tau, or b_i, d_i for rotor i's own, thrust_model_factor (the thrust "
+        "curve f u^2 + (1 - f) u of normalised commands), and where the file has [aero] "
         "terms and the log velocity and attitude c_Dx, c_Dy, c_Dz, k_d, k_z, k_flap, k_h (default b,d,Ix,Iy,tau; "
         "a flight log fixes only d / Iz, not both)",
     )
@@ -680,7 +682,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--full-speed",
         type=Bounded(0.0, 1e5, "rad/s", low_open=True),
         metavar="RAD_S",
-        help="rotor speed at a normalised command of 1 [rad/s] (default: the file's Omega_max at V_nom)",
+        help="rotor speed at a normalised command of 1 [rad/s] (default: the file's [motor] full_speed, by default "
+        "Omega_max at V_nom)",
     )
     p.add_argument(
         "--inertia-ratio",

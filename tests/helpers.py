@@ -32,13 +32,15 @@ ALL_CONFIGURATIONS = [
 ]
 
 # The covering set of the fast lane (``pytest -m "not slow"``): every rotation, every input mode
-# (and the inductance), both frames, each at least once.  The other configurations of an
-# exhaustive sweep run in the full suite only (marked slow by :func:`sweep`).
+# (and the inductance), both frames, each at least once; the speed commands through
+# motor_command, which is speed_command's lag behind the thrust model's command map (the speed
+# command's own inputs are in tests/test_speed_command.py's fast tests).  The other
+# configurations of an exhaustive sweep run in the full suite only (marked slow by :func:`sweep`).
 COVERING_CONFIGURATIONS = [
     dict(rotation="paper", inputs="speed", frame="plus", inductance=False),
     dict(rotation="exact", inputs="voltage", frame="x", inductance=True),
     dict(rotation="quaternion", inputs="wrench", frame="plus", inductance=False),
-    dict(rotation="quaternion", inputs="speed_command", frame="x", inductance=False),
+    dict(rotation="quaternion", inputs="motor_command", frame="x", inductance=False),
     dict(rotation="paper", inputs="voltage", frame="x", inductance=False),
 ]
 
@@ -79,13 +81,18 @@ def _accepts(preset: str, inputs: str) -> bool:
     return True
 
 
+# Motor commands are speed commands through a per-rotor map with no geometry in it (their state
+# equations are speed_command's with Omega_c = Omega_full sqrt(f u^2 + (1 - f) u)): the airframe
+# sweep flies them on the Crazyflie, whose logs give normalised commands, and on the hexacopter,
+# in the quaternion form, and speed_command over every airframe and form.
+COMMAND_MAP_MODES = {"motor_command": (("crazyflie", "quaternion"), ("hexa", "quaternion"))}
 AIRFRAME_CONFIGURATIONS = [
     dict(preset=name, rotation=r, inputs=i, inductance=ind)
     for name in AIRFRAME_PRESETS
     for r in ROTATIONS
     if r != "paper"
     for i, mode in INPUT_MODES.items()
-    if _accepts(name, i)
+    if _accepts(name, i) and (name, r) in COMMAND_MAP_MODES.get(i, ((name, r),))
     for ind in ((False, True) if "inductance" in {f.name for f in dataclasses.fields(mode)} else (False,))
 ]
 # Each test airframe file in one rotational form per input mode (the quaternion form where the
@@ -202,6 +209,22 @@ def write_params(tmp_path, text: str, name: str = "params.toml"):
 
 
 # --- points --------------------------------------------------------------------------------------
+INTERIOR_FRACTION = 0.7
+
+
+def inside_the_bounds(model, p: np.ndarray) -> np.ndarray:
+    """``p`` with each fraction (the rule "fraction", in [0, 1]: thrust_model_factor) that sits on a
+    bound moved to 0.7: a central difference of the C there, whose P_params_check refuses a
+    fraction above 1, then stays inside [0, 1]."""
+    from quadgen.codegen.functions import _parameter_rule
+
+    p = np.array(p, dtype=float)
+    for k, q in enumerate(model.parameters):
+        if _parameter_rule(model, q.name) == "fraction" and p[k] in (0.0, 1.0):
+            p[k] = INTERIOR_FRACTION
+    return p
+
+
 def random_point(model, rng):
     """A state and input away from hover: tilted, rotating, rotors at plausible speeds."""
     x = rng.uniform(-0.6, 0.6, model.nx)
@@ -219,6 +242,8 @@ def random_point(model, rng):
         u = rng.uniform(200, 450, model.nu)
     elif input_kinds == {SignalKind.VOLTAGE}:
         u = rng.uniform(3, 10, model.nu)
+    elif input_kinds == {SignalKind.MOTOR_COMMAND}:  # within [0, 1], away from 0 (infinite slope for f < 1)
+        u = rng.uniform(0.3, 0.9, model.nu)
     else:  # a wrench that the allocation can realise: from positive rotor speeds (the mode's own draw)
         u = model.mode.realisable_inputs(model, np.zeros((1, model.nu)), 325.0, rng)[0]
     return x, u
@@ -275,6 +300,7 @@ CHANGES = {  # primary keys changed through Parameters.replace; CT changes the d
     "speed": dict(m=0.7, Ix=6e-3, CT=0.13, l=0.25),
     "voltage": dict(m=0.7, Ix=6e-3, CT=0.13, R=1.2, Kt=0.008, Jr=4e-7),
     "speed_command": dict(m=0.7, Ix=6e-3, CT=0.13, tau=2e-3, Jr=4e-7),
+    "motor_command": dict(m=0.7, Ix=6e-3, CT=0.13, tau=2e-3, Jr=4e-7, full_speed=520.0, thrust_model_factor=0.7),
 }
 
 

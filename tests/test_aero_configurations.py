@@ -102,7 +102,7 @@ def check_configuration(config, folder: Path) -> None:
 
 
 def test_the_configurations_are_every_allowed_one():
-    assert len(CONFIGS) == 20 and {c["rotation"] for c in CONFIGS} == {"exact", "quaternion"}
+    assert len(CONFIGS) == 24 and {c["rotation"] for c in CONFIGS} == {"exact", "quaternion"}
     params = aero_parameters(CONFIGS[0])
     assert params.aero and all(params[k] != 0.0 for k in AERO_COEFFICIENTS)
     assert tuple(params[k] for k in WIND_KEYS) == WIND

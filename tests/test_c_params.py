@@ -26,6 +26,7 @@ from helpers import (
     REPRESENTATIVE_CONFIGURATION,
     assert_equal_to_rounding,
     c_config_id,
+    inside_the_bounds,
     random_point,
     sweep,
     term_scale,
@@ -119,7 +120,7 @@ def test_jacobian_params_against_central_differences(compiled, config):
     """Central differences of the C's dynamics_p, with the error bound of
     tests/test_runtime_parameters.py (truncation 4 eps^(2/3) S plus rounding n eps^(2/3) S)."""
     fns, c = compiled(**{**config, "real": "double"})
-    p = c.params_default
+    p = inside_the_bounds(fns.model, c.params_default)
     x, u = random_point(fns.model, np.random.default_rng(12))
     J = c.jacobian_params(x, u, p)
     fd = np.empty_like(J)
@@ -149,7 +150,8 @@ def _checker_cases(fns):
     p0 = fns.default_parameters
     cases = [p0]
     for k in range(len(names)):
-        for value in (0.0, -abs(p0[k]), np.nan, np.inf, -np.inf, 2 * p0[k], 1e-30):
+        # ... and 1 and just above it, the upper limit of a fraction (thrust_model_factor)
+        for value in (0.0, -abs(p0[k]), np.nan, np.inf, -np.inf, 2 * p0[k], 1e-30, 1.0, 1.0 + 1e-12):
             p = p0.copy()
             p[k] = value
             cases.append(p)
@@ -184,8 +186,9 @@ def test_params_check_mirrors_the_python_checker(compiled, config):
             with pytest.raises(QuadgenError, match=rf"the parameters fail {c.prefix}_params_check"):
                 c.step_p(x, u, DT, p)
     # the cases reach the rules: 0, -|p|, NaN, inf and -inf are refused for a positive entry, all but
-    # 0 for a non-negative one, the three non-finite for a finite one (a coordinate, the wind)
-    per_rule = {"positive": 5, "non-negative": 4, "finite": 3}
+    # 0 for a non-negative one, the three non-finite and 1 + 1e-12 for a fraction, the three
+    # non-finite for a finite one (a coordinate, the wind)
+    per_rule = {"positive": 5, "non-negative": 4, "fraction": 4, "finite": 3}
     assert refused >= sum(per_rule[_parameter_rule(fns.model, n)] for n in fns.parameter_names)
 
 

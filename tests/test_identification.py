@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from quadgen.model.errors import QuadgenError
-from quadgen.model.parameters import load_parameters, parse_parameters
+from quadgen.model.parameters import load_parameters, parse_parameters, preset_path
 from quadgen.sims.cli import main
 from quadgen.sims.identification import estimate, filters
 from quadgen.sims.identification.crazyflie_log import decode
@@ -301,6 +301,97 @@ def test_the_motor_stand_in_does_not_change_the_estimates(vehicle, fitter):
         assert a.estimates[name].value == pytest.approx(b.estimates[name].value, rel=1e-9), name
 
 
+# --- the thrust curve of normalised commands (PX4's THR_MDL_FAC) -----------------------------------------
+THRUST_CURVE_TRUTH = 0.6  # about a Crazyflie's (docs/how-to/identify.md)
+
+
+@pytest.fixture(scope="module")
+def curved_vehicle():
+    """The Crazyflie preset with the thrust f u^2 + (1 - f) u of its commands, f = 0.6, flown 8 s."""
+    params = load_parameters("crazyflie").replace(thrust_model_factor=THRUST_CURVE_TRUTH)
+    full = 1.6 * math.sqrt(params["m"] * params["g"] / (4 * params.b))
+    return params, full, fly(params, 8.0, 500.0, seed=0, full_speed=full)
+
+
+@pytest.mark.slow
+def test_the_thrust_model_factor_is_identified_and_without_it_b_is_biased(curved_vehicle, start):
+    """Started from f = 1 (a thrust quadratic in the command), the fit of f recovers 0.6 with the
+    other coefficients, each within 4 standard errors; the same log fitted with f held at 1 puts
+    b far off (the curve's slope and value at hover need both) and fits the thrust channel worse."""
+    params, full, flight = curved_vehicle
+    log = synthesize(params, seed=3, trajectory=flight)
+    truth = {**_truth(params), "thrust_model_factor": THRUST_CURVE_TRUTH}
+    names = (*estimate.DEFAULT_ESTIMATE, "thrust_model_factor")
+    assert start["thrust_model_factor"] == 1.0
+    fitted = estimate.identify(start, [log], estimate.Settings(names, full_speed=full))
+    for name in names:
+        e = fitted.estimates[name]
+        assert abs(e.value - truth[name]) < 4 * e.se, (name, e.value, truth[name], e.se)
+    assert fitted.estimates["thrust_model_factor"].unit == ""
+    held = estimate.identify(start, [log], estimate.Settings(full_speed=full))
+    assert abs(held.estimates["b"].value - truth["b"]) > 20 * held.estimates["b"].se
+    f_z = lambda r: next(c for c in r.channels if c.name == "f_z").rmse  # noqa: E731
+    assert f_z(held) > 1.5 * f_z(fitted)
+
+
+def test_a_thrust_steeper_than_quadratic_is_refused_as_outside_the_model(vehicle, start):
+    """Commands u' = u^(1/1.25) of a quadratic-thrust flight: the thrust is u'^2.5, convex beyond
+    any f in [0, 1], so the estimate of f lands above 1 and is refused in one line."""
+    params, full, flight = vehicle
+    steeper = (flight[0], flight[1] ** (1 / 1.25), *flight[2:])
+    names = (*estimate.DEFAULT_ESTIMATE, "thrust_model_factor")
+    with pytest.raises(QuadgenError, match=r"thrust_model_factor = 1\.\d+ \+- .*outside \[0, 1\]") as info:
+        estimate.identify(
+            start, [synthesize(params, seed=3, trajectory=steeper)], estimate.Settings(names, full_speed=full)
+        )
+    assert "\n" not in str(info.value)
+
+
+def test_the_thrust_model_factor_needs_normalised_commands(tmp_path, capsys):
+    t = np.arange(0, 3, 0.002)
+    rows = [[ti, 400 + 50 * math.sin(9 * ti), 400, 400, 400, 0, 0, 0, 0, 0, 9.81] for ti in t]
+    path = _csv(tmp_path / "speeds.csv", rows)
+    argv = ["identify", "--params", "crazyflie", "--log", str(path), "--command", "speed"]
+    assert main([*argv, "--estimate", "b,thrust_model_factor", "--tau", "0.05"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--estimate thrust_model_factor: it shapes normalised commands" in err[0]
+
+
+@pytest.mark.slow
+def test_identify_writes_the_thrust_model_factor_and_the_file_builds_as_motor_commands(tmp_path, capsys):
+    """The command line end to end: a synthetic log of f = 0.6, identified with f; the file has
+    [motor] thrust_model_factor with its interval in the comment, and built with motor_command
+    inputs its hover commands hold the identified thrust: 4 k_T (f u^2 + (1 - f) u) = m g."""
+    base = tmp_path / "curved.toml"
+    base.write_text(
+        preset_path("crazyflie").read_text().replace("[motor]", f"[motor]\nthrust_model_factor = {THRUST_CURVE_TRUTH}")
+    )
+    log = tmp_path / "flight.csv"
+    assert main(["identify", "--params", str(base), "--synthesize", str(log), "--duration", "6", "--rate", "400"]) == 0
+    capsys.readouterr()
+    out = tmp_path / "ident"
+    argv = ["identify", "--params", "crazyflie", "--log", str(log), "--command", "normalized", "--window", "1.5:6"]
+    estimate_names = "b,d,Ix,Iy,tau,thrust_model_factor"
+    assert main([*argv, "--estimate", estimate_names, "--full-speed", "2500", "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    f = report["estimates"]["thrust_model_factor"]
+    assert f["ci95"][0] < THRUST_CURVE_TRUTH < f["ci95"][1] or pytest.fail(f)
+    text = (out / "identified.toml").read_text()
+    assert "thrust_model_factor = " in text and "full_speed = 2500" in text and "f = " in text
+    identified = parse_parameters(tomllib.loads(text), "identified")
+    assert identified["thrust_model_factor"] == pytest.approx(f["value"], rel=1e-12)
+    assert identified["full_speed"] == 2500.0
+    from quadgen.codegen.functions import build_functions
+    from quadgen.codegen.trim import solve_hover
+    from quadgen.model import build_model
+
+    commands = identified.replace(inputs="motor_command")
+    u = solve_hover(build_functions(build_model(commands))).u[0]
+    k_t = identified.b * 2500.0**2
+    thrust = 4 * k_t * (f["value"] * u**2 + (1 - f["value"]) * u)
+    assert thrust == pytest.approx(identified["m"] * identified["g"], rel=1e-10)
+
+
 # --- the command -----------------------------------------------------------------------------------------
 @pytest.mark.slow
 def test_identify_writes_a_file_that_loads_with_its_provenance(tmp_path, capsys):
@@ -373,6 +464,60 @@ def crazyflie_result(tmp_path_factory):
             argv += ["--holdout", "{}:{}".format(*CRAZYFLIE_HOLDOUT[1])]
     assert main([*argv, "--out", str(out)]) == 0
     return json.loads((out / "identification.json").read_text()), out
+
+
+@pytest.fixture(scope="module")
+def crazyflie_curve_result(tmp_path_factory):
+    """The same fit with the thrust curve's f of PX4's thrust model estimated too."""
+    out = tmp_path_factory.mktemp("crazyflie-curve")
+    argv = ["identify", "--params", "crazyflie", "--format", "crazyflie", "--inertia-ratio", "1.761"]
+    argv += ["--estimate", "b,d,Ix,Iy,tau,thrust_model_factor"]
+    for name, windows in CRAZYFLIE_WINDOWS.items():
+        argv += ["--log", str(CRAZYFLIE / name)]
+        for a, b in windows:
+            argv += ["--window", f"{a}:{b}"]
+        if name == CRAZYFLIE_HOLDOUT[0]:
+            argv += ["--holdout", "{}:{}".format(*CRAZYFLIE_HOLDOUT[1])]
+    assert main([*argv, "--out", str(out)]) == 0
+    return json.loads((out / "identification.json").read_text()), out
+
+
+# Foerster 2015's thrust-stand polynomial of one rotor, T = 2.130295e-11 pwm^2 + 1.032633e-6 pwm
+# + 5.484560e-4 N, pwm = 65535 u: its u^2 and u terms at u = 1 are 0.09149 and 0.06767 N, so
+# PX4's f = 0.09149 / (0.09149 + 0.06767) (the constant, 0.3 % of the full thrust, left out).
+FOERSTER_THRUST_CURVE = 2.130295e-11 * 65535**2 / (2.130295e-11 * 65535**2 + 1.032633e-6 * 65535)
+
+
+@pytest.mark.slow
+def test_the_crazyflie_thrust_curve_is_foersters_within_its_interval(crazyflie_result, crazyflie_curve_result):
+    """f's 95 % interval holds Foerster's 0.575 (a thrust stand, not these logs), the held-out
+    window's thrust channel is fitted better than with f = 1, and the README and the identify
+    page say so in these numbers."""
+    report, _ = crazyflie_curve_result
+    f = report["estimates"]["thrust_model_factor"]
+    assert FOERSTER_THRUST_CURVE == pytest.approx(0.5748, abs=1e-4)
+    assert f["ci95"][0] < FOERSTER_THRUST_CURVE < f["ci95"][1]
+    quadratic = crazyflie_result[0]["holdout"]["identified"]["f_z"]
+    curved = report["holdout"]["identified"]["f_z"]
+    assert curved < quadratic
+    root = Path(__file__).resolve().parents[1]
+    readme, page = (root / "README.md").read_text(), (root / "docs" / "how-to" / "identify.md").read_text()
+
+    def shown(entry, scale, digits):
+        lo, hi = entry["ci95"]
+        return f"{entry['value'] * scale:.{digits}f} [{lo * scale:.{digits}f}, {hi * scale:.{digits}f}]"
+
+    est = report["estimates"]
+    for text in (readme, page):
+        assert f"f = {shown(f, 1, 2)}" in text
+        assert f"f_z RMSE {quadratic:.2f} -> {curved:.2f} m/s^2" in text
+    assert f"Ix, Iy {shown(est['Ix'], 1e5, 2)}, {shown(est['Iy'], 1e5, 2)}" in page
+    assert f"k_T {shown(report['normalized_commands']['k_T'], 1, 3)} N" in page
+    k_t_quadratic = crazyflie_result[0]["normalized_commands"]["k_T"]["value"]
+    assert f"({k_t_quadratic:.3f} with f = 1)" in page
+    correlation = report["correlation"]
+    i, j = correlation["names"].index("b"), correlation["names"].index("thrust_model_factor")
+    assert f"f ({correlation['matrix'][i][j]:.2f})" in page
 
 
 @pytest.mark.slow

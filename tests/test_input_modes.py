@@ -25,6 +25,7 @@ UNIT_OF_KIND = {
     SignalKind.MOMENT: "N*m",
     SignalKind.VOLTAGE: "V",
     SignalKind.COMMANDED_SPEED: "rad/s",
+    SignalKind.MOTOR_COMMAND: "1",
     SignalKind.BODY_RATE: "rad/s",
     SignalKind.ATTITUDE_QUATERNION: "1",
 }
@@ -61,6 +62,7 @@ def test_every_signal_has_kind_unit_axis_and_rotor(model_factory, config):
             SignalKind.CURRENT,
             SignalKind.VOLTAGE,
             SignalKind.COMMANDED_SPEED,
+            SignalKind.MOTOR_COMMAND,
         )
         assert (s.rotor is not None) == has_rotor and (s.axis is None) == has_rotor, s
         if has_rotor:
@@ -143,7 +145,7 @@ def test_configuration_text_and_choices_have_one_source(paper_params):
     assert volt.text(", ") == "rotation=paper, inputs=voltage, frame=plus, inductance=true"
     assert paper_params.replace(inputs="wrench").options.text() == "rotation=paper inputs=wrench frame=plus"
     assert OPTION_CHOICES["model.inputs"] == tuple(INPUT_MODES)
-    assert tuple(INPUT_MODES) == ("wrench", "speed", "voltage", "speed_command", "body_wrench")
+    assert tuple(INPUT_MODES) == ("wrench", "speed", "voltage", "speed_command", "body_wrench", "motor_command")
     assert OPTION_CHOICES["model.rotation"] == ROTATIONS and OPTION_CHOICES["model.frame"] == FRAMES
     tilted = load_parameters("tilted-hexa")
     for name in INPUT_MODES:

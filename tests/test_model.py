@@ -35,6 +35,10 @@ def _hover_point(model):
     elif p.options.inputs == "speed_command":  # each rotor at its command
         u = [omega_h] * 4
         x.update({model.symbol(f"Omega_{i}"): omega_h for i in range(1, 5)})
+    elif p.options.inputs == "motor_command":  # the root of f u^2 + (1 - f) u = (Omega_h / Omega_full)^2
+        f, s = p["thrust_model_factor"], (omega_h / p["full_speed"]) ** 2
+        u = [math.sqrt(s) if f == 1 else (-(1 - f) + math.sqrt((1 - f) ** 2 + 4 * f * s)) / (2 * f)] * 4
+        x.update({model.symbol(f"Omega_{i}"): omega_h for i in range(1, 5)})
     else:
         current = p.d * omega_h**2 / p["Kt"]  # Kt i = d Omega^2
         u = [p["R"] * current + p["Ke"] * omega_h] * 4  # V = R i + Ke Omega

@@ -16,7 +16,7 @@ import pytest
 
 from helpers import first_fast
 from quadgen.model.parameters import load_parameters, preset_path
-from quadgen.model.px4 import read_px4
+from quadgen.model.px4 import read_px4, read_thrust_model_factor
 from quadgen.sims.cli import main
 
 DATA = Path(__file__).parent / "data" / "px4"
@@ -83,6 +83,35 @@ def test_export_of_the_paper_x_frame_reads_back_as_its_rotors(tmp_path, capsys):
     capsys.readouterr()
     back, x = load_parameters(tmp_path / "back.toml"), load_parameters(params_file)
     np.testing.assert_allclose(back.effectiveness(), x.effectiveness(), rtol=1e-15, atol=1e-17)
+
+
+def test_thr_mdl_fac_and_the_full_speed_round_trip_as_the_motor_command_thrust_model(tmp_path, capsys):
+    """PX4's THR_MDL_FAC is [motor] thrust_model_factor both ways, and --full-speed is written as
+    [motor] full_speed, so that the motor_command model's thrust at full command is PX4's CT:
+    b Omega_full^2 (f 1 + (1 - f) 1) = CT."""
+    airframe = tmp_path / "curved.params"
+    airframe.write_text((DATA / "6001_hexa_x").read_text() + "param set-default THR_MDL_FAC 0.3\n")
+    path = _import(tmp_path, "6001_hexa_x", "--full-speed", str(FULL_SPEED))
+    assert load_parameters(path)["thrust_model_factor"] == 1.0  # PX4's default where it is not set
+    out = tmp_path / "curved.toml"
+    assert main(["import", "px4", str(airframe), "--out", str(out), "--full-speed", str(FULL_SPEED)]) == 0
+    params = load_parameters(out)
+    assert params["thrust_model_factor"] == 0.3 and params["full_speed"] == FULL_SPEED
+    ct = read_px4(airframe.read_text(), "curved")[0].ct
+    np.testing.assert_allclose(params.b * params["full_speed"] ** 2, ct, rtol=ROUND_TRIP_RTOL)
+    capsys.readouterr()
+    assert main(["export", "px4", "--params", str(out)]) == 0  # the file's full_speed by default
+    exported = capsys.readouterr().out
+    assert read_thrust_model_factor(exported, "exported") == 0.3
+    np.testing.assert_allclose(read_px4(exported, "exported")[0].ct, ct, rtol=ROUND_TRIP_RTOL)
+
+
+def test_a_thr_mdl_fac_outside_the_unit_interval_is_one_line(tmp_path, capsys):
+    path = tmp_path / "bad.params"
+    path.write_text((DATA / "6001_hexa_x").read_text() + "param set-default THR_MDL_FAC 1.2\n")
+    assert main(["import", "px4", str(path)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "THR_MDL_FAC = 1.2: PX4's thrust model factor is in [0, 1]" in err
 
 
 def test_import_without_full_speed_keeps_the_base_propeller_and_says_so(tmp_path):

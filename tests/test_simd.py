@@ -21,7 +21,7 @@ import numpy as np
 import pytest
 
 from helpers import ALL_CONFIGURATIONS, REPRESENTATIVE_CONFIGURATION, sweep
-from quadgen.codegen.build import VERIFY_DT_NO_TRIM, verify_dt
+from quadgen.codegen.build import VERIFY_DT_NO_TRIM, scaled_parameters, verify_dt
 from quadgen.codegen.c_runtime import BATCH_DONE, STATUS_SIMD_PATH, WARNING_FLAGS, simd_flags
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.options import codegen_options
@@ -60,7 +60,8 @@ def _vehicles(fns, trim, n: int, steps: int, seed: int = 5):
         x0[:, quaternion] /= np.linalg.norm(x0[:, quaternion], axis=1, keepdims=True)
     us = np.tile(trim.u, (n, steps, 1)) * rng.uniform(0.99, 1.01, (n, steps, model.nu))
     us = np.array([model.mode.realisable_inputs(model, u_i, trim.rotors[0].speed, rng) for u_i in us])
-    params = np.tile(fns.default_parameters, (n, 1)) * rng.uniform(0.98, 1.02, (n, len(fns.default_parameters)))
+    # each vehicle's own parameters, within 2 % (a fraction, thrust_model_factor, kept at most 1)
+    params = scaled_parameters(model, fns.default_parameters, rng.uniform(0.98, 1.02, (n, len(fns.default_parameters))))
     return x0, us, params
 
 

@@ -28,7 +28,7 @@ def _hand_tau(p) -> float:
 
 def test_default_tau_is_the_motor_time_constant_at_hover(paper_params, functions_factory):
     p = paper_params
-    assert p["tau"] == pytest.approx(_hand_tau(p), rel=1e-14) and p.computed == ("tau",)
+    assert p["tau"] == pytest.approx(_hand_tau(p), rel=1e-14) and p.computed == ("tau", "full_speed")
     # The voltage model (no inductance) linearised at hover: each motor a pole at -1/tau.
     volt = functions_factory(rotation="paper", inputs="voltage", frame="plus", inductance=False)
     lin = linearize(volt, solve_hover(volt))
@@ -38,14 +38,14 @@ def test_default_tau_is_the_motor_time_constant_at_hover(paper_params, functions
     heavy = p.replace(m=1.0)
     assert heavy["tau"] == pytest.approx(_hand_tau(heavy), rel=1e-14) and heavy["tau"] != p["tau"]
     given = p.replace(tau="10 ms")
-    assert given["tau"] == 0.01 and given.computed == () and given.replace(m=1.0)["tau"] == 0.01
+    assert given["tau"] == 0.01 and given.computed == ("full_speed",) and given.replace(m=1.0)["tau"] == 0.01
     assert "tau" not in dict(heavy.changes) and dict(given.changes)["tau"] == 0.01
 
 
 def test_a_file_may_set_tau(tmp_path):
     text = preset_path().read_text().replace("[motor]", '[motor]\ntau = "25 ms"')
     p = load_parameters(write_params(tmp_path, text))
-    assert p["tau"] == pytest.approx(0.025, rel=1e-15) and p.computed == ()
+    assert p["tau"] == pytest.approx(0.025, rel=1e-15) and p.computed == ("full_speed",)
 
 
 @pytest.mark.parametrize(

@@ -50,7 +50,6 @@ def log_format(path: str, given: str | None) -> str:
 
 def run(args) -> int:
     from quadgen.codegen.options import load_checked
-    from quadgen.model.motor import steady_speed
     from quadgen.model.parameters import preset_of, preset_path
     from quadgen.sims.identification import estimate, report
     from quadgen.sims.identification.logs import read_log
@@ -66,7 +65,7 @@ def run(args) -> int:
     if any(lg.command_kind != logs[0].command_kind for lg in logs):
         raise QuadgenError("the logs mix speed and normalised commands; identify them one by one")
     if normalized:
-        full_speed = args.full_speed if args.full_speed is not None else steady_speed(params, params["V_nom"])
+        full_speed = args.full_speed if args.full_speed is not None else params["full_speed"]
     else:
         if args.full_speed is not None:
             raise QuadgenError("--full-speed scales normalised commands; this log's commands are rotor speeds")
@@ -106,8 +105,11 @@ def run(args) -> int:
         for i in log_info
     ]
     if normalized:
+        factor = result.estimates.get("thrust_model_factor")
+        f_text = f"{factor.value:.6g} (identified)" if factor else f"{params['thrust_model_factor']:g}"
         provenance.append(
-            f"Normalised commands: Omega = u * {full_speed:g} rad/s (--full-speed), b = k_T / Omega_full^2."
+            f"Normalised commands u: Omega = Omega_full sqrt(f u^2 + (1 - f) u), Omega_full = {full_speed:g} rad/s, "
+            f"f = {f_text}; b = k_T / Omega_full^2."
         )
     text = identified_file(result, base_path.read_text(), base_name, provenance)
     holdout = None

@@ -38,6 +38,7 @@ import numpy as np
 from scipy import optimize, signal, stats
 
 from quadgen.model.errors import QuadgenError
+from quadgen.model.motor import normalized_thrust
 from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters
 from quadgen.model.signals import SignalKind
 from quadgen.sims.identification import filters
@@ -53,6 +54,7 @@ EXCITED_BY = {
     "Iy": "pitch moments (pitch manoeuvres)",
     "Iz": "yaw moments (yaw turns)",
     "tau": "the commands to change quickly",
+    "thrust_model_factor": "the commands to sweep a wide range (the thrust curve's shape), with normalised commands",
     "b_i": "rotor i's thrust to vary against the others'",
     "d_i": "yaw moments (yaw turns)",
     "bias_x": "nothing: it is an offset",
@@ -69,7 +71,11 @@ EXCITED_BY = {
     "k_h": "horizontal flight whose speed varies (translational lift), apart from the thrust's changes",
 }
 AERO = AERO_COEFFICIENTS  # estimable where the file has [aero] terms and the log velocity and attitude
-ESTIMABLE = ("b", "d", "Ix", "Iy", "Iz", "tau", *AERO)
+# The command map's parameters: they shape the rotor speeds the model sees (the lag tau, the
+# thrust curve f of normalised commands), so their Jacobian columns are central differences of
+# the lag filter's output, the model's parameters' exact (CasADi's).
+COMMAND_MAP = ("tau", "thrust_model_factor")
+ESTIMABLE = ("b", "d", "Ix", "Iy", "Iz", *COMMAND_MAP, *AERO)
 BIASES = ("bias_x", "bias_y", "bias_z")  # accelerometer offsets [m/s^2], nuisance parameters
 DEFAULT_ESTIMATE = ("b", "d", "Ix", "Iy", "tau")
 TAU_BOUNDS = (1e-3, 0.5)  # [s] the range of the lag's start scan
@@ -85,6 +91,7 @@ UNITS = {
     "Iy": "kg*m^2",
     "Iz": "kg*m^2",
     "tau": "s",
+    "thrust_model_factor": "",
     "bias_x": "m/s^2",
     "bias_y": "m/s^2",
     "bias_z": "m/s^2",
@@ -247,7 +254,7 @@ class Vehicle:
     # --- the parametrisation p = offset + map theta ---------------------------------------------------
     def _parametrisation(self):
         s = self.settings
-        estimate = [e for e in s.estimate if e != "tau"]
+        estimate = [e for e in s.estimate if e not in COMMAND_MAP]
         for name in estimate:
             per_rotor = PER_ROTOR.match(name)
             if name not in ESTIMABLE and not (per_rotor and 1 <= int(per_rotor[2]) <= len(self.model.params.geometry)):
@@ -331,7 +338,13 @@ class Problem:
             offset += len(log.t)
         cat = lambda key: np.concatenate([getattr(lg, key) for lg in logs])  # noqa: E731
         self.t = cat("t")
-        self.commands = cat("commands") * settings.full_speed
+        self.normalized = logs[0].command_kind == "normalized"
+        if "thrust_model_factor" in settings.estimate and not self.normalized:
+            raise QuadgenError(
+                "--estimate thrust_model_factor: it shapes normalised commands (thrust f u^2 + (1 - f) u); "
+                f"the commands of {logs[0].name} are rotor speeds"
+            )
+        self.commands = cat("commands")  # as logged: rotor speeds [rad/s] or normalised commands
         self.gyro = cat("gyro")
         self.accel = cat("accel")
         self.valid = cat("valid")
@@ -398,13 +411,23 @@ class Problem:
         return self._offset + self._map @ theta[: self._map.shape[1]]
 
     # --- the samples ----------------------------------------------------------------------------------
-    def rotor_speeds(self, tau: float) -> np.ndarray:
-        return filters.rotor_speed_lag(self.commands, self.t, tau, self.segments, self.continues)
+    def commanded_speeds(self, factor: float) -> np.ndarray:
+        """The rotor speeds [rad/s] the commands ask for in steady state: the logged speeds, or of
+        normalised commands u Omega_full sqrt(f u^2 + (1 - f) u), f = ``factor`` (PX4's thrust
+        model, docs/conventions.md "Motor commands"; f = 1 is Omega_full u exactly).  The root is of
+        a value clipped at 0, which only an f above 1 (a central difference at f = 1) makes negative."""
+        if not self.normalized:
+            return self.commands
+        return self.settings.full_speed * np.sqrt(np.maximum(normalized_thrust(self.commands, factor), 0.0))
 
-    def predict(self, theta: np.ndarray, tau: float, jacobian: bool = False):
-        """The filtered model outputs (n, 6) of the fitted samples, and with ``jacobian`` their
+    def rotor_speeds(self, tau: float, factor: float = 1.0) -> np.ndarray:
+        return filters.rotor_speed_lag(self.commanded_speeds(factor), self.t, tau, self.segments, self.continues)
+
+    def predict(self, theta: np.ndarray, tau: float, factor: float, jacobian: bool = False):
+        """The filtered model outputs (n, 6) of the fitted samples, with the lag ``tau`` [s] and the
+        thrust model factor ``factor`` of normalised commands, and with ``jacobian`` their
         derivative with respect to theta (n, 6, n_theta)."""
-        speeds = self.rotor_speeds(tau)
+        speeds = self.rotor_speeds(tau, factor)
         k = self._map.shape[1]
         y, d = self._imu(self.x_all, speeds, theta[:k], jacobian)
         smoothed = self._filtered(y)[self.fit]
@@ -566,31 +589,42 @@ def solve(problem: Problem) -> Identification:
     tau0 = s.tau if s.tau is not None else problem.params["tau"]
     if estimate_tau and s.tau is not None:
         raise QuadgenError("--estimate tau with --tau: a fixed lag is not estimated; drop one")
+    estimate_factor = "thrust_model_factor" in s.estimate
+    factor0 = problem.params["thrust_model_factor"]
     scale = np.where(theta0 != 0, np.abs(theta0), 1.0)
-    predicted0, d0 = problem.predict(theta0, tau0, jacobian=True)
+    predicted0, d0 = problem.predict(theta0, tau0, factor0, jacobian=True)
     sigma = _channel_sigma(problem.measured - predicted0)
     _scale_zero_starts(problem.theta_names, theta0, d0, sigma, scale)
     _check_excitation(problem.theta_names, d0, sigma, scale)
     k = len(theta0)
 
-    # z = (theta / scale, ln tau): tau joins the Gauss-Newton iteration (its column by central
-    # differences of the lag filter; the model's columns are exact, CasADi's)
+    # z = (theta / scale, ln tau, f): the command map's parameters join the Gauss-Newton iteration
+    # (their columns by central differences of the lag filter, step h in ln tau and in f; the
+    # model's columns are exact, CasADi's)
+    i_factor = k + estimate_tau  # where f is in z
+
     def unpack(z):
-        return z[:k] * scale, (math.exp(z[k]) if estimate_tau else tau0)
+        return (
+            z[:k] * scale,
+            math.exp(z[k]) if estimate_tau else tau0,
+            z[i_factor] if estimate_factor else factor0,
+        )
 
     def weighted(z, sigma):
-        theta, tau = unpack(z)
-        return (problem.measured - problem.predict(theta, tau)) / sigma
+        theta, tau, factor = unpack(z)
+        return (problem.measured - problem.predict(theta, tau, factor)) / sigma
 
     def jacobian(z, sigma):
-        theta, tau = unpack(z)
-        _, d = problem.predict(theta, tau, jacobian=True)
+        theta, tau, factor = unpack(z)
+        _, d = problem.predict(theta, tau, factor, jacobian=True)
         cols = [d * scale[None, None, :]]
-        if estimate_tau:
-            h = 1e-3
-            up = problem.predict(theta, math.exp(z[k] + h))
-            down = problem.predict(theta, math.exp(z[k] - h))
-            cols.append(((up - down) / (2 * h))[:, :, None])
+        h = 1e-3
+        for i in range(k, len(z)):
+            up, down = z.copy(), z.copy()
+            up[i] += h
+            down[i] -= h
+            diff = problem.predict(*unpack(up)) - problem.predict(*unpack(down))
+            cols.append((diff / (2 * h))[:, :, None])
         return np.concatenate(cols, axis=2) / sigma[None, :, None]  # the model's: the residual's is minus it
 
     def fit(z, sigma):
@@ -615,19 +649,23 @@ def solve(problem: Problem) -> Identification:
 
     z = theta0 / scale
     taus = np.geomspace(*TAU_BOUNDS, TAU_SCAN_POINTS) if estimate_tau else np.array([tau0])
+    tail = [factor0] if estimate_factor else []
     if estimate_tau:  # start the iteration at the best of a coarse scan of tau
-        costs = [one_step(np.append(z, math.log(t)), sigma) for t in taus]
+        costs = [one_step(np.concatenate([z, [math.log(t)], tail]), sigma) for t in taus]
         z = np.append(z, math.log(taus[int(np.argmin(costs))]))
+    z = np.concatenate([z, tail])
     z = fit(z, sigma)
     sigma = _channel_sigma(weighted(z, sigma) * sigma)  # the weights of the residuals (per-channel ML)
     z = fit(z, sigma)
-    theta, tau = unpack(z)
+    theta, tau, factor = unpack(z)
     residual = weighted(z, sigma)
     predicted = problem.measured - residual * sigma
     jac = jacobian(z, sigma)
     if estimate_tau:  # the profile: each tau's cost after a step from the optimum's theta
         at_optimum = jac[:, :, :k].reshape(-1, k)
-        costs = np.array([one_step(np.append(z[:k], math.log(t)), sigma, at_optimum) for t in taus])
+        costs = np.array(
+            [one_step(np.concatenate([z[:k], [math.log(t)], z[i_factor:]]), sigma, at_optimum) for t in taus]
+        )
     else:
         costs = np.array([0.5 * float(np.sum(residual**2))])
     jac[:, :, :k] /= scale[None, None, :]
@@ -637,10 +675,14 @@ def solve(problem: Problem) -> Identification:
         jac[:, :, k] /= tau  # d/d tau = d/d ln tau / tau
         names.append("tau")
         values.append(tau)
+    if estimate_factor:
+        names.append("thrust_model_factor")
+        values.append(factor)
     _check_resolved(names, values, jac, problem.dt)
     covariance, lags, white = _sandwich(jac, residual, problem.fit_segments, problem.window)
     starts = dict(zip(problem.theta_names, problem.start()))
     starts["tau"] = tau0
+    starts["thrust_model_factor"] = factor0
     n_fit = len(residual)
     estimates = {
         n: Estimate(
@@ -662,6 +704,13 @@ def solve(problem: Problem) -> Identification:
         value = float(problem.p_of(np.array(values[: len(problem.theta_names)]))[iz])
         estimates["Iz"] = Estimate(
             "Iz", value, float(math.sqrt(grad @ covariance @ grad)), UNITS["Iz"], problem.p0[iz], True
+        )
+    if estimate_factor and not 0.0 <= factor <= 1.0:
+        e = estimates["thrust_model_factor"]
+        raise QuadgenError(
+            f"thrust_model_factor = {e.value:.4g} +- {e.se:.2g}: outside [0, 1], the range of PX4's thrust model "
+            "f u^2 + (1 - f) u; the log's thrust is not of that form, or f is 1 within its error (a thrust "
+            "quadratic in the command): leave thrust_model_factor out of --estimate"
         )
     _check_identified(estimates, problem, covariance, names)
     scaled = jac.reshape(-1, len(names)) * np.array([abs(v) if v else 1.0 for v in values])
@@ -855,7 +904,7 @@ def replay(params: Parameters, selections: list, settings: Settings) -> tuple[di
         filter_order=settings.filter_order,
     )
     problem = Problem(params, selections, fixed)
-    residual = problem.measured - problem.predict(problem.start(), params["tau"])
+    residual = problem.measured - problem.predict(problem.start(), params["tau"], params["thrust_model_factor"])
     return {c: float(np.sqrt(np.mean(residual[:, i] ** 2))) for i, c in enumerate(CHANNELS)}, len(residual)
 
 

@@ -8,7 +8,9 @@ Where the estimates go:
   (CT = b (2 pi)^2 / (rho D^4), CP = d (2 pi)^3 / (rho D^5)), or, for rotors whose tables give
   their own coefficients, each such table's ``b`` and ``d``;
 - ``Ix``, ``Iy``, ``Iz``: ``[body]``;
-- ``tau``: ``[motor] tau`` (the lag of ``speed_command`` inputs);
+- ``tau``: ``[motor] tau`` (the lag of ``speed_command`` and ``motor_command`` inputs);
+- ``thrust_model_factor``: ``[motor] thrust_model_factor`` (PX4's THR_MDL_FAC), and with it, where
+  ``--full-speed`` gave one other than the file's, ``[motor] full_speed``;
 - the drag coefficients ``c_Dx`` .. ``k_h``: ``[aero]``, in SI (a value the base file gave with
   a unit string is replaced by the number).  A negative estimate, which the table does not
   allow, is refused.
@@ -91,6 +93,15 @@ def identified_file(result: Identification, base_text: str, base_name: str, prov
     if "tau" in est:
         base.setdefault("motor", {})["tau"] = est["tau"].value
         comments[("motor", "tau")] = note(est["tau"])
+    if "thrust_model_factor" in est:
+        base.setdefault("motor", {})["thrust_model_factor"] = est["thrust_model_factor"].value
+        comments[("motor", "thrust_model_factor")] = note(est["thrust_model_factor"])
+    full = result.settings.full_speed  # 1 for speed commands
+    if full != 1.0 and full != params["full_speed"]:  # normalised commands scaled by --full-speed
+        base.setdefault("motor", {})["full_speed"] = full
+        comments[("motor", "full_speed")] = (
+            "the speed of a full command the identification used (--full-speed), which b and f refer to"
+        )
     for name in AERO:
         if name not in est:
             continue

@@ -7,7 +7,9 @@ inputs: the rotor speeds follow the commands through the lag tau), stepped with 
 weak attitude hold keeps it near hover while a multisine on each body rate and on the thrust
 excites every axis.  The IMU reads the model's own specific force R^T (v_dot + g e_z) and body
 rates, plus a constant bias and white noise of the given standard deviations; ``gaps`` drops that
-many 5 ms stretches of samples.  The log's commands are normalised: Omega_c / ``full_speed``.
+many 5 ms stretches of samples.  The log's commands are normalised: u with Omega_c =
+``full_speed`` sqrt(f u^2 + (1 - f) u), f the file's ``[motor] thrust_model_factor`` (Omega_c /
+``full_speed`` at the default f = 1).
 
 With a speed excitation (``Excitation.speed_amplitude``) the vehicle also flies: a velocity loop
 tracks a slow multisine of inertial velocity by tilting the thrust (the rate multisine rides on
@@ -23,6 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from quadgen.model.motor import normalized_thrust
 from quadgen.model.parameters import Parameters
 from quadgen.model.signals import SignalKind
 from quadgen.sims.identification.logs import Channel, FlightLog, assemble
@@ -121,6 +124,23 @@ def synthesize(
     )
 
 
+def commanded_speed(command: np.ndarray, full: float, factor: float) -> np.ndarray:
+    """The steady rotor speed [rad/s] of normalised commands: Omega_full sqrt(f u^2 + (1 - f) u)
+    (docs/conventions.md "Motor commands"), Omega_full u where f = 1."""
+    if factor == 1.0:
+        return command * full
+    return full * np.sqrt(normalized_thrust(command, factor))
+
+
+def command_of(ratio: np.ndarray, factor: float) -> np.ndarray:
+    """The normalised commands whose steady speeds are ``ratio`` Omega_full, ratio in [0, 1]: the
+    root of f u^2 + (1 - f) u = ratio^2 (:func:`quadgen.model.motor.command_for_speed`, for arrays)."""
+    if factor == 1.0:
+        return ratio
+    s = ratio**2
+    return 2 * s / ((1 - factor) + np.sqrt((1 - factor) ** 2 + 4 * factor * s))
+
+
 def default_full_speed(params: Parameters) -> float:
     """The speed of a full command [rad/s]: the file's Omega_max at V_nom (the slowest rotor's),
     which quadgen identify takes by default too."""
@@ -175,6 +195,7 @@ def fly(
     fns = build_functions(model)
     attitude = attitude_function(model)
     full = full_speed if full_speed is not None else default_full_speed(params)
+    factor = params["thrust_model_factor"]
     dt = 1.0 / rate
     n = int(round((duration + SETTLE) * rate))
     t = np.arange(n) * dt
@@ -234,11 +255,11 @@ def fly(
             thrust *= (1.0 + a_ref[2] / g) / max(rot[2, 2], 0.5)
         moments = k_rate * (w_ref - w) + np.cross(w, inertia @ w)
         rotor_thrust = np.maximum(allocation @ np.concatenate([[thrust], moments]), 0.0)
-        command = np.clip(np.sqrt(rotor_thrust / b) / full, 0.0, 1.0)
+        command = command_of(np.clip(np.sqrt(rotor_thrust / b) / full, 0.0, 1.0), factor)
         xs[i] = x
         us[i] = command
-        x = np.asarray(step(x, command * full, dt)).ravel()
-    xdot = np.asarray(fns.dynamics.map(n)(xs.T, (us * full).T).full()).T
+        x = np.asarray(step(x, commanded_speed(command, full, factor), dt)).ravel()
+    xdot = np.asarray(fns.dynamics.map(n)(xs.T, commanded_speed(us, full, factor).T).full()).T
     vel = list(model.state_indices(SignalKind.VELOCITY))
     rot = attitude.map(n)(xs.T)[0].full()  # (3, 3n)
     rot = rot.reshape(3, n, 3).transpose(1, 0, 2)  # (n, 3, 3), R body -> inertial per sample
