@@ -17,7 +17,8 @@ reaction on the body is -spin d Omega^2 axis; PX4's is -KM CT u^2 axis.  So
   describe it, so the user gives it (``--full-speed``, written as ``[motor] full_speed``), or the
   propeller of the base file stays.
 * ``THR_MDL_FAC`` f, PX4's thrust model T = CT (f u^2 + (1 - f) u), is ``[motor]
-  thrust_model_factor`` (the ``motor_command`` inputs, docs/conventions.md "Motor commands").
+  thrust_model_factor`` (the ``motor_command`` inputs, docs/conventions.md "Motor commands"),
+  except PX4's default 0, which is not a measurement (the base file's stays, and the file says so).
 
 PX4 does not describe the mass, the inertia, the propeller's diameter or the motor: those come
 from a base parameter file (default: the paper's preset), and the written file says so.  Rotors
@@ -41,6 +42,9 @@ _FIELDS = ("PX", "PY", "PZ", "AX", "AY", "AZ", "KM", "CT")
 # / "NAME\tVALUE" (a parameter dump: QGroundControl's .params has "1\t1\tNAME\tVALUE\tTYPE").
 _LINE = re.compile(r"(?:param\s+set(?:-default)?\s+)?(CA_ROTOR(?:_COUNT|\d+_[A-Z]+)|THR_MDL_FAC)[\s,=]+([-+0-9.eE]+)")
 THRUST_MODEL_FACTOR = "THR_MDL_FAC"  # PX4's; quadgen's [motor] thrust_model_factor
+# PX4's default THR_MDL_FAC, a thrust linear in the command, left to the user to tune: every parameter
+# dump (and a ULog's) carries it, so the import takes it as unmeasured and keeps the base file's.
+PX4_THRUST_MODEL_DEFAULT = 0.0
 
 
 @dataclass(frozen=True)
@@ -220,7 +224,12 @@ def parameter_file(
     motor = base.setdefault("motor", {})
     if full_speed is not None:
         motor["full_speed"] = full_speed
-    if thrust_model_factor is not None:
+    if thrust_model_factor == PX4_THRUST_MODEL_DEFAULT:
+        notes.append(
+            f"# THR_MDL_FAC = {thrust_model_factor:g} is PX4's default (a thrust linear in the command), which PX4"
+        )
+        notes.append("# leaves to be tuned: not used, [motor] thrust_model_factor is the base's.")
+    elif thrust_model_factor is not None:
         motor["thrust_model_factor"] = thrust_model_factor
         notes.append(f"# [motor] thrust_model_factor is PX4's THR_MDL_FAC = {thrust_model_factor:g}.")
     rotor_tables = []

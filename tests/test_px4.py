@@ -92,7 +92,12 @@ def test_thr_mdl_fac_and_the_full_speed_round_trip_as_the_motor_command_thrust_m
     airframe = tmp_path / "curved.params"
     airframe.write_text((DATA / "6001_hexa_x").read_text() + "param set-default THR_MDL_FAC 0.3\n")
     path = _import(tmp_path, "6001_hexa_x", "--full-speed", str(FULL_SPEED))
-    assert load_parameters(path)["thrust_model_factor"] == 1.0  # PX4's default where it is not set
+    assert load_parameters(path)["thrust_model_factor"] == 1.0  # the base's where it is not set
+    default = tmp_path / "default.params"  # PX4's default 0, in every parameter dump: not a measurement
+    default.write_text((DATA / "6001_hexa_x").read_text() + "param set-default THR_MDL_FAC 0\n")
+    assert main(["import", "px4", str(default), "--out", str(tmp_path / "default.toml")]) == 0
+    assert load_parameters(tmp_path / "default.toml")["thrust_model_factor"] == 1.0
+    assert "THR_MDL_FAC = 0 is PX4's default" in (tmp_path / "default.toml").read_text()
     out = tmp_path / "curved.toml"
     assert main(["import", "px4", str(airframe), "--out", str(out), "--full-speed", str(FULL_SPEED)]) == 0
     params = load_parameters(out)
