@@ -35,14 +35,25 @@ def hover():
     env.close()
 
 
-def _lqr_actions(env_like, obs: np.ndarray) -> np.ndarray:
-    """The Monte Carlo's nominal LQR (u = u* - K e, clipped) in normalised actions, from the
-    observation's error state: a policy that hovers."""
-    batch = env_like._batch
-    plant, K = batch.plant, batch.randomization.design.K
-    e = np.atleast_2d(obs)[:, : plant.ne]
-    u = np.clip(plant.u_trim - e @ K.T, plant.u_min, plant.u_max)
-    return plant.actions_of_inputs(u)
+def test_the_lqr_baseline_is_the_closed_loop_law_of_the_states(hover):
+    """lqr_action of an observation is sims.closed_loop's ClippedLqr of the state itself (its
+    own error-state function, not the observation's), as a normalised action, to rounding."""
+    from quadgen.codegen.linearize import state_error_function
+    from quadgen.sims.closed_loop import ClippedLqr
+
+    plant = hover.plant
+    law = ClippedLqr(
+        hover._batch.randomization.design.K,
+        plant.x_trim,
+        plant.u_trim,
+        plant.u_min,
+        plant.u_max,
+        state_error_function(plant.model),
+    )
+    for seed in range(5):
+        obs, _ = hover.reset(seed=seed)
+        want = plant.actions_of_inputs(law(hover.state)[0][None, :])[0]
+        np.testing.assert_allclose(hover.lqr_action(obs), want, rtol=1e-13, atol=1e-13)
 
 
 # --- the API: Gymnasium's checker, registration, spaces ------------------------------------------
@@ -150,7 +161,7 @@ def test_step_reward_and_termination_against_casadi_and_a_hand_formula(hover):
     a_star = 2 * (plant.u_trim - lo) / (hi - lo) - 1
     for k in range(40):
         x, p = env.state, env.parameters
-        a = np.clip(_lqr_actions(env, env._batch.observations())[0] + rng.normal(0, 0.2, 4), -1, 1)
+        a = np.clip(env.lqr_action(env._batch.observations()[0]) + rng.normal(0, 0.2, 4), -1, 1)
         a = a.astype(np.float32).astype(float)  # as the action space's samples
         u = lo + (a + 1) / 2 * (hi - lo)  # (A1)
         x_next = x

@@ -39,9 +39,7 @@ def mean_return(policy, episodes: int = 20, first_seed: int = 10_000) -> float:
 
 def lqr(env, obs):
     """The Monte Carlo's nominal LQR, u = clip(u* - K e), as an action."""
-    plant, K = env.plant, env._batch.randomization.design.K
-    u = np.clip(plant.u_trim - K @ obs[: plant.ne], plant.u_min, plant.u_max)
-    return plant.actions_of_inputs(u)
+    return env.lqr_action(obs)
 
 
 if __name__ == "__main__":

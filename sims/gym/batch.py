@@ -102,6 +102,14 @@ class EpisodeBatch:
     def observations(self) -> np.ndarray:
         return self.observe(self.x, self.goal, self.previous)
 
+    def lqr_actions(self, obs: np.ndarray) -> np.ndarray:
+        """The Monte Carlo's nominal LQR, u = clip(u* - K e, u_min, u_max), as normalised actions
+        (m, nu) of observations (m, size): e is the observation's error state (O1), K the gain of
+        the plan's design (:mod:`quadgen.sims.montecarlo`), u* the trim's inputs."""
+        plant, gain = self.plant, self.randomization.design.K
+        errors = np.atleast_2d(obs)[:, : plant.ne]
+        return plant.actions_of_inputs(np.clip(plant.u_trim - errors @ gain.T, plant.u_min, plant.u_max))
+
     def step(self, actions: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
         """(observations (n, size), rewards (n,), terminated (n,), truncated (n,)) after one
         control period of every row under ``actions`` (n, nu), each clipped to [-1, 1].

@@ -53,7 +53,7 @@ def gym_rows(report, params, n: int = BENCH_ENVS) -> None:
     for threads in sorted({1, cores}):
         vec = QuadrotorVectorEnv(n, params=params, threads=threads)
         batch = vec._batch
-        plant, K = batch.plant, batch.randomization.design.K
+        plant = batch.plant
         rng = np.random.default_rng(0)
         state = {"obs": vec.reset(seed=1)[0], "ended": 0, "steps": 0}
 
@@ -66,9 +66,7 @@ def gym_rows(report, params, n: int = BENCH_ENVS) -> None:
         def random_actions(obs, rng=rng, nu=plant.nu):
             return rng.uniform(-1.0, 1.0, (n, nu))
 
-        def lqr(obs, plant=plant, K=K):
-            u = np.clip(plant.u_trim - obs[:, : plant.ne] @ K.T, plant.u_min, plant.u_max)
-            return plant.actions_of_inputs(u)
+        lqr = vec.lqr_actions
 
         for _ in range(WARMUP_STEPS):
             step(random_actions)
@@ -80,7 +78,7 @@ def gym_rows(report, params, n: int = BENCH_ENVS) -> None:
         state["obs"] = vec.reset(seed=1)[0]
         state["ended"] = state["steps"] = 0
         episode = vec.options.max_steps + 1
-        rates["lqr", threads] = _best_rate(lambda: step(lqr), n, episode, rounds=1)
+        rates["lqr", threads] = _best_rate(lambda lqr=lqr: step(lqr), n, episode, rounds=1)
         resets["lqr"] = state["ended"] / max(1, state["steps"])
         vec.close()
     threads = max((t for _, t in rates), key=lambda t: rates["random", t])  # the faster of 1 and all cores

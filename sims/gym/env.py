@@ -96,5 +96,10 @@ class QuadrotorEnv(gym.Env):
         obs, reward, terminated, truncated = self._batch.step(np.asarray(action, dtype=float).reshape(1, -1))
         return obs[0], float(reward[0]), bool(terminated[0]), bool(truncated[0]), {}
 
+    def lqr_action(self, observation) -> np.ndarray:
+        """A policy that hovers, the baseline to compare a learned one with: the Monte Carlo's
+        nominal LQR u = clip(u* - K e) of the observation's error state, as an action (nu,)."""
+        return self._batch.lqr_actions(np.asarray(observation, dtype=float))[0]
+
     def close(self) -> None:
         self._batch.close()

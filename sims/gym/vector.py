@@ -89,6 +89,11 @@ class QuadrotorVectorEnv(VectorEnv):
     def options(self):
         return self._batch.options
 
+    def lqr_actions(self, observations) -> np.ndarray:
+        """A policy that hovers, for every environment: the Monte Carlo's nominal LQR
+        u = clip(u* - K e) of each observation's error state, as actions (N, nu)."""
+        return self._batch.lqr_actions(np.asarray(observations, dtype=float))
+
     @property
     def states(self) -> np.ndarray:
         """The states (N, nx) (a copy)."""
