@@ -162,11 +162,16 @@ def model_description(functions: ModelFunctions, trim: TrimResult, lin: LinearMo
 
 def _actuator_limits(p: Parameters) -> dict:
     """V_nom and the rotors' largest steady speed [rad/s] at it: one number, or one per rotor
-    (``max_rotor_speeds_rad_s``) where rotors have their own propellers."""
+    (``max_rotor_speeds_rad_s``) where rotors have their own propellers; and the inputs' box
+    limits in their units (``inputs_min``, ``inputs_max``: [0, 1] for motor commands), where the
+    mode has them."""
     limits = {"V_nom_V": p["V_nom"], "max_rotor_speed_rad_s": steady_speed(p, p["V_nom"])}
     if not p.has_uniform_rotors:
         speeds = [steady_speed(p, p["V_nom"], r.index) for r in p.geometry]
         limits.update(max_rotor_speed_rad_s=min(speeds), max_rotor_speeds_rad_s=speeds)
+    box = p.options.mode.actuator_limits(p)
+    if box is not None:
+        limits.update(inputs_min=list(box.u_min), inputs_max=list(box.u_max))
     return limits
 
 

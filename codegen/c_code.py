@@ -588,6 +588,22 @@ def _normalize_function(model, quaternion: list[int]) -> ca.Function:
     return ca.Function("normalize_quaternion", [q_in], [ca.vertcat(*[normed[i] for i in quaternion])])
 
 
+def _input_limits_text(model) -> str:
+    """The inputs' box limits for the header's comment ("u_1 .. u_4 in [0, 1]"), or "" where the
+    mode has none (the wrench modes: their limits are the rotors' polytope)."""
+    limits = model.mode.actuator_limits(model.params)
+    if limits is None:
+        return ""
+    names = [s.name for s in model.inputs]
+    unit = model.inputs[0].unit
+    lows, highs = set(limits.u_min), set(limits.u_max)
+    span = f"{names[0]} .. {names[-1]}" if len(names) > 1 else names[0]
+    unit_text = "" if unit in ("", "1") else f" {unit}"
+    if len(lows) == 1 and len(highs) == 1:
+        return f"{span} in [{lows.pop():.6g}, {highs.pop():.6g}]{unit_text}"
+    return f"{span} each in [u_min, u_max]{unit_text}, model.json's actuator_limits"
+
+
 def _state_error_body(model, states: list[str], M: str, real: str):
     """P_state_error's body, emitted from :func:`quadgen.codegen.linearize.state_error_function`
     (the function the Python studies and Monte Carlo's CasADi rollout call)."""
@@ -757,6 +773,7 @@ def _header(model, params, P, M, trim, lin, no_trim, operations: dict[str, str])
         d_c=c_literal(params.d, real),
         effectiveness_rank=effectiveness_rank(params.effectiveness()),
         drive=model.mode.rotor_drive,
+        input_limits=_input_limits_text(model),
         have_trim=trim is not None,
         step_limit=_step_limit(params, lin),
         no_trim=no_trim,

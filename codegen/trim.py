@@ -457,7 +457,14 @@ def solve_trim(
             w = functions.rotor_speeds(x_sym, u_sym) / omega_h
             power = ca.sumsqr(w * w) / model.airframe.n_rotors
         bounds = _unknown_bounds(model, n_tilt, free_states, free_inputs)
-        z_star, iterations = _least_objective_trim(equations, power, z, v_sym, z_star, targets, bounds, p.source)
+        try:
+            z_star, iterations = _least_objective_trim(equations, power, z, v_sym, z_star, targets, bounds, p.source)
+        except np.linalg.LinAlgError:  # a Jacobian that is not finite at the guess or on the way
+            why = model.mode.singular_trim_reason(p)
+            raise QuadgenError(
+                f"{p.source}: the trim's Newton steps met a Jacobian that is not finite"
+                + (f": {why}" if why else "; the equations have no finite slope at this equilibrium")
+            ) from None
 
     x_guess[speed_states] = velocity
     x_star = x_guess.copy()
@@ -497,7 +504,7 @@ def solve_trim(
                 float(volts * current),
             )
         )
-    top = [steady_speed(p, p["V_nom"], i) for i in range(1, len(speeds) + 1)]
+    top = [model.mode.top_speed(p, i) for i in range(1, len(speeds) + 1)]
     max_speed = min(top)  # the one limit, or the lowest where rotors have their own propellers
     max_thrust = math.fsum(p.rotor(i).b * w**2 for i, w in enumerate(top, start=1))
     return TrimResult(
@@ -630,6 +637,8 @@ def _kkt_newton(residual, objective, z, v_sym, z0, target, held):
     # The multipliers that best satisfy stationarity at the start: J^T lambda = -grad f.
     jac0 = np.array(ca.Function("j", [y, v_sym], [ca.jacobian(g, y)])(y0, target))
     grad0 = np.array(ca.Function("gf", [y, v_sym], [ca.gradient(f, y)])(y0, target)).ravel()
+    if not (np.all(np.isfinite(jac0)) and np.all(np.isfinite(grad0))):  # before LAPACK prints its own complaint
+        raise np.linalg.LinAlgError("the trim's Jacobian is not finite at the start of a Newton solve")
     lam0 = np.linalg.lstsq(jac0.T, -grad0, rcond=None)[0]
     solver = ca.rootfinder("trim_kkt", "newton", kkt, _NEWTON_OPTIONS)
     out = np.array(solver(np.concatenate([y0, lam0]), target)).ravel()
@@ -680,7 +689,9 @@ def _translational_lift(params, x, names, euler) -> float:
 def limit_violation(params, trim: TrimResult) -> str | None:
     """Why the trim is beyond the actuator limits (the voltage or speed it needs), or None.
 
-    A motor needing more than V_nom, or a rotor above the no-load speed, cannot hold the trim.
+    A motor needing more than V_nom, or a rotor above the no-load speed, cannot hold the trim; nor
+    an input above the mode's own limit (a normalised motor command above 1, where Omega_full is
+    below the speed the trim needs).
     """
     p = params
     what = "hover" if trim.is_hover else f"flight at v = {_vector_text(trim.velocity)} m/s"
@@ -695,6 +706,15 @@ def limit_violation(params, trim: TrimResult) -> str | None:
                 f"{what} needs rotor {r.index} at {r.speed:.5g} rad/s, more than "
                 f"motor.no_load_speed = {p['no_load_speed']:.5g} rad/s"
             )
+    limits = trim.mode.actuator_limits(p) if trim.mode is not None else None
+    if limits is not None:
+        for name, value, top in zip(trim.input_names, trim.u, limits.u_max):
+            if value > top * (1 + 1e-12):
+                return f"{what} needs input {name} = {value:.5g}, above its limit {top:.5g}" + (
+                    f" (a full command turns the rotors at motor.full_speed = {p['full_speed']:.5g} rad/s)"
+                    if trim.mode.name == "motor_command"
+                    else ""
+                )
     return None
 
 

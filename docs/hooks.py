@@ -156,7 +156,15 @@ def parameters_markdown() -> str:
             "| --- | --- | --- | --- | --- | --- | --- | --- |",
         ]
         for spec in specs:
-            rule = "any finite" if spec.signed else "> 0" if spec.positive else ">= 0"
+            rule = (
+                "any finite"
+                if spec.signed
+                else f"in [0, {spec.maximum:g}]"
+                if spec.maximum is not None
+                else "> 0"
+                if spec.positive
+                else ">= 0"
+            )
             if spec.default_formula:
                 absent = f"computed: {_code(spec.default_formula)}"
             elif spec.default is None:

@@ -72,7 +72,9 @@ typedef double quadrotor_real;
 
 /* Actuator limits (the model itself clamps nothing: inputs beyond them are extrapolated).
  * QUADROTOR_OMEGA_MAX: the steady rotor speed at QUADROTOR_V_NOM against the propeller,
- * Kt (V_nom - Ke Omega) / R = d Omega^2 (4692.35 rpm). */
+ * Kt (V_nom - Ke Omega) / R = d Omega^2 (4692.35 rpm).
+ * The inputs: Omega_1 .. Omega_4 in [0, 491.381] rad/s.
+ */
 #define QUADROTOR_V_NOM 12.0 /* [V] nominal motor voltage, motor.V_nom */
 #define QUADROTOR_OMEGA_MAX 491.3814255771447 /* [rad/s] */
 

@@ -169,6 +169,11 @@ class InputMode:
         return []
 
     # --- operating points ------------------------------------------------------------------
+    def top_speed(self, params, rotor: int) -> float:
+        """The largest steady speed [rad/s] rotor ``rotor`` reaches: its motor's at V_nom
+        (:func:`motor.steady_speed`), the trim's max_speed and max_thrust."""
+        return motor.steady_speed(params, params["V_nom"], rotor)
+
     def actuator_limits(self, params) -> ActuatorLimits | None:
         """Box limits of the inputs, or None where the mode has none (see the subclass)."""
         return None
@@ -222,6 +227,10 @@ class InputMode:
         Here the motor is not in the model: its steady state at that speed.
         """
         return motor.steady_state(model.params, speed, rotor)
+
+    def singular_trim_reason(self, params) -> str | None:
+        """Why the trim's equations may have no finite Jacobian, for its error message (None)."""
+        return None
 
     def realisable_inputs(self, model, us, hover_speed: float, rng):
         """Inputs near hover the actuators can produce, for verification (``us`` as drawn)."""
@@ -547,8 +556,8 @@ class SpeedCommandMode(InputMode):
 
 @dataclass(frozen=True)
 class MotorCommandMode(SpeedCommandMode):
-    """Normalised motor commands u_1..4 in [0, 1] as inputs (PX4's ``actuator_motors``, a
-    Crazyflie's PWM / 65535), each setting its rotor's speed through PX4's thrust model and the
+    """Normalised motor commands u_1..4 in [0, 1] as inputs (an ESC's command: a Crazyflie's
+    PWM / 65535, PX4's ``actuator_motors`` after its mixer's THR_MDL_FAC curve), each setting its rotor's speed through PX4's thrust model and the
     first-order lag of :class:`SpeedCommandMode`:
 
         Omega_i_dot = (Omega_full sqrt(f u_i^2 + (1 - f) u_i) - Omega_i) / tau
@@ -583,6 +592,10 @@ class MotorCommandMode(SpeedCommandMode):
         """[0, 1]: the normalised commands' range."""
         return ActuatorLimits((0.0,) * self.n_rotors, (1.0,) * self.n_rotors)
 
+    def top_speed(self, params, rotor: int) -> float:
+        """The motor's speed at V_nom, or Omega_full where a full command asks for less."""
+        return min(super().top_speed(params, rotor), params["full_speed"])
+
     def _inputs_for_thrust(self, params, thrust, speed):
         return self.inputs_for_speeds(params, (speed,) * self.n_rotors)
 
@@ -590,6 +603,14 @@ class MotorCommandMode(SpeedCommandMode):
         """The commands whose steady speeds are ``speeds`` [rad/s] (:func:`motor.command_for_speed`)."""
         full, factor = params["full_speed"], params["thrust_model_factor"]
         return tuple(motor.command_for_speed(float(w), full, factor) for w in speeds)
+
+    def singular_trim_reason(self, params) -> str | None:
+        """A rotor at rest (command 0) in the trim, where the steady speed's slope is infinite for f < 1."""
+        return (
+            "a rotor at rest needs the command 0, where the steady speed Omega_full sqrt(f u^2 + (1 - f) u) has an "
+            f"infinite slope (motor.thrust_model_factor = {params['thrust_model_factor']:g}); trim this airframe with "
+            "speed_command inputs, whose steady state is the same at Omega_c = Omega_full sqrt(f u^2 + (1 - f) u)"
+        )
 
     def negative_input_effect(self) -> str | None:
         return (

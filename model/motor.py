@@ -94,12 +94,25 @@ def normalized_thrust(command, factor):
     return factor * command**2 + (1 - factor) * command
 
 
+def command_for_thrust(fraction, factor: float):
+    """The normalised command u >= 0 of a thrust ``fraction`` of the full command's, the root of
+    f u^2 + (1 - f) u = fraction (the inverse of :func:`normalized_thrust`; floats or NumPy
+    arrays, fraction >= 0), written u = 2 s / ((1 - f) + sqrt((1 - f)^2 + 4 f s)) so that it holds
+    at f = 0 and does not cancel; sqrt(s) at f = 1.  What PX4's mixer solves to turn a relative
+    thrust into the ESC's command, with f = THR_MDL_FAC."""
+    if factor == 1.0:
+        return fraction**0.5
+    return 2 * fraction / ((1 - factor) + ((1 - factor) ** 2 + 4 * factor * fraction) ** 0.5)
+
+
 def command_for_speed(speed: float, full_speed: float, factor: float) -> float:
-    """The normalised command u >= 0 whose steady speed is ``speed`` [rad/s] (the inverse of
-    :func:`normalized_thrust`): the root of f u^2 + (1 - f) u = s, s = (Omega / Omega_full)^2, written
-    u = 2 s / ((1 - f) + sqrt((1 - f)^2 + 4 f s)) so that it holds at f = 0 and does not cancel."""
-    s = (speed / full_speed) ** 2
-    return 2 * s / ((1 - factor) + math.sqrt((1 - factor) ** 2 + 4 * factor * s)) if s > 0 else 0.0
+    """The normalised command u >= 0 whose steady speed is ``speed`` [rad/s]: the command of the
+    thrust fraction (Omega / Omega_full)^2 (:func:`command_for_thrust`).  A speed <= 0 is the
+    command 0; a speed above ``full_speed`` gives u > 1 (beyond the commands' range, which the
+    trim's limit check reports)."""
+    if speed <= 0:
+        return 0.0
+    return float(command_for_thrust((speed / full_speed) ** 2, factor))
 
 
 def time_constant(params) -> float:

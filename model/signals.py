@@ -38,7 +38,7 @@ class SignalKind(enum.Enum):
     MOMENTUM = "momentum"  # [N m s], angular momentum along a body axis (of the rotors)
     VOLTAGE = "voltage"  # [V], motor terminal voltage
     COMMANDED_SPEED = "commanded speed"  # [rad/s], a speed set-point a rotor follows
-    MOTOR_COMMAND = "motor command"  # [1], a normalised motor command in [0, 1] (PX4's actuator_motors)
+    MOTOR_COMMAND = "motor command"  # [1], a normalised ESC command in [0, 1] (a Crazyflie's PWM / 65535)
 
 
 @dataclass(frozen=True)

@@ -117,7 +117,10 @@ def weights(model, config: LqrConfig) -> tuple[np.ndarray, np.ndarray]:
 
     Positions and attitude (the Euler angles, or the rotation vector delta of the quaternion form)
     get ``position_weight`` and ``angle_weight``, the velocities and rates ``velocity_weight``;
-    motor speeds and currents (1e-6) are regulated only through the body states.
+    motor speeds and currents (1e-6) are regulated only through the body states.  A normalised
+    motor command u weighs as the rotor speed Omega_full u it asks for at f = 1 (``input_weight``
+    times Omega_full^2), so that the same vehicle gets the same law whether its inputs are speed
+    commands or motor commands.
     """
     weight_of = {
         SignalKind.POSITION: config.position_weight,
@@ -128,7 +131,8 @@ def weights(model, config: LqrConfig) -> tuple[np.ndarray, np.ndarray]:
     }
     kinds = [SignalKind.ANGLE if i is None else model.states[i].kind for _, _, i in error_states(model)]
     w = np.array([weight_of.get(kind, 1e-6) for kind in kinds])
-    return np.diag(w), config.input_weight * np.eye(model.nu)
+    unit = [model.params["full_speed"] if s.kind is SignalKind.MOTOR_COMMAND else 1.0 for s in model.inputs]
+    return np.diag(w), config.input_weight * np.diag(np.square(unit))
 
 
 def actuator_limits(params: Parameters, model) -> tuple[np.ndarray, np.ndarray]:

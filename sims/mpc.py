@@ -273,7 +273,11 @@ def _prediction_model(params):
     IPOPT seconds per solve.  The MPC then plans rotor speeds on the speed-input model, the
     singular perturbation of the motors (their 1.4 ms lag is 3 % of a control period), and the
     plant gets the voltages that hold those speeds in steady state (Kt i = d Omega^2,
-    V = R i + Ke Omega); [0, Omega_max(V_nom)] maps onto [0, V_nom], so the bounds agree.
+    V = R i + Ke Omega); [0, Omega_max(V_nom)] maps onto [0, V_nom], so the bounds agree.  With
+    speed or motor commands the plant gets the commands of those speeds
+    (:meth:`InputMode.inputs_for_speeds`), the planned speeds bounded by the mode's top speed (a
+    full motor command's Omega_full where that is below Omega_max), so that the commands stay
+    in their range.
     """
     mode = params.options.mode
     if mode.without_motor() == mode:
@@ -323,6 +327,9 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     R_mpc = config.input_weight_ratio * R_pred
     u_min, u_max = lqr_hover.actuator_limits(params, model)  # the plant's
     pred_min, pred_max = lqr_hover.actuator_limits(pred_params, pred.model)
+    if pred is not fns:  # the speeds the plant's inputs reach (a full motor command: Omega_full)
+        top = [params.options.mode.top_speed(params, i) for i in params.options.mode.rotor_numbers]
+        pred_max = np.minimum(pred_max, top)
     x_ref = trim.x.copy()
     positions = tuple(model.state_index_of(SignalKind.POSITION, axis=a) for a in "xyz")
     x_ref[list(positions)] += (config.dx, config.dy, config.dz)

@@ -288,7 +288,7 @@ class LqrConfig:
 
     position_weight: float = 10.0
     angle_weight: float = 10.0
-    input_weight: float = 1e-4  # per unit^2 of each input (rad/s or V)
+    input_weight: float = 1e-4  # per unit^2 of each input (rad/s or V; a motor command as Omega_full u)
     velocity_weight: float = 1.0
 
 

@@ -411,6 +411,10 @@ def test_identify_writes_a_file_that_loads_with_its_provenance(tmp_path, capsys)
     assert report["logs"][0]["sha256"] in text and "1.5-6 s" in text
     assert identified.b == pytest.approx(report["estimates"]["b"]["value"], rel=1e-12)
     assert identified["tau"] == pytest.approx(report["estimates"]["tau"]["value"], rel=1e-12)
+    # the speed of a full command the fit used, written, not left to be computed from the new d
+    assert (
+        identified["full_speed"] == report["settings"]["full_speed_rad_s"] and "full_speed" not in identified.computed
+    )
     for name in TRUTH_KEYS:
         lo, hi = report["estimates"][name]["ci95"]
         assert lo < report["estimates"][name]["value"] < hi
@@ -560,6 +564,8 @@ def test_a_px4_ulog_is_read_in_flu_and_its_hover_gives_the_thrust_balance(tmp_pa
     log = read_log(ULOG, "ulog")
     assert log.rate == pytest.approx(250, rel=0.02)
     assert any("resampled onto the gyro's" in n and "commands at 10.0 Hz" in n for n in log.notes)
+    # actuator_motors is PX4's relative thrust; this SITL log flies PX4's default THR_MDL_FAC 0: x = control
+    assert any("actuator_motors (relative thrust) through THR_MDL_FAC = 0" in n for n in log.notes)
     hover = (log.t > 20) & (log.t < 26)
     assert np.mean(log.accel[hover, 2]) == pytest.approx(9.8, rel=0.03)
     base = tmp_path / "iris.toml"
@@ -570,7 +576,7 @@ def test_a_px4_ulog_is_read_in_flu_and_its_hover_gives_the_thrust_balance(tmp_pa
     selection = estimate.Selection(log, ((18.0, 27.0),))
     result = estimate.identify(params, [selection], settings)
     problem = estimate.Problem(params, [selection], settings)
-    regressor = np.sum(problem.rotor_speeds(settings.tau)[problem.fit] ** 2, axis=1)
+    regressor = np.sum(problem.rotor_speeds(settings.tau, params["thrust_model_factor"])[problem.fit] ** 2, axis=1)
     closed = 0.8 * np.mean(problem.measured[:, 2]) / np.mean(regressor)
     lo, hi = result.estimates["b"].interval
     assert lo < closed < hi, (lo, closed, hi)

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 
 from helpers import write_params
+from quadgen.codegen.c_runtime import NonFiniteState
 from quadgen.codegen.functions import check_parameter_vector
 from quadgen.codegen.linearize import linearize
-from quadgen.codegen.trim import RESIDUAL_TOLERANCE, solve_hover
+from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover, solve_trim
 from quadgen.model import load_parameters
 from quadgen.model.errors import ParameterError, QuadgenError
 from quadgen.model.input_modes import MotorCommandMode, SpeedCommandMode, SpeedMode
@@ -82,13 +83,13 @@ def test_the_parameter_vector_checker_keeps_the_factor_in_the_unit_interval(func
 def test_rotor_speed_step_response_reaches_the_thrust_model(functions_factory, factor):
     """From rest, commands u: the rotor rows are linear in Omega for fixed u, with the steady speed
     W = Omega_full sqrt(f u^2 + (1 - f) u) (by hand below), so the RK4 step gives exactly
-    W (1 - R(-dt/tau)^k), R the RK4 factor; the steady thrust b W^2 is T_full (f u^2 + (1 - f) u)."""
+    W (1 - R(-dt/tau)^k), R the RK4 factor, up to rounding: a few ulps of W per step, adding up
+    over the n steps (the bound of tests/test_speed_command.py, 8 n eps W)."""
     fns = functions_factory(rotation="exact", inputs="motor_command", frame="x", thrust_model_factor=factor)
     model, p = fns.model, fns.model.params
     tau, full = p["tau"], p["full_speed"]
     u = np.array([0.2, 0.5, 0.9, 1.0])
     steady = full * np.sqrt(factor * u * u + (1 - factor) * u)
-    np.testing.assert_allclose(p.b * steady**2, p.b * full**2 * (factor * u**2 + (1 - factor) * u), rtol=4 * EPS)
     speeds = list(model.state_indices(SignalKind.ROTOR_SPEED))
     dt, n = tau / 20, 200
     z = -dt / tau
@@ -114,11 +115,75 @@ def test_at_factor_one_the_commands_are_speed_commands_scaled(functions_factory)
         np.testing.assert_allclose(cmd.dynamics(x, u), spd.dynamics(x, full * u), rtol=1e-14, atol=1e-12)
 
 
-def test_a_negative_command_gives_no_real_speed(functions_factory):
+def test_a_negative_command_gives_no_real_speed(functions_factory, compiled):
+    """CasADi's dynamics are NaN, and the C step (the fast lane's motor_command build, its f set to
+    0.6 through the runtime parameters) reports the state not finite, P_ERR_NONFINITE."""
     fns = functions_factory(rotation="exact", inputs="motor_command", frame="x", thrust_model_factor=FACTOR)
     xdot = np.array(fns.dynamics(np.zeros(fns.model.nx), [-0.1, 0.5, 0.5, 0.5])).ravel()
     assert np.isnan(xdot[fns.model.state_index("Omega_1")])
     assert "negative motor command" in fns.model.mode.negative_input_effect()
+    c_fns, c = compiled(rotation="quaternion", inputs="motor_command", frame="x", inductance=False)
+    p = c.params_default.copy()
+    p[c_fns.parameter_names.index("thrust_model_factor")] = FACTOR
+    x = solve_hover(c_fns).x
+    c.step_p(x, [0.1, 0.5, 0.5, 0.5], 1e-3, p)  # within the range: finite
+    with pytest.raises(NonFiniteState, match="step_p: the new state is not finite"):
+        c.step_p(x, [-0.1, 0.5, 0.5, 0.5], 1e-3, p)
+
+
+def test_a_hover_beyond_a_full_command_is_refused(functions_factory):
+    """Omega_full = 250 rad/s, below the hover's 284.9 rad/s: the trim needs u > 1, beyond the
+    commands' range, and the thrust-to-weight counts the full command's speed."""
+    fns = functions_factory(rotation="paper", inputs="motor_command", frame="plus", full_speed=250.0)
+    with pytest.raises(InfeasibleHover, match=r"hover needs input u_1 = 1\.1\d+, above its limit 1 \(a full command"):
+        solve_hover(fns)
+    trim = solve_trim(fns)
+    p = fns.model.params
+    assert trim.max_speed == 250.0 and trim.max_thrust == pytest.approx(4 * p.b * 250.0**2, rel=1e-15)
+
+
+def test_a_trim_with_a_rotor_at_rest_is_refused_in_one_line(model_factory):
+    """The omnicopter's downward rotors rest in its hover: u = 0, where sqrt(f u^2 + (1 - f) u) has
+    an infinite slope for f < 1; at f = 1 (a slope Omega_full) the trim converges."""
+    from quadgen.codegen.functions import build_functions
+
+    fns = build_functions(
+        model_factory(preset="omnicopter", rotation="quaternion", inputs="motor_command", thrust_model_factor=FACTOR)
+    )
+    with pytest.raises(
+        QuadgenError, match="a rotor at rest needs the command 0.*trim this airframe with speed_command"
+    ) as info:
+        solve_hover(fns)
+    assert "\n" not in str(info.value)
+    at_one = build_functions(model_factory(preset="omnicopter", rotation="quaternion", inputs="motor_command"))
+    assert solve_hover(at_one).residual < RESIDUAL_TOLERANCE
+
+
+def test_the_lqr_of_motor_commands_is_the_speed_commands_scaled(functions_factory):
+    """At f = 1 the command u asks for the speed Omega_full u: B of the commands is B of the speed
+    commands times Omega_full exactly, and the studies' input weight is Omega_full^2 times theirs,
+    so the discrete LQR gain is theirs over Omega_full (LQR is invariant under input scaling), to
+    the Riccati solver's accuracy."""
+    from quadgen.sims import lqr_hover
+    from quadgen.sims.study_configs import LqrConfig
+
+    gains = {}
+    for inputs in ("motor_command", "speed_command"):
+        fns = functions_factory(rotation="paper", inputs=inputs, frame="plus")
+        lin = linearize(fns, solve_hover(fns), dt=0.01)
+        Q, R = lqr_hover.weights(fns.model, LqrConfig(fns.model.params))
+        gains[inputs] = lqr_hover.design(lin.Ad, lin.Bd, Q, R)
+    full = functions_factory(rotation="paper", inputs="motor_command", frame="plus").model.params["full_speed"]
+    scale = np.max(np.abs(gains["speed_command"]))
+    np.testing.assert_allclose(gains["motor_command"] * full, gains["speed_command"], rtol=0, atol=1e-8 * scale)
+
+
+def test_model_json_and_the_header_give_the_commands_range(paper_params):
+    from quadgen.codegen.build import _actuator_limits
+
+    p = paper_params.replace(inputs="motor_command")
+    limits = _actuator_limits(p)
+    assert limits["inputs_min"] == [0.0] * 4 and limits["inputs_max"] == [1.0] * 4
 
 
 @pytest.mark.parametrize("factor", [1.0, FACTOR])
@@ -158,6 +223,10 @@ def test_command_for_speed_inverts_the_thrust_model():
                 hand = (-(1 - factor) + math.sqrt((1 - factor) ** 2 + 4 * factor * s)) / (2 * factor)
                 assert u == pytest.approx(hand, rel=1e-12, abs=1e-15)
     assert command_for_speed(0.2, 1.0, 0.0) == pytest.approx(0.04, rel=EPS)
+    assert command_for_speed(-100.0, 491.0, FACTOR) == 0.0 and command_for_speed(0.0, 491.0, FACTOR) == 0.0
+    assert command_for_speed(600.0, 491.0, 1.0) == pytest.approx(
+        600.0 / 491.0, rel=EPS
+    )  # beyond 1, reported by the trim
 
 
 def test_the_mode_object(paper_params):

@@ -82,6 +82,7 @@ TAU_BOUNDS = (1e-3, 0.5)  # [s] the range of the lag's start scan
 TAU_SCAN_POINTS = 9
 SETTLE = 0.5  # [s] not fitted after a log's start or a gap with turning rotors: 5 tau for tau up to 0.1 s
 NOT_IDENTIFIABLE_REL_SE = 0.5  # a standard error above half the estimate: not determined by the log
+FRACTIONS = ("thrust_model_factor",)  # in [0, 1]: the standard error against the range, not the value
 CONFIDENCE = 0.95
 Z95 = float(stats.norm.ppf(0.5 + CONFIDENCE / 2))
 UNITS = {
@@ -170,6 +171,7 @@ class Identification:
     params: Parameters
     settings: Settings
     notes: list[str] = field(default_factory=list)
+    normalized: bool = False  # the logs' commands were normalised (Omega_full sqrt(f u^2 + (1 - f) u))
 
     @property
     def correlation(self) -> np.ndarray:
@@ -234,27 +236,37 @@ def with_own_coefficients(params: Parameters) -> Parameters:
 class Vehicle:
     """What a fit needs of the vehicle, built once (about a second: the derivation): the model in
     the quaternion form with speed inputs, its CasADi functions, the parametrisation
-    p = offset + mapping theta of the estimated coefficients, and the IMU function."""
+    p = offset + mapping theta of the estimated coefficients, and the IMU function.
 
-    def __init__(self, params: Parameters, settings: Settings):
+    ``inputs="speed_command"`` builds the model whose rotor speeds are states behind the lag tau,
+    for output error (:mod:`quadgen.sims.identification.output_error`): tau is then one of its
+    parameters, estimated through the mapping like the others, and there is no IMU function."""
+
+    def __init__(self, params: Parameters, settings: Settings, inputs: str = "speed"):
         from quadgen.codegen.functions import attitude_function, build_functions
         from quadgen.model import build_model
 
         self.settings = settings
-        model_params = params.replace(inputs="speed", rotation="quaternion")
+        model_params = params.replace(inputs=inputs, rotation="quaternion")
         if any(PER_ROTOR.match(name) for name in settings.estimate):
             model_params = with_own_coefficients(model_params)
         self.model = build_model(model_params)
         self.fns = build_functions(self.model)
         self.names = self.fns.parameter_names
         self.p0 = self.fns.default_parameters
+        # the command map's parameters that are not the model's own (tau is, with lagged inputs)
+        self.outside = tuple(n for n in COMMAND_MAP if n not in self.names)
         self.theta_names, self.mapping, self.offset = self._parametrisation()
-        self.imu = _ImuFunction(self.model, self.fns, attitude_function(self.model), self.offset, self.mapping)
+        self.imu = (
+            _ImuFunction(self.model, self.fns, attitude_function(self.model), self.offset, self.mapping)
+            if inputs == "speed"
+            else None
+        )
 
     # --- the parametrisation p = offset + map theta ---------------------------------------------------
     def _parametrisation(self):
         s = self.settings
-        estimate = [e for e in s.estimate if e not in COMMAND_MAP]
+        estimate = [e for e in s.estimate if e not in self.outside]
         for name in estimate:
             per_rotor = PER_ROTOR.match(name)
             if name not in ESTIMABLE and not (per_rotor and 1 <= int(per_rotor[2]) <= len(self.model.params.geometry)):
@@ -420,7 +432,7 @@ class Problem:
             return self.commands
         return self.settings.full_speed * np.sqrt(np.maximum(normalized_thrust(self.commands, factor), 0.0))
 
-    def rotor_speeds(self, tau: float, factor: float = 1.0) -> np.ndarray:
+    def rotor_speeds(self, tau: float, factor: float) -> np.ndarray:
         return filters.rotor_speed_lag(self.commanded_speeds(factor), self.t, tau, self.segments, self.continues)
 
     def predict(self, theta: np.ndarray, tau: float, factor: float, jacobian: bool = False):
@@ -709,8 +721,9 @@ def solve(problem: Problem) -> Identification:
         e = estimates["thrust_model_factor"]
         raise QuadgenError(
             f"thrust_model_factor = {e.value:.4g} +- {e.se:.2g}: outside [0, 1], the range of PX4's thrust model "
-            "f u^2 + (1 - f) u; the log's thrust is not of that form, or f is 1 within its error (a thrust "
-            "quadratic in the command): leave thrust_model_factor out of --estimate"
+            "f u^2 + (1 - f) u; the log's thrust is not of that form, or f is "
+            f"{'1' if e.value > 1 else '0'} within its error: leave thrust_model_factor out of --estimate "
+            f"(and set [motor] thrust_model_factor = {'1' if e.value > 1 else '0'})"
         )
     _check_identified(estimates, problem, covariance, names)
     scaled = jac.reshape(-1, len(names)) * np.array([abs(v) if v else 1.0 for v in values])
@@ -744,6 +757,7 @@ def solve(problem: Problem) -> Identification:
         params=problem.params,
         settings=s,
         notes=list(problem.notes),
+        normalized=problem.normalized,
     )
 
 
@@ -878,17 +892,20 @@ def _check_excitation(names, d: np.ndarray, sigma: np.ndarray, scale: np.ndarray
 
 
 def _check_identified(estimates, problem, covariance, names) -> None:
+    """Refuse estimates whose standard error is above half the estimate, or for a fraction in
+    [0, 1] (:data:`FRACTIONS`, where 0 is a value like any other) above half its range."""
     bad = [
         e
         for e in estimates.values()
         if e.name not in BIASES
         and not e.derived
-        and (not np.isfinite(e.se) or e.se > NOT_IDENTIFIABLE_REL_SE * abs(e.value))
+        and (not np.isfinite(e.se) or e.se > NOT_IDENTIFIABLE_REL_SE * (1.0 if e.name in FRACTIONS else abs(e.value)))
     ]
     if bad:
         shown = "; ".join(f"{e.name} = {e.value:.4g} +- {e.se:.2g} {e.unit} (needs {_excited_by(e.name)})" for e in bad)
         raise QuadgenError(
-            f"not identifiable from this log (standard error above {NOT_IDENTIFIABLE_REL_SE:.0%} of the estimate): "
+            f"not identifiable from this log (standard error above {NOT_IDENTIFIABLE_REL_SE:.0%} of the estimate, of "
+            "the range [0, 1] for a fraction): "
             f"{shown}; leave it out of --estimate or fly what it needs"
         )
 

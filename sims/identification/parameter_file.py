@@ -9,8 +9,10 @@ Where the estimates go:
   their own coefficients, each such table's ``b`` and ``d``;
 - ``Ix``, ``Iy``, ``Iz``: ``[body]``;
 - ``tau``: ``[motor] tau`` (the lag of ``speed_command`` and ``motor_command`` inputs);
-- ``thrust_model_factor``: ``[motor] thrust_model_factor`` (PX4's THR_MDL_FAC), and with it, where
-  ``--full-speed`` gave one other than the file's, ``[motor] full_speed``;
+- ``thrust_model_factor``: ``[motor] thrust_model_factor`` (PX4's THR_MDL_FAC);
+- with normalised commands, ``[motor] full_speed``: the speed of a full command the fit used, so
+  that the file's motor_command plant has the identified thrust curve (its computed default
+  would move with the identified d);
 - the drag coefficients ``c_Dx`` .. ``k_h``: ``[aero]``, in SI (a value the base file gave with
   a unit string is replaced by the number).  A negative estimate, which the table does not
   allow, is refused.
@@ -96,11 +98,11 @@ def identified_file(result: Identification, base_text: str, base_name: str, prov
     if "thrust_model_factor" in est:
         base.setdefault("motor", {})["thrust_model_factor"] = est["thrust_model_factor"].value
         comments[("motor", "thrust_model_factor")] = note(est["thrust_model_factor"])
-    full = result.settings.full_speed  # 1 for speed commands
-    if full != 1.0 and full != params["full_speed"]:  # normalised commands scaled by --full-speed
-        base.setdefault("motor", {})["full_speed"] = full
+    if result.normalized:  # the speed of a full command b and f refer to, whatever d now computes
+        base.setdefault("motor", {})["full_speed"] = result.settings.full_speed
         comments[("motor", "full_speed")] = (
-            "the speed of a full command the identification used (--full-speed), which b and f refer to"
+            "the speed of a full command the identification used (--full-speed, or the base file's), which b "
+            "and f refer to"
         )
     for name in AERO:
         if name not in est:

@@ -147,14 +147,14 @@ def plot(result: Identification, folder) -> list[str]:
     for c, ax in enumerate(axes):
         ax.plot(t, result.measured[:, c], lw=0.6, label="measured (filtered)")
         ax.plot(t, result.predicted[:, c], lw=0.6, label="model")
-        ax.set_ylabel(f"{CHANNELS[c]} [{result.channels[c].unit}]")
+        ax.set_ylabel(f"{result.channels[c].name} [{result.channels[c].unit}]")
     axes[0].legend(loc="upper right", fontsize="small")
     axes[-1].set_xlabel("fitted samples [s], the windows one after the other")
     written.append(save(fig, folder, "identify_fit"))
     fig, grid = new_figure(2, 3, width=11.0, height_per_row=3.0, title="identification: residuals")
     for c, ax in enumerate([ax for row in grid for ax in row]):
         ax.hist(result.measured[:, c] - result.predicted[:, c], bins=80)
-        ax.set_xlabel(f"residual {CHANNELS[c]} [{result.channels[c].unit}]")
+        ax.set_xlabel(f"residual {result.channels[c].name} [{result.channels[c].unit}]")
         ax.set_ylabel("samples")
     written.append(save(fig, folder, "identify_residuals"))
     taus, costs = result.tau_scan

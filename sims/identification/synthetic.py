@@ -25,7 +25,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from quadgen.model.motor import normalized_thrust
+from quadgen.model.motor import command_for_thrust, normalized_thrust
 from quadgen.model.parameters import Parameters
 from quadgen.model.signals import SignalKind
 from quadgen.sims.identification.logs import Channel, FlightLog, assemble
@@ -133,20 +133,16 @@ def commanded_speed(command: np.ndarray, full: float, factor: float) -> np.ndarr
 
 
 def command_of(ratio: np.ndarray, factor: float) -> np.ndarray:
-    """The normalised commands whose steady speeds are ``ratio`` Omega_full, ratio in [0, 1]: the
-    root of f u^2 + (1 - f) u = ratio^2 (:func:`quadgen.model.motor.command_for_speed`, for arrays)."""
-    if factor == 1.0:
-        return ratio
-    s = ratio**2
-    return 2 * s / ((1 - factor) + np.sqrt((1 - factor) ** 2 + 4 * factor * s))
+    """The normalised commands whose steady speeds are ``ratio`` Omega_full, ratio in [0, 1]: those
+    of the thrust fraction ratio^2 (:func:`quadgen.model.motor.command_for_thrust`); the ratio
+    itself where f = 1 (the same number, without the square and its root)."""
+    return ratio if factor == 1.0 else command_for_thrust(ratio**2, factor)
 
 
 def default_full_speed(params: Parameters) -> float:
-    """The speed of a full command [rad/s]: the file's Omega_max at V_nom (the slowest rotor's),
-    which quadgen identify takes by default too."""
-    from quadgen.model import motor
-
-    return min(motor.steady_speed(params, params["V_nom"], i) for i in range(1, params.n_rotors + 1))
+    """The speed of a full command [rad/s]: the file's ``[motor] full_speed`` (by default Omega_max
+    at V_nom), which quadgen identify takes by default too."""
+    return params["full_speed"]
 
 
 def _quaternion_product(p: np.ndarray, q: np.ndarray) -> np.ndarray:

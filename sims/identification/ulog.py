@@ -3,7 +3,11 @@
 Topics, in order of preference:
 
 - rotor commands: ``actuator_motors`` ``control[i]`` (normalised, 0..1; NaN, a stopped motor, is
-  read as 0), rotor i + 1 of the parameter file in PX4's motor order (``CA_ROTOR{i}``);
+  read as 0), rotor i + 1 of the parameter file in PX4's motor order (``CA_ROTOR{i}``).  That
+  topic is PX4's relative thrust: its mixer turns it into the ESC's command x by solving
+  ``THR_MDL_FAC`` x^2 + (1 - ``THR_MDL_FAC``) x = control, and the log's commands are that x
+  (:func:`quadgen.model.motor.command_for_thrust`, with the log's own ``THR_MDL_FAC``; x = control
+  at PX4's default 0), the u of quadgen's motor commands (docs/conventions.md "Motor commands");
 - body rates and specific force: ``sensor_combined`` (``gyro_rad``, ``accelerometer_m_s2``,
   the accelerometer at ``timestamp + accelerometer_timestamp_relative``) or
   ``vehicle_angular_velocity`` and ``vehicle_acceleration`` (``xyz`` at ``timestamp_sample``),
@@ -21,6 +25,7 @@ import numpy as np
 
 from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import require
+from quadgen.model.motor import command_for_thrust
 from quadgen.sims.identification.logs import Channel
 
 FRD_TO_FLU = np.array([1.0, -1.0, -1.0])
@@ -50,8 +55,10 @@ def ulog_channels(path: Path, source: str) -> tuple[dict[str, Channel], list[str
     if not used:
         raise QuadgenError(f"{source}: actuator_motors commands no motor (every control[i] is 0 or NaN)")
     n_rotors = max(used) + 1
-    commands = np.nan_to_num(np.column_stack(columns[:n_rotors]), nan=0.0)
-    channels = {"commands": Channel(seconds(motors["timestamp"]), np.clip(commands, 0.0, 1.0), hold=True)}
+    commands = np.clip(np.nan_to_num(np.column_stack(columns[:n_rotors]), nan=0.0), 0.0, 1.0)
+    factor = float(log.initial_parameters.get("THR_MDL_FAC", 0.0))
+    esc = command_for_thrust(commands, factor)  # the ESC's command of PX4's relative thrust
+    channels = {"commands": Channel(seconds(motors["timestamp"]), esc, hold=True)}
     pairs = []
     if "sensor_combined" in data:
         s = data["sensor_combined"]
@@ -86,7 +93,10 @@ def ulog_channels(path: Path, source: str) -> tuple[dict[str, Channel], list[str
         )
     _, topic, gyro, accel = max(pairs, key=lambda p: p[0])
     channels["gyro"], channels["accel"] = gyro, accel
-    notes = [f"body rates and specific force from {topic}; FRD turned into FLU (y and z negated)"]
+    notes = [
+        f"body rates and specific force from {topic}; FRD turned into FLU (y and z negated)",
+        f"commands: actuator_motors (relative thrust) through THR_MDL_FAC = {factor:g}, the ESC's command",
+    ]
     return channels, notes
 
 
