@@ -5,7 +5,9 @@ its own) and, on the first batch that needs it, a second one of ``P.c`` and ``P_
 :func:`simd_flags` added for ``P_simd.c`` only) go into a cache
 folder keyed by the hash of the sources and headers, the compiler and its flags
 (``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE`` overrides), never into the output folder, so that ``generated/`` stays exactly what
-``quadgen build`` writes.
+``quadgen build`` writes.  Their objects are cached as well (``objects/`` there), each keyed by
+its source, the headers it includes and its flags, so that ``P.c``, in both libraries, is
+compiled once.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ import functools
 import hashlib
 import json
 import os
+import re
 import shutil
 import subprocess
 import tempfile
@@ -184,7 +187,10 @@ def build_shared_library(
 
     The cache key is the sha256 of every source and header, the compiler
     (:func:`compiler_identity`) and the flags, which include WARNING_FLAGS: a cached library is
-    one that compiled cleanly under them with this compiler.
+    one that compiled cleanly under them with this compiler.  Each object is cached too, keyed
+    alike by its own source, the headers it includes and its flags (:func:`_object_key`), so
+    that ``P.c``, which both the library of ``P_batch.c`` and that of ``P_simd.c`` hold, is
+    compiled once.
     """
     sources = [Path(source)] if isinstance(source, (str, os.PathLike)) else [Path(s) for s in source]
     own = {s.name: tuple((source_flags or {}).get(s.name, ())) for s in sources}
@@ -202,15 +208,27 @@ def build_shared_library(
     target.parent.mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
-        includes = list(dict.fromkeys(f"-I{s.parent}" for s in sources))
-        objects = [Path(tmp) / f"{k}_{s.stem}.o" for k, s in enumerate(sources)]
+        folders = list(dict.fromkeys(s.parent for s in sources))
+        includes = [f"-I{folder}" for folder in folders]
+        objects = []
         proc = None
-        for s, obj in zip(sources, objects):
+        for k, s in enumerate(sources):
+            key = _object_key(s, folders, cc, (*flags, *own[s.name]))
+            cached = None if key is None else cache_dir() / "objects" / f"{key[:24]}_{s.stem}.o"
+            if cached is not None and cached.exists():
+                objects.append(cached)
+                continue
+            obj = Path(tmp) / f"{k}_{s.stem}.o"
             proc = subprocess.run(
                 [cc, *flags, *own[s.name], *includes, "-c", str(s), "-o", str(obj)], capture_output=True, text=True
             )
             if proc.returncode != 0:
                 break
+            if cached is not None:  # atomic, as the library below (the same file system)
+                cached.parent.mkdir(parents=True, exist_ok=True)
+                os.replace(obj, cached)
+                obj = cached
+            objects.append(obj)
         else:
             proc = subprocess.run(
                 [cc, *flags, *(str(o) for o in objects), "-o", str(out), "-lm"], capture_output=True, text=True
@@ -226,6 +244,41 @@ def build_shared_library(
             raise QuadgenError(f"{kept}: C compilation failed with {cc}: {first}")
         os.replace(out, target)  # atomic: a concurrent build of the same source is harmless
     return target
+
+
+_QUOTED_INCLUDE = re.compile(rb'^[ \t]*#[ \t]*include[ \t]*"([^"\n]+)"', re.M)
+_OTHER_INCLUDE = re.compile(rb"^[ \t]*#[ \t]*include[ \t]*[^\s\"<]", re.M)
+
+
+def _object_key(source: Path, folders: Sequence[Path], cc: str, flags: tuple[str, ...]) -> str | None:
+    """The sha256 of one object's compilation: its source, every header it includes with quotes
+    (recursively, found as the compiler finds them: beside the including file, then in
+    ``folders``, the -I folders), the compiler (:func:`compiler_identity`) and ``flags``.  None,
+    so that the object is compiled afresh, where an include is computed (``#include MACRO``) or
+    a quoted one is not in those folders."""
+    digest = hashlib.sha256()
+    for part in (compiler_identity(cc).encode(), " ".join(flags).encode()):
+        digest.update(part)
+        digest.update(b"\0")
+    seen: set[Path] = set()
+    pending = [Path(source)]
+    while pending:
+        path = pending.pop()
+        text = path.read_bytes()
+        digest.update(f"{len(text)}:".encode())
+        digest.update(text)
+        if _OTHER_INCLUDE.search(text):
+            return None
+        for name in _QUOTED_INCLUDE.findall(text):
+            name = name.decode()
+            found = next((f / name for f in (path.parent, *folders) if (f / name).is_file()), None)
+            if found is None:
+                return None
+            digest.update(f"include {name}\0".encode())
+            if found.resolve() not in seen:
+                seen.add(found.resolve())
+                pending.append(found)
+    return digest.hexdigest()
 
 
 def aligned_empty(shape, dtype, alignment: int = 64) -> np.ndarray:

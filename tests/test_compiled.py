@@ -1,6 +1,7 @@
 """A compiled model without a build (compile_model) and from a build folder (CModel.from_folder)."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -151,3 +152,51 @@ def test_the_build_verifies_every_emitted_function(built, name):
     assert verify_c(cmodel, result.functions, result.trim, n=4, dt=dt) == 4
     with pytest.raises(QuadgenError, match=rf"disagrees with CasADi in {name}\b"):
         verify_c(_OneWrong(cmodel, name), result.functions, result.trim, n=4, dt=dt)
+
+
+def _compiled_sources(monkeypatch) -> list[str]:
+    """The sources the compiler is run on (-c) from now on, by file name."""
+    compiled, run = [], c_runtime.subprocess.run
+
+    def counting(cmd, *args, **kwargs):
+        if "-c" in cmd:
+            compiled.append(Path(cmd[cmd.index("-c") + 1]).name)
+        return run(cmd, *args, **kwargs)
+
+    monkeypatch.setattr(c_runtime.subprocess, "run", counting)
+    return compiled
+
+
+def test_an_object_is_compiled_once_for_every_library_that_holds_it(tmp_path, monkeypatch):
+    """build_shared_library caches each object by its source, the headers it includes (also
+    through another header) and its flags: P.c, in the library of P_batch.c and in that of
+    P_simd.c, is compiled once; a change of a header it includes compiles it again, and a
+    source with a computed include is always compiled."""
+    monkeypatch.setenv("QUADGEN_CACHE", str(tmp_path / "cache"))
+    src = tmp_path / "src"
+    src.mkdir()
+    (src / "p.h").write_text("#define P_K 2.0\ndouble p_f(double x);\n")
+    (src / "p.c").write_text('#include "p.h"\ndouble p_f(double x) { return P_K * x; }\n')
+    for other in ("p_batch", "p_simd"):
+        (src / f"{other}.h").write_text(f'#include "p.h"\ndouble {other}(double x);\n')
+        (src / f"{other}.c").write_text(f'#include "{other}.h"\ndouble {other}(double x) {{ return p_f(x); }}\n')
+    compiled = _compiled_sources(monkeypatch)
+    batch = c_runtime.build_shared_library([src / "p.c", src / "p_batch.c"])
+    simd = c_runtime.build_shared_library([src / "p.c", src / "p_simd.c"], source_flags={"p_simd.c": ("-O1",)})
+    assert batch != simd and compiled == ["p.c", "p_batch.c", "p_simd.c"]
+    # A changed header: every object that includes it, directly or not, is compiled again.
+    (src / "p.h").write_text("#define P_K 3.0\ndouble p_f(double x);\n")
+    compiled.clear()
+    c_runtime.build_shared_library([src / "p.c", src / "p_simd.c"], source_flags={"p_simd.c": ("-O1",)})
+    assert compiled == ["p.c", "p_simd.c"]
+    # Other flags for p.c: another object.
+    compiled.clear()
+    c_runtime.build_shared_library([src / "p.c", src / "p_batch.c"], extra_flags=("-DQ=1",))
+    assert compiled == ["p.c", "p_batch.c"]
+    # An include the key cannot follow: no object cache for that source.
+    (src / "p_simd.c").write_text('#define H "p_simd.h"\n#include H\ndouble p_simd(double x) { return p_f(x); }\n')
+    for _ in range(2):
+        compiled.clear()
+        (src / "p_simd.c").write_text((src / "p_simd.c").read_text() + "\n")  # another library each time
+        c_runtime.build_shared_library([src / "p.c", src / "p_simd.c"])
+        assert compiled == ["p_simd.c"]
