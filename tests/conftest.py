@@ -6,6 +6,11 @@
   compiler and flags (``quadgen.codegen.c_runtime.build_shared_library``), so a C source that
   two workers (or two tests) compile is compiled once, and the user's ``~/.cache/quadgen`` is
   never touched.
+- A build's verification of its C against CasADi (``verify_c``) runs once per verified input
+  in a run, in whichever worker builds it first: :func:`_verify_once` records each one that
+  passed by the sha256 of the compiled library, P_simd.c and its flags, the CasADi functions,
+  the parameters, the trim and the points (:func:`_verification_key`), and a later build of
+  the same input takes that result.  The first is a full check, P_simd.c's paths included.
 - Builds, models and functions are cached per worker by their configuration (the options
   replaced on the default preset).  :func:`pytest_collection_modifyitems` puts the tests of one
   configuration in one ``xdist_group``, so under ``--dist loadgroup`` they run in one worker and
@@ -17,6 +22,7 @@ Helpers (configurations, closed forms, tolerances) are in ``helpers.py``.
 import os
 import shutil
 import tempfile
+from pathlib import Path
 
 os.environ.setdefault("MPLBACKEND", "Agg")
 
@@ -62,6 +68,86 @@ def pytest_collection_modifyitems(config, items):
 
 def _key(options: dict) -> tuple:
     return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in options.items()))
+
+
+_CMODEL_AS_DEFINED: dict = {}  # CModel's attributes at the start of the session (_verify_once)
+
+
+def _verification_key(cmodel, functions, trim, n: int, dt: float) -> str | None:
+    """The sha256 of everything :func:`quadgen.codegen.build.verify_c` reads, or None where it
+    cannot be known (a CModel of a subclass, a wrapper, as the tests of the check itself use,
+    or with a method replaced on it or on the class):
+    the compiled library (its name is the sha256 of P.c, P_batch.c, their headers, the compiler
+    and its flags), P_simd.c's texts and flags, the CasADi functions compared with (serialized),
+    the parameters' content, the trim and the check's n and dt."""
+    import hashlib
+
+    import numpy as np
+
+    from quadgen.codegen.c_runtime import CModel, c_compiler, compiler_identity
+
+    if type(cmodel) is not CModel or dict(vars(CModel)) != _CMODEL_AS_DEFINED:
+        return None  # a wrapper, a subclass or a class that a test has patched: verified afresh
+    if any(name in vars(cmodel) for name in _CMODEL_AS_DEFINED if not name.startswith("_")):
+        return None  # a method replaced on the instance
+    digest = hashlib.sha256()
+
+    def add(part):
+        data = part if isinstance(part, bytes) else str(part).encode()
+        digest.update(f"{len(data)}:".encode() + data)
+
+    add(cmodel.library_path.read_bytes())
+    add(compiler_identity(c_compiler()))
+    if cmodel._simd_build is not None:
+        names, texts, extra_flags, own_flags = cmodel._simd_build
+        add(repr((names, extra_flags, sorted(own_flags.items()))))
+        for name in sorted(texts):
+            add(name)
+            add(texts[name])
+    add(repr((cmodel.prefix, np.dtype(cmodel.dtype).name, cmodel.nx, cmodel.nu, cmodel.ne, cmodel.n_params)))
+    for name in ("dynamics", "dynamics_p", "jacobian", "jacobian_p", "jacobian_params", "step", "step_p"):
+        add(getattr(functions, name).serialize())
+    add(functions.model.params.fingerprint)
+    add(np.asarray(trim.x, float).tobytes() + np.asarray(trim.u, float).tobytes())
+    add(repr([r.speed for r in trim.rotors]))
+    add(repr((int(n), float(dt))))
+    return digest.hexdigest()
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _verify_once():
+    """The tests' one mechanism to share a check: ``quadgen build``'s verify_c runs once per
+    verified input in a test run (:func:`_verification_key`; the runs of one key, in any worker,
+    compare the same C with the same CasADi at the same points), and a build of an input
+    verified before takes that result, as a build of a compiled C takes its library from the
+    cache.  Only a verification that passed is recorded (in QUADGEN_CACHE/verified, the run's
+    own); the first build of every input is verified in full, P_simd.c's paths included."""
+    from quadgen.codegen import build as build_module
+    from quadgen.codegen.c_runtime import CModel
+
+    _CMODEL_AS_DEFINED.update(vars(CModel))
+    original = build_module.verify_c
+
+    def verify_once(cmodel, functions, trim, n=build_module.VERIFY_POINTS, dt=build_module.VERIFY_DT):
+        key = _verification_key(cmodel, functions, trim, n, dt)
+        if key is None:
+            return original(cmodel, functions, trim, n, dt)
+        mark = Path(os.environ["QUADGEN_CACHE"]) / "verified" / key
+        if mark.is_file():
+            return int(mark.read_text())
+        points = original(cmodel, functions, trim, n, dt)
+        try:
+            mark.parent.mkdir(parents=True, exist_ok=True)
+            partial = mark.with_name(f"{key}.{os.getpid()}")
+            partial.write_text(str(points))
+            os.replace(partial, mark)
+        except OSError:  # a test's own QUADGEN_CACHE that cannot be written: nothing recorded
+            pass
+        return points
+
+    build_module.verify_c = verify_once
+    yield
+    build_module.verify_c = original
 
 
 @pytest.fixture(scope="session")

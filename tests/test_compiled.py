@@ -200,3 +200,25 @@ def test_an_object_is_compiled_once_for_every_library_that_holds_it(tmp_path, mo
         (src / "p_simd.c").write_text((src / "p_simd.c").read_text() + "\n")  # another library each time
         c_runtime.build_shared_library([src / "p.c", src / "p_simd.c"])
         assert compiled == ["p_simd.c"]
+
+
+def test_a_verification_is_shared_only_for_the_same_input_and_a_failure_is_never_recorded(built, monkeypatch):
+    """The tests' verify_c once per input (conftest.py's _verify_once): a second check of the
+    same C, CasADi functions, trim and points takes the first's result without comparing
+    anything; other points are another input, checked in full; a CModel whose method a test has
+    replaced is checked afresh, and refused as often as it is checked."""
+    from quadgen.codegen import build as build_module
+
+    result, cmodel = built()
+    dt = build_module.verify_dt(result.linear, 1)
+    assert build_module.verify_c(cmodel, result.functions, result.trim, n=3, dt=dt) == 3
+    compared = []
+    batches = build_module.verify_batches
+    monkeypatch.setattr(build_module, "verify_batches", lambda *args: compared.append(batches(*args)))
+    assert build_module.verify_c(cmodel, result.functions, result.trim, n=3, dt=dt) == 3 and compared == []
+    assert build_module.verify_c(cmodel, result.functions, result.trim, n=2, dt=dt) == 2 and len(compared) == 1
+    dynamics = CModel.dynamics
+    monkeypatch.setattr(CModel, "dynamics", lambda self, x, u: dynamics(self, x, u) * (1 + 1e-9))
+    for _ in range(2):
+        with pytest.raises(QuadgenError, match=r"disagrees with CasADi in dynamics\b"):
+            build_module.verify_c(cmodel, result.functions, result.trim, n=3, dt=dt)
