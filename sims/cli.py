@@ -709,6 +709,19 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="the Savitzky-Golay window [s] of the differentiated gyro (default 0.04)",
     )
+    p.add_argument(
+        "--output-error",
+        action="store_true",
+        help="refine the equation error's estimates by output error: the model's simulated body rates and "
+        "rotor speeds against the gyro itself, multiple shooting with IPOPT",
+    )
+    p.add_argument(
+        "--shooting-interval",
+        type=Bounded(0.01, 10.0, "s"),
+        default=0.2,
+        metavar="S",
+        help="--output-error: the length [s] of a shooting interval (default 0.2)",
+    )
     _output_option(
         p, "--out", "folder", metavar="DIR", help="write identified.toml, identification.json and .txt, figures"
     )

@@ -876,3 +876,98 @@ def test_a_lag_shorter_than_the_sample_interval_is_refused_in_one_line(tmp_path,
     assert main([*argv, "--estimate", "b,d,Ix,Iy", "--tau", "0.00137", "--json"]) == 0
     estimates = json.loads(capsys.readouterr().out)["estimates"]
     assert set(estimates) == {"b", "d", "Ix", "Iy"}
+
+
+# --- output error (sims/identification/output_error.py) ------------------------------------------------
+@pytest.fixture(scope="module")
+def output_error_fit(vehicle, start, fitter):
+    """The first 5 s of the synthetic flight (gyro noise 0.005 rad/s, offsets on every gyro axis),
+    fitted by equation error and then refined by output error."""
+    from quadgen.sims.identification import output_error
+
+    params, full, flight = vehicle
+    settings, veh = fitter
+    short = tuple(a[:2500] for a in flight)
+    problem = estimate.Problem(start, [synthesize(params, seed=7, trajectory=short)], settings, veh)
+    first = estimate.solve(problem)
+    return problem, first, output_error.refine(problem, first)
+
+
+@pytest.mark.slow
+def test_output_error_recovers_the_truth_and_fits_the_gyro_to_its_noise(vehicle, output_error_fit):
+    """Each coefficient and gyro offset within 4 standard errors of the truth; the gyro's residual
+    RMSE is the sensor's noise (0.005 rad/s) within 5 %: with the model right the residual is the
+    noise, whose RMSE over 2000 samples scatters by 1/sqrt(2 n) = 1.6 %; and the coefficients of
+    the moments (d, tau) come out tighter than by equation error, which differentiates the gyro."""
+    from quadgen.sims.identification.output_error import GYRO_BIASES
+
+    params, _, _ = vehicle
+    _, first, refined = output_error_fit
+    truth = {**_truth(params), **dict(zip(GYRO_BIASES, SensorModel().gyro_bias))}
+    for name in (*TRUTH_KEYS, *GYRO_BIASES):
+        e = refined.estimates[name]
+        assert abs(e.value - truth[name]) < 4 * e.se, (name, e.value, truth[name], e.se)
+    assert refined.method == "output error" and "constrained Gauss-Newton iterations" in refined.notes[-1]
+    noise = SensorModel().gyro_noise
+    for c in refined.channels[3:]:
+        assert c.name.startswith("omega_") and c.rmse == pytest.approx(noise, rel=0.05), c
+    for name in ("d", "tau"):
+        assert refined.estimates[name].se < first.estimates[name].se, name
+
+
+@pytest.mark.slow
+def test_the_output_error_sensitivities_are_the_simulations_central_differences(output_error_fit):
+    """The reduced Jacobian the covariance uses, d yhat / d w through whole runs, against central
+    differences of the runs simulated step by step (h = 1e-5 relative: truncation h^2 ~ 1e-10,
+    rounding eps / h ~ 1e-11 of the column; 1e-6 of the column's largest entry is far above both)."""
+    import casadi as ca
+
+    from quadgen.sims.identification import output_error
+
+    problem, first, refined = output_error_fit
+    oe = output_error.OutputErrorProblem(problem)
+    u, x_other, _ = oe.data()
+    w = np.array([refined.estimates[n].value for n in oe.names])
+    nodes = oe.start_nodes(refined.estimates["tau"].value, problem.params["thrust_model_factor"])
+    jac = output_error._reduced_jacobian(oe, w, nodes, u, x_other, False)
+    a, b = oe.runs[0]
+    count = (b - a) * oe.steps
+
+    def run(wv):
+        path = oe.step.mapaccum("run", count)(
+            nodes[:, a], np.tile(wv[:, None], (1, count)), u[:, :count], x_other[:, :count]
+        )
+        return np.asarray(path[1])  # y (6, count)
+
+    for col in (oe.names.index("b"), oe.names.index("Ix")):
+        h = 1e-5 * abs(w[col])
+        up, down = w.copy(), w.copy()
+        up[col] += h
+        down[col] -= h
+        fd = (run(up) - run(down)) / (2 * h)
+        np.testing.assert_allclose(jac[:count, :, col], fd.T, rtol=0, atol=1e-6 * np.max(np.abs(fd)))
+    assert a == 0 and isinstance(oe.step, ca.Function)
+
+
+@pytest.mark.slow
+def test_identify_output_error_from_the_command_line(tmp_path, capsys):
+    """--output-error writes the identified file with its method in the header and the JSON's
+    method; --shooting-interval alone, and an interval longer than every run, are one line."""
+    log = tmp_path / "flight.csv"
+    assert (
+        main(["identify", "--params", "crazyflie", "--synthesize", str(log), "--duration", "5", "--rate", "400"]) == 0
+    )
+    capsys.readouterr()
+    out = tmp_path / "oe"
+    argv = ["identify", "--params", "crazyflie", "--log", str(log), "--command", "normalized", "--window", "1.5:5"]
+    assert main([*argv, "--output-error", "--out", str(out), "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["method"] == "output error" and "gyro_bias_x" in report["estimates"]
+    text = (out / "identified.toml").read_text()
+    assert "Estimates: output error on the IMU, multiple shooting" in text and "gyro_bias" not in text
+    parse_parameters(tomllib.loads(text), "identified")
+    assert main([*argv, "--shooting-interval", "0.5"]) == 2
+    assert "give --output-error too" in capsys.readouterr().err
+    assert main([*argv, "--output-error", "--shooting-interval", "9"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("\n") == 0 and "no fitted run is as long as one shooting interval" in err

@@ -83,7 +83,14 @@ def run(args) -> int:
     )
     selections = [estimate.Selection(lg, tuple(r.windows)) for lg, r in zip(logs, args.logs)]
     vehicle = estimate.Vehicle(params, settings)
-    result = estimate.identify(params, selections, settings, vehicle)
+    problem = estimate.Problem(params, selections, settings, vehicle)
+    result = estimate.solve(problem)
+    if args.output_error:
+        from quadgen.sims.identification.output_error import refine
+
+        result = refine(problem, result, args.shooting_interval)
+    elif args.shooting_interval != 0.2:
+        raise QuadgenError("--shooting-interval is a length of output error's intervals: give --output-error too")
     log_info = [
         {
             "name": lg.name,

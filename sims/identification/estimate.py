@@ -172,6 +172,7 @@ class Identification:
     settings: Settings
     notes: list[str] = field(default_factory=list)
     normalized: bool = False  # the logs' commands were normalised (Omega_full sqrt(f u^2 + (1 - f) u))
+    method: str = "equation error"  # or "output error" (:mod:`quadgen.sims.identification.output_error`)
 
     @property
     def correlation(self) -> np.ndarray:
@@ -626,12 +627,14 @@ def solve(problem: Problem) -> Identification:
         theta, tau, factor = unpack(z)
         return (problem.measured - problem.predict(theta, tau, factor)) / sigma
 
-    def jacobian(z, sigma):
+    def jacobian(z, sigma, model_only=False):
+        """The weighted Jacobian of the model's outputs in z; ``model_only``: theta's columns alone
+        (the tau scan's Gauss-Newton step, which holds the command map's parameters)."""
         theta, tau, factor = unpack(z)
         _, d = problem.predict(theta, tau, factor, jacobian=True)
         cols = [d * scale[None, None, :]]
         h = 1e-3
-        for i in range(k, len(z)):
+        for i in range(k, k if model_only else len(z)):
             up, down = z.copy(), z.copy()
             up[i] += h
             down[i] -= h
@@ -655,7 +658,7 @@ def solve(problem: Problem) -> Identification:
         ``jac`` the Jacobian in theta to use (default: at z)."""
         r = weighted(z, sigma).ravel()
         if jac is None:
-            jac = jacobian(z, sigma)[:, :, :k].reshape(-1, k)
+            jac = jacobian(z, sigma, model_only=True).reshape(-1, k)
         step = np.linalg.lstsq(jac, r, rcond=None)[0]
         return 0.5 * float(np.sum((r - jac @ step) ** 2))
 

@@ -119,7 +119,11 @@ def identified_file(result: Identification, base_text: str, base_name: str, prov
     header = [
         f"quadgen parameter file identified from flight logs (quadgen identify), from the base {base_name}.",
         *provenance,
-        "Estimates: equation error on the IMU (docs/how-to/identify.md); 95 % intervals from the",
+        (
+            "Estimates: equation error on the IMU (docs/how-to/identify.md); 95 % intervals from the"
+            if result.method == "equation error"
+            else "Estimates: output error on the IMU, multiple shooting (docs/how-to/identify.md); 95 % intervals from the"
+        ),
         f"Gauss-Newton covariance corrected for the residuals' autocorrelation ({result.lags} lags).",
         "Numbers are SI unless they carry a unit string; pint converts those to SI on reading.",
     ]

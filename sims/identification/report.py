@@ -45,6 +45,7 @@ def as_dict(result: Identification, logs: list[dict], holdout: dict | None = Non
             "filter": {"kind": "Savitzky-Golay", "window_s": s.filter_window, "order": s.filter_order},
             "confidence": CONFIDENCE,
         },
+        "method": result.method,
         "samples_fitted": len(result.t),
         "estimates": {
             n: {
@@ -86,9 +87,12 @@ def text(result: Identification, logs: list[dict], holdout: dict | None = None) 
         )
         lines += [f"  {n}" for n in log["notes"]]
     lines += [f"note: {n}" for n in result.notes]
-    lines.append(
-        f"{len(result.t)} samples fitted; filter Savitzky-Golay {result.settings.filter_window * 1e3:g} ms, order {result.settings.filter_order}"
+    how = (
+        f"filter Savitzky-Golay {result.settings.filter_window * 1e3:g} ms, order {result.settings.filter_order}"
+        if result.method == "equation error"
+        else "output error (the gyro itself against the simulated rates; the equation error's fit as the start)"
     )
+    lines.append(f"{len(result.t)} samples fitted; {how}")
     lines.append("")
     lines.append(
         f"{'estimate':10s} {'value':>12s} {'std. error':>11s}   {'95 % interval':27s} {'base file':>11s} {'n_eff':>8s}  unit"
