@@ -36,6 +36,8 @@ import math
 
 import casadi as ca
 import numpy as np
+from scipy import sparse
+from scipy.sparse.linalg import splu
 
 from quadgen.model.errors import QuadgenError
 from quadgen.model.motor import normalized_thrust
@@ -326,8 +328,6 @@ def _solve(oe: OutputErrorProblem, w0, bias0, nodes0, u, x_other, measured, acce
         A, B = A.reshape(nz, n, nz).transpose(1, 0, 2), B.reshape(nz, n, kw).transpose(1, 0, 2)
         C, D = C.reshape(6, n, nz).transpose(1, 0, 2), D.reshape(6, n, kw).transpose(1, 0, 2)
         r = (measured - y_all) / sigma[:, None]
-        H, g = np.zeros((n_v, n_v)), np.zeros(n_v)
-        jump = np.zeros((len(links), nz, n_v))
         d_off = np.zeros((6, n_bias))
         d_off[3:6, :3] = np.eye(3)
         if accel_bias:
@@ -347,16 +347,41 @@ def _solve(oe: OutputErrorProblem, w0, bias0, nodes0, u, x_other, measured, acce
         J = (rows * scale_cols / sigma[None, None, :, None]).reshape(n_int, m * 6, k_glob + nz)
         JtJ = np.einsum("ira,irb->iab", J, J)
         Jtr = np.einsum("ira,ir->ia", J, r.reshape(6, n_int, m).transpose(1, 2, 0).reshape(n_int, m * 6))
-        for i in range(n_int):
-            cols = np.r_[0:k_glob, k_glob + i * nz : k_glob + (i + 1) * nz]
-            H[np.ix_(cols, cols)] += JtJ[i]
-            g[cols] += Jtr[i]
-        for c, i in enumerate(links):  # z_end,i - node_i+1, scaled by z_scale
+        # the normal equations, sparse: each interval couples the global unknowns and its own node
+        cols = np.hstack(
+            [np.tile(np.arange(k_glob), (n_int, 1)), k_glob + np.arange(n_int)[:, None] * nz + np.arange(nz)]
+        )
+        H = sparse.coo_matrix(
+            (JtJ.ravel(), (np.repeat(cols, cols.shape[1], axis=1).ravel(), np.tile(cols, (1, cols.shape[1])).ravel())),
+            shape=(n_v, n_v),
+        ).tocsr()
+        g = np.bincount(cols.ravel(), weights=Jtr.ravel(), minlength=n_v)
+        # the gaps z_end,i - node_i+1 (scaled by z_scale): d/dw, d/dnode_i, d/dnode_i+1 = -1
+        blocks_r, blocks_c, blocks_v = [], [], []
+        for c, i in enumerate(links):
             node = k_glob + i * nz
-            jump[c][:, :kw] = sens[i, :, :kw] * w_scale[None, :] / z_scale[:, None]
-            jump[c][:, node : node + nz] = sens[i, :, kw:] * z_scale[None, :] / z_scale[:, None]
-            jump[c][:, node + nz : node + 2 * nz] = -np.eye(nz)
-        return H, g, jump.reshape(len(links) * nz, n_v), gaps.T.ravel(), r
+            dense = np.hstack(
+                [
+                    sens[i, :, :kw] * w_scale[None, :] / z_scale[:, None],
+                    sens[i, :, kw:] * z_scale[None, :] / z_scale[:, None],
+                    -np.eye(nz),
+                ]
+            )
+            where = np.r_[0:kw, node : node + 2 * nz]
+            blocks_r.append(np.repeat(c * nz + np.arange(nz), len(where)))
+            blocks_c.append(np.tile(where, nz))
+            blocks_v.append(dense.ravel())
+        jump = sparse.coo_matrix(
+            (
+                np.concatenate(blocks_v) if links else np.zeros(0),
+                (
+                    np.concatenate(blocks_r) if links else np.zeros(0, int),
+                    np.concatenate(blocks_c) if links else np.zeros(0, int),
+                ),
+            ),
+            shape=(len(links) * nz, n_v),
+        ).tocsr()
+        return H, g, jump, gaps.T.ravel(), r
 
     v = np.concatenate([w0 / w_scale, bias0, (nodes0 / z_scale[:, None]).T.ravel()])
     sigma = np.ones(6)
@@ -369,10 +394,10 @@ def _solve(oe: OutputErrorProblem, w0, bias0, nodes0, u, x_other, measured, acce
             iterations += 1
             H, g, Cj, c, r = linearise(v, sigma)
             while True:
-                kkt = np.block(
-                    [[H + mu * np.diag(np.maximum(np.diag(H), 1e-12)), Cj.T], [Cj, np.zeros((len(c), len(c)))]]
-                )
-                solution = np.linalg.solve(kkt, np.concatenate([g, -c]))
+                damped = H + mu * sparse.diags(np.maximum(H.diagonal(), 1e-12))
+                kkt = sparse.bmat([[damped, Cj.T], [Cj, None]], format="csc") if len(c) else damped.tocsc()
+                factor = splu(kkt)
+                solution = factor.solve(np.concatenate([g, -c]))
                 step, multipliers = solution[:n_v], solution[n_v:]
                 rho = max(rho, 2.0 * float(np.max(np.abs(multipliers), initial=0.0)))
                 merit = 0.5 * float(np.sum(r**2)) + rho * float(np.sum(np.abs(c)))
@@ -383,7 +408,7 @@ def _solve(oe: OutputErrorProblem, w0, bias0, nodes0, u, x_other, measured, acce
                 if not (np.isfinite(merit_t) and merit_t <= merit * (1 + 1e-12)) and len(c):
                     # the second-order correction (against the Maratos effect of the L1 merit): the
                     # same KKT matrix projects the trial's own gaps away, O(|step|^3) left
-                    correction = np.linalg.solve(kkt, np.concatenate([np.zeros(n_v), -gaps_t.T.ravel()]))[:n_v]
+                    correction = factor.solve(np.concatenate([np.zeros(n_v), -gaps_t.T.ravel()]))[:n_v]
                     corrected = trial + correction
                     y_c, _, gaps_c, _ = simulate(corrected)
                     merit_c = 0.5 * float(np.sum(((measured - y_c) / sigma[:, None]) ** 2))
