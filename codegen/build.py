@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from quadgen.codegen.c_runtime import BATCH_DONE, WARNING_FLAGS, CModel, compile_check, simd_flags
-from quadgen.codegen.functions import ModelFunctions, _parameter_rule
+from quadgen.codegen.functions import ModelFunctions, parameter_rule
 from quadgen.codegen.linearize import LinearModel, error_states, state_error_function
 from quadgen.codegen.options import codegen_options
 from quadgen.codegen.output_paths import MANIFEST, check_build_folder, manifest_text
@@ -215,7 +215,7 @@ def scaled_parameters(model, nominal: np.ndarray, factors: np.ndarray) -> np.nda
     min(factor, 1/factor), so that it stays at most 1."""
     factors = np.asarray(factors, dtype=float)
     factors = factors[:, None] if factors.ndim == 1 else factors
-    fraction = np.array([_parameter_rule(model, q.name) == "fraction" for q in model.parameters])
+    fraction = np.array([parameter_rule(model, q.name) == "fraction" for q in model.parameters])
     return nominal * np.where(fraction, np.minimum(factors, 1 / factors), factors)
 
 

@@ -36,9 +36,9 @@ from quadgen.codegen.functions import (
     FRACTION_MAXIMUM,
     PARAMETER_RULES,
     ModelFunctions,
-    _parameter_rule,
     euler_function,
     normalize_quaternion,
+    parameter_rule,
 )
 from quadgen.codegen.linearize import LinearModel, error_states, rk4_max_stable_dt, state_error_function
 from quadgen.codegen.options import codegen_options
@@ -183,7 +183,7 @@ def parameter_checks(model, real: str = "double") -> tuple[list[dict], list[tupl
     rules = []
     c_names = c_parameter_names(q.name for q in model.parameters)
     for q in model.parameters:
-        rule = _parameter_rule(model, q.name)
+        rule = parameter_rule(model, q.name)
         op, text = PARAMETER_RULES[rule]
         upper = c_literal(FRACTION_MAXIMUM, real) if rule == "fraction" else None
         rules.append(dict(name=q.name, c_name=c_names[q.name], rule=rule, op=op, text=text, upper=upper))

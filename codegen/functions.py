@@ -159,7 +159,7 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
             f"in the order {', '.join(names)}"
         )
     for i, q in enumerate(model.parameters):
-        rule = _parameter_rule(model, q.name)
+        rule = parameter_rule(model, q.name)
         value = float(values[i])
         where = f"p[{i}] = {q.name} = {value!r} {q.unit}"
         if not math.isfinite(value):
@@ -184,7 +184,7 @@ def check_parameter_vector(model: QuadrotorModel, p: Sequence[float]) -> np.ndar
     return values.copy()
 
 
-# The rules of a parameter of f (:func:`_parameter_rule`) as data: the C comparison with 0 that
+# The rules of a parameter of f (:func:`parameter_rule`) as data: the C comparison with 0 that
 # P_params_check makes (None: finiteness only) and the text the header documents; a "fraction"
 # (PX4's THR_MDL_FAC) is also compared with 1 (FRACTION_MAXIMUM).
 PARAMETER_RULES = {
@@ -198,7 +198,7 @@ FRACTION_MAXIMUM = 1.0
 _OWN_COEFFICIENT = re.compile(r"^rotor\d+_(?=(b|d|J_rot)$)")
 
 
-def _parameter_rule(model: QuadrotorModel, name: str) -> str:
+def parameter_rule(model: QuadrotorModel, name: str) -> str:
     """ "positive", "non-negative", "fraction" (in [0, 1]) or "finite" (the wind) for one parameter of f (see
     :func:`check_parameter_vector`)."""
     name = _OWN_COEFFICIENT.sub("", name)  # a rotor's own b, d, J_rot (rotor3_b) follow the airframe's rule

@@ -509,28 +509,17 @@ class VoltageMode(InputMode):
 
 
 @dataclass(frozen=True)
-class SpeedCommandMode(InputMode):
-    """Commanded rotor speeds Omega_c,1..4 [rad/s] as inputs, followed with a first-order lag.
+class LaggedRotorMode(InputMode):
+    """Base of the modes whose rotor speeds join the state and follow a commanded speed with a
+    first-order lag: Omega_i_dot = (Omega_c,i - Omega_i) / tau, tau [s] the key ``[motor] tau``
+    (by default the motor's own time constant at hover, :func:`quadgen.model.motor.time_constant`).
+    A subclass says what its inputs are and which speed each commands (:meth:`commanded_speeds`).
+    The motor is not in the model: the trim reports its steady state at the rotor speed."""
 
-    The rotor speeds join the state: Omega_i_dot = (Omega_c,i - Omega_i) / tau, tau [s] the
-    key ``[motor] tau`` (by default the motor's own time constant at hover,
-    :func:`quadgen.model.motor.time_constant`).  Inputs are limited to [0, Omega_max(V_nom)],
-    the speeds the motor can hold (as with speed inputs).  The motor is not in the model: the
-    trim reports its steady state at the rotor speed.
-    """
-
-    name: ClassVar[str] = "speed_command"
-    rotor_drive: ClassVar[str] = "input Omega_c_i through the lag tau"
     has_input_stage: ClassVar[bool] = False
 
     def without_motor(self) -> InputMode:
         return SpeedMode(n_rotors=self.n_rotors)
-
-    def inputs(self) -> tuple[Signal, ...]:
-        return tuple(
-            Signal(f"Omega_c_{i}", "rad/s", f"commanded speed of rotor {i}", SignalKind.COMMANDED_SPEED, rotor=i)
-            for i in self.rotor_numbers
-        )
 
     def states(self) -> tuple[Signal, ...]:
         return tuple(_speed_signal(i) for i in self.rotor_numbers)
@@ -538,9 +527,34 @@ class SpeedCommandMode(InputMode):
     def rotor_speeds(self, airframe) -> tuple:
         return tuple(s.symbol for s in self.states())
 
+    def commanded_speeds(self, sym: dict) -> list:
+        """Omega_c,i [rad/s] of the inputs, SymPy expressions (``sym``: the parameters' symbols)."""
+        raise NotImplementedError(f"{type(self).__name__} must say which speed its inputs command")
+
     def state_equations(self, speeds, sym: dict, airframe) -> list:
         """Omega_i_dot = (Omega_c,i - Omega_i) / tau (docs/conventions.md "Rotor-speed lag")."""
-        return [(c.symbol - w) / sym["tau"] for c, w in zip(self.inputs(), speeds, strict=True)]
+        return [(c - w) / sym["tau"] for c, w in zip(self.commanded_speeds(sym), speeds, strict=True)]
+
+
+@dataclass(frozen=True)
+class SpeedCommandMode(LaggedRotorMode):
+    """Commanded rotor speeds Omega_c,1..4 [rad/s] as inputs, followed with the first-order lag
+    of :class:`LaggedRotorMode`.  Inputs are limited to [0, Omega_max(V_nom)], the speeds the
+    motor can hold (as with speed inputs).
+    """
+
+    name: ClassVar[str] = "speed_command"
+    rotor_drive: ClassVar[str] = "input Omega_c_i through the lag tau"
+
+    def inputs(self) -> tuple[Signal, ...]:
+        return tuple(
+            Signal(f"Omega_c_{i}", "rad/s", f"commanded speed of rotor {i}", SignalKind.COMMANDED_SPEED, rotor=i)
+            for i in self.rotor_numbers
+        )
+
+    def commanded_speeds(self, sym: dict) -> list:
+        """The inputs themselves."""
+        return [s.symbol for s in self.inputs()]
 
     def actuator_limits(self, params) -> ActuatorLimits:
         """[0, Omega_max] [rad/s], as :meth:`SpeedMode.actuator_limits`."""
@@ -555,10 +569,10 @@ class SpeedCommandMode(InputMode):
 
 
 @dataclass(frozen=True)
-class MotorCommandMode(SpeedCommandMode):
+class MotorCommandMode(LaggedRotorMode):
     """Normalised motor commands u_1..4 in [0, 1] as inputs (an ESC's command: a Crazyflie's
-    PWM / 65535, PX4's ``actuator_motors`` after its mixer's THR_MDL_FAC curve), each setting its rotor's speed through PX4's thrust model and the
-    first-order lag of :class:`SpeedCommandMode`:
+    PWM / 65535, PX4's ``actuator_motors`` after its mixer's THR_MDL_FAC curve), each setting its
+    rotor's speed through PX4's thrust model and the first-order lag of :class:`LaggedRotorMode`:
 
         Omega_i_dot = (Omega_full sqrt(f u_i^2 + (1 - f) u_i) - Omega_i) / tau
 
@@ -567,6 +581,7 @@ class MotorCommandMode(SpeedCommandMode):
     ``[motor] full_speed`` (by default Omega_max, the steady speed at V_nom), f the dimensionless
     ``[motor] thrust_model_factor`` in [0, 1] (PX4's ``THR_MDL_FAC``; 1 by default, a speed
     proportional to the command), tau ``[motor] tau`` (docs/conventions.md "Motor commands").
+    The trim starts from the commands of its guessed speeds (:meth:`inputs_for_speeds`).
     """
 
     name: ClassVar[str] = "motor_command"
@@ -578,15 +593,12 @@ class MotorCommandMode(SpeedCommandMode):
             for i in self.rotor_numbers
         )
 
-    def state_equations(self, speeds, sym: dict, airframe) -> list:
-        """Omega_i_dot = (Omega_full sqrt(f u_i^2 + (1 - f) u_i) - Omega_i) / tau."""
+    def commanded_speeds(self, sym: dict) -> list:
+        """Omega_full sqrt(f u_i^2 + (1 - f) u_i): the steady speed of each command."""
         import sympy as sp
 
         factor, full = sym["thrust_model_factor"], sym["full_speed"]
-        return [
-            (full * sp.sqrt(motor.normalized_thrust(c.symbol, factor)) - w) / sym["tau"]
-            for c, w in zip(self.inputs(), speeds, strict=True)
-        ]
+        return [full * sp.sqrt(motor.normalized_thrust(s.symbol, factor)) for s in self.inputs()]
 
     def actuator_limits(self, params) -> ActuatorLimits:
         """[0, 1]: the normalised commands' range."""

@@ -216,11 +216,11 @@ def inside_the_bounds(model, p: np.ndarray) -> np.ndarray:
     """``p`` with each fraction (the rule "fraction", in [0, 1]: thrust_model_factor) that sits on a
     bound moved to 0.7: a central difference of the C there, whose P_params_check refuses a
     fraction above 1, then stays inside [0, 1]."""
-    from quadgen.codegen.functions import _parameter_rule
+    from quadgen.codegen.functions import parameter_rule
 
     p = np.array(p, dtype=float)
     for k, q in enumerate(model.parameters):
-        if _parameter_rule(model, q.name) == "fraction" and p[k] in (0.0, 1.0):
+        if parameter_rule(model, q.name) == "fraction" and p[k] in (0.0, 1.0):
             p[k] = INTERIOR_FRACTION
     return p
 

@@ -31,7 +31,7 @@ from helpers import (
     sweep,
     term_scale,
 )
-from quadgen.codegen.functions import _parameter_rule, build_functions, check_parameter_vector
+from quadgen.codegen.functions import build_functions, check_parameter_vector, parameter_rule
 from quadgen.model import build_model, load_parameters
 from quadgen.model.errors import QuadgenError
 
@@ -189,7 +189,7 @@ def test_params_check_mirrors_the_python_checker(compiled, config):
     # 0 for a non-negative one, the three non-finite and 1 + 1e-12 for a fraction, the three
     # non-finite for a finite one (a coordinate, the wind)
     per_rule = {"positive": 5, "non-negative": 4, "fraction": 4, "finite": 3}
-    assert refused >= sum(per_rule[_parameter_rule(fns.model, n)] for n in fns.parameter_names)
+    assert refused >= sum(per_rule[parameter_rule(fns.model, n)] for n in fns.parameter_names)
 
 
 def test_p_struct_layout_and_header(compiled):
@@ -221,14 +221,14 @@ def test_the_header_documents_each_parameter_rule_as_the_check_makes_it(tmp_path
     wind, which may have any sign, was documented as >= 0): every rule of check_parameter_vector
     appears with its own text, and the source compares exactly the signed ones."""
     from quadgen.codegen.build import build
-    from quadgen.codegen.functions import PARAMETER_RULES, _parameter_rule
+    from quadgen.codegen.functions import PARAMETER_RULES, parameter_rule
 
     result = build(load_parameters("aero"), tmp_path / "aero")
     header = (result.out_dir / "quadrotor.h").read_text()
     source = (result.out_dir / "quadrotor.c").read_text()
     model = result.functions.model
     for q in model.parameters:
-        rule = _parameter_rule(model, q.name)
+        rule = parameter_rule(model, q.name)
         op, text = PARAMETER_RULES[rule]
         assert f" *   {q.name} {text}\n" in header, q.name
         assert (f"p->{q.name} {op} " in source) == (op is not None), q.name

@@ -232,7 +232,7 @@ def test_command_for_speed_inverts_the_thrust_model():
 def test_the_mode_object(paper_params):
     p = paper_params.replace(inputs="motor_command", thrust_model_factor=FACTOR)
     mode = p.options.mode
-    assert mode == MotorCommandMode() and mode.name == "motor_command" and isinstance(mode, SpeedCommandMode)
+    assert mode == MotorCommandMode() and mode.name == "motor_command" and not isinstance(mode, SpeedCommandMode)
     assert [s.kind for s in mode.inputs()] == [SignalKind.MOTOR_COMMAND] * 4
     assert [s.name for s in mode.inputs()] == ["u_1", "u_2", "u_3", "u_4"] and all(s.unit == "1" for s in mode.inputs())
     assert [s.name for s in mode.states()] == ["Omega_1", "Omega_2", "Omega_3", "Omega_4"]
