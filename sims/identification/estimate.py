@@ -720,31 +720,12 @@ def solve(problem: Problem) -> Identification:
         estimates["Iz"] = Estimate(
             "Iz", value, float(math.sqrt(grad @ covariance @ grad)), UNITS["Iz"], problem.p0[iz], True
         )
-    if estimate_factor and not 0.0 <= factor <= 1.0:
-        e = estimates["thrust_model_factor"]
-        raise QuadgenError(
-            f"thrust_model_factor = {e.value:.4g} +- {e.se:.2g}: outside [0, 1], the range of PX4's thrust model "
-            "f u^2 + (1 - f) u; the log's thrust is not of that form, or f is "
-            f"{'1' if e.value > 1 else '0'} within its error: leave thrust_model_factor out of --estimate "
-            f"(and set [motor] thrust_model_factor = {'1' if e.value > 1 else '0'})"
-        )
+    _check_fraction(estimates)
     _check_identified(estimates, problem, covariance, names)
     scaled = jac.reshape(-1, len(names)) * np.array([abs(v) if v else 1.0 for v in values])
     sv = np.linalg.svd(scaled, compute_uv=False)
     raw = problem.measured
-    channels = tuple(
-        ChannelFit(
-            CHANNELS[c],
-            CHANNEL_UNITS[c],
-            float(np.sqrt(np.mean((raw[:, c] - predicted[:, c]) ** 2))),
-            float(
-                1
-                - np.sum((raw[:, c] - predicted[:, c]) ** 2) / max(np.sum((raw[:, c] - raw[:, c].mean()) ** 2), 1e-300)
-            ),
-            len(raw),
-        )
-        for c in range(6)
-    )
+    channels = channel_fits(raw, predicted, CHANNELS, CHANNEL_UNITS)
     scan = (taus, costs)
     return Identification(
         estimates=estimates,
@@ -762,6 +743,32 @@ def solve(problem: Problem) -> Identification:
         notes=list(problem.notes),
         normalized=problem.normalized,
     )
+
+
+def channel_fits(measured: np.ndarray, predicted: np.ndarray, names, units) -> tuple[ChannelFit, ...]:
+    """RMSE and R^2 of each channel (the columns of (n, c) arrays), in ``names`` and ``units``."""
+    out = []
+    for c, (name, unit) in enumerate(zip(names, units, strict=True)):
+        error = measured[:, c] - predicted[:, c]
+        spread = max(float(np.sum((measured[:, c] - measured[:, c].mean()) ** 2)), 1e-300)
+        out.append(
+            ChannelFit(
+                name, unit, float(np.sqrt(np.mean(error**2))), float(1 - np.sum(error**2) / spread), len(measured)
+            )
+        )
+    return tuple(out)
+
+
+def _check_fraction(estimates) -> None:
+    """Refuse a thrust model factor outside [0, 1], PX4's range, in one line."""
+    e = estimates.get("thrust_model_factor")
+    if e is not None and not 0.0 <= e.value <= 1.0:
+        bound = "1" if e.value > 1 else "0"
+        raise QuadgenError(
+            f"thrust_model_factor = {e.value:.4g} +- {e.se:.2g}: outside [0, 1], the range of PX4's thrust model "
+            f"f u^2 + (1 - f) u; the log's thrust is not of that form, or f is {bound} within its error: leave "
+            f"thrust_model_factor out of --estimate (and set [motor] thrust_model_factor = {bound})"
+        )
 
 
 def _scale_zero_starts(names, theta0, d: np.ndarray, sigma: np.ndarray, scale: np.ndarray) -> None:

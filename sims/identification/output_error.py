@@ -43,7 +43,7 @@ from quadgen.model.errors import QuadgenError
 from quadgen.model.motor import normalized_thrust
 from quadgen.model.signals import SignalKind
 from quadgen.sims.identification import estimate
-from quadgen.sims.identification.estimate import ChannelFit, Estimate, Identification
+from quadgen.sims.identification.estimate import Estimate, Identification
 
 CHANNELS = ("f_x", "f_y", "f_z", "omega_x", "omega_y", "omega_z")
 CHANNEL_UNITS = ("m/s^2",) * 3 + ("rad/s",) * 3
@@ -209,28 +209,12 @@ def refine(problem: estimate.Problem, first: Identification, interval: float = S
         iz = veh.names.index("Iz")
         value = float((veh.offset + veh.mapping[:, : len(theta)] @ theta)[iz])
         estimates["Iz"] = Estimate("Iz", value, float(math.sqrt(grad @ covariance @ grad)), "kg*m^2", veh.p0[iz], True)
-    if oe.estimate_factor and not 0.0 <= estimates["thrust_model_factor"].value <= 1.0:
-        e = estimates["thrust_model_factor"]
-        raise QuadgenError(
-            f"output error: thrust_model_factor = {e.value:.4g} +- {e.se:.2g} is outside [0, 1], the range of PX4's "
-            "thrust model; leave thrust_model_factor out of --estimate"
-        )
+    estimate._check_fraction(estimates)
     estimate._check_identified({n: e for n, e in estimates.items() if n not in GYRO_BIASES}, problem, covariance, names)
     scaled = jac[:, :, :k].reshape(-1, k) * np.array([abs(x) if x else 1.0 for x in values])
     sv = np.linalg.svd(scaled, compute_uv=False)
     raw, model_y = measured.T, predicted.T
-    channels = tuple(
-        ChannelFit(
-            CHANNELS[c],
-            CHANNEL_UNITS[c],
-            float(np.sqrt(np.mean((raw[:, c] - model_y[:, c]) ** 2))),
-            float(
-                1 - np.sum((raw[:, c] - model_y[:, c]) ** 2) / max(np.sum((raw[:, c] - raw[:, c].mean()) ** 2), 1e-300)
-            ),
-            len(raw),
-        )
-        for c in range(6)
-    )
+    channels = estimate.channel_fits(raw, model_y, CHANNELS, CHANNEL_UNITS)
     notes = [
         *first.notes,
         f"output error: {n_int} shooting intervals of {oe.interval:.3g} s in {len(oe.runs)} runs, "
