@@ -453,20 +453,25 @@ def test_a_window_before_any_log_is_refused(capsys):
 
 
 # --- real logs -------------------------------------------------------------------------------------------
-@pytest.fixture(scope="module")
-def crazyflie_result(tmp_path_factory):
-    """The three Crazyflie logs of Eschmann et al. fitted in their windows, log15's last 10 s held out."""
-    out = tmp_path_factory.mktemp("crazyflie")
-    # the preset's Omega_max at V_nom, the default --full-speed, is Foerster's speed at full command
-    argv = ["identify", "--params", "crazyflie", "--format", "crazyflie"]
-    argv += ["--inertia-ratio", "1.761"]  # Foerster's Iz / ((Ix + Iy) / 2)
+def _crazyflie_argv() -> list[str]:
+    """identify of the three Crazyflie logs in their windows, log15's last 10 s held out; the
+    preset's Omega_max at V_nom, the default --full-speed, is Foerster's speed at full command,
+    and Iz is tied by Foerster's Iz / ((Ix + Iy) / 2) = 1.761."""
+    argv = ["identify", "--params", "crazyflie", "--format", "crazyflie", "--inertia-ratio", "1.761"]
     for name, windows in CRAZYFLIE_WINDOWS.items():
         argv += ["--log", str(CRAZYFLIE / name)]
         for a, b in windows:
             argv += ["--window", f"{a}:{b}"]
         if name == CRAZYFLIE_HOLDOUT[0]:
             argv += ["--holdout", "{}:{}".format(*CRAZYFLIE_HOLDOUT[1])]
-    assert main([*argv, "--out", str(out)]) == 0
+    return argv
+
+
+@pytest.fixture(scope="module")
+def crazyflie_result(tmp_path_factory):
+    """The three Crazyflie logs of Eschmann et al. fitted in their windows, log15's last 10 s held out."""
+    out = tmp_path_factory.mktemp("crazyflie")
+    assert main([*_crazyflie_argv(), "--out", str(out)]) == 0
     return json.loads((out / "identification.json").read_text()), out
 
 
@@ -474,15 +479,7 @@ def crazyflie_result(tmp_path_factory):
 def crazyflie_curve_result(tmp_path_factory):
     """The same fit with the thrust curve's f of PX4's thrust model estimated too."""
     out = tmp_path_factory.mktemp("crazyflie-curve")
-    argv = ["identify", "--params", "crazyflie", "--format", "crazyflie", "--inertia-ratio", "1.761"]
-    argv += ["--estimate", "b,d,Ix,Iy,tau,thrust_model_factor"]
-    for name, windows in CRAZYFLIE_WINDOWS.items():
-        argv += ["--log", str(CRAZYFLIE / name)]
-        for a, b in windows:
-            argv += ["--window", f"{a}:{b}"]
-        if name == CRAZYFLIE_HOLDOUT[0]:
-            argv += ["--holdout", "{}:{}".format(*CRAZYFLIE_HOLDOUT[1])]
-    assert main([*argv, "--out", str(out)]) == 0
+    assert main([*_crazyflie_argv(), "--estimate", "b,d,Ix,Iy,tau,thrust_model_factor", "--out", str(out)]) == 0
     return json.loads((out / "identification.json").read_text()), out
 
 
