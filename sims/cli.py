@@ -718,7 +718,6 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--shooting-interval",
         type=Bounded(0.01, 10.0, "s"),
-        default=0.2,
         metavar="S",
         help="--output-error: the length [s] of a shooting interval (default 0.2)",
     )

@@ -963,7 +963,7 @@ def test_identify_output_error_from_the_command_line(tmp_path, capsys):
     text = (out / "identified.toml").read_text()
     assert "Estimates: output error on the IMU, multiple shooting" in text and "gyro_bias" not in text
     parse_parameters(tomllib.loads(text), "identified")
-    assert main([*argv, "--shooting-interval", "0.5"]) == 2
+    assert main([*argv, "--shooting-interval", "0.2"]) == 2  # the default's value, given: still refused
     assert "give --output-error too" in capsys.readouterr().err
     assert main([*argv, "--output-error", "--shooting-interval", "9"]) == 2
     err = capsys.readouterr().err.strip()

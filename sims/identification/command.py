@@ -86,10 +86,11 @@ def run(args) -> int:
     problem = estimate.Problem(params, selections, settings, vehicle)
     result = estimate.solve(problem)
     if args.output_error:
-        from quadgen.sims.identification.output_error import refine
+        from quadgen.sims.identification.output_error import SHOOTING_INTERVAL, refine
 
-        result = refine(problem, result, args.shooting_interval)
-    elif args.shooting_interval != 0.2:
+        interval = SHOOTING_INTERVAL if args.shooting_interval is None else args.shooting_interval
+        result = refine(problem, result, interval)
+    elif args.shooting_interval is not None:  # given, even at its default, without output error
         raise QuadgenError("--shooting-interval is a length of output error's intervals: give --output-error too")
     log_info = [
         {
