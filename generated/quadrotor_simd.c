@@ -101,8 +101,19 @@ static void quadrotor_simd_block_scalar(int m, int ld, const quadrotor_real *x0,
 
 #if QUADROTOR_SIMD_HAVE_AVX2
 
-#include <immintrin.h>
 #include <stdint.h>
+
+/* Four doubles, one AVX2 vector (GNU C's vector extension; may alias the doubles it is read
+ * from), the non-temporal store of one, and the store fence after them: the compilers' own
+ * builtins, of which <immintrin.h>'s _mm256_stream_pd and _mm_sfence are made (that header alone
+ * was a third of this file's compile time at -O3, with gcc 12 and clang 14 alike). */
+typedef double quadrotor_simd_v4d __attribute__((vector_size(32), may_alias));
+#if defined(__clang__)
+#define QUADROTOR_SIMD_STREAM(p, v) __builtin_nontemporal_store((v), (p))
+#else
+#define QUADROTOR_SIMD_STREAM(p, v) __builtin_ia32_movntpd256((double *)(p), (v))
+#endif
+#define QUADROTOR_SIMD_SFENCE() __builtin_ia32_sfence()
 
 /* Each loop over the vehicles of a block is an OpenMP SIMD loop (-fopenmp-simd -DQUADROTOR_OMP_SIMD, or -fopenmp). */
 #if defined(_OPENMP) || defined(QUADROTOR_OMP_SIMD)
@@ -406,7 +417,7 @@ __attribute__((target("avx2,fma"))) QUADROTOR_SIMD_INLINE void quadrotor_simd_bl
       quadrotor_real *out_row = &x_out[(row + (size_t)i) * stride];
       if ((left == m) && (m == QUADROTOR_SIMD_BLOCK) && (((uintptr_t)out_row % 32u) == 0u)) {
         for (j = 0; j < m; j += QUADROTOR_SIMD_WIDTH) {
-          _mm256_stream_pd(&out_row[j], _mm256_load_pd(&xs[i][j]));
+          QUADROTOR_SIMD_STREAM((quadrotor_simd_v4d *)&out_row[j], *(quadrotor_simd_v4d *)&xs[i][j]);
         }
       } else if (left == m) {
         for (j = 0; j < m; ++j) {
@@ -443,7 +454,7 @@ __attribute__((target("avx2,fma"))) static void quadrotor_simd_block_avx2(int m,
     const quadrotor_real *u, int n_steps, quadrotor_real dt, const quadrotor_params *p, int rows, quadrotor_real *x_out, int *status)
 {
   quadrotor_simd_block_vector(m, ld, x0, u, n_steps, dt, p, rows, x_out, status);
-  _mm_sfence(); /* the non-temporal stores are visible before the block is reported done */
+  QUADROTOR_SIMD_SFENCE(); /* the non-temporal stores are visible before the block is reported done */
 }
 
 #endif /* QUADROTOR_SIMD_HAVE_AVX2 */
