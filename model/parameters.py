@@ -837,24 +837,22 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
                 value,
                 f'no unit was given; write {float(value)!r} (SI, {unit}) or "{value.strip()} {spec.unit}"',
             )
-        try:
-            quantity = unit_registry().Quantity(value)
-        except Exception:
-            raise ParameterError(source, key, value, f"not a number with a unit (expected {unit})") from None
-        try:
-            number = float(quantity.to(spec.unit or "dimensionless").magnitude)
-        except pint.DimensionalityError:
+        outcome = _text_in_unit(value, spec.unit)
+        if outcome[0] == "not a quantity":
+            raise ParameterError(source, key, value, f"not a number with a unit (expected {unit})")
+        if outcome[0] == "dimension":
             raise ParameterError(
-                source, key, value, f"unit of the wrong dimension: {quantity.units} cannot be converted to {unit}"
-            ) from None
-        if _angle_exponent(spec.unit) != 0 and _is_frequency(quantity.units):
+                source, key, value, f"unit of the wrong dimension: {outcome[1]} cannot be converted to {unit}"
+            )
+        if outcome[0] == "frequency":
             raise ParameterError(
                 source,
                 key,
                 value,
-                f"{quantity.units} is a frequency, ambiguous for a rotation rate (pint reads 1 Hz as 1 rad/s, "
+                f"{outcome[1]} is a frequency, ambiguous for a rotation rate (pint reads 1 Hz as 1 rad/s, "
                 "while a rotor at 1 Hz turns one revolution per second, 2 pi rad/s); write rps, rpm or rad/s",
             )
+        number = outcome[1]
     else:
         number = float(value)
     if not math.isfinite(number):
@@ -866,6 +864,25 @@ def _to_si(value, spec: ParameterSpec, source: str) -> float:
     if spec.maximum is not None and number > spec.maximum:
         raise ParameterError(source, key, value, f"must be <= {spec.maximum:g} ({spec.description})")
     return number
+
+
+@functools.lru_cache(maxsize=4096)
+def _text_in_unit(value: str, unit: str) -> tuple:
+    """A parameter's text (``"0.53 kg"``) in ``unit`` (``spec.unit``), by pint: ``("ok", number)``,
+    or the reason it is not, ``("not a quantity",)``, ``("dimension", its units)`` or
+    ``("frequency", its units)`` (a frequency given for a rotation rate).  Cached: pint's parser
+    is most of the time a parameter file takes to load, and the presets repeat their texts."""
+    try:
+        quantity = unit_registry().Quantity(value)
+    except Exception:
+        return ("not a quantity",)
+    try:
+        number = float(quantity.to(unit or "dimensionless").magnitude)
+    except pint.DimensionalityError:
+        return ("dimension", str(quantity.units))
+    if _angle_exponent(unit) != 0 and _is_frequency(quantity.units):
+        return ("frequency", str(quantity.units))
+    return ("ok", number)
 
 
 def _angle_exponent(unit) -> int:
