@@ -5,7 +5,9 @@ Rows (nanoseconds per RK4 step unless stated):
 
 * the generated ``P_step`` (double, and the float build) called in a loop from C (-O3), and an
   expert hand-written C RK4 of the same equations (``sims/bench/hand_rk4.c``: one function, the
-  stages expanded in place, the mixer once) in the same process.  Each lives in its own
+  stages expanded in place, the mixer once) in the same process, and the same hand-written step
+  behind ``P_step``'s checks (NULL pointers, dt, a non-finite result), so that what the checks cost
+  is measured apart from the arithmetic.  Each lives in its own
   translation unit, all compiled with the same flags without LTO and called through function
   pointers; the timed rounds alternate and count the thread's CPU time;
 * a per-step ``casadi.Function`` call from Python, and CasADi's ``map`` over many states;
@@ -274,6 +276,7 @@ def run_benchmark(
         float_ns = float(out["generated_float"])
         p_ns = float(out["generated_p"])
         step_ratio = float(out["ratio_median"])  # median over the rounds of the side-by-side ratio
+        checked_ns, checked_ratio = float(out["hand_checked"]), float(out["ratio_checked_median"])
         trig_ns = float(out["trig_floor"])
         flags = " ".join(C_BENCH_FLAGS)
         report.add(
@@ -312,6 +315,14 @@ def run_benchmark(
             f"trajectories agree to {agree:.1e} relative",
         )
         report.add(
+            f"C: the hand-written RK4 behind P_step's checks ({flags})",
+            checked_ns,
+            "ns/step",
+            f"generated {checked_ratio:.3f} x this",
+            "the same step with quadrotor_step's NULL, dt and per-state isfinite checks (median of the "
+            "side-by-side ratio): what the checks cost apart from the arithmetic",
+        )
+        report.add(
             f"C: the step's 12 sin/cos pairs alone ({flags})",
             trig_ns,
             "ns/step",
@@ -322,7 +333,8 @@ def run_benchmark(
             (
                 f"generated step <= {TARGET_STEP_RATIO:.2f} x the hand-written RK4",
                 step_ratio <= TARGET_STEP_RATIO,
-                f"median {step_ratio:.3f} x over {rounds} interleaved rounds ({gen_ns:.1f} vs {hand_ns:.1f} ns best)",
+                f"median {step_ratio:.3f} x over {rounds} interleaved rounds ({gen_ns:.1f} vs {hand_ns:.1f} ns best); "
+                f"{checked_ratio:.3f} x the hand-written step behind the same checks",
             )
         )
         report.checks.append(

@@ -24,6 +24,7 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "generated quadrotor_step",
         "generated float step",
         "hand-written RK4",
+        "hand-written RK4 behind P_step's checks",
         "casadi.Function step",
         "CasADi map",
         "C simulate",

@@ -16,6 +16,7 @@
  *   psi''   = (phi' theta' (Ix - Iy) + d (O1^2 - O2^2 + O3^2 - O4^2)) / Iz,  Or = -O1 + O2 - O3 + O4
  * State order: x, x', y, y', z, z', phi, phi', theta, theta', psi, psi'. */
 #include <math.h>
+#include <stddef.h>
 
 #include "hand_rk4.h"
 
@@ -40,7 +41,9 @@
     (k)[11] = (s)[7] * (s)[9] * ixy_z + yaw;                                             \
   } while (0)
 
-void hand_step(const double x[12], const double u[4], double dt, double x_next[12])
+/* The step itself, inlined into both entry points below (hand_step and hand_step_checked), so
+ * that each is one function as an expert writes it. */
+static inline __attribute__((always_inline)) void hand_rk4(const double x[12], const double u[4], double dt, double x_next[12])
 {
   /* The mixer and every parameter quotient, once per step. */
   const double o1 = u[0] * u[0], o2 = u[1] * u[1], o3 = u[2] * u[2], o4 = u[3] * u[3];
@@ -73,6 +76,34 @@ void hand_step(const double x[12], const double u[4], double dt, double x_next[1
   for (i = 0; i < 12; ++i) {
     x_next[i] = x[i] + sixth * (k1[i] + 2.0 * (k2[i] + k3[i]) + k4[i]);
   }
+}
+
+void hand_step(const double x[12], const double u[4], double dt, double x_next[12])
+{
+  hand_rk4(x, u, dt, x_next);
+}
+
+/* The same step behind the generated P_step's contract, as the expert would add it: 1 for a NULL
+ * pointer, 2 for a dt that is not a finite number > 0, 4 if an element of x_next is NaN or
+ * infinite (one isfinite per state, after the step), else 0.  The bench times it beside
+ * hand_step, so that the cost of the checks is measured apart from the arithmetic. */
+int hand_step_checked(const double x[12], const double u[4], double dt, double x_next[12])
+{
+  int status = 0;
+  int i;
+  if ((x == NULL) || (u == NULL) || (x_next == NULL)) {
+    status = 1;
+  } else if (!(dt > 0.0) || (isfinite(dt) == 0)) {
+    status = 2;
+  } else {
+    hand_rk4(x, u, dt, x_next);
+    for (i = 0; i < 12; ++i) {
+      if (isfinite(x_next[i]) == 0) {
+        status = 4;
+      }
+    }
+  }
+  return status;
 }
 
 /* The trigonometry of one step alone: the sin and cos of the three angles at each of the four
