@@ -23,6 +23,7 @@ from helpers import (
     AIRFRAME_COVERING,
     AIRFRAME_FAST,
     C_CONFIGS,
+    COVERING_CONFIGURATIONS,
     DOUBLE_RTOL,
     FLOAT_EPS,
     FLOAT_RTOL,
@@ -245,7 +246,7 @@ def _identifiers(text: str) -> tuple[set[str], set[str]]:
 
 
 @pytest.mark.parametrize(
-    "config", first_fast([next(c for c in C_CONFIGS if c["inductance"]), C_CONFIGS[0], AERO_CONFIG], c_config_id)
+    "config", first_fast([dict(COVERING_CONFIGURATIONS[1], real="double"), C_CONFIGS[0], AERO_CONFIG], c_config_id)
 )
 def test_no_two_identifiers_differ_only_in_case(built, config):
     """MISRA C:2012 (directive 4.5, rules 5.x): in P.h and P.c no two names of one name space are
@@ -534,7 +535,7 @@ def _compile_program(result, program: Path, tmp_path: Path, compiler="gcc", extr
 
 
 @pytest.mark.parametrize(
-    "config", first_fast([C_CONFIGS[2], C_CONFIGS[3], C_CONFIGS[-2], C_CONFIGS[-3], C_CONFIGS[9]], c_config_id)
+    "config", first_fast([C_CONFIGS[-2], C_CONFIGS[2], C_CONFIGS[3], C_CONFIGS[-3], C_CONFIGS[9]], c_config_id)
 )
 def test_hover_program_stays_at_trim_for_10_s(built, config, tmp_path):
     result, _ = built(**config)
@@ -577,7 +578,7 @@ def test_sanitizers(built, compiler, config, tmp_path):
 
 
 def test_mixer_runs_once_per_step(built):
-    result, _ = built(rotation="exact", inputs="speed", frame="x", inductance=False, real="double")
+    result, _ = built(rotation="paper", inputs="speed", frame="plus", inductance=False, real="double")
     text = (result.out_dir / "quadrotor.c").read_text()
     rk4 = text[text.index("static int quadrotor_rk4(") : text.index("static int quadrotor_dt_invalid")]
     assert "input_stage" not in rk4 and rk4.count("quadrotor_state_stage(") == 4
@@ -714,7 +715,7 @@ RK4_REAL_AXIS = 2.785293563405282  # |R(z)| = 1 on the negative real axis (test_
 
 @pytest.mark.parametrize("substeps", first_fast([1, 3]))
 def test_max_stable_dt_macro_is_the_motor_pole_limit_per_call(built, tmp_path, substeps):
-    result, _ = built(inputs="voltage", inductance=False, substeps=substeps)
+    result, _ = built(inputs="voltage", frame="x", inductance=False, substeps=substeps)
     p = result.functions.model.params
     omega_h = math.sqrt(p["m"] * p["g"] / (4 * p.b))
     per_substep = RK4_REAL_AXIS / abs(_motor_pole(p, omega_h))
@@ -724,7 +725,7 @@ def test_max_stable_dt_macro_is_the_motor_pole_limit_per_call(built, tmp_path, s
 
 
 def test_max_stable_dt_macro_with_inductance(built, tmp_path):
-    result, _ = built(inputs="voltage", inductance=True)
+    result, _ = built(rotation="exact", inputs="voltage", frame="x", inductance=True)
     p = result.functions.model.params
     w = math.sqrt(p["m"] * p["g"] / (4 * p.b))
     # Hand: each motor is [[-2 d W/J, Kt/J], [-Ke/L, -R/L]]; its eigenvalues by the quadratic formula.
@@ -744,7 +745,7 @@ def test_speed_mode_header_has_no_step_limit(built, tmp_path):
 
 @pytest.mark.parametrize("real", first_fast(["double", "float"]))
 def test_actuator_limit_macros(built, tmp_path, real):
-    result, _ = built(inputs="voltage", inductance=False, real=real)
+    result, _ = built(inputs="voltage", frame="x", inductance=False, real=real)
     p = result.functions.model.params
     macros = _macros(result, tmp_path)
     tol = 1e-15 if real == "double" else FLOAT_EPS
@@ -757,7 +758,8 @@ def test_actuator_limit_macros(built, tmp_path, real):
 
 @pytest.mark.parametrize("frame", ["plus", "x"])
 def test_rotor_table_is_the_layout_of_model_md(built, tmp_path, frame):
-    result, _ = built(inputs="speed", frame=frame)
+    # Each frame in a configuration of the fast lane's covering set (the table has no inputs in it).
+    result, _ = built(inputs="speed" if frame == "plus" else "voltage", frame=frame)
     macros = _macros(result, tmp_path)
     l = result.functions.model.params["l"]
     # docs/conventions.md: '+' rotor 1 at +x_B, 2 at -y_B, 3 at -x_B, 4 at +y_B; 1 and 3 clockwise (s = -1).
@@ -822,7 +824,7 @@ def test_voltage_inductance_at_1_ms_diverges_and_stops(built):
 
 @pytest.mark.parametrize("real", first_fast(["double", "float"]))
 def test_step_on_nan_input_is_nonfinite(built, real):
-    result, c = built(rotation="exact", inputs="speed", frame="x", real=real)
+    result, c = built(rotation="exact", inputs="voltage", frame="x", inductance=True, real=real)
     u = result.trim.u.copy()
     u[2] = np.nan
     with pytest.raises(NonFiniteState, match="not finite") as info:

@@ -15,13 +15,14 @@ from quadgen.model.errors import QuadgenError
 
 @pytest.fixture(scope="module")
 def voltage_params(paper_params):
-    return paper_params.replace(inputs="voltage", inductance=True)
+    return paper_params.replace(rotation="exact", inputs="voltage", frame="x", inductance=True)
 
 
 @pytest.fixture(scope="module")
 def voltage_build(built):
-    """The session's build of the voltage configuration with the inductance (conftest.py)."""
-    return built(inputs="voltage", inductance=True)[0]
+    """The session's build of the voltage configuration with the inductance (conftest.py), one of
+    the fast lane's covering set (tests/helpers.py), so that the fast lane builds it once."""
+    return built(rotation="exact", inputs="voltage", frame="x", inductance=True)[0]
 
 
 def test_compile_model_gives_the_builds_c(voltage_build, voltage_params):

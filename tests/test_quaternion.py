@@ -422,12 +422,18 @@ def test_hover_trim_is_the_yaw_quaternion_and_matches_the_exact_form(paper_param
 
 
 # --- generated C ---------------------------------------------------------------------------------
+# The first is the fast lane's: a configuration of its covering set (tests/helpers.py), which the
+# fast lane builds anyway.
 QUATERNION_C_CONFIGS = [
+    dict(rotation="quaternion", inputs="wrench", frame="plus", inductance=False, real="double"),
     dict(rotation="quaternion", inputs="speed", frame="plus", inductance=False, real="double"),
     dict(rotation="quaternion", inputs="voltage", frame="x", inductance=True, real="double"),
     dict(rotation="quaternion", inputs="wrench", frame="x", inductance=False, real="float"),
     dict(rotation="quaternion", inputs="speed_command", frame="plus", inductance=False, real="float"),
 ]
+# The motors' lag in the quaternion form, in the covering set too (its voltage form with the
+# inductance is the aero configuration's, tests/test_c_code.py).
+QUATERNION_COMMANDS = dict(rotation="quaternion", inputs="motor_command", frame="x", inductance=False, real="double")
 
 
 def _unit_points(model, trim, n, rng):
@@ -502,7 +508,7 @@ def test_c_header_carries_the_error_model(built):
     """The trim A, B constants of the header are linearize's error model, NE x NE and NE x NU."""
     import ctypes
 
-    result, c = built(**QUATERNION_C_CONFIGS[1])
+    result, c = built(**QUATERNION_COMMANDS)
     header = (result.out_dir / "quadrotor.h").read_text()
     ne = result.functions.model.nx - 1
     assert f"#define QUADROTOR_NE {ne} " in header and "QUADROTOR_ERR_STATE_DELTA_Z" in header
@@ -518,7 +524,7 @@ def test_c_sanitizers(built, tmp_path, compiler):
 
     from quadgen.codegen.c_runtime import WARNING_FLAGS
 
-    result, _ = built(**QUATERNION_C_CONFIGS[1])
+    result, _ = built(**QUATERNION_COMMANDS)
     harness = Path(__file__).parent / "c" / "sanitize_harness.c"
     exe = tmp_path / "sanitize"
     cmd = [
