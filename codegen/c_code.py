@@ -375,6 +375,8 @@ def generate_c(
             "the inputs themselves (voltage mode: the rotor speeds are states)"
             if not model.stage
             else "the mixer (paper eq. 7) and residual rotor speed (eq. 8)"
+            if model.mode.has_input_stage
+            else "the commanded rotor speeds Omega_full sqrt(f u^2 + (1 - f) u) (PX4's thrust model)"
         ),
         state_what="rigid body (eqs. 9-14)" + (" and motors" if model.mode.motor_in_model else ""),
         input_stage=input_body,

@@ -133,7 +133,7 @@ def thrust_expression(functions: ModelFunctions) -> sp.Expr:
     plus the translational lift where the model has it (as the trim's rotor thrusts do)."""
     model = functions.model
     lift = translational_lift_along_z(model)
-    if model.stage:
+    if model.mode.has_input_stage:  # not a motor command's stage, which is its commanded speeds
         names = [s.name for s in model.stage]
         return model.stage_exprs[names.index("T" if "T" in names else "force_z")] + lift
     row = model.airframe.mixer[0, :] if model.airframe.axial else model.airframe.wrench_matrix[2, :]

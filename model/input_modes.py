@@ -168,6 +168,13 @@ class InputMode:
         ``airframe`` holds each rotor's coefficients (:class:`quadgen.model.rotors.Rotor`)."""
         return []
 
+    def command_stage(self) -> tuple[Signal, ...]:
+        """The input stage of a mode without one (``has_input_stage`` False: its wrench depends on
+        states) whose state equations take a function of the inputs alone: the signals of that
+        function, computed once per step instead of in every RK4 stage.  Empty by default; the
+        motor commands' commanded speeds (:class:`MotorCommandMode`)."""
+        return ()
+
     # --- operating points ------------------------------------------------------------------
     def top_speed(self, params, rotor: int) -> float:
         """The largest steady speed [rad/s] rotor ``rotor`` reaches: its motor's at V_nom
@@ -533,7 +540,13 @@ class LaggedRotorMode(InputMode):
 
     def state_equations(self, speeds, sym: dict, airframe) -> list:
         """Omega_i_dot = (Omega_c,i - Omega_i) / tau (docs/conventions.md "Rotor-speed lag")."""
-        return [(c - w) / sym["tau"] for c, w in zip(self.commanded_speeds(sym), speeds, strict=True)]
+        return self.lag_equations(self.commanded_speeds(sym), speeds, sym)
+
+    @staticmethod
+    def lag_equations(commanded, speeds, sym: dict) -> list:
+        """Omega_i_dot = (Omega_c,i - Omega_i) / tau [rad/s^2] of the commanded speeds ``commanded``
+        (expressions, or the symbols of :meth:`command_stage`)."""
+        return [(c - w) / sym["tau"] for c, w in zip(commanded, speeds, strict=True)]
 
 
 @dataclass(frozen=True)
@@ -599,6 +612,20 @@ class MotorCommandMode(LaggedRotorMode):
 
         factor, full = sym["thrust_model_factor"], sym["full_speed"]
         return [full * sp.sqrt(motor.normalized_thrust(s.symbol, factor)) for s in self.inputs()]
+
+    def command_stage(self) -> tuple[Signal, ...]:
+        """Omega_c,i [rad/s], :meth:`commanded_speeds` of the inputs: once per step, so that a
+        step takes one square root per rotor, not one per rotor and RK4 stage."""
+        return tuple(
+            Signal(
+                f"Omega_c_{i}",
+                "rad/s",
+                f"commanded speed of rotor {i}, Omega_full sqrt(f u_{i}^2 + (1 - f) u_{i})",
+                SignalKind.COMMANDED_SPEED,
+                rotor=i,
+            )
+            for i in self.rotor_numbers
+        )
 
     def actuator_limits(self, params) -> ActuatorLimits:
         """[0, 1]: the normalised commands' range."""

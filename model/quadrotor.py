@@ -5,7 +5,8 @@ The model is built in two stages, so that work depending only on the inputs is d
 1. the **input stage** ``v = g(u, p)``: in speed and wrench modes, the mixer (eq. 7) gives the
    total thrust and the body moments, and eq. (8) the residual rotor speed.  Where the rotor
    speeds are states (voltage and speed-command inputs) there is no input stage and ``v`` is
-   empty.
+   empty, but for motor commands, whose stage is the commanded speeds
+   ``Omega_full sqrt(f u^2 + (1 - f) u)`` (:meth:`InputMode.command_stage`).
 2. the **state stage** ``xdot = h(x, v, p)``: rigid body (eqs. 9-14) and the input mode's own
    states (the motors, or the rotor-speed lag).  Where the rotor speeds are states, the body
    moment includes the reaction to their acceleration, -J_rot sum(s_i Omega_i_dot) z_B.
@@ -462,7 +463,8 @@ def build_model(params: Parameters) -> QuadrotorModel:
         else:
             momentum = sp.Matrix([g.symbol for g in stage[n_force + 3 : n_force + 6]])
     else:
-        stage, stage_exprs = (), sp.Matrix(0, 1, [])
+        stage = mode.command_stage()
+        stage_exprs = sp.Matrix(mode.commanded_speeds(sym)) if stage else sp.Matrix(0, 1, [])
         force, moments = wrench[:n_force, 0], wrench[n_force : n_force + 3, 0]
     thrust = force[0] if airframe.axial else None
 
@@ -470,7 +472,10 @@ def build_model(params: Parameters) -> QuadrotorModel:
     # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot a_i),
     # joins the body moment (docs/conventions.md "Rotor angular momentum and the spin-up
     # reaction"; in the paper form a yaw torque like the drag reaction, in the exact form a body torque).
-    mode_rates = mode.state_equations(speeds, sym, airframe)
+    if stage and not mode.has_input_stage:  # the commanded speeds of the stage's symbols
+        mode_rates = mode.lag_equations([sig.symbol for sig in stage], speeds, sym)
+    else:
+        mode_rates = mode.state_equations(speeds, sym, airframe)
     speed_rates = sorted(
         (
             (sig.rotor, rate)

@@ -4,6 +4,7 @@ derived by hand; the defaults and the bounds of ``[motor] full_speed`` and ``thr
 the trim and the linearisation."""
 
 import math
+import re
 
 import numpy as np
 import pytest
@@ -245,3 +246,30 @@ def test_the_mode_object(paper_params):
     assert 4 * p.b * p["full_speed"] ** 2 * (FACTOR * u**2 + (1 - FACTOR) * u) == pytest.approx(10.0, rel=1e-14)
     assert mode.steady_states(p, w) == (w,) * 4
     assert p.options.text() == "rotation=paper inputs=motor_command frame=plus"
+
+
+def test_the_commanded_speeds_are_the_input_stage_once_per_step(built):
+    """Omega_c_i = Omega_full sqrt(f u_i^2 + (1 - f) u_i) depends on u alone, so it is the model's
+    input stage: the state equations have no input in them, and the C takes one square root per
+    rotor and step (the input stage's), where it took one per rotor and RK4 stage.  (The C's
+    dynamics, step and Jacobian equal CasADi's, and those equal the hand forms of the tests
+    above, through the build's verification.)"""
+    result, _ = built(rotation="quaternion", inputs="motor_command", frame="x", inductance=False, real="double")
+    model = result.functions.model
+    sym = {q.name: q.symbol for q in model.parameters}
+    assert [s.name for s in model.stage] == ["Omega_c_1", "Omega_c_2", "Omega_c_3", "Omega_c_4"]
+    assert [s.kind for s in model.stage] == [SignalKind.COMMANDED_SPEED] * 4
+    assert list(model.stage_exprs) == model.mode.commanded_speeds(sym)
+    assert not model.h.free_symbols & set(model.u)
+    text = (result.out_dir / "quadrotor.c").read_text()
+
+    def body(signature: str) -> str:
+        start = text.index(signature)
+        return text[start : text.index("\n}\n", start)]
+
+    calls = re.compile(r"= sqrt\(")  # a call, not a constant's comment (/* sqrt(2) */)
+    assert len(calls.findall(body("static void quadrotor_input_stage("))) == 4
+    assert not calls.findall(body("static inline void quadrotor_state_stage("))
+    assert body("int quadrotor_step(").count("quadrotor_input_stage(") == 1
+    rk4 = body("static int quadrotor_rk4(")
+    assert "input_stage" not in rk4 and rk4.count("quadrotor_state_stage(") == 4
