@@ -212,8 +212,16 @@ def parameter_rule(model: QuadrotorModel, name: str) -> str:
         # the wind and the products of inertia; a [[rotor]] table's coordinates and the wrench
         # modes' allocation (model/quadrotor.py AirframeModel): any finite value
         return "finite"
-    if SPEC_BY_KEY[name].maximum == FRACTION_MAXIMUM:
-        return "fraction"
+    spec = SPEC_BY_KEY[name]
+    if spec.maximum is not None:
+        if spec.maximum == FRACTION_MAXIMUM and not spec.positive:
+            return "fraction"
+        # a bound no rule here checks: refused, so that check_parameter_vector and the C's
+        # P_params_check never pass silently a value the parameter file would refuse
+        raise QuadgenError(
+            f"parameter {name}: its range ({'> 0' if spec.positive else '>= 0'}, <= {spec.maximum:g}) has no rule "
+            "in check_parameter_vector and P_params_check (only [0, 1], a fraction)"
+        )
     return "positive" if SPEC_BY_KEY[name].positive else "non-negative"
 
 

@@ -3,6 +3,7 @@ PX4's thrust model T = T_full (f u^2 + (1 - f) u) through the rotor-speed lag, a
 derived by hand; the defaults and the bounds of ``[motor] full_speed`` and ``thrust_model_factor``;
 the trim and the linearisation."""
 
+import dataclasses
 import math
 import re
 
@@ -10,15 +11,16 @@ import numpy as np
 import pytest
 
 from helpers import write_params
+from quadgen.codegen import functions
 from quadgen.codegen.c_runtime import NonFiniteState
-from quadgen.codegen.functions import check_parameter_vector
+from quadgen.codegen.functions import check_parameter_vector, parameter_rule
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover, solve_trim
 from quadgen.model import load_parameters
 from quadgen.model.errors import ParameterError, QuadgenError
 from quadgen.model.input_modes import MotorCommandMode, SpeedCommandMode, SpeedMode
 from quadgen.model.motor import command_for_speed, normalized_thrust
-from quadgen.model.parameters import preset_path
+from quadgen.model.parameters import SPEC_BY_KEY, preset_path
 from quadgen.model.signals import SignalKind
 
 EPS = np.finfo(float).eps
@@ -67,7 +69,7 @@ def test_bad_values_are_one_line_errors(tmp_path, key, value, message):
     assert "\n" not in str(info.value) and str(path) in str(info.value)
 
 
-def test_the_parameter_vector_checker_keeps_the_factor_in_the_unit_interval(functions_factory):
+def test_the_parameter_vector_checker_keeps_the_factor_in_the_unit_interval(functions_factory, monkeypatch):
     fns = functions_factory(rotation="exact", inputs="motor_command", frame="x")
     k = fns.parameter_names.index("thrust_model_factor")
     for value, ok in ((0.0, True), (1.0, True), (0.37, True), (1.0 + 1e-12, False), (-1e-300, False)):
@@ -78,6 +80,15 @@ def test_the_parameter_vector_checker_keeps_the_factor_in_the_unit_interval(func
         else:
             with pytest.raises(QuadgenError, match=r"thrust_model_factor = .*: must be in \[0, 1\]"):
                 check_parameter_vector(fns.model, p)
+
+    # A key with another upper bound would find no rule: refused, not checked as non-negative only.
+    spec = SPEC_BY_KEY["thrust_model_factor"]
+    for changed in (dataclasses.replace(spec, maximum=2.0), dataclasses.replace(spec, positive=True)):
+        with monkeypatch.context() as m:
+            m.setattr(functions, "SPEC_BY_KEY", {**SPEC_BY_KEY, "thrust_model_factor": changed})
+            with pytest.raises(QuadgenError, match=r"thrust_model_factor: its range .* has no rule"):
+                parameter_rule(fns.model, "thrust_model_factor")
+    assert parameter_rule(fns.model, "thrust_model_factor") == "fraction"
 
 
 @pytest.mark.parametrize("factor", [1.0, FACTOR, 0.0])
