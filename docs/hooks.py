@@ -45,7 +45,8 @@ SIMD_HEADER = ROOT / "generated" / "quadrotor_simd.h"  # the SoA (SIMD) batches,
 # The folder that mkdocs.yml gives mkdocstrings as its search path: quadgen/ with the three
 # subpackages linked in (build/ is ignored by git).
 API_PATH = ROOT / "build" / "api-src"
-SUBPACKAGES = ("model", "codegen", "sims")
+# quadgen.<name>: its folder (pyproject.toml's package-dir; quadgen.gym lives in sims/gym)
+SUBPACKAGES = {"model": "model", "codegen": "codegen", "sims": "sims", "gym": "sims/gym"}
 
 # A generated block: its begin line, the generated Markdown, its end line.
 BLOCK = re.compile(
@@ -408,19 +409,23 @@ def rewrite_figure_links(markdown: str, page_uri: str) -> str:
 
 
 def link_api_sources() -> Path:
-    """API_PATH/quadgen/{model,codegen,sims}: links (or copies, where links are not possible) of
-    the repository's folders, so that mkdocstrings finds ``quadgen.model`` and the others."""
+    """API_PATH/quadgen/{model,codegen,sims,gym}: links (or copies, where links are not possible)
+    of the repository's folders (SUBPACKAGES), so that mkdocstrings finds ``quadgen.model`` and the
+    others."""
     package = API_PATH / "quadgen"
-    if all((package / name).is_symlink() and (package / name).resolve() == ROOT / name for name in SUBPACKAGES):
+    if all(
+        (package / name).is_symlink() and (package / name).resolve() == ROOT / folder
+        for name, folder in SUBPACKAGES.items()
+    ):
         return API_PATH  # already there: a build running beside this one keeps reading them
     if package.exists():
         shutil.rmtree(package)
     package.mkdir(parents=True)
-    for name in SUBPACKAGES:
+    for name, folder in SUBPACKAGES.items():
         try:
-            os.symlink(ROOT / name, package / name, target_is_directory=True)
+            os.symlink(ROOT / folder, package / name, target_is_directory=True)
         except OSError:
-            shutil.copytree(ROOT / name, package / name, ignore=shutil.ignore_patterns("__pycache__"))
+            shutil.copytree(ROOT / folder, package / name, ignore=shutil.ignore_patterns("__pycache__"))
     return API_PATH
 
 
