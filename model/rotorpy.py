@@ -16,11 +16,14 @@ export maps, in body FLU axes as both use:
 
 Refused, naming why: a tilted rotor (RotorPy's thrust is along z_B), g other than RotorPy's fixed
 9.81 m/s^2.  A rotating inertia J_rot > 0 is exported with a warning: RotorPy has no gyroscopic or
-spin-up terms, so its derivatives equal quadgen's only with J_rot = 0.
+spin-up terms, so its derivatives equal quadgen's only with J_rot = 0.  RotorPy's commands are rotor
+speeds: for a file of normalised motor commands the module's docstring gives their map to speeds
+(``[motor] full_speed`` and ``thrust_model_factor``), which RotorPy has no parameter for.
 """
 
 from __future__ import annotations
 
+import textwrap
 import warnings
 
 from quadgen.model import motor
@@ -28,6 +31,20 @@ from quadgen.model.airframe import is_axial
 from quadgen.model.errors import QuadgenError, QuadgenWarning
 
 ROTORPY_G = 9.81  # [m/s^2], RotorPy 3.0's Multirotor.g
+
+
+def _command_note(params) -> str:
+    """For a file of normalised motor commands: RotorPy's commands are rotor speeds, and how
+    quadgen's commands map to them (docs/conventions.md "Motor commands")."""
+    if params.options.inputs != "motor_command":
+        return ""
+    full, factor = params["full_speed"], params["thrust_model_factor"]
+    note = (
+        "RotorPy's commands are rotor speeds (cmd_motor_speeds); this file's quadgen inputs are normalised motor "
+        f"commands u, whose steady speed is Omega_full sqrt(f u^2 + (1 - f) u) with Omega_full = {full!r} rad/s and "
+        f"f = {factor!r}: command RotorPy with that speed."
+    )
+    return "\n" + textwrap.fill(note, 100)
 
 
 def quad_params_module(params) -> str:
@@ -98,7 +115,7 @@ def quad_params_module(params) -> str:
         "",
         "Body FLU axes; rotor_directions[i] = -spin_i (RotorPy's yaw moment is rotor_directions k_m Omega^2);",
         "k_flap is minus quadgen's (RotorPy 3.0's flapping moment has the opposite sign).  RotorPy has no",
-        f'rotor inertia: quadgen\'s J_rot = {params.J_rot!r} kg*m^2 is not in this file."""',
+        f'rotor inertia: quadgen\'s J_rot = {params.J_rot!r} kg*m^2 is not in this file.{_command_note(params)}"""',
         "",
         "import numpy as np",
         "",

@@ -19,8 +19,10 @@ The flapping coefficient: with k_flap != 0 RotorPy's moment has the opposite sig
 from __future__ import annotations
 
 import importlib.util
+import re
 import tomllib
 import types
+import warnings
 
 import numpy as np
 import pytest
@@ -28,7 +30,7 @@ import pytest
 from helpers import DOUBLE_RTOL
 from quadgen.codegen.build import build
 from quadgen.codegen.c_runtime import CModel
-from quadgen.model.errors import QuadgenError
+from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.parameters import load_parameters, parse_parameters, preset_path
 from quadgen.model.rotorpy import quad_params_module
 from quadgen.sims.cli import main
@@ -125,3 +127,17 @@ def test_rotorpy_export_refuses_what_rotorpy_cannot_express(tmp_path, capsys):
     spec.loader.exec_module(exported)
     assert exported.quad_params["num_rotors"] == 6
     np.testing.assert_array_equal(exported.quad_params["rotor_directions"], [-1, -1, 1, 1, -1, 1])
+
+
+def test_rotorpy_export_of_motor_commands_gives_their_map_to_speeds():
+    """RotorPy commands rotor speeds: the module of a motor-command file says so, with the file's
+    Omega_full and f (read back from the text), and a file of speed inputs has no such note."""
+    params = load_parameters("crazyflie").replace(inputs="motor_command", thrust_model_factor=0.53)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", QuadgenWarning)  # J_rot (test above)
+        text, plain = quad_params_module(params), quad_params_module(load_parameters("crazyflie"))
+    doc = " ".join(text.split('"""')[1].split())
+    found = re.search(r"Omega_full = ([0-9.e+-]+) rad/s and f = ([0-9.e+-]+):", doc)
+    assert found and "cmd_motor_speeds" in doc
+    assert (float(found.group(1)), float(found.group(2))) == (params["full_speed"], 0.53)
+    assert "cmd_motor_speeds" not in plain
