@@ -46,8 +46,8 @@ plugins:
       default_handler: python
       handlers:
         python:
-          # build/api-src/quadgen/ links model/, codegen/ and sims/ (made by docs/hooks.py), so that
-          # griffe finds the namespace package quadgen and its three subpackages.
+          # build/api-src/quadgen/ links model/, codegen/, sims/ and sims/gym (made by docs/hooks.py),
+          # so that griffe finds the namespace package quadgen and its four subpackages.
           paths: [build/api-src]
           options:
             docstring_style: numpy

@@ -11,7 +11,8 @@ name                  inputs -> outputs                  meaning
 ``jacobian``          x, u -> A, B                       A = df/dx, B = df/du (algorithmic differentiation)
 ``jacobian_p``        x, u, p -> A, B                    the same at the parameters p
 ``jacobian_params``   x, u, p -> dxdot_dp                df/dp (nx x np), algorithmic differentiation
-``input_stage``       u -> v                             mixer and residual speed (v = u in voltage mode)
+``input_stage``       u -> v                             mixer and residual speed; motor commands: their
+                                                         commanded speeds; v = u in the other modes
 ``state_stage``       x, v -> xdot                       rigid body and motors
 ``step``              x, u, dt -> x_next                 RK4 over dt [s] in ``substeps`` equal sub-steps
                                                          (quaternion form: q renormalised after each)
@@ -258,7 +259,8 @@ def build_functions(model: QuadrotorModel) -> ModelFunctions:
     """Translate the model to CasADi SX and build its functions."""
     x = ca.SX.sym("x", model.nx)
     u = ca.SX.sym("u", model.nu)
-    # In voltage mode the rotor speeds are states and there is no input stage: v = u.
+    # Where the rotor speeds are states there is no input stage, v = u (voltage, speed_command);
+    # motor commands' stage is their commanded speeds (InputMode.command_stage).
     stage_symbols = list(model.v) if model.stage else list(model.u)
     v = ca.SX.sym("v", len(stage_symbols))
     p = ca.SX.sym("p", len(model.parameters))

@@ -42,7 +42,7 @@ FIGURES_URI = "assets/figures"
 HEADER = ROOT / "generated" / "quadrotor.h"
 BATCH_HEADER = ROOT / "generated" / "quadrotor_batch.h"  # the host batches, beside the plant
 SIMD_HEADER = ROOT / "generated" / "quadrotor_simd.h"  # the SoA (SIMD) batches, beside them
-# The folder that mkdocs.yml gives mkdocstrings as its search path: quadgen/ with the three
+# The folder that mkdocs.yml gives mkdocstrings as its search path: quadgen/ with its four
 # subpackages linked in (build/ is ignored by git).
 API_PATH = ROOT / "build" / "api-src"
 # quadgen.<name>: its folder (pyproject.toml's package-dir; quadgen.gym lives in sims/gym)

@@ -10,7 +10,7 @@
 #include <stdbool.h>
 #include <stddef.h>
 
-/* Input-stage vector v (the mixer's output; the inputs themselves in voltage mode), layout. */
+/* Input-stage vector v (the mixer's output; motor commands: their commanded speeds; else the inputs themselves), layout. */
 #define QUADROTOR_NV 5 /* size of v */
 #define QUADROTOR_V_T         0 /* T [N]: total thrust, eq. (7) U1 */
 #define QUADROTOR_V_TAU_X     1 /* tau_x [N*m]: roll moment */

@@ -79,7 +79,7 @@ def equations_text(model: QuadrotorModel, full: bool = False) -> str:
     shown = _pretty_equations(stage, states)
     if full or not _is_wide(shown):
         if stage:
-            lines.append("Input stage (mixer, eq. 7, and residual speed, eq. 8):")
+            lines.append(_stage_title(model))
             lines += shown[: len(stage)]
         lines.append("State equations:")
         lines += shown[len(stage) :]
@@ -91,11 +91,19 @@ def equations_text(model: QuadrotorModel, full: bool = False) -> str:
     )
     lines += [f"  {w} = {sp.sstr(e)}" for w, e in named]
     if stage:
-        lines.append("Input stage (mixer, eq. 7, and residual speed, eq. 8):")
+        lines.append(_stage_title(model))
         lines += [f"  {sig.name} = {sp.sstr(e)}" for (sig, _), e in zip(stage, reduced)]
     lines.append("State equations:")
     lines += [f"  d({sig.name})/dt = {sp.sstr(e)}" for (sig, _), e in zip(states, reduced[len(stage) :])]
     return "\n".join(lines)
+
+
+def _stage_title(model: QuadrotorModel) -> str:
+    """The heading of the input stage's equations: the mixer's, or the commanded speeds of motor
+    commands (the mode's command stage)."""
+    if model.mode.has_input_stage:
+        return "Input stage (mixer, eq. 7, and residual speed, eq. 8):"
+    return "Input stage (commanded rotor speeds, PX4's thrust model):"
 
 
 def _pretty(lhs: str, rhs: sp.Expr) -> str:

@@ -172,8 +172,18 @@ class InputMode:
         """The input stage of a mode without one (``has_input_stage`` False: its wrench depends on
         states) whose state equations take a function of the inputs alone: the signals of that
         function, computed once per step instead of in every RK4 stage.  Empty by default; the
-        motor commands' commanded speeds (:class:`MotorCommandMode`)."""
+        motor commands' commanded speeds (:class:`MotorCommandMode`).  A mode with one gives its
+        expressions (:meth:`command_stage_exprs`) and its state equations in the stage's symbols
+        (:meth:`staged_state_equations`)."""
         return ()
+
+    def command_stage_exprs(self, sym: dict) -> list:
+        """The values of :meth:`command_stage` as SymPy expressions of the inputs and parameters."""
+        raise NotImplementedError(f"{type(self).__name__} has no command stage")
+
+    def staged_state_equations(self, stage_symbols, speeds, sym: dict, airframe) -> list:
+        """:meth:`state_equations` with the command stage's values as the symbols ``stage_symbols``."""
+        raise NotImplementedError(f"{type(self).__name__} has no command stage")
 
     # --- operating points ------------------------------------------------------------------
     def top_speed(self, params, rotor: int) -> float:
@@ -547,6 +557,14 @@ class LaggedRotorMode(InputMode):
         """Omega_i_dot = (Omega_c,i - Omega_i) / tau [rad/s^2] of the commanded speeds ``commanded``
         (expressions, or the symbols of :meth:`command_stage`)."""
         return [(c - w) / sym["tau"] for c, w in zip(commanded, speeds, strict=True)]
+
+    def command_stage_exprs(self, sym: dict) -> list:
+        """The commanded speeds (:meth:`commanded_speeds`)."""
+        return self.commanded_speeds(sym)
+
+    def staged_state_equations(self, stage_symbols, speeds, sym: dict, airframe) -> list:
+        """The lag of :meth:`state_equations` towards the stage's commanded speeds."""
+        return self.lag_equations(stage_symbols, speeds, sym)
 
 
 @dataclass(frozen=True)

@@ -272,7 +272,9 @@ class QuadrotorModel:
     parameters : tuple[ModelParameter, ...]
         Every parameter symbol appearing in f, sorted by name, with its value.
     stage : tuple[Signal, ...]
-        The input-stage signals v (empty where the rotor speeds are states).
+        The input-stage signals v: the wrench where it depends on the inputs only, the commanded
+        speeds of motor commands (InputMode.command_stage); empty in the other modes whose rotor
+        speeds are states (v = u).
     stage_exprs : sp.Matrix
         v = g(u, p).
     h : sp.Matrix
@@ -464,7 +466,7 @@ def build_model(params: Parameters) -> QuadrotorModel:
             momentum = sp.Matrix([g.symbol for g in stage[n_force + 3 : n_force + 6]])
     else:
         stage = mode.command_stage()
-        stage_exprs = sp.Matrix(mode.commanded_speeds(sym)) if stage else sp.Matrix(0, 1, [])
+        stage_exprs = sp.Matrix(mode.command_stage_exprs(sym)) if stage else sp.Matrix(0, 1, [])
         force, moments = wrench[:n_force, 0], wrench[n_force : n_force + 3, 0]
     thrust = force[0] if airframe.axial else None
 
@@ -472,8 +474,8 @@ def build_model(params: Parameters) -> QuadrotorModel:
     # rates are known, and the reaction to spinning a rotor up or down, -J_rot sum(s_i Omega_i_dot a_i),
     # joins the body moment (docs/conventions.md "Rotor angular momentum and the spin-up
     # reaction"; in the paper form a yaw torque like the drag reaction, in the exact form a body torque).
-    if stage and not mode.has_input_stage:  # the commanded speeds of the stage's symbols
-        mode_rates = mode.lag_equations([sig.symbol for sig in stage], speeds, sym)
+    if stage and not mode.has_input_stage:  # the mode's equations in its command stage's symbols
+        mode_rates = mode.staged_state_equations([sig.symbol for sig in stage], speeds, sym, airframe)
     else:
         mode_rates = mode.state_equations(speeds, sym, airframe)
     speed_rates = sorted(

@@ -319,8 +319,8 @@ def run_benchmark(
             checked_ns,
             "ns/step",
             f"generated {checked_ratio:.3f} x this",
-            "the same step with quadrotor_step's NULL, dt and per-state isfinite checks (median of the "
-            "side-by-side ratio): what the checks cost apart from the arithmetic",
+            "the same step with quadrotor_step's NULL, dt and per-state isfinite checks (median over the "
+            "rounds of the ratio in each): what the checks cost apart from the arithmetic",
         )
         report.add(
             f"C: the step's 12 sin/cos pairs alone ({flags})",

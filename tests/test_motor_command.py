@@ -17,6 +17,7 @@ from quadgen.codegen.functions import check_parameter_vector, parameter_rule
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover, solve_trim
 from quadgen.model import load_parameters
+from quadgen.model.display import equations_text
 from quadgen.model.errors import ParameterError, QuadgenError
 from quadgen.model.input_modes import MotorCommandMode, SpeedCommandMode, SpeedMode
 from quadgen.model.motor import command_for_speed, normalized_thrust
@@ -272,6 +273,7 @@ def test_the_commanded_speeds_are_the_input_stage_once_per_step(built):
     assert [s.kind for s in model.stage] == [SignalKind.COMMANDED_SPEED] * 4
     assert list(model.stage_exprs) == model.mode.commanded_speeds(sym)
     assert not model.h.free_symbols & set(model.u)
+    assert "Input stage (commanded rotor speeds" in equations_text(model)  # quadgen show's heading
     text = (result.out_dir / "quadrotor.c").read_text()
 
     def body(signature: str) -> str:

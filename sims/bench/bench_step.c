@@ -2,11 +2,12 @@
  * Usage: bench_step STEPS ROUNDS.  Prints "generated NS", "generated_p NS" (quadrotor_step_p at
  * quadrotor_params_default, which must end where quadrotor_step ends: exit 3 if not),
  * "generated_float NS", "hand NS" and "hand_checked NS" (hand_step_checked: the same step behind
- * quadrotor_step's checks, which must end where hand_step ends: exit 3 if not)
+ * quadrotor_step's checks, which must return 0 and end where hand_step ends, every state bit
+ * for bit: exit 3 if not)
  * (nanoseconds per step, the best of ROUNDS rounds of STEPS steps each), "ratio_median R" (the
  * median over the rounds of generated / hand, each ratio of two runs of one round, side by side:
  * robust to a shared machine's slow spells, which a best-of does not pair),
- * "ratio_checked_median R" (the same of generated / hand_checked), "trig_floor NS" (the
+ * "ratio_checked_median R" (the same of generated / hand_checked, in the same round), "trig_floor NS" (the
  * twelve sincos calls of a step alone, hand_trig_floor: what no scalar step can undercut) and
  * "agreement REL"
  * (largest relative difference of the double trajectories, to show that they integrate the
@@ -21,6 +22,7 @@
 #include <math.h>
 #include <stdio.h>
 #include <stdlib.h>
+#include <string.h>
 #include <time.h>
 
 #include "hand_rk4.h"
@@ -104,7 +106,8 @@ int main(int argc, char **argv)
     uf[i] = (float)u[i];
   }
   for (r = 0; r < rounds; ++r) {
-    double t0, gen_round, hand_round, checked_round, hand_z;
+    double t0, gen_round, hand_round, checked_round, hand_end[QUADROTOR_NX];
+    int checked_status = 0;
     double_step g = gen_fn, h = hand_fn, hc = checked_fn, tf = trig_fn;
     float_step f = float_fn;
     double_step_p gp = gen_p_fn;
@@ -133,17 +136,17 @@ int main(int argc, char **argv)
     hand_round = (cpu_ns() - t0) / (double)steps;
     best_hand = fmin(best_hand, hand_round);
     ratios[r] = gen_round / hand_round;
-    hand_z = y[QUADROTOR_STATE_Z];
+    memcpy(hand_end, y, sizeof hand_end);
     start_state(y);
     t0 = cpu_ns();
     for (k = 0; k < steps; ++k) {
-      hc(y, u, dt, y);
+      checked_status |= hc(y, u, dt, y);
     }
     checked_round = (cpu_ns() - t0) / (double)steps;
     best_checked = fmin(best_checked, checked_round);
     checked_ratios[r] = gen_round / checked_round;
-    if (y[QUADROTOR_STATE_Z] != hand_z) {
-      return 3; /* the checked hand-written step must equal hand_step bit for bit */
+    if ((checked_status != 0) || (memcmp(y, hand_end, sizeof hand_end) != 0)) {
+      return 3; /* the checked hand-written step must succeed and equal hand_step bit for bit */
     }
     for (i = 0; i < QUADROTOR_NX; ++i) {
       double rel = fabs(x[i] - y[i]) / (fabs(y[i]) + 1.0);
