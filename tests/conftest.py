@@ -66,8 +66,12 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
 
 
-def _key(options: dict) -> tuple:
-    return tuple(sorted((k, tuple(v) if isinstance(v, list) else v) for k, v in options.items()))
+def _key(paper_params, options: dict) -> tuple:
+    """The cache key of the set that ``options`` make (:func:`_params`): its content and its name,
+    so that options that name a default (``real="double"``) or differ only in their order share
+    one model, one set of functions and one build."""
+    params = _params(paper_params, options)
+    return params.fingerprint, params.source
 
 
 _CMODEL_AS_DEFINED: dict = {}  # CModel's attributes at the start of the session (_verify_once)
@@ -168,7 +172,7 @@ def model_factory(paper_params):
     cache = {}
 
     def make(**options):
-        key = _key(options)
+        key = _key(paper_params, options)
         if key not in cache:
             cache[key] = build_model(_params(paper_params, options))
         return cache[key]
@@ -177,14 +181,14 @@ def model_factory(paper_params):
 
 
 @pytest.fixture(scope="session")
-def functions_factory(model_factory):
+def functions_factory(model_factory, paper_params):
     """options -> the CasADi functions of ``model_factory(**options)`` (cached)."""
     from quadgen.codegen.functions import build_functions
 
     cache = {}
 
     def make(**options):
-        key = _key(options)
+        key = _key(paper_params, options)
         if key not in cache:
             cache[key] = build_functions(model_factory(**options))
         return cache[key]
@@ -202,7 +206,7 @@ def built(tmp_path_factory, paper_params):
     cache = {}
 
     def make(**options):
-        key = _key(options)
+        key = _key(paper_params, options)
         if key not in cache:
             out = tmp_path_factory.mktemp("build") / "generated"
             result = build(_params(paper_params, options), out)
@@ -213,7 +217,7 @@ def built(tmp_path_factory, paper_params):
 
 
 @pytest.fixture(scope="session")
-def compiled(functions_factory):
+def compiled(functions_factory, paper_params):
     """options -> (functions, CModel): the C of ``functions_factory(**options)`` with its trim
     (as ``quadgen build`` writes it, without the folder), compiled into the run's cache."""
     from quadgen.codegen.compiled import compile_functions
@@ -223,7 +227,7 @@ def compiled(functions_factory):
     cache = {}
 
     def make(**options):
-        key = _key(options)
+        key = _key(paper_params, options)
         if key not in cache:
             fns = functions_factory(**options)
             trim = solve_trim(fns)
