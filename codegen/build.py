@@ -380,6 +380,7 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
                 functions.model.nu,
                 n_params=len(functions.model.parameters),
                 n_error=len(error_states(functions.model)),
+                prefetch_simd=True,  # verify_c batches: its vector kernel compiles beside the plant
             )
             points = verify_c(cmodel, functions, trim, dt=verify_dt(lin, options.substeps))
         else:

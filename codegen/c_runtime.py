@@ -21,6 +21,7 @@ import re
 import shutil
 import subprocess
 import tempfile
+import threading
 from collections.abc import Mapping, Sequence
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
@@ -209,33 +210,15 @@ def build_shared_library(
     with tempfile.TemporaryDirectory(dir=target.parent) as tmp:
         out = Path(tmp) / target.name
         folders = list(dict.fromkeys(s.parent for s in sources))
-        includes = [f"-I{folder}" for folder in folders]
-        objects = []
-        proc = None
-        for k, s in enumerate(sources):
-            key = _object_key(s, folders, cc, (*flags, *own[s.name]))
-            cached = None if key is None else cache_dir() / "objects" / f"{key[:24]}_{s.stem}.o"
-            if cached is not None and cached.exists():
-                objects.append(cached)
-                continue
-            obj = Path(tmp) / f"{k}_{s.stem}.o"
-            proc = subprocess.run(
-                [cc, *flags, *own[s.name], *includes, "-c", str(s), "-o", str(obj)], capture_output=True, text=True
-            )
-            if proc.returncode != 0:
-                break
-            if cached is not None:  # atomic, as the library below (the same file system)
-                cached.parent.mkdir(parents=True, exist_ok=True)
-                os.replace(obj, cached)
-                obj = cached
-            objects.append(obj)
-        else:
+        objects, failed, stderr = _compile_objects(cc, sources, folders, flags, own, Path(tmp))
+        if failed is None:
             proc = subprocess.run(
                 [cc, *flags, *(str(o) for o in objects), "-o", str(out), "-lm"], capture_output=True, text=True
             )
-        if proc.returncode != 0:
-            stderr = proc.stderr.strip()
-            failed = next((s for s in sources if str(s) in stderr), sources[0])
+            if proc.returncode != 0:
+                stderr = proc.stderr.strip()
+                failed = next((s for s in sources if str(s) in stderr), sources[0])
+        if failed is not None:
             kept = _keep_failed_source(failed, failed.with_suffix(".h"), target.parent)
             for other in sources:  # the files it includes, beside it
                 if other != failed:
@@ -244,6 +227,57 @@ def build_shared_library(
             raise QuadgenError(f"{kept}: C compilation failed with {cc}: {first}")
         os.replace(out, target)  # atomic: a concurrent build of the same source is harmless
     return target
+
+
+def _compile_objects(cc: str, sources, folders, flags, own, tmp: Path):
+    """Each source's object, from the object cache (:func:`_object_key`) or compiled into it, the
+    missing ones at once (a compiler per core); returns (objects in the order of ``sources``,
+    the first source in that order that failed to compile or None, its compiler's stderr)."""
+    includes = [f"-I{folder}" for folder in folders]
+    objects: list[Path] = []
+    jobs = []  # (index in objects, source, its flags, its cache path or None)
+    for k, s in enumerate(sources):
+        own_flags = (*flags, *own[s.name])
+        key = _object_key(s, folders, cc, own_flags)
+        cached = None if key is None else cache_dir() / "objects" / f"{key[:24]}_{s.stem}.o"
+        if cached is not None and cached.exists():
+            objects.append(cached)
+            continue
+        objects.append(tmp / f"{k}_{s.stem}.o")
+        jobs.append((k, s, own_flags, cached))
+
+    def run(job) -> subprocess.CompletedProcess:
+        k, s, own_flags, _ = job
+        return subprocess.run(
+            [cc, *own_flags, *includes, "-c", str(s), "-o", str(objects[k])], capture_output=True, text=True
+        )
+
+    with ThreadPoolExecutor(max_workers=max(1, min(len(jobs), usable_cores()))) as pool:
+        procs = list(pool.map(run, jobs))
+    for (k, s, _, cached), proc in zip(jobs, procs):
+        if proc.returncode != 0:
+            return objects, s, proc.stderr.strip()
+        if cached is not None:  # atomic, as the library (the same file system)
+            cached.parent.mkdir(parents=True, exist_ok=True)
+            os.replace(objects[k], cached)
+            objects[k] = cached
+    return objects, None, ""
+
+
+def compile_objects(
+    sources: Sequence[Path],
+    extra_flags: tuple[str, ...] = (),
+    source_flags: Mapping[str, tuple[str, ...]] | None = None,
+) -> None:
+    """Compile the objects of :func:`build_shared_library` for ``sources`` into the object cache,
+    without linking: a later library of them then only links.  A source that fails to compile is
+    left for that library to report (it compiles it again, and raises the one-line error)."""
+    sources = [Path(s) for s in sources]
+    own = {s.name: tuple((source_flags or {}).get(s.name, ())) for s in sources}
+    folders = list(dict.fromkeys(s.parent for s in sources))
+    (cache_dir() / "objects").mkdir(parents=True, exist_ok=True)
+    with tempfile.TemporaryDirectory(dir=cache_dir() / "objects") as tmp:
+        _compile_objects(c_compiler(), sources, folders, (*WARNING_FLAGS, *LIBRARY_FLAGS, *extra_flags), own, Path(tmp))
 
 
 _QUOTED_INCLUDE = re.compile(rb'^[ \t]*#[ \t]*include[ \t]*"([^"\n]+)"', re.M)
@@ -313,6 +347,10 @@ class CModel:
     n_params : int, optional
         P_NP, the number of runtime parameters (``len(model.parameters)``); needed for the
         ``_p`` and batch functions, which are not bound without it.
+    prefetch_simd : bool
+        Compile ``P_simd.c``'s object in a thread of its own while ``P.c`` and ``P_batch.c``
+        compile, for a caller that will batch (``quadgen build``'s verification): the first
+        batch then only links it.  Otherwise it is compiled on that batch (:meth:`_load_simd`).
     """
 
     def __init__(
@@ -326,21 +364,26 @@ class CModel:
         n_params: int | None = None,
         n_error: int | None = None,
         batch_source: Path | None = None,
+        prefetch_simd: bool = False,
     ):
         source = Path(source)
         batch = batch_source_of(source) if batch_source is None else Path(batch_source)
         simd = simd_source_of(source)
         self.has_batch = batch.is_file()
         self.has_simd = self.has_batch and simd.is_file() and simd.with_suffix(".h").is_file()
-        self.library_path = build_shared_library([source, *([batch] if self.has_batch else [])], extra_flags)
         # P_simd.c (with its own P.c) is a library of its own, compiled and loaded on the first
         # call that needs it (_load_simd): most uses of a CModel never batch, and the vector kernel
         # takes longer to compile than the plant.
         # The texts are read now: the folder may be a temporary one, gone by the first batch.
         self._simd_build = None
+        self._simd_prefetch: threading.Thread | None = None
         if self.has_simd:
             texts = {f.name: f.read_bytes() for f in (source, source.with_suffix(".h"), simd, simd.with_suffix(".h"))}
             self._simd_build = ((source.name, simd.name), texts, extra_flags, {simd.name: simd_flags(prefix)})
+            if prefetch_simd:
+                self._simd_prefetch = threading.Thread(target=self._prefetch_simd, daemon=True)
+                self._simd_prefetch.start()
+        self.library_path = build_shared_library([source, *([batch] if self.has_batch else [])], extra_flags)
         self._simd_signatures: dict = {}
         self.last_batch_path: str | None = None  # simulate_batch's last path: "avx2", "scalar" or "batch"
         self._lib = ctypes.CDLL(str(self.library_path))
@@ -446,15 +489,32 @@ class CModel:
         fn.restype = ctypes.c_int
         return fn
 
+    def _simd_sources(self, tmp: str) -> list[Path]:
+        """P.c and P_simd.c (with their headers) written into the folder ``tmp``."""
+        names, texts, _, _ = self._simd_build
+        for name, text in texts.items():
+            (Path(tmp) / name).write_bytes(text)
+        return [Path(tmp) / n for n in names]
+
+    def _prefetch_simd(self) -> None:
+        """P_simd.c's object into the object cache (``prefetch_simd``); P.c's is the plant
+        library's.  A failure is left for :meth:`_load_simd` to report."""
+        _, _, extra_flags, own_flags = self._simd_build
+        try:
+            with tempfile.TemporaryDirectory(prefix="quadgen-simd-") as tmp:
+                compile_objects(self._simd_sources(tmp)[1:], extra_flags, own_flags)
+        except (OSError, QuadgenError):
+            pass
+
     def _load_simd(self) -> None:
         """Compile (into the cache) and load P_simd.c's library, once, and bind its functions."""
         if self._simd_build is None or "simd_path" in self._raw:
             return
-        names, texts, extra_flags, own_flags = self._simd_build
+        if self._simd_prefetch is not None:
+            self._simd_prefetch.join()
+        _, _, extra_flags, own_flags = self._simd_build
         with tempfile.TemporaryDirectory(prefix="quadgen-simd-") as tmp:
-            for name, text in texts.items():
-                (Path(tmp) / name).write_bytes(text)
-            self.simd_library_path = build_shared_library([Path(tmp) / n for n in names], extra_flags, own_flags)
+            self.simd_library_path = build_shared_library(self._simd_sources(tmp), extra_flags, own_flags)
         lib = ctypes.CDLL(str(self.simd_library_path))
         for name, argtypes in self._simd_signatures.items():
             self._raw[name] = self._bind(f"{self.prefix}_{name}", argtypes, lib)

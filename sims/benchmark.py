@@ -14,7 +14,8 @@ Rows (nanoseconds per RK4 step unless stated):
 * the Python-facing ``simulate`` of the compiled C (ctypes);
 * ``scipy.integrate.solve_ivp`` on the paper's 16 s study (19.8 N for 2 s), with its error
   against the closed form (20)-(23), beside CVODES and the C RK4;
-* the end-to-end time of ``quadgen build``, and the start-up of ``quadgen --help``,
+* the end-to-end time of ``quadgen build`` (its C compiled before, and after a parameter change,
+  which compiles new C: :func:`changed_copy`), and the start-up of ``quadgen --help``,
   ``quadgen params`` and ``quadgen simulate all --help`` against the bare interpreter;
 * text bytes at -Os and stack use (-fstack-usage) of ``P_step``, and the same for the float
   build cross-compiled for a Cortex-M4F where ``arm-none-eabi-gcc`` is installed;
@@ -55,7 +56,7 @@ import numpy as np
 from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import available
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
-from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters
+from quadgen.model.parameters import AERO_COEFFICIENTS, Parameters, load_parameters, preset_path
 from quadgen.sims.bench_simd import SIMD_STEPS, SIMD_VEHICLES, cpu_info, simd_batch_rows
 from quadgen.sims.progress import stages
 
@@ -243,6 +244,21 @@ def run_benchmark(
         t0 = time.perf_counter()
         _run([sys.executable, "-m", "quadgen.sims.cli", "build", "--out", str(tmp / "cli_out"), *cli_build])
         build_seconds = time.perf_counter() - t0
+        changed = changed_copy(params, tmp)
+        t0 = time.perf_counter()
+        _run(
+            [
+                sys.executable,
+                "-m",
+                "quadgen.sims.cli",
+                "build",
+                "--out",
+                str(tmp / "cli_changed"),
+                "--params",
+                str(changed),
+            ]
+        )
+        changed_seconds = time.perf_counter() - t0
         result = build(params, tmp / "gen")
         fns, trim = result.functions, result.trim
         gen = result.out_dir
@@ -448,6 +464,14 @@ def run_benchmark(
             build_seconds,
             "s",
             f"{build_seconds / TARGET_BUILD_SECONDS:.2f} x the 2 s target",
+            "the file's C compiled before (the compile cache holds it)",
+        )
+        report.add(
+            "quadgen build after a parameter change",
+            changed_seconds,
+            "s",
+            f"{changed_seconds / build_seconds:.2f} x the build above",
+            "the file with a comment added: another sha256, so new C, compiled afresh (job 1)",
         )
         report.checks.append(
             (
@@ -495,6 +519,17 @@ def run_benchmark(
                 "Cortex-M4F float -Os", None, "", "", "arm-none-eabi-gcc not installed (Debian: gcc-arm-none-eabi)"
             )
     return report
+
+
+def changed_copy(params: Parameters, folder: Path) -> Path:
+    """The parameter file of ``params`` (a path, or a preset's) copied into ``folder`` with a
+    comment of this run added: the same numbers, but another file sha256, which the generated C's
+    header names, so its C is new to the compile cache, as after a parameter change."""
+    file = params.file
+    text = (preset_path(file.removeprefix("preset:")) if file.startswith("preset:") else Path(file)).read_text()
+    out = folder / "changed.toml"
+    out.write_text(f"{text}\n# quadgen bench: a copy of {file}, so that its C compiles afresh ({time.time_ns()})\n")
+    return out
 
 
 def cli_build_arguments(params: Parameters) -> list[str]:

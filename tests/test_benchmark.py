@@ -30,6 +30,7 @@ def test_benchmark_runs_and_baseline_matches(capsys):
         "C simulate",
         "solve_ivp",
         "quadgen build, end to end",
+        "quadgen build after a parameter change",
         "-Os: object text",
         "stack",
         "interpreter start-up",
@@ -123,3 +124,13 @@ def test_the_bench_table_keeps_its_columns_apart():
     rows = report.table().splitlines()[2:4]
     assert "ns/veh-step  1.78 x 1 thread" in rows[0]
     assert [r.index("note") for r in rows] == [rows[0].index("note")] * 2  # aligned
+
+
+def test_the_changed_copy_has_its_files_numbers_and_another_sha256(tmp_path):
+    """The bench's build after a parameter change builds a copy of the file with the same numbers
+    whose sha256, which the C's header names, is new: new C for the compile cache."""
+    from quadgen.sims.benchmark import changed_copy
+
+    for params in (load_parameters(), load_parameters("hexa")):
+        copy = load_parameters(changed_copy(params, tmp_path))
+        assert copy.fingerprint == params.fingerprint and copy.sha256 != params.sha256

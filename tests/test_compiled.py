@@ -184,16 +184,16 @@ def test_an_object_is_compiled_once_for_every_library_that_holds_it(tmp_path, mo
     compiled = _compiled_sources(monkeypatch)
     batch = c_runtime.build_shared_library([src / "p.c", src / "p_batch.c"])
     simd = c_runtime.build_shared_library([src / "p.c", src / "p_simd.c"], source_flags={"p_simd.c": ("-O1",)})
-    assert batch != simd and compiled == ["p.c", "p_batch.c", "p_simd.c"]
+    assert batch != simd and sorted(compiled) == ["p.c", "p_batch.c", "p_simd.c"]  # a library's compile at once
     # A changed header: every object that includes it, directly or not, is compiled again.
     (src / "p.h").write_text("#define P_K 3.0\ndouble p_f(double x);\n")
     compiled.clear()
     c_runtime.build_shared_library([src / "p.c", src / "p_simd.c"], source_flags={"p_simd.c": ("-O1",)})
-    assert compiled == ["p.c", "p_simd.c"]
+    assert sorted(compiled) == ["p.c", "p_simd.c"]
     # Other flags for p.c: another object.
     compiled.clear()
     c_runtime.build_shared_library([src / "p.c", src / "p_batch.c"], extra_flags=("-DQ=1",))
-    assert compiled == ["p.c", "p_batch.c"]
+    assert sorted(compiled) == ["p.c", "p_batch.c"]
     # An include the key cannot follow: no object cache for that source.
     (src / "p_simd.c").write_text('#define H "p_simd.h"\n#include H\ndouble p_simd(double x) { return p_f(x); }\n')
     for _ in range(2):
@@ -201,6 +201,72 @@ def test_an_object_is_compiled_once_for_every_library_that_holds_it(tmp_path, mo
         (src / "p_simd.c").write_text((src / "p_simd.c").read_text() + "\n")  # another library each time
         c_runtime.build_shared_library([src / "p.c", src / "p_simd.c"])
         assert compiled == ["p_simd.c"]
+
+
+def test_a_library_compiled_at_once_names_its_first_source_that_fails(tmp_path, monkeypatch):
+    """The objects of one library compile at once (a compiler per core): where two fail, the
+    one-line error names the first of them in the library's order, with its compiler's first line."""
+    monkeypatch.setenv("QUADGEN_CACHE", str(tmp_path / "cache"))
+    src = tmp_path / "src"
+    src.mkdir()
+    for name, body in (("p", "double p_f(double x) { return x; }"), ("q", "double q_f(double x) { return x }")):
+        (src / f"{name}.h").write_text(f"double {name}_f(double x);\n")
+        (src / f"{name}.c").write_text(f'#include "{name}.h"\n{body}\n')
+    with pytest.raises(QuadgenError, match=r"^\S*/q\.c: C compilation failed with \S+: \S*/q\.c") as info:
+        c_runtime.build_shared_library([src / "p.c", src / "q.c"])
+    assert "\n" not in str(info.value)
+    (src / "p.c").write_text('#include "p.h"\ndouble p_f(double x) { return x }\n')
+    with pytest.raises(QuadgenError, match=r"^\S*/p\.c: C compilation failed with \S+: \S*/p\.c"):
+        c_runtime.build_shared_library([src / "p.c", src / "q.c"])
+
+
+def _fresh_copy(built, tmp_path, monkeypatch, simd_tail: str = "\n"):
+    """The default build's folder copied with ``simd_tail`` appended to its P_simd.c, and a new
+    compile cache: (the folder, the kwargs of its CModel)."""
+    import shutil
+
+    from quadgen.codegen.linearize import error_states
+
+    result, _ = built()
+    folder = tmp_path / "generated"
+    shutil.copytree(result.out_dir, folder)
+    with open(folder / "quadrotor_simd.c", "a") as f:
+        f.write(simd_tail)
+    monkeypatch.setenv("QUADGEN_CACHE", str(tmp_path / "cache"))
+    model = result.functions.model
+    kwargs = dict(n_params=len(model.parameters), n_error=len(error_states(model)))
+    return folder, (folder / "quadrotor.c", "quadrotor", "double", model.nx, model.nu), kwargs
+
+
+def test_the_vector_kernel_compiles_beside_the_plant_for_a_caller_that_batches(built, tmp_path, monkeypatch):
+    """CModel(prefetch_simd=True), as quadgen build's verification makes it, compiles P_simd.c's
+    object while P.c and P_batch.c compile; its first batch then links and compiles nothing, and
+    gives the numbers of a CModel that compiled the kernel on that batch."""
+    folder, args, kwargs = _fresh_copy(built, tmp_path, monkeypatch)
+    compiled = _compiled_sources(monkeypatch)
+    early = CModel(*args, **kwargs, prefetch_simd=True)
+    early._simd_prefetch.join()
+    assert sorted(compiled) == ["quadrotor.c", "quadrotor_batch.c", "quadrotor_simd.c"]
+    compiled.clear()
+    path = early.simd_path  # loads P_simd.c's library
+    assert compiled == [] and path in ("avx2", "scalar")
+    late = CModel(*args, **kwargs)
+    result, _ = built()
+    x0 = np.tile(result.trim.x, (5, 1))
+    x0[:, 6] += np.linspace(-0.1, 0.1, 5)
+    u = np.tile(result.trim.u, (5, 20, 1))
+    np.testing.assert_array_equal(early.simulate_batch(x0, u, 1e-3)[0], late.simulate_batch(x0, u, 1e-3)[0])
+
+
+def test_a_vector_kernel_that_fails_to_compile_beside_the_plant_fails_in_one_line_on_the_first_batch(
+    built, tmp_path, monkeypatch
+):
+    folder, args, kwargs = _fresh_copy(built, tmp_path, monkeypatch, "this is not C;\n")
+    c = CModel(*args, **kwargs, prefetch_simd=True)  # the plant's library is fine
+    c._simd_prefetch.join()
+    with pytest.raises(QuadgenError, match=r"quadrotor_simd\.c: C compilation failed with .*error") as info:
+        _ = c.simd_path
+    assert "\n" not in str(info.value)
 
 
 def test_a_verification_is_shared_only_for_the_same_input_and_a_failure_is_never_recorded(built, monkeypatch):
