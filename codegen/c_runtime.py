@@ -381,7 +381,9 @@ class CModel:
             texts = {f.name: f.read_bytes() for f in (source, source.with_suffix(".h"), simd, simd.with_suffix(".h"))}
             self._simd_build = ((source.name, simd.name), texts, extra_flags, {simd.name: simd_flags(prefix)})
             if prefetch_simd:
-                self._simd_prefetch = threading.Thread(target=self._prefetch_simd, daemon=True)
+                # not a daemon: a process that exits (a failed build, Ctrl-C) waits for the
+                # compiler, whose temporary folder in the cache is then removed
+                self._simd_prefetch = threading.Thread(target=self._prefetch_simd)
                 self._simd_prefetch.start()
         self.library_path = build_shared_library([source, *([batch] if self.has_batch else [])], extra_flags)
         self._simd_signatures: dict = {}
