@@ -7,7 +7,7 @@ folder keyed by the hash of the sources and headers, the compiler and its flags
 (``$XDG_CACHE_HOME/quadgen`` or ``~/.cache/quadgen``; ``QUADGEN_CACHE`` overrides), never into the output folder, so that ``generated/`` stays exactly what
 ``quadgen build`` writes.  Their objects are cached as well (``objects/`` there), each keyed by
 its source, the headers it includes and its flags, so that ``P.c``, in both libraries, is
-compiled once.
+compiled once.  They are optimised at -O3, or at ``$QUADGEN_HOST_OPT`` (:func:`host_optimization`).
 """
 
 from __future__ import annotations
@@ -71,6 +71,29 @@ class NonFiniteState(QuadgenError):
 
 
 LIBRARY_FLAGS = ("-O3", "-fPIC", "-shared")
+# The optimisation levels $QUADGEN_HOST_OPT may choose for the libraries quadgen compiles for itself.
+HOST_OPTIMIZATIONS = ("-O0", "-O1", "-O2", "-O3", "-Os")
+
+
+def host_optimization() -> str:
+    """The optimisation flag of the host libraries quadgen compiles and loads (``CModel``, the
+    build's verification, the batches): ``$QUADGEN_HOST_OPT`` where it is set, else -O3.
+
+    -O1 compiles the plant and its SIMD kernel with about half the processor time of -O3 (a build
+    after a parameter change takes about 17 % less on two cores); its step runs about 2 % and its
+    SIMD batches about 15 % slower.  The plant's results are the same bits at every level, as none reorders floating
+    point; the SIMD kernel's (``-ffp-contract=fast``) agree within its tolerance of the scalar
+    path.  ``quadgen build`` verifies at the level it compiles.  The exported FMU's binary, the
+    benchmark's C harness and the files a user compiles are not affected."""
+    level = os.environ.get("QUADGEN_HOST_OPT", "").strip() or LIBRARY_FLAGS[0]
+    if level not in HOST_OPTIMIZATIONS:
+        raise QuadgenError(f"$QUADGEN_HOST_OPT: {level!r} is not one of {', '.join(HOST_OPTIMIZATIONS)}")
+    return level
+
+
+def _library_flags(optimization: str | None) -> tuple[str, ...]:
+    """LIBRARY_FLAGS at ``optimization`` (None: :func:`host_optimization`'s)."""
+    return (optimization or host_optimization(), *LIBRARY_FLAGS[1:])
 
 
 def c_compiler() -> str:
@@ -179,12 +202,14 @@ def build_shared_library(
     source: Path | Sequence[Path],
     extra_flags: tuple[str, ...] = (),
     source_flags: Mapping[str, tuple[str, ...]] | None = None,
+    optimization: str | None = None,
 ) -> Path:
     """Compile ``source`` (one file or several, e.g. ``P.c``, ``P_batch.c`` and ``P_simd.c``; each
     one's header beside it) into one cached shared library, named after the first; returns its
     path.  Each source is compiled to its own object with WARNING_FLAGS, LIBRARY_FLAGS,
     ``extra_flags`` and ``source_flags[name]`` (its file name's own, e.g. :func:`simd_flags`),
-    then linked with -lm.
+    then linked with -lm.  LIBRARY_FLAGS's -O3 is ``optimization`` where given, else
+    :func:`host_optimization`'s.
 
     The cache key is the sha256 of every source and header, the compiler
     (:func:`compiler_identity`) and the flags, which include WARNING_FLAGS: a cached library is
@@ -196,7 +221,7 @@ def build_shared_library(
     sources = [Path(source)] if isinstance(source, (str, os.PathLike)) else [Path(s) for s in source]
     own = {s.name: tuple((source_flags or {}).get(s.name, ())) for s in sources}
     cc = c_compiler()
-    flags = (*WARNING_FLAGS, *LIBRARY_FLAGS, *extra_flags)
+    flags = (*WARNING_FLAGS, *_library_flags(optimization), *extra_flags)
     digest = hashlib.sha256()
     parts = [part for s in sources for part in (s.read_bytes(), s.with_suffix(".h").read_bytes())]
     per_source = "\n".join(f"{name}: {' '.join(f)}" for name, f in own.items() if f)
@@ -268,6 +293,7 @@ def compile_objects(
     sources: Sequence[Path],
     extra_flags: tuple[str, ...] = (),
     source_flags: Mapping[str, tuple[str, ...]] | None = None,
+    optimization: str | None = None,
 ) -> None:
     """Compile the objects of :func:`build_shared_library` for ``sources`` into the object cache,
     without linking: a later library of them then only links.  A source that fails to compile is
@@ -277,7 +303,8 @@ def compile_objects(
     folders = list(dict.fromkeys(s.parent for s in sources))
     (cache_dir() / "objects").mkdir(parents=True, exist_ok=True)
     with tempfile.TemporaryDirectory(dir=cache_dir() / "objects") as tmp:
-        _compile_objects(c_compiler(), sources, folders, (*WARNING_FLAGS, *LIBRARY_FLAGS, *extra_flags), own, Path(tmp))
+        flags = (*WARNING_FLAGS, *_library_flags(optimization), *extra_flags)
+        _compile_objects(c_compiler(), sources, folders, flags, own, Path(tmp))
 
 
 _QUOTED_INCLUDE = re.compile(rb'^[ \t]*#[ \t]*include[ \t]*"([^"\n]+)"', re.M)
@@ -377,6 +404,8 @@ class CModel:
         # The texts are read now: the folder may be a temporary one, gone by the first batch.
         self._simd_build = None
         self._simd_prefetch: threading.Thread | None = None
+        # read once: P_simd.c's library, compiled later, is optimised as the plant's
+        self.host_optimization = host_optimization()
         if self.has_simd:
             texts = {f.name: f.read_bytes() for f in (source, source.with_suffix(".h"), simd, simd.with_suffix(".h"))}
             self._simd_build = ((source.name, simd.name), texts, extra_flags, {simd.name: simd_flags(prefix)})
@@ -385,7 +414,9 @@ class CModel:
                 # compiler, whose temporary folder in the cache is then removed
                 self._simd_prefetch = threading.Thread(target=self._prefetch_simd)
                 self._simd_prefetch.start()
-        self.library_path = build_shared_library([source, *([batch] if self.has_batch else [])], extra_flags)
+        self.library_path = build_shared_library(
+            [source, *([batch] if self.has_batch else [])], extra_flags, optimization=self.host_optimization
+        )
         self._simd_signatures: dict = {}
         self.last_batch_path: str | None = None  # simulate_batch's last path: "avx2", "scalar" or "batch"
         self._lib = ctypes.CDLL(str(self.library_path))
@@ -504,7 +535,7 @@ class CModel:
         _, _, extra_flags, own_flags = self._simd_build
         try:
             with tempfile.TemporaryDirectory(prefix="quadgen-simd-") as tmp:
-                compile_objects(self._simd_sources(tmp)[1:], extra_flags, own_flags)
+                compile_objects(self._simd_sources(tmp)[1:], extra_flags, own_flags, self.host_optimization)
         except (OSError, QuadgenError):
             pass
 
@@ -516,7 +547,9 @@ class CModel:
             self._simd_prefetch.join()
         _, _, extra_flags, own_flags = self._simd_build
         with tempfile.TemporaryDirectory(prefix="quadgen-simd-") as tmp:
-            self.simd_library_path = build_shared_library(self._simd_sources(tmp), extra_flags, own_flags)
+            self.simd_library_path = build_shared_library(
+                self._simd_sources(tmp), extra_flags, own_flags, self.host_optimization
+            )
         lib = ctypes.CDLL(str(self.simd_library_path))
         for name, argtypes in self._simd_signatures.items():
             self._raw[name] = self._bind(f"{self.prefix}_{name}", argtypes, lib)

@@ -53,6 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadgen.codegen.c_runtime import host_optimization
 from quadgen.model.errors import QuadgenError
 from quadgen.model.extras import available
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
@@ -97,14 +98,18 @@ class BenchRow:
 
 def machine_description(cc: str) -> str:
     """The machine the numbers belong to: CPU model, cores, vector extensions, compiler, OS
-    (the CPU as :func:`quadgen.sims.bench_simd.cpu_info` reads it)."""
+    (the CPU as :func:`quadgen.sims.bench_simd.cpu_info` reads it), and the optimisation of the
+    host libraries (``$QUADGEN_HOST_OPT``, -O3 unless set) that the CModel rows time."""
     model, flags, cores = cpu_info()
     vector = "/".join(f for f in ("sse4_2", "avx", "avx2", "fma", "avx512f") if f in flags) or "none listed"
     try:
         compiler = subprocess.run([cc, "--version"], capture_output=True, text=True, timeout=30).stdout.splitlines()[0]
     except (OSError, subprocess.TimeoutExpired, IndexError):
         compiler = cc
-    return f"{model}, {cores} cores available, vector {vector}; {compiler}; {platform.system()} {platform.release()}"
+    system = f"{platform.system()} {platform.release()}"
+    return (
+        f"{model}, {cores} cores available, vector {vector}; {compiler}; {system}; host libraries {host_optimization()}"
+    )
 
 
 @dataclass

@@ -11,6 +11,11 @@
   passed by the sha256 of the compiled library, P_simd.c and its flags, the CasADi functions,
   the parameters, the trim and the points (:func:`_verification_key`), and a later build of
   the same input takes that result.  The first is a full check, P_simd.c's paths included.
+- The session's host libraries are optimised at -O1 (``QUADGEN_HOST_OPT``, unless the run sets
+  it): it compiles the plant and its SIMD kernel in half the time of -O3, and the plant's
+  results are the same bits at each level.  The shipped -O3 is built and verified on the covering set, and
+  its results compared with -O1's bit for bit
+  (``test_compiled.py::test_the_shipped_optimisation_builds_verifies_and_equals_the_suites``).
 - Builds, models and functions are cached per worker by their configuration (the options
   replaced on the default preset).  :func:`pytest_collection_modifyitems` puts the tests of one
   configuration in one ``xdist_group``, so under ``--dist loadgroup`` they run in one worker and
@@ -34,12 +39,15 @@ _OWN_CACHE: list[str] = []
 
 
 def pytest_configure(config):
-    """The run's compile cache.  The process that runs the session (pytest's, or pytest-xdist's
-    controller, before it starts its workers) makes it; the workers inherit QUADGEN_CACHE through
-    their environment.  A worker, or a pytest that a test runs inside one, uses the cache it
+    """The run's compile cache and host optimisation.  The process that runs the session (pytest's,
+    or pytest-xdist's controller, before it starts its workers) makes the cache and sets
+    QUADGEN_HOST_OPT where the run has not; the workers inherit both through their environment.  A worker, or a pytest that a test runs inside one, uses the cache it
     inherited and never removes it."""
     if "PYTEST_XDIST_WORKER" in os.environ and "QUADGEN_CACHE" in os.environ:
         return
+    from helpers import SUITE_HOST_OPT
+
+    os.environ.setdefault("QUADGEN_HOST_OPT", SUITE_HOST_OPT)
     os.environ["QUADGEN_CACHE"] = tempfile.mkdtemp(prefix="quadgen-test-cache-")
     _OWN_CACHE.append(os.environ["QUADGEN_CACHE"])
 
@@ -82,7 +90,7 @@ def _verification_key(cmodel, functions, trim, n: int, dt: float) -> str | None:
     cannot be known (a CModel of a subclass, a wrapper, as the tests of the check itself use,
     or with a method replaced on it or on the class):
     the compiled library (its name is the sha256 of P.c, P_batch.c, their headers, the compiler
-    and its flags), P_simd.c's texts and flags, the CasADi functions compared with (serialized),
+    and its flags), P_simd.c's texts and flags and the host optimisation, the CasADi functions compared with (serialized),
     the parameters' content, the trim and the check's n and dt."""
     import hashlib
 
@@ -102,6 +110,7 @@ def _verification_key(cmodel, functions, trim, n: int, dt: float) -> str | None:
 
     add(cmodel.library_path.read_bytes())
     add(compiler_identity(c_compiler()))
+    add(cmodel.host_optimization)  # P_simd.c's library is compiled at it (the plant's is in its name)
     if cmodel._simd_build is not None:
         names, texts, extra_flags, own_flags = cmodel._simd_build
         add(repr((names, extra_flags, sorted(own_flags.items()))))

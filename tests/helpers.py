@@ -20,6 +20,12 @@ from quadgen.model.parameters import FRAMES, ROTATIONS, load_parameters
 from quadgen.model.presets import preset_names
 from quadgen.model.signals import SignalKind
 
+# The optimisation of the test session's host libraries (conftest.py sets QUADGEN_HOST_OPT to it
+# where the run has not): -O1 compiles the plant and its SIMD kernel in half the time of the
+# shipped -O3, and the plant computes the same bits (test_compiled.py builds -O3 on the covering
+# set and compares).
+SUITE_HOST_OPT = "-O1"
+
 # --- configurations ------------------------------------------------------------------------------
 # From the registries: every rotational form x every input mode the paper's quadrotor has (the 6-D
 # body wrench needs a fully actuated airframe) x both shorthand frames, and the inductance for

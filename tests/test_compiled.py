@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import AIRFRAME_FAST, COVERING_CONFIGURATIONS, SUITE_HOST_OPT, config_id, first_fast
 from quadgen.codegen import c_runtime
 from quadgen.codegen.build import build, random_operating_points
 from quadgen.codegen.c_runtime import CModel
@@ -289,3 +290,57 @@ def test_a_verification_is_shared_only_for_the_same_input_and_a_failure_is_never
     for _ in range(2):
         with pytest.raises(QuadgenError, match=r"disagrees with CasADi in dynamics\b"):
             build_module.verify_c(cmodel, result.functions, result.trim, n=3, dt=dt)
+
+
+# --- the host optimisation -------------------------------------------------------------------------
+# The suite's host libraries are at -O1 (conftest.py); the shipped -O3 on the covering set of the
+# configurations (tests/helpers.py) and the fast lane's airframe.
+SHIPPED_OPT_CONFIGS = [dict(c, real="double") for c in (*COVERING_CONFIGURATIONS, *AIRFRAME_FAST)]
+
+
+@pytest.mark.parametrize("config", first_fast(SHIPPED_OPT_CONFIGS, config_id))
+def test_the_shipped_optimisation_builds_verifies_and_equals_the_suites(built, config, tmp_path, monkeypatch):
+    """``quadgen build`` at the default -O3 verifies every emitted function against CasADi (its
+    own check, P_simd.c's paths included), and its plant computes the same bits as the suite's
+    -O1 one (a level that reordered floating point would differ): dynamics, step and Jacobian
+    at 64 random operating points."""
+    suite_result, suite_c = built(**config)
+    assert suite_c.host_optimization == SUITE_HOST_OPT
+    monkeypatch.delenv("QUADGEN_HOST_OPT", raising=False)
+    result = build(suite_result.functions.model.params, tmp_path / "generated")
+    assert result.verified_points > 0
+    shipped = CModel.from_folder(tmp_path / "generated")
+    assert shipped.host_optimization == "-O3" and shipped.library_path != suite_c.library_path
+    xs, us = random_operating_points(result.functions, result.trim, 64, seed=7)
+    dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
+    for x, u in zip(xs, us):
+        np.testing.assert_array_equal(shipped.dynamics(x, u), suite_c.dynamics(x, u))
+        np.testing.assert_array_equal(shipped.step(x, u, dt), suite_c.step(x, u, dt))
+        for got, want in zip(shipped.jacobian(x, u), suite_c.jacobian(x, u)):
+            np.testing.assert_array_equal(got, want)
+
+
+@pytest.mark.parametrize("level", ["-O2", " -Os "])
+def test_the_host_optimisation_is_read_from_the_environment(level, monkeypatch):
+    monkeypatch.setenv("QUADGEN_HOST_OPT", level)
+    assert c_runtime.host_optimization() == level.strip()
+    monkeypatch.setenv("QUADGEN_HOST_OPT", "")
+    assert c_runtime.host_optimization() == "-O3"
+
+
+def test_a_bad_host_optimisation_is_one_line_with_exit_status_2_and_nothing_lost(built, tmp_path, monkeypatch, capsys):
+    """``quadgen build`` with QUADGEN_HOST_OPT=-O9 over a previous build: one line naming the
+    variable and the value, exit status 2, no traceback, and the previous build as it was."""
+    import shutil
+
+    from quadgen.sims.cli import main
+
+    out = tmp_path / "generated"
+    shutil.copytree(built()[0].out_dir, out)
+    before = {f.name: f.read_bytes() for f in out.iterdir()}
+    monkeypatch.setenv("QUADGEN_HOST_OPT", "-O9")
+    assert main(["build", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err == "quadgen: error: $QUADGEN_HOST_OPT: '-O9' is not one of -O0, -O1, -O2, -O3, -Os\n"
+    assert {f.name: f.read_bytes() for f in out.iterdir()} == before
+    assert sorted(f.name for f in tmp_path.iterdir()) == ["generated"]  # no staging folder left
