@@ -243,6 +243,41 @@ def test_the_intervals_shrink_as_one_over_the_square_root_of_the_duration(vehicl
         assert short.estimates[name].se / long.estimates[name].se == pytest.approx(2.0, rel=0.25), name
 
 
+def test_the_model_is_evaluated_only_where_the_fitted_samples_filters_read(vehicle, fitter):
+    """Two windows of a synthetic log (12 s, a gap between them): predict evaluates the model on
+    the fitted runs and half a filter window beside each, not on the whole log, and gives what the
+    filters over the whole segments give.  The Savitzky-Golay smoothing of the specific force is
+    the same bits (the same sums); the angular acceleration, D of a running integral that starts
+    elsewhere, agrees within the rounding of the whole log's integral: per channel, sum |D_j|
+    times the cumulative sum's bound n eps sum |v dt| (Higham, Accuracy and Stability, eq. 4.4)."""
+    params, full, flight = vehicle
+    settings, veh = fitter
+    log = synthesize(params, seed=2, trajectory=flight)
+    t0 = log.t[0]
+    problem = estimate.Problem(
+        params, [estimate.Selection(log, ((t0 + 1.0, t0 + 4.0), (t0 + 7.0, t0 + 9.0)))], settings, veh
+    )
+    half = problem.window // 2
+    runs = len(problem.fit_segments)  # of fitted samples: the two windows, split at the log's gaps
+    assert len(problem._support) <= int(problem.fit.sum()) + runs * 2 * half < 0.6 * len(problem.t)
+    theta = problem.start()
+    tau, factor = params["tau"], params["thrust_model_factor"]
+    got = problem.predict(theta, tau, factor)
+
+    speeds = problem.rotor_speeds(tau, factor)
+    y, _ = problem._imu(problem.x_all, speeds, theta[: problem._map.shape[1]], False)
+    order = settings.filter_order
+    force = filters.smooth(y[:, :3], problem.window, order, problem.segments, problem.dt)[problem.fit]
+    rates = filters.differentiated_integral(y[:, 3:], problem.window, order, problem.segments, problem.dt)
+    np.testing.assert_array_equal(got[:, :3], force)
+    d_gain = np.sum(np.abs(filters._coefficients(problem.window, order, 1, problem.dt)))
+    eps = np.finfo(float).eps
+    bound = np.zeros_like(y[:, 3:])
+    for a, b in problem.segments:
+        bound[a:b] = d_gain * (b - a) * eps * np.sum(np.abs(y[a:b, 3:]) * problem.dt, axis=0)
+    assert np.all(np.abs(got[:, 3:] - rates[problem.fit]) <= bound[problem.fit])
+
+
 @pytest.mark.slow
 @pytest.mark.xdist_group("identification-coverage")  # a minute on its own: the other worker takes the module
 def test_the_95_percent_intervals_hold_the_truth_95_percent_of_the_time(vehicle, start, fitter):

@@ -339,8 +339,9 @@ class Problem:
         self._imu = vehicle.imu
         self.dt = _common_dt(logs)
         self.window = filters.savgol_window(settings.filter_window, self.dt, settings.filter_order)
-        # one long array of the logs' samples, segments kept apart; the filters run over whole
-        # logs (a window does not restart the rotor-speed lag), the windows choose what is fitted
+        # one long array of the logs' samples, segments kept apart; the rotor-speed lag runs over
+        # whole logs (a window does not restart it), the windows choose what is fitted, and the
+        # model is evaluated where the fitted samples' filters read it (_filter_support)
         self.segments, self.continues, offset = [], [], 0
         chosen = []
         for sel in self.selections:
@@ -399,6 +400,9 @@ class Problem:
                 f"than two filter windows ({2 * self.window * self.dt:.3f} s); choose longer windows"
             )
         self.fit_segments = _runs(self.fit)
+        self._support, self._support_segments, self._support_fit = _filter_support(
+            self.fit, self.segments, self.window // 2
+        )
         order = settings.filter_order
         measured = np.column_stack(
             [
@@ -440,14 +444,14 @@ class Problem:
         """The filtered model outputs (n, 6) of the fitted samples, with the lag ``tau`` [s] and the
         thrust model factor ``factor`` of normalised commands, and with ``jacobian`` their
         derivative with respect to theta (n, 6, n_theta)."""
-        speeds = self.rotor_speeds(tau, factor)
+        speeds = self.rotor_speeds(tau, factor)[self._support]  # the lag over the whole logs
         k = self._map.shape[1]
-        y, d = self._imu(self.x_all, speeds, theta[:k], jacobian)
-        smoothed = self._filtered(y)[self.fit]
+        y, d = self._imu(self._x_support, speeds, theta[:k], jacobian)
+        smoothed = self._filtered(y)[self._support_fit]
         smoothed = self._add_bias(smoothed, theta)
         if not jacobian:
             return smoothed
-        d = self._filtered(d)[self.fit]
+        d = self._filtered(d)[self._support_fit]
         full = np.zeros((d.shape[0], 6, len(self.theta_names)))
         full[:, :, :k] = d
         for j, name in enumerate(self.theta_names):
@@ -456,12 +460,14 @@ class Problem:
         return smoothed, full
 
     def _filtered(self, y: np.ndarray) -> np.ndarray:
-        """The filters of the measurements applied to model outputs (n, 6, ...): S on the specific
-        force, D of the integral on the angular acceleration (filters.differentiated_integral)."""
+        """The filters of the measurements applied to model outputs (n, 6, ...) of the filters'
+        support (:func:`_filter_support`): S on the specific force, D of the integral on the
+        angular acceleration (filters.differentiated_integral)."""
         order = self.settings.filter_order
+        segments = self._support_segments
         out = np.empty_like(y)
-        out[:, :3] = filters.smooth(y[:, :3], self.window, order, self.segments, self.dt)
-        out[:, 3:] = filters.differentiated_integral(y[:, 3:], self.window, order, self.segments, self.dt)
+        out[:, :3] = filters.smooth(y[:, :3], self.window, order, segments, self.dt)
+        out[:, 3:] = filters.differentiated_integral(y[:, 3:], self.window, order, segments, self.dt)
         return out
 
     def _add_bias(self, y: np.ndarray, theta: np.ndarray) -> np.ndarray:
@@ -469,6 +475,10 @@ class Problem:
             if name in BIASES:
                 y[:, BIASES.index(name)] += theta[j]
         return y
+
+    @functools.cached_property
+    def _x_support(self) -> np.ndarray:
+        return self.x_all[self._support]
 
     @functools.cached_property
     def x_all(self) -> np.ndarray:
@@ -567,6 +577,37 @@ def _common_dt(logs) -> float:
             + "); identify them one by one"
         )
     return 1.0 / float(np.mean(rates))
+
+
+def _filter_support(fit: np.ndarray, segments, half: int):
+    """The samples whose model outputs the fitted ones' filters read: each run of fitted samples
+    with ``half`` (half the Savitzky-Golay window) on either side, which the fitted samples, half
+    a window inside their segments (filters.usable), keep inside them.  Returns (their indices,
+    in the logs' order; their runs within each segment, as [start, stop) into those indices; the
+    fitted samples' positions in them).  The filters' fitted outputs on these runs are those on
+    the whole segments (the Savitzky-Golay sums read the same samples; the running integral
+    starts elsewhere, a constant that D ignores), and the model is evaluated on fewer samples:
+    60 % fewer on the three Crazyflie logs in their windows."""
+    needed = np.zeros(len(fit), dtype=bool)
+    for a, b in _true_runs(fit):
+        needed[max(a - half, 0) : b + half] = True
+    parts, runs, n = [], [], 0
+    for a, b in segments:
+        for start, stop in _true_runs(needed[a:b]):
+            parts.append(np.arange(a + start, a + stop))
+            runs.append((n, n + stop - start))
+            n += stop - start
+    support = np.concatenate(parts)
+    positions = np.flatnonzero(fit[support])
+    if len(positions) != int(fit.sum()):
+        raise AssertionError("a fitted sample outside the segments")  # filters.usable rules it out
+    return support, runs, positions
+
+
+def _true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) ranges of True in ``mask``, as indices into ``mask``."""
+    edges = np.flatnonzero(np.diff(np.concatenate([[False], mask, [False]]).astype(np.int8)))
+    return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
 
 
 def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
