@@ -20,7 +20,7 @@ from pathlib import Path
 
 import numpy as np
 
-from quadgen.codegen.c_runtime import BATCH_DONE, WARNING_FLAGS, CModel, compile_check, simd_flags
+from quadgen.codegen.c_runtime import BATCH_DONE, WARNING_FLAGS, CModel, compile_check, host_optimization, simd_flags
 from quadgen.codegen.functions import ModelFunctions, parameter_rule
 from quadgen.codegen.linearize import LinearModel, error_states, state_error_function
 from quadgen.codegen.options import codegen_options
@@ -354,6 +354,8 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
     files, the compiled C's verification against CasADi and the manifest); the old folder
     survives any failure."""
     out_dir = check_build_folder(out_dir)
+    if verify:
+        host_optimization()  # a bad $QUADGEN_HOST_OPT before the work, not after it
     generated = generate(params)  # the pipeline of compile_model and the FMU too
     generated.warn(stacklevel=2)
     functions, trim, lin, sources = generated.functions, generated.trim, generated.lin, generated.sources
@@ -369,8 +371,8 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
         (staging / MODEL_JSON).write_text(json.dumps(model_description(functions, trim, lin), indent=2) + "\n")
         points = 0
         if verify:
-            # The library is compiled under WARNING_FLAGS (with -O3, which only adds warnings), so
-            # this compile is the strict check as well; it is content-addressed (c_runtime), so a
+            # The library is compiled under WARNING_FLAGS (at host_optimization(), -O3 by default,
+            # which only adds warnings), so this compile is the strict check as well; it is content-addressed (c_runtime), so a
             # build of C that was verified before compiles nothing.
             cmodel = CModel(
                 source_path,

@@ -70,7 +70,11 @@ class NonFiniteState(QuadgenError):
         self.states = states
 
 
+# A shared library's flags: LIBRARY_FLAGS as they are for the FMU's binary (codegen/fmu.py, always
+# -O3, so that a parameter file gives the same bytes), with the optimisation of
+# :func:`host_optimization` for the host libraries (:func:`_library_flags`).
 LIBRARY_FLAGS = ("-O3", "-fPIC", "-shared")
+DEFAULT_HOST_OPTIMIZATION = "-O3"
 # The optimisation levels $QUADGEN_HOST_OPT may choose for the libraries quadgen compiles for itself.
 HOST_OPTIMIZATIONS = ("-O0", "-O1", "-O2", "-O3", "-Os")
 
@@ -81,11 +85,13 @@ def host_optimization() -> str:
 
     -O1 compiles the plant and its SIMD kernel with about half the processor time of -O3 (a build
     after a parameter change takes about 17 % less on two cores); its step runs about 2 % and its
-    SIMD batches about 15 % slower.  The plant's results are the same bits at every level, as none reorders floating
-    point; the SIMD kernel's (``-ffp-contract=fast``) agree within its tolerance of the scalar
-    path.  ``quadgen build`` verifies at the level it compiles.  The exported FMU's binary, the
-    benchmark's C harness and the files a user compiles are not affected."""
-    level = os.environ.get("QUADGEN_HOST_OPT", "").strip() or LIBRARY_FLAGS[0]
+    SIMD batches about 15 % slower.  The plant's results (P.c, P_batch.c) are the same bits at
+    each level with gcc and clang on x86-64 without FMA flags, where no level reorders or fuses
+    floating point (the tests compare -O1 with -O3); the SIMD kernel's (``-ffp-contract=fast``)
+    agree within its tolerance of the scalar path.  ``quadgen build`` verifies at the level it
+    compiles.  The exported FMU's binary, the benchmark's C harness, identify's CasADi JIT (-O2)
+    and the files a user compiles are not affected."""
+    level = os.environ.get("QUADGEN_HOST_OPT", "").strip() or DEFAULT_HOST_OPTIMIZATION
     if level not in HOST_OPTIMIZATIONS:
         raise QuadgenError(f"$QUADGEN_HOST_OPT: {level!r} is not one of {', '.join(HOST_OPTIMIZATIONS)}")
     return level
@@ -378,6 +384,12 @@ class CModel:
         Compile ``P_simd.c``'s object in a thread of its own while ``P.c`` and ``P_batch.c``
         compile, for a caller that will batch (``quadgen build``'s verification): the first
         batch then only links it.  Otherwise it is compiled on that batch (:meth:`_load_simd`).
+
+    Attributes
+    ----------
+    optimization : str
+        The -O flag both libraries are compiled at: :func:`host_optimization`'s when the
+        CModel is made.
     """
 
     def __init__(
@@ -405,7 +417,7 @@ class CModel:
         self._simd_build = None
         self._simd_prefetch: threading.Thread | None = None
         # read once: P_simd.c's library, compiled later, is optimised as the plant's
-        self.host_optimization = host_optimization()
+        self.optimization = host_optimization()
         if self.has_simd:
             texts = {f.name: f.read_bytes() for f in (source, source.with_suffix(".h"), simd, simd.with_suffix(".h"))}
             self._simd_build = ((source.name, simd.name), texts, extra_flags, {simd.name: simd_flags(prefix)})
@@ -415,7 +427,7 @@ class CModel:
                 self._simd_prefetch = threading.Thread(target=self._prefetch_simd)
                 self._simd_prefetch.start()
         self.library_path = build_shared_library(
-            [source, *([batch] if self.has_batch else [])], extra_flags, optimization=self.host_optimization
+            [source, *([batch] if self.has_batch else [])], extra_flags, optimization=self.optimization
         )
         self._simd_signatures: dict = {}
         self.last_batch_path: str | None = None  # simulate_batch's last path: "avx2", "scalar" or "batch"
@@ -535,7 +547,7 @@ class CModel:
         _, _, extra_flags, own_flags = self._simd_build
         try:
             with tempfile.TemporaryDirectory(prefix="quadgen-simd-") as tmp:
-                compile_objects(self._simd_sources(tmp)[1:], extra_flags, own_flags, self.host_optimization)
+                compile_objects(self._simd_sources(tmp)[1:], extra_flags, own_flags, self.optimization)
         except (OSError, QuadgenError):
             pass
 
@@ -548,7 +560,7 @@ class CModel:
         _, _, extra_flags, own_flags = self._simd_build
         with tempfile.TemporaryDirectory(prefix="quadgen-simd-") as tmp:
             self.simd_library_path = build_shared_library(
-                self._simd_sources(tmp), extra_flags, own_flags, self.host_optimization
+                self._simd_sources(tmp), extra_flags, own_flags, self.optimization
             )
         lib = ctypes.CDLL(str(self.simd_library_path))
         for name, argtypes in self._simd_signatures.items():

@@ -422,6 +422,8 @@ def _guid(*texts: str) -> str:
 def _compile(folder: Path, identifier: str) -> bytes:
     """Compile the C and the wrapper in ``folder`` into ``identifier.so``; its bytes."""
     cc = c_compiler()
+    # LIBRARY_FLAGS as they are (-O3), not the host optimisation ($QUADGEN_HOST_OPT): the binary
+    # ships in the FMU, whose bytes a parameter file fixes
     cmd = [cc, *WARNING_FLAGS, *LIBRARY_FLAGS, "-I.", f"{identifier}.c", WRAPPER, "-o", f"{identifier}.so", "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, cwd=folder)
     if proc.returncode != 0:

@@ -110,7 +110,7 @@ def _verification_key(cmodel, functions, trim, n: int, dt: float) -> str | None:
 
     add(cmodel.library_path.read_bytes())
     add(compiler_identity(c_compiler()))
-    add(cmodel.host_optimization)  # P_simd.c's library is compiled at it (the plant's is in its name)
+    add(cmodel.optimization)  # P_simd.c's library is compiled at it (the plant's is in its name)
     if cmodel._simd_build is not None:
         names, texts, extra_flags, own_flags = cmodel._simd_build
         add(repr((names, extra_flags, sorted(own_flags.items()))))

@@ -1,12 +1,13 @@
 """A compiled model without a build (compile_model) and from a build folder (CModel.from_folder)."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from helpers import AIRFRAME_FAST, COVERING_CONFIGURATIONS, SUITE_HOST_OPT, config_id, first_fast
+from helpers import AIRFRAME_COVERING, AIRFRAME_FAST, COVERING_CONFIGURATIONS, c_config_id, first_fast
 from quadgen.codegen import c_runtime
 from quadgen.codegen.build import build, random_operating_points
 from quadgen.codegen.c_runtime import CModel
@@ -195,6 +196,14 @@ def test_an_object_is_compiled_once_for_every_library_that_holds_it(tmp_path, mo
     compiled.clear()
     c_runtime.build_shared_library([src / "p.c", src / "p_batch.c"], extra_flags=("-DQ=1",))
     assert sorted(compiled) == ["p.c", "p_batch.c"]
+    # Another optimisation (QUADGEN_HOST_OPT): other objects and another library, each level's own.
+    others = [level for level in c_runtime.HOST_OPTIMIZATIONS if level != c_runtime.host_optimization()][:2]
+    libraries = {batch}
+    for level in others:
+        compiled.clear()
+        libraries.add(c_runtime.build_shared_library([src / "p.c", src / "p_batch.c"], optimization=level))
+        assert sorted(compiled) == ["p.c", "p_batch.c"], level
+    assert len(libraries) == 3
     # An include the key cannot follow: no object cache for that source.
     (src / "p_simd.c").write_text('#define H "p_simd.h"\n#include H\ndouble p_simd(double x) { return p_f(x); }\n')
     for _ in range(2):
@@ -295,22 +304,33 @@ def test_a_verification_is_shared_only_for_the_same_input_and_a_failure_is_never
 # --- the host optimisation -------------------------------------------------------------------------
 # The suite's host libraries are at -O1 (conftest.py); the shipped -O3 on the covering set of the
 # configurations (tests/helpers.py) and the fast lane's airframe.
-SHIPPED_OPT_CONFIGS = [dict(c, real="double") for c in (*COVERING_CONFIGURATIONS, *AIRFRAME_FAST)]
+SHIPPED_OPT_CONFIGS = [
+    *(dict(c, real="double") for c in (*COVERING_CONFIGURATIONS, *AIRFRAME_FAST)),
+    dict(COVERING_CONFIGURATIONS[1], real="float"),
+    dict(next(c for c in AIRFRAME_COVERING if c["preset"] == "hframe"), real="float"),
+]
 
 
-@pytest.mark.parametrize("config", first_fast(SHIPPED_OPT_CONFIGS, config_id))
+@pytest.mark.parametrize("config", first_fast(SHIPPED_OPT_CONFIGS, c_config_id))
 def test_the_shipped_optimisation_builds_verifies_and_equals_the_suites(built, config, tmp_path, monkeypatch):
-    """``quadgen build`` at the default -O3 verifies every emitted function against CasADi (its
-    own check, P_simd.c's paths included), and its plant computes the same bits as the suite's
-    -O1 one (a level that reordered floating point would differ): dynamics, step and Jacobian
-    at 64 random operating points."""
+    """``quadgen build`` at the default -O3 compiles cleanly under the warning flags (some of
+    gcc's warnings need -O2 or more), verifies every emitted function against CasADi (its own
+    check, P_simd.c's paths included), and its plant computes the same bits as the suite's
+    (-O1 unless the run sets QUADGEN_HOST_OPT; a level that reordered floating point would
+    differ): dynamics, step, Jacobian and the host batch at 64 random operating points."""
     suite_result, suite_c = built(**config)
-    assert suite_c.host_optimization == SUITE_HOST_OPT
-    monkeypatch.delenv("QUADGEN_HOST_OPT", raising=False)
-    result = build(suite_result.functions.model.params, tmp_path / "generated")
+    level = os.environ["QUADGEN_HOST_OPT"].strip() or "-O3"  # conftest.py sets it where the run has not
+    assert suite_c.optimization == level
+    if level == "-O3":
+        pytest.skip("the suite's own builds are at the shipped -O3")
+    monkeypatch.delenv("QUADGEN_HOST_OPT")
+    out = tmp_path / "generated"
+    result = build(suite_result.functions.model.params, out)
     assert result.verified_points > 0
-    shipped = CModel.from_folder(tmp_path / "generated")
-    assert shipped.host_optimization == "-O3" and shipped.library_path != suite_c.library_path
+    for name in ("quadrotor.c", "quadrotor_batch.c"):
+        assert (out / name).read_bytes() == (suite_result.out_dir / name).read_bytes()
+    shipped = CModel.from_folder(out)
+    assert shipped.optimization == "-O3" and shipped.library_path != suite_c.library_path
     xs, us = random_operating_points(result.functions, result.trim, 64, seed=7)
     dt = 0.5 * min(result.linear.max_stable_dt, 0.01)
     for x, u in zip(xs, us):
@@ -318,6 +338,12 @@ def test_the_shipped_optimisation_builds_verifies_and_equals_the_suites(built, c
         np.testing.assert_array_equal(shipped.step(x, u, dt), suite_c.step(x, u, dt))
         for got, want in zip(shipped.jacobian(x, u), suite_c.jacobian(x, u)):
             np.testing.assert_array_equal(got, want)
+    inputs = np.repeat(us[:, None, :], 20, axis=1)
+    (got, got_status), (want, want_status) = (
+        c.simulate_batch(xs, inputs, dt, path="batch") for c in (shipped, suite_c)
+    )
+    np.testing.assert_array_equal(got, want)
+    np.testing.assert_array_equal(got_status, want_status)
 
 
 @pytest.mark.parametrize("level", ["-O2", " -Os "])

@@ -400,7 +400,7 @@ class Problem:
                 f"than two filter windows ({2 * self.window * self.dt:.3f} s); choose longer windows"
             )
         self.fit_segments = _runs(self.fit)
-        self._support, self._support_segments, self._support_fit = _filter_support(
+        self._support, self._support_runs, self._fit_in_support = _filter_support(
             self.fit, self.segments, self.window // 2
         )
         order = settings.filter_order
@@ -441,17 +441,17 @@ class Problem:
         return filters.rotor_speed_lag(self.commanded_speeds(factor), self.t, tau, self.segments, self.continues)
 
     def predict(self, theta: np.ndarray, tau: float, factor: float, jacobian: bool = False):
-        """The filtered model outputs (n, 6) of the fitted samples, with the lag ``tau`` [s] and the
-        thrust model factor ``factor`` of normalised commands, and with ``jacobian`` their
-        derivative with respect to theta (n, 6, n_theta)."""
+        """The filtered model outputs (n, 6) of the fitted samples, in the rows of ``measured``,
+        with the lag ``tau`` [s] and the thrust model factor ``factor`` of normalised commands,
+        and with ``jacobian`` their derivative with respect to theta (n, 6, n_theta)."""
         speeds = self.rotor_speeds(tau, factor)[self._support]  # the lag over the whole logs
         k = self._map.shape[1]
         y, d = self._imu(self._x_support, speeds, theta[:k], jacobian)
-        smoothed = self._filtered(y)[self._support_fit]
+        smoothed = self._filtered(y)[self._fit_in_support]
         smoothed = self._add_bias(smoothed, theta)
         if not jacobian:
             return smoothed
-        d = self._filtered(d)[self._support_fit]
+        d = self._filtered(d)[self._fit_in_support]
         full = np.zeros((d.shape[0], 6, len(self.theta_names)))
         full[:, :, :k] = d
         for j, name in enumerate(self.theta_names):
@@ -464,7 +464,7 @@ class Problem:
         support (:func:`_filter_support`): S on the specific force, D of the integral on the
         angular acceleration (filters.differentiated_integral)."""
         order = self.settings.filter_order
-        segments = self._support_segments
+        segments = self._support_runs
         out = np.empty_like(y)
         out[:, :3] = filters.smooth(y[:, :3], self.window, order, segments, self.dt)
         out[:, 3:] = filters.differentiated_integral(y[:, 3:], self.window, order, segments, self.dt)
@@ -482,7 +482,7 @@ class Problem:
 
     @functools.cached_property
     def x_all(self) -> np.ndarray:
-        """x (n_all, nx) of every sample (the filters run over whole segments): the logged body
+        """x (n_all, nx) of every sample (predict reads those of the filters' support): the logged body
         rates, attitude and velocity; identity attitude and zero velocity where the log has none
         (without [aero] the specific force and the angular acceleration do not depend on them)."""
         m = self.model
@@ -581,19 +581,20 @@ def _common_dt(logs) -> float:
 
 def _filter_support(fit: np.ndarray, segments, half: int):
     """The samples whose model outputs the fitted ones' filters read: each run of fitted samples
-    with ``half`` (half the Savitzky-Golay window) on either side, which the fitted samples, half
-    a window inside their segments (filters.usable), keep inside them.  Returns (their indices,
-    in the logs' order; their runs within each segment, as [start, stop) into those indices; the
-    fitted samples' positions in them).  The filters' fitted outputs on these runs are those on
+    with ``half`` [samples] (half the Savitzky-Golay window) on either side.  That stays inside
+    the run's segment, as every fitted sample is at least half a window inside it
+    (filters.usable).  Returns (their indices, in the logs' order; their runs within each
+    segment, as [start, stop) into those indices; the fitted samples' positions in them, in the
+    order of ``fit``'s, which is that of Problem.measured).  The filters' fitted outputs on these runs are those on
     the whole segments (the Savitzky-Golay sums read the same samples; the running integral
     starts elsewhere, a constant that D ignores), and the model is evaluated on fewer samples:
     60 % fewer on the three Crazyflie logs in their windows."""
     needed = np.zeros(len(fit), dtype=bool)
-    for a, b in _true_runs(fit):
+    for a, b in _mask_runs(fit):
         needed[max(a - half, 0) : b + half] = True
     parts, runs, n = [], [], 0
     for a, b in segments:
-        for start, stop in _true_runs(needed[a:b]):
+        for start, stop in _mask_runs(needed[a:b]):
             parts.append(np.arange(a + start, a + stop))
             runs.append((n, n + stop - start))
             n += stop - start
@@ -604,8 +605,9 @@ def _filter_support(fit: np.ndarray, segments, half: int):
     return support, runs, positions
 
 
-def _true_runs(mask: np.ndarray) -> list[tuple[int, int]]:
-    """[start, stop) ranges of True in ``mask``, as indices into ``mask``."""
+def _mask_runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) ranges of True in ``mask``, as indices into ``mask`` itself (:func:`_runs`:
+    into mask[mask])."""
     edges = np.flatnonzero(np.diff(np.concatenate([[False], mask, [False]]).astype(np.int8)))
     return list(zip(edges[::2].tolist(), edges[1::2].tolist()))
 
