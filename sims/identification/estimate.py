@@ -1,29 +1,33 @@
 """Equation-error identification of a vehicle's coefficients from a flight log
 (docs/how-to/identify.md "Method").
 
-For each sample of the log the model predicts, from the logged body rates and the rotor speeds
+For each fitted sample the model predicts, from the logged body rates and the rotor speeds
 (the commands through the lag tau), the two things the IMU measures:
 
 - the specific force f = R^T (v_dot + g e_z) [m/s^2], body axes: what the accelerometer reads;
 - the angular acceleration omega_dot [rad/s^2], body axes: the gyro's derivative.
 
 Both come from quadgen's own model (``build_model`` in the quaternion form with speed inputs,
-its CasADi ``dynamics_p`` and ``jacobian_params``), so any airframe the model describes is
-identified by the same code.  Where the file has ``[aero]`` terms the model's drag needs the air
-velocity: the log's velocity and attitude are the states (:attr:`Problem.x_all`), and the drag
-coefficients (:data:`AERO`) are estimable like any other parameter of f, by name.  The residuals are
+its CasADi ``dynamics_p`` and its exact parameter Jacobian), so any airframe the model describes
+is identified by the same code.  Where the file has ``[aero]`` terms the model's drag needs the
+air velocity: the log's velocity and attitude are the states (:attr:`Problem.x_all`), and the
+drag coefficients (:data:`AERO`) are estimable like any other parameter of f, by name.  The
+residuals are
 
-    r_f = S a_meas - S f(x, Omega(tau), p)        r_w = D omega_meas - S omega_dot(x, Omega(tau), p)
+    r_f = S a_meas - S f(x, Omega(tau), p)     r_w = D omega_meas - D integral(omega_dot(x, Omega(tau), p) dt)
 
 with S and D the same zero-phase Savitzky-Golay smoother and differentiator (the differentiated
 gyro is the dependent variable: its noise does not bias the coefficients), weighted by each
-channel's residual standard deviation, and minimised over the coefficients p (Gauss-Newton,
-SciPy's least_squares with the exact Jacobian S df/dp) for each tau; tau minimises the remaining
-cost (a bounded 1-D search).  The covariance of all estimates, tau included, is the sandwich
-H^-1 G H^-1 with G summing the residuals' autocovariance over lags (Bartlett weights): the
-smoother and unmodelled dynamics correlate neighbouring residuals, and the plain (J^T J)^-1 would
-be too narrow.  Each estimate's effective sample size, n Var_white / Var (n samples, Var_white the
-variance were the residuals white), states how many independent samples its interval is worth.
+channel's residual standard deviation, and minimised over the coefficients p and ln tau jointly
+(Gauss-Newton: SciPy's least_squares, with the model's exact Jacobian S df/dp and central
+differences for the command map's ln tau and f), from the best of a coarse scan of tau.  The
+model is evaluated only where the fitted samples' filters read it (:func:`_filter_support`).
+The covariance of all estimates, tau included, is the sandwich H^-1 G H^-1 with G summing the
+residuals' autocovariance over lags, flat over the filters' reach and tapering beyond
+(:func:`_sandwich`): the filters and unmodelled dynamics correlate neighbouring residuals, and
+the plain (J^T J)^-1 would be too narrow.  Each estimate's effective sample size,
+n Var_white / Var (n samples, Var_white the variance were the residuals white), states how many
+independent samples its interval is worth.
 """
 
 from __future__ import annotations
