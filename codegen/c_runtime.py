@@ -430,7 +430,7 @@ class CModel:
             [source, *([batch] if self.has_batch else [])], extra_flags, optimization=self.optimization
         )
         self._simd_signatures: dict = {}
-        self.last_batch_path: str | None = None  # simulate_batch's last path: "avx2", "scalar" or "batch"
+        self._batch_path = threading.local()  # last_batch_path, per thread
         self._lib = ctypes.CDLL(str(self.library_path))
         self.nx, self.nu = nx, nu
         self.ne = nx if n_error is None else n_error  # P_NE: entries of the error state (nx - 1 with a quaternion)
@@ -566,6 +566,13 @@ class CModel:
         for name, argtypes in self._simd_signatures.items():
             self._raw[name] = self._bind(f"{self.prefix}_{name}", argtypes, lib)
         self._simd_lib = lib
+
+    @property
+    def last_batch_path(self) -> str | None:
+        """The path of this thread's last batch call (:meth:`simulate_batch`, and the SoA
+        batches): "avx2", "scalar" or "batch"; None before the first.  Kept per thread, so that
+        threads that share a CModel each read the path of their own call."""
+        return getattr(self._batch_path, "name", None)
 
     def _in(self, a, size: int, what: str) -> np.ndarray:
         arr = np.ascontiguousarray(a, dtype=self.dtype)
@@ -838,7 +845,7 @@ class CModel:
             states = np.ascontiguousarray(out[0].transpose(2, 0, 1))
             status = out[1]
         self._blank_after_stop(states, status)
-        self.last_batch_path = chosen
+        self._batch_path.name = chosen
         return states, status
 
     def _chosen_path(self, path: str) -> str:
@@ -899,7 +906,7 @@ class CModel:
             )
 
         status = self._batch("simulate_batch_soa", n, threads, call)
-        self.last_batch_path = chosen
+        self._batch_path.name = chosen
         return states, status
 
     def step_batch_soa(self, x, u, dt: float, params=None, path: str = "auto"):
@@ -929,7 +936,7 @@ class CModel:
             status.ctypes.data_as(ctypes.POINTER(ctypes.c_int)),
         )
         self._check_p(code, "step_batch_soa")
-        self.last_batch_path = chosen
+        self._batch_path.name = chosen
         return out, status
 
     def _column(self, arr: np.ndarray, a: int):

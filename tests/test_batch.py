@@ -72,6 +72,39 @@ def test_simulate_batch_equals_single_runs_for_any_threads(design, cmodel):
     np.testing.assert_array_equal(states[2], cmodel.simulate(x0s[2], us[2], dt))
 
 
+def test_each_thread_reads_the_path_of_its_own_batch(design, cmodel):
+    """Two threads that share a CModel batch on two paths at once ("batch" and P_simd.c's
+    "scalar"), each many times, in lockstep at a barrier: each reads its own call's path in
+    ``last_batch_path`` after every call; a thread that has not batched reads None."""
+    import threading
+
+    x0s, params = _samples(design, 4)
+    us = np.tile(design.u_ref, (4, 20, 1))
+    barrier = threading.Barrier(2)
+    seen = {}
+
+    def run(path):
+        reads = []
+        for _ in range(50):
+            barrier.wait()
+            cmodel.simulate_batch(x0s, us, 1e-3, params, threads=1, path=path)
+            barrier.wait()  # both calls done before either reads
+            reads.append(cmodel.last_batch_path)
+        seen[path] = reads
+
+    threads = [threading.Thread(target=run, args=(path,)) for path in ("batch", "scalar")]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert seen == {"batch": ["batch"] * 50, "scalar": ["scalar"] * 50}
+    reader = []
+    worker = threading.Thread(target=lambda: reader.append(cmodel.last_batch_path))
+    worker.start()
+    worker.join()
+    assert reader == [None]
+
+
 def test_a_diverging_trajectory_stops_and_the_others_go_on(design, cmodel):
     x0s, params = _samples(design, 4)
     steps = 30
