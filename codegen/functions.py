@@ -223,7 +223,7 @@ def parameter_rule(model: QuadrotorModel, name: str) -> str:
             f"parameter {name}: its range ({'> 0' if spec.positive else '>= 0'}, <= {spec.maximum:g}) has no rule "
             "in check_parameter_vector and P_params_check (only [0, 1], a fraction)"
         )
-    return "positive" if SPEC_BY_KEY[name].positive else "non-negative"
+    return "positive" if spec.positive else "non-negative"
 
 
 def rk4_steps(state_stage, x, v, dt, substeps: int, quaternion: Sequence[int] = ()):

@@ -74,11 +74,10 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.xdist_group(item.module.__name__))
 
 
-def _key(paper_params, options: dict) -> tuple:
-    """The cache key of the set that ``options`` make (:func:`_params`): its content and its name,
-    so that options that name a default (``real="double"``) or differ only in their order share
-    one model, one set of functions and one build."""
-    params = _params(paper_params, options)
+def _key(params) -> tuple:
+    """The cache key of a set of parameters (:func:`_params` of some options): its content and its
+    name, so that options that name a default (``real="double"``) or differ only in their order
+    share one model, one set of functions and one build."""
     return params.fingerprint, params.source
 
 
@@ -181,9 +180,10 @@ def model_factory(paper_params):
     cache = {}
 
     def make(**options):
-        key = _key(paper_params, options)
+        params = _params(paper_params, options)
+        key = _key(params)
         if key not in cache:
-            cache[key] = build_model(_params(paper_params, options))
+            cache[key] = build_model(params)
         return cache[key]
 
     return make
@@ -197,7 +197,7 @@ def functions_factory(model_factory, paper_params):
     cache = {}
 
     def make(**options):
-        key = _key(paper_params, options)
+        key = _key(_params(paper_params, options))
         if key not in cache:
             cache[key] = build_functions(model_factory(**options))
         return cache[key]
@@ -215,10 +215,11 @@ def built(tmp_path_factory, paper_params):
     cache = {}
 
     def make(**options):
-        key = _key(paper_params, options)
+        params = _params(paper_params, options)
+        key = _key(params)
         if key not in cache:
             out = tmp_path_factory.mktemp("build") / "generated"
-            result = build(_params(paper_params, options), out)
+            result = build(params, out)
             cache[key] = (result, CModel.from_folder(out))
         return cache[key]
 
@@ -236,7 +237,7 @@ def compiled(functions_factory, paper_params):
     cache = {}
 
     def make(**options):
-        key = _key(paper_params, options)
+        key = _key(_params(paper_params, options))
         if key not in cache:
             fns = functions_factory(**options)
             trim = solve_trim(fns)
