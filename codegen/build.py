@@ -372,8 +372,9 @@ def build(params: Parameters, out_dir: Path, verify: bool = True) -> BuildResult
         points = 0
         if verify:
             # The library is compiled under WARNING_FLAGS (at host_optimization(), -O3 by default,
-            # which only adds warnings), so this compile is the strict check as well; it is content-addressed (c_runtime), so a
-            # build of C that was verified before compiles nothing.
+            # which only adds warnings), so this compile is the strict check as well; it is
+            # content-addressed (c_runtime), so a build of C that was verified before compiles
+            # nothing.
             cmodel = CModel(
                 source_path,
                 options.prefix,

@@ -1,7 +1,6 @@
 """A compiled model without a build (compile_model) and from a build folder (CModel.from_folder)."""
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
@@ -319,7 +318,7 @@ def test_the_shipped_optimisation_builds_verifies_and_equals_the_suites(built, c
     (-O1 unless the run sets QUADGEN_HOST_OPT; a level that reordered floating point would
     differ): dynamics, step, Jacobian and the host batch at 64 random operating points."""
     suite_result, suite_c = built(**config)
-    level = os.environ["QUADGEN_HOST_OPT"].strip() or "-O3"  # conftest.py sets it where the run has not
+    level = c_runtime.host_optimization()  # conftest.py sets -O1 where the run has not set a level
     assert suite_c.optimization == level
     if level == "-O3":
         pytest.skip("the suite's own builds are at the shipped -O3")
