@@ -724,6 +724,11 @@ def build_parser() -> argparse.ArgumentParser:
     _output_option(
         p, "--out", "folder", metavar="DIR", help="write identified.toml, identification.json and .txt, figures"
     )
+    p.add_argument(
+        "--no-figures",
+        action="store_true",
+        help="write --out without its figures (faster: a few seconds on long logs)",
+    )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     _output_option(
         p,

@@ -58,14 +58,32 @@ def pytest_unconfigure(config):
         shutil.rmtree(_OWN_CACHE.pop(), ignore_errors=True)
 
 
-def pytest_collection_modifyitems(config, items):
-    """The xdist groups of ``--dist loadgroup``: a test with a ``config`` parameter (a
-    configuration dict) joins the group of its configuration, so that all tests of one
-    configuration, across modules, run in the worker that holds its builds; every other test
-    joins the group of its module, so that a module's fixtures are made once (as ``loadscope``
-    would)."""
-    from helpers import base_config, config_id
+def pytest_addoption(parser):
+    parser.addoption(
+        "--exhaustive",
+        action="store_true",
+        help="also run the tests marked exhaustive: the sweeps' configurations outside the whole suite's "
+        "pairwise covering set, and checks of half a minute or more (.ci/run runs them with -m exhaustive)",
+    )
 
+
+def pytest_collection_modifyitems(config, items):
+    """The exhaustive lane and the xdist groups.
+
+    - Without ``--exhaustive``, the tests marked exhaustive are deselected: the configurations of
+      a sweep outside the suite's pairwise covering set (helpers.sweep), and checks of half a
+      minute or more.
+    - The groups of ``--dist loadgroup``: a test with a ``config`` parameter (a configuration dict)
+      joins the group of its configuration, so that all tests of one configuration, across
+      modules, run in the worker that holds its builds; every other test joins the group of its
+      module, so that a module's fixtures are made once (as ``loadscope`` would)."""
+    from helpers import EXHAUSTIVE_ITEMS, base_config, config_id
+
+    exhaustive = [item for item in items if item.get_closest_marker("exhaustive")]
+    config.stash[EXHAUSTIVE_ITEMS] = [(item.nodeid, {m.name for m in item.iter_markers()}) for item in exhaustive]
+    if exhaustive and not config.getoption("exhaustive"):
+        config.hook.pytest_deselected(items=exhaustive)
+        items[:] = [item for item in items if not item.get_closest_marker("exhaustive")]
     for item in items:
         c = getattr(item, "callspec", None) and item.callspec.params.get("config")
         if isinstance(c, dict) and "rotation" in c:

@@ -40,8 +40,9 @@ ALL_CONFIGURATIONS = [
 # The covering set of the fast lane (``pytest -m "not slow"``): every rotation, every input mode
 # (and the inductance), both frames, each at least once; the speed commands through
 # motor_command, which is speed_command's lag behind the thrust model's command map (the speed
-# command's own inputs are in tests/test_speed_command.py's fast tests).  The other
-# configurations of an exhaustive sweep run in the full suite only (marked slow by :func:`sweep`).
+# command's own inputs are in tests/test_speed_command.py's fast tests).  The whole suite runs a
+# sweep on a pairwise covering set (SUITE_CONFIGURATIONS below), the exhaustive lane on all of it
+# (:func:`sweep`).
 COVERING_CONFIGURATIONS = [
     dict(rotation="paper", inputs="speed", frame="plus", inductance=False),
     dict(rotation="exact", inputs="voltage", frame="x", inductance=True),
@@ -132,22 +133,83 @@ def config_id(c: dict) -> str:
     return f"{head}{c['rotation']}-{c['inputs']}{frame}" + ("-L" if c["inductance"] else "")
 
 
+CONFIGURATION_KEYS = ("preset", "rotation", "inputs", "frame", "inductance")
+
+
 def base_config(c: dict) -> dict:
-    """The configuration part of ``c`` (preset, rotation, inputs, frame, inductance), without its other keys."""
-    return {k: c[k] for k in ("preset", "rotation", "inputs", "frame", "inductance") if k in c}
+    """The configuration part of ``c`` (CONFIGURATION_KEYS), without its other keys."""
+    return {k: c[k] for k in CONFIGURATION_KEYS if k in c}
+
+
+def pairwise_covering(configs: list[dict], seed: list[dict]) -> list[dict]:
+    """A subset of ``configs`` in which every two values of any two options that one of ``configs``
+    has together also appear together in one member (a covering array of strength 2): ``seed``
+    first, then, one at a time, the configuration that covers the most pairs not yet covered (the
+    greedy construction of Cohen, Dalal, Fredman and Patton, IEEE TSE 23(7), 1997), the first in
+    ``configs``' order on a tie.  The pairs come from ``configs`` itself, so options that exclude
+    each other (the inductance of voltage inputs only) are never asked for.  Deterministic."""
+    keys = sorted({k for c in configs for k in c})
+
+    def pairs(c: dict) -> set:
+        values = [(k, repr(c.get(k))) for k in keys]
+        return set(itertools.combinations(values, 2))
+
+    uncovered = set().union(*(pairs(c) for c in configs))
+    chosen = []
+    for c in seed:
+        chosen.append(c)
+        uncovered -= pairs(c)
+    while uncovered:
+        best = max((c for c in configs if c not in chosen), key=lambda c: len(pairs(c) & uncovered))
+        chosen.append(best)
+        uncovered -= pairs(best)
+    return chosen
+
+
+# The configurations of the whole suite's sweeps, as pairwise covering sets from the fast lane's
+# covering sets: every rotational form, input mode, frame and inductance with every other option's
+# every value at least once together (16 of the quadrotor's 36 configurations, 36 of the airframes'
+# 72).  The others run in the exhaustive lane only (``pytest --exhaustive``, which .ci/run runs).
+SUITE_CONFIGURATIONS = pairwise_covering(ALL_CONFIGURATIONS, COVERING_CONFIGURATIONS)
+AIRFRAME_SUITE = pairwise_covering(AIRFRAME_CONFIGURATIONS, AIRFRAME_COVERING)
+
+
+# The tests marked exhaustive that the run collected, whether or not it runs them (conftest.py's
+# pytest_collection_modifyitems): (node id, the names of its markers).
+EXHAUSTIVE_ITEMS = pytest.StashKey[list]()
 
 
 def sweep(configs, ids=config_id, covering=COVERING_CONFIGURATIONS):
-    """``configs`` as pytest params, the ones outside the covering set marked slow: an
-    exhaustive sweep runs in full in the whole suite and on the covering set in the fast lane.
+    """``configs`` as pytest params in three lanes:
+
+    - the fast lane (``-m "not slow"``) runs those whose configuration (:func:`base_config`) is
+      one of ``covering``'s, in each of the sweep's other keys (both precisions of the C);
+    - the whole suite adds (marked slow) a pairwise covering set of ``configs``
+      (:func:`pairwise_covering`) from those, and from the configurations of SUITE_CONFIGURATIONS
+      and AIRFRAME_SUITE in the first value of the other keys (double C): pairs of an other key's
+      value with the options (float with every input mode) are covered by as few more as the
+      greedy construction needs;
+    - the exhaustive lane (``--exhaustive``) adds the rest (marked slow and exhaustive).
 
     (conftest.py puts every test whose ``config`` parameter is a configuration dict in the xdist
-    group of its configuration.)
+    group of its configuration, and leaves out the exhaustive ones without ``--exhaustive``.)
     """
     base_covering = [base_config(c) for c in covering]
-    return [
-        pytest.param(c, id=ids(c), marks=[] if base_config(c) in base_covering else [pytest.mark.slow]) for c in configs
-    ]
+    base_suite = [base_config(c) for c in (*SUITE_CONFIGURATIONS, *AIRFRAME_SUITE)]
+    fast = [c for c in configs if base_config(c) in base_covering]
+    other_keys = sorted({k for c in configs for k in c} - set(CONFIGURATION_KEYS))
+    first = {k: next(c[k] for c in configs if k in c) for k in other_keys}
+    primary = [c for c in configs if base_config(c) in base_suite and all(c.get(k) == v for k, v in first.items())]
+    suite = pairwise_covering(configs, [*fast, *(c for c in primary if c not in fast)])
+
+    def marks(c: dict) -> list:
+        if c in fast:
+            return []
+        if c in suite:
+            return [pytest.mark.slow]
+        return [pytest.mark.slow, pytest.mark.exhaustive]
+
+    return [pytest.param(c, id=ids(c), marks=marks(c)) for c in configs]
 
 
 # --- closed forms --------------------------------------------------------------------------------

@@ -12,6 +12,7 @@ from quadgen.sims.benchmark import BENCH_STAGES, _stack_chain, run_benchmark
 
 
 @pytest.mark.slow
+@pytest.mark.exhaustive  # 30 s: every row of quadgen bench; in the exhaustive lane (.ci/run)
 def test_benchmark_runs_and_baseline_matches(capsys):
     messages = []
     report = run_benchmark(

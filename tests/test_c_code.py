@@ -174,19 +174,18 @@ def test_the_plant_file_is_apart_from_the_batches(built, config, tmp_path):
     assert "quadrotor_step_p" in syms and "simulate_batch" not in syms and not re.search(r"GOMP_|omp_|__kmpc", syms)
 
 
-# cppcheck on the plant file: the default preset (its float build too), the largest C (quaternion,
-# voltage with inductance, every aerodynamic term), and the hframe (products of inertia: the
-# tensor check of P_params_check).
+# cppcheck on the plant file: the default preset (its float build too), the hframe (products of
+# inertia: the tensor check of P_params_check), and in the exhaustive lane the largest C
+# (quaternion, voltage with inductance, every aerodynamic term: their fmax and sqrt; cppcheck
+# takes 40-50 s on its 315 kB, most of it in its own analysis, not the MISRA addon's).
 CPPCHECK_CONFIGS = [
-    C_CONFIGS[0],
-    C_CONFIGS[1],
-    AERO_CONFIG,
-    dict(AIRFRAME_C_SAMPLES[1], real="double"),
+    *first_fast([C_CONFIGS[0], C_CONFIGS[1], dict(AIRFRAME_C_SAMPLES[1], real="double")], c_config_id),
+    pytest.param(AERO_CONFIG, id=c_config_id(AERO_CONFIG), marks=[pytest.mark.slow, pytest.mark.exhaustive]),
 ]
 CPPCHECK_SUPPRESSIONS = C_TESTS / "cppcheck-suppressions.txt"
 
 
-@pytest.mark.parametrize("config", first_fast(CPPCHECK_CONFIGS, c_config_id))
+@pytest.mark.parametrize("config", CPPCHECK_CONFIGS)
 def test_cppcheck_finds_nothing_unsuppressed(built, config):
     """cppcheck with its MISRA C:2012 addon reports nothing on P.c (and the P.h it includes) but
     the findings of tests/c/cppcheck-suppressions.txt, each justified there; nor on the host

@@ -279,7 +279,8 @@ def test_the_model_is_evaluated_only_where_the_fitted_samples_filters_read(vehic
 
 
 @pytest.mark.slow
-@pytest.mark.xdist_group("identification-coverage")  # a minute on its own: the other worker takes the module
+@pytest.mark.exhaustive  # 30-35 s: in the exhaustive lane (.ci/run), not in the whole suite
+@pytest.mark.xdist_group("identification-coverage")  # on its own: the other worker takes the module
 def test_the_95_percent_intervals_hold_the_truth_95_percent_of_the_time(vehicle, start, fitter):
     """200 seeded noise realisations of one flight (gyro noise 0.005 rad/s, accelerometer noise
     0.3 m/s^2 and offsets on x and y, two gaps): the truth inside each 95 % interval in 95 % of
@@ -506,7 +507,7 @@ def _crazyflie_argv() -> list[str]:
 def crazyflie_result(tmp_path_factory):
     """The three Crazyflie logs of Eschmann et al. fitted in their windows, log15's last 10 s held out."""
     out = tmp_path_factory.mktemp("crazyflie")
-    assert main([*_crazyflie_argv(), "--out", str(out)]) == 0
+    assert main([*_crazyflie_argv(), "--out", str(out), "--no-figures"]) == 0
     return json.loads((out / "identification.json").read_text()), out
 
 
@@ -514,7 +515,8 @@ def crazyflie_result(tmp_path_factory):
 def crazyflie_curve_result(tmp_path_factory):
     """The same fit with the thrust curve's f of PX4's thrust model estimated too."""
     out = tmp_path_factory.mktemp("crazyflie-curve")
-    assert main([*_crazyflie_argv(), "--estimate", "b,d,Ix,Iy,tau,thrust_model_factor", "--out", str(out)]) == 0
+    argv = [*_crazyflie_argv(), "--estimate", "b,d,Ix,Iy,tau,thrust_model_factor", "--out", str(out), "--no-figures"]
+    assert main(argv) == 0
     return json.loads((out / "identification.json").read_text()), out
 
 
@@ -571,6 +573,14 @@ def test_the_crazyflie_logs_give_every_coefficient_with_an_interval(crazyflie_re
     assert k_t == pytest.approx(0.150 * 9.81 / 9.18, rel=0.05)
     assert 0.002 < per_rotor["k_Q/k_T"]["value"] < 0.008  # m: Foerster 0.0060, Eschmann 0.0045
     assert 0.03 < est["tau"]["value"] < 0.1  # s: Eschmann 0.072
+
+
+@pytest.mark.slow
+def test_no_figures_writes_the_files_of_out_but_its_figures(crazyflie_result):
+    """--no-figures (the fixture's): the identified file and the reports, no figure; the one with
+    figures is test_identify_writes_a_file_that_loads_with_its_provenance."""
+    _, out = crazyflie_result
+    assert {p.name for p in out.iterdir()} == {"identified.toml", "identification.json", "identification.txt"}
 
 
 @pytest.mark.slow

@@ -142,9 +142,9 @@ def run(args) -> int:
         ]
         from quadgen.model.extras import available
 
-        if available("matplotlib"):
+        if not args.no_figures and available("matplotlib"):
             written += [Path(p) for p in report.plot(result, out)]
-        else:
+        elif not args.no_figures:
             print("quadgen: warning: no figures: they need matplotlib, from the studies extra", file=sys.stderr)
     print(json.dumps(data, indent=2) if args.json else summary, end="" if not args.json else "\n")
     if args.out is not None:
