@@ -727,7 +727,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--no-figures",
         action="store_true",
-        help="write --out without its figures (faster: a few seconds on long logs)",
+        help="with --out: write the files without the figures (saves a few seconds on long logs)",
     )
     p.add_argument("--json", action="store_true", help="print the report as JSON")
     _output_option(

@@ -62,17 +62,30 @@ def pytest_addoption(parser):
     parser.addoption(
         "--exhaustive",
         action="store_true",
-        help="also run the tests marked exhaustive: the sweeps' configurations outside the whole suite's "
-        "pairwise covering set, and checks of half a minute or more (.ci/run runs them with -m exhaustive)",
+        help="the whole suite and the exhaustive lane (the tests marked exhaustive: the sweeps' "
+        "configurations outside the suite's pairwise covering sets, and checks of half a minute or more); "
+        "-m exhaustive runs the lane alone",
     )
+
+
+def _named(item, config) -> bool:
+    """Whether the command line names ``item`` by its node id (``path::test`` or ``path::test[id]``)."""
+    for arg in config.args:
+        path, sep, name = arg.partition("::")
+        if sep and Path(path).resolve() == item.path:
+            own = item.nodeid.partition("::")[2]
+            if own == name or own.startswith((f"{name}[", f"{name}::")):
+                return True
+    return False
 
 
 def pytest_collection_modifyitems(config, items):
     """The exhaustive lane and the xdist groups.
 
-    - Without ``--exhaustive``, the tests marked exhaustive are deselected: the configurations of
-      a sweep outside the suite's pairwise covering set (helpers.sweep), and checks of half a
-      minute or more.
+    - The tests marked exhaustive (the exhaustive lane: the configurations of a sweep outside the
+      suite's pairwise covering sets, helpers.sweep, and checks of half a minute or more) are
+      deselected unless the run asks for them: with ``--exhaustive``, with a ``-m`` expression
+      that names the marker (``-m exhaustive`` runs the lane alone), or by node id.
     - The groups of ``--dist loadgroup``: a test with a ``config`` parameter (a configuration dict)
       joins the group of its configuration, so that all tests of one configuration, across
       modules, run in the worker that holds its builds; every other test joins the group of its
@@ -81,9 +94,12 @@ def pytest_collection_modifyitems(config, items):
 
     exhaustive = [item for item in items if item.get_closest_marker("exhaustive")]
     config.stash[EXHAUSTIVE_ITEMS] = [(item.nodeid, {m.name for m in item.iter_markers()}) for item in exhaustive]
-    if exhaustive and not config.getoption("exhaustive"):
-        config.hook.pytest_deselected(items=exhaustive)
-        items[:] = [item for item in items if not item.get_closest_marker("exhaustive")]
+    if not config.getoption("exhaustive") and "exhaustive" not in (config.getoption("markexpr") or ""):
+        left_out = [item for item in exhaustive if not _named(item, config)]
+        if left_out:
+            config.hook.pytest_deselected(items=left_out)
+            dropped = {id(item) for item in left_out}
+            items[:] = [item for item in items if id(item) not in dropped]
     for item in items:
         c = getattr(item, "callspec", None) and item.callspec.params.get("config")
         if isinstance(c, dict) and "rotation" in c:

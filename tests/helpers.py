@@ -29,7 +29,7 @@ SUITE_HOST_OPT = "-O1"
 # --- configurations ------------------------------------------------------------------------------
 # From the registries: every rotational form x every input mode the paper's quadrotor has (the 6-D
 # body wrench needs a fully actuated airframe) x both shorthand frames, and the inductance for
-# voltage inputs: 30 configurations.  A new mode or form is tested without editing a list.
+# voltage inputs: 36 configurations.  A new mode or form is tested without editing a list.
 QUAD_INPUT_MODES = tuple(name for name, mode in INPUT_MODES.items() if not mode.needs_full_rank)
 ALL_CONFIGURATIONS = [
     dict(rotation=r, inputs=i, frame=f, inductance=ind)
@@ -40,9 +40,8 @@ ALL_CONFIGURATIONS = [
 # The covering set of the fast lane (``pytest -m "not slow"``): every rotation, every input mode
 # (and the inductance), both frames, each at least once; the speed commands through
 # motor_command, which is speed_command's lag behind the thrust model's command map (the speed
-# command's own inputs are in tests/test_speed_command.py's fast tests).  The whole suite runs a
-# sweep on a pairwise covering set (SUITE_CONFIGURATIONS below), the exhaustive lane on all of it
-# (:func:`sweep`).
+# command's own inputs are in tests/test_speed_command.py's fast tests).  The whole suite adds a
+# pairwise covering set (SUITE_CONFIGURATIONS below), the exhaustive lane the rest (:func:`sweep`).
 COVERING_CONFIGURATIONS = [
     dict(rotation="paper", inputs="speed", frame="plus", inductance=False),
     dict(rotation="exact", inputs="voltage", frame="x", inductance=True),
@@ -146,7 +145,7 @@ def pairwise_covering(configs: list[dict], seed: list[dict]) -> list[dict]:
     has together also appear together in one member (a covering array of strength 2): ``seed``
     first, then, one at a time, the configuration that covers the most pairs not yet covered (the
     greedy construction of Cohen, Dalal, Fredman and Patton, IEEE TSE 23(7), 1997), the first in
-    ``configs``' order on a tie.  The pairs come from ``configs`` itself, so options that exclude
+    ``configs``' order on a tie.  A key that a configuration lacks counts as the value None.  The pairs come from ``configs`` itself, so options that exclude
     each other (the inductance of voltage inputs only) are never asked for.  Deterministic."""
     keys = sorted({k for c in configs for k in c})
 
@@ -157,8 +156,10 @@ def pairwise_covering(configs: list[dict], seed: list[dict]) -> list[dict]:
     uncovered = set().union(*(pairs(c) for c in configs))
     chosen = []
     for c in seed:
-        chosen.append(c)
-        uncovered -= pairs(c)
+        assert c in configs, f"a seed outside the configurations: {c}"
+        if c not in chosen:
+            chosen.append(c)
+            uncovered -= pairs(c)
     while uncovered:
         best = max((c for c in configs if c not in chosen), key=lambda c: len(pairs(c) & uncovered))
         chosen.append(best)
@@ -169,9 +170,10 @@ def pairwise_covering(configs: list[dict], seed: list[dict]) -> list[dict]:
 # The configurations of the whole suite's sweeps, as pairwise covering sets from the fast lane's
 # covering sets: every rotational form, input mode, frame and inductance with every other option's
 # every value at least once together (16 of the quadrotor's 36 configurations, 36 of the airframes'
-# 72).  The others run in the exhaustive lane only (``pytest --exhaustive``, which .ci/run runs).
+# 72, with the registries of 0.3).  The others run in the exhaustive lane only (``-m exhaustive``,
+# which .ci/run runs after the suite).
 SUITE_CONFIGURATIONS = pairwise_covering(ALL_CONFIGURATIONS, COVERING_CONFIGURATIONS)
-AIRFRAME_SUITE = pairwise_covering(AIRFRAME_CONFIGURATIONS, AIRFRAME_COVERING)
+AIRFRAME_SUITE_CONFIGURATIONS = pairwise_covering(AIRFRAME_CONFIGURATIONS, AIRFRAME_COVERING)
 
 
 # The tests marked exhaustive that the run collected, whether or not it runs them (conftest.py's
@@ -180,27 +182,30 @@ EXHAUSTIVE_ITEMS = pytest.StashKey[list]()
 
 
 def sweep(configs, ids=config_id, covering=COVERING_CONFIGURATIONS):
-    """``configs`` as pytest params in three lanes:
+    """``configs`` as pytest params, each in one lane:
 
-    - the fast lane (``-m "not slow"``) runs those whose configuration (:func:`base_config`) is
-      one of ``covering``'s, in each of the sweep's other keys (both precisions of the C);
-    - the whole suite adds (marked slow) a pairwise covering set of ``configs``
-      (:func:`pairwise_covering`) from those, and from the configurations of SUITE_CONFIGURATIONS
-      and AIRFRAME_SUITE in the first value of the other keys (double C): pairs of an other key's
-      value with the options (float with every input mode) are covered by as few more as the
-      greedy construction needs;
-    - the exhaustive lane (``--exhaustive``) adds the rest (marked slow and exhaustive).
+    - the fast lane (``-m "not slow"``): those whose configuration (:func:`base_config`) is one
+      of ``covering``'s, whatever the sweep's other keys (the C's precision: both);
+    - the whole suite (marked slow): a pairwise covering set of ``configs`` (:func:`pairwise_covering`)
+      grown from the fast lane's and from SUITE_CONFIGURATIONS and AIRFRAME_SUITE_CONFIGURATIONS
+      with the other keys at their values in the first of ``configs`` (double C), so that the
+      sweeps share the suite's builds; the greedy construction adds what a pair still needs (a
+      float C with speed_command inputs).  A sweep over a part of a list (the exact form's
+      configurations) gets a pairwise set of that part, which SUITE_CONFIGURATIONS may not hold;
+    - the exhaustive lane (marked slow and exhaustive): the rest.
 
     (conftest.py puts every test whose ``config`` parameter is a configuration dict in the xdist
-    group of its configuration, and leaves out the exhaustive ones without ``--exhaustive``.)
+    group of its configuration, and deselects the exhaustive ones unless the run asks for them.)
     """
     base_covering = [base_config(c) for c in covering]
-    base_suite = [base_config(c) for c in (*SUITE_CONFIGURATIONS, *AIRFRAME_SUITE)]
+    base_suite = [base_config(c) for c in (*SUITE_CONFIGURATIONS, *AIRFRAME_SUITE_CONFIGURATIONS)]
     fast = [c for c in configs if base_config(c) in base_covering]
     other_keys = sorted({k for c in configs for k in c} - set(CONFIGURATION_KEYS))
-    first = {k: next(c[k] for c in configs if k in c) for k in other_keys}
-    primary = [c for c in configs if base_config(c) in base_suite and all(c.get(k) == v for k, v in first.items())]
-    suite = pairwise_covering(configs, [*fast, *(c for c in primary if c not in fast)])
+    first_values = {k: next(c[k] for c in configs if k in c) for k in other_keys}
+    shared_builds = [
+        c for c in configs if base_config(c) in base_suite and all(c.get(k) == v for k, v in first_values.items())
+    ]
+    suite = pairwise_covering(configs, [*fast, *shared_builds])
 
     def marks(c: dict) -> list:
         if c in fast:

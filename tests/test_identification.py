@@ -576,7 +576,7 @@ def test_the_crazyflie_logs_give_every_coefficient_with_an_interval(crazyflie_re
 
 
 @pytest.mark.slow
-def test_no_figures_writes_the_files_of_out_but_its_figures(crazyflie_result):
+def test_no_figures_writes_out_without_figures(crazyflie_result):
     """--no-figures (the fixture's): the identified file and the reports, no figure; the one with
     figures is test_identify_writes_a_file_that_loads_with_its_provenance."""
     _, out = crazyflie_result

@@ -142,10 +142,11 @@ def run(args) -> int:
         ]
         from quadgen.model.extras import available
 
-        if not args.no_figures and available("matplotlib"):
-            written += [Path(p) for p in report.plot(result, out)]
-        elif not args.no_figures:
-            print("quadgen: warning: no figures: they need matplotlib, from the studies extra", file=sys.stderr)
+        if not args.no_figures:
+            if available("matplotlib"):
+                written += [Path(p) for p in report.plot(result, out)]
+            else:
+                print("quadgen: warning: no figures: they need matplotlib, from the studies extra", file=sys.stderr)
     print(json.dumps(data, indent=2) if args.json else summary, end="" if not args.json else "\n")
     if args.out is not None:
         for path in written:
