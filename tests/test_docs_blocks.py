@@ -17,6 +17,7 @@ import shutil
 import subprocess
 import sys
 import tomllib
+import warnings
 from pathlib import Path
 
 import pytest
@@ -115,6 +116,9 @@ def test_the_site_has_blocks_of_each_kind():
 
 @pytest.mark.parametrize("path", [p for p in pages() if any(b["lang"] == "toml" for b in blocks(p))], ids=page_id)
 def test_toml_blocks_are_parameter_files_that_load(path):
+    """Laid over the default preset, each fragment loads; the one warning a fragment may give is the
+    effectiveness rank of a partial rotor set (an example of one [[rotor]] table: fewer than four)."""
+    from quadgen.model.errors import QuadgenWarning
     from quadgen.model.parameters import parse_parameters, preset_path
 
     for block in (b for b in blocks(path) if b["lang"] == "toml"):
@@ -126,7 +130,13 @@ def test_toml_blocks_are_parameter_files_that_load(path):
                 table["model"]["rotation"] = "exact"
             else:
                 table.setdefault(section, {}).update(values)
-        parse_parameters(table, f"{page_id(path)}:{block['line']}")
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always")
+            parse_parameters(table, f"{page_id(path)}:{block['line']}")
+        for warning in caught:
+            partial = 0 < len(table.get("rotor", [])) < 4
+            assert issubclass(warning.category, QuadgenWarning) and partial, str(warning.message)
+            assert "effectiveness rank" in str(warning.message), str(warning.message)
 
 
 def test_c_blocks_include_the_compiled_examples():
