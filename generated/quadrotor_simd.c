@@ -8,6 +8,7 @@
 
 #include <math.h>
 #include <stddef.h>
+#include <stdint.h>
 
 /* The scalar path calls quadrotor_step_p (the public function of quadrotor.c), so it is
  * quadrotor_simulate_batch's arithmetic bit for bit.  The vector kernel below evaluates the same
@@ -100,8 +101,6 @@ static void quadrotor_simd_block_scalar(int m, int ld, const quadrotor_real *x0,
 #endif
 
 #if QUADROTOR_SIMD_HAVE_AVX2
-
-#include <stdint.h>
 
 /* Four doubles, one AVX2 vector (GNU C's vector extension; may alias the doubles it is read
  * from), the non-temporal store of one, and the store fence after them: the compilers' own
@@ -506,7 +505,8 @@ static int quadrotor_simd_run(int n, int ld, const quadrotor_real *x0, const qua
 #endif
     for (b = 0; b < blocks; ++b) {
       const int first = b * QUADROTOR_SIMD_BLOCK;
-      const int m = ((n - first) < QUADROTOR_SIMD_BLOCK) ? (n - first) : QUADROTOR_SIMD_BLOCK;
+      const int rest = n - first;
+      const int m = (rest < QUADROTOR_SIMD_BLOCK) ? rest : QUADROTOR_SIMD_BLOCK;
       const quadrotor_real *ub = (u != NULL) ? &u[first] : u;
       const quadrotor_params *pb = (p != NULL) ? &p[first] : p;
 #if QUADROTOR_SIMD_HAVE_AVX2

@@ -189,10 +189,10 @@ CPPCHECK_SUPPRESSIONS = C_TESTS / "cppcheck-suppressions.txt"
 def test_cppcheck_finds_nothing_unsuppressed(built, config):
     """cppcheck with its MISRA C:2012 addon reports nothing on P.c (and the P.h it includes) but
     the findings of tests/c/cppcheck-suppressions.txt, each justified there; nor on the host
-    batches' P_batch.c, read on its own."""
+    batches, P_batch.c and the SIMD batches' P_simd.c, each read on its own."""
     assert shutil.which("cppcheck"), "cppcheck is required (.ci/run installs it)"
     result, _ = built(**config)
-    for source in ("quadrotor.c", "quadrotor_batch.c"):
+    for source in ("quadrotor.c", "quadrotor_batch.c", "quadrotor_simd.c"):
         proc = subprocess.run(
             [
                 "cppcheck",
