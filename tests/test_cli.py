@@ -116,9 +116,11 @@ def test_ctrl_c_is_one_line_exit_130(monkeypatch, capsys, tmp_path):
 @pytest.mark.slow
 def test_a_closed_pipe_is_a_quiet_stop(tmp_path):
     """quadgen show | head: the reader goes away after a few bytes; no traceback, and the shell's
-    status for SIGPIPE (141)."""
+    status for SIGPIPE (141).  The output (every equation of the aero preset expanded, 125 kB)
+    is larger than a pipe's 64 KiB, so that quadgen is still writing when the reader goes away:
+    an output that fits may be written whole first, and then quadgen rightly exits 0."""
     proc = subprocess.Popen(
-        [sys.executable, "-m", "quadgen.sims.cli", "show", "--params", "aero"],
+        [sys.executable, "-m", "quadgen.sims.cli", "show", "--params", "aero", "--full"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
     )
