@@ -145,26 +145,23 @@ def pairwise_covering(configs: list[dict], seed: list[dict]) -> list[dict]:
     has together also appear together in one member (a covering array of strength 2): ``seed``
     first, then, one at a time, the configuration that covers the most pairs not yet covered (the
     greedy construction of Cohen, Dalal, Fredman and Patton, IEEE TSE 23(7), 1997), the first in
-    ``configs``' order on a tie.  A key that a configuration lacks counts as the value None.  The pairs come from ``configs`` itself, so options that exclude
-    each other (the inductance of voltage inputs only) are never asked for.  Deterministic."""
+    ``configs``' order on a tie.  A key that a configuration lacks counts as the value None.  The
+    pairs come from ``configs`` itself, so options that exclude each other (the inductance of
+    voltage inputs only) are never asked for.  Deterministic."""
     keys = sorted({k for c in configs for k in c})
-
-    def pairs(c: dict) -> set:
-        values = [(k, repr(c.get(k))) for k in keys]
-        return set(itertools.combinations(values, 2))
-
-    uncovered = set().union(*(pairs(c) for c in configs))
-    chosen = []
+    pairs = [set(itertools.combinations([(k, repr(c.get(k))) for k in keys], 2)) for c in configs]
+    uncovered = set().union(*pairs)
+    chosen: list[int] = []  # indices into configs
     for c in seed:
         assert c in configs, f"a seed outside the configurations: {c}"
-        if c not in chosen:
-            chosen.append(c)
-            uncovered -= pairs(c)
+        if configs.index(c) not in chosen:
+            chosen.append(configs.index(c))
+            uncovered -= pairs[chosen[-1]]
     while uncovered:
-        best = max((c for c in configs if c not in chosen), key=lambda c: len(pairs(c) & uncovered))
+        best = max((k for k in range(len(configs)) if k not in chosen), key=lambda k: len(pairs[k] & uncovered))
         chosen.append(best)
-        uncovered -= pairs(best)
-    return chosen
+        uncovered -= pairs[best]
+    return [configs[k] for k in chosen]
 
 
 # The configurations of the whole suite's sweeps, as pairwise covering sets from the fast lane's

@@ -133,8 +133,8 @@ def test_toml_blocks_are_parameter_files_that_load(path):
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             parse_parameters(table, f"{page_id(path)}:{block['line']}")
+        partial = 0 < len(table.get("rotor", [])) < 4
         for warning in caught:
-            partial = 0 < len(table.get("rotor", [])) < 4
             assert issubclass(warning.category, QuadgenWarning) and partial, str(warning.message)
             assert "effectiveness rank" in str(warning.message), str(warning.message)
 
