@@ -124,7 +124,7 @@ class TrimResult:
     iterations: int
     rotors: tuple[RotorOperatingPoint, ...]
     max_speed: float  # [rad/s] steady speed at V_nom against the propeller drag (the lowest rotor's)
-    max_thrust: float  # [N] total at max_speed
+    max_thrust: float  # [N] along the trim's rotor force, moments balanced, at the top speeds (_max_thrust)
     thrust_to_weight: float
     mode: InputMode
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s], inertial; 0 for hover
@@ -506,7 +506,7 @@ def solve_trim(
         )
     top = [model.mode.top_speed(p, i) for i in range(1, len(speeds) + 1)]
     max_speed = min(top)  # the one limit, or the lowest where rotors have their own propellers
-    max_thrust = math.fsum(p.rotor(i).b * w**2 for i, w in enumerate(top, start=1))
+    max_thrust = _max_thrust(p, speeds, top, failed)
     return TrimResult(
         model.state_names,
         model.input_names,
@@ -523,6 +523,19 @@ def solve_trim(
         euler,
         AllocationReport(rank, fully_actuated, failed, objective_text, attitude is not None),
     )
+
+
+def _max_thrust(params, speeds, top_speeds, failed) -> float:
+    """The trim's max_thrust [N]: the largest rotor force along the trim's own rotor force
+    (E_F b Omega*^2, body axes) with the moments balanced and no force across it, each working
+    rotor at most at its top speed (:func:`quadgen.model.airframe.thrust_capacity`).  Rotor
+    thrust b Omega^2 alone: no translational lift, the vehicle's capacity in still air."""
+    from quadgen.model.airframe import thrust_capacity
+
+    b = np.array([params.rotor(i).b for i in range(1, len(speeds) + 1)])
+    e = params.effectiveness()
+    top = np.array([0.0 if i in failed else w for i, w in enumerate(top_speeds, start=1)])
+    return thrust_capacity(e, b * top**2, e[:3] @ (b * speeds**2))[0]
 
 
 def _unknown_bounds(model, n_tilt: int, free_states, free_inputs) -> tuple[np.ndarray, np.ndarray]:

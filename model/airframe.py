@@ -165,6 +165,43 @@ def effectiveness_rank(matrix: np.ndarray) -> int:
     return int(np.sum(s > RANK_TOLERANCE * s[0])) if s[0] > 0 else 0
 
 
+def thrust_capacity(matrix: np.ndarray, max_thrusts, direction) -> tuple[float, np.ndarray]:
+    """The largest force [N] the rotors can give along ``direction`` with every moment balanced
+    and no force across it (docs/conventions.md "Trim with N rotors", the trim's max_thrust).
+
+    The linear programme over the rotor thrusts t [N] (SciPy's HiGHS)::
+
+        maximise  d^T E_F t    subject to  E_M t = 0,  P^T E_F t = 0,  0 <= t_i <= max_thrusts[i]
+
+    E = [E_F; E_M] the effectiveness matrix (6 x N, :func:`effectiveness_matrix`), d the unit
+    vector of ``direction`` (body axes) and P two unit vectors across it.  A rotor that has
+    failed has the maximum 0.  For rotors along z_B that balance at full speed it is the sum of
+    the maxima; a centre of mass nearer some rotors, or tilted rotors, give less.  Returns the
+    force and the thrusts that give it.  t = 0 is always feasible, so the programme always has
+    a solution, 0 where no thrust along d balances.
+    """
+    from scipy import linalg, optimize  # not at the top: the loader imports this module
+
+    d = np.asarray(direction, float)
+    norm = float(np.linalg.norm(d))
+    if not np.isfinite(norm) or norm == 0.0:
+        raise ValueError(f"thrust_capacity: the direction {d.tolist()} has no length")
+    d = d / norm
+    across = linalg.null_space(d[None, :])  # 3 x 2, orthonormal, both perpendicular to d
+    force, moment = matrix[:3], matrix[3:]
+    bounds = [(0.0, float(t)) for t in max_thrusts]
+    result = optimize.linprog(
+        -(d @ force),
+        A_eq=np.vstack([moment, across.T @ force]),
+        b_eq=np.zeros(5),
+        bounds=bounds,
+        method="highs",
+    )
+    if result.status != 0:  # cannot be infeasible (t = 0) nor unbounded (the bounds): a solver failure
+        raise RuntimeError(f"thrust_capacity: HiGHS did not solve the programme ({result.message})")
+    return float(d @ force @ result.x), result.x
+
+
 # --- reading [[rotor]] tables ---------------------------------------------------------------------
 def parse_rotor_tables(
     tables,

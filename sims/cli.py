@@ -244,7 +244,7 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
     if not params.aero and not trim.is_hover:
         lines.append("  (no aerodynamic effects in this parameter file: the hover solution at every velocity)")
     lines.append(
-        f"  max total thrust at V_nom = {params['V_nom']:g} V: {trim.max_thrust:.6g} N "
+        f"  max thrust at V_nom = {params['V_nom']:g} V with the moments balanced: {trim.max_thrust:.6g} N "
         f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}"
     )
     return "\n".join(lines)

@@ -231,6 +231,100 @@ def test_quadrotor_with_a_failed_rotor_has_no_hover(capsys):
     assert "the airframe has rotors 1 to 4" in capsys.readouterr().err
 
 
+# --- max thrust and thrust-to-weight ---------------------------------------------------------------
+def _best_vertex(e: np.ndarray, top: np.ndarray, direction) -> float:
+    """max d^T E_F t over E_M t = 0, P^T E_F t = 0, 0 <= t <= top by enumeration: a linear
+    programme's optimum is at a basic feasible solution, so every choice of r basic thrusts
+    (r the rank of the balance rows) with the others at 0 or at their maximum, solved exactly,
+    gives the optimum as the best feasible one.  Independent of the simplex that quadgen runs."""
+    import itertools
+
+    d = np.asarray(direction, float) / np.linalg.norm(direction)
+    across = np.linalg.svd(d[None, :])[2][1:]  # two unit vectors perpendicular to d
+    rows = np.vstack([e[3:], across @ e[:3]])
+    _, s, vt = np.linalg.svd(rows)
+    rows = vt[: int(np.sum(s > 1e-12 * s[0]))]  # an orthonormal basis of the balances' row space
+    n, r = len(top), len(rows)
+    best = 0.0
+    for basis in itertools.combinations(range(n), r):
+        a_basis = rows[:, basis]
+        if abs(np.linalg.det(a_basis)) < 1e-12:
+            continue
+        rest = [i for i in range(n) if i not in basis]
+        for at_top in itertools.product((0.0, 1.0), repeat=len(rest)):
+            t = np.zeros(n)
+            t[rest] = np.array(at_top) * top[rest]
+            t[list(basis)] = np.linalg.solve(a_basis, -rows[:, rest] @ t[rest])
+            if np.all(t >= -1e-12 * top.max()) and np.all(t <= top * (1 + 1e-12)):
+                best = max(best, float(d @ e[:3] @ t))
+    return best
+
+
+def _top_thrusts(p) -> np.ndarray:
+    return np.array([p.rotor(i).b * steady_speed(p, p["V_nom"], i) ** 2 for i in range(1, len(p.geometry) + 1)])
+
+
+@pytest.mark.parametrize("name", ["paper", "hexa", "octo", "coax8"])
+def test_max_thrust_of_rotors_that_balance_at_full_speed_is_their_sum(name):
+    p = load_parameters(name)
+    trim = solve_hover(_functions(name))
+    total = math.fsum(_top_thrusts(p))
+    assert trim.max_thrust == pytest.approx(total, rel=1e-12)
+    assert trim.thrust_to_weight == pytest.approx(total / (p["m"] * p["g"]), rel=1e-12)
+
+
+def test_hframe_max_thrust_is_the_collective_until_the_rear_rotors_saturate():
+    """Four rotors along z_B: the moment balance leaves one direction, the trim's own thrusts t*,
+    so the most is sum t* times min_i (T_max / t*_i).  The rear rotors (x = -0.16 m) carry
+    0.20 / 0.16 = 5/4 of the front ones' (x = +0.20 m), so it is 0.9 of the sum (by hand)."""
+    p = load_parameters("hframe")
+    trim = solve_hover(_functions("hframe"))
+    t_star = np.array([r.thrust for r in trim.rotors])
+    top = _top_thrusts(p)
+    assert t_star[2] / t_star[0] == pytest.approx(0.20 / 0.16, rel=1e-10)
+    assert trim.max_thrust == pytest.approx(t_star.sum() * np.min(top / t_star), rel=1e-10)
+    assert trim.max_thrust == pytest.approx(0.9 * top.sum(), rel=1e-10)
+
+
+def test_tilted_hexa_max_thrust_is_the_vertical_part_of_its_sum():
+    """Rotors tilted 20 deg alternately about their arms: at full speed the across forces and the
+    moments cancel by symmetry, and no thrust can give more than its vertical part: cos 20 deg of
+    the sum (by hand, and the vertex enumeration)."""
+    p = load_parameters("tilted-hexa")
+    trim = solve_hover(_functions("tilted-hexa"))
+    top = _top_thrusts(p)
+    assert trim.max_thrust == pytest.approx(math.cos(math.radians(20)) * top.sum(), rel=1e-10)
+    assert trim.max_thrust == pytest.approx(_best_vertex(p.effectiveness(), top, (0, 0, 1)), rel=1e-10)
+
+
+def test_omnicopter_max_thrust_is_the_best_vertex_of_its_programme():
+    """Rotors that point many ways: far less than the sum of their thrusts, checked by enumerating
+    the programme's vertices, and between what the trim's own thrusts scaled up give and the sum
+    of the thrusts' vertical parts."""
+    p = load_parameters("omnicopter")
+    trim = solve_hover(_functions("omnicopter"))
+    e, top = p.effectiveness(), _top_thrusts(p)
+    t_star = np.array([r.thrust for r in trim.rotors])
+    assert trim.max_thrust == pytest.approx(_best_vertex(e, top, (0, 0, 1)), rel=1e-10)
+    turning = t_star > 0  # the least-norm trim stops some rotors
+    scaled = p["m"] * p["g"] * np.min(top[turning] / t_star[turning])
+    assert scaled <= trim.max_thrust * (1 + 1e-12) and trim.max_thrust < 0.3 * top.sum()
+    assert trim.max_thrust <= np.sum(np.maximum(e[2], 0.0) * top)
+
+
+def test_max_thrust_after_a_failure_is_the_best_vertex_without_that_rotor(capsys):
+    """The hexa without rotor 1: the failed rotor's maximum is 0 (the vertex enumeration over the
+    other five), less than the whole hexa's; the trim's text prints the same number."""
+    p = load_parameters("hexa")
+    trim = solve_hover(_functions("hexa"), failed_rotors=(1,))
+    top = _top_thrusts(p)
+    top[0] = 0.0
+    expected = _best_vertex(p.effectiveness(), top, (0, 0, 1))
+    assert trim.max_thrust == pytest.approx(expected, rel=1e-10) and expected < 0.9 * top.sum()
+    assert main(["trim", "--params", "hexa", "--failed-rotor", "1"]) == 0
+    assert f"with the moments balanced: {expected:.6g} N" in capsys.readouterr().out
+
+
 def test_voltage_trim_after_a_failure_is_the_least_electrical_power():
     """With voltage inputs the trim minimises sum V_i i_i.  Level hover fixes the thrusts' balance,
     E T = w; in steady state P(T) = R i^2 + Ke Omega i with Omega = sqrt(T / b), i = d Omega^2 / Kt
