@@ -48,6 +48,7 @@ __all__ = [
 ]
 
 RPM_PER_RAD_S = 60.0 / (2.0 * math.pi)
+AUTHORITY_AXES = ("roll", "pitch", "yaw")  # the rows of TrimResult.moment_authority: about x_B, y_B, z_B
 RESIDUAL_TOLERANCE = 1e-12
 # error_on_fail off: the residual check below decides (a Newton run that stalls at the rounding
 # level, a little above abstol, is a solution; anything else fails there, with its residual).
@@ -124,13 +125,16 @@ class TrimResult:
     iterations: int
     rotors: tuple[RotorOperatingPoint, ...]
     max_speed: float  # [rad/s] steady speed at V_nom against the propeller drag (the lowest rotor's)
-    max_thrust: float  # [N] along the trim's rotor force, moments balanced, at the top speeds (_max_thrust)
+    max_thrust: float  # [N] along the trim's rotor force, moments balanced, at the top speeds (_rotor_limits)
     thrust_to_weight: float
     mode: InputMode
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s], inertial; 0 for hover
     # (phi, theta, psi) [rad] of the trim: the Euler states, or the ZYX angles of q (quaternion form)
     euler_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
     allocation: AllocationReport | None = None
+    # [N m], rows roll, pitch, yaw; columns least, largest: each moment's range with the trim's
+    # rotor force held and the other two moments 0 (_rotor_limits); None where not computed
+    moment_authority: np.ndarray | None = None
 
     @property
     def electrical_power(self) -> float:
@@ -140,6 +144,10 @@ class TrimResult:
     @property
     def is_hover(self) -> bool:
         return not any(self.velocity)
+
+    def authority_dict(self) -> dict[str, list[float]]:
+        """moment_authority by axis: {"roll": [least, largest], "pitch": ..., "yaw": ...} [N m]."""
+        return {axis: [float(v) for v in row] for axis, row in zip(AUTHORITY_AXES, self.moment_authority)}
 
     def as_dict(self) -> dict:
         rotors = []
@@ -171,6 +179,7 @@ class TrimResult:
             "max_speed_rad_s": self.max_speed,
             "max_thrust": self.max_thrust,
             "thrust_to_weight": self.thrust_to_weight,
+            **({} if self.moment_authority is None else {"moment_authority_Nm": self.authority_dict()}),
             "velocity_m_s": list(self.velocity),
             "euler_deg": [math.degrees(a) for a in self.euler_angles],
             "electrical_power_W": self.electrical_power,
@@ -506,7 +515,7 @@ def solve_trim(
         )
     top = [model.mode.top_speed(p, i) for i in range(1, len(speeds) + 1)]
     max_speed = min(top)  # the one limit, or the lowest where rotors have their own propellers
-    max_thrust = _max_thrust(p, speeds, top, failed)
+    max_thrust, authority = _rotor_limits(p, speeds, top, failed)
     return TrimResult(
         model.state_names,
         model.input_names,
@@ -522,20 +531,25 @@ def solve_trim(
         velocity,
         euler,
         AllocationReport(rank, fully_actuated, failed, objective_text, attitude is not None),
+        authority,
     )
 
 
-def _max_thrust(params, speeds, top_speeds, failed) -> float:
-    """The trim's max_thrust [N]: the largest rotor force along the trim's own rotor force
-    (E_F b Omega*^2, body axes) with the moments balanced and no force across it, each working
-    rotor at most at its top speed (:func:`quadgen.model.airframe.thrust_capacity`).  Rotor
-    thrust b Omega^2 alone: no translational lift, the vehicle's capacity in still air."""
-    from quadgen.model.airframe import thrust_capacity
+def _rotor_limits(params, speeds, top_speeds, failed) -> tuple[float, np.ndarray]:
+    """The trim's max_thrust [N] and moment_authority [N m] (3 x 2), about the trim's own rotor
+    force F* = E_F b Omega*^2 (body axes), each working rotor at most at its top speed
+    (:func:`quadgen.model.airframe.thrust_capacity`, :func:`~quadgen.model.airframe.moment_authority`):
+    the largest force along F* with the moments balanced and no force across it, and each
+    moment's range with the force held at F* and the other two 0.  Rotor thrust b Omega^2 alone:
+    no translational lift, the vehicle in still air."""
+    from quadgen.model.airframe import moment_authority, thrust_capacity
 
     b = np.array([params.rotor(i).b for i in range(1, len(speeds) + 1)])
     e = params.effectiveness()
     top = np.array([0.0 if i in failed else w for i, w in enumerate(top_speeds, start=1)])
-    return thrust_capacity(e, b * top**2, e[:3] @ (b * speeds**2))[0]
+    force = e[:3] @ (b * speeds**2)
+    capacity, _ = thrust_capacity(e, b * top**2, force)
+    return capacity, moment_authority(e, b * top**2, force, float(np.linalg.norm(force)))
 
 
 def _unknown_bounds(model, n_tilt: int, free_states, free_inputs) -> tuple[np.ndarray, np.ndarray]:

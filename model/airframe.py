@@ -57,6 +57,9 @@ SAME_POSITION_TOLERANCE = 1e-9
 # A rotor set whose effectiveness matrix has a singular value below this fraction of the largest
 # cannot set thrust and the three moments independently (rank-deficient allocation).
 RANK_TOLERANCE = 1e-9
+# A moment authority bound within this fraction of (the largest moment per newton) x (the sum of the
+# maximum thrusts) of 0 is 0 (moment_authority): the vertex solve's rounding, some 1e-16.
+AUTHORITY_ROUNDING = 1e-12
 
 # The paper's vehicle: rotor i of the '+' frame at angle PLUS_ANGLES_DEG[i] from +x_B about z_B,
 # rotor 1 front, 2 right, 3 rear, 4 left; spins -1, +1, -1, +1 (rotors 1 and 3 clockwise, paper
@@ -180,26 +183,67 @@ def thrust_capacity(matrix: np.ndarray, max_thrusts, direction) -> tuple[float, 
     force and the thrusts that give it.  t = 0 is always feasible, so the programme always has
     a solution, 0 where no thrust along d balances.
     """
-    from scipy import linalg, optimize  # not at the top: the loader imports this module
+    d, across = _direction_and_across(direction)
+    force, moment = matrix[:3], matrix[3:]
+    t = _linear_programme(d @ force, np.vstack([moment, across.T @ force]), np.zeros(5), max_thrusts)
+    return float(d @ force @ t), t
+
+
+def moment_authority(matrix: np.ndarray, max_thrusts, direction, thrust: float) -> np.ndarray:
+    """The least and the largest moment [N m] about each body axis that the rotors can give with
+    the force held at ``thrust`` [N] along ``direction`` (body axes), none across it, and the other
+    two moments 0 (docs/conventions.md "Trim with N rotors"): the control authority at a trim, one
+    axis at a time.  Rows x, y, z (roll, pitch, yaw); columns least, largest.  Six linear
+    programmes as :func:`thrust_capacity`'s, over 0 <= t_i <= max_thrusts[i].  Where the
+    trim's thrusts hold the force (a trim that exists), 0 lies in every range.  A range with 0
+    at one end puts the trim on the edge of the wrenches the rotors can give: the vehicle can
+    turn about that axis one way only, and is not controllable there (Du, Quan and Cai 2015's
+    available control authority index is 0; the hexa of alternating spins without one rotor).
+    NaN where no thrusts hold ``thrust`` at all.
+    """
+    d, across = _direction_and_across(direction)
+    force, moment = matrix[:3], matrix[3:]
+    held = np.vstack([d @ force, across.T @ force])
+    out = np.full((3, 2), np.nan)
+    for axis in range(3):
+        others = [k for k in range(3) if k != axis]
+        rows = np.vstack([held, moment[others]])
+        target = np.array([thrust, 0.0, 0.0, 0.0, 0.0])
+        for column, sign in ((0, -1.0), (1, 1.0)):
+            t = _linear_programme(sign * moment[axis], rows, target, max_thrusts, feasible_only=True)
+            if t is not None:
+                out[axis, column] = float(moment[axis] @ t)
+    # a bound that is 0 but for the rounding of the vertex's solve (1e-16 N m) prints as 0
+    scale = float(np.abs(moment).max() * np.sum(max_thrusts))
+    out[np.abs(out) <= AUTHORITY_ROUNDING * scale] = 0.0
+    return out
+
+
+def _direction_and_across(direction) -> tuple[np.ndarray, np.ndarray]:
+    """The unit vector of ``direction`` and two unit vectors across it (3 x 2, orthonormal)."""
+    from scipy import linalg  # not at the top: the loader imports this module
 
     d = np.asarray(direction, float)
     norm = float(np.linalg.norm(d))
     if not np.isfinite(norm) or norm == 0.0:
-        raise ValueError(f"thrust_capacity: the direction {d.tolist()} has no length")
+        raise ValueError(f"the direction {d.tolist()} has no length")
     d = d / norm
-    across = linalg.null_space(d[None, :])  # 3 x 2, orthonormal, both perpendicular to d
-    force, moment = matrix[:3], matrix[3:]
-    bounds = [(0.0, float(t)) for t in max_thrusts]
+    return d, linalg.null_space(d[None, :])
+
+
+def _linear_programme(gain, rows, target, max_thrusts, feasible_only: bool = False) -> np.ndarray | None:
+    """The thrusts 0 <= t <= max_thrusts with rows t = target that maximise gain^T t (HiGHS); None
+    where none hold the rows and ``feasible_only`` (else that is a solver failure)."""
+    from scipy import optimize
+
     result = optimize.linprog(
-        -(d @ force),
-        A_eq=np.vstack([moment, across.T @ force]),
-        b_eq=np.zeros(5),
-        bounds=bounds,
-        method="highs",
+        -np.asarray(gain), A_eq=rows, b_eq=target, bounds=[(0.0, float(t)) for t in max_thrusts], method="highs"
     )
-    if result.status != 0:  # cannot be infeasible (t = 0) nor unbounded (the bounds): a solver failure
-        raise RuntimeError(f"thrust_capacity: HiGHS did not solve the programme ({result.message})")
-    return float(d @ force @ result.x), result.x
+    if result.status == 2 and feasible_only:
+        return None
+    if result.status != 0:  # bounded by the box; infeasible only where the caller allows it
+        raise RuntimeError(f"HiGHS did not solve the thrusts' linear programme ({result.message})")
+    return result.x
 
 
 # --- reading [[rotor]] tables ---------------------------------------------------------------------

@@ -247,7 +247,25 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
         f"  max thrust at V_nom = {params['V_nom']:g} V with the moments balanced: {trim.max_thrust:.6g} N "
         f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}"
     )
+    if trim.moment_authority is not None:
+        lines.append("  " + _authority_text(trim))
     return "\n".join(lines)
+
+
+def _authority_text(trim) -> str:
+    """The trim's moment authority in one line (docs/conventions.md "Trim with N rotors")."""
+    if any(math.isnan(v) for row in trim.authority_dict().values() for v in row):
+        return "moment authority: none (the rotors cannot hold this trim's force within their top speeds)"
+    authority = trim.authority_dict()
+    ranges = ", ".join(f"{axis} {lo + 0.0:.4g} to {hi + 0.0:.4g}" for axis, (lo, hi) in authority.items())
+    text = f"moment authority at this thrust, each with the other two moments 0: {ranges} N m"
+    one_way = [axis for axis, (lo, hi) in authority.items() if lo >= 0.0 or hi <= 0.0]
+    if one_way:
+        text += (
+            f"\n  no margin about {', '.join(one_way)}: the trim is on the edge of what the rotors can do, "
+            "and they can turn the vehicle one way only there (not controllable about this trim)"
+        )
+    return text
 
 
 def _cmd_trim(args) -> int:

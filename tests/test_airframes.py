@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import tomllib
 
 import numpy as np
@@ -232,32 +233,48 @@ def test_quadrotor_with_a_failed_rotor_has_no_hover(capsys):
 
 
 # --- max thrust and thrust-to-weight ---------------------------------------------------------------
-def _best_vertex(e: np.ndarray, top: np.ndarray, direction) -> float:
-    """max d^T E_F t over E_M t = 0, P^T E_F t = 0, 0 <= t <= top by enumeration: a linear
-    programme's optimum is at a basic feasible solution, so every choice of r basic thrusts
-    (r the rank of the balance rows) with the others at 0 or at their maximum, solved exactly,
-    gives the optimum as the best feasible one.  Independent of the simplex that quadgen runs."""
+def _best_vertex(gain, rows: np.ndarray, target, top: np.ndarray) -> float:
+    """max gain^T t over rows t = target, 0 <= t <= top, by enumeration: a linear programme's
+    optimum is at a basic feasible solution, so every choice of r basic thrusts (r the rank of
+    ``rows``) with the others at 0 or at their maximum, solved exactly, gives the optimum as the
+    best feasible one.  Independent of the simplex that quadgen runs.  NaN if none is feasible."""
     import itertools
 
-    d = np.asarray(direction, float) / np.linalg.norm(direction)
-    across = np.linalg.svd(d[None, :])[2][1:]  # two unit vectors perpendicular to d
-    rows = np.vstack([e[3:], across @ e[:3]])
-    _, s, vt = np.linalg.svd(rows)
-    rows = vt[: int(np.sum(s > 1e-12 * s[0]))]  # an orthonormal basis of the balances' row space
-    n, r = len(top), len(rows)
-    best = 0.0
+    u, s, vt = np.linalg.svd(rows)
+    r = int(np.sum(s > 1e-12 * s[0]))
+    basis_rows, basis_target = vt[:r], (u[:, :r].T @ np.asarray(target, float)) / s[:r]
+    n = len(top)
+    best = math.nan
     for basis in itertools.combinations(range(n), r):
-        a_basis = rows[:, basis]
+        a_basis = basis_rows[:, basis]
         if abs(np.linalg.det(a_basis)) < 1e-12:
             continue
         rest = [i for i in range(n) if i not in basis]
         for at_top in itertools.product((0.0, 1.0), repeat=len(rest)):
             t = np.zeros(n)
             t[rest] = np.array(at_top) * top[rest]
-            t[list(basis)] = np.linalg.solve(a_basis, -rows[:, rest] @ t[rest])
+            t[list(basis)] = np.linalg.solve(a_basis, basis_target - basis_rows[:, rest] @ t[rest])
             if np.all(t >= -1e-12 * top.max()) and np.all(t <= top * (1 + 1e-12)):
-                best = max(best, float(d @ e[:3] @ t))
+                value = float(np.asarray(gain) @ t)
+                best = value if math.isnan(best) else max(best, value)
     return best
+
+
+def _most_along_z(e: np.ndarray, top: np.ndarray) -> float:
+    """The max thrust's programme for a level trim (d = z_B) by :func:`_best_vertex`."""
+    rows = np.vstack([e[3:], e[:2]])  # the moments, and the force across z_B
+    return _best_vertex(e[2], rows, np.zeros(5), top)
+
+
+def _authority_by_vertices(e: np.ndarray, top: np.ndarray, thrust: float) -> np.ndarray:
+    """moment_authority's six programmes for a level trim by :func:`_best_vertex`."""
+    out = np.zeros((3, 2))
+    for axis in range(3):
+        others = [3 + k for k in range(3) if k != axis]
+        rows = np.vstack([e[2], e[:2], e[others]])
+        target = [thrust, 0, 0, 0, 0]
+        out[axis] = -_best_vertex(-e[3 + axis], rows, target, top), _best_vertex(e[3 + axis], rows, target, top)
+    return out
 
 
 def _top_thrusts(p) -> np.ndarray:
@@ -294,7 +311,7 @@ def test_tilted_hexa_max_thrust_is_the_vertical_part_of_its_sum():
     trim = solve_hover(_functions("tilted-hexa"))
     top = _top_thrusts(p)
     assert trim.max_thrust == pytest.approx(math.cos(math.radians(20)) * top.sum(), rel=1e-10)
-    assert trim.max_thrust == pytest.approx(_best_vertex(p.effectiveness(), top, (0, 0, 1)), rel=1e-10)
+    assert trim.max_thrust == pytest.approx(_most_along_z(p.effectiveness(), top), rel=1e-10)
 
 
 def test_omnicopter_max_thrust_is_the_best_vertex_of_its_programme():
@@ -305,7 +322,7 @@ def test_omnicopter_max_thrust_is_the_best_vertex_of_its_programme():
     trim = solve_hover(_functions("omnicopter"))
     e, top = p.effectiveness(), _top_thrusts(p)
     t_star = np.array([r.thrust for r in trim.rotors])
-    assert trim.max_thrust == pytest.approx(_best_vertex(e, top, (0, 0, 1)), rel=1e-10)
+    assert trim.max_thrust == pytest.approx(_most_along_z(e, top), rel=1e-10)
     turning = t_star > 0  # the least-norm trim stops some rotors
     scaled = p["m"] * p["g"] * np.min(top[turning] / t_star[turning])
     assert scaled <= trim.max_thrust * (1 + 1e-12) and trim.max_thrust < 0.3 * top.sum()
@@ -319,10 +336,73 @@ def test_max_thrust_after_a_failure_is_the_best_vertex_without_that_rotor(capsys
     trim = solve_hover(_functions("hexa"), failed_rotors=(1,))
     top = _top_thrusts(p)
     top[0] = 0.0
-    expected = _best_vertex(p.effectiveness(), top, (0, 0, 1))
+    expected = _most_along_z(p.effectiveness(), top)
     assert trim.max_thrust == pytest.approx(expected, rel=1e-10) and expected < 0.9 * top.sum()
     assert main(["trim", "--params", "hexa", "--failed-rotor", "1"]) == 0
     assert f"with the moments balanced: {expected:.6g} N" in capsys.readouterr().out
+
+
+def test_moment_authority_of_the_paper_quadrotor_is_its_closed_form(paper_params, capsys):
+    """The '+' frame with the thrust held at W = m g: roll needs t4 - t2 with t1 = t3 (pitch 0) and
+    t1 + t3 = t2 + t4 (yaw 0), so at most l W / 2 (t2 = 0, t4 = W / 2 <= T_max); yaw needs
+    t1 = t3 = W / 2 and t2 = t4 = 0, so at most (d / b) W (by hand).  The text prints them."""
+    p = paper_params
+    trim = solve_hover(_functions("paper"))
+    w, kappa = p["m"] * p["g"], p.d / p.b
+    assert w / 2 <= _top_thrusts(p).max()
+    expected = np.array([[-p["l"] * w / 2, p["l"] * w / 2]] * 2 + [[-kappa * w, kappa * w]])
+    np.testing.assert_allclose(trim.moment_authority, expected, rtol=1e-10)
+    assert main(["trim"]) == 0
+    out = capsys.readouterr().out
+    assert f"roll {-p['l'] * w / 2:.4g} to {p['l'] * w / 2:.4g}, " in out and "no margin" not in out
+    assert trim.as_dict()["moment_authority_Nm"]["yaw"] == pytest.approx([-kappa * w, kappa * w], rel=1e-10)
+
+
+def test_moment_authority_of_a_heavy_quadrotor_is_limited_by_the_top_thrust(paper_params):
+    """With thrust-to-weight 1.2, T_max = 0.3 W < W / 2: roll then has t4 = T_max and
+    t2 = W / 2 - T_max, so l (2 T_max - W / 2) = 0.1 l W (by hand)."""
+    p = paper_params
+    t_max = p.b * steady_speed(p, p["V_nom"]) ** 2
+    heavy = p.replace(m=4 * t_max / (1.2 * p["g"]))
+    trim = solve_hover(build_functions(build_model(heavy)))
+    assert trim.thrust_to_weight == pytest.approx(1.2, rel=1e-10)
+    w = heavy["m"] * heavy["g"]
+    np.testing.assert_allclose(trim.moment_authority[0], [-0.1 * p["l"] * w, 0.1 * p["l"] * w], rtol=1e-9)
+
+
+@pytest.mark.parametrize("name", ["hframe", "tilted-hexa", "omnicopter"])
+def test_moment_authority_of_an_airframe_is_the_best_vertex_of_each_programme(name):
+    p = load_parameters(name)
+    trim = solve_hover(_functions(name))
+    expected = _authority_by_vertices(p.effectiveness(), _top_thrusts(p), p["m"] * p["g"])
+    np.testing.assert_allclose(trim.moment_authority, expected, rtol=1e-9, atol=1e-12)
+    assert np.all(trim.moment_authority[:, 0] < 0) and np.all(trim.moment_authority[:, 1] > 0)
+
+
+def test_alternating_hexa_without_a_rotor_has_no_margin_as_du_et_al_find(tmp_path, capsys):
+    """Du, Quan and Cai (2015): the hexa of spins + - + - + - is not controllable without one
+    rotor (its hover on the edge of the attainable wrenches), the PPNNPN hexa is.  Each moment's
+    range then has 0 at one end for the first, and inside it for the second (and the vertex
+    enumeration agrees); the text names the axes without margin."""
+    table = _table("hexa")
+    for rotor, spin in zip(table["rotor"], (1, -1, 1, -1, 1, -1)):
+        rotor["spin"] = spin
+    alternating = parse_parameters(table, "alternating hexa")
+    for p, edge in ((alternating, True), (load_parameters("hexa"), False)):
+        trim = solve_hover(build_functions(build_model(p)), failed_rotors=(1,))
+        top = _top_thrusts(p)
+        top[0] = 0.0
+        expected = _authority_by_vertices(p.effectiveness(), top, p["m"] * p["g"])
+        np.testing.assert_allclose(trim.moment_authority, expected, rtol=1e-9, atol=1e-12)
+        at_an_end = (trim.moment_authority[:, 0] == 0.0) | (trim.moment_authority[:, 1] == 0.0)
+        assert at_an_end.all() if edge else not at_an_end.any()
+    spins = iter(("+1", "-1", "+1", "-1", "+1", "-1"))
+    text = re.sub(r"spin = [+-]1", lambda _: f"spin = {next(spins)}", preset_path("hexa").read_text())
+    file = tmp_path / "alternating.toml"
+    file.write_text(text)
+    np.testing.assert_array_equal(load_parameters(file).effectiveness(), alternating.effectiveness())
+    assert main(["trim", "--params", str(file), "--failed-rotor", "1"]) == 0
+    assert "no margin about roll, pitch, yaw: the trim is on the edge" in capsys.readouterr().out
 
 
 def test_voltage_trim_after_a_failure_is_the_least_electrical_power():
