@@ -667,13 +667,27 @@ def _kkt_newton(residual, objective, z, v_sym, z0, target, held):
     if not (np.all(np.isfinite(jac0)) and np.all(np.isfinite(grad0))):  # before LAPACK prints its own complaint
         raise np.linalg.LinAlgError("the trim's Jacobian is not finite at the start of a Newton solve")
     lam0 = np.linalg.lstsq(jac0.T, -grad0, rcond=None)[0]
+    w0 = np.concatenate([y0, lam0])
+    if _singular(kkt, w0, target):
+        # rotors that cannot move every balance independently: Newton's first step would divide by
+        # zero (and CasADi print NaN warnings); the caller keeps the solution it has
+        return np.full(z.shape[0], np.nan), 0
     solver = ca.rootfinder("trim_kkt", "newton", kkt, _NEWTON_OPTIONS)
-    out = np.array(solver(np.concatenate([y0, lam0]), target)).ravel()
+    out = np.array(solver(w0, target)).ravel()
     z_out = np.asarray(z0, float).copy()
     z_out[free] = out[: len(free)]
     for k, value in held:
         z_out[k] = value
     return z_out, int(solver.stats().get("iter_count", -1))
+
+
+def _singular(kkt: ca.Function, w0: np.ndarray, target) -> bool:
+    """Whether the Jacobian of the KKT system ``kkt`` at ``w0`` is singular (NumPy's numerical
+    rank) or not finite: where Newton's method cannot take a step."""
+    w = ca.SX.sym("w", len(w0))
+    v = ca.SX.sym("v", kkt.size1_in(1))
+    jac = np.array(ca.Function("kkt_jac", [w, v], [ca.jacobian(kkt(w, v), w)])(w0, target))
+    return not np.all(np.isfinite(jac)) or np.linalg.matrix_rank(jac) < jac.shape[0]
 
 
 def _vector_text(v) -> str:

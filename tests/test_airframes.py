@@ -185,10 +185,12 @@ def test_hexa_trim_after_a_failure_is_the_least_norm_thrust_of_a_linear_program(
     assert min(r.speed for r in trim.rotors[1:]) > 200  # every remaining rotor turns
 
 
-def test_alternating_hexa_hovers_after_a_failure_only_with_the_opposite_rotor_stopped(tmp_path):
+def test_alternating_hexa_hovers_after_a_failure_only_with_the_opposite_rotor_stopped(capfd):
     """With spins + - + - + -, the largest smallest thrust of any level hover without rotor 1 is 0
     (a linear program): the trim stops the opposite rotor 4 too, and the four left cannot set the
-    yaw moment independently (Du et al., 2015)."""
+    yaw moment independently (Du et al., 2015).  The trim sees that its KKT system with rotor 4
+    held is singular and keeps the first solution, without a Newton step that would make CasADi
+    print NaN warnings."""
     table = _table("hexa")
     for rotor, spin in zip(table["rotor"], (1, -1, 1, -1, 1, -1)):
         rotor["spin"] = spin
@@ -205,7 +207,9 @@ def test_alternating_hexa_hovers_after_a_failure_only_with_the_opposite_rotor_st
         bounds=[(0, None)] * 5 + [(None, None)],
     )
     assert lp.status == 0 and -lp.fun == pytest.approx(0.0, abs=1e-9)
+    capfd.readouterr()
     trim = solve_hover(build_functions(build_model(p)), failed_rotors=(1,))
+    assert capfd.readouterr().err == ""
     speeds = [r.speed for r in trim.rotors]
     assert speeds[0] == 0.0 and speeds[3] == 0.0 and min(speeds[1:3] + speeds[4:]) > 300
     assert effectiveness_rank(E[:, [1, 2, 4, 5]]) == 3
