@@ -439,9 +439,11 @@ def summary(result: BuildResult) -> str:
         eig = ", ".join(
             f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}" for e in np.unique(result.linear.eigenvalues)
         )
+        speeds = _span([r.speed for r in t.rotors], ".6g")
         lines += [
-            f"  hover: rotor speed {t.rotors[0].speed:.6g} rad/s ({t.rotors[0].speed_rpm:.6g} rpm), "
-            f"{t.rotors[0].voltage:.4g} V per motor; inputs "
+            f"  hover: rotor speed{'s' if ' to ' in speeds else ''} {speeds} rad/s "
+            f"({_span([r.speed_rpm for r in t.rotors], '.6g')} rpm), "
+            f"{_span([r.voltage for r in t.rotors], '.4g')} V per motor; inputs "
             + ", ".join(f"{n}={v:.6g}" for n, v in zip(t.input_names, t.u)),
             f"  thrust-to-weight at V_nom {t.thrust_to_weight:.4g}; trim residual {t.residual:.2g}",
             f"  eigenvalues of A (distinct): {eig}; controllability rank {result.linear.controllability_rank}",
@@ -458,3 +460,10 @@ def summary(result: BuildResult) -> str:
         f"and the batches (simulate_batch, simulate_feedback, simulate_batch_soa, step_batch_soa) at {VERIFY_VEHICLES} vehicles",
     ]
     return "\n".join(lines)
+
+
+def _span(values, spec: str) -> str:
+    """One value where the rotors share it (to the printed digits), else "least to largest":
+    the rotors of an airframe whose centre of mass is nearer some of them hover at different speeds."""
+    lo, hi = format(min(values), spec), format(max(values), spec)
+    return lo if lo == hi else f"{lo} to {hi}"

@@ -19,6 +19,7 @@ import sympy as sp
 from scipy.optimize import linprog, minimize
 
 from helpers import AIRFRAME_CONFIGURATIONS, AIRFRAME_FAST, AIRFRAME_PRESETS, config_id, sweep
+from quadgen.codegen.build import summary
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover
@@ -505,6 +506,15 @@ def test_every_airframe_preset_trims_and_holds_its_hover_in_c(built, config):
     drift = np.abs(x[-1] - trim.x)
     scale = np.maximum(1.0, np.abs(trim.x))
     assert np.all(drift <= 1e-9 * scale), dict(zip(model.state_names, drift))
+    # the build's summary gives every rotor's hover, not rotor 1's (the hframe's rear rotors turn faster)
+    speeds = [r.speed for r in trim.rotors]
+    volts = [r.voltage for r in trim.rotors]
+    text = summary(result)
+    if f"{min(speeds):.6g}" == f"{max(speeds):.6g}":
+        assert f"hover: rotor speed {speeds[0]:.6g} rad/s" in text
+    else:
+        assert f"hover: rotor speeds {min(speeds):.6g} to {max(speeds):.6g} rad/s" in text
+        assert f"{min(volts):.4g} to {max(volts):.4g} V per motor" in text
 
 
 def test_presets_state_their_lumped_inertia():
