@@ -103,9 +103,15 @@ def _library_flags(optimization: str | None) -> tuple[str, ...]:
 
 
 def c_compiler() -> str:
-    """The system's C compiler: $CC, else cc, gcc or clang."""
-    for candidate in (os.environ.get("CC"), "cc", "gcc", "clang"):
-        if candidate and shutil.which(candidate):
+    """The system's C compiler: $CC where it is set (one command on PATH, or its path), else cc,
+    gcc or clang.  A $CC that is not a command is refused, not passed over."""
+    chosen = os.environ.get("CC", "").strip()
+    if chosen:
+        if shutil.which(chosen) is None:
+            raise QuadgenError(f"$CC: {chosen!r} is not a command on PATH (give one compiler command, e.g. CC=clang)")
+        return chosen
+    for candidate in ("cc", "gcc", "clang"):
+        if shutil.which(candidate):
             return candidate
     raise QuadgenError("no C compiler found (set CC, or install gcc or clang)")
 

@@ -24,6 +24,7 @@ import scipy.io
 import scipy.linalg
 
 from quadgen.codegen.functions import ModelFunctions, quaternion_product_ca
+from quadgen.codegen.output_paths import write_atomically
 from quadgen.codegen.trim import TrimResult
 from quadgen.model.errors import QuadgenError, QuadgenWarning
 from quadgen.model.extras import require
@@ -94,11 +95,12 @@ class LinearModel:
             "input_units": self.input_units,
         }
         if path.suffix == ".npz":
-            np.savez(path, **data, **{k: np.array(v, dtype=str) for k, v in labels.items()})
+            arrays = {**data, **{k: np.array(v, dtype=str) for k, v in labels.items()}}
+            write_atomically(path, lambda handle: np.savez(handle, **arrays))
         elif path.suffix == ".mat":
             # An object array becomes a MATLAB cell array (a str array would become a padded char matrix).
             cells = {k: np.array(list(v), dtype=object).reshape(-1, 1) for k, v in labels.items()}
-            scipy.io.savemat(path, {**data, **cells})
+            write_atomically(path, lambda handle: scipy.io.savemat(handle, {**data, **cells}))
         else:
             raise QuadgenError(f"linearisation file {path}: unknown suffix '{path.suffix}'; use .npz or .mat")
 

@@ -23,8 +23,9 @@ import hashlib
 import json
 import os
 import tempfile
-from collections.abc import Iterable, Mapping
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
+from typing import BinaryIO
 
 from quadgen.model.errors import QuadgenError
 
@@ -179,12 +180,20 @@ def check_build_folder(path: str | Path, option: str = "--out") -> Path:
 def write_text_atomically(path: str | Path, text: str) -> Path:
     """Write ``text`` to ``path`` through a temporary file beside it, renamed over it at the end:
     a failed or interrupted write leaves the previous file as it was.  Missing folders are created."""
+    return write_atomically(path, lambda handle: handle.write(text.encode()))
+
+
+def write_atomically(path: str | Path, write: Callable[[BinaryIO], object]) -> Path:
+    """Call ``write`` on a binary file beside ``path`` (matplotlib's savefig, NumPy's savez and
+    SciPy's savemat take one), then make it mode 0644 like every output and rename it over
+    ``path``: a failed or interrupted write leaves the previous file as it was.  Missing folders
+    are created."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, staging = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
     try:
-        with os.fdopen(fd, "w") as handle:
-            handle.write(text)
+        with os.fdopen(fd, "wb") as handle:
+            write(handle)
         os.chmod(staging, 0o644)
         os.replace(staging, path)
     except BaseException:

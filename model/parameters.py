@@ -557,14 +557,15 @@ def preset_of(path: str | Path | None) -> str | None:
     """The preset a ``--params`` value names, or None for a file.
 
     ``preset:NAME`` always names a preset; a bare ``NAME`` of a shipped preset (``aero``) does
-    when no file of that name exists (a file wins).  ``None`` is the default preset.
+    when no file of that name exists (a file wins; a folder of that name, such as the output of
+    ``quadgen build --out aero``, does not).  ``None`` is the default preset.
     """
     if path is None:
         return PRESET_NAME
     text = str(path)
     if text.startswith("preset:"):
         return text.removeprefix("preset:")
-    if text in preset_names() and not Path(text).exists():
+    if text in preset_names() and not Path(text).is_file():
         return text
     return None
 

@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from quadgen.codegen.output_paths import write_atomically
 from quadgen.model.extras import require
 
 FORMATS = ("png", "svg", "pdf")  # --format of quadgen simulate
@@ -68,10 +69,8 @@ def save(fig, folder, name: str) -> str:
     """Write ``folder/name.<format>`` (the folder is created; the format is a
     :class:`FigureFolder`'s, PNG for a plain path); returns the path as a string."""
     fmt = getattr(folder, "format", "png")
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{name}.{fmt}"
-    fig.savefig(path, dpi=110, metadata=_NO_STAMPS[fmt])
+    path = Path(folder) / f"{name}.{fmt}"
+    write_atomically(path, lambda handle: fig.savefig(handle, format=fmt, dpi=110, metadata=_NO_STAMPS[fmt]))
     return str(path)
 
 
@@ -108,8 +107,6 @@ def save_arrays(result, folder, name: str) -> str | None:
     arrays = result_arrays(result)
     if not arrays:
         return None
-    folder = Path(folder)
-    folder.mkdir(parents=True, exist_ok=True)
-    path = folder / f"{name}.npz"
-    np.savez_compressed(path, **arrays)
+    path = Path(folder) / f"{name}.npz"
+    write_atomically(path, lambda handle: np.savez_compressed(handle, **arrays))
     return str(path)

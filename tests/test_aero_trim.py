@@ -224,8 +224,11 @@ def test_presets_by_name(capsys, tmp_path, monkeypatch):
     aero = load_parameters("aero")
     assert aero.source == "preset:aero" and aero.options.rotation == "quaternion" and aero.aero
     assert load_parameters("preset:aero").values == aero.values
-    # a file of that name wins over the preset
+    # a folder of that name (quadgen build --out aero) does not hide the preset; a file wins over it
     monkeypatch.chdir(tmp_path)
+    (tmp_path / "aero").mkdir()
+    assert load_parameters("aero").source == "preset:aero"
+    (tmp_path / "aero").rmdir()
     (tmp_path / "aero").write_text(preset_path("paper").read_text())
     assert load_parameters("aero").source == "aero" and not load_parameters("aero").aero
     assert main(["show", "--params", "preset:nope"]) == 2
@@ -238,7 +241,7 @@ def test_default_preset_is_unchanged_by_the_aero_schema(paper_params):
 
 
 def test_flapping_with_its_physical_sign_leaves_no_real_unstable_mode_at_10_m_s():
-    """The README's "changed since 0.3": with the nose-up flapping moment, the aero preset's
+    """The README's "changed after 0.3.0": with the nose-up flapping moment, the aero preset's
     linearisation at 10 m/s has no real unstable eigenvalue (0.3's nose-down sign gave two, at
     +1.14 and +1.15 1/s) but two unstable oscillatory pairs, real parts +0.62 and +0.67 1/s as
     the README states, and the rear rotor turns faster than the front one."""

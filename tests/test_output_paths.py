@@ -163,6 +163,41 @@ def test_failed_build_leaves_the_previous_build_untouched(previous_build, tmp_pa
     assert named.is_file() and named.read_text() == (out / "quadrotor.c").read_text()
 
 
+def test_a_cc_that_is_not_a_command_is_refused_and_the_build_untouched(previous_build, tmp_path, capsys, monkeypatch):
+    """$CC names the compiler: one that PATH does not have is one line and exit 2, not passed over
+    for cc (a build with another compiler than the one asked for)."""
+    out = copy_tree(previous_build[0], tmp_path / "generated")
+    monkeypatch.setenv("CC", "no-such-cc")
+    assert main(["build", "--out", str(out)]) == 2
+    assert one_line_error(capsys) == (
+        "quadgen: error: $CC: 'no-such-cc' is not a command on PATH (give one compiler command, e.g. CC=clang)"
+    )
+    assert snapshot(out) == previous_build[1]
+
+
+@pytest.mark.parametrize("fmt", ["png", "svg"])
+def test_figures_arrays_and_linearisations_are_mode_0644_whatever_the_umask(fmt, tmp_path, capsys):
+    """cli.md: every output is written with mode 0644, the figures, a study's .npz and
+    linearize --save's .npz and .mat too (staged beside the file and renamed, as the text
+    outputs), under a umask of 077; no staging file is left."""
+    old = os.umask(0o077)
+    try:
+        assert main(["linearize", "--save", str(tmp_path / "lin.npz")]) == 0
+        assert main(["linearize", "--save", str(tmp_path / "lin.mat")]) == 0
+        assert main(["simulate", "tilt", "--out", str(tmp_path / "tilt"), "--format", fmt]) == 0
+    finally:
+        os.umask(old)
+    capsys.readouterr()
+    written = [
+        tmp_path / "lin.npz",
+        tmp_path / "lin.mat",
+        tmp_path / "tilt" / "tilt.npz",
+        tmp_path / "tilt" / f"tilt.{fmt}",
+    ]
+    assert {p.name: p.stat().st_mode & 0o777 for p in written} == {p.name: 0o644 for p in written}
+    assert sorted(p.name for p in (tmp_path / "tilt").iterdir()) == sorted(["tilt.npz", f"tilt.{fmt}"])
+
+
 # --- every output option of every command -------------------------------------------------------
 def _commands(parser: argparse.ArgumentParser, prefix=()):
     """(argv prefix, parser) of every leaf subcommand."""
