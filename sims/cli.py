@@ -731,7 +731,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--output-error",
         action="store_true",
         help="refine the equation error's estimates by output error: the model's simulated body rates and "
-        "rotor speeds against the gyro itself, multiple shooting with IPOPT",
+        "rotor speeds against the gyro itself, multiple shooting by constrained Gauss-Newton (Bock 1983)",
     )
     p.add_argument(
         "--shooting-interval",

@@ -102,7 +102,7 @@ SPEED = Bounded(-100.0, 100.0, "m/s")  # a velocity component
 DISTANCE = Bounded(-1000.0, 1000.0, "m")  # a move or a position component
 
 # Work beyond which a study would run for minutes on a 2-core machine: it is refused before it
-# starts unless asked for (``--yes-long``, or the study's ``run`` from Python).  Each is about ten
+# starts unless asked for (``--yes-long``, or the study's ``run`` from Python).  Each is 10 to 100
 # times the default run.
 LONG_RUN_PERIODS = 100_000  # LQR and failure: control periods of a run (1,000 s at 10 ms)
 LONG_RUN_SOLVES = 10_000  # MPC: IPOPT solves x horizon intervals (the default is 80 x 10)

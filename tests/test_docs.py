@@ -6,6 +6,8 @@ from urllib.parse import unquote
 
 import pytest
 
+from helpers import docs_hooks
+
 ROOT = Path(__file__).resolve().parents[1]
 README = ROOT / "README.md"
 DOCS = ROOT / "docs"
@@ -101,3 +103,20 @@ def test_link_finder_sees_markdown_links_and_images():
         '`[e](code.md)` or\n```\n[f](fenced.md)\n```\n[g]: ref/g.md\n<img src="h.png">\n'
     )
     assert relative_links(text) == ["docs/a.md", "img/b.png", "ref/g.md", "h.png"]
+
+
+def test_operation_counts_quoted_in_the_pages_are_those_of_the_generated_c():
+    """A page that quotes a function's operation count in its own words (embed-c.md: the Jacobian's)
+    quotes generated/'s C, so that the count moves with the emitter."""
+    files = sorted((ROOT / "generated").glob("*.[ch]"))
+    generated = " ".join(" ".join(f.read_text() for f in files).replace("*", " ").split())
+    quoted = []
+    for path in user_documents():
+        if path.suffix != ".md":
+            continue
+        # the generated blocks (c-api.md's declarations) are the hooks' own, which --check keeps current
+        text = " ".join(docs_hooks().without_generated_blocks(path.read_text()).replace("*", " ").split())
+        for count in re.findall(r"Operations per call: ([^;.(]+?)[;.(]", text):
+            quoted.append(count)
+            assert f"Operations per call: {count}" in generated, f"{path.name}: {count}"
+    assert quoted
