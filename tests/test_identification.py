@@ -412,6 +412,11 @@ def test_identify_writes_the_thrust_model_factor_and_the_file_builds_as_motor_co
     report = json.loads(capsys.readouterr().out)
     f = report["estimates"]["thrust_model_factor"]
     assert f["ci95"][0] < THRUST_CURVE_TRUTH < f["ci95"][1] or pytest.fail(f)
+    # the report's correlation keeps a long name apart from its neighbours (it read "tauthrust_model_factor")
+    header, *rows = (out / "identification.txt").read_text().split("correlation:\n", 1)[1].split("\n\n")[0].splitlines()
+    names = report["correlation"]["names"]
+    assert "thrust_model_factor" in names and header.split() == names
+    assert [row.split()[0] for row in rows] == names and all(len(row.split()) == len(names) + 1 for row in rows)
     text = (out / "identified.toml").read_text()
     assert "thrust_model_factor = " in text and "full_speed = 2500" in text and "f = " in text
     identified = parse_parameters(tomllib.loads(text), "identified")

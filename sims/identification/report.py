@@ -115,9 +115,12 @@ def text(result: Identification, logs: list[dict], holdout: dict | None = None) 
     lines.append("")
     lines.append("correlation:")
     names = list(result.names)
-    lines.append(" " * 10 + "".join(f"{n:>8s}" for n in names))
+    # columns wide enough that long names (thrust_model_factor, gyro_bias_x) stay apart
+    width = max(8, 1 + max(len(n) for n in names))
+    label = max(10, 1 + max(len(n) for n in names))
+    lines.append(" " * label + "".join(f"{n:>{width}s}" for n in names))
     for i, n in enumerate(names):
-        lines.append(f"{n:10s}" + "".join(f"{result.correlation[i, j]:8.3f}" for j in range(len(names))))
+        lines.append(f"{n:{label}s}" + "".join(f"{result.correlation[i, j]:{width}.3f}" for j in range(len(names))))
     lines.append("")
     lines.append(f"{'channel':12s} {'RMSE':>10s} {'R^2':>7s}  unit")
     for c in result.channels:
