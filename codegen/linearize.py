@@ -165,6 +165,9 @@ class LinearModel:
 # The largest entry of a usable ZOH model: beyond it the rounding of its entries exceeds 1e-8 in
 # the states' own units (double epsilon 2.2e-16 x 4.5e7).
 ZOH_GROWTH_LIMIT = 1e-8 / np.finfo(float).eps
+# An uncontrollable mode whose real part is not below -this x |A| counts as not stable
+# (not_stabilizable_reason): an integrator's eigenvalue 0 comes out of W^T A W at ~1e-16 |A|.
+STABILIZABLE_MARGIN = 1e-9
 
 
 def zoh_discretize(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:
@@ -215,6 +218,46 @@ def controllable_dimension(A: np.ndarray, B: np.ndarray) -> int:
     where the powers A^k B of a stiff A (motor modes ~1e4 1/s) would not.  Rank decisions use
     the tolerance n * eps * max(|A|, |B|) on the singular values, after normalising columns.
     """
+    return int(_controllable_basis(A, B).shape[1])
+
+
+def uncontrollable_eigenvalues(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """The eigenvalues of the modes that no input reaches (continuous time): those of W^T A W,
+    W an orthonormal basis of the complement of the controllable subspace V, which A leaves
+    invariant (in the basis [V W], A is block upper triangular: Kalman's decomposition).
+    The pair can be stabilised (an LQR exists) only where each has a negative real part."""
+    basis = _controllable_basis(A, B)
+    rest = scipy.linalg.null_space(basis.T) if basis.shape[1] else np.eye(A.shape[0])
+    return np.linalg.eigvals(rest.T @ A @ rest) if rest.shape[1] else np.zeros(0, complex)
+
+
+def not_stabilizable_reason(A: np.ndarray, B: np.ndarray) -> str | None:
+    """Why no feedback stabilises (A, B) (continuous time), or None: its uncontrollable modes with a
+    real part not below -STABILIZABLE_MARGIN |A| (an integrator of a stopped rotor's attitude,
+    eigenvalue 0, is one).  Stable uncontrollable modes (a stopped rotor's own speed lag) are no
+    obstacle."""
+    eig = uncontrollable_eigenvalues(A, B)
+    scale = max(np.linalg.norm(A, 2), 1.0)
+    bad = eig[eig.real >= -STABILIZABLE_MARGIN * scale]
+    if bad.size == 0:
+        return None
+    # a repeated eigenvalue 0 (a double integrator) comes out as +-1e-8 j: sqrt(eps) of |A|; shown as 0
+    shown_zero = 1e-6 * scale
+
+    def text(e: complex) -> str:
+        re_part = 0.0 if abs(e.real) < shown_zero else e.real
+        return f"{re_part + 0.0:.3g}" + (f"{e.imag:+.3g}j" if abs(e.imag) >= shown_zero else "")
+
+    shown = ", ".join(sorted({text(e) for e in bad}))
+    rank = A.shape[0] - eig.size
+    return (
+        f"no feedback can stabilise it: {bad.size} mode{'s' if bad.size > 1 else ''} that no input reaches "
+        f"at eigenvalue {shown} (controllability rank {rank} of {A.shape[0]})"
+    )
+
+
+def _controllable_basis(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """An orthonormal basis (n x r) of the controllable subspace (:func:`controllable_dimension`)."""
     n = A.shape[0]
     tol = n * np.finfo(float).eps
     basis = scipy.linalg.orth(B / max(np.linalg.norm(B), 1e-300), rcond=tol)
@@ -225,7 +268,7 @@ def controllable_dimension(A: np.ndarray, B: np.ndarray) -> int:
         if grown.shape[1] == basis.shape[1]:
             break
         basis = grown
-    return int(basis.shape[1])
+    return basis
 
 
 def rk4_amplification(z: complex) -> complex:

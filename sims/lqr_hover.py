@@ -105,6 +105,25 @@ def _flight_params(params: Parameters) -> Parameters:
     return params.replace(**params.options.mode.with_box_limits().options(), real="double")
 
 
+def no_lqr_reason(lin, trim, failed_rotors=()) -> str | None:
+    """Why no LQR can be designed about ``trim`` (its linearisation ``lin`` cannot be stabilised:
+    :func:`~quadgen.codegen.linearize.not_stabilizable_reason`), naming the rotors other than
+    ``failed_rotors`` that the trim stops; or None.  The tilted hexa without rotor 1 stops rotor 4,
+    whose column of B is then 0, and its attitude has two modes at 0 that no rotor reaches."""
+    from quadgen.codegen.linearize import not_stabilizable_reason
+
+    why = not_stabilizable_reason(lin.A, lin.B)
+    if why is None:
+        return None
+    stopped = [r.index for r in trim.rotors if r.index not in failed_rotors and r.speed == 0.0]
+    if stopped:
+        why += (
+            f"; the trim stops rotor{'s' if len(stopped) > 1 else ''} {', '.join(map(str, stopped))}, and a "
+            "stopped rotor has no linear effect (its column of B is 2 b Omega = 0)"
+        )
+    return why
+
+
 def design(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Discrete LQR gain K = (R + B'PB)^-1 B'PA, P from the discrete algebraic Riccati equation."""
     P = scipy.linalg.solve_discrete_are(A_d, B_d, Q, R)
@@ -184,6 +203,9 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     trim = solve_hover(fns, velocity=tuple(velocity), attitude=config.held_attitude, failed_rotors=failed)
     dead = [k for k, s in enumerate(model.inputs) if s.rotor in failed]  # held at 0 in flight
     lin = linearize(fns, trim, dt=config.control_period)
+    unstabilizable = no_lqr_reason(lin, trim, failed)
+    if unstabilizable is not None:
+        raise QuadgenError(f"{params.source}: no LQR about this trim: {unstabilizable}")
     step, n_sub = integration_step(config, lin.max_stable_dt)
     positions = list(model.state_indices(SignalKind.POSITION))
 

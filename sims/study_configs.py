@@ -300,7 +300,8 @@ class FailureConfig:
     control period, inputs clipped to the actuator limits); then rotor ``rotor`` gives no force and
     no moment (its input is held at 0).  ``detection_delay`` [s] later the controller is redesigned
     about the hover trim without that rotor, where one exists (docs/conventions.md "Trim with N
-    rotors"); where none exists (a quadrotor) the healthy LQR flies on.
+    rotors") and its linearisation can be stabilised; where none exists (a quadrotor), or its
+    linearisation cannot (the tilted hexa without rotor 1), the healthy LQR flies on.
     """
 
     params: Parameters

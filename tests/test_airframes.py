@@ -487,6 +487,27 @@ def test_failure_study_recovers_on_the_hexa_and_reports_the_loss_on_the_paper_qu
     assert not quad["recovered"] and quad["failed_trim_u"] is None
     assert "no hover trim with constant yaw exists" in quad["no_trim_reason"]
     assert quad["ended"] in ("lost altitude", "non-finite state")
+    assert hexa["redesigned"] and hexa["uncontrollable_reason"] is None and not quad["redesigned"]
+
+
+@pytest.mark.slow
+def test_no_lqr_about_a_trim_that_stops_another_rotor_of_the_tilted_hexa(capsys):
+    """The tilted hexa without rotor 1 hovers with rotor 4 stopped: 2 b Omega_4 = 0 zeroes its
+    column of B, and two attitude modes at 0 are left that no rotor reaches (the PBH test of
+    test_trim_linearize's).  The failure study says so and does not redesign (it redesigned, and
+    the run diverged, claiming nothing); simulate lqr about that trim is one line and exit 2."""
+    argv = ["simulate", "failure", "--params", "tilted-hexa", "--duration", "1.5", "--fail-time", "0.5"]
+    assert main([*argv, "--no-figures", "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["failed_trim_u"][0] == 0.0 and out["failed_trim_u"][3] == 0.0
+    assert not out["redesigned"] and not out["recovered"]
+    assert out["uncontrollable_reason"].startswith("no feedback can stabilise it: 2 modes that no input reaches")
+    assert "the trim stops rotor 4" in out["uncontrollable_reason"]
+    assert main([*argv, "--no-figures"]) == 0
+    assert "No LQR about it: the healthy LQR flies on" in capsys.readouterr().out
+    assert main(["simulate", "lqr", "--params", "tilted-hexa", "--failed-rotor", "1", "--no-figures"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "no LQR about this trim: no feedback can stabilise it" in err
 
 
 # --- the sweep over every airframe preset ----------------------------------------------------------

@@ -11,7 +11,14 @@ import scipy.linalg
 import scipy.signal
 
 from helpers import ALL_CONFIGURATIONS, sweep
-from quadgen.codegen.linearize import controllable_dimension, linearize, rk4_amplification, rk4_max_stable_dt
+from quadgen.codegen.linearize import (
+    controllable_dimension,
+    linearize,
+    not_stabilizable_reason,
+    rk4_amplification,
+    rk4_max_stable_dt,
+    uncontrollable_eigenvalues,
+)
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, limit_violation, solve_hover, solve_trim
 from quadgen.model.errors import QuadgenWarning
 from quadgen.model.parameters import preset_path
@@ -243,6 +250,58 @@ def test_controllability_detects_an_uncontrollable_mode():
     B = np.array([[1.0], [1.0], [0.0]])
     assert controllable_dimension(A, B) == 2
     assert controllable_dimension(A, np.ones((3, 1))) == 3
+
+
+def _pbh_uncontrollable(A, B) -> list[complex]:
+    """The eigenvalues lambda of A where [lambda I - A, B] loses rank (the Popov-Belevitch-Hautus
+    test): the uncontrollable ones, by an independent criterion."""
+    n = A.shape[0]
+    out = []
+    for lam in np.linalg.eigvals(A):
+        s = np.linalg.svd(np.hstack([lam * np.eye(n) - A, B]), compute_uv=False)
+        if s[-1] < 1e-9 * s[0]:
+            out.append(lam)
+    return out
+
+
+def test_uncontrollable_eigenvalues_are_those_of_the_pbh_test_and_decide_stabilizability():
+    """A stable mode that no input reaches leaves the pair stabilisable; an integrator does not
+    (a double integrator's 0 is reported as 0, not as its +-1e-8 j rounding).  Rotated by a random
+    orthogonal T, so that the modes are not the coordinates."""
+    rng = np.random.default_rng(3)
+    T = np.linalg.qr(rng.standard_normal((4, 4)))[0]
+    B = T @ np.array([[1.0], [0.0], [0.0], [0.0]])
+    stable = T @ np.diag([-1.0, -2.0, -3.0, -4.0]) @ T.T
+    eig = uncontrollable_eigenvalues(stable, B)
+    np.testing.assert_allclose(np.sort(eig.real), [-4.0, -3.0, -2.0], rtol=1e-12)
+    np.testing.assert_allclose(np.sort(eig.real), np.sort(np.real(_pbh_uncontrollable(stable, B))), rtol=1e-9)
+    assert not_stabilizable_reason(stable, B) is None
+    # a double integrator that B does not reach (the first state is driven, the chain 3 <- 4 not)
+    chain = np.zeros((4, 4))
+    chain[0, 0], chain[1, 1], chain[2, 3] = -1.0, -5.0, 1.0
+    A = T @ chain @ T.T
+    eig = uncontrollable_eigenvalues(A, B)
+    assert len(eig) == 3 and np.sum(np.abs(eig) < 1e-6) == 2
+    assert not_stabilizable_reason(A, B) == (
+        "no feedback can stabilise it: 2 modes that no input reaches at eigenvalue 0 (controllability rank 1 of 4)"
+    )
+
+
+def test_the_omnicopter_with_motor_commands_is_stabilisable_though_not_controllable():
+    """Its hover stops four rotors; with motor commands each stopped rotor's speed lag is a mode
+    no input moves (the command's slope is 0 at rest), at -1/tau (by hand).  Stable: the LQR exists."""
+    from quadgen.codegen.functions import build_functions
+    from quadgen.model.parameters import load_parameters
+    from quadgen.model.quadrotor import build_model
+
+    p = load_parameters("omnicopter").replace(inputs="motor_command")
+    fns = build_functions(build_model(p))
+    trim = solve_hover(fns)
+    lin = linearize(fns, trim, dt=0.01)
+    stopped = [r for r in trim.rotors if r.speed == 0.0]
+    assert len(stopped) == 4 and lin.controllability_rank == lin.A.shape[0] - 4
+    np.testing.assert_allclose(uncontrollable_eigenvalues(lin.A, lin.B), [-1.0 / p["tau"]] * 4, rtol=1e-9)
+    assert not_stabilizable_reason(lin.A, lin.B) is None
 
 
 def test_lqr_stabilises_the_linear_model(functions_factory):
