@@ -60,6 +60,9 @@ RANK_TOLERANCE = 1e-9
 # A moment authority bound within this fraction of (the largest moment per newton) x (the sum of the
 # maximum thrusts) of 0 is 0 (moment_authority): the vertex solve's rounding, some 1e-16.
 AUTHORITY_ROUNDING = 1e-12
+# A share below this fraction of the largest is a rotor that carries nothing (balanced_shares), and
+# the balance of the shares holds within it.
+SHARE_ROUNDING = 1e-9
 
 # The paper's vehicle: rotor i of the '+' frame at angle PLUS_ANGLES_DEG[i] from +x_B about z_B,
 # rotor 1 front, 2 right, 3 rear, 4 left; spins -1, +1, -1, +1 (rotors 1 and 3 clockwise, paper
@@ -217,6 +220,52 @@ def moment_authority(matrix: np.ndarray, max_thrusts, direction, thrust: float) 
     scale = float(np.abs(moment).max() * np.sum(max_thrusts))
     out[np.abs(out) <= AUTHORITY_ROUNDING * scale] = 0.0
     return out
+
+
+def balanced_shares(matrix: np.ndarray, b) -> np.ndarray:
+    """The thrusts s >= 0 [N per newton] that give one newton up (+z_B) with no force across it
+    and no moment, E s = (0, 0, 1, 0, 0, 0), of least sum_i (s_i / b_i)^2: the hover trim's
+    objective, sum_i Omega_i^4 (docs/conventions.md "Trim with N rotors"), so that a thrust T
+    split as T s flies as the trim shares the weight.  A thrust of T then has rotor speeds
+    sqrt(T s_i / b_i).  ``b`` [N s^2] is each rotor's thrust factor.
+
+    SciPy's SLSQP finds the rotors that carry thrust; the weighted least-norm solution on them is
+    then solved exactly (a pseudo-inverse), so that the shares hold the balance to the rounding.
+
+    Raises
+    ------
+    ValueError
+        Where no thrusts >= 0 give a vertical force with the moments balanced.
+    """
+    from scipy import optimize
+
+    b = np.asarray(b, float)
+    target = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
+    scaled = matrix * b  # in y = s / b: E diag(b) y = target, least |y|^2
+    start = np.linalg.lstsq(scaled, target, rcond=None)[0]
+    y = start
+    if np.any(start < 0.0):
+        found = optimize.minimize(
+            lambda v: v @ v,
+            np.maximum(start, 0.0),
+            jac=lambda v: 2.0 * v,
+            constraints=[{"type": "eq", "fun": lambda v: scaled @ v - target, "jac": lambda v: scaled}],
+            bounds=[(0.0, None)] * len(b),
+            method="SLSQP",
+            options={"ftol": 1e-15, "maxiter": 500},
+        )
+        y = np.zeros(len(b))
+        carrying = found.x > SHARE_ROUNDING * max(float(found.x.max()), 1e-300)
+        y[carrying] = np.linalg.lstsq(scaled[:, carrying], target, rcond=None)[0]
+    residual = float(np.max(np.abs(scaled @ y - target)))
+    if not _shares_hold(y, residual):
+        raise ValueError("no thrusts >= 0 give a vertical force with the moments balanced")
+    return b * y
+
+
+def _shares_hold(y: np.ndarray, residual: float) -> bool:
+    """Whether shares ``y`` (>= 0 to the rounding) hold the balance to ``SHARE_ROUNDING``."""
+    return bool(np.all(y >= -SHARE_ROUNDING * max(float(np.abs(y).max()), 1e-300)) and residual <= SHARE_ROUNDING)
 
 
 def _direction_and_across(direction) -> tuple[np.ndarray, np.ndarray]:

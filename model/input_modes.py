@@ -196,7 +196,9 @@ class InputMode:
         return None
 
     def thrust_to_input(self, params, thrust: float) -> tuple[float, ...]:
-        """The inputs that hold a total thrust [N], split equally over the rotors, level.
+        """The inputs that hold a total thrust [N] upwards, level, with no moment: the rotors at
+        equal speeds where those balance, else split as the hover trim splits the weight
+        (:func:`motor.speeds_for_thrust`).
 
         Raises
         ------
@@ -205,10 +207,13 @@ class InputMode:
         """
         if thrust < 0:
             raise QuadgenError(f"thrust {thrust} N: must be >= 0")
-        return self._inputs_for_thrust(params, thrust, motor.speed_for_thrust(params, thrust))
+        per_rotor = any(s.rotor for s in self.inputs())  # the wrench modes' allocation balances it itself
+        return self._inputs_for_thrust(params, thrust, motor.speeds_for_thrust(params, thrust) if per_rotor else ())
 
-    def _inputs_for_thrust(self, params, thrust: float, speed: float) -> tuple[float, ...]:
-        raise NotImplementedError(f"{type(self).__name__} must map a thrust to its inputs")
+    def _inputs_for_thrust(self, params, thrust: float, speeds: tuple[float, ...]) -> tuple[float, ...]:
+        """The inputs of ``thrust`` [N] whose rotor speeds are ``speeds`` [rad/s] (the per-rotor
+        modes: :meth:`inputs_for_speeds`; the wrench modes give the thrust itself)."""
+        return self.inputs_for_speeds(params, speeds)
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The inputs that hold the rotors at ``speeds`` [rad/s] in steady state.
@@ -347,7 +352,7 @@ class WrenchMode(InputMode):
         u = [s.symbol for s in self.inputs()]
         return sp.Matrix(u if airframe.axial else [0, 0, *u])
 
-    def _inputs_for_thrust(self, params, thrust, speed):
+    def _inputs_for_thrust(self, params, thrust, speeds):
         return tuple(thrust if s.kind is SignalKind.THRUST else 0.0 for s in self.inputs())
 
     def negative_input_effect(self) -> str | None:
@@ -402,7 +407,7 @@ class BodyWrenchMode(WrenchMode):
 
         return sp.Matrix([s.symbol for s in self.inputs()])
 
-    def _inputs_for_thrust(self, params, thrust, speed):
+    def _inputs_for_thrust(self, params, thrust, speeds):
         return tuple(thrust if s.kind is SignalKind.FORCE and s.axis == "z" else 0.0 for s in self.inputs())
 
 
@@ -424,9 +429,6 @@ class SpeedMode(InputMode):
         (:func:`motor.steady_speed`; one value unless rotors have their own propellers)."""
         top = tuple(motor.steady_speed(params, params["V_nom"], i) for i in self.rotor_numbers)
         return ActuatorLimits((0.0,) * self.n_rotors, top)
-
-    def _inputs_for_thrust(self, params, thrust, speed):
-        return (speed,) * self.n_rotors
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The speeds themselves [rad/s]."""
@@ -501,10 +503,6 @@ class VoltageMode(InputMode):
     def actuator_limits(self, params) -> ActuatorLimits:
         """[0, V_nom] [V]."""
         return ActuatorLimits((0.0,) * self.n_rotors, (params["V_nom"],) * self.n_rotors)
-
-    def _inputs_for_thrust(self, params, thrust, speed):
-        """The steady-state voltage of that speed (reached after the motor's lag)."""
-        return self.inputs_for_speeds(params, (speed,) * self.n_rotors)
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The steady-state voltages [V] of the speeds: Kt i = d_i Omega_i^2, V = R i + Ke Omega."""
@@ -591,9 +589,6 @@ class SpeedCommandMode(LaggedRotorMode):
         """[0, Omega_max] [rad/s], as :meth:`SpeedMode.actuator_limits`."""
         return SpeedMode(n_rotors=self.n_rotors).actuator_limits(params)
 
-    def _inputs_for_thrust(self, params, thrust, speed):
-        return (speed,) * self.n_rotors
-
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The speeds themselves [rad/s]: in steady state a rotor turns at its command."""
         return tuple(float(w) for w in speeds)
@@ -652,9 +647,6 @@ class MotorCommandMode(LaggedRotorMode):
     def top_speed(self, params, rotor: int) -> float:
         """The motor's speed at V_nom, or Omega_full where a full command asks for less."""
         return min(super().top_speed(params, rotor), params["full_speed"])
-
-    def _inputs_for_thrust(self, params, thrust, speed):
-        return self.inputs_for_speeds(params, (speed,) * self.n_rotors)
 
     def inputs_for_speeds(self, params, speeds) -> tuple[float, ...]:
         """The commands whose steady speeds are ``speeds`` [rad/s] (:func:`motor.command_for_speed`)."""

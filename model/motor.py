@@ -11,8 +11,17 @@ from __future__ import annotations
 import math
 from typing import TYPE_CHECKING
 
+import numpy as np
+
+from quadgen.model.errors import QuadgenError
+
 if TYPE_CHECKING:  # pragma: no cover - annotations only
     import sympy as sp
+
+# Equal rotor speeds balance (speeds_for_thrust) where their moments and their force across z_B are
+# within this fraction of (the largest entry of E) x (the largest b) x N: the rounding of a
+# symmetric airframe's coordinates.
+EQUAL_SPEEDS_BALANCE = 1e-12
 
 
 def current_without_inductance(voltage, speed, R, Ke) -> sp.Expr:
@@ -71,6 +80,35 @@ def speed_for_thrust(params, thrust: float) -> float:
     if lift <= 0.0:
         lift = math.fsum(factors)
     return math.sqrt(thrust / lift)
+
+
+def speeds_for_thrust(params, thrust: float) -> tuple[float, ...]:
+    """Each rotor's speed [rad/s] for ``thrust`` [N] upwards, level, with no moment and no force
+    across it: every rotor at :func:`speed_for_thrust` where equal speeds balance (the paper's
+    vehicle, the hexa, the octo, the coax8, the tilted hexa), else sqrt(T s_i / b_i) with s the
+    balanced shares of :func:`quadgen.model.airframe.balanced_shares` (the hframe's rear rotors,
+    nearer the centre of mass, turn faster; an omnicopter's downward rotors stop).
+
+    Raises
+    ------
+    QuadgenError
+        Where no thrusts >= 0 give a vertical force with the moments balanced.
+    """
+    from quadgen.model import airframe
+
+    n = len(params.geometry)
+    b = np.array([c.b for c in params.rotor_coefficients])
+    e = params.effectiveness()
+    per_speed_squared = e @ b  # the wrench of equal speeds, per (rad/s)^2
+    across = np.abs(per_speed_squared[[0, 1, 3, 4, 5]]).max()
+    scale = np.abs(e).max() * b.max() * n
+    if per_speed_squared[2] > 0.0 and across <= EQUAL_SPEEDS_BALANCE * scale:
+        return (speed_for_thrust(params, thrust),) * n
+    try:
+        shares = airframe.balanced_shares(e, b)
+    except ValueError as exc:
+        raise QuadgenError(f"{params.source}: {exc}") from None
+    return tuple(math.sqrt(thrust * s / b_i) for s, b_i in zip(shares, b))
 
 
 def hover_speed(params) -> float:

@@ -1,7 +1,9 @@
 """The paper's four vertical studies (section IV), checked against the closed-form kinematics
 (20)-(23), and the same studies with the BN12 motor in the loop.
 
-The total thrust is split equally over the rotors.  The ideal studies run the configured
+The total thrust is split over the rotors with no moment: equally on the paper's vehicle (and on
+every airframe whose rotors balance at equal speeds), else as the hover trim splits the weight
+(:func:`quadgen.model.motor.speeds_for_thrust`: the hframe's rear rotors carry more).  The ideal studies run the configured
 model with rotor-speed (or wrench) inputs, integrated by CVODES with switches hit exactly;
 with the motor in the loop the inputs are the voltages that hold each thrust in steady state,
 and a study needing more than V_nom is also run saturated at V_nom.
@@ -18,7 +20,7 @@ from quadgen.codegen.functions import build_functions
 from quadgen.model import paper_equations as paper
 from quadgen.model.input_modes import VoltageMode
 from quadgen.model.kinematics import ThrustPulse, VerticalMotion
-from quadgen.model.motor import speed_for_thrust, steady_state
+from quadgen.model.motor import speeds_for_thrust, steady_state
 from quadgen.model.parameters import Parameters, load_parameters
 from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
@@ -65,6 +67,8 @@ class MotorRun:
     feasible: bool
     requested: SimulationResult
     saturated: SimulationResult | None
+    # why a study beyond V_nom was not flown saturated, or None
+    saturated_not_flown: str | None = None
 
 
 @dataclass(frozen=True)
@@ -123,6 +127,7 @@ class StudyResult:
                 motor_saturated_z_end=(
                     None if self.motor.saturated is None else float(self.motor.saturated.state("z")[-1])
                 ),
+                motor_saturated_not_flown=self.motor.saturated_not_flown,
             )
         return out
 
@@ -145,8 +150,13 @@ def _ideal_params(params: Parameters) -> Parameters:
 
 
 def needed_voltage(params: Parameters, pulses) -> float:
-    """Largest steady-state motor voltage [V] the pulses ask for (thrust split over 4 rotors)."""
-    return max(steady_state(params, speed_for_thrust(params, p.thrust))[0] for p in pulses)
+    """Largest steady-state motor voltage [V] the pulses ask for of any rotor (the thrust split as
+    :func:`quadgen.model.motor.speeds_for_thrust` splits it)."""
+    return max(
+        steady_state(params, speed, rotor)[0]
+        for p in pulses
+        for rotor, speed in enumerate(speeds_for_thrust(params, p.thrust), start=1)
+    )
 
 
 def run(config: PaperStudiesConfig, progress=lambda msg: None) -> PaperStudiesResult:
@@ -189,11 +199,18 @@ def _motor_run(fns, params: Parameters, study: Study, t_end: float, config: Pape
     x0 = fns.model.with_attitude(np.zeros(fns.model.nx), 0.0, 0.0, 0.0)
     requested = thrust_schedule(fns, _within(study.pulses, t_end), t_end)
     sim = simulate(fns, x0, requested, t_end, dt=config.dt, rtol=1e-10, atol=1e-10)
-    saturated = None
-    if not feasible:
+    saturated, not_flown = None, None
+    if not feasible and any(len(set(s.u)) > 1 for s in requested):
+        # rotors that carry unequal shares (the hframe's): clipped at V_nom they no longer balance,
+        # and the vehicle flips instead of climbing less
+        not_flown = (
+            "not flown saturated: the rotors carry unequal shares, so clipping each motor at V_nom would "
+            "unbalance the moments and flip the vehicle"
+        )
+    elif not feasible:
         clipped = [Segment(s.t_start, tuple(min(v, params["V_nom"]) for v in s.u)) for s in requested]
         saturated = simulate(fns, x0, clipped, t_end, dt=config.dt, rtol=1e-10, atol=1e-10)
-    return MotorRun(volts_needed, feasible, sim, saturated)
+    return MotorRun(volts_needed, feasible, sim, saturated, not_flown)
 
 
 MOTOR_KEYS = ("V_nom", "rated_speed", "no_load_speed", "R", "L", "Ke", "Kt", "Jr")
@@ -244,6 +261,9 @@ def summary_table(result: PaperStudiesResult) -> str:
             f"V_nom = {p['V_nom']:g} V"
             + (": " + "; ".join(f"{s.study.name} needs {s.motor.needed_voltage:.3f} V" for s in bad) if bad else "")
         )
+        not_flown = next((s.motor.saturated_not_flown for s in bad if s.motor.saturated_not_flown), None)
+        if not_flown:
+            lines.append(f"  {not_flown}")
     return "\n".join(lines)
 
 

@@ -74,8 +74,8 @@ class SimulationResult:
 
 
 def thrust_schedule(functions: ModelFunctions, pulses, t_end: float) -> list[Segment]:
-    """Segments that produce the total thrust of ``pulses`` (ThrustPulse), split equally over
-    the rotors, in the model's input mode; zero thrust between pulses (:func:`thrust_to_input`).
+    """Segments that produce the total thrust of ``pulses`` (ThrustPulse), split over the rotors
+    with no moment, in the model's input mode; zero thrust between pulses (:func:`thrust_to_input`).
     """
     p = functions.model.params
     late = [q for q in pulses if q.t_start >= t_end]
@@ -93,12 +93,13 @@ def thrust_schedule(functions: ModelFunctions, pulses, t_end: float) -> list[Seg
 
 
 def thrust_to_input(p, thrust: float) -> list[float]:
-    """Input vector for a total thrust [N] split equally over the four rotors, in the input mode
-    of the parameters ``p`` (:meth:`quadgen.model.input_modes.InputMode.thrust_to_input`).
+    """Input vector for a total thrust [N] upwards with no moment, in the input mode of the
+    parameters ``p`` (:meth:`quadgen.model.input_modes.InputMode.thrust_to_input`).
 
-    wrench: U1 = T, no moments; speed: Omega_i = sqrt(T / (4 b)) [rad/s]; voltage: the
-    steady-state voltage of that speed, V = R d Omega^2 / Kt + Ke Omega [V] (reached after the
-    motor's lag).
+    wrench: U1 = T, no moments; speed: Omega_i = sqrt(T / (4 b)) [rad/s] on the paper's vehicle
+    (rotors that balance at equal speeds), else sqrt(T s_i / b_i) with the balanced shares s_i
+    (:func:`quadgen.model.motor.speeds_for_thrust`); voltage: the steady-state voltage of each
+    speed, V = R d Omega^2 / Kt + Ke Omega [V] (reached after the motor's lag).
     """
     return list(p.options.mode.thrust_to_input(p, thrust))
 
@@ -262,7 +263,14 @@ class _CvodesStepper:
         return self._solvers[n]
 
     def grid(self, x0, u, h, n) -> np.ndarray:
-        out = self._solver(n)(x0=x0, p=np.concatenate([u, [h * n]]))["xf"]
+        try:
+            out = self._solver(n)(x0=x0, p=np.concatenate([u, [h * n]]))["xf"]
+        except RuntimeError as exc:  # CVODES gave up: one line, not CasADi's traceback
+            why = next((line for line in reversed(str(exc).splitlines()) if "CVode" in line), str(exc).splitlines()[-1])
+            raise QuadgenError(
+                f"CVODES failed on a segment of {h * n:g} s ({why.split(': ', 1)[-1].strip()}): the state leaves "
+                "what the integrator can follow (a vehicle that tumbles, or diverges)"
+            ) from None
         return np.array(out).T
 
     def single(self, x0, u, h) -> np.ndarray:

@@ -25,8 +25,8 @@ from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover
 from quadgen.model import aero
 from quadgen.model.airframe import MAX_ROTORS, effectiveness_rank
-from quadgen.model.errors import ParameterError, QuadgenWarning
-from quadgen.model.motor import steady_speed, steady_state
+from quadgen.model.errors import ParameterError, QuadgenError, QuadgenWarning
+from quadgen.model.motor import speeds_for_thrust, steady_speed, steady_state
 from quadgen.model.parameters import load_parameters, parse_parameters, preset_path
 from quadgen.model.quadrotor import build_model
 from quadgen.model.rotors import Rotor
@@ -235,6 +235,63 @@ def test_quadrotor_with_a_failed_rotor_has_no_hover(capsys):
     assert len(err.splitlines()) == 1 and "no hover trim with constant yaw exists" in err and "rank 3" in err
     assert main(["trim", "--failed-rotor", "5"]) == 2
     assert "the airframe has rotors 1 to 4" in capsys.readouterr().err
+
+
+# --- a thrust split with the moments balanced -------------------------------------------------------
+def test_a_thrust_is_split_as_the_trim_splits_the_weight():
+    """speeds_for_thrust: the paper's vehicle at sqrt(T / (4 b)) exactly, as before; the hframe's
+    rear rotors with 0.20 / 0.16 of the front ones' thrust (by hand, the pitch balance); the
+    omnicopter's at the hover trim's speeds scaled by sqrt(T / m g) (IPOPT and Newton, another
+    method), its downward rotors stopped.  Each holds E t = (0, 0, T, 0, 0, 0)."""
+    paper = load_parameters("paper")
+    assert speeds_for_thrust(paper, 19.8) == (math.sqrt(19.8 / (4 * paper.b)),) * 4
+    for name in ("hframe", "omnicopter"):
+        p = load_parameters(name)
+        b = np.array([c.b for c in p.rotor_coefficients])
+        speeds = np.array(speeds_for_thrust(p, 15.0))
+        wrench = p.effectiveness() @ (b * speeds**2)
+        np.testing.assert_allclose(wrench, [0, 0, 15.0, 0, 0, 0], atol=1e-12 * 15.0)
+        trim = solve_hover(_functions(name))
+        scale = math.sqrt(15.0 / (p["m"] * p["g"]))
+        np.testing.assert_allclose(speeds, [r.speed * scale for r in trim.rotors], rtol=1e-9, atol=1e-9)
+    hframe = np.array(speeds_for_thrust(load_parameters("hframe"), 15.0))
+    assert hframe[2] ** 2 / hframe[0] ** 2 == pytest.approx(0.20 / 0.16, rel=1e-12)
+
+
+def test_no_balanced_split_is_one_line(tmp_path):
+    """Rotors that all thrust down (axis -z_B) cannot give an upward force: one line naming the file."""
+    lines = [line for line in preset_path("hframe").read_text().splitlines() if not line.startswith("axis")]
+    down = [f"{line}\naxis = [0.0, 0.0, -1.0]" if line.startswith("position") else line for line in lines]
+    file = tmp_path / "down.toml"
+    file.write_text("\n".join(down) + "\n")
+    with pytest.warns(QuadgenWarning, match=r"effectiveness rank 4 < 6"):  # not along +z_B: all six rows count
+        p = load_parameters(file)
+    assert all(r.axis == (0.0, 0.0, -1.0) for r in p.geometry)
+    with pytest.raises(QuadgenError, match=r"down.toml: no thrusts >= 0 give a vertical force with the moments"):
+        speeds_for_thrust(p, 10.0)
+
+
+def test_the_paper_studies_on_an_airframe_split_the_thrust_with_the_moments_balanced(capsys):
+    """simulate paper on the hframe: its rear motors carry 0.20 / 0.36 of the thrust each pair,
+    so 15 N needs the steady voltage of T_rear = 15 (0.20 / 0.36) / 2 = 4.1667 N (by hand: Kt i = d
+    Omega^2, V = R i + Ke Omega), 12.794 V, beyond V_nom; it is not flown saturated (clipping would
+    flip it).  On the omnicopter every study is beyond V_nom: at most 8.37 N with the moments
+    balanced (the max thrust's programme) is less than the 10 N of the smallest.  Neither
+    tumbles, as equal speeds made them (the hframe's run ended in a CVODES traceback)."""
+    p = load_parameters("hframe")
+    rear = 15.0 * (0.20 / 0.36) / 2
+    omega = math.sqrt(rear / p.b)
+    volts = p["R"] * p.d * omega**2 / p["Kt"] + p["Ke"] * omega
+    assert main(["simulate", "paper", "--params", "hframe", "--no-figures", "--json"]) == 0
+    studies = {s["name"]: s for s in json.loads(capsys.readouterr().out)["studies"]}
+    twice = studies["15 N for 1 s, and again at 3 s for 1 s"]
+    assert twice["needed_voltage"] == pytest.approx(volts, rel=1e-12) and not twice["feasible"]
+    assert twice["motor_saturated_z_end"] is None and "clipping each motor" in twice["motor_saturated_not_flown"]
+    assert max(abs(s["max_error"]) for s in studies.values()) < 1e-8  # still the closed forms (20)-(23)
+    assert main(["simulate", "paper", "--params", "omnicopter", "--no-figures", "--json"]) == 0
+    omni = json.loads(capsys.readouterr().out)["studies"]
+    assert solve_hover(_functions("omnicopter")).max_thrust < 10.0
+    assert not any(s["feasible"] for s in omni)
 
 
 # --- max thrust and thrust-to-weight ---------------------------------------------------------------

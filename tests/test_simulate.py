@@ -120,3 +120,18 @@ def test_a_pulse_after_the_horizon_is_refused(functions_factory):
     fns = functions_factory(rotation="paper", inputs="speed", frame="plus", inductance=False)
     with pytest.raises(QuadgenError, match=r"starts at or after the horizon 4 s: it would never act"):
         thrust_schedule(fns, (ThrustPulse(0.0, 1.0, 10.0), ThrustPulse(5.0, 6.0, 10.0)), 4.0)
+
+
+def test_a_segment_cvodes_gives_up_on_is_one_line(functions_factory):
+    """CVODES's failure (here CV_TOO_MUCH_WORK, its step budget cut to 5) is a QuadgenError of one
+    line naming the code, not CasADi's RuntimeError and traceback."""
+    from quadgen.sims.simulate import _CvodesStepper
+
+    fns = functions_factory(rotation="exact", inputs="speed", frame="plus")
+    stepper = _CvodesStepper(fns, 1e-10, 1e-10)
+    stepper._opts["max_num_steps"] = 5
+    x0 = fns.model.with_attitude(np.zeros(fns.model.nx), 0.0, 0.0, 0.0)
+    with pytest.raises(QuadgenError) as err:
+        stepper.grid(x0, np.full(4, 400.0), 1.0, 2)
+    message = str(err.value)
+    assert len(message.splitlines()) == 1 and "CV_TOO_MUCH_WORK" in message and "2 s" in message
