@@ -68,6 +68,11 @@ class LqrResult:
     positions: tuple[int, ...] = ()  # indices of the position states x, y, z (for the figure)
     error_names: tuple[str, ...] = ()  # the entries of the error state K acts on (the columns of K)
     trim_euler: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [rad] ZYX angles of the trim
+    live_inputs: tuple[int, ...] | None = None  # the inputs not held at 0 by --failed-rotor (None: all)
+
+    def flown_inputs(self, run: LqrRun) -> np.ndarray:
+        """The run's inputs of the rotors that work (a failed rotor's, held at 0, left out)."""
+        return run.u if self.live_inputs is None else run.u[:, list(self.live_inputs)]
 
     def final_error(self, run: LqrRun) -> float | None:
         """max |x (-) x*| (the error state) at the end of the run; None if it diverged."""
@@ -92,8 +97,8 @@ class LqrResult:
                     "final_max_error": self.final_error(r),
                     "saturated_steps": r.saturated_steps,
                     "diverged_at": r.diverged_at,
-                    "peak_input": float(np.max(r.u)),
-                    "lowest_input": float(np.min(r.u)),
+                    "peak_input": float(np.max(self.flown_inputs(r))),
+                    "lowest_input": float(np.min(self.flown_inputs(r))),
                 }
                 for r in self.runs
             ],
@@ -279,16 +284,29 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
         model.state_indices(SignalKind.POSITION),
         lin.state_names,
         tuple(float(a) for a in euler(trim.x).full().ravel()),
+        tuple(k for k in range(model.nu) if k not in dead) if dead else None,
     )
+
+
+def limits_text(u_min: np.ndarray, u_max: np.ndarray, unit: str) -> str:
+    """The inputs' box, "[0, 491.4] rad/s", with each bound's range where the inputs differ (rotors
+    with their own propellers have their own top speeds): "[0, 491.4 to 551.5] rad/s"."""
+
+    def span(values) -> str:
+        lo, hi = f"{float(np.min(values)):.4g}", f"{float(np.max(values)):.4g}"
+        return lo if lo == hi else f"{lo} to {hi}"
+
+    return f"[{span(u_min)}, {span(u_max)}] {unit}"
 
 
 def _divergence_reason(result: LqrResult, run: LqrRun) -> str:
     """Why a run diverged, in the inputs' own quantity and unit."""
-    u, lo, hi = result.input_unit, float(np.min(run.u)), float(np.max(run.u))
+    flown = result.flown_inputs(run)
+    u, lo, hi = result.input_unit, float(np.min(flown)), float(np.max(flown))
     effect = _flight_params(result.config.params).options.mode.negative_input_effect()
     if lo < 0 and effect is not None:
         return f"the law asked for {lo:.4g} {u}; {effect}"
-    return f"inputs in [{lo:.4g}, {hi:.4g}] {u}, far beyond the actuator limit {result.u_max[0]:.4g} {u}"
+    return f"inputs in [{lo:.4g}, {hi:.4g}] {u}, far beyond the actuator limits {limits_text(result.u_min, result.u_max, u)}"
 
 
 def summary_table(result: LqrResult) -> str:
@@ -330,7 +348,7 @@ def summary_table(result: LqrResult) -> str:
         lines.append(
             f"  {r['label']}: max |x (-) x*| after {c.duration:g} s = {r['final_max_error']:.3g}; "
             f"inputs in [{r['lowest_input']:.4g}, {r['peak_input']:.4g}] {unit}, saturated in "
-            f"{r['saturated_steps']} steps (limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit})"
+            f"{r['saturated_steps']} steps (limits {limits_text(result.u_min, result.u_max, unit)})"
         )
     return "\n".join(lines)
 
@@ -351,8 +369,8 @@ def plot(result: LqrResult, folder) -> list[str]:
         t_u = r.t[: len(r.u)]
         for j, name in enumerate(result.input_names):
             ax[2][col].plot(t_u, r.u[:, j], label=name)
-        ax[2][col].axhline(result.u_max[0], color="k", ls=":", lw=0.8, label="limit")
-        ax[2][col].axhline(result.u_min[0], color="k", ls=":", lw=0.8)
+        for bound in sorted({*result.u_min.tolist(), *result.u_max.tolist()}):  # every rotor's own
+            ax[2][col].axhline(bound, color="k", ls=":", lw=0.8, label="limit" if bound == result.u_max.max() else None)
         figures_io.label(ax[2][col], "time [s]", f"input [{result.input_unit}]")
     # lqr_hover.png about the hover, lqr_flight.png about a steady flight (it was lqr_hover.png too)
     return [figures_io.save(fig, folder, "lqr_hover" if not any(result.config.velocity) else "lqr_flight")]

@@ -464,7 +464,7 @@ def summary_table(result: MpcResult) -> str:
         f"horizon {c.horizon} x {c.control_period:g} s, each {result.steps_per_interval} RK4 steps of "
         f"{result.step:.4g} s{PREDICTION_NOTE if _plans_without_motor(c.params) else ''}; "
         f"NLP built in {result.build_time:.2f} s",
-        f"  limits [{result.u_min[0]:.4g}, {result.u_max[0]:.4g}] {unit}; IPOPT tol {c.ipopt_tol:g}, "
+        f"  limits {lqr_hover.limits_text(result.u_min, result.u_max, unit)}; IPOPT tol {c.ipopt_tol:g}, "
         f"bound_relax_factor {IPOPT_OPTIONS['bound_relax_factor']:g} "
         f"-> bound tolerance {np.max(result.bound_tolerance):.3g} {unit}",
         f"  {'controller':<12} {'final |e| [m]':>14} {'within ' + format(c.settle_radius * 100, 'g') + ' cm':>14} "
@@ -508,8 +508,8 @@ def plot(result: MpcResult, folder) -> list[str]:
     t_u = result.mpc.t[:-1]
     for j, name in enumerate(result.input_names):
         ax[1][0].step(t_u, result.mpc.u[:, j], where="post", label=f"{name}, MPC")
-    ax[1][0].axhline(result.u_max[0], color="k", ls=":", lw=0.8, label="limits")
-    ax[1][0].axhline(result.u_min[0], color="k", ls=":", lw=0.8)
+    for bound in sorted({*result.u_min.tolist(), *result.u_max.tolist()}):  # every rotor's own
+        ax[1][0].axhline(bound, color="k", ls=":", lw=0.8, label="limits" if bound == result.u_max.max() else None)
     figures_io.label(ax[1][0], "time [s]", f"input [{result.input_unit}]", "MPC inputs against the limits")
     t_s = np.arange(len(result.solve_time)) * c.control_period
     ax[1][1].step(t_s, result.solve_time, where="post", label="IPOPT solve")

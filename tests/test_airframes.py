@@ -567,6 +567,26 @@ def test_no_lqr_about_a_trim_that_stops_another_rotor_of_the_tilted_hexa(capsys)
     assert len(err.splitlines()) == 1 and "no LQR about this trim: no feedback can stabilise it" in err
 
 
+def test_lqr_reports_each_rotors_limit_and_leaves_a_failed_rotor_out_of_its_input_range(tmp_path, capsys):
+    """A hexa whose rotor 1 has its own 0.24 m propeller (a lighter load: a higher top speed at
+    V_nom, the motor's steady speed) prints its limits as a range of top speeds, not rotor 1's
+    as every rotor's; and with rotor 1 failed, the inputs' range is the working rotors' (the
+    failed one's 0 is not a lowest input)."""
+    text = preset_path("hexa").read_text()
+    first = text.index("spin", text.index("[[rotor]]"))
+    file = tmp_path / "own.toml"
+    file.write_text(text[: text.index("\n", first)] + "\nD = 0.24" + text[text.index("\n", first) :])
+    p = load_parameters(file)
+    tops = [steady_speed(p, p["V_nom"], i) for i in range(1, 7)]
+    assert tops[0] > tops[1] == pytest.approx(max(tops[1:]))
+    assert main(["simulate", "lqr", "--params", str(file), "--duration", "2", "--no-figures"]) == 0
+    assert f"(limits [0, {tops[1]:.4g} to {tops[0]:.4g}] rad/s)" in capsys.readouterr().out
+    argv = ["simulate", "lqr", "--params", "hexa", "--failed-rotor", "1", "--duration", "2", "--no-figures", "--json"]
+    assert main(argv) == 0
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    assert all(r["lowest_input"] > 0.0 for r in runs)  # the five working rotors turn; rotor 1 is held at 0
+
+
 # --- the sweep over every airframe preset ----------------------------------------------------------
 @pytest.mark.parametrize("config", sweep(AIRFRAME_CONFIGURATIONS, ids=config_id, covering=AIRFRAME_FAST))
 def test_every_airframe_preset_trims_and_holds_its_hover_in_c(built, config):
