@@ -497,7 +497,7 @@ def solve_trim(
             "do not do; start from a trim nearer this one"
         )
     euler = _euler_of(model, x_star)
-    lift = _translational_lift(p, x_star, model.state_names, euler)
+    lift = _translational_lift(p, x_star, model.state_names, euler)  # per rotor, failed ones too (the model's)
     rotors = []
     for i, w in enumerate(speeds, start=1):
         volts, current = model.mode.rotor_electrics(model, x_star, u_star, i, float(w))
@@ -506,7 +506,7 @@ def solve_trim(
                 i,
                 float(w),
                 float(w) * RPM_PER_RAD_S,
-                float(p.rotor(i).b * w**2 + (lift if i not in failed else 0.0)),
+                float(p.rotor(i).b * w**2 + lift[i - 1]),
                 float(p.rotor(i).d * w**2),
                 float(volts),
                 float(current),
@@ -700,14 +700,17 @@ def _euler_of(model, x) -> tuple[float, float, float]:
     return tuple(float(a) for a in np.array(euler_function(model)(np.asarray(x, float))).ravel())
 
 
-def _translational_lift(params, x, names, euler) -> float:
-    """k_h (v_a,x^2 + v_a,y^2) [N] of each rotor at a trim (omega = 0, so v_i = v_a), or 0; ``euler``
-    is the trim's (phi, theta, psi) [rad].
+def _translational_lift(params, x, names, euler) -> list[float]:
+    """Each rotor's translational lift [N] at a trim, as the model has it
+    (:func:`quadgen.model.aero.translational_lift`): k_h (v_a,x^2 + v_a,y^2) for a rotor along
+    z_B, k_h (|v_a|^2 - (v_a . a_i)^2) for a tilted one (omega = 0, so v_i = v_a); 0 without the
+    term.  ``euler`` is the trim's (phi, theta, psi) [rad].  The lumped lift does not depend on
+    Omega: a stopped (failed) rotor keeps it, in the model and so here.
 
     docs/conventions.md "Aerodynamic effects": v_a = R^T (v - w), R = Rz(psi) Ry(theta) Rx(phi).
     """
     if not params.aero or params["k_h"] == 0.0:
-        return 0.0
+        return [0.0] * len(params.geometry)
     phi, theta, psi = euler
     cf, sf, ct, st, cp, sp_ = (
         math.cos(phi),
@@ -724,7 +727,13 @@ def _translational_lift(params, x, names, euler) -> float:
     )
     v = np.array([x[names.index(n)] for n in ("x_dot", "y_dot", "z_dot")])
     v_a = r.T @ (v - np.array([params["w_x"], params["w_y"], params["w_z"]]))
-    return float(params["k_h"] * (v_a[0] ** 2 + v_a[1] ** 2))
+    k_h = params["k_h"]
+    return [
+        float(k_h * (v_a[0] ** 2 + v_a[1] ** 2))
+        if rotor.axis == (0.0, 0.0, 1.0)
+        else float(k_h * (v_a @ v_a - (v_a @ np.array(rotor.axis)) ** 2))
+        for rotor in params.geometry
+    ]
 
 
 def limit_violation(params, trim: TrimResult) -> str | None:

@@ -22,7 +22,7 @@ from helpers import AIRFRAME_CONFIGURATIONS, AIRFRAME_FAST, AIRFRAME_PRESETS, co
 from quadgen.codegen.build import summary
 from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize
-from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover
+from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover, solve_trim
 from quadgen.model import aero
 from quadgen.model.airframe import MAX_ROTORS, effectiveness_rank
 from quadgen.model.errors import ParameterError, QuadgenError, QuadgenWarning
@@ -585,6 +585,31 @@ def test_lqr_reports_each_rotors_limit_and_leaves_a_failed_rotor_out_of_its_inpu
     assert main(argv) == 0
     runs = json.loads(capsys.readouterr().out)["runs"]
     assert all(r["lowest_input"] > 0.0 for r in runs)  # the five working rotors turn; rotor 1 is held at 0
+
+
+def test_the_trims_rotor_thrusts_with_translational_lift_balance_the_weight_on_tilted_rotors():
+    """The tilted hexa with translational lift alone ([aero] k_h) at 8 m/s: the sum of the reported
+    rotor thrusts along their axes, turned to inertial axes by the trim's attitude, is the weight
+    (by hand: no drag, so no other force).  The report takes each rotor's lift across its own axis, k_h (|v|^2 - (v . a_i)^2), as
+    the model does; across z_B it missed the weight by 0.05 N.  With rotor 1 failed the model's
+    lumped lift, which does not depend on Omega, still acts on it, and the report says so."""
+    text = preset_path("tilted-hexa").read_text() + "\n[aero]\nk_h = 2.5e-3\n"
+    p = parse_parameters(tomllib.loads(text), "lift")
+    axes = np.array([r.axis for r in p.geometry])
+    weight = p["m"] * p["g"]
+    for failed in ((), (1,)):
+        trim = solve_trim(build_functions(build_model(p)), velocity=(8.0, 0.0, 0.0), failed_rotors=failed)
+        phi, theta, psi = trim.euler_angles
+        rotation = (
+            np.array([[math.cos(psi), -math.sin(psi), 0], [math.sin(psi), math.cos(psi), 0], [0, 0, 1]])
+            @ np.array([[math.cos(theta), 0, math.sin(theta)], [0, 1, 0], [-math.sin(theta), 0, math.cos(theta)]])
+            @ np.array([[1, 0, 0], [0, math.cos(phi), -math.sin(phi)], [0, math.sin(phi), math.cos(phi)]])
+        )
+        force = rotation @ sum(r.thrust * a for r, a in zip(trim.rotors, axes))
+        np.testing.assert_allclose(force, [0.0, 0.0, weight], atol=1e-9 * weight)
+        v = rotation.T @ np.array([8.0, 0.0, 0.0])  # the air in body axes
+        lift_1 = 2.5e-3 * (v @ v - (v @ axes[0]) ** 2)  # rotor 1's, by hand
+        assert trim.rotors[0].thrust == pytest.approx(p.b * trim.rotors[0].speed ** 2 + lift_1, rel=1e-12)
 
 
 # --- the sweep over every airframe preset ----------------------------------------------------------
