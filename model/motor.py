@@ -86,8 +86,9 @@ def speeds_for_thrust(params, thrust: float) -> tuple[float, ...]:
     """Each rotor's speed [rad/s] for ``thrust`` [N] upwards, level, with no moment and no force
     across it: every rotor at :func:`speed_for_thrust` where equal speeds balance (the paper's
     vehicle, the hexa, the octo, the coax8, the tilted hexa), else sqrt(T s_i / b_i) with s the
-    balanced shares of :func:`quadgen.model.airframe.balanced_shares` (the hframe's rear rotors,
-    nearer the centre of mass, turn faster; an omnicopter's downward rotors stop).
+    balanced shares of :func:`quadgen.model.airframe.balanced_shares`, of least sum Omega_i^4 like
+    the hover trim (the hframe's rear rotors, nearer the centre of mass, turn faster; an
+    omnicopter's downward rotors stop).  With equal coefficients both are the level trim's split.
 
     Raises
     ------

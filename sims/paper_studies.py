@@ -1,9 +1,10 @@
 """The paper's four vertical studies (section IV), checked against the closed-form kinematics
 (20)-(23), and the same studies with the BN12 motor in the loop.
 
-The total thrust is split over the rotors with no moment: equally on the paper's vehicle (and on
-every airframe whose rotors balance at equal speeds), else as the hover trim splits the weight
-(:func:`quadgen.model.motor.speeds_for_thrust`: the hframe's rear rotors carry more).  The ideal studies run the configured
+The total thrust is split over the rotors with no moment: at equal speeds on the paper's vehicle
+(and on every airframe whose rotors balance at equal speeds), else of least sum Omega_i^4, as the
+hover trim splits the weight (:func:`quadgen.model.motor.speeds_for_thrust`: the hframe's rear
+rotors carry more).  The ideal studies run the configured
 model with rotor-speed (or wrench) inputs, integrated by CVODES with switches hit exactly;
 with the motor in the loop the inputs are the voltages that hold each thrust in steady state,
 and a study needing more than V_nom is also run saturated at V_nom.
