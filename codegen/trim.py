@@ -585,6 +585,10 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
     for target in targets:
         z_new, its = _kkt_newton(residual, objective, z, v_sym, z0, target, held=())
         iterations += its
+        if not _solves(equations, z_new, target):
+            # Newton's method stalled short of the equations (its line search creeping: rotors of
+            # their own propellers on a coaxial airframe): IPOPT below finds the optimum instead
+            z_new = np.full_like(z_new, np.nan)
         inside = np.all(z_new >= lower - HELD_FRACTION * scale) and np.all(z_new <= upper + HELD_FRACTION * scale)
         if np.all(np.isfinite(z_new)) and inside:
             # Within the limits.  A rotor whose least-norm thrust would be negative ends near
@@ -628,6 +632,13 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
     for k, value in _held_at_limits(z0, lower, upper, HELD_FRACTION * scale):  # exactly at its limit
         z0[k] = value
     return z0, iterations
+
+
+def _solves(equations, z, target) -> bool:
+    """Whether ``z`` solves the trim's (scaled) equations to RESIDUAL_TOLERANCE."""
+    if not np.all(np.isfinite(z)):
+        return False
+    return bool(np.max(np.abs(np.array(equations(z, target)))) <= RESIDUAL_TOLERANCE)
 
 
 def _held_at_limits(z, lower, upper, gap) -> tuple[tuple[int, float], ...]:

@@ -24,7 +24,7 @@ from quadgen.codegen.functions import build_functions
 from quadgen.codegen.linearize import linearize
 from quadgen.codegen.trim import RESIDUAL_TOLERANCE, InfeasibleHover, solve_hover, solve_trim
 from quadgen.model import aero
-from quadgen.model.airframe import MAX_ROTORS, effectiveness_rank
+from quadgen.model.airframe import MAX_ROTORS, balanced_shares, effectiveness_rank
 from quadgen.model.errors import ParameterError, QuadgenError, QuadgenWarning
 from quadgen.model.motor import speeds_for_thrust, steady_speed, steady_state
 from quadgen.model.parameters import load_parameters, parse_parameters, preset_path
@@ -465,6 +465,26 @@ def test_alternating_hexa_without_a_rotor_has_no_margin_as_du_et_al_find(tmp_pat
     np.testing.assert_array_equal(load_parameters(file).effectiveness(), alternating.effectiveness())
     assert main(["trim", "--params", str(file), "--failed-rotor", "1"]) == 0
     assert "no margin about roll, pitch, yaw: the trim is on the edge" in capsys.readouterr().out
+
+
+def test_a_coaxial_octocopter_with_smaller_lower_propellers_trims_to_its_least_norm_thrusts(tmp_path):
+    """The coax8 with a 0.24 m propeller on each lower rotor: Newton's method on the KKT conditions
+    stalls from the guess (its line search creeping at a residual of 1e-4), and the trim falls
+    back on IPOPT and polishes; the speeds are the least sum Omega_i^4 of the balanced thrusts,
+    SLSQP's on sum (t_i / b_i)^2 (airframe.balanced_shares, an independent method)."""
+    text = preset_path("coax8").read_text()
+    text = re.sub(r"(# [^\n]*lower\nposition = [^\n]*\n)", r"\1D = 0.24\n", text)
+    file = tmp_path / "coax_own.toml"
+    file.write_text(text)
+    p = load_parameters(file)
+    b = np.array([c.b for c in p.rotor_coefficients])
+    assert len(set(b.round(12))) == 2
+    for inputs in ("speed", "voltage"):
+        trim = solve_hover(build_functions(build_model(p.replace(inputs=inputs))))
+        assert trim.residual <= RESIDUAL_TOLERANCE
+    speeds = np.array([r.speed for r in solve_hover(build_functions(build_model(p))).rotors])
+    shares = balanced_shares(p.effectiveness(), b)
+    np.testing.assert_allclose(speeds, np.sqrt(p["m"] * p["g"] * shares / b), rtol=1e-8)
 
 
 def test_voltage_trim_after_a_failure_is_the_least_electrical_power():
