@@ -202,8 +202,9 @@ NUMERIC_PARAMETERS: tuple[ParameterSpec, ...] = (
         "rotor-speed lag of speed_command and motor_command inputs",
         "Table III, hover",
         default_formula=(
-            "J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/(N*b)) for N rotors along z_B "
-            "(the slowest rotor's where rotors have their own coefficients)"
+            "J_rot/(Kt*Ke/R + 2*d*Omega_hover), Omega_hover = sqrt(m*g/sum(b_i*a_i,z)), every rotor at one "
+            "speed (sqrt(m*g/(N*b)) for N rotors along z_B: their rms hover speed; the slowest rotor's where "
+            "rotors have their own coefficients)"
         ),
     ),
     # Normalised motor commands (motor_command inputs, docs/conventions.md "Motor commands").

@@ -98,7 +98,9 @@ def synthesize(
     gyro = rates + np.array(sensors.gyro_bias) + sensors.gyro_noise * rng.standard_normal((n, 3))
     accel = specific_force + np.array(sensors.accel_bias) + sensors.accel_noise * rng.standard_normal((n, 3))
     keep = np.ones(n, dtype=bool)
-    width = max(int(round(0.005 * rate)), 1)
+    # 5 ms, and at least 3 samples: dropping k samples leaves an interval of k + 1 median intervals,
+    # a gap only beyond logs.GAP_FACTOR (3) of them (2 samples at 400-500 Hz were not)
+    width = max(int(round(0.005 * rate)), 3)
     for start in rng.integers(int(0.1 * n), int(0.9 * n), size=gaps):
         keep[start : start + width] = False
     channels = {
