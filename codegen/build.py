@@ -439,11 +439,11 @@ def summary(result: BuildResult) -> str:
         eig = ", ".join(
             f"{e.real:.6g}{e.imag:+.3g}j" if e.imag else f"{e.real:.6g}" for e in np.unique(result.linear.eigenvalues)
         )
-        speeds = _span([r.speed for r in t.rotors], ".6g")
+        speeds = span_text([r.speed for r in t.rotors], ".6g")
         lines += [
             f"  hover: rotor speed{'s' if ' to ' in speeds else ''} {speeds} rad/s "
-            f"({_span([r.speed_rpm for r in t.rotors], '.6g')} rpm), "
-            f"{_span([r.voltage for r in t.rotors], '.4g')} V per motor; inputs "
+            f"({span_text([r.speed_rpm for r in t.rotors], '.6g')} rpm), "
+            f"{span_text([r.voltage for r in t.rotors], '.4g')} V per motor; inputs "
             + ", ".join(f"{n}={v:.6g}" for n, v in zip(t.input_names, t.u)),
             f"  thrust-to-weight at V_nom {t.thrust_to_weight:.4g}; trim residual {t.residual:.2g}",
             f"  eigenvalues of A (distinct): {eig}; controllability rank {result.linear.controllability_rank}",
@@ -462,8 +462,9 @@ def summary(result: BuildResult) -> str:
     return "\n".join(lines)
 
 
-def _span(values, spec: str) -> str:
-    """One value where the rotors share it (to the printed digits), else "least to largest":
-    the rotors of an airframe whose centre of mass is nearer some of them hover at different speeds."""
+def span_text(values, spec: str) -> str:
+    """One value where the rotors share it (to the printed digits of ``spec``), else "least to
+    largest": the rotors of an airframe whose centre of mass is nearer some of them hover at
+    different speeds, rotors with their own propellers have their own top speeds."""
     lo, hi = format(min(values), spec), format(max(values), spec)
     return lo if lo == hi else f"{lo} to {hi}"

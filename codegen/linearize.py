@@ -165,8 +165,8 @@ class LinearModel:
 # The largest entry of a usable ZOH model: beyond it the rounding of its entries exceeds 1e-8 in
 # the states' own units (double epsilon 2.2e-16 x 4.5e7).
 ZOH_GROWTH_LIMIT = 1e-8 / np.finfo(float).eps
-# An uncontrollable mode whose real part is not below -this x |A| counts as not stable
-# (not_stabilizable_reason): an integrator's eigenvalue 0 comes out of W^T A W at ~1e-16 |A|.
+# An uncontrollable mode whose real part is not below -this x |W^T A W| counts as not stable
+# (not_stabilizable_reason; eigenvalues at 0 are found apart, their spread is larger).
 STABILIZABLE_MARGIN = 1e-9
 
 
@@ -226,33 +226,47 @@ def uncontrollable_eigenvalues(A: np.ndarray, B: np.ndarray) -> np.ndarray:
     W an orthonormal basis of the complement of the controllable subspace V, which A leaves
     invariant (in the basis [V W], A is block upper triangular: Kalman's decomposition).
     The pair can be stabilised (an LQR exists) only where each has a negative real part."""
+    block = _uncontrollable_block(A, B)
+    return np.linalg.eigvals(block) if block.size else np.zeros(0, complex)
+
+
+def _uncontrollable_block(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """W^T A W of :func:`uncontrollable_eigenvalues` ((n - r) x (n - r))."""
     basis = _controllable_basis(A, B)
     rest = scipy.linalg.null_space(basis.T) if basis.shape[1] else np.eye(A.shape[0])
-    return np.linalg.eigvals(rest.T @ A @ rest) if rest.shape[1] else np.zeros(0, complex)
+    return rest.T @ A @ rest
 
 
 def not_stabilizable_reason(A: np.ndarray, B: np.ndarray) -> str | None:
-    """Why no feedback stabilises (A, B) (continuous time), or None: its uncontrollable modes with a
-    real part not below -STABILIZABLE_MARGIN |A| (an integrator of a stopped rotor's attitude,
-    eigenvalue 0, is one).  Stable uncontrollable modes (a stopped rotor's own speed lag) are no
-    obstacle."""
-    eig = uncontrollable_eigenvalues(A, B)
-    scale = max(np.linalg.norm(A, 2), 1.0)
-    bad = eig[eig.real >= -STABILIZABLE_MARGIN * scale]
+    """Why no feedback stabilises (A, B) (continuous time), or None: its uncontrollable modes at 0
+    or with a real part not below -STABILIZABLE_MARGIN |A| (an integrator of a stopped rotor's
+    attitude, eigenvalue 0, is one).  Stable uncontrollable modes (a stopped rotor's own speed
+    lag) are no obstacle.
+
+    A k-fold eigenvalue 0 (a chain of k integrators) comes out of the eigenvalue solver spread
+    over a circle of radius about eps^(1/k) |A_u| (1.5e-8 |A_u| for a double integrator, half of
+    it on the stable side), A_u = W^T A W the uncontrollable part: every eigenvalue of A_u within
+    10 eps^(1/k) |A_u| of 0, k its size, is counted as 0."""
+    block = _uncontrollable_block(A, B)
+    eig = np.linalg.eigvals(block) if block.size else np.zeros(0, complex)
+    scale = max(np.linalg.norm(block, 2), np.finfo(float).tiny) if block.size else 1.0
+    zero = 10.0 * np.finfo(float).eps ** (1.0 / max(eig.size, 1)) * scale
+    at_zero = np.abs(eig) <= zero
+    bad = eig[at_zero | (eig.real >= -STABILIZABLE_MARGIN * scale)]
     if bad.size == 0:
         return None
-    # a repeated eigenvalue 0 (a double integrator) comes out as +-1e-8 j: sqrt(eps) of |A|; shown as 0
-    shown_zero = 1e-6 * scale
 
     def text(e: complex) -> str:
-        re_part = 0.0 if abs(e.real) < shown_zero else e.real
-        return f"{re_part + 0.0:.3g}" + (f"{e.imag:+.3g}j" if abs(e.imag) >= shown_zero else "")
+        if abs(e) <= zero:
+            return "0"
+        return f"{e.real + 0.0:.3g}" + (f"{e.imag:+.3g}j" if abs(e.imag) > zero else "")
 
     shown = ", ".join(sorted({text(e) for e in bad}))
     rank = A.shape[0] - eig.size
+    plural = "s" if len({text(e) for e in bad}) > 1 else ""
     return (
         f"no feedback can stabilise it: {bad.size} mode{'s' if bad.size > 1 else ''} that no input reaches "
-        f"at eigenvalue {shown} (controllability rank {rank} of {A.shape[0]})"
+        f"at eigenvalue{plural} {shown} (controllability rank {rank} of {A.shape[0]})"
     )
 
 

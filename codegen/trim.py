@@ -89,7 +89,8 @@ class AllocationReport:
     fully_actuated : bool
         rank 6: force and moment independently, so the vehicle hovers at any attitude.
     failed_rotors : tuple[int, ...]
-        Rotors that give no force and no moment (held at zero input).
+        Rotors held at zero input: no thrust and no moment (but the lumped translational lift of
+        ``[aero] k_h``, which does not depend on Omega).
     objective : str
         What the trim minimised where the equations left freedom (more unknowns than
         equations), or "none" (a square system, one solution).
@@ -125,15 +126,17 @@ class TrimResult:
     iterations: int
     rotors: tuple[RotorOperatingPoint, ...]
     max_speed: float  # [rad/s] steady speed at V_nom against the propeller drag (the lowest rotor's)
-    max_thrust: float  # [N] along the trim's rotor force, moments balanced, at the top speeds (_rotor_limits)
+    max_thrust: (
+        float  # [N] along the trim's rotor force, its moment held, at the top speeds (_rotor_limits); NaN beyond them
+    )
     thrust_to_weight: float
     mode: InputMode
     velocity: tuple[float, float, float] = (0.0, 0.0, 0.0)  # [m/s], inertial; 0 for hover
     # (phi, theta, psi) [rad] of the trim: the Euler states, or the ZYX angles of q (quaternion form)
     euler_angles: tuple[float, float, float] = (0.0, 0.0, 0.0)
     allocation: AllocationReport | None = None
-    # [N m], rows roll, pitch, yaw; columns least, largest: each moment's range with the trim's
-    # rotor force held and the other two moments 0 (_rotor_limits); None where not computed
+    # [N m], rows roll, pitch, yaw; columns least, largest: how far each moment moves from the
+    # trim's with its thrust and the other two moments held (_rotor_limits); None where not computed
     moment_authority: np.ndarray | None = None
 
     @property
@@ -341,7 +344,8 @@ def solve_trim(
         Hold this attitude (ZYX roll and pitch with ``yaw``) instead of solving for it: a fully
         actuated vehicle hovers at any attitude.
     failed_rotors : rotor numbers (from 1)
-        Rotors that give no force and no moment: their inputs (and motor states) are held at 0.
+        Rotors held at 0 (their inputs, and motor states): no thrust and no moment, but the lumped
+        translational lift of ``[aero] k_h``, which does not depend on Omega.
 
     Raises
     ------
@@ -537,19 +541,21 @@ def solve_trim(
 
 def _rotor_limits(params, speeds, top_speeds, failed) -> tuple[float, np.ndarray]:
     """The trim's max_thrust [N] and moment_authority [N m] (3 x 2), about the trim's own rotor
-    force F* = E_F b Omega*^2 (body axes), each working rotor at most at its top speed
-    (:func:`quadgen.model.airframe.thrust_capacity`, :func:`~quadgen.model.airframe.moment_authority`):
-    the largest force along F* with the moments balanced and no force across it, and each
-    moment's range with the force held at F* and the other two 0.  Rotor thrust b Omega^2 alone:
-    no translational lift, the vehicle in still air."""
+    wrench: the force F* = E_F b Omega*^2 and the moment M* = E_M b Omega*^2 (body axes; M* = 0
+    at hover, in steady flight the rotors' balance of the aerodynamic moments), each working
+    rotor at most at its top speed (:func:`quadgen.model.airframe.thrust_capacity`,
+    :func:`~quadgen.model.airframe.moment_authority`): the largest force along F* with the moment
+    held at M* and no force across it, and how far each moment moves from M* with the force along
+    F* and the other two moments held.  Rotor thrust b Omega^2 alone: no translational lift."""
     from quadgen.model.airframe import moment_authority, thrust_capacity
 
     b = np.array([params.rotor(i).b for i in range(1, len(speeds) + 1)])
     e = params.effectiveness()
     top = np.array([0.0 if i in failed else w for i, w in enumerate(top_speeds, start=1)])
-    force = e[:3] @ (b * speeds**2)
-    capacity, _ = thrust_capacity(e, b * top**2, force)
-    return capacity, moment_authority(e, b * top**2, force, float(np.linalg.norm(force)))
+    wrench = e @ (b * speeds**2)
+    force, moment = wrench[:3], wrench[3:]
+    capacity, _ = thrust_capacity(e, b * top**2, force, moment)
+    return capacity, moment_authority(e, b * top**2, force, float(np.linalg.norm(force)), moment)
 
 
 def _unknown_bounds(model, n_tilt: int, free_states, free_inputs) -> tuple[np.ndarray, np.ndarray]:
@@ -601,7 +607,7 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
                 # Where the rotors left cannot move every balance independently (rank deficient)
                 # that system is singular and Newton's method fails: the first solution stands,
                 # with the held unknowns at their limits.
-                if np.all(np.isfinite(z_held)):
+                if _solves(equations, z_held, target):
                     z_new = z_held
                 else:
                     for k, value in held:
@@ -627,8 +633,8 @@ def _least_objective_trim(equations, objective, z, v_sym, z0, targets, bounds, s
             )
         z_polished, its = _kkt_newton(residual, objective, z, v_sym, z_opt, target, held)
         iterations += its
-        # IPOPT's point where the polish fails (the residual check of solve_trim then decides)
-        z0 = z_polished if np.all(np.isfinite(z_polished)) else z_opt
+        # IPOPT's point where the polish fails or stalls (the residual check of solve_trim then decides)
+        z0 = z_polished if _solves(equations, z_polished, target) else z_opt
     for k, value in _held_at_limits(z0, lower, upper, HELD_FRACTION * scale):  # exactly at its limit
         z0[k] = value
     return z0, iterations

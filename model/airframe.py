@@ -171,53 +171,60 @@ def effectiveness_rank(matrix: np.ndarray) -> int:
     return int(np.sum(s > RANK_TOLERANCE * s[0])) if s[0] > 0 else 0
 
 
-def thrust_capacity(matrix: np.ndarray, max_thrusts, direction) -> tuple[float, np.ndarray]:
-    """The largest force [N] the rotors can give along ``direction`` with every moment balanced
-    and no force across it (docs/conventions.md "Trim with N rotors", the trim's max_thrust).
+def thrust_capacity(matrix: np.ndarray, max_thrusts, direction, moment=(0.0, 0.0, 0.0)) -> tuple[float, np.ndarray]:
+    """The largest force [N] the rotors can give along ``direction`` with their moment held at
+    ``moment`` [N m] (0 at hover; in steady flight the trim's, which balances the aerodynamic
+    moments) and no force across it (docs/conventions.md "Trim with N rotors", the trim's
+    max_thrust).
 
     The linear programme over the rotor thrusts t [N] (SciPy's HiGHS)::
 
-        maximise  d^T E_F t    subject to  E_M t = 0,  P^T E_F t = 0,  0 <= t_i <= max_thrusts[i]
+        maximise  d^T E_F t    subject to  E_M t = moment,  P^T E_F t = 0,  0 <= t_i <= max_thrusts[i]
 
     E = [E_F; E_M] the effectiveness matrix (6 x N, :func:`effectiveness_matrix`), d the unit
     vector of ``direction`` (body axes) and P two unit vectors across it.  A rotor that has
     failed has the maximum 0.  For rotors along z_B that balance at full speed it is the sum of
     the maxima; a centre of mass nearer some rotors, or tilted rotors, give less.  Returns the
-    force and the thrusts that give it.  t = 0 is always feasible, so the programme always has
-    a solution, 0 where no thrust along d balances.
+    force and the thrusts that give it; NaN and None where no thrusts within the maxima hold the
+    moment (a trim beyond the actuator limits).
     """
     d, across = _direction_and_across(direction)
-    force, moment = matrix[:3], matrix[3:]
-    t = _linear_programme(d @ force, np.vstack([moment, across.T @ force]), np.zeros(5), max_thrusts)
+    force, moments = matrix[:3], matrix[3:]
+    target = np.concatenate([np.asarray(moment, float), np.zeros(2)])
+    t = _linear_programme(d @ force, np.vstack([moments, across.T @ force]), target, max_thrusts, feasible_only=True)
+    if t is None:
+        return math.nan, None
     return float(d @ force @ t), t
 
 
-def moment_authority(matrix: np.ndarray, max_thrusts, direction, thrust: float) -> np.ndarray:
-    """The least and the largest moment [N m] about each body axis that the rotors can give with
-    the force held at ``thrust`` [N] along ``direction`` (body axes), none across it, and the other
-    two moments 0 (docs/conventions.md "Trim with N rotors"): the control authority at a trim, one
-    axis at a time.  Rows x, y, z (roll, pitch, yaw); columns least, largest.  Six linear
-    programmes as :func:`thrust_capacity`'s, over 0 <= t_i <= max_thrusts[i].  Where the
-    trim's thrusts hold the force (a trim that exists), 0 lies in every range.  A range with 0
-    at one end puts the trim on the edge of the wrenches the rotors can give: the vehicle can
-    turn about that axis one way only, and is not controllable there (Du, Quan and Cai 2015's
-    available control authority index is 0; the hexa of alternating spins without one rotor).
-    NaN where no thrusts hold ``thrust`` at all.
+def moment_authority(matrix: np.ndarray, max_thrusts, direction, thrust: float, moment=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """How far the rotors can move each body moment [N m] from ``moment`` (the trim's: 0 at
+    hover), one axis at a time, with the force along ``direction`` (body axes) held at ``thrust``
+    [N] and the other two moments held (docs/conventions.md "Trim with N rotors"): the control
+    authority at a trim.  Rows x, y, z (roll, pitch, yaw); columns the least and the largest
+    change.  Six linear programmes as :func:`thrust_capacity`'s, over 0 <= t_i <= max_thrusts[i];
+    the force across ``direction`` is left free (tilted rotors may push sideways, which the
+    attitude then corrects), so that on rotors along z_B these are the four balances of thrust
+    and moments that Du, Quan and Cai's (2015) available control authority index measures.
+    Where the trim's thrusts hold the wrench (a trim within the limits) 0 lies in every range.
+    A range with 0 at one end puts the trim on the edge of the wrenches the rotors can give: they
+    can turn the vehicle about that axis one way only (for rotors along z_B, Du et al.'s index is
+    then 0: not controllable).  NaN where no thrusts within the maxima hold the rest.
     """
-    d, across = _direction_and_across(direction)
-    force, moment = matrix[:3], matrix[3:]
-    held = np.vstack([d @ force, across.T @ force])
+    d, _ = _direction_and_across(direction)
+    force, moments = matrix[:3], matrix[3:]
+    held_moment = np.asarray(moment, float)
     out = np.full((3, 2), np.nan)
     for axis in range(3):
         others = [k for k in range(3) if k != axis]
-        rows = np.vstack([held, moment[others]])
-        target = np.array([thrust, 0.0, 0.0, 0.0, 0.0])
+        rows = np.vstack([d @ force, moments[others]])
+        target = np.concatenate([[thrust], held_moment[others]])
         for column, sign in ((0, -1.0), (1, 1.0)):
-            t = _linear_programme(sign * moment[axis], rows, target, max_thrusts, feasible_only=True)
+            t = _linear_programme(sign * moments[axis], rows, target, max_thrusts, feasible_only=True)
             if t is not None:
-                out[axis, column] = float(moment[axis] @ t)
+                out[axis, column] = float(moments[axis] @ t) - held_moment[axis]
     # a bound that is 0 but for the rounding of the vertex's solve (1e-16 N m) prints as 0
-    scale = float(np.abs(moment).max() * np.sum(max_thrusts))
+    scale = float(np.abs(moments).max() * np.sum(max_thrusts))
     out[np.abs(out) <= AUTHORITY_ROUNDING * scale] = 0.0
     return out
 
@@ -243,7 +250,7 @@ def balanced_shares(matrix: np.ndarray, b) -> np.ndarray:
     target = np.array([0.0, 0.0, 1.0, 0.0, 0.0, 0.0])
     scaled = matrix * b  # in y = s / b: E diag(b) y = target, least |y|^2
     start = np.linalg.lstsq(scaled, target, rcond=None)[0]
-    y = start
+    y, solver_note = start, ""
     if np.any(start < 0.0):
         found = optimize.minimize(
             lambda v: v @ v,
@@ -254,13 +261,15 @@ def balanced_shares(matrix: np.ndarray, b) -> np.ndarray:
             method="SLSQP",
             options={"ftol": 1e-15, "maxiter": 500},
         )
+        if not found.success:
+            solver_note = f" (SLSQP: {found.message})"
         y = np.zeros(len(b))
         carrying = found.x > SHARE_ROUNDING * max(float(found.x.max()), 1e-300)
         y[carrying] = np.linalg.lstsq(scaled[:, carrying], target, rcond=None)[0]
     residual = float(np.max(np.abs(scaled @ y - target)))
     if not _shares_hold(y, residual):
-        raise ValueError("no thrusts >= 0 give a vertical force with the moments balanced")
-    return b * y
+        raise ValueError("no thrusts >= 0 give a vertical force with the moments balanced" + solver_note)
+    return b * np.maximum(y, 0.0)  # a share of -1e-17 is a rotor at rest
 
 
 def _shares_hold(y: np.ndarray, residual: float) -> bool:

@@ -88,7 +88,8 @@ def speeds_for_thrust(params, thrust: float) -> tuple[float, ...]:
     vehicle, the hexa, the octo, the coax8, the tilted hexa), else sqrt(T s_i / b_i) with s the
     balanced shares of :func:`quadgen.model.airframe.balanced_shares`, of least sum Omega_i^4 like
     the hover trim (the hframe's rear rotors, nearer the centre of mass, turn faster; an
-    omnicopter's downward rotors stop).  With equal coefficients both are the level trim's split.
+    omnicopter's downward rotors stop).  Where every rotor has the same b and the same vertical
+    part of its axis, both are the level trim's split; otherwise equal speeds that balance are kept.
 
     Raises
     ------

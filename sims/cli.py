@@ -182,7 +182,7 @@ def _add_point(p: argparse.ArgumentParser) -> None:
         action="append",
         default=[],
         metavar="K",
-        help="rotor K gives no force and no moment (repeatable)",
+        help="rotor K stops: its input is held at 0, so it gives no thrust and no moment (but [aero] k_h's lumped lift, which does not depend on Omega) (repeatable)",
     )
 
 
@@ -248,22 +248,30 @@ def _trim_text(params, trim, position, yaw_deg) -> str:
         f"(rotor speed {trim.max_speed:.6g} rad/s); thrust-to-weight {trim.thrust_to_weight:.4g}"
     )
     if trim.moment_authority is not None:
-        lines.append("  " + _authority_text(trim))
+        lines.append("  " + _authority_text(params, trim))
     return "\n".join(lines)
 
 
-def _authority_text(trim) -> str:
-    """The trim's moment authority in one line (docs/conventions.md "Trim with N rotors")."""
-    if any(math.isnan(v) for row in trim.authority_dict().values() for v in row):
-        return "moment authority: none (the rotors cannot hold this trim's force within their top speeds)"
+def _authority_text(params, trim) -> str:
+    """The trim's moment authority (docs/conventions.md "Trim with N rotors"): each axis's range,
+    and the axes without margin one way ("no margin") or both ("no authority")."""
+    from quadgen.model.airframe import is_axial
+
     authority = trim.authority_dict()
-    ranges = ", ".join(f"{axis} {lo + 0.0:.4g} to {hi + 0.0:.4g}" for axis, (lo, hi) in authority.items())
-    text = f"moment authority at this thrust, each with the other two moments 0: {ranges} N m"
-    one_way = [axis for axis, (lo, hi) in authority.items() if lo >= 0.0 or hi <= 0.0]
+    ranges = ", ".join(
+        f"{axis} none" if math.isnan(lo) or math.isnan(hi) else f"{axis} {lo + 0.0:.4g} to {hi + 0.0:.4g}"
+        for axis, (lo, hi) in authority.items()
+    )
+    text = f"moment authority about this trim, each axis with the thrust and the other two moments held: {ranges} N m"
+    none = [axis for axis, (lo, hi) in authority.items() if lo == 0.0 and hi == 0.0]
+    one_way = [axis for axis, (lo, hi) in authority.items() if (lo >= 0.0 or hi <= 0.0) and axis not in none]
+    if none:
+        text += f"\n  no authority about {', '.join(none)}: the rotors cannot move that moment at all here"
     if one_way:
         text += (
             f"\n  no margin about {', '.join(one_way)}: the trim is on the edge of what the rotors can do, "
-            "and they can turn the vehicle one way only there (not controllable about this trim)"
+            "and they can turn the vehicle one way only there"
+            + (" (not controllable about this trim)" if is_axial(params.geometry) else "")
         )
     return text
 

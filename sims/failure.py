@@ -10,11 +10,12 @@ unaware; then the controller switches to the LQR designed about the hover trim w
 
 A hexacopter or an octocopter has such a trim: it recovers, at a new set of rotor speeds (for
 the PPNNPN hexa preset the five others all turn; with alternating spins the rotor opposite the
-failed one stops too).  The LQR is redesigned only where the linearisation about that trim is
-controllable: a trim that stops another rotor (the tilted hexa without rotor 1 stops rotor 4)
-gives that rotor's column of B a zero, 2 b Omega = 0, and where the rank falls below the
-state's dimension the study says so and the healthy LQR flies on.  A quadrotor has no trim: three rotors cannot balance thrust and the three moments with
-a constant yaw (Mueller and D'Andrea, ICRA 2014, fly it spinning about a tilted axis instead),
+failed one stops too).  The LQR is redesigned only where some feedback can stabilise the
+linearisation about that trim (:func:`quadgen.codegen.linearize.not_stabilizable_reason`): a
+trim that stops another rotor (the tilted hexa without rotor 1 stops rotor 4) gives that
+rotor's column of B a zero, 2 b Omega = 0, and leaves attitude modes at 0 that no rotor
+reaches; the study then says so and the healthy LQR flies on.  A quadrotor has no trim: three
+rotors cannot balance thrust and the three moments with a constant yaw (Mueller and D'Andrea, ICRA 2014, fly it spinning about a tilted axis instead),
 so no controller is redesigned, the healthy LQR flies on with three rotors and the vehicle is
 lost.  A run ends at a non-finite state, or once it is ``lost_altitude`` below the start.
 """
@@ -35,7 +36,15 @@ from quadgen.model.quadrotor import build_model
 from quadgen.model.signals import SignalKind
 from quadgen.sims import figures_io
 from quadgen.sims.closed_loop import END_OF_RUN, ClippedLqr, run_closed_loop
-from quadgen.sims.lqr_hover import _flight_params, actuator_limits, design, integration_step, no_lqr_reason, weights
+from quadgen.sims.lqr_hover import (
+    _flight_params,
+    actuator_limits,
+    design,
+    integration_step,
+    no_lqr_reason,
+    require_lqr,
+    weights,
+)
 from quadgen.sims.progress import bar as progress_bar
 from quadgen.sims.study_configs import FailureConfig
 
@@ -59,15 +68,15 @@ class FailureResult:
     failed_trim: TrimResult | None  # the hover without the rotor, None where none exists
     no_trim_reason: str | None  # why not, in one line
     detected_at: float  # [s]
-    # why the LQR was not redesigned about failed_trim (its linearisation is not controllable), or None
-    uncontrollable_reason: str | None
+    # why the LQR was not redesigned about failed_trim (no feedback stabilises its linearisation), or None
+    unstabilizable_reason: str | None
     ended: str  # "end of the run", "non-finite state" or "lost altitude"
     step: float  # [s] RK4 step
 
     @property
     def recovered(self) -> bool:
         """The run reached its end within RECOVERED_POSITION and RECOVERED_ANGLE_DEG of a hover."""
-        if self.failed_trim is None or self.uncontrollable_reason is not None or self.ended != END_OF_RUN:
+        if self.failed_trim is None or self.unstabilizable_reason is not None or self.ended != END_OF_RUN:
             return False
         tilt = np.degrees(np.abs(self.euler[-1, :2] - np.array(self.failed_trim.euler_angles[:2])))
         return bool(np.max(np.abs(self.position_error[-1])) < RECOVERED_POSITION and np.max(tilt) < RECOVERED_ANGLE_DEG)
@@ -92,8 +101,8 @@ class FailureResult:
             "healthy_trim_u": self.healthy_trim.u.tolist(),
             "failed_trim_u": None if self.failed_trim is None else self.failed_trim.u.tolist(),
             "no_trim_reason": self.no_trim_reason,
-            "redesigned": self.failed_trim is not None and self.uncontrollable_reason is None,
-            "uncontrollable_reason": self.uncontrollable_reason,
+            "redesigned": self.failed_trim is not None and self.unstabilizable_reason is None,
+            "unstabilizable_reason": self.unstabilizable_reason,
             "input_names": list(self.input_names),
         }
 
@@ -123,6 +132,7 @@ def run(config: FailureConfig, progress=lambda msg: None) -> FailureResult:
     Q, R = weights(model, config)
     u_min, u_max = actuator_limits(params, model)
     error, euler = state_error_function(model), euler_function(model)
+    require_lqr(lin, healthy, params.source)  # the healthy hover's LQR, before the failure
     laws = [ClippedLqr(design(lin.Ad, lin.Bd, Q, R), healthy.x, healthy.u, u_min, u_max, error)]
     uncontrollable = None
     if failed is not None:
@@ -182,11 +192,11 @@ def summary_table(result: FailureResult) -> str:
         f"{c.params.n_rotors} rotors); detection after {c.detection_delay:g} s (RK4 step {result.step:.4g} s)",
         "  healthy hover: " + ", ".join(f"{n} = {v:.5g}" for n, v in zip(result.input_names, result.healthy_trim.u)),
     ]
-    if result.failed_trim is not None and result.uncontrollable_reason is not None:
+    if result.failed_trim is not None and result.unstabilizable_reason is not None:
         lines.append(
             f"  hover without rotor {c.rotor}: "
             + ", ".join(f"{n} = {v:.5g}" for n, v in zip(result.input_names, result.failed_trim.u))
-            + f" {unit}; {result.uncontrollable_reason}. No LQR about it: the healthy LQR flies on"
+            + f" {unit}; {result.unstabilizable_reason}. No LQR about it: the healthy LQR flies on"
         )
     elif result.failed_trim is not None:
         lines.append(

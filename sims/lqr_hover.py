@@ -129,6 +129,14 @@ def no_lqr_reason(lin, trim, failed_rotors=()) -> str | None:
     return why
 
 
+def require_lqr(lin, trim, source: str, failed_rotors=()) -> None:
+    """Refuse, in one line, an LQR about ``trim`` that no feedback can stabilise (:func:`no_lqr_reason`):
+    every study that designs one calls it first (lqr, failure, mpc, the Monte Carlo, the gym)."""
+    why = no_lqr_reason(lin, trim, failed_rotors)
+    if why is not None:
+        raise QuadgenError(f"{source}: no LQR about this trim: {why}")
+
+
 def design(A_d: np.ndarray, B_d: np.ndarray, Q: np.ndarray, R: np.ndarray) -> np.ndarray:
     """Discrete LQR gain K = (R + B'PB)^-1 B'PA, P from the discrete algebraic Riccati equation."""
     P = scipy.linalg.solve_discrete_are(A_d, B_d, Q, R)
@@ -208,9 +216,7 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
     trim = solve_hover(fns, velocity=tuple(velocity), attitude=config.held_attitude, failed_rotors=failed)
     dead = [k for k, s in enumerate(model.inputs) if s.rotor in failed]  # held at 0 in flight
     lin = linearize(fns, trim, dt=config.control_period)
-    unstabilizable = no_lqr_reason(lin, trim, failed)
-    if unstabilizable is not None:
-        raise QuadgenError(f"{params.source}: no LQR about this trim: {unstabilizable}")
+    require_lqr(lin, trim, params.source, failed)
     step, n_sub = integration_step(config, lin.max_stable_dt)
     positions = list(model.state_indices(SignalKind.POSITION))
 
@@ -291,12 +297,9 @@ def run(config: LqrConfig, progress=lambda msg: None) -> LqrResult:
 def limits_text(u_min: np.ndarray, u_max: np.ndarray, unit: str) -> str:
     """The inputs' box, "[0, 491.4] rad/s", with each bound's range where the inputs differ (rotors
     with their own propellers have their own top speeds): "[0, 491.4 to 551.5] rad/s"."""
+    from quadgen.codegen.build import span_text
 
-    def span(values) -> str:
-        lo, hi = f"{float(np.min(values)):.4g}", f"{float(np.max(values)):.4g}"
-        return lo if lo == hi else f"{lo} to {hi}"
-
-    return f"[{span(u_min)}, {span(u_max)}] {unit}"
+    return f"[{span_text(u_min, '.4g')}, {span_text(u_max, '.4g')}] {unit}"
 
 
 def _divergence_reason(result: LqrResult, run: LqrRun) -> str:

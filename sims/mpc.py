@@ -298,6 +298,7 @@ def run(config: MpcConfig, progress=lambda msg: None) -> MpcResult:
     trim = solve_hover(fns)
     lqr_config = LqrConfig(params)
     lin_lqr = linearize(fns, trim, dt=lqr_config.control_period)
+    lqr_hover.require_lqr(lin_lqr, trim, params.source)  # the terminal cost's Riccati and the LQR beside it
     step, lqr_sub = lqr_hover.integration_step(lqr_config, lin_lqr.max_stable_dt)
     ratio = config.control_period / lqr_config.control_period
     if abs(ratio - round(ratio)) > 1e-9 or round(ratio) < 1:

@@ -260,7 +260,7 @@ class LqrConfig:
         (),
         "failed-rotor",
         ROTOR,
-        "rotor K gives no force and no moment: the trim, the design and the flight do without it (repeatable)",
+        "rotor K stops: its input is held at 0 (no thrust or moment but [aero] k_h's lumped lift); the trim, the design and the flight do without it (repeatable)",
         action="append",
     )
     hold_roll_deg: float | None = option(

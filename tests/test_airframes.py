@@ -271,6 +271,7 @@ def test_no_balanced_split_is_one_line(tmp_path):
         speeds_for_thrust(p, 10.0)
 
 
+@pytest.mark.slow
 def test_the_paper_studies_on_an_airframe_split_the_thrust_with_the_moments_balanced(capsys):
     """simulate paper on the hframe: its rear motors carry 0.20 / 0.36 of the thrust each pair,
     so 15 N needs the steady voltage of T_rear = 15 (0.20 / 0.36) / 2 = 4.1667 N (by hand: Kt i = d
@@ -322,20 +323,24 @@ def _best_vertex(gain, rows: np.ndarray, target, top: np.ndarray) -> float:
     return best
 
 
-def _most_along_z(e: np.ndarray, top: np.ndarray) -> float:
-    """The max thrust's programme for a level trim (d = z_B) by :func:`_best_vertex`."""
-    rows = np.vstack([e[3:], e[:2]])  # the moments, and the force across z_B
-    return _best_vertex(e[2], rows, np.zeros(5), top)
+def _most_along_z(e: np.ndarray, top: np.ndarray, moment=(0.0, 0.0, 0.0)) -> float:
+    """The max thrust's programme for a trim whose rotor force is along z_B by :func:`_best_vertex`:
+    the moments held at ``moment``, no force across z_B."""
+    rows = np.vstack([e[3:], e[:2]])
+    return _best_vertex(e[2], rows, [*moment, 0.0, 0.0], top)
 
 
-def _authority_by_vertices(e: np.ndarray, top: np.ndarray, thrust: float) -> np.ndarray:
-    """moment_authority's six programmes for a level trim by :func:`_best_vertex`."""
+def _authority_by_vertices(e: np.ndarray, top: np.ndarray, thrust: float, moment=(0.0, 0.0, 0.0)) -> np.ndarray:
+    """moment_authority's six programmes for a trim whose rotor force is along z_B, by
+    :func:`_best_vertex`: each moment's change from ``moment`` with the thrust along z_B and the
+    other two moments held (the force across z_B free)."""
     out = np.zeros((3, 2))
     for axis in range(3):
-        others = [3 + k for k in range(3) if k != axis]
-        rows = np.vstack([e[2], e[:2], e[others]])
-        target = [thrust, 0, 0, 0, 0]
-        out[axis] = -_best_vertex(-e[3 + axis], rows, target, top), _best_vertex(e[3 + axis], rows, target, top)
+        others = [k for k in range(3) if k != axis]
+        rows = np.vstack([e[2], e[[3 + k for k in others]]])
+        target = [thrust, *(moment[k] for k in others)]
+        least = -_best_vertex(-e[3 + axis], rows, target, top)
+        out[axis] = least - moment[axis], _best_vertex(e[3 + axis], rows, target, top) - moment[axis]
     return out
 
 
@@ -439,6 +444,44 @@ def test_moment_authority_of_an_airframe_is_the_best_vertex_of_each_programme(na
     expected = _authority_by_vertices(p.effectiveness(), _top_thrusts(p), p["m"] * p["g"])
     np.testing.assert_allclose(trim.moment_authority, expected, rtol=1e-9, atol=1e-12)
     assert np.all(trim.moment_authority[:, 0] < 0) and np.all(trim.moment_authority[:, 1] > 0)
+
+
+def test_authority_and_max_thrust_in_forward_flight_hold_the_trims_own_rotor_moment(capsys):
+    """The aero preset at 10 m/s: the rotors' moment at the trim, M* = E_M b Omega*^2, balances the
+    flapping and drag moments (about 0.03 N m in pitch), so the margins are about M*, not about 0:
+    pitch -0.637 to +0.582 N m, not symmetric.  Each range and the max thrust are the vertex
+    enumeration's with M* held (M* from the trim's speeds, by hand); 0 lies inside each range.
+    (The rotor force is along z_B: the paper's rotors.)"""
+    p = load_parameters("aero")
+    trim = solve_trim(_functions("aero"), velocity=(10.0, 0.0, 0.0))
+    b = np.array([c.b for c in p.rotor_coefficients])
+    e, top = p.effectiveness(), _top_thrusts(p)
+    wrench = e @ (b * np.array([r.speed for r in trim.rotors]) ** 2)
+    moment = wrench[3:]
+    assert abs(moment[1]) > 0.02 and np.allclose(wrench[:2], 0.0)
+    expected = _authority_by_vertices(e, top, wrench[2], moment)
+    np.testing.assert_allclose(trim.moment_authority, expected, rtol=1e-9, atol=1e-12)
+    assert np.all(trim.moment_authority[:, 0] < 0) and np.all(trim.moment_authority[:, 1] > 0)
+    assert trim.moment_authority[1, 0] == pytest.approx(-0.6373, abs=1e-4)
+    assert trim.moment_authority[1, 1] == pytest.approx(0.5824, abs=1e-4)
+    assert trim.max_thrust == pytest.approx(_most_along_z(e, top, moment), rel=1e-10)
+    assert trim.max_thrust < top.sum()  # the pitch moment it must keep costs thrust
+
+
+def test_rotors_in_a_line_have_no_roll_authority(tmp_path, capsys):
+    """Four rotors on the x_B axis: the roll moment sum_i y_i t_i is 0 whatever the thrusts (by
+    hand), so its range is [0, 0] and the text says "no authority about roll"; pitch and yaw keep
+    theirs."""
+    rotors = "".join(
+        f"[[rotor]]\nposition = [{x}, 0.0, 0.0]\nspin = {s}\n" for x, s in ((0.3, -1), (0.1, 1), (-0.1, -1), (-0.3, 1))
+    )
+    table = preset_path("hframe").read_text()
+    file = tmp_path / "line.toml"
+    file.write_text(table[: table.index("\n[[rotor]]") + 1] + rotors)
+    assert main(["trim", "--params", str(file)]) == 0
+    out = capsys.readouterr().out
+    assert "roll 0 to 0, pitch -" in out and "no authority about roll: the rotors cannot move that moment" in out
+    assert "no margin" not in out
 
 
 def test_alternating_hexa_without_a_rotor_has_no_margin_as_du_et_al_find(tmp_path, capsys):
@@ -564,7 +607,7 @@ def test_failure_study_recovers_on_the_hexa_and_reports_the_loss_on_the_paper_qu
     assert not quad["recovered"] and quad["failed_trim_u"] is None
     assert "no hover trim with constant yaw exists" in quad["no_trim_reason"]
     assert quad["ended"] in ("lost altitude", "non-finite state")
-    assert hexa["redesigned"] and hexa["uncontrollable_reason"] is None and not quad["redesigned"]
+    assert hexa["redesigned"] and hexa["unstabilizable_reason"] is None and not quad["redesigned"]
 
 
 @pytest.mark.slow
@@ -578,8 +621,8 @@ def test_no_lqr_about_a_trim_that_stops_another_rotor_of_the_tilted_hexa(capsys)
     out = json.loads(capsys.readouterr().out)
     assert out["failed_trim_u"][0] == 0.0 and out["failed_trim_u"][3] == 0.0
     assert not out["redesigned"] and not out["recovered"]
-    assert out["uncontrollable_reason"].startswith("no feedback can stabilise it: 2 modes that no input reaches")
-    assert "the trim stops rotor 4" in out["uncontrollable_reason"]
+    assert out["unstabilizable_reason"].startswith("no feedback can stabilise it: 2 modes that no input reaches")
+    assert "the trim stops rotor 4" in out["unstabilizable_reason"]
     assert main([*argv, "--no-figures"]) == 0
     assert "No LQR about it: the healthy LQR flies on" in capsys.readouterr().out
     assert main(["simulate", "lqr", "--params", "tilted-hexa", "--failed-rotor", "1", "--no-figures"]) == 2
@@ -587,6 +630,7 @@ def test_no_lqr_about_a_trim_that_stops_another_rotor_of_the_tilted_hexa(capsys)
     assert len(err.splitlines()) == 1 and "no LQR about this trim: no feedback can stabilise it" in err
 
 
+@pytest.mark.slow
 def test_lqr_reports_each_rotors_limit_and_leaves_a_failed_rotor_out_of_its_input_range(tmp_path, capsys):
     """A hexa whose rotor 1 has its own 0.24 m propeller (a lighter load: a higher top speed at
     V_nom, the motor's steady speed) prints its limits as a range of top speeds, not rotor 1's
@@ -607,6 +651,7 @@ def test_lqr_reports_each_rotors_limit_and_leaves_a_failed_rotor_out_of_its_inpu
     assert all(r["lowest_input"] > 0.0 for r in runs)  # the five working rotors turn; rotor 1 is held at 0
 
 
+@pytest.mark.slow
 def test_the_trims_rotor_thrusts_with_translational_lift_balance_the_weight_on_tilted_rotors():
     """The tilted hexa with translational lift alone ([aero] k_h) at 8 m/s: the sum of the reported
     rotor thrusts along their axes, turned to inertial axes by the trim's attitude, is the weight
@@ -630,6 +675,28 @@ def test_the_trims_rotor_thrusts_with_translational_lift_balance_the_weight_on_t
         v = rotation.T @ np.array([8.0, 0.0, 0.0])  # the air in body axes
         lift_1 = 2.5e-3 * (v @ v - (v @ axes[0]) ** 2)  # rotor 1's, by hand
         assert trim.rotors[0].thrust == pytest.approx(p.b * trim.rotors[0].speed ** 2 + lift_1, rel=1e-12)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize(
+    "study",
+    [["simulate", "mpc"], ["simulate", "failure", "--fail-rotor", "2"], ["simulate", "montecarlo", "--samples", "4"]],
+)
+def test_every_study_that_designs_an_lqr_refuses_a_trim_no_feedback_stabilises(study, tmp_path, capsys):
+    """The tilted hexa without its rotor 1 table (five rotors) hovers with rotor 3 stopped: two
+    attitude modes at 0 that no rotor reaches.  The MPC (its terminal cost and its LQR), the
+    failure study's healthy LQR and the Monte Carlo's nominal design refuse it in one line, as
+    simulate lqr does (they designed an LQR about it, and flew it, without a word)."""
+    text = preset_path("tilted-hexa").read_text()
+    first = text.index("\n[[rotor]]")
+    second = text.index("\n[[rotor]]", first + 1)
+    file = tmp_path / "five.toml"
+    file.write_text(text[:first] + text[second:])
+    assert main([*study, "--params", str(file), "--no-figures"]) == 2
+    warning, error = capsys.readouterr().err.strip().splitlines()  # the rank warning of five tilted rotors
+    assert "effectiveness rank 5 < 6" in warning
+    assert error.startswith("quadgen: error: ") and "no LQR about this trim: no feedback can stabilise it" in error
+    assert "the trim stops rotor 3" in error
 
 
 # --- the sweep over every airframe preset ----------------------------------------------------------

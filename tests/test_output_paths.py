@@ -175,6 +175,7 @@ def test_a_cc_that_is_not_a_command_is_refused_and_the_build_untouched(previous_
     assert snapshot(out) == previous_build[1]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("fmt", ["png", "svg"])
 def test_figures_arrays_and_linearisations_are_mode_0644_whatever_the_umask(fmt, tmp_path, capsys):
     """cli.md: every output is written with mode 0644, the figures, a study's .npz and

@@ -276,15 +276,27 @@ def test_uncontrollable_eigenvalues_are_those_of_the_pbh_test_and_decide_stabili
     np.testing.assert_allclose(np.sort(eig.real), [-4.0, -3.0, -2.0], rtol=1e-12)
     np.testing.assert_allclose(np.sort(eig.real), np.sort(np.real(_pbh_uncontrollable(stable, B))), rtol=1e-9)
     assert not_stabilizable_reason(stable, B) is None
-    # a double integrator that B does not reach (the first state is driven, the chain 3 <- 4 not)
+    # a double integrator that B does not reach (the first state is driven, the chain 3 <- 4 not),
+    # and a triple one, each in 50 random rotations: the eigenvalue 0's rounding splits it
+    # (+-1.5e-8 for the double), on either side of the imaginary axis
     chain = np.zeros((4, 4))
     chain[0, 0], chain[1, 1], chain[2, 3] = -1.0, -5.0, 1.0
-    A = T @ chain @ T.T
-    eig = uncontrollable_eigenvalues(A, B)
-    assert len(eig) == 3 and np.sum(np.abs(eig) < 1e-6) == 2
-    assert not_stabilizable_reason(A, B) == (
-        "no feedback can stabilise it: 2 modes that no input reaches at eigenvalue 0 (controllability rank 1 of 4)"
-    )
+    triple = np.zeros((4, 4))
+    triple[0, 0], triple[1, 2], triple[2, 3] = -1.0, 1.0, 1.0
+    for seed in range(50):
+        T = np.linalg.qr(np.random.default_rng(seed).standard_normal((4, 4)))[0]
+        B = T @ np.array([[1.0], [0.0], [0.0], [0.0]])
+        A = T @ chain @ T.T
+        assert len(uncontrollable_eigenvalues(A, B)) == 3
+        assert not_stabilizable_reason(A, B) == (
+            "no feedback can stabilise it: 2 modes that no input reaches at eigenvalue 0 (controllability rank 1 of 4)"
+        )
+        # the PBH test at 0: [0 I - A, B] loses rank
+        s = np.linalg.svd(np.hstack([-A, B]), compute_uv=False)
+        assert s[-1] < 1e-12 * s[0]
+        assert not_stabilizable_reason(T @ triple @ T.T, B) == (
+            "no feedback can stabilise it: 3 modes that no input reaches at eigenvalue 0 (controllability rank 1 of 4)"
+        )
 
 
 def test_the_omnicopter_with_motor_commands_is_stabilisable_though_not_controllable():

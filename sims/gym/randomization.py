@@ -54,6 +54,7 @@ def nominal_design(plant: Plant, control_period: float) -> Design:
     from quadgen.sims import lqr_hover
 
     lin = linearize(plant.functions, plant.trim, dt=control_period)
+    lqr_hover.require_lqr(lin, plant.trim, plant.params.source)
     Q, R = lqr_hover.weights(plant.model, LqrConfig(plant.params))
     K = lqr_hover.design(lin.Ad, lin.Bd, Q, R)
     return Design(plant.functions, plant.x_trim, plant.u_trim, K, plant.u_min, plant.u_max, plant.max_stable_dt)

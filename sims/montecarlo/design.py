@@ -49,6 +49,7 @@ def nominal_design(params, control_period: float) -> Design:
     model = fns.model
     trim = solve_hover(fns)
     lin = linearize(fns, trim, dt=control_period)
+    lqr_hover.require_lqr(lin, trim, flight.source)
     Q, R = lqr_hover.weights(model, LqrConfig(flight))
     K = lqr_hover.design(lin.Ad, lin.Bd, Q, R)
     u_min, u_max = lqr_hover.actuator_limits(flight, model)
