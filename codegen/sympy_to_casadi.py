@@ -8,11 +8,18 @@ first, into one parameter-only value: SymPy flattens ``q r (Iy - Iz) / Ix`` into
 four factors, and this keeps ``(Iy - Iz) / Ix`` together, so the C computes it once from the
 parameters (the compiler folds it) and the run-time product is ``q r c`` (two multiplications,
 no division).
+
+A product of three or more run-time factors multiplies first the pair of its factors that the
+most products of the translated expressions share (when at least two do), and keeps that pair's
+value for the others: the rotation matrix's c(phi) s(theta) c(psi) and c(phi) s(theta) s(psi)
+(eqs. 9-10) share c(phi) s(theta), as an expert writes them.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Collection, Mapping
+from itertools import combinations
 
 import casadi as ca
 import sympy as sp
@@ -56,9 +63,12 @@ class SympyToCasadi:
     def __init__(self, symbols: Mapping[sp.Symbol, object], parameters: Collection[sp.Symbol] = ()):
         self._memo: dict = dict(symbols)
         self._parameter_only: dict = {s: True for s in parameters}
+        self._parameters = frozenset(parameters)
+        self._pair_counts: Counter = Counter()
 
     def __call__(self, expr) -> ca.SX:
         """Translate a SymPy scalar expression or matrix (to an SX column or matrix)."""
+        self._count_shared_pairs(expr)
         if isinstance(expr, sp.MatrixBase):
             rows, cols = expr.shape
             out = ca.SX(rows, cols)
@@ -112,9 +122,11 @@ class SympyToCasadi:
                 total = total + a
             return total
         if node.is_Mul:
-            # the parameter-only factors first, in SymPy's order, then the others in SymPy's order
-            ordered = sorted(node.args, key=lambda a: not self._parameter_only.get(a, False))
-            args = [memo[a] for a in ordered]
+            # the parameter-only factors first, in SymPy's order, then the others in SymPy's order,
+            # with the most shared pairs of the others multiplied first (see the module docstring)
+            constant = [memo[a] for a in node.args if self._parameter_only.get(a, False)]
+            runtime = [memo[a] for a in self._paired(self._runtime_factors(node))]
+            args = constant + runtime
             prod = args[0]
             for a in args[1:]:
                 prod = prod * a
@@ -148,6 +160,43 @@ class SympyToCasadi:
         raise UnsupportedExpression(
             f"SymPy node {type(node).__name__} ({sp.sstr(node)[:60]}) has no CasADi translation"
         )
+
+    def _runtime_factors(self, node) -> list:
+        """The factors of the product ``node`` that are not parameter-only, in SymPy's order."""
+        return [a for a in node.args if not self._parameter_only.get(a, False)]
+
+    def _count_shared_pairs(self, expr) -> None:
+        """Count, over the distinct products in ``expr``, each pair of their run-time factors."""
+        roots = list(expr) if isinstance(expr, sp.MatrixBase) else [sp.sympify(expr)]
+        seen: set = set()
+        stack = roots
+        while stack:
+            node = stack.pop()
+            if node in seen or node.is_Atom:
+                continue
+            seen.add(node)
+            if node.is_Mul:
+                factors = [a for a in node.args if not a.free_symbols <= self._parameters]
+                self._pair_counts.update(frozenset(pair) for pair in combinations(factors, 2))
+            stack.extend(node.args)
+
+    def _paired(self, factors: list) -> list:
+        """``factors`` with, while three or more remain, the pair that the most products share
+        (at least two; the first in order on a tie) replaced by its product (translated once)."""
+        while len(factors) >= 3:
+            best, count = None, 1
+            for a, b in combinations(factors, 2):
+                n = self._pair_counts[frozenset((a, b))]
+                if n > count:
+                    best, count = (a, b), n
+            if best is None:
+                break
+            pair = sp.Mul(*best)
+            if pair not in self._memo:
+                self._memo[pair] = self._memo[best[0]] * self._memo[best[1]]
+                self._parameter_only[pair] = False
+            factors = [pair] + [f for f in factors if f not in best]
+        return factors
 
 
 def to_casadi(expr, symbols: Mapping[sp.Symbol, object], parameters: Collection[sp.Symbol] = ()) -> ca.SX:

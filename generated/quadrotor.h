@@ -145,7 +145,7 @@ extern const quadrotor_real quadrotor_trim_B[QUADROTOR_NX * QUADROTOR_NU];
  *   u    (4) input, layout QUADROTOR_INPUT_*
  *   xdot (12) time derivative of x [unit of the state per second]
  * Returns QUADROTOR_OK, or QUADROTOR_ERR_NULL.
- * Operations per call: 10 additions, 9 subtractions, 36 multiplications, 4 divisions, 3 cos calls, 3 sin calls. */
+ * Operations per call: 10 additions, 9 subtractions, 33 multiplications, 4 divisions, 3 cos calls, 3 sin calls. */
 int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real xdot[QUADROTOR_NX]);
 
 /* step: x_next = x(t + dt) by classic RK4 in QUADROTOR_SUBSTEPS equal sub-steps, u held constant.
@@ -154,12 +154,12 @@ int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
  * Returns QUADROTOR_OK, QUADROTOR_ERR_NULL, QUADROTOR_ERR_DT, or QUADROTOR_ERR_NONFINITE when an element of
  * x_next is NaN or infinite (x or u held a NaN or infinity, or the step diverged: see "Step
  * size" above); x_next is written all the same.
- * Operations per call: 109 additions, 18 subtractions, 168 multiplications, 18 divisions, 12 cos calls, 12 sin calls; and QUADROTOR_NX isfinite tests. */
+ * Operations per call: 109 additions, 18 subtractions, 156 multiplications, 18 divisions, 12 cos calls, 12 sin calls; and the test of x_next (QUADROTOR_NX multiply-adds by 0, one isnan). */
 int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX]);
 
 /* jacobian: A = d xdot / d x, (12x12) row-major; B = d xdot / d u, (12x4) row-major,
  * exact (algorithmic differentiation).  Returns QUADROTOR_OK or QUADROTOR_ERR_NULL.
- * Operations per call: 14 additions, 8 subtractions, 72 multiplications, 13 divisions, 7 negations, 3 cos calls, 3 sin calls (and the zeroing of A and B). */
+ * Operations per call: 14 additions, 8 subtractions, 70 multiplications, 13 divisions, 7 negations, 3 cos calls, 3 sin calls (and the zeroing of A and B). */
 int quadrotor_jacobian(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real A[QUADROTOR_NX * QUADROTOR_NX],
     quadrotor_real B[QUADROTOR_NX * QUADROTOR_NU]);
 
@@ -257,7 +257,7 @@ int quadrotor_simulate_p(const quadrotor_real x0[QUADROTOR_NX], const quadrotor_
  * dxdot_dp[QUADROTOR_STATE_<s> * QUADROTOR_NP + QUADROTOR_PARAM_<q>] = d(ds/dt) / dq, columns in the
  * quadrotor_params field order, exact (algorithmic differentiation; the unit of each entry is that of
  * the state's derivative divided by the parameter's).  Returns QUADROTOR_OK, QUADROTOR_ERR_NULL or
- * QUADROTOR_ERR_PARAMS.  Operations per call: 14 additions, 17 subtractions, 54 multiplications, 29 divisions, 9 negations, 3 cos calls, 3 sin calls (and quadrotor_params_check). */
+ * QUADROTOR_ERR_PARAMS.  Operations per call: 13 additions, 18 subtractions, 51 multiplications, 29 divisions, 9 negations, 3 cos calls, 3 sin calls (and quadrotor_params_check). */
 int quadrotor_jacobian_params(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], const quadrotor_params *p,
     quadrotor_real dxdot_dp[QUADROTOR_NX * QUADROTOR_NP]);
 

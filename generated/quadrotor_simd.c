@@ -229,7 +229,7 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_input_stage(int m, quadrotor_real u[QU
   }
 }
 
-/* State stage xdot = h(x, v) of quadrotor.c, per vehicle j < m (5 additions, 3 subtractions, 24 multiplications, 3 cos calls, 3 sin calls per vehicle). */
+/* State stage xdot = h(x, v) of quadrotor.c, per vehicle j < m (5 additions, 3 subtractions, 21 multiplications, 3 cos calls, 3 sin calls per vehicle). */
 QUADROTOR_SIMD_INLINE void quadrotor_simd_state_stage(int m, quadrotor_real x[QUADROTOR_NX][QUADROTOR_SIMD_BLOCK],
     quadrotor_real v[QUADROTOR_SIMD_NV][QUADROTOR_SIMD_BLOCK], quadrotor_real pp[QUADROTOR_NP][QUADROTOR_SIMD_BLOCK],
     quadrotor_real cs[QUADROTOR_SIMD_NCS][QUADROTOR_SIMD_BLOCK], quadrotor_real xdot[QUADROTOR_NX][QUADROTOR_SIMD_BLOCK])
@@ -255,52 +255,49 @@ QUADROTOR_SIMD_INLINE void quadrotor_simd_state_stage(int m, quadrotor_real x[QU
     const quadrotor_real st3 = sin(x[QUADROTOR_STATE_PSI][j]);
     const quadrotor_real st4 = st2 * st3;
     const quadrotor_real st5 = cos(x[QUADROTOR_STATE_PHI][j]);
-    const quadrotor_real st6 = cos(x[QUADROTOR_STATE_PSI][j]);
+    const quadrotor_real st6 = sin(x[QUADROTOR_STATE_THETA][j]);
     const quadrotor_real st7 = st5 * st6;
-    const quadrotor_real st8 = sin(x[QUADROTOR_STATE_THETA][j]);
+    const quadrotor_real st8 = cos(x[QUADROTOR_STATE_PSI][j]);
     const quadrotor_real st9 = st7 * st8;
     const quadrotor_real st10 = st4 + st9;
     const quadrotor_real st11 = st1 * st10;
-    const quadrotor_real st12 = st5 * st3;
-    const quadrotor_real st13 = st12 * st8;
-    const quadrotor_real st14 = st6 * st2;
-    const quadrotor_real st15 = st13 - st14;
-    const quadrotor_real st16 = st1 * st15;
-    const quadrotor_real st17 = st1 * st5;
-    const quadrotor_real st18 = cos(x[QUADROTOR_STATE_THETA][j]);
-    const quadrotor_real st19 = st17 * st18;
-    const quadrotor_real st20 = st19 - pp[QUADROTOR_PARAM_g][j];
-    const quadrotor_real st21 = v[QUADROTOR_SIMD_V_TAU_X][j] * sc10;
-    const quadrotor_real st22 = sc2 * x[QUADROTOR_STATE_PSI_DOT][j];
-    const quadrotor_real st23 = st22 * x[QUADROTOR_STATE_THETA_DOT][j];
-    const quadrotor_real st24 = st21 + st23;
-    const quadrotor_real st25 = sc3 * v[QUADROTOR_SIMD_V_OMEGA_R][j];
-    const quadrotor_real st26 = st25 * x[QUADROTOR_STATE_THETA_DOT][j];
-    const quadrotor_real st27 = st24 - st26;
-    const quadrotor_real st28 = v[QUADROTOR_SIMD_V_TAU_Y][j] * sc11;
-    const quadrotor_real st29 = sc4 * v[QUADROTOR_SIMD_V_OMEGA_R][j];
-    const quadrotor_real st30 = st29 * x[QUADROTOR_STATE_PHI_DOT][j];
-    const quadrotor_real st31 = st28 + st30;
-    const quadrotor_real st32 = sc6 * x[QUADROTOR_STATE_PHI_DOT][j];
-    const quadrotor_real st33 = st32 * x[QUADROTOR_STATE_PSI_DOT][j];
-    const quadrotor_real st34 = st31 + st33;
-    const quadrotor_real st35 = v[QUADROTOR_SIMD_V_TAU_Z][j] * sc12;
-    const quadrotor_real st36 = sc8 * x[QUADROTOR_STATE_PHI_DOT][j];
-    const quadrotor_real st37 = st36 * x[QUADROTOR_STATE_THETA_DOT][j];
-    const quadrotor_real st38 = st35 + st37;
+    const quadrotor_real st12 = st7 * st3;
+    const quadrotor_real st13 = st8 * st2;
+    const quadrotor_real st14 = st12 - st13;
+    const quadrotor_real st15 = st1 * st14;
+    const quadrotor_real st16 = st1 * st5;
+    const quadrotor_real st17 = cos(x[QUADROTOR_STATE_THETA][j]);
+    const quadrotor_real st18 = st16 * st17;
+    const quadrotor_real st19 = st18 - pp[QUADROTOR_PARAM_g][j];
+    const quadrotor_real st20 = v[QUADROTOR_SIMD_V_TAU_X][j] * sc10;
+    const quadrotor_real st21 = sc2 * x[QUADROTOR_STATE_PSI_DOT][j];
+    const quadrotor_real st22 = sc3 * v[QUADROTOR_SIMD_V_OMEGA_R][j];
+    const quadrotor_real st23 = st21 - st22;
+    const quadrotor_real st24 = x[QUADROTOR_STATE_THETA_DOT][j] * st23;
+    const quadrotor_real st25 = st20 + st24;
+    const quadrotor_real st26 = sc4 * v[QUADROTOR_SIMD_V_OMEGA_R][j];
+    const quadrotor_real st27 = sc6 * x[QUADROTOR_STATE_PSI_DOT][j];
+    const quadrotor_real st28 = st26 + st27;
+    const quadrotor_real st29 = x[QUADROTOR_STATE_PHI_DOT][j] * st28;
+    const quadrotor_real st30 = v[QUADROTOR_SIMD_V_TAU_Y][j] * sc11;
+    const quadrotor_real st31 = st29 + st30;
+    const quadrotor_real st32 = v[QUADROTOR_SIMD_V_TAU_Z][j] * sc12;
+    const quadrotor_real st33 = sc8 * x[QUADROTOR_STATE_PHI_DOT][j];
+    const quadrotor_real st34 = st33 * x[QUADROTOR_STATE_THETA_DOT][j];
+    const quadrotor_real st35 = st32 + st34;
     /* xdot, per vehicle */
     xdot[QUADROTOR_STATE_X][j] = x[QUADROTOR_STATE_X_DOT][j];
     xdot[QUADROTOR_STATE_X_DOT][j] = st11;
     xdot[QUADROTOR_STATE_Y][j] = x[QUADROTOR_STATE_Y_DOT][j];
-    xdot[QUADROTOR_STATE_Y_DOT][j] = st16;
+    xdot[QUADROTOR_STATE_Y_DOT][j] = st15;
     xdot[QUADROTOR_STATE_Z][j] = x[QUADROTOR_STATE_Z_DOT][j];
-    xdot[QUADROTOR_STATE_Z_DOT][j] = st20;
+    xdot[QUADROTOR_STATE_Z_DOT][j] = st19;
     xdot[QUADROTOR_STATE_PHI][j] = x[QUADROTOR_STATE_PHI_DOT][j];
-    xdot[QUADROTOR_STATE_PHI_DOT][j] = st27;
+    xdot[QUADROTOR_STATE_PHI_DOT][j] = st25;
     xdot[QUADROTOR_STATE_THETA][j] = x[QUADROTOR_STATE_THETA_DOT][j];
-    xdot[QUADROTOR_STATE_THETA_DOT][j] = st34;
+    xdot[QUADROTOR_STATE_THETA_DOT][j] = st31;
     xdot[QUADROTOR_STATE_PSI][j] = x[QUADROTOR_STATE_PSI_DOT][j];
-    xdot[QUADROTOR_STATE_PSI_DOT][j] = st38;
+    xdot[QUADROTOR_STATE_PSI_DOT][j] = st35;
   }
 }
 

@@ -44,6 +44,10 @@ def euler_equations(inertia: sp.Matrix, omega: sp.Matrix, torque: sp.Matrix) -> 
     compiler) and a stage costs two multiplications per axis, no division on the state
     (codegen/sympy_to_casadi.py forms a product's parameter-only factors first); the quotients
     tau_x,i/Ix that depend on the inputs only are the same in the four stages of an RK4 step.
+    Where the body rates are symbols, the terms linear in one rate of the coupling are gathered
+    on that rate (:func:`gathered_on_rate`): with the gyroscopic torque (6),
+    p_dot = q (r (Iy - Iz)/Ix - J_rot Omega_r/Ix) + tau_x/Ix, the expert's form, one
+    multiplication fewer per axis and stage.
     """
     if inertia.is_diagonal():
         moments = [inertia[k, k] for k in range(3)]
@@ -52,7 +56,37 @@ def euler_equations(inertia: sp.Matrix, omega: sp.Matrix, torque: sp.Matrix) -> 
         for k in range(3):
             i, j = (k + 1) % 3, (k + 2) % 3
             coupling = (moments[i] - moments[j]) / moments[k] * rates[i] * rates[j]
-            out.append(coupling + sp.Add(*(term / moments[k] for term in sp.Add.make_args(torque[k]))))
+            rate_k = coupling + sp.Add(*(term / moments[k] for term in sp.Add.make_args(torque[k])))
+            out.append(gathered_on_rate(rate_k, (rates[i], rates[j])))
         return sp.Matrix(out)
     rhs = torque - omega.cross(inertia * omega)
     return inertia.inv() * rhs
+
+
+def gathered_on_rate(expr, rates) -> sp.Expr:
+    """``expr`` with its terms of the form rate * (factor free of that rate) gathered into one
+    product rate * (sum of the factors), on the rate of ``rates`` that has the most such terms
+    (the first on a tie); ``expr`` itself where no rate has two, or the rates are not symbols.
+
+    The same value, with fewer multiplications: for eq. (3) with the gyroscopic torque,
+    q r (Iy - Iz)/Ix - q J_rot Omega_r/Ix + tau_x/Ix becomes q (r (Iy - Iz)/Ix - J_rot Omega_r/Ix) + tau_x/Ix.
+    """
+    terms = sp.Add.make_args(expr)
+    best, best_factors = None, []
+    for rate in rates:
+        if not rate.is_Symbol:
+            continue
+        factors = [_factor_of(term, rate) for term in terms]
+        factors = [f for f in factors if f is not None]
+        if len(factors) >= 2 and len(factors) > len(best_factors):
+            best, best_factors = rate, factors
+    if best is None:
+        return expr
+    rest = [term for term in terms if _factor_of(term, best) is None]
+    return sp.Add(best * sp.Add(*best_factors), *rest)
+
+
+def _factor_of(term, rate):
+    """f where ``term`` is rate * f with f free of ``rate``, else None."""
+    independent, dependent = term.as_independent(rate, as_Add=False)
+    return independent if dependent == rate else None

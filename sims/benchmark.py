@@ -340,7 +340,7 @@ def run_benchmark(
             checked_ns,
             "ns/step",
             f"generated {checked_ratio:.3f} x this",
-            "the same step with quadrotor_step's NULL, dt and per-state isfinite checks (median over the "
+            "the same step with quadrotor_step's NULL, dt and finiteness checks (median over the "
             "rounds of the ratio in each): what the checks cost apart from the arithmetic",
         )
         report.add(

@@ -829,11 +829,16 @@ def test_step_on_nan_input_is_nonfinite(built, real):
     with pytest.raises(NonFiniteState, match="not finite") as info:
         c.step(result.trim.x, u, 1e-3)
     assert not np.all(np.isfinite(info.value.states))
-    x = result.trim.x.copy()
-    x[0] = np.inf
-    with pytest.raises(NonFiniteState):
-        c.step(x, result.trim.u, 1e-3)
+    for value in (np.inf, -np.inf):
+        x = result.trim.x.copy()
+        x[0] = value
+        with pytest.raises(NonFiniteState):
+            c.step(x, result.trim.u, 1e-3)
     assert np.all(np.isfinite(c.step(result.trim.x, result.trim.u, 1e-3)))
+    # The test is a sum of x_next[i] * 0: the largest finite position is not a NaN or infinity.
+    x = result.trim.x.copy()
+    x[0] = 1e38 if real == "float" else 1e308
+    assert c.step(x, result.trim.u, 1e-3)[0] == x[0]
 
 
 def _heavy_file(tmp_path, mass: float, **replacements) -> Path:

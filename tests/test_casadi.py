@@ -46,6 +46,50 @@ def test_shared_subexpressions_stay_shared():
     assert fn.n_instructions() < 10  # sin once, cube once, then + and *
 
 
+def test_a_shared_pair_of_factors_is_multiplied_once():
+    import casadi as ca
+
+    # The rotation matrix's third column (eqs. 9-10): c(phi) s(theta) c(psi) + s(phi) s(psi) and
+    # c(phi) s(theta) s(psi) - s(phi) c(psi) share c(phi) s(theta), which SymPy flattens into
+    # each product of three.
+    phi, theta, psi = sp.symbols("phi theta psi")
+    cphi, sphi, sth, cpsi, spsi = sp.cos(phi), sp.sin(phi), sp.sin(theta), sp.cos(psi), sp.sin(psi)
+    column = sp.Matrix([cphi * sth * cpsi + sphi * spsi, cphi * sth * spsi - sphi * cpsi])
+    sx = [ca.SX.sym(n) for n in ("phi", "theta", "psi")]
+    out = to_casadi(column, dict(zip((phi, theta, psi), sx)))
+    fn = ca.Function("f", sx, [out])
+    multiplications = sum(fn.instruction_id(k) == ca.OP_MUL for k in range(fn.n_instructions()))
+    assert multiplications == 5  # c(phi) s(theta) once, then by c(psi), by s(psi); the two s c products
+    point = (0.3, -0.2, 1.1)
+    want = np.array(column.subs(dict(zip((phi, theta, psi), point))), dtype=float).ravel()
+    np.testing.assert_allclose(np.array(fn(*point)).ravel(), want, rtol=1e-15)
+
+
+def test_euler_equations_gather_the_gyroscopic_term_on_its_rate():
+    from quadgen.model.rigid_body import body_rate_acceleration, gathered_on_rate
+
+    Ix, Iy, Iz, J, Or = sp.symbols("Ix Iy Iz J_rot Omega_r", positive=True)
+    p, q, r = sp.symbols("p q r")
+    tau = sp.Matrix(sp.symbols("tau_x tau_y tau_z"))
+    got = body_rate_acceleration(sp.diag(Ix, Iy, Iz), [p, q, r], tau, J, Or)
+    # By hand: I omega_dot = tau - omega x I omega - omega x (0, 0, J Omega_r) (eqs. 3-6).
+    want = [
+        (tau[0] + (Iy - Iz) * q * r - J * Or * q) / Ix,
+        (tau[1] + (Iz - Ix) * r * p + J * Or * p) / Iy,
+        (tau[2] + (Ix - Iy) * p * q) / Iz,
+    ]
+    assert all(sp.simplify(g - w) == 0 for g, w in zip(got, want))
+    # The expert's form: the rate that the coupling and the gyroscopic torque share, once.
+    roll_terms = sp.Add.make_args(got[0])
+    assert q * (r * (Iy - Iz) / Ix - J * Or / Ix) in roll_terms and len(roll_terms) == 2
+    pitch_terms = sp.Add.make_args(got[1])
+    assert p * (r * (Iz - Ix) / Iy + J * Or / Iy) in pitch_terms and len(pitch_terms) == 2
+    # Nothing to gather: the expression itself; rates that are not symbols are left alone.
+    assert gathered_on_rate(q * r + tau[0], (q, r)) == q * r + tau[0]
+    assert gathered_on_rate(q * r + q * tau[0], (q, r)) == q * (r + tau[0])
+    assert gathered_on_rate(q * r + q * tau[0], (2 * q, r)) == q * r + q * tau[0]
+
+
 @pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))
 def test_jacobian_against_central_differences(model_factory, functions_factory, config):
     model, fns = model_factory(**config), functions_factory(**config)

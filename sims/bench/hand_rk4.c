@@ -83,9 +83,9 @@ void hand_step(const double x[12], const double u[4], double dt, double x_next[1
   hand_rk4(x, u, dt, x_next);
 }
 
-/* The same step behind the generated P_step's contract, as the expert would add it: 1 for a NULL
- * pointer, 2 for a dt that is not a finite number > 0, 4 if an element of x_next is NaN or
- * infinite (one isfinite per state, after the step), else 0.  The bench times it beside
+/* The same step behind the generated P_step's contract and its checks: 1 for a NULL pointer, 2
+ * for a dt that is not a finite number > 0, 4 if an element of x_next is NaN or infinite (the
+ * sums of x_next[i] * 0 over even and odd i, after the step), else 0.  The bench times it beside
  * hand_step, so that the cost of the checks is measured apart from the arithmetic. */
 int hand_step_checked(const double x[12], const double u[4], double dt, double x_next[12])
 {
@@ -96,11 +96,14 @@ int hand_step_checked(const double x[12], const double u[4], double dt, double x
   } else if (!(dt > 0.0) || (isfinite(dt) == 0)) {
     status = 2;
   } else {
+    double zeros_even = 0.0, zeros_odd = 0.0;
     hand_rk4(x, u, dt, x_next);
-    for (i = 0; i < 12; ++i) {
-      if (isfinite(x_next[i]) == 0) {
-        status = 4;
-      }
+    for (i = 0; i < 12; i += 2) {
+      zeros_even = zeros_even + (x_next[i] * 0.0);
+      zeros_odd = zeros_odd + (x_next[i + 1] * 0.0);
+    }
+    if (isnan(zeros_even + zeros_odd) != 0) {
+      status = 4;
     }
   }
   return status;
