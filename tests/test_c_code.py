@@ -838,7 +838,8 @@ def test_step_on_nan_input_is_nonfinite(built, real):
     # The test is a sum of x_next[i] * 0: the largest finite position is not a NaN or infinity.
     x = result.trim.x.copy()
     x[0] = 1e38 if real == "float" else 1e308
-    assert c.step(x, result.trim.u, 1e-3)[0] == x[0]
+    out = c.step(x, result.trim.u, 1e-3)
+    assert np.all(np.isfinite(out)) and out[0] == out.dtype.type(x[0])
 
 
 def _heavy_file(tmp_path, mass: float, **replacements) -> Path:
