@@ -10,9 +10,12 @@ parameters (the compiler folds it) and the run-time product is ``q r c`` (two mu
 no division).
 
 A product of three or more run-time factors multiplies first the pair of its factors that the
-most products of the translated expressions share (when at least two do), and keeps that pair's
-value for the others: the rotation matrix's c(phi) s(theta) c(psi) and c(phi) s(theta) s(psi)
-(eqs. 9-10) share c(phi) s(theta), as an expert writes them.
+most products of the translated expressions hold (when at least two do), and keeps that pair's
+value for the other such products: the rotation matrix's c(phi) s(theta) c(psi) and
+c(phi) s(theta) s(psi) (eqs. 9-10) share c(phi) s(theta), as an expert writes them.  The count
+takes in every product (also k a b with a parameter-only k, which is still formed as (k a) b and
+so does not reuse a b): a pair may be formed first that only one product then uses, which moves
+the rounding, not the number of multiplications.
 """
 
 from __future__ import annotations
@@ -65,6 +68,7 @@ class SympyToCasadi:
         self._parameter_only: dict = {s: True for s in parameters}
         self._parameters = frozenset(parameters)
         self._pair_counts: Counter = Counter()
+        self._counted: set = set()  # the products already counted, over every call
 
     def __call__(self, expr) -> ca.SX:
         """Translate a SymPy scalar expression or matrix (to an SX column or matrix)."""
@@ -166,9 +170,10 @@ class SympyToCasadi:
         return [a for a in node.args if not self._parameter_only.get(a, False)]
 
     def _count_shared_pairs(self, expr) -> None:
-        """Count, over the distinct products in ``expr``, each pair of their run-time factors."""
+        """Count, over the distinct products in ``expr`` (each once over all calls), each pair of
+        their run-time factors."""
         roots = list(expr) if isinstance(expr, sp.MatrixBase) else [sp.sympify(expr)]
-        seen: set = set()
+        seen = self._counted
         stack = roots
         while stack:
             node = stack.pop()

@@ -699,12 +699,25 @@ def _kkt_newton(residual, objective, z, v_sym, z0, target, held):
 
 
 def _singular(kkt: ca.Function, w0: np.ndarray, target) -> bool:
-    """Whether the Jacobian of the KKT system ``kkt`` at ``w0`` is singular (NumPy's numerical
-    rank) or not finite: where Newton's method cannot take a step."""
+    """Whether the Jacobian of the KKT system ``kkt`` is singular (NumPy's numerical rank) or not
+    finite at ``w0`` and also near it, with each 0 of ``w0`` moved to 1e-3: rotors that cannot move
+    every balance independently, where Newton's method would divide by zero (and CasADi print NaN
+    warnings).
+
+    A start where it is singular only at the point itself is a flat point of the guess, not of
+    the problem: a rotor that the guess stops adds nothing to the Jacobian at Omega = 0 (thrust
+    and drag are even in Omega), and Newton's method moves on from it (the omnicopter with voltage
+    inputs and inductance, whose guess stops four rotors: 1e-18 relative at the guess, 1e-11
+    beside it)."""
     w = ca.SX.sym("w", len(w0))
     v = ca.SX.sym("v", kkt.size1_in(1))
-    jac = np.array(ca.Function("kkt_jac", [w, v], [ca.jacobian(kkt(w, v), w)])(w0, target))
-    return not np.all(np.isfinite(jac)) or np.linalg.matrix_rank(jac) < jac.shape[0]
+    jacobian = ca.Function("kkt_jac", [w, v], [ca.jacobian(kkt(w, v), w)])
+
+    def singular_at(point) -> bool:
+        jac = np.array(jacobian(point, target))
+        return not np.all(np.isfinite(jac)) or np.linalg.matrix_rank(jac) < jac.shape[0]
+
+    return singular_at(w0) and singular_at(np.where(w0 == 0.0, 1e-3, w0))
 
 
 def _vector_text(v) -> str:

@@ -154,7 +154,9 @@ int quadrotor_dynamics(const quadrotor_real x[QUADROTOR_NX], const quadrotor_rea
  * Returns QUADROTOR_OK, QUADROTOR_ERR_NULL, QUADROTOR_ERR_DT, or QUADROTOR_ERR_NONFINITE when an element of
  * x_next is NaN or infinite (x or u held a NaN or infinity, or the step diverged: see "Step
  * size" above); x_next is written all the same.
- * Operations per call: 109 additions, 18 subtractions, 156 multiplications, 18 divisions, 12 cos calls, 12 sin calls; and the test of x_next (QUADROTOR_NX multiply-adds by 0, one isnan). */
+ * Operations per call: 109 additions, 18 subtractions, 156 multiplications, 18 divisions, 12 cos calls, 12 sin calls; and the test of x_next (QUADROTOR_NX multiply-adds by 0, one isnan).
+ * Compile without -ffinite-math-only (part of -ffast-math): it lets the compiler fold x * 0 to 0
+ * and isnan to false, so that the test never fires. */
 int quadrotor_step(const quadrotor_real x[QUADROTOR_NX], const quadrotor_real u[QUADROTOR_NU], quadrotor_real dt, quadrotor_real x_next[QUADROTOR_NX]);
 
 /* jacobian: A = d xdot / d x, (12x12) row-major; B = d xdot / d u, (12x4) row-major,

@@ -47,7 +47,7 @@ def euler_equations(inertia: sp.Matrix, omega: sp.Matrix, torque: sp.Matrix) -> 
     Where the body rates are symbols, the terms linear in one rate of the coupling are gathered
     on that rate (:func:`gathered_on_rate`): with the gyroscopic torque (6),
     p_dot = q (r (Iy - Iz)/Ix - J_rot Omega_r/Ix) + tau_x/Ix, the expert's form, one
-    multiplication fewer per axis and stage.
+    multiplication fewer per roll and pitch axis and stage (yaw has no gyroscopic term).
     """
     if inertia.is_diagonal():
         moments = [inertia[k, k] for k in range(3)]

@@ -835,11 +835,26 @@ def test_step_on_nan_input_is_nonfinite(built, real):
         with pytest.raises(NonFiniteState):
             c.step(x, result.trim.u, 1e-3)
     assert np.all(np.isfinite(c.step(result.trim.x, result.trim.u, 1e-3)))
-    # The test is a sum of x_next[i] * 0: the largest finite position is not a NaN or infinity.
+    # The test is a sum of x_next[i] * 0, not of x_next: three huge finite positions of one sign
+    # (whose plain sum overflows) are not a NaN or infinity.
     x = result.trim.x.copy()
-    x[0] = 1e38 if real == "float" else 1e308
+    positions = [result.functions.model.state_names.index(n) for n in ("x", "y", "z")]
+    x[positions] = 1e38 if real == "float" else 1e308
     out = c.step(x, result.trim.u, 1e-3)
-    assert np.all(np.isfinite(out)) and out[0] == out.dtype.type(x[0])
+    assert np.all(np.isfinite(out)) and np.all(out[positions] == out.dtype.type(x[0]))
+
+
+def test_the_finiteness_test_covers_an_odd_number_of_states(built):
+    """The sum of x_next[i] * 0 runs over pairs of states; with an odd count (the quaternion form's
+    13) the last state is added on its own, and a NaN there is found."""
+    result, c = built(rotation="quaternion", inputs="speed", frame="plus", real="double")
+    assert result.functions.model.nx % 2 == 1
+    source = (result.out_dir / "quadrotor.c").read_text()
+    assert source.count("zeros_even = zeros_even + (xs[QUADROTOR_NX - 1] * 0.0);") == 2  # step and step_p
+    x = result.trim.x.copy()
+    x[-1] = np.nan
+    with pytest.raises(NonFiniteState):
+        c.step(x, result.trim.u, 1e-3)
 
 
 def _heavy_file(tmp_path, mass: float, **replacements) -> Path:

@@ -87,7 +87,9 @@ def test_euler_equations_gather_the_gyroscopic_term_on_its_rate():
     # Nothing to gather: the expression itself; rates that are not symbols are left alone.
     assert gathered_on_rate(q * r + tau[0], (q, r)) == q * r + tau[0]
     assert gathered_on_rate(q * r + q * tau[0], (q, r)) == q * (r + tau[0])
-    assert gathered_on_rate(q * r + q * tau[0], (2 * q, r)) == q * r + q * tau[0]
+    a, b, c = sp.symbols("a b c")
+    rate = a + b * c  # an exact-form rate, an expression of the states: left alone
+    assert gathered_on_rate(rate * r + rate * tau[0], (rate, r)) == rate * r + rate * tau[0]
 
 
 @pytest.mark.parametrize("config", sweep(ALL_CONFIGURATIONS))

@@ -464,3 +464,22 @@ def test_rounding_in_a_trim_is_written_zero(tmp_path):
     q = dict(zip(trim.state_names, trim.x))
     assert q["qx"] == 0.0 and q["qz"] == 0.0 and q["qy"] < -0.01  # pitched into the wind
     assert trim.residual <= RESIDUAL_TOLERANCE
+
+
+def test_a_kkt_system_singular_only_at_its_start_is_not_singular():
+    """_singular refuses a Newton start only where the Jacobian stays singular beside it: a flat
+    point of the guess (a rotor stopped at Omega = 0, where thrust ~ Omega^2 has no slope) is
+    singular at the point alone, and Newton's method moves on from it; two balances that the
+    unknowns move only together are singular everywhere."""
+    import casadi as ca
+
+    from quadgen.codegen.trim import _singular
+
+    w, v = ca.SX.sym("w", 2), ca.SX.sym("v", 1)
+    flat = ca.Function("flat", [w, v], [ca.vertcat(w[0] ** 2 - v, w[1] - 1)])  # Jacobian diag(2 w0, 1)
+    together = ca.Function("together", [w, v], [ca.vertcat(w[0] + w[1] - v, 2 * (w[0] + w[1]))])
+    start = np.array([0.0, 1.0])
+    assert np.linalg.matrix_rank(np.array(ca.Function("j", [w, v], [ca.jacobian(flat(w, v), w)])(start, 1.0))) == 1
+    assert not _singular(flat, start, 1.0)
+    assert _singular(together, start, 1.0) and _singular(together, np.array([0.3, 0.7]), 1.0)
+    assert not _singular(flat, np.array([0.5, 1.0]), 1.0)
