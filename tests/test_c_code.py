@@ -336,7 +336,8 @@ def test_operation_counts_match_the_operators_of_the_emitted_c(built):
         for c, times in terms:
             for k, v in c.items():
                 want[k] = want.get(k, 0) + times * v
-        text = re.search(rf"\n \* Operations per call: ([^;.]*)[;.].*\nint quadrotor_{function}\(", header).group(1)
+        comment = rf"\n \* Operations per call: ([^;.]*)[;.][^\n]*(?:\n \*[^\n]*)*\nint quadrotor_{function}\("
+        text = re.search(comment, header).group(1)  # the count, then the comment's other lines
         claimed = {}
         for item in text.split(", "):
             n, what = item.split(" ", 1)
